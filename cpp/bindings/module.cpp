@@ -1,0 +1,21 @@
+// The private compiled module lidarnn._core. Each area binds itself in its own file
+// (bind_<area>.cpp) and is registered here, so a new area is a new file plus one line.
+#include <nanobind/nanobind.h>
+
+#include "lidarnn/version.hpp"
+
+namespace nb = nanobind;
+
+void bind_io(nb::module_& m);
+void bind_convert(nb::module_& m);
+void bind_sim(nb::module_& m);
+void bind_organize(nb::module_& m);
+
+NB_MODULE(_core, m) {
+  m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
+  m.attr("__version__") = lidarnn::kVersion;
+  bind_io(m);
+  bind_convert(m);
+  bind_sim(m);
+  bind_organize(m);
+}

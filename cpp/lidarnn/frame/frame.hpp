@@ -1,0 +1,59 @@
+// An organized frame: a rings x columns grid in laser order starting at the split azimuth
+// (paper §II-B: "takes the data at 0 degrees as the starting data for each frame ... stores data
+// sequentially"). The contract (docs/frame_contract.md):
+//   * row = ring (rank of the channel's vertical angle, 0 = lowest);
+//   * column = floor(((alpha_firing - split) mod 360 deg) / column_step), alpha_firing being the
+//     encoder azimuth of the firing's first laser; a column is a fixed direction in every frame;
+//   * cells no firing reached (dropped packets, blind zones) stay in place, invalid, stamp 0;
+//   * a cell whose firing had no return (raw 0 or outside the range gate) is invalid but keeps
+//     its stamp and azimuth.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "lidarnn/sensors/calibration.hpp"
+
+namespace lidarnn {
+
+inline constexpr uint16_t kNoAzimuth = 0xFFFF;
+
+/// One return's grid; every vector has rings * columns cells (xyz: 3 per cell), row-major.
+struct ReturnGrid {
+  std::vector<float> xyz_m;            ///< sensor frame, NaN where invalid
+  std::vector<uint8_t> valid;
+  std::vector<uint8_t> intensity;
+  std::vector<uint16_t> raw_distance;  ///< sensor units, 0 where invalid
+  std::vector<uint16_t> azimuth_cdeg;  ///< encoder azimuth of the slot, kNoAzimuth if no firing
+  std::vector<int64_t> stamp_ns;       ///< per point, 0 if no firing reached the cell
+
+  void resize(size_t cells);
+};
+
+struct Frame {
+  std::string sensor;
+  int64_t index = 0;          ///< 0, 1, ... in stream order
+  int rings = 0, columns = 0;
+  int32_t split_cdeg = 0;     ///< split azimuth, 0.01 deg
+  int32_t column_step_cdeg = 0;
+  int64_t stamp_ns = 0;       ///< time of the first firing stored
+  int64_t end_stamp_ns = 0;   ///< time of the last firing stored
+  std::string stamp_source;   ///< "sensor" (clock in the packet) or "capture" (pcap/receive time)
+  std::vector<uint8_t> channel_of_ring;
+  std::shared_ptr<const Calibration> calibration;
+  ReturnGrid first;
+  std::optional<ReturnGrid> second;  ///< dual return: the other return
+  // bookkeeping
+  int64_t firings = 0;        ///< firings stored
+  int64_t collisions = 0;     ///< firings that fell in an occupied column (nearest-centre kept)
+  int64_t duplicates = 0;     ///< identical firings seen twice (dropped)
+  int64_t gap_firings = 0;    ///< firings missing inside the frame (estimated from azimuth jumps)
+
+  size_t cells() const { return static_cast<size_t>(rings) * static_cast<size_t>(columns); }
+  int64_t valid_points() const;
+};
+
+}  // namespace lidarnn

@@ -1,0 +1,1 @@
+#include "lidarnn/sensors/calibration.hpp"

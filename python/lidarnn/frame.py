@@ -1,0 +1,103 @@
+"""Organized frames: a rings x columns grid in laser order from the split azimuth.
+
+The contract is written down in docs/frame_contract.md. A ``Frame`` is a plain container of numpy
+arrays; decoders (``lidarnn.open``) and ``lidarnn.organize`` both produce it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass(eq=False)
+class Frame:
+    """One revolution (or one organized cloud) as a ``rings x columns`` grid.
+
+    Attributes:
+        xyz: float32 (rings, columns, 3), metres, sensor frame; NaN where ``valid`` is False.
+        valid: bool (rings, columns).
+        intensity: uint8 (rings, columns).
+        stamp_ns: int64 (rings, columns), per-point time; 0 where no firing reached the cell.
+        sensor: sensor model ("rs16", ...) or "organized" for projected clouds.
+        index: frame number in its stream.
+        second: the other return of a dual-return capture (a ``Frame``), else None.
+        raw_distance: uint16 (rings, columns) raw sensor units (decoded frames; zeros otherwise).
+        azimuth_cdeg: uint16 (rings, columns) encoder azimuth of each slot, 0.01 deg; 0xFFFF
+            where no firing reached the cell.
+        channel_of_ring: uint8 (rings,) laser channel stored in each row.
+        vertical_deg: float64 (rings,) elevation of each row's laser.
+        stamp_source: "sensor" (the packet's clock), "capture" (capture/receive time) or "none".
+        split_deg, column_step_deg: where the frame starts and the azimuth width of one column.
+        meta: extra per-frame counters (firings, collisions, duplicates, gap_firings, ...).
+    """
+
+    xyz: np.ndarray
+    valid: np.ndarray
+    intensity: np.ndarray
+    stamp_ns: np.ndarray
+    sensor: str = "organized"
+    index: int = 0
+    second: Optional["Frame"] = None
+    raw_distance: Optional[np.ndarray] = None
+    azimuth_cdeg: Optional[np.ndarray] = None
+    channel_of_ring: Optional[np.ndarray] = None
+    vertical_deg: Optional[np.ndarray] = None
+    horizontal_deg: Optional[np.ndarray] = None
+    stamp_source: str = "none"
+    split_deg: float = 0.0
+    column_step_deg: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        r, c = self.valid.shape
+        if self.xyz.shape != (r, c, 3):
+            raise ValueError(f"xyz has shape {self.xyz.shape}, expected {(r, c, 3)}")
+        for name in ("intensity", "stamp_ns"):
+            if getattr(self, name).shape != (r, c):
+                raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected {(r, c)}")
+        if self.channel_of_ring is None:
+            self.channel_of_ring = np.arange(r, dtype=np.uint8)
+
+    @property
+    def rings(self) -> int:
+        return self.valid.shape[0]
+
+    @property
+    def columns(self) -> int:
+        return self.valid.shape[1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.valid.shape
+
+    @property
+    def ring(self) -> np.ndarray:
+        """uint16 (rings, columns): the ring of every cell (its row)."""
+        return np.broadcast_to(np.arange(self.rings, dtype=np.uint16)[:, None], self.shape)
+
+    @property
+    def column(self) -> np.ndarray:
+        """uint16 (rings, columns): the column (azimuth index) of every cell."""
+        return np.broadcast_to(np.arange(self.columns, dtype=np.uint16)[None, :], self.shape)
+
+    @property
+    def stamp(self) -> int:
+        """Frame time: the earliest point time, ns (0 if the frame has no time stamps)."""
+        s = self.stamp_ns[self.stamp_ns != 0]
+        return int(s.min()) if s.size else 0
+
+    @property
+    def num_valid(self) -> int:
+        return int(np.count_nonzero(self.valid))
+
+    def points(self) -> np.ndarray:
+        """(N, 3) float32 valid points in storage order (row-major: ring, then column)."""
+        return self.xyz[self.valid]
+
+    def __repr__(self) -> str:
+        dual = ", dual" if self.second is not None else ""
+        return (f"Frame(sensor={self.sensor!r}, index={self.index}, shape={self.shape}, "
+                f"valid={self.num_valid}{dual})")
