@@ -1,3 +1,133 @@
+// lidarnn._core.Reader: a source read into organized frames (dicts of numpy arrays; the Python
+// layer wraps them in lidarnn.Frame).
 #include <nanobind/nanobind.h>
+#include <nanobind/stl/map.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/reader/reader.hpp"
+#include "lidarnn/sensors/decoder.hpp"
+#include "numpy_util.hpp"
+
 namespace nb = nanobind;
-void bind_io(nb::module_& m) { (void)m; }
+using namespace lidarnn;
+using lidarnn_py::to_numpy;
+
+namespace {
+
+ReaderOptions parse_options(const nb::dict& d) {
+  ReaderOptions o;
+  for (auto [k, v] : d) {
+    const std::string key = nb::cast<std::string>(k);
+    if (v.is_none()) continue;
+    if (key == "sensor") o.sensor = nb::cast<std::string>(v);
+    else if (key == "split_deg") o.split_deg = nb::cast<double>(v);
+    else if (key == "calibration_file") o.decoder.calibration_file = nb::cast<std::string>(nb::str(v));
+    else if (key == "distance_resolution_m") o.decoder.distance_resolution_m = nb::cast<double>(v);
+    else if (key == "resolution_from_difop") o.decoder.resolution_from_difop = nb::cast<bool>(v);
+    else if (key == "min_range_m") o.decoder.min_range_m = nb::cast<double>(v);
+    else if (key == "max_range_m") o.decoder.max_range_m = nb::cast<double>(v);
+    else if (key == "time_source") o.decoder.time_source = nb::cast<std::string>(v);
+    else if (key == "msop_port" || key == "data_port") o.decoder.msop_port = nb::cast<int>(v);
+    else if (key == "difop_port" || key == "info_port") o.decoder.difop_port = nb::cast<int>(v);
+    else if (key == "rx_m") o.decoder.rx_m = nb::cast<double>(v);
+    else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = nb::cast<int>(v);
+    else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = nb::cast<int>(v);
+    else if (key == "calibration_wait_packets") o.calibration_wait_packets = nb::cast<size_t>(v);
+    else throw Error("unknown option '" + key + "'");
+  }
+  return o;
+}
+
+nb::dict grid_dict(ReturnGrid&& g, size_t rings, size_t cols) {
+  nb::dict d;
+  d["xyz"] = to_numpy(std::move(g.xyz_m), {rings, cols, 3});
+  d["valid"] = to_numpy(std::move(g.valid), {rings, cols});
+  d["intensity"] = to_numpy(std::move(g.intensity), {rings, cols});
+  d["raw_distance"] = to_numpy(std::move(g.raw_distance), {rings, cols});
+  d["azimuth_cdeg"] = to_numpy(std::move(g.azimuth_cdeg), {rings, cols});
+  d["stamp_ns"] = to_numpy(std::move(g.stamp_ns), {rings, cols});
+  return d;
+}
+
+nb::dict calibration_dict(const Calibration& c) {
+  nb::dict d;
+  d["vertical_deg"] = c.vertical_deg;
+  d["horizontal_deg"] = c.horizontal_deg;
+  d["distance_resolution_m"] = c.distance_resolution_m;
+  d["rx_m"] = c.rx_m;
+  d["rz_m"] = c.rz_m;
+  d["source"] = c.source;
+  return d;
+}
+
+nb::dict frame_dict(Frame&& f) {
+  const size_t r = f.rings, c = f.columns;
+  nb::dict d;
+  d["first"] = grid_dict(std::move(f.first), r, c);
+  d["second"] = f.second ? nb::object(grid_dict(std::move(*f.second), r, c)) : nb::none();
+  d["sensor"] = f.sensor;
+  d["index"] = f.index;
+  d["split_deg"] = f.split_cdeg / 100.0;
+  d["column_step_deg"] = f.column_step_cdeg / 100.0;
+  d["stamp_source"] = f.stamp_source;
+  d["channel_of_ring"] = std::vector<int>(f.channel_of_ring.begin(), f.channel_of_ring.end());
+  d["calibration"] = calibration_dict(*f.calibration);
+  nb::dict meta;
+  meta["firings"] = f.firings;
+  meta["collisions"] = f.collisions;
+  meta["duplicates"] = f.duplicates;
+  meta["gap_firings"] = f.gap_firings;
+  meta["stamp_ns"] = f.stamp_ns;
+  meta["end_stamp_ns"] = f.end_stamp_ns;
+  d["meta"] = meta;
+  return d;
+}
+
+}  // namespace
+
+void bind_io(nb::module_& m) {
+  nb::exception<Error>(m, "Error", PyExc_ValueError);
+
+  nb::class_<Reader>(m, "Reader")
+      .def("__init__",
+           [](Reader* self, const std::string& uri, const nb::dict& options) {
+             ReaderOptions o = parse_options(options);
+             auto r = open_reader(uri, o);
+             new (self) Reader(std::move(*r));
+           },
+           nb::arg("uri"), nb::arg("options") = nb::dict())
+      .def("next",
+           [](Reader& r) -> nb::object {
+             std::optional<Frame> f;
+             {
+               nb::gil_scoped_release nogil;
+               f = r.next();
+             }
+             if (!f) return nb::none();
+             return frame_dict(std::move(*f));
+           })
+      .def("stats", &Reader::stats)
+      .def_prop_ro("sensor", &Reader::sensor)
+      .def("describe", &Reader::describe)
+      .def("info", [](const Reader& r) {
+        nb::dict d;
+        d["truncation"] = r.source_stats().truncation;
+        if (const Decoder* dec = r.decoder()) {
+          d["rpm"] = dec->rpm();
+          d["return_mode"] = dec->return_mode();
+          d["channels"] = dec->channels();
+          d["column_step_deg"] = dec->column_step_cdeg() / 100.0;
+          d["calibration"] = calibration_dict(*dec->calibration());
+        }
+        return d;
+      });
+
+  m.def("sensors", [] {
+    std::vector<std::pair<std::string, std::string>> out;
+    for (const auto& e : sensor_registry()) out.emplace_back(e.name, e.description);
+    return out;
+  });
+}

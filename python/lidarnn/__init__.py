@@ -1,14 +1,15 @@
 """lidarnn: nearest-neighbour search for 3-D LiDAR scan matching.
 
-Sensor front ends (RoboSense RS-16, ...), organized frames, fixed-point conversion, a simulator,
-and (in later releases) NN engines, ICP and the RTL twin of the paper's FPGA design.
+Sensor front ends (RoboSense RS-16, ...), organized frames, the paper's fixed-point conversion and
+a simulator of real RS-16 packets. NN engines, ICP and the RTL twin follow (see README).
 """
 
-from importlib.metadata import PackageNotFoundError, version as _pkg_version
-
 from . import _core
+from ._core import Error
 from .frame import Frame
+from .io import Stream, info, open, sensors  # noqa: A004 - lidarnn.open is the public name
+from .organize import organize
 
 __version__ = _core.__version__
 
-__all__ = ["Frame", "__version__"]
+__all__ = ["Error", "Frame", "Stream", "info", "open", "organize", "sensors", "__version__"]

@@ -29,6 +29,8 @@ class Frame:
             where no firing reached the cell.
         channel_of_ring: uint8 (rings,) laser channel stored in each row.
         vertical_deg: float64 (rings,) elevation of each row's laser.
+        calibration: vertical_deg / horizontal_deg per channel, distance_resolution_m, rx_m,
+            rz_m and source ("difop", "file:...", "default") of a decoded frame.
         stamp_source: "sensor" (the packet's clock), "capture" (capture/receive time) or "none".
         split_deg, column_step_deg: where the frame starts and the azimuth width of one column.
         meta: extra per-frame counters (firings, collisions, duplicates, gap_firings, ...).
@@ -46,6 +48,7 @@ class Frame:
     channel_of_ring: Optional[np.ndarray] = None
     vertical_deg: Optional[np.ndarray] = None
     horizontal_deg: Optional[np.ndarray] = None
+    calibration: Optional[dict] = None
     stamp_source: str = "none"
     split_deg: float = 0.0
     column_step_deg: float = 0.0

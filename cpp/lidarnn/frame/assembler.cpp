@@ -1,0 +1,146 @@
+#include "lidarnn/frame/assembler.hpp"
+
+#include <cmath>
+#include <cstdlib>
+#include <limits>
+
+#include "lidarnn/convert/convert.hpp"
+
+namespace lidarnn {
+
+namespace {
+constexpr int kFull = 36000;
+constexpr int kHalf = 18000;
+}  // namespace
+
+void ReturnGrid::resize(size_t cells) {
+  xyz_m.assign(3 * cells, std::numeric_limits<float>::quiet_NaN());
+  valid.assign(cells, 0);
+  intensity.assign(cells, 0);
+  raw_distance.assign(cells, 0);
+  azimuth_cdeg.assign(cells, kNoAzimuth);
+  stamp_ns.assign(cells, 0);
+}
+
+int64_t Frame::valid_points() const {
+  int64_t n = 0;
+  for (uint8_t v : first.valid) n += v;
+  return n;
+}
+
+FrameAssembler::FrameAssembler(AssemblerConfig cfg)
+    : cfg_(std::move(cfg)),
+      // a partial last column when the step does not divide 360 deg keeps every firing
+      columns_((kFull + cfg_.column_step_cdeg - 1) / cfg_.column_step_cdeg),
+      tables_(ConversionTables::build(*cfg_.calibration)),
+      ring_of_channel_(cfg_.calibration->ring_of_channel()) {}
+
+void FrameAssembler::start(const Firing& f) {
+  cur_ = std::make_unique<Frame>();
+  Frame& fr = *cur_;
+  fr.sensor = cfg_.sensor;
+  fr.index = next_index_++;
+  fr.rings = cfg_.channels;
+  fr.columns = columns_;
+  fr.split_cdeg = cfg_.split_cdeg;
+  fr.column_step_cdeg = cfg_.column_step_cdeg;
+  fr.stamp_source = cfg_.stamp_source;
+  fr.calibration = cfg_.calibration;
+  fr.channel_of_ring.resize(cfg_.channels);
+  for (int c = 0; c < cfg_.channels; ++c) fr.channel_of_ring[ring_of_channel_[c]] = static_cast<uint8_t>(c);
+  fr.first.resize(fr.cells());
+  fr.stamp_ns = f.stamp_ns;
+  col_rel_.assign(columns_, -1);
+  col_stamp_.assign(columns_, 0);
+}
+
+void FrameAssembler::close() {
+  if (!cur_) return;
+  if (cur_->firings > 0) {
+    counters_["frames"] += 1;
+    counters_["gap_firings"] += cur_->gap_firings;
+    ready_.push_back(std::move(*cur_));
+  }
+  cur_.reset();
+}
+
+void FrameAssembler::finish() { close(); }
+
+Frame FrameAssembler::pop() {
+  Frame f = std::move(ready_.front());
+  ready_.pop_front();
+  return f;
+}
+
+void FrameAssembler::on_firing(const Firing& f) {
+  const int rel = ((f.azimuth_cdeg - cfg_.split_cdeg) % kFull + kFull) % kFull;
+  if (!cur_) {
+    start(f);
+  } else if (rel + kHalf < prev_rel_) {
+    close();  // the azimuth passed the split: a new revolution
+    start(f);
+  } else if (rel > prev_rel_ + kHalf) {
+    // just behind the split while the new frame has begun: a late packet of the closed frame
+    counters_["late_firings_dropped"] += 1;
+    return;
+  }
+  if (cur_->firings > 0 && rel < prev_rel_) {
+    counters_["reordered_firings"] += 1;  // placed by azimuth all the same
+  } else {
+    if (cur_->firings > 0) {
+      const int missing = (rel - prev_rel_) / cfg_.column_step_cdeg - 1;
+      if (missing > 0) cur_->gap_firings += missing;
+    }
+    prev_rel_ = rel;
+  }
+  place(f, rel);
+}
+
+void FrameAssembler::place(const Firing& f, int rel) {
+  Frame& fr = *cur_;
+  const int col = rel / cfg_.column_step_cdeg;
+  if (col_rel_[col] >= 0) {
+    if (col_rel_[col] == rel && col_stamp_[col] == f.stamp_ns) {
+      ++fr.duplicates;
+      counters_["duplicate_firings"] += 1;
+      return;
+    }
+    // Two firings in one column (a revolution holds a non-integral number of firings): keep the
+    // one nearer the column centre, so each column stays one fixed direction.
+    ++fr.collisions;
+    counters_["column_collisions"] += 1;
+    const int centre2 = (2 * col + 1) * cfg_.column_step_cdeg;  // twice the centre
+    if (std::abs(2 * rel - centre2) >= std::abs(2 * col_rel_[col] - centre2)) return;
+    --fr.firings;
+  }
+  col_rel_[col] = rel;
+  col_stamp_[col] = f.stamp_ns;
+  ++fr.firings;
+  fr.end_stamp_ns = std::max(fr.end_stamp_ns, f.stamp_ns);
+  fr.stamp_ns = std::min(fr.stamp_ns, f.stamp_ns);
+
+  const int nch = f.channels;
+  uint8_t chan[kMaxChannels];
+  float xyz[3 * kMaxChannels];
+  for (int c = 0; c < nch; ++c) chan[c] = static_cast<uint8_t>(c);
+  for (int r = 0; r < f.returns; ++r) {
+    if (r == 1 && !fr.second) {
+      fr.second.emplace();
+      fr.second->resize(fr.cells());
+    }
+    ReturnGrid& g = r == 0 ? fr.first : *fr.second;
+    convert_float(tables_, f.raw[r], chan, f.slot_azimuth_cdeg, nch, xyz);
+    for (int c = 0; c < nch; ++c) {
+      const size_t cell = static_cast<size_t>(ring_of_channel_[c]) * columns_ + col;
+      const bool ok = f.raw[r][c] != 0;
+      g.valid[cell] = ok;
+      g.raw_distance[cell] = f.raw[r][c];
+      g.intensity[cell] = f.intensity[r][c];
+      g.azimuth_cdeg[cell] = f.slot_azimuth_cdeg[c];
+      g.stamp_ns[cell] = f.stamp_ns + f.dt_ns[c];
+      for (int k = 0; k < 3; ++k) g.xyz_m[3 * cell + k] = xyz[3 * c + k];
+    }
+  }
+}
+
+}  // namespace lidarnn

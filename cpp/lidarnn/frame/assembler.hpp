@@ -1,0 +1,54 @@
+// Firings -> organized frames (the frame contract of frame.hpp). Frames split per firing at the
+// split azimuth; a column is a fixed direction, so missing or reordered packets never shift data.
+#pragma once
+
+#include <deque>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "lidarnn/convert/tables.hpp"
+#include "lidarnn/frame/frame.hpp"
+#include "lidarnn/sensors/decoder.hpp"
+
+namespace lidarnn {
+
+struct AssemblerConfig {
+  std::string sensor;
+  int channels = 16;
+  int column_step_cdeg = 20;
+  int split_cdeg = 0;
+  std::string stamp_source = "sensor";
+  std::shared_ptr<const Calibration> calibration;
+};
+
+class FrameAssembler final : public FiringSink {
+ public:
+  explicit FrameAssembler(AssemblerConfig cfg);
+  void on_firing(const Firing& f) override;
+  /// End of stream: the frame in progress is complete as it is.
+  void finish();
+  bool has_frame() const { return !ready_.empty(); }
+  Frame pop();
+  const Counters& counters() const { return counters_; }
+  int columns() const { return columns_; }
+
+ private:
+  void start(const Firing& f);
+  void close();
+  void place(const Firing& f, int rel_cdeg);
+
+  AssemblerConfig cfg_;
+  int columns_;
+  ConversionTables tables_;
+  std::vector<uint8_t> ring_of_channel_;
+  std::unique_ptr<Frame> cur_;
+  std::vector<int32_t> col_rel_;       // per column: relative azimuth of the firing stored, -1 empty
+  std::vector<int64_t> col_stamp_;
+  int prev_rel_ = 0;
+  int64_t next_index_ = 0;
+  std::deque<Frame> ready_;
+  Counters counters_;
+};
+
+}  // namespace lidarnn

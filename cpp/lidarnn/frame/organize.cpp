@@ -1,0 +1,305 @@
+#include "lidarnn/frame/organize.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <string>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn {
+namespace {
+
+constexpr double kRadToDeg = 57.295779513082320876798;
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Elevation histogram: bins much narrower than any ring spacing (VLP-32C: 0.33 deg), peaks at
+// least 0.2 deg apart count as separate rings.
+constexpr double kBinDeg = 0.05;
+constexpr int kMinSeparationBins = 4;
+// Azimuth steps below this are a second return of the same firing, not a step.
+constexpr double kMinStepDeg = 1e-3;
+constexpr double kMaxCollisionFraction = 0.01;
+
+struct Polar {
+  int32_t index;  // input point
+  double elevation_deg, azimuth_deg;
+};
+
+double wrap360(double deg) {
+  double r = std::fmod(deg, 360.0);
+  if (r < 0.0) r += 360.0;
+  return r >= 360.0 ? 0.0 : r;  // -1e-17 + 360 rounds to 360
+}
+
+// Index of the nearest angle (ties: lower), or -1 further than half the local spacing.
+int nearest_ring(const std::vector<double>& v, double el) {
+  const size_t r = v.size();
+  if (r == 0) return -1;
+  if (r == 1) return 0;
+  const size_t hi = static_cast<size_t>(std::lower_bound(v.begin(), v.end(), el) - v.begin());
+  if (hi == 0) return v[0] - el <= 0.5 * (v[1] - v[0]) ? 0 : -1;
+  if (hi == r) return el - v[r - 1] <= 0.5 * (v[r - 1] - v[r - 2]) ? static_cast<int>(r - 1) : -1;
+  return static_cast<int>(el - v[hi - 1] <= v[hi] - el ? hi - 1 : hi);
+}
+
+struct Placement {
+  int column;
+  double off_centre_deg;
+};
+
+Placement place(double azimuth_deg, double split_deg, int columns) {
+  const double step = 360.0 / columns;
+  const double rel = wrap360(azimuth_deg - split_deg);
+  const int col = std::min(static_cast<int>(rel / step), columns - 1);
+  return {col, std::fabs(rel - (col + 0.5) * step)};
+}
+
+// Columns from the azimuth step between consecutive points of one ring in input order (captures
+// are stored in firing order). Unreliable, returns 0, when fewer than 8 steps exist or
+// fewer than half of them lie within 25 % of the median (shuffled or resampled data).
+int columns_from_steps(const std::vector<Polar>& pts, const std::vector<int>& ring_of,
+                       int rings) {
+  std::vector<double> last(static_cast<size_t>(rings), kNaN);
+  std::vector<double> steps;
+  steps.reserve(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (ring_of[i] < 0) continue;
+    double& prev = last[static_cast<size_t>(ring_of[i])];
+    if (!std::isnan(prev)) {
+      double d = wrap360(pts[i].azimuth_deg - prev);
+      d = std::min(d, 360.0 - d);  // either sense of rotation
+      if (d > kMinStepDeg) steps.push_back(d);
+    }
+    prev = pts[i].azimuth_deg;
+  }
+  if (steps.size() < 8) return 0;
+  const auto mid = steps.begin() + static_cast<std::ptrdiff_t>(steps.size() / 2);
+  std::nth_element(steps.begin(), mid, steps.end());
+  const double median = *mid;
+  const auto near = std::count_if(steps.begin(), steps.end(), [median](double s) {
+    return std::fabs(s - median) <= 0.25 * median;
+  });
+  if (2 * static_cast<size_t>(near) < steps.size()) return 0;
+  // The median of noisy steps sits off the true step (missing returns skew it), so refine to
+  // sum(step) / sum(multiple) over the steps near 1..4 multiples: the jitter of consecutive
+  // azimuths cancels in the sum, which 360 / step needs (1800 columns: 0.03 % accuracy).
+  double step = median;
+  for (int iter = 0; iter < 3; ++iter) {
+    double swept = 0.0, multiples = 0.0;
+    for (double s : steps) {
+      const double k = std::round(s / step);
+      if (k < 1.0 || k > 4.0 || std::fabs(s - k * step) > 0.25 * step) continue;
+      swept += s;
+      multiples += k;
+    }
+    step = swept / multiples;  // the steps near the median count, so multiples > 0
+  }
+  const long columns = std::lround(360.0 / step);
+  return columns >= 1 && columns <= kMaxOrganizeColumns ? static_cast<int>(columns) : 0;
+}
+
+int64_t count_collisions(const std::vector<Polar>& pts, const std::vector<int>& ring_of, int rings,
+                         int columns, double split_deg) {
+  std::vector<uint8_t> taken(static_cast<size_t>(rings) * static_cast<size_t>(columns), 0);
+  int64_t collisions = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (ring_of[i] < 0) continue;
+    const size_t cell = static_cast<size_t>(ring_of[i]) * static_cast<size_t>(columns) +
+                        static_cast<size_t>(place(pts[i].azimuth_deg, split_deg, columns).column);
+    collisions += taken[cell];
+    taken[cell] = 1;
+  }
+  return collisions;
+}
+
+// Fallback when the data carries no firing order: the smallest column count whose collisions
+// stay under 1 % of the placed points, by bisection (collisions fall almost monotonically with
+// the column count); kMaxOrganizeColumns if none does.
+int columns_for_collisions(const std::vector<Polar>& pts, const std::vector<int>& ring_of,
+                           int rings, int64_t placed, double split_deg) {
+  const auto ok = [&](int c) {
+    const int64_t coll = count_collisions(pts, ring_of, rings, c, split_deg);
+    return coll == 0 || static_cast<double>(coll) < kMaxCollisionFraction * placed;
+  };
+  int lo = 1, hi = kMaxOrganizeColumns;
+  if (!ok(hi)) return hi;
+  while (lo < hi) {
+    const int mid = lo + (hi - lo) / 2;
+    if (ok(mid)) hi = mid; else lo = mid + 1;
+  }
+  return lo;
+}
+
+}  // namespace
+
+// Vertical angles from the elevation histogram (0.05 deg bins, smoothed with [1 2 1]):
+//   1. candidates are local maxima; each gets its topographic prominence (height above the
+//      higher of the two lowest points separating it from a higher bin), which ranks a ring's
+//      own peak above the shoulders and noise around it;
+//   2. rings > 0: the `rings` most prominent candidates at least 0.2 deg apart;
+//      rings == 0: the same, over the clear peaks only: prominence >= half the height and at
+//      least max(3, 1 % of the largest peak's) points within 0.1 deg;
+//   3. each peak is refined to the mean elevation of the points within a quarter of the spacing
+//      to its nearest neighbouring peak (0.5 deg for a lone peak).
+std::vector<double> estimate_vertical_deg(const std::vector<double>& elevation_deg, int rings) {
+  if (elevation_deg.empty() || rings < 0) return {};
+  std::vector<double> sorted = elevation_deg;
+  std::sort(sorted.begin(), sorted.end());
+  const double origin = sorted.front() - 2 * kBinDeg;  // two empty bins each side
+  const size_t bins =
+      static_cast<size_t>((sorted.back() - sorted.front()) / kBinDeg) + 5;
+  std::vector<double> hist(bins, 0.0), smooth(bins, 0.0);
+  for (double e : sorted) {
+    hist[std::min(bins - 1, static_cast<size_t>((e - origin) / kBinDeg))] += 1.0;
+  }
+  for (size_t k = 1; k + 1 < bins; ++k) smooth[k] = hist[k - 1] + 2 * hist[k] + hist[k + 1];
+
+  struct Peak {
+    size_t bin;
+    double prominence, mass;
+  };
+  std::vector<Peak> peaks;
+  std::vector<double> mass_prefix(bins + 1, 0.0);
+  std::partial_sum(hist.begin(), hist.end(), mass_prefix.begin() + 1);
+  double max_mass = 0.0;
+  for (size_t k = 1; k + 1 < bins; ++k) {
+    if (!(smooth[k] > smooth[k - 1] && smooth[k] >= smooth[k + 1])) continue;
+    double left_min = smooth[k], right_min = smooth[k];
+    for (size_t j = k; j-- > 0 && smooth[j] <= smooth[k];) left_min = std::min(left_min, smooth[j]);
+    for (size_t j = k + 1; j < bins && smooth[j] <= smooth[k]; ++j) {
+      right_min = std::min(right_min, smooth[j]);
+    }
+    const size_t a = k >= 2 ? k - 2 : 0, b = std::min(bins, k + 3);
+    const double mass = mass_prefix[b] - mass_prefix[a];
+    max_mass = std::max(max_mass, mass);
+    peaks.push_back({k, smooth[k] - std::max(left_min, right_min), mass});
+  }
+  if (rings == 0) {
+    const double min_mass = std::max(3.0, 0.01 * max_mass);
+    peaks.erase(std::remove_if(peaks.begin(), peaks.end(),
+                               [&](const Peak& p) {
+                                 return p.prominence < 0.5 * smooth[p.bin] || p.mass < min_mass;
+                               }),
+                peaks.end());
+  }
+  std::stable_sort(peaks.begin(), peaks.end(),
+                   [](const Peak& a, const Peak& b) { return a.prominence > b.prominence; });
+  std::vector<size_t> chosen;
+  for (const Peak& p : peaks) {
+    if (rings > 0 && chosen.size() == static_cast<size_t>(rings)) break;
+    const bool apart = std::all_of(chosen.begin(), chosen.end(), [&](size_t c) {
+      return (c > p.bin ? c - p.bin : p.bin - c) >= static_cast<size_t>(kMinSeparationBins);
+    });
+    if (apart) chosen.push_back(p.bin);
+  }
+  std::sort(chosen.begin(), chosen.end());
+
+  std::vector<double> prefix(sorted.size() + 1, 0.0);
+  std::partial_sum(sorted.begin(), sorted.end(), prefix.begin() + 1);
+  std::vector<double> angles;
+  for (size_t i = 0; i < chosen.size(); ++i) {
+    const auto centre = [&](size_t j) { return origin + (static_cast<double>(chosen[j]) + 0.5) * kBinDeg; };
+    double spacing = std::numeric_limits<double>::infinity();
+    if (i > 0) spacing = centre(i) - centre(i - 1);
+    if (i + 1 < chosen.size()) spacing = std::min(spacing, centre(i + 1) - centre(i));
+    const double window = std::isinf(spacing) ? 0.5 : 0.25 * spacing;
+    const auto a = std::lower_bound(sorted.begin(), sorted.end(), centre(i) - window);
+    const auto b = std::upper_bound(sorted.begin(), sorted.end(), centre(i) + window);
+    const auto lo = static_cast<size_t>(a - sorted.begin()), hi = static_cast<size_t>(b - sorted.begin());
+    // The window always holds the peak bin's points, so hi > lo.
+    angles.push_back((prefix[hi] - prefix[lo]) / static_cast<double>(hi - lo));
+  }
+  return angles;
+}
+
+OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
+                        int rings, int columns, double split_deg) {
+  if (rings < 0) throw Error("organize: rings must be >= 0, got " + std::to_string(rings));
+  if (columns < 0 || columns > kMaxOrganizeColumns) {
+    throw Error("organize: columns must be in [0, " + std::to_string(kMaxOrganizeColumns) +
+                "], got " + std::to_string(columns));
+  }
+  if (!std::isfinite(split_deg)) throw Error("organize: split_deg must be finite");
+  if (n > static_cast<size_t>(std::numeric_limits<int32_t>::max())) {
+    throw Error("organize: at most 2^31 - 1 points, got " + std::to_string(n));
+  }
+  if (n > 0 && xyz == nullptr) throw Error("organize: null point buffer");
+  std::vector<double> given = vertical_deg;
+  std::sort(given.begin(), given.end());
+  for (size_t i = 0; i < given.size(); ++i) {
+    if (!std::isfinite(given[i])) throw Error("organize: vertical angles must be finite");
+    if (i > 0 && given[i] == given[i - 1]) {
+      throw Error("organize: vertical angle " + std::to_string(given[i]) + " deg given twice");
+    }
+  }
+
+  OrganizeResult res;
+  std::vector<Polar> pts;
+  pts.reserve(n);
+  for (size_t i = 0; i < n; ++i) {
+    const double x = xyz[3 * i], y = xyz[3 * i + 1], z = xyz[3 * i + 2];
+    const double rho = std::hypot(x, y);
+    if (!std::isfinite(rho) || !std::isfinite(z) || (rho == 0.0 && z == 0.0)) {
+      ++res.dropped;
+      continue;
+    }
+    pts.push_back({static_cast<int32_t>(i), std::atan2(z, rho) * kRadToDeg,
+                   wrap360(std::atan2(-y, x) * kRadToDeg)});
+  }
+
+  if (given.empty()) {
+    std::vector<double> elevation(pts.size());
+    std::transform(pts.begin(), pts.end(), elevation.begin(),
+                   [](const Polar& p) { return p.elevation_deg; });
+    res.vertical_deg = estimate_vertical_deg(elevation, rings);
+  } else {
+    res.vertical_deg = std::move(given);
+  }
+  res.rings = static_cast<int>(res.vertical_deg.size());
+
+  std::vector<int> ring_of(pts.size());
+  int64_t placed = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    ring_of[i] = nearest_ring(res.vertical_deg, pts[i].elevation_deg);
+    if (ring_of[i] < 0) ++res.dropped; else ++placed;
+  }
+
+  res.columns = columns;
+  if (res.columns == 0 && placed > 0) {
+    res.columns = columns_from_steps(pts, ring_of, res.rings);
+    if (res.columns == 0) {
+      res.columns = columns_for_collisions(pts, ring_of, res.rings, placed, split_deg);
+    }
+  }
+
+  const size_t cells = static_cast<size_t>(res.rings) * static_cast<size_t>(res.columns);
+  res.xyz_m.assign(3 * cells, std::numeric_limits<float>::quiet_NaN());
+  res.valid.assign(cells, 0);
+  res.source_index.assign(cells, -1);
+  if (cells == 0) return res;  // nothing was placed: no rings, or no usable point
+  std::vector<double> off_centre(cells, 0.0);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (ring_of[i] < 0) continue;
+    const Placement p = place(pts[i].azimuth_deg, split_deg, res.columns);
+    const size_t cell = static_cast<size_t>(ring_of[i]) * static_cast<size_t>(res.columns) +
+                        static_cast<size_t>(p.column);
+    if (res.source_index[cell] >= 0) {
+      ++res.collisions;
+      // Strictly closer only: points arrive in input order, so ties keep the lower index.
+      if (!(p.off_centre_deg < off_centre[cell])) continue;
+    }
+    res.source_index[cell] = pts[i].index;
+    off_centre[cell] = p.off_centre_deg;
+  }
+  for (size_t cell = 0; cell < cells; ++cell) {
+    const int32_t src = res.source_index[cell];
+    if (src < 0) continue;
+    res.valid[cell] = 1;
+    std::copy_n(xyz + 3 * static_cast<size_t>(src), 3, res.xyz_m.begin() + 3 * static_cast<std::ptrdiff_t>(cell));
+  }
+  return res;
+}
+
+}  // namespace lidarnn

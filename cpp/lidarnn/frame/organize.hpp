@@ -1,0 +1,49 @@
+// Projection of an unorganized cloud (KITTI .bin, PCD, PLY, numpy) onto a rings x columns grid,
+// so that the stages written for decoded frames accept the data people already have.
+//
+//   ring   = index of the nearest vertical angle (ascending, ring 0 lowest) to the point's
+//            elevation atan2(z, hypot(x, y)); a point further than half the local ring spacing
+//            from it is dropped (a single ring has no spacing and takes every point);
+//   column = floor(((az - split) mod 360) / (360 / columns)), az = atan2(-y, x) in [0, 360)
+//            (the sensor convention: azimuth grows clockwise seen from above);
+//   collision: of the points falling in one cell the one whose azimuth is closest to the column
+//            centre stays (ties: lower input index); the others are counted in `collisions`.
+//
+// Estimation (documented in organize.cpp next to the code):
+//   * vertical angles: peaks of a 0.05 deg elevation histogram ranked by prominence, each refined
+//     to the mean elevation of the points near it;
+//   * columns: the median azimuth step between consecutive points of one ring in input order; if
+//     that is unreliable (shuffled data), the smallest column count keeping collisions under 1 %.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace lidarnn {
+
+/// Upper bound on columns, given or estimated: 0.01 deg, the resolution of azimuth_cdeg.
+inline constexpr int kMaxOrganizeColumns = 36000;
+
+struct OrganizeResult {
+  int rings = 0, columns = 0;
+  std::vector<float> xyz_m;             ///< rings * columns * 3, row-major, NaN where invalid
+  std::vector<uint8_t> valid;           ///< rings * columns
+  std::vector<int32_t> source_index;    ///< input point of each cell, -1 where empty
+  int64_t collisions = 0;               ///< points that lost their cell to a better-centred one
+  int64_t dropped = 0;                  ///< NaN/inf/zero-range or outside the ring range
+  std::vector<double> vertical_deg;     ///< per ring, ascending
+};
+
+/// Projects n points (xyz: 3 floats each, metres). vertical_deg empty: estimate `rings` angles
+/// (rings == 0: as many as the data shows). columns == 0: estimate. split_deg: azimuth of column
+/// 0's left edge. Throws lidarnn::Error on invalid arguments; degenerate data (n == 0, all NaN)
+/// gives an empty grid.
+OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
+                        int rings, int columns, double split_deg = 0.0);
+
+/// The estimators on their own (also used by organize). elevation_deg: one per usable point.
+/// rings == 0: count the clear peaks. Returns ascending angles, possibly fewer than `rings`.
+std::vector<double> estimate_vertical_deg(const std::vector<double>& elevation_deg, int rings);
+
+}  // namespace lidarnn

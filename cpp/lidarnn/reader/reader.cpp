@@ -1,0 +1,184 @@
+#include "lidarnn/reader/reader.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/sensors/robosense/rs_common.hpp"
+
+namespace lidarnn {
+
+namespace {
+Packet with_data(Packet meta, const std::vector<uint8_t>& bytes) {
+  meta.data = bytes.data();
+  meta.size = bytes.size();
+  return meta;
+}
+}  // namespace
+
+Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
+    : src_(std::move(src)), opt_(std::move(opt)) {
+  if (opt_.decoder.time_source != "sensor" && opt_.decoder.time_source != "capture")
+    throw Error("time_source must be 'sensor' or 'capture', not '" + opt_.decoder.time_source + "'");
+  if (!(opt_.split_deg >= 0 && opt_.split_deg < 360))
+    throw Error("split_deg must be in [0, 360), got " + std::to_string(opt_.split_deg));
+  if (opt_.sensor != "auto") {
+    decoder_ = find_sensor(opt_.sensor).make(opt_.decoder);
+  }
+}
+
+bool Reader::accept_port(const Packet& p) const {
+  if (opt_.decoder.msop_port < 0) return true;  // any port
+  auto ok = [&](int port) { return port != 0 && p.dst_port == port; };
+  if (decoder_) {
+    const auto [data, info] = decoder_->default_ports();
+    const int d = opt_.decoder.msop_port > 0 ? opt_.decoder.msop_port : data;
+    const int i = opt_.decoder.difop_port > 0 ? opt_.decoder.difop_port : info;
+    return ok(d) || ok(i);
+  }
+  if (opt_.decoder.msop_port > 0 || opt_.decoder.difop_port > 0)
+    return ok(opt_.decoder.msop_port) || ok(opt_.decoder.difop_port);
+  // not detected yet: any registered sensor's default ports
+  for (const auto& e : sensor_registry())
+    if (ok(e.data_port) || ok(e.info_port)) return true;
+  return false;
+}
+
+void Reader::handle(const Packet& p) {
+  counts_["packets"] += 1;
+  if (!accept_port(p)) {
+    counts_["foreign"] += 1;
+    return;
+  }
+  if (!decoder_) {
+    for (const auto& e : sensor_registry()) {
+      if (e.detect(p.data, p.size)) {
+        decoder_ = e.make(opt_.decoder);
+        break;
+      }
+    }
+    if (!decoder_) {
+      // Info packets (DIFOP) do not name the model: keep them for the decoder to come.
+      if (robosense::is_difop(p.data, p.size)) {
+        info_before_detect_.emplace_back(p.data, p.data + p.size);
+        info_meta_.push_back(p);
+      } else {
+        counts_["foreign"] += 1;
+      }
+      return;
+    }
+    for (size_t i = 0; i < info_before_detect_.size(); ++i)
+      feed(with_data(info_meta_[i], info_before_detect_[i]));
+    info_before_detect_.clear();
+    info_meta_.clear();
+  }
+  feed(p);
+}
+
+namespace {
+// Decoders call the sink only once calibrated; before that firings have nowhere to go.
+struct NoSink final : FiringSink {
+  void on_firing(const Firing&) override {}
+};
+}  // namespace
+
+void Reader::count(PacketKind k) {
+  static const char* names[] = {"data_packets", "info_packets", "foreign", "malformed"};
+  counts_[names[static_cast<int>(k)]] += 1;
+}
+
+void Reader::feed(const Packet& p) {
+  if (decoder_->calibrated()) {
+    on_calibrated();
+    count(decoder_->feed(p, *frames_));
+    return;
+  }
+  NoSink none;
+  const PacketKind k = decoder_->feed(p, none);
+  if (k == PacketKind::kData) {
+    waiting_.emplace_back(p.data, p.data + p.size);
+    waiting_meta_.push_back(p);
+    if (waiting_.size() > opt_.calibration_wait_packets) {
+      counts_["calibration_wait_limit"] = 1;
+      decoder_->use_default_calibration();
+    }
+  } else {
+    count(k);
+  }
+  if (decoder_->calibrated()) replay_waiting();
+}
+
+void Reader::replay_waiting() {
+  on_calibrated();
+  while (!waiting_.empty()) {  // in arrival order
+    const std::vector<uint8_t> bytes = std::move(waiting_.front());
+    const Packet meta = waiting_meta_.front();
+    waiting_.pop_front();
+    waiting_meta_.pop_front();
+    count(decoder_->feed(with_data(meta, bytes), *frames_));
+  }
+}
+
+void Reader::on_calibrated() {
+  if (frames_) return;  // built once, when the calibration is first known
+  AssemblerConfig cfg;
+  cfg.sensor = decoder_->model();
+  cfg.channels = decoder_->channels();
+  cfg.column_step_cdeg = decoder_->column_step_cdeg();
+  cfg.split_cdeg = static_cast<int>(std::lround(opt_.split_deg * 100.0)) % 36000;
+  cfg.stamp_source = opt_.decoder.time_source;
+  cfg.calibration = decoder_->calibration();
+  frames_ = std::make_unique<FrameAssembler>(cfg);
+}
+
+void Reader::end_of_stream() {
+  ended_ = true;
+  if (!decoder_) return;
+  if (!decoder_->calibrated() && !waiting_.empty()) {
+    decoder_->use_default_calibration();  // no calibration packet came: keep the frames anyway
+    replay_waiting();
+  }
+  if (frames_) frames_->finish();
+}
+
+std::optional<Frame> Reader::next() {
+  while (!(frames_ && frames_->has_frame())) {
+    if (ended_) return std::nullopt;
+    Packet p;
+    if (src_->next(p)) handle(p);
+    else end_of_stream();
+  }
+  Frame f = frames_->pop();
+  counts_["points"] += f.valid_points();
+  return f;
+}
+
+Counters Reader::stats() const {
+  Counters c = counts_;
+  const SourceStats& s = src_->stats();
+  c["records"] = s.records;
+  c["non_udp"] = s.non_udp;
+  c["malformed"] += s.malformed;
+  c["ip_fragments"] = s.fragments;
+  c["truncated_records"] = s.truncated_records;
+  c["truncated_file"] = s.truncated_file ? 1 : 0;
+  c["frames"] = 0;
+  if (decoder_)
+    for (const auto& [k, v] : decoder_->counters()) c[k] += v;
+  if (frames_)
+    for (const auto& [k, v] : frames_->counters()) c[k] += v;
+  if (decoder_) {
+    const int per = decoder_->firings_per_packet();
+    c["dropped"] = (c["gap_firings"] + per / 2) / per;  // missing packets, from azimuth gaps
+  }
+  return c;
+}
+
+std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions& opt) {
+  if (uri.rfind("udp://", 0) == 0)
+    throw Error("live UDP sources ('" + uri + "') are not available in this build yet (issue A2)");
+  return std::make_unique<Reader>(open_pcap(uri, opt.pcap), opt);
+}
+
+}  // namespace lidarnn

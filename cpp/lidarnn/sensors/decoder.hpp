@@ -1,0 +1,85 @@
+// The decoder interface. A sensor is one implementation of `Decoder` in its own file plus one
+// line in sensors/registry.cpp; everything downstream (frames, conversion, readers) only sees
+// `Firing`s and a `Calibration`. Virtual dispatch is per packet, never per point.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "lidarnn/sensors/calibration.hpp"
+#include "lidarnn/sensors/firing.hpp"
+#include "lidarnn/sensors/packet.hpp"
+
+namespace lidarnn {
+
+/// Options common to all decoders; a value of 0 / empty means "the sensor's default".
+struct DecoderOptions {
+  std::string calibration_file;       ///< angle.csv or the sensor's own calibration file
+  double distance_resolution_m = 0;   ///< override the distance unit (e.g. 0.01 for old RS-16)
+  bool resolution_from_difop = false; ///< RS-16: decide 0.5 / 1 cm from firmware bytes (heuristic)
+  double min_range_m = 0, max_range_m = 0;  ///< range gate; 0 = the sensor's default
+  std::string time_source = "sensor"; ///< "sensor": clock in the packet; "capture": pcap/socket time
+  int msop_port = 0, difop_port = 0;  ///< 0 = the sensor's default; -1 = any port
+  std::optional<double> rx_m;         ///< lens offset override
+};
+
+/// What became of one packet.
+enum class PacketKind { kData, kInfo, kForeign, kMalformed };
+
+/// Counted warnings, by name (printed by `lidarnn info`); every one is also a counter.
+using Counters = std::map<std::string, int64_t>;
+
+class FiringSink {
+ public:
+  virtual ~FiringSink() = default;
+  virtual void on_firing(const Firing& f) = 0;
+};
+
+class Decoder {
+ public:
+  virtual ~Decoder() = default;
+  virtual std::string model() const = 0;         ///< "rs16", ...
+  virtual int channels() const = 0;
+  /// Azimuth width of one column, 0.01 deg (the nominal step of one firing); may depend on the
+  /// rpm, which is known from the info packet or measured from the first data packets.
+  virtual int column_step_cdeg() const = 0;
+  virtual double rpm() const = 0;
+  /// Firings per data packet (to turn missing firings into missing packets).
+  virtual int firings_per_packet() const = 0;
+  virtual std::string return_mode() const = 0;   ///< "strongest", "last", "dual", "unknown"
+  /// Calibration is known (from a file or an info packet): data packets can be decoded.
+  virtual bool calibrated() const = 0;
+  /// No info packet will come: fall back to documented defaults (counts a warning).
+  virtual void use_default_calibration() = 0;
+  virtual std::shared_ptr<const Calibration> calibration() const = 0;
+  /// Decode one packet. Data packets call sink.on_firing once per firing (only when calibrated;
+  /// the reader buffers them otherwise). Never throws on bad bytes: counts them.
+  virtual PacketKind feed(const Packet& pkt, FiringSink& sink) = 0;
+  /// Default UDP ports (data, info) of this sensor.
+  virtual std::pair<int, int> default_ports() const = 0;
+  const Counters& counters() const { return counters_; }
+
+ protected:
+  void warn(const std::string& name, int64_t n = 1) { counters_[name] += n; }
+  Counters counters_;
+};
+
+/// A registered sensor: how to recognise its packets and how to make its decoder.
+struct SensorEntry {
+  const char* name;
+  const char* description;
+  int data_port, info_port;  ///< default UDP destination ports
+  /// True if the payload is this sensor's data or info packet (length, magic, model byte).
+  bool (*detect)(const uint8_t* data, size_t size);
+  std::unique_ptr<Decoder> (*make)(const DecoderOptions& opt);
+};
+
+const std::vector<SensorEntry>& sensor_registry();
+/// Throws lidarnn::Error listing the known names if `name` is unknown.
+const SensorEntry& find_sensor(const std::string& name);
+
+}  // namespace lidarnn

@@ -1,0 +1,25 @@
+#include "lidarnn/error.hpp"
+#include "lidarnn/sensors/decoder.hpp"
+#include "lidarnn/sensors/robosense/rs16.hpp"
+
+namespace lidarnn {
+
+// One line per sensor. Order matters for auto-detection only where magics overlap.
+const std::vector<SensorEntry>& sensor_registry() {
+  static const std::vector<SensorEntry> entries = {
+      rs16_sensor_entry(),
+  };
+  return entries;
+}
+
+const SensorEntry& find_sensor(const std::string& name) {
+  std::string known;
+  for (const auto& e : sensor_registry()) {
+    if (name == e.name) return e;
+    known += known.empty() ? "" : ", ";
+    known += e.name;
+  }
+  throw Error("unknown sensor '" + name + "'; known: auto, " + known);
+}
+
+}  // namespace lidarnn

@@ -1,0 +1,45 @@
+#include "lidarnn/sensors/robosense/rs_common.hpp"
+
+#include <cmath>
+#include <cstring>
+
+namespace lidarnn::robosense {
+
+bool is_difop(const uint8_t* data, size_t size) {
+  return size == kPacketBytes && std::memcmp(data, kDifopMagic, sizeof kDifopMagic) == 0;
+}
+
+int64_t days_from_civil(int64_t y, unsigned m, unsigned d) {
+  // Howard Hinnant's algorithm: exact for every Gregorian date.
+  y -= m <= 2;
+  const int64_t era = (y >= 0 ? y : y - 399) / 400;
+  const unsigned yoe = static_cast<unsigned>(y - era * 400);
+  const unsigned doy = (153 * (m + (m > 2 ? -3 : 9)) + 2) / 5 + d - 1;
+  const unsigned doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+  return era * 146097 + static_cast<int64_t>(doe) - 719468;
+}
+
+std::optional<int64_t> ymd_time_ns(const uint8_t* p) {
+  const unsigned year = 2000u + p[0], month = p[1], day = p[2], hour = p[3], minute = p[4],
+                 second = p[5];
+  const unsigned ms = be16(p + 6), us = be16(p + 8);
+  if (month < 1 || month > 12 || day < 1 || day > 31 || hour > 23 || minute > 59 || second > 60 ||
+      ms > 999 || us > 999)
+    return std::nullopt;
+  const int64_t days = days_from_civil(year, month, day);
+  const int64_t s = ((days * 24 + hour) * 60 + minute) * 60 + second;
+  return s * 1000000000LL + int64_t{ms} * 1000000 + int64_t{us} * 1000;
+}
+
+double temperature_c(const uint8_t* p38) {
+  const int v = ((p38[1] & 0x7F) << 5) | (p38[0] >> 3);
+  return (p38[1] & 0x80 ? -v : v) * 0.0625;
+}
+
+int nominal_firing_step_cdeg(double rpm, double firing_us) {
+  int rps = static_cast<int>(rpm) / 60;
+  if (rps == 0) rps = 10;
+  return static_cast<int>(std::lround(36000.0 * rps * firing_us * 1e-6));
+}
+
+}  // namespace lidarnn::robosense

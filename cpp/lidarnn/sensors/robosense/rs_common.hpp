@@ -1,0 +1,40 @@
+// Pieces every RoboSense mechanical LiDAR shares (spec §1-§3): byte order, the MSOP header
+// fields, the block layout and the azimuth interpolation rule of rs_driver. The RS-16 decoder uses
+// them now; Helios-16P and RS-32 (issue A2) reuse them.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+
+namespace lidarnn::robosense {
+
+inline constexpr size_t kPacketBytes = 1248;     // MSOP and DIFOP payload
+inline constexpr size_t kHeaderBytes = 42;       // MSOP header before the first block
+inline constexpr size_t kBlockBytes = 100;
+inline constexpr int kBlocks = 12;
+inline constexpr int kSlots = 32;
+inline constexpr uint8_t kDifopMagic[8] = {0xA5, 0xFF, 0x00, 0x5A, 0x11, 0x11, 0x55, 0x55};
+
+inline uint16_t be16(const uint8_t* p) { return static_cast<uint16_t>((p[0] << 8) | p[1]); }
+inline uint32_t be24(const uint8_t* p) {
+  return (uint32_t{p[0]} << 16) | (uint32_t{p[1]} << 8) | p[2];
+}
+
+bool is_difop(const uint8_t* data, size_t size);
+
+/// MSOP "YMD" time stamp (offset 20, 10 bytes) as UTC ns; nullopt if a field is out of range
+/// (unsynchronised units send such stamps: the caller falls back to capture time).
+std::optional<int64_t> ymd_time_ns(const uint8_t* p);
+
+/// Temperature at offsets 38-39, deg C (sign-magnitude, 1/16 deg).
+double temperature_c(const uint8_t* p38);
+
+/// Days since 1970-01-01 of a civil date (proleptic Gregorian), no time zone involved.
+int64_t days_from_civil(int64_t y, unsigned m, unsigned d);
+
+/// rs_driver's nominal azimuth step of one firing, 0.01 deg: round(36000 * rps * firing_us),
+/// rps = rpm div 60 (integer, as rs_driver; 0 -> 10).
+int nominal_firing_step_cdeg(double rpm, double firing_us);
+
+}  // namespace lidarnn::robosense

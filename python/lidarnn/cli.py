@@ -1,0 +1,175 @@
+"""The ``lidarnn`` command line: one entry point, one subcommand per task."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
+
+
+def _add_reader_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("decoder options")
+    g.add_argument("--sensor", default="auto", help="sensor model or 'auto' (default)")
+    g.add_argument("--split-deg", type=float, help="azimuth where frames start (default 0)")
+    g.add_argument("--calibration", dest="calibration_file", help="vendor angle.csv")
+    g.add_argument("--resolution", dest="distance_resolution_m", type=float,
+                   help="distance unit in metres (RS-16: 0.005; old firmware 0.01)")
+    g.add_argument("--time-source", choices=["sensor", "capture"],
+                   help="per-point time from the packet clock (default) or capture time")
+    g.add_argument("--msop-port", type=int, help="data port (-1: any)")
+    g.add_argument("--difop-port", type=int, help="info port")
+    g.add_argument("--min-range", dest="min_range_m", type=float, help="range gate, metres")
+    g.add_argument("--max-range", dest="max_range_m", type=float, help="range gate, metres")
+    g.add_argument("--user-layer", dest="user_layer_bytes", type=int,
+                   help="bytes before the payload in each UDP datagram")
+    g.add_argument("--tail-layer", dest="tail_layer_bytes", type=int,
+                   help="bytes after the payload")
+
+
+def _reader_options(a: argparse.Namespace) -> dict:
+    keys = ["split_deg", "calibration_file", "distance_resolution_m", "time_source", "msop_port",
+            "difop_port", "min_range_m", "max_range_m", "user_layer_bytes", "tail_layer_bytes"]
+    return {k: getattr(a, k) for k in keys if getattr(a, k) is not None}
+
+
+def _progress():
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}"),
+                    TimeElapsedColumn(), transient=True, disable=not sys.stderr.isatty())
+
+
+def cmd_info(a: argparse.Namespace) -> int:
+    from .io import info
+    r = info(a.input, sensor=a.sensor, **_reader_options(a))
+    if a.json:
+        r.pop("counters")
+        print(json.dumps(r, indent=2, sort_keys=True))
+        return EXIT_OK
+    from rich.console import Console
+    from rich.table import Table
+    t = Table(title=f"{a.input}", show_header=False)
+    for k in ["sensor", "describe", "packets", "data_packets", "info_packets", "frames", "points",
+              "points_per_frame_median", "rpm", "return_mode", "columns", "calibration",
+              "stamp_source", "dropped", "malformed", "foreign"]:
+        t.add_row(k, str(r[k]))
+    for k, v in sorted(r["warnings"].items()):
+        t.add_row(f"warning: {k}", str(v))
+    Console().print(t)
+    return EXIT_OK
+
+
+def cmd_decode(a: argparse.Namespace) -> int:
+    from . import formats
+    from .io import Stream
+    stream = Stream(a.input, sensor=a.sensor, **_reader_options(a))
+    out = Path(a.output)
+    n = 0
+    with _progress() as prog:
+        task = prog.add_task("decoding frames", total=None)
+        if a.archive:
+            frames = list(stream)
+            formats.write_archive(out, frames)
+            n = len(frames)
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            for f in stream:
+                formats.write_frame(out / f"frame_{f.index:06d}.{a.format}", f, a.format)
+                n += 1
+                prog.update(task, advance=1)
+    st = stream.stats()
+    print(f"{n} frames, {st.get('points', 0)} points -> {out}", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_simulate(a: argparse.Namespace) -> int:
+    from .sim import simulate
+    r = simulate(a.output, frames=a.frames, rpm=a.rpm, dual=a.dual, scene=a.scene,
+                 speed_mps=a.speed, yaw_rate_dps=a.yaw_rate, seed=a.seed, noise_m=a.noise,
+                 tum_path=a.tum)
+    print(f"{r['packets']} packets, {r['frames']} frames -> {a.output}"
+          + (f"; ground truth -> {a.tum}" if a.tum else ""), file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    from . import bench
+    rows = bench.run(a.what, input=a.input, seconds=a.seconds)
+    if a.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        bench.print_table(rows)
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__, _core
+    p = argparse.ArgumentParser(prog="lidarnn", description=(
+        "Nearest-neighbour search for 3-D LiDAR scan matching: decode sensor captures into "
+        "organized frames, simulate an RS-16, benchmark the kernels."))
+    p.add_argument("--version", action="version",
+                   version=f"lidarnn {__version__} (core {_core.__version__})")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("info", help="summarise a capture: sensor, packets, frames, warnings",
+                       description="Read a capture and print what it holds.")
+    s.add_argument("input", help="pcap / pcapng file")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_reader_options(s)
+    s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("decode", help="decode a capture into point-cloud files",
+                       description="Decode every frame of a capture into files.")
+    s.add_argument("input", help="pcap / pcapng file")
+    s.add_argument("-o", "--output", required=True,
+                   help="output directory (one file per frame), or .npz file with --archive")
+    s.add_argument("--format", choices=["pcd", "ply", "bin", "npz"], default="pcd",
+                   help="file format per frame (pcd: binary PCD; bin: KITTI; npz: whole grids)")
+    s.add_argument("--archive", action="store_true",
+                   help="write all frames into one .npz archive instead")
+    _add_reader_options(s)
+    s.set_defaults(func=cmd_decode)
+
+    s = sub.add_parser("simulate", help="write a simulated RS-16 capture (the built-in data)",
+                       description="Ray-cast a scene along a trajectory and write real RS-16 "
+                                   "MSOP + DIFOP packets into a pcap.")
+    s.add_argument("-o", "--output", required=True, help="pcap file to write")
+    s.add_argument("--frames", type=int, default=10, help="revolutions (default 10)")
+    s.add_argument("--rpm", type=float, default=600, help="300, 600 (default) or 1200")
+    s.add_argument("--dual", action="store_true", help="dual-return mode")
+    s.add_argument("--scene", default="street", choices=["street", "room"])
+    s.add_argument("--speed", type=float, default=5.0, help="m/s (default 5)")
+    s.add_argument("--yaw-rate", type=float, default=0.0, help="deg/s (default 0)")
+    s.add_argument("--noise", type=float, default=0.0, help="range noise sigma, m")
+    s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--tum", help="also write the ground-truth poses (TUM format)")
+    s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("bench", help="benchmarks (conversion kernels, decoding)",
+                       description="Measure kernel and decoder throughput on this machine.")
+    s.add_argument("what", choices=["convert", "decode"])
+    s.add_argument("--input", help="capture for 'decode' (default: a simulated one)")
+    s.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
+    s.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    s.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = build_parser()
+    a = p.parse_args(argv)
+    from . import Error
+    try:
+        return a.func(a)
+    except (Error, OSError, TypeError, ValueError) as e:
+        print(f"lidarnn {a.command}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Reading sensor data: ``lidarnn.open`` turns a capture into organized frames."""
+
+from __future__ import annotations
+
+import os
+from typing import Iterator, Optional
+
+import numpy as np
+
+from . import _core
+from .frame import Frame
+
+#: Options ``open`` accepts (all optional), passed to the C++ reader.
+OPTIONS = {
+    "split_deg": "azimuth where a frame starts, degrees (default 0)",
+    "calibration_file": "vendor angle.csv (or the sensor's calibration file)",
+    "distance_resolution_m": "override the distance unit (RS-16: 0.005, old firmware 0.01)",
+    "resolution_from_difop": "RS-16: choose 0.5 / 1 cm from the DIFOP firmware bytes",
+    "min_range_m": "range gate, lower end (RS-16 default 0.4)",
+    "max_range_m": "range gate, upper end (RS-16 default 230)",
+    "time_source": "'sensor' (clock in the packet, default) or 'capture' (capture time)",
+    "msop_port": "data port (RS-16 default 6699); -1 accepts any port",
+    "difop_port": "info port (RS-16 default 7788)",
+    "rx_m": "lens offset from the rotation axis (RS-16 default 0.03825)",
+    "user_layer_bytes": "bytes before the sensor payload in each UDP payload",
+    "tail_layer_bytes": "bytes after it",
+    "calibration_wait_packets": "data packets buffered while waiting for DIFOP (default 60000)",
+}
+
+
+def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
+    cal = d["calibration"]
+    ch = np.asarray(d["channel_of_ring"], dtype=np.uint8)
+    return Frame(
+        xyz=g["xyz"], valid=g["valid"].view(bool), intensity=g["intensity"],
+        stamp_ns=g["stamp_ns"], sensor=d["sensor"], index=d["index"], second=second,
+        raw_distance=g["raw_distance"], azimuth_cdeg=g["azimuth_cdeg"], channel_of_ring=ch,
+        vertical_deg=np.asarray(cal["vertical_deg"])[ch],
+        horizontal_deg=np.asarray(cal["horizontal_deg"])[ch], calibration=cal,
+        stamp_source=d["stamp_source"], split_deg=d["split_deg"],
+        column_step_deg=d["column_step_deg"], meta=dict(d["meta"]))
+
+
+def _to_frame(d: dict) -> Frame:
+    second = _grid_frame(d["second"], d, None) if d["second"] is not None else None
+    return _grid_frame(d["first"], d, second)
+
+
+class Stream:
+    """An iterable of ``Frame``s over one source, with the reader's counters in ``stats()``."""
+
+    def __init__(self, source: str | os.PathLike, sensor: str = "auto", **options):
+        unknown = set(options) - set(OPTIONS)
+        if unknown:
+            raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
+        self.source = os.fspath(source)
+        self._reader = _core.Reader(self.source, {"sensor": sensor, **options})
+
+    def __iter__(self) -> Iterator[Frame]:
+        while (d := self._reader.next()) is not None:
+            yield _to_frame(d)
+
+    @property
+    def sensor(self) -> str:
+        return self._reader.sensor
+
+    def stats(self) -> dict:
+        """Counters so far: packets by kind, warnings, frames, points (see docs/frame_contract.md)."""
+        return dict(self._reader.stats())
+
+    def info(self) -> dict:
+        """What the decoder learned: rpm, return mode, channels, column step, calibration."""
+        return dict(self._reader.info())
+
+    def describe(self) -> str:
+        return self._reader.describe()
+
+
+def open(source: str | os.PathLike, sensor: str = "auto", **options) -> Stream:  # noqa: A001
+    """Open a capture and iterate over its organized frames.
+
+    ``source`` is a pcap or pcapng file; ``sensor`` is "auto" (detected from the packets) or a
+    model name from ``lidarnn.sensors()``. Options are listed in ``lidarnn.io.OPTIONS``.
+    Raises ``lidarnn.Error`` (a ValueError) with what and where on unreadable input.
+    """
+    return Stream(source, sensor, **options)
+
+
+def sensors() -> dict[str, str]:
+    """Sensor models the decoders know, with a one-line description."""
+    return dict(_core.sensors())
+
+
+def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
+    """Read a whole source and summarise it (what ``lidarnn info --json`` prints)."""
+    stream = Stream(source, sensor, **options)
+    frames = 0
+    points_per_frame = []
+    stamp_source = None
+    for f in stream:
+        frames += 1
+        points_per_frame.append(f.num_valid)
+        stamp_source = f.stamp_source
+    st = stream.stats()
+    inf = stream.info()
+    return {
+        "source": stream.source,
+        "describe": stream.describe(),
+        "sensor": stream.sensor or None,
+        "packets": st.get("packets", 0),
+        "data_packets": st.get("data_packets", 0),
+        "info_packets": st.get("info_packets", 0),
+        "frames": frames,
+        "points": int(sum(points_per_frame)),
+        "points_per_frame_median": float(np.median(points_per_frame)) if frames else 0.0,
+        "rpm": inf.get("rpm"),
+        "return_mode": inf.get("return_mode"),
+        "columns": int(round(360.0 / inf["column_step_deg"])) if inf.get("column_step_deg") else None,
+        "calibration": (inf.get("calibration") or {}).get("source"),
+        "stamp_source": stamp_source,
+        "malformed": st.get("malformed", 0),
+        "foreign": st.get("foreign", 0),
+        "dropped": st.get("dropped", 0),
+        "warnings": {k: v for k, v in st.items() if k not in _PLAIN_COUNTERS and v},
+        "counters": st,
+    }
+
+
+_PLAIN_COUNTERS = {"packets", "data_packets", "info_packets", "records", "frames", "points",
+                   "foreign", "malformed", "non_udp", "dropped", "gap_firings", "column_collisions",
+                   "ip_fragments", "truncated_records", "truncated_file"}
+

@@ -1,0 +1,715 @@
+// parse_link on hand-built frames, open_pcap / PcapWriter on files written here.
+#include <gtest/gtest.h>
+#include <pcap/pcap.h>
+
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/source/source.hpp"
+
+namespace lidarnn {
+namespace {
+
+using Bytes = std::vector<uint8_t>;
+
+// ---- hand-built frames (independent of PcapWriter) ----
+
+void append16(Bytes& b, uint16_t v) {
+  b.push_back(static_cast<uint8_t>(v >> 8));
+  b.push_back(static_cast<uint8_t>(v));
+}
+void append32(Bytes& b, uint32_t v) {
+  append16(b, static_cast<uint16_t>(v >> 16));
+  append16(b, static_cast<uint16_t>(v));
+}
+void append_le32(Bytes& b, uint32_t v) {
+  for (int i = 0; i < 4; ++i) b.push_back(static_cast<uint8_t>(v >> (8 * i)));
+}
+void append16_le(Bytes& b, uint16_t v) {
+  b.push_back(static_cast<uint8_t>(v));
+  b.push_back(static_cast<uint8_t>(v >> 8));
+}
+Bytes cat(Bytes a, const Bytes& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
+
+constexpr uint32_t kSrcIp = 0xC0A801C9;  // 192.168.1.201
+constexpr uint32_t kDstIp = 0xC0A80165;  // 192.168.1.101
+
+struct Ipv4Spec {
+  int ihl = 5;
+  uint8_t protocol = 17;
+  uint16_t flags_offset = 0x4000;  // DF
+  int total_bytes = -1;            // -1: correct
+  int udp_bytes = -1;              // -1: correct
+  uint8_t version = 4;
+};
+
+// IPv4 (options are NOPs) + UDP 2368 -> 2369 + payload.
+Bytes ipv4_udp(const Bytes& payload, const Ipv4Spec& s = {}) {
+  const size_t header_bytes = static_cast<size_t>(s.ihl) * 4;
+  const size_t total = header_bytes + 8 + payload.size();
+  Bytes b;
+  b.push_back(static_cast<uint8_t>((s.version << 4) | s.ihl));
+  b.push_back(0);
+  append16(b, static_cast<uint16_t>(s.total_bytes >= 0 ? s.total_bytes : total));
+  append16(b, 0x1234);
+  append16(b, s.flags_offset);
+  b.push_back(64);
+  b.push_back(s.protocol);
+  append16(b, 0);  // checksum: parse_link does not check it
+  append32(b, kSrcIp);
+  append32(b, kDstIp);
+  while (b.size() < header_bytes) b.push_back(0x01);  // NOP options
+  append16(b, 2368);
+  append16(b, 2369);
+  append16(b, static_cast<uint16_t>(s.udp_bytes >= 0 ? s.udp_bytes : 8 + payload.size()));
+  append16(b, 0);
+  return cat(b, payload);
+}
+
+// Ethernet with the given tag EtherTypes (outermost first) before `ethertype`.
+Bytes ethernet(const Bytes& l3, uint16_t ethertype = 0x0800,
+               const std::vector<uint16_t>& tags = {}) {
+  Bytes b(12, 0xAB);
+  for (uint16_t tag : tags) {
+    append16(b, tag);
+    append16(b, 0x0064);  // TCI: VLAN 100
+  }
+  append16(b, ethertype);
+  return cat(b, l3);
+}
+
+Bytes sll(const Bytes& l3, uint16_t protocol = 0x0800) {
+  Bytes b;
+  append16(b, 0);  // packet type: to us
+  append16(b, 1);  // ARPHRD_ETHER
+  append16(b, 6);
+  for (int i = 0; i < 8; ++i) b.push_back(static_cast<uint8_t>(i));
+  append16(b, protocol);
+  return cat(b, l3);
+}
+
+Bytes sll2(const Bytes& l3, uint16_t protocol = 0x0800) {
+  Bytes b;
+  append16(b, protocol);
+  append16(b, 0);   // reserved
+  append32(b, 2);   // interface index
+  append16(b, 1);   // ARPHRD_ETHER
+  b.push_back(0);   // packet type
+  b.push_back(6);   // address length
+  for (int i = 0; i < 8; ++i) b.push_back(static_cast<uint8_t>(i));
+  return cat(b, l3);
+}
+
+Bytes payload_of(size_t n, uint8_t first = 0) {
+  Bytes p(n);
+  for (size_t i = 0; i < n; ++i) p[i] = static_cast<uint8_t>(first + i);
+  return p;
+}
+
+LinkResult parse(int dlt, const Bytes& frame, UdpView& out) {
+  return parse_link(dlt, frame.data(), frame.size(), frame.size(), out);
+}
+
+void expect_udp(int dlt, const Bytes& frame, const Bytes& payload) {
+  UdpView v;
+  ASSERT_EQ(parse(dlt, frame, v), LinkResult::kUdp) << "dlt " << dlt;
+  EXPECT_EQ(v.src_port, 2368);
+  EXPECT_EQ(v.dst_port, 2369);
+  EXPECT_EQ(v.src_ip, kSrcIp);
+  EXPECT_EQ(v.dst_ip, kDstIp);
+  ASSERT_EQ(v.size, payload.size());
+  EXPECT_EQ(Bytes(v.payload, v.payload + v.size), payload);
+}
+
+TEST(Link, EthernetUdp) {
+  const Bytes p = payload_of(100);
+  expect_udp(DLT_EN10MB, ethernet(ipv4_udp(p)), p);
+}
+
+TEST(Link, EthernetPaddingIgnored) {
+  const Bytes p = payload_of(3);
+  expect_udp(DLT_EN10MB, cat(ethernet(ipv4_udp(p)), Bytes(15, 0)), p);
+}
+
+TEST(Link, EmptyUdpPayload) { expect_udp(DLT_EN10MB, ethernet(ipv4_udp({})), {}); }
+
+TEST(Link, VlanAndQinQ) {
+  const Bytes p = payload_of(40, 7);
+  expect_udp(DLT_EN10MB, ethernet(ipv4_udp(p), 0x0800, {0x8100}), p);
+  expect_udp(DLT_EN10MB, ethernet(ipv4_udp(p), 0x0800, {0x88A8, 0x8100}), p);
+  expect_udp(DLT_EN10MB, ethernet(ipv4_udp(p), 0x0800, {0x9100, 0x8100}), p);
+  expect_udp(DLT_EN10MB, ethernet(ipv4_udp(p), 0x0800, {0x88A8, 0x9100, 0x8100, 0x8100}), p);
+}
+
+TEST(Link, VlanTagCutShort) {
+  Bytes frame(12, 0);
+  append16(frame, 0x8100);
+  append16(frame, 0x0064);  // TCI, then no inner EtherType
+  UdpView v;
+  EXPECT_EQ(parse(DLT_EN10MB, frame, v), LinkResult::kMalformed);
+  EXPECT_EQ(parse_link(DLT_EN10MB, frame.data(), frame.size(), frame.size() + 30, v),
+            LinkResult::kTruncated);
+}
+
+TEST(Link, LinuxSll) {
+  const Bytes p = payload_of(33);
+  expect_udp(DLT_LINUX_SLL, sll(ipv4_udp(p)), p);
+  // libpcap re-inserts a VLAN tag after the SLL protocol field.
+  Bytes tagged = sll({}, 0x8100);
+  append16(tagged, 0x0064);
+  append16(tagged, 0x0800);
+  expect_udp(DLT_LINUX_SLL, cat(tagged, ipv4_udp(p)), p);
+  UdpView v;
+  EXPECT_EQ(parse(DLT_LINUX_SLL, sll(ipv4_udp(p), 0x86DD), v), LinkResult::kNotUdp);
+}
+
+TEST(Link, LinuxSll2) {
+  const Bytes p = payload_of(21);
+  expect_udp(DLT_LINUX_SLL2, sll2(ipv4_udp(p)), p);
+  UdpView v;
+  EXPECT_EQ(parse(DLT_LINUX_SLL2, sll2(ipv4_udp(p), 0x0806), v), LinkResult::kNotUdp);
+  const Bytes header_only = sll2({});
+  EXPECT_EQ(parse_link(DLT_LINUX_SLL2, header_only.data(), 19, 19, v), LinkResult::kMalformed);
+}
+
+TEST(Link, RawAndIpv4) {
+  const Bytes p = payload_of(64);
+  for (int dlt : {12, 101, 228}) expect_udp(dlt, ipv4_udp(p), p);
+  Bytes ipv6(48, 0);
+  ipv6[0] = 0x60;
+  UdpView v;
+  for (int dlt : {12, 101, 228}) EXPECT_EQ(parse(dlt, ipv6, v), LinkResult::kNotUdp);
+  Ipv4Spec bad;
+  bad.version = 5;
+  EXPECT_EQ(parse(DLT_RAW, ipv4_udp(p, bad), v), LinkResult::kMalformed);
+}
+
+TEST(Link, NullBothByteOrders) {
+  const Bytes p = payload_of(10);
+  Bytes le, be;
+  append_le32(le, 2);
+  append32(be, 2);
+  expect_udp(DLT_NULL, cat(le, ipv4_udp(p)), p);
+  expect_udp(DLT_NULL, cat(be, ipv4_udp(p)), p);
+  Bytes inet6;
+  append_le32(inet6, 30);  // AF_INET6 on macOS
+  UdpView v;
+  EXPECT_EQ(parse(DLT_NULL, cat(inet6, ipv4_udp(p)), v), LinkResult::kNotUdp);
+}
+
+TEST(Link, LoopNetworkOrder) {
+  const Bytes p = payload_of(10);
+  Bytes be, le;
+  append32(be, 2);
+  append_le32(le, 2);
+  expect_udp(DLT_LOOP, cat(be, ipv4_udp(p)), p);
+  UdpView v;
+  EXPECT_EQ(parse(DLT_LOOP, cat(le, ipv4_udp(p)), v), LinkResult::kNotUdp);
+}
+
+TEST(Link, Ipv4Options) {
+  const Bytes p = payload_of(50, 3);
+  for (int ihl = 6; ihl <= 15; ++ihl) {
+    Ipv4Spec s;
+    s.ihl = ihl;
+    SCOPED_TRACE(ihl);
+    expect_udp(DLT_EN10MB, ethernet(ipv4_udp(p, s)), p);
+  }
+}
+
+TEST(Link, Ipv4BadHeader) {
+  const Bytes p = payload_of(20);
+  UdpView v;
+  Ipv4Spec short_ihl;
+  short_ihl.ihl = 4;
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, short_ihl)), v), LinkResult::kMalformed);
+  Ipv4Spec short_total;
+  short_total.total_bytes = 19;
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, short_total)), v), LinkResult::kMalformed);
+  Ipv4Spec no_udp_room;
+  no_udp_room.total_bytes = 24;  // 4 bytes after the header: no room for a UDP header
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, no_udp_room)), v), LinkResult::kMalformed);
+  Ipv4Spec v6_in_v4;
+  v6_in_v4.version = 6;  // EtherType says IPv4
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, v6_in_v4)), v), LinkResult::kMalformed);
+}
+
+TEST(Link, Fragment) {
+  const Bytes p = payload_of(20);
+  UdpView v;
+  Ipv4Spec first;
+  first.flags_offset = 0x2000;  // MF
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, first)), v), LinkResult::kFragment);
+  Ipv4Spec later;
+  later.flags_offset = 0x0010;  // offset 128 bytes, last fragment
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, later)), v), LinkResult::kFragment);
+}
+
+TEST(Link, NotUdp) {
+  const Bytes p = payload_of(20);
+  UdpView v;
+  Ipv4Spec tcp;
+  tcp.protocol = 6;
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, tcp)), v), LinkResult::kNotUdp);
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(Bytes(28, 0), 0x0806), v), LinkResult::kNotUdp);  // ARP
+  Bytes ipv6(48, 0);
+  ipv6[0] = 0x60;
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv6, 0x86DD), v), LinkResult::kNotUdp);
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv6, 0x86DD, {0x8100}), v), LinkResult::kNotUdp);
+}
+
+TEST(Link, UdpLengthOutOfRange) {
+  const Bytes p = payload_of(20);
+  UdpView v;
+  Ipv4Spec too_large;
+  too_large.udp_bytes = 8 + 21;
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, too_large)), v), LinkResult::kMalformed);
+  Ipv4Spec too_small;
+  too_small.udp_bytes = 7;
+  EXPECT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, too_small)), v), LinkResult::kMalformed);
+  Ipv4Spec shorter;  // shorter than the IP payload is fine: trailing bytes are not UDP payload
+  shorter.udp_bytes = 8 + 5;
+  UdpView ok;
+  ASSERT_EQ(parse(DLT_EN10MB, ethernet(ipv4_udp(p, shorter)), ok), LinkResult::kUdp);
+  EXPECT_EQ(ok.size, 5u);
+}
+
+TEST(Link, TruncatedRecord) {
+  const Bytes frame = ethernet(ipv4_udp(payload_of(200)));
+  UdpView v;
+  // Cut inside the payload, inside the UDP header, inside the IP header, inside Ethernet.
+  for (size_t caplen : {size_t{100}, size_t{40}, size_t{20}, size_t{10}}) {
+    SCOPED_TRACE(caplen);
+    EXPECT_EQ(parse_link(DLT_EN10MB, frame.data(), caplen, frame.size(), v),
+              LinkResult::kTruncated);
+  }
+  // IP total length beyond even the wire length: the headers lie.
+  EXPECT_EQ(parse_link(DLT_EN10MB, frame.data(), 100, 120, v), LinkResult::kMalformed);
+  // A cut TCP packet is still "not UDP", not a truncation.
+  Ipv4Spec tcp;
+  tcp.protocol = 6;
+  const Bytes tcp_frame = ethernet(ipv4_udp(payload_of(200), tcp));
+  EXPECT_EQ(parse_link(DLT_EN10MB, tcp_frame.data(), 60, tcp_frame.size(), v),
+            LinkResult::kNotUdp);
+}
+
+TEST(Link, UnknownDlt) {
+  const Bytes frame = ethernet(ipv4_udp(payload_of(8)));
+  UdpView v;
+  EXPECT_EQ(parse(DLT_USER0, frame, v), LinkResult::kMalformed);
+  EXPECT_EQ(parse(-1, frame, v), LinkResult::kMalformed);
+}
+
+TEST(Link, EveryPrefixStaysInBounds) {
+  const std::vector<std::pair<int, Bytes>> frames = {
+      {DLT_EN10MB, ethernet(ipv4_udp(payload_of(12)), 0x0800, {0x88A8, 0x8100})},
+      {DLT_LINUX_SLL, sll(ipv4_udp(payload_of(12)))},
+      {DLT_LINUX_SLL2, sll2(ipv4_udp(payload_of(12)))},
+      {DLT_RAW, ipv4_udp(payload_of(12))},
+      {DLT_LOOP, cat(Bytes{0, 0, 0, 2}, ipv4_udp(payload_of(12)))},
+  };
+  for (const auto& [dlt, frame] : frames) {
+    for (size_t caplen = 0; caplen < frame.size(); ++caplen) {
+      // An exact-size copy, so ASan sees any read past caplen.
+      const Bytes cut(frame.begin(), frame.begin() + static_cast<std::ptrdiff_t>(caplen));
+      UdpView v;
+      EXPECT_EQ(parse_link(dlt, cut.data(), cut.size(), frame.size(), v), LinkResult::kTruncated)
+          << "dlt " << dlt << " caplen " << caplen;
+      EXPECT_EQ(parse_link(dlt, cut.data(), cut.size(), cut.size(), v), LinkResult::kMalformed)
+          << "dlt " << dlt << " caplen " << caplen;
+    }
+  }
+}
+
+TEST(Link, RandomBytesStayInBounds) {
+  std::mt19937 rng(20240611);
+  std::uniform_int_distribution<int> byte(0, 255), length(0, 80);
+  const Bytes valid = ipv4_udp(payload_of(16));
+  for (int i = 0; i < 20000; ++i) {
+    // Mutate a valid frame so the parser gets past its first checks often.
+    Bytes frame = ethernet(valid, 0x0800, {0x8100});
+    frame.resize(static_cast<size_t>(length(rng)));
+    for (int k = 0; k < 3 && !frame.empty(); ++k)
+      frame[static_cast<size_t>(byte(rng)) % frame.size()] = static_cast<uint8_t>(byte(rng));
+    for (int dlt : {0, 1, 12, 101, 108, 113, 228, 276}) {
+      UdpView v;
+      if (parse_link(dlt, frame.data(), frame.size(), frame.size(), v) == LinkResult::kUdp) {
+        ASSERT_GE(v.payload, frame.data());
+        ASSERT_LE(v.payload + v.size, frame.data() + frame.size());
+      }
+    }
+  }
+}
+
+// ---- files ----
+
+std::string temp_path(const std::string& name) {
+  return ::testing::TempDir() + "lidarnn_pcap_" + name;
+}
+
+// Raw frames through libpcap's dump API (microsecond pcap) with any link type; a non-zero
+// wire_bytes above the frame size makes a snaplen-cut record.
+struct RawFrame {
+  Bytes bytes;
+  uint32_t wire_bytes = 0;  // 0: bytes.size()
+  int64_t stamp_us = 0;
+};
+void write_frames(const std::string& path, int dlt, const std::vector<RawFrame>& frames) {
+  pcap_t* pcap = pcap_open_dead(dlt, 65535);
+  ASSERT_NE(pcap, nullptr);
+  pcap_dumper_t* dumper = pcap_dump_open(pcap, path.c_str());
+  ASSERT_NE(dumper, nullptr) << pcap_geterr(pcap);
+  for (const RawFrame& f : frames) {
+    pcap_pkthdr h{};
+    h.ts.tv_sec = static_cast<time_t>(f.stamp_us / 1'000'000);
+    h.ts.tv_usec = static_cast<suseconds_t>(f.stamp_us % 1'000'000);
+    h.caplen = static_cast<bpf_u_int32>(f.bytes.size());
+    h.len = f.wire_bytes != 0 ? f.wire_bytes : h.caplen;
+    pcap_dump(reinterpret_cast<u_char*>(dumper), &h, f.bytes.data());
+  }
+  pcap_dump_close(dumper);
+  pcap_close(pcap);
+}
+
+std::vector<Packet> read_all(PacketSource& src, std::vector<Bytes>* payloads = nullptr) {
+  std::vector<Packet> packets;
+  Packet p;
+  while (src.next(p)) {
+    if (payloads != nullptr) payloads->emplace_back(p.data, p.data + p.size);
+    packets.push_back(p);
+  }
+  return packets;
+}
+
+std::string error_of(const std::string& path) {
+  try {
+    open_pcap(path);
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Pcap, RoundTrip) {
+  const std::string path = temp_path("roundtrip.pcap");
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> byte(0, 255), size(0, 1400);
+  std::uniform_int_distribution<uint32_t> any32;
+  std::vector<PcapRecord> written;
+  int64_t stamp_ns = 1'700'000'000'123'456'789;
+  {
+    PcapWriter w(path);
+    for (int i = 0; i < 50; ++i) {
+      PcapRecord r;
+      r.stamp_ns = stamp_ns;
+      stamp_ns += 1'000'000 + any32(rng) % 1000;  // ~1 ms apart, odd nanoseconds
+      r.src_ip = any32(rng);
+      r.dst_ip = any32(rng);
+      r.src_port = static_cast<uint16_t>(any32(rng));
+      r.dst_port = static_cast<uint16_t>(any32(rng));
+      r.payload.resize(static_cast<size_t>(size(rng)));
+      for (uint8_t& b : r.payload) b = static_cast<uint8_t>(byte(rng));
+      w.write(r);
+      written.push_back(r);
+    }
+    EXPECT_EQ(w.records(), 50);
+    w.close();
+    w.close();  // idempotent
+  }
+  auto src = open_pcap(path);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), written.size());
+  for (size_t i = 0; i < packets.size(); ++i) {
+    SCOPED_TRACE(i);
+    EXPECT_EQ(packets[i].capture_ns, written[i].stamp_ns);
+    EXPECT_EQ(packets[i].src_ip, written[i].src_ip);
+    EXPECT_EQ(packets[i].src_port, written[i].src_port);
+    EXPECT_EQ(packets[i].dst_port, written[i].dst_port);
+    EXPECT_EQ(packets[i].position, static_cast<int64_t>(i) + 1);
+    EXPECT_EQ(payloads[i], written[i].payload);
+  }
+  EXPECT_EQ(src->stats().records, 50);
+  EXPECT_EQ(src->stats().udp_packets, 50);
+  EXPECT_EQ(src->stats().malformed + src->stats().non_udp + src->stats().fragments, 0);
+  EXPECT_FALSE(src->stats().truncated_file);
+  EXPECT_EQ(src->describe(), "pcap '" + path + "' (link type EN10MB)");
+  Packet again;
+  EXPECT_FALSE(src->next(again));
+}
+
+TEST(Pcap, WriterHeaders) {
+  const std::string path = temp_path("headers.pcap");
+  {
+    PcapWriter w(path);
+    PcapRecord r;
+    r.stamp_ns = 5;
+    r.payload = payload_of(30);
+    w.write(r);
+    w.write(r);
+  }  // destructor closes
+  char errbuf[PCAP_ERRBUF_SIZE];
+  pcap_t* pcap = pcap_open_offline(path.c_str(), errbuf);
+  ASSERT_NE(pcap, nullptr) << errbuf;
+  EXPECT_EQ(pcap_datalink(pcap), DLT_EN10MB);
+  pcap_pkthdr* h = nullptr;
+  const u_char* d = nullptr;
+  for (uint16_t id = 0; id < 2; ++id) {
+    ASSERT_EQ(pcap_next_ex(pcap, &h, &d), 1);
+    ASSERT_EQ(h->caplen, 14u + 20 + 8 + 30);
+    EXPECT_EQ(Bytes(d, d + 6), Bytes(6, 0xff));
+    EXPECT_EQ(Bytes(d + 6, d + 12), (Bytes{0x00, 0x1c, 0x23, 0x17, 0x4a, 0xcc}));
+    const u_char* ip = d + 14;
+    EXPECT_EQ(ip[0], 0x45);
+    EXPECT_EQ((ip[4] << 8) | ip[5], id);
+    EXPECT_EQ((ip[6] << 8) | ip[7], 0x4000);  // DF
+    EXPECT_EQ(ip[8], 64);
+    EXPECT_EQ(ip[9], 17);
+    uint32_t sum = 0;
+    for (int i = 0; i < 20; i += 2) sum += static_cast<uint32_t>((ip[i] << 8) | ip[i + 1]);
+    while (sum >> 16) sum = (sum & 0xFFFF) + (sum >> 16);
+    EXPECT_EQ(sum, 0xFFFFu) << "IPv4 header checksum";
+    EXPECT_EQ((ip[20 + 6] << 8) | ip[20 + 7], 0);  // UDP checksum not computed
+  }
+  pcap_close(pcap);
+}
+
+TEST(Pcap, WriterRejectsBadRecords) {
+  const std::string path = temp_path("reject.pcap");
+  PcapWriter w(path);
+  PcapRecord big;
+  big.payload.resize(65535 - 42 + 1);
+  EXPECT_THROW(w.write(big), Error);
+  PcapRecord negative;
+  negative.stamp_ns = -1;
+  EXPECT_THROW(w.write(negative), Error);
+  w.close();
+  EXPECT_THROW(w.write(PcapRecord{}), Error);
+  EXPECT_EQ(w.records(), 0);
+  EXPECT_THROW(PcapWriter(temp_path("no_such_dir/x.pcap")), Error);
+}
+
+TEST(Pcap, TruncatedFile) {
+  const std::string path = temp_path("cut.pcap");
+  {
+    PcapWriter w(path);
+    for (int i = 0; i < 10; ++i) {
+      PcapRecord r;
+      r.stamp_ns = 1'000'000'000LL * i;
+      r.payload = payload_of(100, static_cast<uint8_t>(i));
+      w.write(r);
+    }
+  }
+  std::filesystem::resize_file(path, std::filesystem::file_size(path) - 50);
+  auto src = open_pcap(path);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), 9u);
+  EXPECT_EQ(payloads[8], payload_of(100, 8));
+  EXPECT_EQ(src->stats().records, 9);
+  EXPECT_TRUE(src->stats().truncated_file);
+  EXPECT_NE(src->stats().truncation.find(path + ": capture ends inside record 10 ("),
+            std::string::npos)
+      << src->stats().truncation;
+  Packet p;
+  EXPECT_FALSE(src->next(p));
+
+  // Cut inside the 16-byte header of record 10 (file header 24, records 16 + 142 bytes each).
+  std::filesystem::resize_file(path, 24 + 9 * (16 + 142) + 7);
+  auto src2 = open_pcap(path);
+  EXPECT_EQ(read_all(*src2).size(), 9u);
+  EXPECT_TRUE(src2->stats().truncated_file);
+}
+
+TEST(Pcap, TruncatedRecords) {
+  const std::string path = temp_path("snaplen.pcap");
+  const Bytes full = ethernet(ipv4_udp(payload_of(100)));
+  const Bytes padded = cat(ethernet(ipv4_udp(payload_of(2))), Bytes(16, 0));
+  write_frames(path, DLT_EN10MB,
+               {{Bytes(full.begin(), full.begin() + 60), static_cast<uint32_t>(full.size()), 1},
+                // Only Ethernet padding is missing: the datagram is whole and is delivered.
+                {Bytes(padded.begin(), padded.end() - 10), static_cast<uint32_t>(padded.size()),
+                 2}});
+  auto src = open_pcap(path);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), 1u);
+  EXPECT_EQ(payloads[0], payload_of(2));
+  EXPECT_EQ(packets[0].position, 2);
+  EXPECT_EQ(packets[0].capture_ns, 2000);  // microsecond file -> ns
+  EXPECT_EQ(src->stats().records, 2);
+  EXPECT_EQ(src->stats().truncated_records, 2);
+  EXPECT_EQ(src->stats().malformed, 0);
+  EXPECT_FALSE(src->stats().truncated_file);
+}
+
+TEST(Pcap, CountsSkippedRecords) {
+  const std::string path = temp_path("mixed.pcap");
+  Ipv4Spec tcp, frag, bad_udp;
+  tcp.protocol = 6;
+  frag.flags_offset = 0x2000;
+  bad_udp.udp_bytes = 4;
+  write_frames(path, DLT_EN10MB,
+               {{ethernet(ipv4_udp(payload_of(10), tcp))},
+                {ethernet(Bytes(28, 0), 0x0806)},
+                {ethernet(ipv4_udp(payload_of(10), frag))},
+                {ethernet(ipv4_udp(payload_of(10), bad_udp))},
+                {ethernet(ipv4_udp(payload_of(10)), 0x0800, {0x8100})}});
+  auto src = open_pcap(path);
+  const auto packets = read_all(*src);
+  ASSERT_EQ(packets.size(), 1u);
+  EXPECT_EQ(packets[0].position, 5);
+  const SourceStats& s = src->stats();
+  EXPECT_EQ(s.records, 5);
+  EXPECT_EQ(s.non_udp, 2);
+  EXPECT_EQ(s.fragments, 1);
+  EXPECT_EQ(s.malformed, 1);
+  EXPECT_EQ(s.udp_packets, 1);
+}
+
+TEST(Pcap, OtherLinkTypes) {
+  const Bytes p = payload_of(25);
+  const std::vector<std::pair<int, Bytes>> cases = {
+      {DLT_LINUX_SLL, sll(ipv4_udp(p))},
+      {DLT_LINUX_SLL2, sll2(ipv4_udp(p))},
+      {DLT_RAW, ipv4_udp(p)},
+      {DLT_IPV4, ipv4_udp(p)},
+      {DLT_NULL, cat(Bytes{2, 0, 0, 0}, ipv4_udp(p))},
+      {DLT_LOOP, cat(Bytes{0, 0, 0, 2}, ipv4_udp(p))},
+  };
+  for (const auto& [dlt, frame] : cases) {
+    SCOPED_TRACE(dlt);
+    const std::string path = temp_path("dlt" + std::to_string(dlt) + ".pcap");
+    write_frames(path, dlt, {{frame}});
+    auto src = open_pcap(path);
+    std::vector<Bytes> payloads;
+    ASSERT_EQ(read_all(*src, &payloads).size(), 1u);
+    EXPECT_EQ(payloads[0], p);
+    EXPECT_NE(src->describe().find(pcap_datalink_val_to_name(dlt)), std::string::npos)
+        << src->describe();
+  }
+}
+
+TEST(Pcap, MissingFileThrows) {
+  const std::string path = temp_path("does_not_exist.pcap");
+  const std::string msg = error_of(path);
+  EXPECT_NE(msg.find("cannot open capture '" + path + "'"), std::string::npos) << msg;
+}
+
+TEST(Pcap, NotACaptureThrows) {
+  const std::string path = temp_path("not_a_capture.pcap");
+  std::ofstream(path) << "this is a text file, not a capture, but long enough to have a magic\n";
+  const std::string msg = error_of(path);
+  EXPECT_NE(msg.find(path), std::string::npos) << msg;
+  EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+}
+
+TEST(Pcap, UnsupportedLinkTypeThrows) {
+  const std::string path = temp_path("user0.pcap");
+  write_frames(path, DLT_USER0, {{payload_of(20)}});
+  const std::string msg = error_of(path);
+  EXPECT_NE(msg.find(path + ": unsupported link type 147 (USER0); supported:"), std::string::npos)
+      << msg;
+}
+
+TEST(Pcap, NegativeLayerBytesThrow) {
+  const std::string path = temp_path("layers_neg.pcap");
+  PcapWriter(path).close();
+  PcapOptions opt;
+  opt.tail_layer_bytes = -1;
+  EXPECT_THROW(open_pcap(path, opt), Error);
+}
+
+// pcapng by hand: SHB, IDB (EN10MB, if_tsresol 9 = nanoseconds), two EPBs. Little-endian.
+void append_block(Bytes& file, uint32_t type, const Bytes& body) {
+  const uint32_t total = static_cast<uint32_t>(12 + body.size());
+  append_le32(file, type);
+  append_le32(file, total);
+  file.insert(file.end(), body.begin(), body.end());
+  append_le32(file, total);
+}
+Bytes epb_body(uint64_t stamp_ns, const Bytes& frame) {
+  Bytes b;
+  append_le32(b, 0);  // interface 0
+  append_le32(b, static_cast<uint32_t>(stamp_ns >> 32));
+  append_le32(b, static_cast<uint32_t>(stamp_ns));
+  append_le32(b, static_cast<uint32_t>(frame.size()));
+  append_le32(b, static_cast<uint32_t>(frame.size()));
+  b.insert(b.end(), frame.begin(), frame.end());
+  while (b.size() % 4 != 0) b.push_back(0);
+  return b;
+}
+
+TEST(Pcap, PcapngReads) {
+  Bytes file, shb, idb;
+  append_le32(shb, 0x1A2B3C4D);  // byte-order magic
+  append16_le(shb, 1);           // major
+  append16_le(shb, 0);           // minor
+  for (int i = 0; i < 8; ++i) shb.push_back(0xFF);  // section length: unknown
+  append_block(file, 0x0A0D0D0A, shb);
+  append16_le(idb, 1);  // LINKTYPE_ETHERNET
+  append16_le(idb, 0);
+  append_le32(idb, 65535);
+  append16_le(idb, 9);  // if_tsresol
+  append16_le(idb, 1);
+  idb.insert(idb.end(), {9, 0, 0, 0});  // 10^-9, padded
+  append_le32(idb, 0);                  // opt_endofopt
+  append_block(file, 1, idb);
+  const Bytes p1 = payload_of(17, 1), p2 = payload_of(30, 2);
+  const uint64_t t1 = 1'700'000'000'000'000'001ULL, t2 = 1'700'000'000'987'654'321ULL;
+  append_block(file, 6, epb_body(t1, ethernet(ipv4_udp(p1))));
+  append_block(file, 6, epb_body(t2, ethernet(ipv4_udp(p2), 0x0800, {0x8100})));
+
+  const std::string path = temp_path("two.pcapng");
+  std::ofstream(path, std::ios::binary)
+      .write(reinterpret_cast<const char*>(file.data()), static_cast<std::streamsize>(file.size()));
+  auto src = open_pcap(path);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), 2u);
+  EXPECT_EQ(payloads[0], p1);
+  EXPECT_EQ(payloads[1], p2);
+  EXPECT_EQ(packets[0].capture_ns, static_cast<int64_t>(t1));
+  EXPECT_EQ(packets[1].capture_ns, static_cast<int64_t>(t2));
+  EXPECT_FALSE(src->stats().truncated_file);
+}
+
+TEST(Pcap, UserAndTailLayers) {
+  const std::string path = temp_path("layers.pcap");
+  {
+    PcapWriter w(path);
+    PcapRecord r;
+    r.payload = payload_of(20);
+    w.write(r);
+    r.payload = payload_of(5);  // shorter than both layers together
+    w.write(r);
+    r.payload = payload_of(6);  // exactly both layers: empty sensor payload
+    w.write(r);
+  }
+  PcapOptions opt;
+  opt.user_layer_bytes = 4;
+  opt.tail_layer_bytes = 2;
+  auto src = open_pcap(path, opt);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), 2u);
+  const Bytes whole = payload_of(20);
+  EXPECT_EQ(payloads[0], Bytes(whole.begin() + 4, whole.end() - 2));
+  EXPECT_EQ(packets[0].position, 1);
+  EXPECT_TRUE(payloads[1].empty());
+  EXPECT_EQ(packets[1].position, 3);
+  EXPECT_EQ(src->stats().malformed, 1);
+  EXPECT_EQ(src->stats().udp_packets, 2);
+}
+
+}  // namespace
+}  // namespace lidarnn
