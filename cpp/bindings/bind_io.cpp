@@ -131,3 +131,18 @@ void bind_io(nb::module_& m) {
     return out;
   });
 }
+
+// The decoding benchmark's floor: read every UDP payload of a capture and do nothing with it.
+void bind_io_bench(nb::module_& m) {
+  m.def("count_packets", [](const std::string& path) {
+    nb::gil_scoped_release nogil;
+    auto src = open_pcap(path);
+    Packet p;
+    int64_t n = 0, bytes = 0;
+    while (src->next(p)) {
+      ++n;
+      bytes += static_cast<int64_t>(p.size);
+    }
+    return std::make_pair(n, bytes);
+  });
+}

@@ -16,33 +16,32 @@ namespace nb = nanobind;
 namespace {
 
 // Any array is accepted by the signature so that a wrong dtype or shape gets a ValueError
-// saying what was expected, not nanobind's generic TypeError.
+// (lidarnn::Error is _core.Error, a ValueError, see bind_io) saying what was expected, not
+// nanobind's generic TypeError.
 nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>> vertical_deg,
                      int rings, int columns, double split_deg) {
   if (xyz.device_type() != nb::device::cpu::value) {
-    throw nb::value_error("organize: xyz must be a CPU array");
+    throw lidarnn::Error("organize: xyz must be a CPU array");
   }
-  if (xyz.dtype() != nb::dtype<float>()) throw nb::value_error("organize: xyz must be float32");
+  if (xyz.dtype() != nb::dtype<float>()) throw lidarnn::Error("organize: xyz must be float32");
   if (xyz.ndim() != 2 || xyz.shape(1) != 3) {
     std::string shape = "(";
     for (size_t i = 0; i < xyz.ndim(); ++i) shape += (i ? ", " : "") + std::to_string(xyz.shape(i));
     if (xyz.ndim() == 1) shape += ",";
-    throw nb::value_error(("organize: xyz must have shape (N, 3), got " + shape + ")").c_str());
+    throw lidarnn::Error("organize: xyz must have shape (N, 3), got " + shape + ")");
   }
   const size_t n = xyz.shape(0);
   if ((n > 0 && xyz.stride(1) != 1) || (n > 1 && xyz.stride(0) != 3)) {
-    throw nb::value_error("organize: xyz must be C-contiguous");
+    throw lidarnn::Error("organize: xyz must be C-contiguous");
   }
   const std::vector<double> angles = vertical_deg.value_or(std::vector<double>{});
 
   auto* res = new lidarnn::OrganizeResult();
   nb::capsule owner(res, [](void* p) noexcept { delete static_cast<lidarnn::OrganizeResult*>(p); });
-  try {
+  {
     nb::gil_scoped_release unlocked;
     *res = lidarnn::organize(static_cast<const float*>(xyz.data()), n, angles, rings, columns,
                              split_deg);
-  } catch (const lidarnn::Error& e) {
-    throw nb::value_error(e.what());
   }
   const size_t r = static_cast<size_t>(res->rings), c = static_cast<size_t>(res->columns);
   nb::dict out;

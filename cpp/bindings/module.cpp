@@ -7,7 +7,9 @@
 namespace nb = nanobind;
 
 void bind_io(nb::module_& m);
+void bind_io_bench(nb::module_& m);
 void bind_convert(nb::module_& m);
+void bind_convert_bench(nb::module_& m);
 void bind_sim(nb::module_& m);
 void bind_organize(nb::module_& m);
 
@@ -15,7 +17,9 @@ NB_MODULE(_core, m) {
   m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
   m.attr("__version__") = lidarnn::kVersion;
   bind_io(m);
+  bind_io_bench(m);
   bind_convert(m);
+  bind_convert_bench(m);
   bind_sim(m);
   bind_organize(m);
 }

@@ -505,7 +505,8 @@ def write_frame(path: PathLike, frame: Frame, fmt: Optional[str] = None) -> None
     pcd: the valid points with intensity, ring, column, stamp_ns; ply: the same, with the time as
     ``t`` float64 seconds since ``frame.stamp`` (PLY has no 64-bit integers; NaN where a point has
     no stamp, no ``t`` when the frame has none); bin: KITTI, intensity / 255 as reflectance;
-    npz: the whole grids and metadata, read back by :func:`read_frame_npz`.
+    npz: the whole grids and metadata (calibration arrays come back as numpy arrays), read back
+    by :func:`read_frame_npz`.
     """
     fmt = (fmt or Path(path).suffix.lstrip(".")).lower()
     if fmt == "npz":
@@ -534,8 +535,16 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
     def plain(o):
         if isinstance(o, np.generic):
             return o.item()
-        raise ValueError(f"frame meta value {o!r} is not JSON-serializable")
+        raise ValueError(f"frame value {o!r} (meta or calibration) is not JSON-serializable")
 
+    calibration_scalars = {}
+    for key, value in (frame.calibration or {}).items():
+        if isinstance(value, (np.ndarray, list, tuple)):
+            out[f"{prefix}calibration.{key}"] = np.asarray(value)
+        else:
+            calibration_scalars[key] = value
+    if frame.calibration is not None:
+        out[prefix + "calibration"] = np.array(json.dumps(calibration_scalars, default=plain))
     out.update({prefix + "sensor": np.array(frame.sensor), prefix + "index": np.array(frame.index),
                 prefix + "stamp_source": np.array(frame.stamp_source),
                 prefix + "split_deg": np.array(frame.split_deg),
@@ -571,6 +580,11 @@ def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "
     if missing:
         raise ValueError(f"{path}: frame npz lacks {', '.join(prefix + k for k in missing)}")
     try:
+        calibration = None
+        if prefix + "calibration" in a:
+            calibration = json.loads(str(a[prefix + "calibration"]))
+            tag = prefix + "calibration."
+            calibration.update({k[len(tag):]: v for k, v in a.items() if k.startswith(tag)})
         frame = Frame(
             xyz=a[prefix + "xyz"].astype(np.float32, copy=False),
             valid=a[prefix + "valid"].astype(bool, copy=False),
@@ -580,7 +594,7 @@ def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "
             stamp_source=str(a.get(prefix + "stamp_source", "none")),
             split_deg=float(a.get(prefix + "split_deg", 0.0)),
             column_step_deg=float(a.get(prefix + "column_step_deg", 0.0)),
-            meta=json.loads(str(a[prefix + "meta"])),
+            meta=json.loads(str(a[prefix + "meta"])), calibration=calibration,
             **{k: a[prefix + k] for k in _OPTIONAL if prefix + k in a})
     except (ValueError, TypeError) as e:
         raise ValueError(f"{path}: frame npz is inconsistent ({e})") from None

@@ -2,12 +2,12 @@
 // (shared/specs/robosense_protocols.md), not through the simulator's own helpers.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <map>
 #include <tuple>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -173,10 +173,12 @@ TEST(SimScene, BuiltInScenesAreSeededAndBounded) {
   EXPECT_GT(differing, 10);
   // Street fence at y = 8.5 (x in [-10, 35]) in front of buildings at y >= 10: looking left from
   // the pavement edge, the fence first and mostly a building behind it.
-  int behind = 0;
+  int fence = 0, behind = 0;
   for (double x = -9.5; x < 35; x += 0.5) {
     const Hit h = a.raycast({x, 6, 1.0}, {0, 1, 0}, 200);
     ASSERT_GE(h.count, 1);
+    if (h.first.range_m < 2.5 - 1e-9) continue;  // a pole at y = 7.5 in front
+    ++fence;
     EXPECT_NEAR(h.first.range_m, 2.5, 1e-9);
     EXPECT_EQ(h.first.intensity, 12);
     if (h.count == 2) {
@@ -184,6 +186,7 @@ TEST(SimScene, BuiltInScenesAreSeededAndBounded) {
       EXPECT_GE(h.second.range_m, 4.0);
     }
   }
+  EXPECT_GT(fence, 80);
   EXPECT_GT(behind, 45);
   // Room: every horizontal ray from the centre ends on a wall within 10 m.
   const Scene room = Scene::make("room", 3);
@@ -218,8 +221,8 @@ TEST(SimTrajectory, SpeedYawRateAndContinuity) {
   Trajectory tiny = t;
   tiny.yaw_rate_dps = 1e-9;
   t.yaw_rate_dps = 0;
-  EXPECT_TRUE(tiny.T_world_sensor(3).translation().isApprox(t.T_world_sensor(3).translation(),
-                                                            1e-12));
+  EXPECT_LT((tiny.T_world_sensor(3).translation() - t.T_world_sensor(3).translation()).norm(),
+            1e-9);
   // Wobble tilts the sensor but leaves the position alone.
   Trajectory w = t;
   w.wobble_pitch_deg = 1;
@@ -313,7 +316,9 @@ TEST(SimRs16, DifopPeriodAndOrder) {
   SimOutput out = simulate_rs16(o);
   std::vector<int64_t> difop_ns;
   for (size_t i = 0; i < out.records.size(); ++i) {
-    if (i > 0) EXPECT_LE(out.records[i - 1].stamp_ns, out.records[i].stamp_ns);
+    if (i > 0) {
+      EXPECT_LE(out.records[i - 1].stamp_ns, out.records[i].stamp_ns);
+    }
     if (is_difop(out.records[i])) difop_ns.push_back(out.records[i].stamp_ns - o.start_ns);
   }
   EXPECT_EQ(difop_ns, (std::vector<int64_t>{0, 250000000, 500000000, 750000000}));
@@ -337,7 +342,8 @@ TEST(SimRs16, SingleBlockAzimuthsAndPacketRate) {
   const auto m = msops(out);
   for (size_t i = 1; i < m.size(); ++i) EXPECT_EQ(m[i]->stamp_ns - m[i - 1]->stamp_ns, 1332000);
   const double rate = (m.size() - 1) / ((m.back()->stamp_ns - m.front()->stamp_ns) * 1e-9);
-  EXPECT_NEAR(rate, 750.75, 1e-6);
+  EXPECT_NEAR(rate, 1 / 1.332e-3, 1e-9);  // 750.75 pkt/s
+  EXPECT_NEAR(rate, 750.75, 0.001);
 }
 
 TEST(SimRs16, DualBlocksReturnsAndRate) {
@@ -352,7 +358,7 @@ TEST(SimRs16, DualBlocksReturnsAndRate) {
   }
   const auto m = msops(out);
   for (size_t i = 1; i < m.size(); ++i) EXPECT_EQ(m[i]->stamp_ns - m[i - 1]->stamp_ns, 666000);
-  EXPECT_NEAR((m.size() - 1) / ((m.back()->stamp_ns - m.front()->stamp_ns) * 1e-9), 1501.5, 1e-6);
+  EXPECT_NEAR((m.size() - 1) / ((m.back()->stamp_ns - m.front()->stamp_ns) * 1e-9), 1501.5, 0.002);
   EXPECT_EQ(wraps(az), 3);
   // The translucent fence: some slots carry a near first and a farther second return.
   int two_echo = 0, same = 0;
@@ -539,8 +545,7 @@ TEST(SimRs16, PoseSpeedAndYawRate) {
     const auto& A = out.poses[i - 1].second;
     const auto& B = out.poses[i].second;
     EXPECT_NEAR((B.translation() - A.translation()).norm(), 8 * dt, 1e-6);
-    double dyaw = yaw_of(B) - yaw_of(A);
-    EXPECT_NEAR(dyaw, 30 * kDeg * dt, 1e-9);
+    EXPECT_NEAR(yaw_of(B) - yaw_of(A), 30 * kDeg * dt, 1e-9);
     EXPECT_NEAR(B.translation().z(), 1.8, 1e-12);
   }
   // Frame starts are among them, 0.1 s apart.

@@ -1,5 +1,6 @@
 #include "lidarnn/sim/rs16_sim.hpp"
 
+#include <algorithm>
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>

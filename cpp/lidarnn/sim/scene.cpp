@@ -1,8 +1,10 @@
 #include "lidarnn/sim/scene.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
+#include <utility>
 
 #include "lidarnn/error.hpp"
 

@@ -41,7 +41,8 @@ struct Echo {
 };
 
 /// Result of one ray: `count` = 0 (nothing within range), 1, or 2 (the first hit is translucent and
-/// something lies behind it within range).
+/// another primitive lies behind it within range; the translucent one's own far side is not a
+/// second return).
 struct Hit {
   int count = 0;
   Echo first, second;

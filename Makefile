@@ -1,0 +1,48 @@
+# lidarnn: every command a developer or CI needs. `make demo` and `make test` start from a fresh
+# Debian 12 machine: system packages with apt, Python packages into .venv.
+SHELL := /bin/bash
+SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
+PY := .venv/bin/python
+JOBS ?= $(shell nproc)
+APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
+	libnanoflann-dev libgtest-dev python3 python3-venv python3-dev tcpdump
+
+.PHONY: deps venv demo test test-cpp test-python bench clean
+
+deps:  ## system packages (Debian 12)
+	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
+	  $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(APT_PACKAGES); fi
+
+.venv/bin/python:
+	python3 -m venv .venv
+	$(PY) -m pip install -q --upgrade pip
+
+venv: deps .venv/bin/python  ## builds the C++ core and installs the package into .venv
+	$(PY) -m pip install -q ".[test]"
+
+demo: venv  ## simulate an RS-16 drive, decode it, write frames
+	mkdir -p demo
+	.venv/bin/lidarnn simulate -o demo/demo.pcap --frames 10 --speed 5 --yaw-rate 10 --tum demo/ground_truth.tum
+	.venv/bin/lidarnn info demo/demo.pcap
+	.venv/bin/lidarnn decode demo/demo.pcap -o demo/frames --format pcd
+	@echo "demo: capture demo/demo.pcap, ground truth demo/ground_truth.tum, frames in demo/frames/"
+
+build/cpp/build.ninja: | deps
+	cmake -S . -B build/cpp -G Ninja -DCMAKE_BUILD_TYPE=Release -DLIDARNN_BUILD_TESTS=ON
+
+test-cpp: deps build/cpp/build.ninja
+	cmake --build build/cpp -j $(JOBS)
+	ctest --test-dir build/cpp --output-on-failure -j $(JOBS)
+
+test-python: venv
+	$(PY) -m pytest -q tests/python
+
+test: test-cpp test-python  ## the whole suite (what .ci/run runs)
+
+bench: venv  ## conversion kernels and decoding throughput (see BENCHMARK.md)
+	.venv/bin/lidarnn bench convert
+	.venv/bin/lidarnn bench decode
+
+clean:
+	rm -rf build demo .venv

@@ -1,0 +1,103 @@
+"""Unorganized clouds (KITTI .bin, PCD, PLY, numpy) -> organized frames, by projection.
+
+The projection runs in C++ (``cpp/lidarnn/frame/organize.hpp``): ring = nearest vertical angle of
+the point's elevation, column from the clockwise azimuth atan2(-y, x), one point per cell (the
+one nearest the column centre). Angles and columns are estimated when not given.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Optional
+
+import numpy as np
+
+from . import _core
+from .formats import read_points
+from .frame import Frame
+
+# Per-point intensity fields as the common writers name them (CloudCompare adds "scalar_").
+_INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance")
+
+
+def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
+             rings: Optional[int] = None, split_deg: float = 0.0, intensity=None,
+             stamp_ns=None) -> Frame:
+    """Projects a cloud onto a rings x columns :class:`Frame` (sensor "organized").
+
+    Args:
+        points: (N, 3) or (N, >=4) array (column 3 is the intensity unless ``intensity`` is
+            given), or a path read by :func:`lidarnn.formats.read_points` (.bin .pcd .ply .npy
+            .npz; its intensity field and a ``stamp_ns`` field are used).
+        vertical_angles_deg: the lasers' elevations; None estimates them from the data.
+        columns: grid columns; None estimates them (azimuth step of consecutive points of a ring,
+            or the fewest columns with under 1 % collisions when the input has no firing order).
+        rings: how many angles to estimate; None counts the clear peaks.
+        split_deg: azimuth of column 0's left edge.
+        intensity: (N,) per point; floats all within [0, 1] (KITTI reflectance) are scaled by
+            255, other values are rounded and clipped to 0..255.
+        stamp_ns: (N,) int64 per-point time (Frame.stamp_source "sensor"), else stamps are 0.
+
+    ``meta`` holds ``collisions`` (points that lost their cell) and ``dropped`` (NaN, zero range
+    or outside the ring range).
+    """
+    if isinstance(points, (str, os.PathLike)):
+        xyz, fields = read_points(points)
+        if intensity is None:
+            intensity = next((fields[k] for k in _INTENSITY_FIELDS if k in fields), None)
+        if stamp_ns is None:
+            stamp_ns = fields.get("stamp_ns")
+    else:
+        arr = np.asarray(points)
+        if arr.ndim != 2 or arr.shape[1] < 3 or arr.dtype.kind not in "fiu":
+            raise ValueError(f"points must be a numeric (N, 3) or (N, >=4) array, got "
+                             f"{arr.dtype} {arr.shape}")
+        xyz = arr[:, :3]
+        if intensity is None and arr.shape[1] >= 4:
+            intensity = arr[:, 3]
+    xyz = np.ascontiguousarray(xyz, dtype=np.float32)
+    n = len(xyz)
+
+    if vertical_angles_deg is not None:
+        angles = np.asarray(vertical_angles_deg, dtype=np.float64)
+        if angles.ndim != 1 or angles.size == 0:
+            raise ValueError(f"vertical_angles_deg must be a non-empty list of angles, got "
+                             f"shape {angles.shape}")
+        if rings is not None and rings != angles.size:
+            raise ValueError(f"rings={rings} but {angles.size} vertical angles were given")
+        angles = angles.tolist()
+    else:
+        angles = None
+    res = _core.organize(xyz, angles, int(rings or 0), int(columns or 0), float(split_deg))
+
+    src = res["source_index"]
+    filled = src >= 0
+    grid_intensity = np.zeros(src.shape, dtype=np.uint8)
+    grid_stamp = np.zeros(src.shape, dtype=np.int64)
+    if intensity is not None:
+        grid_intensity[filled] = _intensity_u8(intensity, n)[src[filled]]
+    if stamp_ns is not None:
+        stamp_ns = np.asarray(stamp_ns)
+        if stamp_ns.shape != (n,) or stamp_ns.dtype.kind not in "iu":
+            raise ValueError(f"stamp_ns must be integer ({n},), got {stamp_ns.dtype} "
+                             f"{stamp_ns.shape}")
+        grid_stamp[filled] = stamp_ns[src[filled]]
+    cols = res["columns"]
+    return Frame(xyz=res["xyz"], valid=res["valid"].view(bool), intensity=grid_intensity,
+                 stamp_ns=grid_stamp, sensor="organized", vertical_deg=res["vertical_deg"],
+                 stamp_source="sensor" if stamp_ns is not None else "none",
+                 split_deg=float(split_deg), column_step_deg=360.0 / cols if cols else 0.0,
+                 meta={"collisions": res["collisions"], "dropped": res["dropped"]})
+
+
+def _intensity_u8(values, n: int) -> np.ndarray:
+    values = np.asarray(values)
+    if values.shape != (n,) or values.dtype.kind not in "fiub":
+        raise ValueError(f"intensity must be numeric ({n},), got {values.dtype} {values.shape}")
+    if values.dtype.kind != "f":
+        return np.clip(values, 0, 255).astype(np.uint8)
+    finite = np.isfinite(values)
+    v = np.where(finite, values, 0.0)
+    if v.size and v.min() >= 0.0 and v.max() <= 1.0:
+        v = v * 255.0
+    return np.clip(np.rint(v), 0, 255).astype(np.uint8)
