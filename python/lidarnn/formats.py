@@ -51,7 +51,7 @@ def _header_lines(path: PathLike, blob: bytes, last_key: str, kind: str):
 
 
 def _parse_ascii_rows(path: PathLike, text_rows: list[str], columns: list[tuple[str, np.dtype, int]],
-                      kind: str) -> dict[str, np.ndarray]:
+                      kind: str) -> list[np.ndarray]:
     """Rows of whitespace-separated values -> one array per (name, dtype, count) column."""
     width = sum(c for _, _, c in columns)
     for i, row in enumerate(text_rows):
@@ -59,7 +59,7 @@ def _parse_ascii_rows(path: PathLike, text_rows: list[str], columns: list[tuple[
         if got != width:
             raise ValueError(f"{path}: {kind} data row {i} has {got} values, expected {width}")
     table = np.array(" ".join(text_rows).split(), dtype=str).reshape(len(text_rows), width)
-    out, col = {}, 0
+    out, col = [], 0
     for name, dtype, count in columns:
         cells = table[:, col:col + count]
         col += count
@@ -68,7 +68,7 @@ def _parse_ascii_rows(path: PathLike, text_rows: list[str], columns: list[tuple[
         except (ValueError, OverflowError):
             raise ValueError(f"{path}: {kind} field {name!r} has values that are not "
                              f"{np.dtype(dtype).name}") from None
-        out[name] = values[:, 0] if count == 1 else values
+        out.append(values[:, 0] if count == 1 else values)
     return out
 
 
@@ -206,9 +206,8 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: PCD ascii data is not ascii text") from None
         if len(rows) != points:
             raise ValueError(f"{path}: PCD ascii data has {len(rows)} rows, POINTS says {points}")
-        columns = [(f"#{i}", dtypes[i], counts[i]) for i in range(len(names))]
-        parsed = _parse_ascii_rows(path, rows, columns, "PCD")
-        return {names[i]: parsed[f"#{i}"] for i in keep}
+        parsed = _parse_ascii_rows(path, rows, list(zip(names, dtypes, counts)), "PCD")
+        return {names[i]: _native(parsed[i], counts[i]) for i in keep}
 
     record = np.dtype([(f"f{i}", dt, (c,)) for i, (dt, c) in enumerate(zip(dtypes, counts))])
     if data_kind == "binary":
@@ -361,7 +360,8 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
         if len(rows) != count:
             raise ValueError(f"{path}: PLY ascii data truncated: {len(rows)} vertex rows, header "
                              f"says {count}")
-        return _parse_ascii_rows(path, rows, [(p, dt, 1) for p, dt in props], "PLY")
+        parsed = _parse_ascii_rows(path, rows, [(p, dt, 1) for p, dt in props], "PLY")
+        return {p: values for (p, _), values in zip(props, parsed)}
 
     order = "<" if fmt == "binary_little_endian" else ">"
     offset = 0

@@ -121,6 +121,7 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "malformed": st.get("malformed", 0),
         "foreign": st.get("foreign", 0),
         "dropped": st.get("dropped", 0),
+        "truncation": inf.get("truncation") or None,
         "warnings": {k: v for k, v in st.items() if k not in _PLAIN_COUNTERS and v},
         "counters": st,
     }
@@ -128,5 +129,5 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
 
 _PLAIN_COUNTERS = {"packets", "data_packets", "info_packets", "records", "frames", "points",
                    "foreign", "malformed", "non_udp", "dropped", "gap_firings", "column_collisions",
-                   "ip_fragments", "truncated_records", "truncated_file"}
+                   "ip_fragments", "truncated_records"}
 

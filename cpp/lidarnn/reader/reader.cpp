@@ -19,6 +19,8 @@ Packet with_data(Packet meta, const std::vector<uint8_t>& bytes) {
 
 Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
     : src_(std::move(src)), opt_(std::move(opt)) {
+  for (const char* k : {"packets", "data_packets", "info_packets", "foreign", "malformed", "points"})
+    counts_[k] = 0;  // always reported, even when zero
   if (opt_.decoder.time_source != "sensor" && opt_.decoder.time_source != "capture")
     throw Error("time_source must be 'sensor' or 'capture', not '" + opt_.decoder.time_source + "'");
   if (!(opt_.split_deg >= 0 && opt_.split_deg < 360))
