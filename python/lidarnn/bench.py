@@ -110,14 +110,17 @@ def run(what: str, input: str | None = None, seconds: float = 1.0) -> list[dict]
 
 
 def print_table(rows: list[dict]) -> None:
+    """The headline columns; ``--json`` gives every field."""
     from rich.console import Console
     from rich.table import Table
-    t = Table(title=f"lidarnn bench {rows[0]['bench']}")
-    cols = [k for k in rows[0] if k not in ("bench",)]
-    for r in rows[1:]:
-        cols += [k for k in r if k not in cols and k != "bench"]
+    wanted = ["engine", "library", "threads", "frame_points", "points", "packets",
+              "points_per_s_median", "packets_per_s_median", "seconds_median"]
+    cols = [c for c in wanted if any(c in r for r in rows)]
+    cols += sorted({k for r in rows for k in r if k.startswith("ratio_")})
+    t = Table(title=f"lidarnn bench {rows[0]['bench']} (medians)")
     for c in cols:
         t.add_column(c)
     for r in rows:
-        t.add_row(*[(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, ""))) for c in cols])
+        t.add_row(*[(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, "")))
+                    for c in cols])
     Console().print(t)
