@@ -45,8 +45,10 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
   }
   const size_t r = static_cast<size_t>(res->rings), c = static_cast<size_t>(res->columns);
   nb::dict out;
-  out["xyz"] = nb::ndarray<nb::numpy, float, nb::shape<-1, -1, 3>>(res->xyz_m.data(), {r, c, 3}, owner);
-  out["valid"] = nb::ndarray<nb::numpy, uint8_t, nb::shape<-1, -1>>(res->valid.data(), {r, c}, owner);
+  out["xyz"] =
+      nb::ndarray<nb::numpy, float, nb::shape<-1, -1, 3>>(res->xyz_m.data(), {r, c, 3}, owner);
+  out["valid"] =
+      nb::ndarray<nb::numpy, uint8_t, nb::shape<-1, -1>>(res->valid.data(), {r, c}, owner);
   out["source_index"] =
       nb::ndarray<nb::numpy, int32_t, nb::shape<-1, -1>>(res->source_index.data(), {r, c}, owner);
   out["vertical_deg"] =

@@ -550,10 +550,11 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
                 prefix + "split_deg": np.array(frame.split_deg),
                 prefix + "column_step_deg": np.array(frame.column_step_deg),
                 prefix + "meta": np.array(json.dumps(frame.meta, default=plain))})
-    if not prefix:
-        out[_FRAME_KEY] = np.array(_FRAME_VERSION)
+    if not prefix.endswith("second_"):
+        if not prefix:
+            out[_FRAME_KEY] = np.array(_FRAME_VERSION)
         if frame.second is not None:
-            out.update(_frame_arrays(frame.second, "second_"))
+            out.update(_frame_arrays(frame.second, prefix + "second_"))
     return out
 
 
@@ -598,8 +599,8 @@ def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "
             **{k: a[prefix + k] for k in _OPTIONAL if prefix + k in a})
     except (ValueError, TypeError) as e:
         raise ValueError(f"{path}: frame npz is inconsistent ({e})") from None
-    if prefix == "" and "second_xyz" in a:
-        frame.second = _frame_from_arrays(path, a, "second_")
+    if not prefix.endswith("second_") and prefix + "second_xyz" in a:
+        frame.second = _frame_from_arrays(path, a, prefix + "second_")
     return frame
 
 
@@ -609,3 +610,28 @@ def read_frame_npz(path: PathLike) -> Frame:
     if _FRAME_KEY not in arrays:
         raise ValueError(f"{path}: not a lidarnn frame npz (no {_FRAME_KEY!r} entry)")
     return _frame_from_arrays(path, arrays)
+
+
+_ARCHIVE_KEY = "lidarnn_archive_frames"
+
+
+def write_archive(path: PathLike, frames) -> None:
+    """All frames (organized grids and metadata) in one compressed npz: ``frame000000/xyz``, ..."""
+    frames = list(frames)
+    out = {_FRAME_KEY: np.array(_FRAME_VERSION), _ARCHIVE_KEY: np.array(len(frames))}
+    for i, f in enumerate(frames):
+        out.update(_frame_arrays(f, f"frame{i:06d}/"))
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **out)
+
+
+def read_archive(path: PathLike) -> list[Frame]:
+    """The frames written by :func:`write_archive`, in order."""
+    arrays = _load_npz(path)
+    if _ARCHIVE_KEY not in arrays:
+        raise ValueError(f"{path}: not a lidarnn frame archive (no {_ARCHIVE_KEY!r} entry)")
+    if int(arrays[_FRAME_KEY]) != _FRAME_VERSION:
+        raise ValueError(f"{path}: archive version {int(arrays[_FRAME_KEY])}, this reader knows "
+                         f"{_FRAME_VERSION}")
+    return [_frame_from_arrays(path, arrays, f"frame{i:06d}/")
+            for i in range(int(arrays[_ARCHIVE_KEY]))]

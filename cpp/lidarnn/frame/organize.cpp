@@ -200,14 +200,17 @@ std::vector<double> estimate_vertical_deg(const std::vector<double>& elevation_d
   std::partial_sum(sorted.begin(), sorted.end(), prefix.begin() + 1);
   std::vector<double> angles;
   for (size_t i = 0; i < chosen.size(); ++i) {
-    const auto centre = [&](size_t j) { return origin + (static_cast<double>(chosen[j]) + 0.5) * kBinDeg; };
+    const auto centre = [&](size_t j) {
+      return origin + (static_cast<double>(chosen[j]) + 0.5) * kBinDeg;
+    };
     double spacing = std::numeric_limits<double>::infinity();
     if (i > 0) spacing = centre(i) - centre(i - 1);
     if (i + 1 < chosen.size()) spacing = std::min(spacing, centre(i + 1) - centre(i));
     const double window = std::isinf(spacing) ? 0.5 : 0.25 * spacing;
     const auto a = std::lower_bound(sorted.begin(), sorted.end(), centre(i) - window);
     const auto b = std::upper_bound(sorted.begin(), sorted.end(), centre(i) + window);
-    const auto lo = static_cast<size_t>(a - sorted.begin()), hi = static_cast<size_t>(b - sorted.begin());
+    const auto lo = static_cast<size_t>(a - sorted.begin());
+    const auto hi = static_cast<size_t>(b - sorted.begin());
     // The window always holds the peak bin's points, so hi > lo.
     angles.push_back((prefix[hi] - prefix[lo]) / static_cast<double>(hi - lo));
   }
@@ -297,7 +300,7 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
     const int32_t src = res.source_index[cell];
     if (src < 0) continue;
     res.valid[cell] = 1;
-    std::copy_n(xyz + 3 * static_cast<size_t>(src), 3, res.xyz_m.begin() + 3 * static_cast<std::ptrdiff_t>(cell));
+    std::copy_n(xyz + 3 * static_cast<size_t>(src), 3, res.xyz_m.data() + 3 * cell);
   }
   return res;
 }

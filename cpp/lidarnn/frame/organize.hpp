@@ -13,8 +13,8 @@
 //   * vertical angles: peaks of a 0.05 deg elevation histogram ranked by prominence, each refined
 //     to the mean elevation of the points near it;
 //   * columns: the azimuth step between consecutive points of one ring in input order (median,
-//     refined to swept azimuth / steps); if
-//     that is unreliable (shuffled data), the smallest column count keeping collisions under 1 %.
+//     refined to swept azimuth / steps); if that is unreliable (shuffled data), the smallest
+//     column count keeping collisions under 1 %.
 #pragma once
 
 #include <cstddef>

@@ -1,0 +1,100 @@
+"""The CLI: help on every subcommand, --version loads the core, and the demo's path
+simulate -> info -> decode, in every output format."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import lidarnn
+from lidarnn import formats
+
+
+def run(*args, check=True):
+    r = subprocess.run([sys.executable, "-m", "lidarnn", *map(str, args)], capture_output=True,
+                       text=True, timeout=300)
+    if check:
+        assert r.returncode == 0, r.stderr
+    return r
+
+
+@pytest.mark.parametrize("sub", [[], ["info"], ["decode"], ["simulate"], ["bench"]])
+def test_help(sub):
+    r = run(*sub, "--help")
+    assert "usage: lidarnn" in r.stdout
+
+
+def test_version_loads_core():
+    r = run("--version")
+    assert r.stdout.strip() == f"lidarnn {lidarnn.__version__} (core {lidarnn._core.__version__})"
+
+
+def test_no_command_is_usage_error():
+    r = run(check=False)
+    assert r.returncode != 0 and "usage" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    run("simulate", "-o", d / "s.pcap", "--frames", "2", "--seed", "4", "--tum", d / "gt.tum")
+    return d
+
+
+def test_simulate_writes_ground_truth(capture):
+    rows = np.loadtxt(capture / "gt.tum")
+    assert rows.shape[1] == 8 and len(rows) >= 3
+    assert np.allclose(np.linalg.norm(rows[:, 4:], axis=1), 1.0)  # unit quaternions
+    assert np.all(np.diff(rows[:, 0]) > 0)
+
+
+def test_info_json(capture):
+    r = run("info", capture / "s.pcap", "--json")
+    d = json.loads(r.stdout)
+    for k in ["sensor", "packets", "frames", "points", "malformed", "dropped"]:
+        assert k in d
+    assert d["sensor"] == "rs16" and d["rpm"] == 600 and d["columns"] == 1800
+    assert d["frames"] in (2, 3) and d["malformed"] == 0 and d["dropped"] == 0
+    assert d["points"] == sum(f.num_valid for f in lidarnn.open(capture / "s.pcap"))
+
+
+@pytest.mark.parametrize("fmt", ["pcd", "ply", "bin", "npz"])
+def test_decode_formats(capture, tmp_path, fmt):
+    run("decode", capture / "s.pcap", "-o", tmp_path, "--format", fmt)
+    files = sorted(tmp_path.glob(f"frame_*.{fmt}"))
+    frames = list(lidarnn.open(capture / "s.pcap"))
+    assert len(files) == len(frames)
+    if fmt == "npz":
+        back = formats.read_frame_npz(files[0])
+        assert np.array_equal(back.valid, frames[0].valid)
+        assert np.array_equal(back.raw_distance, frames[0].raw_distance)
+    else:
+        xyz, _ = formats.read_points(files[0])
+        assert np.allclose(xyz, frames[0].points(), atol=1e-6)
+
+
+def test_decode_archive(capture, tmp_path):
+    out = tmp_path / "all.npz"
+    run("decode", capture / "s.pcap", "-o", out, "--archive")
+    back = formats.read_archive(out)
+    frames = list(lidarnn.open(capture / "s.pcap"))
+    assert len(back) == len(frames)
+    for a, b in zip(back, frames):
+        assert np.array_equal(a.stamp_ns, b.stamp_ns) and np.array_equal(a.valid, b.valid)
+
+
+def test_errors_are_one_line(tmp_path):
+    r = run("decode", tmp_path / "nope.pcap", "-o", tmp_path / "x", check=False)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "nope.pcap" in r.stderr
+
+
+def test_bench_json_rows():
+    r = run("bench", "convert", "--seconds", "0.05", "--json")
+    rows = json.loads(r.stdout)
+    assert {x["engine"] for x in rows} >= {"lidarnn float", "lidarnn fixed", "numpy float32"}
+    assert all(x["points_per_s_median"] > 0 for x in rows)
