@@ -5,7 +5,7 @@ SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
 PY := .venv/bin/python
 JOBS ?= $(shell nproc)
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
-	libnanoflann-dev libgtest-dev python3 python3-venv python3-dev tcpdump
+	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
 
 .PHONY: deps venv demo test test-cpp test-python bench clean
 

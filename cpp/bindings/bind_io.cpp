@@ -9,6 +9,8 @@
 #include "lidarnn/error.hpp"
 #include "lidarnn/reader/reader.hpp"
 #include "lidarnn/sensors/decoder.hpp"
+#include "lidarnn/source/queue_source.hpp"
+#include "lidarnn/source/udp_source.hpp"
 #include "numpy_util.hpp"
 
 namespace nb = nanobind;
@@ -36,6 +38,10 @@ ReaderOptions parse_options(const nb::dict& d) {
     else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = nb::cast<int>(v);
     else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = nb::cast<int>(v);
     else if (key == "calibration_wait_packets") o.calibration_wait_packets = nb::cast<size_t>(v);
+    else if (key == "raw_payload_bytes") o.raw_payload_bytes = nb::cast<size_t>(v);
+    else if (key == "sensor_address") o.udp.sensor_address = nb::cast<std::string>(v);
+    else if (key == "timeout_s") o.udp.timeout_s = nb::cast<double>(v);
+    else if (key == "queue_packets") o.udp.queue_packets = nb::cast<size_t>(v);
     else throw Error("unknown option '" + key + "'");
   }
   return o;
@@ -95,10 +101,36 @@ void bind_io(nb::module_& m) {
       .def("__init__",
            [](Reader* self, const std::string& uri, const nb::dict& options) {
              ReaderOptions o = parse_options(options);
+             // live sources wait with the GIL released: let Ctrl-C end the stream
+             o.udp.interrupted = [] {
+               nb::gil_scoped_acquire gil;
+               return PyErr_CheckSignals() != 0;
+             };
              auto r = open_reader(uri, o);
              new (self) Reader(std::move(*r));
            },
            nb::arg("uri"), nb::arg("options") = nb::dict())
+      .def_static("fed",
+           [](nb::object iterator, const nb::dict& options, const std::string& description) {
+             // items: (payload bytes, capture_ns, dst_port); called with the GIL re-taken
+             auto pull = [it = nb::borrow(iterator)](FedPacket& out) {
+               nb::gil_scoped_acquire gil;
+               PyObject* item = PyIter_Next(it.ptr());
+               if (!item) {
+                 if (PyErr_Occurred()) throw nb::python_error();
+                 return false;
+               }
+               nb::tuple t = nb::steal<nb::tuple>(item);
+               nb::bytes b = nb::cast<nb::bytes>(t[0]);
+               const auto* d = static_cast<const uint8_t*>(b.data());
+               out.payload.assign(d, d + b.size());
+               out.capture_ns = nb::cast<int64_t>(t[1]);
+               out.dst_port = nb::cast<uint16_t>(t[2]);
+               return true;
+             };
+             return new Reader(make_fed_source(pull, description), parse_options(options));
+           }, nb::arg("iterator"), nb::arg("options"), nb::arg("description"),
+           nb::rv_policy::take_ownership)
       .def("next",
            [](Reader& r) -> nb::object {
              std::optional<Frame> f;
@@ -106,6 +138,7 @@ void bind_io(nb::module_& m) {
                nb::gil_scoped_release nogil;
                f = r.next();
              }
+             if (PyErr_Occurred()) throw nb::python_error();  // Ctrl-C while waiting
              if (!f) return nb::none();
              return frame_dict(std::move(*f));
            })
@@ -134,6 +167,18 @@ void bind_io(nb::module_& m) {
 
 // The decoding benchmark's floor: read every UDP payload of a capture and do nothing with it.
 void bind_io_bench(nb::module_& m) {
+  m.def("replay_udp", [](const std::string& path, const std::string& dest_host, double rate,
+                         int port_offset, const std::string& source_host) {
+    ReplayOptions o;
+    o.dest_host = dest_host;
+    o.rate = rate;
+    o.port_offset = port_offset;
+    o.source_host = source_host;
+    nb::gil_scoped_release nogil;
+    const ReplayResult r = replay_udp(path, o);
+    return std::make_pair(r.sent, r.seconds);
+  }, nb::arg("path"), nb::arg("dest_host") = "127.0.0.1", nb::arg("rate") = 1.0,
+     nb::arg("port_offset") = 0, nb::arg("source_host") = "");
   m.def("count_packets", [](const std::string& path) {
     nb::gil_scoped_release nogil;
     auto src = open_pcap(path);

@@ -25,6 +25,12 @@ OPTIONS = {
     "user_layer_bytes": "bytes before the sensor payload in each UDP payload",
     "tail_layer_bytes": "bytes after it",
     "calibration_wait_packets": "data packets buffered while waiting for DIFOP (default 60000)",
+    "raw_payload_bytes": "raw payload files: bytes per payload (default: recognised, 1206/1248)",
+    "sensor_address": "udp://: accept datagrams only from this IPv4 address",
+    "timeout_s": "udp://: end the stream after this long without a packet (default: never)",
+    "queue_packets": "udp://: packets queued between receiver thread and decoder (16384)",
+    "msg_dir": "ROS 2 bags: folder with the .msg definitions (default: beside the bag)",
+    "topic": "ROS 2 bags: the packet topic (default: every *Scan topic)",
 }
 
 
@@ -54,7 +60,16 @@ class Stream:
         if unknown:
             raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
         self.source = os.fspath(source)
-        self._reader = _core.Reader(self.source, {"sensor": sensor, **options})
+        from . import bag
+        if bag.is_bag(self.source):
+            pk = bag.packets(self.source, options.pop("msg_dir", None), options.pop("topic", None))
+            self._reader = _core.Reader.fed(pk, {"sensor": sensor, **options},
+                                            bag.describe(self.source))
+        else:
+            for k in ("msg_dir", "topic"):
+                if k in options:
+                    raise TypeError(f"option {k!r} applies to ROS 2 bags only")
+            self._reader = _core.Reader(self.source, {"sensor": sensor, **options})
 
     def __iter__(self) -> Iterator[Frame]:
         while (d := self._reader.next()) is not None:
@@ -79,7 +94,8 @@ class Stream:
 def open(source: str | os.PathLike, sensor: str = "auto", **options) -> Stream:  # noqa: A001
     """Open a capture and iterate over its organized frames.
 
-    ``source`` is a pcap or pcapng file; ``sensor`` is "auto" (detected from the packets) or a
+    ``source`` is a pcap or pcapng file, a ROS 2 bag (``.db3`` or its folder), a raw payload
+    file, or ``udp://HOST:PORT`` (live: binds PORT and the sensor's info port on HOST); ``sensor`` is "auto" (detected from the packets) or a
     model name from ``lidarnn.sensors()``. Options are listed in ``lidarnn.io.OPTIONS``.
     Raises ``lidarnn.Error`` (a ValueError) with what and where on unreadable input.
     """

@@ -521,7 +521,8 @@ TEST(SimRs16, DeterministicForASeed) {
   const SimOutput c = simulate_rs16(o);
   ASSERT_EQ(a.records.size(), c.records.size());
   int differ = 0;
-  for (size_t i = 0; i < a.records.size(); ++i) differ += a.records[i].payload != c.records[i].payload;
+  for (size_t i = 0; i < a.records.size(); ++i)
+    differ += a.records[i].payload != c.records[i].payload;
   EXPECT_GT(differ, int(a.records.size()) / 2);
   // Noise: raw distances spread around the true range with about the requested sigma.
   double sum2 = 0;

@@ -5,6 +5,8 @@
 #include <fstream>
 
 #include "lidarnn/error.hpp"
+#include "lidarnn/source/raw_payload.hpp"
+#include "lidarnn/source/udp_source.hpp"
 #include "lidarnn/sensors/robosense/rs_common.hpp"
 
 namespace lidarnn {
@@ -31,7 +33,8 @@ Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
 }
 
 bool Reader::accept_port(const Packet& p) const {
-  if (opt_.decoder.msop_port < 0) return true;  // any port
+  // any port asked for, or a source without ports (bags, raw payload files)
+  if (opt_.decoder.msop_port < 0 || p.dst_port == 0) return true;
   auto ok = [&](int port) { return port != 0 && p.dst_port == port; };
   if (decoder_) {
     const auto [data, info] = decoder_->default_ports();
@@ -170,6 +173,12 @@ Counters Reader::stats() const {
     for (const auto& [k, v] : decoder_->counters()) c[k] += v;
   if (frames_)
     for (const auto& [k, v] : frames_->counters()) c[k] += v;
+  if (const UdpCounters* u = udp_counters(*src_)) {
+    c["udp_rejected_source"] = u->rejected_source;
+    c["udp_queue_overflow"] = u->queue_overflow;
+    c["udp_kernel_drops"] = u->kernel_drops;
+    c["udp_oversize"] = u->oversize;
+  }
   if (decoder_) {
     const int per = decoder_->firings_per_packet();
     c["dropped"] = (c["gap_firings"] + per / 2) / per;  // missing packets, from azimuth gaps
@@ -177,10 +186,26 @@ Counters Reader::stats() const {
   return c;
 }
 
+namespace {
+bool pcap_magic(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  uint8_t m[4] = {0, 0, 0, 0};
+  in.read(reinterpret_cast<char*>(m), 4);
+  const uint32_t le = m[0] | (m[1] << 8) | (m[2] << 16) | (uint32_t{m[3]} << 24);
+  return le == 0xA1B2C3D4 || le == 0xD4C3B2A1 || le == 0xA1B23C4D || le == 0x4D3CB2A1 ||
+         le == 0x0A0D0D0A;  // classic (us, ns, both byte orders) and pcapng
+}
+}  // namespace
+
 std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions& opt) {
-  if (uri.rfind("udp://", 0) == 0)
-    throw Error("live UDP sources ('" + uri + "') are not available in this build yet (issue A2)");
-  return std::make_unique<Reader>(open_pcap(uri, opt.pcap), opt);
+  if (uri.rfind("udp://", 0) == 0) {
+    UdpOptions u = opt.udp;
+    if (u.info_port == 0 && opt.decoder.difop_port > 0) u.info_port = opt.decoder.difop_port;
+    return std::make_unique<Reader>(open_udp(uri, u), opt);
+  }
+  if (!pcap_magic(uri) && (opt.raw_payload_bytes > 0 || looks_like_raw_payloads(uri)))
+    return std::make_unique<Reader>(open_raw_payloads(uri, opt.raw_payload_bytes), opt);
+  return std::make_unique<Reader>(open_pcap(uri, opt.pcap), opt);  // libpcap says what is wrong
 }
 
 }  // namespace lidarnn

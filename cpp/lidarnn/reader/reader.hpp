@@ -13,6 +13,7 @@
 #include "lidarnn/frame/frame.hpp"
 #include "lidarnn/sensors/decoder.hpp"
 #include "lidarnn/source/source.hpp"
+#include "lidarnn/source/udp_source.hpp"
 
 namespace lidarnn {
 
@@ -20,6 +21,8 @@ struct ReaderOptions {
   std::string sensor = "auto";
   DecoderOptions decoder;
   PcapOptions pcap;
+  UdpOptions udp;
+  size_t raw_payload_bytes = 0;  ///< raw payload files: 0 = recognise (1206 or 1248)
   double split_deg = 0;
   /// Data packets kept while waiting for the calibration packet; past this the documented
   /// default calibration is used (a counted warning). 60,000 RS-16 packets = 80 s.
@@ -59,8 +62,9 @@ class Reader {
   bool ended_ = false;
 };
 
-/// Opens a source by name: a pcap/pcapng path now (ROS 2 bags, raw payload files and udp://
-/// follow in issue A2). Throws lidarnn::Error saying what and where.
+/// Opens a source by name: `udp://HOST:PORT` (live), a pcap/pcapng file, or a raw payload file
+/// (ROS 2 bags are read in Python and fed through make_fed_source). Throws lidarnn::Error
+/// saying what and where.
 std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions& opt);
 
 }  // namespace lidarnn

@@ -1,0 +1,168 @@
+"""Sources beside pcap: raw payload files, ROS 2 bags (rosbags) and live UDP over loopback.
+Each must give the same frames as the pcap of the same packets."""
+
+from __future__ import annotations
+
+import random
+import socket
+import threading
+
+import numpy as np
+import pytest
+
+import lidarnn
+from lidarnn import _core
+import pcaptools as pt
+from conftest import real_file
+from test_bad_input import read_datagrams, same
+
+
+@pytest.fixture(scope="module")
+def sim_pcap(tmp_path_factory):
+    from lidarnn.sim import simulate
+    p = tmp_path_factory.mktemp("src") / "sim.pcap"
+    simulate(p, frames=3, seed=21, difop_period_s=0.1, speed_mps=10.0)
+    return p
+
+
+def test_raw_payload_file_matches_pcap(sim_pcap, tmp_path):
+    raw = tmp_path / "payloads.bin"
+    raw.write_bytes(b"".join(d.payload for d in read_datagrams(sim_pcap)))
+    a, b = list(lidarnn.open(raw)), list(lidarnn.open(sim_pcap))
+    assert len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    # a cut last payload is counted, the rest kept (the frames it touched lose its firings)
+    raw.write_bytes(raw.read_bytes()[:-100])
+    s = lidarnn.open(raw)
+    got = list(s)
+    assert s.stats()["truncated_file"] == 1 and len(got) >= len(b) - 1
+    assert all(same(x, y) for x, y in zip(got[: len(b) - 2], b))
+
+
+def test_raw_payload_einride_reads_every_packet():
+    p = real_file("velodyne-vlp16-einride/recording.bin")
+    s = lidarnn.open(p)
+    list(s)
+    assert s.stats()["packets"] == 1000 and "1206 bytes" in s.describe()
+
+
+def test_unrecognised_file_is_a_clear_error(tmp_path):
+    p = tmp_path / "junk.bin"
+    p.write_bytes(bytes(range(256)) * 20)
+    with pytest.raises(lidarnn.Error, match="junk.bin"):
+        lidarnn.open(p)
+
+
+def _write_robosense_bag(path, datagrams):
+    """A ROS 2 bag of robosense_msgs/RobosenseScan, 76 packets per message (like nebula)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    from lidarnn.bag import _BUILTIN
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    for name in ("RobosensePacket", "RobosenseScan"):
+        types.update(get_types_from_msg((_BUILTIN / "robosense_msgs" / f"{name}.msg").read_text(),
+                                        f"robosense_msgs/msg/{name}"))
+    ts.register(types)
+    Packet, Scan = ts.types["robosense_msgs/msg/RobosensePacket"], ts.types["robosense_msgs/msg/RobosenseScan"]
+    Time, Header = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
+
+    def stamp(ns):
+        return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+    with Writer(path, version=8) as w:
+        conn = w.add_connection("/robosense_packets", Scan.__msgtype__, typestore=ts)
+        for i in range(0, len(datagrams), 76):
+            chunk = datagrams[i:i + 76]
+            pk = []
+            for d in chunk:
+                buf = np.zeros(1500, np.uint8)
+                buf[:len(d.payload)] = np.frombuffer(d.payload, np.uint8)
+                pk.append(Packet(stamp=stamp(d.stamp_ns), is_difop=int(d.dst_port == 7788),
+                                 data=buf, size=len(d.payload)))
+            msg = Scan(header=Header(stamp=stamp(chunk[0].stamp_ns), frame_id="rs16"), packets=pk)
+            w.write(conn, chunk[0].stamp_ns, ts.serialize_cdr(msg, Scan.__msgtype__))
+
+
+def test_rs16_bag_matches_pcap(sim_pcap, tmp_path):
+    bag = tmp_path / "rs16_bag"
+    _write_robosense_bag(bag, read_datagrams(sim_pcap))
+    a, b = list(lidarnn.open(bag)), list(lidarnn.open(sim_pcap))
+    assert len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    db3 = next(bag.glob("*.db3"))
+    assert len(list(lidarnn.open(db3))) == len(b)  # the .db3 file itself works too
+
+
+def test_bag_without_definitions_is_clear(tmp_path, sim_pcap):
+    bag = tmp_path / "b"
+    _write_robosense_bag(bag, read_datagrams(sim_pcap)[:10])
+    with pytest.raises(ValueError, match="no topic"):
+        list(lidarnn.open(bag, topic="/nope"))
+
+
+def test_real_bags_read_every_packet():
+    for rel, n in [("robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3", 751),
+                   ("velodyne-vlp16-dual-nebula/1673400471837873222_0.db3", 603)]:
+        s = lidarnn.open(real_file(rel))
+        list(s)
+        assert s.stats()["packets"] == n
+
+
+def _free_offset():
+    rng = random.Random(7)
+    for _ in range(50):
+        off = rng.randrange(20000, 40000)
+        try:
+            for port in (6699 + off, 7788 + off):
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                    s.bind(("127.0.0.1", port))
+            return off
+        except OSError:
+            continue
+    pytest.fail("no free UDP ports on loopback")
+
+
+def _live(capture, rate, extra_senders=(), **opts):
+    off = _free_offset()
+    stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off,
+                          difop_port=7788 + off, timeout_s=1.5, **opts)
+    sent = {}
+
+    def play():
+        sent["n"], sent["s"] = _core.replay_udp(str(capture), "127.0.0.1", rate, off, "")
+
+    threads = [threading.Thread(target=play)]
+    for src in extra_senders:
+        threads.append(threading.Thread(
+            target=lambda src=src: _core.replay_udp(str(capture), "127.0.0.1", rate, off, src)))
+    for t in threads:
+        t.start()
+    frames = list(stream)
+    for t in threads:
+        t.join()
+    return frames, stream.stats(), sent
+
+
+@pytest.mark.parametrize("rate", [1.0, 10.0])
+def test_live_udp_matches_file(sim_pcap, rate):
+    frames, st, sent = _live(sim_pcap, rate)
+    ref = list(lidarnn.open(sim_pcap))
+    assert st["packets"] == sent["n"], "packets lost on loopback"
+    assert st["udp_queue_overflow"] == 0 and st["udp_kernel_drops"] == 0
+    assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
+    if rate == 1.0:  # paced at the sensor's own rate: ~0.4 s for 3 revolutions
+        assert sent["s"] >= 0.25
+
+
+def test_live_udp_rejects_other_hosts(sim_pcap):
+    frames, st, sent = _live(sim_pcap, 10.0, extra_senders=("127.0.0.2",),
+                             sensor_address="127.0.0.1")
+    ref = list(lidarnn.open(sim_pcap))
+    assert st["udp_rejected_source"] == sent["n"]  # every packet of the second host
+    assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
+
+
+def test_live_udp_bad_uri():
+    with pytest.raises(lidarnn.Error, match="udp://"):
+        lidarnn.open("udp://nohost")
+    with pytest.raises(lidarnn.Error, match="bad port"):
+        lidarnn.open("udp://127.0.0.1:99999")
