@@ -45,6 +45,11 @@ if(SKBUILD)
   file(GLOB LIDARNN_BINDINGS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/bindings/*.cpp)
   nanobind_add_module(_core NB_STATIC ${LIDARNN_BINDINGS})
   target_link_libraries(_core PRIVATE lidarnn_core)
+  # reported by `lidarnn bench --json`: numbers are only comparable with the build behind them
+  string(TOUPPER "${CMAKE_BUILD_TYPE}" _bt)
+  target_compile_definitions(_core PRIVATE
+    LIDARNN_COMPILER="${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}"
+    LIDARNN_CXX_FLAGS="${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bt}}")
   install(TARGETS _core LIBRARY DESTINATION lidarnn)
 endif()
 

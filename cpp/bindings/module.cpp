@@ -16,6 +16,7 @@ void bind_organize(nb::module_& m);
 NB_MODULE(_core, m) {
   m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
   m.attr("__version__") = lidarnn::kVersion;
+  m.attr("build_info") = nb::make_tuple(LIDARNN_COMPILER, LIDARNN_CXX_FLAGS);
   bind_io(m);
   bind_io_bench(m);
   bind_convert(m);

@@ -101,12 +101,37 @@ def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
     return [row, peer]
 
 
+def machine() -> dict:
+    """What the numbers depend on: CPU, cores, compiler and flags, commit."""
+    import platform
+    import subprocess
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=os.path.dirname(__file__), timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    compiler, flags = _core.build_info
+    return {"cpu": cpu, "cores": os.cpu_count(), "compiler": compiler, "flags": flags.strip(),
+            "commit": commit or None, "lidarnn": _core.__version__}
+
+
 def run(what: str, input: str | None = None, seconds: float = 1.0) -> list[dict]:
     if what == "convert":
-        return bench_convert(seconds)
-    if what == "decode":
-        return bench_decode(input, seconds)
-    raise ValueError(f"unknown benchmark {what!r}")
+        rows = bench_convert(seconds)
+    elif what == "decode":
+        rows = bench_decode(input, seconds)
+    else:
+        raise ValueError(f"unknown benchmark {what!r}")
+    m = machine()
+    for r in rows:
+        r["machine"] = m
+    return rows
 
 
 def print_table(rows: list[dict]) -> None:

@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Sequence
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
+_INPUT_HELP = ("pcap/pcapng file, ROS 2 bag (.db3 or its folder), raw payload file, or "
+               "udp://HOST:PORT (live)")
 
 
 def _add_reader_options(p: argparse.ArgumentParser) -> None:
@@ -28,11 +30,17 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
                    help="bytes before the payload in each UDP datagram")
     g.add_argument("--tail-layer", dest="tail_layer_bytes", type=int,
                    help="bytes after the payload")
+    g.add_argument("--sensor-address", help="udp://: accept packets only from this IPv4 address")
+    g.add_argument("--timeout", dest="timeout_s", type=float,
+                   help="udp://: stop after this many seconds without a packet")
+    g.add_argument("--msg-dir", help="ROS 2 bags: folder with the .msg definitions")
+    g.add_argument("--topic", help="ROS 2 bags: the packet topic")
 
 
 def _reader_options(a: argparse.Namespace) -> dict:
     keys = ["split_deg", "calibration_file", "distance_resolution_m", "time_source", "msop_port",
-            "difop_port", "min_range_m", "max_range_m", "user_layer_bytes", "tail_layer_bytes"]
+            "difop_port", "min_range_m", "max_range_m", "user_layer_bytes", "tail_layer_bytes",
+            "sensor_address", "timeout_s", "msg_dir", "topic"]
     return {k: getattr(a, k) for k in keys if getattr(a, k) is not None}
 
 
@@ -116,14 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("info", help="summarise a capture: sensor, packets, frames, warnings",
                        description="Read a capture and print what it holds.")
-    s.add_argument("input", help="pcap / pcapng file")
+    s.add_argument("input", help=_INPUT_HELP)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     _add_reader_options(s)
     s.set_defaults(func=cmd_info)
 
     s = sub.add_parser("decode", help="decode a capture into point-cloud files",
                        description="Decode every frame of a capture into files.")
-    s.add_argument("input", help="pcap / pcapng file")
+    s.add_argument("input", help=_INPUT_HELP)
     s.add_argument("-o", "--output", required=True,
                    help="output directory (one file per frame), or .npz file with --archive")
     s.add_argument("--format", choices=["pcd", "ply", "bin", "npz"], default="pcd",
