@@ -20,6 +20,9 @@ endif()
 
 option(LIDARNN_BUILD_TESTS "Build the C++ tests (GoogleTest)" ON)
 option(LIDARNN_BUILD_BENCH "Build the C++ benchmarks" ON)
+# The package is always built on the machine that runs it (pip install . / make), so it may use
+# that CPU's vector units.
+option(LIDARNN_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
 set(LIDARNN_SANITIZE "" CACHE STRING "Sanitizers, e.g. address,undefined")
 if(LIDARNN_SANITIZE)
   add_compile_options(-fsanitize=${LIDARNN_SANITIZE} -fno-omit-frame-pointer)
@@ -30,14 +33,21 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(PCAP REQUIRED IMPORTED_TARGET libpcap)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Threads REQUIRED)
+find_package(yaml-cpp REQUIRED)
 
 # The C++ core: every .cpp under cpp/lidarnn, one static library.
 file(GLOB_RECURSE LIDARNN_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/lidarnn/*.cpp)
 add_library(lidarnn_core STATIC ${LIDARNN_SOURCES})
 target_include_directories(lidarnn_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
 target_compile_definitions(lidarnn_core PUBLIC LIDARNN_VERSION="${LIDARNN_VERSION}")
-target_compile_options(lidarnn_core PRIVATE -Wall -Wextra -Wpedantic)
-target_link_libraries(lidarnn_core PUBLIC PkgConfig::PCAP Eigen3::Eigen Threads::Threads)
+# -ffp-contract=off: no fused multiply-adds, so every engine computes a squared distance with the
+# same IEEE operations as the float64 oracle (numpy), and results compare bit for bit.
+target_compile_options(lidarnn_core PRIVATE -Wall -Wextra -Wpedantic -ffp-contract=off)
+if(LIDARNN_NATIVE)
+  # PUBLIC: Eigen's alignment (and so struct layouts) must agree in every translation unit
+  target_compile_options(lidarnn_core PUBLIC -march=native)
+endif()
+target_link_libraries(lidarnn_core PUBLIC PkgConfig::PCAP Eigen3::Eigen Threads::Threads yaml-cpp)
 
 if(SKBUILD)
   find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Module)

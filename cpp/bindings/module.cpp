@@ -12,6 +12,7 @@ void bind_convert(nb::module_& m);
 void bind_convert_bench(nb::module_& m);
 void bind_sim(nb::module_& m);
 void bind_organize(nb::module_& m);
+void bind_nn(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
@@ -23,4 +24,5 @@ NB_MODULE(_core, m) {
   bind_convert_bench(m);
   bind_sim(m);
   bind_organize(m);
+  bind_nn(m);
 }

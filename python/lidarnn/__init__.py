@@ -8,8 +8,10 @@ from . import _core
 from ._core import Error
 from .frame import Frame
 from .io import Stream, info, open, sensors  # noqa: A004 - lidarnn.open is the public name
+from .nn import NearestNeighbors, NNResult
 from .organize import organize
 
 __version__ = _core.__version__
 
-__all__ = ["Error", "Frame", "Stream", "info", "open", "organize", "sensors", "__version__"]
+__all__ = ["Error", "Frame", "NNResult", "NearestNeighbors", "Stream", "info", "open", "organize",
+           "sensors", "__version__"]

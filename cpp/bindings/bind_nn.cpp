@@ -1,0 +1,125 @@
+// lidarnn._core.NN: one engine over a set of base frames (issue B). The Python class
+// lidarnn.NearestNeighbors wraps it.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <chrono>
+#include <memory>
+#include <functional>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/nn/base_set.hpp"
+#include "lidarnn/nn/brute_force.hpp"
+#include "lidarnn/nn/kdtree.hpp"
+#include "numpy_util.hpp"
+
+namespace nb = nanobind;
+using namespace lidarnn;
+using namespace lidarnn::nn;
+using lidarnn_py::to_numpy;
+
+namespace {
+
+using Grid = nb::ndarray<const float, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+using Mask = nb::ndarray<const uint8_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Pose = nb::ndarray<const double, nb::shape<4, 4>, nb::c_contig, nb::device::cpu>;
+using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+
+class NN {
+ public:
+  NN(const std::string& method, const std::vector<nb::tuple>& bases) : method_(method) {
+    std::vector<BaseFrameView> views;
+    for (const nb::tuple& t : bases) {
+      Grid xyz = nb::cast<Grid>(t[0]);
+      Mask valid = nb::cast<Mask>(t[1]);
+      Pose pose = nb::cast<Pose>(t[2]);
+      if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1))
+        throw Error("base frame arrays disagree: xyz must be (rings, columns, 3), valid (rings, columns)");
+      BaseFrameView v;
+      v.rings = static_cast<int>(xyz.shape(0));
+      v.columns = static_cast<int>(xyz.shape(1));
+      v.xyz_m = xyz.data();
+      v.valid = valid.data();
+      Eigen::Matrix4d M;
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) M(r, c) = pose.data()[4 * r + c];
+      if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
+        throw Error("pose must be a finite 4 x 4 rigid transform with last row 0 0 0 1");
+      const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+      if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
+          R.determinant() < 0)
+        throw Error("pose rotation is not orthonormal (R^T R != I or det R < 0)");
+      v.T_world_base.matrix() = M;
+      views.push_back(v);
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    set_ = std::make_unique<BaseSet>(views);
+    if (method == "brute") make<BruteForce>();
+    else if (method == "kdtree") make<KdTree>();
+    else throw Error("unknown method '" + method + "'; known: brute, kdtree");
+    build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  }
+
+  nb::dict query(Points pts, const QueryOptions& opt) const {
+    if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
+    QueryResult r;
+    double ms = 0;
+    {
+      nb::gil_scoped_release nogil;
+      const auto t0 = std::chrono::steady_clock::now();
+      query_(pts.data(), pts.shape(0), opt, r);
+      ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    }
+    const size_t n = r.n, k = static_cast<size_t>(r.k);
+    nb::dict d;
+    d["sq_dist"] = to_numpy(std::move(r.sq_dist_m2), {n, k});
+    d["base"] = to_numpy(std::move(r.base), {n, k});
+    d["index"] = to_numpy(std::move(r.index), {n, k});
+    d["found"] = to_numpy(std::move(r.found), {n, k});
+    d["computations"] = to_numpy(std::move(r.computations), {n});
+    d["query_ms"] = ms;
+    return d;
+  }
+
+  double build_ms() const { return build_ms_; }
+  size_t points() const { return set_->points(); }
+  const std::string& method() const { return method_; }
+
+ private:
+  // engines share a call shape, not a base class (traits, as small_gicp): hold one behind a closure
+  template <class Engine>
+  void make() {
+    auto e = std::make_shared<Engine>(*set_);
+    engine_ = e;
+    query_ = [e](const double* q, size_t n, const QueryOptions& o, QueryResult& r) {
+      e->query(q, n, o, r);
+    };
+  }
+
+  std::string method_;
+  std::unique_ptr<BaseSet> set_;
+  std::shared_ptr<void> engine_;
+  std::function<void(const double*, size_t, const QueryOptions&, QueryResult&)> query_;
+  double build_ms_ = 0;
+};
+
+}  // namespace
+
+void bind_nn(nb::module_& m) {
+  nb::class_<QueryOptions>(m, "QueryOptions")
+      .def(nb::init<>())
+      .def_rw("k", &QueryOptions::k)
+      .def_rw("max_distance_m", &QueryOptions::max_distance_m)
+      .def_rw("nnt_m", &QueryOptions::nnt_m)
+      .def_rw("lookahead", &QueryOptions::lookahead)
+      .def_rw("threads", &QueryOptions::threads);
+  nb::class_<NN>(m, "NN")
+      .def(nb::init<const std::string&, const std::vector<nb::tuple>&>(), nb::arg("method"),
+           nb::arg("bases"))
+      .def("query", &NN::query)
+      .def_prop_ro("build_ms", &NN::build_ms)
+      .def_prop_ro("points", &NN::points)
+      .def_prop_ro("method", &NN::method);
+}

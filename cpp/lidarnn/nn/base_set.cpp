@@ -1,0 +1,80 @@
+#include "lidarnn/nn/base_set.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <thread>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn::nn {
+
+BaseSet::BaseSet(const std::vector<BaseFrameView>& frames) {
+  for (size_t bi = 0; bi < frames.size(); ++bi) {
+    const BaseFrameView& f = frames[bi];
+    if (f.rings <= 0 || f.columns <= 0 || !f.xyz_m)
+      throw Error("base " + std::to_string(bi) + ": empty or unshaped frame");
+    if (!f.T_world_base.matrix().allFinite())
+      throw Error("base " + std::to_string(bi) + ": pose is not finite");
+    Base b;
+    b.rings = f.rings;
+    b.columns = f.columns;
+    b.T_world_base = f.T_world_base;
+    b.T_base_world = f.T_world_base.inverse();
+    const size_t cells = static_cast<size_t>(f.rings) * f.columns;
+    b.xyz_m.assign(f.xyz_m, f.xyz_m + 3 * cells);
+    b.valid.resize(cells);
+    b.first = wx_.size();
+    for (size_t c = 0; c < cells; ++c) {
+      const float* p = f.xyz_m + 3 * c;
+      const bool finite = std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+      b.valid[c] = finite && (!f.valid || f.valid[c]);
+      if (!b.valid[c]) continue;
+      const Eigen::Vector3d w = f.T_world_base * Eigen::Vector3d(p[0], p[1], p[2]);
+      b.wx.push_back(w.x());
+      b.wy.push_back(w.y());
+      b.wz.push_back(w.z());
+      b.cell.push_back(static_cast<int32_t>(c));
+      wx_.push_back(w.x());
+      wy_.push_back(w.y());
+      wz_.push_back(w.z());
+      base_of_.push_back(static_cast<int32_t>(bi));
+      cell_of_.push_back(static_cast<int32_t>(c));
+    }
+    bases_.push_back(std::move(b));
+  }
+}
+
+void QueryResult::reset(size_t n_queries, int k_neighbours) {
+  n = n_queries;
+  k = k_neighbours;
+  const size_t m = n * static_cast<size_t>(k);
+  sq_dist_m2.assign(m, kInf);
+  base.assign(m, -1);
+  index.assign(m, -1);
+  found.assign(m, 0);
+  computations.assign(n, 0);
+}
+
+void KBest::store(QueryResult& r, size_t q) const {
+  const size_t o = q * static_cast<size_t>(r.k);
+  for (int j = 0; j < n; ++j) {
+    r.sq_dist_m2[o + j] = d[j];
+    r.base[o + j] = b[j];
+    r.index[o + j] = i[j];
+    r.found[o + j] = 1;
+  }
+}
+
+void parallel_for(size_t n, int threads, const std::function<void(size_t, size_t)>& f) {
+  const size_t t = static_cast<size_t>(std::max(1, threads));
+  if (t == 1 || n < 2 * t) {
+    f(0, n);
+    return;
+  }
+  std::vector<std::thread> pool;
+  const size_t chunk = (n + t - 1) / t;
+  for (size_t s = 0; s < n; s += chunk) pool.emplace_back(f, s, std::min(n, s + chunk));
+  for (auto& th : pool) th.join();
+}
+
+}  // namespace lidarnn::nn

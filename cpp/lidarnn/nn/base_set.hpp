@@ -1,0 +1,124 @@
+// The base frames every NN engine searches (paper §II-B: up to n = 5 "Base" frames), built once
+// per set of bases and shared by the engines (issue B).
+//
+// Conventions every engine follows, so that results are comparable bit for bit:
+//   * a candidate's squared distance is computed in float64 as dx*dx + dy*dy + dz*dz with
+//     d = q_world - b_world, b_world = T_world_base * p_base computed once here in float64
+//     from the frame's float32 sensor-frame point (sq_dist_m2);
+//   * ties (equal sq_dist_m2) go to the lowest (base, index); index = ring * columns + column
+//     (the Frame arrays' row-major cell index).
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <vector>
+
+namespace lidarnn::nn {
+
+/// One organized base frame as the caller holds it (no copy is kept of these pointers).
+struct BaseFrameView {
+  int rings = 0, columns = 0;
+  const float* xyz_m = nullptr;     ///< rings * columns * 3, sensor frame; NaN where invalid
+  const uint8_t* valid = nullptr;   ///< rings * columns; null = valid wherever xyz is finite
+  Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
+};
+
+struct Base {
+  int rings = 0, columns = 0;
+  Eigen::Isometry3d T_world_base, T_base_world;
+  std::vector<float> xyz_m;         ///< sensor frame, all cells (NaN where invalid)
+  std::vector<uint8_t> valid;       ///< all cells
+  // valid points only, in cell order (row-major), world frame, structure of arrays
+  std::vector<double> wx, wy, wz;
+  std::vector<int32_t> cell;        ///< cell index of each valid point
+  size_t first = 0;                 ///< offset of this base's points in BaseSet's flat arrays
+};
+
+class BaseSet {
+ public:
+  /// Throws lidarnn::Error on inconsistent shapes or non-finite poses.
+  explicit BaseSet(const std::vector<BaseFrameView>& frames);
+  const std::vector<Base>& bases() const { return bases_; }
+  size_t size() const { return bases_.size(); }
+  size_t points() const { return wx_.size(); }  ///< valid points over all bases
+  // all bases' valid points in (base, cell) order: the oracle's scan order
+  const std::vector<double>& wx() const { return wx_; }
+  const std::vector<double>& wy() const { return wy_; }
+  const std::vector<double>& wz() const { return wz_; }
+  const std::vector<int32_t>& base_of() const { return base_of_; }
+  const std::vector<int32_t>& cell_of() const { return cell_of_; }
+
+ private:
+  std::vector<Base> bases_;
+  std::vector<double> wx_, wy_, wz_;
+  std::vector<int32_t> base_of_, cell_of_;
+};
+
+inline constexpr double kInf = std::numeric_limits<double>::infinity();
+
+struct QueryOptions {
+  int k = 1;
+  double max_distance_m = kInf;  ///< cut-off: no neighbour beyond it is returned
+  double nnt_m = 0.0;            ///< paper engine: early-stop threshold (not a cut-off)
+  int lookahead = 50;            ///< paper engine: candidates checked after the first NNT hit
+  int threads = 1;
+};
+
+/// Results for n queries, k neighbours each, row-major (n, k); unfound slots: sq_dist inf,
+/// base -1, index -1, found 0.
+struct QueryResult {
+  size_t n = 0;
+  int k = 0;
+  std::vector<double> sq_dist_m2;
+  std::vector<int32_t> base, index;
+  std::vector<uint8_t> found;
+  std::vector<int64_t> computations;  ///< distance computations per query
+
+  void reset(size_t n_queries, int k_neighbours);
+};
+
+/// The k best (sq_dist, base, index) of one query, ties to the lowest (base, index): insert only
+/// if strictly better than the current k-th (candidates are offered in any order, so ties are
+/// compared on (base, index) too).
+struct KBest {
+  int k = 1;
+  double limit_m2 = kInf;  ///< max_distance^2: nothing beyond is kept
+  int n = 0;
+  double d[64];
+  int32_t b[64], i[64];
+
+  void init(int k_, double limit) { k = k_; limit_m2 = limit; n = 0; }
+  /// the current pruning radius^2: k-th best, or the cut-off while fewer than k are known
+  double worst() const { return n < k ? limit_m2 : d[n - 1]; }
+  static bool before(double d1, int32_t b1, int32_t i1, double d2, int32_t b2, int32_t i2) {
+    return d1 < d2 || (d1 == d2 && (b1 < b2 || (b1 == b2 && i1 < i2)));
+  }
+  void offer(double dist, int32_t base, int32_t idx) {
+    if (dist > limit_m2) return;
+    if (n == k && !before(dist, base, idx, d[n - 1], b[n - 1], i[n - 1])) return;
+    int j = n < k ? n++ : n - 1;
+    while (j > 0 && before(dist, base, idx, d[j - 1], b[j - 1], i[j - 1])) {
+      d[j] = d[j - 1];
+      b[j] = b[j - 1];
+      i[j] = i[j - 1];
+      --j;
+    }
+    d[j] = dist;
+    b[j] = base;
+    i[j] = idx;
+  }
+  void store(QueryResult& r, size_t q) const;
+};
+
+inline double sq_dist_m2(double qx, double qy, double qz, double bx, double by, double bz) {
+  const double dx = qx - bx, dy = qy - by, dz = qz - bz;
+  return dx * dx + dy * dy + dz * dz;
+}
+
+/// Runs f(begin, end) over [0, n) split into `threads` contiguous chunks (results must not
+/// depend on the split: every engine writes only its own queries' rows).
+void parallel_for(size_t n, int threads, const std::function<void(size_t, size_t)>& f);
+
+}  // namespace lidarnn::nn

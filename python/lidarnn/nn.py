@@ -1,0 +1,104 @@
+"""Nearest-neighbour search over organized base frames (issue B).
+
+``NearestNeighbors(bases, poses, method=...)`` builds one engine over up to n base frames with
+their poses ``T_world_base``; ``.query(points_world, k)`` returns, per query, the k nearest base
+points. Every float engine computes a candidate's squared distance in float64 in the world frame
+with the same operations, and ties go to the lowest (base, index), index = ring * columns +
+column, so engines agree bit for bit where they are exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from . import _core
+from .frame import Frame
+
+METHODS = ("exact", "paper", "kdtree", "brute")
+
+
+@dataclass
+class NNResult:
+    """Per query (N) and neighbour (k): ``sq_dist`` (m^2, inf if none), ``base`` and ``index``
+    (-1 if none), ``found``; ``computations`` (N,) distance computations; ``query_ms``."""
+
+    sq_dist: np.ndarray
+    base: np.ndarray
+    index: np.ndarray
+    found: np.ndarray
+    computations: np.ndarray
+    query_ms: float
+
+    def cell(self, columns: int) -> tuple[np.ndarray, np.ndarray]:
+        """(ring, column) of each neighbour (-1 where none)."""
+        ring = np.where(self.index >= 0, self.index // columns, -1)
+        col = np.where(self.index >= 0, self.index % columns, -1)
+        return ring, col
+
+
+def _pose(p) -> np.ndarray:
+    m = np.ascontiguousarray(np.asarray(p, dtype=np.float64))
+    if m.shape != (4, 4):
+        raise ValueError(f"a pose must be a 4 x 4 matrix T_world_base, got shape {m.shape}")
+    return m
+
+
+class NearestNeighbors:
+    """One NN engine over base frames.
+
+    Args:
+        bases: ``Frame``s (organized grids); their ``xyz`` is in each base's sensor frame.
+        poses: 4 x 4 ``T_world_base`` per base (default identity).
+        method: "exact" (scan-order, equals the oracle), "paper" (HA-BFNN: NNT + look-ahead),
+            "kdtree" (nanoflann), "brute" (the float64 oracle).
+        max_distance: cut-off in metres: no neighbour beyond it is returned.
+        nnt: the paper engine's early-stop threshold in metres (not a cut-off).
+        lookahead: the paper engine's candidates checked after the first NNT hit (default 50).
+        threads: worker threads for queries (results do not depend on it).
+    """
+
+    def __init__(self, bases: Sequence[Frame], poses: Optional[Sequence] = None,
+                 method: str = "exact", max_distance: Optional[float] = None,
+                 nnt: Optional[float] = None, lookahead: int = 50, threads: int = 1):
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+        bases = list(bases)
+        if not bases:
+            raise ValueError("at least one base frame is needed")
+        if poses is None:
+            poses = [np.eye(4)] * len(bases)
+        poses = list(poses)
+        if len(poses) != len(bases):
+            raise ValueError(f"{len(bases)} bases but {len(poses)} poses")
+        self.method = method
+        self.shapes = [b.shape for b in bases]
+        self._opts = _core.QueryOptions()
+        self._opts.max_distance_m = float("inf") if max_distance is None else float(max_distance)
+        self._opts.nnt_m = 0.0 if nnt is None else float(nnt)
+        self._opts.lookahead = int(lookahead)
+        self._opts.threads = int(threads)
+        args = [(np.ascontiguousarray(b.xyz, dtype=np.float32),
+                 np.ascontiguousarray(b.valid, dtype=np.uint8), _pose(p))
+                for b, p in zip(bases, poses)]
+        self._nn = _core.NN(method, args)
+
+    @property
+    def build_ms(self) -> float:
+        """Time to build the engine (copying the bases included), ms."""
+        return self._nn.build_ms
+
+    @property
+    def points(self) -> int:
+        """Valid base points searched."""
+        return self._nn.points
+
+    def query(self, points_world, k: int = 1) -> NNResult:
+        """The k nearest base points of each query point ((N, 3), world frame, metres)."""
+        q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))
+        if q.ndim != 2 or q.shape[1] != 3:
+            raise ValueError(f"points must have shape (N, 3), got {q.shape}")
+        self._opts.k = int(k)
+        return NNResult(**self._nn.query(q, self._opts))
