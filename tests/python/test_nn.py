@@ -1,0 +1,146 @@
+"""NN engines against the float64 oracle (DEVELOPERS.md exactness rule), ties, cut-offs, threads,
+bad input. Frames come from the simulator, so they have holes, collisions and real geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import lidarnn
+from lidarnn.sim import simulate
+
+EXACT = ["brute", "kdtree"]
+
+
+def rot_z(deg):
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+
+def pose(tx=0.0, ty=0.0, tz=0.0, yaw=0.0):
+    T = np.eye(4)
+    T[:3, :3] = rot_z(yaw)
+    T[:3, 3] = [tx, ty, tz]
+    return T
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    p = tmp_path_factory.mktemp("nn") / "seq.pcap"
+    simulate(p, frames=6, seed=8, speed_mps=6.0, yaw_rate_dps=15.0)
+    return list(lidarnn.open(p))[:6]
+
+
+def oracle(bases, poses, q, k, max_distance=None):
+    """float64 brute force in numpy: (sq_dist, base, index) sorted by (d, base, index)."""
+    pts, bid, idx = [], [], []
+    for b, (f, T) in enumerate(zip(bases, poses)):
+        cells = np.flatnonzero(f.valid.ravel())
+        p = f.xyz.reshape(-1, 3)[cells].astype(np.float64)
+        pts.append(p @ T[:3, :3].T + T[:3, 3])
+        bid.append(np.full(len(cells), b))
+        idx.append(cells)
+    pts, bid, idx = np.concatenate(pts), np.concatenate(bid), np.concatenate(idx)
+    out_d = np.full((len(q), k), np.inf)
+    for i, x in enumerate(q):
+        d = ((pts - x) ** 2).sum(1)
+        if max_distance is not None:
+            d = np.where(d <= max_distance ** 2, d, np.inf)
+        order = np.lexsort((idx, bid, d))[:k]
+        out_d[i] = d[order]
+    return out_d
+
+
+def check_exact(res, ref_d):
+    """DEVELOPERS.md: each returned sq distance equals the oracle's within 1e-9 m^2 + 1e-6 rel."""
+    found = np.isfinite(ref_d)
+    assert np.array_equal(res.found.astype(bool), found)
+    tol = 1e-9 + 1e-6 * ref_d[found]
+    assert np.all(np.abs(res.sq_dist[found] - ref_d[found]) <= tol)
+
+
+def queries(frame, T, n, seed):
+    rng = np.random.default_rng(seed)
+    p = frame.points().astype(np.float64)
+    p = p[rng.choice(len(p), n, replace=False)]
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+@pytest.mark.parametrize("method", EXACT)
+@pytest.mark.parametrize("k,max_distance", [(1, None), (5, None), (1, 0.5), (5, 2.0)])
+def test_engines_equal_oracle(frames, method, k, max_distance):
+    bases, qf = frames[:5], frames[5]
+    poses = [pose(0.6 * i, 0.1 * i, 0.0, 1.5 * i) for i in range(5)]
+    q = queries(qf, pose(0.4, -0.3, 0.05, 20.0), 300, seed=1)
+    nn = lidarnn.NearestNeighbors(bases, poses, method=method, max_distance=max_distance)
+    r = nn.query(q, k=k)
+    check_exact(r, oracle(bases, poses, q, k, max_distance))
+    assert r.sq_dist.shape == (300, k) and r.computations.shape == (300,)
+
+
+def test_engines_agree_bit_for_bit(frames):
+    bases = frames[:3]
+    poses = [pose(yaw=y) for y in (0, 90, 180)]
+    q = queries(frames[4], pose(2.0, 1.0, 0.0, 170.0), 2000, seed=2)
+    a = lidarnn.NearestNeighbors(bases, poses, method="brute").query(q, k=3)
+    b = lidarnn.NearestNeighbors(bases, poses, method="kdtree").query(q, k=3)
+    for f in ("sq_dist", "base", "index", "found"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+def test_ties_go_to_lowest_base_and_index(frames):
+    f = frames[0]
+    # the same frame twice with the same pose: every query ties across bases -> base 0 wins
+    nn = lidarnn.NearestNeighbors([f, f], method="kdtree")
+    q = f.points()[:500].astype(np.float64)
+    for m in EXACT:
+        r = lidarnn.NearestNeighbors([f, f], method=m).query(q, k=2)
+        assert np.all(r.sq_dist[:, 0] == 0) and np.all(r.base[:, 0] == 0) and np.all(r.base[:, 1] == 1)
+        assert np.array_equal(r.index[:, 0], r.index[:, 1])
+    assert nn.points == 2 * f.num_valid
+
+
+@pytest.mark.parametrize("method", EXACT)
+def test_threads_do_not_change_results(frames, method):
+    q = queries(frames[5], pose(0.5, 0.5, 0, 5), 1000, seed=3)
+    r1 = lidarnn.NearestNeighbors(frames[:2], method=method, threads=1).query(q, k=2)
+    r2 = lidarnn.NearestNeighbors(frames[:2], method=method, threads=2).query(q, k=2)
+    for f in ("sq_dist", "base", "index", "found", "computations"):
+        assert np.array_equal(getattr(r1, f), getattr(r2, f)), f
+
+
+@pytest.mark.parametrize("method", EXACT)
+def test_bad_queries_and_empty_bases(frames, method):
+    f = frames[0]
+    nn = lidarnn.NearestNeighbors([f], method=method, max_distance=1.0)
+    q = np.array([[np.nan, 0, 0], [np.inf, 1, 1], [1e6, 0, 0], [5.0, 0.0, -1.7]])
+    r = nn.query(q)
+    assert not r.found[:3].any() and np.all(r.index[:3] == -1) and np.all(np.isinf(r.sq_dist[:3]))
+    assert r.computations[0] == 0 and r.computations[1] == 0
+    empty = lidarnn.Frame(xyz=np.full((16, 10, 3), np.nan, np.float32),
+                          valid=np.zeros((16, 10), bool), intensity=np.zeros((16, 10), np.uint8),
+                          stamp_ns=np.zeros((16, 10), np.int64))
+    r = lidarnn.NearestNeighbors([empty], method=method).query(q)
+    assert not r.found.any()
+    r = nn.query(np.zeros((0, 3)))
+    assert r.sq_dist.shape == (0, 1)
+    with pytest.raises(ValueError, match="k must be"):
+        nn.query(q, k=0)
+    with pytest.raises(ValueError, match="shape"):
+        nn.query(np.zeros((4, 2)))
+
+
+def test_bad_construction(frames):
+    f = frames[0]
+    with pytest.raises(ValueError, match="poses"):
+        lidarnn.NearestNeighbors([f], [np.eye(4), np.eye(4)])
+    with pytest.raises(ValueError, match="4 x 4"):
+        lidarnn.NearestNeighbors([f], [np.eye(3)])
+    with pytest.raises(ValueError, match="orthonormal"):
+        lidarnn.NearestNeighbors([f], [np.diag([2.0, 1, 1, 1])])
+    with pytest.raises(ValueError, match="unknown method"):
+        lidarnn.NearestNeighbors([f], method="magic")
+    with pytest.raises(ValueError, match="at least one"):
+        lidarnn.NearestNeighbors([])
+    with pytest.raises(ValueError, match="max_distance"):
+        lidarnn.NearestNeighbors([f], method="brute", max_distance=0).query(np.zeros((1, 3)))
