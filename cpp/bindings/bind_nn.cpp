@@ -13,6 +13,7 @@
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/brute_force.hpp"
 #include "lidarnn/nn/kdtree.hpp"
+#include "lidarnn/nn/paper_search.hpp"
 #include "numpy_util.hpp"
 
 namespace nb = nanobind;
@@ -26,6 +27,21 @@ using Grid = nb::ndarray<const float, nb::ndim<3>, nb::c_contig, nb::device::cpu
 using Mask = nb::ndarray<const uint8_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Pose = nb::ndarray<const double, nb::shape<4, 4>, nb::c_contig, nb::device::cpu>;
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+
+Eigen::Isometry3d to_isometry(const Pose& pose) {
+  Eigen::Matrix4d M;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) M(r, c) = pose.data()[4 * r + c];
+  if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
+    throw Error("pose must be a finite 4 x 4 rigid transform with last row 0 0 0 1");
+  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
+      R.determinant() < 0)
+    throw Error("pose rotation is not orthonormal (R^T R != I or det R < 0)");
+  Eigen::Isometry3d T;
+  T.matrix() = M;
+  return T;
+}
 
 class NN {
  public:
@@ -42,36 +58,56 @@ class NN {
       v.columns = static_cast<int>(xyz.shape(1));
       v.xyz_m = xyz.data();
       v.valid = valid.data();
-      Eigen::Matrix4d M;
-      for (int r = 0; r < 4; ++r)
-        for (int c = 0; c < 4; ++c) M(r, c) = pose.data()[4 * r + c];
-      if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
-        throw Error("pose must be a finite 4 x 4 rigid transform with last row 0 0 0 1");
-      const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-      if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
-          R.determinant() < 0)
-        throw Error("pose rotation is not orthonormal (R^T R != I or det R < 0)");
-      v.T_world_base.matrix() = M;
+      v.T_world_base = to_isometry(pose);
       views.push_back(v);
     }
     const auto t0 = std::chrono::steady_clock::now();
     set_ = std::make_unique<BaseSet>(views);
     if (method == "brute") make<BruteForce>();
     else if (method == "kdtree") make<KdTree>();
-    else throw Error("unknown method '" + method + "'; known: brute, kdtree");
+    else if (method == "paper") {
+      make<PaperSearch>();
+      paper_ = std::static_pointer_cast<PaperSearch>(engine_);
+    } else throw Error("unknown method '" + method + "'; known: brute, kdtree, paper");
     build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
 
   nb::dict query(Points pts, const QueryOptions& opt) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     QueryResult r;
-    double ms = 0;
-    {
-      nb::gil_scoped_release nogil;
-      const auto t0 = std::chrono::steady_clock::now();
-      query_(pts.data(), pts.shape(0), opt, r);
-      ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    }
+    const double ms = timed([&] { query_(pts.data(), pts.shape(0), opt, r); });
+    return pack(std::move(r), ms);
+  }
+
+  /// A whole frame and its pose: the paper engine starts each cell at its own storage position;
+  /// the others get the same world points (invalid cells: no result, no computations).
+  nb::dict query_frame(Grid xyz, Mask valid, Pose pose, const QueryOptions& opt) const {
+    if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1))
+      throw Error("frame arrays disagree: xyz must be (rings, columns, 3), valid (rings, columns)");
+    const Eigen::Isometry3d T = to_isometry(pose);
+    const int rings = static_cast<int>(xyz.shape(0)), cols = static_cast<int>(xyz.shape(1));
+    QueryResult r;
+    const double ms = timed([&] {
+      if (paper_) {
+        paper_->query_frame(xyz.data(), valid.data(), rings, cols, T, opt, r);
+      } else {
+        const std::vector<double> q =
+            PaperSearch::frame_to_world(xyz.data(), valid.data(), size_t(rings) * cols, T);
+        query_(q.data(), q.size() / 3, opt, r);
+      }
+    });
+    return pack(std::move(r), ms);
+  }
+
+  template <class F>
+  static double timed(F&& f) {
+    nb::gil_scoped_release nogil;
+    const auto t0 = std::chrono::steady_clock::now();
+    f();
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  }
+
+  static nb::dict pack(QueryResult&& r, double ms) {
     const size_t n = r.n, k = static_cast<size_t>(r.k);
     nb::dict d;
     d["sq_dist"] = to_numpy(std::move(r.sq_dist_m2), {n, k});
@@ -101,6 +137,7 @@ class NN {
   std::string method_;
   std::unique_ptr<BaseSet> set_;
   std::shared_ptr<void> engine_;
+  std::shared_ptr<PaperSearch> paper_;  // the one engine with a frame-native query
   std::function<void(const double*, size_t, const QueryOptions&, QueryResult&)> query_;
   double build_ms_ = 0;
 };
@@ -119,6 +156,7 @@ void bind_nn(nb::module_& m) {
       .def(nb::init<const std::string&, const std::vector<nb::tuple>&>(), nb::arg("method"),
            nb::arg("bases"))
       .def("query", &NN::query)
+      .def("query_frame", &NN::query_frame)
       .def_prop_ro("build_ms", &NN::build_ms)
       .def_prop_ro("points", &NN::points)
       .def_prop_ro("method", &NN::method);

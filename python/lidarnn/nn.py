@@ -102,3 +102,16 @@ class NearestNeighbors:
             raise ValueError(f"points must have shape (N, 3), got {q.shape}")
         self._opts.k = int(k)
         return NNResult(**self._nn.query(q, self._opts))
+
+    def query_frame(self, frame: Frame, pose=None, k: int = 1) -> NNResult:
+        """Every cell of ``frame`` (its sensor-frame ``xyz``) moved by ``pose`` (T_world_query).
+
+        Rows are the frame's cells (ring * columns + column); invalid cells find nothing and cost
+        nothing. The paper engine starts each cell at its own storage position in every base
+        (frames start at the same azimuth, so no sorting); the others search the same points.
+        """
+        T = _pose(np.eye(4) if pose is None else pose)
+        self._opts.k = int(k)
+        return NNResult(**self._nn.query_frame(np.ascontiguousarray(frame.xyz, dtype=np.float32),
+                                               np.ascontiguousarray(frame.valid, dtype=np.uint8),
+                                               T, self._opts))

@@ -144,3 +144,31 @@ def test_bad_construction(frames):
         lidarnn.NearestNeighbors([])
     with pytest.raises(ValueError, match="max_distance"):
         lidarnn.NearestNeighbors([f], method="brute", max_distance=0).query(np.zeros((1, 3)))
+
+
+@pytest.fixture(scope="module")
+def frames20(tmp_path_factory):
+    """20 Hz: 16 x 900 frames (the paper's 14,400-point frame)."""
+    p = tmp_path_factory.mktemp("nn") / "seq20.pcap"
+    simulate(p, frames=3, rpm=1200, seed=9, speed_mps=4.0)
+    return list(lidarnn.open(p))[:3]
+
+
+def test_paper_engine_full_walk_is_exact_and_nnt_trades_recall(frames20):
+    bases, qf = frames20[:2], frames20[2]
+    assert qf.shape == (16, 900)
+    poses = [np.eye(4)] * 2
+    T = pose(0.3, 0.0, 0.0, -1.0)
+    ref = lidarnn.NearestNeighbors(bases, poses, method="brute").query_frame(qf, T)
+    full = lidarnn.NearestNeighbors(bases, poses, method="paper", nnt=0.0).query_frame(qf, T)
+    for f in ("sq_dist", "base", "index", "found"):
+        assert np.array_equal(getattr(full, f), getattr(ref, f)), f
+    ok = ref.found[:, 0].astype(bool)
+    recall, cost = [], []
+    for la in (5, 50, 400):
+        r = lidarnn.NearestNeighbors(bases, poses, method="paper", nnt=0.3,
+                                     lookahead=la).query_frame(qf, T)
+        recall.append(np.mean(r.sq_dist[ok, 0] == ref.sq_dist[ok, 0]))
+        cost.append(r.computations[ok].mean())
+    assert recall[0] <= recall[1] <= recall[2] and recall[0] < 1.0  # the paper's misses are real
+    assert cost[1] < ref.computations[ok].mean()

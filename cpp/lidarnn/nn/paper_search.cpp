@@ -131,26 +131,62 @@ int32_t PaperSearch::start_position(size_t b, const double* q) const {
   return col * w.rings + ring;
 }
 
+// Distances are computed a block of rounds at a time, per base over contiguous storage (so the
+// loop vectorises), then the block is read in round-robin order. Only the candidates the paper's
+// walk reaches are counted and offered; a block's distances past the look-ahead's end are
+// discarded. The result cannot depend on the order of offers (KBest's total order), only on
+// which candidates are reached, which depends only on the round of the first hit.
 void PaperSearch::search(double qx, double qy, double qz, const int32_t* starts,
-                         const QueryOptions& opt, KBest& best, int64_t& computations) const {
+                         const QueryOptions& opt, KBest& best, int64_t& computations,
+                         double* d_m2) const {
   const double nnt_m2 = opt.nnt_m > 0 ? opt.nnt_m * opt.nnt_m : -1.0;  // -1: never a hit
   size_t end_round = 0;  // a full walk unless a hit shortens it
   for (const Walk& w : walks_) end_round = std::max(end_round, w.x.size());
   bool hit = false;
-  for (size_t t = 0; t < end_round; ++t) {
+  for (size_t t0 = 0; t0 < end_round; t0 += kBlockRounds) {
+    size_t t1 = std::min(t0 + kBlockRounds, end_round);
+    size_t first_hit = t1;  // round of the first hit in this block
     for (size_t b = 0; b < walks_.size(); ++b) {
       const Walk& w = walks_[b];
-      const size_t n = w.x.size();
-      if (t >= n) continue;  // this base is walked entirely
-      size_t j = static_cast<size_t>(starts[b]) + t;
+      const size_t n = w.x.size(), tb = std::min(t1, n);
+      if (t0 >= tb) continue;  // this base is walked entirely
+      double* d = d_m2 + b * kBlockRounds;  // d[t - t0]: round t
+      size_t j = static_cast<size_t>(starts[b]) + t0;
       if (j >= n) j -= n;
-      const double d = sq_dist_m2(qx, qy, qz, w.x[j], w.y[j], w.z[j]);
-      ++computations;
-      if (d <= best.worst()) best.offer(d, static_cast<int32_t>(b), w.cell[j]);
-      if (!hit && d <= nnt_m2) {
-        hit = true;
-        end_round = std::min(end_round, t + 1 + static_cast<size_t>(opt.lookahead));
+      for (size_t t = t0; t < tb;) {  // at most two contiguous runs: before and after the wrap
+        const size_t run = std::min(tb - t, n - j);
+        const double* x = w.x.data() + j;
+        const double* y = w.y.data() + j;
+        const double* z = w.z.data() + j;
+        double* dt = d + (t - t0);
+        for (size_t u = 0; u < run; ++u) dt[u] = sq_dist_m2(qx, qy, qz, x[u], y[u], z[u]);
+        t += run;
+        j = 0;
       }
+      if (!hit)
+        for (size_t t = t0; t < std::min(tb, first_hit); ++t)
+          if (d[t - t0] <= nnt_m2) {
+            first_hit = t;
+            break;
+          }
+    }
+    if (first_hit < t1) {
+      hit = true;
+      end_round = std::min(end_round, first_hit + 1 + static_cast<size_t>(opt.lookahead));
+      t1 = std::min(t1, end_round);
+    }
+    for (size_t b = 0; b < walks_.size(); ++b) {
+      const Walk& w = walks_[b];
+      const size_t n = w.x.size(), tb = std::min(t1, n);
+      if (t0 >= tb) continue;
+      const double* d = d_m2 + b * kBlockRounds;
+      computations += static_cast<int64_t>(tb - t0);
+      for (size_t t = t0; t < tb; ++t)
+        if (d[t - t0] <= best.worst()) {
+          size_t j = static_cast<size_t>(starts[b]) + t;
+          if (j >= n) j -= n;
+          best.offer(d[t - t0], static_cast<int32_t>(b), w.cell[j]);
+        }
     }
   }
 }
@@ -162,14 +198,15 @@ void PaperSearch::query(const double* q, size_t n, const QueryOptions& opt,
   const double limit = opt.max_distance_m * opt.max_distance_m;
   parallel_for(n, opt.threads, [&](size_t begin, size_t end) {
     std::vector<int32_t> starts(walks_.size());
+    std::vector<double> d_m2(walks_.size() * kBlockRounds);
     KBest best;
     for (size_t i = begin; i < end; ++i) {
       const double* p = q + 3 * i;
       if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) continue;
       for (size_t b = 0; b < walks_.size(); ++b)
-        starts[b] = walks_[b].x.empty() ? 0 : walks_[b].first_at[start_position(b, p)];
+        starts[b] = walks_[b].first_at[start_position(b, p)];
       best.init(opt.k, limit);
-      search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[i]);
+      search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[i], d_m2.data());
       best.store(out, i);
     }
   });
@@ -193,15 +230,16 @@ void PaperSearch::query_frame(const float* xyz, const uint8_t* valid, int rings,
   const double limit = opt.max_distance_m * opt.max_distance_m;
   parallel_for(cells, opt.threads, [&](size_t begin, size_t end) {
     std::vector<int32_t> starts(walks_.size());
+    std::vector<double> d_m2(walks_.size() * kBlockRounds);
     KBest best;
     for (size_t c = begin; c < end; ++c) {
       const double* p = q.data() + 3 * c;
       if (std::isnan(p[0])) continue;  // invalid cell
       const size_t s = (c % columns) * rings + c / columns;  // own storage position
       for (size_t b = 0; b < walks_.size(); ++b)
-        starts[b] = walks_[b].x.empty() ? 0 : walks_[b].first_at[s];
+        starts[b] = walks_[b].first_at[s];
       best.init(opt.k, limit);
-      search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[c]);
+      search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[c], d_m2.data());
       best.store(out, c);
     }
   });

@@ -46,9 +46,10 @@ class PaperSearch {
     int rings = 0, columns = 0;
     Eigen::Isometry3d T_base_world;
   };
-  // starts[b] for one query: index into walks_[b] of its first candidate
+  static constexpr size_t kBlockRounds = 256;  ///< rounds whose distances are computed at once
+  // starts[b]: index into walks_[b] of the query's first candidate; d_m2: bases x kBlockRounds
   void search(double qx, double qy, double qz, const int32_t* starts, const QueryOptions& opt,
-              KBest& best, int64_t& computations) const;
+              KBest& best, int64_t& computations, double* d_m2) const;
 
   std::vector<Walk> walks_;
 };

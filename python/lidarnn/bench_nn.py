@@ -1,0 +1,197 @@
+"""``lidarnn bench nn``: the paper's workload against the field, peers in the same run.
+
+A query frame (16 x 900 = 14,400 or 16 x 1800 = 28,800 cells) moved by a pose, against 5 base
+frames with their poses. Sources: the simulator (a moving sequence: every frame differs) and real
+captures moved by known rigid motions (real captures here are nearly static, which flatters a
+scan-order search; the moved ones do not). Every engine answers the same queries; mismatches are
+counted against lidarnn's float64 brute force (the oracle) with the DEVELOPERS.md rule.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from statistics import median
+from typing import Callable, Optional
+
+import numpy as np
+
+import lidarnn
+from .nn import METHODS, NearestNeighbors
+
+
+def _pose(t, yaw_deg, pitch_deg=0.0):
+    a, b = np.radians(yaw_deg), np.radians(pitch_deg)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    Ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    T = np.eye(4)
+    T[:3, :3] = Rz @ Ry
+    T[:3, 3] = t
+    return T
+
+
+def workload_sim(columns: int, seed: int = 5, speed_mps: float = 10.0, yaw_dps: float = 20.0):
+    """6 consecutive simulated frames (5 bases + the query frame) with their true poses."""
+    from .sim import simulate_truth
+    rpm = 600 if columns == 1800 else 1200
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "w.pcap")
+        truth = simulate_truth(path, frames=7, rpm=rpm, seed=seed, speed_mps=speed_mps,
+                               yaw_rate_dps=yaw_dps)
+        frames = [f for f in lidarnn.open(path) if f.num_valid > 0.8 * f.valid.size * 0.5][:6]
+    poses = list(truth["T_world_sensor"][: len(frames)])
+    return {"name": f"simulated drive {speed_mps:g} m/s {yaw_dps:g} deg/s", "frames": frames,
+            "poses": poses, "moving": True}
+
+
+def workload_moved(frames, name, shift_m=1.0, yaw_deg=5.0):
+    """Real frames: bases at identity; the query frame moved by a known motion."""
+    return {"name": f"{name}, query moved {shift_m:g} m / {yaw_deg:g} deg", "frames": frames,
+            "poses": [np.eye(4)] * (len(frames) - 1) + [_pose([shift_m, 0.3 * shift_m, 0.0], yaw_deg)],
+            "moving": False}
+
+
+def _timeit(fn: Callable, reps: int):
+    ts, out = [], None
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return ts, out
+
+
+def _mismatches(sq, ref):
+    ok = np.isfinite(ref)
+    bad = ~ok & np.isfinite(sq)
+    bad |= ok & ~(np.abs(sq - ref) <= 1e-9 + 1e-6 * np.where(ok, ref, 0))
+    return int(np.count_nonzero(bad))
+
+
+def _peers():
+    """(engine, library, build(points)->obj, query(obj, q)->sq_dist) for each peer installed."""
+    out = []
+    try:
+        import scipy
+        from scipy.spatial import cKDTree
+        out.append(("scipy cKDTree", f"scipy {scipy.__version__}", lambda p, th: cKDTree(p),
+                    lambda t, q, th: t.query(q, k=1, workers=th)[0] ** 2))
+    except ImportError:
+        pass
+    try:
+        import pykdtree
+        from pykdtree.kdtree import KDTree as PyKD
+        out.append(("pykdtree", f"pykdtree {getattr(pykdtree, '__version__', '')}".strip(),
+                    lambda p, th: PyKD(p), lambda t, q, th: t.query(q, k=1)[0] ** 2))
+    except ImportError:
+        pass
+    try:
+        import small_gicp
+        out.append(("small_gicp KdTree", "small_gicp",
+                    lambda p, th: small_gicp.KdTree(p, num_threads=th),
+                    lambda t, q, th: np.asarray(t.batch_nearest_neighbor_search(q, num_threads=th)[1])))
+    except ImportError:
+        pass
+    try:
+        import faiss
+        def fb(p, th):
+            faiss.omp_set_num_threads(th)
+            ix = faiss.IndexFlatL2(3)
+            ix.add(p.astype(np.float32))
+            return ix
+        out.append(("FAISS IndexFlatL2", f"faiss {faiss.__version__}", fb,
+                    lambda ix, q, th: ix.search(q.astype(np.float32), 1)[0][:, 0].astype(np.float64)))
+    except ImportError:
+        pass
+    try:
+        import open3d as o3d
+        def ob(p, th):
+            pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+            return o3d.geometry.KDTreeFlann(pc)
+        def oq(t, q, th):
+            return np.array([t.search_knn_vector_3d(x, 1)[2][0] for x in q])
+        out.append(("Open3D KDTreeFlann", f"open3d {o3d.__version__}", ob, oq))
+    except ImportError:
+        pass
+    return out
+
+
+def run_workload(w: dict, reps: int = 5, threads=(1, 2), engines=METHODS, peers: bool = True,
+                 nnt: float = 0.2, lookahead: int = 50, max_distance: Optional[float] = None
+                 ) -> tuple[list[dict], dict]:
+    frames, poses = w["frames"], w["poses"]
+    bases, bposes, qf, qpose = frames[:5], poses[:5], frames[5], poses[5]
+    pts = qf.points().astype(np.float64)
+    q = pts @ qpose[:3, :3].T + qpose[:3, 3]
+    base_pts = np.concatenate([b.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+                               for b, T in zip(bases, bposes)])
+    common = {"workload": w["name"], "frame_points": int(qf.valid.size), "queries": len(q),
+              "bases": len(bases), "base_points": len(base_pts)}
+    oracle = NearestNeighbors(bases, bposes, method="brute", threads=max(threads))
+    ref = oracle.query(q).sq_dist[:, 0]
+    rows, stats = [], {}
+    for method in engines:
+        for th in threads:
+            if method == "brute" and th != max(threads) and reps > 1:
+                r_reps = 1  # minutes per repetition on 2 cores: one is enough
+            else:
+                r_reps = reps
+            kw = dict(method=method, max_distance=max_distance, threads=th)
+            if method == "paper":
+                kw.update(nnt=nnt, lookahead=lookahead)
+            builds, nn = _timeit(lambda: NearestNeighbors(bases, bposes, **kw), r_reps)
+            queries, res = _timeit(lambda: nn.query(q), r_reps)
+            rows.append({**common, "engine": f"lidarnn {method}", "library": "lidarnn" if method
+                         != "kdtree" else "lidarnn over nanoflann 1.4", "threads": th,
+                         "build_ms": median(builds), "build_ms_min": min(builds),
+                         "query_ms": median(queries), "query_ms_min": min(queries),
+                         "total_ms": median(builds) + median(queries),
+                         "mismatches": _mismatches(res.sq_dist[:, 0], ref),
+                         "computations_mean": float(res.computations.mean()),
+                         "computations_p99": float(np.percentile(res.computations, 99)),
+                         "computations_max": int(res.computations.max()),
+                         "repetitions": r_reps})
+            stats[method] = res.computations
+    if peers:
+        for name, lib, build, query in _peers():
+            for th in threads:
+                if name.startswith("Open3D") and th > 1:
+                    continue  # its Python query is per point and single-threaded
+                builds, obj = _timeit(lambda: build(base_pts, th), reps)
+                queries, sq = _timeit(lambda: query(obj, q, th), reps)
+                rows.append({**common, "engine": name, "library": lib, "threads": th,
+                             "build_ms": median(builds), "build_ms_min": min(builds),
+                             "query_ms": median(queries), "query_ms_min": min(queries),
+                             "total_ms": median(builds) + median(queries),
+                             "mismatches": _mismatches(np.asarray(sq, dtype=np.float64), ref),
+                             "repetitions": reps})
+    return rows, stats
+
+
+def icp_iterations(rows: list[dict], iterations=(1, 2, 5, 10, 20)) -> list[dict]:
+    """The paper's Table II: build once + i queries over the same bases, from measured medians."""
+    out = []
+    for r in rows:
+        if r["threads"] != 1:
+            continue
+        for i in iterations:
+            out.append({"workload": r["workload"], "engine": r["engine"], "iterations": i,
+                        "total_ms": r["build_ms"] + i * r["query_ms"]})
+    return out
+
+
+def plot_histogram(stats: dict, path: str, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for method, c in stats.items():
+        ax.hist(np.maximum(c, 1), bins=np.logspace(0, 6, 61), histtype="step", label=method)
+    ax.set_xscale("log")
+    ax.set_xlabel("distance computations per query")
+    ax.set_ylabel("queries")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
