@@ -195,3 +195,52 @@ def plot_histogram(stats: dict, path: str, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def real_workloads() -> list[dict]:
+    """Real captures (nearly static), the query frame moved by known motions."""
+    from pathlib import Path
+    data = Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2].parent
+                               / "shared" / "data"))
+    out = []
+    for name, rel in [("VLP-16 VeloView (real)", "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap"),
+                      ("Helios (real)", "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap")]:
+        p = data / rel
+        if not p.exists():
+            continue
+        frames = [f for f in lidarnn.open(p)]
+        full = [f for f in frames if f.num_valid > 0.5 * max(g.num_valid for g in frames)]
+        if len(full) < 6:
+            full = (full * 6)[:6]  # fewer full revolutions than 6: reuse them (stated in the name)
+            name += " (bases repeated)"
+        for shift, yaw in [(0.5, 1.0), (2.0, 10.0)]:
+            out.append(workload_moved(full[:6], name, shift, yaw))
+    return out
+
+
+def print_table(rows: list[dict], icp: list[dict]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+    con = Console()
+    for w in dict.fromkeys(r["workload"] for r in rows):
+        sub = [r for r in rows if r["workload"] == w]
+        t = Table(title=f"{w}: {sub[0]['queries']} queries, {sub[0]['bases']} bases, "
+                        f"{sub[0]['base_points']} base points (medians, ms)")
+        for c in ["engine", "threads", "build", "query", "total", "mismatches", "comp. mean/p99/max"]:
+            t.add_column(c)
+        for r in sub:
+            comp = (f"{r['computations_mean']:.0f}/{r['computations_p99']:.0f}/{r['computations_max']}"
+                    if "computations_mean" in r else "")
+            t.add_row(r["engine"], str(r["threads"]), f"{r['build_ms']:.2f}", f"{r['query_ms']:.2f}",
+                      f"{r['total_ms']:.2f}", str(r["mismatches"]), comp)
+        con.print(t)
+    t = Table(title="ICP iterations over the same bases (build once + i queries, 1 thread, ms)")
+    its = sorted({x["iterations"] for x in icp})
+    t.add_column("workload / engine")
+    for i in its:
+        t.add_column(str(i))
+    keys = list(dict.fromkeys((x["workload"], x["engine"]) for x in icp))
+    for wk, e in keys:
+        vals = {x["iterations"]: x["total_ms"] for x in icp if x["workload"] == wk and x["engine"] == e}
+        t.add_row(f"{wk[:28]} / {e}", *[f"{vals[i]:.1f}" for i in its])
+    con.print(t)

@@ -713,3 +713,24 @@ TEST(Pcap, UserAndTailLayers) {
 
 }  // namespace
 }  // namespace lidarnn
+
+TEST(Link, Ipv4LengthBeyondFrameTrustsUdpLength) {
+  // as in the VeloView VLP-16 capture: IPv4 total length 1234 in a 554-byte frame, UDP 520
+  std::vector<uint8_t> f(14 + 20 + 520, 0);
+  f[12] = 0x08;
+  f[14] = 0x45;
+  f[16] = 1234 >> 8;
+  f[17] = 1234 & 0xFF;
+  f[14 + 9] = 17;
+  f[34 + 2] = 8308 >> 8;
+  f[34 + 3] = 8308 & 0xFF;
+  f[34 + 4] = 520 >> 8;
+  f[34 + 5] = 520 & 0xFF;
+  lidarnn::UdpView u;
+  EXPECT_EQ(lidarnn::parse_link(1, f.data(), f.size(), f.size(), u), lidarnn::LinkResult::kUdp);
+  EXPECT_TRUE(u.ip_length_mismatch);
+  EXPECT_EQ(u.size, 512u);
+  EXPECT_EQ(u.dst_port, 8308);
+  f[34 + 4] = 0x09;  // UDP length beyond the frame too: malformed
+  EXPECT_EQ(lidarnn::parse_link(1, f.data(), f.size(), f.size(), u), lidarnn::LinkResult::kMalformed);
+}

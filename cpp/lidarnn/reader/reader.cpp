@@ -167,6 +167,7 @@ Counters Reader::stats() const {
   c["malformed"] += s.malformed;
   c["ip_fragments"] = s.fragments;
   c["truncated_records"] = s.truncated_records;
+  c["ip_length_mismatch"] = s.ip_length_mismatch;
   c["truncated_file"] = s.truncated_file ? 1 : 0;
   c["frames"] = 0;
   if (decoder_)

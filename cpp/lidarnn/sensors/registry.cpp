@@ -1,6 +1,8 @@
 #include "lidarnn/error.hpp"
 #include "lidarnn/sensors/decoder.hpp"
+#include "lidarnn/sensors/robosense/helios.hpp"
 #include "lidarnn/sensors/robosense/rs16.hpp"
+#include "lidarnn/sensors/velodyne/velodyne.hpp"
 
 namespace lidarnn {
 
@@ -8,6 +10,12 @@ namespace lidarnn {
 const std::vector<SensorEntry>& sensor_registry() {
   static const std::vector<SensorEntry> entries = {
       rs16_sensor_entry(),
+      helios_sensor_entry(),  // before the forced Helios models: auto takes the first match
+      helios16p_sensor_entry(),
+      helios5515_sensor_entry(),
+      vlp16_sensor_entry(),
+      hdl32e_sensor_entry(),
+      vlp32c_sensor_entry(),
   };
   return entries;
 }

@@ -54,8 +54,21 @@ LinkResult parse_ipv4(const uint8_t* data, size_t off, size_t caplen, size_t wir
   const size_t header_bytes = size_t{ip[0] & 0x0Fu} * 4;
   if (header_bytes < kIpv4MinHeaderBytes) return LinkResult::kMalformed;
   if (off + header_bytes > caplen) return missing(off + header_bytes, wirelen);
-  const size_t total_bytes = be16(ip + 2);
-  if (total_bytes < header_bytes || off + total_bytes > wirelen) return LinkResult::kMalformed;
+  size_t total_bytes = be16(ip + 2);
+  out.ip_length_mismatch = false;
+  if (total_bytes < header_bytes) return LinkResult::kMalformed;
+  if (off + total_bytes > wirelen) {
+    // An IPv4 length beyond the frame, but a UDP length that fits what is there: real VLP-16
+    // position packets do this (IP length 1234 in a 554-byte frame). Trust UDP, count it.
+    const size_t have = caplen - off;
+    if (ip[9] != kIpProtoUdp || (be16(ip + 6) & 0x3FFFu) != 0 ||
+        have < header_bytes + kUdpHeaderBytes)
+      return LinkResult::kMalformed;
+    const size_t udp_len = be16(ip + header_bytes + 4);
+    if (udp_len < kUdpHeaderBytes || header_bytes + udp_len > have) return LinkResult::kMalformed;
+    total_bytes = header_bytes + udp_len;
+    out.ip_length_mismatch = true;
+  }
 
   const uint16_t flags_offset = be16(ip + 6);
   const bool more_fragments = (flags_offset & 0x2000u) != 0;

@@ -83,6 +83,7 @@ class PcapSource final : public PacketSource {
     UdpView udp;
     switch (parse_link(dlt_, data, header.caplen, header.len, udp)) {
       case LinkResult::kUdp:
+        stats_.ip_length_mismatch += udp.ip_length_mismatch;
         break;
       case LinkResult::kNotUdp:
         ++stats_.non_udp;

@@ -19,6 +19,7 @@ struct SourceStats {
   int64_t malformed = 0;          ///< bad link/IP/UDP headers, lengths beyond the record
   int64_t fragments = 0;          ///< IPv4 fragments (sensors never fragment): skipped
   int64_t truncated_records = 0;  ///< records shorter on disk than on the wire (snaplen)
+  int64_t ip_length_mismatch = 0; ///< IPv4 total length beyond the frame (UDP length used)
   bool truncated_file = false;    ///< the file ended inside a record
   std::string truncation;         ///< where, when truncated_file
 };
@@ -49,6 +50,7 @@ struct UdpView {
   size_t size = 0;
   uint16_t src_port = 0, dst_port = 0;
   uint32_t src_ip = 0, dst_ip = 0;  ///< host byte order
+  bool ip_length_mismatch = false;  ///< IPv4 length beyond the frame; the UDP length was used
 };
 /// `dlt` is the pcap link type (DLT_*), `caplen` the bytes present, `wirelen` the original length.
 LinkResult parse_link(int dlt, const uint8_t* data, size_t caplen, size_t wirelen, UdpView& out);

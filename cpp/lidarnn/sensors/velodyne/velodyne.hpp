@@ -35,6 +35,7 @@ class VelodyneDecoder final : public Decoder {
   double rpm() const override;
   int firings_per_packet() const override;
   std::string return_mode() const override;
+  // angles are known from the start (YAML or defaults); packets wait only for the rpm estimate
   bool calibrated() const override { return rpm_known_; }
   void use_default_calibration() override { rpm_known_ = true; }
   std::shared_ptr<const Calibration> calibration() const override { return cal_; }
@@ -50,7 +51,7 @@ class VelodyneDecoder final : public Decoder {
   uint16_t raw_min_ = 0, raw_max_ = 0;
   bool rpm_known_ = false;
   int mode_byte_ = -1;                  // of the first data packet
-  std::vector<int> firing_step_cdeg_x2_;  // twice the azimuth advance per firing, observed
+  std::vector<int> block_step_cdeg_;  // azimuth advance per (distinct) block, observed
   double rpm_ = 0;
   bool capture_time_;
   Firing firing_[2];

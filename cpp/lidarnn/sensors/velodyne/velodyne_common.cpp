@@ -40,8 +40,8 @@ int firing_layout(const uint8_t* d) {
     }
   }
   if (within_n < 16 || across_n < 16 || across == 0) return 0;
-  // ratio of the two "alike" fractions: VLP-16 captures >= 0.91, HDL-32E <= 0.82 per packet in
-  // shared/data; the band between stays undecided (the next packet decides)
+  // ratio of the two "alike" fractions, per packet in shared/data: VLP-16 >= 0.94, HDL-32E <= 0.80;
+  // the band between stays undecided (a later packet decides)
   const double ratio = (double(within) / within_n) / (double(across) / across_n);
   if (ratio >= 0.87) return 1;
   if (ratio <= 0.6) return -1;
