@@ -31,6 +31,20 @@ std::optional<int64_t> ymd_time_ns(const uint8_t* p) {
   return s * 1000000000LL + int64_t{ms} * 1000000 + int64_t{us} * 1000;
 }
 
+std::optional<int64_t> unix_time_ns(const uint8_t* p) {
+  int64_t s = 0;
+  for (int i = 0; i < 6; ++i) s = (s << 8) | p[i];
+  const uint32_t us = (uint32_t{p[6]} << 24) | (uint32_t{p[7]} << 16) | (uint32_t{p[8]} << 8) | p[9];
+  if (us >= 1000000) return std::nullopt;
+  return s * 1000000000LL + int64_t{us} * 1000;
+}
+
+std::optional<int> signed_angle_units(const uint8_t* p) {
+  if (p[0] > 1) return std::nullopt;
+  const int v = be16(p + 1);
+  return p[0] == 1 ? -v : v;
+}
+
 double temperature_c(const uint8_t* p38) {
   const int v = ((p38[1] & 0x7F) << 5) | (p38[0] >> 3);
   return (p38[1] & 0x80 ? -v : v) * 0.0625;

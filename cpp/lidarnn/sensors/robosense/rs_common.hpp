@@ -27,6 +27,14 @@ bool is_difop(const uint8_t* data, size_t size);
 /// (unsynchronised units send such stamps: the caller falls back to capture time).
 std::optional<int64_t> ymd_time_ns(const uint8_t* p);
 
+/// Helios / RS-32 / RS-80/128 time stamp (10 bytes): 6-byte BE Unix seconds + 4-byte BE
+/// microseconds, as ns; nullopt if the microseconds are out of range (>= 1e6).
+std::optional<int64_t> unix_time_ns(const uint8_t* p);
+
+/// DIFOP angle with a sign byte (0x00 +, 0x01 -) and a BE u16 magnitude in 0.01 deg (Helios,
+/// RS-32 uses 0.001 deg units); nullopt if the sign byte is neither.
+std::optional<int> signed_angle_units(const uint8_t* p);
+
 /// Temperature at offsets 38-39, deg C (sign-magnitude, 1/16 deg).
 double temperature_c(const uint8_t* p38);
 
