@@ -166,3 +166,44 @@ def test_live_udp_bad_uri():
         lidarnn.open("udp://nohost")
     with pytest.raises(lidarnn.Error, match="bad port"):
         lidarnn.open("udp://127.0.0.1:99999")
+
+
+@pytest.mark.parametrize("rel", [
+    "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
+    "robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3",
+    "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+    "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
+    "velodyne-vlp16-dual-nebula/1673400471837873222_0.db3",
+    "velodyne-vlp32c-nebula/1713492677464078412_0.db3",
+    "velodyne-vlp16-einride/recording.bin",
+    "velodyne-vlp16-lidar-utils/velodyne_vlp16.pcap",
+])
+def test_info_json_on_every_source(rel):
+    import json
+    import subprocess
+    import sys
+    p = real_file(rel)
+    r = subprocess.run([sys.executable, "-m", "lidarnn", "info", str(p), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    for k in ("sensor", "packets", "frames", "points", "malformed", "dropped"):
+        assert k in d
+    assert d["sensor"] and d["frames"] >= 1 and d["points"] > 0
+
+
+def test_bag_and_pcap_of_the_same_capture_are_identical():
+    for bag, pcap in [("robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3",
+                       "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"),
+                      ("velodyne-vlp16-dual-nebula/1673400471837873222_0.db3",
+                       "velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap"),
+                      ("velodyne-vlp32c-nebula/1713492677464078412_0.db3",
+                       "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap")]:
+        a = list(lidarnn.open(real_file(bag)))
+        b = list(lidarnn.open(real_file(pcap)))
+        assert len(a) == len(b) > 0
+        for x, y in zip(a, b):
+            assert same(x, y)
+            assert (x.second is None) == (y.second is None)
+            if x.second is not None:
+                assert same(x.second, y.second)
