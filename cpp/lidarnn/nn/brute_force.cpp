@@ -15,8 +15,8 @@ void check_options(const QueryOptions& opt) {
 }
 
 namespace {
-constexpr size_t kBlock = 512;  // base points per block: 3 x 4 KiB of coordinates
-constexpr size_t kTile = 4;     // queries sharing one block
+constexpr size_t kBlock = 1024;  // base points per block: 3 x 8 KiB of coordinates, in L1
+constexpr size_t kTile = 4;      // queries sharing one pass over a block (unrolled below)
 }  // namespace
 
 void BruteForce::query(const double* q, size_t n, const QueryOptions& opt, QueryResult& out) const {
@@ -30,12 +30,12 @@ void BruteForce::query(const double* q, size_t n, const QueryOptions& opt, Query
   const int32_t* cell_of = set_.cell_of().data();
   const double limit = opt.max_distance_m * opt.max_distance_m;
   parallel_for(n, opt.threads, [&](size_t begin, size_t end) {
-    alignas(64) double d[kTile][kBlock];
     KBest best[kTile];
     for (size_t t0 = begin; t0 < end; t0 += kTile) {
       const size_t nt = std::min(kTile, end - t0);
-      double qx[kTile], qy[kTile], qz[kTile];
-      bool finite[kTile];
+      // padded tile: missing or non-finite queries get a radius of -1 and so never hit
+      double qx[kTile] = {}, qy[kTile] = {}, qz[kTile] = {};
+      bool finite[kTile] = {};
       for (size_t t = 0; t < nt; ++t) {
         const double* p = q + 3 * (t0 + t);
         qx[t] = p[0];
@@ -46,22 +46,30 @@ void BruteForce::query(const double* q, size_t n, const QueryOptions& opt, Query
       }
       for (size_t j0 = 0; j0 < m; j0 += kBlock) {
         const size_t nb = std::min(kBlock, m - j0);
+        double w[kTile];
+        for (size_t t = 0; t < kTile; ++t) w[t] = t < nt && finite[t] ? best[t].worst() : -1.0;
+        // pass 1, vectorised: count candidates within each query's current radius; the base
+        // coordinates are loaded once for the whole tile
+        int64_t h0 = 0, h1 = 0, h2 = 0, h3 = 0;
+        for (size_t j = j0; j < j0 + nb; ++j) {
+          const double x = bx[j], y = by[j], z = bz[j];
+          h0 += sq_dist_m2(qx[0], qy[0], qz[0], x, y, z) <= w[0];
+          h1 += sq_dist_m2(qx[1], qy[1], qz[1], x, y, z) <= w[1];
+          h2 += sq_dist_m2(qx[2], qy[2], qz[2], x, y, z) <= w[2];
+          h3 += sq_dist_m2(qx[3], qy[3], qz[3], x, y, z) <= w[3];
+        }
+        const int64_t hits[kTile] = {h0, h1, h2, h3};
+        // pass 2, rare once a good neighbour is known: offer the block's candidates in order
         for (size_t t = 0; t < nt; ++t) {
-          if (!finite[t]) continue;
-          double* dt = d[t];
-          const double x = qx[t], y = qy[t], z = qz[t];
-          double w = best[t].worst();
-          int64_t hits = 0;
-          for (size_t j = 0; j < nb; ++j) {  // vectorised: no branch; hits counts candidates
-            dt[j] = sq_dist_m2(x, y, z, bx[j0 + j], by[j0 + j], bz[j0 + j]);
-            hits += dt[j] <= w;
-          }
-          if (hits == 0) continue;  // the common case once a good neighbour is known
-          for (size_t j = 0; j < nb; ++j)
-            if (dt[j] <= w) {  // <= keeps equal distances for the (base, index) tie rule
-              best[t].offer(dt[j], base_of[j0 + j], cell_of[j0 + j]);
-              w = best[t].worst();
+          if (hits[t] == 0) continue;
+          double wt = w[t];
+          for (size_t j = j0; j < j0 + nb; ++j) {
+            const double dd = sq_dist_m2(qx[t], qy[t], qz[t], bx[j], by[j], bz[j]);
+            if (dd <= wt) {  // <= keeps equal distances for the (base, index) tie rule
+              best[t].offer(dd, base_of[j], cell_of[j]);
+              wt = best[t].worst();
             }
+          }
         }
       }
       for (size_t t = 0; t < nt; ++t) {
