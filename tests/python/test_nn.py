@@ -46,7 +46,8 @@ def oracle(bases, poses, q, k, max_distance=None):
         d = ((pts - x) ** 2).sum(1)
         if max_distance is not None:
             d = np.where(d <= max_distance ** 2, d, np.inf)
-        order = np.lexsort((idx, bid, d))[:k]
+        cand = np.flatnonzero(d <= np.partition(d, k - 1)[k - 1])  # the k smallest and ties
+        order = cand[np.lexsort((idx[cand], bid[cand], d[cand]))][:k]
         out_d[i] = d[order]
     return out_d
 
