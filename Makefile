@@ -40,9 +40,9 @@ test-python: venv
 
 test: test-cpp test-python  ## the whole suite (what .ci/run runs)
 
-bench: venv  ## conversion kernels and decoding throughput (see BENCHMARK.md)
-	.venv/bin/lidarnn bench convert
-	.venv/bin/lidarnn bench decode
+bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/frontend.py -o bench/results/frontend.json
+	OPENBLAS_NUM_THREADS=1 .venv/bin/lidarnn bench nn --json > bench/results/nn.json
 
 clean:
 	rm -rf build demo .venv

@@ -8,6 +8,9 @@ in the data folder (points/s per core for each sensor)."""
 
 from __future__ import annotations
 
+import os
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # numpy BLAS threads spin on the 2 cores
+
 import argparse
 import json
 import os

@@ -82,7 +82,7 @@ def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
         while time.perf_counter() < t_end or len(decode) < 3:
             t0 = time.perf_counter()
             s = Stream(input)
-            n = sum(f.num_valid for f in s)
+            n = sum(f.num_valid + (f.second.num_valid if f.second is not None else 0) for f in s)
             decode.append(time.perf_counter() - t0)
             points, packets = n, s.stats().get("data_packets", 0)
             t0 = time.perf_counter()

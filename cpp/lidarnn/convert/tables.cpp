@@ -19,16 +19,24 @@ ConversionTables ConversionTables::build(const Calibration& cal) {
                       static_cast<int32_t>(std::lround(res_mm * std::sin(w) * (1 << kChanFrac)))});
   }
   t.h_cdeg = cal.horizontal_cdeg();
-  t.cos_az.resize(kAzimuthSteps);
-  t.sin_az.resize(kAzimuthSteps);
-  t.trig_q.resize(kAzimuthSteps);
-  for (int a = 0; a < kAzimuthSteps; ++a) {
-    const double th = a * 0.01 * deg;
-    t.cos_az[a] = static_cast<float>(std::cos(th));
-    t.sin_az[a] = static_cast<float>(std::sin(th));
-    t.trig_q[a] = {static_cast<int32_t>(std::lround(std::cos(th) * (1 << kTrigFrac))),
-                   static_cast<int32_t>(std::lround(std::sin(th) * (1 << kTrigFrac)))};
-  }
+  // the azimuth tables do not depend on the calibration: computed once per process
+  static const ConversionTables trig = [] {
+    ConversionTables a;
+    a.cos_az.resize(kAzimuthSteps);
+    a.sin_az.resize(kAzimuthSteps);
+    a.trig_q.resize(kAzimuthSteps);
+    for (int i = 0; i < kAzimuthSteps; ++i) {
+      const double th = i * 0.01 * M_PI / 180.0;
+      a.cos_az[i] = static_cast<float>(std::cos(th));
+      a.sin_az[i] = static_cast<float>(std::sin(th));
+      a.trig_q[i] = {static_cast<int32_t>(std::lround(std::cos(th) * (1 << kTrigFrac))),
+                     static_cast<int32_t>(std::lround(std::sin(th) * (1 << kTrigFrac)))};
+    }
+    return a;
+  }();
+  t.cos_az = trig.cos_az;
+  t.sin_az = trig.sin_az;
+  t.trig_q = trig.trig_q;
   t.rx_m = static_cast<float>(cal.rx_m);
   t.rz_m = static_cast<float>(cal.rz_m);
   t.rx_q = static_cast<int32_t>(std::lround(cal.rx_m * 1000.0 * (1 << kRayFrac)));
