@@ -12,6 +12,7 @@
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/brute_force.hpp"
+#include "lidarnn/nn/exact_search.hpp"
 #include "lidarnn/nn/kdtree.hpp"
 #include "lidarnn/nn/paper_search.hpp"
 #include "numpy_util.hpp"
@@ -64,11 +65,12 @@ class NN {
     const auto t0 = std::chrono::steady_clock::now();
     set_ = std::make_unique<BaseSet>(views);
     if (method == "brute") make<BruteForce>();
+    else if (method == "exact") make<ExactSearch>();
     else if (method == "kdtree") make<KdTree>();
     else if (method == "paper") {
       make<PaperSearch>();
       paper_ = std::static_pointer_cast<PaperSearch>(engine_);
-    } else throw Error("unknown method '" + method + "'; known: brute, kdtree, paper");
+    } else throw Error("unknown method '" + method + "'; known: exact, paper, kdtree, brute");
     build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
 

@@ -9,7 +9,7 @@ import pytest
 import lidarnn
 from lidarnn.sim import simulate
 
-EXACT = ["brute", "kdtree"]
+EXACT = ["brute", "kdtree", "exact"]
 
 
 def rot_z(deg):
@@ -173,3 +173,45 @@ def test_paper_engine_full_walk_is_exact_and_nnt_trades_recall(frames20):
         cost.append(r.computations[ok].mean())
     assert recall[0] <= recall[1] <= recall[2] and recall[0] < 1.0  # the paper's misses are real
     assert cost[1] < ref.computations[ok].mean()
+
+
+def _same(a, b):
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("sq_dist", "base", "index", "found"))
+
+
+@pytest.mark.parametrize("rel", ["velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+                                 "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"])
+def test_exact_equals_oracle_on_real_frames(rel):
+    from conftest import real_file
+    frames = [f for f in lidarnn.open(real_file(rel))]
+    full = sorted(frames, key=lambda f: -f.num_valid)[:4]
+    bases, qf = full[:3], full[3]
+    poses = [np.eye(4), pose(0.5, 0, 0, 1.0), pose(-1.0, 0.5, 0.1, -10.0)]
+    rng = np.random.default_rng(4)
+    for T in (pose(0.5, 0.2, 0.0, 1.0), pose(2.0, -1.0, 0.05, 10.0)):
+        for k, md in ((1, None), (5, 1.0)):
+            q = qf.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+            q = q[rng.choice(len(q), min(3000, len(q)), replace=False)]
+            a = lidarnn.NearestNeighbors(bases, poses, method="exact", max_distance=md).query(q, k)
+            b = lidarnn.NearestNeighbors(bases, poses, method="brute", max_distance=md).query(q, k)
+            assert _same(a, b)
+            assert a.computations.mean() < 0.2 * b.computations.mean()
+
+
+def test_exact_with_dropped_packets_and_near_sensor_queries(frames):
+    base = frames[0]
+    holed = lidarnn.Frame(xyz=base.xyz.copy(), valid=base.valid.copy(),
+                          intensity=base.intensity, stamp_ns=base.stamp_ns)
+    holed.valid[:, 300:420] = False            # a run of lost packets
+    holed.xyz[:, 300:420] = np.nan
+    holed.valid[5, ::7] = False                # scattered missing returns
+    rng = np.random.default_rng(6)
+    near = rng.uniform(-0.8, 0.8, (500, 3))    # |q| below the max distance
+    far = queries(frames[1], pose(3.0, 1.0, 0.2, 120.0), 1500, seed=7)
+    q = np.vstack([near, far])
+    for md in (None, 1.5):
+        a = lidarnn.NearestNeighbors([holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)],
+                                     method="exact", max_distance=md).query(q, k=3)
+        b = lidarnn.NearestNeighbors([holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)],
+                                     method="brute", max_distance=md).query(q, k=3)
+        assert _same(a, b)

@@ -1,0 +1,432 @@
+// ExactSearch (engine 4) against the oracle: every case must equal BruteForce bit for bit.
+// The organized frames are ray-cast analytically here (ground, room walls, boxes) with the
+// frame contract's geometry: per-channel horizontal offsets and a lens offset, so a point's
+// real direction differs from its cell's nominal one.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <vector>
+
+#include "lidarnn/nn/brute_force.hpp"
+#include "lidarnn/nn/exact_search.hpp"
+#include "lidarnn/nn/kdtree.hpp"
+
+namespace {
+
+using namespace lidarnn::nn;
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+struct Box {
+  Eigen::Vector3d lo, hi;
+};
+
+// Scene in the world frame: ground z = 0, room walls up to 6 m (open above), a few boxes.
+const Box kRoom{{-35, -30, 0}, {45, 25, 6}};
+const std::vector<Box> kBoxes = {{{5, -2, 0}, {8, 1, 2.5}},
+                                 {{-12, 6, 0}, {-9, 10, 3}},
+                                 {{15, 10, 0}, {18, 13, 1.5}},
+                                 {{2, -6, 0}, {2.3, -5.7, 4}},
+                                 {{-6, -9, 0}, {-2, -8, 1}}};
+
+// First hit of o + t d (t > 0) with the scene, or +inf.
+double cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
+  double t = kInf;
+  for (int a = 0; a < 3; ++a) {  // inside the room: leave it through a wall or the ground
+    if (d[a] > 0 && a < 2) t = std::min(t, (kRoom.hi[a] - o[a]) / d[a]);
+    if (d[a] < 0) t = std::min(t, (kRoom.lo[a] - o[a]) / d[a]);
+  }
+  if (std::isfinite(t) && o.z() + t * d.z() > kRoom.hi.z()) t = kInf;  // over the wall: sky
+  for (const Box& b : kBoxes) {  // slab test
+    double t0 = 0, t1 = kInf;
+    for (int a = 0; a < 3; ++a) {
+      if (d[a] == 0) {
+        if (o[a] < b.lo[a] || o[a] > b.hi[a]) t1 = -1;
+        continue;
+      }
+      double u = (b.lo[a] - o[a]) / d[a], v = (b.hi[a] - o[a]) / d[a];
+      if (u > v) std::swap(u, v);
+      t0 = std::max(t0, u);
+      t1 = std::min(t1, v);
+    }
+    if (t0 <= t1 && t0 > 0) t = std::min(t, t0);
+  }
+  return t;
+}
+
+struct Sensor {
+  int rings = 16, columns = 900;
+  double lens_m = 0;       ///< RX of the frame contract
+  bool offsets = false;    ///< per-channel horizontal offsets of a few degrees
+  double holes = 0.02;     ///< fraction of cells without return
+  int dropped_columns = 0; ///< a dropped packet: a run of empty columns
+};
+
+struct Frame {
+  int rings = 0, columns = 0;
+  std::vector<float> xyz;  // sensor frame, NaN where invalid
+  Eigen::Isometry3d T_world_sensor;
+};
+
+Frame scan(const Sensor& s, const Eigen::Isometry3d& T, std::mt19937& rng) {
+  Frame f{s.rings, s.columns, std::vector<float>(3 * s.rings * s.columns, NAN), T};
+  std::uniform_real_distribution<double> u01(0, 1);
+  const int drop0 = static_cast<int>(u01(rng) * s.columns);
+  for (int r = 0; r < s.rings; ++r) {
+    const double w = (-15.0 + 30.0 * r / (s.rings - 1)) * kDeg;
+    const double hoff = s.offsets ? 4.0 * std::sin(1.7 * r + 0.3) * kDeg : 0.0;
+    for (int c = 0; c < s.columns; ++c) {
+      if ((c - drop0 + s.columns) % s.columns < s.dropped_columns || u01(rng) < s.holes) continue;
+      const double alpha = 2 * kPi * c / s.columns, theta = alpha + hoff;
+      const Eigen::Vector3d o(s.lens_m * std::cos(alpha), -s.lens_m * std::sin(alpha), 0);
+      const Eigen::Vector3d d(std::cos(w) * std::cos(theta), -std::cos(w) * std::sin(theta),
+                              std::sin(w));
+      const double t = cast(T * o, T.linear() * d);
+      if (!(t >= 0.4 && t <= 200)) continue;
+      const Eigen::Vector3d p = o + t * d;
+      float* x = &f.xyz[3 * (r * s.columns + c)];
+      x[0] = static_cast<float>(p.x());
+      x[1] = static_cast<float>(p.y());
+      x[2] = static_cast<float>(p.z());
+    }
+  }
+  return f;
+}
+
+// A sensor pose in the room: translation up to `shift_m`, yaw up to 180 deg, and either a small
+// tilt or (any_rotation) a rotation about a random axis by up to 180 deg.
+Eigen::Isometry3d random_pose(std::mt19937& rng, double shift_m, bool any_rotation) {
+  std::uniform_real_distribution<double> u(-1, 1);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation() = Eigen::Vector3d(shift_m * u(rng), shift_m * u(rng), 1.8 + 0.2 * u(rng));
+  if (any_rotation) {
+    const Eigen::Vector3d axis = Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+    T.linear() = Eigen::AngleAxisd(kPi * std::abs(u(rng)), axis).toRotationMatrix();
+  } else {
+    T.linear() = (Eigen::AngleAxisd(kPi * u(rng), Eigen::Vector3d::UnitZ()) *
+                  Eigen::AngleAxisd(5 * kDeg * u(rng), Eigen::Vector3d::UnitX()) *
+                  Eigen::AngleAxisd(5 * kDeg * u(rng), Eigen::Vector3d::UnitY()))
+                     .toRotationMatrix();
+  }
+  return T;
+}
+
+// The views point into `frames`, which must outlive them (no temporaries).
+std::vector<BaseFrameView> views(const std::vector<Frame>& frames) {
+  std::vector<BaseFrameView> v;
+  for (const Frame& f : frames) v.push_back({f.rings, f.columns, f.xyz.data(), nullptr, f.T_world_sensor});
+  return v;
+}
+
+// Every cell of a frame in the world frame, moved by `error` (NaN cells stay NaN queries).
+void add_frame_queries(const Frame& f, const Eigen::Isometry3d& error, std::vector<double>& q) {
+  const Eigen::Isometry3d T = error * f.T_world_sensor;
+  for (size_t c = 0; c < f.xyz.size() / 3; ++c) {
+    const Eigen::Vector3d p = T * Eigen::Vector3d(f.xyz[3 * c], f.xyz[3 * c + 1], f.xyz[3 * c + 2]);
+    q.insert(q.end(), {p.x(), p.y(), p.z()});
+  }
+}
+
+// Points within `radius_m` of each base origin (inside the sensor's blind zone), and non-finite.
+void add_special_queries(const std::vector<Frame>& bases, double radius_m, int per_base,
+                         std::mt19937& rng, std::vector<double>& q) {
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (const Frame& b : bases)
+    for (int i = 0; i < per_base; ++i) {
+      const Eigen::Vector3d p = b.T_world_sensor * (radius_m * Eigen::Vector3d(u(rng), u(rng), u(rng)));
+      q.insert(q.end(), {p.x(), p.y(), p.z()});
+    }
+  q.insert(q.end(), {NAN, 0, 0, 1, INFINITY, 2, 0, 0, -INFINITY, NAN, NAN, NAN});
+}
+
+// Every k-th query only, to keep the oracle's time short.
+std::vector<double> subsample(const std::vector<double>& q, size_t step) {
+  std::vector<double> s;
+  for (size_t i = 0; i < q.size() / 3; i += step) s.insert(s.end(), q.begin() + 3 * i, q.begin() + 3 * i + 3);
+  return s;
+}
+
+void expect_same(const QueryResult& a, const QueryResult& b, const char* what) {
+  ASSERT_EQ(a.n, b.n) << what;
+  ASSERT_EQ(a.k, b.k) << what;
+  size_t bad = 0;
+  for (size_t i = 0; i < a.sq_dist_m2.size(); ++i) {
+    const bool same = a.found[i] == b.found[i] && a.base[i] == b.base[i] && a.index[i] == b.index[i] &&
+                      (a.sq_dist_m2[i] == b.sq_dist_m2[i] ||
+                       (std::isinf(a.sq_dist_m2[i]) && std::isinf(b.sq_dist_m2[i])));
+    if (!same && bad++ < 5)
+      ADD_FAILURE() << what << ": query " << i / a.k << " slot " << i % a.k << ": exact ("
+                    << a.sq_dist_m2[i] << ", " << a.base[i] << ", " << a.index[i] << ") vs oracle ("
+                    << b.sq_dist_m2[i] << ", " << b.base[i] << ", " << b.index[i] << ")";
+  }
+  EXPECT_EQ(bad, 0u) << what;
+}
+
+struct Stats {
+  double mean = 0;
+  int64_t p99 = 0, max = 0;
+};
+
+// Over finite queries only (a non-finite one must cost nothing, checked here too).
+Stats computation_stats(const QueryResult& r, const std::vector<double>& q) {
+  std::vector<int64_t> c;
+  for (size_t i = 0; i < r.n; ++i) {
+    const bool finite = std::isfinite(q[3 * i]) && std::isfinite(q[3 * i + 1]) && std::isfinite(q[3 * i + 2]);
+    if (finite)
+      c.push_back(r.computations[i]);
+    else
+      EXPECT_EQ(r.computations[i], 0) << "non-finite query " << i;
+  }
+  Stats s;
+  if (c.empty()) return s;
+  std::sort(c.begin(), c.end());
+  for (int64_t v : c) s.mean += static_cast<double>(v) / c.size();
+  s.p99 = c[std::min(c.size() - 1, c.size() * 99 / 100)];
+  s.max = c.back();
+  return s;
+}
+
+struct Case {
+  Sensor sensor;
+  int bases = 1;
+  bool any_rotation = false;
+  double shift_m = 3;
+  size_t step = 4;  // query subsampling
+};
+
+// Runs k = 1 and 5, with and without a cut-off, threads 1 and 2; every result must equal the
+// oracle's and cost fewer distance computations on average.
+void check_case(const Case& cs, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::vector<Frame> frames;
+  for (int b = 0; b < cs.bases; ++b) frames.push_back(scan(cs.sensor, random_pose(rng, cs.shift_m, cs.any_rotation), rng));
+  const Frame qf = scan(cs.sensor, random_pose(rng, cs.shift_m, cs.any_rotation), rng);
+  std::vector<double> all;
+  add_frame_queries(qf, Eigen::Isometry3d::Identity(), all);  // on the surfaces
+  std::uniform_real_distribution<double> u(-1, 1);
+  Eigen::Isometry3d err = Eigen::Isometry3d::Identity();  // an ICP-like initial error
+  err.translation() = Eigen::Vector3d(0.3 * u(rng), 0.3 * u(rng), 0.1 * u(rng));
+  err.linear() = Eigen::AngleAxisd(3 * kDeg * u(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  add_frame_queries(qf, err, all);
+  std::vector<double> q = subsample(all, cs.step);
+  add_special_queries(frames, 1.0, 20, rng, q);
+  const size_t n = q.size() / 3;
+
+  const BaseSet set(views(frames));
+  const BruteForce oracle(set);
+  const ExactSearch exact(set);
+  for (int k : {1, 5})
+    for (double max_d : {kInf, 0.5}) {
+      QueryOptions opt;
+      opt.k = k;
+      opt.max_distance_m = max_d;
+      QueryResult want, got, got2;
+      oracle.query(q.data(), n, opt, want);
+      exact.query(q.data(), n, opt, got);
+      char what[96];
+      std::snprintf(what, sizeof what, "seed %u bases %d k %d max %.1f", seed, cs.bases, k, max_d);
+      expect_same(got, want, what);
+      opt.threads = 2;
+      exact.query(q.data(), n, opt, got2);
+      expect_same(got2, got, "threads 2");
+      EXPECT_EQ(got2.computations, got.computations);
+      const Stats s = computation_stats(got, q);
+      // a rotated sensor sees other walls than the bases: far neighbours, wide searches
+      EXPECT_LT(s.mean, (cs.any_rotation ? 0.5 : 0.1) * set.points()) << what;
+      std::printf("  %-32s computations mean %.1f p99 %lld max %lld (brute force %zu)\n", what,
+                  s.mean, static_cast<long long>(s.p99), static_cast<long long>(s.max), set.points());
+    }
+}
+
+TEST(ExactSearch, OneBaseNominalDirections) {
+  Case c;
+  c.sensor.dropped_columns = 40;
+  check_case(c, 1);
+}
+
+TEST(ExactSearch, FiveBasesLensAndChannelOffsets) {
+  Case c;
+  c.sensor.lens_m = 0.04;
+  c.sensor.offsets = true;
+  c.sensor.dropped_columns = 60;
+  c.bases = 5;
+  c.step = 8;
+  check_case(c, 2);
+}
+
+TEST(ExactSearch, FineColumnsThreeBases) {
+  Case c;
+  c.sensor.columns = 1800;
+  c.sensor.offsets = true;
+  c.sensor.holes = 0.05;
+  c.sensor.dropped_columns = 100;
+  c.bases = 3;
+  c.step = 12;
+  check_case(c, 3);
+}
+
+TEST(ExactSearch, AnyRotationAndLargeShifts) {
+  for (unsigned seed : {4u, 5u}) {
+    Case c;
+    c.sensor.lens_m = seed == 4 ? 0.04 : 0.0;
+    c.sensor.offsets = seed == 4;
+    c.any_rotation = true;
+    c.shift_m = 8;
+    c.bases = 2;
+    c.step = 6;
+    check_case(c, seed);
+  }
+}
+
+// Exact ties: the same frame twice (equal distances in two bases) and queries on base points.
+TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
+  std::mt19937 rng(6);
+  Sensor s;
+  s.lens_m = 0.04;
+  s.offsets = true;
+  const Frame f = scan(s, random_pose(rng, 2, false), rng);
+  const Frame g = scan(s, random_pose(rng, 2, false), rng);
+  const std::vector<Frame> frames = {g, f, f};
+  const BaseSet set(views(frames));
+  std::vector<double> q;
+  for (size_t i = 0; i < set.points(); i += 7) q.insert(q.end(), {set.wx()[i], set.wy()[i], set.wz()[i]});
+  std::vector<double> around;
+  add_frame_queries(f, Eigen::Isometry3d::Identity(), around);
+  around = subsample(around, 9);
+  q.insert(q.end(), around.begin(), around.end());
+  const size_t n = q.size() / 3;
+  for (int k : {1, 5}) {
+    QueryOptions opt;
+    opt.k = k;
+    QueryResult want, got;
+    BruteForce(set).query(q.data(), n, opt, want);
+    ExactSearch(set).query(q.data(), n, opt, got);
+    expect_same(got, want, k == 1 ? "ties k 1" : "ties k 5");
+  }
+}
+
+// A base without a valid point, fewer points than k, invalid cells with finite xyz.
+TEST(ExactSearch, EmptyBasesAndMoreNeighboursThanPoints) {
+  std::mt19937 rng(7);
+  Sensor s;
+  Frame empty{4, 10, std::vector<float>(120, NAN), random_pose(rng, 2, false)};
+  Frame few{2, 3, std::vector<float>(18, NAN), random_pose(rng, 2, true)};
+  for (int c : {0, 2, 4}) {
+    few.xyz[3 * c] = 1.0f + c;
+    few.xyz[3 * c + 1] = -0.5f * c;
+    few.xyz[3 * c + 2] = 0.25f;
+  }
+  std::vector<uint8_t> valid(6, 1);
+  valid[2] = 0;  // finite but invalid: never a neighbour
+  const std::vector<Frame> frames = {empty, few};
+  std::vector<BaseFrameView> v = views(frames);
+  v[1].valid = valid.data();
+  const BaseSet set(v);
+  ASSERT_EQ(set.points(), 2u);
+  std::vector<double> q;
+  add_special_queries(frames, 5.0, 30, rng, q);
+  const size_t n = q.size() / 3;
+  for (int k : {1, 3, 64})
+    for (double max_d : {kInf, 1.0}) {
+      QueryOptions opt;
+      opt.k = k;
+      opt.max_distance_m = max_d;
+      QueryResult want, got;
+      BruteForce(set).query(q.data(), n, opt, want);
+      ExactSearch(set).query(q.data(), n, opt, got);
+      expect_same(got, want, "few points");
+      computation_stats(got, q);
+    }
+  const std::vector<Frame> only_empty = {empty};
+  const BaseSet none(views(only_empty));
+  QueryResult got;
+  ExactSearch(none).query(q.data(), n, QueryOptions{}, got);
+  EXPECT_TRUE(std::all_of(got.found.begin(), got.found.end(), [](uint8_t f) { return f == 0; }));
+}
+
+// The search widens every angle by kApproxAtan2ErrorRad: the approximation must stay inside it
+// (compared as angles: +-180 deg are the same direction).
+TEST(ExactSearch, ApproxAtan2WithinItsBound) {
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1, 1);
+  double worst_rad = 0;
+  auto check = [&](double y, double x) {
+    worst_rad = std::max(worst_rad, std::abs(std::remainder(approx_atan2_rad(y, x) - std::atan2(y, x), 2 * kPi)));
+  };
+  for (int i = 0; i < 1000000; ++i) check(u(rng), u(rng));
+  for (int i = 0; i <= 100000; ++i) {  // the octant edges and tiny or huge magnitudes
+    const double t = i / 100000.0;
+    for (double s : {1e-300, 1.0, 1e300}) {
+      check(s * t, s);
+      check(s, -s * t);
+      check(-s * t, -s);
+    }
+  }
+  for (double y : {0.0, -0.0, 1.0, -1.0})  // (0, 0) has no direction: not checked
+    for (double x : {0.0, -0.0, 1.0, -1.0})
+      if (x != 0 || y != 0) check(y, x);
+  std::printf("  approx_atan2 max error %.3g rad (bound %.3g)\n", worst_rad, kApproxAtan2ErrorRad);
+  EXPECT_LT(worst_rad, 0.25 * kApproxAtan2ErrorRad);
+}
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// The project's case: 14,400 queries (one 16 x 900 frame) against 5 bases, one thread.
+// Prints computations and times; asserts only equality with the oracle.
+TEST(ExactSearch, StatsAgainstBruteForceAndKdTree) {
+  std::mt19937 rng(8);
+  Sensor s;
+  s.lens_m = 0.04;
+  s.offsets = true;
+  s.dropped_columns = 40;
+  std::vector<Frame> frames;
+  for (int b = 0; b < 5; ++b) frames.push_back(scan(s, random_pose(rng, 3, false), rng));
+  const Frame qf = scan(s, random_pose(rng, 3, false), rng);
+  std::vector<double> q;
+  add_frame_queries(qf, Eigen::Isometry3d::Identity(), q);
+  const size_t n = q.size() / 3;
+  const BaseSet set(views(frames));
+  for (int k : {1, 5}) {
+    QueryOptions opt;
+    opt.k = k;
+    QueryResult want, got, kd;
+    auto t0 = std::chrono::steady_clock::now();
+    BruteForce(set).query(q.data(), n, opt, want);
+    const double bf_ms = ms_since(t0);
+    double kd_build = 1e300, kd_query = 1e300, ex_build = 1e300, ex_query = 1e300;
+    for (int rep = 0; rep < 3; ++rep) {  // best of 3
+      const KdTree tree(set);
+      t0 = std::chrono::steady_clock::now();
+      tree.query(q.data(), n, opt, kd);
+      kd_query = std::min(kd_query, ms_since(t0));
+      kd_build = std::min(kd_build, tree.build_ms());
+      const ExactSearch exact(set);
+      t0 = std::chrono::steady_clock::now();
+      exact.query(q.data(), n, opt, got);
+      ex_query = std::min(ex_query, ms_since(t0));
+      ex_build = std::min(ex_build, exact.build_ms());
+    }
+    expect_same(got, want, "stats");
+    const Stats se = computation_stats(got, q), sk = computation_stats(kd, q);
+    std::printf("k %d, %zu queries (%zu finite) x %zu base points:\n", k, n,
+                static_cast<size_t>(std::count_if(got.computations.begin(), got.computations.end(),
+                                                  [](int64_t c) { return c > 0; })),
+                set.points());
+    std::printf("  exact   computations mean %.1f p99 %lld max %lld; build %.2f ms query %.2f ms\n",
+                se.mean, static_cast<long long>(se.p99), static_cast<long long>(se.max), ex_build, ex_query);
+    std::printf("  kd-tree computations mean %.1f p99 %lld max %lld; build %.2f ms query %.2f ms\n",
+                sk.mean, static_cast<long long>(sk.p99), static_cast<long long>(sk.max), kd_build, kd_query);
+    std::printf("  brute force %.1f ms; exact query is %.0fx faster than brute force, build+query %.1fx"
+                " faster than the k-d tree's\n",
+                bf_ms, bf_ms / ex_query, (kd_build + kd_query) / (ex_build + ex_query));
+  }
+}
+
+}  // namespace
