@@ -6,6 +6,7 @@ PY := .venv/bin/python
 JOBS ?= $(shell nproc)
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
 	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
+BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
 .PHONY: deps venv demo test test-cpp test-python bench clean
 
@@ -41,6 +42,8 @@ test-python: venv
 test: test-cpp test-python  ## the whole suite (what .ci/run runs)
 
 bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
+	@dpkg -s $(BENCH_APT) >/dev/null 2>&1 || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(BENCH_APT)
+	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/frontend.py -o bench/results/frontend.json
 	OPENBLAS_NUM_THREADS=1 .venv/bin/lidarnn bench nn --json > bench/results/nn.json
 

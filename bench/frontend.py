@@ -20,7 +20,7 @@ from pathlib import Path
 from lidarnn import bench
 
 REAL = [  # (sensor, capture relative to the data folder)
-    ("helios16p", "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"),
+    ("helios5515", "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"),
     ("vlp16", "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap"),
     ("vlp16 dual", "velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap"),
     ("hdl32e", "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap"),

@@ -41,7 +41,8 @@ def workload_sim(columns: int, seed: int = 5, speed_mps: float = 10.0, yaw_dps: 
                                yaw_rate_dps=yaw_dps)
         frames = [f for f in lidarnn.open(path) if f.num_valid > 0.8 * f.valid.size * 0.5][:6]
     poses = list(truth["T_world_sensor"][: len(frames)])
-    return {"name": f"simulated drive {speed_mps:g} m/s {yaw_dps:g} deg/s", "frames": frames,
+    return {"name": f"simulated drive 16 x {columns}, {speed_mps:g} m/s, {yaw_dps:g} deg/s",
+            "frames": frames,
             "poses": poses, "moving": True}
 
 
@@ -111,8 +112,9 @@ def _peers():
         def oq(t, q, th):
             return np.array([t.search_knn_vector_3d(x, 1)[2][0] for x in q])
         out.append(("Open3D KDTreeFlann", f"open3d {o3d.__version__}", ob, oq))
-    except ImportError:
-        pass
+    except (ImportError, OSError) as e:  # e.g. a missing system library: say so, go on
+        import sys
+        print(f"bench nn: Open3D skipped ({e})", file=sys.stderr)
     return out
 
 
@@ -204,7 +206,7 @@ def real_workloads() -> list[dict]:
                                / "shared" / "data"))
     out = []
     for name, rel in [("VLP-16 VeloView (real)", "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap"),
-                      ("Helios (real)", "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap")]:
+                      ("Helios-5515 (real)", "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap")]:
         p = data / rel
         if not p.exists():
             continue

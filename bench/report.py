@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""Markdown tables from bench/results/*.json (what BENCHMARK.md shows).
+Usage: python bench/report.py [bench/results] > tables.md"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def fmt(v, nd=3):
+    return f"{v:.{nd}g}" if isinstance(v, float) else str(v)
+
+
+def frontend(rows):
+    out = ["| bench | input | engine | points/s (median) | packets/s | ratio |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        ratio = r.get("ratio_vs_numpy") or r.get("ratio_vs_floor") or ""
+        out.append(f"| {r['bench']} | {r.get('sensor', r.get('input', 'simulated 16 x 1800'))} | "
+                   f"{r['engine']} | {fmt(r.get('points_per_s_median', ''))} | "
+                   f"{fmt(r.get('packets_per_s_median', ''))} | {fmt(ratio)} |")
+    return "\n".join(out)
+
+
+def nn(data):
+    rows, out = data["rows"], []
+    for w in dict.fromkeys(r["workload"] for r in rows):
+        sub = [r for r in rows if r["workload"] == w]
+        r0 = sub[0]
+        out.append(f"\n**{w}**: {r0['queries']} queries ({r0['frame_points']}-cell frame), "
+                   f"{r0['bases']} bases, {r0['base_points']} base points\n")
+        out.append("| engine | threads | build ms | query ms (min) | total ms | mismatches | "
+                   "computations mean / p99 / max |")
+        out.append("|---|---|---|---|---|---|---|")
+        for r in sub:
+            comp = (f"{r['computations_mean']:.0f} / {r['computations_p99']:.0f} / "
+                    f"{r['computations_max']}" if "computations_mean" in r else "")
+            out.append(f"| {r['engine']} | {r['threads']} | {r['build_ms']:.2f} | "
+                       f"{r['query_ms']:.2f} ({r['query_ms_min']:.2f}) | {r['total_ms']:.2f} | "
+                       f"{r['mismatches']} | {comp} |")
+    icp = data["icp_iterations"]
+    its = sorted({x["iterations"] for x in icp})
+    out.append("\nICP iterations over the same bases, 1 thread: build once + i queries (ms)\n")
+    out.append("| workload | engine | " + " | ".join(str(i) for i in its) + " |")
+    out.append("|---|---|" + "---|" * len(its))
+    for wk, e in dict.fromkeys((x["workload"], x["engine"]) for x in icp):
+        vals = {x["iterations"]: x["total_ms"] for x in icp if x["workload"] == wk and x["engine"] == e}
+        out.append(f"| {wk} | {e} | " + " | ".join(f"{vals[i]:.1f}" for i in its) + " |")
+    return "\n".join(out)
+
+
+def main():
+    d = Path(sys.argv[1] if len(sys.argv) > 1 else "bench/results")
+    if (d / "frontend.json").exists():
+        print(frontend(json.loads((d / "frontend.json").read_text())))
+    if (d / "nn.json").exists():
+        print(nn(json.loads((d / "nn.json").read_text())))
+
+
+if __name__ == "__main__":
+    main()
