@@ -60,7 +60,8 @@ def cmd_info(a: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
     t = Table(title=f"{a.input}", show_header=False)
-    for k in ["sensor", "describe", "packets", "data_packets", "info_packets", "frames", "points",
+    for k in ["sensor", "describe", "packets", "data_packets", "info_packets", "frames",
+              "complete_frames", "points",
               "points_per_frame_median", "rpm", "return_mode", "columns", "calibration",
               "stamp_source", "dropped", "malformed", "foreign"]:
         t.add_row(k, str(r[k]))

@@ -110,11 +110,12 @@ def sensors() -> dict[str, str]:
 def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
     """Read a whole source and summarise it (what ``lidarnn info --json`` prints)."""
     stream = Stream(source, sensor, **options)
-    frames = 0
+    frames = complete = 0
     points_per_frame = []
     stamp_source = None
     for f in stream:
         frames += 1
+        complete += bool(f.meta.get("complete"))
         points_per_frame.append(f.num_valid)
         stamp_source = f.stamp_source
     st = stream.stats()
@@ -127,6 +128,7 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "data_packets": st.get("data_packets", 0),
         "info_packets": st.get("info_packets", 0),
         "frames": frames,
+        "complete_frames": complete,
         "points": int(sum(points_per_frame)),
         "points_per_frame_median": float(np.median(points_per_frame)) if frames else 0.0,
         "rpm": inf.get("rpm"),
@@ -144,6 +146,6 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
 
 
 _PLAIN_COUNTERS = {"packets", "data_packets", "info_packets", "records", "frames", "points",
-                   "foreign", "malformed", "non_udp", "dropped", "gap_firings", "column_collisions",
+                   "foreign", "malformed", "non_udp", "dropped", "complete_frames", "gap_firings", "column_collisions",
                    "ip_fragments", "truncated_records"}
 

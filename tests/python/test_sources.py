@@ -207,3 +207,18 @@ def test_bag_and_pcap_of_the_same_capture_are_identical():
             assert (x.second is None) == (y.second is None)
             if x.second is not None:
                 assert same(x.second, y.second)
+
+
+@pytest.mark.parametrize("rel,split_deg,sensor,complete", [
+    # captures cut by another driver (nebula bags) split where its scans begin
+    ("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap", 0.0, "vlp16", 50),
+    ("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap", 0.0, "hdl32e", 17),
+    ("velodyne-vlp16-einride/recording.bin", 0.0, "vlp16", 12),
+    ("velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap", 0.6, "vlp16", 4),
+    ("velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap", 270.2, "vlp32c", 5),
+    ("robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap", 4.6, "helios5515", 5),
+])
+def test_complete_frames_per_capture(rel, split_deg, sensor, complete):
+    d = lidarnn.info(real_file(rel), split_deg=split_deg)
+    assert d["sensor"] == sensor and d["complete_frames"] == complete
+    assert d["frames"] - d["complete_frames"] <= 2  # at most a partial first and last frame

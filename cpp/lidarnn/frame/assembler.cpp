@@ -35,7 +35,8 @@ FrameAssembler::FrameAssembler(AssemblerConfig cfg)
       tables_(ConversionTables::build(*cfg_.calibration)),
       ring_of_channel_(cfg_.calibration->ring_of_channel()) {}
 
-void FrameAssembler::start(const Firing& f) {
+void FrameAssembler::start(const Firing& f, bool at_split) {
+  started_at_split_ = at_split;
   cur_ = std::make_unique<Frame>();
   Frame& fr = *cur_;
   fr.sensor = cfg_.sensor;
@@ -54,9 +55,11 @@ void FrameAssembler::start(const Firing& f) {
   col_stamp_.assign(columns_, 0);
 }
 
-void FrameAssembler::close() {
+void FrameAssembler::close(bool by_split) {
   if (!cur_) return;
+  cur_->complete = started_at_split_ && by_split;
   if (cur_->firings > 0) {
+    counters_["complete_frames"] += cur_->complete;
     counters_["frames"] += 1;
     counters_["gap_firings"] += cur_->gap_firings;
     ready_.push_back(std::move(*cur_));
@@ -64,7 +67,8 @@ void FrameAssembler::close() {
   cur_.reset();
 }
 
-void FrameAssembler::finish() { close(); }
+// At the end of the stream a frame is whole if it reached the split's last column anyway.
+void FrameAssembler::finish() { close(prev_rel_ >= kFull - 2 * cfg_.column_step_cdeg); }
 
 Frame FrameAssembler::pop() {
   Frame f = std::move(ready_.front());
@@ -75,10 +79,10 @@ Frame FrameAssembler::pop() {
 void FrameAssembler::on_firing(const Firing& f) {
   const int rel = ((f.azimuth_cdeg - cfg_.split_cdeg) % kFull + kFull) % kFull;
   if (!cur_) {
-    start(f);
+    start(f, rel < cfg_.column_step_cdeg);  // a stream that begins at the split begins whole
   } else if (rel + kHalf < prev_rel_) {
-    close();  // the azimuth passed the split: a new revolution
-    start(f);
+    close(true);  // the azimuth passed the split: a new revolution
+    start(f, true);
   } else if (rel > prev_rel_ + kHalf) {
     // just behind the split while the new frame has begun: a late packet of the closed frame
     counters_["late_firings_dropped"] += 1;

@@ -34,8 +34,8 @@ class FrameAssembler final : public FiringSink {
   int columns() const { return columns_; }
 
  private:
-  void start(const Firing& f);
-  void close();
+  void start(const Firing& f, bool at_split);
+  void close(bool by_split);
   void place(const Firing& f, int rel_cdeg);
 
   AssemblerConfig cfg_;
@@ -46,6 +46,7 @@ class FrameAssembler final : public FiringSink {
   std::vector<int32_t> col_rel_;       // per column: relative azimuth of the firing stored, -1 empty
   std::vector<int64_t> col_stamp_;
   int prev_rel_ = 0;
+  bool started_at_split_ = false;
   int64_t next_index_ = 0;
   std::deque<Frame> ready_;
   Counters counters_;
