@@ -55,18 +55,11 @@ constexpr double kBlockUs = 55.56;
 constexpr double kFiring16pUs = 27.78; // 16P: half a block
 constexpr double kDefaultRx = 0.03498; // lens centre off the axis (rs_driver, nebula)
 constexpr double kDefaultResM = 0.0025;
-constexpr int kMaxBlockStepCdeg = 100; // larger jumps are FOV blind zones (rs_driver)
 constexpr double kMin32BeamSpanDeg = 35;
 
 bool is_msop(const uint8_t* d, size_t n) {
   return n >= sizeof kHeliosMsopMagic &&
          std::memcmp(d, kHeliosMsopMagic, sizeof kHeliosMsopMagic) == 0;
-}
-
-template <typename T>
-T median(std::vector<T> v) {
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
 }
 
 // 16 records of (sign, BE u16 0.01 deg) into out; false if all 0x00 / all 0xFF (absent)
@@ -163,18 +156,13 @@ void HeliosDecoder::use_default_calibration() {
 bool HeliosDecoder::dual() const {
   if (mode_byte_ >= 0) return mode_byte_ == 0;
   // No DIFOP yet: dual-return packets come twice as often (333 us vs 667 us).
-  return !packet_dt_ns_.empty() && median(packet_dt_ns_) < 500000;
+  return rate_.has_period() && rate_.median_period_ns() < 500000;
 }
 
 double HeliosDecoder::rpm() const {
   if (difop_rpm_ > 0) return difop_rpm_;
-  if (block_step_cdeg_.empty()) return 600;
-  // observe() keeps only advancing steps: one per 55.56 us, except the 16P dual's half blocks
-  const double step_us = dual() && !is5515() ? kFiring16pUs : kBlockUs;
-  const double rpm = median(block_step_cdeg_) / 36000.0 / (step_us * 1e-6) * 60.0;
-  const double choices[] = {300, 600, 1200};
-  return *std::min_element(std::begin(choices), std::end(choices),
-                           [&](double a, double b) { return std::abs(a - rpm) < std::abs(b - rpm); });
+  // the estimator keeps only advancing steps: one per 55.56 us, except the 16P dual's half blocks
+  return rate_.rpm(dual() && !is5515() ? kFiring16pUs : kBlockUs);
 }
 
 int HeliosDecoder::column_step_cdeg() const {
@@ -235,23 +223,6 @@ void HeliosDecoder::on_difop(const HeliosDifop& d) {
   if (diff > 0.01 + 1e-9) warn(angles_from_difop_ ? "difop_changed" : "difop_differs_from_file");
 }
 
-void HeliosDecoder::observe(const Packet& pkt, int64_t stamp_ns) {
-  if (packet_dt_ns_.size() >= 64) return;
-  if (last_stamp_ns_ != 0) {
-    const int64_t dt = stamp_ns - last_stamp_ns_;
-    if (dt > 0 && dt < 10000000) packet_dt_ns_.push_back(dt);
-  }
-  last_stamp_ns_ = stamp_ns;
-  for (int b = 0; b + 1 < kBlocks; ++b) {
-    const uint8_t* p = pkt.data + kHeaderBytes + kBlockBytes * b;
-    if (p[0] != 0xFF || p[1] != 0xEE || p[100] != 0xFF || p[101] != 0xEE) break;
-    const int a0 = be16(p + 2), a1 = be16(p + 102);
-    if (a0 >= 36000 || a1 >= 36000) break;
-    const int step = (a1 - a0 + 36000) % 36000;
-    if (step > 0 && step <= kMaxBlockStepCdeg) block_step_cdeg_.push_back(step);
-  }
-}
-
 PacketKind HeliosDecoder::feed(const Packet& pkt, FiringSink& sink) {
   if (auto d = parse_helios_difop(pkt.data, pkt.size)) {
     on_difop(*d);
@@ -268,7 +239,7 @@ PacketKind HeliosDecoder::feed(const Packet& pkt, FiringSink& sink) {
     else warn("sensor_time_invalid_used_capture_time");
   }
   if (!calibrated_) {
-    observe(pkt, stamp_ns);
+    rate_.observe(pkt.data, stamp_ns);
     return PacketKind::kData;
   }
   decode_msop(pkt, stamp_ns, sink);

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "lidarnn/sensors/decoder.hpp"
+#include "lidarnn/sensors/robosense/rs_common.hpp"
 
 namespace lidarnn {
 
@@ -58,7 +59,6 @@ class HeliosDecoder final : public Decoder {
  private:
   bool is5515() const { return model_ == HeliosModel::k5515; }
   void on_difop(const HeliosDifop& d);
-  void observe(const Packet& pkt, int64_t stamp_ns);  // rpm / mode estimate before any DIFOP
   bool dual() const;
   void decode_msop(const Packet& pkt, int64_t stamp_ns, FiringSink& sink);
 
@@ -72,9 +72,7 @@ class HeliosDecoder final : public Decoder {
   double difop_rpm_ = 0;
   int mode_byte_ = -1;
   double min_range_m_, max_range_m_;
-  int64_t last_stamp_ns_ = 0;
-  std::vector<int64_t> packet_dt_ns_;
-  std::vector<int> block_step_cdeg_;
+  robosense::RateEstimator rate_;
   Firing firing_[2];
 };
 

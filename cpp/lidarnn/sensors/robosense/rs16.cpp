@@ -18,16 +18,9 @@ namespace {
 constexpr int64_t kFiringNs = 55500;   // one firing sequence (spec §2.5)
 constexpr int64_t kChannelNs = 2800;   // laser to laser
 constexpr double kDefaultRx = 0.03825; // lens centre off the axis (rs_driver, spec §4)
-constexpr int kMaxBlockStepCdeg = 100; // larger jumps are FOV blind zones (rs_driver)
 
 bool is_msop(const uint8_t* d, size_t n) {
   return n >= sizeof kRs16MsopMagic && std::memcmp(d, kRs16MsopMagic, sizeof kRs16MsopMagic) == 0;
-}
-
-template <typename T>
-T median(std::vector<T> v) {
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
 }
 
 }  // namespace
@@ -84,18 +77,12 @@ void Rs16Decoder::use_default_calibration() {
 bool Rs16Decoder::dual() const {
   if (mode_byte_ >= 0) return mode_byte_ == 0;
   // No DIFOP yet: dual-return packets come twice as often (0.666 ms vs 1.332 ms).
-  return !packet_dt_ns_.empty() && median(packet_dt_ns_) < 1000000;
+  return rate_.has_period() && rate_.median_period_ns() < 1000000;
 }
 
 double Rs16Decoder::rpm() const {
   if (difop_rpm_ > 0) return difop_rpm_;
-  if (block_step_cdeg_.empty()) return 600;
-  const double block_us = dual() ? 55.5 : 111.0;
-  const double rpm = median(block_step_cdeg_) / 36000.0 / (block_us * 1e-6) * 60.0;
-  // the motor runs at 300, 600 or 1200 rpm: snap to the nearest
-  const double choices[] = {300, 600, 1200};
-  return *std::min_element(std::begin(choices), std::end(choices),
-                           [&](double a, double b) { return std::abs(a - rpm) < std::abs(b - rpm); });
+  return rate_.rpm(dual() ? 55.5 : 111.0);  // a dual block is one firing, a single one two
 }
 
 int Rs16Decoder::column_step_cdeg() const { return nominal_firing_step_cdeg(rpm(), 55.5); }
@@ -145,23 +132,6 @@ void Rs16Decoder::on_difop(const Rs16Difop& d) {
   if (diff > 0.01) warn(angles_from_difop_ ? "difop_changed" : "difop_differs_from_file");
 }
 
-void Rs16Decoder::observe(const Packet& pkt, int64_t stamp_ns) {
-  if (packet_dt_ns_.size() >= 64) return;
-  if (last_stamp_ns_ != 0) {
-    const int64_t dt = stamp_ns - last_stamp_ns_;
-    if (dt > 0 && dt < 10000000) packet_dt_ns_.push_back(dt);
-  }
-  last_stamp_ns_ = stamp_ns;
-  for (int b = 0; b + 1 < kBlocks; ++b) {
-    const uint8_t* p = pkt.data + kHeaderBytes + kBlockBytes * b;
-    if (p[0] != 0xFF || p[1] != 0xEE || p[100] != 0xFF || p[101] != 0xEE) break;
-    const int a0 = be16(p + 2), a1 = be16(p + 102);
-    if (a0 >= 36000 || a1 >= 36000) break;
-    const int step = (a1 - a0 + 36000) % 36000;
-    if (step > 0 && step <= kMaxBlockStepCdeg) block_step_cdeg_.push_back(step);
-  }
-}
-
 PacketKind Rs16Decoder::feed(const Packet& pkt, FiringSink& sink) {
   if (auto d = parse_rs16_difop(pkt.data, pkt.size)) {
     on_difop(*d);
@@ -178,7 +148,7 @@ PacketKind Rs16Decoder::feed(const Packet& pkt, FiringSink& sink) {
     else warn("sensor_time_invalid_used_capture_time");
   }
   if (!calibrated_) {
-    observe(pkt, stamp_ns);
+    rate_.observe(pkt.data, stamp_ns);
     return PacketKind::kData;
   }
   decode_msop(pkt, stamp_ns, sink);

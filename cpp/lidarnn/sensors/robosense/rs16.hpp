@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "lidarnn/sensors/decoder.hpp"
+#include "lidarnn/sensors/robosense/rs_common.hpp"
 
 namespace lidarnn {
 
@@ -40,7 +41,6 @@ class Rs16Decoder final : public Decoder {
 
  private:
   void on_difop(const Rs16Difop& d);
-  void observe(const Packet& pkt, int64_t stamp_ns);  // rpm / mode estimate before any DIFOP
   bool dual() const;
   void decode_msop(const Packet& pkt, int64_t stamp_ns, FiringSink& sink);
 
@@ -54,9 +54,7 @@ class Rs16Decoder final : public Decoder {
   double min_range_m_, max_range_m_;
   uint16_t raw_min_ = 0, raw_max_ = 0;
   // estimates from data packets, used until/unless a DIFOP says otherwise
-  int64_t last_stamp_ns_ = 0;
-  std::vector<int64_t> packet_dt_ns_;
-  std::vector<int> block_step_cdeg_;
+  robosense::RateEstimator rate_;
   Firing firing_[2];
 };
 

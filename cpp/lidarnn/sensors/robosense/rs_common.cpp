@@ -1,5 +1,6 @@
 #include "lidarnn/sensors/robosense/rs_common.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -54,6 +55,42 @@ int nominal_firing_step_cdeg(double rpm, double firing_us) {
   int rps = static_cast<int>(rpm) / 60;
   if (rps == 0) rps = 10;
   return static_cast<int>(std::lround(36000.0 * rps * firing_us * 1e-6));
+}
+
+namespace {
+template <typename T>
+T median(std::vector<T> v) {
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+}  // namespace
+
+void RateEstimator::observe(const uint8_t* msop, int64_t stamp_ns) {
+  if (packet_dt_ns_.size() >= 64) return;  // enough for a median
+  if (last_stamp_ns_ != 0) {
+    const int64_t dt = stamp_ns - last_stamp_ns_;
+    if (dt > 0 && dt < 10000000) packet_dt_ns_.push_back(dt);
+  }
+  last_stamp_ns_ = stamp_ns;
+  for (int b = 0; b + 1 < kBlocks; ++b) {
+    const uint8_t* p = msop + kHeaderBytes + kBlockBytes * b;
+    if (p[0] != 0xFF || p[1] != 0xEE || p[100] != 0xFF || p[101] != 0xEE) break;
+    const int a0 = be16(p + 2), a1 = be16(p + 102);
+    if (a0 >= 36000 || a1 >= 36000) break;
+    const int step = (a1 - a0 + 36000) % 36000;
+    if (step > 0 && step <= kMaxBlockStepCdeg) block_step_cdeg_.push_back(step);
+  }
+}
+
+int64_t RateEstimator::median_period_ns() const { return median(packet_dt_ns_); }
+int RateEstimator::median_block_step_cdeg() const { return median(block_step_cdeg_); }
+
+double RateEstimator::rpm(double block_us) const {
+  if (block_step_cdeg_.empty()) return 600;
+  const double rpm = median(block_step_cdeg_) / 36000.0 / (block_us * 1e-6) * 60.0;
+  const double choices[] = {300, 600, 1200};  // the motor's settable speeds
+  return *std::min_element(std::begin(choices), std::end(choices),
+                           [&](double a, double b) { return std::abs(a - rpm) < std::abs(b - rpm); });
 }
 
 }  // namespace lidarnn::robosense

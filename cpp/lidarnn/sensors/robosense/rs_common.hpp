@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <optional>
+#include <vector>
 
 namespace lidarnn::robosense {
 
@@ -14,6 +15,7 @@ inline constexpr size_t kHeaderBytes = 42;       // MSOP header before the first
 inline constexpr size_t kBlockBytes = 100;
 inline constexpr int kBlocks = 12;
 inline constexpr int kSlots = 32;
+inline constexpr int kMaxBlockStepCdeg = 100;   // larger block jumps: FOV blind zones (rs_driver)
 inline constexpr uint8_t kDifopMagic[8] = {0xA5, 0xFF, 0x00, 0x5A, 0x11, 0x11, 0x55, 0x55};
 
 inline uint16_t be16(const uint8_t* p) { return static_cast<uint16_t>((p[0] << 8) | p[1]); }
@@ -44,5 +46,23 @@ int64_t days_from_civil(int64_t y, unsigned m, unsigned d);
 /// rs_driver's nominal azimuth step of one firing, 0.01 deg: round(36000 * rps * firing_us),
 /// rps = rpm div 60 (integer, as rs_driver; 0 -> 10).
 int nominal_firing_step_cdeg(double rpm, double firing_us);
+
+/// Packet period and block azimuth step seen in the first data packets: the rpm and the return
+/// mode before any DIFOP says them (dual-return packets come twice as often).
+class RateEstimator {
+ public:
+  void observe(const uint8_t* msop, int64_t stamp_ns);
+  bool has_period() const { return !packet_dt_ns_.empty(); }
+  bool has_step() const { return !block_step_cdeg_.empty(); }
+  int64_t median_period_ns() const;
+  int median_block_step_cdeg() const;
+  /// rpm from the median block step, one block lasting block_us, snapped to 300 / 600 / 1200.
+  double rpm(double block_us) const;
+
+ private:
+  int64_t last_stamp_ns_ = 0;
+  std::vector<int64_t> packet_dt_ns_;
+  std::vector<int> block_step_cdeg_;
+};
 
 }  // namespace lidarnn::robosense
