@@ -16,21 +16,15 @@
 #include "lidarnn/sensors/robosense/helios.hpp"
 #include "lidarnn/sensors/robosense/rs16.hpp"
 #include "lidarnn/sensors/robosense/rs_common.hpp"
+#include "packet_util.hpp"
 #include "test_data.hpp"
 
 using namespace lidarnn;
 
 namespace {
 
-struct Collect final : FiringSink {
-  std::vector<Firing> firings;
-  void on_firing(const Firing& f) override { firings.push_back(f); }
-};
-
-void put16(std::vector<uint8_t>& b, size_t off, int v) {
-  b[off] = static_cast<uint8_t>(v >> 8);
-  b[off + 1] = static_cast<uint8_t>(v & 0xFF);
-}
+using lidarnn_test::Collect;
+using lidarnn_test::put16;
 
 constexpr int64_t kSec = 1483724884;  // the capture's (unsynchronised) clock
 constexpr uint32_t kUs = 201573;

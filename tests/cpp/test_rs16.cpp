@@ -10,21 +10,15 @@
 #include "lidarnn/error.hpp"
 #include "lidarnn/sensors/robosense/rs16.hpp"
 #include "lidarnn/sensors/robosense/rs_common.hpp"
+#include "packet_util.hpp"
 #include "test_data.hpp"
 
 using namespace lidarnn;
 
 namespace {
 
-struct Collect final : FiringSink {
-  std::vector<Firing> firings;
-  void on_firing(const Firing& f) override { firings.push_back(f); }
-};
-
-void put16(std::vector<uint8_t>& b, size_t off, int v) {
-  b[off] = static_cast<uint8_t>(v >> 8);
-  b[off + 1] = static_cast<uint8_t>(v & 0xFF);
-}
+using lidarnn_test::Collect;
+using lidarnn_test::put16;
 
 // MSOP per spec §2.1: 2023-08-03 11:02:46.123456 UTC, blocks at azimuth az0 + step*b
 std::vector<uint8_t> msop(int az0, int step, uint16_t raw = 1000) {

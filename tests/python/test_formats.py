@@ -11,18 +11,9 @@ import pytest
 from lidarnn import Frame
 from lidarnn import formats as F
 
-DATA = Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / ".." / "shared" / "data"))
 
 
-def data_file(rel: str) -> Path:
-    """A real capture; skipped when the data dir is absent, but a failure on CI."""
-    path = DATA / rel
-    if not path.exists():
-        msg = f"real data {path} is absent (set LIDARNN_DATA to the shared data dir)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
-    return path
+from conftest import real_file as data_file  # noqa: E402  (skip locally, fail under CI)
 
 
 def cloud(n=200, seed=1):

@@ -16,15 +16,7 @@ RS16_DEG = np.arange(-15.0, 16.0, 2.0)
 HDL32_DEG = -30.67 + np.arange(32) * (4.0 / 3.0)  # HDL-32E nominal: 1.33 deg apart
 
 
-def data_file(rel: str) -> Path:
-    """A real capture; skipped when the data dir is absent, but a failure on CI."""
-    path = DATA / rel
-    if not path.exists():
-        msg = f"real data {path} is absent (set LIDARNN_DATA to the shared data dir)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
-    return path
+from conftest import real_file as data_file  # noqa: E402  (skip locally, fail under CI)
 
 
 def capture(angles=RS16_DEG, columns=1800, split_deg=0.0, jitter=0.1, seed=1):
