@@ -13,7 +13,7 @@ from lidarnn import formats as F
 
 
 
-from conftest import real_file as data_file  # noqa: E402  (skip locally, fail under CI)
+from conftest import real_file as data_file  # skips locally, fails under CI
 
 
 def cloud(n=200, seed=1):

@@ -1,8 +1,6 @@
 """lidarnn.organize: unorganized clouds -> organized frames, on synthetic and real clouds."""
 
-import os
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +8,6 @@ import pytest
 import lidarnn
 from lidarnn import _core, formats
 
-DATA = Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / ".." / "shared" / "data"))
 
 RS16_DEG = np.arange(-15.0, 16.0, 2.0)
 HDL32_DEG = -30.67 + np.arange(32) * (4.0 / 3.0)  # HDL-32E nominal: 1.33 deg apart

@@ -12,7 +12,6 @@ import pytest
 
 import lidarnn
 from lidarnn import _core
-import pcaptools as pt
 from conftest import real_file
 from test_bad_input import read_datagrams, same
 
