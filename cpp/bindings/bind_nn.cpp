@@ -163,3 +163,13 @@ void bind_nn(nb::module_& m) {
       .def_prop_ro("points", &NN::points)
       .def_prop_ro("method", &NN::method);
 }
+
+// The ceiling brute force is measured against (nn::brute_force_peak_pairs_per_s).
+void bind_nn_peak(nb::module_& m) {
+  m.def("brute_peak_pairs_per_s", [](int reps) {
+    std::vector<double> rates;
+    nb::gil_scoped_release nogil;
+    for (int r = 0; r < reps; ++r) rates.push_back(brute_force_peak_pairs_per_s());
+    return rates;
+  }, nb::arg("reps") = 7);
+}

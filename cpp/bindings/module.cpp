@@ -13,6 +13,7 @@ void bind_convert_bench(nb::module_& m);
 void bind_sim(nb::module_& m);
 void bind_organize(nb::module_& m);
 void bind_nn(nb::module_& m);
+void bind_nn_peak(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
@@ -25,4 +26,5 @@ NB_MODULE(_core, m) {
   bind_sim(m);
   bind_organize(m);
   bind_nn(m);
+  bind_nn_peak(m);
 }

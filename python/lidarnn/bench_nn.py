@@ -153,6 +153,8 @@ def run_workload(w: dict, reps: int = 5, threads=(1, 2), engines=METHODS, peers:
                          "computations_p99": float(np.percentile(res.computations, 99)),
                          "computations_max": int(res.computations.max()),
                          "repetitions": r_reps})
+            if method == "brute":
+                rows[-1]["pairs_per_s"] = len(q) * len(base_pts) / (median(queries) * 1e-3)
             stats[method] = res.computations
     if peers:
         for name, lib, build, query in _peers():
@@ -246,3 +248,10 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
         vals = {x["iterations"]: x["total_ms"] for x in icp if x["workload"] == wk and x["engine"] == e}
         t.add_row(f"{wk[:28]} / {e}", *[f"{vals[i]:.1f}" for i in its])
     con.print(t)
+
+
+def brute_peak() -> dict:
+    """The ceiling for brute force: its inner loop on L1-resident data, one thread (pairs/s)."""
+    from . import _core
+    rates = _core.brute_peak_pairs_per_s(9)
+    return {"pairs_per_s_median": median(rates), "pairs_per_s_max": max(rates)}

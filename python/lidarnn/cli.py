@@ -140,10 +140,13 @@ def _bench_nn(a: argparse.Namespace) -> int:
     for r in rows:
         r["machine"] = m
     icp = bench_nn.icp_iterations(rows)
+    peak = bench_nn.brute_peak()
     if a.json:
-        print(json.dumps({"rows": rows, "icp_iterations": icp}, indent=2))
+        print(json.dumps({"rows": rows, "icp_iterations": icp, "brute_peak": peak}, indent=2))
     else:
         bench_nn.print_table(rows, icp)
+        print(f"brute-force ceiling (its inner loop in L1, 1 thread): "
+              f"{peak['pairs_per_s_median']:.3g} pairs/s")
     return EXIT_OK
 
 

@@ -1,6 +1,8 @@
 #include "lidarnn/nn/brute_force.hpp"
 
+#include <chrono>
 #include <cmath>
+#include <vector>
 
 #include "lidarnn/error.hpp"
 
@@ -78,6 +80,34 @@ void BruteForce::query(const double* q, size_t n, const QueryOptions& opt, Query
       }
     }
   });
+}
+
+double brute_force_peak_pairs_per_s() {
+  std::vector<double> x(kBlock), y(kBlock), z(kBlock);
+  for (size_t j = 0; j < kBlock; ++j) {
+    x[j] = 0.001 * j;
+    y[j] = 1.0 - 0.002 * j;
+    z[j] = 0.5;
+  }
+  constexpr int kPasses = 4000;
+  int64_t sink = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int it = 0; it < kPasses; ++it) {
+    const double e = 1e-12 * it;  // new query coordinates every pass: nothing can be hoisted
+    const double w = 0.25;
+    int64_t h0 = 0, h1 = 0, h2 = 0, h3 = 0;
+    for (size_t j = 0; j < kBlock; ++j) {
+      h0 += sq_dist_m2(0.1 + e, 0.2, 0.3, x[j], y[j], z[j]) <= w;
+      h1 += sq_dist_m2(1.0 + e, 2.0, 3.0, x[j], y[j], z[j]) <= w;
+      h2 += sq_dist_m2(-1.0 + e, 0.0, 2.0, x[j], y[j], z[j]) <= w;
+      h3 += sq_dist_m2(5.0 + e, 5.0, 5.0, x[j], y[j], z[j]) <= w;
+    }
+    sink += h0 + h1 + h2 + h3;
+  }
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  static volatile int64_t observed;  // the counts are used, so the loop cannot be dropped
+  observed = sink;
+  return 4.0 * kBlock * kPasses / s;
 }
 
 }  // namespace lidarnn::nn

@@ -16,6 +16,11 @@ class BruteForce {
   const BaseSet& set_;
 };
 
+/// The ceiling brute force is measured against: its own inner loop (a 4-query tile against a
+/// block of base points, the same float64 operations, compiled the same way) on data that stays
+/// in L1, without memory traffic or candidate bookkeeping. Pairs/s of one run, one thread.
+double brute_force_peak_pairs_per_s();
+
 /// Shared checks of every engine's options (k in 1..64, max distance > 0, threads >= 1).
 void check_options(const QueryOptions& opt);
 
