@@ -23,8 +23,15 @@ def frontend(rows):
     return "\n".join(out)
 
 
-def nn(data):
-    rows, out = data["rows"], []
+def icp_iterations(rows, iterations=(1, 2, 5, 10, 20)):
+    """The paper's Table II: build once + i queries over the same bases (1 thread)."""
+    return [{"workload": r["workload"], "engine": r["engine"], "iterations": i,
+             "total_ms": r["build_ms"] + i * r["query_ms"]}
+            for r in rows if r["threads"] == 1 for i in iterations]
+
+
+def nn(rows):
+    out = []
     for w in dict.fromkeys(r["workload"] for r in rows):
         sub = [r for r in rows if r["workload"] == w]
         r0 = sub[0]
@@ -39,7 +46,13 @@ def nn(data):
             out.append(f"| {r['engine']} | {r['threads']} | {r['build_ms']:.2f} | "
                        f"{r['query_ms']:.2f} ({r['query_ms_min']:.2f}) | {r['total_ms']:.2f} | "
                        f"{r['mismatches']} | {comp} |")
-    icp = data["icp_iterations"]
+    icp = icp_iterations(rows)
+    peak = rows[0]["machine"].get("brute_peak_pairs_per_s")
+    brute = [r for r in rows if r["engine"] == "lidarnn brute" and r["threads"] == 1]
+    if peak and brute:
+        out.append(f"\nBrute force, 1 thread: {min(r['pairs_per_s'] for r in brute):.3g} to "
+                   f"{max(r['pairs_per_s'] for r in brute):.3g} pairs/s; its inner loop in L1 "
+                   f"(the ceiling): {peak:.3g} pairs/s.")
     its = sorted({x["iterations"] for x in icp})
     out.append("\nICP iterations over the same bases, 1 thread: build once + i queries (ms)\n")
     out.append("| workload | engine | " + " | ".join(str(i) for i in its) + " |")

@@ -136,13 +136,13 @@ def _bench_nn(a: argparse.Namespace) -> int:
             out = path.with_name(f"{path.stem}_{len(tables)}{path.suffix}")
             bench_nn.plot_histogram(stats, str(out), w["name"])
         tables.append(w["name"])
-    m = bench.machine()
+    peak = bench_nn.brute_peak()
+    m = {**bench.machine(), "brute_peak_pairs_per_s": peak["pairs_per_s_median"]}
     for r in rows:
         r["machine"] = m
-    icp = bench_nn.icp_iterations(rows)
-    peak = bench_nn.brute_peak()
+    icp = bench_nn.icp_iterations(rows)  # derived from the rows: build + i * query
     if a.json:
-        print(json.dumps({"rows": rows, "icp_iterations": icp, "brute_peak": peak}, indent=2))
+        print(json.dumps(rows, indent=2))
     else:
         bench_nn.print_table(rows, icp)
         print(f"brute-force ceiling (its inner loop in L1, 1 thread): "
