@@ -59,7 +59,7 @@ if(SKBUILD)
   string(TOUPPER "${CMAKE_BUILD_TYPE}" _bt)
   target_compile_definitions(_core PRIVATE
     LIDARNN_COMPILER="${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}"
-    LIDARNN_CXX_FLAGS="${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bt}}")
+    LIDARNN_CXX_FLAGS="${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bt}} -ffp-contract=off$<$<BOOL:${LIDARNN_NATIVE}>: -march=native>")
   install(TARGETS _core LIBRARY DESTINATION lidarnn)
 endif()
 

@@ -14,12 +14,13 @@ def fmt(v, nd=3):
 
 
 def frontend(rows):
-    out = ["| bench | input | engine | points/s (median) | packets/s | ratio |", "|---|---|---|---|---|---|"]
+    out = ["| bench | input | engine | points/s (median) | packets/s | x numpy's speed | "
+           "x libpcap-only time |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        ratio = r.get("ratio_vs_numpy") or r.get("ratio_vs_floor") or ""
         out.append(f"| {r['bench']} | {r.get('sensor', r.get('input', 'simulated 16 x 1800'))} | "
                    f"{r['engine']} | {fmt(r.get('points_per_s_median', ''))} | "
-                   f"{fmt(r.get('packets_per_s_median', ''))} | {fmt(ratio)} |")
+                   f"{fmt(r.get('packets_per_s_median', ''))} | {fmt(r.get('ratio_vs_numpy', ''))} | "
+                   f"{fmt(r.get('ratio_vs_floor', ''))} |")
     return "\n".join(out)
 
 
@@ -50,9 +51,9 @@ def nn(rows):
     peak = rows[0]["machine"].get("brute_peak_pairs_per_s")
     brute = [r for r in rows if r["engine"] == "lidarnn brute" and r["threads"] == 1]
     if peak and brute:
-        out.append(f"\nBrute force, 1 thread: {min(r['pairs_per_s'] for r in brute):.3g} to "
-                   f"{max(r['pairs_per_s'] for r in brute):.3g} pairs/s; its inner loop in L1 "
-                   f"(the ceiling): {peak:.3g} pairs/s.")
+        pps = [r["queries"] * r["base_points"] / (r["query_ms"] * 1e-3) for r in brute]
+        out.append(f"\nBrute force, 1 thread: {min(pps):.3g} to {max(pps):.3g} pairs/s; its "
+                   f"inner loop in L1 (the ceiling): {peak:.3g} pairs/s.")
     its = sorted({x["iterations"] for x in icp})
     out.append("\nICP iterations over the same bases, 1 thread: build once + i queries (ms)\n")
     out.append("| workload | engine | " + " | ".join(str(i) for i in its) + " |")

@@ -71,10 +71,12 @@ def bench_convert(seconds: float = 1.0) -> list[dict]:
 def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
     from .io import Stream
     from .sim import simulate
+    label = None
     with tempfile.TemporaryDirectory() as tmp:
         if input is None:
             input = os.path.join(tmp, "bench.pcap")
             simulate(input, frames=20, speed_mps=5.0, seed=3)
+            label = "simulated RS-16, 20 frames"
         size_mb = os.path.getsize(input) / 1e6
         decode, floor = [], []
         points = packets = 0
@@ -89,7 +91,7 @@ def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
             _core.count_packets(input)
             floor.append(time.perf_counter() - t0)
     row = {"bench": "decode", "engine": "lidarnn.open (pcap -> frames)", "library": "lidarnn",
-           "threads": 1, "input": os.path.basename(input), "input_mb": round(size_mb, 2),
+           "threads": 1, "input": label or os.path.basename(input), "input_mb": round(size_mb, 2),
            "packets": packets, "points": points, "repetitions": len(decode),
            "seconds_median": median(decode), "points_per_s_median": points / median(decode),
            "packets_per_s_median": packets / median(decode)}
