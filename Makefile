@@ -8,7 +8,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python bench clean
+.PHONY: deps venv demo test test-cpp test-python bench sanitize clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -46,6 +46,13 @@ bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/frontend.py -o bench/results/frontend.json
 	OPENBLAS_NUM_THREADS=1 .venv/bin/lidarnn bench nn --json > bench/results/nn.json
+
+sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer
+	cmake -S . -B build/asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
+	  -DLIDARNN_SANITIZE=address,undefined
+	cmake --build build/asan -j $(JOBS)
+	UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ASAN_OPTIONS=detect_leaks=1 \
+	  ctest --test-dir build/asan --output-on-failure -j $(JOBS)
 
 clean:
 	rm -rf build demo .venv

@@ -1,7 +1,8 @@
 """lidarnn: nearest-neighbour search for 3-D LiDAR scan matching.
 
-Sensor front ends (RoboSense RS-16, ...), organized frames, the paper's fixed-point conversion and
-a simulator of real RS-16 packets. NN engines, ICP and the RTL twin follow (see README).
+Sensor front ends (RoboSense RS-16 and RS-Helios, Velodyne VLP-16, HDL-32E, VLP-32C; pcap, ROS 2
+bags, raw payloads, live UDP), organized frames, the paper's fixed-point conversion, a simulator
+of real RS-16 packets, and NN engines over base frames. ICP and the RTL twin follow (see README).
 """
 
 from . import _core

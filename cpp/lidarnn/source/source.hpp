@@ -1,5 +1,5 @@
-// A packet source: pcap/pcapng files now; ROS 2 bags, raw payload files and live UDP (issue A2)
-// are further implementations of the same interface, in their own files.
+// A packet source: pcap/pcapng files, raw payload files, live UDP and packets fed from outside
+// (ROS 2 bags) are implementations of this one interface, each in its own file.
 #pragma once
 
 #include <cstdint>

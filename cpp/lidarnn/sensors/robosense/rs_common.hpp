@@ -1,6 +1,6 @@
 // Pieces every RoboSense mechanical LiDAR shares (spec §1-§3): byte order, the MSOP header
-// fields, the block layout and the azimuth interpolation rule of rs_driver. The RS-16 decoder uses
-// them now; Helios-16P and RS-32 (issue A2) reuse them.
+// fields, the block layout, the azimuth interpolation rule of rs_driver and the rate estimate
+// before any DIFOP. The RS-16 and Helios decoders use them (an RS-32 would too).
 #pragma once
 
 #include <cstddef>
