@@ -105,7 +105,7 @@ double brute_force_peak_pairs_per_s() {
     sink += h0 + h1 + h2 + h3;
   }
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  static volatile int64_t observed;  // the counts are used, so the loop cannot be dropped
+  [[maybe_unused]] static volatile int64_t observed;  // used: the loop cannot be dropped
   observed = sink;
   return 4.0 * kBlock * kPasses / s;
 }
