@@ -28,7 +28,8 @@
 //
 // Rounding is always "add half, arithmetic shift right" (round half up), which is what the RTL
 // does with one adder; C++ >> on negative signed values is arithmetic on every supported compiler
-// (and guaranteed by C++20).
+// (and guaranteed by C++20). Scaling up is written as a multiply by a power of two: a left shift
+// of a negative value is undefined in C++17 (the RTL wires it as a shift; the value is the same).
 #pragma once
 
 #include <cstdint>
@@ -80,7 +81,7 @@ constexpr Xyz32 convert(uint16_t raw, ChannelCoef ch, TrigCoef theta, TrigCoef a
   const int64_t y_acc = -(r_xy * theta.sin_q) - int64_t{rx_q} * alpha.sin_q;
   const int s = kRayFrac + kTrigFrac;
   return {static_cast<int32_t>(round_shift(x_acc, s)), static_cast<int32_t>(round_shift(y_acc, s)),
-          static_cast<int32_t>(round_shift(z_acc + (int64_t{rz_q} << (kChanFrac - kRayFrac)),
+          static_cast<int32_t>(round_shift(z_acc + int64_t{rz_q} * (int64_t{1} << (kChanFrac - kRayFrac)),
                                            kChanFrac))};
 }
 
@@ -96,7 +97,7 @@ constexpr Xyz32 transform(const PoseQ& T, Xyz32 p) {
   for (int i = 0; i < 3; ++i) {
     const int64_t acc = int64_t{T.r[3 * i]} * p.x + int64_t{T.r[3 * i + 1]} * p.y +
                         int64_t{T.r[3 * i + 2]} * p.z +
-                        (int64_t{T.t[i]} << (s - kTransFrac));
+                        int64_t{T.t[i]} * (int64_t{1} << (s - kTransFrac));
     out[i] = static_cast<int32_t>(round_shift(acc, s));
   }
   return {out[0], out[1], out[2]};
