@@ -128,9 +128,12 @@ def run_workload(w: dict, reps: int = 5, threads=(1, 2), engines=METHODS, peers:
     base_pts = np.concatenate([b.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3]
                                for b, T in zip(bases, bposes)])
     common = {"workload": w["name"], "frame_points": int(qf.valid.size), "queries": len(q),
-              "bases": len(bases), "base_points": len(base_pts)}
-    oracle = NearestNeighbors(bases, bposes, method="brute", threads=max(threads))
+              "bases": len(bases), "base_points": len(base_pts), "max_distance_m": max_distance}
+    # the oracle under the same cut-off; peers have none, so theirs is applied to their answers
+    oracle = NearestNeighbors(bases, bposes, method="brute", threads=max(threads),
+                              max_distance=max_distance)
     ref = oracle.query(q).sq_dist[:, 0]
+    cut = np.inf if max_distance is None else max_distance ** 2
     rows, stats = [], {}
     for method in engines:
         for th in threads:
@@ -167,7 +170,8 @@ def run_workload(w: dict, reps: int = 5, threads=(1, 2), engines=METHODS, peers:
                              "build_ms": median(builds), "build_ms_min": min(builds),
                              "query_ms": median(queries), "query_ms_min": min(queries),
                              "total_ms": median(builds) + median(queries),
-                             "mismatches": _mismatches(np.asarray(sq, dtype=np.float64), ref),
+                             "mismatches": _mismatches(
+                                 np.where(np.asarray(sq, dtype=np.float64) <= cut, sq, np.inf), ref),
                              "repetitions": reps})
     return rows, stats
 
