@@ -98,3 +98,19 @@ def test_bench_json_rows():
     rows = json.loads(r.stdout)
     assert {x["engine"] for x in rows} >= {"lidarnn float", "lidarnn fixed", "numpy float32"}
     assert all(x["points_per_s_median"] > 0 for x in rows)
+
+
+def test_bench_nn_json_rows():
+    r = run("bench", "nn", "--frame-points", "14400", "--source", "sim", "--reps", "1",
+            "--threads", "1", "--no-peers", "--json")
+    rows = json.loads(r.stdout)
+    assert isinstance(rows, list) and {x["engine"] for x in rows} == {
+        "lidarnn exact", "lidarnn paper", "lidarnn kdtree", "lidarnn brute"}
+    for x in rows:
+        for k in ("engine", "library", "threads", "frame_points", "bases", "build_ms", "query_ms",
+                  "total_ms", "mismatches"):
+            assert k in x, k
+        assert x["frame_points"] == 14400 and x["bases"] == 5
+        assert x["machine"]["compiler"] and x["machine"]["brute_peak_pairs_per_s"] > 0
+    exact = {x["engine"]: x["mismatches"] for x in rows}
+    assert exact["lidarnn exact"] == exact["lidarnn kdtree"] == exact["lidarnn brute"] == 0
