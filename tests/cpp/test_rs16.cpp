@@ -30,16 +30,7 @@ std::vector<uint8_t> msop(int az0, int step, uint16_t raw = 1000) {
   put16(b, 26, 123);
   put16(b, 28, 456);
   b[30] = 0x01;
-  for (int k = 0; k < 12; ++k) {
-    const size_t o = 42 + 100 * k;
-    b[o] = 0xFF;
-    b[o + 1] = 0xEE;
-    put16(b, o + 2, (az0 + step * k) % 36000);
-    for (int s = 0; s < 32; ++s) {
-      put16(b, o + 4 + 3 * s, raw + s);
-      b[o + 6 + 3 * s] = static_cast<uint8_t>(s * 3);
-    }
-  }
+  lidarnn_test::fill_robosense_blocks(b, az0, step, raw);
   b[1246] = 0x00;
   b[1247] = 0xFF;
   return b;

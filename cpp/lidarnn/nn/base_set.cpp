@@ -26,7 +26,7 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames) {
     b.first = wx_.size();
     for (size_t c = 0; c < cells; ++c) {
       const float* p = f.xyz_m + 3 * c;
-      const bool finite = std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+      const bool finite = finite3(p);
       b.valid[c] = finite && (!f.valid || f.valid[c]);
       if (!b.valid[c]) continue;
       const Eigen::Vector3d w = f.T_world_base * Eigen::Vector3d(p[0], p[1], p[2]);

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -111,6 +112,12 @@ struct KBest {
   }
   void store(QueryResult& r, size_t q) const;
 };
+
+/// A query (or point) every engine answers: all three coordinates finite.
+template <typename T>
+inline bool finite3(const T* p) {
+  return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+}
 
 inline double sq_dist_m2(double qx, double qy, double qz, double bx, double by, double bz) {
   const double dx = qx - bx, dy = qy - by, dz = qz - bz;

@@ -43,7 +43,7 @@ void BruteForce::query(const double* q, size_t n, const QueryOptions& opt, Query
         qx[t] = p[0];
         qy[t] = p[1];
         qz[t] = p[2];
-        finite[t] = std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+        finite[t] = finite3(p);
         best[t].init(opt.k, limit);
       }
       for (size_t j0 = 0; j0 < m; j0 += kBlock) {

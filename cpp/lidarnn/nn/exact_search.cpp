@@ -231,7 +231,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     KBest best;
     for (size_t qi = begin; qi < end; ++qi) {
       const double qx = q[3 * qi], qy = q[3 * qi + 1], qz = q[3 * qi + 2];
-      if (!(std::isfinite(qx) && std::isfinite(qy) && std::isfinite(qz))) continue;
+      if (!finite3(q + 3 * qi)) continue;
       best.init(opt.k, limit);
       int64_t computations = 0;
       const double q_norm_w = std::sqrt(qx * qx + qy * qy + qz * qz);

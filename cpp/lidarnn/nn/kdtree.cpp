@@ -74,7 +74,7 @@ void KdTree::query(const double* q, size_t n, const QueryOptions& opt, QueryResu
     std::vector<double> dist(want);
     for (size_t i = begin; i < end; ++i) {
       const double* p = q + 3 * i;
-      if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) continue;
+      if (!finite3(p)) continue;
       t_evaluations = 0;
       nanoflann::KNNResultSet<double, uint32_t> rs(want);
       rs.init(idx.data(), dist.data());

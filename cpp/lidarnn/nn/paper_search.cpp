@@ -100,9 +100,7 @@ std::vector<double> PaperSearch::frame_to_world(const float* xyz, const uint8_t*
   std::vector<double> q(3 * cells, std::nan(""));
   for (size_t c = 0; c < cells; ++c) {
     const float* p = xyz + 3 * c;
-    if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2])) ||
-        (valid && !valid[c]))
-      continue;
+    if (!finite3(p) || (valid && !valid[c])) continue;
     const Eigen::Vector3d w = T * Eigen::Vector3d(p[0], p[1], p[2]);
     q[3 * c] = w.x();
     q[3 * c + 1] = w.y();
@@ -202,7 +200,7 @@ void PaperSearch::query(const double* q, size_t n, const QueryOptions& opt,
     KBest best;
     for (size_t i = begin; i < end; ++i) {
       const double* p = q + 3 * i;
-      if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) continue;
+      if (!finite3(p)) continue;
       for (size_t b = 0; b < walks_.size(); ++b)
         starts[b] = walks_[b].first_at[start_position(b, p)];
       best.init(opt.k, limit);

@@ -142,11 +142,10 @@ PacketKind Rs16Decoder::feed(const Packet& pkt, FiringSink& sink) {
     warn("msop_bad_length");
     return PacketKind::kMalformed;
   }
-  int64_t stamp_ns = pkt.capture_ns;
-  if (opt_.time_source != "capture") {
-    if (auto t = ymd_time_ns(pkt.data + 20)) stamp_ns = *t;
-    else warn("sensor_time_invalid_used_capture_time");
-  }
+  bool fell_back = false;
+  const int64_t stamp_ns = packet_stamp_ns(ymd_time_ns(pkt.data + 20), pkt.capture_ns,
+                                           opt_.time_source == "capture", fell_back);
+  if (fell_back) warn("sensor_time_invalid_used_capture_time");
   if (!calibrated_) {
     rate_.observe(pkt.data, stamp_ns);
     return PacketKind::kData;

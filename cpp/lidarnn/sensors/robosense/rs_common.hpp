@@ -43,6 +43,14 @@ double temperature_c(const uint8_t* p38);
 /// Days since 1970-01-01 of a civil date (proleptic Gregorian), no time zone involved.
 int64_t days_from_civil(int64_t y, unsigned m, unsigned d);
 
+/// Packet time: the sensor clock `sensor_ns` (what the decoder parsed from the header), unless
+/// the user chose capture time or the clock is invalid; `fell_back` says the latter happened.
+inline int64_t packet_stamp_ns(std::optional<int64_t> sensor_ns, int64_t capture_ns,
+                               bool use_capture, bool& fell_back) {
+  fell_back = !use_capture && !sensor_ns;
+  return use_capture || !sensor_ns ? capture_ns : *sensor_ns;
+}
+
 /// rs_driver's nominal azimuth step of one firing, 0.01 deg: round(36000 * rps * firing_us),
 /// rps = rpm div 60 (integer, as rs_driver; 0 -> 10).
 int nominal_firing_step_cdeg(double rpm, double firing_us);
