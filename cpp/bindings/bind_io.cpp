@@ -86,6 +86,7 @@ nb::dict frame_dict(Frame&& f) {
   meta["collisions"] = f.collisions;
   meta["duplicates"] = f.duplicates;
   meta["gap_firings"] = f.gap_firings;
+  meta["convert_ns"] = f.convert_ns;
   meta["complete"] = f.complete;
   meta["stamp_ns"] = f.stamp_ns;
   meta["end_stamp_ns"] = f.end_stamp_ns;

@@ -7,46 +7,29 @@
 
 #include <chrono>
 #include <memory>
-#include <functional>
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/brute_force.hpp"
-#include "lidarnn/nn/exact_search.hpp"
-#include "lidarnn/nn/kdtree.hpp"
-#include "lidarnn/nn/paper_search.hpp"
+#include "lidarnn/nn/engine.hpp"
 #include "numpy_util.hpp"
 
 namespace nb = nanobind;
 using namespace lidarnn;
 using namespace lidarnn::nn;
+using lidarnn_py::to_isometry;
 using lidarnn_py::to_numpy;
 
 namespace {
 
 using Grid = nb::ndarray<const float, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 using Mask = nb::ndarray<const uint8_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using Pose = nb::ndarray<const double, nb::shape<4, 4>, nb::c_contig, nb::device::cpu>;
+using lidarnn_py::Pose;
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-
-Eigen::Isometry3d to_isometry(const Pose& pose) {
-  Eigen::Matrix4d M;
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) M(r, c) = pose.data()[4 * r + c];
-  if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
-    throw Error("pose must be a finite 4 x 4 rigid transform with last row 0 0 0 1");
-  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
-      R.determinant() < 0)
-    throw Error("pose rotation is not orthonormal (R^T R != I or det R < 0)");
-  Eigen::Isometry3d T;
-  T.matrix() = M;
-  return T;
-}
 
 class NN {
  public:
-  NN(const std::string& method, const std::vector<nb::tuple>& bases) : method_(method) {
+  NN(const std::string& method, const std::vector<nb::tuple>& bases) {
     std::vector<BaseFrameView> views;
     for (const nb::tuple& t : bases) {
       Grid xyz = nb::cast<Grid>(t[0]);
@@ -62,22 +45,13 @@ class NN {
       v.T_world_base = to_isometry(pose);
       views.push_back(v);
     }
-    const auto t0 = std::chrono::steady_clock::now();
-    set_ = std::make_unique<BaseSet>(views);
-    if (method == "brute") make<BruteForce>();
-    else if (method == "exact") make<ExactSearch>();
-    else if (method == "kdtree") make<KdTree>();
-    else if (method == "paper") {
-      make<PaperSearch>();
-      paper_ = std::static_pointer_cast<PaperSearch>(engine_);
-    } else throw Error("unknown method '" + method + "'; known: exact, paper, kdtree, brute");
-    build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    engine_ = std::make_unique<Engine>(method, views);
   }
 
   nb::dict query(Points pts, const QueryOptions& opt) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     QueryResult r;
-    const double ms = timed([&] { query_(pts.data(), pts.shape(0), opt, r); });
+    const double ms = timed([&] { engine_->query(pts.data(), pts.shape(0), opt, r); });
     return pack(std::move(r), ms);
   }
 
@@ -89,15 +63,8 @@ class NN {
     const Eigen::Isometry3d T = to_isometry(pose);
     const int rings = static_cast<int>(xyz.shape(0)), cols = static_cast<int>(xyz.shape(1));
     QueryResult r;
-    const double ms = timed([&] {
-      if (paper_) {
-        paper_->query_frame(xyz.data(), valid.data(), rings, cols, T, opt, r);
-      } else {
-        const std::vector<double> q =
-            PaperSearch::frame_to_world(xyz.data(), valid.data(), size_t(rings) * cols, T);
-        query_(q.data(), q.size() / 3, opt, r);
-      }
-    });
+    const double ms = timed(
+        [&] { engine_->query_frame(xyz.data(), valid.data(), rings, cols, T, opt, r); });
     return pack(std::move(r), ms);
   }
 
@@ -121,27 +88,12 @@ class NN {
     return d;
   }
 
-  double build_ms() const { return build_ms_; }
-  size_t points() const { return set_->points(); }
-  const std::string& method() const { return method_; }
+  double build_ms() const { return engine_->build_ms(); }
+  size_t points() const { return engine_->bases().points(); }
+  const std::string& method() const { return engine_->method(); }
 
  private:
-  // engines share a call shape, not a base class (traits, as small_gicp): hold one behind a closure
-  template <class Engine>
-  void make() {
-    auto e = std::make_shared<Engine>(*set_);
-    engine_ = e;
-    query_ = [e](const double* q, size_t n, const QueryOptions& o, QueryResult& r) {
-      e->query(q, n, o, r);
-    };
-  }
-
-  std::string method_;
-  std::unique_ptr<BaseSet> set_;
-  std::shared_ptr<void> engine_;
-  std::shared_ptr<PaperSearch> paper_;  // the one engine with a frame-native query
-  std::function<void(const double*, size_t, const QueryOptions&, QueryResult&)> query_;
-  double build_ms_ = 0;
+  std::unique_ptr<Engine> engine_;
 };
 
 }  // namespace

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 from typing import Sequence
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
@@ -150,11 +152,82 @@ def _bench_nn(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_odometry(a: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from . import pipeline
+    config = {"engine": a.engine, "max_bases": a.max_bases, "metric": a.metric,
+              "voxel_m": a.voxel, "max_correspondence_m": a.max_correspondence,
+              "deskew": not a.no_deskew, "threads": a.threads}
+    if a.cache_mib is not None:
+        config["cache_bytes"] = int(a.cache_mib * 2**20)
+    gt = pipeline.read_tum(a.ground_truth) if a.ground_truth else None
+    err = Console(stderr=True)
+    with _progress() as prog:
+        task = prog.add_task("registering frames", total=None)
+        try:
+            r = pipeline.run(a.input, config, sensor=a.sensor, reader_options=_reader_options(a),
+                             complete_only=not a.include_incomplete, max_frames=a.max_frames,
+                             on_frame=lambda _: prog.update(task, advance=1))
+        except KeyboardInterrupt:  # live mode: Ctrl-C ends the run, nothing is written
+            return 130
+    if not r.results:
+        err.print(f"lidarnn odometry: error: no frame to register in {a.input} "
+                  f"({r.frames_read} read, {r.skipped_incomplete} incomplete)")
+        return EXIT_ERROR
+    pipeline.write_trajectory(a.output, r.stamps_ns, r.poses, a.format)
+    summary = {"input": str(a.input), "frames": len(r.results), "flagged":
+               sum(not x.ok for x in r.results), "skipped_incomplete": r.skipped_incomplete,
+               "bases": sum(x.base for x in r.results), "wall_s": r.wall_s,
+               "fps": len(r.results) / r.wall_s if r.wall_s else 0.0,
+               "stages_ms": r.stage_table(), "period_ms": r.period_ms,
+               "latency_ms": {"p50": float(np.median(r.latency_ms)),
+                              "p99": float(np.percentile(r.latency_ms, 99))},
+               "deadline_misses": r.deadline_misses(), "cache": r.cache,
+               "config": config, "trajectory": str(a.output)}
+    if gt is not None:
+        summary["accuracy"] = pipeline.evaluate(r.stamps_ns, r.poses, *gt)
+    if a.plot:
+        pipeline.plot(a.plot, r, gt, title=str(a.input))
+        summary["plot"] = str(a.plot)
+    if a.json:
+        print(json.dumps(summary, indent=2))
+        return EXIT_OK
+    t = Table(title=f"per-stage time, ms per frame ({len(r.results)} frames, engine {a.engine})")
+    for c in ("stage", "median", "p99", "mean"):
+        t.add_column(c, justify="right" if c != "stage" else "left")
+    for stage, v in summary["stages_ms"].items():
+        t.add_row(stage, f"{v['median']:.3f}", f"{v['p99']:.3f}", f"{v['mean']:.3f}")
+    con = Console()
+    con.print(t)
+    con.print(f"{summary['frames']} frames ({summary['flagged']} flagged, "
+              f"{summary['skipped_incomplete']} incomplete skipped), {summary['bases']} became "
+              f"bases; {summary['fps']:.1f} frames/s; latency p50 "
+              f"{summary['latency_ms']['p50']:.1f} ms, p99 {summary['latency_ms']['p99']:.1f} ms; "
+              f"{summary['deadline_misses']} over the {r.period_ms:.1f} ms sensor period")
+    c = r.cache
+    con.print(f"frame cache: {c['allocated_bytes'] / 2**20:.1f} MiB allocated of "
+              f"{c['budget_bytes'] / 2**20:.0f} MiB ({c['slots']} slots of "
+              f"{c['slot_bytes'] / 2**10:.0f} KiB), {c['bases']} bases")
+    if gt is not None:
+        acc = summary["accuracy"]
+        con.print(f"accuracy vs {a.ground_truth}: ATE {acc['ate_m']:.3f} m, RTE "
+                  f"{acc['rte_m_per_frame'] * 1e3:.1f} mm / {acc['rte_deg_per_frame'] * 1e3:.0f} "
+                  f"mdeg per frame, drift {acc['drift_pct']:.2f} % over "
+                  f"{acc['drift_segment_m']:.0f} m segments ({acc['path_m']:.0f} m path)")
+    for x in r.results:
+        if not x.ok:
+            err.print(f"frame {x.frame_index}: flagged: {x.flag}")
+    con.print(f"trajectory ({a.format}) -> {a.output}" + (f"; plot -> {a.plot}" if a.plot else ""))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__, _core
     p = argparse.ArgumentParser(prog="lidarnn", description=(
         "Nearest-neighbour search for 3-D LiDAR scan matching: decode sensor captures into "
-        "organized frames, simulate an RS-16, benchmark the kernels."))
+        "organized frames, simulate an RS-16, run LiDAR odometry, benchmark the engines."))
     p.add_argument("--version", action="version",
                    version=f"lidarnn {__version__} (core {_core.__version__})")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -192,6 +265,35 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=1)
     s.add_argument("--tum", help="also write the ground-truth poses (TUM format)")
     s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("odometry", help="estimate the sensor's trajectory (decode -> ICP)",
+                       description="Register every frame against the base frames (cache -> pose "
+                                   "transform -> NN search -> ICP -> base decision) and write "
+                                   "the trajectory; prints a per-stage timing table.")
+    s.add_argument("input", help=_INPUT_HELP)
+    s.add_argument("-o", "--output", required=True, help="trajectory file to write")
+    s.add_argument("--format", choices=["tum", "kitti"], default="tum",
+                   help="trajectory format (TUM: stamp tx ty tz qx qy qz qw; KITTI: 3 x 4)")
+    s.add_argument("--engine", choices=["exact", "paper", "kdtree", "brute"], default="exact",
+                   help="NN engine (default exact)")
+    s.add_argument("--metric", choices=["point_to_plane", "point_to_point"],
+                   default="point_to_plane")
+    s.add_argument("--max-bases", type=int, default=5, help="base frames searched (default 5)")
+    s.add_argument("--voxel", type=float, default=1.0,
+                   help="query subsampling voxel, m (0: every point; default 1)")
+    s.add_argument("--max-correspondence", type=float, default=1.0,
+                   help="final ICP cut-off, m (default 1)")
+    s.add_argument("--no-deskew", action="store_true", help="do not undo motion within a sweep")
+    s.add_argument("--threads", type=int, default=1, help="NN search threads (default 1)")
+    s.add_argument("--cache-mib", type=float, help="frame cache budget, MiB (default 2048)")
+    s.add_argument("--ground-truth", help="TUM file to evaluate against (ATE, RTE, drift)")
+    s.add_argument("--plot", help="PNG: trajectory top view, stage times, NN distances")
+    s.add_argument("--max-frames", type=int, help="stop after this many frames")
+    s.add_argument("--include-incomplete", action="store_true",
+                   help="also register partial revolutions (first and last)")
+    s.add_argument("--json", action="store_true", help="print a JSON summary instead")
+    _add_reader_options(s)
+    s.set_defaults(func=cmd_odometry)
 
     s = sub.add_parser("bench", help="benchmarks (conversion kernels, decoding, NN engines)",
                        description="Measure kernels, decoders and NN engines on this machine, "

@@ -1,5 +1,6 @@
 #include "lidarnn/frame/assembler.hpp"
 
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -59,6 +60,11 @@ void FrameAssembler::close(bool by_split) {
   if (!cur_) return;
   cur_->complete = started_at_split_ && by_split;
   if (cur_->firings > 0) {
+    const auto t0 = std::chrono::steady_clock::now();
+    convert_grid(cur_->first);
+    if (cur_->second) convert_grid(*cur_->second);
+    cur_->convert_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                           std::chrono::steady_clock::now() - t0).count();
     counters_["complete_frames"] += cur_->complete;
     counters_["frames"] += 1;
     counters_["gap_firings"] += cur_->gap_firings;
@@ -124,27 +130,43 @@ void FrameAssembler::place(const Firing& f, int rel) {
   fr.stamp_ns = std::min(fr.stamp_ns, f.stamp_ns);
 
   const int nch = f.channels;
-  uint8_t chan[kMaxChannels];
-  float xyz[3 * kMaxChannels];
-  for (int c = 0; c < nch; ++c) chan[c] = static_cast<uint8_t>(c);
   for (int r = 0; r < f.returns; ++r) {
     if (r == 1 && !fr.second) {
       fr.second.emplace();
       fr.second->resize(fr.cells());
     }
     ReturnGrid& g = r == 0 ? fr.first : *fr.second;
-    convert_float(tables_, f.raw[r], chan, f.slot_azimuth_cdeg, nch, xyz);
     for (int c = 0; c < nch; ++c) {
       const size_t cell = static_cast<size_t>(ring_of_channel_[c]) * columns_ + col;
-      const bool ok = f.raw[r][c] != 0;
-      g.valid[cell] = ok;
+      g.valid[cell] = f.raw[r][c] != 0;
       g.raw_distance[cell] = f.raw[r][c];
       g.intensity[cell] = f.intensity[r][c];
       g.azimuth_cdeg[cell] = f.slot_azimuth_cdeg[c];
       g.stamp_ns[cell] = f.stamp_ns + f.dt_ns[c];
-      for (int k = 0; k < 3; ++k) g.xyz_m[3 * cell + k] = xyz[3 * c + k];
     }
   }
+}
+
+// The conversion stage (paper §II-A) runs once per frame over every cell a firing reached, in
+// one tight loop, and is timed on its own (Frame::convert_ns).
+void FrameAssembler::convert_grid(ReturnGrid& g) {
+  const size_t cells = g.valid.size();
+  conv_raw_.clear();
+  conv_chan_.clear();
+  conv_az_.clear();
+  conv_cell_.clear();
+  for (size_t cell = 0; cell < cells; ++cell) {
+    if (g.azimuth_cdeg[cell] == kNoAzimuth) continue;
+    conv_raw_.push_back(g.raw_distance[cell]);
+    conv_chan_.push_back(cur_->channel_of_ring[cell / columns_]);
+    conv_az_.push_back(g.azimuth_cdeg[cell]);
+    conv_cell_.push_back(static_cast<uint32_t>(cell));
+  }
+  conv_xyz_.resize(3 * conv_cell_.size());
+  convert_float(tables_, conv_raw_.data(), conv_chan_.data(), conv_az_.data(), conv_cell_.size(),
+                conv_xyz_.data());
+  for (size_t i = 0; i < conv_cell_.size(); ++i)
+    for (int k = 0; k < 3; ++k) g.xyz_m[3 * size_t(conv_cell_[i]) + k] = conv_xyz_[3 * i + k];
 }
 
 }  // namespace lidarnn

@@ -37,6 +37,7 @@ class FrameAssembler final : public FiringSink {
   void start(const Firing& f, bool at_split);
   void close(bool by_split);
   void place(const Firing& f, int rel_cdeg);
+  void convert_grid(ReturnGrid& g);
 
   AssemblerConfig cfg_;
   int columns_;
@@ -50,6 +51,11 @@ class FrameAssembler final : public FiringSink {
   int64_t next_index_ = 0;
   std::deque<Frame> ready_;
   Counters counters_;
+  // conversion scratch, kept between frames
+  std::vector<uint16_t> conv_raw_, conv_az_;
+  std::vector<uint8_t> conv_chan_;
+  std::vector<uint32_t> conv_cell_;
+  std::vector<float> conv_xyz_;
 };
 
 }  // namespace lidarnn

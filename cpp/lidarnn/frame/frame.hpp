@@ -51,6 +51,7 @@ struct Frame {
   int64_t collisions = 0;     ///< firings that fell in an occupied column (nearest-centre kept)
   int64_t duplicates = 0;     ///< identical firings seen twice (dropped)
   int64_t gap_firings = 0;    ///< firings missing inside the frame (estimated from azimuth jumps)
+  int64_t convert_ns = 0;     ///< time the conversion stage took for this frame
   /// A whole revolution: it began at the split (its first firing within one column of it, or
   /// the previous frame ended there) and ended at it (crossing it, or reaching its last column
   /// when the stream ends). Partial first and last frames are delivered too, complete = false.

@@ -1,0 +1,156 @@
+// lidarnn._core.Odometry (issue C): the cache -> transform -> search -> ICP -> base loop over
+// frames given as numpy grids; lidarnn.Odometry wraps it. Also the ICP of one frame against
+// bases (lidarnn.register_frame) and the pose-transform stage.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/icp/transform.hpp"
+#include "lidarnn/odometry/odometry.hpp"
+#include "numpy_util.hpp"
+
+namespace nb = nanobind;
+using namespace lidarnn;
+using lidarnn_py::pose_to_numpy;
+using lidarnn_py::to_isometry;
+using lidarnn_py::to_numpy;
+
+namespace {
+
+using Grid = nb::ndarray<const float, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+using Mask = nb::ndarray<const uint8_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Stamps = nb::ndarray<const int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+
+odometry::OdometryConfig odometry_config(const nb::dict& d) {
+  odometry::OdometryConfig c;
+  for (auto [k, v] : d) {
+    const std::string key = nb::cast<std::string>(k);
+    if (v.is_none()) continue;
+    if (key == "engine") c.engine = nb::cast<std::string>(v);
+    else if (key == "cache_bytes") c.cache.budget_bytes = nb::cast<size_t>(v);
+    else if (key == "max_bases") c.cache.max_bases = nb::cast<int>(v);
+    else if (key == "metric") c.icp.metric = icp::parse_metric(nb::cast<std::string>(v));
+    else if (key == "kernel") c.icp.kernel = icp::parse_kernel(nb::cast<std::string>(v));
+    else if (key == "kernel_scale_m") c.icp.kernel_scale_m = nb::cast<double>(v);
+    else if (key == "max_correspondence_m") c.icp.max_correspondence_m = nb::cast<double>(v);
+    else if (key == "max_iterations") c.icp.max_iterations = nb::cast<int>(v);
+    else if (key == "converged_rotation_rad") c.icp.converged_rotation_rad = nb::cast<double>(v);
+    else if (key == "converged_translation_m") c.icp.converged_translation_m = nb::cast<double>(v);
+    else if (key == "min_correspondences") c.icp.min_correspondences = nb::cast<int>(v);
+    else if (key == "threads") c.icp.threads = nb::cast<int>(v);
+    else if (key == "voxel_m") c.voxel_m = nb::cast<double>(v);
+    else if (key == "min_range_m") c.min_range_m = nb::cast<double>(v);
+    else if (key == "max_range_m") c.max_range_m = nb::cast<double>(v);
+    else if (key == "deskew") c.deskew = nb::cast<bool>(v);
+    else if (key == "initial_threshold_m") c.initial_threshold_m = nb::cast<double>(v);
+    else if (key == "ref_range_m") c.ref_range_m = nb::cast<double>(v);
+    else if (key == "base_min_translation_m") c.base_min_translation_m = nb::cast<double>(v);
+    else if (key == "base_min_rotation_deg") c.base_min_rotation_deg = nb::cast<double>(v);
+    else if (key == "base_min_inlier_fraction") c.base_min_inlier_fraction = nb::cast<double>(v);
+    else if (key == "T_world_first") c.T_world_first = to_isometry(nb::cast<lidarnn_py::Pose>(v));
+    else throw Error("unknown odometry option '" + key + "'");
+  }
+  return c;
+}
+
+Frame frame_from_arrays(Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_stamp_ns,
+                        int64_t end_stamp_ns, int64_t index) {
+  if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1) ||
+      stamp_ns.shape(0) != xyz.shape(0) || stamp_ns.shape(1) != xyz.shape(1))
+    throw Error("frame arrays disagree: xyz (rings, columns, 3), valid and stamp_ns (rings, columns)");
+  Frame f;
+  f.rings = static_cast<int>(xyz.shape(0));
+  f.columns = static_cast<int>(xyz.shape(1));
+  f.index = index;
+  f.stamp_ns = frame_stamp_ns;
+  f.end_stamp_ns = end_stamp_ns;
+  const size_t cells = f.cells();
+  f.first.xyz_m.assign(xyz.data(), xyz.data() + 3 * cells);
+  f.first.valid.assign(valid.data(), valid.data() + cells);
+  f.first.stamp_ns.assign(stamp_ns.data(), stamp_ns.data() + cells);
+  return f;
+}
+
+nb::dict report_dict(odometry::FrameReport&& r) {
+  nb::dict d;
+  d["frame_index"] = r.frame_index;
+  d["stamp_ns"] = r.stamp_ns;
+  d["T_world_sensor"] = pose_to_numpy(r.T_world_sensor);
+  d["ok"] = r.ok;
+  d["flag"] = r.flag;
+  d["base"] = r.base;
+  d["iterations"] = r.iterations;
+  d["converged"] = r.converged;
+  d["queries"] = r.queries;
+  d["correspondences"] = r.correspondences;
+  d["rmse_m"] = r.rmse_m;
+  d["computations"] = r.computations;
+  nb::dict ms;
+  ms["cache"] = r.cache_ms;
+  ms["deskew"] = r.deskew_ms;
+  ms["subsample"] = r.subsample_ms;
+  ms["transform"] = r.transform_ms;
+  ms["search"] = r.search_ms;
+  ms["solve"] = r.solve_ms;
+  ms["build"] = r.build_ms;
+  d["ms"] = ms;
+  const size_t n = r.nn_dist_m.size();
+  d["nn_dist_m"] = to_numpy(std::move(r.nn_dist_m), {n});
+  return d;
+}
+
+nb::dict cache_dict(const cache::CacheStats& s) {
+  nb::dict d;
+  d["budget_bytes"] = s.budget_bytes;
+  d["slot_bytes"] = s.slot_bytes;
+  d["slots"] = s.slots;
+  d["allocated_bytes"] = s.allocated_bytes;
+  d["occupied"] = s.occupied;
+  d["bases"] = s.bases;
+  d["written"] = s.written;
+  d["cleared"] = s.cleared;
+  d["bases_dropped"] = s.bases_dropped;
+  d["full"] = s.full;
+  return d;
+}
+
+}  // namespace
+
+void bind_odometry(nb::module_& m) {
+  nb::class_<odometry::Odometry>(m, "Odometry")
+      .def("__init__", [](odometry::Odometry* self, const nb::dict& config) {
+        new (self) odometry::Odometry(odometry_config(config));
+      }, nb::arg("config"))
+      .def("register", [](odometry::Odometry& o, Grid xyz, Mask valid, Stamps stamp_ns,
+                          int64_t frame_stamp_ns, int64_t end_stamp_ns, int64_t index) {
+        Frame f = frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index);
+        odometry::FrameReport r;
+        {
+          nb::gil_scoped_release nogil;
+          r = o.register_frame(f);
+        }
+        return report_dict(std::move(r));
+      }, nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
+         nb::arg("end_stamp_ns"), nb::arg("index"))
+      .def("cache_stats", [](const odometry::Odometry& o) { return cache_dict(o.cache_stats()); })
+      .def_prop_ro("engine", [](const odometry::Odometry& o) { return o.config().engine; });
+
+  m.def("transform_points", [](Points p, lidarnn_py::Pose pose) {
+    if (p.shape(1) != 3) throw Error("points must be (N, 3) float64");
+    std::vector<double> out(3 * p.shape(0));
+    icp::transform_points(to_isometry(pose), p.data(), p.shape(0), out.data());
+    return to_numpy(std::move(out), {p.shape(0), 3});
+  }, nb::arg("points"), nb::arg("T"));
+  m.def("transform_points_fixed", [](nb::ndarray<const int32_t, nb::ndim<2>, nb::c_contig> p,
+                                     lidarnn_py::Pose pose) {
+    if (p.shape(1) != 3) throw Error("points must be (N, 3) int32 millimetres");
+    const fixed::PoseQ q = icp::quantize_pose(to_isometry(pose));
+    std::vector<int32_t> out(3 * p.shape(0));
+    icp::transform_points_fixed(q, reinterpret_cast<const fixed::Xyz32*>(p.data()), p.shape(0),
+                                reinterpret_cast<fixed::Xyz32*>(out.data()));
+    return to_numpy(std::move(out), {p.shape(0), 3});
+  }, nb::arg("points_mm"), nb::arg("T"));
+}

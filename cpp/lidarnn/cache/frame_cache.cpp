@@ -1,0 +1,294 @@
+#include "lidarnn/cache/frame_cache.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn::cache {
+
+namespace {
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+}
+
+FrameCache::FrameCache(CacheConfig cfg) : cfg_(cfg) {
+  if (cfg_.max_bases < 1) throw Error("frame cache: max_bases must be >= 1");
+  if (cfg_.budget_bytes == 0) throw Error("frame cache: the byte budget must be > 0");
+  counts_.budget_bytes = cfg_.budget_bytes;
+}
+
+size_t FrameCache::slot_bytes(int rings, int columns) {
+  const size_t cells = static_cast<size_t>(rings) * static_cast<size_t>(columns);
+  // xyz (12) + valid (1) + dt (4) + normal (12) per cell, plus the slot record itself
+  return cells * (3 * sizeof(float) + 1 + sizeof(int32_t) + 3 * sizeof(float)) + sizeof(SlotData);
+}
+
+void FrameCache::check_slot(int slot) const {
+  if (slot < 0 || static_cast<size_t>(slot) >= slots_.size())
+    throw Error("frame cache: no slot " + std::to_string(slot));
+}
+
+int FrameCache::write(const Frame& f, const float* xyz_m) {
+  const size_t cells = f.cells();
+  if (f.rings <= 0 || f.columns <= 0 || f.first.xyz_m.size() != 3 * cells ||
+      f.first.valid.size() != cells || f.first.stamp_ns.size() != cells)
+    throw Error("frame cache: the frame's grid arrays are inconsistent");
+  Slot* target = nullptr;
+  int slot = -1;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (slots_.empty()) {  // the first frame fixes the slot geometry
+      slot_bytes_ = slot_bytes(f.rings, f.columns);
+      const size_t n = cfg_.budget_bytes / slot_bytes_;
+      if (n == 0)
+        throw Error("frame cache: one " + std::to_string(f.rings) + " x " +
+                    std::to_string(f.columns) + " frame (" + std::to_string(slot_bytes_) +
+                    " bytes) exceeds the budget of " + std::to_string(cfg_.budget_bytes) + " bytes");
+      rings_ = f.rings;
+      columns_ = f.columns;
+      slots_.resize(n);
+      counts_.slot_bytes = slot_bytes_;
+      counts_.slots = n;
+    } else if (f.rings != rings_ || f.columns != columns_) {
+      throw Error("frame cache: frame grid " + std::to_string(f.rings) + " x " +
+                  std::to_string(f.columns) + " differs from the cache's " +
+                  std::to_string(rings_) + " x " + std::to_string(columns_));
+    }
+    // prefer a slot that already has memory, so allocation stays at the working-set size
+    for (size_t i = 0; i < slots_.size() && !target; ++i)
+      if (!slots_[i].marks && !slots_[i].pins && slots_[i].data) slot = int(i), target = &slots_[i];
+    for (size_t i = 0; i < slots_.size() && !target; ++i)
+      if (!slots_[i].marks && !slots_[i].pins) slot = int(i), target = &slots_[i];
+    if (!target) {
+      ++counts_.full;
+      return -1;
+    }
+    target->marks = kAll;  // claimed: no reader touches it until Data is set
+    if (!target->data) {
+      target->data = std::make_unique<SlotData>();
+      allocated_ += slot_bytes_;
+    }
+  }
+  SlotData& d = *target->data;
+  if (xyz_m) d.xyz_m.assign(xyz_m, xyz_m + 3 * cells);
+  else d.xyz_m.assign(f.first.xyz_m.begin(), f.first.xyz_m.end());
+  d.valid.assign(f.first.valid.begin(), f.first.valid.end());
+  d.dt_ns.resize(cells);
+  for (size_t i = 0; i < cells; ++i) {
+    const int64_t s = f.first.stamp_ns[i];
+    d.dt_ns[i] = s ? static_cast<int32_t>(s - f.stamp_ns) : 0;
+  }
+  d.normal.assign(3 * cells, kNaN);
+  d.frame_index = f.index;
+  d.stamp_ns = f.stamp_ns;
+  d.end_stamp_ns = f.end_stamp_ns;
+  d.T_world_sensor = Eigen::Isometry3d::Identity();
+  std::lock_guard<std::mutex> lock(mu_);
+  target->marks = kAll | kData;
+  ++counts_.written;
+  return slot;
+}
+
+void FrameCache::set_pose(int slot, const Eigen::Isometry3d& T_world_sensor) {
+  if (!T_world_sensor.matrix().allFinite()) throw Error("frame cache: the pose is not finite");
+  std::lock_guard<std::mutex> lock(mu_);
+  check_slot(slot);
+  Slot& s = slots_[slot];
+  if (!(s.marks & kData)) throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+  if (s.marks & kBase) throw Error("frame cache: a base frame's pose is fixed");
+  s.data->T_world_sensor = T_world_sensor;
+}
+
+int FrameCache::mark_base(int slot) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    check_slot(slot);
+    Slot& s = slots_[slot];
+    if (!(s.marks & kData)) throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+    if (s.marks & kBase) return -1;
+  }
+  // normals before the Base mark: readers of a base see them complete
+  SlotData& d = *slots_[slot].data;
+  organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data());
+  std::lock_guard<std::mutex> lock(mu_);
+  slots_[slot].marks |= kBase;
+  ++base_generation_;
+  int n = 0, drop = -1;
+  double drop_dist = -1;
+  int64_t drop_index = 0;
+  const Eigen::Vector3d here = d.T_world_sensor.translation();
+  for (size_t i = 0; i < slots_.size(); ++i) {
+    if (!(slots_[i].marks & kBase)) continue;
+    ++n;
+    if (int(i) == slot) continue;
+    const SlotData& o = *slots_[i].data;
+    const double dist = (o.T_world_sensor.translation() - here).norm();
+    if (dist > drop_dist || (dist == drop_dist && o.frame_index < drop_index))
+      drop = int(i), drop_dist = dist, drop_index = o.frame_index;
+  }
+  if (n <= cfg_.max_bases) return -1;
+  ++counts_.bases_dropped;
+  free_locked(drop);
+  return drop;
+}
+
+void FrameCache::replace_points(int slot, const float* xyz_m) {
+  bool base = false;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    check_slot(slot);
+    const Slot& s = slots_[slot];
+    if (!(s.marks & kData)) throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+    if (s.pins > 0) throw Error("frame cache: slot " + std::to_string(slot) + " is being read");
+    base = (s.marks & kBase) != 0;
+    slots_[slot].marks &= static_cast<uint8_t>(~kData);  // not readable while it changes
+  }
+  SlotData& d = *slots_[slot].data;
+  std::copy(xyz_m, xyz_m + d.xyz_m.size(), d.xyz_m.begin());
+  if (base) organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data());
+  std::lock_guard<std::mutex> lock(mu_);
+  slots_[slot].marks |= kData;
+  if (base) ++base_generation_;
+}
+
+void FrameCache::clear(int slot) {
+  std::lock_guard<std::mutex> lock(mu_);
+  check_slot(slot);
+  free_locked(slot);
+}
+
+void FrameCache::free_locked(int slot) {
+  Slot& s = slots_[slot];
+  if (!s.marks) return;
+  if (s.marks & kBase) ++base_generation_;
+  ++counts_.cleared;
+  if (s.pins > 0) {
+    s.marks &= static_cast<uint8_t>(~kBase);  // no longer offered as a base
+    s.free_when_unpinned = true;
+    return;
+  }
+  s.marks = 0;
+}
+
+FrameCache::Pin FrameCache::pin(int slot) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  check_slot(slot);
+  Slot& s = slots_[slot];
+  if (!(s.marks & kData) || s.free_when_unpinned)
+    throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+  ++s.pins;
+  return Pin(this, slot);
+}
+
+std::vector<FrameCache::Pin> FrameCache::pin_bases() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<int> idx;
+  for (size_t i = 0; i < slots_.size(); ++i)
+    if (slots_[i].marks & kBase) idx.push_back(int(i));
+  std::sort(idx.begin(), idx.end(), [this](int a, int b) {
+    return slots_[a].data->frame_index < slots_[b].data->frame_index;
+  });
+  std::vector<Pin> pins;
+  for (int i : idx) {
+    ++slots_[i].pins;
+    pins.push_back(Pin(this, i));
+  }
+  return pins;
+}
+
+void FrameCache::unpin(int slot) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  Slot& s = slots_[slot];
+  if (--s.pins == 0 && s.free_when_unpinned) {
+    s.free_when_unpinned = false;
+    s.marks = 0;
+  }
+}
+
+FrameCache::Pin& FrameCache::Pin::operator=(Pin&& o) noexcept {
+  if (this != &o) {
+    reset();
+    cache_ = o.cache_;
+    slot_ = o.slot_;
+    o.cache_ = nullptr;
+  }
+  return *this;
+}
+
+void FrameCache::Pin::reset() {
+  if (cache_) cache_->unpin(slot_);
+  cache_ = nullptr;
+}
+
+const SlotData& FrameCache::Pin::data() const {
+  if (!cache_) throw Error("frame cache: empty pin");
+  return *cache_->slots_[slot_].data;  // the data pointer never changes once allocated
+}
+
+uint8_t FrameCache::marks(int slot) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  check_slot(slot);
+  return slots_[slot].marks;
+}
+
+uint64_t FrameCache::base_generation() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return base_generation_;
+}
+
+CacheStats FrameCache::stats() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  CacheStats s = counts_;
+  s.allocated_bytes = allocated_;
+  for (const Slot& sl : slots_) {
+    s.occupied += sl.marks != 0;
+    s.bases += (sl.marks & kBase) != 0;
+  }
+  return s;
+}
+
+void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
+                       float* normal, double max_gap_m) {
+  const auto ok = [&](int r, int c) {
+    return r >= 0 && r < rings && valid[size_t(r) * columns + c] != 0;
+  };
+  const auto at = [&](int r, int c) {
+    const float* p = xyz_m + 3 * (size_t(r) * columns + c);
+    return Eigen::Vector3d(p[0], p[1], p[2]);
+  };
+  for (int r = 0; r < rings; ++r) {
+    for (int c = 0; c < columns; ++c) {
+      float* n = normal + 3 * (size_t(r) * columns + c);
+      n[0] = n[1] = n[2] = kNaN;
+      if (!ok(r, c)) continue;
+      const Eigen::Vector3d p = at(r, c);
+      // neighbours may be farther apart at long range: allow a gap growing with the range
+      const double gap = max_gap_m + 0.1 * p.norm();
+      // one difference along the scan (columns wrap around) and one across rings; each uses the
+      // two neighbours when both are close, else the close one
+      const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
+        const bool a = ok(r0, c0) && (at(r0, c0) - p).norm() <= gap;
+        const bool b = ok(r1, c1) && (at(r1, c1) - p).norm() <= gap;
+        if (a && b) d = at(r1, c1) - at(r0, c0);
+        else if (a) d = p - at(r0, c0);
+        else if (b) d = at(r1, c1) - p;
+        return a || b;
+      };
+      Eigen::Vector3d du, dv;
+      if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) continue;
+      if (!diff(r - 1, c, r + 1, c, dv)) continue;
+      Eigen::Vector3d nn = du.cross(dv);
+      const double len = nn.norm();
+      if (!(len > 1e-12)) continue;
+      nn /= len;
+      if (nn.dot(p) > 0) nn = -nn;  // face the sensor
+      n[0] = float(nn.x());
+      n[1] = float(nn.y());
+      n[2] = float(nn.z());
+    }
+  }
+}
+
+}  // namespace lidarnn::cache

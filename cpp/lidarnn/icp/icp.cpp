@@ -1,0 +1,165 @@
+#include "lidarnn/icp/icp.hpp"
+
+#include <chrono>
+#include <cmath>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/icp/transform.hpp"
+
+namespace lidarnn::icp {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+/// IRLS weight of a residual r for the kernel (w(0) = 1).
+double weight(Kernel k, double sigma, double r) {
+  switch (k) {
+    case Kernel::kNone: return 1.0;
+    case Kernel::kHuber: return std::abs(r) <= sigma ? 1.0 : sigma / std::abs(r);
+    case Kernel::kCauchy: return 1.0 / (1.0 + (r * r) / (sigma * sigma));
+    case Kernel::kGemanMcClure: {
+      const double s2 = sigma * sigma, d = s2 + r * r;
+      return (s2 * s2) / (d * d);
+    }
+  }
+  return 1.0;
+}
+
+void check(const IcpOptions& o) {
+  if (!(o.max_correspondence_m > 0) || !std::isfinite(o.max_correspondence_m))
+    throw Error("icp: max_correspondence_m must be finite and > 0");
+  if (!(o.kernel_scale_m > 0)) throw Error("icp: kernel_scale_m must be > 0");
+  if (o.max_iterations < 1) throw Error("icp: max_iterations must be >= 1");
+  if (o.threads < 1) throw Error("icp: threads must be >= 1");
+}
+
+}  // namespace
+
+Metric parse_metric(const std::string& s) {
+  if (s == "point_to_point") return Metric::kPointToPoint;
+  if (s == "point_to_plane") return Metric::kPointToPlane;
+  throw Error("unknown ICP metric '" + s + "'; known: point_to_point, point_to_plane");
+}
+
+Kernel parse_kernel(const std::string& s) {
+  if (s == "none") return Kernel::kNone;
+  if (s == "huber") return Kernel::kHuber;
+  if (s == "cauchy") return Kernel::kCauchy;
+  if (s == "geman_mcclure") return Kernel::kGemanMcClure;
+  throw Error("unknown robust kernel '" + s + "'; known: none, huber, cauchy, geman_mcclure");
+}
+
+std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const float* n_sensor,
+                                   size_t cells) {
+  std::vector<double> out(3 * cells);
+  const Eigen::Matrix3d R = T_world_base.rotation();
+  for (size_t c = 0; c < cells; ++c) {
+    const Eigen::Vector3d n = R * Eigen::Vector3d(n_sensor[3 * c], n_sensor[3 * c + 1],
+                                                  n_sensor[3 * c + 2]);
+    out[3 * c] = n.x();
+    out[3 * c + 1] = n.y();
+    out[3 * c + 2] = n.z();
+  }
+  return out;
+}
+
+IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
+                          const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
+                          const IcpOptions& opt) {
+  check(opt);
+  if (!T_init.matrix().allFinite()) throw Error("icp: the initial pose is not finite");
+  const bool plane = opt.metric == Metric::kPointToPlane;
+  const auto& bases = engine.bases().bases();
+  if (plane && (!normals || normals->size() != bases.size()))
+    throw Error("icp: point-to-plane needs one normal array per base");
+
+  IcpResult res;
+  res.T_world_sensor = T_init;
+  res.queries = n;
+  std::vector<double> q(3 * n);
+  nn::QueryOptions qo;
+  qo.k = 1;
+  qo.max_distance_m = opt.max_correspondence_m;
+  qo.threads = opt.threads;
+  nn::QueryResult nnr;
+  Eigen::Isometry3d T = T_init;
+  for (int it = 0; it < opt.max_iterations; ++it) {
+    auto t0 = Clock::now();
+    transform_points(T, p_sensor, n, q.data());
+    res.transform_ms += ms_since(t0);
+    t0 = Clock::now();
+    engine.query(q.data(), n, qo, nnr);
+    res.search_ms += ms_since(t0);
+    t0 = Clock::now();
+    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+    size_t used = 0;
+    double sq_sum = 0;
+    res.nn_dist_m.clear();
+    for (size_t i = 0; i < n; ++i) {
+      res.computations += nnr.computations[i];
+      if (!nnr.found[i]) continue;
+      const nn::Base& b = bases[nnr.base[i]];
+      const int32_t cell = nnr.index[i];
+      const float* bp = b.xyz_m.data() + 3 * size_t(cell);
+      const Eigen::Vector3d target = b.T_world_base * Eigen::Vector3d(bp[0], bp[1], bp[2]);
+      const Eigen::Vector3d p(q[3 * i], q[3 * i + 1], q[3 * i + 2]);
+      const Eigen::Vector3d d = p - target;
+      // left increment: d(exp(xi) p)/d(xi) = [-[p]x | I]
+      if (plane) {
+        const double* nw = (*normals)[nnr.base[i]].data() + 3 * size_t(cell);
+        const Eigen::Vector3d nv(nw[0], nw[1], nw[2]);
+        if (!nv.allFinite()) continue;  // no plane known there
+        const double r = nv.dot(d);
+        Eigen::Matrix<double, 6, 1> J;
+        J.head<3>() = p.cross(nv);
+        J.tail<3>() = nv;
+        const double w = weight(opt.kernel, opt.kernel_scale_m, r);
+        H.noalias() += w * J * J.transpose();
+        g.noalias() += w * J * r;
+        sq_sum += r * r;
+      } else {
+        Eigen::Matrix<double, 3, 6> J;
+        J.leftCols<3>() << 0, p.z(), -p.y(), -p.z(), 0, p.x(), p.y(), -p.x(), 0;
+        J.rightCols<3>().setIdentity();
+        const double w = weight(opt.kernel, opt.kernel_scale_m, d.norm());
+        H.noalias() += w * J.transpose() * J;
+        g.noalias() += w * J.transpose() * d;
+        sq_sum += d.squaredNorm();
+      }
+      res.nn_dist_m.push_back(std::sqrt(nnr.sq_dist_m2[i]));
+      ++used;
+    }
+    res.iterations = it + 1;
+    res.correspondences = used;
+    res.rmse_m = used ? std::sqrt(sq_sum / double(used)) : 0;
+    if (used < size_t(std::max(opt.min_correspondences, 6))) {
+      res.failure = "too few correspondences (" + std::to_string(used) + ")";
+      res.solve_ms += ms_since(t0);
+      break;
+    }
+    const Eigen::Matrix<double, 6, 1> xi = H.ldlt().solve(-g);
+    res.solve_ms += ms_since(t0);
+    if (!xi.allFinite() || xi.head<3>().norm() > opt.max_step_rotation_rad ||
+        xi.tail<3>().norm() > opt.max_step_translation_m) {
+      res.failure = "diverged (increment not finite or beyond the step limits)";
+      break;
+    }
+    T = se3_exp(xi) * T;
+    // keep R orthonormal over many small updates
+    T.linear() = Eigen::Quaterniond(T.rotation()).normalized().toRotationMatrix();
+    if (xi.head<3>().norm() < opt.converged_rotation_rad &&
+        xi.tail<3>().norm() < opt.converged_translation_m) {
+      res.converged = true;
+      break;
+    }
+  }
+  if (res.failure.empty()) res.T_world_sensor = T;  // a failed match leaves the pose at T_init
+  return res;
+}
+
+}  // namespace lidarnn::icp

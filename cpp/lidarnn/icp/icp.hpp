@@ -1,0 +1,64 @@
+// Scan matching (the paper's "subsequent algorithms" that turn NN pairs into the next R, t):
+// point-to-point or point-to-plane ICP, Gauss-Newton on SE(3) (left increments, Eigen), with a
+// robust kernel and a max correspondence distance (the search's cut-off), over any NN engine of
+// issue B (nn::Engine picks one by name).
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "lidarnn/nn/engine.hpp"
+
+namespace lidarnn::icp {
+
+enum class Metric { kPointToPoint, kPointToPlane };
+enum class Kernel { kNone, kHuber, kCauchy, kGemanMcClure };
+
+struct IcpOptions {
+  Metric metric = Metric::kPointToPlane;
+  Kernel kernel = Kernel::kGemanMcClure;
+  double kernel_scale_m = 0.2;          ///< sigma of the robust kernel
+  double max_correspondence_m = 1.0;    ///< pairs farther apart are not used (NN cut-off)
+  int max_iterations = 30;
+  double converged_rotation_rad = 1e-4;     ///< stop when an increment is smaller than both
+  double converged_translation_m = 1e-4;
+  int min_correspondences = 20;         ///< fewer: the result is flagged, the pose not moved
+  /// An increment beyond these (rotation, translation) is treated as divergence.
+  double max_step_rotation_rad = 0.5, max_step_translation_m = 5.0;
+  int threads = 1;                      ///< NN search threads
+};
+
+/// Unit normals of every base cell in the world frame (3 per cell, NaN where unknown), per base
+/// in the engine's base order; needed for point-to-plane.
+using WorldNormals = std::vector<std::vector<double>>;
+
+struct IcpResult {
+  Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();
+  int iterations = 0;
+  bool converged = false;
+  /// "" when the result is usable; else why not ("too few correspondences", "diverged", ...).
+  std::string failure;
+  size_t queries = 0, correspondences = 0;  ///< of the last iteration
+  double rmse_m = 0;                        ///< of the last iteration's correspondences
+  int64_t computations = 0;                 ///< distance computations over all iterations
+  double transform_ms = 0, search_ms = 0, solve_ms = 0;
+  std::vector<double> nn_dist_m;            ///< last iteration's correspondence distances
+};
+
+/// Registers sensor-frame points (n x 3, float64) against the engine's bases, starting from
+/// T_init. normals: required for point-to-plane (throws lidarnn::Error if missing), else ignored.
+IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
+                          const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
+                          const IcpOptions& opt);
+
+/// World normals of every base of an engine from sensor-frame normals (3 per cell).
+std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const float* n_sensor,
+                                   size_t cells);
+
+Metric parse_metric(const std::string& s);  ///< "point_to_point" | "point_to_plane"
+Kernel parse_kernel(const std::string& s);  ///< "none" | "huber" | "cauchy" | "geman_mcclure"
+
+}  // namespace lidarnn::icp

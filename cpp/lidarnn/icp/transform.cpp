@@ -1,0 +1,91 @@
+#include "lidarnn/icp/transform.hpp"
+
+#include <cmath>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn::icp {
+
+namespace {
+template <class T>
+void transform_impl(const Eigen::Isometry3d& Tw, const T* p, size_t n, double* out) {
+  for (size_t i = 0; i < n; ++i) {
+    // Eigen's own product, as BaseSet and PaperSearch::frame_to_world compute world points, so
+    // a frame transformed here gives the engines bit-identical queries
+    const Eigen::Vector3d w = Tw * Eigen::Vector3d(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    out[3 * i] = w.x();
+    out[3 * i + 1] = w.y();
+    out[3 * i + 2] = w.z();
+  }
+}
+}  // namespace
+
+void transform_points(const Eigen::Isometry3d& T, const float* p, size_t n, double* out) {
+  transform_impl(T, p, n, out);
+}
+void transform_points(const Eigen::Isometry3d& T, const double* p, size_t n, double* out) {
+  transform_impl(T, p, n, out);
+}
+
+fixed::PoseQ quantize_pose(const Eigen::Isometry3d& T) {
+  if (!T.matrix().allFinite()) throw Error("pose transform: the pose is not finite");
+  fixed::PoseQ q{};
+  const double rs = std::ldexp(1.0, fixed::kRotFrac), ts = std::ldexp(1.0, fixed::kTransFrac);
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) q.r[3 * r + c] = static_cast<int32_t>(std::lround(T(r, c) * rs));
+    const double t_q = std::round(T(r, 3) * 1000.0 * ts);  // m -> 1/16 mm
+    if (std::abs(t_q) > 2147483647.0)
+      throw Error("pose transform: translation beyond the fixed-point range (about 134 km)");
+    q.t[r] = static_cast<int32_t>(t_q);
+  }
+  return q;
+}
+
+void transform_points_fixed(const fixed::PoseQ& T, const fixed::Xyz32* p, size_t n,
+                            fixed::Xyz32* out) {
+  for (size_t i = 0; i < n; ++i) out[i] = fixed::transform(T, p[i]);
+}
+
+Eigen::Isometry3d se3_exp(const Eigen::Matrix<double, 6, 1>& xi) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  const Eigen::Vector3d w = xi.head<3>();
+  const double angle = w.norm();
+  if (angle > 0) T.linear() = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+  T.translation() = xi.tail<3>();
+  return T;
+}
+
+Eigen::Matrix<double, 6, 1> se3_log(const Eigen::Isometry3d& T) {
+  Eigen::Matrix<double, 6, 1> xi;
+  const Eigen::AngleAxisd aa(T.rotation());
+  xi.head<3>() = aa.axis() * aa.angle();
+  xi.tail<3>() = T.translation();
+  return xi;
+}
+
+Eigen::Isometry3d predict_constant_velocity(const Eigen::Isometry3d& T_prev2,
+                                            const Eigen::Isometry3d& T_prev1, double dt_prev_s,
+                                            double dt_next_s) {
+  const Eigen::Isometry3d delta = T_prev2.inverse() * T_prev1;  // in the sensor frame
+  if (!(dt_prev_s > 0 && dt_next_s > 0) || dt_prev_s == dt_next_s) return T_prev1 * delta;
+  Eigen::Matrix<double, 6, 1> xi = se3_log(delta);
+  xi *= dt_next_s / dt_prev_s;
+  return T_prev1 * se3_exp(xi);
+}
+
+void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, size_t n,
+            double* out) {
+  const Eigen::AngleAxisd aa(delta.rotation());
+  const Eigen::Vector3d t = delta.translation();
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d q(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    Eigen::Vector3d r = q;
+    if (std::isfinite(s[i]) && q.allFinite())
+      r = Eigen::AngleAxisd(aa.angle() * s[i], aa.axis()) * q + s[i] * t;
+    out[3 * i] = r.x();
+    out[3 * i + 1] = r.y();
+    out[3 * i + 2] = r.z();
+  }
+}
+
+}  // namespace lidarnn::icp

@@ -1,0 +1,64 @@
+#include "lidarnn/nn/engine.hpp"
+
+#include <chrono>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/nn/brute_force.hpp"
+#include "lidarnn/nn/exact_search.hpp"
+#include "lidarnn/nn/kdtree.hpp"
+#include "lidarnn/nn/paper_search.hpp"
+
+namespace lidarnn::nn {
+
+const std::vector<std::string>& Engine::methods() {
+  static const std::vector<std::string> m = {"exact", "paper", "kdtree", "brute"};
+  return m;
+}
+
+template <class E>
+void Engine::make() {
+  auto e = std::make_shared<E>(*set_);
+  engine_ = e;
+  query_ = [e](const double* q, size_t n, const QueryOptions& o, QueryResult& r) {
+    e->query(q, n, o, r);
+  };
+}
+
+Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& bases)
+    : method_(method) {
+  const auto t0 = std::chrono::steady_clock::now();
+  set_ = std::make_unique<BaseSet>(bases);
+  if (method == "brute") make<BruteForce>();
+  else if (method == "exact") make<ExactSearch>();
+  else if (method == "kdtree") make<KdTree>();
+  else if (method == "paper") {
+    make<PaperSearch>();
+    paper_ = std::static_pointer_cast<PaperSearch>(engine_);
+  } else {
+    throw Error("unknown method '" + method + "'; known: exact, paper, kdtree, brute");
+  }
+  build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Engine::Engine(Engine&&) noexcept = default;
+Engine& Engine::operator=(Engine&&) noexcept = default;
+Engine::~Engine() = default;
+
+void Engine::query(const double* q_world, size_t n, const QueryOptions& opt,
+                   QueryResult& out) const {
+  query_(q_world, n, opt, out);
+}
+
+void Engine::query_frame(const float* xyz_sensor_m, const uint8_t* valid, int rings, int columns,
+                         const Eigen::Isometry3d& T_world_query, const QueryOptions& opt,
+                         QueryResult& out) const {
+  if (paper_) {
+    paper_->query_frame(xyz_sensor_m, valid, rings, columns, T_world_query, opt, out);
+    return;
+  }
+  const std::vector<double> q = PaperSearch::frame_to_world(
+      xyz_sensor_m, valid, static_cast<size_t>(rings) * columns, T_world_query);
+  query_(q.data(), q.size() / 3, opt, out);
+}
+
+}  // namespace lidarnn::nn

@@ -1,0 +1,248 @@
+#include "lidarnn/odometry/odometry.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <unordered_set>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/icp/transform.hpp"
+
+namespace lidarnn::odometry {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+double rotation_deg(const Eigen::Isometry3d& T) {
+  return Eigen::AngleAxisd(T.rotation()).angle() * 180.0 / M_PI;
+}
+}  // namespace
+
+std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
+  std::vector<double> out;
+  if (!(voxel_m > 0)) {
+    out.assign(p, p + 3 * n);
+    return out;
+  }
+  std::unordered_set<uint64_t> seen;
+  seen.reserve(n);
+  out.reserve(3 * n);
+  const double inv = 1.0 / voxel_m;
+  for (size_t i = 0; i < n; ++i) {
+    // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
+    uint64_t key = 0;
+    for (int k = 0; k < 3; ++k) {
+      const int64_t v = static_cast<int64_t>(std::floor(p[3 * i + k] * inv)) + (1 << 20);
+      key = (key << 21) | (static_cast<uint64_t>(v) & 0x1FFFFF);
+    }
+    if (seen.insert(key).second) out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
+  }
+  return out;
+}
+
+Odometry::Odometry(OdometryConfig cfg)
+    : cfg_(std::move(cfg)), cache_(cfg_.cache), motion_sigma_m_(cfg_.initial_threshold_m / 3.0) {
+  const auto& m = nn::Engine::methods();
+  if (std::find(m.begin(), m.end(), cfg_.engine) == m.end())
+    throw Error("odometry: unknown engine '" + cfg_.engine + "'; known: exact, paper, kdtree, brute");
+  if (!(cfg_.voxel_m >= 0)) throw Error("odometry: voxel_m must be >= 0");
+  if (!cfg_.T_world_first.matrix().allFinite()) throw Error("odometry: the first pose is not finite");
+  // the ICP options are checked on use; check them now so a bad config fails at construction
+  if (!(cfg_.icp.max_correspondence_m > 0) || !std::isfinite(cfg_.icp.max_correspondence_m))
+    throw Error("odometry: max_correspondence_m must be finite and > 0");
+}
+
+Eigen::Isometry3d Odometry::predict(int64_t stamp_ns) const {
+  const size_t n = poses_.size();
+  if (n == 0) return cfg_.T_world_first;
+  if (n == 1) return poses_[0];
+  const double dt_prev = double(stamps_[n - 1] - stamps_[n - 2]) * 1e-9;
+  const double dt_next = double(stamp_ns - stamps_[n - 1]) * 1e-9;
+  return icp::predict_constant_velocity(poses_[n - 2], poses_[n - 1], dt_prev, dt_next);
+}
+
+void Odometry::rebuild_engine(FrameReport& rep) {
+  const auto t0 = Clock::now();
+  const std::vector<cache::FrameCache::Pin> pins = cache_.pin_bases();
+  std::vector<nn::BaseFrameView> views;
+  normals_.clear();
+  for (const auto& pin : pins) {
+    const cache::SlotData& d = pin.data();
+    nn::BaseFrameView v;
+    v.rings = cache_.rings();
+    v.columns = cache_.columns();
+    v.xyz_m = d.xyz_m.data();
+    v.valid = d.valid.data();
+    v.T_world_base = d.T_world_sensor;
+    views.push_back(v);
+    normals_.push_back(icp::rotate_normals(d.T_world_sensor, d.normal.data(), d.valid.size()));
+  }
+  engine_ = std::make_unique<nn::Engine>(cfg_.engine, views);  // copies what it needs
+  rep.build_ms += ms_since(t0);
+}
+
+void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns) {
+  if (slot < 0 || !(cache_.marks(slot) & cache::kData)) return;
+  std::vector<float> raw;
+  std::vector<double> s;
+  {
+    const cache::FrameCache::Pin pin = cache_.pin(slot);
+    raw = pin.data().xyz_m;
+    s.resize(pin.data().dt_ns.size());
+    for (size_t c = 0; c < s.size(); ++c) s[c] = double(pin.data().dt_ns[c]) / interval_ns;
+  }
+  std::vector<double> out(raw.size());
+  icp::deskew(delta, s.data(), raw.data(), s.size(), out.data());
+  grid_.assign(out.begin(), out.end());
+  cache_.replace_points(slot, grid_.data());
+}
+
+FrameReport Odometry::register_frame(const Frame& f) {
+  FrameReport rep;
+  rep.frame_index = f.index;
+  rep.stamp_ns = f.stamp_ns;
+  const Eigen::Isometry3d T_pred = predict(f.stamp_ns);
+  const auto flag = [&](const std::string& why) {
+    rep.ok = false;
+    rep.flag = why;
+    rep.T_world_sensor = T_pred;
+    poses_.push_back(T_pred);
+    stamps_.push_back(f.stamp_ns);
+    return rep;
+  };
+  if (f.rings <= 0 || f.columns <= 0 || f.first.valid.size() != f.cells() ||
+      f.first.xyz_m.size() != 3 * f.cells())
+    return flag("frame grid arrays are inconsistent");
+  if (f.valid_points() == 0) return flag("frame has no valid cell");
+  if (have_base_ && (f.rings != cache_.rings() || f.columns != cache_.columns()))
+    return flag("frame grid differs from the base frames'");
+
+  // deskew (optional) over the whole grid, so the cache keeps the corrected frame as a base
+  auto t0 = Clock::now();
+  const size_t cells = f.cells();
+  const double interval_ns = stamps_.empty() ? 0.0 : double(f.stamp_ns - stamps_.back());
+  const bool deskew = cfg_.deskew && interval_ns > 0;
+  if (deskew) {
+    s_.resize(cells);
+    for (size_t c = 0; c < cells; ++c) {
+      const int64_t st = f.first.stamp_ns[c];
+      s_[c] = st ? double(st - f.stamp_ns) / interval_ns : 0.0;
+    }
+    const Eigen::Isometry3d delta = poses_.back().inverse() * T_pred;  // one interval's motion
+    deskewed_.resize(3 * cells);
+    icp::deskew(delta, s_.data(), f.first.xyz_m.data(), cells, deskewed_.data());
+    grid_.assign(deskewed_.begin(), deskewed_.end());
+  }
+  const float* xyz = deskew ? grid_.data() : f.first.xyz_m.data();
+  rep.deskew_ms += ms_since(t0);
+
+  t0 = Clock::now();
+  const int slot = cache_.write(f, xyz);
+  rep.cache_ms += ms_since(t0);
+  if (slot < 0) return flag("frame cache is full");
+
+  // query points: valid cells inside the range gate, sensor frame, in scan order
+  t0 = Clock::now();
+  pts_.clear();
+  for (size_t c = 0; c < cells; ++c) {
+    if (!f.first.valid[c]) continue;
+    const float* p = xyz + 3 * c;
+    if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || !std::isfinite(p[2])) continue;
+    const double r = std::sqrt(double(p[0]) * p[0] + double(p[1]) * p[1] + double(p[2]) * p[2]);
+    if (r < cfg_.min_range_m || r > cfg_.max_range_m) continue;
+    pts_.insert(pts_.end(), {double(p[0]), double(p[1]), double(p[2])});
+  }
+  const size_t n = pts_.size() / 3;
+  query_ = voxel_subsample(pts_.data(), n, cfg_.voxel_m);
+  rep.subsample_ms += ms_since(t0);
+  rep.queries = query_.size() / 3;
+
+  if (!have_base_) {  // the first frame defines the world
+    first_slot_ = slot;
+    rep.T_world_sensor = T_pred;
+    cache_.set_pose(slot, T_pred);
+    cache_.mark_base(slot);
+    have_base_ = true;
+    T_newest_base_ = T_pred;
+    rep.base = true;
+    poses_.push_back(T_pred);
+    stamps_.push_back(f.stamp_ns);
+    return rep;
+  }
+  if (cache_.base_generation() != engine_generation_) {
+    engine_generation_ = cache_.base_generation();
+    rebuild_engine(rep);
+  }
+  // Coarse to fine: the first stage's cut-off covers 3 sigma of the recent prediction errors
+  // (large until the velocity is known), each next stage halves it down to max_correspondence_m.
+  std::vector<double> stages;
+  for (double th = 3.0 * motion_sigma_m_; th > cfg_.icp.max_correspondence_m; th *= 0.5)
+    stages.push_back(th);
+  stages.push_back(cfg_.icp.max_correspondence_m);
+  icp::IcpResult r;
+  Eigen::Isometry3d T = T_pred;
+  for (double th : stages) {
+    icp::IcpOptions o = cfg_.icp;
+    o.max_correspondence_m = th;
+    o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
+    r = icp::register_points(*engine_,
+                             cfg_.icp.metric == icp::Metric::kPointToPlane ? &normals_ : nullptr,
+                             query_.data(), rep.queries, T, o);
+    rep.iterations += r.iterations;
+    rep.computations += r.computations;
+    rep.transform_ms += r.transform_ms;
+    rep.search_ms += r.search_ms;
+    rep.solve_ms += r.solve_ms;
+    if (!r.failure.empty()) break;
+    T = r.T_world_sensor;
+  }
+  rep.converged = r.converged;
+  rep.correspondences = r.correspondences;
+  rep.rmse_m = r.rmse_m;
+  rep.nn_dist_m = r.nn_dist_m;
+  if (r.failure.empty()) {
+    // the prediction's error, as the translation it causes at ref_range_m
+    const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
+    const double dev_m = dev.translation().norm() +
+                         cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
+    motion_sigma_m_ = std::sqrt(0.8 * motion_sigma_m_ * motion_sigma_m_ + 0.2 * dev_m * dev_m);
+  }
+  if (!r.failure.empty()) {
+    cache_.clear(slot);
+    return flag(r.failure);
+  }
+  if (deskew && poses_.size() == 1) {
+    // The first interval: both frames were matched as measured (no velocity was known, so both
+    // are skewed alike), which gives the velocity; deskew both now, so every base is corrected.
+    const Eigen::Isometry3d delta = poses_[0].inverse() * r.T_world_sensor;
+    t0 = Clock::now();
+    deskew_slot(first_slot_, delta, interval_ns);
+    deskew_slot(slot, delta, interval_ns);
+    rep.deskew_ms += ms_since(t0);
+  }
+  rep.T_world_sensor = r.T_world_sensor;
+  poses_.push_back(r.T_world_sensor);
+  stamps_.push_back(f.stamp_ns);
+
+  // base decision: far enough from the newest base, and a match that used enough of the frame
+  const Eigen::Isometry3d since = T_newest_base_.inverse() * r.T_world_sensor;
+  const bool moved = since.translation().norm() >= cfg_.base_min_translation_m ||
+                     rotation_deg(since) >= cfg_.base_min_rotation_deg;
+  const bool good = rep.queries > 0 &&
+                    double(r.correspondences) >= cfg_.base_min_inlier_fraction * rep.queries;
+  t0 = Clock::now();
+  if (moved && good) {
+    cache_.set_pose(slot, r.T_world_sensor);
+    cache_.mark_base(slot);
+    T_newest_base_ = r.T_world_sensor;
+    rep.base = true;
+  } else {
+    cache_.clear(slot);
+  }
+  rep.cache_ms += ms_since(t0);
+  return rep;
+}
+
+}  // namespace lidarnn::odometry

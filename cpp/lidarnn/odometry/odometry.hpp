@@ -1,0 +1,89 @@
+// The odometry loop of the paper's system, one frame at a time:
+//   cache (write the frame) -> predict (constant velocity) -> deskew (optional) -> query points
+//   (voxel subsample) -> transform + search + solve (ICP over an engine of issue B) -> base
+//   decision (mark Base, or clear the slot) -> rebuild the engine when the bases changed.
+// A frame that cannot be registered (no valid cell, too few correspondences, divergence, a full
+// cache) is flagged, gets the predicted pose, and the loop goes on with the next frame.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "lidarnn/cache/frame_cache.hpp"
+#include "lidarnn/frame/frame.hpp"
+#include "lidarnn/icp/icp.hpp"
+#include "lidarnn/nn/engine.hpp"
+
+namespace lidarnn::odometry {
+
+struct OdometryConfig {
+  std::string engine = "exact";  ///< exact | paper | kdtree | brute
+  cache::CacheConfig cache;
+  icp::IcpOptions icp;
+  double voxel_m = 1.0;          ///< query subsampling: one point per voxel (0: every point)
+  double min_range_m = 0.0, max_range_m = 1e9;  ///< query points outside are not used
+  bool deskew = true;            ///< undo the motion during the sweep (per-point stamps)
+  /// Coarse-to-fine cut-offs: the first ICP stage uses 3 sigma of recent prediction errors
+  /// (this much before any is known), halving down to icp.max_correspondence_m.
+  double initial_threshold_m = 4.0;
+  double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
+  // base decision (after a frame is registered)
+  double base_min_translation_m = 0.5;  ///< from the newest base, or
+  double base_min_rotation_deg = 5.0;   ///< rotation from it, makes a candidate
+  double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
+  Eigen::Isometry3d T_world_first = Eigen::Isometry3d::Identity();  ///< pose of the first frame
+};
+
+struct FrameReport {
+  int64_t frame_index = 0, stamp_ns = 0;
+  Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();
+  bool ok = true;            ///< registered (or the first frame); false: flagged, see `flag`
+  std::string flag;
+  bool base = false;         ///< kept as a base frame
+  int iterations = 0;
+  bool converged = false;
+  size_t queries = 0, correspondences = 0;
+  double rmse_m = 0;
+  int64_t computations = 0;  ///< distance computations of the search, all iterations
+  // stage times (ms) spent on this frame
+  double cache_ms = 0, deskew_ms = 0, subsample_ms = 0, transform_ms = 0, search_ms = 0,
+         solve_ms = 0, build_ms = 0;
+  std::vector<double> nn_dist_m;  ///< final correspondence distances
+};
+
+class Odometry {
+ public:
+  explicit Odometry(OdometryConfig cfg);
+  FrameReport register_frame(const Frame& f);
+  const OdometryConfig& config() const { return cfg_; }
+  cache::CacheStats cache_stats() const { return cache_.stats(); }
+  const std::vector<Eigen::Isometry3d>& poses() const { return poses_; }
+
+ private:
+  void rebuild_engine(FrameReport& rep);
+  Eigen::Isometry3d predict(int64_t stamp_ns) const;
+  void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns);
+
+  OdometryConfig cfg_;
+  cache::FrameCache cache_;
+  std::unique_ptr<nn::Engine> engine_;
+  icp::WorldNormals normals_;
+  uint64_t engine_generation_ = ~uint64_t{0};
+  std::vector<Eigen::Isometry3d> poses_;
+  std::vector<int64_t> stamps_;
+  Eigen::Isometry3d T_newest_base_ = Eigen::Isometry3d::Identity();
+  bool have_base_ = false;
+  int first_slot_ = -1;
+  double motion_sigma_m_;  // RMS of recent prediction errors (exponential average)
+  // scratch
+  std::vector<float> grid_;
+  std::vector<double> s_, deskewed_, pts_, query_;
+};
+
+/// One point per voxel of edge voxel_m (the first in the input order); n x 3 in and out.
+std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
+
+}  // namespace lidarnn::odometry

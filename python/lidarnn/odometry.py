@@ -1,0 +1,113 @@
+"""LiDAR odometry: the paper's loop (cache -> pose transform -> NN search -> ICP -> base frames)
+over organized frames, with KISS-ICP-like ease of use.
+
+>>> odom = lidarnn.Odometry(engine="exact")
+>>> for frame in lidarnn.open("drive.pcap"):
+...     T_world_sensor = odom.register(frame)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _core
+from .frame import Frame
+
+#: Options ``Odometry`` accepts, with their defaults (cpp/lidarnn/odometry/odometry.hpp).
+DEFAULTS = {
+    "engine": "exact",              # NN engine: exact | paper | kdtree | brute
+    "cache_bytes": 2 << 30,         # frame cache budget (the paper's 2 GiB DDR3)
+    "max_bases": 5,                 # base frames searched (n of the paper)
+    "metric": "point_to_plane",     # or point_to_point
+    "kernel": "geman_mcclure",      # robust kernel: none | huber | cauchy | geman_mcclure
+    "kernel_scale_m": 0.2,
+    "max_correspondence_m": 1.0,    # NN cut-off: farther pairs are not used
+    "max_iterations": 30,
+    "converged_rotation_rad": 1e-4,
+    "converged_translation_m": 1e-4,
+    "min_correspondences": 20,
+    "threads": 1,                   # NN search threads
+    "voxel_m": 1.0,                 # query subsampling (0: every point)
+    "min_range_m": 0.0,
+    "max_range_m": 1e9,
+    "deskew": True,                 # undo motion within the sweep (per-point stamps)
+    "initial_threshold_m": 4.0,     # first coarse cut-off, before prediction errors are known
+    "ref_range_m": 20.0,            # a rotation error counts as the shift it causes this far
+    "base_min_translation_m": 0.5,  # a frame becomes a base after this much motion ...
+    "base_min_rotation_deg": 5.0,   # ... or this much rotation since the newest base,
+    "base_min_inlier_fraction": 0.2,  # if its match used at least this share of its queries
+}
+
+STAGES = ("decode", "convert", "cache", "deskew", "subsample", "transform", "search", "solve",
+          "build")
+
+
+@dataclass
+class FrameResult:
+    """What ``Odometry.register_frame`` learnt about one frame."""
+
+    frame_index: int
+    stamp_ns: int
+    T_world_sensor: np.ndarray
+    ok: bool                 # False: flagged (see flag); the pose is the prediction
+    flag: str
+    base: bool               # kept as a base frame
+    iterations: int
+    converged: bool
+    queries: int
+    correspondences: int
+    rmse_m: float
+    computations: int
+    ms: dict = field(default_factory=dict)  # stage -> milliseconds for this frame
+    nn_dist_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+class Odometry:
+    """Frame-to-bases odometry. ``register(frame)`` returns the frame's 4 x 4 ``T_world_sensor``
+    (the first frame defines the world unless ``T_world_first`` is given)."""
+
+    def __init__(self, **config):
+        unknown = set(config) - set(DEFAULTS) - {"T_world_first"}
+        if unknown:
+            raise TypeError(f"unknown odometry option(s): {', '.join(sorted(unknown))}; "
+                            f"known: {', '.join(DEFAULTS)}, T_world_first")
+        self.config = {**DEFAULTS, **config}
+        core_cfg = dict(self.config)
+        if core_cfg.get("T_world_first") is not None:
+            core_cfg["T_world_first"] = np.ascontiguousarray(core_cfg["T_world_first"], np.float64)
+        self._core = _core.Odometry(core_cfg)
+        self.results: list[FrameResult] = []
+
+    def register_frame(self, frame: Frame) -> FrameResult:
+        """Registers one frame; returns everything learnt about it (pose, flags, stage times)."""
+        xyz = np.ascontiguousarray(frame.xyz, dtype=np.float32)
+        valid = np.ascontiguousarray(frame.valid, dtype=np.uint8)
+        stamps = np.ascontiguousarray(frame.stamp_ns, dtype=np.int64)
+        meta = frame.meta or {}
+        start = int(meta.get("stamp_ns", frame.stamp))
+        end = int(meta.get("end_stamp_ns", start))
+        r = self._core.register(xyz, valid, stamps, start, end, int(frame.index))
+        res = FrameResult(**r)
+        if "convert_ns" in meta:
+            res.ms["convert"] = meta["convert_ns"] * 1e-6
+        self.results.append(res)
+        return res
+
+    def register(self, frame: Frame) -> np.ndarray:
+        """Registers one frame; returns its 4 x 4 ``T_world_sensor``."""
+        return self.register_frame(frame).T_world_sensor
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 4, 4) poses of every frame registered so far."""
+        return np.array([r.T_world_sensor for r in self.results]).reshape(-1, 4, 4)
+
+    @property
+    def stamps_ns(self) -> np.ndarray:
+        return np.array([r.stamp_ns for r in self.results], dtype=np.int64)
+
+    def cache_stats(self) -> dict:
+        """The frame cache: budget, slot size, slots allocated and occupied, bases, counters."""
+        return dict(self._core.cache_stats())
