@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <utility>
 
 #include "lidarnn/error.hpp"
 
@@ -266,15 +267,21 @@ void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int 
       const Eigen::Vector3d p = at(r, c);
       // neighbours may be farther apart at long range: allow a gap growing with the range
       const double gap = max_gap_m + 0.1 * p.norm();
-      // one difference along the scan (columns wrap around) and one across rings; each uses the
-      // two neighbours when both are close, else the close one
+      // one difference along the scan (columns wrap around) and one across rings, each to the
+      // nearer neighbour: a central difference would straddle an edge (floor to wall)
       const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
-        const bool a = ok(r0, c0) && (at(r0, c0) - p).norm() <= gap;
-        const bool b = ok(r1, c1) && (at(r1, c1) - p).norm() <= gap;
-        if (a && b) d = at(r1, c1) - at(r0, c0);
-        else if (a) d = p - at(r0, c0);
-        else if (b) d = at(r1, c1) - p;
-        return a || b;
+        double best = gap;
+        bool found = false;
+        for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
+          if (!ok(rr, cc)) continue;
+          const Eigen::Vector3d e = at(rr, cc) - p;
+          if (e.norm() <= best) {  // the sign does not matter: the normal faces the sensor
+            best = e.norm();
+            d = e;
+            found = true;
+          }
+        }
+        return found;
       };
       Eigen::Vector3d du, dv;
       if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) continue;

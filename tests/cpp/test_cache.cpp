@@ -1,0 +1,204 @@
+// The frame cache (issue C): budget and marks through long runs, one writer and readers at once
+// (run under ThreadSanitizer by `make tsan`), and the odometry loop over it.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <thread>
+
+#include "lidarnn/cache/frame_cache.hpp"
+#include "lidarnn/error.hpp"
+#include "lidarnn/odometry/odometry.hpp"
+#include "scan_util.hpp"
+
+namespace {
+
+using namespace lidarnn;
+using cache::FrameCache;
+
+Frame filled_frame(int rings, int columns, int64_t index, float value) {
+  Frame f;
+  f.rings = rings;
+  f.columns = columns;
+  f.index = index;
+  f.stamp_ns = 1000 + index;
+  f.first.resize(f.cells());
+  for (size_t c = 0; c < f.cells(); ++c) {
+    f.first.valid[c] = 1;
+    f.first.stamp_ns[c] = f.stamp_ns + int64_t(c);
+    for (int k = 0; k < 3; ++k) f.first.xyz_m[3 * c + k] = value;
+  }
+  return f;
+}
+
+Eigen::Isometry3d at_x(double x) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation().x() = x;
+  return T;
+}
+
+TEST(FrameCache, BudgetAndMarksThroughALongRun) {
+  const size_t slot = FrameCache::slot_bytes(16, 900);
+  cache::CacheConfig cfg;
+  cfg.budget_bytes = 8 * slot + slot / 2;  // room for 8 frames
+  cfg.max_bases = 5;
+  FrameCache c(cfg);
+  for (int i = 0; i < 2000; ++i) {
+    const int s = c.write(filled_frame(16, 900, i, float(i)));
+    ASSERT_GE(s, 0) << "frame " << i;
+    EXPECT_EQ(c.marks(s), cache::kAll | cache::kData);
+    c.set_pose(s, at_x(i));
+    if (i % 3 == 0) {
+      const int dropped = c.mark_base(s);
+      EXPECT_TRUE(c.marks(s) & cache::kBase);
+      if (i / 3 >= 5) {  // the farthest base is the oldest on a straight line
+        ASSERT_GE(dropped, 0);
+        EXPECT_EQ(c.marks(dropped), 0);
+      }
+    } else {
+      c.clear(s);
+      EXPECT_EQ(c.marks(s), 0);
+    }
+    const cache::CacheStats st = c.stats();
+    ASSERT_LE(st.allocated_bytes, cfg.budget_bytes);
+    ASSERT_LE(st.bases, 5u);
+  }
+  const cache::CacheStats st = c.stats();
+  EXPECT_EQ(st.slots, 8u);
+  EXPECT_EQ(st.bases, 5u);
+  EXPECT_EQ(st.written, 2000);
+  EXPECT_LE(st.allocated_bytes, 6 * slot);  // the working set: 5 bases + 1 being written
+  // the bases are the 5 newest, oldest first
+  const auto pins = c.pin_bases();
+  ASSERT_EQ(pins.size(), 5u);
+  for (size_t k = 0; k < 5; ++k) EXPECT_EQ(pins[k].data().frame_index, 1986 + 3 * int64_t(k));
+}
+
+TEST(FrameCache, FullCacheRefusesAndCounts) {
+  cache::CacheConfig cfg;
+  cfg.budget_bytes = 2 * FrameCache::slot_bytes(4, 10);
+  FrameCache c(cfg);
+  EXPECT_GE(c.write(filled_frame(4, 10, 0, 1)), 0);
+  EXPECT_GE(c.write(filled_frame(4, 10, 1, 1)), 0);
+  EXPECT_EQ(c.write(filled_frame(4, 10, 2, 1)), -1);
+  EXPECT_EQ(c.stats().full, 1);
+  EXPECT_THROW(c.write(filled_frame(4, 11, 3, 1)), Error);  // another grid
+  cache::CacheConfig tiny;
+  tiny.budget_bytes = 100;
+  FrameCache t(tiny);
+  EXPECT_THROW(t.write(filled_frame(4, 10, 0, 1)), Error);
+  EXPECT_THROW(c.pin(7), Error);
+  EXPECT_THROW(FrameCache(cache::CacheConfig{1024, 0}), Error);
+}
+
+TEST(FrameCache, ClearWhilePinnedIsDeferred) {
+  FrameCache c;
+  const int s = c.write(filled_frame(4, 10, 0, 5));
+  c.mark_base(s);
+  {
+    FrameCache::Pin p = c.pin(s);
+    c.clear(s);
+    EXPECT_EQ(c.pin_bases().size(), 0u);       // no longer offered as a base
+    EXPECT_EQ(p.data().xyz_m[0], 5.0f);        // but the reader's data stays
+    EXPECT_EQ(c.write(filled_frame(4, 10, 1, 6)), s == 0 ? 1 : 0);  // the slot is not reused
+  }
+  EXPECT_EQ(c.marks(s), 0);  // freed with the last pin
+}
+
+// One writer (frames, base decisions) and two readers (pinning the bases and checking every
+// cell) at once; data races show under ThreadSanitizer, torn frames as a failed check here.
+TEST(FrameCache, OneWriterTwoReaders) {
+  cache::CacheConfig cfg;
+  cfg.budget_bytes = 12 * FrameCache::slot_bytes(16, 100);
+  cfg.max_bases = 3;
+  FrameCache c(cfg);
+  std::atomic<bool> done{false};
+  std::atomic<int64_t> checked{0}, torn{0};
+  auto reader = [&] {
+    while (!done.load()) {
+      for (const auto& pin : c.pin_bases()) {
+        const cache::SlotData& d = pin.data();
+        const float v = float(d.frame_index);
+        for (float x : d.xyz_m) torn += (x != v);
+        ++checked;
+      }
+    }
+  };
+  std::thread r1(reader), r2(reader);
+  for (int i = 0; i < 3000; ++i) {
+    int s;
+    while ((s = c.write(filled_frame(16, 100, i, float(i)))) < 0) std::this_thread::yield();
+    c.set_pose(s, at_x(i));
+    if (i % 2) c.mark_base(s);
+    else c.clear(s);
+  }
+  done = true;
+  r1.join();
+  r2.join();
+  EXPECT_EQ(torn.load(), 0);
+  EXPECT_GT(checked.load(), 0);
+  EXPECT_LE(c.stats().allocated_bytes, cfg.budget_bytes);
+}
+
+TEST(OrganizedNormals, PlanesGiveTheirNormals) {
+  // a flat floor z = -1.8 seen by a 16-ring scan: normals (0, 0, 1) facing the sensor wherever
+  // the cell and its ring and column neighbours all lie on the floor (at an edge a neighbour
+  // may be on the wall: organized normals are rough there, by design cheap)
+  const sim::Scene scene = sim::Scene::make("room", 1);
+  const Frame f = lidarnn_test::organized_scan(scene, lidarnn_test::pose_xyz_yaw(0, 0, 1.8, 0));
+  std::vector<float> n(3 * f.cells());
+  cache::organized_normals(f.first.xyz_m.data(), f.first.valid.data(), 16, 900, n.data());
+  const auto on_floor = [&](int r, int c) {
+    if (r < 0 || r >= 16) return true;  // no neighbour there
+    const size_t cell = size_t(r) * 900 + (c + 900) % 900;
+    return f.first.valid[cell] && std::abs(f.first.xyz_m[3 * cell + 2] + 1.8f) < 1e-3f;
+  };
+  int floor = 0, good = 0;
+  for (int r = 0; r < 16; ++r) {
+    for (int c = 0; c < 900; ++c) {
+      if (!on_floor(r, c) || r == 15 || !f.first.valid[size_t(r) * 900 + c]) continue;
+      if (!on_floor(r - 1, c) || !on_floor(r + 1, c) || !on_floor(r, c - 1) || !on_floor(r, c + 1))
+        continue;
+      ++floor;
+      good += n[3 * (size_t(r) * 900 + c) + 2] > 0.999f;
+    }
+  }
+  ASSERT_GT(floor, 100);  // 111 such cells in this room
+  EXPECT_EQ(good, floor);
+}
+
+TEST(Odometry, FollowsAKnownPathAndFlagsBadFrames) {
+  const sim::Scene scene = sim::Scene::make("street", 2);
+  odometry::OdometryConfig cfg;
+  cfg.deskew = false;  // these scans have no motion within the sweep
+  odometry::Odometry odo(cfg);
+  Eigen::Isometry3d T0 = Eigen::Isometry3d::Identity();
+  for (int i = 0; i < 12; ++i) {
+    // 8 m/s and 10 deg/s at 10 Hz
+    const Eigen::Isometry3d T_true =
+        lidarnn_test::pose_xyz_yaw(0.8 * i, 0.004 * i * i, 1.8, 1.0 * i);
+    if (i == 0) T0 = T_true;
+    Frame f = lidarnn_test::organized_scan(scene, T_true, 900, 1'000'000'000 + i * 100'000'000, i);
+    if (i == 5) {  // a frame with every cell invalid: flagged, the loop goes on
+      std::fill(f.first.valid.begin(), f.first.valid.end(), 0);
+      const auto r = odo.register_frame(f);
+      EXPECT_FALSE(r.ok);
+      EXPECT_NE(r.flag.find("no valid cell"), std::string::npos);
+      continue;
+    }
+    const auto r = odo.register_frame(f);
+    ASSERT_TRUE(r.ok) << "frame " << i << ": " << r.flag;
+    const Eigen::Isometry3d expect = T0.inverse() * T_true;
+    EXPECT_LT((r.T_world_sensor.translation() - expect.translation()).norm(), 0.05) << i;
+    EXPECT_LT(Eigen::AngleAxisd((r.T_world_sensor.inverse() * expect).rotation()).angle(),
+              0.5 * M_PI / 180) << i;  // 11 frames: a few 0.01 deg of yaw drift each
+  }
+  EXPECT_LE(odo.cache_stats().bases, 5u);
+  Frame empty;
+  EXPECT_FALSE(odo.register_frame(empty).ok);
+  odometry::OdometryConfig bad;
+  bad.engine = "nope";
+  EXPECT_THROW(odometry::Odometry{bad}, Error);
+}
+
+}  // namespace

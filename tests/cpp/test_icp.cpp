@@ -1,0 +1,186 @@
+// ICP (issue C) recovers known transforms over every engine, the pose-transform stage's float
+// and fixed-point paths, and bad input gives a flag or an error, not a crash.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "lidarnn/cache/frame_cache.hpp"
+#include "lidarnn/error.hpp"
+#include "lidarnn/icp/icp.hpp"
+#include "lidarnn/icp/transform.hpp"
+#include "lidarnn/odometry/odometry.hpp"
+#include "scan_util.hpp"
+
+namespace {
+
+using namespace lidarnn;
+using lidarnn_test::organized_scan;
+using lidarnn_test::pose_xyz_yaw;
+
+struct Scans {
+  sim::Scene scene = sim::Scene::make("street", 3);
+  Frame base, query;
+  Eigen::Isometry3d T_base, T_query;
+};
+
+Scans make_setup(const Eigen::Isometry3d& T_query) {
+  Scans s;
+  s.T_base = pose_xyz_yaw(0, 0, 1.8, 0);
+  s.T_query = T_query;
+  s.base = organized_scan(s.scene, s.T_base);
+  s.query = organized_scan(s.scene, T_query);
+  return s;
+}
+
+std::vector<double> valid_points(const Frame& f) {
+  std::vector<double> p;
+  for (size_t c = 0; c < f.cells(); ++c)
+    if (f.first.valid[c]) p.insert(p.end(), f.first.xyz_m.begin() + 3 * c, f.first.xyz_m.begin() + 3 * c + 3);
+  return p;
+}
+
+double rot_err_deg(const Eigen::Isometry3d& A, const Eigen::Isometry3d& B) {
+  return Eigen::AngleAxisd((A.inverse() * B).rotation()).angle() * 180.0 / M_PI;
+}
+
+class IcpEngines : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(IcpEngines, PointToPlaneRecoversAKnownTransform) {
+  const Scans s = make_setup(pose_xyz_yaw(0.6, -0.3, 1.85, 4.0, 0.5, -0.5));
+  nn::BaseFrameView v{s.base.rings, s.base.columns, s.base.first.xyz_m.data(),
+                      s.base.first.valid.data(), s.T_base};
+  const nn::Engine engine(GetParam(), {v});
+  std::vector<float> n_sensor(3 * s.base.cells());
+  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
+                           n_sensor.data());
+  const icp::WorldNormals normals = {icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells())};
+  const std::vector<double> q = odometry::voxel_subsample(
+      valid_points(s.query).data(), valid_points(s.query).size() / 3, 0.5);
+  icp::IcpOptions o;
+  o.max_correspondence_m = 1.5;
+  o.kernel_scale_m = 0.5;
+  const icp::IcpResult r = icp::register_points(engine, &normals, q.data(), q.size() / 3,
+                                                s.T_base, o);
+  EXPECT_TRUE(r.failure.empty()) << r.failure;
+  EXPECT_TRUE(r.converged);
+  // the two scans sample the scene differently: mm-level, not bit-level, agreement
+  EXPECT_LT((r.T_world_sensor.translation() - s.T_query.translation()).norm(), 0.02);
+  EXPECT_LT(rot_err_deg(r.T_world_sensor, s.T_query), 0.1);
+  EXPECT_GT(r.computations, 0);
+}
+
+INSTANTIATE_TEST_SUITE_P(AllEngines, IcpEngines,
+                         ::testing::Values("exact", "kdtree", "brute", "paper"));
+
+TEST(Icp, PointToPointRecoversTheSameCloudMoved) {
+  // same points, moved: point-to-point must find the motion to sub-millimetre
+  const Scans s = make_setup(pose_xyz_yaw(0, 0, 1.8, 0));
+  const Eigen::Isometry3d T_true = pose_xyz_yaw(0.3, 0.2, 0.05, 3.0, 1.0, 0);
+  nn::BaseFrameView v{16, 900, s.base.first.xyz_m.data(), s.base.first.valid.data(), s.T_base};
+  const nn::Engine engine("exact", {v});
+  std::vector<double> p = valid_points(s.base);
+  // q = T_true^-1 p: registering q from the identity must return T_base * T_true
+  std::vector<double> q(p.size());
+  icp::transform_points(T_true.inverse(), p.data(), p.size() / 3, q.data());
+  icp::IcpOptions o;
+  o.metric = icp::Metric::kPointToPoint;
+  o.kernel = icp::Kernel::kNone;
+  o.max_correspondence_m = 1.0;
+  o.max_iterations = 100;
+  o.converged_translation_m = 1e-7;
+  o.converged_rotation_rad = 1e-8;
+  const icp::IcpResult r = icp::register_points(engine, nullptr, q.data(), q.size() / 3,
+                                                s.T_base, o);
+  ASSERT_TRUE(r.failure.empty()) << r.failure;
+  const Eigen::Isometry3d expect = s.T_base * T_true;
+  EXPECT_LT((r.T_world_sensor.translation() - expect.translation()).norm(), 1e-4);
+  EXPECT_LT(rot_err_deg(r.T_world_sensor, expect), 1e-3);
+  EXPECT_LT(r.rmse_m, 1e-4);
+}
+
+TEST(Icp, TooFewCorrespondencesAndDivergenceAreFlagged) {
+  const Scans s = make_setup(pose_xyz_yaw(0, 0, 1.8, 0));
+  nn::BaseFrameView v{16, 900, s.base.first.xyz_m.data(), s.base.first.valid.data(), s.T_base};
+  const nn::Engine engine("exact", {v});
+  // points 500 m away: nothing within the cut-off
+  std::vector<double> far = {500, 0, 0, 500, 1, 0, 500, 2, 0};
+  icp::IcpOptions o;
+  o.metric = icp::Metric::kPointToPoint;
+  icp::IcpResult r = icp::register_points(engine, nullptr, far.data(), 3, s.T_base, o);
+  EXPECT_NE(r.failure.find("too few"), std::string::npos);
+  EXPECT_TRUE(r.T_world_sensor.isApprox(s.T_base));  // left at the start pose
+  // a step limit of zero: any increment counts as divergence
+  std::vector<double> p = valid_points(s.base);
+  o.max_step_translation_m = 0;
+  o.max_step_rotation_rad = 0;
+  r = icp::register_points(engine, nullptr, p.data(), p.size() / 3,
+                           pose_xyz_yaw(0.2, 0, 1.8, 0), o);
+  EXPECT_NE(r.failure.find("diverged"), std::string::npos);
+  // point-to-plane without normals, non-finite start: errors
+  o.metric = icp::Metric::kPointToPlane;
+  EXPECT_THROW(icp::register_points(engine, nullptr, p.data(), 1, s.T_base, o), Error);
+  Eigen::Isometry3d bad = s.T_base;
+  bad(0, 3) = NAN;
+  EXPECT_THROW(icp::register_points(engine, nullptr, p.data(), 1, bad, icp::IcpOptions{}), Error);
+}
+
+TEST(PoseTransform, FixedPathMatchesTheKernelAndFloatWithinAMillimetre) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const Eigen::Isometry3d T = pose_xyz_yaw(12.345, -6.789, 1.5, 37.0, 2.0, -1.0);
+  const fixed::PoseQ q = icp::quantize_pose(T);
+  std::vector<fixed::Xyz32> p(1000), out(1000);
+  for (auto& x : p)
+    x = {int32_t(100000 * u(rng)), int32_t(100000 * u(rng)), int32_t(5000 * u(rng))};
+  icp::transform_points_fixed(q, p.data(), p.size(), out.data());
+  for (size_t i = 0; i < p.size(); ++i) {
+    ASSERT_EQ(out[i], fixed::transform(q, p[i]));
+    const Eigen::Vector3d f = T * (Eigen::Vector3d(p[i].x, p[i].y, p[i].z) / 1000.0);
+    // pose quantisation (2^-23 on R: <= 0.02 mm at 100 m; 1/16 mm on t) + final rounding 0.5 mm
+    EXPECT_LE(std::abs(out[i].x - f.x() * 1000), 0.6);
+    EXPECT_LE(std::abs(out[i].y - f.y() * 1000), 0.6);
+    EXPECT_LE(std::abs(out[i].z - f.z() * 1000), 0.6);
+  }
+  Eigen::Isometry3d bad = T;
+  bad(1, 3) = INFINITY;
+  EXPECT_THROW(icp::quantize_pose(bad), Error);
+  bad = T;
+  bad(1, 3) = 2e5;  // 200 km: beyond 1/16 mm in int32
+  EXPECT_THROW(icp::quantize_pose(bad), Error);
+}
+
+TEST(PoseTransform, FloatPathEqualsTheEnginesWorldPoints) {
+  const Scans s = make_setup(pose_xyz_yaw(0, 0, 1.8, 0));
+  const Eigen::Isometry3d T = pose_xyz_yaw(3, 4, 1.8, 30);
+  nn::BaseFrameView v{16, 900, s.base.first.xyz_m.data(), s.base.first.valid.data(), T};
+  const nn::BaseSet set({v});
+  std::vector<double> w(3 * s.base.cells());
+  icp::transform_points(T, s.base.first.xyz_m.data(), s.base.cells(), w.data());
+  const auto& b = set.bases()[0];
+  for (size_t i = 0; i < b.cell.size(); ++i) {
+    ASSERT_EQ(w[3 * size_t(b.cell[i])], b.wx[i]);
+    ASSERT_EQ(w[3 * size_t(b.cell[i]) + 1], b.wy[i]);
+    ASSERT_EQ(w[3 * size_t(b.cell[i]) + 2], b.wz[i]);
+  }
+}
+
+TEST(Motion, ConstantVelocityAndDeskew) {
+  const Eigen::Isometry3d A = pose_xyz_yaw(0, 0, 0, 0), B = pose_xyz_yaw(1, 0.1, 0, 6);
+  const Eigen::Isometry3d C = icp::predict_constant_velocity(A, B);
+  EXPECT_TRUE((B.inverse() * C).isApprox(A.inverse() * B, 1e-12));
+  // half the interval ahead: half the twist
+  const Eigen::Isometry3d H = icp::predict_constant_velocity(A, B, 0.1, 0.05);
+  EXPECT_NEAR(rot_err_deg(B, H), 3.0, 1e-9);
+  // deskew at s = 1 is the whole motion, at s = 0 nothing
+  const float p[6] = {10, 0, 0, 10, 0, 0};
+  const double sv[2] = {0, 1};
+  double out[6];
+  icp::deskew(B, sv, p, 2, out);
+  EXPECT_DOUBLE_EQ(out[0], 10);
+  const Eigen::Vector3d moved = B * Eigen::Vector3d(10, 0, 0);
+  EXPECT_NEAR(out[3], moved.x(), 1e-9);
+  EXPECT_NEAR(out[4], moved.y(), 1e-9);
+}
+
+}  // namespace
