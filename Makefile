@@ -8,7 +8,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python bench sanitize clean
+.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize tsan clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -22,12 +22,12 @@ deps:  ## system packages (Debian 12)
 venv: deps .venv/bin/python  ## builds the C++ core and installs the package into .venv
 	$(PY) -m pip install -q ".[test]"
 
-demo: venv  ## simulate an RS-16 drive, decode it, write frames
+demo: venv  ## simulate an RS-16 drive, run the odometry on it, write trajectory, plot, timing
 	mkdir -p demo
-	.venv/bin/lidarnn simulate -o demo/demo.pcap --frames 10 --speed 5 --yaw-rate 10 --tum demo/ground_truth.tum
+	.venv/bin/lidarnn simulate -o demo/demo.pcap --frames 30 --speed 10 --yaw-rate 20 --tum demo/ground_truth.tum
 	.venv/bin/lidarnn info demo/demo.pcap
-	.venv/bin/lidarnn decode demo/demo.pcap -o demo/frames --format pcd
-	@echo "demo: capture demo/demo.pcap, ground truth demo/ground_truth.tum, frames in demo/frames/"
+	.venv/bin/lidarnn odometry demo/demo.pcap -o demo/trajectory.tum --ground-truth demo/ground_truth.tum --plot demo/odometry.png
+	@echo "demo: capture demo/demo.pcap, trajectory demo/trajectory.tum, plot demo/odometry.png"
 
 build/cpp/build.ninja: | deps
 	cmake -S . -B build/cpp -G Ninja -DCMAKE_BUILD_TYPE=Release -DLIDARNN_BUILD_TESTS=ON
@@ -53,6 +53,16 @@ sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanit
 	cmake --build build/asan -j $(JOBS)
 	UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ASAN_OPTIONS=detect_leaks=1 \
 	  ctest --test-dir build/asan --output-on-failure -j $(JOBS)
+
+bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp (BENCHMARK.md)
+	$(PY) -m pip install -q ".[bench]"
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py -o bench/results/odometry.json
+
+tsan: deps  ## the frame cache (one writer, two readers) and odometry C++ tests under ThreadSanitizer
+	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
+	  -DLIDARNN_SANITIZE=thread
+	cmake --build build/tsan -j $(JOBS)
+	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*'
 
 clean:
 	rm -rf build demo .venv

@@ -41,6 +41,8 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
     else if (key == "converged_translation_m") c.icp.converged_translation_m = nb::cast<double>(v);
     else if (key == "min_correspondences") c.icp.min_correspondences = nb::cast<int>(v);
     else if (key == "threads") c.icp.threads = nb::cast<int>(v);
+    else if (key == "nnt_m") c.icp.nnt_m = nb::cast<double>(v);
+    else if (key == "lookahead") c.icp.lookahead = nb::cast<int>(v);
     else if (key == "voxel_m") c.voxel_m = nb::cast<double>(v);
     else if (key == "min_range_m") c.min_range_m = nb::cast<double>(v);
     else if (key == "max_range_m") c.max_range_m = nb::cast<double>(v);

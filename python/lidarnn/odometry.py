@@ -29,6 +29,8 @@ DEFAULTS = {
     "converged_translation_m": 1e-4,
     "min_correspondences": 20,
     "threads": 1,                   # NN search threads
+    "nnt_m": 0.2,                   # paper engine: early-stop threshold (NNT)
+    "lookahead": 50,                # paper engine: candidates checked after an NNT hit
     "voxel_m": 1.0,                 # query subsampling (0: every point)
     "min_range_m": 0.0,
     "max_range_m": 1e9,

@@ -85,6 +85,8 @@ IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
   qo.k = 1;
   qo.max_distance_m = opt.max_correspondence_m;
   qo.threads = opt.threads;
+  qo.nnt_m = opt.nnt_m;
+  qo.lookahead = opt.lookahead;
   nn::QueryResult nnr;
   Eigen::Isometry3d T = T_init;
   for (int it = 0; it < opt.max_iterations; ++it) {

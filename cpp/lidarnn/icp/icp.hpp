@@ -29,6 +29,8 @@ struct IcpOptions {
   /// An increment beyond these (rotation, translation) is treated as divergence.
   double max_step_rotation_rad = 0.5, max_step_translation_m = 5.0;
   int threads = 1;                      ///< NN search threads
+  double nnt_m = 0.2;                   ///< paper engine: early-stop threshold (NNT)
+  int lookahead = 50;                   ///< paper engine: candidates checked after an NNT hit
 };
 
 /// Unit normals of every base cell in the world frame (3 per cell, NaN where unknown), per base

@@ -1,0 +1,177 @@
+"""Issue C: the odometry pipeline (Python API, CLI, trajectory files, live UDP) on simulated
+drives with exact ground truth and on real frames moved by known transforms."""
+
+from __future__ import annotations
+
+import json
+import threading
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import lidarnn
+from lidarnn import _core, pipeline
+from lidarnn.frame import Frame  # noqa: F401 - the type the tests build
+from lidarnn.odometry import Odometry
+
+from conftest import real_file
+from test_sources import _free_offset
+
+
+@pytest.fixture(scope="session")
+def drive(tmp_path_factory):
+    """12 revolutions at 15 m/s and 45 deg/s (1.5 m and 4.5 deg per frame), with the truth."""
+    from lidarnn.sim import simulate
+    d = tmp_path_factory.mktemp("drive")
+    simulate(d / "drive.pcap", frames=12, speed_mps=15.0, yaw_rate_dps=45.0, seed=5,
+             tum_path=d / "gt.tum")
+    return d / "drive.pcap", d / "gt.tum"
+
+
+def test_odometry_follows_a_fast_simulated_drive(drive):
+    pcap, gt = drive
+    r = pipeline.run(pcap)
+    assert len(r.results) == 12 and all(x.ok for x in r.results)
+    acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(gt))
+    # stated bound (README): ATE under 5 cm and drift under 1 % on this 17 m drive
+    assert acc["ate_m"] < 0.05, acc
+    assert acc["drift_pct"] < 1.0, acc
+    assert np.allclose(r.poses[0], np.eye(4))
+    assert r.cache["bases"] <= 5 and r.cache["allocated_bytes"] <= r.cache["budget_bytes"]
+    table = r.stage_table()
+    for stage in ("decode", "convert", "search", "solve", "transform", "total"):
+        assert table[stage]["median"] >= 0 and table[stage]["p99"] >= table[stage]["median"]
+
+
+@pytest.mark.parametrize("engine,frames", [("kdtree", 6), ("paper", 2)])
+def test_other_engines_drive_too(drive, engine, frames):
+    # the paper engine walks far in storage order for queries whose neighbour is elsewhere
+    # (its nature, measured in BENCHMARK.md): two frames keep it short here
+    pcap, gt = drive
+    r = pipeline.run(pcap, {"engine": engine, "voxel_m": 2.0 if engine == "paper" else 1.0},
+                     max_frames=frames)
+    acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(gt))
+    assert acc["ate_m"] < 0.1, (engine, acc)
+
+
+def test_exact_and_kdtree_give_the_same_trajectory(drive):
+    # both engines are exact: the same pairs, so the same poses to rounding
+    pcap, _ = drive
+    a = pipeline.run(pcap, {"engine": "exact"}, max_frames=5).poses
+    b = pipeline.run(pcap, {"engine": "kdtree"}, max_frames=5).poses
+    assert np.abs(a - b).max() < 1e-9
+
+
+def _moved(frame: Frame, T: np.ndarray, index: int) -> Frame:
+    """The same scan taken from pose T (the points expressed in the moved sensor frame)."""
+    Ti = np.linalg.inv(T)
+    xyz = frame.xyz.astype(np.float64) @ Ti[:3, :3].T + Ti[:3, 3]
+    return replace(frame, xyz=xyz.astype(np.float32), stamp_ns=frame.stamp_ns + 100_000_000,
+                   index=index, meta={"stamp_ns": frame.stamp + 100_000_000})
+
+
+def _rot(yaw_deg: float, t) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    T[:3, 3] = t
+    return T
+
+
+@pytest.mark.parametrize("rel,T", [
+    ("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap", _rot(5.0, [0.5, 0.2, 0.0])),
+    ("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap", _rot(-3.0, [1.0, -0.4, 0.05])),
+])
+def test_real_frames_moved_by_a_known_transform(rel, T):
+    frame = next(f for f in lidarnn.open(real_file(rel)) if f.meta.get("complete"))
+    odo = Odometry(deskew=False, voxel_m=0.5)
+    assert np.allclose(odo.register(frame), np.eye(4))
+    est = odo.register(_moved(frame, T, 1))
+    err = np.linalg.inv(T) @ est
+    assert np.linalg.norm(err[:3, 3]) < 0.01  # 1 cm
+    assert np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1))) < 0.05
+
+
+def test_bad_frames_are_flagged_and_the_loop_goes_on(drive):
+    pcap, _ = drive
+    frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")][:4]
+    odo = Odometry()
+    odo.register(frames[0])
+    empty = replace(frames[1], xyz=np.full_like(frames[1].xyz, np.nan),
+                    valid=np.zeros_like(frames[1].valid))
+    r = odo.register_frame(empty)
+    assert not r.ok and "no valid cell" in r.flag
+    # a scan of somewhere else entirely: nothing within the cut-offs
+    far = replace(frames[2], xyz=frames[2].xyz + np.float32(1e4))
+    r = odo.register_frame(far)
+    assert not r.ok and "too few correspondences" in r.flag
+    r = odo.register_frame(frames[3])
+    assert r.ok, r.flag
+    other_grid = replace(frames[3], xyz=frames[3].xyz[:, :100].copy(),
+                         valid=frames[3].valid[:, :100].copy(),
+                         stamp_ns=frames[3].stamp_ns[:, :100].copy(),
+                         intensity=frames[3].intensity[:, :100].copy(), second=None,
+                         raw_distance=None, azimuth_cdeg=None, index=99)
+    assert not odo.register_frame(other_grid).ok
+    assert len(odo.poses) == 5
+
+
+def test_bad_configuration_is_an_error():
+    with pytest.raises(TypeError, match="unknown odometry option"):
+        Odometry(nonsense=1)
+    with pytest.raises(lidarnn.Error, match="unknown engine"):
+        Odometry(engine="octree")
+    with pytest.raises(lidarnn.Error, match="metric"):
+        Odometry(metric="plane_to_plane")
+    with pytest.raises(lidarnn.Error, match="finite"):
+        Odometry(T_world_first=np.full((4, 4), np.nan))
+    with pytest.raises(lidarnn.Error):
+        Odometry(max_correspondence_m=0)
+
+
+def test_trajectory_files_round_trip(tmp_path, drive):
+    pcap, _ = drive
+    r = pipeline.run(pcap, max_frames=4)
+    pipeline.write_trajectory(tmp_path / "t.tum", r.stamps_ns, r.poses, "tum")
+    st, P = pipeline.read_tum(tmp_path / "t.tum")
+    assert (st == r.stamps_ns).all() and np.abs(P - r.poses).max() < 1e-8
+    pipeline.write_trajectory(tmp_path / "t.kitti", r.stamps_ns, r.poses, "kitti")
+    K = np.loadtxt(tmp_path / "t.kitti").reshape(-1, 3, 4)
+    assert np.abs(K - r.poses[:, :3, :]).max() < 1e-8
+    (tmp_path / "bad.tum").write_text("1.0 2 3\n")
+    with pytest.raises(ValueError, match="8 numbers"):
+        pipeline.read_tum(tmp_path / "bad.tum")
+
+
+def test_cli_odometry(tmp_path, drive, capsys):
+    from lidarnn.cli import main
+    pcap, gt = drive
+    out, png = tmp_path / "traj.txt", tmp_path / "odo.png"
+    assert main(["odometry", str(pcap), "-o", str(out), "--ground-truth", str(gt), "--plot",
+                 str(png), "--json", "--max-frames", "6", "--format", "kitti"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["frames"] == 6 and s["flagged"] == 0 and s["accuracy"]["ate_m"] < 0.05
+    assert set(s["stages_ms"]) >= {"decode", "convert", "transform", "search", "solve", "total"}
+    assert np.loadtxt(out).shape == (6, 12) and png.stat().st_size > 10_000
+    assert main(["odometry", str(tmp_path / "missing.pcap"), "-o", str(out)]) == 2
+
+
+@pytest.mark.parametrize("rate", [1.0, 10.0])
+def test_live_odometry_loses_no_frame(drive, rate):
+    pcap, _ = drive
+    ref = pipeline.run(pcap)
+    off = _free_offset()
+    sent = {}
+    t = threading.Thread(target=lambda: sent.update(
+        n=_core.replay_udp(str(pcap), "127.0.0.1", rate, off, "")[0]))
+    t.start()
+    live = pipeline.run(f"udp://127.0.0.1:{6699 + off}",
+                        reader_options={"msop_port": 6699 + off, "difop_port": 7788 + off,
+                                        "timeout_s": 1.5})
+    t.join()
+    assert live.stats["packets"] == sent["n"]
+    assert live.stats["udp_queue_overflow"] == 0 and live.stats["udp_kernel_drops"] == 0
+    assert len(live.results) == len(ref.results)
+    assert np.abs(live.poses - ref.poses).max() < 1e-9  # the same frames, the same poses
+    assert len(live.latency_ms) == len(live.results)
