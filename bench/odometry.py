@@ -1,0 +1,176 @@
+#!/usr/bin/env python3
+"""Odometry accuracy and speed against ground truth, peers in the same run (issue C).
+
+Simulated RS-16 drives (exact poses) at several speeds and yaw rates, and the HDL-32 scan pair
+against its two published estimates. For each: lidarnn's odometry (exact and kdtree engines),
+KISS-ICP (PyPI kiss-icp) and small_gicp (PyPI small-gicp, scan-to-model VGICP, as its odometry
+example). Frames are decoded once; only registration is timed, per frame, one thread each.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/odometry.py -o bench/results/odometry.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
+import lidarnn  # noqa: E402
+from lidarnn import bench, pipeline  # noqa: E402
+from lidarnn.odometry import Odometry  # noqa: E402
+
+SCENARIOS = [  # scene, speed m/s, yaw deg/s
+    ("street", 5.0, 0.0), ("street", 10.0, 20.0), ("street", 20.0, 60.0), ("room", 3.0, 45.0),
+]
+
+
+def _frames(scene, speed, yaw, n, tmp):
+    from lidarnn.sim import simulate
+    pcap, tum = Path(tmp) / f"{scene}_{speed}_{yaw}.pcap", Path(tmp) / f"{scene}_{speed}_{yaw}.tum"
+    simulate(pcap, frames=n, scene=scene, speed_mps=speed, yaw_rate_dps=yaw, seed=3, tum_path=tum)
+    frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")]
+    return frames, pipeline.read_tum(tum)
+
+
+def run_lidarnn(frames, engine):
+    odo = Odometry(engine=engine)
+    ms = []
+    for f in frames:
+        t = time.perf_counter()
+        odo.register(f)
+        ms.append((time.perf_counter() - t) * 1e3)
+    flagged = sum(not r.ok for r in odo.results)
+    return odo.poses, ms, flagged
+
+
+def _points_and_times(f):
+    v = f.valid
+    pts = f.xyz[v].astype(np.float64)
+    st = f.stamp_ns[v].astype(np.float64)
+    period = 1e8
+    return pts, np.clip((st - f.stamp) / period, 0, 1)
+
+
+def run_kiss(frames):
+    from kiss_icp.config import KISSConfig
+    from kiss_icp.kiss_icp import KissICP
+    cfg = KISSConfig()
+    cfg.data.max_range = 100.0
+    cfg.data.deskew = True
+    cfg.registration.max_num_threads = 1
+    cfg.mapping.voxel_size = 1.0
+    kiss = KissICP(cfg)
+    poses, ms = [], []
+    for f in frames:
+        pts, ts = _points_and_times(f)
+        t = time.perf_counter()
+        kiss.register_frame(pts, ts)
+        ms.append((time.perf_counter() - t) * 1e3)
+        poses.append(np.array(kiss.last_pose))
+    return np.array(poses), ms, 0
+
+
+def run_small_gicp(frames):
+    import small_gicp
+    vmap = small_gicp.GaussianVoxelMap(1.0)
+    T = np.eye(4)
+    prev = [np.eye(4), np.eye(4)]
+    poses, ms = [], []
+    for i, f in enumerate(frames):
+        pts, _ = _points_and_times(f)
+        t = time.perf_counter()
+        pc, _tree = small_gicp.preprocess_points(pts, downsampling_resolution=0.25, num_threads=1)
+        if i > 0:
+            pred = prev[1] @ (np.linalg.inv(prev[0]) @ prev[1])  # constant velocity
+            r = small_gicp.align(vmap, pc, pred, max_correspondence_distance=1.0, num_threads=1)
+            T = r.T_target_source
+        vmap.insert(pc, T)
+        ms.append((time.perf_counter() - t) * 1e3)
+        prev = [prev[1], T]
+        poses.append(T.copy())
+    return np.array(poses), ms, 0
+
+
+PEERS = {"lidarnn-exact": lambda fr: run_lidarnn(fr, "exact"),
+         "lidarnn-kdtree": lambda fr: run_lidarnn(fr, "kdtree"),
+         "kiss-icp": run_kiss, "small_gicp": run_small_gicp}
+
+
+def hdl32_pair() -> list[dict]:
+    """The HDL-32 scan pair: lidarnn's registration vs both published estimates."""
+    data = Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    d = data / "scan-pair-hdl32" / "small_gicp"
+    if not d.exists():
+        return []
+    T_sg = np.loadtxt(d / "T_target_source.txt").reshape(4, 4)
+    fg = data / "scan-pair-hdl32" / "fast_gicp" / "relative.txt"
+    T_fg = np.loadtxt(fg).reshape(4, 4) if fg.exists() else None
+    # the clouds come without ring or time fields: organize() estimates the 32 rings and columns
+    tgt = lidarnn.organize(d / "target.ply")
+    src = lidarnn.organize(d / "source.ply", vertical_angles_deg=tgt.vertical_deg,
+                           columns=tgt.columns)
+    rows = []
+    for engine in ("exact", "kdtree"):
+        odo = Odometry(engine=engine, deskew=False, voxel_m=0.5)
+        odo.register(tgt)
+        t = time.perf_counter()
+        T = odo.register(replace(src, index=1, meta={"stamp_ns": 100_000_000}))
+        ms = (time.perf_counter() - t) * 1e3
+        row = {"workload": "hdl32-scan-pair", "engine": engine, "ms": ms}
+        for name, ref in (("small_gicp", T_sg), ("fast_gicp", T_fg)):
+            if ref is None:
+                continue
+            e = np.linalg.inv(ref) @ T
+            row[f"vs_{name}_mm"] = float(np.linalg.norm(e[:3, 3]) * 1e3)
+            row[f"vs_{name}_mdeg"] = float(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3)
+        rows.append(row)
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("-o", "--output", help="JSON file to write")
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--peers", default=",".join(PEERS), help="comma-separated subset")
+    a = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for scene, speed, yaw in SCENARIOS:
+            frames, gt = _frames(scene, speed, yaw, a.frames, tmp)
+            stamps = np.array([f.meta["stamp_ns"] for f in frames], dtype=np.int64)
+            for name in a.peers.split(","):
+                try:
+                    poses, ms, flagged = PEERS[name](frames)
+                except ImportError as e:
+                    print(f"skip {name}: {e}", file=sys.stderr)
+                    continue
+                acc = pipeline.evaluate(stamps, poses, *gt)
+                row = {"workload": f"sim-{scene}-{speed:g}mps-{yaw:g}dps", "peer": name,
+                       "frames": len(frames), "frame_points": int(frames[0].valid.size),
+                       "ms_per_frame_median": float(np.median(ms[1:])),
+                       "ms_per_frame_p99": float(np.percentile(ms[1:], 99)),
+                       "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc}
+                rows.append(row)
+                print(f"{row['workload']:28s} {name:15s} {row['ms_per_frame_median']:8.1f} ms "
+                      f"ATE {acc['ate_m']:.3f} m drift {acc['drift_pct']:.2f} %", file=sys.stderr)
+    pair = hdl32_pair()
+    for r in pair:
+        print(f"hdl32 pair {r['engine']}: {r}", file=sys.stderr)
+    out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair}
+    text = json.dumps(out, indent=2)
+    if a.output:
+        Path(a.output).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
