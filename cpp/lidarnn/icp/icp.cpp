@@ -70,12 +70,28 @@ std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const 
 IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
                           const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
                           const IcpOptions& opt) {
+  const auto& bases = engine.bases().bases();
+  if (normals && normals->size() != bases.size())
+    throw Error("icp: one normal array per base is needed");
+  std::vector<TargetBase> targets;
+  for (size_t b = 0; b < bases.size(); ++b)
+    targets.push_back({bases[b].xyz_m.data(), bases[b].T_world_base,
+                       normals ? (*normals)[b].data() : nullptr});
+  return register_points(
+      [&engine](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
+        engine.query(q, m, o, r);
+      },
+      targets, p_sensor, n, T_init, opt);
+}
+
+IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>& targets,
+                          const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
+                          const IcpOptions& opt) {
   check(opt);
   if (!T_init.matrix().allFinite()) throw Error("icp: the initial pose is not finite");
   const bool plane = opt.metric == Metric::kPointToPlane;
-  const auto& bases = engine.bases().bases();
-  if (plane && (!normals || normals->size() != bases.size()))
-    throw Error("icp: point-to-plane needs one normal array per base");
+  for (const TargetBase& t : targets)
+    if (plane && !t.normal_world) throw Error("icp: point-to-plane needs normals for every base");
 
   IcpResult res;
   res.T_world_sensor = T_init;
@@ -94,7 +110,7 @@ IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
     transform_points(T, p_sensor, n, q.data());
     res.transform_ms += ms_since(t0);
     t0 = Clock::now();
-    engine.query(q.data(), n, qo, nnr);
+    search(q.data(), n, qo, nnr);
     res.search_ms += ms_since(t0);
     t0 = Clock::now();
     Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
@@ -105,15 +121,15 @@ IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
     for (size_t i = 0; i < n; ++i) {
       res.computations += nnr.computations[i];
       if (!nnr.found[i]) continue;
-      const nn::Base& b = bases[nnr.base[i]];
+      const TargetBase& b = targets[nnr.base[i]];
       const int32_t cell = nnr.index[i];
-      const float* bp = b.xyz_m.data() + 3 * size_t(cell);
+      const float* bp = b.xyz_m + 3 * size_t(cell);
       const Eigen::Vector3d target = b.T_world_base * Eigen::Vector3d(bp[0], bp[1], bp[2]);
       const Eigen::Vector3d p(q[3 * i], q[3 * i + 1], q[3 * i + 2]);
       const Eigen::Vector3d d = p - target;
       // left increment: d(exp(xi) p)/d(xi) = [-[p]x | I]
       if (plane) {
-        const double* nw = (*normals)[nnr.base[i]].data() + 3 * size_t(cell);
+        const double* nw = b.normal_world + 3 * size_t(cell);
         const Eigen::Vector3d nv(nw[0], nw[1], nw[2]);
         if (!nv.allFinite()) continue;  // no plane known there
         const double r = nv.dot(d);

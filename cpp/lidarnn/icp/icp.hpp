@@ -7,6 +7,7 @@
 #include <Eigen/Geometry>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -50,8 +51,24 @@ struct IcpResult {
   std::vector<double> nn_dist_m;            ///< last iteration's correspondence distances
 };
 
-/// Registers sensor-frame points (n x 3, float64) against the engine's bases, starting from
-/// T_init. normals: required for point-to-plane (throws lidarnn::Error if missing), else ignored.
+/// What a correspondence points at: base b's cell i is T_world_base * xyz_m[3 i .. 3 i + 2],
+/// with world normal normal_world[3 i ..] (null: no normals, point-to-point only).
+struct TargetBase {
+  const float* xyz_m = nullptr;
+  Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
+  const double* normal_world = nullptr;
+};
+/// The NN search ICP runs each iteration: (q_world n x 3, n, options, result), results' base
+/// index into the TargetBase list.
+using SearchFn =
+    std::function<void(const double*, size_t, const nn::QueryOptions&, nn::QueryResult&)>;
+
+/// Registers sensor-frame points (n x 3, float64) against the targets, starting from T_init.
+/// Point-to-plane needs every target's normals (throws lidarnn::Error otherwise).
+IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>& targets,
+                          const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
+                          const IcpOptions& opt);
+/// The same over one engine's bases; normals: one world-normal array per base (or null).
 IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
                           const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
                           const IcpOptions& opt);

@@ -63,12 +63,19 @@ Eigen::Isometry3d Odometry::predict(int64_t stamp_ns) const {
   return icp::predict_constant_velocity(poses_[n - 2], poses_[n - 1], dt_prev, dt_next);
 }
 
-void Odometry::rebuild_engine(FrameReport& rep) {
+void Odometry::sync_bases(FrameReport& rep) {
   const auto t0 = Clock::now();
   const std::vector<cache::FrameCache::Pin> pins = cache_.pin_bases();
-  std::vector<nn::BaseFrameView> views;
-  normals_.clear();
+  std::vector<BaseEngine> next;
   for (const auto& pin : pins) {
+    auto it = std::find_if(engines_.begin(), engines_.end(),
+                           [&](const BaseEngine& e) {
+                             return e.slot == pin.slot() && e.frame_index == pin.data().frame_index;
+                           });
+    if (it != engines_.end()) {
+      next.push_back(std::move(*it));
+      continue;
+    }
     const cache::SlotData& d = pin.data();
     nn::BaseFrameView v;
     v.rings = cache_.rings();
@@ -76,11 +83,40 @@ void Odometry::rebuild_engine(FrameReport& rep) {
     v.xyz_m = d.xyz_m.data();
     v.valid = d.valid.data();
     v.T_world_base = d.T_world_sensor;
-    views.push_back(v);
-    normals_.push_back(icp::rotate_normals(d.T_world_sensor, d.normal.data(), d.valid.size()));
+    BaseEngine e;
+    e.slot = pin.slot();
+    e.frame_index = d.frame_index;
+    e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
+    e.normal_world = icp::rotate_normals(d.T_world_sensor, d.normal.data(), d.valid.size());
+    next.push_back(std::move(e));
   }
-  engine_ = std::make_unique<nn::Engine>(cfg_.engine, views);  // copies what it needs
+  engines_ = std::move(next);
+  targets_.clear();
+  for (const BaseEngine& e : engines_) {
+    const nn::Base& b = e.engine->bases().bases()[0];  // the engine's own copy of the frame
+    targets_.push_back({b.xyz_m.data(), b.T_world_base, e.normal_world.data()});
+  }
   rep.build_ms += ms_since(t0);
+}
+
+// Every base engine answers for its frame; the best wins, ties to the older base (the lower
+// base index), as one engine over all bases would decide.
+void Odometry::search(const double* q, size_t n, const nn::QueryOptions& o,
+                      nn::QueryResult& out) {
+  if (o.k != 1) throw Error("odometry: the merged search keeps one neighbour per query");
+  out.reset(n, 1);
+  for (size_t b = 0; b < engines_.size(); ++b) {
+    engines_[b].engine->query(q, n, o, part_);
+    for (size_t i = 0; i < n; ++i) {
+      out.computations[i] += part_.computations[i];
+      if (part_.found[i] && (!out.found[i] || part_.sq_dist_m2[i] < out.sq_dist_m2[i])) {
+        out.found[i] = 1;
+        out.sq_dist_m2[i] = part_.sq_dist_m2[i];
+        out.base[i] = static_cast<int32_t>(b);
+        out.index[i] = part_.index[i];
+      }
+    }
+  }
 }
 
 void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns) {
@@ -97,6 +133,9 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
   icp::deskew(delta, s.data(), raw.data(), s.size(), out.data());
   grid_.assign(out.begin(), out.end());
   cache_.replace_points(slot, grid_.data());
+  engines_.erase(std::remove_if(engines_.begin(), engines_.end(),
+                                [slot](const BaseEngine& e) { return e.slot == slot; }),
+                 engines_.end());
 }
 
 FrameReport Odometry::register_frame(const Frame& f) {
@@ -173,7 +212,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
   }
   if (cache_.base_generation() != engine_generation_) {
     engine_generation_ = cache_.base_generation();
-    rebuild_engine(rep);
+    sync_bases(rep);
   }
   // Coarse to fine: the first stage's cut-off covers 3 sigma of the recent prediction errors
   // (large until the velocity is known), each next stage halves it down to max_correspondence_m.
@@ -187,9 +226,11 @@ FrameReport Odometry::register_frame(const Frame& f) {
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
-    r = icp::register_points(*engine_,
-                             cfg_.icp.metric == icp::Metric::kPointToPlane ? &normals_ : nullptr,
-                             query_.data(), rep.queries, T, o);
+    r = icp::register_points(
+        [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
+          search(q, m, qo, res);
+        },
+        targets_, query_.data(), rep.queries, T, o);
     rep.iterations += r.iterations;
     rep.computations += r.computations;
     rep.transform_ms += r.transform_ms;
@@ -207,7 +248,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
     const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
     const double dev_m = dev.translation().norm() +
                          cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
-    motion_sigma_m_ = std::sqrt(0.8 * motion_sigma_m_ * motion_sigma_m_ + 0.2 * dev_m * dev_m);
+    motion_sigma_m_ = std::sqrt(0.5 * motion_sigma_m_ * motion_sigma_m_ + 0.5 * dev_m * dev_m);
   }
   if (!r.failure.empty()) {
     cache_.clear(slot);

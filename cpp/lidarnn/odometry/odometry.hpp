@@ -63,15 +63,25 @@ class Odometry {
   const std::vector<Eigen::Isometry3d>& poses() const { return poses_; }
 
  private:
-  void rebuild_engine(FrameReport& rep);
+  void sync_bases(FrameReport& rep);
+  void search(const double* q, size_t n, const nn::QueryOptions& o, nn::QueryResult& out);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns);
 
   OdometryConfig cfg_;
   cache::FrameCache cache_;
-  std::unique_ptr<nn::Engine> engine_;
-  icp::WorldNormals normals_;
+  // One engine per base frame, built when the frame becomes a base (a new base costs one
+  // base's build, not five); queries go to each and the answers merge under the tie rule.
+  struct BaseEngine {
+    int slot = -1;
+    int64_t frame_index = -1;  // with the slot: a reused slot is another frame
+    std::unique_ptr<nn::Engine> engine;
+    std::vector<double> normal_world;
+  };
+  std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
+  std::vector<icp::TargetBase> targets_;
   uint64_t engine_generation_ = ~uint64_t{0};
+  nn::QueryResult part_;
   std::vector<Eigen::Isometry3d> poses_;
   std::vector<int64_t> stamps_;
   Eigen::Isometry3d T_newest_base_ = Eigen::Isometry3d::Identity();
