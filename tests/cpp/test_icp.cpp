@@ -73,6 +73,51 @@ TEST_P(IcpEngines, PointToPlaneRecoversAKnownTransform) {
 INSTANTIATE_TEST_SUITE_P(AllEngines, IcpEngines,
                          ::testing::Values("exact", "kdtree", "brute", "paper"));
 
+TEST(MergedSearch, PerBaseEnginesEqualOneEngineOverAllBases) {
+  // the odometry's search: one engine per base, merged; must equal one engine over all bases
+  const sim::Scene scene = sim::Scene::make("street", 4);
+  std::vector<Frame> frames;
+  std::vector<nn::BaseFrameView> views;
+  for (int b = 0; b < 4; ++b)
+    frames.push_back(organized_scan(scene, pose_xyz_yaw(1.0 * b, 0, 1.8, 2.0 * b)));
+  for (int b = 0; b < 4; ++b)
+    views.push_back({16, 900, frames[b].first.xyz_m.data(), frames[b].first.valid.data(),
+                     pose_xyz_yaw(1.0 * b, 0, 1.8, 2.0 * b)});
+  // two bases identical: exact ties between bases, which must go to the lower one
+  views[3] = views[1];
+  const nn::Engine all("brute", views);
+  std::vector<nn::Engine> each;
+  for (const auto& v : views) each.emplace_back("exact", std::vector<nn::BaseFrameView>{v});
+  std::vector<const nn::Engine*> ptrs;
+  for (const auto& e : each) ptrs.push_back(&e);
+  const Frame qf = organized_scan(scene, pose_xyz_yaw(1.5, 0.3, 1.8, 3.0));
+  std::vector<double> q(3 * qf.cells());
+  icp::transform_points(pose_xyz_yaw(1.5, 0.3, 1.8, 3.0), qf.first.xyz_m.data(), qf.cells(), q.data());
+  std::vector<double> qv;
+  for (size_t c = 0; c < qf.cells(); c += 7)
+    if (qf.first.valid[c]) qv.insert(qv.end(), q.begin() + 3 * c, q.begin() + 3 * c + 3);
+  for (double cut : {0.5, 1e9}) {
+    nn::QueryOptions o;
+    o.max_distance_m = cut;
+    nn::QueryResult a, m, scratch;
+    all.query(qv.data(), qv.size() / 3, o, a);
+    nn::query_merged(ptrs, qv.data(), qv.size() / 3, o, m, scratch);
+    int ties = 0;
+    for (size_t i = 0; i < a.n; ++i) {
+      ASSERT_EQ(a.found[i], m.found[i]) << i;
+      ASSERT_EQ(a.sq_dist_m2[i], m.sq_dist_m2[i]) << i;
+      ASSERT_EQ(a.base[i], m.base[i]) << i;
+      ASSERT_EQ(a.index[i], m.index[i]) << i;
+      ties += a.found[i] && a.base[i] == 1;
+    }
+    EXPECT_GT(ties, 0);  // base 1 and its copy, base 3, tie: base 1 must win each time
+  }
+  nn::QueryOptions k5;
+  k5.k = 5;
+  nn::QueryResult r, scratch;
+  EXPECT_THROW(nn::query_merged(ptrs, qv.data(), 1, k5, r, scratch), Error);
+}
+
 TEST(Icp, PointToPointRecoversTheSameCloudMoved) {
   // same points, moved: point-to-point must find the motion to sub-millimetre
   const Scans s = make_setup(pose_xyz_yaw(0, 0, 1.8, 0));

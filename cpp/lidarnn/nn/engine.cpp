@@ -61,4 +61,25 @@ void Engine::query_frame(const float* xyz_sensor_m, const uint8_t* valid, int ri
   query_(q.data(), q.size() / 3, opt, out);
 }
 
+void query_merged(const std::vector<const Engine*>& engines, const double* q_world, size_t n,
+                  const QueryOptions& opt, QueryResult& out, QueryResult& scratch) {
+  if (opt.k != 1) throw Error("merged search: one neighbour per query (k = 1)");
+  for (const Engine* e : engines)
+    if (e->bases().size() != 1) throw Error("merged search: one base per engine");
+  out.reset(n, 1);
+  for (size_t b = 0; b < engines.size(); ++b) {
+    engines[b]->query(q_world, n, opt, scratch);
+    for (size_t i = 0; i < n; ++i) {
+      out.computations[i] += scratch.computations[i];
+      // strictly better only: an equal distance stays with the earlier (lower) base
+      if (scratch.found[i] && (!out.found[i] || scratch.sq_dist_m2[i] < out.sq_dist_m2[i])) {
+        out.found[i] = 1;
+        out.sq_dist_m2[i] = scratch.sq_dist_m2[i];
+        out.base[i] = static_cast<int32_t>(b);
+        out.index[i] = scratch.index[i];
+      }
+    }
+  }
+}
+
 }  // namespace lidarnn::nn

@@ -48,4 +48,10 @@ class Engine {
   double build_ms_ = 0;
 };
 
+/// One nearest neighbour (k = 1) over several engines, each over its own bases: the best answer
+/// wins, ties to the earlier engine, so engines over one base each, in base order, answer exactly
+/// as one engine over all the bases would (base = the engine's position). scratch: reused.
+void query_merged(const std::vector<const Engine*>& engines, const double* q_world, size_t n,
+                  const QueryOptions& opt, QueryResult& out, QueryResult& scratch);
+
 }  // namespace lidarnn::nn

@@ -92,31 +92,13 @@ void Odometry::sync_bases(FrameReport& rep) {
   }
   engines_ = std::move(next);
   targets_.clear();
+  engine_ptrs_.clear();
   for (const BaseEngine& e : engines_) {
+    engine_ptrs_.push_back(e.engine.get());
     const nn::Base& b = e.engine->bases().bases()[0];  // the engine's own copy of the frame
     targets_.push_back({b.xyz_m.data(), b.T_world_base, e.normal_world.data()});
   }
   rep.build_ms += ms_since(t0);
-}
-
-// Every base engine answers for its frame; the best wins, ties to the older base (the lower
-// base index), as one engine over all bases would decide.
-void Odometry::search(const double* q, size_t n, const nn::QueryOptions& o,
-                      nn::QueryResult& out) {
-  if (o.k != 1) throw Error("odometry: the merged search keeps one neighbour per query");
-  out.reset(n, 1);
-  for (size_t b = 0; b < engines_.size(); ++b) {
-    engines_[b].engine->query(q, n, o, part_);
-    for (size_t i = 0; i < n; ++i) {
-      out.computations[i] += part_.computations[i];
-      if (part_.found[i] && (!out.found[i] || part_.sq_dist_m2[i] < out.sq_dist_m2[i])) {
-        out.found[i] = 1;
-        out.sq_dist_m2[i] = part_.sq_dist_m2[i];
-        out.base[i] = static_cast<int32_t>(b);
-        out.index[i] = part_.index[i];
-      }
-    }
-  }
 }
 
 void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns) {
@@ -228,7 +210,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
     r = icp::register_points(
         [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
-          search(q, m, qo, res);
+          nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
         },
         targets_, query_.data(), rep.queries, T, o);
     rep.iterations += r.iterations;

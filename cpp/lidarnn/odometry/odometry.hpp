@@ -64,7 +64,6 @@ class Odometry {
 
  private:
   void sync_bases(FrameReport& rep);
-  void search(const double* q, size_t n, const nn::QueryOptions& o, nn::QueryResult& out);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns);
 
@@ -80,6 +79,7 @@ class Odometry {
   };
   std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
   std::vector<icp::TargetBase> targets_;
+  std::vector<const nn::Engine*> engine_ptrs_;
   uint64_t engine_generation_ = ~uint64_t{0};
   nn::QueryResult part_;
   std::vector<Eigen::Isometry3d> poses_;
