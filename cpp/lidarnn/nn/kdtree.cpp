@@ -81,10 +81,20 @@ void KdTree::query(const double* q, size_t n, const QueryOptions& opt, QueryResu
       impl_->tree.findNeighbors(rs, p, nanoflann::SearchParams(32, 0.0f, true));
       KBest best;
       best.init(opt.k, limit);
-      for (size_t j = 0; j < rs.size(); ++j) {
-        const uint32_t id = idx[j];
+      const auto offer = [&](uint32_t id) {
         best.offer(sq_dist_m2(p[0], p[1], p[2], set_.wx()[id], set_.wy()[id], set_.wz()[id]),
                    set_.base_of()[id], set_.cell_of()[id]);
+      };
+      const size_t got = rs.size();
+      if (got == want && want > size_t(opt.k) && !(dist[want - 1] > dist[opt.k - 1])) {
+        // the tie at the k-th place may go on beyond the extra neighbours (duplicate points):
+        // every point within that distance, so the lowest (base, index) wins as the rule says
+        std::vector<std::pair<uint32_t, double>> all;
+        impl_->tree.radiusSearch(p, std::nextafter(dist[opt.k - 1], kInf), all,
+                                 nanoflann::SearchParams(32, 0.0f, false));
+        for (const auto& [id, d] : all) offer(id);
+      } else {
+        for (size_t j = 0; j < got; ++j) offer(idx[j]);
       }
       best.store(out, i);
       out.computations[i] = t_evaluations;
