@@ -8,7 +8,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize tsan clean
+.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize tsan fuzz clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -63,6 +63,28 @@ tsan: deps  ## the frame cache (one writer, two readers) and odometry C++ tests 
 	  -DLIDARNN_SANITIZE=thread
 	cmake --build build/tsan -j $(JOBS)
 	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*'
+
+FUZZ_SECONDS ?= 60
+FUZZ_RUNS ?=
+FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS))
+FUZZ_CXX = reader pcap calibration
+fuzz: venv  ## every fuzz target for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
+	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
+	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+	  -DLIDARNN_FUZZ=ON -DLIDARNN_SANITIZE=address,undefined -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF
+	cmake --build build/fuzz -j $(JOBS)
+	$(PY) fuzz/make_seeds.py
+	$(PY) -m pip install -q atheris
+	set -e; for t in $(FUZZ_CXX); do \
+	  mkdir -p build/fuzz/corpus/$$t; \
+	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then build/fuzz/fuzz_$$t fuzz/regressions/$$t/*; fi; \
+	  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 build/fuzz/fuzz_$$t build/fuzz/corpus/$$t \
+	    build/fuzz/seeds/fuzz_$$t $(FUZZ_LIMIT) -max_len=200000 -rss_limit_mb=2048 -timeout=20 \
+	    -print_final_stats=1 -artifact_prefix=build/fuzz/crash-$$t- 2>&1 | tail -12; \
+	  test $${PIPESTATUS[0]} -eq 0; done
+	mkdir -p build/fuzz/corpus/formats
+	PYTHONPATH=python $(PY) fuzz/fuzz_formats.py build/fuzz/corpus/formats build/fuzz/seeds/fuzz_formats \
+	  $(FUZZ_LIMIT) -max_len=300000 -print_final_stats=1 -artifact_prefix=build/fuzz/crash-formats- 2>&1 | tail -12
 
 clean:
 	rm -rf build demo .venv
