@@ -8,7 +8,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize tsan fuzz clean
+.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize tsan fuzz flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -63,6 +63,9 @@ tsan: deps  ## the frame cache (one writer, two readers) and odometry C++ tests 
 	  -DLIDARNN_SANITIZE=thread
 	cmake --build build/tsan -j $(JOBS)
 	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*'
+
+flood: venv  ## live UDP at 10x the sensor rate for 60 s plus a foreign host (bench/flood.py)
+	$(PY) bench/flood.py --seconds 60 -o bench/results/flood.json
 
 FUZZ_SECONDS ?= 60
 FUZZ_RUNS ?=
