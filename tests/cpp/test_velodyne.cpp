@@ -261,5 +261,11 @@ TEST(VelodyneYaml, RotCorrectionSignUnitsAndIgnoredOffsets) {
   EXPECT_EQ(d.counters().count("no_calibration_default_angles"), 0u);
   EXPECT_THROW(read_velodyne_yaml(path, 32), Error);  // lasers 16-31 missing
   EXPECT_THROW(read_velodyne_yaml(path + ".absent", 16), Error);
+  // fuzz_calibration's finding: a document that is not a map is a clear error, not a
+  // yaml-cpp BadSubscript (fuzz/regressions/calibration/yaml-scalar-root)
+  for (const char* doc : {"R\n", "- 1\n- 2\n", "lasers: 3\n", ""}) {
+    std::ofstream(path) << doc;
+    EXPECT_THROW(read_velodyne_yaml(path, 16), Error) << doc;
+  }
   std::remove(path.c_str());
 }

@@ -67,8 +67,11 @@ YamlCalibration read_velodyne_yaml(const std::string& path, int channels) {
   } catch (const YAML::Exception& e) {
     throw Error(path + ": not a YAML file: " + e.what());
   }
+  // a document that is not a map (a scalar, a list) has no 'lasers'; yaml-cpp would throw
+  // BadSubscript on the look-up (found by fuzz_calibration)
+  if (!root.IsMap() || !root["lasers"] || !root["lasers"].IsSequence())
+    throw Error(path + ": no 'lasers' list (Velodyne YAML)");
   const YAML::Node lasers = root["lasers"];
-  if (!lasers || !lasers.IsSequence()) throw Error(path + ": no 'lasers' list (Velodyne YAML)");
   YamlCalibration out;
   Calibration& cal = out.cal;
   cal.vertical_deg.assign(channels, 0.0);
