@@ -8,7 +8,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize tsan fuzz flood clean
+.PHONY: deps venv demo test test-cpp test-python bench bench-odometry sanitize sanitize-python tsan fuzz flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -57,6 +57,21 @@ sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanit
 bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp (BENCHMARK.md)
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py -o bench/results/odometry.json
+
+# The compiled module built with ASan + UBSan, loaded by the venv's Python with libasan preloaded;
+# leak checks off (the interpreter keeps its objects to the end by design).
+ASAN_PKG := build/py-asan/pkg
+sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn._core
+	cmake -S . -B build/py-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSKBUILD=ON \
+	  -DSKBUILD_PROJECT_VERSION=$$($(PY) -c "import tomllib;print(tomllib.load(open('pyproject.toml','rb'))['project']['version'])") \
+	  -DPython_EXECUTABLE=$(CURDIR)/$(PY) -Dnanobind_DIR=$$($(PY) -c "import nanobind;print(nanobind.cmake_dir())") \
+	  -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF -DLIDARNN_SANITIZE=address,undefined
+	cmake --build build/py-asan -j $(JOBS)
+	rm -rf $(ASAN_PKG) && mkdir -p $(ASAN_PKG) && cp -r python/lidarnn $(ASAN_PKG)/ && \
+	  rm -f $(ASAN_PKG)/lidarnn/_core*.so && cp build/py-asan/_core*.so $(ASAN_PKG)/lidarnn/
+	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
+	  ASAN_OPTIONS=detect_leaks=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+	  PYTHONPATH=$(ASAN_PKG) $(PY) -m pytest -q -p no:cacheprovider tests/python
 
 tsan: deps  ## the frame cache (one writer, two readers) and odometry C++ tests under ThreadSanitizer
 	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \

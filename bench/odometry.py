@@ -104,9 +104,58 @@ PEERS = {"lidarnn-exact": lambda fr: run_lidarnn(fr, "exact"),
          "kiss-icp": run_kiss, "small_gicp": run_small_gicp}
 
 
+REAL = ["velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+        "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
+        "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap",
+        "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"]
+MOTIONS = [(0.5, 1.0), (1.0, 5.0), (2.0, 10.0)]  # metres along a diagonal, degrees of yaw
+
+
+def _data_dir() -> Path:
+    return Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+
+def real_known_motions() -> list[dict]:
+    """A real frame and the same frame seen from a pose moved by a known motion, with half its
+    cells dropped at random and 1 cm of range noise (so the two are not the same samples): the
+    error of the recovered motion in mm and mdeg."""
+    rows = []
+    rng = np.random.default_rng(4)
+    for rel in REAL:
+        p = _data_dir() / rel
+        if not p.exists():
+            continue
+        frame = next(f for f in lidarnn.open(p) if f.meta.get("complete"))
+        for dist, yaw in MOTIONS:
+            a = np.radians(yaw)
+            T = np.eye(4)
+            T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+            T[:3, 3] = [dist * 0.8, dist * 0.6, 0.02 * dist]
+            Ti = np.linalg.inv(T)
+            xyz = frame.xyz.astype(np.float64)
+            r = np.linalg.norm(xyz, axis=-1, keepdims=True)
+            xyz = xyz * (1 + rng.normal(0, 0.01, r.shape) / np.where(r > 0, r, 1))
+            keep = frame.valid & (rng.random(frame.valid.shape) < 0.5)
+            xyz = np.where(keep[..., None], xyz @ Ti[:3, :3].T + Ti[:3, 3], np.nan)
+            moved = replace(frame, xyz=xyz.astype(np.float32), valid=keep, index=1,
+                            meta={"stamp_ns": frame.stamp + 100_000_000})
+            odo = Odometry(deskew=False, voxel_m=0.5)
+            odo.register(frame)
+            t = time.perf_counter()
+            est = odo.register(moved)
+            ms = (time.perf_counter() - t) * 1e3
+            e = np.linalg.inv(T) @ est
+            rows.append({"capture": rel.split("/")[0], "motion_m": dist, "motion_deg": yaw,
+                         "error_mm": float(np.linalg.norm(e[:3, 3]) * 1e3),
+                         "error_mdeg": float(np.degrees(np.arccos(np.clip(
+                             (np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3),
+                         "ms": ms, "ok": bool(odo.results[-1].ok)})
+    return rows
+
+
 def hdl32_pair() -> list[dict]:
     """The HDL-32 scan pair: lidarnn's registration vs both published estimates."""
-    data = Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    data = _data_dir()
     d = data / "scan-pair-hdl32" / "small_gicp"
     if not d.exists():
         return []
@@ -164,7 +213,11 @@ def main() -> int:
     pair = hdl32_pair()
     for r in pair:
         print(f"hdl32 pair {r['engine']}: {r}", file=sys.stderr)
-    out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair}
+    real = real_known_motions()
+    for r in real:
+        print(f"real {r['capture']:28s} {r['motion_m']} m {r['motion_deg']} deg: "
+              f"{r['error_mm']:.2f} mm {r['error_mdeg']:.1f} mdeg", file=sys.stderr)
+    out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair, "real_known_motions": real}
     text = json.dumps(out, indent=2)
     if a.output:
         Path(a.output).write_text(text + "\n")
