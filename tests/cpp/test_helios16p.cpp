@@ -73,6 +73,9 @@ TEST(Helios, SharedTimeAndAngleFormats) {
   EXPECT_EQ(robosense::unix_time_ns(b.data() + 20), kSec * 1000000000LL + int64_t{kUs} * 1000);
   const uint8_t bad_us[10] = {0, 0, 0, 0, 0, 1, 0x00, 0x0F, 0x42, 0x40};  // 1,000,000 us
   EXPECT_FALSE(robosense::unix_time_ns(bad_us));
+  // 48-bit seconds beyond int64 nanoseconds: corrupt, not a time (UBSan found the overflow)
+  const uint8_t huge[10] = {0x10, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+  EXPECT_FALSE(robosense::unix_time_ns(huge));
   const uint8_t neg[3] = {0x01, 0x01, 0x96}, pos[3] = {0x00, 0x05, 0xD6}, bad[3] = {0x02, 0, 1};
   EXPECT_EQ(robosense::signed_angle_units(neg), -406);  // the manual's example: -4.06 deg
   EXPECT_EQ(robosense::signed_angle_units(pos), 1494);

@@ -36,7 +36,9 @@ std::optional<int64_t> unix_time_ns(const uint8_t* p) {
   int64_t s = 0;
   for (int i = 0; i < 6; ++i) s = (s << 8) | p[i];
   const uint32_t us = (uint32_t{p[6]} << 24) | (uint32_t{p[7]} << 16) | (uint32_t{p[8]} << 8) | p[9];
-  if (us >= 1000000) return std::nullopt;
+  // 48 bits of seconds overflow int64 nanoseconds past 2^63 / 1e9 s (year 2262): such a stamp
+  // is a corrupt header, not a time (found by the malformed corpus under UBSan)
+  if (us >= 1000000 || s > 9'000'000'000LL) return std::nullopt;
   return s * 1000000000LL + int64_t{us} * 1000;
 }
 
