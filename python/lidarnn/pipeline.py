@@ -54,13 +54,15 @@ class Run:
                        for r in self.results))
 
 
-def run(source: str | os.PathLike, config: Optional[dict] = None, sensor: str = "auto",
+def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, sensor: str = "auto",
         reader_options: Optional[dict] = None, complete_only: bool = True,
         max_frames: Optional[int] = None,
         on_frame: Optional[Callable[[FrameResult], None]] = None) -> Run:
-    """Runs the odometry over a source. Incomplete frames (the partial first and last
-    revolutions, by default) are skipped and counted."""
-    stream = Stream(source, sensor=sensor, **(reader_options or {}))
+    """Runs the odometry over a source (a path or URI, or an open ``Stream``: a live one opened
+    before its sender starts). Incomplete frames (the partial first and last revolutions, by
+    default) are skipped and counted."""
+    stream = source if isinstance(source, Stream) else Stream(source, sensor=sensor,
+                                                              **(reader_options or {}))
     odom = Odometry(**(config or {}))
     out = Run()
     it = iter(stream)

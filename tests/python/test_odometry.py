@@ -163,12 +163,12 @@ def test_live_odometry_loses_no_frame(drive, rate):
     ref = pipeline.run(pcap)
     off = _free_offset()
     sent = {}
+    stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off,
+                          difop_port=7788 + off, timeout_s=1.5)  # bound before the sender starts
     t = threading.Thread(target=lambda: sent.update(
         n=_core.replay_udp(str(pcap), "127.0.0.1", rate, off, "")[0]))
     t.start()
-    live = pipeline.run(f"udp://127.0.0.1:{6699 + off}",
-                        reader_options={"msop_port": 6699 + off, "difop_port": 7788 + off,
-                                        "timeout_s": 1.5})
+    live = pipeline.run(stream)
     t.join()
     assert live.stats["packets"] == sent["n"]
     assert live.stats["udp_queue_overflow"] == 0 and live.stats["udp_kernel_drops"] == 0
