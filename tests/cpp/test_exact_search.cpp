@@ -349,29 +349,78 @@ TEST(ExactSearch, EmptyBasesAndMoreNeighboursThanPoints) {
   EXPECT_TRUE(std::all_of(got.found.begin(), got.found.end(), [](uint8_t f) { return f == 0; }));
 }
 
-// The search widens every angle by kApproxAtan2ErrorRad: the approximation must stay inside it
-// (compared as angles: +-180 deg are the same direction).
-TEST(ExactSearch, ApproxAtan2WithinItsBound) {
-  std::mt19937 rng(9);
-  std::uniform_real_distribution<double> u(-1, 1);
-  double worst_rad = 0;
-  auto check = [&](double y, double x) {
-    worst_rad = std::max(worst_rad, std::abs(std::remainder(approx_atan2_rad(y, x) - std::atan2(y, x), 2 * kPi)));
-  };
-  for (int i = 0; i < 1000000; ++i) check(u(rng), u(rng));
-  for (int i = 0; i <= 100000; ++i) {  // the octant edges and tiny or huge magnitudes
-    const double t = i / 100000.0;
-    for (double s : {1e-300, 1.0, 1e300}) {
-      check(s * t, s);
-      check(s, -s * t);
-      check(-s * t, -s);
+// The tree's own paths: leaves cut at depth edges, far queries (whose walk opens most of the
+// tree), world coordinates far from the origin (float box bounds coarser than the points'
+// spacing: they must still enclose them), queries in shuffled order (the previous query's leaf,
+// where a query starts, then tells nothing), tiny bases (fewer leaves than one node's fanout).
+TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
+  std::mt19937 rng(10);
+  Sensor s;
+  s.lens_m = 0.04;
+  s.offsets = true;
+  s.holes = 0.1;
+  for (double offset_m : {0.0, 3.0e6}) {
+    std::vector<Frame> frames;
+    for (int b = 0; b < 3; ++b) {
+      frames.push_back(scan(s, random_pose(rng, 3, b == 2), rng));
+      frames.back().T_world_sensor.translation() += Eigen::Vector3d(offset_m, -0.7 * offset_m, 0.01 * offset_m);
+    }
+    const BaseSet set(views(frames));
+    std::vector<double> q;
+    add_frame_queries(frames[1], Eigen::Isometry3d::Identity(), q);
+    q = subsample(q, 5);
+    std::uniform_real_distribution<double> u(-1, 1);
+    const Eigen::Vector3d centre = frames[0].T_world_sensor.translation();
+    for (int i = 0; i < 300; ++i) {  // inside the scene, far above it, and kilometres away
+      const double scale = i < 100 ? 40.0 : i < 200 ? 300.0 : 5000.0;
+      const Eigen::Vector3d p = centre + scale * Eigen::Vector3d(u(rng), u(rng), i < 100 ? 0.1 * u(rng) : u(rng));
+      q.insert(q.end(), {p.x(), p.y(), p.z()});
+    }
+    std::vector<size_t> perm(q.size() / 3);
+    for (size_t i = 0; i < perm.size(); ++i) perm[i] = i;
+    std::shuffle(perm.begin(), perm.end(), rng);
+    std::vector<double> shuffled;
+    for (size_t i : perm) shuffled.insert(shuffled.end(), q.begin() + 3 * i, q.begin() + 3 * i + 3);
+    const size_t n = q.size() / 3;
+    const ExactSearch exact(set);
+    for (int k : {1, 5})
+      for (double max_d : {kInf, 1.0}) {
+        QueryOptions opt;
+        opt.k = k;
+        opt.max_distance_m = max_d;
+        for (const std::vector<double>* qs : {&q, &shuffled}) {
+          QueryResult want, got;
+          BruteForce(set).query(qs->data(), n, opt, want);
+          exact.query(qs->data(), n, opt, got);
+          char what[96];
+          std::snprintf(what, sizeof what, "offset %.0f k %d max %.1f %s", offset_m, k, max_d,
+                        qs == &q ? "scan order" : "shuffled");
+          expect_same(got, want, what);
+        }
+      }
+  }
+  // 1 to 20 points: one leaf, a root with fewer than kFanout leaves, two levels
+  for (int points : {1, 3, 9, 20}) {
+    Frame few{1, 20, std::vector<float>(60, NAN), random_pose(rng, 2, true)};
+    for (int c = 0; c < points; ++c) {
+      few.xyz[3 * c] = 2.0f + 0.3f * c;  // 0.3 m apart, and a depth edge every 4 points
+      few.xyz[3 * c + 1] = (c % 4 == 3) ? 5.0f : 0.1f * c;
+      few.xyz[3 * c + 2] = -0.5f;
+    }
+    const std::vector<Frame> frames = {few};
+    const BaseSet set(views(frames));
+    std::vector<double> q;
+    add_special_queries(frames, 8.0, 50, rng, q);
+    const size_t n = q.size() / 3;
+    for (int k : {1, 5}) {
+      QueryOptions opt;
+      opt.k = k;
+      QueryResult want, got;
+      BruteForce(set).query(q.data(), n, opt, want);
+      ExactSearch(set).query(q.data(), n, opt, got);
+      expect_same(got, want, "few points");
     }
   }
-  for (double y : {0.0, -0.0, 1.0, -1.0})  // (0, 0) has no direction: not checked
-    for (double x : {0.0, -0.0, 1.0, -1.0})
-      if (x != 0 || y != 0) check(y, x);
-  std::printf("  approx_atan2 max error %.3g rad (bound %.3g)\n", worst_rad, kApproxAtan2ErrorRad);
-  EXPECT_LT(worst_rad, 0.25 * kApproxAtan2ErrorRad);
 }
 
 double ms_since(std::chrono::steady_clock::time_point t0) {

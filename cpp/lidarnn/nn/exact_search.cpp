@@ -1,64 +1,33 @@
-// The bound, and why skipping is safe.
+// The bound, and why skipping is safe without any rounding slack.
 //
-// Notation: for one base, p is a base point and q the query, both in that base's sensor frame
-// (p from the frame's own float32 xyz, q = T_base_world * q_world); |.| is the Euclidean norm;
-// az(v) = atan2(-v_y, v_x) in [0, 360 deg) (clockwise, as the frame contract),
-// el(v) = atan2(v_z, |v_xy|). r = sqrt(KBest::worst()) is the current pruning radius. A point
-// enters the KBest only if its distance is <= r, so points may be skipped once a lower bound L
-// on their distance to q satisfies L > r (strictly: an equal distance could still win a tie).
+// Every box holds float bounds lo <= hi per axis with lo <= v <= hi for the double world
+// coordinate v of every point below it (leaf bounds are the points' min / max rounded outwards
+// to float, parents' the min / max of their children's, both exact). For a query q (double)
+// the box's lower bound is computed in float64, in the order sq_dist_m2 uses:
+//   a_x = max(0, lo_x - q_x, q_x - hi_x) (each difference rounded), lb = (a_x*a_x + a_y*a_y) + a_z*a_z.
+// Claim: lb <= sq_dist_m2(q, p), both as computed, for every point p in the box. Per axis:
+// if q_x < lo_x <= p_x then p_x - q_x >= lo_x - q_x exactly, and IEEE round-to-nearest is
+// monotone, so fl(lo_x - q_x) <= fl(p_x - q_x) = |fl(q_x - p_x)| (rounding is sign-symmetric);
+// the same with hi_x when q_x > hi_x; otherwise both differences are <= 0, so a_x = 0. Hence
+// 0 <= a_x <= |dx| as computed, and fl(a*a) and fl(a + b) are monotone in nonnegative operands
+// (gradual underflow keeps this; the library is built without fast-math and with
+// -ffp-contract=off, so no fused operation differs between the two formulas). So the computed
+// lb is below every computed candidate distance of the box, not only the exact one.
+// A candidate enters the KBest only if its distance is <= w = KBest::worst() (the k-th best, or
+// the cut-off max_distance^2 while fewer than k are known; an equal distance can still win on
+// the (base, index) tie rule), so a box with lb > w (strict) holds no point that could change the
+// answer, and skipping it is exact. w only shrinks during a query, so a box skipped stays
+// skippable; a box taken from the stack is tested again against the current w.
 //
-// 1. Azimuth. p lies in the closed vertical half-plane H = {v : az(v) = az(p)} (the z axis
-//    included, so a point on it may carry any azimuth). The distance from q to H is
-//    |q_xy| sin(d) with d = min(circular |az(q) - az(p)|, 90 deg), so |p - q| >= |q_xy| sin(d).
-// 2. Elevation. The polar angles of p and q differ by |el(p) - el(q)|, and the angle psi
-//    between p and q is at least that (triangle inequality on the sphere). The distance from
-//    q to the ray through p is |q| sin(psi) for psi <= 90 deg and |q| beyond, nondecreasing in
-//    psi, hence |p - q| >= |q| sin(min(|el(p) - el(q)|, 90 deg)).
-// 3. Range. ||p| - |q|| <= |p - q| (triangle inequality).
-// For a block (or ring) the differences are taken to its interval [min, max] of its points'
-// angles / ranges, computed at build from the points' real coordinates (so horizontal channel
-// offsets and the lens offset are included) and rounded outwards to float. With R < |q_xy|,
-// |q_xy| sin(d) > R <=> d > asin(R / |q_xy|); we test d against the larger
-// tan(asin(R / |q_xy|)) = R / sqrt(|q_xy|^2 - R^2) (tan t >= t on [0, 90 deg)), so a block is
-// skipped only if its gap exceeds an upper bound of that asin; for R >= |q_xy| the azimuth skips
-// nothing. The same for the elevation with |q|.
-//
-// The scan. A ring's blocks hold its points in scan order, starting at the smallest azimuth.
-// az_lo[u] (the least azimuth in blocks u, u+1, ...) and az_hi[u] (the largest in blocks
-// ..., u-1, u) are nondecreasing in u, whatever the points' order. With bs the first block
-// whose az_hi >= az(q) (m, the block count, if none), every point of a block < bs lies behind q
-// (az < az(q)). The clockwise scan visits u = bs, bs+1, ..., u >= m meaning block u - m one lap
-// on (azimuths + 360 deg), and stops at the first u whose az_lo (+ 360 deg past the lap)
-// exceeds az(q) + threshold: every point it leaves is more than the threshold clockwise of q.
-// The counter-clockwise scan visits bs-1, bs-2, ... (u < 0: block u + m, a lap back) and stops
-// at the first az_hi (- 360 deg past the lap) below az(q) - threshold: every point it leaves is
-// more than the threshold counter-clockwise of q. A scan that stops before its lap also covers
-// the blocks it never reached: the clockwise stop gives az(q) + threshold < az_lo <= 360 deg,
-// so a point behind q is 360 deg - az(q) + az(p) > threshold clockwise away; the
-// counter-clockwise stop gives az(q) - threshold > az_hi >= 0, so a point ahead is
-// az(q) + 360 deg - az(p) > threshold counter-clockwise away. Hence a point left by both scans
-// differs from q by more than the threshold both ways round. The two scans (interleaved) visit
-// each block at most once (all of them at most). A group of kGroup blocks whose range or
-// elevation interval fails is skipped whole; that only leaves out points the bounds exclude.
-// The rings are walked the same way by index, up from the first one while el_lo (the least
-// elevation of this and every higher ring) <= el(q) + threshold, down while el_hi (the largest
-// of this and every lower ring) >= el(q) - threshold; a ring past either stop has every point
-// beyond the elevation threshold.
-//
-// Floating point. A candidate's distance is sq_dist_m2 on the world coordinates, exactly as the
-// oracle computes it; only the skipping uses the sensor frame. The angles come from
-// approx_atan2_rad, whose error E = kApproxAtan2ErrorRad (checked by the tests against
-// std::atan2) can make a computed angular gap 2E smaller than the real one: every angle
-// threshold gets + 2E + 1e-9 rad. The world distance differs from the sensor-frame one by the
-// rounding of T_world_base * p and T_base_world * q_world (~1e-15 of the coordinates'
-// magnitude), the computed squared distance from the exact one by a few ulps: every bound is
-// compared with R = r (1 + 1e-9) + 1e-9 (1 + |q_world| + |q| + max |p| + |t_world_base|)
-// instead of r. The floats of the block bounds are rounded outwards (nextafter).
+// The order of the walk (nearest box first, the Morton order of the leaves, where a leaf ends)
+// only decides how fast w shrinks, never which points can be skipped.
 #include "lidarnn/nn/exact_search.hpp"
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
+#include <limits>
 
 #include "lidarnn/nn/brute_force.hpp"
 
@@ -66,153 +35,183 @@ namespace lidarnn::nn {
 
 namespace {
 
-constexpr double kTwoPi = 6.283185307179586476925286766559;
-constexpr double kHalfPi = 1.5707963267948966192313216916398;
-constexpr double kPi = 3.1415926535897932384626433832795;
-constexpr double kRelSlack = 1e-9;
-constexpr double kAngSlackRad = 2 * kApproxAtan2ErrorRad + 1e-9;
+constexpr float kFInf = std::numeric_limits<float>::infinity();
 
-float round_down(double v) {
-  float f = static_cast<float>(v);
-  if (static_cast<double>(f) > v) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+// float bounds of a double: round_down(v) <= v <= round_up(v), by one step of the float's
+// bit pattern where the conversion (round to nearest) went the wrong way
+float step_float(float f, bool up) {
+  if (f == 0) return up ? std::numeric_limits<float>::denorm_min() : -std::numeric_limits<float>::denorm_min();
+  if (std::isinf(f)) return f == kFInf ? (up ? f : std::numeric_limits<float>::max()) : (up ? -std::numeric_limits<float>::max() : f);
+  uint32_t bits;
+  std::memcpy(&bits, &f, 4);
+  bits += ((f > 0) == up) ? 1 : -1;  // away from zero if up and positive, or down and negative
+  std::memcpy(&f, &bits, 4);
   return f;
 }
-float round_up(double v) {
-  float f = static_cast<float>(v);
-  if (static_cast<double>(f) < v) f = std::nextafter(f, std::numeric_limits<float>::infinity());
-  return f;
+inline float round_down(double v) {
+  const float f = static_cast<float>(v);
+  return static_cast<double>(f) > v ? step_float(f, false) : f;
+}
+inline float round_up(double v) {
+  const float f = static_cast<float>(v);
+  return static_cast<double>(f) < v ? step_float(f, true) : f;
 }
 
-inline double atan2_poly(double y, double x) {  // see approx_atan2_rad
-  const double ax = std::abs(x), ay = std::abs(y);
-  const double hi = std::max(ax, ay), lo = std::min(ax, ay);
-  const double t = hi > 0 ? lo / hi : 0.0, t2 = t * t;
-  // atan(t) / t on [0, 1], |error| <= 2e-8 (A&S 4.4.49)
-  double a = t * (1 + t2 * (-0.3333314528 + t2 * (0.1999355085 + t2 * (-0.1420889944 +
-             t2 * (0.1065626393 + t2 * (-0.0752896400 + t2 * (0.0429096138 +
-             t2 * (-0.0161657367 + t2 * 0.0028662257))))))));
-  if (ay > ax) a = kHalfPi - a;
-  if (x < 0) a = kPi - a;
-  return y < 0 ? -a : a;
-}
-
-// az in [0, 2 pi), clockwise seen from above
-double azimuth_rad(double x, double y) {
-  double a = atan2_poly(-y, x);
-  if (a < 0) a += kTwoPi;
-  return a < kTwoPi ? a : 0.0;
-}
-
-// Upper bound of asin(R / len) plus slack; infinite when the angle skips nothing.
-double angle_threshold_rad(double R, double len) {
-  if (!(R < len)) return kInf;
-  return R / std::sqrt((len - R) * (len + R)) + kAngSlackRad;
+void clear(ExactSearch::Siblings& s) {
+  std::fill(std::begin(s.lo_x), std::end(s.lo_x), kFInf);
+  std::fill(std::begin(s.lo_y), std::end(s.lo_y), kFInf);
+  std::fill(std::begin(s.lo_z), std::end(s.lo_z), kFInf);
+  std::fill(std::begin(s.hi_x), std::end(s.hi_x), -kFInf);
+  std::fill(std::begin(s.hi_y), std::end(s.hi_y), -kFInf);
+  std::fill(std::begin(s.hi_z), std::end(s.hi_z), -kFInf);
 }
 
 }  // namespace
 
-double approx_atan2_rad(double y, double x) { return atan2_poly(y, x); }
-
 ExactSearch::ExactSearch(const BaseSet& set) {
   const auto t0 = std::chrono::steady_clock::now();
-  std::vector<double> az, el, range;
+  const double* wx = set.wx().data();
+  const double* wy = set.wy().data();
+  const double* wz = set.wz().data();
+  const int32_t* cell_of = set.cell_of().data();
+
+  // 1. Leaves: runs of consecutive valid points of one ring of one base, at most kBlock, cut
+  // at depth edges. Bounds in double first (rounded to float below).
+  struct Run {
+    uint32_t first;
+    uint32_t count;
+    double lo[3], hi[3];
+  };
+  std::vector<Run> runs;
+  runs.reserve(set.points() / 4 + set.size() * 64 + 1);
   for (const Base& b : set.bases()) {
-    SearchBase s;
-    const Eigen::Matrix3d R = b.T_base_world.linear();
-    const Eigen::Vector3d t = b.T_base_world.translation();
-    for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) s.R_bw[3 * i + j] = R(i, j);
-      s.t_bw[i] = t[i];
-      s.origin_w[i] = b.T_world_base.translation()[i];
+    const size_t j0 = b.first, j1 = b.first + b.cell.size();
+    int ring = -1;
+    for (size_t j = j0; j < j1; ++j) {
+      const int r = cell_of[j] / b.columns;
+      bool fresh = runs.empty() || j == j0 || r != ring || runs.back().count == kBlock;
+      if (!fresh) {
+        const double d2 = sq_dist_m2(wx[j], wy[j], wz[j], wx[j - 1], wy[j - 1], wz[j - 1]);
+        fresh = !(d2 <= kJumpM * kJumpM);
+      }
+      ring = r;
+      if (fresh) {
+        runs.push_back({static_cast<uint32_t>(j), 0, {wx[j], wy[j], wz[j]}, {wx[j], wy[j], wz[j]}});
+      }
+      Run& u = runs.back();
+      ++u.count;
+      u.lo[0] = std::min(u.lo[0], wx[j]);
+      u.lo[1] = std::min(u.lo[1], wy[j]);
+      u.lo[2] = std::min(u.lo[2], wz[j]);
+      u.hi[0] = std::max(u.hi[0], wx[j]);
+      u.hi[1] = std::max(u.hi[1], wy[j]);
+      u.hi[2] = std::max(u.hi[2], wz[j]);
     }
-    const size_t np = b.cell.size();
-    az.resize(np);
-    el.resize(np);
-    range.resize(np);
-    double r_max = 0;
-    for (size_t j = 0; j < np; ++j) {
-      const float* p = &b.xyz_m[3 * static_cast<size_t>(b.cell[j])];
-      const double x = p[0], y = p[1], z = p[2], rxy = std::sqrt(x * x + y * y);
-      az[j] = azimuth_rad(x, y);
-      el[j] = atan2_poly(z, rxy);
-      range[j] = std::sqrt(x * x + y * y + z * z);
-      r_max = std::max(r_max, range[j]);
+  }
+  const size_t nl = runs.size();
+
+  // 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
+  // kFanout^l (a node of the implicit tree) is compact: ranges are split at such multiples by
+  // the median of the leaf centres along the range's longest axis, as a k-d tree would.
+  std::vector<uint32_t> order(nl);
+  {
+    struct Centre {
+      float c[3];
+      uint32_t run;
+    };
+    std::vector<Centre> cs(nl);
+    for (size_t i = 0; i < nl; ++i) {
+      const Run& u = runs[i];
+      cs[i] = {{static_cast<float>(0.5 * (u.lo[0] + u.hi[0])), static_cast<float>(0.5 * (u.lo[1] + u.hi[1])),
+                static_cast<float>(0.5 * (u.lo[2] + u.hi[2]))}, static_cast<uint32_t>(i)};
     }
-    s.slack_scale_m = r_max + b.T_world_base.translation().norm();
-    s.r_min_m = kInf;
-    s.r_max_m = 0;
-    s.start.assign(static_cast<size_t>(b.rings) * kBuckets, 0);
-    size_t j0 = 0;  // valid points are in cell order, so a ring's are contiguous
-    for (int ring = 0; ring < b.rings; ++ring) {
-      size_t j1 = j0;
-      while (j1 < np && b.cell[j1] / b.columns == ring) ++j1;
-      const size_t cnt = j1 - j0;
-      const size_t first = cnt ? static_cast<size_t>(std::min_element(az.begin() + j0, az.begin() + j1) - az.begin()) - j0 : 0;
-      constexpr float kFInf = std::numeric_limits<float>::infinity();
-      Ring rg{kFInf, -kFInf, kFInf, 0.0f, 0.0f, 0.0f, static_cast<int32_t>(blocks_.size()), 0,
-              static_cast<int32_t>(groups_.size())};
-      for (size_t f = 0; f < cnt; f += kBlock) {
-        const size_t e = std::min(cnt, f + kBlock);
-        double a0 = kInf, a1 = -kInf, e0 = kInf, e1 = -kInf, r0 = kInf, r1 = 0;
-        for (size_t i = f; i < f + kBlock; ++i) {
-          const bool real = i < e;
-          const size_t j = j0 + (first + i) % (cnt ? cnt : 1);
-          px_.push_back(real ? b.wx[j] : NAN);  // NaN padding: its distance never passes <=
-          py_.push_back(real ? b.wy[j] : NAN);
-          pz_.push_back(real ? b.wz[j] : NAN);
-          cell_.push_back(real ? b.cell[j] : -1);
-          if (!real) continue;
-          a0 = std::min(a0, az[j]);
-          a1 = std::max(a1, az[j]);
-          e0 = std::min(e0, el[j]);
-          e1 = std::max(e1, el[j]);
-          r0 = std::min(r0, range[j]);
-          r1 = std::max(r1, range[j]);
+    size_t top_chunk = 1;  // leaves per child of the root
+    while (top_chunk * kFanout < nl) top_chunk *= kFanout;
+    struct Range {
+      size_t lo, hi, chunk;
+    };
+    std::vector<Range> todo;
+    if (nl > 1) todo.push_back({0, nl, top_chunk});
+    while (!todo.empty()) {
+      const Range r = todo.back();
+      todo.pop_back();
+      const size_t chunks = (r.hi - r.lo + r.chunk - 1) / r.chunk;
+      if (chunks <= 1) {  // one node: order its children
+        if (r.chunk > 1) todo.push_back({r.lo, r.hi, r.chunk / kFanout});
+        continue;
+      }
+      float lo[3] = {kFInf, kFInf, kFInf}, hi[3] = {-kFInf, -kFInf, -kFInf};
+      for (size_t i = r.lo; i < r.hi; ++i)
+        for (int a = 0; a < 3; ++a) {
+          lo[a] = std::min(lo[a], cs[i].c[a]);
+          hi[a] = std::max(hi[a], cs[i].c[a]);
         }
-        const Block blk{round_down(a0), round_up(a1), round_down(e0), round_up(e1),
-                        round_down(r0), round_up(r1), static_cast<int32_t>(e - f)};
-        rg.el_min_rad = std::min(rg.el_min_rad, blk.el_min_rad);
-        rg.el_max_rad = std::max(rg.el_max_rad, blk.el_max_rad);
-        rg.r_min_m = std::min(rg.r_min_m, blk.r_min_m);
-        rg.r_max_m = std::max(rg.r_max_m, blk.r_max_m);
-        blocks_.push_back(blk);
-        ++rg.blocks;
-      }
-      Block* blk = blocks_.data() + rg.first_block;
-      for (int u = rg.blocks - 2; u >= 0; --u) blk[u].az_lo_rad = std::min(blk[u].az_lo_rad, blk[u + 1].az_lo_rad);
-      for (int u = 1; u < rg.blocks; ++u) blk[u].az_hi_rad = std::max(blk[u].az_hi_rad, blk[u - 1].az_hi_rad);
-      for (int g = 0; g < rg.blocks; g += kGroup) {
-        Group gr{kFInf, -kFInf, kFInf, 0.0f};
-        for (int u = g; u < std::min(rg.blocks, g + kGroup); ++u) {
-          gr.el_min_rad = std::min(gr.el_min_rad, blk[u].el_min_rad);
-          gr.el_max_rad = std::max(gr.el_max_rad, blk[u].el_max_rad);
-          gr.r_min_m = std::min(gr.r_min_m, blk[u].r_min_m);
-          gr.r_max_m = std::max(gr.r_max_m, blk[u].r_max_m);
-        }
-        groups_.push_back(gr);
-      }
-      if (rg.blocks > 0) {
-        s.r_min_m = std::min<double>(s.r_min_m, rg.r_min_m);
-        s.r_max_m = std::max<double>(s.r_max_m, rg.r_max_m);
-      }
-      // start table: a hint only, the query walks to the exact start block from it
-      int32_t* st = s.start.data() + static_cast<size_t>(ring) * kBuckets;
-      int u = 0;
-      for (int k = 0; k < kBuckets; ++k) {
-        const double a = kTwoPi * k / kBuckets;
-        while (u < rg.blocks && blk[u].az_hi_rad < a) ++u;
-        st[k] = u;
-      }
-      s.rings.push_back(rg);
-      j0 = j1;
+      int axis = 0;
+      for (int a = 1; a < 3; ++a) axis = hi[a] - lo[a] > hi[axis] - lo[axis] ? a : axis;
+      const size_t mid = r.lo + (chunks / 2) * r.chunk;
+      std::nth_element(cs.begin() + r.lo, cs.begin() + mid, cs.begin() + r.hi,
+                       [axis](const Centre& x, const Centre& y) { return x.c[axis] < y.c[axis]; });
+      todo.push_back({r.lo, mid, r.chunk});
+      todo.push_back({mid, r.hi, r.chunk});
     }
-    std::vector<Ring>& rs = s.rings;
-    for (size_t i = 0; i < rs.size(); ++i) {
-      rs[i].el_lo_rad = rs[i].el_min_rad;
-      rs[i].el_hi_rad = i > 0 ? std::max(rs[i].el_max_rad, rs[i - 1].el_hi_rad) : rs[i].el_max_rad;
+    for (size_t i = 0; i < nl; ++i) order[i] = cs[i].run;
+  }
+
+  // 3. Leaves in that order, and their boxes (level 0).
+  leaves_.resize(nl);
+  base_.assign(nl * kBlock, -1);
+  cell_.assign(nl * kBlock, -1);
+  count_.resize(nl);
+  const int32_t* base_of = set.base_of().data();
+  boxes_.clear();
+  level_size_.clear();
+  boxes_.emplace_back((nl + kFanout - 1) / kFanout);
+  level_size_.push_back(nl);
+  for (Siblings& s : boxes_[0]) clear(s);
+  for (size_t i = 0; i < nl; ++i) {
+    const Run& u = runs[order[i]];
+    Leaf& lf = leaves_[i];
+    for (int j = 0; j < kBlock; ++j) {
+      const bool real = j < static_cast<int>(u.count);
+      const size_t src = u.first + j;
+      lf.x[j] = real ? wx[src] : NAN;  // NaN padding: its distance never passes <=
+      lf.y[j] = real ? wy[src] : NAN;
+      lf.z[j] = real ? wz[src] : NAN;
+      if (real) {
+        base_[i * kBlock + j] = base_of[src];
+        cell_[i * kBlock + j] = cell_of[src];
+      }
     }
-    for (size_t i = rs.size(); i-- > 1;) rs[i - 1].el_lo_rad = std::min(rs[i - 1].el_lo_rad, rs[i].el_lo_rad);
-    bases_.push_back(std::move(s));
+    count_[i] = static_cast<uint8_t>(u.count);
+    Siblings& s = boxes_[0][i / kFanout];
+    const size_t o = i % kFanout;
+    s.lo_x[o] = round_down(u.lo[0]);
+    s.lo_y[o] = round_down(u.lo[1]);
+    s.lo_z[o] = round_down(u.lo[2]);
+    s.hi_x[o] = round_up(u.hi[0]);
+    s.hi_y[o] = round_up(u.hi[1]);
+    s.hi_z[o] = round_up(u.hi[2]);
+  }
+
+  // 4. Parents: the box of every kFanout consecutive nodes, up to a single root.
+  while (level_size_.back() > 1) {
+    const std::vector<Siblings>& below = boxes_.back();
+    const size_t n_up = below.size();
+    std::vector<Siblings> up((n_up + kFanout - 1) / kFanout);
+    for (Siblings& s : up) clear(s);
+    for (size_t i = 0; i < n_up; ++i) {
+      const Siblings& c = below[i];
+      Siblings& s = up[i / kFanout];
+      const size_t o = i % kFanout;
+      s.lo_x[o] = *std::min_element(c.lo_x, c.lo_x + kFanout);
+      s.lo_y[o] = *std::min_element(c.lo_y, c.lo_y + kFanout);
+      s.lo_z[o] = *std::min_element(c.lo_z, c.lo_z + kFanout);
+      s.hi_x[o] = *std::max_element(c.hi_x, c.hi_x + kFanout);
+      s.hi_y[o] = *std::max_element(c.hi_y, c.hi_y + kFanout);
+      s.hi_z[o] = *std::max_element(c.hi_z, c.hi_z + kFanout);
+    }
+    boxes_.push_back(std::move(up));
+    level_size_.push_back(n_up);
   }
   build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -220,134 +219,99 @@ ExactSearch::ExactSearch(const BaseSet& set) {
 void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, QueryResult& out) const {
   check_options(opt);
   out.reset(n, opt.k);
+  if (leaves_.empty()) return;
   const double limit = opt.max_distance_m * opt.max_distance_m;
-  const size_t nb = bases_.size();
-  const Block* blocks = blocks_.data();
-  const Group* groups = groups_.data();
-  const double *px = px_.data(), *py = py_.data(), *pz = pz_.data();
-  const int32_t* cells = cell_.data();
-  parallel_for(n, opt.threads, [&](size_t begin, size_t end) {
-    std::vector<std::pair<double, int>> base_order(nb);
+  const int top = static_cast<int>(boxes_.size()) - 1;  // boxes_[top] holds the root's box
+  // Queries go in runs of kHintRun: the hint below starts afresh with every run, so results and
+  // computation counts do not depend on how the runs are split between threads.
+  constexpr size_t kHintRun = 64;
+  parallel_for((n + kHintRun - 1) / kHintRun, opt.threads, [&](size_t run_begin, size_t run_end) {
+    const size_t begin = run_begin * kHintRun, end = std::min(n, run_end * kHintRun);
+    struct Entry {
+      double lb;
+      int32_t level;  // level of the node
+      uint32_t node;
+    };
+    std::vector<Entry> stack(static_cast<size_t>(kFanout) * (top + 2));
     KBest best;
+    size_t hint = 0;  // the leaf of the last nearest neighbour found: where the next query starts
     for (size_t qi = begin; qi < end; ++qi) {
+      if (qi % kHintRun == 0) hint = 0;
       const double qx = q[3 * qi], qy = q[3 * qi + 1], qz = q[3 * qi + 2];
       if (!finite3(q + 3 * qi)) continue;
       best.init(opt.k, limit);
+      double w = limit;  // best.worst() while empty (k >= 1)
       int64_t computations = 0;
-      const double q_norm_w = std::sqrt(qx * qx + qy * qy + qz * qz);
-      // nearest base origin first: its points shrink the radius for the others
-      for (size_t bi = 0; bi < nb; ++bi) {
-        const double* o = bases_[bi].origin_w;
-        base_order[bi] = {sq_dist_m2(qx, qy, qz, o[0], o[1], o[2]), static_cast<int>(bi)};
-      }
-      std::sort(base_order.begin(), base_order.end());
-      for (const auto& [unused_d, bi] : base_order) {
-        const SearchBase& s = bases_[bi];
-        const double* M = s.R_bw;
-        const double bx = M[0] * qx + M[1] * qy + M[2] * qz + s.t_bw[0];
-        const double by = M[3] * qx + M[4] * qy + M[5] * qz + s.t_bw[1];
-        const double bz = M[6] * qx + M[7] * qy + M[8] * qz + s.t_bw[2];
-        const double rxy = std::sqrt(bx * bx + by * by);
-        const double rq = std::sqrt(bx * bx + by * by + bz * bz);
-        const double slack_m = kRelSlack * (1 + q_norm_w + rq + s.slack_scale_m);
-        double w = -1, r_lo = 0, r_hi = 0, th_az = 0, th_el = 0;
-        auto update = [&] {  // thresholds for the current k-th best
-          w = best.worst();
-          const double R = std::sqrt(w) * (1 + kRelSlack) + slack_m;
-          r_lo = rq - R;
-          r_hi = rq + R;
-          th_az = angle_threshold_rad(R, rxy);
-          th_el = angle_threshold_rad(R, rq);
-        };
-        update();
-        if (s.r_min_m > r_hi || s.r_max_m < r_lo) continue;
-        const double az = azimuth_rad(bx, by);
-        const double el = atan2_poly(bz, rxy);
-        const Ring* rings = s.rings.data();
-        const int nr = static_cast<int>(s.rings.size());
-        // first ring: the first whose el_hi >= el, or the one below it if nearer
-        int ri = static_cast<int>(std::lower_bound(rings, rings + nr, el, [](const Ring& r, double e) {
-                                    return r.el_hi_rad < e;
-                                  }) - rings);
-        if (ri == nr || (ri > 0 && el - rings[ri - 1].el_max_rad < rings[ri].el_min_rad - el)) --ri;
-        // then outwards, alternating up and down; a side closes for good once its envelope
-        // (el_lo above, el_hi below) is beyond the threshold, which only shrinks
-        int up = ri + 1, down = ri - 1;
-        bool go_up = true;
-        while (ri >= 0) {
-          const Ring& rg = rings[ri];
-          const double el_gap = std::max(rg.el_min_rad - el, el - rg.el_max_rad);
-          if (rg.blocks > 0 && el_gap <= th_el && rg.r_min_m <= r_hi && rg.r_max_m >= r_lo) {
-            const Block* blk = blocks + rg.first_block;
-            const int m = rg.blocks;
-            // exact start block bs: first with az_hi >= az (m if none), from the bucket hint
-            const int bucket = std::min(kBuckets - 1, static_cast<int>(az * (kBuckets / kTwoPi)));
-            int bs = s.start[static_cast<size_t>(ri) * kBuckets + bucket];
-            while (bs > 0 && blk[bs - 1].az_hi_rad >= az) --bs;
-            while (bs < m && blk[bs].az_hi_rad < az) ++bs;
-            // clockwise from bs and counter-clockwise from bs - 1, interleaved so the radius
-            // shrinks early whichever side the neighbour is (see the proof above)
-            int ucw = bs, uccw = bs - 1;
-            bool cw = true, ccw = true, turn_cw = true;
-            for (int visited = 0; visited < m && (cw || ccw);) {
-              const bool fwd = cw && (turn_cw || !ccw);
-              turn_cw = !turn_cw;
-              int v;
-              bool beyond;
-              if (fwd) {
-                v = ucw < m ? ucw : ucw - m;
-                beyond = blk[v].az_lo_rad + (ucw < m ? 0.0 : kTwoPi) - az > th_az;
-              } else {
-                v = uccw >= 0 ? uccw : uccw + m;
-                beyond = az - blk[v].az_hi_rad + (uccw >= 0 ? 0.0 : kTwoPi) > th_az;
-              }
-              if (beyond) {
-                (fwd ? cw : ccw) = false;
-                continue;
-              }
-              const int g = v / kGroup;
-              const Group& gr = groups[rg.first_group + g];
-              if (gr.r_min_m > r_hi || gr.r_max_m < r_lo ||
-                  std::max(gr.el_min_rad - el, el - gr.el_max_rad) > th_el) {
-                // none of the group can qualify: skip its blocks left in this direction
-                const int skip = std::min(m - visited, fwd ? std::min(m, kGroup * (g + 1)) - v
-                                                           : v - kGroup * g + 1);
-                visited += skip;
-                (fwd ? ucw : uccw) += fwd ? skip : -skip;
-                continue;
-              }
-              ++visited;
-              (fwd ? ucw : uccw) += fwd ? 1 : -1;
-              const Block& b = blk[v];
-              if (b.r_min_m > r_hi || b.r_max_m < r_lo ||
-                  std::max(b.el_min_rad - el, el - b.el_max_rad) > th_el)
-                continue;
-              const size_t p0 = static_cast<size_t>(rg.first_block + v) * kBlock;
-              double d[kBlock];
-              for (int j = 0; j < kBlock; ++j)  // vectorised; NaN padding never passes <=
-                d[j] = sq_dist_m2(qx, qy, qz, px[p0 + j], py[p0 + j], pz[p0 + j]);
-              computations += b.count;
-              bool offered = false;
-              for (int j = 0; j < kBlock; ++j)
-                if (d[j] <= w) {
-                  best.offer(d[j], bi, cells[p0 + j]);
-                  offered = true;
-                }
-              if (offered && best.worst() != w) update();
-            }
-          }
-          if (up < nr && rings[up].el_lo_rad - el > th_el) up = nr;
-          if (down >= 0 && el - rings[down].el_hi_rad > th_el) down = -1;
-          if (up < nr && (go_up || down < 0)) {
-            ri = up++;
-            go_up = false;
-          } else if (down >= 0) {
-            ri = down--;
-            go_up = true;
-          } else {
-            ri = -1;
-          }
+      // lower bounds of the children of node `node` of level `level` (proof at the top)
+      double lb[kFanout];
+      auto bounds = [&](int level, size_t node) {
+        const Siblings& s = boxes_[level - 1][node];
+        for (int o = 0; o < kFanout; ++o) {  // vectorised
+          const double ax = std::max(0.0, std::max(static_cast<double>(s.lo_x[o]) - qx, qx - static_cast<double>(s.hi_x[o])));
+          const double ay = std::max(0.0, std::max(static_cast<double>(s.lo_y[o]) - qy, qy - static_cast<double>(s.hi_y[o])));
+          const double az = std::max(0.0, std::max(static_cast<double>(s.lo_z[o]) - qz, qz - static_cast<double>(s.hi_z[o])));
+          lb[o] = ax * ax + ay * ay + az * az;
         }
+        return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
+      };
+      auto visit_leaf = [&](size_t leaf) {
+        const Leaf& lf = leaves_[leaf];
+        double d[kBlock];
+        for (int j = 0; j < kBlock; ++j)  // vectorised; NaN padding never passes <=
+          d[j] = sq_dist_m2(qx, qy, qz, lf.x[j], lf.y[j], lf.z[j]);
+        computations += count_[leaf];
+        const int32_t* bs = base_.data() + leaf * kBlock;
+        const int32_t* cs = cell_.data() + leaf * kBlock;
+        for (int j = 0; j < kBlock; ++j)
+          if (d[j] <= w) {
+            best.offer(d[j], bs[j], cs[j]);
+            w = best.worst();
+            if (best.d[0] == d[j]) hint = leaf;
+          }
+      };
+      // 1. A first radius from two leaves: the one that held the previous query's nearest
+      // neighbour (queries come in scan order, so it is usually near), and the one reached
+      // straight down by the least bound at every level (no sorting, no stack); the full walk
+      // below then starts with a small w.
+      const size_t seed_prev = hint;
+      visit_leaf(seed_prev);
+      size_t seed = 0;
+      for (int level = top; level > 0; --level) {
+        const int real = bounds(level, seed);
+        int arg = 0;
+        for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
+        seed = seed * kFanout + arg;
+      }
+      if (seed != seed_prev) visit_leaf(seed);
+      // 2. The exact walk from the root, nearest box first; the seed leaf is not offered twice.
+      size_t sp = 0;
+      stack[sp++] = {0.0, top, 0};  // the root (its own box is never needed: lb 0)
+      while (sp > 0) {
+        const Entry e = stack[--sp];
+        if (e.lb > w) continue;  // w shrank since it was pushed
+        if (e.level == 0) {
+          if (e.node != seed && e.node != seed_prev) visit_leaf(e.node);
+          continue;
+        }
+        const int real = bounds(e.level, e.node);
+#ifdef LIDARNN_COUNT_NODES
+        computations += 1000000;
+#endif
+        // push the children that can still qualify (branch-free), the nearest last so it pops
+        // next; the others' order matters little once w is small
+        const size_t first_child = static_cast<size_t>(e.node) * kFanout;
+        const int cl = e.level - 1;
+        const size_t base_sp = sp;
+        size_t near = sp;
+        double near_lb = kInf;
+        for (int o = 0; o < real; ++o) {
+          stack[sp] = {lb[o], cl, static_cast<uint32_t>(first_child + o)};
+          const bool keep = lb[o] <= w, nearer = keep && lb[o] < near_lb;
+          near = nearer ? sp : near;
+          near_lb = nearer ? lb[o] : near_lb;
+          sp += keep;
+        }
+        if (sp > base_sp) std::swap(stack[near], stack[sp - 1]);
       }
       best.store(out, qi);
       out.computations[qi] = computations;
