@@ -9,6 +9,12 @@
 namespace lidarnn::nn {
 
 BaseSet::BaseSet(const std::vector<BaseFrameView>& frames) {
+  size_t all_cells = 0;  // an upper bound of the valid points: no reallocation below
+  for (const BaseFrameView& f : frames)
+    all_cells += static_cast<size_t>(std::max(0, f.rings)) * static_cast<size_t>(std::max(0, f.columns));
+  for (auto* v : {&wx_, &wy_, &wz_}) v->reserve(all_cells);
+  base_of_.reserve(all_cells);
+  cell_of_.reserve(all_cells);
   for (size_t bi = 0; bi < frames.size(); ++bi) {
     const BaseFrameView& f = frames[bi];
     if (f.rings <= 0 || f.columns <= 0 || !f.xyz_m)
@@ -24,6 +30,8 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames) {
     b.xyz_m.assign(f.xyz_m, f.xyz_m + 3 * cells);
     b.valid.resize(cells);
     b.first = wx_.size();
+    for (auto* v : {&b.wx, &b.wy, &b.wz}) v->reserve(cells);
+    b.cell.reserve(cells);
     for (size_t c = 0; c < cells; ++c) {
       const float* p = f.xyz_m + 3 * c;
       const bool finite = finite3(p);

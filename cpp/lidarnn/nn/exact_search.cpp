@@ -68,7 +68,7 @@ void clear(ExactSearch::Siblings& s) {
 
 }  // namespace
 
-ExactSearch::ExactSearch(const BaseSet& set) {
+ExactSearch::ExactSearch(const BaseSet& set) : set_(set) {
   const auto t0 = std::chrono::steady_clock::now();
   const double* wx = set.wx().data();
   const double* wy = set.wy().data();
@@ -76,68 +76,78 @@ ExactSearch::ExactSearch(const BaseSet& set) {
   const int32_t* cell_of = set.cell_of().data();
 
   // 1. Leaves: runs of consecutive valid points of one ring of one base, at most kBlock, cut
-  // at depth edges. Bounds in double first (rounded to float below).
+  // at depth edges; their boxes rounded outwards to float, their centres for the ordering.
   struct Run {
-    uint32_t first;
-    uint32_t count;
-    double lo[3], hi[3];
+    float lo[3], hi[3];
+    uint32_t first, count;
+  };
+  struct Centre {
+    float c[3];
+    uint32_t run;
   };
   std::vector<Run> runs;
-  runs.reserve(set.points() / 4 + set.size() * 64 + 1);
+  std::vector<Centre> cs;
+  runs.reserve(set.points() / 2 + set.size() * 64 + 1);
+  cs.reserve(runs.capacity());
+  auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
+    cs.push_back({{static_cast<float>(0.5 * (lo[0] + hi[0])), static_cast<float>(0.5 * (lo[1] + hi[1])),
+                   static_cast<float>(0.5 * (lo[2] + hi[2]))},
+                  static_cast<uint32_t>(runs.size())});
+    runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
+                    {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
+                    static_cast<uint32_t>(first), static_cast<uint32_t>(count)});
+  };
   for (const Base& b : set.bases()) {
     const size_t j0 = b.first, j1 = b.first + b.cell.size();
-    int ring = -1;
+    int32_t ring_end = -1;  // first cell past the current point's ring
+    size_t first = j0, count = 0;
+    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
     for (size_t j = j0; j < j1; ++j) {
-      const int r = cell_of[j] / b.columns;
-      bool fresh = runs.empty() || j == j0 || r != ring || runs.back().count == kBlock;
-      if (!fresh) {
-        const double d2 = sq_dist_m2(wx[j], wy[j], wz[j], wx[j - 1], wy[j - 1], wz[j - 1]);
-        fresh = !(d2 <= kJumpM * kJumpM);
-      }
-      ring = r;
+      const double x = wx[j], y = wy[j], z = wz[j];
+      const bool new_ring = cell_of[j] >= ring_end;
+      if (new_ring) ring_end = (cell_of[j] / b.columns + 1) * b.columns;
+      const bool fresh = count == 0 || new_ring || count == kBlock ||
+                         !(sq_dist_m2(x, y, z, wx[j - 1], wy[j - 1], wz[j - 1]) <= kJumpM * kJumpM);
       if (fresh) {
-        runs.push_back({static_cast<uint32_t>(j), 0, {wx[j], wy[j], wz[j]}, {wx[j], wy[j], wz[j]}});
+        if (count > 0) close_run(first, count, lo, hi);
+        first = j;
+        count = 0;
+        lo[0] = hi[0] = x;
+        lo[1] = hi[1] = y;
+        lo[2] = hi[2] = z;
       }
-      Run& u = runs.back();
-      ++u.count;
-      u.lo[0] = std::min(u.lo[0], wx[j]);
-      u.lo[1] = std::min(u.lo[1], wy[j]);
-      u.lo[2] = std::min(u.lo[2], wz[j]);
-      u.hi[0] = std::max(u.hi[0], wx[j]);
-      u.hi[1] = std::max(u.hi[1], wy[j]);
-      u.hi[2] = std::max(u.hi[2], wz[j]);
+      ++count;
+      lo[0] = std::min(lo[0], x);
+      lo[1] = std::min(lo[1], y);
+      lo[2] = std::min(lo[2], z);
+      hi[0] = std::max(hi[0], x);
+      hi[1] = std::max(hi[1], y);
+      hi[2] = std::max(hi[2], z);
     }
+    if (count > 0) close_run(first, count, lo, hi);
   }
   const size_t nl = runs.size();
 
   // 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
-  // kFanout^l (a node of the implicit tree) is compact: ranges are split at such multiples by
-  // the median of the leaf centres along the range's longest axis, as a k-d tree would.
-  std::vector<uint32_t> order(nl);
+  // kFanout^l (a node of the implicit tree) is compact: ranges are split at such multiples along
+  // their longest axis, as a k-d tree would, at the median of the centres up to one of kBins
+  // bins (a histogram and a three-way partition: linear, no sorting).
   {
-    struct Centre {
-      float c[3];
-      uint32_t run;
-    };
-    std::vector<Centre> cs(nl);
-    for (size_t i = 0; i < nl; ++i) {
-      const Run& u = runs[i];
-      cs[i] = {{static_cast<float>(0.5 * (u.lo[0] + u.hi[0])), static_cast<float>(0.5 * (u.lo[1] + u.hi[1])),
-                static_cast<float>(0.5 * (u.lo[2] + u.hi[2]))}, static_cast<uint32_t>(i)};
-    }
     size_t top_chunk = 1;  // leaves per child of the root
     while (top_chunk * kFanout < nl) top_chunk *= kFanout;
     struct Range {
       size_t lo, hi, chunk;
     };
     std::vector<Range> todo;
-    if (nl > 1) todo.push_back({0, nl, top_chunk});
+    if (nl > kFanout) todo.push_back({0, nl, top_chunk});
+    constexpr int kBins = 64;
     while (!todo.empty()) {
       const Range r = todo.back();
       todo.pop_back();
       const size_t chunks = (r.hi - r.lo + r.chunk - 1) / r.chunk;
-      if (chunks <= 1) {  // one node: order its children
-        if (r.chunk > 1) todo.push_back({r.lo, r.hi, r.chunk / kFanout});
+      if (chunks <= 1) {  // one node: order its children, unless they are leaves (a node's box
+        // does not depend on the order of its leaves)
+        if (r.chunk > kFanout) todo.push_back({r.lo, r.hi, r.chunk / kFanout});
         continue;
       }
       float lo[3] = {kFInf, kFInf, kFInf}, hi[3] = {-kFInf, -kFInf, -kFInf};
@@ -149,48 +159,52 @@ ExactSearch::ExactSearch(const BaseSet& set) {
       int axis = 0;
       for (int a = 1; a < 3; ++a) axis = hi[a] - lo[a] > hi[axis] - lo[axis] ? a : axis;
       const size_t mid = r.lo + (chunks / 2) * r.chunk;
-      std::nth_element(cs.begin() + r.lo, cs.begin() + mid, cs.begin() + r.hi,
-                       [axis](const Centre& x, const Centre& y) { return x.c[axis] < y.c[axis]; });
+      const float origin = lo[axis], extent = hi[axis] - lo[axis];
+      const float scale = extent > 0 ? kBins / extent : 0.0f;
+      auto bin = [&](const Centre& c) {
+        return std::min(kBins - 1, static_cast<int>((c.c[axis] - origin) * scale));
+      };
+      size_t hist[kBins] = {};
+      for (size_t i = r.lo; i < r.hi; ++i) ++hist[bin(cs[i])];
+      int split = 0;  // the bin holding position mid
+      for (size_t below = r.lo; below + hist[split] <= mid && split < kBins - 1; ++split) below += hist[split];
+      // three-way partition: bins < split, == split (around mid), > split
+      size_t lt = r.lo, i = r.lo, gt = r.hi;
+      while (i < gt) {
+        const int bi = bin(cs[i]);
+        if (bi < split)
+          std::swap(cs[lt++], cs[i++]);
+        else if (bi > split)
+          std::swap(cs[i], cs[--gt]);
+        else
+          ++i;
+      }
       todo.push_back({r.lo, mid, r.chunk});
       todo.push_back({mid, r.hi, r.chunk});
     }
-    for (size_t i = 0; i < nl; ++i) order[i] = cs[i].run;
   }
 
-  // 3. Leaves in that order, and their boxes (level 0).
-  leaves_.resize(nl);
-  base_.assign(nl * kBlock, -1);
-  cell_.assign(nl * kBlock, -1);
+  // 3. Leaves in that order (a leaf is a range of the BaseSet's arrays: nothing is copied),
+  // and their boxes (level 0).
+  first_.resize(nl);
   count_.resize(nl);
-  const int32_t* base_of = set.base_of().data();
   boxes_.clear();
   level_size_.clear();
   boxes_.emplace_back((nl + kFanout - 1) / kFanout);
   level_size_.push_back(nl);
   for (Siblings& s : boxes_[0]) clear(s);
   for (size_t i = 0; i < nl; ++i) {
-    const Run& u = runs[order[i]];
-    Leaf& lf = leaves_[i];
-    for (int j = 0; j < kBlock; ++j) {
-      const bool real = j < static_cast<int>(u.count);
-      const size_t src = u.first + j;
-      lf.x[j] = real ? wx[src] : NAN;  // NaN padding: its distance never passes <=
-      lf.y[j] = real ? wy[src] : NAN;
-      lf.z[j] = real ? wz[src] : NAN;
-      if (real) {
-        base_[i * kBlock + j] = base_of[src];
-        cell_[i * kBlock + j] = cell_of[src];
-      }
-    }
+    const Run& u = runs[cs[i].run];
+    first_[i] = u.first;
     count_[i] = static_cast<uint8_t>(u.count);
     Siblings& s = boxes_[0][i / kFanout];
     const size_t o = i % kFanout;
-    s.lo_x[o] = round_down(u.lo[0]);
-    s.lo_y[o] = round_down(u.lo[1]);
-    s.lo_z[o] = round_down(u.lo[2]);
-    s.hi_x[o] = round_up(u.hi[0]);
-    s.hi_y[o] = round_up(u.hi[1]);
-    s.hi_z[o] = round_up(u.hi[2]);
+    s.lo_x[o] = u.lo[0];
+    s.lo_y[o] = u.lo[1];
+    s.lo_z[o] = u.lo[2];
+    s.hi_x[o] = u.hi[0];
+    s.hi_y[o] = u.hi[1];
+    s.hi_z[o] = u.hi[2];
   }
 
   // 4. Parents: the box of every kFanout consecutive nodes, up to a single root.
@@ -219,7 +233,10 @@ ExactSearch::ExactSearch(const BaseSet& set) {
 void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, QueryResult& out) const {
   check_options(opt);
   out.reset(n, opt.k);
-  if (leaves_.empty()) return;
+  const size_t m = set_.points();
+  if (first_.empty()) return;
+  const double *px = set_.wx().data(), *py = set_.wy().data(), *pz = set_.wz().data();
+  const int32_t *base_of = set_.base_of().data(), *cell_of = set_.cell_of().data();
   const double limit = opt.max_distance_m * opt.max_distance_m;
   const int top = static_cast<int>(boxes_.size()) - 1;  // boxes_[top] holds the root's box
   // Queries go in runs of kHintRun: the hint below starts afresh with every run, so results and
@@ -255,19 +272,31 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
       };
       auto visit_leaf = [&](size_t leaf) {
-        const Leaf& lf = leaves_[leaf];
-        double d[kBlock];
-        for (int j = 0; j < kBlock; ++j)  // vectorised; NaN padding never passes <=
-          d[j] = sq_dist_m2(qx, qy, qz, lf.x[j], lf.y[j], lf.z[j]);
-        computations += count_[leaf];
-        const int32_t* bs = base_.data() + leaf * kBlock;
-        const int32_t* cs = cell_.data() + leaf * kBlock;
-        for (int j = 0; j < kBlock; ++j)
-          if (d[j] <= w) {
-            best.offer(d[j], bs[j], cs[j]);
-            w = best.worst();
-            if (best.d[0] == d[j]) hint = leaf;
+        const size_t f = first_[leaf];
+        const int cnt = count_[leaf];
+        computations += cnt;
+        const int32_t* bs = base_of + f;
+        const int32_t* cs = cell_of + f;
+        if (f + kBlock <= m) {  // a whole vector, the points past cnt (other leaves') masked
+          double d[kBlock];
+          for (int j = 0; j < kBlock; ++j)  // vectorised
+            d[j] = sq_dist_m2(qx, qy, qz, px[f + j], py[f + j], pz[f + j]);
+          for (int j = 0; j < kBlock; ++j)
+            if (j < cnt && d[j] <= w) {
+              best.offer(d[j], bs[j], cs[j]);
+              w = best.worst();
+              if (best.d[0] == d[j]) hint = leaf;
+            }
+        } else {  // the last points of the arrays
+          for (int j = 0; j < cnt; ++j) {
+            const double dj = sq_dist_m2(qx, qy, qz, px[f + j], py[f + j], pz[f + j]);
+            if (dj <= w) {
+              best.offer(dj, bs[j], cs[j]);
+              w = best.worst();
+              if (best.d[0] == dj) hint = leaf;
+            }
           }
+        }
       };
       // 1. A first radius from two leaves: the one that held the previous query's nearest
       // neighbour (queries come in scan order, so it is usually near), and the one reached
@@ -294,9 +323,6 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           continue;
         }
         const int real = bounds(e.level, e.node);
-#ifdef LIDARNN_COUNT_NODES
-        computations += 1000000;
-#endif
         // push the children that can still qualify (branch-free), the nearest last so it pops
         // next; the others' order matters little once w is small
         const size_t first_child = static_cast<size_t>(e.node) * kFanout;

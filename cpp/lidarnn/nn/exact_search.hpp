@@ -17,6 +17,7 @@ namespace lidarnn::nn {
 
 class ExactSearch {
  public:
+  /// Keeps a reference to `bases`, which must outlive it (as BruteForce and KdTree do).
   explicit ExactSearch(const BaseSet& bases);
   /// q_world: n x 3 row-major. Throws lidarnn::Error on bad options.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
@@ -34,12 +35,7 @@ class ExactSearch {
     float lo_x[kFanout], lo_y[kFanout], lo_z[kFanout];
     float hi_x[kFanout], hi_y[kFanout], hi_z[kFanout];
   };
-  /// One leaf: world coordinates of up to kBlock points (NaN padding after `count`).
-  struct alignas(64) Leaf {
-    double x[kBlock], y[kBlock], z[kBlock];
-  };
-
-  size_t leaves() const { return leaves_.size(); }
+  size_t leaves() const { return first_.size(); }
   int levels() const { return static_cast<int>(boxes_.size()); }
 
  private:
@@ -47,9 +43,9 @@ class ExactSearch {
   // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one node.
   std::vector<std::vector<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
-  std::vector<Leaf> leaves_;
-  std::vector<int32_t> base_, cell_;  ///< per leaf slot (kBlock per leaf), -1 for padding
-  std::vector<uint8_t> count_;        ///< real points per leaf
+  const BaseSet& set_;          ///< the points: a leaf is a range of its arrays
+  std::vector<uint32_t> first_;  ///< per leaf: index of its first point in set_'s arrays
+  std::vector<uint8_t> count_;   ///< per leaf: its points (1..kBlock), consecutive there
   double build_ms_ = 0;
 };
 
