@@ -68,7 +68,7 @@ void clear(ExactSearch::Siblings& s) {
 
 }  // namespace
 
-ExactSearch::ExactSearch(const BaseSet& set) : set_(set) {
+ExactSearch::ExactSearch(const BaseSet& set) {
   const auto t0 = std::chrono::steady_clock::now();
   const double* wx = set.wx().data();
   const double* wy = set.wy().data();
@@ -130,8 +130,8 @@ ExactSearch::ExactSearch(const BaseSet& set) : set_(set) {
 
   // 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
   // kFanout^l (a node of the implicit tree) is compact: ranges are split at such multiples along
-  // their longest axis, as a k-d tree would, at the median of the centres up to one of kBins
-  // bins (a histogram and a three-way partition: linear, no sorting).
+  // their longest axis, as a k-d tree would, at the median of the centres: a histogram of kBins bins
+  // and a three-way partition find the bin, nth_element orders that bin only.
   {
     size_t top_chunk = 1;  // leaves per child of the root
     while (top_chunk * kFanout < nl) top_chunk *= kFanout;
@@ -179,15 +179,21 @@ ExactSearch::ExactSearch(const BaseSet& set) : set_(set) {
         else
           ++i;
       }
+      // the split bin's centres are ordered exactly (it can hold a dense region's many)
+      if (gt - lt > 1)
+        std::nth_element(cs.begin() + lt, cs.begin() + mid, cs.begin() + gt,
+                         [axis](const Centre& x, const Centre& y) { return x.c[axis] < y.c[axis]; });
       todo.push_back({r.lo, mid, r.chunk});
       todo.push_back({mid, r.hi, r.chunk});
     }
   }
 
-  // 3. Leaves in that order (a leaf is a range of the BaseSet's arrays: nothing is copied),
-  // and their boxes (level 0).
-  first_.resize(nl);
-  count_.resize(nl);
+  // 3. Leaves in that order, their points copied there: the leaves of a node are then next to
+  // each other in memory too (measured: twice as fast on the 145,000-point Helios bases as
+  // reading the points in scan order from the BaseSet). And their boxes (level 0).
+  const int32_t* base_of = set.base_of().data();
+  leaves_.clear();
+  leaves_.reserve(nl);
   boxes_.clear();
   level_size_.clear();
   boxes_.emplace_back((nl + kFanout - 1) / kFanout);
@@ -195,8 +201,18 @@ ExactSearch::ExactSearch(const BaseSet& set) : set_(set) {
   for (Siblings& s : boxes_[0]) clear(s);
   for (size_t i = 0; i < nl; ++i) {
     const Run& u = runs[cs[i].run];
-    first_[i] = u.first;
-    count_[i] = static_cast<uint8_t>(u.count);
+    Leaf lf;
+    lf.count = static_cast<int32_t>(u.count);
+    for (int j = 0; j < kBlock; ++j) {
+      const bool real = j < lf.count;
+      const size_t src = real ? u.first + j : u.first;
+      lf.x[j] = real ? wx[src] : NAN;  // NaN padding: its distance never passes <=
+      lf.y[j] = real ? wy[src] : NAN;
+      lf.z[j] = real ? wz[src] : NAN;
+      lf.base[j] = real ? base_of[src] : -1;
+      lf.cell[j] = real ? cell_of[src] : -1;
+    }
+    leaves_.push_back(lf);
     Siblings& s = boxes_[0][i / kFanout];
     const size_t o = i % kFanout;
     s.lo_x[o] = u.lo[0];
@@ -233,10 +249,7 @@ ExactSearch::ExactSearch(const BaseSet& set) : set_(set) {
 void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, QueryResult& out) const {
   check_options(opt);
   out.reset(n, opt.k);
-  const size_t m = set_.points();
-  if (first_.empty()) return;
-  const double *px = set_.wx().data(), *py = set_.wy().data(), *pz = set_.wz().data();
-  const int32_t *base_of = set_.base_of().data(), *cell_of = set_.cell_of().data();
+  if (leaves_.empty()) return;
   const double limit = opt.max_distance_m * opt.max_distance_m;
   const int top = static_cast<int>(boxes_.size()) - 1;  // boxes_[top] holds the root's box
   // Queries go in runs of kHintRun: the hint below starts afresh with every run, so results and
@@ -272,31 +285,17 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
       };
       auto visit_leaf = [&](size_t leaf) {
-        const size_t f = first_[leaf];
-        const int cnt = count_[leaf];
-        computations += cnt;
-        const int32_t* bs = base_of + f;
-        const int32_t* cs = cell_of + f;
-        if (f + kBlock <= m) {  // a whole vector, the points past cnt (other leaves') masked
-          double d[kBlock];
-          for (int j = 0; j < kBlock; ++j)  // vectorised
-            d[j] = sq_dist_m2(qx, qy, qz, px[f + j], py[f + j], pz[f + j]);
-          for (int j = 0; j < kBlock; ++j)
-            if (j < cnt && d[j] <= w) {
-              best.offer(d[j], bs[j], cs[j]);
-              w = best.worst();
-              if (best.d[0] == d[j]) hint = leaf;
-            }
-        } else {  // the last points of the arrays
-          for (int j = 0; j < cnt; ++j) {
-            const double dj = sq_dist_m2(qx, qy, qz, px[f + j], py[f + j], pz[f + j]);
-            if (dj <= w) {
-              best.offer(dj, bs[j], cs[j]);
-              w = best.worst();
-              if (best.d[0] == dj) hint = leaf;
-            }
+        const Leaf& lf = leaves_[leaf];
+        double d[kBlock];
+        for (int j = 0; j < kBlock; ++j)  // vectorised; NaN padding never passes <=
+          d[j] = sq_dist_m2(qx, qy, qz, lf.x[j], lf.y[j], lf.z[j]);
+        computations += lf.count;
+        for (int j = 0; j < kBlock; ++j)
+          if (d[j] <= w) {
+            best.offer(d[j], lf.base[j], lf.cell[j]);
+            w = best.worst();
+            if (best.d[0] == d[j]) hint = leaf;
           }
-        }
       };
       // 1. A first radius from two leaves: the one that held the previous query's nearest
       // neighbour (queries come in scan order, so it is usually near), and the one reached

@@ -17,7 +17,6 @@ namespace lidarnn::nn {
 
 class ExactSearch {
  public:
-  /// Keeps a reference to `bases`, which must outlive it (as BruteForce and KdTree do).
   explicit ExactSearch(const BaseSet& bases);
   /// q_world: n x 3 row-major. Throws lidarnn::Error on bad options.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
@@ -35,7 +34,15 @@ class ExactSearch {
     float lo_x[kFanout], lo_y[kFanout], lo_z[kFanout];
     float hi_x[kFanout], hi_y[kFanout], hi_z[kFanout];
   };
-  size_t leaves() const { return first_.size(); }
+  /// One leaf: up to kBlock points of one ring of one base, consecutive in scan order (NaN
+  /// padding after `count`, base and cell -1 there).
+  struct alignas(64) Leaf {
+    double x[kBlock], y[kBlock], z[kBlock];
+    int32_t base[kBlock], cell[kBlock];
+    int32_t count;
+  };
+
+  size_t leaves() const { return leaves_.size(); }
   int levels() const { return static_cast<int>(boxes_.size()); }
 
  private:
@@ -43,9 +50,7 @@ class ExactSearch {
   // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one node.
   std::vector<std::vector<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
-  const BaseSet& set_;          ///< the points: a leaf is a range of its arrays
-  std::vector<uint32_t> first_;  ///< per leaf: index of its first point in set_'s arrays
-  std::vector<uint8_t> count_;   ///< per leaf: its points (1..kBlock), consecutive there
+  std::vector<Leaf> leaves_;  ///< in the tree's order
   double build_ms_ = 0;
 };
 
