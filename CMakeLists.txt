@@ -69,6 +69,8 @@ if(LIDARNN_BUILD_TESTS)
   file(GLOB LIDARNN_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/*.cpp)
   add_executable(lidarnn_tests ${LIDARNN_TESTS})
   target_link_libraries(lidarnn_tests PRIVATE lidarnn_core GTest::gtest GTest::gtest_main)
+  # the tests compute reference distances themselves (sq_dist_m2 inlined): the same IEEE operations
+  target_compile_options(lidarnn_tests PRIVATE -ffp-contract=off)
   target_compile_definitions(lidarnn_tests PRIVATE
     LIDARNN_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   include(GoogleTest)

@@ -1,5 +1,7 @@
-// Engine 1, the oracle: every valid point of every base, float64, vectorised over blocks of base
-// points and tiled over queries so a block stays in L1 while several queries use it.
+// Engine 1, the oracle: every valid point of every base, vectorised over blocks of base points
+// and tiled over queries so a block stays in L1 while several queries use it. A float32 pass
+// with a proven margin finds the candidates, which are then computed in float64: the answer is
+// the float64 one bit for bit (the margin's proof is in brute_force.cpp).
 #pragma once
 
 #include "lidarnn/nn/base_set.hpp"
@@ -8,12 +10,17 @@ namespace lidarnn::nn {
 
 class BruteForce {
  public:
-  explicit BruteForce(const BaseSet& bases) : set_(bases) {}
+  explicit BruteForce(const BaseSet& bases);
   /// q_world: n x 3 row-major. Throws lidarnn::Error on bad options.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
 
  private:
   const BaseSet& set_;
+  // the points minus centre_m_, rounded to float32; empty when their spread is too large for
+  // the float pass to be worth its margin (then the float64 pass runs alone)
+  std::vector<float> fx_, fy_, fz_;
+  double centre_m_[3] = {0, 0, 0};
+  double float_err_m_ = 0;  ///< bound of the float coordinates' error (see brute_force.cpp)
 };
 
 /// The ceiling brute force is measured against: its own inner loop (a 4-query tile against a
