@@ -52,8 +52,8 @@ class NearestNeighbors:
     Args:
         bases: ``Frame``s (organized grids); their ``xyz`` is in each base's sensor frame.
         poses: 4 x 4 ``T_world_base`` per base (default identity).
-        method: "exact" (scan-order, equals the oracle), "paper" (HA-BFNN: NNT + look-ahead),
-            "kdtree" (nanoflann), "brute" (the float64 oracle).
+        method: "exact" (scan-order leaves in a box tree, equals the oracle), "paper" (HA-BFNN:
+            NNT + look-ahead), "kdtree" (nanoflann), "brute" (the float64 oracle).
         max_distance: cut-off in metres: no neighbour beyond it is returned.
         nnt: the paper engine's early-stop threshold in metres (not a cut-off).
         lookahead: the paper engine's candidates checked after the first NNT hit (default 50).

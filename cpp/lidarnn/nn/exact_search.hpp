@@ -1,9 +1,11 @@
 // Engine 4 of issue B: the exact search over the organized bases. The frames are already in scan
-// order, so runs of up to kBlock consecutive points of one ring are spatially tight without any
-// sorting of points: they are the leaves. Only the blocks (one per ~8 points) are sorted, by
-// the Morton code of their centres, and an implicit kFanout-ary tree of axis-aligned boxes is
-// built over that order. A query walks the tree nearest box first and skips every box whose
-// lower bound exceeds the current k-th best. The answer equals BruteForce's bit for bit (same
+// order, so runs of up to kBlock consecutive points of one ring (cut at depth edges) are
+// spatially tight without sorting any point: they are the leaves. Only the leaves (one per ~8
+// points) are ordered, by k-d median splits of their centres, so that every aligned run of
+// kFanout^l leaves is compact: an implicit kFanout-ary tree of axis-aligned boxes over that
+// order. A query starts at the leaf of the previous query's neighbour and at the leaf of least
+// bound, then walks the tree nearest box first, skipping every box whose lower bound exceeds the
+// current k-th best (or the cut-off). The answer equals BruteForce's bit for bit (same
 // sq_dist_m2 on the same world coordinates, same (base, index) tie rule); the bound, and why it
 // needs no rounding slack, is at the top of exact_search.cpp.
 #pragma once
