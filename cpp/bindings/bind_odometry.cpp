@@ -30,6 +30,7 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
     const std::string key = nb::cast<std::string>(k);
     if (v.is_none()) continue;
     if (key == "engine") c.engine = nb::cast<std::string>(v);
+    else if (key == "combined_engine") c.combined_engine = nb::cast<bool>(v);
     else if (key == "cache_bytes") c.cache.budget_bytes = nb::cast<size_t>(v);
     else if (key == "max_bases") c.cache.max_bases = nb::cast<int>(v);
     else if (key == "metric") c.icp.metric = icp::parse_metric(nb::cast<std::string>(v));

@@ -18,6 +18,7 @@ from .frame import Frame
 #: Options ``Odometry`` accepts, with their defaults (cpp/lidarnn/odometry/odometry.hpp).
 DEFAULTS = {
     "engine": "exact",              # NN engine: exact | paper | kdtree | brute
+    "combined_engine": True,        # one engine over all bases (else one per base, merged)
     "cache_bytes": 2 << 30,         # frame cache budget (the paper's 2 GiB DDR3)
     "max_bases": 5,                 # base frames searched (n of the paper)
     "metric": "point_to_plane",     # or point_to_point

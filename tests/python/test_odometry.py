@@ -63,6 +63,14 @@ def test_exact_and_kdtree_give_the_same_trajectory(drive):
     assert np.abs(a - b).max() < 1e-9
 
 
+def test_combined_and_per_base_engines_give_the_same_trajectory(drive):
+    # one engine over all bases vs one per base merged by the tie rule: the same pairs
+    pcap, _ = drive
+    a = pipeline.run(pcap, {"combined_engine": True}, max_frames=5).poses
+    b = pipeline.run(pcap, {"combined_engine": False}, max_frames=5).poses
+    assert (a == b).all()
+
+
 def _moved(frame: Frame, T: np.ndarray, index: int) -> Frame:
     """The same scan taken from pose T (the points expressed in the moved sensor frame)."""
     Ti = np.linalg.inv(T)

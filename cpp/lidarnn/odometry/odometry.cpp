@@ -86,17 +86,29 @@ void Odometry::sync_bases(FrameReport& rep) {
     BaseEngine e;
     e.slot = pin.slot();
     e.frame_index = d.frame_index;
-    e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
+    if (!cfg_.combined_engine)
+      e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
     e.normal_world = icp::rotate_normals(d.T_world_sensor, d.normal.data(), d.valid.size());
     next.push_back(std::move(e));
   }
   engines_ = std::move(next);
   targets_.clear();
   engine_ptrs_.clear();
-  for (const BaseEngine& e : engines_) {
-    engine_ptrs_.push_back(e.engine.get());
-    const nn::Base& b = e.engine->bases().bases()[0];  // the engine's own copy of the frame
-    targets_.push_back({b.xyz_m.data(), b.T_world_base, e.normal_world.data()});
+  if (cfg_.combined_engine) {  // one engine over every base, rebuilt when they change
+    std::vector<nn::BaseFrameView> views;
+    for (const auto& pin : pins) {
+      const cache::SlotData& d = pin.data();
+      views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(), d.valid.data(),
+                       d.T_world_sensor});
+    }
+    combined_ = std::make_unique<nn::Engine>(cfg_.engine, views);
+  }
+  for (size_t b = 0; b < engines_.size(); ++b) {
+    const BaseEngine& e = engines_[b];
+    if (e.engine) engine_ptrs_.push_back(e.engine.get());
+    // the engine's own copy of the frame (the pins go at the end of this function)
+    const nn::Base& base = e.engine ? e.engine->bases().bases()[0] : combined_->bases().bases()[b];
+    targets_.push_back({base.xyz_m.data(), base.T_world_base, e.normal_world.data()});
   }
   rep.build_ms += ms_since(t0);
 }
@@ -210,7 +222,8 @@ FrameReport Odometry::register_frame(const Frame& f) {
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
     r = icp::register_points(
         [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
-          nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
+          if (combined_) combined_->query(q, m, qo, res);
+          else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
         },
         targets_, query_.data(), rep.queries, T, o);
     rep.iterations += r.iterations;

@@ -21,6 +21,10 @@ namespace lidarnn::odometry {
 
 struct OdometryConfig {
   std::string engine = "exact";  ///< exact | paper | kdtree | brute
+  /// One engine over all bases, rebuilt when they change (fewer computations per query: the
+  /// best so far in one base prunes the others), or one engine per base (a new base costs one
+  /// base's build; answers merged by nn::query_merged). Same results either way.
+  bool combined_engine = true;
   cache::CacheConfig cache;
   icp::IcpOptions icp;
   double voxel_m = 1.0;          ///< query subsampling: one point per voxel (0: every point)
@@ -69,8 +73,8 @@ class Odometry {
 
   OdometryConfig cfg_;
   cache::FrameCache cache_;
-  // One engine per base frame, built when the frame becomes a base (a new base costs one
-  // base's build, not five); queries go to each and the answers merge under the tie rule.
+  // Per base frame: its normals and (per-base layout) its engine; in the combined layout one
+  // engine over all of them answers, in base order, so results are the same.
   struct BaseEngine {
     int slot = -1;
     int64_t frame_index = -1;  // with the slot: a reused slot is another frame
@@ -80,6 +84,7 @@ class Odometry {
   std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
   std::vector<icp::TargetBase> targets_;
   std::vector<const nn::Engine*> engine_ptrs_;
+  std::unique_ptr<nn::Engine> combined_;
   uint64_t engine_generation_ = ~uint64_t{0};
   nn::QueryResult part_;
   std::vector<Eigen::Isometry3d> poses_;
