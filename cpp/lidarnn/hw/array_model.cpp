@@ -1,0 +1,423 @@
+// Cycle-accurate model of hw/rtl/nn_array.v. Register banks of one row's pipeline (pipe[k] is
+// the bank a group sits in during the k-th cycle after its issue edge):
+//   0 A   issue: per-lane address, valid (round < n_b), the rounds t0 + r
+//   1 S1  differences sat_diff (memory answered the address combinationally, test bench)
+//   2 S2  squares (DSP48E1)            3 S3  dx^2 + dy^2      4 S4  + dz^2 = sq_dist_mm2
+//   5 S5  hit flags d <= NNT           6 S6  delay; end_round <- t_hit + L + 1 (first hit only)
+//   7 S7  mask round < end_round, key  8..11 T1..T4 minimum tree (10 -> 5 -> 3 -> 2 -> 1)
+//   then best <- min(best, T4) and computations += popcount (at T1 -> T2).
+// A row issues one group per cycle while t0 < end_round and t0 < max_n, then one token; the
+// token's arrival past T4 finishes the query. Groups issued before the hit's end_round reached
+// the issue stage are masked at S7 (they cost cycles, not results).
+//
+// Fill and drain, per query and row: 1 cycle dispatch -> first issue, 1 token, 11 cycles token
+// to T4, 1 cycle finished -> result FIFO, 1 cycle idle -> next dispatch: G + 15 cycles for G
+// issued groups. A frame adds 2 cycles (query FIFO and start look-up) and rows - 1 (dispatch
+// stagger) once.
+#include "lidarnn/hw/array_model.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <sys/stat.h>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn::hw {
+
+namespace {
+
+constexpr int kDistBits = 36;  // 3 * 131071^2 < 2^36
+constexpr int kMaxLanes = 64;
+
+bool pow2(int v) { return v > 0 && (v & (v - 1)) == 0; }
+
+struct Lane {
+  uint64_t d = 0;
+  uint32_t cell = 0;
+  bool lv = false, hl = false;
+};
+
+struct Slot {
+  enum Kind : uint8_t { kEmpty, kGroup, kToken } kind = kEmpty;
+  std::array<Lane, kMaxLanes> lane;
+  std::array<uint32_t, kMaxLanes> rd;  // round of lane offset r (t0 + r)
+  uint64_t minkey = 0;                 // after the mask (S7)
+  uint32_t pc = 0;                     // lanes kept
+};
+
+enum State : uint8_t { kIdle, kRun, kDrain, kDone };
+
+struct Row {
+  State state = kIdle;
+  uint32_t qid = 0;
+  fixed::Xyz32 q{0, 0, 0};
+  uint32_t t0 = 0, end_round = 0;
+  std::vector<uint32_t> j;  // walk pointer per base
+  bool hit = false;
+  uint64_t best = 0;
+  uint32_t comps = 0;
+  std::array<Slot, kArrayPipeDepth> pipe;  // ring: pipe_at(k) = pipe[(head + k) % depth]
+  int head = 0;
+  Slot& at(int k) { return pipe[(head + k) % kArrayPipeDepth]; }
+};
+
+struct Fifo {
+  std::vector<uint64_t> v;  // indices of payloads
+  size_t rd = 0, count = 0;
+  explicit Fifo(int depth) : v(static_cast<size_t>(depth)) {}
+  bool full() const { return count == v.size(); }
+  uint64_t head() const { return v[rd]; }
+  void push(uint64_t x) { v[(rd + count) % v.size()] = x; ++count; }
+  void pop() { rd = (rd + 1) % v.size(); --count; }
+};
+
+struct Derived {
+  int R = 0, bw = 0, ab = 0;
+  uint32_t addr_mask = 0, max_n = 0;
+  uint64_t key_max = 0;
+  std::vector<uint32_t> n;
+};
+
+Derived derive(const ArrayParams& p, const std::vector<BaseStore>& bases) {
+  Derived d;
+  d.R = p.rounds_per_cycle();
+  d.bw = p.base_bits();
+  d.ab = p.addr_bits;
+  d.addr_mask = (1u << d.ab) - 1;
+  d.key_max = (uint64_t{1} << (kDistBits + d.bw + d.ab)) - 1;
+  d.n.assign(static_cast<size_t>(p.bases), 0);
+  for (size_t b = 0; b < bases.size(); ++b) d.n[b] = static_cast<uint32_t>(bases[b].xyz_mm.size());
+  d.max_n = d.n.empty() ? 0 : *std::max_element(d.n.begin(), d.n.end());
+  return d;
+}
+
+uint64_t make_key(const Derived& dv, uint64_t d, uint32_t b, uint32_t cell) {
+  return (d << (dv.bw + dv.ab)) | (uint64_t{b} << dv.ab) | cell;
+}
+
+ArrayResult decode(const Derived& dv, uint32_t qid, uint64_t key, uint32_t comps) {
+  ArrayResult r;
+  r.qid = qid;
+  r.found = key != dv.key_max;
+  r.sq_dist_mm2 = key >> (dv.bw + dv.ab);
+  r.base = static_cast<uint32_t>((key >> dv.ab) & ((1u << dv.bw) - 1));
+  r.cell = static_cast<uint32_t>(key & dv.addr_mask);
+  r.computations = comps;
+  return r;
+}
+
+}  // namespace
+
+int ArrayParams::base_bits() const {
+  int b = 1;
+  while ((1 << b) < bases) ++b;
+  return b;
+}
+
+void ArrayParams::check() const {
+  if (rows < 1 || rows > 64) throw Error("hw array: rows must be 1..64, got " + std::to_string(rows));
+  if (bases < 1 || bases > 8) throw Error("hw array: bases must be 1..8, got " + std::to_string(bases));
+  if (lanes < 1 || lanes > kMaxLanes || lanes % bases != 0)
+    throw Error("hw array: lanes (" + std::to_string(lanes) + ") must be a multiple of bases (" +
+                std::to_string(bases) + ") and at most 64");
+  if (!pow2(qfifo_depth) || !pow2(rfifo_depth) || qfifo_depth < 2 || rfifo_depth < 2)
+    throw Error("hw array: FIFO depths must be powers of two >= 2");
+  if (addr_bits < 4 || addr_bits > 16)
+    throw Error("hw array: addr_bits must be 4..16, got " + std::to_string(addr_bits));
+}
+
+void check_inputs(const ArrayParams& p, const std::vector<BaseStore>& bases, const ArrayConfig& c,
+                  const std::vector<ArrayQuery>& q) {
+  p.check();
+  const uint64_t lim = uint64_t{1} << p.addr_bits;
+  if (bases.size() > static_cast<size_t>(p.bases))
+    throw Error("hw array: " + std::to_string(bases.size()) + " bases, the array holds " +
+                std::to_string(p.bases));
+  size_t positions = 0;
+  for (size_t b = 0; b < bases.size(); ++b) {
+    const BaseStore& s = bases[b];
+    if (s.xyz_mm.size() >= lim || s.cell.size() != s.xyz_mm.size())
+      throw Error("hw array: base " + std::to_string(b) + " has " + std::to_string(s.xyz_mm.size()) +
+                  " points (limit 2^addr_bits - 1) or cells disagree");
+    if (b == 0) positions = s.first_at.size();
+    if (s.first_at.size() != positions || positions > lim)
+      throw Error("hw array: every base needs the same storage positions (< 2^addr_bits)");
+    for (uint32_t v : s.cell)
+      if (v >= lim) throw Error("hw array: cell index beyond 2^addr_bits");
+    for (uint32_t v : s.first_at)
+      if (!s.xyz_mm.empty() && v >= s.xyz_mm.size()) throw Error("hw array: first_at beyond the base");
+  }
+  const int R = p.rounds_per_cycle();
+  if (c.lookahead < R - 1 || c.lookahead >= static_cast<int>(lim) - 1)
+    throw Error("hw array: lookahead must be " + std::to_string(R - 1) + " .. 2^addr_bits - 2 (a hit's "
+                "own cycle is always kept whole), got " + std::to_string(c.lookahead));
+  if (c.nnt_mm2 >= (uint64_t{1} << kDistBits)) throw Error("hw array: nnt_mm2 beyond 36 bits");
+  if (c.ready_period < 0) throw Error("hw array: ready_period must be >= 0");
+  for (const ArrayQuery& x : q)
+    if (x.qid >= lim || (x.pos >= positions && !bases.empty()))
+      throw Error("hw array: query id or storage position out of range");
+}
+
+ArrayResult search_reference(const ArrayParams& p, const std::vector<BaseStore>& bases,
+                             const ArrayConfig& c, const ArrayQuery& q) {
+  const Derived dv = derive(p, bases);
+  uint64_t end_round = dv.max_n;
+  // hit round: the first round in which any base has a candidate within the NNT
+  if (c.nnt_enable)
+    for (uint64_t t = 0; t < dv.max_n && end_round == dv.max_n; ++t)
+      for (size_t b = 0; b < bases.size(); ++b) {
+        if (t >= dv.n[b]) continue;
+        const uint32_t j = static_cast<uint32_t>((bases[b].first_at[q.pos] + t) % dv.n[b]);
+        if (fixed::sq_dist_mm2(q.p_mm, bases[b].xyz_mm[j]) <= c.nnt_mm2) {
+          end_round = std::min<uint64_t>(t + 1 + c.lookahead, dv.max_n);
+          break;
+        }
+      }
+  uint64_t best = dv.key_max;
+  uint32_t comps = 0;
+  for (size_t b = 0; b < bases.size(); ++b)
+    for (uint64_t t = 0; t < std::min<uint64_t>(end_round, dv.n[b]); ++t) {
+      const uint32_t j = static_cast<uint32_t>((bases[b].first_at[q.pos] + t) % dv.n[b]);
+      best = std::min(best, make_key(dv, fixed::sq_dist_mm2(q.p_mm, bases[b].xyz_mm[j]),
+                                     static_cast<uint32_t>(b), bases[b].cell[j]));
+      ++comps;
+    }
+  return decode(dv, q.qid, best, comps);
+}
+
+ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& bases,
+                        const ArrayConfig& c, const std::vector<ArrayQuery>& q) {
+  check_inputs(p, bases, c, q);
+  const Derived dv = derive(p, bases);
+  const int R = dv.R, NB = p.bases, K = p.lanes;
+  std::vector<Row> rows(static_cast<size_t>(p.rows));
+  for (Row& r : rows) r.j.assign(static_cast<size_t>(NB), 0);
+  Fifo qf(p.qfifo_depth), rf(p.rfifo_depth);
+  std::vector<ArrayResult> rpay;  // result payloads pushed (rf holds indices)
+  bool d1_valid = false;
+  uint64_t d1_q = 0;
+  std::vector<uint32_t> d1_start(static_cast<size_t>(NB), 0);
+  size_t next_q = 0;
+  ArrayRun run;
+  const uint64_t max_cycles = uint64_t{1} << 40;
+  auto fetch = [&](size_t b, uint32_t addr) -> const fixed::Xyz32* {
+    return b < bases.size() && addr < dv.n[b] ? &bases[b].xyz_mm[addr] : nullptr;
+  };
+  for (uint64_t cyc = 0; run.results.size() < q.size(); ++cyc) {
+    if (cyc > max_cycles) throw Error("hw array model: no progress");
+    // ---- combinational decisions from the registers of this cycle ----
+    const bool q_valid = next_q < q.size();
+    const bool q_push = q_valid && !qf.full();
+    const bool r_ready = !(c.ready_period > 0 && cyc % c.ready_period == static_cast<uint64_t>(c.ready_period - 1));
+    const bool r_pop = rf.count > 0 && r_ready;
+    int idle = -1, done = -1;
+    for (int i = 0; i < p.rows; ++i) {
+      if (idle < 0 && rows[i].state == kIdle) idle = i;
+      if (done < 0 && rows[i].state == kDone) done = i;
+    }
+    const bool disp = d1_valid && idle >= 0;
+    const bool q_pop = qf.count > 0 && (!d1_valid || disp);
+    const bool grant = done >= 0 && !rf.full();
+    // ---- edge ----
+    if (r_pop) {
+      ArrayResult r = rpay[rf.head()];
+      r.cycle = cyc;
+      run.results.push_back(r);
+      rf.pop();
+    }
+    if (grant) {
+      Row& r = rows[done];
+      rpay.push_back(decode(dv, r.qid, r.best, r.comps));
+      rf.push(rpay.size() - 1);
+    }
+    for (int i = 0; i < p.rows; ++i) {
+      Row& r = rows[i];
+      // pipeline actions on the banks as they are before the edge; every read below sees the
+      // pre-edge registers (end_pre), the writes are the next state
+      const uint32_t end_pre = r.end_round;
+      Slot& s5 = r.at(5);
+      if (s5.kind == Slot::kGroup && !r.hit) {
+        for (int rr = 0; rr < R; ++rr) {  // the first round (lowest r) holding a hit
+          bool h = false;
+          for (int b = 0; b < NB; ++b) h = h || s5.lane[b * R + rr].hl;
+          if (h) {
+            r.end_round = s5.rd[rr] + static_cast<uint32_t>(c.lookahead) + 1;
+            r.hit = true;
+            break;
+          }
+        }
+      }
+      Slot& s6 = r.at(6);
+      Slot& s8 = r.at(8);
+      if (s8.kind == Slot::kGroup) r.comps += s8.pc;
+      Slot& s11 = r.at(11);
+      if (s11.kind == Slot::kGroup) r.best = std::min(r.best, s11.minkey);
+      const bool tok_out = s11.kind == Slot::kToken;
+      // shift: the last bank leaves, a new bank 0 enters
+      r.head = (r.head + kArrayPipeDepth - 1) % kArrayPipeDepth;
+      Slot& a = r.at(0);
+      a.kind = Slot::kEmpty;
+      if (r.state == kRun) {
+        if (r.t0 < end_pre && r.t0 < dv.max_n) {
+          a.kind = Slot::kGroup;
+          for (int rr = 0; rr < R; ++rr) a.rd[rr] = r.t0 + static_cast<uint32_t>(rr);
+          for (int b = 0; b < NB; ++b) {
+            const uint32_t n = dv.n[b];
+            for (int rr = 0; rr < R; ++rr) {
+              Lane& ln = a.lane[b * R + rr];
+              uint32_t addr = r.j[b] + static_cast<uint32_t>(rr);
+              if (addr >= n) addr -= n;
+              addr &= dv.addr_mask;
+              ln.lv = r.t0 + static_cast<uint32_t>(rr) < n;
+              ln.hl = false;
+              const fixed::Xyz32* m = fetch(static_cast<size_t>(b), addr);
+              if (ln.lv && m) {
+                ln.d = fixed::sq_dist_mm2(r.q, *m);
+                ln.cell = bases[b].cell[addr];
+                ln.hl = c.nnt_enable && ln.d <= c.nnt_mm2;
+              }
+            }
+            uint32_t nj = r.j[b] + static_cast<uint32_t>(R);
+            if (nj >= n) nj -= n;
+            r.j[b] = nj & dv.addr_mask;
+          }
+          r.t0 += static_cast<uint32_t>(R);
+        } else {
+          a.kind = Slot::kToken;
+          r.state = kDrain;
+        }
+      } else if (r.state == kDrain && tok_out) {
+        r.state = kDone;
+      } else if (r.state == kDone && grant && done == i) {
+        r.state = kIdle;
+      } else if (r.state == kIdle && disp && idle == i) {
+        const ArrayQuery& x = q[d1_q];
+        r.state = kRun;
+        r.qid = x.qid;
+        r.q = x.p_mm;
+        r.t0 = 0;
+        r.end_round = dv.max_n;
+        for (int b = 0; b < NB; ++b) r.j[b] = d1_start[b];
+        r.hit = false;
+        r.best = dv.key_max;
+        r.comps = 0;
+      }
+      // S6 -> S7: the mask reads end_round as it was before this edge; it already holds every
+      // hit of the groups ahead, and a hit group's own cycle is whole (lookahead >= R - 1).
+      // After the shift, s6 is bank 7.
+      if (s6.kind == Slot::kGroup) {
+        uint64_t mk = dv.key_max;
+        uint32_t pc = 0;
+        for (int l = 0; l < K; ++l) {
+          const Lane& ln = s6.lane[l];
+          if (ln.lv && s6.rd[l % R] < end_pre) {
+            mk = std::min(mk, make_key(dv, ln.d, static_cast<uint32_t>(l / R), ln.cell));
+            ++pc;
+          }
+        }
+        s6.minkey = mk;
+        s6.pc = pc;
+      }
+    }
+    if (disp) d1_valid = false;
+    if (q_pop) {
+      d1_valid = true;
+      d1_q = qf.head();
+      const uint32_t pos = q[d1_q].pos;
+      for (int b = 0; b < NB; ++b)
+        d1_start[b] = static_cast<size_t>(b) < bases.size() && !bases[b].first_at.empty()
+                          ? bases[b].first_at[pos] : 0;
+      qf.pop();
+    }
+    if (q_push) qf.push(next_q++);
+    run.cycles = cyc + 1;
+  }
+  return run;
+}
+
+uint64_t brute_force_cycles(const ArrayParams& p, uint64_t queries, uint64_t max_points) {
+  const uint64_t R = static_cast<uint64_t>(p.rounds_per_cycle());
+  const uint64_t G = (max_points + R - 1) / R;
+  const uint64_t rows = static_cast<uint64_t>(p.rows);
+  const uint64_t M = (queries + rows - 1) / rows;
+  return M * (G + 15) + rows + 2;
+}
+
+std::string format_result(const ArrayResult& r) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "%u %d %llu %u %u %u %llu", r.qid, r.found ? 1 : 0,
+                static_cast<unsigned long long>(r.sq_dist_mm2), r.base, r.cell, r.computations,
+                static_cast<unsigned long long>(r.cycle));
+  return buf;
+}
+
+namespace {
+std::ofstream open_out(const std::string& dir, const char* name) {
+  std::ofstream f(dir + "/" + name);
+  if (!f) throw Error("hw vectors: cannot write " + dir + "/" + name);
+  return f;
+}
+void hex(std::ofstream& f, uint64_t v, int digits) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%0*llx\n", digits, static_cast<unsigned long long>(v));
+  f << buf;
+}
+uint32_t u32(int32_t v) { return static_cast<uint32_t>(v); }
+}  // namespace
+
+void write_array_vectors(const std::string& dir, const ArrayParams& p,
+                         const std::vector<BaseStore>& bases, const ArrayConfig& c,
+                         const std::vector<ArrayQuery>& q, const ArrayRun& expect) {
+  check_inputs(p, bases, c, q);
+  ::mkdir(dir.c_str(), 0755);
+  const Derived dv = derive(p, bases);
+  const uint64_t lim = uint64_t{1} << p.addr_bits;
+  {  // cfg.hex: nnt_en, nnt_mm2, lookahead, max_n, ready_period, queries, n_b[bases]
+    std::ofstream f = open_out(dir, "cfg.hex");
+    hex(f, c.nnt_enable ? 1 : 0, 16);
+    hex(f, c.nnt_mm2, 16);
+    hex(f, static_cast<uint64_t>(c.lookahead), 16);
+    hex(f, dv.max_n, 16);
+    hex(f, static_cast<uint64_t>(c.ready_period), 16);
+    hex(f, q.size(), 16);
+    for (int b = 0; b < p.bases; ++b) hex(f, dv.n[b], 16);
+  }
+  {  // base.hex: word {cell, z, y, x} at b * 2^addr_bits + addr
+    std::ofstream f = open_out(dir, "base.hex");
+    char buf[80];
+    for (size_t b = 0; b < bases.size(); ++b) {
+      if (bases[b].xyz_mm.empty()) continue;
+      f << "@" << std::hex << b * lim << std::dec << "\n";
+      for (size_t j = 0; j < bases[b].xyz_mm.size(); ++j) {
+        const fixed::Xyz32& v = bases[b].xyz_mm[j];
+        std::snprintf(buf, sizeof buf, "%04x%08x%08x%08x\n", bases[b].cell[j], u32(v.z), u32(v.y), u32(v.x));
+        f << buf;
+      }
+    }
+  }
+  {  // first.hex: first_at at b * 2^addr_bits + pos
+    std::ofstream f = open_out(dir, "first.hex");
+    for (size_t b = 0; b < bases.size(); ++b) {
+      if (bases[b].first_at.empty()) continue;
+      f << "@" << std::hex << b * lim << std::dec << "\n";
+      for (uint32_t v : bases[b].first_at) hex(f, v, 4);
+    }
+  }
+  {  // query.hex: {pos, qid, z, y, x}
+    std::ofstream f = open_out(dir, "query.hex");
+    char buf[80];
+    for (const ArrayQuery& x : q) {
+      std::snprintf(buf, sizeof buf, "%04x%04x%08x%08x%08x\n", x.pos, x.qid, u32(x.p_mm.z),
+                    u32(x.p_mm.y), u32(x.p_mm.x));
+      f << buf;
+    }
+  }
+  {
+    std::ofstream f = open_out(dir, "expect.txt");
+    for (const ArrayResult& r : expect.results) f << format_result(r) << "\n";
+  }
+}
+
+}  // namespace lidarnn::hw
