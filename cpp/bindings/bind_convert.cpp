@@ -45,6 +45,9 @@ void check(const U16& raw, const U8& chan, const U16& az, const Calibration& cal
 
 }  // namespace
 
+// shared with bind_hw.cpp
+Calibration calibration_from_dict(const nb::dict& d) { return calibration_from(d); }
+
 void bind_convert(nb::module_& m) {
   m.def("convert_float", [](U16 raw, U8 chan, U16 az, const nb::dict& calib) {
     const Calibration cal = calibration_from(calib);

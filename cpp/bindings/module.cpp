@@ -14,6 +14,7 @@ void bind_sim(nb::module_& m);
 void bind_organize(nb::module_& m);
 void bind_nn(nb::module_& m);
 void bind_nn_peak(nb::module_& m);
+void bind_hw(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
@@ -27,4 +28,5 @@ NB_MODULE(_core, m) {
   bind_organize(m);
   bind_nn(m);
   bind_nn_peak(m);
+  bind_hw(m);
 }

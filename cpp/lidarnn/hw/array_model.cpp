@@ -119,9 +119,9 @@ int ArrayParams::base_bits() const {
 void ArrayParams::check() const {
   if (rows < 1 || rows > 64) throw Error("hw array: rows must be 1..64, got " + std::to_string(rows));
   if (bases < 1 || bases > 8) throw Error("hw array: bases must be 1..8, got " + std::to_string(bases));
-  if (lanes < 1 || lanes > kMaxLanes || lanes % bases != 0)
+  if (lanes < 1 || lanes > 16 || lanes % bases != 0)  // the RTL's tree has 4 levels
     throw Error("hw array: lanes (" + std::to_string(lanes) + ") must be a multiple of bases (" +
-                std::to_string(bases) + ") and at most 64");
+                std::to_string(bases) + ") and at most 16");
   if (!pow2(qfifo_depth) || !pow2(rfifo_depth) || qfifo_depth < 2 || rfifo_depth < 2)
     throw Error("hw array: FIFO depths must be powers of two >= 2");
   if (addr_bits < 4 || addr_bits > 16)
@@ -187,9 +187,32 @@ ArrayResult search_reference(const ArrayParams& p, const std::vector<BaseStore>&
   return decode(dv, q.qid, best, comps);
 }
 
+namespace {
+// the test bench's source: every query as soon as the FIFO takes it
+class ListSource : public QuerySource {
+ public:
+  explicit ListSource(const std::vector<ArrayQuery>& q) : q_(q) {}
+  bool valid() const override { return next_ < q_.size(); }
+  ArrayQuery head() const override { return q_[next_]; }
+  void edge(bool q_ready) override {
+    if (valid() && q_ready) ++next_;
+  }
+
+ private:
+  const std::vector<ArrayQuery>& q_;
+  size_t next_ = 0;
+};
+}  // namespace
+
 ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& bases,
                         const ArrayConfig& c, const std::vector<ArrayQuery>& q) {
   check_inputs(p, bases, c, q);
+  ListSource src(q);
+  return simulate_array(p, bases, c, q.size(), src);
+}
+
+ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& bases,
+                        const ArrayConfig& c, size_t n_results, QuerySource& src) {
   const Derived dv = derive(p, bases);
   const int R = dv.R, NB = p.bases, K = p.lanes;
   std::vector<Row> rows(static_cast<size_t>(p.rows));
@@ -199,17 +222,17 @@ ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& base
   bool d1_valid = false;
   uint64_t d1_q = 0;
   std::vector<uint32_t> d1_start(static_cast<size_t>(NB), 0);
-  size_t next_q = 0;
+  std::vector<ArrayQuery> pushed;  // every query the FIFO took (qf holds indices)
   ArrayRun run;
   const uint64_t max_cycles = uint64_t{1} << 40;
   auto fetch = [&](size_t b, uint32_t addr) -> const fixed::Xyz32* {
     return b < bases.size() && addr < dv.n[b] ? &bases[b].xyz_mm[addr] : nullptr;
   };
-  for (uint64_t cyc = 0; run.results.size() < q.size(); ++cyc) {
+  for (uint64_t cyc = 0; run.results.size() < n_results; ++cyc) {
     if (cyc > max_cycles) throw Error("hw array model: no progress");
     // ---- combinational decisions from the registers of this cycle ----
-    const bool q_valid = next_q < q.size();
-    const bool q_push = q_valid && !qf.full();
+    const bool q_ready = !qf.full();
+    const bool q_push = src.valid() && q_ready;
     const bool r_ready = !(c.ready_period > 0 && cyc % c.ready_period == static_cast<uint64_t>(c.ready_period - 1));
     const bool r_pop = rf.count > 0 && r_ready;
     int idle = -1, done = -1;
@@ -293,7 +316,7 @@ ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& base
       } else if (r.state == kDone && grant && done == i) {
         r.state = kIdle;
       } else if (r.state == kIdle && disp && idle == i) {
-        const ArrayQuery& x = q[d1_q];
+        const ArrayQuery& x = pushed[d1_q];
         r.state = kRun;
         r.qid = x.qid;
         r.q = x.p_mm;
@@ -325,13 +348,17 @@ ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& base
     if (q_pop) {
       d1_valid = true;
       d1_q = qf.head();
-      const uint32_t pos = q[d1_q].pos;
+      const uint32_t pos = pushed[d1_q].pos;
       for (int b = 0; b < NB; ++b)
         d1_start[b] = static_cast<size_t>(b) < bases.size() && !bases[b].first_at.empty()
                           ? bases[b].first_at[pos] : 0;
       qf.pop();
     }
-    if (q_push) qf.push(next_q++);
+    if (q_push) {
+      pushed.push_back(src.head());
+      qf.push(pushed.size() - 1);
+    }
+    src.edge(q_ready);
     run.cycles = cyc + 1;
   }
   return run;

@@ -93,6 +93,21 @@ void check_inputs(const ArrayParams& p, const std::vector<BaseStore>& bases, con
 ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& bases,
                         const ArrayConfig& c, const std::vector<ArrayQuery>& q);
 
+/// What drives the array's query port, one clock at a time: this cycle's q_valid and q_data,
+/// then edge(q_ready) at the clock edge (q_ready as it was during the cycle).
+class QuerySource {
+ public:
+  virtual ~QuerySource() = default;
+  virtual bool valid() const = 0;
+  virtual ArrayQuery head() const = 0;
+  virtual void edge(bool q_ready) = 0;
+};
+
+/// The same model fed by any source, until `results` results have left (inputs checked by the
+/// caller: check_inputs).
+ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& bases,
+                        const ArrayConfig& c, size_t results, QuerySource& src);
+
 /// The same search without cycles: the integer paper search, one query (cycle = 0).
 ArrayResult search_reference(const ArrayParams& p, const std::vector<BaseStore>& bases,
                              const ArrayConfig& c, const ArrayQuery& q);

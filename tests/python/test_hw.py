@@ -1,0 +1,266 @@
+"""The hardware twin (issue D): every RTL module against the C++ integer model, bit for bit
+(coordinates, ids, squared distances, computation counts, cycles), end to end on a simulated and
+a real frame, lint, elaboration-time parameter checks, and a gate-level run of a small netlist.
+
+The RTL tests need verilator, iverilog and yosys (make deps installs them); without them they
+skip, except under CI=true where they fail."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import real_file
+
+from lidarnn import _core
+
+hw = pytest.importorskip("lidarnn.hw")
+
+SMALL = {"rows": 3, "lanes": 4, "bases": 2, "addr_bits": 9, "qfifo_depth": 2, "rfifo_depth": 2}
+
+
+def need(*tools):
+    missing = [t for t in tools if not shutil.which(t)]
+    if missing:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"hardware tools missing under CI: {missing}")
+        pytest.skip(f"hardware tools missing: {missing} (make deps)")
+
+
+def random_case(prm, n_queries, seed, positions=300, keep=0.85):
+    """Bases on a ring of storage positions (neighbouring positions are near in space, as in a
+    sensor's storage order) and queries near them."""
+    rng = np.random.default_rng(seed)
+    bases = []
+    for _ in range(prm["bases"]):
+        keepm = rng.random(positions) < keep
+        a = 2 * np.pi * np.arange(positions) / positions
+        xyz = np.stack([10000 * np.cos(a), -10000 * np.sin(a), np.zeros(positions)], 1)
+        xyz += rng.normal(0, 150, xyz.shape)
+        xyz = xyz[keepm].astype(np.int32)
+        cell = np.nonzero(keepm)[0].astype(np.uint32)
+        first = np.searchsorted(np.nonzero(keepm)[0], np.arange(positions)).astype(np.uint32)
+        first[first >= len(cell)] = 0
+        bases.append((np.ascontiguousarray(xyz), cell, first))
+    pos = rng.integers(0, positions, n_queries).astype(np.uint32)
+    a = 2 * np.pi * pos / positions
+    q = np.stack([10000 * np.cos(a), -10000 * np.sin(a), np.zeros(n_queries)], 1)
+    q = np.ascontiguousarray((q + rng.normal(0, 300, q.shape)).astype(np.int32))
+    return bases, np.arange(n_queries, dtype=np.uint32), pos, q
+
+
+def run_array(tmp_path, prm, cfg, n_queries, seed, simulator="iverilog", netlist=None):
+    bases, qid, pos, q = random_case(prm, n_queries, seed)
+    model = _core.hw_array_simulate(prm, bases, cfg, qid, pos, q, str(tmp_path))
+    ref = _core.hw_array_reference(prm, bases, cfg, qid, pos, q)
+    # the cycle model gives the functional search's answer for every query
+    order = np.argsort(model["qid"])
+    for k in ("found", "sq_dist_mm2", "base", "cell", "computations"):
+        assert np.array_equal(model[k][order], ref[k]), k
+    r = hw.run_bench("array", tmp_path, prm, simulator, netlist=netlist)
+    expect = (tmp_path / "expect.txt").read_text().splitlines()
+    cmp = hw.compare_lines(r["lines"], expect)
+    assert cmp["differ"] == 0, cmp["first"]
+    assert cmp["lines"] == n_queries
+    return model
+
+
+@pytest.mark.parametrize("cfg", [
+    {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3},
+    {"nnt_enable": True, "nnt_mm2": 350 ** 2, "lookahead": 1, "ready_period": 0},
+    {"nnt_enable": False, "lookahead": 50, "ready_period": 2},
+], ids=["nnt-stall", "nnt-short-lookahead", "brute-force"])
+def test_array_rtl_equals_model(tmp_path, cfg):
+    need("iverilog")
+    m = run_array(tmp_path, SMALL, cfg, 40, seed=7)
+    if not cfg["nnt_enable"]:
+        assert int(m["cycles"]) >= _core.hw_brute_force_cycles(SMALL, 40, 1)  # sanity: ran
+    else:
+        assert m["computations"].min() < m["computations"].max()  # early stops happened
+
+
+def test_array_rtl_full_size_verilator(tmp_path):
+    """The paper's 20 x 10 array, 5 bases, 16-bit addresses, in Verilator."""
+    need("verilator")
+    prm = hw.params()
+    cfg = {"nnt_enable": True, "nnt_mm2": 250 ** 2, "lookahead": 50, "ready_period": 5}
+    run_array(tmp_path, prm, cfg, 300, seed=3, simulator="verilator")
+
+
+def test_brute_force_cycles_rtl(tmp_path):
+    """Brute force takes t = p n / (i k) plus the stated fill and drain, in the RTL too."""
+    need("iverilog")
+    cfg = {"nnt_enable": False, "lookahead": 50}
+    bases, qid, pos, q = random_case(SMALL, 12, seed=9)
+    model = _core.hw_array_simulate(SMALL, bases, cfg, qid, pos, q, str(tmp_path))
+    max_n = max(len(b[1]) for b in bases)
+    assert int(model["cycles"]) == _core.hw_brute_force_cycles(SMALL, 12, max_n)
+    r = hw.run_bench("array", tmp_path, SMALL, "iverilog")
+    last_cycle = int(r["lines"][-1].split()[-1])
+    assert last_cycle + 1 == _core.hw_brute_force_cycles(SMALL, 12, max_n)
+
+
+def _pose(x, y, yaw_deg):
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = [x, y]
+    return T
+
+
+@pytest.fixture(scope="module")
+def sim_frames(tmp_path_factory):
+    from lidarnn.sim import simulate
+    path = tmp_path_factory.mktemp("hwsim") / "drive.pcap"
+    tum = path.with_suffix(".tum")
+    simulate(path, frames=4, speed_mps=4.0, yaw_rate_dps=8.0, seed=21, tum_path=tum)
+    frames = hw.read_frames(path, 3)
+    poses = _tum_poses(tum, [int(f.stamp_ns[f.stamp_ns > 0].min()) for f in frames])
+    return frames, poses
+
+
+def _tum_poses(tum, stamps_ns):
+    """Nearest TUM pose (t x y z qx qy qz qw) to each frame start."""
+    rows = np.loadtxt(tum)
+    out = []
+    for s in stamps_ns:
+        r = rows[np.argmin(np.abs(rows[:, 0] - s * 1e-9))]
+        x, y, z, w = r[4:8]
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, r[1:4]
+        out.append(T)
+    return out
+
+
+def test_end_to_end_simulated_frame(tmp_path, sim_frames):
+    """One simulated RS-16 frame through converter -> transform -> 20 x 10 array (Verilator),
+    two earlier frames as bases, every query's result and cycle equal to the model's."""
+    need("verilator")
+    frames, poses = sim_frames
+    e = hw.end_to_end(frames[:2], poses[:2], frames[2], poses[2], tmp_path, nnt_m=0.2,
+                      simulator="verilator", ready_period=7)
+    assert e.queries > 10000
+    assert e.agreement["differ"] == 0, e.agreement["first"]
+    assert e.agreement["lines"] == e.queries
+
+
+def test_end_to_end_real_frame(tmp_path):
+    """One real Helios-16P frame (horizontal offsets: the converter's theta != alpha path)
+    against the two frames before it (static sensor: identity poses)."""
+    need("verilator")
+    path = real_file("robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap")
+    frames = hw.read_frames(path, 3)
+    I = np.eye(4)
+    e = hw.end_to_end(frames[:2], [I, I], frames[2], I, tmp_path, nnt_m=0.1,
+                      simulator="verilator")
+    assert e.queries > 20000
+    assert e.agreement["differ"] == 0, e.agreement["first"]
+
+
+def test_converter_rtl_equals_model(tmp_path, sim_frames):
+    """coord_convert on real Helios slots (per-channel horizontal offsets) and simulated RS-16
+    slots: x, y, z bit for bit, one point per cycle, latency 6."""
+    need("iverilog")
+    frames, _ = sim_frames
+    todo = [("sim", frames[0])]
+    try:
+        path = real_file("robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap")
+        todo.append(("real", hw.read_frames(path, 1)[0]))
+    except pytest.skip.Exception:
+        pass
+    for name, f in todo:
+        d = tmp_path / name
+        d.mkdir()
+        # a slice of columns keeps Icarus quick: 300 columns x 16 rings
+        sub = _columns(f, 0, 300)
+        hw.hw_frame(sub).write_convert_vectors(str(d))
+        r = hw.run_bench("convert", d, {}, "iverilog")
+        expect = (d / "conv_expect.txt").read_text().splitlines()
+        assert len(r["lines"]) == len(expect)
+        for i, (g, e) in enumerate(zip(r["lines"], expect)):
+            *vals, cyc = g.split()
+            assert " ".join(vals) == e, (name, i, g, e)
+            assert int(cyc) == i + 6
+
+
+def _columns(f, c0, c1):
+    from dataclasses import replace
+    sl = (slice(None), slice(c0, c1))
+    return replace(f, xyz=f.xyz[sl], valid=f.valid[sl], raw_distance=f.raw_distance[sl],
+                   azimuth_cdeg=f.azimuth_cdeg[sl],
+                   **{k: getattr(f, k)[sl] for k in ("intensity", "stamp_ns")
+                      if getattr(f, k, None) is not None})
+
+
+def test_transform_rtl_equals_model(tmp_path, sim_frames):
+    need("iverilog")
+    frames, _ = sim_frames
+    T = _pose(-123.4567, 987.6543, 137.0)
+    T[:3, :3] = T[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)],
+                                      [0, np.sin(0.1), np.cos(0.1)]])
+    hw.hw_frame(_columns(frames[0], 0, 200), T).write_transform_vectors(str(tmp_path))
+    r = hw.run_bench("transform", tmp_path, {}, "iverilog")
+    expect = (tmp_path / "xf_expect.txt").read_text().splitlines()
+    assert len(r["lines"]) == len(expect) > 1000
+    for i, (g, e) in enumerate(zip(r["lines"], expect)):
+        x, y, z, tag, cyc = g.split()
+        assert f"{x} {y} {z}" == e and int(tag) == i and int(cyc) == i + 4, (i, g, e)
+
+
+def test_lint_clean():
+    need("verilator")
+    d = hw.hw_dir()
+    files = [str(d / f) for f in hw.RTL + hw.FRONT]
+    r = subprocess.run(["verilator", "--lint-only", "-Wall", "--top-module", "lidarnn_top"] + files,
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout + r.stderr == "", r.stdout + r.stderr
+
+
+BAD = {"LANES": 7, "BASES": 5}
+
+
+def test_bad_parameters_fail_elaboration(tmp_path):
+    """LANES not a multiple of BASES stops all three tools at elaboration, naming the rule."""
+    need("verilator", "iverilog", "yosys")
+    d = hw.hw_dir()
+    files = [str(d / f) for f in hw.RTL]
+    rule = "nn_param_check_failed_lanes_must_be_a_multiple_of_bases"
+    runs = {
+        "verilator": ["verilator", "--lint-only", "--top-module", "nn_array",
+                      *[f"-G{k}={v}" for k, v in BAD.items()], *files],
+        "iverilog": ["iverilog", "-g2005", "-o", str(tmp_path / "x.vvp"), "-s", "nn_array",
+                     *[f"-Pnn_array.{k}={v}" for k, v in BAD.items()], *files],
+        "yosys": ["yosys", "-q", "-p", f"read_verilog -defer {' '.join(files)}; chparam "
+                  + " ".join(f"-set {k} {v}" for k, v in BAD.items())
+                  + " nn_array; hierarchy -check -top nn_array"],
+    }
+    for name, cmd in runs.items():
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        assert r.returncode != 0, name
+        assert rule in r.stdout + r.stderr, (name, r.stdout + r.stderr)
+    # and the good parameters elaborate in all three
+    ok = subprocess.run(["yosys", "-q", "-p", f"read_verilog -defer {' '.join(files)}; chparam "
+                         "-set LANES 10 -set BASES 5 nn_array; hierarchy -check -top nn_array"],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_gate_level_small_netlist(tmp_path):
+    """yosys synth_xilinx netlist of a small array, simulated with yosys' Xilinx cell models,
+    passes the same bit-exact test as the RTL."""
+    need("iverilog", "yosys")
+    prm = dict(SMALL)
+    rep = hw.synthesize(prm, top="nn_array", out=tmp_path / "synth", netlist=True)
+    assert rep["dsp"] == 3 * prm["rows"] * prm["lanes"]  # three DSP48E1 per distance unit
+    vec = tmp_path / "vec"
+    vec.mkdir()
+    cfg = {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3}
+    run_array(vec, prm, cfg, 25, seed=5, simulator="iverilog",
+              netlist=tmp_path / "synth" / "netlist.v")
