@@ -61,6 +61,8 @@ if(SKBUILD)
     LIDARNN_COMPILER="${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}"
     LIDARNN_CXX_FLAGS="${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bt}} -ffp-contract=off$<$<BOOL:${LIDARNN_NATIVE}>: -march=native>")
   install(TARGETS _core LIBRARY DESTINATION lidarnn)
+  # the hardware twin's sources, so `lidarnn hw` runs from an installed package too
+  install(DIRECTORY hw/rtl hw/tb hw/synth DESTINATION lidarnn/hw)
 endif()
 
 if(LIDARNN_BUILD_TESTS)

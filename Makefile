@@ -5,10 +5,11 @@ SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
 PY := .venv/bin/python
 JOBS ?= $(shell nproc)
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
-	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump
+	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump \
+	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python bench sanitize clean
+.PHONY: deps venv demo test test-cpp test-python test-hw synth bench sanitize clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -37,9 +38,15 @@ test-cpp: deps build/cpp/build.ninja
 	ctest --test-dir build/cpp --output-on-failure -j $(JOBS)
 
 test-python: venv
-	$(PY) -m pytest -q tests/python
+	$(PY) -m pytest -q tests/python --ignore=tests/python/test_hw.py
 
-test: test-cpp test-python  ## the whole suite (what .ci/run runs)
+test-hw: venv  ## the hardware twin: RTL vs the C++ model, lint, gate level (about 5 min)
+	$(PY) -m pytest -q tests/python/test_hw.py
+
+test: test-cpp test-python test-hw  ## the whole suite (what .ci/run runs)
+
+synth: venv  ## yosys synth_xilinx of the full 20 x 10 design vs the XC7K325T; fails if it does not fit
+	.venv/bin/lidarnn hw report --run
 
 bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
 	@dpkg -s $(BENCH_APT) >/dev/null 2>&1 || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(BENCH_APT)

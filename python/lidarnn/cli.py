@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
     s.add_argument("--json", action="store_true", help="print a JSON list of rows")
     s.set_defaults(func=cmd_bench)
+
+    from . import hw
+    hw.add_parser(sub)
     return p
 
 
@@ -219,7 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from . import Error
     try:
         return a.func(a)
-    except (Error, OSError, TypeError, ValueError) as e:
+    except (Error, OSError, TypeError, ValueError, RuntimeError) as e:
         print(f"lidarnn {a.command}: error: {e}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

@@ -174,7 +174,7 @@ def read_frames(path, count: int, sensor: str = "auto", **options) -> list:
     from . import io
     out = []
     for f in io.open(path, sensor=sensor, **options):
-        if f.complete:
+        if f.meta.get("complete"):
             out.append(f)
         if len(out) == count:
             break
@@ -268,15 +268,11 @@ def synthesize(prm: Optional[dict] = None, top: str = "lidarnn_top", out: Option
     if top == "lidarnn_top":
         default_tables(out)
     chparams = " ".join(f"-set {_RTL_PARAM[k]} {v}" for k, v in prm.items() if k in _RTL_PARAM)
-    script = [f"read_verilog -defer {' '.join(str(hw / f) for f in files)}",
-              f"chparam {chparams} {top}",
-              f"hierarchy -check -top {top}",
-              "synth_xilinx -family xc7 -noiopad -flatten",
-              "tee -o stat.txt stat",
-              "tee -o ltp.txt ltp -noff"]
-    if netlist:
-        script.append("write_verilog -noattr netlist.v")
-    (out / "synth.ys").write_text("\n".join(script) + "\n")
+    script = (hw / "synth" / "synth_xc7.ys").read_text().format(
+        files=" ".join(str(hw / f) for f in files),
+        chparam=f"chparam {chparams} {top}" if chparams else "", top=top,
+        extra="write_verilog -noattr netlist.v" if netlist else "")
+    (out / "synth.ys").write_text(script)
     t0 = time.perf_counter()
     _run([tool("yosys"), "-q", "-l", "yosys.log", "synth.ys"], out, timeout, f"yosys {top}")
     seconds = time.perf_counter() - t0
@@ -342,3 +338,270 @@ def format_report(rep: dict) -> str:
                          f"carry4 {s['carry4_cells']:>2}  dsp {s['dsp']}")
     lines.append("No timing closure or power is claimed: that needs the vendor tools and a board.")
     return "\n".join(lines)
+
+
+# ---- logic depth per register bank, from a yosys JSON netlist -------------------------------
+
+_SEQ = {"FDRE", "FDSE", "FDCE", "FDPE", "RAMB36E1", "RAMB18E1", "SRL16E", "SRLC32E"}
+_LUTS = {"LUT1", "LUT2", "LUT3", "LUT4", "LUT5", "LUT6", "RAM32M", "RAM64M", "RAM32X1D",
+         "RAM64X1D", "RAM128X1D"}  # LUT RAM reads are asynchronous: one LUT level
+
+
+def _dsp_registered(cell: dict) -> bool:
+    p = cell.get("parameters", {})
+    return any(int(str(p.get(k, "0")), 2 if set(str(p.get(k, "0"))) <= {"0", "1"} else 10) != 0
+               for k in ("MREG", "PREG"))
+
+
+def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
+    """Per register bank (bank_of(reg name) -> label or None), the deepest logic feeding it:
+    LUT levels, carry chains in series (a CARRY4 fed by another CARRY4's carry continues its
+    chain), CARRY4 cells in series, DSP48E1 without output registers. An estimate from the
+    netlist's structure, not a timing analysis (no CARRY4 timing arcs in yosys' sta)."""
+    d = json.loads(Path(netlist_json).read_text())
+    (name, mod), = [(k, v) for k, v in d["modules"].items()
+                    if v.get("attributes", {}).get("top") or len(d["modules"]) == 1] or \
+        [next(iter(d["modules"].items()))]
+    cells = mod["cells"]
+    bitname = {}
+    for n, nn in mod["netnames"].items():
+        if n.startswith("$"):
+            continue
+        for i, b in enumerate(nn["bits"]):
+            if isinstance(b, int):
+                bitname.setdefault(b, n)
+    driver = {}
+    for cn, c in cells.items():
+        for port, bits in c["connections"].items():
+            if c.get("port_directions", {}).get(port) == "output":
+                for b in bits:
+                    if isinstance(b, int):
+                        driver[b] = (cn, port)
+    memo: dict = {}
+
+    def seq(c):
+        return c["type"] in _SEQ or (c["type"] == "DSP48E1" and _dsp_registered(c))
+
+    import sys
+    sys.setrecursionlimit(100000)
+
+    def arrival(bit):
+        """(lut levels, carry chains, carry4 cells, dsps) of the deepest path ending at bit."""
+        if not isinstance(bit, int) or bit not in driver:
+            return (0, 0, 0, 0)
+        cn, port = driver[bit]
+        key = (cn, port if cells[cn]["type"] == "CARRY4" else "")
+        if key in memo:
+            return memo[key]
+        c = cells[cn]
+        if seq(c):
+            memo[key] = (0, 0, 0, 0)
+            return memo[key]
+        memo[key] = (0, 0, 0, 0)  # cycle guard (combinational loops do not exist here)
+        best = [0, 0, 0, 0]
+        for p, bits in c["connections"].items():
+            if c.get("port_directions", {}).get(p) != "input":
+                continue
+            for b in bits:
+                a = arrival(b)
+                if c["type"] == "CARRY4" and p == "CI" and isinstance(b, int) and b in driver \
+                        and cells[driver[b][0]]["type"] == "CARRY4":
+                    a = (a[0], a[1] - 1, a[2], a[3])  # the same chain goes on
+                best = [max(x, y) for x, y in zip(best, a)]
+        t = c["type"]
+        if t in _LUTS:
+            best[0] += 1
+        elif t == "CARRY4":
+            best[1] += 1
+            best[2] += 1
+        elif t == "DSP48E1":
+            best[3] += 1
+        memo[key] = tuple(best)
+        return memo[key]
+
+    banks: dict = {}
+    for cn, c in cells.items():
+        if not seq(c) or not c["type"].startswith("FD"):
+            continue
+        q = c["connections"].get("Q", [None])[0]
+        label = bank_of(bitname.get(q, "")) if q is not None else None
+        if label is None:
+            continue
+        a = (0, 0, 0, 0)
+        for p in ("D", "CE", "R", "S", "CLR", "PRE"):
+            for b in c["connections"].get(p, []):
+                a = tuple(max(x, y) for x, y in zip(a, arrival(b)))
+        cur = banks.get(label, (0, 0, 0, 0))
+        banks[label] = tuple(max(x, y) for x, y in zip(cur, a))
+    return [{"bank": k, "lut_levels": v[0], "carry_chains": v[1], "carry4_cells": v[2], "dsp": v[3]}
+            for k, v in banks.items()]
+
+
+_ROW_BANKS = [("a_", "row A issue"), ("s1_", "row S1 diff"), ("s2_", "row S2 square"),
+              ("s3_", "row S3 add"), ("s4_", "row S4 add"), ("s5_", "row S5 hit"),
+              ("s6_", "row S6 delay"), ("s7_", "row S7 mask/key"), ("t1_", "row T1 min"),
+              ("t2_", "row T2 min"), ("t3_", "row T3 min"), ("t4_", "row T4 min"),
+              ("best", "row best"), ("comps", "row computations"), ("end_round", "row end_round"),
+              ("hit", "row hit"), ("t0", "row t0"), ("j", "row walk pointers"),
+              ("state", "row state")]
+
+
+def _base_name(n: str) -> str:
+    n = n.lstrip("\\")
+    return n.split(".")[-1]
+
+
+def _row_bank(n: str):
+    b = _base_name(n)
+    for pre, label in _ROW_BANKS:
+        if b == pre or b.startswith(pre) and (pre.endswith("_") or b[len(pre):len(pre) + 1] in ("", "[")):
+            return label
+    return None
+
+
+def _suffix_bank(prefix: str, last: int):
+    def f(n: str):
+        b = _base_name(n).split("[")[0]
+        if b.startswith("out_"):
+            return f"{prefix}{last}"
+        m = re.search(r"(\d)$", b)
+        return f"{prefix}{m.group(1)}" if m and b not in ("rx_q", "rz_q") else None
+    return f
+
+
+def _array_bank(n: str):
+    b = _base_name(n).split("[")[0]
+    if b.startswith("d1_"):
+        return "array dispatch"
+    if b.startswith("cfg_"):
+        return "array config"
+    if "rd_ptr" in b or "wr_ptr" in b or "count" in b:
+        return "array FIFOs"
+    return None
+
+
+DEPTH_UNITS = [  # (top, parameters, bank labeller, files)
+    ("nn_row", {"LANES": 10, "BASES": 5, "AB": 16, "BW": 3}, _row_bank, ["rtl/nn_row.v"]),
+    ("nn_array", {"ROWS": 20, "LANES": 1, "BASES": 1, "AB": 16}, _array_bank, RTL),
+    ("coord_convert", {}, _suffix_bank("conv C", 6), ["rtl/coord_convert.v"]),
+    ("pose_transform", {}, _suffix_bank("xf X", 4), ["rtl/pose_transform.v"]),
+]
+
+
+def depth_report(out: Path) -> list[dict]:
+    """Synthesise each unit alone (the full row; the controller at 20 rows) and read the depth
+    of the logic feeding every register bank."""
+    hw = hw_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    default_tables(out)
+    rows = []
+    for top, prm, bank_of, files in DEPTH_UNITS:
+        ch = " ".join(f"-set {k} {v}" for k, v in prm.items())
+        script = [f"read_verilog -defer {' '.join(str(hw / f) for f in files)}",
+                  f"chparam {ch} {top}" if ch else "",
+                  f"hierarchy -check -top {top}",
+                  "synth_xilinx -family xc7 -noiopad -flatten",
+                  f"write_json {top}.json"]
+        (out / f"{top}.ys").write_text("\n".join(s for s in script if s) + "\n")
+        _run([tool("yosys"), "-q", "-l", f"{top}.log", f"{top}.ys"], out, 1800, f"yosys {top}")
+        rows += stage_depths(out / f"{top}.json", bank_of)
+    return rows
+
+
+# ---- command line (lidarnn hw ...) ----------------------------------------------------------
+
+def full_report(run: bool = False, out: Optional[Path] = None) -> dict:
+    """The full 20 x 10 design's resource table and per-bank depths; cached in out (default
+    the build cache) unless run is set or nothing is cached yet."""
+    out = Path(out or work_dir() / "synth-full")
+    cached = out / "report.json"
+    if cached.exists() and not run:
+        return json.loads(cached.read_text())
+    rep = synthesize(FULL, top="lidarnn_top", out=out)
+    rep["stages"] = depth_report(out / "depth")
+    cached.write_text(json.dumps(rep, indent=2, sort_keys=True) + "\n")
+    return rep
+
+
+def cli_report(a) -> int:
+    rep = full_report(run=a.run, out=Path(a.out) if a.out else None)
+    if a.json:
+        print(json.dumps({k: v for k, v in rep.items() if k != "cells"} | {"cells": rep["cells"]},
+                         indent=2, sort_keys=True))
+    else:
+        print(format_report(rep))
+    return 0 if rep["fits"] else 1
+
+
+def cli_simulate(a) -> int:
+    import tempfile
+    frames = read_frames(a.input, a.bases + 1)
+    poses = [np.eye(4)] * len(frames)
+    if a.tum:
+        poses = _poses_from_tum(a.tum, frames)
+    prm = params(rows=a.rows, lanes=a.lanes)
+    with tempfile.TemporaryDirectory() as tmp:
+        vec = Path(a.vectors or tmp)
+        e = end_to_end(frames[:a.bases], poses[:a.bases], frames[a.bases], poses[a.bases], vec,
+                       prm=prm, nnt_m=a.nnt, lookahead=a.lookahead,
+                       simulator=None if a.simulator == "none" else a.simulator)
+    s = e.summary() | {"input": str(a.input), "bases": a.bases, "nnt_m": a.nnt,
+                       "lookahead": a.lookahead, "rows": a.rows, "lanes": a.lanes,
+                       "brute_force_cycles": _core.hw_brute_force_cycles(
+                           prm, e.queries, max(len(f.valid[f.valid]) for f in frames[:a.bases]))}
+    if a.json:
+        print(json.dumps(s, indent=2, sort_keys=True))
+    else:
+        print(f"{s['queries']} queries against {a.bases} bases, {a.rows} x {a.lanes} array, "
+              f"NNT {a.nnt} m, look-ahead {a.lookahead}")
+        print(f"cycles {s['cycles']} ({s['latency_ms_at_200MHz']:.3f} ms at 200 MHz; brute force "
+              f"{s['brute_force_cycles']} = {s['brute_force_cycles'] / CLOCK_HZ * 1e3:.2f} ms)")
+        print(f"computations {s['computations']} ({s['computations_per_query']:.1f} per query)")
+        if s["rtl_results_equal"] is not None:
+            print(f"RTL ({a.simulator}) vs model: {s['rtl_results_equal']} of {s['queries']} results "
+                  f"equal bit for bit (ids, squared distances, counts, cycles); "
+                  f"{s['rtl_seconds']} s simulation")
+    return 0 if not s["rtl_results_differ"] else 1
+
+
+def _poses_from_tum(path, frames) -> list:
+    rows = np.loadtxt(path, ndmin=2)
+    out = []
+    for f in frames:
+        t = f.stamp_ns[f.stamp_ns > 0].min() * 1e-9
+        r = rows[np.argmin(np.abs(rows[:, 0] - t))]
+        x, y, z, w = r[4:8]
+        T = np.eye(4)
+        T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+        T[:3, 3] = r[1:4]
+        out.append(T)
+    return out
+
+
+def add_parser(sub) -> None:
+    """The `lidarnn hw` subcommand (registered by cli.py)."""
+    s = sub.add_parser("hw", help="the hardware twin: synthesis report, RTL simulation",
+                       description="The paper's FPGA pipeline as RTL (hw/): resources from yosys "
+                                   "and frames through the RTL simulation, held bit for bit "
+                                   "against the C++ integer model.")
+    hs = s.add_subparsers(dest="hw_command", required=True, metavar="HW_COMMAND")
+    r = hs.add_parser("report", help="resource table of the 20 x 10 design vs the XC7K325T")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.add_argument("--run", action="store_true", help="synthesise again (minutes) even if cached")
+    r.add_argument("--out", help="synthesis folder (default: the build cache)")
+    r.set_defaults(func=cli_report)
+    m = hs.add_parser("simulate", help="one frame through converter -> transform -> array (RTL)")
+    m.add_argument("input", help="capture (pcap, bag): the first BASES complete frames are the "
+                                 "bases, the next one the query frame")
+    m.add_argument("--bases", type=int, default=2, help="base frames, 1..5 (default 2)")
+    m.add_argument("--nnt", type=float, default=0.2, help="NNT in metres (0: brute force)")
+    m.add_argument("--lookahead", type=int, default=50, help="rounds after the NNT hit (50)")
+    m.add_argument("--rows", type=int, default=20, help="i: query entries (20)")
+    m.add_argument("--lanes", type=int, default=10, help="k: data entries (10)")
+    m.add_argument("--tum", help="poses (TUM) of the frames; default: identity (static sensor)")
+    m.add_argument("--simulator", choices=["verilator", "iverilog", "none"], default="verilator")
+    m.add_argument("--vectors", help="keep the vector files in this folder")
+    m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.set_defaults(func=cli_simulate)

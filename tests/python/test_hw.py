@@ -114,13 +114,17 @@ def _pose(x, y, yaw_deg):
 
 @pytest.fixture(scope="module")
 def sim_frames(tmp_path_factory):
+    """Three frames of a standing RS-16 (range noise 1 cm) mounted at a non-trivial pose: every
+    query has a neighbour within the NNT, so a whole frame runs in seconds. (A moving drive
+    walks every base entirely for the queries that find none: millions of cycles, see the
+    README's figures; `lidarnn hw simulate` runs such frames.)"""
     from lidarnn.sim import simulate
-    path = tmp_path_factory.mktemp("hwsim") / "drive.pcap"
-    tum = path.with_suffix(".tum")
-    simulate(path, frames=4, speed_mps=4.0, yaw_rate_dps=8.0, seed=21, tum_path=tum)
+    path = tmp_path_factory.mktemp("hwsim") / "still.pcap"
+    simulate(path, frames=4, speed_mps=0.0, yaw_rate_dps=0.0, noise_m=0.01, seed=21)
     frames = hw.read_frames(path, 3)
-    poses = _tum_poses(tum, [int(f.stamp_ns[f.stamp_ns > 0].min()) for f in frames])
-    return frames, poses
+    T = _pose(812.345, -4031.5, 33.3)
+    T[2, 3] = 1.8
+    return frames, [T] * 3
 
 
 def _tum_poses(tum, stamps_ns):
