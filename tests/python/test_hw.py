@@ -1,6 +1,7 @@
 """The hardware twin (issue D): every RTL module against the C++ integer model, bit for bit
 (coordinates, ids, squared distances, computation counts, cycles), end to end on a simulated and
-a real frame, lint, elaboration-time parameter checks, and a gate-level run of a small netlist.
+a real frame through the full 20 x 10 design, lint, elaboration-time parameter checks, and a
+gate-level run of a small netlist.
 
 The RTL tests need verilator, iverilog and yosys (make deps installs them); without them they
 skip, except under CI=true where they fail."""
@@ -81,14 +82,6 @@ def test_array_rtl_equals_model(tmp_path, cfg):
         assert int(m["cycles"]) >= _core.hw_brute_force_cycles(SMALL, 40, 1)  # sanity: ran
     else:
         assert m["computations"].min() < m["computations"].max()  # early stops happened
-
-
-def test_array_rtl_full_size_verilator(tmp_path):
-    """The paper's 20 x 10 array, 5 bases, 16-bit addresses, in Verilator."""
-    need("verilator")
-    prm = hw.params()
-    cfg = {"nnt_enable": True, "nnt_mm2": 250 ** 2, "lookahead": 50, "ready_period": 5}
-    run_array(tmp_path, prm, cfg, 300, seed=3, simulator="verilator")
 
 
 def test_brute_force_cycles_rtl(tmp_path):
@@ -257,14 +250,15 @@ def test_bad_parameters_fail_elaboration(tmp_path):
 
 
 def test_gate_level_small_netlist(tmp_path):
-    """yosys synth_xilinx netlist of a small array, simulated with yosys' Xilinx cell models,
-    passes the same bit-exact test as the RTL."""
-    need("iverilog", "yosys")
+    """yosys synth_xilinx netlist of a small array, simulated with yosys' Xilinx cell models
+    (in Verilator: Icarus runs these models at about one cycle per second), passes the same
+    bit-exact test as the RTL."""
+    need("verilator", "yosys")
     prm = dict(SMALL)
     rep = hw.synthesize(prm, top="nn_array", out=tmp_path / "synth", netlist=True)
     assert rep["dsp"] == 3 * prm["rows"] * prm["lanes"]  # three DSP48E1 per distance unit
     vec = tmp_path / "vec"
     vec.mkdir()
     cfg = {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3}
-    run_array(vec, prm, cfg, 25, seed=5, simulator="iverilog",
+    run_array(vec, prm, cfg, 25, seed=5, simulator="verilator",
               netlist=tmp_path / "synth" / "netlist.v")
