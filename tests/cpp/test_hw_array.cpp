@@ -139,3 +139,70 @@ TEST(HwArray, BadInputIsRejected) {
 }
 
 }  // namespace
+
+// The front end (converter -> transform) feeds the array its frame's queries: every result of
+// the whole chain is the functional search's answer for that query, and stalls cost cycles only.
+#include "lidarnn/hw/frame_model.hpp"
+
+namespace {
+
+TEST(HwTop, ChainEqualsFunctionalSearch) {
+  using namespace lidarnn;
+  Calibration cal;
+  for (int c = 0; c < 4; ++c) {
+    cal.vertical_deg.push_back(-6.0 + 4.0 * c);
+    cal.horizontal_deg.push_back(c % 2 ? 2.5 : -1.5);
+  }
+  cal.rx_m = 0.02;
+  const ConversionTables t = ConversionTables::build(cal);
+  const int rings = 4, columns = 90;
+  std::mt19937 rng(17);
+  std::uniform_int_distribution<int> raw_d(200, 4000);
+  std::vector<uint16_t> raw(rings * columns), az(rings * columns);
+  std::vector<uint8_t> valid(rings * columns), chan = {0, 1, 2, 3};
+  for (int r = 0; r < rings; ++r)
+    for (int c = 0; c < columns; ++c) {
+      const size_t i = static_cast<size_t>(r) * columns + c;
+      valid[i] = (rng() % 10) != 0;
+      raw[i] = valid[i] ? static_cast<uint16_t>(raw_d(rng)) : 0;
+      az[i] = static_cast<uint16_t>(c * 400);
+    }
+  hw::FrameRaw f{rings, columns, raw.data(), az.data(), valid.data(), chan.data()};
+  const double T[16] = {0.6, -0.8, 0, 12.5, 0.8, 0.6, 0, -3.25, 0, 0, 1, 1.5, 0, 0, 0, 1};
+  const fixed::PoseQ P = hw::quantize_pose(T);
+  hw::ArrayParams p;
+  p.rows = 3; p.lanes = 4; p.bases = 2; p.addr_bits = 9; p.qfifo_depth = 2; p.rfifo_depth = 2;
+  std::vector<hw::BaseStore> bases = {hw::make_base(t, f, P), hw::make_base(t, f, P)};
+  const std::vector<hw::ConvertIn> slots = hw::frame_slots(t, f);
+  const std::vector<hw::ArrayQuery> q = hw::frame_queries(t, f, P);
+  hw::ArrayConfig c;
+  c.nnt_mm2 = 50 * 50;
+  c.lookahead = 5;
+  c.ready_period = 2;  // the result sink stalls: the FIFOs fill and the front end must stall
+  const hw::ArrayRun run = hw::simulate_top(p, bases, c, t, P, slots);
+  ASSERT_EQ(run.results.size(), q.size());
+  std::vector<hw::ArrayQuery> by_qid(rings * columns);
+  for (const auto& x : q) by_qid[x.qid] = x;
+  for (const hw::ArrayResult& r : run.results) {
+    hw::ArrayResult ref = hw::search_reference(p, bases, c, by_qid[r.qid]);
+    ref.cycle = r.cycle;
+    EXPECT_EQ(r, ref) << r.qid;
+    EXPECT_TRUE(r.found);
+    EXPECT_EQ(r.sq_dist_mm2, 0u);  // the frame is its own base: every point finds itself
+  }
+  // the standalone array fed the same queries at once is never slower
+  EXPECT_LE(hw::simulate_array(p, bases, c, q).cycles, run.cycles);
+}
+
+TEST(HwTop, PoseQuantization) {
+  const double T[16] = {1, 0, 0, 1.0, 0, 1, 0, -2.5, 0, 0, 1, 0.03125, 0, 0, 0, 1};
+  const lidarnn::fixed::PoseQ P = lidarnn::hw::quantize_pose(T);
+  EXPECT_EQ(P.r[0], 1 << 23);
+  EXPECT_EQ(P.t[0], 16000);
+  EXPECT_EQ(P.t[1], -40000);
+  EXPECT_EQ(P.t[2], 500);
+  const double bad[16] = {2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  EXPECT_THROW(lidarnn::hw::quantize_pose(bad), lidarnn::Error);
+}
+
+}  // namespace

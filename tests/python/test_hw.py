@@ -262,3 +262,20 @@ def test_gate_level_small_netlist(tmp_path):
     cfg = {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3}
     run_array(vec, prm, cfg, 25, seed=5, simulator="verilator",
               netlist=tmp_path / "synth" / "netlist.v")
+
+
+def test_precision_vs_float(sim_frames):
+    """What the integer formats cost against the float engines, on 300 columns of the
+    simulated frames (bases and queries share the columns, so storage positions agree)."""
+    frames, poses = sim_frames
+    sub = [_columns(f, 0, 300) for f in frames]
+    p = hw.precision_vs_float(sub[:2], poses[:2], sub[2], poses[2], nnt_m=0.2)
+    # conversion (< 0.9 mm, formats.hpp) plus the transform's 0.5 mm rounding, per axis
+    assert p["coord_err_vs_float64_mm"]["max"] < 1.5
+    assert p["coord_err_vs_float_path_mm"]["rms"] < 0.6
+    # an integer answer can differ only by a near tie: both points' errors, at most
+    # 2 * 2 * sqrt(3) * 1.5 mm farther than the float answer
+    e = p["nn_exact"]
+    assert e["queries"] > 3000
+    assert e["excess_mm_max"] <= 2 * 2 * np.sqrt(3) * 1.5
+    assert e["differ_fraction"] < 0.25
