@@ -535,6 +535,8 @@ def cli_report(a) -> int:
 
 def cli_simulate(a) -> int:
     import tempfile
+    if not 1 <= a.bases <= FULL["bases"]:
+        raise ValueError(f"--bases must be 1..{FULL['bases']} (the array holds {FULL['bases']})")
     frames = read_frames(a.input, a.bases + 1)
     poses = [np.eye(4)] * len(frames)
     if a.tum:

@@ -262,6 +262,20 @@ def test_gate_level_small_netlist(tmp_path):
     cfg = {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3}
     run_array(vec, prm, cfg, 25, seed=5, simulator="verilator",
               netlist=tmp_path / "synth" / "netlist.v")
+    # `lidarnn hw report` reads a synthesis folder's report
+    import io, json
+    from contextlib import redirect_stdout
+    from lidarnn.cli import main
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main(["hw", "report", "--json", "--out", str(tmp_path / "synth")]) == 0
+    r = json.loads(buf.getvalue())
+    assert {"lut", "ff", "dsp", "bram", "carry4", "fits"} <= set(r) and r["fits"] is True
+    assert r["lut"] > 0 and r["ff"] > 0 and r["carry4"] > 0
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        main(["hw", "report", "--out", str(tmp_path / "synth")])
+    assert "DSP48E1" in buf.getvalue() and "No timing closure" in buf.getvalue()
 
 
 def test_precision_vs_float(sim_frames):
@@ -279,3 +293,28 @@ def test_precision_vs_float(sim_frames):
     assert e["queries"] > 3000
     assert e["excess_mm_max"] <= 2 * 2 * np.sqrt(3) * 1.5
     assert e["differ_fraction"] < 0.25
+
+
+def test_cli_simulate_model_only(sim_frames, tmp_path, capsys):
+    """`lidarnn hw simulate` on a capture (model only here; the RTL runs in the end-to-end
+    tests): cycles, latency, computations."""
+    import json
+    from lidarnn.cli import main
+    from lidarnn.sim import simulate
+    path = tmp_path / "still.pcap"
+    simulate(path, frames=3, speed_mps=0.0, seed=4)
+    assert main(["hw", "simulate", str(path), "--bases", "1", "--simulator", "none", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["queries"] > 10000 and r["cycles"] > r["queries"] / 20
+    assert r["latency_ms_at_200MHz"] == pytest.approx(r["cycles"] / 200e3)
+    assert r["brute_force_cycles"] > r["cycles"]
+    assert main(["hw", "simulate", str(path), "--bases", "7"]) != 0  # clear error, no trace
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(Exception, match="lanes"):
+        _core.hw_array_simulate({"lanes": 7}, [], {}, np.zeros(0, np.uint32),
+                                np.zeros(0, np.uint32), np.zeros((0, 3), np.int32))
+    bases, qid, pos, q = random_case(SMALL, 3, seed=1)
+    with pytest.raises(Exception, match="lookahead"):
+        _core.hw_array_simulate(SMALL, bases, {"lookahead": 0}, qid, pos, q)
