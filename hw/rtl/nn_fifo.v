@@ -38,7 +38,9 @@ module nn_fifo #(
     end else begin
       if (do_push) wr_ptr <= wr_ptr + 1'b1;
       if (do_pop) rd_ptr <= rd_ptr + 1'b1;
-      count <= count + {{AW{1'b0}}, do_push} - {{AW{1'b0}}, do_pop};
+      // one adder per direction, in parallel: no two carry chains in series
+      if (do_push && !do_pop) count <= count + 1'b1;
+      else if (do_pop && !do_push) count <= count - 1'b1;
     end
   end
 endmodule

@@ -197,7 +197,9 @@ module nn_row #(
   reg [4*KW-1:0] t2_key;
   reg [2*KW-1:0] t3_key;
   reg [KW-1:0] t4_key;
-  reg [4:0] t1_pc;
+  reg [11:0] t1_nib;   // lanes kept, counted per 4 lanes (LUT logic, no carry chain)
+  reg [7:0] t2_pair;   // two 4-bit sums
+  reg [4:0] t3_pc;     // lanes kept by the group; added to the count one bank later
   wire [TL*KW-1:0] leaves = {{(TL - LANES) * KW{1'b1}}, s7_key};
   wire [8*KW-1:0] n_t1;
   wire [4*KW-1:0] n_t2;
@@ -218,12 +220,19 @@ module nn_row #(
     end
   endgenerate
   assign n_t4 = t3_key[KW +: KW] < t3_key[0 +: KW] ? t3_key[KW +: KW] : t3_key[0 +: KW];
-  reg [4:0] popcnt;
-  integer li;
-  always @* begin
-    popcnt = 5'd0;
-    for (li = 0; li < LANES; li = li + 1) popcnt = popcnt + {4'd0, s7_in[li]};
-  end
+  // popcount of the kept lanes, pipelined so that no bank holds two carry chains:
+  // T1 four 4-lane counts (bit 1 of a 4-bit count is the parity of its pairs), T2 two sums,
+  // T3 the total; computations += total at T3 -> T4, before the query's token passes T4
+  wire [15:0] in16 = {{(TL - LANES){1'b0}}, s7_in};
+  wire [11:0] n_nib;
+  generate
+    for (l = 0; l < 4; l = l + 1) begin : g_nib
+      wire a = in16[4 * l], b4 = in16[4 * l + 1], c = in16[4 * l + 2], d = in16[4 * l + 3];
+      assign n_nib[3 * l +: 3] = {a & b4 & c & d,
+                                  (a & b4) ^ (a & c) ^ (a & d) ^ (b4 & c) ^ (b4 & d) ^ (c & d),
+                                  a ^ b4 ^ c ^ d};
+    end
+  endgenerate
 
   always @(posedge clk) begin
     // data banks: no reset needed, every use is qualified by a reset grp/tok
@@ -235,7 +244,9 @@ module nn_row #(
     s5_d <= s4_d; s5_lv <= s4_lv; s5_rd <= s4_rd; s5_cell <= s4_cell; s5_hl <= n_hl;
     s6_d <= s5_d; s6_lv <= s5_lv; s6_rd <= s5_rd; s6_cell <= s5_cell;
     s7_key <= n_key; s7_in <= n_in;
-    t1_key <= n_t1; t1_pc <= popcnt;
+    t1_key <= n_t1; t1_nib <= n_nib;
+    t2_pair <= {{1'b0, t1_nib[11:9]} + {1'b0, t1_nib[8:6]}, {1'b0, t1_nib[5:3]} + {1'b0, t1_nib[2:0]}};
+    t3_pc <= {1'b0, t2_pair[7:4]} + {1'b0, t2_pair[3:0]};
     t2_key <= n_t2; t3_key <= n_t3; t4_key <= n_t4;
     if (rst) begin
       state <= S_IDLE;
@@ -259,7 +270,7 @@ module nn_row #(
         hit <= 1'b1;
         end_round <= hit_round + cfg_lp1;
       end
-      if (t1_grp) comps <= comps + {{(CW - 5){1'b0}}, t1_pc};
+      if (t3_grp) comps <= comps + {{(CW - 5){1'b0}}, t3_pc};
       if (t4_grp && t4_key < best) best <= t4_key;
       a_grp <= 1'b0;
       a_tok <= 1'b0;

@@ -254,7 +254,7 @@ def test_gate_level_small_netlist(tmp_path):
     (in Verilator: Icarus runs these models at about one cycle per second), passes the same
     bit-exact test as the RTL."""
     need("verilator", "yosys")
-    prm = dict(SMALL)
+    prm = dict(SMALL, rows=2, lanes=2)  # 4 distance units: synthesis in about a minute
     rep = hw.synthesize(prm, top="nn_array", out=tmp_path / "synth", netlist=True)
     assert rep["dsp"] == 3 * prm["rows"] * prm["lanes"]  # three DSP48E1 per distance unit
     vec = tmp_path / "vec"

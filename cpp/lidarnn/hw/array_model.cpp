@@ -5,7 +5,8 @@
 //   2 S2  squares (DSP48E1)            3 S3  dx^2 + dy^2      4 S4  + dz^2 = sq_dist_mm2
 //   5 S5  hit flags d <= NNT           6 S6  delay; end_round <- t_hit + L + 1 (first hit only)
 //   7 S7  mask round < end_round, key  8..11 T1..T4 minimum tree (10 -> 5 -> 3 -> 2 -> 1)
-//   then best <- min(best, T4) and computations += popcount (at T1 -> T2).
+//   then best <- min(best, T4); computations += the lanes kept (counted in T1..T3, added at
+//   T3 -> T4: only the final count is visible, after the token passes T4).
 // A row issues one group per cycle while t0 < end_round and t0 < max_n, then one token; the
 // token's arrival past T4 finishes the query. Groups issued before the hit's end_round reached
 // the issue stage are masked at S7 (they cost cycles, not results).
