@@ -151,8 +151,10 @@ module nn_array #(
   end
 
   // ---- result FIFO ----
+  // push on any finished row (the FIFO ignores it while full, exactly when grant is empty), so
+  // the one-hot's carry chain feeds only the row and the data mux, not the FIFO count
   nn_fifo #(.W(RSW), .DEPTH(RFIFO_DEPTH)) u_rfifo (
-    .clk(clk), .rst(rst), .push(|grant), .din(res_mux), .pop(r_ready),
+    .clk(clk), .rst(rst), .push(|row_done), .din(res_mux), .pop(r_ready),
     .head(r_data), .full(rf_full), .empty(rf_empty));
   assign r_valid = !rf_empty;
 endmodule
