@@ -277,8 +277,7 @@ def synthesize(prm: Optional[dict] = None, top: str = "lidarnn_top", out: Option
     _run([tool("yosys"), "-q", "-l", "yosys.log", "synth.ys"], out, timeout, f"yosys {top}")
     seconds = time.perf_counter() - t0
     rep = parse_stat((out / "stat.txt").read_text())
-    rep.update(depth=parse_ltp((out / "ltp.txt").read_text()), top=top, params=prm,
-               seconds=round(seconds, 1), yosys=_yosys_version())
+    rep.update(top=top, params=prm, seconds=round(seconds, 1), yosys=_yosys_version())
     (out / "report.json").write_text(json.dumps(rep, indent=2, sort_keys=True) + "\n")
     return rep
 
@@ -288,7 +287,8 @@ def _yosys_version() -> str:
 
 
 # LUT-equivalents of the LUT-based primitives (each is built from 6-input LUTs in a SLICEM)
-_LUT_CELLS = {"LUT1": 1, "LUT2": 1, "LUT3": 1, "LUT4": 1, "LUT5": 1, "LUT6": 1, "LUT6_2": 1,
+# INV: yosys leaves inverters as cells; counted as LUT1s (the vendor flow folds most into LUTs)
+_LUT_CELLS = {"INV": 1, "LUT1": 1, "LUT2": 1, "LUT3": 1, "LUT4": 1, "LUT5": 1, "LUT6": 1, "LUT6_2": 1,
               "SRL16E": 1, "SRLC32E": 1, "RAM32X1D": 2, "RAM64X1D": 2, "RAM128X1D": 4,
               "RAM32M": 4, "RAM64M": 4, "RAM32X1S": 1, "RAM64X1S": 1, "RAM128X1S": 2,
               "RAM256X1S": 4}
@@ -307,17 +307,11 @@ def parse_stat(text: str) -> dict:
     carry4 = cells.get("CARRY4", 0)
     rep = {"lut": lut, "ff": ff, "dsp": dsp, "bram": bram, "carry4": carry4,
            "lutram": sum(n * _LUT_CELLS[c] for c, n in cells.items() if c.startswith("RAM") and c in _LUT_CELLS),
+           "srl": sum(n for c, n in cells.items() if c.startswith("SRL")),
            "cells": cells, "device": DEVICE["name"]}
     rep["utilisation"] = {k: rep[k] / DEVICE[k] for k in ("lut", "ff", "dsp", "bram", "carry4")}
     rep["fits"] = all(rep[k] <= DEVICE[k] for k in ("lut", "ff", "dsp", "bram", "carry4"))
     return rep
-
-
-def parse_ltp(text: str) -> dict:
-    """yosys `ltp -noff`: the longest path in cells between flip-flops (or ports)."""
-    m = re.search(r"Longest topological path in \S+ \(length=(\d+)\)", text)
-    path = re.findall(r"^\s+\d+:\s+(\S+)", text, re.M)
-    return {"longest_path_cells": int(m.group(1)) if m else None, "path": path[:60]}
 
 
 def format_report(rep: dict) -> str:
@@ -363,13 +357,13 @@ def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
                     if v.get("attributes", {}).get("top") or len(d["modules"]) == 1] or \
         [next(iter(d["modules"].items()))]
     cells = mod["cells"]
-    bitname = {}
+    bitnames: dict = {}  # a register's bits also carry the names of wires aliasing them
     for n, nn in mod["netnames"].items():
         if n.startswith("$"):
             continue
-        for i, b in enumerate(nn["bits"]):
+        for b in nn["bits"]:
             if isinstance(b, int):
-                bitname.setdefault(b, n)
+                bitnames.setdefault(b, []).append(n)
     driver = {}
     for cn, c in cells.items():
         for port, bits in c["connections"].items():
@@ -424,7 +418,7 @@ def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
         if not seq(c) or not c["type"].startswith("FD"):
             continue
         q = c["connections"].get("Q", [None])[0]
-        label = bank_of(bitname.get(q, "")) if q is not None else None
+        label = next((x for x in map(bank_of, bitnames.get(q, [])) if x), None)
         if label is None:
             continue
         a = (0, 0, 0, 0)
