@@ -15,6 +15,7 @@ void bind_organize(nb::module_& m);
 void bind_nn(nb::module_& m);
 void bind_nn_peak(nb::module_& m);
 void bind_odometry(nb::module_& m);
+void bind_hw(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "lidarnn C++ core (private; use the lidarnn package)";
@@ -29,4 +30,5 @@ NB_MODULE(_core, m) {
   bind_nn(m);
   bind_nn_peak(m);
   bind_odometry(m);
+  bind_hw(m);
 }
