@@ -196,6 +196,9 @@ TEST(Odometry, FollowsAKnownPathAndFlagsBadFrames) {
   EXPECT_LE(odo.cache_stats().bases, 5u);
   Frame empty;
   EXPECT_FALSE(odo.register_frame(empty).ok);
+  Frame torn = lidarnn_test::organized_scan(scene, T0, 900, 3'000'000'000, 20);
+  torn.first.stamp_ns.resize(10);  // arrays that disagree: flagged, not read past their end
+  EXPECT_NE(odo.register_frame(torn).flag.find("inconsistent"), std::string::npos);
   odometry::OdometryConfig bad;
   bad.engine = "nope";
   EXPECT_THROW(odometry::Odometry{bad}, Error);

@@ -146,7 +146,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
     return rep;
   };
   if (f.rings <= 0 || f.columns <= 0 || f.first.valid.size() != f.cells() ||
-      f.first.xyz_m.size() != 3 * f.cells())
+      f.first.xyz_m.size() != 3 * f.cells() || f.first.stamp_ns.size() != f.cells())
     return flag("frame grid arrays are inconsistent");
   if (f.valid_points() == 0) return flag("frame has no valid cell");
   if (have_base_ && (f.rings != cache_.rings() || f.columns != cache_.columns()))
