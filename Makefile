@@ -78,7 +78,7 @@ sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn
 	  rm -f $(ASAN_PKG)/lidarnn/_core*.so && cp build/py-asan/_core*.so $(ASAN_PKG)/lidarnn/
 	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
 	  ASAN_OPTIONS=detect_leaks=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-	  PYTHONPATH=$(ASAN_PKG) $(PY) -m pytest -q -p no:cacheprovider tests/python
+	  LIDARNN_HW_DIR=$(CURDIR)/hw PYTHONPATH=$(ASAN_PKG) $(PY) -m pytest -q -p no:cacheprovider tests/python
 
 tsan: deps  ## the frame cache (one writer, two readers) and odometry C++ tests under ThreadSanitizer
 	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
