@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import random
-import socket
 import sys
 import tempfile
 import threading
@@ -23,6 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
 import lidarnn  # noqa: E402
 from lidarnn import _core  # noqa: E402
+from lidarnn.io import free_port_offset  # noqa: E402
 from lidarnn.sim import simulate  # noqa: E402
 
 RSS_BOUND_MIB = 64  # growth allowed from start to end (queues are bounded; frames are dropped)
@@ -35,20 +34,6 @@ def rss_mib() -> float:
     return float("nan")
 
 
-def free_offset() -> int:
-    rng = random.Random(11)
-    for _ in range(50):
-        off = rng.randrange(20000, 40000)
-        try:
-            for port in (6699 + off, 7788 + off):
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                    s.bind(("127.0.0.1", port))
-            return off
-        except OSError:
-            continue
-    raise SystemExit("no free UDP ports")
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -58,7 +43,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         pcap = Path(tmp) / "flood.pcap"
         simulate(pcap, frames=50, seed=9)  # 5 s of packets: 0.5 s per replay at 10x
-        off = free_offset()
+        off = free_port_offset(11)
         stop = threading.Event()
         sent = {"own": 0, "foreign": 0}
 

@@ -3,14 +3,13 @@ Each must give the same frames as the pcap of the same packets."""
 
 from __future__ import annotations
 
-import random
-import socket
 import threading
 
 import numpy as np
 import pytest
 
 import lidarnn
+from lidarnn.io import free_port_offset
 from lidarnn import _core
 from conftest import real_file
 from test_bad_input import read_datagrams, same
@@ -107,17 +106,10 @@ def test_real_bags_read_every_packet():
 
 
 def _free_offset():
-    rng = random.Random(7)
-    for _ in range(50):
-        off = rng.randrange(20000, 40000)
-        try:
-            for port in (6699 + off, 7788 + off):
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                    s.bind(("127.0.0.1", port))
-            return off
-        except OSError:
-            continue
-    pytest.fail("no free UDP ports on loopback")
+    try:
+        return free_port_offset(7)
+    except OSError as e:
+        pytest.fail(str(e))
 
 
 def _live(capture, rate, extra_senders=(), **opts):
