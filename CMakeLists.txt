@@ -27,7 +27,8 @@ set(LIDARNN_SANITIZE "" CACHE STRING "Sanitizers, e.g. address,undefined")
 # libFuzzer targets (fuzz/*.cpp, clang only): the core is instrumented for coverage
 option(LIDARNN_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 if(LIDARNN_FUZZ)
-  add_compile_options(-fsanitize=fuzzer-no-link)
+  add_compile_options(-fsanitize=fuzzer-no-link
+    -fsanitize-coverage-ignorelist=${CMAKE_CURRENT_SOURCE_DIR}/fuzz/coverage_ignorelist.txt)
 endif()
 if(LIDARNN_SANITIZE)
   add_compile_options(-fsanitize=${LIDARNN_SANITIZE} -fno-omit-frame-pointer)

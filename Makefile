@@ -9,7 +9,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python test-hw synth bench bench-odometry sanitize sanitize-python tsan fuzz flood clean
+.PHONY: deps venv demo test test-cpp test-python test-hw synth bench bench-odometry sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -80,11 +80,11 @@ sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn
 	  ASAN_OPTIONS=detect_leaks=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
 	  LIDARNN_HW_DIR=$(CURDIR)/hw PYTHONPATH=$(ASAN_PKG) $(PY) -m pytest -q -p no:cacheprovider tests/python
 
-tsan: deps  ## the frame cache (one writer, two readers) and odometry C++ tests under ThreadSanitizer
+tsan: deps  ## the frame cache (one writer, two readers), odometry and live UDP C++ tests under ThreadSanitizer
 	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
 	  -DLIDARNN_SANITIZE=thread
 	cmake --build build/tsan -j $(JOBS)
-	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*'
+	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*'
 
 flood: venv  ## live UDP at 10x the sensor rate for 60 s plus a foreign host (bench/flood.py)
 	$(PY) bench/flood.py --seconds 60 -o bench/results/flood.json
@@ -92,24 +92,47 @@ flood: venv  ## live UDP at 10x the sensor rate for 60 s plus a foreign host (be
 FUZZ_SECONDS ?= 60
 FUZZ_RUNS ?=
 FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS))
-FUZZ_CXX = reader pcap calibration
-fuzz: venv  ## every fuzz target for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
+# max_len: 8 KB holds six packets, so every decoder, split and calibration path is reachable, and
+# short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s)
+FUZZ_TARGETS ?= reader pcap calibration formats
+fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
 	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
 	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
 	  -DLIDARNN_FUZZ=ON -DLIDARNN_SANITIZE=address,undefined -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF
 	cmake --build build/fuzz -j $(JOBS)
 	$(PY) fuzz/make_seeds.py
 	$(PY) -m pip install -q atheris
-	set -e; for t in $(FUZZ_CXX); do \
+	set -e; for t in $(FUZZ_TARGETS); do \
 	  mkdir -p build/fuzz/corpus/$$t; \
-	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then build/fuzz/fuzz_$$t fuzz/regressions/$$t/*; fi; \
-	  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 build/fuzz/fuzz_$$t build/fuzz/corpus/$$t \
-	    build/fuzz/seeds/fuzz_$$t $(FUZZ_LIMIT) -max_len=200000 -rss_limit_mb=2048 -timeout=20 \
+	  case $$t in calibration) len=32768;; formats) len=300000;; *) len=8192;; esac; \
+	  if [ $$t = formats ]; then run="env PYTHONPATH=python $(PY) fuzz/fuzz_formats.py"; \
+	  else run=build/fuzz/fuzz_$$t; fi; \
+	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then $$run fuzz/regressions/$$t/*; fi; \
+	  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 $$run build/fuzz/corpus/$$t \
+	    build/fuzz/seeds/fuzz_$$t $(FUZZ_LIMIT) -max_len=$$len -rss_limit_mb=2048 -timeout=20 \
 	    -print_final_stats=1 -artifact_prefix=build/fuzz/crash-$$t- 2>&1 | tail -12; \
 	  test $${PIPESTATUS[0]} -eq 0; done
-	mkdir -p build/fuzz/corpus/formats
-	PYTHONPATH=python $(PY) fuzz/fuzz_formats.py build/fuzz/corpus/formats build/fuzz/seeds/fuzz_formats \
-	  $(FUZZ_LIMIT) -max_len=300000 -print_final_stats=1 -artifact_prefix=build/fuzz/crash-formats- 2>&1 | tail -12
+
+# Line and region coverage of the corpora `make fuzz` grew: the targets rebuilt with clang's
+# source-based coverage (no sanitizers), each corpus replayed once (-runs=0), llvm-cov per file.
+fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input code (after make fuzz)
+	CC=clang CXX=clang++ cmake -S . -B build/fuzz-cov -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+	  -DLIDARNN_FUZZ=ON -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF \
+	  -DCMAKE_CXX_FLAGS="-fprofile-instr-generate -fcoverage-mapping" \
+	  -DCMAKE_EXE_LINKER_FLAGS="-fprofile-instr-generate"
+	cmake --build build/fuzz-cov -j $(JOBS)
+	rm -f build/fuzz-cov/*.profraw
+	for t in reader pcap calibration; do \
+	  LLVM_PROFILE_FILE=build/fuzz-cov/$$t.profraw build/fuzz-cov/fuzz_$$t -runs=0 \
+	    build/fuzz/corpus/$$t fuzz/regressions/$$t 2>&1 | grep -E "INITED|DONE" | tail -1; done
+	llvm-profdata merge -o build/fuzz-cov/all.profdata build/fuzz-cov/*.profraw
+	llvm-cov report build/fuzz-cov/fuzz_reader -object build/fuzz-cov/fuzz_pcap \
+	  -object build/fuzz-cov/fuzz_calibration -instr-profile build/fuzz-cov/all.profdata \
+	  $(addprefix $(CURDIR)/cpp/lidarnn/,source sensors reader frame convert) | tee build/fuzz-cov/report.txt
+	$(PY) -m pip install -q coverage atheris
+	PYTHONPATH=python $(PY) -m coverage run --include='*/lidarnn/formats.py' fuzz/fuzz_formats.py \
+	  -runs=0 build/fuzz/corpus/formats 2>&1 | grep -E "INITED|DONE" | tail -1
+	$(PY) -m coverage report
 
 clean:
 	rm -rf build demo .venv

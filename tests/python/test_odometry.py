@@ -183,3 +183,19 @@ def test_live_odometry_loses_no_frame(drive, rate):
     assert len(live.results) == len(ref.results)
     assert np.abs(live.poses - ref.poses).max() < 1e-9  # the same frames, the same poses
     assert len(live.latency_ms) == len(live.results)
+
+
+def test_readme_api_top_level_odometry(drive):
+    """The README's usage block: lidarnn.Odometry over lidarnn.open."""
+    pcap, _ = drive
+    odom = lidarnn.Odometry(engine="exact")
+    assert lidarnn.Odometry is Odometry
+    complete = []
+    for frame in lidarnn.open(str(pcap)):
+        T_world_sensor = odom.register(frame)
+        complete.append(frame.meta["complete"])
+    assert T_world_sensor.shape == (4, 4) and np.isfinite(T_world_sensor).all()
+    # every whole revolution registers; the partial last one may be flagged (too few matches)
+    assert sum(complete) == 12
+    assert all(r.ok for r, c in zip(odom.results, complete) if c)
+    assert 1 <= odom.cache_stats()["bases"] <= 5
