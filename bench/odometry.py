@@ -187,7 +187,10 @@ def hdl32_pair() -> list[dict]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-o", "--output", help="JSON file to write")
-    ap.add_argument("--frames", type=int, default=30)
+    # 20 frames (2 s): the simulated scenes are finite, and past about 2.4 s the faster paths
+    # reach a building (street, 10 m/s and 20 deg/s) or leave the room through a wall, which
+    # measures the end of the scene, not the odometry
+    ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--peers", default=",".join(PEERS), help="comma-separated subset")
     a = ap.parse_args()
     rows = []

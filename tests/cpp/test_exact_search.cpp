@@ -11,7 +11,9 @@
 #include <random>
 #include <vector>
 
+#include "lidarnn/error.hpp"
 #include "lidarnn/nn/brute_force.hpp"
+#include "lidarnn/nn/engine.hpp"
 #include "lidarnn/nn/exact_search.hpp"
 #include "lidarnn/nn/kdtree.hpp"
 
@@ -235,6 +237,23 @@ void check_case(const Case& cs, unsigned seed) {
       exact.query(q.data(), n, opt, got2);
       expect_same(got2, got, "threads 2");
       EXPECT_EQ(got2.computations, got.computations);
+      // hints (QueryOptions::hint_*) change where the walk starts, never the answer: the
+      // right neighbours, other queries' neighbours, and out-of-range or invalid cells
+      std::vector<int32_t> hb(n), hi(n);
+      std::uniform_int_distribution<int32_t> any(-3, 40000);
+      for (int variant = 0; variant < 3; ++variant) {
+        for (size_t i = 0; i < n; ++i) {
+          const size_t src = variant == 1 ? (i * 7 + 3) % n : i;
+          hb[i] = variant == 2 ? any(rng) % 8 - 1 : want.base[src * k];
+          hi[i] = variant == 2 ? any(rng) : want.index[src * k];
+        }
+        QueryOptions ho = opt;
+        ho.hint_base = hb.data();
+        ho.hint_index = hi.data();
+        QueryResult hinted;
+        exact.query(q.data(), n, ho, hinted);
+        expect_same(hinted, want, "hinted");
+      }
       const Stats s = computation_stats(got, q);
       // a rotated sensor sees other walls than the bases: far neighbours, wide searches
       EXPECT_LT(s.mean, (cs.any_rotation ? 0.5 : 0.1) * set.points()) << what;
@@ -426,6 +445,48 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
 // The oracle's float32 pass must not change a bit: BruteForce against the plainest float64 loop
 // (every point offered to a KBest), on scans with ties (a frame twice), queries near and far,
 // a centre far from the origin, and a spread too large for the float pass (float64 alone).
+// An engine rebuilt over bases it shares by key with an earlier one (the odometry's sliding
+// window) answers exactly as a fresh engine, computation counts included.
+TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
+  std::mt19937 rng(21);
+  Sensor sensor;
+  sensor.dropped_columns = 30;
+  std::vector<Frame> frames;
+  for (int b = 0; b < 4; ++b) frames.push_back(scan(sensor, random_pose(rng, 2.0, false), rng));
+  std::vector<BaseFrameView> all = views(frames);
+  for (size_t b = 0; b < all.size(); ++b) all[b].key = 100 + b;
+  const std::vector<BaseFrameView> first(all.begin(), all.begin() + 3);  // keys 100..102
+  const std::vector<BaseFrameView> next(all.begin() + 1, all.end());     // 101..103
+  std::vector<double> q;
+  add_frame_queries(frames[0], Eigen::Isometry3d(Eigen::Translation3d(0.05, -0.03, 0.01)), q);
+  q = subsample(q, 5);
+  const size_t n = q.size() / 3;
+  const Engine old_engine("exact", first);
+  const Engine reused("exact", next, &old_engine), fresh("exact", next);
+  for (double max_d : {kInf, 0.5}) {
+    QueryOptions opt;
+    opt.max_distance_m = max_d;
+    QueryResult a, b;
+    reused.query(q.data(), n, opt, a);
+    fresh.query(q.data(), n, opt, b);
+    expect_same(a, b, "reused vs fresh");
+    EXPECT_EQ(a.computations, b.computations);
+  }
+  // the brute-force and k-d tree engines share the reused world points
+  for (const char* m : {"brute", "kdtree"}) {
+    const Engine o(m, first), r(m, next, &o), f(m, next);
+    QueryResult a, b;
+    r.query(q.data(), n, QueryOptions{}, a);
+    f.query(q.data(), n, QueryOptions{}, b);
+    expect_same(a, b, m);
+  }
+  // a key given to another grid is refused, not trusted
+  std::vector<BaseFrameView> wrong = next;
+  wrong[0].columns /= 2;
+  wrong[0].rings *= 2;
+  EXPECT_THROW(Engine("exact", wrong, &old_engine), lidarnn::Error);
+}
+
 TEST(BruteForce, FloatPassEqualsPlainFloat64) {
   std::mt19937 rng(11);
   Sensor s;

@@ -104,6 +104,7 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   qo.nnt_m = opt.nnt_m;
   qo.lookahead = opt.lookahead;
   nn::QueryResult nnr;
+  std::vector<int32_t> hint_base, hint_index;
   Eigen::Isometry3d T = T_init;
   for (int it = 0; it < opt.max_iterations; ++it) {
     auto t0 = Clock::now();
@@ -111,6 +112,12 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     res.transform_ms += ms_since(t0);
     t0 = Clock::now();
     search(q.data(), n, qo, nnr);
+    // the next iteration starts each query's search at this neighbour (the exact engine's walk
+    // then begins with a tight radius; answers do not depend on it)
+    hint_base.assign(nnr.base.begin(), nnr.base.end());
+    hint_index.assign(nnr.index.begin(), nnr.index.end());
+    qo.hint_base = hint_base.data();
+    qo.hint_index = hint_index.data();
     res.search_ms += ms_since(t0);
     t0 = Clock::now();
     Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();

@@ -8,7 +8,14 @@
 
 namespace lidarnn::nn {
 
-BaseSet::BaseSet(const std::vector<BaseFrameView>& frames) {
+const Base* BaseSet::find(uint64_t key) const {
+  if (key == 0) return nullptr;
+  for (const Base& b : bases_)
+    if (b.key == key) return &b;
+  return nullptr;
+}
+
+BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse) {
   size_t all_cells = 0;  // an upper bound of the valid points: no reallocation below
   for (const BaseFrameView& f : frames)
     all_cells += static_cast<size_t>(std::max(0, f.rings)) * static_cast<size_t>(std::max(0, f.columns));
@@ -21,7 +28,21 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames) {
       throw Error("base " + std::to_string(bi) + ": empty or unshaped frame");
     if (!f.T_world_base.matrix().allFinite())
       throw Error("base " + std::to_string(bi) + ": pose is not finite");
+    if (const Base* old = reuse ? reuse->find(f.key) : nullptr) {
+      if (old->rings != f.rings || old->columns != f.columns)
+        throw Error("base " + std::to_string(bi) + ": key reused for another grid");
+      Base b = *old;  // the same points at the same pose: no transform again
+      b.first = wx_.size();
+      wx_.insert(wx_.end(), b.wx.begin(), b.wx.end());
+      wy_.insert(wy_.end(), b.wy.begin(), b.wy.end());
+      wz_.insert(wz_.end(), b.wz.begin(), b.wz.end());
+      cell_of_.insert(cell_of_.end(), b.cell.begin(), b.cell.end());
+      base_of_.insert(base_of_.end(), b.cell.size(), static_cast<int32_t>(bi));
+      bases_.push_back(std::move(b));
+      continue;
+    }
     Base b;
+    b.key = f.key;
     b.rings = f.rings;
     b.columns = f.columns;
     b.T_world_base = f.T_world_base;

@@ -24,6 +24,10 @@ struct BaseFrameView {
   const float* xyz_m = nullptr;     ///< rings * columns * 3, sensor frame; NaN where invalid
   const uint8_t* valid = nullptr;   ///< rings * columns; null = valid wherever xyz is finite
   Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
+  /// Names these points at this pose across rebuilds (0: none). An engine rebuilt over a base
+  /// set that shares keyed frames with an earlier engine reuses their prepared data (world
+  /// points, leaves) instead of recomputing it; the caller keeps a key for one content only.
+  uint64_t key = 0;
 };
 
 struct Base {
@@ -35,12 +39,15 @@ struct Base {
   std::vector<double> wx, wy, wz;
   std::vector<int32_t> cell;        ///< cell index of each valid point
   size_t first = 0;                 ///< offset of this base's points in BaseSet's flat arrays
+  uint64_t key = 0;                 ///< BaseFrameView::key
 };
 
 class BaseSet {
  public:
   /// Throws lidarnn::Error on inconsistent shapes or non-finite poses.
-  explicit BaseSet(const std::vector<BaseFrameView>& frames);
+  explicit BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse = nullptr);
+  /// The base of `reuse` with this key (nullptr: none or key 0).
+  const Base* find(uint64_t key) const;
   const std::vector<Base>& bases() const { return bases_; }
   size_t size() const { return bases_.size(); }
   size_t points() const { return wx_.size(); }  ///< valid points over all bases
@@ -65,6 +72,10 @@ struct QueryOptions {
   double nnt_m = 0.0;            ///< paper engine: early-stop threshold (not a cut-off)
   int lookahead = 50;            ///< paper engine: candidates checked after the first NNT hit
   int threads = 1;
+  /// Optional, one per query (-1: none): a neighbour found before, e.g. by the previous ICP
+  /// iteration. The exact engine starts its walk there; no engine's answer depends on them.
+  const int32_t* hint_base = nullptr;
+  const int32_t* hint_index = nullptr;
 };
 
 /// Results for n queries, k neighbours each, row-major (n, k); unfound slots: sq_dist inf,

@@ -1,6 +1,7 @@
 #include "lidarnn/nn/engine.hpp"
 
 #include <chrono>
+#include <utility>
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/brute_force.hpp"
@@ -15,9 +16,9 @@ const std::vector<std::string>& Engine::methods() {
   return m;
 }
 
-template <class E>
-void Engine::make() {
-  auto e = std::make_shared<E>(*set_);
+template <class E, class... Args>
+void Engine::make(Args&&... args) {
+  auto e = std::make_shared<E>(*set_, std::forward<Args>(args)...);
   engine_ = e;
   query_ = [e](const double* q, size_t n, const QueryOptions& o, QueryResult& r) {
     e->query(q, n, o, r);
@@ -25,11 +26,18 @@ void Engine::make() {
 }
 
 Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& bases)
+    : Engine(method, bases, nullptr) {}
+
+Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& bases,
+               const Engine* reuse)
     : method_(method) {
   const auto t0 = std::chrono::steady_clock::now();
-  set_ = std::make_unique<BaseSet>(bases);
+  set_ = std::make_unique<BaseSet>(bases, reuse ? reuse->set_.get() : nullptr);
   if (method == "brute") make<BruteForce>();
-  else if (method == "exact") make<ExactSearch>();
+  else if (method == "exact")
+    make<ExactSearch>(reuse && reuse->method_ == "exact"
+                          ? static_cast<const ExactSearch*>(reuse->engine_.get())
+                          : nullptr);
   else if (method == "kdtree") make<KdTree>();
   else if (method == "paper") {
     make<PaperSearch>();
@@ -67,8 +75,10 @@ void query_merged(const std::vector<const Engine*>& engines, const double* q_wor
   for (const Engine* e : engines)
     if (e->bases().size() != 1) throw Error("merged search: one base per engine");
   out.reset(n, 1);
+  QueryOptions one = opt;  // hints name merged bases, not each engine's own
+  one.hint_base = one.hint_index = nullptr;
   for (size_t b = 0; b < engines.size(); ++b) {
-    engines[b]->query(q_world, n, opt, scratch);
+    engines[b]->query(q_world, n, one, scratch);
     for (size_t i = 0; i < n; ++i) {
       out.computations[i] += scratch.computations[i];
       // strictly better only: an equal distance stays with the earlier (lower) base

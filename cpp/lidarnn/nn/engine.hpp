@@ -18,6 +18,10 @@ class Engine {
  public:
   /// Throws lidarnn::Error on an unknown method or inconsistent frames.
   Engine(const std::string& method, const std::vector<BaseFrameView>& bases);
+  /// The same, reusing what `reuse` (an earlier engine of the same method, or nullptr) prepared
+  /// for the bases it shares by BaseFrameView::key: world points, and the exact engine's leaves.
+  /// Answers are those of a fresh engine.
+  Engine(const std::string& method, const std::vector<BaseFrameView>& bases, const Engine* reuse);
   Engine(Engine&&) noexcept;
   Engine& operator=(Engine&&) noexcept;
   ~Engine();
@@ -37,8 +41,8 @@ class Engine {
   static const std::vector<std::string>& methods();
 
  private:
-  template <class E>
-  void make();
+  template <class E, class... Args>
+  void make(Args&&... args);
 
   std::string method_;
   std::unique_ptr<BaseSet> set_;

@@ -19,7 +19,8 @@
 // answer, and skipping it is exact. w only shrinks during a query, so a box skipped stays
 // skippable; a box taken from the stack is tested again against the current w.
 //
-// The order of the walk (nearest box first, the Morton order of the leaves, where a leaf ends)
+// The order of the walk (nearest box first, the Morton order of the leaves, where a leaf ends,
+// the seed leaves visited first: a caller's hint, the previous query's leaf, the greedy descent)
 // only decides how fast w shrinks, never which points can be skipped.
 #include "lidarnn/nn/exact_search.hpp"
 
@@ -68,46 +69,44 @@ void clear(ExactSearch::Siblings& s) {
 
 }  // namespace
 
-ExactSearch::ExactSearch(const BaseSet& set) {
+ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   const auto t0 = std::chrono::steady_clock::now();
   const double* wx = set.wx().data();
   const double* wy = set.wy().data();
   const double* wz = set.wz().data();
-  const int32_t* cell_of = set.cell_of().data();
 
   // 1. Leaves: runs of consecutive valid points of one ring of one base, at most kBlock, cut
   // at depth edges; their boxes rounded outwards to float, their centres for the ordering.
-  struct Run {
-    float lo[3], hi[3];
-    uint32_t first, count;
-  };
-  struct Centre {
-    float c[3];
-    uint32_t run;
-  };
-  std::vector<Run> runs;
-  std::vector<Centre> cs;
-  runs.reserve(set.points() / 2 + set.size() * 64 + 1);
-  cs.reserve(runs.capacity());
-  auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
-    cs.push_back({{static_cast<float>(0.5 * (lo[0] + hi[0])), static_cast<float>(0.5 * (lo[1] + hi[1])),
-                   static_cast<float>(0.5 * (lo[2] + hi[2]))},
-                  static_cast<uint32_t>(runs.size())});
-    runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
-                    {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
-                    static_cast<uint32_t>(first), static_cast<uint32_t>(count)});
-  };
+  // Runs depend on their base alone: a keyed base of `reuse` keeps its runs.
+  base_runs_.clear();
+  base_keys_.clear();
   for (const Base& b : set.bases()) {
-    const size_t j0 = b.first, j1 = b.first + b.cell.size();
+    base_keys_.push_back(b.key);
+    const std::vector<Run>* old = nullptr;
+    if (reuse != nullptr && b.key != 0)
+      for (size_t o = 0; o < reuse->base_keys_.size(); ++o)
+        if (reuse->base_keys_[o] == b.key) old = &reuse->base_runs_[o];
+    if (old != nullptr) {
+      base_runs_.push_back(*old);
+      continue;
+    }
+    std::vector<Run> runs;
+    runs.reserve(b.cell.size() / 2 + 64);
+    auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
+      runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
+                      {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
+                      static_cast<uint32_t>(first), static_cast<uint32_t>(count)});
+    };
+    const size_t m = b.cell.size();
     int32_t ring_end = -1;  // first cell past the current point's ring
-    size_t first = j0, count = 0;
+    size_t first = 0, count = 0;
     double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-    for (size_t j = j0; j < j1; ++j) {
-      const double x = wx[j], y = wy[j], z = wz[j];
-      const bool new_ring = cell_of[j] >= ring_end;
-      if (new_ring) ring_end = (cell_of[j] / b.columns + 1) * b.columns;
+    for (size_t j = 0; j < m; ++j) {
+      const double x = b.wx[j], y = b.wy[j], z = b.wz[j];
+      const bool new_ring = b.cell[j] >= ring_end;
+      if (new_ring) ring_end = (b.cell[j] / b.columns + 1) * b.columns;
       const bool fresh = count == 0 || new_ring || count == kBlock ||
-                         !(sq_dist_m2(x, y, z, wx[j - 1], wy[j - 1], wz[j - 1]) <= kJumpM * kJumpM);
+                         !(sq_dist_m2(x, y, z, b.wx[j - 1], b.wy[j - 1], b.wz[j - 1]) <= kJumpM * kJumpM);
       if (fresh) {
         if (count > 0) close_run(first, count, lo, hi);
         first = j;
@@ -125,6 +124,28 @@ ExactSearch::ExactSearch(const BaseSet& set) {
       hi[2] = std::max(hi[2], z);
     }
     if (count > 0) close_run(first, count, lo, hi);
+    base_runs_.push_back(std::move(runs));
+  }
+  // all runs, first as an offset into the BaseSet's flat arrays, with their centres
+  struct Centre {
+    float c[3];
+    uint32_t run;
+  };
+  std::vector<Run> runs;
+  std::vector<Centre> cs;
+  size_t total_runs = 0;
+  for (const auto& r : base_runs_) total_runs += r.size();
+  runs.reserve(total_runs);
+  cs.reserve(total_runs);
+  for (size_t bi = 0; bi < base_runs_.size(); ++bi) {
+    const size_t off = set.bases()[bi].first;
+    for (Run u : base_runs_[bi]) {
+      u.first += static_cast<uint32_t>(off);
+      // the centre of the float box: the double box's centre is not kept; only the order uses it
+      cs.push_back({{0.5f * u.lo[0] + 0.5f * u.hi[0], 0.5f * u.lo[1] + 0.5f * u.hi[1], 0.5f * u.lo[2] + 0.5f * u.hi[2]},
+                    static_cast<uint32_t>(runs.size())});
+      runs.push_back(u);
+    }
   }
   const size_t nl = runs.size();
 
@@ -192,6 +213,11 @@ ExactSearch::ExactSearch(const BaseSet& set) {
   // each other in memory too (measured: twice as fast on the 145,000-point Helios bases as
   // reading the points in scan order from the BaseSet). And their boxes (level 0).
   const int32_t* base_of = set.base_of().data();
+  const int32_t* cell_of = set.cell_of().data();
+  cell_first_.assign(1, 0);
+  for (const Base& b : set.bases())
+    cell_first_.push_back(cell_first_.back() + static_cast<size_t>(b.rings) * b.columns);
+  leaf_of_cell_.assign(cell_first_.back(), -1);
   leaves_.clear();
   leaves_.reserve(nl);
   boxes_.clear();
@@ -211,6 +237,7 @@ ExactSearch::ExactSearch(const BaseSet& set) {
       lf.z[j] = real ? wz[src] : NAN;
       lf.base[j] = real ? base_of[src] : -1;
       lf.cell[j] = real ? cell_of[src] : -1;
+      if (real) leaf_of_cell_[cell_first_[base_of[src]] + cell_of[src]] = static_cast<int32_t>(i);
     }
     leaves_.push_back(lf);
     Siblings& s = boxes_[0][i / kFanout];
@@ -264,6 +291,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     };
     std::vector<Entry> stack(static_cast<size_t>(kFanout) * (top + 2));
     KBest best;
+    const bool hinted = opt.hint_base != nullptr && opt.hint_index != nullptr;
     size_t hint = 0;  // the leaf of the last nearest neighbour found: where the next query starts
     for (size_t qi = begin; qi < end; ++qi) {
       if (qi % kHintRun == 0) hint = 0;
@@ -297,28 +325,48 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             if (best.d[0] == d[j]) hint = leaf;
           }
       };
-      // 1. A first radius from two leaves: the one that held the previous query's nearest
-      // neighbour (queries come in scan order, so it is usually near), and the one reached
-      // straight down by the least bound at every level (no sorting, no stack); the full walk
-      // below then starts with a small w.
-      const size_t seed_prev = hint;
-      visit_leaf(seed_prev);
-      size_t seed = 0;
-      for (int level = top; level > 0; --level) {
-        const int real = bounds(level, seed);
-        int arg = 0;
-        for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
-        seed = seed * kFanout + arg;
+      // 1. A first radius. Given a hint (this query's earlier neighbour, e.g. from the last
+      // ICP iteration), from its leaf alone. Else from two leaves: the one that held the
+      // previous query's nearest neighbour (queries come in scan order, so it is usually near),
+      // and the one reached straight down by the least bound at every level (no sorting, no
+      // stack). The full walk below then starts with a small w.
+      size_t seeds[3];  // the leaves visited before the walk (not offered twice)
+      int n_seeds = 0;
+      auto seed_leaf = [&](size_t leaf) {
+        for (int s = 0; s < n_seeds; ++s)
+          if (seeds[s] == leaf) return;
+        seeds[n_seeds++] = leaf;
+        visit_leaf(leaf);
+      };
+      if (hinted) {
+        const int32_t hb = opt.hint_base[qi], hc = opt.hint_index[qi];
+        if (hb >= 0 && static_cast<size_t>(hb) + 1 < cell_first_.size() && hc >= 0 &&
+            static_cast<size_t>(hc) < cell_first_[hb + 1] - cell_first_[hb]) {
+          const int32_t leaf = leaf_of_cell_[cell_first_[hb] + hc];
+          if (leaf >= 0) seed_leaf(static_cast<size_t>(leaf));
+        }
       }
-      if (seed != seed_prev) visit_leaf(seed);
-      // 2. The exact walk from the root, nearest box first; the seed leaf is not offered twice.
+      if (best.n < opt.k) {
+        seed_leaf(hint);
+        size_t down = 0;
+        for (int level = top; level > 0; --level) {
+          const int real = bounds(level, down);
+          int arg = 0;
+          for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
+          down = down * kFanout + arg;
+        }
+        seed_leaf(down);
+      }
+      // 2. The exact walk from the root, nearest box first; the seed leaves are not offered twice.
       size_t sp = 0;
       stack[sp++] = {0.0, top, 0};  // the root (its own box is never needed: lb 0)
       while (sp > 0) {
         const Entry e = stack[--sp];
         if (e.lb > w) continue;  // w shrank since it was pushed
         if (e.level == 0) {
-          if (e.node != seed && e.node != seed_prev) visit_leaf(e.node);
+          bool seen = false;
+          for (int s = 0; s < n_seeds; ++s) seen |= seeds[s] == e.node;
+          if (!seen) visit_leaf(e.node);
           continue;
         }
         const int real = bounds(e.level, e.node);

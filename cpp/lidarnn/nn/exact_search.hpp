@@ -4,7 +4,7 @@
 // points) are ordered, by k-d median splits of their centres, so that every aligned run of
 // kFanout^l leaves is compact: an implicit kFanout-ary tree of axis-aligned boxes over that
 // order. A query starts at the leaf of the previous query's neighbour and at the leaf of least
-// bound, then walks the tree nearest box first, skipping every box whose lower bound exceeds the
+// bound (or, given hints, at the leaf of each query's earlier neighbour), then walks the tree nearest box first, skipping every box whose lower bound exceeds the
 // current k-th best (or the cut-off). The answer equals BruteForce's bit for bit (same
 // sq_dist_m2 on the same world coordinates, same (base, index) tie rule); the bound, and why it
 // needs no rounding slack, is at the top of exact_search.cpp.
@@ -19,7 +19,9 @@ namespace lidarnn::nn {
 
 class ExactSearch {
  public:
-  explicit ExactSearch(const BaseSet& bases);
+  /// reuse: an earlier engine; the leaves of bases with the same BaseFrameView::key are taken
+  /// from it, not recomputed (the tree over all leaves is always built anew).
+  explicit ExactSearch(const BaseSet& bases, const ExactSearch* reuse = nullptr);
   /// q_world: n x 3 row-major. Throws lidarnn::Error on bad options.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
   double build_ms() const { return build_ms_; }
@@ -44,6 +46,13 @@ class ExactSearch {
     int32_t count;
   };
 
+  /// A leaf's extent before ordering: points first .. first + count - 1 of its base (in that
+  /// base's valid-point order), bounds rounded outwards to float.
+  struct Run {
+    float lo[3], hi[3];
+    uint32_t first, count;
+  };
+
   size_t leaves() const { return leaves_.size(); }
   int levels() const { return static_cast<int>(boxes_.size()); }
 
@@ -53,6 +62,12 @@ class ExactSearch {
   std::vector<std::vector<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
   std::vector<Leaf> leaves_;  ///< in the tree's order
+  // leaf_of_cell_[cell_first_[b] + cell]: the leaf holding that point (-1: invalid cell), for
+  // QueryOptions::hint_base / hint_index
+  std::vector<int32_t> leaf_of_cell_;
+  std::vector<size_t> cell_first_;
+  std::vector<std::vector<Run>> base_runs_;  ///< per base, for a rebuild with `reuse`
+  std::vector<uint64_t> base_keys_;
   double build_ms_ = 0;
 };
 

@@ -86,6 +86,8 @@ void Odometry::sync_bases(FrameReport& rep) {
     BaseEngine e;
     e.slot = pin.slot();
     e.frame_index = d.frame_index;
+    e.key = next_key_++;
+    v.key = e.key;
     if (!cfg_.combined_engine)
       e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
     e.normal_world = icp::rotate_normals(d.T_world_sensor, d.normal.data(), d.valid.size());
@@ -94,14 +96,16 @@ void Odometry::sync_bases(FrameReport& rep) {
   engines_ = std::move(next);
   targets_.clear();
   engine_ptrs_.clear();
-  if (cfg_.combined_engine) {  // one engine over every base, rebuilt when they change
+  if (cfg_.combined_engine) {
+    // one engine over every base, rebuilt when they change; what it prepared for the bases it
+    // keeps (world points, leaves) is reused by key
     std::vector<nn::BaseFrameView> views;
-    for (const auto& pin : pins) {
-      const cache::SlotData& d = pin.data();
+    for (size_t b = 0; b < pins.size(); ++b) {
+      const cache::SlotData& d = pins[b].data();
       views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(), d.valid.data(),
-                       d.T_world_sensor});
+                       d.T_world_sensor, engines_[b].key});
     }
-    combined_ = std::make_unique<nn::Engine>(cfg_.engine, views);
+    combined_ = std::make_unique<nn::Engine>(cfg_.engine, views, combined_.get());
   }
   for (size_t b = 0; b < engines_.size(); ++b) {
     const BaseEngine& e = engines_[b];

@@ -78,6 +78,7 @@ class Odometry {
   struct BaseEngine {
     int slot = -1;
     int64_t frame_index = -1;  // with the slot: a reused slot is another frame
+    uint64_t key = 0;          // this content (points, pose) for the engine's reuse across rebuilds
     std::unique_ptr<nn::Engine> engine;
     std::vector<double> normal_world;
   };
@@ -86,6 +87,7 @@ class Odometry {
   std::vector<const nn::Engine*> engine_ptrs_;
   std::unique_ptr<nn::Engine> combined_;
   uint64_t engine_generation_ = ~uint64_t{0};
+  uint64_t next_key_ = 1;
   nn::QueryResult part_;
   std::vector<Eigen::Isometry3d> poses_;
   std::vector<int64_t> stamps_;

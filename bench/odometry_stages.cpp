@@ -1,0 +1,66 @@
+// The odometry loop in C++ alone (no Python around it): per-stage medians for one capture, for
+// profiling the core (`perf record build/dev/odometry_stages drive.pcap`). The figures that
+// compare with peers come from bench/odometry.py.
+//
+//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0]
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "lidarnn/error.hpp"
+#include "lidarnn/odometry/odometry.hpp"
+#include "lidarnn/reader/reader.hpp"
+
+namespace {
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m]\n", argv[0]);
+    return 2;
+  }
+  try {
+    lidarnn::odometry::OdometryConfig cfg;
+    if (argc > 2) cfg.engine = argv[2];
+    if (argc > 3) cfg.combined_engine = std::atoi(argv[3]) != 0;
+    if (argc > 4) cfg.voxel_m = std::atof(argv[4]);
+    auto reader = lidarnn::open_reader(argv[1], lidarnn::ReaderOptions{});
+    std::vector<lidarnn::Frame> frames;
+    while (auto f = reader->next())
+      if (f->complete) frames.push_back(std::move(*f));
+    lidarnn::odometry::Odometry odo(cfg);
+    std::vector<double> search, build, solve, other, total, queries, iterations;
+    int bases = 0, flagged = 0;
+    for (size_t i = 0; i < frames.size(); ++i) {
+      const auto r = odo.register_frame(frames[i]);
+      if (i == 0) continue;  // the first frame only defines the world
+      const double rest = r.deskew_ms + r.cache_ms + r.subsample_ms + r.transform_ms;
+      search.push_back(r.search_ms);
+      build.push_back(r.build_ms);
+      solve.push_back(r.solve_ms);
+      other.push_back(rest);
+      total.push_back(r.search_ms + r.build_ms + r.solve_ms + rest);
+      queries.push_back(double(r.queries));
+      iterations.push_back(r.iterations);
+      bases += r.base;
+      flagged += !r.ok;
+    }
+    std::printf(
+        "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, "
+        "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f, "
+        "\"total_ms\": %.3f}\n",
+        frames.size(), bases, flagged, median(queries), median(iterations), median(search),
+        median(build), median(solve), median(other), median(total));
+  } catch (const lidarnn::Error& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
