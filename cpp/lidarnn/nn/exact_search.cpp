@@ -227,8 +227,8 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   for (Siblings& s : boxes_[0]) clear(s);
   for (size_t i = 0; i < nl; ++i) {
     const Run& u = runs[cs[i].run];
-    // filled in place: a Leaf built on the stack and copied costs a store-forwarding stall per
-    // 64-byte load (measured: 13 % of the build)
+    // filled in place (a Leaf built on the stack and copied showed as store-forwarding stalls
+    // in the profile: scalar stores read back by 64-byte loads)
     Leaf& lf = leaves_.emplace_back();
     lf.count = static_cast<int32_t>(u.count);
     for (int j = 0; j < kBlock; ++j) {
