@@ -26,6 +26,7 @@ using Grid = nb::ndarray<const float, nb::ndim<3>, nb::c_contig, nb::device::cpu
 using Mask = nb::ndarray<const uint8_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using lidarnn_py::Pose;
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Ids = nb::ndarray<const int32_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 class NN {
  public:
@@ -52,6 +53,19 @@ class NN {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     QueryResult r;
     const double ms = timed([&] { engine_->query(pts.data(), pts.shape(0), opt, r); });
+    return pack(std::move(r), ms);
+  }
+
+  /// query() starting each walk at an earlier neighbour (base, index per query; -1: none).
+  nb::dict query_hinted(Points pts, const QueryOptions& opt, Ids hint_base, Ids hint_index) const {
+    if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
+    if (hint_base.shape(0) != pts.shape(0) || hint_index.shape(0) != pts.shape(0))
+      throw Error("hints: one base and one index per query point");
+    QueryOptions o = opt;
+    o.hint_base = hint_base.data();
+    o.hint_index = hint_index.data();
+    QueryResult r;
+    const double ms = timed([&] { engine_->query(pts.data(), pts.shape(0), o, r); });
     return pack(std::move(r), ms);
   }
 
@@ -110,6 +124,7 @@ void bind_nn(nb::module_& m) {
       .def(nb::init<const std::string&, const std::vector<nb::tuple>&>(), nb::arg("method"),
            nb::arg("bases"))
       .def("query", &NN::query)
+      .def("query_hinted", &NN::query_hinted)
       .def("query_frame", &NN::query_frame)
       .def_prop_ro("build_ms", &NN::build_ms)
       .def_prop_ro("points", &NN::points)

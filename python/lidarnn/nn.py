@@ -95,13 +95,24 @@ class NearestNeighbors:
         """Valid base points searched."""
         return self._nn.points
 
-    def query(self, points_world, k: int = 1) -> NNResult:
-        """The k nearest base points of each query point ((N, 3), world frame, metres)."""
+    def query(self, points_world, k: int = 1, hint: Optional[NNResult] = None) -> NNResult:
+        """The k nearest base points of each query point ((N, 3), world frame, metres).
+
+        ``hint``: an earlier result for the same N points (e.g. the previous ICP iteration's);
+        the exact engine starts each query's walk at that neighbour, which makes the walk short
+        when the points moved little. The answer never depends on it; other engines ignore it.
+        """
         q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))
         if q.ndim != 2 or q.shape[1] != 3:
             raise ValueError(f"points must have shape (N, 3), got {q.shape}")
         self._opts.k = int(k)
-        return NNResult(**self._nn.query(q, self._opts))
+        if hint is None:
+            return NNResult(**self._nn.query(q, self._opts))
+        hb = np.ascontiguousarray(np.asarray(hint.base)[:, 0], dtype=np.int32)
+        hi = np.ascontiguousarray(np.asarray(hint.index)[:, 0], dtype=np.int32)
+        if hb.shape[0] != q.shape[0]:
+            raise ValueError(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
+        return NNResult(**self._nn.query_hinted(q, self._opts, hb, hi))
 
     def query_frame(self, frame: Frame, pose=None, k: int = 1) -> NNResult:
         """Every cell of ``frame`` (its sensor-frame ``xyz``) moved by ``pose`` (T_world_query).

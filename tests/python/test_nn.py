@@ -101,6 +101,29 @@ def test_ties_go_to_lowest_base_and_index(frames):
     assert nn.points == 2 * f.num_valid
 
 
+def test_hints_speed_up_the_next_iteration_but_never_change_the_answer(frames):
+    bases, poses = frames[:3], [pose(), pose(1.0, 0.2, 0.0, 3.0), pose(2.0, 0.4, 0.0, 6.0)]
+    nn = lidarnn.NearestNeighbors(bases, poses, method="exact", max_distance=1.0)
+    brute = lidarnn.NearestNeighbors(bases, poses, method="brute", max_distance=1.0)
+    q0 = queries(frames[3], pose(2.9, 0.6, 0.0, 9.0), 3000, seed=4)
+    first = nn.query(q0)
+    q1 = q0 + np.array([0.004, -0.003, 0.001])  # an ICP step later: the points moved a little
+    hinted, plain, want = nn.query(q1, hint=first), nn.query(q1), brute.query(q1)
+    for f in ("sq_dist", "base", "index", "found"):
+        assert np.array_equal(getattr(hinted, f), getattr(plain, f)), f
+        assert np.array_equal(getattr(hinted, f), getattr(want, f)), f
+    # counted, not timed: the walk that starts at the last neighbour computes fewer distances
+    assert hinted.computations.sum() < plain.computations.sum()
+    # wrong hints (another query's neighbours) cost, never mislead
+    wrong = lidarnn.NNResult(first.sq_dist, np.roll(first.base, 7, axis=0),
+                             np.roll(first.index, 7, axis=0), first.found, first.computations, 0.0)
+    assert np.array_equal(nn.query(q1, hint=wrong).index, plain.index)
+    # the other engines take the argument and ignore it
+    assert np.array_equal(brute.query(q1, hint=first).index, want.index)
+    with pytest.raises(ValueError, match="hint is for"):
+        nn.query(q1[:10], hint=first)
+
+
 @pytest.mark.parametrize("method", EXACT)
 def test_threads_do_not_change_results(frames, method):
     q = queries(frames[5], pose(0.5, 0.5, 0, 5), 1000, seed=3)
