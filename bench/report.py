@@ -33,6 +33,8 @@ def icp_iterations(rows, iterations=(1, 2, 5, 10, 20)):
 
 def nn(rows):
     out = []
+    measured = [r for r in rows if "iterations" in r]  # bench_nn.icp_measured
+    rows = [r for r in rows if "iterations" not in r]
     for w in dict.fromkeys(r["workload"] for r in rows):
         sub = [r for r in rows if r["workload"] == w]
         r0 = sub[0]
@@ -61,6 +63,19 @@ def nn(rows):
     for wk, e in dict.fromkeys((x["workload"], x["engine"]) for x in icp):
         vals = {x["iterations"]: x["total_ms"] for x in icp if x["workload"] == wk and x["engine"] == e}
         out.append(f"| {wk} | {e} | " + " | ".join(f"{vals[i]:.1f}" for i in its) + " |")
+    if measured:
+        out.append("\nICP iterations, measured (the query frame's error halves each iteration; "
+                   "1 m cut-off; 1 thread): build once + one query per iteration (ms)\n")
+        out.append("| workload | engine | iterations | build | query per iteration | total | "
+                   "mismatches | x faster than lidarnn kdtree |")
+        out.append("|---|---|---|---|---|---|---|---|")
+        for r in measured:
+            kd = next((x["total_ms"] for x in measured if x["workload"] == r["workload"]
+                       and x["engine"] == "lidarnn kdtree"), None)
+            ratio = f"{kd / r['total_ms']:.2f}" if kd else ""
+            out.append(f"| {r['workload']} | {r['engine']} | {r['iterations']} | "
+                       f"{r['build_ms']:.2f} | {r['query_ms']:.2f} | {r['total_ms']:.2f} | "
+                       f"{r['mismatches']} | {ratio} |")
     return "\n".join(out)
 
 

@@ -65,7 +65,8 @@ def _timeit(fn: Callable, reps: int):
 def _mismatches(sq, ref):
     ok = np.isfinite(ref)
     bad = ~ok & np.isfinite(sq)
-    bad |= ok & ~(np.abs(sq - ref) <= 1e-9 + 1e-6 * np.where(ok, ref, 0))
+    with np.errstate(invalid="ignore"):  # inf - inf where neither found one: not compared
+        bad |= ok & ~(np.abs(sq - ref) <= 1e-9 + 1e-6 * np.where(ok, ref, 0))
     return int(np.count_nonzero(bad))
 
 
@@ -176,11 +177,78 @@ def run_workload(w: dict, reps: int = 5, threads=(1, 2), engines=METHODS, peers:
     return rows, stats
 
 
+def icp_measured(w: dict, iterations: int = 10, max_distance: float = 1.0, reps: int = 3,
+                 peers: bool = True) -> list[dict]:
+    """ICP-like iterations, measured: the query frame starts 0.3 m / 3 deg off its pose and the
+    error halves every iteration (as a converging ICP's would); the same bases throughout. Per
+    engine: build once, then one query per iteration; ``lidarnn exact (hinted)`` passes each
+    iteration's result as the next one's hint. Medians over ``reps`` runs of the whole series."""
+    frames, poses = w["frames"], w["poses"]
+    bases, bposes, qf, qpose = frames[:5], poses[:5], frames[5], poses[5]
+    pts = qf.points().astype(np.float64)
+    series = []
+    for i in range(iterations):
+        f = 0.5 ** i
+        T = qpose @ _pose([0.3 * f, -0.15 * f, 0.05 * f], 3.0 * f)
+        series.append(pts @ T[:3, :3].T + T[:3, 3])
+    oracle = NearestNeighbors(bases, bposes, method="brute", max_distance=max_distance)
+    refs = [oracle.query(q).sq_dist[:, 0] for q in series]
+    base_pts = np.concatenate([b.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+                               for b, T in zip(bases, bposes)])
+    cut = max_distance ** 2
+
+    def run_lidarnn(method, hinted):
+        nn = NearestNeighbors(bases, bposes, method=method, max_distance=max_distance)
+        build, qms, bad, prev = nn.build_ms, [], 0, None
+        for q, ref in zip(series, refs):
+            t0 = time.perf_counter()
+            r = nn.query(q, hint=prev if hinted else None)
+            qms.append((time.perf_counter() - t0) * 1e3)
+            bad += _mismatches(r.sq_dist[:, 0], ref)
+            prev = r
+        return build, qms, bad
+
+    engines = [("lidarnn exact", "lidarnn", lambda: run_lidarnn("exact", False)),
+               ("lidarnn exact (hinted)", "lidarnn", lambda: run_lidarnn("exact", True)),
+               ("lidarnn kdtree", "lidarnn over nanoflann 1.4", lambda: run_lidarnn("kdtree", False))]
+    try:
+        if not peers:
+            raise ImportError("peers off")
+        import scipy
+        from scipy.spatial import cKDTree
+
+        def run_scipy():
+            t0 = time.perf_counter()
+            tree = cKDTree(base_pts)
+            build, qms, bad = (time.perf_counter() - t0) * 1e3, [], 0
+            for q, ref in zip(series, refs):
+                t0 = time.perf_counter()
+                d = tree.query(q, k=1, distance_upper_bound=max_distance)[0] ** 2
+                qms.append((time.perf_counter() - t0) * 1e3)
+                bad += _mismatches(np.where(d <= cut, d, np.inf), ref)
+            return build, qms, bad
+        engines.append(("scipy cKDTree", f"scipy {scipy.__version__}", run_scipy))
+    except ImportError:
+        pass
+    out = []
+    for name, lib, fn in engines:
+        runs = [fn() for _ in range(reps)]
+        build = median(r[0] for r in runs)
+        query = median(sum(r[1]) for r in runs)
+        out.append({"workload": w["name"], "engine": name, "library": lib, "threads": 1,
+                    "frame_points": int(qf.valid.size), "bases": len(bases),
+                    "iterations": iterations, "max_distance_m": max_distance,
+                    "build_ms": build, "query_ms": query / iterations, "total_ms": build + query,
+                    "mismatches": max(r[2] for r in runs), "repetitions": reps})
+    return out
+
+
 def icp_iterations(rows: list[dict], iterations=(1, 2, 5, 10, 20)) -> list[dict]:
-    """The paper's Table II: build once + i queries over the same bases, from measured medians."""
+    """The paper's Table II: build once + i queries over the same bases, from measured medians
+    (the single-query rows; icp_measured rows carry their own iterations)."""
     out = []
     for r in rows:
-        if r["threads"] != 1:
+        if r["threads"] != 1 or "iterations" in r:
             continue
         for i in iterations:
             out.append({"workload": r["workload"], "engine": r["engine"], "iterations": i,
@@ -230,6 +298,8 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
     from rich.console import Console
     from rich.table import Table
     con = Console()
+    measured = [r for r in rows if "iterations" in r]
+    rows = [r for r in rows if "iterations" not in r]
     for w in dict.fromkeys(r["workload"] for r in rows):
         sub = [r for r in rows if r["workload"] == w]
         t = Table(title=f"{w}: {sub[0]['queries']} queries, {sub[0]['bases']} bases, "
@@ -252,6 +322,19 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
         vals = {x["iterations"]: x["total_ms"] for x in icp if x["workload"] == wk and x["engine"] == e}
         t.add_row(f"{wk[:28]} / {e}", *[f"{vals[i]:.1f}" for i in its])
     con.print(t)
+    if measured:
+        t = Table(title="ICP iterations, measured: the query frame's error halves each iteration "
+                        "(1 thread, 1 m cut-off, ms)")
+        for c in ["workload", "engine", "iterations", "build", "query / it.", "total",
+                  "mismatches", "x vs kdtree"]:
+            t.add_column(c)
+        for r in measured:
+            kd = next((x["total_ms"] for x in measured if x["workload"] == r["workload"]
+                       and x["engine"] == "lidarnn kdtree"), None)
+            t.add_row(r["workload"][:28], r["engine"], str(r["iterations"]), f"{r['build_ms']:.2f}",
+                      f"{r['query_ms']:.2f}", f"{r['total_ms']:.2f}", str(r["mismatches"]),
+                      f"{kd / r['total_ms']:.2f}" if kd else "")
+        con.print(t)
 
 
 def brute_peak() -> dict:

@@ -133,6 +133,7 @@ def _bench_nn(a: argparse.Namespace) -> int:
         r, stats = bench_nn.run_workload(w, reps=a.reps, threads=threads, peers=not a.no_peers,
                                          max_distance=a.max_distance)
         rows += r
+        rows += bench_nn.icp_measured(w, reps=a.reps, peers=not a.no_peers)
         if a.plot:
             path = Path(a.plot)
             out = path.with_name(f"{path.stem}_{len(tables)}{path.suffix}")

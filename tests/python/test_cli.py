@@ -104,9 +104,14 @@ def test_bench_nn_json_rows():
     r = run("bench", "nn", "--frame-points", "14400", "--source", "sim", "--reps", "1",
             "--threads", "1", "--no-peers", "--json")
     rows = json.loads(r.stdout)
-    assert isinstance(rows, list) and {x["engine"] for x in rows} == {
+    assert isinstance(rows, list)
+    icp = [x for x in rows if "iterations" in x]  # the measured ICP series (bench_nn.icp_measured)
+    rows = [x for x in rows if "iterations" not in x]
+    assert {x["engine"] for x in rows} == {
         "lidarnn exact", "lidarnn paper", "lidarnn kdtree", "lidarnn brute"}
-    for x in rows:
+    assert {x["engine"] for x in icp} == {"lidarnn exact", "lidarnn exact (hinted)", "lidarnn kdtree"}
+    assert all(x["iterations"] == 10 and x["mismatches"] == 0 for x in icp)
+    for x in rows + icp:
         for k in ("engine", "library", "threads", "frame_points", "bases", "build_ms", "query_ms",
                   "total_ms", "mismatches"):
             assert k in x, k
