@@ -35,7 +35,7 @@ struct OdometryConfig {
   double initial_threshold_m = 4.0;
   double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
-  double base_min_translation_m = 0.5;  ///< from the newest base, or
+  double base_min_translation_m = 1.0;  ///< from the newest base, or
   double base_min_rotation_deg = 5.0;   ///< rotation from it, makes a candidate
   double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
   Eigen::Isometry3d T_world_first = Eigen::Isometry3d::Identity();  ///< pose of the first frame
