@@ -2,8 +2,10 @@
 // and fixed-point paths, and bad input gives a flag or an error, not a crash.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <random>
+#include <set>
 
 #include "lidarnn/cache/frame_cache.hpp"
 #include "lidarnn/error.hpp"
@@ -229,3 +231,27 @@ TEST(Motion, ConstantVelocityAndDeskew) {
 }
 
 }  // namespace
+
+// One point per voxel, the first in input order, whatever the signs and repeats: against a
+// std::set of floor(p / voxel) triples.
+TEST(VoxelSubsample, FirstPointOfEveryVoxelInInputOrder) {
+  std::mt19937 rng(31);
+  std::uniform_real_distribution<double> u(-60, 60);
+  std::vector<double> p;
+  for (int i = 0; i < 20000; ++i) p.insert(p.end(), {u(rng), u(rng), 0.05 * u(rng)});
+  p.insert(p.end(), p.begin(), p.begin() + 3000);  // repeats
+  p.insert(p.end(), {-0.0, 0.0, 0.0, -1e-12, 0.0, 0.0, 0.999999, 0.0, 0.0});  // voxel borders
+  for (double voxel : {1.0, 0.3}) {
+    std::set<std::array<int64_t, 3>> seen;
+    std::vector<double> want;
+    for (size_t i = 0; i < p.size() / 3; ++i) {
+      const std::array<int64_t, 3> key = {static_cast<int64_t>(std::floor(p[3 * i] / voxel)),
+                                          static_cast<int64_t>(std::floor(p[3 * i + 1] / voxel)),
+                                          static_cast<int64_t>(std::floor(p[3 * i + 2] / voxel))};
+      if (seen.insert(key).second) want.insert(want.end(), p.begin() + 3 * i, p.begin() + 3 * i + 3);
+    }
+    EXPECT_EQ(odometry::voxel_subsample(p.data(), p.size() / 3, voxel), want) << voxel;
+  }
+  EXPECT_EQ(odometry::voxel_subsample(p.data(), 5, 0.0).size(), 15u);  // 0: every point
+  EXPECT_TRUE(odometry::voxel_subsample(p.data(), 0, 1.0).empty());
+}

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <unordered_set>
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/icp/transform.hpp"
@@ -26,8 +25,13 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
     out.assign(p, p + 3 * n);
     return out;
   }
-  std::unordered_set<uint64_t> seen;
-  seen.reserve(n);
+  // an open-addressing set of voxel keys (a std::unordered_set allocated a node per voxel: a
+  // third of this stage); keys use 63 bits, so all-ones marks an empty slot
+  constexpr uint64_t kEmpty = ~uint64_t{0};
+  size_t cap = 16;
+  while (cap < 2 * n) cap *= 2;
+  std::vector<uint64_t> table(cap, kEmpty);
+  const int shift = 64 - __builtin_ctzll(cap);
   out.reserve(3 * n);
   const double inv = 1.0 / voxel_m;
   for (size_t i = 0; i < n; ++i) {
@@ -37,7 +41,11 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
       const int64_t v = static_cast<int64_t>(std::floor(p[3 * i + k] * inv)) + (1 << 20);
       key = (key << 21) | (static_cast<uint64_t>(v) & 0x1FFFFF);
     }
-    if (seen.insert(key).second) out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
+    size_t h = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> shift);
+    while (table[h] != kEmpty && table[h] != key) h = (h + 1) & (cap - 1);
+    if (table[h] == key) continue;
+    table[h] = key;
+    out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
   }
   return out;
 }
