@@ -124,15 +124,15 @@ fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input co
 	rm -f build/fuzz-cov/*.profraw
 	for t in reader pcap calibration; do \
 	  LLVM_PROFILE_FILE=build/fuzz-cov/$$t.profraw build/fuzz-cov/fuzz_$$t -runs=0 \
-	    build/fuzz/corpus/$$t fuzz/regressions/$$t 2>&1 | grep -E "INITED|DONE" | tail -1; done
+	    build/fuzz/corpus/$$t $$(ls -d fuzz/regressions/$$t 2>/dev/null) 2>&1 | grep -E "DONE" | tail -1; done
 	llvm-profdata merge -o build/fuzz-cov/all.profdata build/fuzz-cov/*.profraw
 	llvm-cov report build/fuzz-cov/fuzz_reader -object build/fuzz-cov/fuzz_pcap \
 	  -object build/fuzz-cov/fuzz_calibration -instr-profile build/fuzz-cov/all.profdata \
 	  $(addprefix $(CURDIR)/cpp/lidarnn/,source sensors reader frame convert) | tee build/fuzz-cov/report.txt
 	$(PY) -m pip install -q coverage atheris
 	PYTHONPATH=python $(PY) -m coverage run --include='*/lidarnn/formats.py' fuzz/fuzz_formats.py \
-	  -runs=0 build/fuzz/corpus/formats 2>&1 | grep -E "INITED|DONE" | tail -1
-	$(PY) -m coverage report
+	  --replay build/fuzz/corpus/formats
+	$(PY) -m coverage report | tee -a build/fuzz-cov/report.txt
 
 clean:
 	rm -rf build demo .venv

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""atheris (libFuzzer for Python) target: the PCD / PLY / KITTI .bin readers and organize().
+"""atheris (libFuzzer for Python) target: the PCD / PLY / KITTI .bin / .npy / .npz readers.
 Byte 0 picks the format; the rest is the file. Bad files must raise ValueError (lidarnn.Error
 is one) or OSError, nothing else.
 
@@ -16,14 +16,14 @@ with atheris.instrument_imports():
     import numpy as np  # noqa: F401 - imported under instrumentation with the readers
     from lidarnn import formats
 
-SUFFIX = [".pcd", ".ply", ".bin"]
+SUFFIX = [".pcd", ".ply", ".bin", ".npy", ".npz"]
 PATH = os.path.join(tempfile.gettempdir(), f"lidarnn_fuzz_formats_{os.getpid()}")
 
 
 def one(data: bytes) -> None:
     if not data:
         return
-    path = PATH + SUFFIX[data[0] % 3]
+    path = PATH + SUFFIX[data[0] % len(SUFFIX)]
     with open(path, "wb") as f:
         f.write(data[1:])
     try:
@@ -32,6 +32,22 @@ def one(data: bytes) -> None:
         pass
 
 
+def replay(paths) -> int:
+    """Every file (or every file in each folder) once, outside libFuzzer, which ends the process
+    without Python's exit hooks: `make fuzz-coverage` measures line coverage this way."""
+    n = 0
+    for p in paths:
+        files = sorted(os.path.join(p, f) for f in os.listdir(p)) if os.path.isdir(p) else [p]
+        for f in files:
+            with open(f, "rb") as fh:
+                one(fh.read())
+            n += 1
+    print(f"replayed {n} inputs")
+    return 0
+
+
 if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--replay":
+        sys.exit(replay(sys.argv[2:]))
     atheris.Setup(sys.argv, one)
     atheris.Fuzz()

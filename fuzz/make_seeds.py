@@ -94,8 +94,78 @@ def main() -> int:
                              "scan-pair-hdl32/fast_gicp/*.pcd")):
         for p in sorted(data.glob(pat))[:2]:
             (out / "fuzz_formats" / p.name).write_bytes(bytes([i % 3]) + p.read_bytes()[:200_000])
+    synthetic_format_seeds(out / "fuzz_formats")
     print(f"seeds -> {out}", file=sys.stderr)
     return 0
+
+
+def _lzf_literals_and_repeat(raw: bytes) -> bytes:
+    """A valid LZF stream (liblzf's format) for raw: literal runs of <= 32 bytes, and one back
+    reference (a repeat of the 4 bytes before) where raw repeats them, so both codes are seeded."""
+    out, i = bytearray(), 0
+    while i < len(raw):
+        if i >= 4 and raw[i:i + 4] == raw[i - 4:i]:
+            out += bytes([(2 << 5) | 0, 3])  # length 2 + 2 = 4, offset 3 + 1 = 4 back
+            i += 4
+            continue
+        run = raw[i:i + 32]
+        j = next((k for k in range(4, len(run)) if run[k:k + 4] == run[k - 4:k]), len(run))
+        run = run[:max(1, j)]
+        out += bytes([len(run) - 1]) + run
+        i += len(run)
+    return bytes(out)
+
+
+def synthetic_format_seeds(d: Path) -> None:
+    """Every variant the readers take, small: PCD ascii / binary / binary_compressed, PLY ascii /
+    little / big endian, KITTI .bin, .npy and .npz points. Byte 0 picks the
+    suffix as fuzz_formats.py does (.pcd .ply .bin .npy .npz)."""
+    import io
+    import tempfile
+
+    import numpy as np
+    sys.path.insert(0, str(ROOT / "python"))
+    try:
+        from lidarnn import formats
+    except ImportError as e:
+        print(f"make_seeds: no synthetic format seeds ({e})", file=sys.stderr)
+        return
+    rng = np.random.default_rng(7)
+    xyz = rng.uniform(-20, 20, (24, 3)).astype(np.float32)
+    xyz[8:12] = xyz[4:8]  # repeats, for the LZF back reference
+    inten = rng.uniform(0, 255, 24).astype(np.float32)
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        for name, fn in (("ascii.pcd", lambda p: formats.write_pcd(p, xyz, {"intensity": inten}, binary=False)),
+                         ("binary.pcd", lambda p: formats.write_pcd(p, xyz, {"intensity": inten})),
+                         ("ascii.ply", lambda p: formats.write_ply(p, xyz, {"intensity": inten}, binary=False)),
+                         ("binary.ply", lambda p: formats.write_ply(p, xyz, {"intensity": inten})),
+                         ("kitti.bin", lambda p: formats.write_kitti_bin(p, xyz, inten))):
+            fn(t / name)
+            code = {".pcd": 0, ".ply": 1, ".bin": 2}[Path(name).suffix]
+            (d / f"synthetic-{name}").write_bytes(bytes([code]) + (t / name).read_bytes())
+    # binary_compressed PCD: column-major x, y, z, intensity, LZF-packed
+    raw = b"".join(np.ascontiguousarray(c, "<f4").tobytes() for c in (*xyz.T, inten))
+    packed = _lzf_literals_and_repeat(raw)
+    head = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\n"
+            "COUNT 1 1 1 1\nWIDTH 24\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 24\n"
+            "DATA binary_compressed\n").encode()
+    (d / "synthetic-compressed.pcd").write_bytes(
+        bytes([0]) + head + struct.pack("<II", len(packed), len(raw)) + packed)
+    # big-endian PLY with a uchar and a double property
+    v = np.zeros(24, dtype=[("x", ">f4"), ("y", ">f4"), ("z", ">f4"), ("c", "u1"), ("t", ">f8")])
+    v["x"], v["y"], v["z"] = xyz.T
+    v["t"] = np.arange(24) * 1e-3
+    head = ("ply\nformat binary_big_endian 1.0\nelement vertex 24\nproperty float x\n"
+            "property float y\nproperty float z\nproperty uchar c\nproperty double t\n"
+            "end_header\n").encode()
+    (d / "synthetic-big-endian.ply").write_bytes(bytes([1]) + head + v.tobytes())
+    buf = io.BytesIO()
+    np.save(buf, np.c_[xyz, inten])
+    (d / "synthetic.npy").write_bytes(bytes([3]) + buf.getvalue())
+    buf = io.BytesIO()
+    np.savez(buf, xyz=xyz, intensity=inten)
+    (d / "synthetic-points.npz").write_bytes(bytes([4]) + buf.getvalue())
 
 
 if __name__ == "__main__":

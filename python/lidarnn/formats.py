@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import tokenize
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -147,9 +148,9 @@ def _lzf_decompress(path: PathLike, src: bytes, out_len: int) -> bytes:
                 raise ValueError(f"{path}: binary_compressed data: back reference before the start")
             if ref + length <= len(out):
                 out += out[ref:ref + length]
-            else:  # overlapping copy repeats the last bytes
-                for k in range(length):
-                    out.append(out[ref + k])
+            else:  # an overlapping copy repeats the period out[ref:] (byte by byte in liblzf)
+                period = out[ref:]
+                out += (period * (length // len(period) + 1))[:length]
         if len(out) > out_len:
             raise ValueError(f"{path}: binary_compressed data inflates past the declared "
                              f"{out_len} bytes")
@@ -445,9 +446,12 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         a = read_kitti_bin(path)
         return np.ascontiguousarray(a[:, :3]), {"intensity": a[:, 3].copy()}
     if suffix == ".npy":
+        with open(path, "rb") as fh:
+            if fh.read(6) != b"\x93NUMPY":  # else np.load would also try zip and pickle files
+                raise ValueError(f"{path}: not a numpy .npy file (no \\x93NUMPY magic)")
         try:
             a = np.load(path, allow_pickle=False)
-        except ValueError as e:
+        except _NUMPY_ERRORS as e:
             raise ValueError(f"{path}: not a plain numpy array file ({e})") from None
         if a.ndim != 2 or a.shape[1] < 3 or a.dtype.kind not in "fiu":
             raise ValueError(f"{path}: expected a numeric (N, >=3) array, got {a.dtype} {a.shape}")
@@ -558,8 +562,14 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
     return out
 
 
+# What numpy's .npy / .npz readers raise on bad bytes, found by fuzz_formats.py: EOFError for
+# a truncated header, tokenize.TokenError and SyntaxError from its header parser, besides
+# ValueError and zipfile.BadZipFile. All become a ValueError naming the file.
+_NUMPY_ERRORS = (ValueError, EOFError, SyntaxError, tokenize.TokenError, zipfile.BadZipFile)
+
+
 def _load_npz(path: PathLike) -> dict[str, np.ndarray]:
-    bad = (ValueError, EOFError, zipfile.BadZipFile)
+    bad = _NUMPY_ERRORS
     try:
         loaded = np.load(path, allow_pickle=False)
     except bad as e:

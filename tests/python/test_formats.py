@@ -318,6 +318,15 @@ def test_read_points_dispatch(tmp_path):
     np.save(tmp_path / "flat.npy", xyz[:, 0])
     with pytest.raises(ValueError, match="expected a numeric \\(N, >=3\\) array"):
         F.read_points(tmp_path / "flat.npy")
+    # found by fuzz_formats.py (fuzz/regressions/formats/npy-*): an empty .npy raised EOFError,
+    # a cut header TokenError; a zip or pickle named .npy is refused by its magic
+    for name, blob in (("empty.npy", b""), ("short.npy", b"\x93NUMPY\x01\x00"),
+                       ("zip.npy", b"PK\x03\x04"), ("pickle.npy", b"\x80\x04K\x01."),
+                       # a header cut inside its dict: numpy's parser raised tokenize.TokenError
+                       ("cut.npy", b"\x93NUMPY\x01\x00\x76\x00{'descr': '<f4', 'shape': (48,  ")):
+        (tmp_path / name).write_bytes(blob)
+        with pytest.raises(ValueError, match="numpy"):
+            F.read_points(tmp_path / name)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not a readable npz file"):
         F.read_points(tmp_path / "junk.npz")
