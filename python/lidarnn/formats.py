@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import tokenize
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Optional, Union
@@ -452,7 +450,7 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         try:
             a = np.load(path, allow_pickle=False)
         except _NUMPY_ERRORS as e:
-            raise ValueError(f"{path}: not a plain numpy array file ({e})") from None
+            raise ValueError(f"{path}: not a plain numpy array file ({type(e).__name__}: {e})") from None
         if a.ndim != 2 or a.shape[1] < 3 or a.dtype.kind not in "fiu":
             raise ValueError(f"{path}: expected a numeric (N, >=3) array, got {a.dtype} {a.shape}")
         fields = {}
@@ -562,10 +560,12 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
     return out
 
 
-# What numpy's .npy / .npz readers raise on bad bytes, found by fuzz_formats.py: EOFError for
-# a truncated header, tokenize.TokenError and SyntaxError from its header parser, besides
-# ValueError and zipfile.BadZipFile. All become a ValueError naming the file.
-_NUMPY_ERRORS = (ValueError, EOFError, SyntaxError, tokenize.TokenError, zipfile.BadZipFile)
+# numpy's .npy / .npz readers (and zipfile, zlib under them) raise many types on bad bytes;
+# fuzz_formats.py found EOFError (a cut header), tokenize.TokenError (its header parser) and
+# NotImplementedError (zipfile: an unknown version), besides ValueError and BadZipFile. These
+# try blocks hold only those library calls, so every Exception there is the file's fault and
+# becomes a ValueError naming the file and the original type.
+_NUMPY_ERRORS = (Exception,)
 
 
 def _load_npz(path: PathLike) -> dict[str, np.ndarray]:
@@ -573,14 +573,14 @@ def _load_npz(path: PathLike) -> dict[str, np.ndarray]:
     try:
         loaded = np.load(path, allow_pickle=False)
     except bad as e:
-        raise ValueError(f"{path}: not a readable npz file ({e})") from None
+        raise ValueError(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
     if not isinstance(loaded, np.lib.npyio.NpzFile):
         raise ValueError(f"{path}: holds a single array, not an npz archive")
     with loaded as z:
         try:
             return {k: z[k] for k in z.files}
         except bad as e:  # a truncated member, or object arrays (pickles are refused)
-            raise ValueError(f"{path}: npz member unreadable ({e})") from None
+            raise ValueError(f"{path}: npz member unreadable ({type(e).__name__}: {e})") from None
 
 
 def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "") -> Frame:

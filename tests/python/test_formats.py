@@ -327,6 +327,11 @@ def test_read_points_dispatch(tmp_path):
         (tmp_path / name).write_bytes(blob)
         with pytest.raises(ValueError, match="numpy"):
             F.read_points(tmp_path / name)
+    # a zip member of an unknown version: zipfile raised NotImplementedError
+    blob = (Path(__file__).resolve().parents[2] / "fuzz/regressions/formats/npz-zip-version").read_bytes()
+    (tmp_path / "version.npz").write_bytes(blob[1:])
+    with pytest.raises(ValueError, match="npz"):
+        F.read_points(tmp_path / "version.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not a readable npz file"):
         F.read_points(tmp_path / "junk.npz")
