@@ -578,9 +578,13 @@ def _load_npz(path: PathLike) -> dict[str, np.ndarray]:
         raise ValueError(f"{path}: holds a single array, not an npz archive")
     with loaded as z:
         try:
-            return {k: z[k] for k in z.files}
+            arrays = {k: z[k] for k in z.files}
         except bad as e:  # a truncated member, or object arrays (pickles are refused)
             raise ValueError(f"{path}: npz member unreadable ({type(e).__name__}: {e})") from None
+    for k, v in arrays.items():  # numpy hands back a member without the .npy magic as bytes
+        if not isinstance(v, np.ndarray):
+            raise ValueError(f"{path}: npz member {k!r} is not a numpy array")
+    return arrays
 
 
 def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "") -> Frame:

@@ -327,11 +327,13 @@ def test_read_points_dispatch(tmp_path):
         (tmp_path / name).write_bytes(blob)
         with pytest.raises(ValueError, match="numpy"):
             F.read_points(tmp_path / name)
-    # a zip member of an unknown version: zipfile raised NotImplementedError
-    blob = (Path(__file__).resolve().parents[2] / "fuzz/regressions/formats/npz-zip-version").read_bytes()
-    (tmp_path / "version.npz").write_bytes(blob[1:])
-    with pytest.raises(ValueError, match="npz"):
-        F.read_points(tmp_path / "version.npz")
+    # a zip member of an unknown version: zipfile raised NotImplementedError; a member without
+    # the .npy magic, which numpy returns as bytes: AttributeError
+    regressions = Path(__file__).resolve().parents[2] / "fuzz/regressions/formats"
+    for name in ("npz-zip-version", "npz-member-not-npy"):
+        (tmp_path / f"{name}.npz").write_bytes((regressions / name).read_bytes()[1:])
+        with pytest.raises(ValueError, match="npz"):
+            F.read_points(tmp_path / f"{name}.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not a readable npz file"):
         F.read_points(tmp_path / "junk.npz")
