@@ -95,11 +95,12 @@ std::vector<int64_t> from_file(const std::string& capture) {
   return v;
 }
 
-TEST(Udp, LoopbackAtSensorRateEqualsFile) {
-  const std::string cap = sim_capture("rate1", 4);
+// The frames read live equal the file's, with nothing dropped anywhere.
+void expect_lossless(const char* name, int frames, uint32_t seed, double rate) {
+  const std::string cap = sim_capture(name, frames);
   ReplayOptions r;
-  r.port_offset = free_offset(11);
-  r.rate = 1.0;
+  r.port_offset = free_offset(seed);
+  r.rate = rate;
   const LiveRun run = live(cap, r, ReaderOptions{});
   EXPECT_EQ(run.valid_points, from_file(cap));
   EXPECT_GT(run.sent.sent, 0);
@@ -108,16 +109,9 @@ TEST(Udp, LoopbackAtSensorRateEqualsFile) {
   EXPECT_EQ(run.stats.at("udp_rejected_source"), 0);
 }
 
-TEST(Udp, TenTimesSensorRateLosesNothing) {
-  const std::string cap = sim_capture("rate10", 8);
-  ReplayOptions r;
-  r.port_offset = free_offset(12);
-  r.rate = 10.0;
-  const LiveRun run = live(cap, r, ReaderOptions{});
-  EXPECT_EQ(run.valid_points, from_file(cap));
-  EXPECT_EQ(run.stats.at("udp_queue_overflow"), 0);
-  EXPECT_EQ(run.stats.at("udp_kernel_drops"), 0);
-}
+TEST(Udp, LoopbackAtSensorRateEqualsFile) { expect_lossless("rate1", 4, 11, 1.0); }
+
+TEST(Udp, TenTimesSensorRateLosesNothing) { expect_lossless("rate10", 8, 12, 10.0); }
 
 TEST(Udp, ForeignHostRejectedAndCounted) {
   const std::string cap = sim_capture("foreign", 2);
