@@ -197,9 +197,10 @@ def icp_measured(w: dict, iterations: int = 10, max_distance: float = 1.0, reps:
                                for b, T in zip(bases, bposes)])
     cut = max_distance ** 2
 
-    def run_lidarnn(method, hinted):
+    def run_lidarnn(method, hinted):  # build timed from Python, as the peers' are
+        t0 = time.perf_counter()
         nn = NearestNeighbors(bases, bposes, method=method, max_distance=max_distance)
-        build, qms, bad, prev = nn.build_ms, [], 0, None
+        build, qms, bad, prev = (time.perf_counter() - t0) * 1e3, [], 0, None
         for q, ref in zip(series, refs):
             t0 = time.perf_counter()
             r = nn.query(q, hint=prev if hinted else None)
@@ -212,24 +213,23 @@ def icp_measured(w: dict, iterations: int = 10, max_distance: float = 1.0, reps:
                ("lidarnn exact (hinted)", "lidarnn", lambda: run_lidarnn("exact", True)),
                ("lidarnn kdtree", "lidarnn over nanoflann 1.4", lambda: run_lidarnn("kdtree", False))]
     try:
-        if not peers:
-            raise ImportError("peers off")
         import scipy
         from scipy.spatial import cKDTree
-
-        def run_scipy():
-            t0 = time.perf_counter()
-            tree = cKDTree(base_pts)
-            build, qms, bad = (time.perf_counter() - t0) * 1e3, [], 0
-            for q, ref in zip(series, refs):
-                t0 = time.perf_counter()
-                d = tree.query(q, k=1, distance_upper_bound=max_distance)[0] ** 2
-                qms.append((time.perf_counter() - t0) * 1e3)
-                bad += _mismatches(np.where(d <= cut, d, np.inf), ref)
-            return build, qms, bad
-        engines.append(("scipy cKDTree", f"scipy {scipy.__version__}", run_scipy))
     except ImportError:
-        pass
+        peers = False
+
+    def run_scipy():
+        t0 = time.perf_counter()
+        tree = cKDTree(base_pts)
+        build, qms, bad = (time.perf_counter() - t0) * 1e3, [], 0
+        for q, ref in zip(series, refs):
+            t0 = time.perf_counter()
+            d = tree.query(q, k=1, distance_upper_bound=max_distance)[0] ** 2
+            qms.append((time.perf_counter() - t0) * 1e3)
+            bad += _mismatches(np.where(d <= cut, d, np.inf), ref)
+        return build, qms, bad
+    if peers:
+        engines.append(("scipy cKDTree", f"scipy {scipy.__version__}", run_scipy))
     out = []
     for name, lib, fn in engines:
         runs = [fn() for _ in range(reps)]
