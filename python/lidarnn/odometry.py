@@ -67,6 +67,16 @@ class FrameResult:
     nn_dist_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def poses_of(results: list[FrameResult]) -> np.ndarray:
+    """(N, 4, 4) ``T_world_sensor`` of each result."""
+    return np.array([r.T_world_sensor for r in results]).reshape(-1, 4, 4)
+
+
+def stamps_of(results: list[FrameResult]) -> np.ndarray:
+    """(N,) ``stamp_ns`` of each result."""
+    return np.array([r.stamp_ns for r in results], dtype=np.int64)
+
+
 class Odometry:
     """Frame-to-bases odometry. ``register(frame)`` returns the frame's 4 x 4 ``T_world_sensor``
     (the first frame defines the world unless ``T_world_first`` is given)."""
@@ -105,11 +115,11 @@ class Odometry:
     @property
     def poses(self) -> np.ndarray:
         """(N, 4, 4) poses of every frame registered so far."""
-        return np.array([r.T_world_sensor for r in self.results]).reshape(-1, 4, 4)
+        return poses_of(self.results)
 
     @property
     def stamps_ns(self) -> np.ndarray:
-        return np.array([r.stamp_ns for r in self.results], dtype=np.int64)
+        return stamps_of(self.results)
 
     def cache_stats(self) -> dict:
         """The frame cache: budget, slot size, slots allocated and occupied, bases, counters."""

@@ -12,7 +12,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .io import Stream
-from .odometry import STAGES, FrameResult, Odometry
+from .odometry import STAGES, FrameResult, Odometry, poses_of, stamps_of
 
 
 @dataclass
@@ -28,11 +28,11 @@ class Run:
 
     @property
     def poses(self) -> np.ndarray:
-        return np.array([r.T_world_sensor for r in self.results]).reshape(-1, 4, 4)
+        return poses_of(self.results)
 
     @property
     def stamps_ns(self) -> np.ndarray:
-        return np.array([r.stamp_ns for r in self.results], dtype=np.int64)
+        return stamps_of(self.results)
 
     def stage_table(self) -> dict[str, dict[str, float]]:
         """stage -> {median, p99, mean} milliseconds per frame (frames after the first)."""

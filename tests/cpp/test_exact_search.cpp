@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "lidarnn/error.hpp"
@@ -169,6 +170,20 @@ void expect_same(const QueryResult& a, const QueryResult& b, const char* what) {
   EXPECT_EQ(bad, 0u) << what;
 }
 
+// ExactSearch over `set` equals the oracle for k = 1 and k = 5.
+void expect_oracle_k1_k5(const BaseSet& set, const std::vector<double>& q, const char* what) {
+  const ExactSearch exact(set);
+  const BruteForce oracle(set);
+  for (int k : {1, 5}) {
+    QueryOptions opt;
+    opt.k = k;
+    QueryResult want, got;
+    oracle.query(q.data(), q.size() / 3, opt, want);
+    exact.query(q.data(), q.size() / 3, opt, got);
+    expect_same(got, want, (std::string(what) + (k == 1 ? " k 1" : " k 5")).c_str());
+  }
+}
+
 struct Stats {
   double mean = 0;
   int64_t p99 = 0, max = 0;
@@ -318,15 +333,7 @@ TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
   add_frame_queries(f, Eigen::Isometry3d::Identity(), around);
   around = subsample(around, 9);
   q.insert(q.end(), around.begin(), around.end());
-  const size_t n = q.size() / 3;
-  for (int k : {1, 5}) {
-    QueryOptions opt;
-    opt.k = k;
-    QueryResult want, got;
-    BruteForce(set).query(q.data(), n, opt, want);
-    ExactSearch(set).query(q.data(), n, opt, got);
-    expect_same(got, want, k == 1 ? "ties k 1" : "ties k 5");
-  }
+  expect_oracle_k1_k5(set, q, "ties");
 }
 
 // A base without a valid point, fewer points than k, invalid cells with finite xyz.
@@ -430,15 +437,7 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
     const BaseSet set(views(frames));
     std::vector<double> q;
     add_special_queries(frames, 8.0, 50, rng, q);
-    const size_t n = q.size() / 3;
-    for (int k : {1, 5}) {
-      QueryOptions opt;
-      opt.k = k;
-      QueryResult want, got;
-      BruteForce(set).query(q.data(), n, opt, want);
-      ExactSearch(set).query(q.data(), n, opt, got);
-      expect_same(got, want, "few points");
-    }
+    expect_oracle_k1_k5(set, q, "few points");
   }
 }
 
