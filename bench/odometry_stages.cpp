@@ -2,7 +2,7 @@
 // profiling the core (`perf record build/dev/odometry_stages drive.pcap`). The figures that
 // compare with peers come from bench/odometry.py.
 //
-//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0]
+//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0]
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -23,7 +23,7 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m]\n", argv[0]);
     return 2;
   }
   try {
@@ -31,12 +31,13 @@ int main(int argc, char** argv) {
     if (argc > 2) cfg.engine = argv[2];
     if (argc > 3) cfg.combined_engine = std::atoi(argv[3]) != 0;
     if (argc > 4) cfg.voxel_m = std::atof(argv[4]);
+    if (argc > 5) cfg.base_voxel_m = std::atof(argv[5]);
     auto reader = lidarnn::open_reader(argv[1], lidarnn::ReaderOptions{});
     std::vector<lidarnn::Frame> frames;
     while (auto f = reader->next())
       if (f->complete) frames.push_back(std::move(*f));
     lidarnn::odometry::Odometry odo(cfg);
-    std::vector<double> search, build, solve, other, total, queries, iterations;
+    std::vector<double> search, build, solve, other, total, queries, iterations, comps, deskew, cache, subsample;
     int bases = 0, flagged = 0;
     for (size_t i = 0; i < frames.size(); ++i) {
       const auto r = odo.register_frame(frames[i]);
@@ -46,18 +47,22 @@ int main(int argc, char** argv) {
       build.push_back(r.build_ms);
       solve.push_back(r.solve_ms);
       other.push_back(rest);
+      deskew.push_back(r.deskew_ms);
+      cache.push_back(r.cache_ms);
+      subsample.push_back(r.subsample_ms);
       total.push_back(r.search_ms + r.build_ms + r.solve_ms + rest);
       queries.push_back(double(r.queries));
       iterations.push_back(r.iterations);
+      comps.push_back(double(r.computations) / std::max<double>(1, double(r.queries) * r.iterations));
       bases += r.base;
       flagged += !r.ok;
     }
     std::printf(
-        "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, "
-        "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f, "
+        "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, \"computations_per_query\": %.1f, "
+        "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f (deskew %.3f, cache %.3f, subsample %.3f), "
         "\"total_ms\": %.3f}\n",
-        frames.size(), bases, flagged, median(queries), median(iterations), median(search),
-        median(build), median(solve), median(other), median(total));
+        frames.size(), bases, flagged, median(queries), median(iterations), median(comps), median(search),
+        median(build), median(solve), median(other), median(deskew), median(cache), median(subsample), median(total));
   } catch (const lidarnn::Error& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

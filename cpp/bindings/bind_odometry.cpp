@@ -45,6 +45,7 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
     else if (key == "nnt_m") c.icp.nnt_m = nb::cast<double>(v);
     else if (key == "lookahead") c.icp.lookahead = nb::cast<int>(v);
     else if (key == "voxel_m") c.voxel_m = nb::cast<double>(v);
+    else if (key == "base_voxel_m") c.base_voxel_m = nb::cast<double>(v);
     else if (key == "min_range_m") c.min_range_m = nb::cast<double>(v);
     else if (key == "max_range_m") c.max_range_m = nb::cast<double>(v);
     else if (key == "deskew") c.deskew = nb::cast<bool>(v);

@@ -83,8 +83,15 @@ def _peers():
     try:
         import pykdtree
         from pykdtree.kdtree import KDTree as PyKD
+        from threadpoolctl import threadpool_limits
+
+        def pq(t, q, th):
+            # pykdtree queries on every OpenMP thread and has no threads argument: without the
+            # limit, its "1 thread" rows ran on both cores
+            with threadpool_limits(limits=th, user_api="openmp"):
+                return t.query(q, k=1)[0] ** 2
         out.append(("pykdtree", f"pykdtree {getattr(pykdtree, '__version__', '')}".strip(),
-                    lambda p, th: PyKD(p), lambda t, q, th: t.query(q, k=1)[0] ** 2))
+                    lambda p, th: PyKD(p), pq))
     except ImportError:
         pass
     try:

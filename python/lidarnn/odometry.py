@@ -33,6 +33,7 @@ DEFAULTS = {
     "nnt_m": 0.2,                   # paper engine: early-stop threshold (NNT)
     "lookahead": 50,                # paper engine: candidates checked after an NNT hit
     "voxel_m": 1.0,                 # query subsampling (0: every point)
+    "base_voxel_m": 0.2,            # base thinning: one searched point per voxel (0: all)
     "min_range_m": 0.0,
     "max_range_m": 1e9,
     "deskew": True,                 # undo motion within the sweep (per-point stamps)

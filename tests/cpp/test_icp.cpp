@@ -230,6 +230,43 @@ TEST(Motion, ConstantVelocityAndDeskew) {
   EXPECT_NEAR(out[4], moved.y(), 1e-9);
 }
 
+// The series path (small angles) and the libm path (large ones) agree with the rotation by
+// AngleAxis(s * angle) to rounding, for any axis, sign of s, and points up to 200 m away.
+TEST(Motion, DeskewMatchesAngleAxisAtEveryAngle) {
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (const double angle_deg : {0.0, 1e-6, 0.5, 6.0, 14.0, 14.4, 30.0, 170.0}) {
+    Eigen::Vector3d axis(u(rng), u(rng), u(rng));
+    axis.normalize();
+    Eigen::Isometry3d delta = Eigen::Isometry3d::Identity();
+    delta.linear() = Eigen::AngleAxisd(angle_deg * M_PI / 180, axis).toRotationMatrix();
+    delta.translation() = Eigen::Vector3d(u(rng), u(rng), u(rng)) * 2;
+    const Eigen::AngleAxisd aa(delta.rotation());
+    std::vector<float> p;
+    std::vector<double> s;
+    for (int i = 0; i < 200; ++i) {
+      for (int k = 0; k < 3; ++k) p.push_back(static_cast<float>(200 * u(rng)));
+      s.push_back(i % 50 == 0 ? -0.3 : 1.2 * (u(rng) + 1) / 2);
+    }
+    std::vector<double> out(p.size());
+    icp::deskew(delta, s.data(), p.data(), s.size(), out.data());
+    for (size_t i = 0; i < s.size(); ++i) {
+      const Eigen::Vector3d q(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+      const Eigen::Vector3d want = Eigen::AngleAxisd(aa.angle() * s[i], aa.axis()) * q + s[i] * delta.translation();
+      for (int k = 0; k < 3; ++k) ASSERT_NEAR(out[3 * i + k], want[k], 1e-12 * 200) << angle_deg << " deg, point " << i;
+    }
+  }
+  // non-finite points and stamps are left as they are
+  const float bad[6] = {NAN, 1, 2, 3, 4, 5};
+  const double sb[2] = {0.5, NAN};
+  double ob[6];
+  icp::deskew(pose_xyz_yaw(1, 0, 0, 5), sb, bad, 2, ob);
+  EXPECT_TRUE(std::isnan(ob[0]));
+  EXPECT_EQ(ob[1], 1);
+  EXPECT_EQ(ob[3], 3);
+  EXPECT_EQ(ob[5], 5);
+}
+
 }  // namespace
 
 // One point per voxel, the first in input order, whatever the signs and repeats: against a
@@ -254,4 +291,35 @@ TEST(VoxelSubsample, FirstPointOfEveryVoxelInInputOrder) {
   }
   EXPECT_EQ(odometry::voxel_subsample(p.data(), 5, 0.0).size(), 15u);  // 0: every point
   EXPECT_TRUE(odometry::voxel_subsample(p.data(), 0, 1.0).empty());
+}
+
+// Base thinning keeps, of the valid finite cells, the first in scan order of each voxel: against
+// a std::set of floor(p / voxel) triples; invalid or non-finite cells are never kept.
+TEST(VoxelThin, FirstValidCellOfEveryVoxelInScanOrder) {
+  std::mt19937 rng(37);
+  std::uniform_real_distribution<float> u(-30, 30);
+  const size_t cells = 16 * 900;
+  std::vector<float> xyz(3 * cells);
+  std::vector<uint8_t> valid(cells);
+  for (size_t c = 0; c < cells; ++c) {
+    for (int k = 0; k < 3; ++k) xyz[3 * c + k] = k == 2 ? 0.02f * u(rng) : u(rng);
+    valid[c] = c % 7 != 0;
+    if (c % 97 == 0) xyz[3 * c + 1] = NAN;
+  }
+  for (double voxel : {0.2, 1.0}) {
+    std::set<std::array<int64_t, 3>> seen;
+    std::vector<uint8_t> want(cells, 0);
+    for (size_t c = 0; c < cells; ++c) {
+      const float* p = xyz.data() + 3 * c;
+      if (!valid[c] || !std::isfinite(p[1])) continue;
+      const std::array<int64_t, 3> key = {static_cast<int64_t>(std::floor(p[0] / voxel)),
+                                          static_cast<int64_t>(std::floor(p[1] / voxel)),
+                                          static_cast<int64_t>(std::floor(p[2] / voxel))};
+      want[c] = seen.insert(key).second;
+    }
+    const std::vector<uint8_t> got = odometry::voxel_thin(xyz.data(), valid.data(), cells, voxel);
+    EXPECT_EQ(got, want) << voxel;
+    EXPECT_LT(std::count(got.begin(), got.end(), 1), std::count(valid.begin(), valid.end(), 1));
+  }
+  EXPECT_EQ(odometry::voxel_thin(xyz.data(), valid.data(), cells, 0.0), valid);  // 0: every cell
 }

@@ -77,14 +77,37 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
             double* out) {
   const Eigen::AngleAxisd aa(delta.rotation());
   const Eigen::Vector3d t = delta.translation();
+  const double theta = aa.angle();
+  const double kx = aa.axis().x(), ky = aa.axis().y(), kz = aa.axis().z();
+  // Rodrigues, R(phi) v = v cos(phi) + (k x v) sin(phi) + k (k . v)(1 - cos(phi)), per point at
+  // phi = s theta. Within a sweep |phi| is small (0.25 rad is 143 deg/s at 10 Hz), and there
+  // sin and 1 - cos are their Taylor series to x^13 and x^14 (remainder below 1e-20): a libm
+  // sincos and a rotation matrix per point were most of this stage.
+  const bool series = std::abs(theta) <= 0.25;
   for (size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d q(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
-    Eigen::Vector3d r = q;
-    if (std::isfinite(s[i]) && q.allFinite())
-      r = Eigen::AngleAxisd(aa.angle() * s[i], aa.axis()) * q + s[i] * t;
-    out[3 * i] = r.x();
-    out[3 * i + 1] = r.y();
-    out[3 * i + 2] = r.z();
+    const double x = p[3 * i], y = p[3 * i + 1], z = p[3 * i + 2], si = s[i];
+    if (!(std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z))) {
+      out[3 * i] = x;
+      out[3 * i + 1] = y;
+      out[3 * i + 2] = z;
+      continue;
+    }
+    const double phi = theta * si;
+    double sn, omc;  // sin(phi), 1 - cos(phi)
+    if (series && std::abs(phi) <= 0.25) {
+      const double x2 = phi * phi;
+      sn = phi * (1 - x2 / 6 * (1 - x2 / 20 * (1 - x2 / 42 * (1 - x2 / 72 * (1 - x2 / 110 * (1 - x2 / 156))))));
+      omc = x2 / 2 * (1 - x2 / 12 * (1 - x2 / 30 * (1 - x2 / 56 * (1 - x2 / 90 * (1 - x2 / 132 * (1 - x2 / 182))))));
+    } else {
+      sn = std::sin(phi);
+      omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
+    }
+    const double c = 1 - omc;
+    const double kv = kx * x + ky * y + kz * z;
+    const double cx = ky * z - kz * y, cy = kz * x - kx * z, cz = kx * y - ky * x;
+    out[3 * i] = x * c + cx * sn + kx * kv * omc + si * t.x();
+    out[3 * i + 1] = y * c + cy * sn + ky * kv * omc + si * t.y();
+    out[3 * i + 2] = z * c + cz * sn + kz * kv * omc + si * t.z();
   }
 }
 

@@ -30,6 +30,15 @@
 #include <cstring>
 #include <limits>
 
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(__GNUC__) && !defined(__clang__)
+// GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug 105593)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+#include <immintrin.h>
+#define LIDARNN_EXACT_AVX512 1
+#endif
+
 #include "lidarnn/nn/brute_force.hpp"
 
 namespace lidarnn::nn {
@@ -220,6 +229,8 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   leaf_of_cell_.assign(cell_first_.back(), -1);
   leaves_.clear();
   leaves_.reserve(nl);
+  leaf_ids_.clear();
+  leaf_ids_.reserve(nl);
   boxes_.clear();
   level_size_.clear();
   boxes_.emplace_back((nl + kFanout - 1) / kFanout);
@@ -230,15 +241,16 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
     // filled in place (a Leaf built on the stack and copied showed as store-forwarding stalls
     // in the profile: scalar stores read back by 64-byte loads)
     Leaf& lf = leaves_.emplace_back();
-    lf.count = static_cast<int32_t>(u.count);
+    LeafIds& li = leaf_ids_.emplace_back();
+    li.count = static_cast<int32_t>(u.count);
     for (int j = 0; j < kBlock; ++j) {
-      const bool real = j < lf.count;
+      const bool real = j < li.count;
       const size_t src = real ? u.first + j : u.first;
       lf.x[j] = real ? wx[src] : NAN;  // NaN padding: its distance never passes <=
       lf.y[j] = real ? wy[src] : NAN;
       lf.z[j] = real ? wz[src] : NAN;
-      lf.base[j] = real ? base_of[src] : -1;
-      lf.cell[j] = real ? cell_of[src] : -1;
+      li.base[j] = real ? base_of[src] : -1;
+      li.cell[j] = real ? cell_of[src] : -1;
       if (real) leaf_of_cell_[cell_first_[base_of[src]] + cell_of[src]] = static_cast<int32_t>(i);
     }
     Siblings& s = boxes_[0][i / kFanout];
@@ -283,14 +295,19 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
   // Queries go in runs of kHintRun: the hint below starts afresh with every run, so results and
   // computation counts do not depend on how the runs are split between threads.
   constexpr size_t kHintRun = 64;
+#if LIDARNN_EXACT_AVX512
+  // the lanes of node `node`'s children that exist
+  auto real_mask = [this](int level, size_t node) {
+    const size_t real = std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout);
+    return static_cast<__mmask8>((1u << real) - 1u);
+  };
+#endif
   parallel_for((n + kHintRun - 1) / kHintRun, opt.threads, [&](size_t run_begin, size_t run_end) {
     const size_t begin = run_begin * kHintRun, end = std::min(n, run_end * kHintRun);
-    struct Entry {
-      double lb;
-      int32_t level;  // level of the node
-      uint32_t node;
-    };
-    std::vector<Entry> stack(static_cast<size_t>(kFanout) * (top + 2));
+    // the walk's stack: lower bound, and node << 5 | level (levels < 32)
+    const size_t cap = static_cast<size_t>(kFanout) * (top + 2) + kFanout;
+    std::vector<double> st_lb(cap);
+    std::vector<uint32_t> st_node(cap);
     KBest best;
     const bool hinted = opt.hint_base != nullptr && opt.hint_index != nullptr;
     size_t hint = 0;  // the leaf of the last nearest neighbour found: where the next query starts
@@ -301,6 +318,26 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
       best.init(opt.k, limit);
       double w = limit;  // best.worst() while empty (k >= 1)
       int64_t computations = 0;
+#if LIDARNN_EXACT_AVX512
+      const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
+      const __m512d vzero = _mm512_setzero_pd();
+      // the children's lower bounds, the same operations in the same order as the scalar path
+      // below (so the proof at the top holds lane by lane)
+      auto bounds_v = [&](const Siblings& sb) {
+        const __m512d ax = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vqx),
+                                                              _mm512_sub_pd(vqx, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
+        const __m512d ay = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vqy),
+                                                              _mm512_sub_pd(vqy, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
+        const __m512d az = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vqz),
+                                                              _mm512_sub_pd(vqz, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
+        return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)), _mm512_mul_pd(az, az));
+      };
+      // the first lane of `keep` holding the least of `lb` over `keep` (keep != 0)
+      auto least_lane = [](__m512d lb, __mmask8 keep) {
+        const double m = _mm512_mask_reduce_min_pd(keep, lb);
+        return __builtin_ctz(_mm512_mask_cmp_pd_mask(keep, lb, _mm512_set1_pd(m), _CMP_EQ_OQ));
+      };
+#else
       // lower bounds of the children of node `node` of level `level` (proof at the top)
       double lb[kFanout];
       auto bounds = [&](int level, size_t node) {
@@ -313,18 +350,32 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         }
         return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
       };
+#endif
       auto visit_leaf = [&](size_t leaf) {
         const Leaf& lf = leaves_[leaf];
         double d[kBlock];
+#if LIDARNN_EXACT_AVX512
+        const __m512d dx = _mm512_sub_pd(vqx, _mm512_load_pd(lf.x));
+        const __m512d dy = _mm512_sub_pd(vqy, _mm512_load_pd(lf.y));
+        const __m512d dz = _mm512_sub_pd(vqz, _mm512_load_pd(lf.z));
+        const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+        _mm512_storeu_pd(d, dv);
+        computations += __builtin_popcount(_mm512_cmp_pd_mask(dv, dv, _CMP_ORD_Q));  // real points
+        // only the lanes that can enter the k best (NaN padding never passes <=)
+        for (unsigned m = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w), _CMP_LE_OQ); m != 0; m &= m - 1) {
+          const int j = __builtin_ctz(m);
+#else
+        computations += leaf_ids_[leaf].count;
         for (int j = 0; j < kBlock; ++j)  // vectorised; NaN padding never passes <=
           d[j] = sq_dist_m2(qx, qy, qz, lf.x[j], lf.y[j], lf.z[j]);
-        computations += lf.count;
-        for (int j = 0; j < kBlock; ++j)
+        for (int j = 0; j < kBlock; ++j) {
+#endif
           if (d[j] <= w) {
-            best.offer(d[j], lf.base[j], lf.cell[j]);
+            best.offer(d[j], leaf_ids_[leaf].base[j], leaf_ids_[leaf].cell[j]);
             w = best.worst();
             if (best.d[0] == d[j]) hint = leaf;
           }
+        }
       };
       // 1. A first radius. Given a hint (this query's earlier neighbour, e.g. from the last
       // ICP iteration), from its leaf alone. Else from two leaves: the one that held the
@@ -351,41 +402,67 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         seed_leaf(hint);
         size_t down = 0;
         for (int level = top; level > 0; --level) {
+#if LIDARNN_EXACT_AVX512
+          const __mmask8 real = real_mask(level, down);
+          down = down * kFanout + least_lane(bounds_v(boxes_[level - 1][down]), real);
+#else
           const int real = bounds(level, down);
           int arg = 0;
           for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
           down = down * kFanout + arg;
+#endif
         }
         seed_leaf(down);
       }
       // 2. The exact walk from the root, nearest box first; the seed leaves are not offered twice.
       size_t sp = 0;
-      stack[sp++] = {0.0, top, 0};  // the root (its own box is never needed: lb 0)
+      st_lb[sp] = 0.0;  // the root (its own box is never needed: lb 0)
+      st_node[sp++] = static_cast<uint32_t>(top);
       while (sp > 0) {
-        const Entry e = stack[--sp];
-        if (e.lb > w) continue;  // w shrank since it was pushed
-        if (e.level == 0) {
+        --sp;
+        if (st_lb[sp] > w) continue;  // w shrank since it was pushed
+        const int level = static_cast<int>(st_node[sp] & 31u);
+        const size_t node = st_node[sp] >> 5;
+        if (level == 0) {
           bool seen = false;
-          for (int s = 0; s < n_seeds; ++s) seen |= seeds[s] == e.node;
-          if (!seen) visit_leaf(e.node);
+          for (int s = 0; s < n_seeds; ++s) seen |= seeds[s] == node;
+          if (!seen) visit_leaf(node);
           continue;
         }
-        const int real = bounds(e.level, e.node);
-        // push the children that can still qualify (branch-free), the nearest last so it pops
-        // next; the others' order matters little once w is small
-        const size_t first_child = static_cast<size_t>(e.node) * kFanout;
-        const int cl = e.level - 1;
+        // push the children that can still qualify, the nearest last so it pops next; the
+        // others' order matters little once w is small
+        const uint32_t first_child = static_cast<uint32_t>(node * kFanout);
+        const uint32_t cl = static_cast<uint32_t>(level - 1);
         const size_t base_sp = sp;
+#if LIDARNN_EXACT_AVX512
+        const __m512d lbv = bounds_v(boxes_[level - 1][node]);
+        const __mmask8 keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(w), _CMP_LE_OQ);
+        if (keep == 0) continue;
+        const int lane = least_lane(lbv, keep);
+        const __m256i ids = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
+                                             _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+        _mm512_mask_compressstoreu_pd(st_lb.data() + sp, keep, lbv);
+        _mm256_mask_compressstoreu_epi32(st_node.data() + sp, keep,
+                                         _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
+        const size_t near = sp + __builtin_popcount(keep & ((1u << lane) - 1u));
+        sp += __builtin_popcount(keep);
+#else
+        const int real = bounds(level, node);
         size_t near = sp;
         double near_lb = kInf;
-        for (int o = 0; o < real; ++o) {
-          stack[sp] = {lb[o], cl, static_cast<uint32_t>(first_child + o)};
+        for (int o = 0; o < real; ++o) {  // branch-free
+          st_lb[sp] = lb[o];
+          st_node[sp] = (first_child + o) << 5 | cl;
           const bool keep = lb[o] <= w, nearer = keep && lb[o] < near_lb;
           near = nearer ? sp : near;
           near_lb = nearer ? lb[o] : near_lb;
           sp += keep;
         }
-        if (sp > base_sp) std::swap(stack[near], stack[sp - 1]);
+#endif
+        if (sp > base_sp) {
+          std::swap(st_lb[near], st_lb[sp - 1]);
+          std::swap(st_node[near], st_node[sp - 1]);
+        }
       }
       best.store(out, qi);
       out.computations[qi] = computations;

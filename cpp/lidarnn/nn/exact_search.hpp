@@ -39,9 +39,13 @@ class ExactSearch {
     float hi_x[kFanout], hi_y[kFanout], hi_z[kFanout];
   };
   /// One leaf: up to kBlock points of one ring of one base, consecutive in scan order (NaN
-  /// padding after `count`, base and cell -1 there).
+  /// padding after `count`). Three cache lines: the walk reads these for every leaf it visits.
   struct alignas(64) Leaf {
     double x[kBlock], y[kBlock], z[kBlock];
+  };
+  /// What a leaf's points are (base and cell -1 in the padding), read only for a candidate that
+  /// enters the k best: apart from Leaf, so that the leaves the walk reads fit the caches better.
+  struct LeafIds {
     int32_t base[kBlock], cell[kBlock];
     int32_t count;
   };
@@ -62,6 +66,7 @@ class ExactSearch {
   std::vector<std::vector<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
   std::vector<Leaf> leaves_;  ///< in the tree's order
+  std::vector<LeafIds> leaf_ids_;  ///< the same order
   // leaf_of_cell_[cell_first_[b] + cell]: the leaf holding that point (-1: invalid cell), for
   // QueryOptions::hint_base / hint_index
   std::vector<int32_t> leaf_of_cell_;

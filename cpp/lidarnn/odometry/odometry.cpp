@@ -19,35 +19,64 @@ double rotation_deg(const Eigen::Isometry3d& T) {
 }
 }  // namespace
 
+namespace {
+// The voxels seen so far, as an open-addressing set of keys (a std::unordered_set allocated a
+// node per voxel: a third of the subsampling stage); keys use 63 bits, so all-ones marks an
+// empty slot.
+class VoxelSet {
+ public:
+  VoxelSet(size_t max_points, double voxel_m) : inv_(1.0 / voxel_m) {
+    while (cap_ < 2 * max_points) cap_ *= 2;
+    table_.assign(cap_, kEmpty);
+    shift_ = 64 - __builtin_ctzll(cap_);
+  }
+  /// true if the voxel of (x, y, z) was not seen before (and marks it seen)
+  bool insert(double x, double y, double z) {
+    // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
+    uint64_t key = 0;
+    for (const double v : {x, y, z}) {
+      const int64_t c = static_cast<int64_t>(std::floor(v * inv_)) + (1 << 20);
+      key = (key << 21) | (static_cast<uint64_t>(c) & 0x1FFFFF);
+    }
+    size_t h = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> shift_);
+    while (table_[h] != kEmpty && table_[h] != key) h = (h + 1) & (cap_ - 1);
+    if (table_[h] == key) return false;
+    table_[h] = key;
+    return true;
+  }
+
+ private:
+  static constexpr uint64_t kEmpty = ~uint64_t{0};
+  double inv_;
+  size_t cap_ = 16;
+  int shift_ = 0;
+  std::vector<uint64_t> table_;
+};
+}  // namespace
+
 std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
   std::vector<double> out;
   if (!(voxel_m > 0)) {
     out.assign(p, p + 3 * n);
     return out;
   }
-  // an open-addressing set of voxel keys (a std::unordered_set allocated a node per voxel: a
-  // third of this stage); keys use 63 bits, so all-ones marks an empty slot
-  constexpr uint64_t kEmpty = ~uint64_t{0};
-  size_t cap = 16;
-  while (cap < 2 * n) cap *= 2;
-  std::vector<uint64_t> table(cap, kEmpty);
-  const int shift = 64 - __builtin_ctzll(cap);
+  VoxelSet seen(n, voxel_m);
   out.reserve(3 * n);
-  const double inv = 1.0 / voxel_m;
-  for (size_t i = 0; i < n; ++i) {
-    // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
-    uint64_t key = 0;
-    for (int k = 0; k < 3; ++k) {
-      const int64_t v = static_cast<int64_t>(std::floor(p[3 * i + k] * inv)) + (1 << 20);
-      key = (key << 21) | (static_cast<uint64_t>(v) & 0x1FFFFF);
-    }
-    size_t h = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> shift);
-    while (table[h] != kEmpty && table[h] != key) h = (h + 1) & (cap - 1);
-    if (table[h] == key) continue;
-    table[h] = key;
-    out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
-  }
+  for (size_t i = 0; i < n; ++i)
+    if (seen.insert(p[3 * i], p[3 * i + 1], p[3 * i + 2])) out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
   return out;
+}
+
+std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells, double voxel_m) {
+  std::vector<uint8_t> keep(valid, valid + cells);
+  if (!(voxel_m > 0)) return keep;
+  VoxelSet seen(cells, voxel_m);
+  for (size_t c = 0; c < cells; ++c)
+    if (keep[c]) {
+      const float* p = xyz_m + 3 * c;
+      keep[c] = nn::finite3(p) && seen.insert(p[0], p[1], p[2]);
+    }
+  return keep;
 }
 
 Odometry::Odometry(OdometryConfig cfg)
@@ -85,16 +114,17 @@ void Odometry::sync_bases(FrameReport& rep) {
       continue;
     }
     const cache::SlotData& d = pin.data();
-    nn::BaseFrameView v;
-    v.rings = cache_.rings();
-    v.columns = cache_.columns();
-    v.xyz_m = d.xyz_m.data();
-    v.valid = d.valid.data();
-    v.T_world_base = d.T_world_sensor;
     BaseEngine e;
     e.slot = pin.slot();
     e.frame_index = d.frame_index;
     e.key = next_key_++;
+    e.searched = voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m);
+    nn::BaseFrameView v;
+    v.rings = cache_.rings();
+    v.columns = cache_.columns();
+    v.xyz_m = d.xyz_m.data();
+    v.valid = e.searched.data();
+    v.T_world_base = d.T_world_sensor;
     v.key = e.key;
     if (!cfg_.combined_engine)
       e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
@@ -110,7 +140,7 @@ void Odometry::sync_bases(FrameReport& rep) {
     std::vector<nn::BaseFrameView> views;
     for (size_t b = 0; b < pins.size(); ++b) {
       const cache::SlotData& d = pins[b].data();
-      views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(), d.valid.data(),
+      views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(), engines_[b].searched.data(),
                        d.T_world_sensor, engines_[b].key});
     }
     combined_ = std::make_unique<nn::Engine>(cfg_.engine, views, combined_.get());

@@ -28,6 +28,10 @@ struct OdometryConfig {
   cache::CacheConfig cache;
   icp::IcpOptions icp;
   double voxel_m = 1.0;          ///< query subsampling: one point per voxel (0: every point)
+  /// Base thinning: the engine searches one point per voxel of this edge in each base frame
+  /// (the first in scan order; the cache keeps the whole frame, normals come from all of it).
+  /// 0: every valid point, as the paper stores them.
+  double base_voxel_m = 0.2;
   double min_range_m = 0.0, max_range_m = 1e9;  ///< query points outside are not used
   bool deskew = true;            ///< undo the motion during the sweep (per-point stamps)
   /// Coarse-to-fine cut-offs: the first ICP stage uses 3 sigma of recent prediction errors
@@ -81,6 +85,7 @@ class Odometry {
     uint64_t key = 0;          // this content (points, pose) for the engine's reuse across rebuilds
     std::unique_ptr<nn::Engine> engine;
     std::vector<double> normal_world;
+    std::vector<uint8_t> searched;  // the cells the engine searches (valid, one per base voxel)
   };
   std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
   std::vector<icp::TargetBase> targets_;
@@ -102,5 +107,8 @@ class Odometry {
 
 /// One point per voxel of edge voxel_m (the first in the input order); n x 3 in and out.
 std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
+/// The valid cells of an organized frame (xyz_m: cells x 3) that are the first in scan order of
+/// their voxel of edge voxel_m (0: every valid finite cell).
+std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells, double voxel_m);
 
 }  // namespace lidarnn::odometry
