@@ -318,6 +318,53 @@ TEST(ExactSearch, AnyRotationAndLargeShifts) {
 }
 
 // Exact ties: the same frame twice (equal distances in two bases) and queries on base points.
+// Queries searched in groups (ExactSearch::kGroup within kGroupSpanM): clusters of close
+// queries larger than a group, clusters straddling the group span, non-finite queries inside a
+// group, and clusters cut by the 64-query runs; each query keeps its own answer.
+TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
+  std::mt19937 rng(23);
+  Sensor sensor;
+  std::vector<Frame> frames;
+  for (int b = 0; b < 3; ++b) frames.push_back(scan(sensor, random_pose(rng, 2.0, false), rng));
+  const BaseSet set(views(frames));
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::uniform_int_distribution<size_t> pick(0, set.points() - 1);
+  std::vector<double> q;
+  for (int c = 0; c < 300; ++c) {
+    const size_t j = pick(rng);
+    const Eigen::Vector3d centre(set.wx()[j], set.wy()[j], set.wz()[j]);
+    const double spread = c % 3 == 0 ? 0.02 : c % 3 == 1 ? 0.3 : 2.0;  // within, around, beyond the span
+    const int size = 1 + c % 13;
+    for (int i = 0; i < size; ++i) {
+      if ((c + i) % 11 == 5) {
+        q.insert(q.end(), {NAN, 1.0, 2.0});
+        continue;
+      }
+      const Eigen::Vector3d p = centre + spread * Eigen::Vector3d(u(rng), u(rng), u(rng));
+      q.insert(q.end(), {p.x(), p.y(), p.z()});
+    }
+  }
+  const size_t n = q.size() / 3;
+  const ExactSearch exact(set);
+  const BruteForce oracle(set);
+  for (int k : {1, 5})
+    for (double max_d : {kInf, 0.05}) {
+      QueryOptions opt;
+      opt.k = k;
+      opt.max_distance_m = max_d;
+      QueryResult want, got, got2;
+      oracle.query(q.data(), n, opt, want);
+      exact.query(q.data(), n, opt, got);
+      const std::string what = "k " + std::to_string(k) + " max " + std::to_string(max_d);
+      expect_same(got, want, what.c_str());
+      opt.threads = 2;
+      exact.query(q.data(), n, opt, got2);
+      expect_same(got2, got, (what + " threads 2").c_str());
+      EXPECT_EQ(got2.computations, got.computations) << what;
+      computation_stats(got, q);  // non-finite queries cost nothing
+    }
+}
+
 TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
   std::mt19937 rng(6);
   Sensor s;

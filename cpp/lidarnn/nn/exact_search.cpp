@@ -13,6 +13,13 @@
 // (gradual underflow keeps this; the library is built without fast-math and with
 // -ffp-contract=off, so no fused operation differs between the two formulas). So the computed
 // lb is below every computed candidate distance of the box, not only the exact one.
+// Groups: queries searched together (ExactSearch::kGroup) use the bound of the box [glo, ghi]
+// of their coordinates (the exact min / max of doubles), a_x = max(0, lo_x - ghi_x, glo_x - hi_x).
+// For each query q of the group glo_x <= q_x <= ghi_x, so lo_x - ghi_x <= lo_x - q_x exactly and,
+// rounding being monotone, fl(lo_x - ghi_x) <= fl(lo_x - q_x) (the same for hi_x): the group's lb
+// is below each query's own lb, hence below every computed candidate distance of the box for
+// every query. A node is skipped only if its group lb exceeds the largest w of the group, so it
+// could change no query's answer; every leaf reached is offered to each query against its own w.
 // A candidate enters the KBest only if its distance is <= w = KBest::worst() (the k-th best, or
 // the cut-off max_distance^2 while fewer than k are known; an equal distance can still win on
 // the (base, index) tie rule), so a box with lb > w (strict) holds no point that could change the
@@ -292,9 +299,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
   if (leaves_.empty()) return;
   const double limit = opt.max_distance_m * opt.max_distance_m;
   const int top = static_cast<int>(boxes_.size()) - 1;  // boxes_[top] holds the root's box
-  // Queries go in runs of kHintRun: the hint below starts afresh with every run, so results and
-  // computation counts do not depend on how the runs are split between threads.
+  // Queries go in runs of kHintRun: groups and seeds start afresh with every run, so results
+  // and computation counts do not depend on how the runs are split between threads.
   constexpr size_t kHintRun = 64;
+  const bool hinted = opt.hint_base != nullptr && opt.hint_index != nullptr;
 #if LIDARNN_EXACT_AVX512
   // the lanes of node `node`'s children that exist
   auto real_mask = [this](int level, size_t node) {
@@ -305,31 +313,91 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
   parallel_for((n + kHintRun - 1) / kHintRun, opt.threads, [&](size_t run_begin, size_t run_end) {
     const size_t begin = run_begin * kHintRun, end = std::min(n, run_end * kHintRun);
     // the walk's stack: lower bound, and node << 5 | level (levels < 32)
-    const size_t cap = static_cast<size_t>(kFanout) * (top + 2) + kFanout;
+    const size_t cap = static_cast<size_t>(kFanout) * (top + 2) + kFanout;  // + one vector's spill
     std::vector<double> st_lb(cap);
     std::vector<uint32_t> st_node(cap);
-    KBest best;
-    const bool hinted = opt.hint_base != nullptr && opt.hint_index != nullptr;
-    size_t hint = 0;  // the leaf of the last nearest neighbour found: where the next query starts
-    for (size_t qi = begin; qi < end; ++qi) {
-      if (qi % kHintRun == 0) hint = 0;
-      const double qx = q[3 * qi], qy = q[3 * qi + 1], qz = q[3 * qi + 2];
-      if (!finite3(q + 3 * qi)) continue;
-      best.init(opt.k, limit);
-      double w = limit;  // best.worst() while empty (k >= 1)
-      int64_t computations = 0;
+    KBest best[kGroup];
+    double w[kGroup];
+    size_t gq[kGroup];            // the group's queries
+    size_t nn_leaf[kGroup];       // the leaf of each one's nearest neighbour so far
+    int64_t comps[kGroup];
+    size_t prev[kGroup];          // the previous group's nearest-neighbour leaves: seeds
+    int n_prev = 0;
+    size_t qi = begin;
+    while (qi < end) {
+      if (qi % kHintRun == 0) n_prev = 0;
+      // 1. A group: up to kGroup consecutive finite queries whose box stays within kGroupSpanM
+      // (consecutive points of a scan are close; a depth edge or a sparse query set ends it).
+      int g = 0;
+      double glo[3], ghi[3];
+      const size_t run_stop = std::min(end, (qi / kHintRun + 1) * kHintRun);
+      for (; qi < run_stop && g < kGroup; ++qi) {
+        const double* p = q + 3 * qi;
+        if (!finite3(p)) continue;  // left unfound
+        if (g > 0) {
+          bool fits = true;
+          for (int a = 0; a < 3; ++a)
+            fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= kGroupSpanM;
+          if (!fits) break;
+          for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
+        } else {
+          for (int a = 0; a < 3; ++a) glo[a] = ghi[a] = p[a];
+        }
+        best[g].init(opt.k, limit);
+        w[g] = limit;  // best.worst() while empty (k >= 1)
+        comps[g] = 0;
+        nn_leaf[g] = SIZE_MAX;
+        gq[g++] = qi;
+      }
+      if (g == 0) continue;
+      double wmax = limit;  // the largest w of the group: what a node must beat
+      // Every leaf visited is offered to every query of the group: distances of its kBlock
+      // points to each query (the same operations as sq_dist_m2), each query keeping its own k best.
+      auto visit_leaf = [&](size_t leaf) {
+        const Leaf& lf = leaves_[leaf];
+        const LeafIds& ids = leaf_ids_[leaf];
+        double m = 0;
+        for (int j = 0; j < g; ++j) {
+          const double* p = q + 3 * gq[j];
+          double d[kBlock];
 #if LIDARNN_EXACT_AVX512
-      const __m512d vqx = _mm512_set1_pd(qx), vqy = _mm512_set1_pd(qy), vqz = _mm512_set1_pd(qz);
+          const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
+          const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
+          const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
+          const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+          _mm512_storeu_pd(d, dv);
+          // only the lanes that can enter the k best (NaN padding never passes <=)
+          for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
+            const int l = __builtin_ctz(lanes);
+#else
+          for (int l = 0; l < kBlock; ++l)  // vectorised; NaN padding never passes <=
+            d[l] = sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]);
+          for (int l = 0; l < kBlock; ++l) {
+#endif
+            if (d[l] <= w[j]) {
+              best[j].offer(d[l], ids.base[l], ids.cell[l]);
+              w[j] = best[j].worst();
+              if (best[j].d[0] == d[l]) nn_leaf[j] = leaf;
+            }
+          }
+          comps[j] += ids.count;
+          m = std::max(m, w[j]);
+        }
+        wmax = m;
+      };
+      // lower bounds of node `node`'s children (of level `level`) to the group's box: below
+      // every query's own bound (proof at the top)
+#if LIDARNN_EXACT_AVX512
+      const __m512d vlo_x = _mm512_set1_pd(glo[0]), vlo_y = _mm512_set1_pd(glo[1]), vlo_z = _mm512_set1_pd(glo[2]);
+      const __m512d vhi_x = _mm512_set1_pd(ghi[0]), vhi_y = _mm512_set1_pd(ghi[1]), vhi_z = _mm512_set1_pd(ghi[2]);
       const __m512d vzero = _mm512_setzero_pd();
-      // the children's lower bounds, the same operations in the same order as the scalar path
-      // below (so the proof at the top holds lane by lane)
       auto bounds_v = [&](const Siblings& sb) {
-        const __m512d ax = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vqx),
-                                                              _mm512_sub_pd(vqx, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
-        const __m512d ay = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vqy),
-                                                              _mm512_sub_pd(vqy, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
-        const __m512d az = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vqz),
-                                                              _mm512_sub_pd(vqz, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
+        const __m512d ax = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vhi_x),
+                                                              _mm512_sub_pd(vlo_x, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
+        const __m512d ay = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vhi_y),
+                                                              _mm512_sub_pd(vlo_y, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
+        const __m512d az = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vhi_z),
+                                                              _mm512_sub_pd(vlo_z, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
         return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)), _mm512_mul_pd(az, az));
       };
       // the first lane of `keep` holding the least of `lb` over `keep` (keep != 0)
@@ -338,51 +406,24 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         return __builtin_ctz(_mm512_mask_cmp_pd_mask(keep, lb, _mm512_set1_pd(m), _CMP_EQ_OQ));
       };
 #else
-      // lower bounds of the children of node `node` of level `level` (proof at the top)
       double lb[kFanout];
       auto bounds = [&](int level, size_t node) {
         const Siblings& s = boxes_[level - 1][node];
         for (int o = 0; o < kFanout; ++o) {  // vectorised
-          const double ax = std::max(0.0, std::max(static_cast<double>(s.lo_x[o]) - qx, qx - static_cast<double>(s.hi_x[o])));
-          const double ay = std::max(0.0, std::max(static_cast<double>(s.lo_y[o]) - qy, qy - static_cast<double>(s.hi_y[o])));
-          const double az = std::max(0.0, std::max(static_cast<double>(s.lo_z[o]) - qz, qz - static_cast<double>(s.hi_z[o])));
+          const double ax = std::max(0.0, std::max(static_cast<double>(s.lo_x[o]) - ghi[0], glo[0] - static_cast<double>(s.hi_x[o])));
+          const double ay = std::max(0.0, std::max(static_cast<double>(s.lo_y[o]) - ghi[1], glo[1] - static_cast<double>(s.hi_y[o])));
+          const double az = std::max(0.0, std::max(static_cast<double>(s.lo_z[o]) - ghi[2], glo[2] - static_cast<double>(s.hi_z[o])));
           lb[o] = ax * ax + ay * ay + az * az;
         }
         return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
       };
 #endif
-      auto visit_leaf = [&](size_t leaf) {
-        const Leaf& lf = leaves_[leaf];
-        double d[kBlock];
-#if LIDARNN_EXACT_AVX512
-        const __m512d dx = _mm512_sub_pd(vqx, _mm512_load_pd(lf.x));
-        const __m512d dy = _mm512_sub_pd(vqy, _mm512_load_pd(lf.y));
-        const __m512d dz = _mm512_sub_pd(vqz, _mm512_load_pd(lf.z));
-        const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
-        _mm512_storeu_pd(d, dv);
-        computations += __builtin_popcount(_mm512_cmp_pd_mask(dv, dv, _CMP_ORD_Q));  // real points
-        // only the lanes that can enter the k best (NaN padding never passes <=)
-        for (unsigned m = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w), _CMP_LE_OQ); m != 0; m &= m - 1) {
-          const int j = __builtin_ctz(m);
-#else
-        computations += leaf_ids_[leaf].count;
-        for (int j = 0; j < kBlock; ++j)  // vectorised; NaN padding never passes <=
-          d[j] = sq_dist_m2(qx, qy, qz, lf.x[j], lf.y[j], lf.z[j]);
-        for (int j = 0; j < kBlock; ++j) {
-#endif
-          if (d[j] <= w) {
-            best.offer(d[j], leaf_ids_[leaf].base[j], leaf_ids_[leaf].cell[j]);
-            w = best.worst();
-            if (best.d[0] == d[j]) hint = leaf;
-          }
-        }
-      };
-      // 1. A first radius. Given a hint (this query's earlier neighbour, e.g. from the last
-      // ICP iteration), from its leaf alone. Else from two leaves: the one that held the
-      // previous query's nearest neighbour (queries come in scan order, so it is usually near),
-      // and the one reached straight down by the least bound at every level (no sorting, no
-      // stack). The full walk below then starts with a small w.
-      size_t seeds[3];  // the leaves visited before the walk (not offered twice)
+      // 2. A first radius for each query, from seed leaves: given hints (each query's earlier
+      // neighbour, e.g. from the last ICP iteration), their leaves. For a query still without
+      // k candidates: the leaves of the previous group's nearest neighbours (queries come in
+      // scan order, so they are usually near), and the leaf reached straight down from the root
+      // by the least bound at every level. The walk below then starts with small radii.
+      size_t seeds[3 * kGroup + 1];  // the leaves visited before the walk (not offered twice)
       int n_seeds = 0;
       auto seed_leaf = [&](size_t leaf) {
         for (int s = 0; s < n_seeds; ++s)
@@ -390,21 +431,27 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         seeds[n_seeds++] = leaf;
         visit_leaf(leaf);
       };
-      if (hinted) {
-        const int32_t hb = opt.hint_base[qi], hc = opt.hint_index[qi];
-        if (hb >= 0 && static_cast<size_t>(hb) + 1 < cell_first_.size() && hc >= 0 &&
-            static_cast<size_t>(hc) < cell_first_[hb + 1] - cell_first_[hb]) {
-          const int32_t leaf = leaf_of_cell_[cell_first_[hb] + hc];
-          if (leaf >= 0) seed_leaf(static_cast<size_t>(leaf));
+      auto short_of_k = [&] {
+        for (int j = 0; j < g; ++j)
+          if (best[j].n < opt.k) return true;
+        return false;
+      };
+      if (hinted)
+        for (int j = 0; j < g; ++j) {
+          const int32_t hb = opt.hint_base[gq[j]], hc = opt.hint_index[gq[j]];
+          if (hb >= 0 && static_cast<size_t>(hb) + 1 < cell_first_.size() && hc >= 0 &&
+              static_cast<size_t>(hc) < cell_first_[hb + 1] - cell_first_[hb]) {
+            const int32_t leaf = leaf_of_cell_[cell_first_[hb] + hc];
+            if (leaf >= 0) seed_leaf(static_cast<size_t>(leaf));
+          }
         }
-      }
-      if (best.n < opt.k) {
-        seed_leaf(hint);
+      if (short_of_k()) {
+        if (n_prev == 0) prev[n_prev++] = 0;
+        for (int s = 0; s < n_prev; ++s) seed_leaf(prev[s]);
         size_t down = 0;
         for (int level = top; level > 0; --level) {
 #if LIDARNN_EXACT_AVX512
-          const __mmask8 real = real_mask(level, down);
-          down = down * kFanout + least_lane(bounds_v(boxes_[level - 1][down]), real);
+          down = down * kFanout + least_lane(bounds_v(boxes_[level - 1][down]), real_mask(level, down));
 #else
           const int real = bounds(level, down);
           int arg = 0;
@@ -414,58 +461,69 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         }
         seed_leaf(down);
       }
-      // 2. The exact walk from the root, nearest box first; the seed leaves are not offered twice.
+      // 3. The exact walk from the root, nearest box first, skipping every node whose bound to
+      // the group's box exceeds the largest radius of the group. From a node it goes straight
+      // on into its nearest qualifying child and stacks the others (in child order) for later:
+      // with small radii most nodes have one such child, and then nothing is stacked at all.
       size_t sp = 0;
-      st_lb[sp] = 0.0;  // the root (its own box is never needed: lb 0)
-      st_node[sp++] = static_cast<uint32_t>(top);
-      while (sp > 0) {
-        --sp;
-        if (st_lb[sp] > w) continue;  // w shrank since it was pushed
-        const int level = static_cast<int>(st_node[sp] & 31u);
-        const size_t node = st_node[sp] >> 5;
+      int level = top;  // the root (its own box is never needed: lb 0)
+      size_t node = 0;
+      for (;;) {
         if (level == 0) {
           bool seen = false;
           for (int s = 0; s < n_seeds; ++s) seen |= seeds[s] == node;
           if (!seen) visit_leaf(node);
-          continue;
-        }
-        // push the children that can still qualify, the nearest last so it pops next; the
-        // others' order matters little once w is small
-        const uint32_t first_child = static_cast<uint32_t>(node * kFanout);
-        const uint32_t cl = static_cast<uint32_t>(level - 1);
-        const size_t base_sp = sp;
+        } else {
+          const uint32_t first_child = static_cast<uint32_t>(node * kFanout);
+          const uint32_t cl = static_cast<uint32_t>(level - 1);
 #if LIDARNN_EXACT_AVX512
-        const __m512d lbv = bounds_v(boxes_[level - 1][node]);
-        const __mmask8 keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(w), _CMP_LE_OQ);
-        if (keep == 0) continue;
-        const int lane = least_lane(lbv, keep);
-        const __m256i ids = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
-                                             _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-        _mm512_mask_compressstoreu_pd(st_lb.data() + sp, keep, lbv);
-        _mm256_mask_compressstoreu_epi32(st_node.data() + sp, keep,
-                                         _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
-        const size_t near = sp + __builtin_popcount(keep & ((1u << lane) - 1u));
-        sp += __builtin_popcount(keep);
+          const __m512d lbv = bounds_v(boxes_[level - 1][node]);
+          unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(wmax), _CMP_LE_OQ);
+          if (keep != 0) {
+            const int lane = (keep & (keep - 1)) == 0 ? __builtin_ctz(keep) : least_lane(lbv, static_cast<__mmask8>(keep));
+            keep &= ~(1u << lane);
+            if (keep != 0) {
+              const __m256i ids = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
+                                                   _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+              _mm512_mask_compressstoreu_pd(st_lb.data() + sp, static_cast<__mmask8>(keep), lbv);
+              _mm256_mask_compressstoreu_epi32(st_node.data() + sp, static_cast<__mmask8>(keep),
+                                               _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
+              sp += __builtin_popcount(keep);
+            }
+            node = first_child + lane;
+            level = static_cast<int>(cl);
+            continue;
+          }
 #else
-        const int real = bounds(level, node);
-        size_t near = sp;
-        double near_lb = kInf;
-        for (int o = 0; o < real; ++o) {  // branch-free
-          st_lb[sp] = lb[o];
-          st_node[sp] = (first_child + o) << 5 | cl;
-          const bool keep = lb[o] <= w, nearer = keep && lb[o] < near_lb;
-          near = nearer ? sp : near;
-          near_lb = nearer ? lb[o] : near_lb;
-          sp += keep;
-        }
+          const int real = bounds(level, node);
+          int lane = -1;
+          for (int o = 0; o < real; ++o)  // the first of the least
+            if (lb[o] <= wmax && (lane < 0 || lb[o] < lb[lane])) lane = o;
+          if (lane >= 0) {
+            for (int o = 0; o < real; ++o) {  // branch-free
+              st_lb[sp] = lb[o];
+              st_node[sp] = (first_child + o) << 5 | cl;
+              sp += lb[o] <= wmax && o != lane;
+            }
+            node = first_child + lane;
+            level = static_cast<int>(cl);
+            continue;
+          }
 #endif
-        if (sp > base_sp) {
-          std::swap(st_lb[near], st_lb[sp - 1]);
-          std::swap(st_node[near], st_node[sp - 1]);
         }
+        // the next stacked node that can still qualify (wmax shrank since it was stacked)
+        while (sp > 0 && st_lb[sp - 1] > wmax) --sp;
+        if (sp == 0) break;
+        --sp;
+        level = static_cast<int>(st_node[sp] & 31u);
+        node = st_node[sp] >> 5;
       }
-      best.store(out, qi);
-      out.computations[qi] = computations;
+      n_prev = 0;
+      for (int j = 0; j < g; ++j) {
+        best[j].store(out, gq[j]);
+        out.computations[gq[j]] = comps[j];
+        if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
+      }
     }
   });
 }

@@ -3,9 +3,11 @@
 // spatially tight without sorting any point: they are the leaves. Only the leaves (one per ~8
 // points) are ordered, by k-d median splits of their centres, so that every aligned run of
 // kFanout^l leaves is compact: an implicit kFanout-ary tree of axis-aligned boxes over that
-// order. A query starts at the leaf of the previous query's neighbour and at the leaf of least
-// bound (or, given hints, at the leaf of each query's earlier neighbour), then walks the tree nearest box first, skipping every box whose lower bound exceeds the
-// current k-th best (or the cut-off). The answer equals BruteForce's bit for bit (same
+// order. Queries go in groups of close consecutive ones (a scan's neighbours). A group starts at
+// the leaves of its queries' earlier neighbours when given as hints, else at those of the
+// previous group's neighbours and at the leaf of least bound, then walks the tree once, nearest
+// box first, skipping every box whose lower bound to the group exceeds each query's current
+// k-th best (or the cut-off); every leaf reached is offered to each query of the group. The answer equals BruteForce's bit for bit (same
 // sq_dist_m2 on the same world coordinates, same (base, index) tie rule); the bound, and why it
 // needs no rounding slack, is at the top of exact_search.cpp.
 #pragma once
@@ -31,6 +33,13 @@ class ExactSearch {
   /// A leaf ends early where consecutive scan points are farther apart than this (a depth edge),
   /// so a leaf box does not span foreground and background.
   static constexpr double kJumpM = 0.5;
+  /// Queries are searched in groups of up to kGroup consecutive ones whose box stays within
+  /// kGroupSpanM on every axis: one walk of the tree serves the group (a node is skipped only
+  /// if its bound to the group's box exceeds every query's radius), and every leaf it reaches
+  /// is offered to each query. A full scan in storage order forms groups of neighbours; sparse
+  /// queries (a subsampled frame) form groups of one.
+  static constexpr int kGroup = 8;
+  static constexpr double kGroupSpanM = 0.5;
 
   /// The boxes of kFanout sibling nodes, bounds rounded outwards to float (unused slots empty:
   /// lo = +inf, hi = -inf).
