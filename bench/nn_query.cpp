@@ -13,6 +13,7 @@
 #include <sstream>
 #include <string>
 #include <vector>
+#include <malloc.h>
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/engine.hpp"
@@ -51,6 +52,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s CAPTURE POSES.tum [engine] [reps]\n", argv[0]);
     return 2;
   }
+  if (std::getenv("NOFAULT")) { mallopt(M_MMAP_THRESHOLD, 1 << 30); mallopt(M_TRIM_THRESHOLD, 1 << 30); }
   try {
     const std::string method = argc > 3 ? argv[3] : "exact";
     const int reps = argc > 4 ? std::max(1, std::atoi(argv[4])) : 7;
@@ -106,10 +108,11 @@ int main(int argc, char** argv) {
       comps += double(res.computations[i]);
     }
     std::printf(
-        "{\"engine\": \"%s\", \"queries\": %zu, \"base_points\": %zu, \"build_ms\": %.3f, \"query_ms\": %.3f, "
+        "{\"engine\": \"%s\", \"queries\": %zu, \"base_points\": %zu, \"build_ms\": %.3f, \"build_min_ms\": %.3f, \"query_ms\": %.3f, \"query_min_ms\": %.3f, "
         "\"hinted_query_ms\": %.3f, \"ns_per_query\": %.1f, \"computations_per_query\": %.1f, "
         "\"mismatches\": %zu}\n",
-        method.c_str(), n, oracle.bases().points(), median(build), median(query), median(hinted),
+        method.c_str(), n, oracle.bases().points(), median(build), *std::min_element(build.begin(), build.end()),
+        median(query), *std::min_element(query.begin(), query.end()), median(hinted),
         median(query) * 1e6 / double(n), comps / double(n), bad);
     return bad == 0 ? 0 : 1;
   } catch (const lidarnn::Error& e) {

@@ -102,7 +102,7 @@ void FrameCache::set_pose(int slot, const Eigen::Isometry3d& T_world_sensor) {
   s.data->T_world_sensor = T_world_sensor;
 }
 
-int FrameCache::mark_base(int slot) {
+int FrameCache::mark_base(int slot, const uint8_t* normal_cells) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     check_slot(slot);
@@ -112,7 +112,7 @@ int FrameCache::mark_base(int slot) {
   }
   // normals before the Base mark: readers of a base see them complete
   SlotData& d = *slots_[slot].data;
-  organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data());
+  organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data(), 1.0, normal_cells);
   std::lock_guard<std::mutex> lock(mu_);
   slots_[slot].marks |= kBase;
   ++base_generation_;
@@ -251,7 +251,7 @@ CacheStats FrameCache::stats() const {
 }
 
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                       float* normal, double max_gap_m) {
+                       float* normal, double max_gap_m, const uint8_t* cells) {
   const auto ok = [&](int r, int c) {
     return r >= 0 && r < rings && valid[size_t(r) * columns + c] != 0;
   };
@@ -263,20 +263,21 @@ void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int 
     for (int c = 0; c < columns; ++c) {
       float* n = normal + 3 * (size_t(r) * columns + c);
       n[0] = n[1] = n[2] = kNaN;
-      if (!ok(r, c)) continue;
+      if (!ok(r, c) || (cells != nullptr && !cells[size_t(r) * columns + c])) continue;
       const Eigen::Vector3d p = at(r, c);
       // neighbours may be farther apart at long range: allow a gap growing with the range
       const double gap = max_gap_m + 0.1 * p.norm();
       // one difference along the scan (columns wrap around) and one across rings, each to the
-      // nearer neighbour: a central difference would straddle an edge (floor to wall)
+      // nearer neighbour: a central difference would straddle an edge (floor to wall); squared
+      // lengths compared (a square root per neighbour was a third of this function)
       const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
-        double best = gap;
+        double best = gap * gap;
         bool found = false;
         for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
           if (!ok(rr, cc)) continue;
           const Eigen::Vector3d e = at(rr, cc) - p;
-          if (e.norm() <= best) {  // the sign does not matter: the normal faces the sensor
-            best = e.norm();
+          if (e.squaredNorm() <= best) {  // the sign does not matter: the normal faces the sensor
+            best = e.squaredNorm();
             d = e;
             found = true;
           }

@@ -64,10 +64,11 @@ class FrameCache {
   int write(const Frame& f, const float* xyz_m = nullptr);
   /// Sets the pose of a written frame (the scan matcher's answer).
   void set_pose(int slot, const Eigen::Isometry3d& T_world_sensor);
-  /// Marks a written frame as a base (and computes its normals). If that makes more than
-  /// max_bases, the base farthest from this one (ties: the oldest) is cleared; returns its slot
-  /// or -1.
-  int mark_base(int slot);
+  /// Marks a written frame as a base (and computes its normals: of the cells set in
+  /// `normal_cells` only, if given, e.g. those a thinned search will use; NaN elsewhere). If that
+  /// makes more than max_bases, the base farthest from this one (ties: the oldest) is cleared;
+  /// returns its slot or -1.
+  int mark_base(int slot, const uint8_t* normal_cells = nullptr);
   /// Replaces a written frame's points (3 per cell), e.g. once a deskew motion is known. Throws
   /// lidarnn::Error while the slot is pinned (a reader may be using the old points).
   void replace_points(int slot, const float* xyz_m);
@@ -129,8 +130,9 @@ class FrameCache {
 
 /// Unit normals of an organized frame from its grid neighbours: the cross product of the
 /// column-direction and ring-direction differences (central where both neighbours are valid and
-/// within max_gap_m), NaN where a cell or its neighbours are missing.
+/// within max_gap_m), NaN where a cell or its neighbours are missing. `cells` (optional): only
+/// these cells get a normal, the others NaN.
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                       float* normal, double max_gap_m = 1.0);
+                       float* normal, double max_gap_m = 1.0, const uint8_t* cells = nullptr);
 
 }  // namespace lidarnn::cache

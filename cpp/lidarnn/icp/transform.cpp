@@ -1,5 +1,6 @@
 #include "lidarnn/icp/transform.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "lidarnn/error.hpp"
@@ -79,31 +80,51 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
   const Eigen::Vector3d t = delta.translation();
   const double theta = aa.angle();
   const double kx = aa.axis().x(), ky = aa.axis().y(), kz = aa.axis().z();
+  const double tx = t.x(), ty = t.y(), tz = t.z();
   // Rodrigues, R(phi) v = v cos(phi) + (k x v) sin(phi) + k (k . v)(1 - cos(phi)), per point at
   // phi = s theta. Within a sweep |phi| is small (0.25 rad is 143 deg/s at 10 Hz), and there
   // sin and 1 - cos are their Taylor series to x^13 and x^14 (remainder below 1e-20): a libm
   // sincos and a rotation matrix per point were most of this stage.
-  const bool series = std::abs(theta) <= 0.25;
+  // Two passes: the series for every point (in chunks of contiguous x, y, z, branch-free, so
+  // it vectorises), then libm for the few beyond the series' range; non-finite points or stamps
+  // are left as they are.
+  constexpr size_t kChunk = 256;
+  double px[kChunk], py[kChunk], pz[kChunk], ox[kChunk], oy[kChunk], oz[kChunk];
+  for (size_t i0 = 0; i0 < n; i0 += kChunk) {
+    const size_t m = std::min(kChunk, n - i0);
+    for (size_t j = 0; j < m; ++j) {
+      px[j] = p[3 * (i0 + j)];
+      py[j] = p[3 * (i0 + j) + 1];
+      pz[j] = p[3 * (i0 + j) + 2];
+    }
+    for (size_t j = 0; j < m; ++j) {
+      const double x = px[j], y = py[j], z = pz[j], si = s[i0 + j];
+      const double phi = theta * si, x2 = phi * phi;
+      // (products by constant reciprocals: a division per term did not vectorise well)
+      constexpr double r6 = 1.0 / 6, r20 = 1.0 / 20, r42 = 1.0 / 42, r72 = 1.0 / 72, r110 = 1.0 / 110, r156 = 1.0 / 156;
+      constexpr double r12 = 1.0 / 12, r30 = 1.0 / 30, r56 = 1.0 / 56, r90 = 1.0 / 90, r132 = 1.0 / 132, r182 = 1.0 / 182;
+      const double sn = phi * (1 - x2 * r6 * (1 - x2 * r20 * (1 - x2 * r42 * (1 - x2 * r72 * (1 - x2 * r110 * (1 - x2 * r156))))));
+      const double omc = x2 * 0.5 * (1 - x2 * r12 * (1 - x2 * r30 * (1 - x2 * r56 * (1 - x2 * r90 * (1 - x2 * r132 * (1 - x2 * r182))))));
+      const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
+      const double ux = ky * z - kz * y, uy = kz * x - kx * z, uz = kx * y - ky * x;
+      const bool ok = std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z);
+      ox[j] = ok ? x * c + ux * sn + kx * kv * omc + si * tx : x;
+      oy[j] = ok ? y * c + uy * sn + ky * kv * omc + si * ty : y;
+      oz[j] = ok ? z * c + uz * sn + kz * kv * omc + si * tz : z;
+    }
+    for (size_t j = 0; j < m; ++j) {
+      out[3 * (i0 + j)] = ox[j];
+      out[3 * (i0 + j) + 1] = oy[j];
+      out[3 * (i0 + j) + 2] = oz[j];
+    }
+  }
   for (size_t i = 0; i < n; ++i) {
     const double x = p[3 * i], y = p[3 * i + 1], z = p[3 * i + 2], si = s[i];
-    if (!(std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z))) {
-      out[3 * i] = x;
-      out[3 * i + 1] = y;
-      out[3 * i + 2] = z;
-      continue;
-    }
     const double phi = theta * si;
-    double sn, omc;  // sin(phi), 1 - cos(phi)
-    if (series && std::abs(phi) <= 0.25) {
-      const double x2 = phi * phi;
-      sn = phi * (1 - x2 / 6 * (1 - x2 / 20 * (1 - x2 / 42 * (1 - x2 / 72 * (1 - x2 / 110 * (1 - x2 / 156))))));
-      omc = x2 / 2 * (1 - x2 / 12 * (1 - x2 / 30 * (1 - x2 / 56 * (1 - x2 / 90 * (1 - x2 / 132 * (1 - x2 / 182))))));
-    } else {
-      sn = std::sin(phi);
-      omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
-    }
-    const double c = 1 - omc;
-    const double kv = kx * x + ky * y + kz * z;
+    if (!(std::abs(phi) > 0.25) || !std::isfinite(phi) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z))
+      continue;
+    const double sn = std::sin(phi), omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
+    const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
     const double cx = ky * z - kz * y, cy = kz * x - kx * z, cz = kx * y - ky * x;
     out[3 * i] = x * c + cx * sn + kx * kv * omc + si * t.x();
     out[3 * i + 1] = y * c + cy * sn + ky * kv * omc + si * t.y();

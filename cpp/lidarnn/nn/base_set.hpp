@@ -16,6 +16,8 @@
 #include <limits>
 #include <vector>
 
+#include "lidarnn/nn/buffer.hpp"
+
 namespace lidarnn::nn {
 
 /// One organized base frame as the caller holds it (no copy is kept of these pointers).
@@ -33,11 +35,11 @@ struct BaseFrameView {
 struct Base {
   int rings = 0, columns = 0;
   Eigen::Isometry3d T_world_base, T_base_world;
-  std::vector<float> xyz_m;         ///< sensor frame, all cells (NaN where invalid)
-  std::vector<uint8_t> valid;       ///< all cells
+  Buffer<float> xyz_m;         ///< sensor frame, all cells (NaN where invalid)
+  Buffer<uint8_t> valid;       ///< all cells
   // valid points only, in cell order (row-major), world frame, structure of arrays
-  std::vector<double> wx, wy, wz;
-  std::vector<int32_t> cell;        ///< cell index of each valid point
+  Buffer<double> wx, wy, wz;
+  Buffer<int32_t> cell;        ///< cell index of each valid point
   size_t first = 0;                 ///< offset of this base's points in BaseSet's flat arrays
   uint64_t key = 0;                 ///< BaseFrameView::key
 };
@@ -52,16 +54,16 @@ class BaseSet {
   size_t size() const { return bases_.size(); }
   size_t points() const { return wx_.size(); }  ///< valid points over all bases
   // all bases' valid points in (base, cell) order: the oracle's scan order
-  const std::vector<double>& wx() const { return wx_; }
-  const std::vector<double>& wy() const { return wy_; }
-  const std::vector<double>& wz() const { return wz_; }
-  const std::vector<int32_t>& base_of() const { return base_of_; }
-  const std::vector<int32_t>& cell_of() const { return cell_of_; }
+  const Buffer<double>& wx() const { return wx_; }
+  const Buffer<double>& wy() const { return wy_; }
+  const Buffer<double>& wz() const { return wz_; }
+  const Buffer<int32_t>& base_of() const { return base_of_; }
+  const Buffer<int32_t>& cell_of() const { return cell_of_; }
 
  private:
   std::vector<Base> bases_;
-  std::vector<double> wx_, wy_, wz_;
-  std::vector<int32_t> base_of_, cell_of_;
+  Buffer<double> wx_, wy_, wz_;
+  Buffer<int32_t> base_of_, cell_of_;
 };
 
 inline constexpr double kInf = std::numeric_limits<double>::infinity();

@@ -60,7 +60,7 @@ float float_threshold(double w, double e) {
 BruteForce::BruteForce(const BaseSet& bases) : set_(bases) {
   const size_t m = bases.points();
   if (m == 0) return;
-  const std::vector<double>* w[3] = {&bases.wx(), &bases.wy(), &bases.wz()};
+  const Buffer<double>* w[3] = {&bases.wx(), &bases.wy(), &bases.wz()};
   double spread = 0;
   for (int a = 0; a < 3; ++a) {
     const auto [lo, hi] = std::minmax_element(w[a]->begin(), w[a]->end());

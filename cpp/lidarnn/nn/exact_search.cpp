@@ -98,7 +98,7 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   base_keys_.clear();
   for (const Base& b : set.bases()) {
     base_keys_.push_back(b.key);
-    const std::vector<Run>* old = nullptr;
+    const Buffer<Run>* old = nullptr;
     if (reuse != nullptr && b.key != 0)
       for (size_t o = 0; o < reuse->base_keys_.size(); ++o)
         if (reuse->base_keys_[o] == b.key) old = &reuse->base_runs_[o];
@@ -106,7 +106,7 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
       base_runs_.push_back(*old);
       continue;
     }
-    std::vector<Run> runs;
+    Buffer<Run> runs;
     runs.reserve(b.cell.size() / 2 + 64);
     auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
       runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
@@ -147,8 +147,8 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
     float c[3];
     uint32_t run;
   };
-  std::vector<Run> runs;
-  std::vector<Centre> cs;
+  Buffer<Run> runs;
+  Buffer<Centre> cs;
   size_t total_runs = 0;
   for (const auto& r : base_runs_) total_runs += r.size();
   runs.reserve(total_runs);
@@ -272,9 +272,9 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
 
   // 4. Parents: the box of every kFanout consecutive nodes, up to a single root.
   while (level_size_.back() > 1) {
-    const std::vector<Siblings>& below = boxes_.back();
+    const Buffer<Siblings>& below = boxes_.back();
     const size_t n_up = below.size();
-    std::vector<Siblings> up((n_up + kFanout - 1) / kFanout);
+    Buffer<Siblings> up((n_up + kFanout - 1) / kFanout);
     for (Siblings& s : up) clear(s);
     for (size_t i = 0; i < n_up; ++i) {
       const Siblings& c = below[i];

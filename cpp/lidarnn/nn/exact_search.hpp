@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "lidarnn/nn/base_set.hpp"
+#include "lidarnn/nn/buffer.hpp"
 
 namespace lidarnn::nn {
 
@@ -72,15 +73,15 @@ class ExactSearch {
  private:
   // boxes_[l][s]: boxes of the nodes s * kFanout .. s * kFanout + kFanout - 1 of level l
   // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one node.
-  std::vector<std::vector<Siblings>> boxes_;
+  std::vector<Buffer<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
-  std::vector<Leaf> leaves_;  ///< in the tree's order
-  std::vector<LeafIds> leaf_ids_;  ///< the same order
+  Buffer<Leaf> leaves_;  ///< in the tree's order
+  Buffer<LeafIds> leaf_ids_;  ///< the same order
   // leaf_of_cell_[cell_first_[b] + cell]: the leaf holding that point (-1: invalid cell), for
   // QueryOptions::hint_base / hint_index
-  std::vector<int32_t> leaf_of_cell_;
+  Buffer<int32_t> leaf_of_cell_;
   std::vector<size_t> cell_first_;
-  std::vector<std::vector<Run>> base_runs_;  ///< per base, for a rebuild with `reuse`
+  std::vector<Buffer<Run>> base_runs_;  ///< per base, for a rebuild with `reuse`
   std::vector<uint64_t> base_keys_;
   double build_ms_ = 0;
 };

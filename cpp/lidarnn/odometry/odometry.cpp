@@ -6,6 +6,7 @@
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/icp/transform.hpp"
+#include "lidarnn/nn/buffer.hpp"
 
 namespace lidarnn::odometry {
 
@@ -50,7 +51,7 @@ class VoxelSet {
   double inv_;
   size_t cap_ = 16;
   int shift_ = 0;
-  std::vector<uint64_t> table_;
+  nn::Buffer<uint64_t> table_;  // recycled: a fresh table every frame was page-faulted anew
 };
 }  // namespace
 
@@ -118,7 +119,13 @@ void Odometry::sync_bases(FrameReport& rep) {
     e.slot = pin.slot();
     e.frame_index = d.frame_index;
     e.key = next_key_++;
-    e.searched = voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m);
+    // the cells marked at mark_base (their normals were computed), else (points replaced since)
+    // anew
+    auto th = std::find_if(thin_.begin(), thin_.end(), [&](const PendingThin& t) {
+      return t.slot == pin.slot() && t.frame_index == d.frame_index;
+    });
+    e.searched = th != thin_.end() ? std::move(th->cells)
+                                   : voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m);
     nn::BaseFrameView v;
     v.rings = cache_.rings();
     v.columns = cache_.columns();
@@ -132,6 +139,7 @@ void Odometry::sync_bases(FrameReport& rep) {
     next.push_back(std::move(e));
   }
   engines_ = std::move(next);
+  thin_.clear();  // taken above, or of frames no longer bases
   targets_.clear();
   engine_ptrs_.clear();
   if (cfg_.combined_engine) {
@@ -155,6 +163,18 @@ void Odometry::sync_bases(FrameReport& rep) {
   rep.build_ms += ms_since(t0);
 }
 
+void Odometry::mark_base(int slot) {
+  // the cells the engine will search, from the points the slot holds; only they need normals
+  PendingThin t;
+  {
+    const cache::FrameCache::Pin pin = cache_.pin(slot);
+    const cache::SlotData& d = pin.data();
+    t = {slot, d.frame_index, voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m)};
+  }
+  cache_.mark_base(slot, t.cells.data());
+  thin_.push_back(std::move(t));
+}
+
 void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns) {
   if (slot < 0 || !(cache_.marks(slot) & cache::kData)) return;
   std::vector<float> raw;
@@ -172,6 +192,8 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
   engines_.erase(std::remove_if(engines_.begin(), engines_.end(),
                                 [slot](const BaseEngine& e) { return e.slot == slot; }),
                  engines_.end());
+  thin_.erase(std::remove_if(thin_.begin(), thin_.end(), [slot](const PendingThin& t) { return t.slot == slot; }),
+              thin_.end());
 }
 
 FrameReport Odometry::register_frame(const Frame& f) {
@@ -220,16 +242,21 @@ FrameReport Odometry::register_frame(const Frame& f) {
 
   // query points: valid cells inside the range gate, sensor frame, in scan order
   t0 = Clock::now();
-  pts_.clear();
+  pts_.resize(3 * cells);
+  size_t n = 0;
+  const double min_r2 = cfg_.min_range_m > 0 ? cfg_.min_range_m * cfg_.min_range_m : -1.0;
+  const double max_r2 = cfg_.max_range_m >= 0 ? cfg_.max_range_m * cfg_.max_range_m : -1.0;
   for (size_t c = 0; c < cells; ++c) {
     if (!f.first.valid[c]) continue;
     const float* p = xyz + 3 * c;
     if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || !std::isfinite(p[2])) continue;
-    const double r = std::sqrt(double(p[0]) * p[0] + double(p[1]) * p[1] + double(p[2]) * p[2]);
-    if (r < cfg_.min_range_m || r > cfg_.max_range_m) continue;
-    pts_.insert(pts_.end(), {double(p[0]), double(p[1]), double(p[2])});
+    const double x = p[0], y = p[1], z = p[2], r2 = x * x + y * y + z * z;
+    if (r2 < min_r2 || r2 > max_r2) continue;  // the range gate, squared
+    pts_[3 * n] = x;
+    pts_[3 * n + 1] = y;
+    pts_[3 * n + 2] = z;
+    ++n;
   }
-  const size_t n = pts_.size() / 3;
   query_ = voxel_subsample(pts_.data(), n, cfg_.voxel_m);
   rep.subsample_ms += ms_since(t0);
   rep.queries = query_.size() / 3;
@@ -238,7 +265,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
     first_slot_ = slot;
     rep.T_world_sensor = T_pred;
     cache_.set_pose(slot, T_pred);
-    cache_.mark_base(slot);
+    mark_base(slot);
     have_base_ = true;
     T_newest_base_ = T_pred;
     rep.base = true;
@@ -313,7 +340,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
   t0 = Clock::now();
   if (moved && good) {
     cache_.set_pose(slot, r.T_world_sensor);
-    cache_.mark_base(slot);
+    mark_base(slot);
     T_newest_base_ = r.T_world_sensor;
     rep.base = true;
   } else {

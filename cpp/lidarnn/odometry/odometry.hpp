@@ -74,6 +74,7 @@ class Odometry {
   void sync_bases(FrameReport& rep);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns);
+  void mark_base(int slot);
 
   OdometryConfig cfg_;
   cache::FrameCache cache_;
@@ -88,6 +89,14 @@ class Odometry {
     std::vector<uint8_t> searched;  // the cells the engine searches (valid, one per base voxel)
   };
   std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
+  // the searched cells of frames marked Base since the last sync_bases (their normals are
+  // computed there only)
+  struct PendingThin {
+    int slot = -1;
+    int64_t frame_index = -1;
+    std::vector<uint8_t> cells;
+  };
+  std::vector<PendingThin> thin_;
   std::vector<icp::TargetBase> targets_;
   std::vector<const nn::Engine*> engine_ptrs_;
   std::unique_ptr<nn::Engine> combined_;

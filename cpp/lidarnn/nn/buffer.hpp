@@ -1,0 +1,39 @@
+// Large arrays of the engines (leaves, boxes, cell maps) are rebuilt whenever the base frames
+// change: in odometry, at every new base. Fresh memory from the kernel is page-faulted and zeroed
+// on first touch, which was two thirds of the exact engine's leaf step (measured with
+// bench/nn_query.cpp: 9 ms of faults against 3 ms of work on this machine's VM). Blocks freed by
+// one engine are kept here, up to a cap, and handed to the next one, already mapped.
+#pragma once
+
+#include <cstddef>
+#include <vector>
+
+namespace lidarnn::nn {
+
+/// At least `bytes`, 64-byte aligned. Blocks of 64 KiB and more come from the recycled pool
+/// (sizes rounded up to a power of two), smaller ones from the heap. Thread-safe.
+void* buffer_allocate(size_t bytes);
+void buffer_free(void* p, size_t bytes) noexcept;
+/// Bytes held by the pool for reuse (at most kBufferPoolCapBytes).
+size_t buffer_pool_bytes();
+inline constexpr size_t kBufferPoolCapBytes = size_t{256} << 20;
+
+template <typename T>
+struct BufferAllocator {
+  using value_type = T;
+  BufferAllocator() = default;
+  template <typename U>
+  BufferAllocator(const BufferAllocator<U>&) noexcept {}
+  T* allocate(size_t n) { return static_cast<T*>(buffer_allocate(n * sizeof(T))); }
+  void deallocate(T* p, size_t n) noexcept { buffer_free(p, n * sizeof(T)); }
+  template <typename U>
+  bool operator==(const BufferAllocator<U>&) const noexcept { return true; }
+  template <typename U>
+  bool operator!=(const BufferAllocator<U>&) const noexcept { return false; }
+};
+
+/// A std::vector whose storage is recycled across engines.
+template <typename T>
+using Buffer = std::vector<T, BufferAllocator<T>>;
+
+}  // namespace lidarnn::nn
