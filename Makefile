@@ -84,7 +84,7 @@ tsan: deps  ## the frame cache (one writer, two readers), odometry and live UDP 
 	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
 	  -DLIDARNN_SANITIZE=thread
 	cmake --build build/tsan -j $(JOBS)
-	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*'
+	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*:Buffer.*'
 
 flood: venv  ## live UDP at 10x the sensor rate for 60 s plus a foreign host (bench/flood.py)
 	$(PY) bench/flood.py --seconds 60 -o bench/results/flood.json

@@ -67,6 +67,16 @@ void buffer_free(void* p, size_t bytes) noexcept {
   std::free(p);
 }
 
+void buffer_pool_release() {
+  Pool& pl = pool();
+  std::lock_guard<std::mutex> lock(pl.mu);
+  for (auto& list : pl.free) {
+    for (void* p : list) std::free(p);
+    list.clear();
+  }
+  pl.held = 0;
+}
+
 size_t buffer_pool_bytes() {
   Pool& pl = pool();
   std::lock_guard<std::mutex> lock(pl.mu);

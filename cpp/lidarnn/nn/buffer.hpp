@@ -14,9 +14,12 @@ namespace lidarnn::nn {
 /// (sizes rounded up to a power of two), smaller ones from the heap. Thread-safe.
 void* buffer_allocate(size_t bytes);
 void buffer_free(void* p, size_t bytes) noexcept;
-/// Bytes held by the pool for reuse (at most kBufferPoolCapBytes).
+/// Bytes held by the pool for reuse (at most kBufferPoolCapBytes: one odometry engine over five
+/// 28,800-point bases uses about 15 MiB).
 size_t buffer_pool_bytes();
-inline constexpr size_t kBufferPoolCapBytes = size_t{256} << 20;
+/// Gives every held block back to the heap.
+void buffer_pool_release();
+inline constexpr size_t kBufferPoolCapBytes = size_t{64} << 20;
 
 template <typename T>
 struct BufferAllocator {
