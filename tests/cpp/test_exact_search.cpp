@@ -365,6 +365,79 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
     }
 }
 
+// A carry (QueryOptions::carry) answers the next query of the same points moved a little from
+// the leaves collected before: ICP-like steps of a few millimetres to centimetres, then a jump
+// far beyond the margin, then steps again; every answer equals the oracle's, for k 1 and 5 and
+// a cut-off, on one and two threads; a carry of another engine or query count is not used.
+TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
+  std::mt19937 rng(29);
+  Sensor sensor;
+  sensor.offsets = true;
+  std::vector<Frame> frames;
+  for (int b = 0; b < 3; ++b) frames.push_back(scan(sensor, random_pose(rng, 2.0, false), rng));
+  const Frame qf = scan(sensor, random_pose(rng, 2.0, false), rng);
+  std::vector<double> q0;
+  add_frame_queries(qf, Eigen::Isometry3d::Identity(), q0);
+  q0 = subsample(q0, 3);
+  add_special_queries(frames, 1.0, 10, rng, q0);
+  const size_t n = q0.size() / 3;
+  const BaseSet set(views(frames));
+  const ExactSearch exact(set);
+  const BruteForce oracle(set);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const std::vector<double> steps = {0.003, 0.01, 0.002, 0.03, 1.5, 0.004, 0.001, 0.02};
+  for (int k : {1, 5})
+    for (double max_d : {kInf, 0.3})
+      for (int threads : {1, 2}) {
+        ExactCarry carry;
+        std::vector<double> q = q0;
+        Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+        size_t reused = 0;
+        for (size_t it = 0; it <= steps.size(); ++it) {
+          QueryOptions opt;
+          opt.k = k;
+          opt.max_distance_m = max_d;
+          opt.threads = threads;
+          opt.carry = &carry;
+          QueryResult want, got;
+          oracle.query(q.data(), n, opt, want);
+          exact.query(q.data(), n, opt, got);
+          const std::string what = "k " + std::to_string(k) + " max " + std::to_string(max_d) +
+                                   " threads " + std::to_string(threads) + " step " + std::to_string(it);
+          expect_same(got, want, what.c_str());
+          // beyond the margin almost every group walks again (a query far from every point may not)
+          if (it > 0 && steps[it - 1] > 1.0) EXPECT_GT(carry.walked, 20 * carry.reused) << what;
+          reused += carry.reused;
+          if (it == steps.size()) break;
+          // a small rigid motion of the query set (rotation about a point near the sensor)
+          Eigen::Isometry3d step = Eigen::Isometry3d::Identity();
+          step.translation() = steps[it] * Eigen::Vector3d(u(rng), u(rng), 0.3 * u(rng)).normalized();
+          step.linear() = Eigen::AngleAxisd(0.1 * steps[it] * u(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+          T = step * T;
+          for (size_t i = 0; i < n; ++i) {
+            const Eigen::Vector3d p = T * Eigen::Vector3d(q0[3 * i], q0[3 * i + 1], q0[3 * i + 2]);
+            for (int a = 0; a < 3; ++a) q[3 * i + a] = std::isfinite(q0[3 * i + a]) ? p[a] : q0[3 * i + a];
+          }
+        }
+        EXPECT_GT(reused, 0u) << "k " << k << " max " << max_d;  // small steps use the carry
+      }
+  // a carry from another engine, or for another number of queries, is replaced, not used
+  const ExactSearch other(set);
+  ExactCarry carry;
+  QueryOptions opt;
+  opt.carry = &carry;
+  QueryResult want, got;
+  oracle.query(q0.data(), n, opt, want);
+  other.query(q0.data(), n, opt, got);
+  exact.query(q0.data(), n, opt, got);
+  EXPECT_EQ(carry.reused, 0u);
+  expect_same(got, want, "carry of another engine");
+  exact.query(q0.data(), n - 7, opt, got);
+  EXPECT_EQ(carry.reused, 0u);
+  exact.query(q0.data(), n - 7, opt, got);
+  EXPECT_GT(carry.reused, 0u);  // the same points again: answered from the carry
+}
+
 TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
   std::mt19937 rng(6);
   Sensor s;

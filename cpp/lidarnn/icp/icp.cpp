@@ -1,5 +1,7 @@
 #include "lidarnn/icp/icp.hpp"
 
+#include "lidarnn/nn/exact_search.hpp"
+
 #include <chrono>
 #include <cmath>
 
@@ -86,7 +88,7 @@ IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
 
 IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>& targets,
                           const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
-                          const IcpOptions& opt) {
+                          const IcpOptions& opt, SearchState* state) {
   check(opt);
   if (!T_init.matrix().allFinite()) throw Error("icp: the initial pose is not finite");
   const bool plane = opt.metric == Metric::kPointToPlane;
@@ -104,7 +106,22 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   qo.nnt_m = opt.nnt_m;
   qo.lookahead = opt.lookahead;
   nn::QueryResult nnr;
-  std::vector<int32_t> hint_base, hint_index;
+  // Each iteration starts each query's search at the last neighbour found (hints), and the exact
+  // engine answers what it can from the leaves it reached last time (its carry): the queries
+  // have moved only by the last small update. Neither changes an answer.
+  SearchState local;
+  SearchState& st = state != nullptr ? *state : local;
+  std::vector<int32_t>& hint_base = st.hint_base;
+  std::vector<int32_t>& hint_index = st.hint_index;
+  if (hint_base.size() == n && hint_index.size() == n) {
+    qo.hint_base = hint_base.data();
+    qo.hint_index = hint_index.data();
+  }
+  qo.carry = &st.carry;
+  // the exact engine answers the next iteration's queries, moved by this iteration's small
+  // update, from the leaves it reached this time where it can (answers do not depend on it)
+  nn::ExactCarry carry;
+  qo.carry = &carry;
   Eigen::Isometry3d T = T_init;
   for (int it = 0; it < opt.max_iterations; ++it) {
     auto t0 = Clock::now();
@@ -112,8 +129,6 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     res.transform_ms += ms_since(t0);
     t0 = Clock::now();
     search(q.data(), n, qo, nnr);
-    // the next iteration starts each query's search at this neighbour (the exact engine's walk
-    // then begins with a tight radius; answers do not depend on it)
     hint_base.assign(nnr.base.begin(), nnr.base.end());
     hint_index.assign(nnr.index.begin(), nnr.index.end());
     qo.hint_base = hint_base.data();

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "lidarnn/nn/engine.hpp"
+#include "lidarnn/nn/exact_search.hpp"
 
 namespace lidarnn::icp {
 
@@ -63,11 +64,20 @@ struct TargetBase {
 using SearchFn =
     std::function<void(const double*, size_t, const nn::QueryOptions&, nn::QueryResult&)>;
 
+/// What one registration leaves for the next of the same points over the same search (the
+/// odometry's coarse-to-fine stages): the last neighbours, as hints, and the exact engine's carry
+/// (nn::ExactCarry). Answers never depend on it.
+struct SearchState {
+  std::vector<int32_t> hint_base, hint_index;
+  nn::ExactCarry carry;
+};
+
 /// Registers sensor-frame points (n x 3, float64) against the targets, starting from T_init.
-/// Point-to-plane needs every target's normals (throws lidarnn::Error otherwise).
+/// Point-to-plane needs every target's normals (throws lidarnn::Error otherwise). state
+/// (optional): taken from and left for another registration of the same points and search.
 IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>& targets,
                           const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
-                          const IcpOptions& opt);
+                          const IcpOptions& opt, SearchState* state = nullptr);
 /// The same over one engine's bases; normals: one world-normal array per base (or null).
 IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
                           const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,

@@ -68,6 +68,8 @@ class BaseSet {
 
 inline constexpr double kInf = std::numeric_limits<double>::infinity();
 
+struct ExactCarry;  // exact_search.hpp
+
 struct QueryOptions {
   int k = 1;
   double max_distance_m = kInf;  ///< cut-off: no neighbour beyond it is returned
@@ -78,6 +80,10 @@ struct QueryOptions {
   /// iteration. The exact engine starts its walk there; no engine's answer depends on them.
   const int32_t* hint_base = nullptr;
   const int32_t* hint_index = nullptr;
+  /// Optional: the exact engine keeps here what one query of these points found for the next
+  /// query of the same points moved a little (an ICP iteration); see ExactCarry. Other engines
+  /// ignore it; no answer depends on it.
+  ExactCarry* carry = nullptr;
 };
 
 /// Results for n queries, k neighbours each, row-major (n, k); unfound slots: sq_dist inf,

@@ -75,8 +75,9 @@ void query_merged(const std::vector<const Engine*>& engines, const double* q_wor
   for (const Engine* e : engines)
     if (e->bases().size() != 1) throw Error("merged search: one base per engine");
   out.reset(n, 1);
-  QueryOptions one = opt;  // hints name merged bases, not each engine's own
+  QueryOptions one = opt;  // hints name merged bases, not each engine's own; a carry is one engine's
   one.hint_base = one.hint_index = nullptr;
+  one.carry = nullptr;
   for (size_t b = 0; b < engines.size(); ++b) {
     engines[b]->query(q_world, n, one, scratch);
     for (size_t i = 0; i < n; ++i) {

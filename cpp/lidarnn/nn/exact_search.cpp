@@ -32,6 +32,7 @@
 #include "lidarnn/nn/exact_search.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -290,6 +291,8 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
     boxes_.push_back(std::move(up));
     level_size_.push_back(n_up);
   }
+  static std::atomic<uint64_t> builds{0};
+  build_id_ = ++builds;
   build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
@@ -310,8 +313,23 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     return static_cast<__mmask8>((1u << real) - 1u);
   };
 #endif
-  parallel_for((n + kHintRun - 1) / kHintRun, opt.threads, [&](size_t run_begin, size_t run_end) {
-    const size_t begin = run_begin * kHintRun, end = std::min(n, run_end * kHintRun);
+  const size_t n_runs = (n + kHintRun - 1) / kHintRun;
+  // the carry (QueryOptions::carry): used if it came from this engine for these queries, and
+  // written anew for the next query either way
+  ExactCarry* carry = opt.carry;
+  const bool from_carry = carry != nullptr && carry->build_id == build_id_ && carry->n == n &&
+                          carry->k == opt.k && carry->runs.size() == n_runs;
+  const double margin = carry != nullptr ? std::max(0.0, carry->margin_m) : 0.0;
+  if (carry != nullptr && !from_carry) {
+    carry->build_id = build_id_;
+    carry->n = n;
+    carry->k = opt.k;
+    carry->runs.assign(n_runs, {});
+    carry->where.assign(3 * n, 0.0);
+    carry->reach_m.assign(n, 0.0);
+  }
+  std::atomic<size_t> reused{0}, walked{0};
+  parallel_for(n_runs, opt.threads, [&](size_t run_begin, size_t run_end) {
     // the walk's stack: lower bound, and node << 5 | level (levels < 32)
     const size_t cap = static_cast<size_t>(kFanout) * (top + 2) + kFanout;  // + one vector's spill
     std::vector<double> st_lb(cap);
@@ -323,22 +341,31 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     int64_t comps[kGroup];
     size_t prev[kGroup];          // the previous group's nearest-neighbour leaves: seeds
     int n_prev = 0;
-    size_t qi = begin;
-    while (qi < end) {
-      if (qi % kHintRun == 0) n_prev = 0;
+    for (size_t run = run_begin; run < run_end; ++run) {
+    const size_t run_stop = std::min(n, (run + 1) * kHintRun);
+    n_prev = 0;
+    const ExactCarry::Run* old_run = from_carry ? &carry->runs[run] : nullptr;
+    ExactCarry::Run new_run;
+    size_t old_group = 0;  // the next group of old_run
+    size_t qi = run * kHintRun;
+    while (qi < run_stop) {
       // 1. A group: up to kGroup consecutive finite queries whose box stays within kGroupSpanM
-      // (consecutive points of a scan are close; a depth edge or a sparse query set ends it).
+      // (consecutive points of a scan are close; a depth edge or a sparse query set ends it);
+      // with a carry, the same queries as the carried group.
       int g = 0;
       double glo[3], ghi[3];
-      const size_t run_stop = std::min(end, (qi / kHintRun + 1) * kHintRun);
-      for (; qi < run_stop && g < kGroup; ++qi) {
+      bool carried = old_run != nullptr && old_group < old_run->group_end.size();
+      const size_t group_stop = carried ? std::min<size_t>(run_stop, old_run->group_end[old_group]) : run_stop;
+      for (; qi < group_stop && g < kGroup; ++qi) {
         const double* p = q + 3 * qi;
         if (!finite3(p)) continue;  // left unfound
-        if (g > 0) {
+        if (g > 0 && !carried) {
           bool fits = true;
           for (int a = 0; a < 3; ++a)
             fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= kGroupSpanM;
           if (!fits) break;
+          for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
+        } else if (g > 0) {
           for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
         } else {
           for (int a = 0; a < 3; ++a) glo[a] = ghi[a] = p[a];
@@ -349,8 +376,30 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         nn_leaf[g] = SIZE_MAX;
         gq[g++] = qi;
       }
-      if (g == 0) continue;
+      const size_t old_leaves_begin = carried && old_group > 0 ? old_run->leaf_end[old_group - 1] : 0;
+      const size_t old_leaves_end = carried ? old_run->leaf_end[old_group] : 0;
+      if (carried) {
+        ++old_group;
+        if (qi < group_stop) {  // more finite queries than a group holds now: carry no more here
+          carried = false;
+          old_run = nullptr;
+        }
+      }
+      if (g == 0) {
+        new_run.group_end.push_back(static_cast<uint32_t>(qi));
+        new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+        continue;
+      }
       double wmax = limit;  // the largest w of the group: what a node must beat
+      // With a carry, the walk collects every leaf within margin beyond each query's k-th best:
+      // it prunes against thr = (sqrt(wmax) + margin)^2, rounded up, instead of wmax.
+      bool collect = false;
+      auto grow = [&](double w2) {
+        if (!collect) return w2;
+        const double r = std::sqrt(w2) + margin;
+        return r * r * (1 + 1e-12);
+      };
+      double thr = limit;
       // Every leaf visited is offered to every query of the group: distances of its kBlock
       // points to each query (the same operations as sq_dist_m2), each query keeping its own k best.
       auto visit_leaf = [&](size_t leaf) {
@@ -384,6 +433,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           m = std::max(m, w[j]);
         }
         wmax = m;
+        thr = grow(m);
+        if (collect) new_run.leaves.push_back(static_cast<uint32_t>(leaf));
       };
       // lower bounds of node `node`'s children (of level `level`) to the group's box: below
       // every query's own bound (proof at the top)
@@ -418,6 +469,46 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
       };
 #endif
+      // 2a. The carried leaves: answer enough if each query's k-th best lies within its reach
+      // less how far it moved (with slack for rounding: every point outside those leaves was
+      // farther than reach from where the query was, so farther than reach - delta from it now)
+      if (carried) {
+        bool ok = true;
+        double delta[kGroup];
+        for (int j = 0; j < g && ok; ++j) {
+          const double* p = q + 3 * gq[j];
+          const double* o = carry->where.data() + 3 * gq[j];
+          delta[j] = std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) + (p[2] - o[2]) * (p[2] - o[2]));
+          ok = carry->reach_m[gq[j]] > 0;
+        }
+        if (ok) {
+          for (size_t l = old_leaves_begin; l < old_leaves_end; ++l) visit_leaf(old_run->leaves[l]);
+          for (int j = 0; j < g && ok; ++j)
+            ok = std::sqrt(w[j]) + delta[j] + 1e-9 <= carry->reach_m[gq[j]] * (1 - 1e-9);
+        }
+        if (ok) {
+          new_run.leaves.insert(new_run.leaves.end(), old_run->leaves.begin() + old_leaves_begin,
+                                old_run->leaves.begin() + old_leaves_end);
+          new_run.group_end.push_back(static_cast<uint32_t>(qi));
+          new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+          ++reused;
+          n_prev = 0;
+          for (int j = 0; j < g; ++j) {
+            best[j].store(out, gq[j]);
+            out.computations[gq[j]] = comps[j];
+            if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
+          }
+          continue;
+        }
+        for (int j = 0; j < g; ++j) {  // start afresh (the distances computed still count)
+          best[j].init(opt.k, limit);
+          w[j] = limit;
+          nn_leaf[j] = SIZE_MAX;
+        }
+        wmax = thr = limit;
+      }
+      collect = carry != nullptr;
+      thr = grow(wmax);
       // 2. A first radius for each query, from seed leaves: given hints (each query's earlier
       // neighbour, e.g. from the last ICP iteration), their leaves. For a query still without
       // k candidates: the leaves of the previous group's nearest neighbours (queries come in
@@ -478,7 +569,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           const uint32_t cl = static_cast<uint32_t>(level - 1);
 #if LIDARNN_EXACT_AVX512
           const __m512d lbv = bounds_v(boxes_[level - 1][node]);
-          unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(wmax), _CMP_LE_OQ);
+          unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(thr), _CMP_LE_OQ);
           if (keep != 0) {
             const int lane = (keep & (keep - 1)) == 0 ? __builtin_ctz(keep) : least_lane(lbv, static_cast<__mmask8>(keep));
             keep &= ~(1u << lane);
@@ -498,12 +589,12 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           const int real = bounds(level, node);
           int lane = -1;
           for (int o = 0; o < real; ++o)  // the first of the least
-            if (lb[o] <= wmax && (lane < 0 || lb[o] < lb[lane])) lane = o;
+            if (lb[o] <= thr && (lane < 0 || lb[o] < lb[lane])) lane = o;
           if (lane >= 0) {
             for (int o = 0; o < real; ++o) {  // branch-free
               st_lb[sp] = lb[o];
               st_node[sp] = (first_child + o) << 5 | cl;
-              sp += lb[o] <= wmax && o != lane;
+              sp += lb[o] <= thr && o != lane;
             }
             node = first_child + lane;
             level = static_cast<int>(cl);
@@ -511,8 +602,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           }
 #endif
         }
-        // the next stacked node that can still qualify (wmax shrank since it was stacked)
-        while (sp > 0 && st_lb[sp - 1] > wmax) --sp;
+        // the next stacked node that can still qualify (thr shrank since it was stacked)
+        while (sp > 0 && st_lb[sp - 1] > thr) --sp;
         if (sp == 0) break;
         --sp;
         level = static_cast<int>(st_node[sp] & 31u);
@@ -524,8 +615,23 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         out.computations[gq[j]] = comps[j];
         if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
       }
+      if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
+        for (int j = 0; j < g; ++j) {
+          std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->where.begin() + 3 * gq[j]);
+          carry->reach_m[gq[j]] = std::sqrt(w[j]) + margin;
+        }
+        new_run.group_end.push_back(static_cast<uint32_t>(qi));
+        new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+        ++walked;
+      }
+    }
+    if (carry != nullptr) carry->runs[run] = std::move(new_run);
     }
   });
+  if (carry != nullptr) {
+    carry->reused = reused;
+    carry->walked = walked;
+  }
 }
 
 }  // namespace lidarnn::nn

@@ -20,6 +20,28 @@
 
 namespace lidarnn::nn {
 
+/// What an exact query leaves for the next query of the same points moved a little (the next
+/// ICP iteration), through QueryOptions::carry. Per group of queries the leaves its walk reached,
+/// which hold every base point within `reach_m` of where each query was (its k-th best distance
+/// plus margin_m). A query that has moved by delta since, and finds its k-th best within
+/// reach - delta among those leaves alone, has its exact answer without a walk; any other group
+/// walks the tree again (and is carried anew). Tied to one engine and to n and k: a carry from
+/// another is ignored and replaced.
+struct ExactCarry {
+  double margin_m = 0.05;  ///< how far beyond each query's k-th best the walk collects leaves
+  size_t reused = 0, walked = 0;  ///< groups answered from the carry / by a walk, last query
+  // filled by ExactSearch::query
+  uint64_t build_id = 0;
+  size_t n = 0;
+  int k = 0;
+  struct Run {  // the groups of one run of queries: query range ends, leaf list ends, leaves
+    std::vector<uint32_t> group_end, leaf_end, leaves;
+  };
+  std::vector<Run> runs;
+  std::vector<double> where;    ///< 3 per query: its position when its leaves were collected
+  std::vector<double> reach_m;  ///< per query (0: nothing carried)
+};
+
 class ExactSearch {
  public:
   /// reuse: an earlier engine; the leaves of bases with the same BaseFrameView::key are taken
@@ -28,6 +50,7 @@ class ExactSearch {
   /// q_world: n x 3 row-major. Throws lidarnn::Error on bad options.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
   double build_ms() const { return build_ms_; }
+  uint64_t build_id() const { return build_id_; }  ///< unique per engine built in this process
 
   static constexpr int kBlock = 8;   ///< points per leaf: one AVX-512 vector of float64
   static constexpr int kFanout = 8;  ///< children per tree node: one vector of box bounds
@@ -84,6 +107,7 @@ class ExactSearch {
   std::vector<Buffer<Run>> base_runs_;  ///< per base, for a rebuild with `reuse`
   std::vector<uint64_t> base_keys_;
   double build_ms_ = 0;
+  uint64_t build_id_ = 0;
 };
 
 }  // namespace lidarnn::nn

@@ -285,6 +285,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
   stages.push_back(cfg_.icp.max_correspondence_m);
   icp::IcpResult r;
   Eigen::Isometry3d T = T_pred;
+  icp::SearchState search_state;  // across the stages: same points, same engine
   for (double th : stages) {
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
@@ -294,7 +295,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
           if (combined_) combined_->query(q, m, qo, res);
           else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
         },
-        targets_, query_.data(), rep.queries, T, o);
+        targets_, query_.data(), rep.queries, T, o, &search_state);
     rep.iterations += r.iterations;
     rep.computations += r.computations;
     rep.transform_ms += r.transform_ms;
