@@ -12,6 +12,7 @@
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/brute_force.hpp"
 #include "lidarnn/nn/engine.hpp"
+#include "lidarnn/nn/exact_search.hpp"
 #include "numpy_util.hpp"
 
 namespace nb = nanobind;
@@ -56,14 +57,17 @@ class NN {
     return pack(std::move(r), ms);
   }
 
-  /// query() starting each walk at an earlier neighbour (base, index per query; -1: none).
-  nb::dict query_hinted(Points pts, const QueryOptions& opt, Ids hint_base, Ids hint_index) const {
+  /// query() starting each walk at an earlier neighbour (base, index per query; -1: none), and
+  /// with the exact engine's carry from an earlier query (None: none kept).
+  nb::dict query_hinted(Points pts, const QueryOptions& opt, Ids hint_base, Ids hint_index,
+                        ExactCarry* carry) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     if (hint_base.shape(0) != pts.shape(0) || hint_index.shape(0) != pts.shape(0))
       throw Error("hints: one base and one index per query point");
     QueryOptions o = opt;
     o.hint_base = hint_base.data();
     o.hint_index = hint_index.data();
+    o.carry = carry;
     QueryResult r;
     const double ms = timed([&] { engine_->query(pts.data(), pts.shape(0), o, r); });
     return pack(std::move(r), ms);
@@ -120,11 +124,17 @@ void bind_nn(nb::module_& m) {
       .def_rw("nnt_m", &QueryOptions::nnt_m)
       .def_rw("lookahead", &QueryOptions::lookahead)
       .def_rw("threads", &QueryOptions::threads);
+  nb::class_<ExactCarry>(m, "ExactCarry")
+      .def(nb::init<>())
+      .def_rw("margin_m", &ExactCarry::margin_m)
+      .def_ro("reused", &ExactCarry::reused)
+      .def_ro("walked", &ExactCarry::walked);
   nb::class_<NN>(m, "NN")
       .def(nb::init<const std::string&, const std::vector<nb::tuple>&>(), nb::arg("method"),
            nb::arg("bases"))
       .def("query", &NN::query)
-      .def("query_hinted", &NN::query_hinted)
+      .def("query_hinted", &NN::query_hinted, nb::arg("pts"), nb::arg("opt"), nb::arg("hint_base"),
+           nb::arg("hint_index"), nb::arg("carry").none())
       .def("query_frame", &NN::query_frame)
       .def_prop_ro("build_ms", &NN::build_ms)
       .def_prop_ro("points", &NN::points)

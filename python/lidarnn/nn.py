@@ -9,7 +9,7 @@ column, so engines agree bit for bit where they are exact.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
@@ -31,6 +31,8 @@ class NNResult:
     found: np.ndarray
     computations: np.ndarray
     query_ms: float
+    # the exact engine's carry: what a hinted query kept for the next one of these points
+    carry: object = field(default=None, repr=False, compare=False)
 
     def cell(self, columns: int) -> tuple[np.ndarray, np.ndarray]:
         """(ring, column) of each neighbour (-1 where none)."""
@@ -58,11 +60,14 @@ class NearestNeighbors:
         nnt: the paper engine's early-stop threshold in metres (not a cut-off).
         lookahead: the paper engine's candidates checked after the first NNT hit (default 50).
         threads: worker threads for queries (results do not depend on it).
+        carry_margin_m: how far beyond each neighbour the exact engine keeps leaves for the
+            next hinted query (see ``query``); answers do not depend on it.
     """
 
     def __init__(self, bases: Sequence[Frame], poses: Optional[Sequence] = None,
                  method: str = "exact", max_distance: Optional[float] = None,
-                 nnt: Optional[float] = None, lookahead: int = 50, threads: int = 1):
+                 nnt: Optional[float] = None, lookahead: int = 50, threads: int = 1,
+                 carry_margin_m: float = 0.05):
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
         bases = list(bases)
@@ -74,6 +79,7 @@ class NearestNeighbors:
         if len(poses) != len(bases):
             raise ValueError(f"{len(bases)} bases but {len(poses)} poses")
         self.method = method
+        self.carry_margin_m = float(carry_margin_m)
         self.shapes = [b.shape for b in bases]
         self._opts = _core.QueryOptions()
         self._opts.max_distance_m = float("inf") if max_distance is None else float(max_distance)
@@ -100,7 +106,9 @@ class NearestNeighbors:
 
         ``hint``: an earlier result for the same N points (e.g. the previous ICP iteration's);
         the exact engine starts each query's walk at that neighbour, which makes the walk short
-        when the points moved little. The answer never depends on it; other engines ignore it.
+        when the points moved little, and keeps the leaves it reached in the result (``carry``):
+        the next query hinted by this result answers from them the points that moved less than
+        ``carry_margin_m``. The answer never depends on either; other engines ignore them.
         """
         q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))
         if q.ndim != 2 or q.shape[1] != 3:
@@ -112,7 +120,11 @@ class NearestNeighbors:
         hi = np.ascontiguousarray(np.asarray(hint.index)[:, 0], dtype=np.int32)
         if hb.shape[0] != q.shape[0]:
             raise ValueError(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
-        return NNResult(**self._nn.query_hinted(q, self._opts, hb, hi))
+        carry = hint.carry
+        if carry is None and self.method == "exact":
+            carry = _core.ExactCarry()
+            carry.margin_m = self.carry_margin_m
+        return NNResult(**self._nn.query_hinted(q, self._opts, hb, hi, carry), carry=carry)
 
     def query_frame(self, frame: Frame, pose=None, k: int = 1) -> NNResult:
         """Every cell of ``frame`` (its sensor-frame ``xyz``) moved by ``pose`` (T_world_query).

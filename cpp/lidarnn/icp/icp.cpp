@@ -1,7 +1,5 @@
 #include "lidarnn/icp/icp.hpp"
 
-#include "lidarnn/nn/exact_search.hpp"
-
 #include <chrono>
 #include <cmath>
 
