@@ -60,14 +60,17 @@ class NearestNeighbors:
         nnt: the paper engine's early-stop threshold in metres (not a cut-off).
         lookahead: the paper engine's candidates checked after the first NNT hit (default 50).
         threads: worker threads for queries (results do not depend on it).
-        carry_margin_m: how far beyond each neighbour the exact engine keeps leaves for the
-            next hinted query (see ``query``); answers do not depend on it.
+        carry_margin_m: > 0: a hinted exact query keeps the leaves it reached up to this far
+            beyond each neighbour for the next hinted query (see ``query``). It pays for sparse
+            queries (a subsampled frame: the odometry's ICP uses it), not for whole scans, whose
+            neighbouring queries already share their walks (measured: 20 % slower on the bench's
+            ICP series), hence off by default. Answers do not depend on it.
     """
 
     def __init__(self, bases: Sequence[Frame], poses: Optional[Sequence] = None,
                  method: str = "exact", max_distance: Optional[float] = None,
                  nnt: Optional[float] = None, lookahead: int = 50, threads: int = 1,
-                 carry_margin_m: float = 0.05):
+                 carry_margin_m: float = 0.0):
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
         bases = list(bases)
@@ -106,9 +109,9 @@ class NearestNeighbors:
 
         ``hint``: an earlier result for the same N points (e.g. the previous ICP iteration's);
         the exact engine starts each query's walk at that neighbour, which makes the walk short
-        when the points moved little, and keeps the leaves it reached in the result (``carry``):
-        the next query hinted by this result answers from them the points that moved less than
-        ``carry_margin_m``. The answer never depends on either; other engines ignore them.
+        when the points moved little; with ``carry_margin_m`` it also keeps the leaves it reached
+        in the result (``carry``), from which the next query hinted by this result answers the
+        points that moved little. The answer never depends on either; other engines ignore them.
         """
         q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))
         if q.ndim != 2 or q.shape[1] != 3:
@@ -121,7 +124,7 @@ class NearestNeighbors:
         if hb.shape[0] != q.shape[0]:
             raise ValueError(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
         carry = hint.carry
-        if carry is None and self.method == "exact":
+        if carry is None and self.method == "exact" and self.carry_margin_m > 0:
             carry = _core.ExactCarry()
             carry.margin_m = self.carry_margin_m
         return NNResult(**self._nn.query_hinted(q, self._opts, hb, hi, carry), carry=carry)

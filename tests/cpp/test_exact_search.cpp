@@ -390,6 +390,8 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
     for (double max_d : {kInf, 0.3})
       for (int threads : {1, 2}) {
         ExactCarry carry;
+        carry.follow_step = (k + threads) % 2 == 0;  // both margin rules
+        carry.first_margin_m = max_d > 1 ? 0.05 : 0.0;
         std::vector<double> q = q0;
         Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
         size_t reused = 0;
@@ -424,6 +426,7 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
   // a carry from another engine, or for another number of queries, is replaced, not used
   const ExactSearch other(set);
   ExactCarry carry;
+  carry.first_margin_m = 0.05;
   QueryOptions opt;
   opt.carry = &carry;
   QueryResult want, got;

@@ -126,21 +126,25 @@ def test_hints_speed_up_the_next_iteration_but_never_change_the_answer(frames):
 
 def test_a_chain_of_hinted_queries_answers_from_the_carry_and_equals_the_oracle(frames):
     bases, poses = frames[:3], [pose(), pose(1.0, 0.2, 0.0, 3.0), pose(2.0, 0.4, 0.0, 6.0)]
-    nn = lidarnn.NearestNeighbors(bases, poses, method="exact")
+    nn = lidarnn.NearestNeighbors(bases, poses, method="exact", carry_margin_m=0.05)
     brute = lidarnn.NearestNeighbors(bases, poses, method="brute")
     q = queries(frames[3], pose(2.9, 0.6, 0.0, 9.0), 3000, seed=5)
+    assert lidarnn.NearestNeighbors(bases, poses).query(q, hint=nn.query(q)).carry is None  # off
     rng = np.random.default_rng(6)
     r = nn.query(q)
     assert r.carry is None  # a plain query keeps nothing
     reused = []
-    for step in (0.01, 0.004, 0.002, 0.5, 0.003):  # ICP-like steps, and one jump
+    for step in (0.01, 0.004, 0.002, 0.001, 0.5, 0.003, 0.001):  # ICP-like steps, one jump
         q = q + step * rng.normal(size=3) / np.sqrt(3)
         r = nn.query(q, hint=r)
         want = brute.query(q)
         for f in ("sq_dist", "base", "index", "found"):
             assert np.array_equal(getattr(r, f), getattr(want, f)), (step, f)
         reused.append(r.carry.reused)
-    assert reused[0] == 0 and reused[1] > 0 and reused[2] > 0  # collected, then used
+    # the first hinted query only notes where the points are; the next collects leaves within
+    # 1.5 times the step just made, and the one after that is answered from them
+    assert reused[:2] == [0, 0] and reused[2] > 0 and reused[3] > 0
+    assert reused[4] < reused[3] / 10  # after the jump the walks begin again
     assert r.carry.walked + r.carry.reused > 0
 
 

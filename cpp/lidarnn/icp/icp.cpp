@@ -116,6 +116,10 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     qo.hint_index = hint_index.data();
   }
   qo.carry = &st.carry;
+  // the first iteration starts at the prediction (odometry) or the caller's guess: its update is
+  // usually within the margin already; the queries are subsampled, sparse (see ExactCarry)
+  st.carry.first_margin_m = st.carry.margin_m;
+  st.carry.follow_step = false;
   // the exact engine answers the next iteration's queries, moved by this iteration's small
   // update, from the leaves it reached this time where it can (answers do not depend on it)
   nn::ExactCarry carry;

@@ -319,7 +319,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
   ExactCarry* carry = opt.carry;
   const bool from_carry = carry != nullptr && carry->build_id == build_id_ && carry->n == n &&
                           carry->k == opt.k && carry->runs.size() == n_runs;
-  const double margin = carry != nullptr ? std::max(0.0, carry->margin_m) : 0.0;
+  const double margin_cap = carry != nullptr ? std::max(0.0, carry->margin_m) : 0.0;
+  const double first_margin = carry != nullptr ? std::clamp(carry->first_margin_m, 0.0, margin_cap) : 0.0;
+  constexpr double kMarginFloorM = 0.005;  // a query that has all but stopped still collects this
+  const bool follow_step = carry != nullptr && carry->follow_step;
   if (carry != nullptr && !from_carry) {
     carry->build_id = build_id_;
     carry->n = n;
@@ -327,6 +330,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     carry->runs.assign(n_runs, {});
     carry->where.assign(3 * n, 0.0);
     carry->reach_m.assign(n, 0.0);
+    carry->last.assign(3 * n, NAN);
+    carry->margin_used.assign(n, 0.0);
   }
   std::atomic<size_t> reused{0}, walked{0};
   parallel_for(n_runs, opt.threads, [&](size_t run_begin, size_t run_end) {
@@ -391,13 +396,34 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         continue;
       }
       double wmax = limit;  // the largest w of the group: what a node must beat
-      // With a carry, the walk collects every leaf within margin beyond each query's k-th best:
-      // it prunes against thr = (sqrt(wmax) + margin)^2, rounded up, instead of wmax.
+      // With a carry, the walk collects every leaf within a margin beyond each query's k-th
+      // best: it prunes against thr = max_j (sqrt(w_j) + margin_j)^2, rounded up, instead of
+      // wmax. A query's margin is margin_m, or with follow_step 1.5 times how far it moved since
+      // its last query (an ICP step is smaller than the one before, and the k-th best moves by
+      // at most the step, so the next query is likely answered from them), none if that exceeds
+      // margin_m (the next step is not likely to stay within it).
       bool collect = false;
-      auto grow = [&](double w2) {
-        if (!collect) return w2;
-        const double r = std::sqrt(w2) + margin;
-        return r * r * (1 + 1e-12);
+      double margin[kGroup];
+      for (int j = 0; j < g; ++j) {
+        margin[j] = 0;
+        if (carry == nullptr) continue;
+        const double* p = q + 3 * gq[j];
+        const double* o = carry->last.data() + 3 * gq[j];
+        const double moved = 1.5 * std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) +
+                                             (p[2] - o[2]) * (p[2] - o[2]));
+        margin[j] = std::isnan(moved)   ? first_margin  // its first query with this carry
+                    : !follow_step       ? margin_cap
+                    : moved > margin_cap ? 0.0
+                                         : std::max(moved, std::min(kMarginFloorM, margin_cap));
+      }
+      auto grow = [&](double m) {
+        if (!collect) return m;
+        double t = 0;
+        for (int j = 0; j < g; ++j) {
+          const double r = std::sqrt(w[j]) + margin[j];
+          t = std::max(t, r * r * (1 + 1e-12));
+        }
+        return t;
       };
       double thr = limit;
       // Every leaf visited is offered to every query of the group: distances of its kBlock
@@ -479,7 +505,9 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           const double* p = q + 3 * gq[j];
           const double* o = carry->where.data() + 3 * gq[j];
           delta[j] = std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) + (p[2] - o[2]) * (p[2] - o[2]));
-          ok = carry->reach_m[gq[j]] > 0;
+          // following the steps: moved beyond its margin, its k-th best would have to come nearer
+          // than before, not likely enough to pay for visiting the leaves
+          ok = carry->reach_m[gq[j]] > 0 && (!follow_step || delta[j] < carry->margin_used[gq[j]]);
         }
         if (ok) {
           for (size_t l = old_leaves_begin; l < old_leaves_end; ++l) visit_leaf(old_run->leaves[l]);
@@ -492,6 +520,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           new_run.group_end.push_back(static_cast<uint32_t>(qi));
           new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
           ++reused;
+          for (int j = 0; j < g; ++j) std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
           n_prev = 0;
           for (int j = 0; j < g; ++j) {
             best[j].store(out, gq[j]);
@@ -507,7 +536,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         }
         wmax = thr = limit;
       }
-      collect = carry != nullptr;
+      collect = false;
+      for (int j = 0; j < g; ++j) collect |= margin[j] > 0;  // else nothing worth carrying
       thr = grow(wmax);
       // 2. A first radius for each query, from seed leaves: given hints (each query's earlier
       // neighbour, e.g. from the last ICP iteration), their leaves. For a query still without
@@ -618,7 +648,9 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
       if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
         for (int j = 0; j < g; ++j) {
           std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->where.begin() + 3 * gq[j]);
-          carry->reach_m[gq[j]] = std::sqrt(w[j]) + margin;
+          std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
+          carry->reach_m[gq[j]] = collect ? std::sqrt(w[j]) + margin[j] : 0.0;  // 0: none kept
+          carry->margin_used[gq[j]] = collect ? margin[j] : 0.0;
         }
         new_run.group_end.push_back(static_cast<uint32_t>(qi));
         new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
