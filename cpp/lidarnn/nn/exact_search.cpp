@@ -347,317 +347,316 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     size_t prev[kGroup];          // the previous group's nearest-neighbour leaves: seeds
     int n_prev = 0;
     for (size_t run = run_begin; run < run_end; ++run) {
-    const size_t run_stop = std::min(n, (run + 1) * kHintRun);
-    n_prev = 0;
-    const ExactCarry::Run* old_run = from_carry ? &carry->runs[run] : nullptr;
-    ExactCarry::Run new_run;
-    size_t old_group = 0;  // the next group of old_run
-    size_t qi = run * kHintRun;
-    while (qi < run_stop) {
-      // 1. A group: up to kGroup consecutive finite queries whose box stays within kGroupSpanM
-      // (consecutive points of a scan are close; a depth edge or a sparse query set ends it);
-      // with a carry, the same queries as the carried group.
-      int g = 0;
-      double glo[3], ghi[3];
-      bool carried = old_run != nullptr && old_group < old_run->group_end.size();
-      const size_t group_stop = carried ? std::min<size_t>(run_stop, old_run->group_end[old_group]) : run_stop;
-      for (; qi < group_stop && g < kGroup; ++qi) {
-        const double* p = q + 3 * qi;
-        if (!finite3(p)) continue;  // left unfound
-        if (g > 0 && !carried) {
-          bool fits = true;
-          for (int a = 0; a < 3; ++a)
-            fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= kGroupSpanM;
-          if (!fits) break;
-          for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
-        } else if (g > 0) {
-          for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
-        } else {
-          for (int a = 0; a < 3; ++a) glo[a] = ghi[a] = p[a];
-        }
-        best[g].init(opt.k, limit);
-        w[g] = limit;  // best.worst() while empty (k >= 1)
-        comps[g] = 0;
-        nn_leaf[g] = SIZE_MAX;
-        gq[g++] = qi;
-      }
-      const size_t old_leaves_begin = carried && old_group > 0 ? old_run->leaf_end[old_group - 1] : 0;
-      const size_t old_leaves_end = carried ? old_run->leaf_end[old_group] : 0;
-      if (carried) {
-        ++old_group;
-        if (qi < group_stop) {  // more finite queries than a group holds now: carry no more here
-          carried = false;
-          old_run = nullptr;
-        }
-      }
-      if (g == 0) {
-        new_run.group_end.push_back(static_cast<uint32_t>(qi));
-        new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
-        continue;
-      }
-      double wmax = limit;  // the largest w of the group: what a node must beat
-      // With a carry, the walk collects every leaf within a margin beyond each query's k-th
-      // best: it prunes against thr = max_j (sqrt(w_j) + margin_j)^2, rounded up, instead of
-      // wmax. A query's margin is margin_m, or with follow_step 1.5 times how far it moved since
-      // its last query (an ICP step is smaller than the one before, and the k-th best moves by
-      // at most the step, so the next query is likely answered from them), none if that exceeds
-      // margin_m (the next step is not likely to stay within it).
-      bool collect = false;
-      double margin[kGroup];
-      for (int j = 0; j < g; ++j) {
-        margin[j] = 0;
-        if (carry == nullptr) continue;
-        const double* p = q + 3 * gq[j];
-        const double* o = carry->last.data() + 3 * gq[j];
-        const double moved = 1.5 * std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) +
-                                             (p[2] - o[2]) * (p[2] - o[2]));
-        margin[j] = std::isnan(moved)   ? first_margin  // its first query with this carry
-                    : !follow_step       ? margin_cap
-                    : moved > margin_cap ? 0.0
-                                         : std::max(moved, std::min(kMarginFloorM, margin_cap));
-      }
-      auto grow = [&](double m) {
-        if (!collect) return m;
-        double t = 0;
-        for (int j = 0; j < g; ++j) {
-          const double r = std::sqrt(w[j]) + margin[j];
-          t = std::max(t, r * r * (1 + 1e-12));
-        }
-        return t;
-      };
-      double thr = limit;
-      // Every leaf visited is offered to every query of the group: distances of its kBlock
-      // points to each query (the same operations as sq_dist_m2), each query keeping its own k best.
-      auto visit_leaf = [&](size_t leaf) {
-        const Leaf& lf = leaves_[leaf];
-        const LeafIds& ids = leaf_ids_[leaf];
-        double m = 0;
-        for (int j = 0; j < g; ++j) {
-          const double* p = q + 3 * gq[j];
-          double d[kBlock];
-#if LIDARNN_EXACT_AVX512
-          const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
-          const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
-          const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
-          const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
-          _mm512_storeu_pd(d, dv);
-          // only the lanes that can enter the k best (NaN padding never passes <=)
-          for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
-            const int l = __builtin_ctz(lanes);
-#else
-          for (int l = 0; l < kBlock; ++l)  // vectorised; NaN padding never passes <=
-            d[l] = sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]);
-          for (int l = 0; l < kBlock; ++l) {
-#endif
-            if (d[l] <= w[j]) {
-              best[j].offer(d[l], ids.base[l], ids.cell[l]);
-              w[j] = best[j].worst();
-              if (best[j].d[0] == d[l]) nn_leaf[j] = leaf;
-            }
+      const size_t run_stop = std::min(n, (run + 1) * kHintRun);
+      n_prev = 0;
+      const ExactCarry::Run* old_run = from_carry ? &carry->runs[run] : nullptr;
+      ExactCarry::Run new_run;
+      size_t old_group = 0;  // the next group of old_run
+      size_t qi = run * kHintRun;
+      while (qi < run_stop) {
+        // 1. A group: up to kGroup consecutive finite queries whose box stays within kGroupSpanM
+        // (consecutive points of a scan are close; a depth edge or a sparse query set ends it);
+        // with a carry, the same queries as the carried group.
+        int g = 0;
+        double glo[3], ghi[3];
+        bool carried = old_run != nullptr && old_group < old_run->group_end.size();
+        const size_t group_stop = carried ? std::min<size_t>(run_stop, old_run->group_end[old_group]) : run_stop;
+        for (; qi < group_stop && g < kGroup; ++qi) {
+          const double* p = q + 3 * qi;
+          if (!finite3(p)) continue;  // left unfound
+          if (g > 0 && !carried) {
+            bool fits = true;
+            for (int a = 0; a < 3; ++a)
+              fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= kGroupSpanM;
+            if (!fits) break;
+            for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
+          } else if (g > 0) {
+            for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
+          } else {
+            for (int a = 0; a < 3; ++a) glo[a] = ghi[a] = p[a];
           }
-          comps[j] += ids.count;
-          m = std::max(m, w[j]);
+          best[g].init(opt.k, limit);
+          w[g] = limit;  // best.worst() while empty (k >= 1)
+          comps[g] = 0;
+          nn_leaf[g] = SIZE_MAX;
+          gq[g++] = qi;
         }
-        wmax = m;
-        thr = grow(m);
-        if (collect) new_run.leaves.push_back(static_cast<uint32_t>(leaf));
-      };
-      // lower bounds of node `node`'s children (of level `level`) to the group's box: below
-      // every query's own bound (proof at the top)
-#if LIDARNN_EXACT_AVX512
-      const __m512d vlo_x = _mm512_set1_pd(glo[0]), vlo_y = _mm512_set1_pd(glo[1]), vlo_z = _mm512_set1_pd(glo[2]);
-      const __m512d vhi_x = _mm512_set1_pd(ghi[0]), vhi_y = _mm512_set1_pd(ghi[1]), vhi_z = _mm512_set1_pd(ghi[2]);
-      const __m512d vzero = _mm512_setzero_pd();
-      auto bounds_v = [&](const Siblings& sb) {
-        const __m512d ax = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vhi_x),
-                                                              _mm512_sub_pd(vlo_x, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
-        const __m512d ay = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vhi_y),
-                                                              _mm512_sub_pd(vlo_y, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
-        const __m512d az = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vhi_z),
-                                                              _mm512_sub_pd(vlo_z, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
-        return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)), _mm512_mul_pd(az, az));
-      };
-      // the first lane of `keep` holding the least of `lb` over `keep` (keep != 0)
-      auto least_lane = [](__m512d lb, __mmask8 keep) {
-        const double m = _mm512_mask_reduce_min_pd(keep, lb);
-        return __builtin_ctz(_mm512_mask_cmp_pd_mask(keep, lb, _mm512_set1_pd(m), _CMP_EQ_OQ));
-      };
-#else
-      double lb[kFanout];
-      auto bounds = [&](int level, size_t node) {
-        const Siblings& s = boxes_[level - 1][node];
-        for (int o = 0; o < kFanout; ++o) {  // vectorised
-          const double ax = std::max(0.0, std::max(static_cast<double>(s.lo_x[o]) - ghi[0], glo[0] - static_cast<double>(s.hi_x[o])));
-          const double ay = std::max(0.0, std::max(static_cast<double>(s.lo_y[o]) - ghi[1], glo[1] - static_cast<double>(s.hi_y[o])));
-          const double az = std::max(0.0, std::max(static_cast<double>(s.lo_z[o]) - ghi[2], glo[2] - static_cast<double>(s.hi_z[o])));
-          lb[o] = ax * ax + ay * ay + az * az;
+        const size_t old_leaves_begin = carried && old_group > 0 ? old_run->leaf_end[old_group - 1] : 0;
+        const size_t old_leaves_end = carried ? old_run->leaf_end[old_group] : 0;
+        if (carried) {
+          ++old_group;
+          if (qi < group_stop) {  // more finite queries than a group holds now: carry no more here
+            carried = false;
+            old_run = nullptr;
+          }
         }
-        return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
-      };
-#endif
-      // 2a. The carried leaves: answer enough if each query's k-th best lies within its reach
-      // less how far it moved (with slack for rounding: every point outside those leaves was
-      // farther than reach from where the query was, so farther than reach - delta from it now)
-      if (carried) {
-        bool ok = true;
-        double delta[kGroup];
-        for (int j = 0; j < g && ok; ++j) {
-          const double* p = q + 3 * gq[j];
-          const double* o = carry->where.data() + 3 * gq[j];
-          delta[j] = std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) + (p[2] - o[2]) * (p[2] - o[2]));
-          // following the steps: moved beyond its margin, its k-th best would have to come nearer
-          // than before, not likely enough to pay for visiting the leaves
-          ok = carry->reach_m[gq[j]] > 0 && (!follow_step || delta[j] < carry->margin_used[gq[j]]);
-        }
-        if (ok) {
-          for (size_t l = old_leaves_begin; l < old_leaves_end; ++l) visit_leaf(old_run->leaves[l]);
-          for (int j = 0; j < g && ok; ++j)
-            ok = std::sqrt(w[j]) + delta[j] + 1e-9 <= carry->reach_m[gq[j]] * (1 - 1e-9);
-        }
-        if (ok) {
-          new_run.leaves.insert(new_run.leaves.end(), old_run->leaves.begin() + old_leaves_begin,
-                                old_run->leaves.begin() + old_leaves_end);
+        if (g == 0) {
           new_run.group_end.push_back(static_cast<uint32_t>(qi));
           new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
-          ++reused;
-          for (int j = 0; j < g; ++j) std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
+          continue;
+        }
+        double wmax = limit;  // the largest w of the group: what a node must beat
+        // With a carry, the walk collects every leaf within a margin beyond each query's k-th
+        // best: it prunes against thr = max_j (sqrt(w_j) + margin_j)^2, rounded up, instead of
+        // wmax. A query's margin is margin_m, or with follow_step 1.5 times how far it moved since
+        // its last query (an ICP step is smaller than the one before, and the k-th best moves by
+        // at most the step, so the next query is likely answered from them), none if that exceeds
+        // margin_m (the next step is not likely to stay within it).
+        bool collect = false;
+        double margin[kGroup];
+        for (int j = 0; j < g; ++j) {
+          margin[j] = 0;
+          if (carry == nullptr) continue;
+          const double* p = q + 3 * gq[j];
+          const double* o = carry->last.data() + 3 * gq[j];
+          const double moved = 1.5 * std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) +
+                                               (p[2] - o[2]) * (p[2] - o[2]));
+          margin[j] = std::isnan(moved)   ? first_margin  // its first query with this carry
+                      : !follow_step       ? margin_cap
+                      : moved > margin_cap ? 0.0
+                                           : std::max(moved, std::min(kMarginFloorM, margin_cap));
+        }
+        auto grow = [&](double m) {
+          if (!collect) return m;
+          double t = 0;
+          for (int j = 0; j < g; ++j) {
+            const double r = std::sqrt(w[j]) + margin[j];
+            t = std::max(t, r * r * (1 + 1e-12));
+          }
+          return t;
+        };
+        double thr = limit;
+        // Every leaf visited is offered to every query of the group: distances of its kBlock
+        // points to each query (the same operations as sq_dist_m2), each query keeping its own k best.
+        auto visit_leaf = [&](size_t leaf) {
+          const Leaf& lf = leaves_[leaf];
+          const LeafIds& ids = leaf_ids_[leaf];
+          double m = 0;
+          for (int j = 0; j < g; ++j) {
+            const double* p = q + 3 * gq[j];
+            double d[kBlock];
+  #if LIDARNN_EXACT_AVX512
+            const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
+            const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
+            const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
+            const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+            _mm512_storeu_pd(d, dv);
+            // only the lanes that can enter the k best (NaN padding never passes <=)
+            for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
+              const int l = __builtin_ctz(lanes);
+  #else
+            for (int l = 0; l < kBlock; ++l)  // vectorised; NaN padding never passes <=
+              d[l] = sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]);
+            for (int l = 0; l < kBlock; ++l) {
+  #endif
+              if (d[l] <= w[j]) {
+                best[j].offer(d[l], ids.base[l], ids.cell[l]);
+                w[j] = best[j].worst();
+                if (best[j].d[0] == d[l]) nn_leaf[j] = leaf;
+              }
+            }
+            comps[j] += ids.count;
+            m = std::max(m, w[j]);
+          }
+          wmax = m;
+          thr = grow(m);
+          if (collect) new_run.leaves.push_back(static_cast<uint32_t>(leaf));
+        };
+        // lower bounds of node `node`'s children (of level `level`) to the group's box: below
+        // every query's own bound (proof at the top)
+  #if LIDARNN_EXACT_AVX512
+        const __m512d vlo_x = _mm512_set1_pd(glo[0]), vlo_y = _mm512_set1_pd(glo[1]), vlo_z = _mm512_set1_pd(glo[2]);
+        const __m512d vhi_x = _mm512_set1_pd(ghi[0]), vhi_y = _mm512_set1_pd(ghi[1]), vhi_z = _mm512_set1_pd(ghi[2]);
+        const __m512d vzero = _mm512_setzero_pd();
+        auto bounds_v = [&](const Siblings& sb) {
+          const __m512d ax = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vhi_x),
+                                                                _mm512_sub_pd(vlo_x, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
+          const __m512d ay = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vhi_y),
+                                                                _mm512_sub_pd(vlo_y, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
+          const __m512d az = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vhi_z),
+                                                                _mm512_sub_pd(vlo_z, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
+          return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)), _mm512_mul_pd(az, az));
+        };
+        // the first lane of `keep` holding the least of `lb` over `keep` (keep != 0)
+        auto least_lane = [](__m512d lb, __mmask8 keep) {
+          const double m = _mm512_mask_reduce_min_pd(keep, lb);
+          return __builtin_ctz(_mm512_mask_cmp_pd_mask(keep, lb, _mm512_set1_pd(m), _CMP_EQ_OQ));
+        };
+  #else
+        double lb[kFanout];
+        auto bounds = [&](int level, size_t node) {
+          const Siblings& s = boxes_[level - 1][node];
+          for (int o = 0; o < kFanout; ++o) {  // vectorised
+            const double ax = std::max(0.0, std::max(static_cast<double>(s.lo_x[o]) - ghi[0], glo[0] - static_cast<double>(s.hi_x[o])));
+            const double ay = std::max(0.0, std::max(static_cast<double>(s.lo_y[o]) - ghi[1], glo[1] - static_cast<double>(s.hi_y[o])));
+            const double az = std::max(0.0, std::max(static_cast<double>(s.lo_z[o]) - ghi[2], glo[2] - static_cast<double>(s.hi_z[o])));
+            lb[o] = ax * ax + ay * ay + az * az;
+          }
+          return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
+        };
+  #endif
+        // the group's answers, and its nearest-neighbour leaves as the next group's seeds
+        auto finish = [&] {
           n_prev = 0;
           for (int j = 0; j < g; ++j) {
             best[j].store(out, gq[j]);
             out.computations[gq[j]] = comps[j];
             if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
           }
-          continue;
-        }
-        for (int j = 0; j < g; ++j) {  // start afresh (the distances computed still count)
-          best[j].init(opt.k, limit);
-          w[j] = limit;
-          nn_leaf[j] = SIZE_MAX;
-        }
-        wmax = thr = limit;
-      }
-      collect = false;
-      for (int j = 0; j < g; ++j) collect |= margin[j] > 0;  // else nothing worth carrying
-      thr = grow(wmax);
-      // 2. A first radius for each query, from seed leaves: given hints (each query's earlier
-      // neighbour, e.g. from the last ICP iteration), their leaves. For a query still without
-      // k candidates: the leaves of the previous group's nearest neighbours (queries come in
-      // scan order, so they are usually near), and the leaf reached straight down from the root
-      // by the least bound at every level. The walk below then starts with small radii.
-      size_t seeds[3 * kGroup + 1];  // the leaves visited before the walk (not offered twice)
-      int n_seeds = 0;
-      auto seed_leaf = [&](size_t leaf) {
-        for (int s = 0; s < n_seeds; ++s)
-          if (seeds[s] == leaf) return;
-        seeds[n_seeds++] = leaf;
-        visit_leaf(leaf);
-      };
-      auto short_of_k = [&] {
-        for (int j = 0; j < g; ++j)
-          if (best[j].n < opt.k) return true;
-        return false;
-      };
-      if (hinted)
-        for (int j = 0; j < g; ++j) {
-          const int32_t hb = opt.hint_base[gq[j]], hc = opt.hint_index[gq[j]];
-          if (hb >= 0 && static_cast<size_t>(hb) + 1 < cell_first_.size() && hc >= 0 &&
-              static_cast<size_t>(hc) < cell_first_[hb + 1] - cell_first_[hb]) {
-            const int32_t leaf = leaf_of_cell_[cell_first_[hb] + hc];
-            if (leaf >= 0) seed_leaf(static_cast<size_t>(leaf));
+        };
+        // 2a. The carried leaves: answer enough if each query's k-th best lies within its reach
+        // less how far it moved (with slack for rounding: every point outside those leaves was
+        // farther than reach from where the query was, so farther than reach - delta from it now)
+        if (carried) {
+          bool ok = true;
+          double delta[kGroup];
+          for (int j = 0; j < g && ok; ++j) {
+            const double* p = q + 3 * gq[j];
+            const double* o = carry->where.data() + 3 * gq[j];
+            delta[j] = std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) + (p[2] - o[2]) * (p[2] - o[2]));
+            // following the steps: moved beyond its margin, its k-th best would have to come nearer
+            // than before, not likely enough to pay for visiting the leaves
+            ok = carry->reach_m[gq[j]] > 0 && (!follow_step || delta[j] < carry->margin_used[gq[j]]);
           }
+          if (ok) {
+            for (size_t l = old_leaves_begin; l < old_leaves_end; ++l) visit_leaf(old_run->leaves[l]);
+            for (int j = 0; j < g && ok; ++j)
+              ok = std::sqrt(w[j]) + delta[j] + 1e-9 <= carry->reach_m[gq[j]] * (1 - 1e-9);
+          }
+          if (ok) {
+            new_run.leaves.insert(new_run.leaves.end(), old_run->leaves.begin() + old_leaves_begin,
+                                  old_run->leaves.begin() + old_leaves_end);
+            new_run.group_end.push_back(static_cast<uint32_t>(qi));
+            new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+            ++reused;
+            for (int j = 0; j < g; ++j) std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
+            finish();
+            continue;
+          }
+          for (int j = 0; j < g; ++j) {  // start afresh (the distances computed still count)
+            best[j].init(opt.k, limit);
+            w[j] = limit;
+            nn_leaf[j] = SIZE_MAX;
+          }
+          wmax = thr = limit;
         }
-      if (short_of_k()) {
-        if (n_prev == 0) prev[n_prev++] = 0;
-        for (int s = 0; s < n_prev; ++s) seed_leaf(prev[s]);
-        size_t down = 0;
-        for (int level = top; level > 0; --level) {
-#if LIDARNN_EXACT_AVX512
-          down = down * kFanout + least_lane(bounds_v(boxes_[level - 1][down]), real_mask(level, down));
-#else
-          const int real = bounds(level, down);
-          int arg = 0;
-          for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
-          down = down * kFanout + arg;
-#endif
+        collect = false;
+        for (int j = 0; j < g; ++j) collect |= margin[j] > 0;  // else nothing worth carrying
+        thr = grow(wmax);
+        // 2. A first radius for each query, from seed leaves: given hints (each query's earlier
+        // neighbour, e.g. from the last ICP iteration), their leaves. For a query still without
+        // k candidates: the leaves of the previous group's nearest neighbours (queries come in
+        // scan order, so they are usually near), and the leaf reached straight down from the root
+        // by the least bound at every level. The walk below then starts with small radii.
+        size_t seeds[3 * kGroup + 1];  // the leaves visited before the walk (not offered twice)
+        int n_seeds = 0;
+        auto seed_leaf = [&](size_t leaf) {
+          for (int s = 0; s < n_seeds; ++s)
+            if (seeds[s] == leaf) return;
+          seeds[n_seeds++] = leaf;
+          visit_leaf(leaf);
+        };
+        auto short_of_k = [&] {
+          for (int j = 0; j < g; ++j)
+            if (best[j].n < opt.k) return true;
+          return false;
+        };
+        if (hinted)
+          for (int j = 0; j < g; ++j) {
+            const int32_t hb = opt.hint_base[gq[j]], hc = opt.hint_index[gq[j]];
+            if (hb >= 0 && static_cast<size_t>(hb) + 1 < cell_first_.size() && hc >= 0 &&
+                static_cast<size_t>(hc) < cell_first_[hb + 1] - cell_first_[hb]) {
+              const int32_t leaf = leaf_of_cell_[cell_first_[hb] + hc];
+              if (leaf >= 0) seed_leaf(static_cast<size_t>(leaf));
+            }
+          }
+        if (short_of_k()) {
+          if (n_prev == 0) prev[n_prev++] = 0;
+          for (int s = 0; s < n_prev; ++s) seed_leaf(prev[s]);
+          size_t down = 0;
+          for (int level = top; level > 0; --level) {
+  #if LIDARNN_EXACT_AVX512
+            down = down * kFanout + least_lane(bounds_v(boxes_[level - 1][down]), real_mask(level, down));
+  #else
+            const int real = bounds(level, down);
+            int arg = 0;
+            for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
+            down = down * kFanout + arg;
+  #endif
+          }
+          seed_leaf(down);
         }
-        seed_leaf(down);
-      }
-      // 3. The exact walk from the root, nearest box first, skipping every node whose bound to
-      // the group's box exceeds the largest radius of the group. From a node it goes straight
-      // on into its nearest qualifying child and stacks the others (in child order) for later:
-      // with small radii most nodes have one such child, and then nothing is stacked at all.
-      size_t sp = 0;
-      int level = top;  // the root (its own box is never needed: lb 0)
-      size_t node = 0;
-      for (;;) {
-        if (level == 0) {
-          bool seen = false;
-          for (int s = 0; s < n_seeds; ++s) seen |= seeds[s] == node;
-          if (!seen) visit_leaf(node);
-        } else {
-          const uint32_t first_child = static_cast<uint32_t>(node * kFanout);
-          const uint32_t cl = static_cast<uint32_t>(level - 1);
-#if LIDARNN_EXACT_AVX512
-          const __m512d lbv = bounds_v(boxes_[level - 1][node]);
-          unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(thr), _CMP_LE_OQ);
-          if (keep != 0) {
-            const int lane = (keep & (keep - 1)) == 0 ? __builtin_ctz(keep) : least_lane(lbv, static_cast<__mmask8>(keep));
-            keep &= ~(1u << lane);
+        // 3. The exact walk from the root, nearest box first, skipping every node whose bound to
+        // the group's box exceeds the largest radius of the group. From a node it goes straight
+        // on into its nearest qualifying child and stacks the others (in child order) for later:
+        // with small radii most nodes have one such child, and then nothing is stacked at all.
+        size_t sp = 0;
+        int level = top;  // the root (its own box is never needed: lb 0)
+        size_t node = 0;
+        for (;;) {
+          if (level == 0) {
+            bool seen = false;
+            for (int s = 0; s < n_seeds; ++s) seen |= seeds[s] == node;
+            if (!seen) visit_leaf(node);
+          } else {
+            const uint32_t first_child = static_cast<uint32_t>(node * kFanout);
+            const uint32_t cl = static_cast<uint32_t>(level - 1);
+  #if LIDARNN_EXACT_AVX512
+            const __m512d lbv = bounds_v(boxes_[level - 1][node]);
+            unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(thr), _CMP_LE_OQ);
             if (keep != 0) {
-              const __m256i ids = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
-                                                   _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-              _mm512_mask_compressstoreu_pd(st_lb.data() + sp, static_cast<__mmask8>(keep), lbv);
-              _mm256_mask_compressstoreu_epi32(st_node.data() + sp, static_cast<__mmask8>(keep),
-                                               _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
-              sp += __builtin_popcount(keep);
+              const int lane = (keep & (keep - 1)) == 0 ? __builtin_ctz(keep) : least_lane(lbv, static_cast<__mmask8>(keep));
+              keep &= ~(1u << lane);
+              if (keep != 0) {
+                const __m256i ids = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
+                                                     _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+                _mm512_mask_compressstoreu_pd(st_lb.data() + sp, static_cast<__mmask8>(keep), lbv);
+                _mm256_mask_compressstoreu_epi32(st_node.data() + sp, static_cast<__mmask8>(keep),
+                                                 _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
+                sp += __builtin_popcount(keep);
+              }
+              node = first_child + lane;
+              level = static_cast<int>(cl);
+              continue;
             }
-            node = first_child + lane;
-            level = static_cast<int>(cl);
-            continue;
-          }
-#else
-          const int real = bounds(level, node);
-          int lane = -1;
-          for (int o = 0; o < real; ++o)  // the first of the least
-            if (lb[o] <= thr && (lane < 0 || lb[o] < lb[lane])) lane = o;
-          if (lane >= 0) {
-            for (int o = 0; o < real; ++o) {  // branch-free
-              st_lb[sp] = lb[o];
-              st_node[sp] = (first_child + o) << 5 | cl;
-              sp += lb[o] <= thr && o != lane;
+  #else
+            const int real = bounds(level, node);
+            int lane = -1;
+            for (int o = 0; o < real; ++o)  // the first of the least
+              if (lb[o] <= thr && (lane < 0 || lb[o] < lb[lane])) lane = o;
+            if (lane >= 0) {
+              for (int o = 0; o < real; ++o) {  // branch-free
+                st_lb[sp] = lb[o];
+                st_node[sp] = (first_child + o) << 5 | cl;
+                sp += lb[o] <= thr && o != lane;
+              }
+              node = first_child + lane;
+              level = static_cast<int>(cl);
+              continue;
             }
-            node = first_child + lane;
-            level = static_cast<int>(cl);
-            continue;
+  #endif
           }
-#endif
+          // the next stacked node that can still qualify (thr shrank since it was stacked)
+          while (sp > 0 && st_lb[sp - 1] > thr) --sp;
+          if (sp == 0) break;
+          --sp;
+          level = static_cast<int>(st_node[sp] & 31u);
+          node = st_node[sp] >> 5;
         }
-        // the next stacked node that can still qualify (thr shrank since it was stacked)
-        while (sp > 0 && st_lb[sp - 1] > thr) --sp;
-        if (sp == 0) break;
-        --sp;
-        level = static_cast<int>(st_node[sp] & 31u);
-        node = st_node[sp] >> 5;
-      }
-      n_prev = 0;
-      for (int j = 0; j < g; ++j) {
-        best[j].store(out, gq[j]);
-        out.computations[gq[j]] = comps[j];
-        if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
-      }
-      if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
-        for (int j = 0; j < g; ++j) {
-          std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->where.begin() + 3 * gq[j]);
-          std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
-          carry->reach_m[gq[j]] = collect ? std::sqrt(w[j]) + margin[j] : 0.0;  // 0: none kept
-          carry->margin_used[gq[j]] = collect ? margin[j] : 0.0;
+        finish();
+        if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
+          for (int j = 0; j < g; ++j) {
+            std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->where.begin() + 3 * gq[j]);
+            std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
+            carry->reach_m[gq[j]] = collect ? std::sqrt(w[j]) + margin[j] : 0.0;  // 0: none kept
+            carry->margin_used[gq[j]] = collect ? margin[j] : 0.0;
+          }
+          new_run.group_end.push_back(static_cast<uint32_t>(qi));
+          new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+          ++walked;
         }
-        new_run.group_end.push_back(static_cast<uint32_t>(qi));
-        new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
-        ++walked;
       }
-    }
-    if (carry != nullptr) carry->runs[run] = std::move(new_run);
+      if (carry != nullptr) carry->runs[run] = std::move(new_run);
     }
   });
   if (carry != nullptr) {
