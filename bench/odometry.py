@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
 import lidarnn  # noqa: E402
 from lidarnn import bench, pipeline  # noqa: E402
-from lidarnn.odometry import Odometry  # noqa: E402
+from lidarnn.odometry import DEFAULTS, Odometry  # noqa: E402
 
 SCENARIOS = [  # scene, speed m/s, yaw deg/s
     ("street", 5.0, 0.0), ("street", 10.0, 20.0), ("street", 20.0, 60.0), ("room", 3.0, 45.0),
@@ -139,17 +139,20 @@ def real_known_motions() -> list[dict]:
             xyz = np.where(keep[..., None], xyz @ Ti[:3, :3].T + Ti[:3, 3], np.nan)
             moved = replace(frame, xyz=xyz.astype(np.float32), valid=keep, index=1,
                             meta={"stamp_ns": frame.stamp + 100_000_000})
-            odo = Odometry(deskew=False, voxel_m=0.5)
-            odo.register(frame)
-            t = time.perf_counter()
-            est = odo.register(moved)
-            ms = (time.perf_counter() - t) * 1e3
-            e = np.linalg.inv(T) @ est
-            rows.append({"capture": rel.split("/")[0], "motion_m": dist, "motion_deg": yaw,
-                         "error_mm": float(np.linalg.norm(e[:3, 3]) * 1e3),
-                         "error_mdeg": float(np.degrees(np.arccos(np.clip(
-                             (np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3),
-                         "ms": ms, "ok": bool(odo.results[-1].ok)})
+            # the default thinned bases, and every base point searched (base_voxel_m 0)
+            for base_voxel in (DEFAULTS["base_voxel_m"], 0.0):
+                odo = Odometry(deskew=False, voxel_m=0.5, base_voxel_m=base_voxel)
+                odo.register(frame)
+                t = time.perf_counter()
+                est = odo.register(moved)
+                ms = (time.perf_counter() - t) * 1e3
+                e = np.linalg.inv(T) @ est
+                rows.append({"capture": rel.split("/")[0], "motion_m": dist, "motion_deg": yaw,
+                             "base_voxel_m": base_voxel,
+                             "error_mm": float(np.linalg.norm(e[:3, 3]) * 1e3),
+                             "error_mdeg": float(np.degrees(np.arccos(np.clip(
+                                 (np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3),
+                             "ms": ms, "ok": bool(odo.results[-1].ok)})
     return rows
 
 
@@ -218,7 +221,8 @@ def main() -> int:
         print(f"hdl32 pair {r['engine']}: {r}", file=sys.stderr)
     real = real_known_motions()
     for r in real:
-        print(f"real {r['capture']:28s} {r['motion_m']} m {r['motion_deg']} deg: "
+        print(f"real {r['capture']:28s} {r['motion_m']} m {r['motion_deg']} deg, base voxel "
+              f"{r['base_voxel_m']} m: "
               f"{r['error_mm']:.2f} mm {r['error_mdeg']:.1f} mdeg", file=sys.stderr)
     out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair, "real_known_motions": real}
     text = json.dumps(out, indent=2)
