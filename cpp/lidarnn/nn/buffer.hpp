@@ -1,7 +1,7 @@
 // Large arrays of the engines (leaves, boxes, cell maps) are rebuilt whenever the base frames
 // change: in odometry, at every new base. Fresh memory from the kernel is page-faulted and zeroed
 // on first touch, which was two thirds of the exact engine's leaf step (measured with
-// bench/nn_query.cpp: 9 ms of faults against 3 ms of work on this machine's VM). Blocks freed by
+// bench/nn_query.cpp: about 6 of its 9 ms were faults on this machine's VM). Blocks freed by
 // one engine are kept here, up to a cap, and handed to the next one, already mapped.
 #pragma once
 
