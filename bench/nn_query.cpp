@@ -13,7 +13,6 @@
 #include <sstream>
 #include <string>
 #include <vector>
-#include <malloc.h>
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/engine.hpp"
@@ -52,7 +51,6 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s CAPTURE POSES.tum [engine] [reps]\n", argv[0]);
     return 2;
   }
-  if (std::getenv("NOFAULT")) { mallopt(M_MMAP_THRESHOLD, 1 << 30); mallopt(M_TRIM_THRESHOLD, 1 << 30); }
   try {
     const std::string method = argc > 3 ? argv[3] : "exact";
     const int reps = argc > 4 ? std::max(1, std::atoi(argv[4])) : 7;

@@ -170,6 +170,22 @@ void expect_same(const QueryResult& a, const QueryResult& b, const char* what) {
   EXPECT_EQ(bad, 0u) << what;
 }
 
+// exact equals the oracle for these options, and gives the same answers and computation counts
+// on two threads; want and got are left for further checks.
+void expect_oracle_and_two_threads(const ExactSearch& exact, const BruteForce& oracle,
+                                   const std::vector<double>& q, QueryOptions opt,
+                                   const std::string& what, QueryResult& want, QueryResult& got) {
+  const size_t n = q.size() / 3;
+  oracle.query(q.data(), n, opt, want);
+  exact.query(q.data(), n, opt, got);
+  expect_same(got, want, what.c_str());
+  opt.threads = 2;
+  QueryResult got2;
+  exact.query(q.data(), n, opt, got2);
+  expect_same(got2, got, (what + " threads 2").c_str());
+  EXPECT_EQ(got2.computations, got.computations) << what;
+}
+
 // ExactSearch over `set` equals the oracle for k = 1 and k = 5.
 void expect_oracle_k1_k5(const BaseSet& set, const std::vector<double>& q, const char* what) {
   const ExactSearch exact(set);
@@ -242,16 +258,11 @@ void check_case(const Case& cs, unsigned seed) {
       QueryOptions opt;
       opt.k = k;
       opt.max_distance_m = max_d;
-      QueryResult want, got, got2;
-      oracle.query(q.data(), n, opt, want);
-      exact.query(q.data(), n, opt, got);
+      QueryResult want, got;
       char what[96];
       std::snprintf(what, sizeof what, "seed %u bases %d k %d max %.1f", seed, cs.bases, k, max_d);
-      expect_same(got, want, what);
-      opt.threads = 2;
-      exact.query(q.data(), n, opt, got2);
-      expect_same(got2, got, "threads 2");
-      EXPECT_EQ(got2.computations, got.computations);
+      expect_oracle_and_two_threads(exact, oracle, q, opt, what, want, got);
+      opt.threads = 2;  // the hinted queries below, as before
       // hints (QueryOptions::hint_*) change where the walk starts, never the answer: the
       // right neighbours, other queries' neighbours, and out-of-range or invalid cells
       std::vector<int32_t> hb(n), hi(n);
@@ -344,7 +355,6 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
       q.insert(q.end(), {p.x(), p.y(), p.z()});
     }
   }
-  const size_t n = q.size() / 3;
   const ExactSearch exact(set);
   const BruteForce oracle(set);
   for (int k : {1, 5})
@@ -352,15 +362,9 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
       QueryOptions opt;
       opt.k = k;
       opt.max_distance_m = max_d;
-      QueryResult want, got, got2;
-      oracle.query(q.data(), n, opt, want);
-      exact.query(q.data(), n, opt, got);
-      const std::string what = "k " + std::to_string(k) + " max " + std::to_string(max_d);
-      expect_same(got, want, what.c_str());
-      opt.threads = 2;
-      exact.query(q.data(), n, opt, got2);
-      expect_same(got2, got, (what + " threads 2").c_str());
-      EXPECT_EQ(got2.computations, got.computations) << what;
+      QueryResult want, got;
+      expect_oracle_and_two_threads(exact, oracle, q, opt, "k " + std::to_string(k) + " max " + std::to_string(max_d),
+                                    want, got);
       computation_stats(got, q);  // non-finite queries cost nothing
     }
 }
