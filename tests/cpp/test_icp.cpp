@@ -146,6 +146,41 @@ TEST(Icp, PointToPointRecoversTheSameCloudMoved) {
   EXPECT_LT(r.rmse_m, 1e-4);
 }
 
+// A SearchState carries hints and the exact engine's carry through the iterations and into the
+// next registration of the same points (the odometry's coarse-to-fine stages): the last
+// iterations are answered from the carry, and the pose is the same as without the state.
+TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
+  const Scans s = make_setup(pose_xyz_yaw(0.4, -0.2, 1.82, 3.0));
+  nn::BaseFrameView v{s.base.rings, s.base.columns, s.base.first.xyz_m.data(),
+                      s.base.first.valid.data(), s.T_base};
+  const nn::Engine engine("exact", {v});
+  std::vector<float> n_sensor(3 * s.base.cells());
+  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900, n_sensor.data());
+  const std::vector<double> n_world = icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells());
+  const std::vector<icp::TargetBase> targets = {{engine.bases().bases()[0].xyz_m.data(), s.T_base, n_world.data()}};
+  const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
+    engine.query(q, m, o, r);
+  };
+  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(), valid_points(s.query).size() / 3, 0.5);
+  const size_t n = q.size() / 3;
+  icp::IcpOptions o;
+  o.max_correspondence_m = 1.5;
+  o.kernel_scale_m = 0.5;
+  const icp::IcpResult plain = icp::register_points(search, targets, q.data(), n, s.T_base, o);
+  icp::SearchState state;
+  const icp::IcpResult first = icp::register_points(search, targets, q.data(), n, s.T_base, o, &state);
+  ASSERT_TRUE(first.failure.empty()) << first.failure;
+  EXPECT_TRUE(first.T_world_sensor.isApprox(plain.T_world_sensor, 1e-12));  // answers unchanged
+  EXPECT_EQ(state.hint_base.size(), n);
+  EXPECT_EQ(state.carry.n, n);
+  EXPECT_GT(state.carry.reused, state.carry.walked);  // the last iteration, from the carry
+  // a second registration from the result: its first query is answered from the carry too
+  o.max_iterations = 1;
+  const icp::IcpResult again = icp::register_points(search, targets, q.data(), n, first.T_world_sensor, o, &state);
+  ASSERT_TRUE(again.failure.empty()) << again.failure;
+  EXPECT_GT(state.carry.reused, state.carry.walked);
+}
+
 TEST(Icp, TooFewCorrespondencesAndDivergenceAreFlagged) {
   const Scans s = make_setup(pose_xyz_yaw(0, 0, 1.8, 0));
   nn::BaseFrameView v{16, 900, s.base.first.xyz_m.data(), s.base.first.valid.data(), s.T_base};

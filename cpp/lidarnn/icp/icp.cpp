@@ -120,10 +120,6 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   // usually within the margin already; the queries are subsampled, sparse (see ExactCarry)
   st.carry.first_margin_m = st.carry.margin_m;
   st.carry.follow_step = false;
-  // the exact engine answers the next iteration's queries, moved by this iteration's small
-  // update, from the leaves it reached this time where it can (answers do not depend on it)
-  nn::ExactCarry carry;
-  qo.carry = &carry;
   Eigen::Isometry3d T = T_init;
   for (int it = 0; it < opt.max_iterations; ++it) {
     auto t0 = Clock::now();
