@@ -170,6 +170,13 @@ void expect_same(const QueryResult& a, const QueryResult& b, const char* what) {
   EXPECT_EQ(bad, 0u) << what;
 }
 
+QueryOptions options(int k, double max_distance_m) {
+  QueryOptions opt;
+  opt.k = k;
+  opt.max_distance_m = max_distance_m;
+  return opt;
+}
+
 // exact equals the oracle for these options, and gives the same answers and computation counts
 // on two threads; want and got are left for further checks.
 void expect_oracle_and_two_threads(const ExactSearch& exact, const BruteForce& oracle,
@@ -255,9 +262,7 @@ void check_case(const Case& cs, unsigned seed) {
   const ExactSearch exact(set);
   for (int k : {1, 5})
     for (double max_d : {kInf, 0.5}) {
-      QueryOptions opt;
-      opt.k = k;
-      opt.max_distance_m = max_d;
+      QueryOptions opt = options(k, max_d);
       QueryResult want, got;
       char what[96];
       std::snprintf(what, sizeof what, "seed %u bases %d k %d max %.1f", seed, cs.bases, k, max_d);
@@ -359,9 +364,7 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
   const BruteForce oracle(set);
   for (int k : {1, 5})
     for (double max_d : {kInf, 0.05}) {
-      QueryOptions opt;
-      opt.k = k;
-      opt.max_distance_m = max_d;
+      QueryOptions opt = options(k, max_d);
       QueryResult want, got;
       expect_oracle_and_two_threads(exact, oracle, q, opt, "k " + std::to_string(k) + " max " + std::to_string(max_d),
                                     want, got);
@@ -400,9 +403,7 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
         Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
         size_t reused = 0;
         for (size_t it = 0; it <= steps.size(); ++it) {
-          QueryOptions opt;
-          opt.k = k;
-          opt.max_distance_m = max_d;
+          QueryOptions opt = options(k, max_d);
           opt.threads = threads;
           opt.carry = &carry;
           QueryResult want, got;
@@ -486,9 +487,7 @@ TEST(ExactSearch, EmptyBasesAndMoreNeighboursThanPoints) {
   const size_t n = q.size() / 3;
   for (int k : {1, 3, 64})
     for (double max_d : {kInf, 1.0}) {
-      QueryOptions opt;
-      opt.k = k;
-      opt.max_distance_m = max_d;
+      QueryOptions opt = options(k, max_d);
       QueryResult want, got;
       BruteForce(set).query(q.data(), n, opt, want);
       ExactSearch(set).query(q.data(), n, opt, got);
@@ -538,9 +537,7 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
     const ExactSearch exact(set);
     for (int k : {1, 5})
       for (double max_d : {kInf, 1.0}) {
-        QueryOptions opt;
-        opt.k = k;
-        opt.max_distance_m = max_d;
+        QueryOptions opt = options(k, max_d);
         for (const std::vector<double>* qs : {&q, &shuffled}) {
           QueryResult want, got;
           BruteForce(set).query(qs->data(), n, opt, want);
@@ -637,9 +634,7 @@ TEST(BruteForce, FloatPassEqualsPlainFloat64) {
     const size_t n = q.size() / 3;
     for (int k : {1, 5})
       for (double max_d : {kInf, 0.3}) {
-        QueryOptions opt;
-        opt.k = k;
-        opt.max_distance_m = max_d;
+        QueryOptions opt = options(k, max_d);
         QueryResult want, got;
         want.reset(n, k);
         for (size_t i = 0; i < n; ++i) {
