@@ -157,7 +157,7 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
   std::vector<float> n_sensor(3 * s.base.cells());
   cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900, n_sensor.data());
   const std::vector<double> n_world = icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells());
-  const std::vector<icp::TargetBase> targets = {{engine.bases().bases()[0].xyz_m.data(), s.T_base, n_world.data()}};
+  const std::vector<icp::TargetBase> targets = {{engine.bases().base(0).xyz_m.data(), s.T_base, n_world.data()}};
   const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
     engine.query(q, m, o, r);
   };
@@ -239,7 +239,7 @@ TEST(PoseTransform, FloatPathEqualsTheEnginesWorldPoints) {
   const nn::BaseSet set({v});
   std::vector<double> w(3 * s.base.cells());
   icp::transform_points(T, s.base.first.xyz_m.data(), s.base.cells(), w.data());
-  const auto& b = set.bases()[0];
+  const auto& b = set.base(0);
   for (size_t i = 0; i < b.cell.size(); ++i) {
     ASSERT_EQ(w[3 * size_t(b.cell[i])], b.wx[i]);
     ASSERT_EQ(w[3 * size_t(b.cell[i]) + 1], b.wy[i]);

@@ -70,12 +70,12 @@ std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const 
 IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
                           const double* p_sensor, size_t n, const Eigen::Isometry3d& T_init,
                           const IcpOptions& opt) {
-  const auto& bases = engine.bases().bases();
+  const nn::BaseSet& bases = engine.bases();
   if (normals && normals->size() != bases.size())
     throw Error("icp: one normal array per base is needed");
   std::vector<TargetBase> targets;
   for (size_t b = 0; b < bases.size(); ++b)
-    targets.push_back({bases[b].xyz_m.data(), bases[b].T_world_base,
+    targets.push_back({bases.base(b).xyz_m.data(), bases.base(b).T_world_base,
                        normals ? (*normals)[b].data() : nullptr});
   return register_points(
       [&engine](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {

@@ -8,68 +8,68 @@
 
 namespace lidarnn::nn {
 
-const Base* BaseSet::find(uint64_t key) const {
+std::shared_ptr<const Base> BaseSet::find(uint64_t key) const {
   if (key == 0) return nullptr;
-  for (const Base& b : bases_)
-    if (b.key == key) return &b;
+  for (const auto& b : bases_)
+    if (b->key == key) return b;
   return nullptr;
 }
 
-BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse) {
-  size_t all_cells = 0;  // an upper bound of the valid points: no reallocation below
-  for (const BaseFrameView& f : frames)
-    all_cells += static_cast<size_t>(std::max(0, f.rings)) * static_cast<size_t>(std::max(0, f.columns));
-  for (auto* v : {&wx_, &wy_, &wz_}) v->reserve(all_cells);
-  base_of_.reserve(all_cells);
-  cell_of_.reserve(all_cells);
+void BaseSet::throw_not_flat() {
+  throw Error("BaseSet: built without flat arrays (flat = false)");
+}
+
+BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse, bool flat) : flat_(flat) {
   for (size_t bi = 0; bi < frames.size(); ++bi) {
     const BaseFrameView& f = frames[bi];
     if (f.rings <= 0 || f.columns <= 0 || !f.xyz_m)
       throw Error("base " + std::to_string(bi) + ": empty or unshaped frame");
     if (!f.T_world_base.matrix().allFinite())
       throw Error("base " + std::to_string(bi) + ": pose is not finite");
-    if (const Base* old = reuse ? reuse->find(f.key) : nullptr) {
+    first_.push_back(points_);
+    if (auto old = reuse ? reuse->find(f.key) : nullptr) {
       if (old->rings != f.rings || old->columns != f.columns)
         throw Error("base " + std::to_string(bi) + ": key reused for another grid");
-      Base b = *old;  // the same points at the same pose: no transform again
-      b.first = wx_.size();
-      wx_.insert(wx_.end(), b.wx.begin(), b.wx.end());
-      wy_.insert(wy_.end(), b.wy.begin(), b.wy.end());
-      wz_.insert(wz_.end(), b.wz.begin(), b.wz.end());
-      cell_of_.insert(cell_of_.end(), b.cell.begin(), b.cell.end());
-      base_of_.insert(base_of_.end(), b.cell.size(), static_cast<int32_t>(bi));
-      bases_.push_back(std::move(b));
+      points_ += old->cell.size();
+      bases_.push_back(std::move(old));  // the same points at the same pose: shared
       continue;
     }
-    Base b;
-    b.key = f.key;
-    b.rings = f.rings;
-    b.columns = f.columns;
-    b.T_world_base = f.T_world_base;
-    b.T_base_world = f.T_world_base.inverse();
+    auto b = std::make_shared<Base>();
+    b->key = f.key;
+    b->rings = f.rings;
+    b->columns = f.columns;
+    b->T_world_base = f.T_world_base;
+    b->T_base_world = f.T_world_base.inverse();
     const size_t cells = static_cast<size_t>(f.rings) * f.columns;
-    b.xyz_m.assign(f.xyz_m, f.xyz_m + 3 * cells);
-    b.valid.resize(cells);
-    b.first = wx_.size();
-    for (auto* v : {&b.wx, &b.wy, &b.wz}) v->reserve(cells);
-    b.cell.reserve(cells);
+    b->xyz_m.assign(f.xyz_m, f.xyz_m + 3 * cells);
+    b->valid.resize(cells);
+    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->reserve(cells);
+    b->cell.reserve(cells);
     for (size_t c = 0; c < cells; ++c) {
       const float* p = f.xyz_m + 3 * c;
       const bool finite = finite3(p);
-      b.valid[c] = finite && (!f.valid || f.valid[c]);
-      if (!b.valid[c]) continue;
+      b->valid[c] = finite && (!f.valid || f.valid[c]);
+      if (!b->valid[c]) continue;
       const Eigen::Vector3d w = f.T_world_base * Eigen::Vector3d(p[0], p[1], p[2]);
-      b.wx.push_back(w.x());
-      b.wy.push_back(w.y());
-      b.wz.push_back(w.z());
-      b.cell.push_back(static_cast<int32_t>(c));
-      wx_.push_back(w.x());
-      wy_.push_back(w.y());
-      wz_.push_back(w.z());
-      base_of_.push_back(static_cast<int32_t>(bi));
-      cell_of_.push_back(static_cast<int32_t>(c));
+      b->wx.push_back(w.x());
+      b->wy.push_back(w.y());
+      b->wz.push_back(w.z());
+      b->cell.push_back(static_cast<int32_t>(c));
     }
+    points_ += b->cell.size();
     bases_.push_back(std::move(b));
+  }
+  if (!flat_) return;
+  for (auto* v : {&wx_, &wy_, &wz_}) v->reserve(points_);
+  base_of_.reserve(points_);
+  cell_of_.reserve(points_);
+  for (size_t bi = 0; bi < bases_.size(); ++bi) {
+    const Base& b = *bases_[bi];
+    wx_.insert(wx_.end(), b.wx.begin(), b.wx.end());
+    wy_.insert(wy_.end(), b.wy.begin(), b.wy.end());
+    wz_.insert(wz_.end(), b.wz.begin(), b.wz.end());
+    cell_of_.insert(cell_of_.end(), b.cell.begin(), b.cell.end());
+    base_of_.insert(base_of_.end(), b.cell.size(), static_cast<int32_t>(bi));
   }
 }
 

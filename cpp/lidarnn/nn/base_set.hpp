@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "lidarnn/nn/buffer.hpp"
@@ -32,6 +33,8 @@ struct BaseFrameView {
   uint64_t key = 0;
 };
 
+/// One base frame as the engines hold it; immutable once built, so engines rebuilt over a set
+/// that keeps this frame share it (BaseFrameView::key) instead of copying it.
 struct Base {
   int rings = 0, columns = 0;
   Eigen::Isometry3d T_world_base, T_base_world;
@@ -40,28 +43,41 @@ struct Base {
   // valid points only, in cell order (row-major), world frame, structure of arrays
   Buffer<double> wx, wy, wz;
   Buffer<int32_t> cell;        ///< cell index of each valid point
-  size_t first = 0;                 ///< offset of this base's points in BaseSet's flat arrays
   uint64_t key = 0;                 ///< BaseFrameView::key
 };
 
 class BaseSet {
  public:
-  /// Throws lidarnn::Error on inconsistent shapes or non-finite poses.
-  explicit BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse = nullptr);
+  /// Throws lidarnn::Error on inconsistent shapes or non-finite poses. flat: also lay every
+  /// base's points out in the flat arrays below (brute force and the k-d tree read those; the
+  /// exact and paper engines read the bases, and a rebuild without them copies nothing).
+  explicit BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse = nullptr,
+                   bool flat = true);
   /// The base of `reuse` with this key (nullptr: none or key 0).
-  const Base* find(uint64_t key) const;
-  const std::vector<Base>& bases() const { return bases_; }
+  std::shared_ptr<const Base> find(uint64_t key) const;
+  const Base& base(size_t b) const { return *bases_[b]; }
   size_t size() const { return bases_.size(); }
-  size_t points() const { return wx_.size(); }  ///< valid points over all bases
-  // all bases' valid points in (base, cell) order: the oracle's scan order
-  const Buffer<double>& wx() const { return wx_; }
-  const Buffer<double>& wy() const { return wy_; }
-  const Buffer<double>& wz() const { return wz_; }
-  const Buffer<int32_t>& base_of() const { return base_of_; }
-  const Buffer<int32_t>& cell_of() const { return cell_of_; }
+  size_t points() const { return points_; }  ///< valid points over all bases
+  /// offset of base b's points in the flat arrays (and in (base, cell) order generally)
+  size_t first(size_t b) const { return first_[b]; }
+  // all bases' valid points in (base, cell) order: the oracle's scan order (flat sets only)
+  const Buffer<double>& wx() const { return flat(wx_); }
+  const Buffer<double>& wy() const { return flat(wy_); }
+  const Buffer<double>& wz() const { return flat(wz_); }
+  const Buffer<int32_t>& base_of() const { return flat(base_of_); }
+  const Buffer<int32_t>& cell_of() const { return flat(cell_of_); }
 
  private:
-  std::vector<Base> bases_;
+  template <typename V>
+  const V& flat(const V& v) const {
+    if (!flat_) throw_not_flat();
+    return v;
+  }
+  [[noreturn]] static void throw_not_flat();
+  std::vector<std::shared_ptr<const Base>> bases_;
+  std::vector<size_t> first_;
+  size_t points_ = 0;
+  bool flat_ = true;
   Buffer<double> wx_, wy_, wz_;
   Buffer<int32_t> base_of_, cell_of_;
 };

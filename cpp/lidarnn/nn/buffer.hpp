@@ -6,6 +6,9 @@
 #pragma once
 
 #include <cstddef>
+#include <new>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 namespace lidarnn::nn {
@@ -28,6 +31,17 @@ struct BufferAllocator {
   template <typename U>
   BufferAllocator(const BufferAllocator<U>&) noexcept {}
   T* allocate(size_t n) { return static_cast<T*>(buffer_allocate(n * sizeof(T))); }
+  /// resize() default-initialises: trivial elements are left as they are, not zeroed (the
+  /// engines write every element they size; zeroing megabytes first was measurable). assign()
+  /// and resize(n, value) still fill.
+  template <typename U>
+  void construct(U* p) noexcept(std::is_nothrow_default_constructible_v<U>) {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <typename U, typename... A>
+  void construct(U* p, A&&... a) {
+    ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
+  }
   void deallocate(T* p, size_t n) noexcept { buffer_free(p, n * sizeof(T)); }
   template <typename U>
   bool operator==(const BufferAllocator<U>&) const noexcept { return true; }

@@ -32,7 +32,9 @@ Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& base
                const Engine* reuse)
     : method_(method) {
   const auto t0 = std::chrono::steady_clock::now();
-  set_ = std::make_unique<BaseSet>(bases, reuse ? reuse->set_.get() : nullptr);
+  // the flat arrays are read by brute force and the k-d tree only
+  set_ = std::make_unique<BaseSet>(bases, reuse ? reuse->set_.get() : nullptr,
+                                   method == "brute" || method == "kdtree");
   if (method == "brute") make<BruteForce>();
   else if (method == "exact")
     make<ExactSearch>(reuse && reuse->method_ == "exact"

@@ -88,26 +88,25 @@ void clear(ExactSearch::Siblings& s) {
 
 ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   const auto t0 = std::chrono::steady_clock::now();
-  const double* wx = set.wx().data();
-  const double* wy = set.wy().data();
-  const double* wz = set.wz().data();
 
   // 1. Leaves: runs of consecutive valid points of one ring of one base, at most kBlock, cut
-  // at depth edges; their boxes rounded outwards to float, their centres for the ordering.
-  // Runs depend on their base alone: a keyed base of `reuse` keeps its runs.
-  base_runs_.clear();
+  // at depth edges; their boxes rounded outwards to float, their points in Leaf form. They
+  // depend on their base alone: a keyed base of `reuse` shares them.
+  base_leaves_.clear();
   base_keys_.clear();
-  for (const Base& b : set.bases()) {
+  for (size_t bi = 0; bi < set.size(); ++bi) {
+    const Base& b = set.base(bi);
     base_keys_.push_back(b.key);
-    const Buffer<Run>* old = nullptr;
+    std::shared_ptr<const BaseLeaves> old;
     if (reuse != nullptr && b.key != 0)
       for (size_t o = 0; o < reuse->base_keys_.size(); ++o)
-        if (reuse->base_keys_[o] == b.key) old = &reuse->base_runs_[o];
+        if (reuse->base_keys_[o] == b.key) old = reuse->base_leaves_[o];
     if (old != nullptr) {
-      base_runs_.push_back(*old);
+      base_leaves_.push_back(std::move(old));
       continue;
     }
-    Buffer<Run> runs;
+    auto bl = std::make_shared<BaseLeaves>();
+    Buffer<Run>& runs = bl->runs;
     runs.reserve(b.cell.size() / 2 + 64);
     auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
       runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
@@ -141,30 +140,45 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
       hi[2] = std::max(hi[2], z);
     }
     if (count > 0) close_run(first, count, lo, hi);
-    base_runs_.push_back(std::move(runs));
+    bl->leaves.resize(runs.size());
+    bl->ids.resize(runs.size());
+    bl->run_of_cell.assign(static_cast<size_t>(b.rings) * b.columns, -1);
+    for (size_t r = 0; r < runs.size(); ++r) {
+      const Run& u = runs[r];
+      Leaf& lf = bl->leaves[r];
+      LeafIds& li = bl->ids[r];
+      li.count = static_cast<int32_t>(u.count);
+      li.base = -1;
+      for (int j = 0; j < kBlock; ++j) {
+        const bool real = j < li.count;
+        const size_t src = real ? u.first + j : u.first;
+        lf.x[j] = real ? b.wx[src] : NAN;  // NaN padding: its distance never passes <=
+        lf.y[j] = real ? b.wy[src] : NAN;
+        lf.z[j] = real ? b.wz[src] : NAN;
+        li.cell[j] = real ? b.cell[src] : -1;
+        if (real) bl->run_of_cell[b.cell[src]] = static_cast<int32_t>(r);
+      }
+    }
+    base_leaves_.push_back(std::move(bl));
   }
-  // all runs, first as an offset into the BaseSet's flat arrays, with their centres
+  // every base's runs, by their centres (of the float box: only the order uses them)
   struct Centre {
     float c[3];
-    uint32_t run;
+    uint32_t run;  // over all bases, in base order
   };
-  Buffer<Run> runs;
+  std::vector<uint32_t> run_first(1, 0);  // per base: its first run over all bases
+  for (const auto& bl : base_leaves_) run_first.push_back(run_first.back() + static_cast<uint32_t>(bl->runs.size()));
+  const size_t nl = run_first.back();
   Buffer<Centre> cs;
-  size_t total_runs = 0;
-  for (const auto& r : base_runs_) total_runs += r.size();
-  runs.reserve(total_runs);
-  cs.reserve(total_runs);
-  for (size_t bi = 0; bi < base_runs_.size(); ++bi) {
-    const size_t off = set.bases()[bi].first;
-    for (Run u : base_runs_[bi]) {
-      u.first += static_cast<uint32_t>(off);
-      // the centre of the float box: the double box's centre is not kept; only the order uses it
+  Buffer<uint32_t> run_base;
+  cs.reserve(nl);
+  run_base.reserve(nl);
+  for (size_t bi = 0; bi < base_leaves_.size(); ++bi)
+    for (const Run& u : base_leaves_[bi]->runs) {
       cs.push_back({{0.5f * u.lo[0] + 0.5f * u.hi[0], 0.5f * u.lo[1] + 0.5f * u.hi[1], 0.5f * u.lo[2] + 0.5f * u.hi[2]},
-                    static_cast<uint32_t>(runs.size())});
-      runs.push_back(u);
+                    static_cast<uint32_t>(cs.size())});
+      run_base.push_back(static_cast<uint32_t>(bi));
     }
-  }
-  const size_t nl = runs.size();
 
   // 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
   // kFanout^l (a node of the implicit tree) is compact: ranges are split at such multiples along
@@ -226,41 +240,26 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
     }
   }
 
-  // 3. Leaves in that order, their points copied there: the leaves of a node are then next to
-  // each other in memory too (measured: twice as fast on the 145,000-point Helios bases as
+  // 3. Leaves in that order, copied there from their bases: the leaves of a node are then next
+  // to each other in memory too (measured: twice as fast on the 145,000-point Helios bases as
   // reading the points in scan order from the BaseSet). And their boxes (level 0).
-  const int32_t* base_of = set.base_of().data();
-  const int32_t* cell_of = set.cell_of().data();
-  cell_first_.assign(1, 0);
-  for (const Base& b : set.bases())
-    cell_first_.push_back(cell_first_.back() + static_cast<size_t>(b.rings) * b.columns);
-  leaf_of_cell_.assign(cell_first_.back(), -1);
-  leaves_.clear();
-  leaves_.reserve(nl);
-  leaf_ids_.clear();
-  leaf_ids_.reserve(nl);
+  leaves_.resize(nl);  // every element is written below (Buffer leaves them uninitialised)
+  leaf_ids_.resize(nl);
+  leaf_of_run_.resize(nl);
+  run_first_ = std::move(run_first);
   boxes_.clear();
   level_size_.clear();
   boxes_.emplace_back((nl + kFanout - 1) / kFanout);
   level_size_.push_back(nl);
   for (Siblings& s : boxes_[0]) clear(s);
   for (size_t i = 0; i < nl; ++i) {
-    const Run& u = runs[cs[i].run];
-    // filled in place (a Leaf built on the stack and copied showed as store-forwarding stalls
-    // in the profile: scalar stores read back by 64-byte loads)
-    Leaf& lf = leaves_.emplace_back();
-    LeafIds& li = leaf_ids_.emplace_back();
-    li.count = static_cast<int32_t>(u.count);
-    for (int j = 0; j < kBlock; ++j) {
-      const bool real = j < li.count;
-      const size_t src = real ? u.first + j : u.first;
-      lf.x[j] = real ? wx[src] : NAN;  // NaN padding: its distance never passes <=
-      lf.y[j] = real ? wy[src] : NAN;
-      lf.z[j] = real ? wz[src] : NAN;
-      li.base[j] = real ? base_of[src] : -1;
-      li.cell[j] = real ? cell_of[src] : -1;
-      if (real) leaf_of_cell_[cell_first_[base_of[src]] + cell_of[src]] = static_cast<int32_t>(i);
-    }
+    const uint32_t g = cs[i].run, bi = run_base[g], r = g - run_first_[bi];
+    const BaseLeaves& bl = *base_leaves_[bi];
+    leaf_of_run_[g] = static_cast<int32_t>(i);
+    std::memcpy(&leaves_[i], &bl.leaves[r], sizeof(Leaf));
+    leaf_ids_[i] = bl.ids[r];
+    leaf_ids_[i].base = static_cast<int32_t>(bi);
+    const Run& u = bl.runs[r];
     Siblings& s = boxes_[0][i / kFanout];
     const size_t o = i % kFanout;
     s.lo_x[o] = u.lo[0];
@@ -450,7 +449,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             for (int l = 0; l < kBlock; ++l) {
   #endif
               if (d[l] <= w[j]) {
-                best[j].offer(d[l], ids.base[l], ids.cell[l]);
+                best[j].offer(d[l], ids.base, ids.cell[l]);
                 w[j] = best[j].worst();
                 if (best[j].d[0] == d[l]) nn_leaf[j] = leaf;
               }
@@ -564,10 +563,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         if (hinted)
           for (int j = 0; j < g; ++j) {
             const int32_t hb = opt.hint_base[gq[j]], hc = opt.hint_index[gq[j]];
-            if (hb >= 0 && static_cast<size_t>(hb) + 1 < cell_first_.size() && hc >= 0 &&
-                static_cast<size_t>(hc) < cell_first_[hb + 1] - cell_first_[hb]) {
-              const int32_t leaf = leaf_of_cell_[cell_first_[hb] + hc];
-              if (leaf >= 0) seed_leaf(static_cast<size_t>(leaf));
+            if (hb >= 0 && static_cast<size_t>(hb) < base_leaves_.size() && hc >= 0 &&
+                static_cast<size_t>(hc) < base_leaves_[hb]->run_of_cell.size()) {
+              const int32_t run = base_leaves_[hb]->run_of_cell[hc];
+              if (run >= 0) seed_leaf(static_cast<size_t>(leaf_of_run_[run_first_[hb] + run]));
             }
           }
         if (short_of_k()) {

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "lidarnn/nn/base_set.hpp"
@@ -89,8 +90,8 @@ class ExactSearch {
   /// What a leaf's points are (base and cell -1 in the padding), read only for a candidate that
   /// enters the k best: apart from Leaf, so that the leaves the walk reads fit the caches better.
   struct LeafIds {
-    int32_t base[kBlock], cell[kBlock];
-    int32_t count;
+    int32_t cell[kBlock];
+    int32_t base, count;  ///< a leaf lies in one base
   };
 
   /// A leaf's extent before ordering: points first .. first + count - 1 of its base (in that
@@ -98,6 +99,16 @@ class ExactSearch {
   struct Run {
     float lo[3], hi[3];
     uint32_t first, count;
+  };
+
+  /// What a base contributes, in its own run order; it depends on that base alone, so an
+  /// engine built with `reuse` shares it for every base it keeps (a new base at each odometry
+  /// frame then costs its own leaves, not all of them).
+  struct BaseLeaves {
+    Buffer<Run> runs;
+    Buffer<Leaf> leaves;
+    Buffer<LeafIds> ids;           ///< base is set when copied into the engine
+    Buffer<int32_t> run_of_cell;   ///< per cell of the base: its run (-1: not searched)
   };
 
   size_t leaves() const { return leaves_.size(); }
@@ -110,11 +121,11 @@ class ExactSearch {
   std::vector<size_t> level_size_;  ///< real nodes per level
   Buffer<Leaf> leaves_;  ///< in the tree's order
   Buffer<LeafIds> leaf_ids_;  ///< the same order
-  // leaf_of_cell_[cell_first_[b] + cell]: the leaf holding that point (-1: invalid cell), for
-  // QueryOptions::hint_base / hint_index
-  Buffer<int32_t> leaf_of_cell_;
-  std::vector<size_t> cell_first_;
-  std::vector<Buffer<Run>> base_runs_;  ///< per base, for a rebuild with `reuse`
+  // for QueryOptions::hint_base / hint_index: cell c of base b is in run
+  // base_leaves_[b]->run_of_cell[c] of that base, that is leaf leaf_of_run_[run_first_[b] + run]
+  Buffer<int32_t> leaf_of_run_;
+  std::vector<uint32_t> run_first_;
+  std::vector<std::shared_ptr<const BaseLeaves>> base_leaves_;  ///< per base, for `reuse`
   std::vector<uint64_t> base_keys_;
   double build_ms_ = 0;
   uint64_t build_id_ = 0;

@@ -48,7 +48,8 @@ double elevation_rad(double x, double y, double z) { return std::atan2(z, std::h
 
 PaperSearch::PaperSearch(const BaseSet& bases) {
   walks_.reserve(bases.size());
-  for (const Base& b : bases.bases()) {
+  for (size_t bi = 0; bi < bases.size(); ++bi) {
+    const Base& b = bases.base(bi);
     Walk w;
     w.rings = b.rings;
     w.columns = b.columns;

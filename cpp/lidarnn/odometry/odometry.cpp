@@ -157,7 +157,7 @@ void Odometry::sync_bases(FrameReport& rep) {
     const BaseEngine& e = engines_[b];
     if (e.engine) engine_ptrs_.push_back(e.engine.get());
     // the engine's own copy of the frame (the pins go at the end of this function)
-    const nn::Base& base = e.engine ? e.engine->bases().bases()[0] : combined_->bases().bases()[b];
+    const nn::Base& base = e.engine ? e.engine->bases().base(0) : combined_->bases().base(b);
     targets_.push_back({base.xyz_m.data(), base.T_world_base, e.normal_world.data()});
   }
   rep.build_ms += ms_since(t0);
