@@ -27,7 +27,7 @@
 // skippable; a box taken from the stack is tested again against the current w.
 //
 // The order of the walk (nearest box first, the Morton order of the leaves, where a leaf ends,
-// the seed leaves visited first: a caller's hint, the previous query's leaf, the greedy descent)
+// the seed leaves visited first: a caller's hint, the previous group's leaves)
 // only decides how fast w shrinks, never which points can be skipped.
 #include "lidarnn/nn/exact_search.hpp"
 
@@ -356,13 +356,26 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     size_t nn_leaf[kGroup];       // the leaf of each one's nearest neighbour so far
     int64_t comps[kGroup];
     size_t prev[kGroup];          // the previous group's nearest-neighbour leaves: seeds
+    double prev_at[3] = {0, 0, 0};  // where the previous group's last query was
     int n_prev = 0;
+    std::vector<uint32_t> collected;  // the leaves a carried walk reached
     for (size_t run = run_begin; run < run_end; ++run) {
       const size_t run_stop = std::min(n, (run + 1) * kHintRun);
       n_prev = 0;
       const ExactCarry::Run* old_run = from_carry ? &carry->runs[run] : nullptr;
       ExactCarry::Run new_run;
       size_t old_group = 0;  // the next group of old_run
+      // While every group so far is answered from old_run, new_run is not written: a run whose
+      // groups all are keeps old_run as it is (ICP's last iterations), no point is copied.
+      bool lazy = old_run != nullptr;
+      size_t kept = 0;  // groups of old_run kept so far while lazy
+      auto materialize = [&] {
+        if (!lazy) return;
+        lazy = false;
+        new_run.group_end.assign(old_run->group_end.begin(), old_run->group_end.begin() + kept);
+        new_run.point_end.assign(old_run->point_end.begin(), old_run->point_end.begin() + kept);
+        new_run.append(*old_run, 0, kept > 0 ? old_run->point_end[kept - 1] : 0);
+      };
       size_t qi = run * kHintRun;
       while (qi < run_stop) {
         // 1. A group: up to kGroup consecutive finite queries whose box stays within kGroupSpanM
@@ -392,18 +405,23 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           nn_leaf[g] = SIZE_MAX;
           gq[g++] = qi;
         }
-        const size_t old_leaves_begin = carried && old_group > 0 ? old_run->leaf_end[old_group - 1] : 0;
-        const size_t old_leaves_end = carried ? old_run->leaf_end[old_group] : 0;
+        const size_t old_points_begin = carried && old_group > 0 ? old_run->point_end[old_group - 1] : 0;
+        const size_t old_points_end = carried ? old_run->point_end[old_group] : 0;
         if (carried) {
           ++old_group;
           if (qi < group_stop) {  // more finite queries than a group holds now: carry no more here
+            materialize();
             carried = false;
             old_run = nullptr;
           }
         }
+        if (g == 0 && lazy) {  // (its group in old_run ends at the same query)
+          ++kept;
+          continue;
+        }
         if (g == 0) {
           new_run.group_end.push_back(static_cast<uint32_t>(qi));
-          new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+          new_run.point_end.push_back(static_cast<uint32_t>(new_run.x.size()));
           continue;
         }
         double wmax = limit;  // the largest w of the group: what a node must beat
@@ -471,7 +489,27 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           }
           wmax = m;
           thr = grow(m);
-          if (collect) new_run.leaves.push_back(static_cast<uint32_t>(leaf));
+          if (collect) collected.push_back(static_cast<uint32_t>(leaf));
+        };
+        // The points a carried group kept (the same distances and order of candidates as a
+        // leaf's, so the same answers)
+        auto visit_carried = [&](const ExactCarry::Run& cr, size_t begin, size_t end) {
+          double m = 0;
+          for (int j = 0; j < g; ++j) {
+            const double* p = q + 3 * gq[j];
+            for (size_t s = begin; s < end; ++s) {
+              const double d = sq_dist_m2(p[0], p[1], p[2], cr.x[s], cr.y[s], cr.z[s]);
+              if (d <= w[j]) {
+                best[j].offer(d, cr.base[s], cr.cell[s]);
+                w[j] = best[j].worst();
+                if (best[j].d[0] == d) nn_leaf[j] = cr.leaf[s];
+              }
+            }
+            comps[j] += static_cast<int64_t>(end - begin);
+            m = std::max(m, w[j]);
+          }
+          wmax = m;
+          thr = grow(m);
         };
         // lower bounds of node `node`'s children (of level `level`) to the group's box: below
         // every query's own bound (proof at the top)
@@ -514,6 +552,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             out.computations[gq[j]] = comps[j];
             if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
           }
+          std::copy(q + 3 * gq[g - 1], q + 3 * gq[g - 1] + 3, prev_at);
         };
         // 2a. The carried leaves: answer enough if each query's k-th best lies within its reach
         // less how far it moved (with slack for rounding: every point outside those leaves was
@@ -530,15 +569,18 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             ok = carry->reach_m[gq[j]] > 0 && (!follow_step || delta[j] < carry->margin_used[gq[j]]);
           }
           if (ok) {
-            for (size_t l = old_leaves_begin; l < old_leaves_end; ++l) visit_leaf(old_run->leaves[l]);
+            visit_carried(*old_run, old_points_begin, old_points_end);
             for (int j = 0; j < g && ok; ++j)
               ok = std::sqrt(w[j]) + delta[j] + 1e-9 <= carry->reach_m[gq[j]] * (1 - 1e-9);
           }
           if (ok) {
-            new_run.leaves.insert(new_run.leaves.end(), old_run->leaves.begin() + old_leaves_begin,
-                                  old_run->leaves.begin() + old_leaves_end);
-            new_run.group_end.push_back(static_cast<uint32_t>(qi));
-            new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+            if (lazy) {
+              ++kept;
+            } else {
+              new_run.append(*old_run, old_points_begin, old_points_end);
+              new_run.group_end.push_back(static_cast<uint32_t>(qi));
+              new_run.point_end.push_back(static_cast<uint32_t>(new_run.x.size()));
+            }
             ++reused;
             for (int j = 0; j < g; ++j) std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
             finish();
@@ -553,13 +595,16 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         }
         collect = false;
         for (int j = 0; j < g; ++j) collect |= margin[j] > 0;  // else nothing worth carrying
+        collected.clear();
         thr = grow(wmax);
         // 2. A first radius for each query, from seed leaves: given hints (each query's earlier
         // neighbour, e.g. from the last ICP iteration), their leaves. For a query still without
-        // k candidates: the leaves of the previous group's nearest neighbours (queries come in
-        // scan order, so they are usually near), and the leaf reached straight down from the root
-        // by the least bound at every level. The walk below then starts with small radii.
-        size_t seeds[3 * kGroup + 1];  // the leaves visited before the walk (not offered twice)
+        // k candidates: the leaves of the previous group's nearest neighbours, if that group was
+        // near (queries in scan order usually are; subsampled ones are not). The walk below then
+        // starts with small radii; without a seed its own first descent, nearest box first, is
+        // what finds the first radius (a separate greedy descent before it, measured, only
+        // evaluated those boxes twice).
+        size_t seeds[2 * kGroup];  // the leaves visited before the walk (not offered twice)
         int n_seeds = 0;
         auto seed_leaf = [&](size_t leaf) {
           for (int s = 0; s < n_seeds; ++s)
@@ -582,20 +627,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             }
           }
         if (short_of_k()) {
-          if (n_prev == 0) prev[n_prev++] = 0;
-          for (int s = 0; s < n_prev; ++s) seed_leaf(prev[s]);
-          size_t down = 0;
-          for (int level = top; level > 0; --level) {
-  #if LIDARNN_EXACT_AVX512
-            down = down * kFanout + least_lane(bounds_v(boxes_[level - 1][down]), real_mask(level, down));
-  #else
-            const int real = bounds(level, down);
-            int arg = 0;
-            for (int o = 1; o < real; ++o) arg = lb[o] < lb[arg] ? o : arg;
-            down = down * kFanout + arg;
-  #endif
-          }
-          seed_leaf(down);
+          bool near = true;
+          for (int a = 0; a < 3; ++a) near &= std::max(glo[a] - prev_at[a], prev_at[a] - ghi[a]) <= kGroupSpanM;
+          if (near)
+            for (int s = 0; s < n_prev; ++s) seed_leaf(prev[s]);
         }
         // 3. The exact walk from the root, nearest box first, skipping every node whose bound to
         // the group's box exceeds the largest radius of the group. From a node it goes straight
@@ -656,18 +691,37 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         }
         finish();
         if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
+          double keep2[kGroup];
           for (int j = 0; j < g; ++j) {
             std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->where.begin() + 3 * gq[j]);
             std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
-            carry->reach_m[gq[j]] = collect ? std::sqrt(w[j]) + margin[j] : 0.0;  // 0: none kept
+            const double reach = collect ? std::sqrt(w[j]) + margin[j] : 0.0;  // 0: none kept
+            carry->reach_m[gq[j]] = reach;
             carry->margin_used[gq[j]] = collect ? margin[j] : 0.0;
+            // generous: a point kept beyond the reach costs a distance, one dropped within it
+            // would break the guarantee
+            keep2[j] = reach * reach * (1 + 1e-6) + 1e-12;
+          }
+          materialize();
+          // of the leaves collected, the points within some query's reach of where it is now
+          for (const uint32_t leaf : collected) {
+            const Leaf& lf = leaves_[leaf];
+            const LeafIds& ids = leaf_ids_[leaf];
+            for (int l = 0; l < ids.count; ++l) {
+              bool keep = false;
+              for (int j = 0; j < g; ++j) {
+                const double* p = q + 3 * gq[j];
+                keep |= sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]) <= keep2[j];
+              }
+              if (keep) new_run.push(lf.x[l], lf.y[l], lf.z[l], ids.base, ids.cell[l], leaf);
+            }
           }
           new_run.group_end.push_back(static_cast<uint32_t>(qi));
-          new_run.leaf_end.push_back(static_cast<uint32_t>(new_run.leaves.size()));
+          new_run.point_end.push_back(static_cast<uint32_t>(new_run.x.size()));
           ++walked;
         }
       }
-      if (carry != nullptr) carry->runs[run] = std::move(new_run);
+      if (carry != nullptr && !lazy) carry->runs[run] = std::move(new_run);
     }
   });
   if (carry != nullptr) {

@@ -5,7 +5,7 @@
 // kFanout^l leaves is compact: an implicit kFanout-ary tree of axis-aligned boxes over that
 // order. Queries go in groups of close consecutive ones (a scan's neighbours). A group starts at
 // the leaves of its queries' earlier neighbours when given as hints, else at those of the
-// previous group's neighbours and at the leaf of least bound, then walks the tree once, nearest
+// previous group's neighbours when that group was near, then walks the tree once, nearest
 // box first, skipping every box whose lower bound to the group exceeds each query's current
 // k-th best (or the cut-off); every leaf reached is offered to each query of the group. The answer equals BruteForce's bit for bit (same
 // sq_dist_m2 on the same world coordinates, same (base, index) tie rule); the bound, and why it
@@ -22,10 +22,10 @@
 namespace lidarnn::nn {
 
 /// What an exact query leaves for the next query of the same points moved a little (the next
-/// ICP iteration), through QueryOptions::carry. Per group of queries the leaves its walk reached,
-/// which hold every base point within `reach_m` of where each query was (its k-th best distance
-/// plus a margin, see follow_step). A query that has moved by delta since, and finds its k-th best within
-/// reach - delta among those leaves alone, has its exact answer without a walk; any other group
+/// ICP iteration), through QueryOptions::carry. Per group of queries every base point within
+/// `reach_m` of where each query was (its k-th best distance plus a margin, see follow_step),
+/// taken from the leaves its walk reached. A query that has moved by delta since, and finds its
+/// k-th best within reach - delta among those points alone, has its exact answer without a walk; any other group
 /// walks the tree again (and is carried anew). Tied to one engine and to n and k: a carry from
 /// another is ignored and replaced.
 struct ExactCarry {
@@ -43,8 +43,26 @@ struct ExactCarry {
   uint64_t build_id = 0;
   size_t n = 0;
   int k = 0;
-  struct Run {  // the groups of one run of queries: query range ends, leaf list ends, leaves
-    std::vector<uint32_t> group_end, leaf_end, leaves;
+  /// The groups of one run of queries: query range ends, point list ends, and the points each
+  /// group keeps (those of its leaves within some query's reach: read from here, contiguous,
+  /// a group's next query costs a few distances, not a few leaves' cache lines).
+  struct Run {
+    std::vector<uint32_t> group_end, point_end;
+    std::vector<double> x, y, z;
+    std::vector<int32_t> base, cell;
+    std::vector<uint32_t> leaf;  ///< the leaf holding the point (the next group's seed)
+    void push(double px, double py, double pz, int32_t b, int32_t c, uint32_t l) {
+      x.push_back(px), y.push_back(py), z.push_back(pz);
+      base.push_back(b), cell.push_back(c), leaf.push_back(l);
+    }
+    void append(const Run& o, size_t begin, size_t end) {
+      x.insert(x.end(), o.x.begin() + begin, o.x.begin() + end);
+      y.insert(y.end(), o.y.begin() + begin, o.y.begin() + end);
+      z.insert(z.end(), o.z.begin() + begin, o.z.begin() + end);
+      base.insert(base.end(), o.base.begin() + begin, o.base.begin() + end);
+      cell.insert(cell.end(), o.cell.begin() + begin, o.cell.begin() + end);
+      leaf.insert(leaf.end(), o.leaf.begin() + begin, o.leaf.begin() + end);
+    }
   };
   std::vector<Run> runs;
   std::vector<double> where;    ///< 3 per query: its position when its leaves were collected
