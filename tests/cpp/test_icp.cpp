@@ -267,6 +267,40 @@ TEST(Motion, ConstantVelocityAndDeskew) {
 
 // The series path (small angles) and the libm path (large ones) agree with the rotation by
 // AngleAxis(s * angle) to rounding, for any axis, sign of s, and points up to 200 m away.
+// se3_interpolate is the one-parameter subgroup through delta: s = 1 gives delta, fractions
+// compose, s and -s are inverse; and the translation is the arc's, not the chord's.
+TEST(Motion, InterpolationIsTheConstantTwistThroughDelta) {
+  std::mt19937 rng(43);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const auto near = [](const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+    return (a.matrix() - b.matrix()).cwiseAbs().maxCoeff();
+  };
+  for (const double angle_deg : {0.0, 1e-7, 0.5, 6.0, 30.0, 170.0}) {
+    Eigen::Vector3d axis(u(rng), u(rng), u(rng));
+    axis.normalize();
+    Eigen::Isometry3d delta = Eigen::Isometry3d::Identity();
+    delta.linear() = Eigen::AngleAxisd(angle_deg * M_PI / 180, axis).toRotationMatrix();
+    delta.translation() = Eigen::Vector3d(u(rng), u(rng), u(rng)) * 2;
+    EXPECT_LT(near(icp::se3_interpolate(delta, 1.0), delta), 1e-12) << angle_deg;
+    EXPECT_LT(near(icp::se3_interpolate(delta, 0.0), Eigen::Isometry3d::Identity()), 1e-15) << angle_deg;
+    const Eigen::Isometry3d tenth = icp::se3_interpolate(delta, 0.1);
+    Eigen::Isometry3d acc = Eigen::Isometry3d::Identity();
+    for (int i = 0; i < 3; ++i) acc = acc * tenth;
+    EXPECT_LT(near(acc, icp::se3_interpolate(delta, 0.3)), 1e-12) << angle_deg;
+    EXPECT_LT(near(icp::se3_interpolate(delta, -0.4) * icp::se3_interpolate(delta, 0.4), Eigen::Isometry3d::Identity()), 1e-12)
+        << angle_deg;
+  }
+  // a quarter turn about z while moving 1 m along the chord x: the path is a circle arc, its
+  // middle off the chord's middle by the sagitta, r (1 - cos 45 deg) with r = 1 / (2 sin 45 deg)
+  Eigen::Isometry3d q = Eigen::Isometry3d::Identity();
+  q.linear() = Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  q.translation() = Eigen::Vector3d(1, 0, 0);
+  const Eigen::Vector3d mid = icp::se3_interpolate(q, 0.5).translation();
+  const double r = 1 / (2 * std::sin(M_PI / 4));
+  EXPECT_NEAR(mid.x(), 0.5, 1e-12);
+  EXPECT_NEAR(std::abs(mid.y()), r * (1 - std::cos(M_PI / 4)), 1e-12);
+}
+
 TEST(Motion, DeskewMatchesAngleAxisAtEveryAngle) {
   std::mt19937 rng(41);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -287,7 +321,9 @@ TEST(Motion, DeskewMatchesAngleAxisAtEveryAngle) {
     icp::deskew(delta, s.data(), p.data(), s.size(), out.data());
     for (size_t i = 0; i < s.size(); ++i) {
       const Eigen::Vector3d q(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
-      const Eigen::Vector3d want = Eigen::AngleAxisd(aa.angle() * s[i], aa.axis()) * q + s[i] * delta.translation();
+      // the rotation by Eigen's AngleAxis, the translation the twist's (checked above)
+      const Eigen::Vector3d want = Eigen::AngleAxisd(aa.angle() * s[i], aa.axis()) * q +
+                                   icp::se3_interpolate(delta, s[i]).translation();
       for (int k = 0; k < 3; ++k) ASSERT_NEAR(out[3 * i + k], want[k], 1e-12 * 200) << angle_deg << " deg, point " << i;
     }
   }

@@ -135,7 +135,9 @@ int FrameCache::mark_base(int slot, const uint8_t* normal_cells) {
   return drop;
 }
 
-void FrameCache::replace_points(int slot, const float* xyz_m) {
+void FrameCache::replace_points(int slot, const float* xyz_m, const Eigen::Isometry3d* T_world_sensor) {
+  if (T_world_sensor && !T_world_sensor->matrix().allFinite())
+    throw Error("frame cache: the pose is not finite");
   bool base = false;
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -148,6 +150,7 @@ void FrameCache::replace_points(int slot, const float* xyz_m) {
   }
   SlotData& d = *slots_[slot].data;
   std::copy(xyz_m, xyz_m + d.xyz_m.size(), d.xyz_m.begin());
+  if (T_world_sensor) d.T_world_sensor = *T_world_sensor;
   if (base) organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data());
   std::lock_guard<std::mutex> lock(mu_);
   slots_[slot].marks |= kData;

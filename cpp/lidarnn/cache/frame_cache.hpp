@@ -69,9 +69,10 @@ class FrameCache {
   /// makes more than max_bases, the base farthest from this one (ties: the oldest) is cleared;
   /// returns its slot or -1.
   int mark_base(int slot, const uint8_t* normal_cells = nullptr);
-  /// Replaces a written frame's points (3 per cell), e.g. once a deskew motion is known. Throws
-  /// lidarnn::Error while the slot is pinned (a reader may be using the old points).
-  void replace_points(int slot, const float* xyz_m);
+  /// Replaces a written frame's points (3 per cell), e.g. once a deskew motion is known, and
+  /// its pose if given (also a base's: its points change with it; the base generation moves on).
+  /// Throws lidarnn::Error while the slot is pinned (a reader may be using the old points).
+  void replace_points(int slot, const float* xyz_m, const Eigen::Isometry3d* T_world_sensor = nullptr);
   /// Clears the marks and frees the slot (deferred while it is pinned).
   void clear(int slot);
 

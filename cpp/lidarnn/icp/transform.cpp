@@ -74,13 +74,52 @@ Eigen::Isometry3d predict_constant_velocity(const Eigen::Isometry3d& T_prev2,
   return T_prev1 * se3_exp(xi);
 }
 
+namespace {
+// The twist of delta: unit axis k, angle theta, and v with translation(s) = V(s theta k) s v;
+// V(w) = I + (1 - cos th) / th^2 [w]x + (th - sin th) / th^3 [w]x^2 (the SE(3) exponential's).
+struct Twist {
+  Eigen::Vector3d k, v, kv, kkv;  // kv = k x v, kkv = k x (k x v)
+  double theta;
+};
+Twist twist_of(const Eigen::Isometry3d& delta) {
+  const Eigen::AngleAxisd aa(delta.rotation());
+  Twist w;
+  w.k = aa.axis();
+  w.theta = aa.angle();
+  Eigen::Matrix3d K;
+  K << 0, -w.k.z(), w.k.y(), w.k.z(), 0, -w.k.x(), -w.k.y(), w.k.x(), 0;
+  const double th = w.theta;
+  const Eigen::Matrix3d V = th < 1e-12 ? Eigen::Matrix3d::Identity()
+                                       : Eigen::Matrix3d(Eigen::Matrix3d::Identity() + 2 * std::sin(0.5 * th) * std::sin(0.5 * th) / th * K +
+                                                         (th - std::sin(th)) / th * K * K);
+  w.v = V.partialPivLu().solve(delta.translation());
+  w.kv = w.k.cross(w.v);
+  w.kkv = w.k.cross(w.kv);
+  return w;
+}
+}  // namespace
+
+Eigen::Isometry3d se3_interpolate(const Eigen::Isometry3d& delta, double s) {
+  const Twist w = twist_of(delta);
+  const double phi = s * w.theta;
+  const double inv_th = w.theta > 1e-12 ? 1 / w.theta : 0;  // (the terms it scales vanish with theta)
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = Eigen::AngleAxisd(phi, w.k).toRotationMatrix();
+  const double omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
+  T.translation() = s * w.v + omc * inv_th * w.kv + (phi - std::sin(phi)) * inv_th * w.kkv;
+  return T;
+}
+
 void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, size_t n,
             double* out) {
-  const Eigen::AngleAxisd aa(delta.rotation());
-  const Eigen::Vector3d t = delta.translation();
-  const double theta = aa.angle();
-  const double kx = aa.axis().x(), ky = aa.axis().y(), kz = aa.axis().z();
-  const double tx = t.x(), ty = t.y(), tz = t.z();
+  const Twist w = twist_of(delta);
+  const double theta = w.theta;
+  const double kx = w.k.x(), ky = w.k.y(), kz = w.k.z();
+  const double vx = w.v.x(), vy = w.v.y(), vz = w.v.z();
+  const double inv_th = theta > 1e-12 ? 1 / theta : 0;
+  // translation(s) = s v + (1 - cos phi) / theta (k x v) + (phi - sin phi) / theta (k x (k x v))
+  const double ax = w.kv.x() * inv_th, ay = w.kv.y() * inv_th, az = w.kv.z() * inv_th;
+  const double bx = w.kkv.x() * inv_th, by = w.kkv.y() * inv_th, bz = w.kkv.z() * inv_th;
   // Rodrigues, R(phi) v = v cos(phi) + (k x v) sin(phi) + k (k . v)(1 - cos(phi)), per point at
   // phi = s theta. Within a sweep |phi| is small (0.25 rad is 143 deg/s at 10 Hz), and there
   // sin and 1 - cos are their Taylor series to x^13 and x^14 (remainder below 1e-20): a libm
@@ -108,9 +147,11 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
       const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
       const double ux = ky * z - kz * y, uy = kz * x - kx * z, uz = kx * y - ky * x;
       const bool ok = std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z);
-      ox[j] = ok ? x * c + ux * sn + kx * kv * omc + si * tx : x;
-      oy[j] = ok ? y * c + uy * sn + ky * kv * omc + si * ty : y;
-      oz[j] = ok ? z * c + uz * sn + kz * kv * omc + si * tz : z;
+      const double pms = phi - sn;  // (phi^3 / 6 and up: computed as a difference, its absolute
+      // error stays near 1e-17, far below what it scales)
+      ox[j] = ok ? x * c + ux * sn + kx * kv * omc + (si * vx + omc * ax + pms * bx) : x;
+      oy[j] = ok ? y * c + uy * sn + ky * kv * omc + (si * vy + omc * ay + pms * by) : y;
+      oz[j] = ok ? z * c + uz * sn + kz * kv * omc + (si * vz + omc * az + pms * bz) : z;
     }
     for (size_t j = 0; j < m; ++j) {
       out[3 * (i0 + j)] = ox[j];
@@ -126,9 +167,10 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
     const double sn = std::sin(phi), omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
     const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
     const double cx = ky * z - kz * y, cy = kz * x - kx * z, cz = kx * y - ky * x;
-    out[3 * i] = x * c + cx * sn + kx * kv * omc + si * t.x();
-    out[3 * i + 1] = y * c + cy * sn + ky * kv * omc + si * t.y();
-    out[3 * i + 2] = z * c + cz * sn + kz * kv * omc + si * t.z();
+    const double pms = phi - sn;
+    out[3 * i] = x * c + cx * sn + kx * kv * omc + (si * vx + omc * ax + pms * bx);
+    out[3 * i + 1] = y * c + cy * sn + ky * kv * omc + (si * vy + omc * ay + pms * by);
+    out[3 * i + 2] = z * c + cz * sn + kz * kv * omc + (si * vz + omc * az + pms * bz);
   }
 }
 

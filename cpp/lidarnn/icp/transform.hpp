@@ -35,11 +35,15 @@ Eigen::Isometry3d predict_constant_velocity(const Eigen::Isometry3d& T_prev2,
                                             const Eigen::Isometry3d& T_prev1, double dt_prev_s = 0,
                                             double dt_next_s = 0);
 
+/// The sensor at time fraction s of a motion `delta` (one interval, in the sensor frame at
+/// s = 0) under a constant twist: exp(s log delta) on SE(3) (s = 1: delta; any real s).
+Eigen::Isometry3d se3_interpolate(const Eigen::Isometry3d& delta, double s);
+
 /// Deskew: a point measured at time fraction s of a motion `delta` (the sensor's motion over
 /// one interval, expressed in the sensor frame at s = 0) is moved to the s = 0 sensor frame:
-/// p0 = (R(s), s t) p with R(s) the rotation by s times delta's angle (constant twist,
-/// translation interpolated linearly: exact to first order in the rotation angle).
-/// s_i per point (NaN point or non-finite s: left as it is).
+/// p0 = se3_interpolate(delta, s) p (the constant twist's rotation and its arc, not the chord:
+/// a linear translation was off by up to 8 cm at a sweep's end at 20 m/s and 60 deg/s).
+/// s_i per point, any sign (NaN point or non-finite s: left as it is).
 void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, size_t n,
             double* out);
 

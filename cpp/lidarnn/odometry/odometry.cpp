@@ -18,6 +18,18 @@ double ms_since(Clock::time_point t0) {
 double rotation_deg(const Eigen::Isometry3d& T) {
   return Eigen::AngleAxisd(T.rotation()).angle() * 180.0 / M_PI;
 }
+// The middle of a frame's sweep: halfway between its earliest and latest point stamps (the
+// frame stamp if no valid cell has one).
+int64_t sweep_middle(const Frame& f) {
+  int64_t lo = INT64_MAX, hi = INT64_MIN;
+  for (size_t c = 0; c < f.first.stamp_ns.size(); ++c) {
+    const int64_t st = f.first.stamp_ns[c];
+    if (!f.first.valid[c] || st == 0) continue;
+    lo = std::min(lo, st);
+    hi = std::max(hi, st);
+  }
+  return lo > hi ? f.stamp_ns : lo + (hi - lo) / 2;
+}
 }  // namespace
 
 namespace {
@@ -175,7 +187,8 @@ void Odometry::mark_base(int slot) {
   thin_.push_back(std::move(t));
 }
 
-void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns) {
+void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns,
+                           int64_t ref_offset_ns, const Eigen::Isometry3d* T_world_ref) {
   if (slot < 0 || !(cache_.marks(slot) & cache::kData)) return;
   std::vector<float> raw;
   std::vector<double> s;
@@ -183,12 +196,12 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
     const cache::FrameCache::Pin pin = cache_.pin(slot);
     raw = pin.data().xyz_m;
     s.resize(pin.data().dt_ns.size());
-    for (size_t c = 0; c < s.size(); ++c) s[c] = double(pin.data().dt_ns[c]) / interval_ns;
+    for (size_t c = 0; c < s.size(); ++c) s[c] = double(pin.data().dt_ns[c] - ref_offset_ns) / interval_ns;
   }
   std::vector<double> out(raw.size());
   icp::deskew(delta, s.data(), raw.data(), s.size(), out.data());
   grid_.assign(out.begin(), out.end());
-  cache_.replace_points(slot, grid_.data());
+  cache_.replace_points(slot, grid_.data(), T_world_ref);
   engines_.erase(std::remove_if(engines_.begin(), engines_.end(),
                                 [slot](const BaseEngine& e) { return e.slot == slot; }),
                  engines_.end());
@@ -200,18 +213,35 @@ FrameReport Odometry::register_frame(const Frame& f) {
   FrameReport rep;
   rep.frame_index = f.index;
   rep.stamp_ns = f.stamp_ns;
-  const Eigen::Isometry3d T_pred = predict(f.stamp_ns);
+  const bool shaped = f.rings > 0 && f.columns > 0 && f.first.valid.size() == f.cells() &&
+                      f.first.xyz_m.size() == 3 * f.cells() && f.first.stamp_ns.size() == f.cells();
+  // The reference time of this frame's pose. Deskewing to the start of the sweep (as before)
+  // let an error e of the velocity shift the whole cloud by about e / 2, which the next
+  // velocity took up with the opposite sign: an oscillation that grew (measured: 15 cm per
+  // frame after 20 frames of a straight 5 m/s drive). About the middle, the same error only
+  // stretches the cloud.
+  int64_t ref_ns = cfg_.deskew && shaped ? sweep_middle(f) : f.stamp_ns;
+  if (!stamps_.empty() && ref_ns <= stamps_.back()) ref_ns = f.stamp_ns;  // stamps out of order
+  const double interval_ns = stamps_.empty() ? 0.0 : double(ref_ns - stamps_.back());
+  const Eigen::Isometry3d T_pred = predict(ref_ns);
+  // the pose at the stamp, from the pose at the reference time and the motion since the last
+  const auto at_stamp = [&](const Eigen::Isometry3d& T_ref) {
+    if (poses_.empty() || !(interval_ns > 0) || ref_ns == f.stamp_ns) return T_ref;
+    return Eigen::Isometry3d(T_ref * icp::se3_interpolate(poses_.back().inverse() * T_ref, double(f.stamp_ns - ref_ns) / interval_ns));
+  };
+  const auto push = [&](const Eigen::Isometry3d& T_ref, const Eigen::Isometry3d& T_stamp) {
+    poses_.push_back(T_ref);
+    stamps_.push_back(ref_ns);
+    reported_.push_back(T_stamp);
+  };
   const auto flag = [&](const std::string& why) {
     rep.ok = false;
     rep.flag = why;
-    rep.T_world_sensor = T_pred;
-    poses_.push_back(T_pred);
-    stamps_.push_back(f.stamp_ns);
+    rep.T_world_sensor = at_stamp(T_pred);
+    push(T_pred, rep.T_world_sensor);
     return rep;
   };
-  if (f.rings <= 0 || f.columns <= 0 || f.first.valid.size() != f.cells() ||
-      f.first.xyz_m.size() != 3 * f.cells() || f.first.stamp_ns.size() != f.cells())
-    return flag("frame grid arrays are inconsistent");
+  if (!shaped) return flag("frame grid arrays are inconsistent");
   if (f.valid_points() == 0) return flag("frame has no valid cell");
   if (have_base_ && (f.rings != cache_.rings() || f.columns != cache_.columns()))
     return flag("frame grid differs from the base frames'");
@@ -219,13 +249,12 @@ FrameReport Odometry::register_frame(const Frame& f) {
   // deskew (optional) over the whole grid, so the cache keeps the corrected frame as a base
   auto t0 = Clock::now();
   const size_t cells = f.cells();
-  const double interval_ns = stamps_.empty() ? 0.0 : double(f.stamp_ns - stamps_.back());
   const bool deskew = cfg_.deskew && interval_ns > 0;
   if (deskew) {
     s_.resize(cells);
     for (size_t c = 0; c < cells; ++c) {
       const int64_t st = f.first.stamp_ns[c];
-      s_[c] = st ? double(st - f.stamp_ns) / interval_ns : 0.0;
+      s_[c] = st ? double(st - ref_ns) / interval_ns : 0.0;
     }
     const Eigen::Isometry3d delta = poses_.back().inverse() * T_pred;  // one interval's motion
     deskewed_.resize(3 * cells);
@@ -261,16 +290,16 @@ FrameReport Odometry::register_frame(const Frame& f) {
   rep.subsample_ms += ms_since(t0);
   rep.queries = query_.size() / 3;
 
-  if (!have_base_) {  // the first frame defines the world
+  if (!have_base_) {  // the first frame defines the world (its pose at its stamp)
     first_slot_ = slot;
+    first_ref_offset_ns_ = ref_ns - f.stamp_ns;
     rep.T_world_sensor = T_pred;
     cache_.set_pose(slot, T_pred);
     mark_base(slot);
     have_base_ = true;
     T_newest_base_ = T_pred;
     rep.base = true;
-    poses_.push_back(T_pred);
-    stamps_.push_back(f.stamp_ns);
+    push(T_pred, T_pred);  // until a motion is known, its reference pose is its stamp's
     return rep;
   }
   if (cache_.base_generation() != engine_generation_) {
@@ -319,30 +348,39 @@ FrameReport Odometry::register_frame(const Frame& f) {
     cache_.clear(slot);
     return flag(r.failure);
   }
+  Eigen::Isometry3d T_ref = r.T_world_sensor;
   if (deskew && poses_.size() == 1) {
     // The first interval: both frames were matched as measured (no velocity was known, so both
-    // are skewed alike), which gives the velocity; deskew both now, so every base is corrected.
-    const Eigen::Isometry3d delta = poses_[0].inverse() * r.T_world_sensor;
+    // are skewed alike), which gives the motion between them at any equal phase of their sweeps:
+    // r is the second frame's pose at its stamp. Now the reference poses (the first frame's
+    // stamp pose moved to the middle of its sweep, the second by the same motion), and both
+    // frames deskewed to them, so every base is corrected.
+    const Eigen::Isometry3d delta = reported_[0].inverse() * r.T_world_sensor;
+    const Eigen::Isometry3d T_ref0 = reported_[0] * icp::se3_interpolate(delta, double(first_ref_offset_ns_) / interval_ns);
+    poses_[0] = T_ref0;
+    T_ref = T_ref0 * delta;
     t0 = Clock::now();
-    deskew_slot(first_slot_, delta, interval_ns);
-    deskew_slot(slot, delta, interval_ns);
+    deskew_slot(first_slot_, delta, interval_ns, first_ref_offset_ns_, &T_ref0);
+    deskew_slot(slot, delta, interval_ns, ref_ns - f.stamp_ns);
     rep.deskew_ms += ms_since(t0);
+    T_newest_base_ = T_ref0;
+    rep.T_world_sensor = r.T_world_sensor;
+  } else {
+    rep.T_world_sensor = at_stamp(T_ref);
   }
-  rep.T_world_sensor = r.T_world_sensor;
-  poses_.push_back(r.T_world_sensor);
-  stamps_.push_back(f.stamp_ns);
+  push(T_ref, rep.T_world_sensor);
 
   // base decision: far enough from the newest base, and a match that used enough of the frame
-  const Eigen::Isometry3d since = T_newest_base_.inverse() * r.T_world_sensor;
+  const Eigen::Isometry3d since = T_newest_base_.inverse() * T_ref;
   const bool moved = since.translation().norm() >= cfg_.base_min_translation_m ||
                      rotation_deg(since) >= cfg_.base_min_rotation_deg;
   const bool good = rep.queries > 0 &&
                     double(r.correspondences) >= cfg_.base_min_inlier_fraction * rep.queries;
   t0 = Clock::now();
   if (moved && good) {
-    cache_.set_pose(slot, r.T_world_sensor);
+    cache_.set_pose(slot, T_ref);
     mark_base(slot);
-    T_newest_base_ = r.T_world_sensor;
+    T_newest_base_ = T_ref;
     rep.base = true;
   } else {
     cache_.clear(slot);

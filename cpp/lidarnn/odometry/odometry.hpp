@@ -33,7 +33,10 @@ struct OdometryConfig {
   /// 0: every valid point, as the paper stores them.
   double base_voxel_m = 0.2;
   double min_range_m = 0.0, max_range_m = 1e9;  ///< query points outside are not used
-  bool deskew = true;            ///< undo the motion during the sweep (per-point stamps)
+  /// Undo the motion during the sweep (per-point stamps): each point is moved to the sensor
+  /// frame at the middle of its sweep, the time the odometry's own poses refer to; the pose
+  /// reported is the one at the frame's stamp, interpolated with the motion just estimated.
+  bool deskew = true;
   /// Coarse-to-fine cut-offs: the first ICP stage uses 3 sigma of recent prediction errors
   /// (this much before any is known), halving down to icp.max_correspondence_m.
   double initial_threshold_m = 4.0;
@@ -47,7 +50,7 @@ struct OdometryConfig {
 
 struct FrameReport {
   int64_t frame_index = 0, stamp_ns = 0;
-  Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();  ///< at stamp_ns
   bool ok = true;            ///< registered (or the first frame); false: flagged, see `flag`
   std::string flag;
   bool base = false;         ///< kept as a base frame
@@ -68,12 +71,14 @@ class Odometry {
   FrameReport register_frame(const Frame& f);
   const OdometryConfig& config() const { return cfg_; }
   cache::CacheStats cache_stats() const { return cache_.stats(); }
-  const std::vector<Eigen::Isometry3d>& poses() const { return poses_; }
+  /// every frame's pose at its stamp (FrameReport::T_world_sensor)
+  const std::vector<Eigen::Isometry3d>& poses() const { return reported_; }
 
  private:
   void sync_bases(FrameReport& rep);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
-  void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns);
+  void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns, int64_t ref_offset_ns,
+                   const Eigen::Isometry3d* T_world_ref = nullptr);
   void mark_base(int slot);
 
   OdometryConfig cfg_;
@@ -103,8 +108,12 @@ class Odometry {
   uint64_t engine_generation_ = ~uint64_t{0};
   uint64_t next_key_ = 1;
   nn::QueryResult part_;
+  // the poses at each frame's reference time (the middle of its sweep when deskewing, else its
+  // stamp), and those times: what prediction, deskew and the bases use
   std::vector<Eigen::Isometry3d> poses_;
   std::vector<int64_t> stamps_;
+  std::vector<Eigen::Isometry3d> reported_;  // at the frames' stamps
+  int64_t first_ref_offset_ns_ = 0;          // the first frame's reference time - its stamp
   Eigen::Isometry3d T_newest_base_ = Eigen::Isometry3d::Identity();
   bool have_base_ = false;
   int first_slot_ = -1;
