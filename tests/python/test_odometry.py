@@ -44,6 +44,24 @@ def test_odometry_follows_a_fast_simulated_drive(drive):
         assert table[stage]["median"] >= 0 and table[stage]["p99"] >= table[stage]["median"]
 
 
+def test_straight_drive_does_not_oscillate(tmp_path):
+    # A straight street at 5 m/s: along it the scene constrains the match least, so the
+    # deskew's velocity feeds back into the pose there. Deskewing to the start of each sweep
+    # made that feedback an oscillation growing from 3 mm to 15 cm per frame in 20 frames; the
+    # error of every frame-to-frame motion stays under 1.5 cm now (measured: under 6 mm).
+    from lidarnn.sim import simulate
+    simulate(tmp_path / "s.pcap", frames=16, scene="street", speed_mps=5.0, yaw_rate_dps=0.0,
+             seed=3, tum_path=tmp_path / "s.tum")
+    r = pipeline.run(tmp_path / "s.pcap")
+    gt_stamps, gt_poses = pipeline.read_tum(tmp_path / "s.tum")
+    ei, gi = pipeline.associate(r.stamps_ns, gt_stamps)
+    assert len(ei) == 16 and all(x.ok for x in r.results)
+    E, G = r.poses[ei], gt_poses[gi]
+    err = [np.linalg.norm((np.linalg.inv(np.linalg.inv(G[i]) @ G[i + 1]) @ (np.linalg.inv(E[i]) @ E[i + 1]))[:3, 3])
+           for i in range(len(E) - 1)]
+    assert max(err) < 0.015, np.round(err, 4)
+
+
 @pytest.mark.parametrize("engine,frames", [("kdtree", 6), ("paper", 2)])
 def test_other_engines_drive_too(drive, engine, frames):
     # the paper engine walks far in storage order for queries whose neighbour is elsewhere
