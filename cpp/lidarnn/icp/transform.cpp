@@ -128,7 +128,7 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
   // it vectorises), then libm for the few beyond the series' range; non-finite points or stamps
   // are left as they are.
   constexpr size_t kChunk = 256;
-  double px[kChunk], py[kChunk], pz[kChunk], ox[kChunk], oy[kChunk], oz[kChunk];
+  double px[kChunk], py[kChunk], pz[kChunk], ox[kChunk], oy[kChunk], oz[kChunk], arc_a[kChunk], arc_b[kChunk];
   for (size_t i0 = 0; i0 < n; i0 += kChunk) {
     const size_t m = std::min(kChunk, n - i0);
     for (size_t j = 0; j < m; ++j) {
@@ -147,11 +147,20 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
       const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
       const double ux = ky * z - kz * y, uy = kz * x - kx * z, uz = kx * y - ky * x;
       const bool ok = std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z);
-      const double pms = phi - sn;  // (phi^3 / 6 and up: computed as a difference, its absolute
-      // error stays near 1e-17, far below what it scales)
-      ox[j] = ok ? x * c + ux * sn + kx * kv * omc + (si * vx + omc * ax + pms * bx) : x;
-      oy[j] = ok ? y * c + uy * sn + ky * kv * omc + (si * vy + omc * ay + pms * by) : y;
-      oz[j] = ok ? z * c + uz * sn + kz * kv * omc + (si * vz + omc * az + pms * bz) : z;
+      ox[j] = ok ? x * c + ux * sn + kx * kv * omc + si * vx : x;
+      oy[j] = ok ? y * c + uy * sn + ky * kv * omc + si * vy : y;
+      oz[j] = ok ? z * c + uz * sn + kz * kv * omc + si * vz : z;
+      // (phi^3 / 6 and up, as a difference: its absolute error stays near 1e-17, far below
+      // what it scales)
+      arc_a[j] = ok ? omc : 0.0;
+      arc_b[j] = ok ? phi - sn : 0.0;
+    }
+    // the arc's part of the translation, in a loop of its own (in the one above, GCC 12 no
+    // longer vectorised it: measured 3.5x slower)
+    for (size_t j = 0; j < m; ++j) {
+      ox[j] += arc_a[j] * ax + arc_b[j] * bx;
+      oy[j] += arc_a[j] * ay + arc_b[j] * by;
+      oz[j] += arc_a[j] * az + arc_b[j] * bz;
     }
     for (size_t j = 0; j < m; ++j) {
       out[3 * (i0 + j)] = ox[j];
