@@ -48,7 +48,10 @@ def run_lidarnn(frames, engine):
         odo.register(f)
         ms.append((time.perf_counter() - t) * 1e3)
     flagged = sum(not r.ok for r in odo.results)
-    return odo.poses, ms, flagged
+    # issue C's 5 ms goal is for search + matching: the engine (its rebuilds included), the
+    # pose transform, the search and the solve, without decode, cache, deskew and subsampling
+    sm = [sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve")) for r in odo.results]
+    return odo.poses, ms, flagged, {"search_match_ms_median": float(np.median(sm[1:]))}
 
 
 def _points_and_times(f):
@@ -203,7 +206,7 @@ def main() -> int:
             stamps = np.array([f.meta["stamp_ns"] for f in frames], dtype=np.int64)
             for name in a.peers.split(","):
                 try:
-                    poses, ms, flagged = PEERS[name](frames)
+                    poses, ms, flagged, *extra = PEERS[name](frames)
                 except ImportError as e:
                     print(f"skip {name}: {e}", file=sys.stderr)
                     continue
@@ -212,9 +215,11 @@ def main() -> int:
                        "frames": len(frames), "frame_points": int(frames[0].valid.size),
                        "ms_per_frame_median": float(np.median(ms[1:])),
                        "ms_per_frame_p99": float(np.percentile(ms[1:], 99)),
-                       "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc}
+                       "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc,
+                       **(extra[0] if extra else {})}
                 rows.append(row)
-                print(f"{row['workload']:28s} {name:15s} {row['ms_per_frame_median']:8.1f} ms "
+                sm = f" (search + matching {extra[0]['search_match_ms_median']:.1f})" if extra else ""
+                print(f"{row['workload']:28s} {name:15s} {row['ms_per_frame_median']:8.1f} ms{sm} "
                       f"ATE {acc['ate_m']:.3f} m drift {acc['drift_pct']:.2f} %", file=sys.stderr)
     pair = hdl32_pair()
     for r in pair:

@@ -430,7 +430,9 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         // wmax. A query's margin is margin_m, or with follow_step 1.5 times how far it moved since
         // its last query (an ICP step is smaller than the one before, and the k-th best moves by
         // at most the step, so the next query is likely answered from them), none if that exceeds
-        // margin_m (the next step is not likely to stay within it).
+        // margin_m (the next step is not likely to stay within it). Of those leaves, the points
+        // within reach are kept (every leaf reached was collected, and a point within a query's
+        // final reach lies in a leaf the walk reached: thr only shrinks to that reach).
         bool collect = false;
         double margin[kGroup];
         for (int j = 0; j < g; ++j) {
@@ -554,9 +556,9 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           }
           std::copy(q + 3 * gq[g - 1], q + 3 * gq[g - 1] + 3, prev_at);
         };
-        // 2a. The carried leaves: answer enough if each query's k-th best lies within its reach
-        // less how far it moved (with slack for rounding: every point outside those leaves was
-        // farther than reach from where the query was, so farther than reach - delta from it now)
+        // 2a. The carried points: answer enough if each query's k-th best lies within its reach
+        // less how far it moved (with slack for rounding: every point not carried was farther
+        // than reach from where the query was, so farther than reach - delta from it now)
         if (carried) {
           bool ok = true;
           double delta[kGroup];

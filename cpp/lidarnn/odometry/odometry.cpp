@@ -225,6 +225,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
   const double interval_ns = stamps_.empty() ? 0.0 : double(ref_ns - stamps_.back());
   const Eigen::Isometry3d T_pred = predict(ref_ns);
   // the pose at the stamp, from the pose at the reference time and the motion since the last
+  // frame's reference pose
   const auto at_stamp = [&](const Eigen::Isometry3d& T_ref) {
     if (poses_.empty() || !(interval_ns > 0) || ref_ns == f.stamp_ns) return T_ref;
     return Eigen::Isometry3d(T_ref * icp::se3_interpolate(poses_.back().inverse() * T_ref, double(f.stamp_ns - ref_ns) / interval_ns));
