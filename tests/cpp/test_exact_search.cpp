@@ -372,6 +372,47 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
     }
 }
 
+// Bases dense near the sensor (as the Helios capture: most of its points within 1 m): a group's
+// walk covers its radius around the whole group's box, so there the group span shrinks. Every
+// answer still equals the oracle's (k 1 and 5, a cut-off, two threads), and the distances per
+// query fall well below what a fixed span costs (measured: 498 per query; 1,177 with the span
+// fixed at kGroupSpanM).
+TEST(ExactSearch, DenseClusterShrinksTheGroups) {
+  std::mt19937 rng(29);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int rings = 16, columns = 900;
+  std::vector<float> xyz(3 * rings * columns);
+  for (int r = 0; r < rings; ++r)
+    for (int c = 0; c < columns; ++c) {
+      const double az = 2 * M_PI * c / columns, el = (r - 7.5) * 2 * M_PI / 180;
+      const double range = c % 10 == 0 ? 10 + 5 * u(rng) : 0.3 + 0.3 * u(rng);  // most within 0.6 m
+      float* p = xyz.data() + 3 * (r * columns + c);
+      p[0] = static_cast<float>(range * std::cos(el) * std::cos(az));
+      p[1] = static_cast<float>(range * std::cos(el) * std::sin(az));
+      p[2] = static_cast<float>(range * std::sin(el));
+    }
+  BaseFrameView v;
+  v.rings = rings;
+  v.columns = columns;
+  v.xyz_m = xyz.data();
+  const BaseSet set({v, v});  // two bases at the same pose, as the repeated Helios revolution
+  std::vector<double> q;
+  for (size_t i = 0; i < set.points() / 2; ++i)
+    q.insert(q.end(), {set.wx()[i] + 0.01, set.wy()[i] - 0.01, set.wz()[i] + 0.005});
+  const ExactSearch exact(set);
+  const BruteForce oracle(set);
+  for (int k : {1, 5})
+    for (double max_d : {kInf, 0.2}) {
+      QueryResult want, got;
+      expect_oracle_and_two_threads(exact, oracle, q, options(k, max_d),
+                                    "k " + std::to_string(k) + " max " + std::to_string(max_d), want, got);
+      if (k == 1 && max_d == kInf) {
+        const Stats st = computation_stats(got, q);
+        EXPECT_LT(st.mean, 700) << st.mean;
+      }
+    }
+}
+
 // A carry (QueryOptions::carry) answers the next query of the same points moved a little from
 // the leaves collected before: ICP-like steps of a few millimetres to centimetres, then a jump
 // far beyond the margin, then steps again; every answer equals the oracle's, for k 1 and 5 and

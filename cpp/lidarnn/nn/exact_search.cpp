@@ -377,6 +377,13 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         new_run.append(*old_run, 0, kept > 0 ? old_run->point_end[kept - 1] : 0);
       };
       size_t qi = run * kHintRun;
+      // The group span adapts to the density: a group walks every leaf within its radius of the
+      // group's box, and where the bases are dense (the Helios capture: 44,000 points within
+      // 0.5 m of the sensor) that box costs far more leaves than the walks it saves. After a
+      // group whose queries needed many distances the span halves, after a cheap one it doubles
+      // back, up to kGroupSpanM (per run of queries: results and counts stay independent of the
+      // thread split).
+      double span_m = kGroupSpanM;
       while (qi < run_stop) {
         // 1. A group: up to kGroup consecutive finite queries whose box stays within kGroupSpanM
         // (consecutive points of a scan are close; a depth edge or a sparse query set ends it);
@@ -391,7 +398,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           if (g > 0 && !carried) {
             bool fits = true;
             for (int a = 0; a < 3; ++a)
-              fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= kGroupSpanM;
+              fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= span_m;
             if (!fits) break;
             for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
           } else if (g > 0) {
@@ -692,6 +699,13 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           node = st_node[sp] >> 5;
         }
         finish();
+        if (g > 1 || span_m < kGroupSpanM) {
+          int64_t c = 0;
+          for (int j = 0; j < g; ++j) c += comps[j];
+          constexpr int64_t kDense = 24 * kBlock, kSparse = 8 * kBlock;  // distances per query
+          if (c > kDense * g) span_m = std::max(0.25 * span_m, kMinSpanM);
+          else if (c < kSparse * g) span_m = std::min(2 * span_m, kGroupSpanM);
+        }
         if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
           double keep2[kGroup];
           for (int j = 0; j < g; ++j) {

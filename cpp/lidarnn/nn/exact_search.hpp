@@ -93,6 +93,7 @@ class ExactSearch {
   /// queries (a subsampled frame) form groups of one.
   static constexpr int kGroup = 8;
   static constexpr double kGroupSpanM = 0.5;
+  static constexpr double kMinSpanM = 1.0 / 64;  ///< the least the span adapts to (see query)
 
   /// The boxes of kFanout sibling nodes, bounds rounded outwards to float (unused slots empty:
   /// lo = +inf, hi = -inf).
