@@ -87,7 +87,8 @@ class ExactSearch {
   /// so a leaf box does not span foreground and background.
   static constexpr double kJumpM = 0.5;
   /// Queries are searched in groups of up to kGroup consecutive ones whose box stays within
-  /// kGroupSpanM on every axis: one walk of the tree serves the group (a node is skipped only
+  /// kGroupSpanM on every axis (less where the bases are dense: the span adapts, down to
+  /// kMinSpanM): one walk of the tree serves the group (a node is skipped only
   /// if its bound to the group's box exceeds every query's radius), and every leaf it reaches
   /// is offered to each query. A full scan in storage order forms groups of neighbours; sparse
   /// queries (a subsampled frame) form groups of one.
