@@ -26,7 +26,6 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse,
       throw Error("base " + std::to_string(bi) + ": empty or unshaped frame");
     if (!f.T_world_base.matrix().allFinite())
       throw Error("base " + std::to_string(bi) + ": pose is not finite");
-    first_.push_back(points_);
     if (auto old = reuse ? reuse->find(f.key) : nullptr) {
       if (old->rings != f.rings || old->columns != f.columns)
         throw Error("base " + std::to_string(bi) + ": key reused for another grid");

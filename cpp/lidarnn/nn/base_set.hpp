@@ -58,8 +58,6 @@ class BaseSet {
   const Base& base(size_t b) const { return *bases_[b]; }
   size_t size() const { return bases_.size(); }
   size_t points() const { return points_; }  ///< valid points over all bases
-  /// offset of base b's points in the flat arrays (and in (base, cell) order generally)
-  size_t first(size_t b) const { return first_[b]; }
   // all bases' valid points in (base, cell) order: the oracle's scan order (flat sets only)
   const Buffer<double>& wx() const { return flat(wx_); }
   const Buffer<double>& wy() const { return flat(wy_); }
@@ -75,7 +73,6 @@ class BaseSet {
   }
   [[noreturn]] static void throw_not_flat();
   std::vector<std::shared_ptr<const Base>> bases_;
-  std::vector<size_t> first_;
   size_t points_ = 0;
   bool flat_ = true;
   Buffer<double> wx_, wy_, wz_;

@@ -26,7 +26,7 @@
 // answer, and skipping it is exact. w only shrinks during a query, so a box skipped stays
 // skippable; a box taken from the stack is tested again against the current w.
 //
-// The order of the walk (nearest box first, the Morton order of the leaves, where a leaf ends,
+// The order of the walk (nearest box first, the k-d order of the leaves, where a leaf ends,
 // the seed leaves visited first: a caller's hint, the previous group's leaves)
 // only decides how fast w shrinks, never which points can be skipped.
 #include "lidarnn/nn/exact_search.hpp"
