@@ -2,7 +2,7 @@
 // profiling the core (`perf record build/dev/odometry_stages drive.pcap`). The figures that
 // compare with peers come from bench/odometry.py.
 //
-//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0]
+//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2]
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>

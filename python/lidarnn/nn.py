@@ -60,8 +60,8 @@ class NearestNeighbors:
         nnt: the paper engine's early-stop threshold in metres (not a cut-off).
         lookahead: the paper engine's candidates checked after the first NNT hit (default 50).
         threads: worker threads for queries (results do not depend on it).
-        carry_margin_m: > 0: a hinted exact query keeps the leaves it reached up to this far
-            beyond each neighbour for the next hinted query (see ``query``). It pays for sparse
+        carry_margin_m: > 0: a hinted exact query keeps the base points up to this far beyond
+            each neighbour (from the leaves its walk reached) for the next hinted query (see ``query``). It pays for sparse
             queries (a subsampled frame: the odometry's ICP uses it), not for whole scans, whose
             neighbouring queries already share their walks (measured: 20 % slower on the bench's
             ICP series), hence off by default. Answers do not depend on it.
@@ -109,8 +109,9 @@ class NearestNeighbors:
 
         ``hint``: an earlier result for the same N points (e.g. the previous ICP iteration's);
         the exact engine starts each query's walk at that neighbour, which makes the walk short
-        when the points moved little; with ``carry_margin_m`` it also keeps the leaves it reached
-        in the result (``carry``), from which the next query hinted by this result answers the
+        when the points moved little; with ``carry_margin_m`` it also keeps the base points near
+        each neighbour in the result (``carry``), from which the next query hinted by this result
+        answers the
         points that moved little. The answer never depends on either; other engines ignore them.
         """
         q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))

@@ -105,7 +105,7 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   qo.lookahead = opt.lookahead;
   nn::QueryResult nnr;
   // Each iteration starts each query's search at the last neighbour found (hints), and the exact
-  // engine answers what it can from the leaves it reached last time (its carry): the queries
+  // engine answers what it can from the points it kept last time (its carry): the queries
   // have moved only by the last small update. Neither changes an answer.
   SearchState local;
   SearchState& st = state != nullptr ? *state : local;

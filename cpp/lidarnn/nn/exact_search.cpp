@@ -93,19 +93,18 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   // at depth edges; their boxes rounded outwards to float, their points in Leaf form. They
   // depend on their base alone: a keyed base of `reuse` shares them.
   base_leaves_.clear();
-  base_keys_.clear();
   for (size_t bi = 0; bi < set.size(); ++bi) {
     const Base& b = set.base(bi);
-    base_keys_.push_back(b.key);
     std::shared_ptr<const BaseLeaves> old;
     if (reuse != nullptr && b.key != 0)
-      for (size_t o = 0; o < reuse->base_keys_.size(); ++o)
-        if (reuse->base_keys_[o] == b.key) old = reuse->base_leaves_[o];
+      for (const auto& o : reuse->base_leaves_)
+        if (o->key == b.key) old = o;
     if (old != nullptr) {
       base_leaves_.push_back(std::move(old));
       continue;
     }
     auto bl = std::make_shared<BaseLeaves>();
+    bl->key = b.key;
     Buffer<Run>& runs = bl->runs;
     runs.reserve(b.cell.size() / 2 + 64);
     auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {

@@ -125,6 +125,7 @@ class ExactSearch {
   /// engine built with `reuse` shares it for every base it keeps (a new base at each odometry
   /// frame then costs its own leaves, not all of them).
   struct BaseLeaves {
+    uint64_t key = 0;  ///< the base's BaseFrameView::key
     Buffer<Run> runs;
     Buffer<Leaf> leaves;
     Buffer<LeafIds> ids;           ///< base is set when copied into the engine
@@ -146,7 +147,6 @@ class ExactSearch {
   Buffer<int32_t> leaf_of_run_;
   std::vector<uint32_t> run_first_;
   std::vector<std::shared_ptr<const BaseLeaves>> base_leaves_;  ///< per base, for `reuse`
-  std::vector<uint64_t> base_keys_;
   double build_ms_ = 0;
   uint64_t build_id_ = 0;
 };
