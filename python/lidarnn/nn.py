@@ -111,8 +111,7 @@ class NearestNeighbors:
         the exact engine starts each query's walk at that neighbour, which makes the walk short
         when the points moved little; with ``carry_margin_m`` it also keeps the base points near
         each neighbour in the result (``carry``), from which the next query hinted by this result
-        answers the
-        points that moved little. The answer never depends on either; other engines ignore them.
+        answers the points that moved little. The answer never depends on either; other engines ignore them.
         """
         q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))
         if q.ndim != 2 or q.shape[1] != 3:
