@@ -4,7 +4,9 @@
 Simulated RS-16 drives (exact poses) at several speeds and yaw rates, and the HDL-32 scan pair
 against its two published estimates. For each: lidarnn's odometry (exact and kdtree engines),
 KISS-ICP (PyPI kiss-icp) and small_gicp (PyPI small-gicp, scan-to-model VGICP, as its odometry
-example). Frames are decoded once; only registration is timed, per frame, one thread each.
+example). Frames are decoded once; only registration is timed, per frame, one thread each;
+each drive runs --reps times per peer and a frame counts with its least time (medians over
+frames of those).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/odometry.py -o bench/results/odometry.json
 """
@@ -51,7 +53,7 @@ def run_lidarnn(frames, engine):
     # issue C's 5 ms goal is for search + matching: the engine (its rebuilds included), the
     # pose transform, the search and the solve, without decode, cache, deskew and subsampling
     sm = [sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve")) for r in odo.results]
-    return odo.poses, ms, flagged, {"search_match_ms_median": float(np.median(sm[1:]))}
+    return odo.poses, ms, flagged, {"search_match_ms": sm}
 
 
 def _points_and_times(f):
@@ -198,6 +200,10 @@ def main() -> int:
     # measures the end of the scene, not the odometry
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--peers", default=",".join(PEERS), help="comma-separated subset")
+    # every peer runs each drive this many times afresh (the same poses each time); a frame's
+    # time is its least over the runs, so a burst of the shared machine's load in one run does
+    # not count; the figures reported are medians over the frames of those least times
+    ap.add_argument("--reps", type=int, default=3)
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -206,13 +212,19 @@ def main() -> int:
             stamps = np.array([f.meta["stamp_ns"] for f in frames], dtype=np.int64)
             for name in a.peers.split(","):
                 try:
-                    poses, ms, flagged, *extra = PEERS[name](frames)
+                    runs = [PEERS[name](frames) for _ in range(max(1, a.reps))]
                 except ImportError as e:
                     print(f"skip {name}: {e}", file=sys.stderr)
                     continue
+                poses, _, flagged, *extra = runs[-1]
+                ms = np.min([r[1] for r in runs], axis=0)
+                if extra:
+                    sm = np.min([r[3]["search_match_ms"] for r in runs], axis=0)
+                    extra = [{"search_match_ms_median": float(np.median(sm[1:]))}]
                 acc = pipeline.evaluate(stamps, poses, *gt)
                 row = {"workload": f"sim-{scene}-{speed:g}mps-{yaw:g}dps", "peer": name,
                        "frames": len(frames), "frame_points": int(frames[0].valid.size),
+                       "reps": max(1, a.reps),
                        "ms_per_frame_median": float(np.median(ms[1:])),
                        "ms_per_frame_p99": float(np.percentile(ms[1:], 99)),
                        "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc,

@@ -2,7 +2,7 @@
 // profiling the core (`perf record build/dev/odometry_stages drive.pcap`). The figures that
 // compare with peers come from bench/odometry.py.
 //
-//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2]
+//   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2] [reps=1]
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -23,7 +23,7 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps]\n", argv[0]);
     return 2;
   }
   try {
@@ -36,26 +36,36 @@ int main(int argc, char** argv) {
     std::vector<lidarnn::Frame> frames;
     while (auto f = reader->next())
       if (f->complete) frames.push_back(std::move(*f));
-    lidarnn::odometry::Odometry odo(cfg);
-    std::vector<double> search, build, solve, other, total, queries, iterations, comps, deskew, cache, subsample;
+    // reps > 1: the whole sequence again with a fresh odometry (the same poses), each stage
+    // of each frame timed at its least over the reps: a shared machine's bursts filtered out
+    const int reps = argc > 6 ? std::max(1, std::atoi(argv[6])) : 1;
+    const size_t nf = frames.size() > 0 ? frames.size() - 1 : 0;
+    std::vector<double> search(nf, 1e300), build(nf, 1e300), solve(nf, 1e300), other(nf, 1e300),
+        total(nf, 1e300), deskew(nf, 1e300), cache(nf, 1e300), subsample(nf, 1e300), queries(nf),
+        iterations(nf), comps(nf);
     int bases = 0, flagged = 0;
-    for (size_t i = 0; i < frames.size(); ++i) {
-      const auto r = odo.register_frame(frames[i]);
-      if (i == 0) continue;  // the first frame only defines the world
-      const double rest = r.deskew_ms + r.cache_ms + r.subsample_ms + r.transform_ms;
-      search.push_back(r.search_ms);
-      build.push_back(r.build_ms);
-      solve.push_back(r.solve_ms);
-      other.push_back(rest);
-      deskew.push_back(r.deskew_ms);
-      cache.push_back(r.cache_ms);
-      subsample.push_back(r.subsample_ms);
-      total.push_back(r.search_ms + r.build_ms + r.solve_ms + rest);
-      queries.push_back(double(r.queries));
-      iterations.push_back(r.iterations);
-      comps.push_back(double(r.computations) / std::max<double>(1, double(r.queries) * r.iterations));
-      bases += r.base;
-      flagged += !r.ok;
+    for (int rep = 0; rep < reps; ++rep) {
+      lidarnn::odometry::Odometry odo(cfg);
+      bases = flagged = 0;
+      for (size_t i = 0; i < frames.size(); ++i) {
+        const auto r = odo.register_frame(frames[i]);
+        if (i == 0) continue;  // the first frame only defines the world
+        const size_t k = i - 1;
+        const double rest = r.deskew_ms + r.cache_ms + r.subsample_ms + r.transform_ms;
+        search[k] = std::min(search[k], r.search_ms);
+        build[k] = std::min(build[k], r.build_ms);
+        solve[k] = std::min(solve[k], r.solve_ms);
+        other[k] = std::min(other[k], rest);
+        deskew[k] = std::min(deskew[k], r.deskew_ms);
+        cache[k] = std::min(cache[k], r.cache_ms);
+        subsample[k] = std::min(subsample[k], r.subsample_ms);
+        total[k] = std::min(total[k], r.search_ms + r.build_ms + r.solve_ms + rest);
+        queries[k] = double(r.queries);
+        iterations[k] = r.iterations;
+        comps[k] = double(r.computations) / std::max<double>(1, double(r.queries) * r.iterations);
+        bases += r.base;
+        flagged += !r.ok;
+      }
     }
     std::printf(
         "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, \"computations_per_query\": %.1f, "

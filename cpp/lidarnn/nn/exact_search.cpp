@@ -84,6 +84,29 @@ void clear(ExactSearch::Siblings& s) {
   std::fill(std::begin(s.hi_z), std::end(s.hi_z), -kFInf);
 }
 
+#if LIDARNN_EXACT_AVX512
+// Appends the lanes `keep` of a leaf's points (x, y, z given as vectors) to a carried run, in
+// lane order.
+void append_lanes(ExactCarry::Run& r, __mmask8 keep, __m512d x, __m512d y, __m512d z,
+                  const ExactSearch::LeafIds& ids, uint32_t leaf) {
+  const size_t at = r.x.size(), k = static_cast<size_t>(__builtin_popcount(keep));
+  r.x.resize(at + ExactSearch::kBlock);
+  r.y.resize(at + ExactSearch::kBlock);
+  r.z.resize(at + ExactSearch::kBlock);
+  r.cell.resize(at + ExactSearch::kBlock);
+  _mm512_mask_compressstoreu_pd(r.x.data() + at, keep, x);
+  _mm512_mask_compressstoreu_pd(r.y.data() + at, keep, y);
+  _mm512_mask_compressstoreu_pd(r.z.data() + at, keep, z);
+  _mm256_mask_compressstoreu_epi32(r.cell.data() + at, keep, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ids.cell)));
+  r.x.resize(at + k);
+  r.y.resize(at + k);
+  r.z.resize(at + k);
+  r.cell.resize(at + k);
+  r.base.resize(at + k, ids.base);
+  r.leaf.resize(at + k, leaf);
+}
+#endif
+
 }  // namespace
 
 ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
@@ -337,7 +360,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     carry->build_id = build_id_;
     carry->n = n;
     carry->k = opt.k;
-    carry->runs.assign(n_runs, {});
+    carry->runs.resize(n_runs);
+    for (ExactCarry::Run& r : carry->runs) r.clear();
     carry->where.assign(3 * n, 0.0);
     carry->reach_m.assign(n, 0.0);
     carry->last.assign(3 * n, NAN);
@@ -358,11 +382,12 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     double prev_at[3] = {0, 0, 0};  // where the previous group's last query was
     int n_prev = 0;
     std::vector<uint32_t> collected;  // the leaves a carried walk reached
+    ExactCarry::Run new_run;  // its storage passes from run to run (the old runs' memory recycled)
     for (size_t run = run_begin; run < run_end; ++run) {
       const size_t run_stop = std::min(n, (run + 1) * kHintRun);
       n_prev = 0;
       const ExactCarry::Run* old_run = from_carry ? &carry->runs[run] : nullptr;
-      ExactCarry::Run new_run;
+      new_run.clear();
       size_t old_group = 0;  // the next group of old_run
       // While every group so far is answered from old_run, new_run is not written: a run whose
       // groups all are keeps old_run as it is (ICP's last iterations), no point is copied.
@@ -505,6 +530,27 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           double m = 0;
           for (int j = 0; j < g; ++j) {
             const double* p = q + 3 * gq[j];
+#if LIDARNN_EXACT_AVX512
+            // eight points at a time, the candidates in point order as below
+            const __m512d px = _mm512_set1_pd(p[0]), py = _mm512_set1_pd(p[1]), pz = _mm512_set1_pd(p[2]);
+            for (size_t s = begin; s < end; s += kBlock) {
+              const __mmask8 live = end - s >= kBlock ? 0xFF : static_cast<__mmask8>((1u << (end - s)) - 1u);
+              const __m512d dx = _mm512_sub_pd(px, _mm512_maskz_loadu_pd(live, cr.x.data() + s));
+              const __m512d dy = _mm512_sub_pd(py, _mm512_maskz_loadu_pd(live, cr.y.data() + s));
+              const __m512d dz = _mm512_sub_pd(pz, _mm512_maskz_loadu_pd(live, cr.z.data() + s));
+              const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+              double d[kBlock];
+              _mm512_storeu_pd(d, dv);
+              for (unsigned lanes = _mm512_mask_cmp_pd_mask(live, dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
+                const int l = __builtin_ctz(lanes);
+                if (d[l] <= w[j]) {
+                  best[j].offer(d[l], cr.base[s + l], cr.cell[s + l]);
+                  w[j] = best[j].worst();
+                  if (best[j].d[0] == d[l]) nn_leaf[j] = cr.leaf[s + l];
+                }
+              }
+            }
+#else
             for (size_t s = begin; s < end; ++s) {
               const double d = sq_dist_m2(p[0], p[1], p[2], cr.x[s], cr.y[s], cr.z[s]);
               if (d <= w[j]) {
@@ -513,6 +559,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
                 if (best[j].d[0] == d) nn_leaf[j] = cr.leaf[s];
               }
             }
+#endif
             comps[j] += static_cast<int64_t>(end - begin);
             m = std::max(m, w[j]);
           }
@@ -722,6 +769,20 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           for (const uint32_t leaf : collected) {
             const Leaf& lf = leaves_[leaf];
             const LeafIds& ids = leaf_ids_[leaf];
+#if LIDARNN_EXACT_AVX512
+            // the same distances in one vector per query, the points kept appended in lane order
+            const __m512d lx = _mm512_load_pd(lf.x), ly = _mm512_load_pd(lf.y), lz = _mm512_load_pd(lf.z);
+            __mmask8 keep = 0;
+            for (int j = 0; j < g; ++j) {
+              const double* p = q + 3 * gq[j];
+              const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), lx);
+              const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), ly);
+              const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), lz);
+              const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+              keep |= _mm512_cmp_pd_mask(dv, _mm512_set1_pd(keep2[j]), _CMP_LE_OQ);  // NaN padding: never
+            }
+            if (keep != 0) append_lanes(new_run, keep, lx, ly, lz, ids, leaf);
+#else
             for (int l = 0; l < ids.count; ++l) {
               bool keep = false;
               for (int j = 0; j < g; ++j) {
@@ -730,13 +791,14 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
               }
               if (keep) new_run.push(lf.x[l], lf.y[l], lf.z[l], ids.base, ids.cell[l], leaf);
             }
+#endif
           }
           new_run.group_end.push_back(static_cast<uint32_t>(qi));
           new_run.point_end.push_back(static_cast<uint32_t>(new_run.x.size()));
           ++walked;
         }
       }
-      if (carry != nullptr && !lazy) carry->runs[run] = std::move(new_run);
+      if (carry != nullptr && !lazy) std::swap(carry->runs[run], new_run);  // new_run: the old storage
     }
   });
   if (carry != nullptr) {

@@ -55,6 +55,10 @@ struct ExactCarry {
       x.push_back(px), y.push_back(py), z.push_back(pz);
       base.push_back(b), cell.push_back(c), leaf.push_back(l);
     }
+    void clear() {  // keeps the capacity: a carry reused across queries allocates once
+      group_end.clear(), point_end.clear(), x.clear(), y.clear(), z.clear();
+      base.clear(), cell.clear(), leaf.clear();
+    }
     void append(const Run& o, size_t begin, size_t end) {
       x.insert(x.end(), o.x.begin() + begin, o.x.begin() + end);
       y.insert(y.end(), o.y.begin() + begin, o.y.begin() + end);
@@ -69,6 +73,9 @@ struct ExactCarry {
   std::vector<double> reach_m;  ///< per query (0: nothing carried)
   std::vector<double> last;     ///< 3 per query: its position at the last query (NaN: none)
   std::vector<double> margin_used;  ///< per query: the margin its leaves were collected with
+  /// Forget what is carried (the next query walks for every group) but keep the memory: one
+  /// carry can serve query after query (odometry frames) without allocating again.
+  void reset() { build_id = 0; }
 };
 
 class ExactSearch {

@@ -315,7 +315,11 @@ FrameReport Odometry::register_frame(const Frame& f) {
   stages.push_back(cfg_.icp.max_correspondence_m);
   icp::IcpResult r;
   Eigen::Isometry3d T = T_pred;
-  icp::SearchState search_state;  // across the stages: same points, same engine
+  // across the stages: same points, same engine; kept from frame to frame for its memory only
+  icp::SearchState& search_state = search_state_;
+  search_state.hint_base.clear();
+  search_state.hint_index.clear();
+  search_state.carry.reset();
   for (double th : stages) {
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;

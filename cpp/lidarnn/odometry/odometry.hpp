@@ -108,6 +108,7 @@ class Odometry {
   uint64_t engine_generation_ = ~uint64_t{0};
   uint64_t next_key_ = 1;
   nn::QueryResult part_;
+  icp::SearchState search_state_;  // per frame (reset there); a member for its memory
   // the poses at each frame's reference time (the middle of its sweep when deskewing, else its
   // stamp), and those times: what prediction, deskew and the bases use
   std::vector<Eigen::Isometry3d> poses_;
