@@ -135,6 +135,7 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     t0 = Clock::now();
     Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
     Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+    double h_lower[21] = {}, g_sum[6] = {};  // point-to-plane: H's lower triangle, g
     size_t used = 0;
     double sq_sum = 0;
     res.nn_dist_m.clear();
@@ -153,12 +154,17 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
         const Eigen::Vector3d nv(nw[0], nw[1], nw[2]);
         if (!nv.allFinite()) continue;  // no plane known there
         const double r = nv.dot(d);
-        Eigen::Matrix<double, 6, 1> J;
-        J.head<3>() = p.cross(nv);
-        J.tail<3>() = nv;
+        const Eigen::Vector3d pn = p.cross(nv);
+        const double J[6] = {pn.x(), pn.y(), pn.z(), nv.x(), nv.y(), nv.z()};
         const double w = weight(opt.kernel, opt.kernel_scale_m, r);
-        H.noalias() += w * J * J.transpose();
-        g.noalias() += w * J * r;
+        double wJ[6];
+        for (int a = 0; a < 6; ++a) wJ[a] = w * J[a];
+        // H(a, b) += (w J_a) J_b for a >= b, what the LDLT below reads, the same products as
+        // Eigen's outer product; 21 sums that stay in registers instead of 36 through memory
+        int e = 0;
+        for (int a = 0; a < 6; ++a)
+          for (int c = 0; c <= a; ++c) h_lower[e++] += wJ[a] * J[c];
+        for (int a = 0; a < 6; ++a) g_sum[a] += wJ[a] * r;
         sq_sum += r * r;
       } else {
         Eigen::Matrix<double, 3, 6> J;
@@ -179,6 +185,13 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
       res.failure = "too few correspondences (" + std::to_string(used) + ")";
       res.solve_ms += ms_since(t0);
       break;
+    }
+    if (plane) {
+      int e = 0;
+      for (int a = 0; a < 6; ++a) {
+        for (int c = 0; c <= a; ++c) H(a, c) = H(c, a) = h_lower[e++];
+        g(a) = g_sum[a];
+      }
     }
     const Eigen::Matrix<double, 6, 1> xi = H.ldlt().solve(-g);
     res.solve_ms += ms_since(t0);
