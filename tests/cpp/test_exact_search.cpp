@@ -485,6 +485,19 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
   EXPECT_EQ(carry.reused, 0u);
   exact.query(q0.data(), n - 7, opt, got);
   EXPECT_GT(carry.reused, 0u);  // the same points again: answered from the carry
+  // reset() forgets what is carried (its memory is kept and written anew): the next query walks,
+  // then carries again; more queries than before, into the recycled runs, stay exact
+  carry.reset();
+  exact.query(q0.data(), n - 7, opt, got);
+  EXPECT_EQ(carry.reused, 0u);
+  oracle.query(q0.data(), n - 7, QueryOptions{}, want);
+  expect_same(got, want, "after reset");
+  exact.query(q0.data(), n - 7, opt, got);
+  EXPECT_GT(carry.reused, 0u);
+  expect_same(got, want, "carried after reset");
+  oracle.query(q0.data(), n, QueryOptions{}, want);
+  exact.query(q0.data(), n, opt, got);
+  expect_same(got, want, "recycled runs, more queries");
 }
 
 TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
