@@ -85,6 +85,14 @@ void clear(ExactSearch::Siblings& s) {
 }
 
 #if LIDARNN_EXACT_AVX512
+// sq_dist_m2 from p to eight points at once, the same operations in the same order
+inline __m512d sq_dist_m2_v(const double* p, __m512d x, __m512d y, __m512d z) {
+  const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), x);
+  const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), y);
+  const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), z);
+  return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+}
+
 // Appends the lanes `keep` of a leaf's points (x, y, z given as vectors) to a carried run, in
 // lane order.
 void append_lanes(ExactCarry::Run& r, __mmask8 keep, __m512d x, __m512d y, __m512d z,
@@ -498,10 +506,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             const double* p = q + 3 * gq[j];
             double d[kBlock];
   #if LIDARNN_EXACT_AVX512
-            const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
-            const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
-            const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
-            const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+            const __m512d dv = sq_dist_m2_v(p, _mm512_load_pd(lf.x), _mm512_load_pd(lf.y), _mm512_load_pd(lf.z));
             _mm512_storeu_pd(d, dv);
             // only the lanes that can enter the k best (NaN padding never passes <=)
             for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
@@ -532,13 +537,11 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             const double* p = q + 3 * gq[j];
 #if LIDARNN_EXACT_AVX512
             // eight points at a time, the candidates in point order as below
-            const __m512d px = _mm512_set1_pd(p[0]), py = _mm512_set1_pd(p[1]), pz = _mm512_set1_pd(p[2]);
             for (size_t s = begin; s < end; s += kBlock) {
               const __mmask8 live = end - s >= kBlock ? 0xFF : static_cast<__mmask8>((1u << (end - s)) - 1u);
-              const __m512d dx = _mm512_sub_pd(px, _mm512_maskz_loadu_pd(live, cr.x.data() + s));
-              const __m512d dy = _mm512_sub_pd(py, _mm512_maskz_loadu_pd(live, cr.y.data() + s));
-              const __m512d dz = _mm512_sub_pd(pz, _mm512_maskz_loadu_pd(live, cr.z.data() + s));
-              const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+              const __m512d dv = sq_dist_m2_v(p, _mm512_maskz_loadu_pd(live, cr.x.data() + s),
+                                              _mm512_maskz_loadu_pd(live, cr.y.data() + s),
+                                              _mm512_maskz_loadu_pd(live, cr.z.data() + s));
               double d[kBlock];
               _mm512_storeu_pd(d, dv);
               for (unsigned lanes = _mm512_mask_cmp_pd_mask(live, dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
@@ -774,11 +777,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             const __m512d lx = _mm512_load_pd(lf.x), ly = _mm512_load_pd(lf.y), lz = _mm512_load_pd(lf.z);
             __mmask8 keep = 0;
             for (int j = 0; j < g; ++j) {
-              const double* p = q + 3 * gq[j];
-              const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), lx);
-              const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), ly);
-              const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), lz);
-              const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+              const __m512d dv = sq_dist_m2_v(q + 3 * gq[j], lx, ly, lz);
               keep |= _mm512_cmp_pd_mask(dv, _mm512_set1_pd(keep2[j]), _CMP_LE_OQ);  // NaN padding: never
             }
             if (keep != 0) append_lanes(new_run, keep, lx, ly, lz, ids, leaf);
