@@ -84,37 +84,6 @@ void clear(ExactSearch::Siblings& s) {
   std::fill(std::begin(s.hi_z), std::end(s.hi_z), -kFInf);
 }
 
-#if LIDARNN_EXACT_AVX512
-// sq_dist_m2 from p to eight points at once, the same operations in the same order
-inline __m512d sq_dist_m2_v(const double* p, __m512d x, __m512d y, __m512d z) {
-  const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), x);
-  const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), y);
-  const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), z);
-  return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
-}
-
-// Appends the lanes `keep` of a leaf's points (x, y, z given as vectors) to a carried run, in
-// lane order.
-void append_lanes(ExactCarry::Run& r, __mmask8 keep, __m512d x, __m512d y, __m512d z,
-                  const ExactSearch::LeafIds& ids, uint32_t leaf) {
-  const size_t at = r.x.size(), k = static_cast<size_t>(__builtin_popcount(keep));
-  r.x.resize(at + ExactSearch::kBlock);
-  r.y.resize(at + ExactSearch::kBlock);
-  r.z.resize(at + ExactSearch::kBlock);
-  r.cell.resize(at + ExactSearch::kBlock);
-  _mm512_mask_compressstoreu_pd(r.x.data() + at, keep, x);
-  _mm512_mask_compressstoreu_pd(r.y.data() + at, keep, y);
-  _mm512_mask_compressstoreu_pd(r.z.data() + at, keep, z);
-  _mm256_mask_compressstoreu_epi32(r.cell.data() + at, keep, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ids.cell)));
-  r.x.resize(at + k);
-  r.y.resize(at + k);
-  r.z.resize(at + k);
-  r.cell.resize(at + k);
-  r.base.resize(at + k, ids.base);
-  r.leaf.resize(at + k, leaf);
-}
-#endif
-
 }  // namespace
 
 ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
@@ -506,7 +475,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             const double* p = q + 3 * gq[j];
             double d[kBlock];
   #if LIDARNN_EXACT_AVX512
-            const __m512d dv = sq_dist_m2_v(p, _mm512_load_pd(lf.x), _mm512_load_pd(lf.y), _mm512_load_pd(lf.z));
+            const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
+            const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
+            const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
+            const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
             _mm512_storeu_pd(d, dv);
             // only the lanes that can enter the k best (NaN padding never passes <=)
             for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
@@ -535,25 +507,6 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           double m = 0;
           for (int j = 0; j < g; ++j) {
             const double* p = q + 3 * gq[j];
-#if LIDARNN_EXACT_AVX512
-            // eight points at a time, the candidates in point order as below
-            for (size_t s = begin; s < end; s += kBlock) {
-              const __mmask8 live = end - s >= kBlock ? 0xFF : static_cast<__mmask8>((1u << (end - s)) - 1u);
-              const __m512d dv = sq_dist_m2_v(p, _mm512_maskz_loadu_pd(live, cr.x.data() + s),
-                                              _mm512_maskz_loadu_pd(live, cr.y.data() + s),
-                                              _mm512_maskz_loadu_pd(live, cr.z.data() + s));
-              double d[kBlock];
-              _mm512_storeu_pd(d, dv);
-              for (unsigned lanes = _mm512_mask_cmp_pd_mask(live, dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
-                const int l = __builtin_ctz(lanes);
-                if (d[l] <= w[j]) {
-                  best[j].offer(d[l], cr.base[s + l], cr.cell[s + l]);
-                  w[j] = best[j].worst();
-                  if (best[j].d[0] == d[l]) nn_leaf[j] = cr.leaf[s + l];
-                }
-              }
-            }
-#else
             for (size_t s = begin; s < end; ++s) {
               const double d = sq_dist_m2(p[0], p[1], p[2], cr.x[s], cr.y[s], cr.z[s]);
               if (d <= w[j]) {
@@ -562,7 +515,6 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
                 if (best[j].d[0] == d) nn_leaf[j] = cr.leaf[s];
               }
             }
-#endif
             comps[j] += static_cast<int64_t>(end - begin);
             m = std::max(m, w[j]);
           }
@@ -772,16 +724,6 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           for (const uint32_t leaf : collected) {
             const Leaf& lf = leaves_[leaf];
             const LeafIds& ids = leaf_ids_[leaf];
-#if LIDARNN_EXACT_AVX512
-            // the same distances in one vector per query, the points kept appended in lane order
-            const __m512d lx = _mm512_load_pd(lf.x), ly = _mm512_load_pd(lf.y), lz = _mm512_load_pd(lf.z);
-            __mmask8 keep = 0;
-            for (int j = 0; j < g; ++j) {
-              const __m512d dv = sq_dist_m2_v(q + 3 * gq[j], lx, ly, lz);
-              keep |= _mm512_cmp_pd_mask(dv, _mm512_set1_pd(keep2[j]), _CMP_LE_OQ);  // NaN padding: never
-            }
-            if (keep != 0) append_lanes(new_run, keep, lx, ly, lz, ids, leaf);
-#else
             for (int l = 0; l < ids.count; ++l) {
               bool keep = false;
               for (int j = 0; j < g; ++j) {
@@ -790,7 +732,6 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
               }
               if (keep) new_run.push(lf.x[l], lf.y[l], lf.z[l], ids.base, ids.cell[l], leaf);
             }
-#endif
           }
           new_run.group_end.push_back(static_cast<uint32_t>(qi));
           new_run.point_end.push_back(static_cast<uint32_t>(new_run.x.size()));

@@ -316,10 +316,9 @@ FrameReport Odometry::register_frame(const Frame& f) {
   icp::IcpResult r;
   Eigen::Isometry3d T = T_pred;
   // across the stages: same points, same engine; kept from frame to frame for its memory only
-  icp::SearchState& search_state = search_state_;
-  search_state.hint_base.clear();
-  search_state.hint_index.clear();
-  search_state.carry.reset();
+  search_state_.hint_base.clear();
+  search_state_.hint_index.clear();
+  search_state_.carry.reset();
   for (double th : stages) {
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
@@ -329,7 +328,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
           if (combined_) combined_->query(q, m, qo, res);
           else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
         },
-        targets_, query_.data(), rep.queries, T, o, &search_state);
+        targets_, query_.data(), rep.queries, T, o, &search_state_);
     rep.iterations += r.iterations;
     rep.computations += r.computations;
     rep.transform_ms += r.transform_ms;
