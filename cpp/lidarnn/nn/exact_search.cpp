@@ -48,6 +48,7 @@
 #endif
 
 #include "lidarnn/nn/brute_force.hpp"
+#include "lidarnn/nn/kd_order.hpp"
 
 namespace lidarnn::nn {
 
@@ -161,99 +162,37 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
     base_leaves_.push_back(std::move(bl));
   }
   // every base's runs, by their centres (of the float box: only the order uses them)
-  struct Centre {
-    float c[3];
-    uint32_t run;  // over all bases, in base order
-  };
   std::vector<uint32_t> run_first(1, 0);  // per base: its first run over all bases
   for (const auto& bl : base_leaves_) run_first.push_back(run_first.back() + static_cast<uint32_t>(bl->runs.size()));
   const size_t nl = run_first.back();
-  Buffer<Centre> cs;
-  Buffer<uint32_t> run_base;
-  cs.reserve(nl);
-  run_base.reserve(nl);
-  for (size_t bi = 0; bi < base_leaves_.size(); ++bi)
-    for (const Run& u : base_leaves_[bi]->runs) {
-      cs.push_back({{0.5f * u.lo[0] + 0.5f * u.hi[0], 0.5f * u.lo[1] + 0.5f * u.hi[1], 0.5f * u.lo[2] + 0.5f * u.hi[2]},
-                    static_cast<uint32_t>(cs.size())});
-      run_base.push_back(static_cast<uint32_t>(bi));
-    }
-
-  // 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
-  // kFanout^l (a node of the implicit tree) is compact: ranges are split at such multiples along
-  // their longest axis, as a k-d tree would, at the median of the centres: a histogram of kBins
-  // bins finds the bin holding the median, one branch-free pass scatters the range into the bins
-  // below, at and above it (measured: 15 % faster builds than a three-way swap partition, whose
-  // branches the data decides), and nth_element orders the median's bin only.
+  KdItems cs;
+  cs.resize(nl);
+  Buffer<uint32_t> run_base(nl);
   {
-    struct Box {
-      float lo[3] = {kFInf, kFInf, kFInf}, hi[3] = {-kFInf, -kFInf, -kFInf};
-      void add(const float* c) {
-        for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], c[a]), hi[a] = std::max(hi[a], c[a]);
+    size_t g = 0;
+    for (size_t bi = 0; bi < base_leaves_.size(); ++bi)
+      for (const Run& u : base_leaves_[bi]->runs) {
+        for (int a = 0; a < 3; ++a) cs.c[a][g] = 0.5f * u.lo[a] + 0.5f * u.hi[a];
+        cs.id[g] = static_cast<uint32_t>(g);
+        run_base[g++] = static_cast<uint32_t>(bi);
       }
-    };
-    size_t top_chunk = 1;  // leaves per child of the root
-    while (top_chunk * kFanout < nl) top_chunk *= kFanout;
-    struct Range {
-      size_t lo, hi, chunk;
-      Box box;  // of its centres
-    };
-    std::vector<Range> todo;
-    if (nl > kFanout) {
-      Box all;
-      for (size_t i = 0; i < nl; ++i) all.add(cs[i].c);
-      todo.push_back({0, nl, top_chunk, all});
-    }
-    Buffer<Centre> tmp(nl);
-    constexpr int kBins = 64;
-    while (!todo.empty()) {
-      const Range r = todo.back();
-      todo.pop_back();
-      const size_t chunks = (r.hi - r.lo + r.chunk - 1) / r.chunk;
-      if (chunks <= 1) {  // one node: order its children, unless they are leaves (a node's box
-        // does not depend on the order of its leaves)
-        if (r.chunk > kFanout) todo.push_back({r.lo, r.hi, r.chunk / kFanout, r.box});
-        continue;
-      }
-      const float* lo = r.box.lo;
-      const float* hi = r.box.hi;
-      int axis = 0;
-      for (int a = 1; a < 3; ++a) axis = hi[a] - lo[a] > hi[axis] - lo[axis] ? a : axis;
-      const size_t mid = r.lo + (chunks / 2) * r.chunk;
-      const float origin = lo[axis], extent = hi[axis] - lo[axis];
-      const float scale = extent > 0 ? kBins / extent : 0.0f;
-      auto bin = [&](const Centre& c) {
-        return std::min(kBins - 1, static_cast<int>((c.c[axis] - origin) * scale));
-      };
-      size_t hist[kBins] = {};
-      for (size_t i = r.lo; i < r.hi; ++i) ++hist[bin(cs[i])];
-      int split = 0;  // the bin holding position mid
-      size_t below = r.lo;
-      for (; below + hist[split] <= mid && split < kBins - 1; ++split) below += hist[split];
-      // bins < split, == split (around mid), > split, into tmp and back
-      const size_t lt = below, gt = below + hist[split];
-      size_t cur[3] = {r.lo, lt, gt};
-      for (size_t i = r.lo; i < r.hi; ++i) {
-        const int b = bin(cs[i]);
-        const int k = (b >= split) + (b > split);
-        tmp[cur[k]++] = cs[i];
-      }
-      std::copy(tmp.begin() + r.lo, tmp.begin() + r.hi, cs.begin() + r.lo);
-      // the split bin's centres are ordered exactly (it can hold a dense region's many)
-      if (gt - lt > 1)
-        std::nth_element(cs.begin() + lt, cs.begin() + mid, cs.begin() + gt,
-                         [axis](const Centre& x, const Centre& y) { return x.c[axis] < y.c[axis]; });
-      Box left, right;
-      for (size_t i = r.lo; i < mid; ++i) left.add(cs[i].c);
-      for (size_t i = mid; i < r.hi; ++i) right.add(cs[i].c);
-      todo.push_back({r.lo, mid, r.chunk, left});
-      todo.push_back({mid, r.hi, r.chunk, right});
-    }
   }
+  // 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
+  // kFanout^l (a node of the implicit tree) is compact: k-d median splits of their centres
+  // (nn/kd_order.hpp).
+  kd_order(cs, kFanout);
 
-  // 3. Leaves in that order, copied there from their bases: the leaves of a node are then next
-  // to each other in memory too (measured: twice as fast on the 145,000-point Helios bases as
-  // reading the points in scan order from the BaseSet). And their boxes (level 0).
+  // 3. Leaves in that order, and their boxes (level 0). A one-off engine copies the leaves
+  // there from their bases, so that the leaves of a node are next to each other in memory too
+  // (measured: twice as fast on the 145,000-point Helios bases as reading the points in scan
+  // order from the BaseSet). An engine built with `reuse` is one of a sequence of rebuilds (an
+  // odometry, at every new base), where the copy is paid again and again for the kept bases: it
+  // points at its bases' leaves instead (measured, bench/odometry_stages.cpp: 0.4-0.7 ms less per
+  // rebuild over 12,000 leaves, the same search time; on dense real bases whole-scan queries
+  // were up to 10-25 % slower that way, hence the copy for one-off engines).
+  const bool share = reuse != nullptr;
+  own_leaves_.clear();
+  if (!share) own_leaves_.resize(nl);
   leaves_.resize(nl);  // every element is written below (Buffer leaves them uninitialised)
   leaf_ids_.resize(nl);
   leaf_of_run_.resize(nl);
@@ -264,10 +203,15 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   level_size_.push_back(nl);
   for (Siblings& s : boxes_[0]) clear(s);
   for (size_t i = 0; i < nl; ++i) {
-    const uint32_t g = cs[i].run, bi = run_base[g], r = g - run_first_[bi];
+    const uint32_t g = cs.id[i], bi = run_base[g], r = g - run_first_[bi];
     const BaseLeaves& bl = *base_leaves_[bi];
     leaf_of_run_[g] = static_cast<int32_t>(i);
-    std::memcpy(&leaves_[i], &bl.leaves[r], sizeof(Leaf));
+    if (share) {
+      leaves_[i] = &bl.leaves[r];
+    } else {
+      std::memcpy(&own_leaves_[i], &bl.leaves[r], sizeof(Leaf));
+      leaves_[i] = &own_leaves_[i];
+    }
     leaf_ids_[i] = bl.ids[r];
     leaf_ids_[i].base = static_cast<int32_t>(bi);
     const Run& u = bl.runs[r];
@@ -468,7 +412,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         // Every leaf visited is offered to every query of the group: distances of its kBlock
         // points to each query (the same operations as sq_dist_m2), each query keeping its own k best.
         auto visit_leaf = [&](size_t leaf) {
-          const Leaf& lf = leaves_[leaf];
+          const Leaf& lf = *leaves_[leaf];
           const LeafIds& ids = leaf_ids_[leaf];
           double m = 0;
           for (int j = 0; j < g; ++j) {
@@ -722,7 +666,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           materialize();
           // of the leaves collected, the points within some query's reach of where it is now
           for (const uint32_t leaf : collected) {
-            const Leaf& lf = leaves_[leaf];
+            const Leaf& lf = *leaves_[leaf];
             const LeafIds& ids = leaf_ids_[leaf];
             for (int l = 0; l < ids.count; ++l) {
               bool keep = false;

@@ -81,7 +81,8 @@ struct ExactCarry {
 class ExactSearch {
  public:
   /// reuse: an earlier engine; the leaves of bases with the same BaseFrameView::key are taken
-  /// from it, not recomputed (the tree over all leaves is always built anew).
+  /// from it, not recomputed (the tree over all leaves is always built anew), and the new engine
+  /// reads every leaf where its base keeps it instead of copying it into the tree's order.
   explicit ExactSearch(const BaseSet& bases, const ExactSearch* reuse = nullptr);
   /// q_world: n x 3 row-major. Throws lidarnn::Error on bad options.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
@@ -147,7 +148,9 @@ class ExactSearch {
   // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one node.
   std::vector<Buffer<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
-  Buffer<Leaf> leaves_;  ///< in the tree's order
+  /// in the tree's order: each in own_leaves_ (a one-off engine) or in its base's BaseLeaves
+  Buffer<const Leaf*> leaves_;
+  Buffer<Leaf> own_leaves_;  ///< copies in the tree's order (empty for an engine built with reuse)
   Buffer<LeafIds> leaf_ids_;  ///< the same order
   // for QueryOptions::hint_base / hint_index: cell c of base b is in run
   // base_leaves_[b]->run_of_cell[c] of that base, that is leaf leaf_of_run_[run_first_[b] + run]

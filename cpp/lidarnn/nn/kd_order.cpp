@@ -1,0 +1,322 @@
+// A median split is a selection: put the item of rank m of a range in place, the smaller ones
+// before it. Here, as in Floyd and Rivest's select, a sorted sample of the range gives two
+// pivots that bracket rank m with high probability; one stable pass moves the items below,
+// between and above them (with AVX-512, sixteen items per step compressed into the three
+// outputs); the selection goes on in the part holding rank m, which is about a quarter of the
+// range, until it is small enough for nth_element. Measured on 14,400 leaves (bench/nn_query.cpp
+// builds): the order took 1.5 ms with the previous histogram-and-scatter split, whose passes
+// moved 16-byte items one at a time.
+#include "lidarnn/nn/kd_order.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <limits>
+#include <vector>
+
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#define LIDARNN_KD_AVX512 1
+#endif
+
+namespace lidarnn::nn {
+
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr size_t kSmall = 64;  // ranges up to this size are selected by nth_element
+constexpr int kSamples = 64;
+constexpr int kReach = 8;  // pivots kReach sample ranks either side of m: about 2 sigma at 64
+
+struct Box {
+  float lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf};
+};
+
+// a total order of float bit patterns that agrees with < on finite floats (-0 before +0)
+inline uint32_t order_bits(float f) {
+  uint32_t u;
+  std::memcpy(&u, &f, 4);
+  return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+}
+
+class Orderer {
+ public:
+  Orderer(KdItems& it, size_t n) {
+    for (int a = 0; a < 3; ++a) c_[a] = it.c[a].data();
+    id_ = it.id.data();
+    // scratch for the middle and upper parts of a pass (+16: a vector store past the end)
+    for (auto& s : mid_) s.resize(n + 16);
+    for (auto& s : up_) s.resize(n + 16);
+    mid_id_.resize(n + 16);
+    up_id_.resize(n + 16);
+  }
+
+  Box box(size_t lo, size_t hi) const {
+    Box b;
+    for (int a = 0; a < 3; ++a) {
+      const float* v = c_[a];
+      size_t i = lo;
+      float mn = kInf, mx = -kInf;
+#if LIDARNN_KD_AVX512
+      const __m512 inf = _mm512_set1_ps(kInf), ninf = _mm512_set1_ps(-kInf);
+      __m512 vmn = inf, vmx = ninf;
+      for (; i < hi; i += 16) {
+        const size_t left = hi - i;
+        const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+        vmn = _mm512_min_ps(vmn, _mm512_mask_loadu_ps(inf, t, v + i));
+        vmx = _mm512_max_ps(vmx, _mm512_mask_loadu_ps(ninf, t, v + i));
+      }
+      mn = _mm512_reduce_min_ps(vmn);
+      mx = _mm512_reduce_max_ps(vmx);
+#else
+      for (; i < hi; ++i) mn = std::min(mn, v[i]), mx = std::max(mx, v[i]);
+#endif
+      b.lo[a] = mn;
+      b.hi[a] = mx;
+    }
+    return b;
+  }
+
+  // afterwards every item of [lo, m) is <= every item of [m, hi) on `axis`
+  void select(size_t lo, size_t hi, size_t m, int axis) {
+    const float* key = c_[axis];
+    while (hi - lo > kSmall) {
+      const size_t n = hi - lo;
+      float smp[kSamples];
+      uint32_t key32[kSamples];
+      uint8_t rank[kSamples];
+      for (int j = 0; j < kSamples; ++j) {
+        smp[j] = key[lo + (static_cast<size_t>(j) * n) / kSamples];
+        key32[j] = unique_key(smp[j], static_cast<unsigned>(j));
+      }
+      rank_small(key32, kSamples, rank);
+      const int r = static_cast<int>(((m - lo) * kSamples) / n);
+      float p1 = -kInf, p2 = kInf;
+      for (int j = 0; j < kSamples; ++j) {
+        if (rank[j] == r - kReach) p1 = smp[j];
+        if (rank[j] == r + kReach) p2 = smp[j];
+      }
+      // keys within 64 float steps are ranked by position (unique_key): the two may come out
+      // reversed, and the three parts must not overlap
+      if (p2 < p1) std::swap(p1, p2);
+      size_t n0, n1;
+      partition(lo, hi, axis, p1, p2, n0, n1);
+      const size_t a = lo + n0, b = a + n1;
+      if (m < a) {
+        hi = a;  // the sample missed low (p1 is an item of the range, so a < hi: progress)
+      } else if (m >= b) {
+        lo = b;  // missed high (likewise b > lo)
+      } else {
+        if (p1 == p2) return;  // [a, b) all equal p1: any split of it is ordered
+        if (n1 == n) {         // no progress (few distinct values): nth_element on all of it
+          select_packed(lo, hi, m, axis);
+          return;
+        }
+        lo = a;
+        hi = b;
+      }
+    }
+    if (hi - lo < 2) return;
+    uint32_t key32[kSmall];
+    uint8_t rank[kSmall];
+    for (size_t i = lo; i < hi; ++i) key32[i - lo] = unique_key(key[i], static_cast<unsigned>(i - lo));
+    rank_small(key32, hi - lo, rank);
+    uint64_t first = 0;  // bit i: item lo + i goes before m
+    for (size_t i = 0; i < hi - lo; ++i) first |= static_cast<uint64_t>(rank[i] < m - lo) << i;
+    split_by_mask(lo, hi, first);
+  }
+
+ private:
+  // The keys of at most 64 items made distinct: the order bits with their low 6 bits replaced
+  // by the item's position. Items within 64 float steps of each other (about 1e-5 relative)
+  // are ordered by position, not by key: the tree's boxes come from the leaves themselves, so
+  // this changes no bound, and it halves the ranking's compares.
+  static uint32_t unique_key(float f, unsigned pos) { return (order_bits(f) & ~63u) | pos; }
+
+  // rank[i]: the place of key32[i] among key32[0..n) (n <= 64, keys distinct)
+  static void rank_small(const uint32_t* key32, size_t n, uint8_t* rank) {
+#if LIDARNN_KD_AVX512
+    __m512i k[4];
+    const int nv = static_cast<int>((n + 15) / 16);
+    for (int v = 0; v < nv; ++v) {
+      const size_t left = n - 16 * v;
+      const __mmask16 valid = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+      // absent lanes hold the largest key, which no key is above
+      k[v] = _mm512_mask_loadu_epi32(_mm512_set1_epi32(-1), valid, key32 + 16 * v);
+    }
+    for (size_t i = 0; i < n; ++i) {
+      const __m512i b = _mm512_set1_epi32(static_cast<int>(key32[i]));
+      unsigned cnt = 0;
+      for (int v = 0; v < nv; ++v) cnt += static_cast<unsigned>(__builtin_popcount(_mm512_cmplt_epu32_mask(k[v], b)));
+      rank[i] = static_cast<uint8_t>(cnt);
+    }
+#else
+    uint32_t p[kSmall];
+    std::copy(key32, key32 + n, p);
+    std::sort(p, p + n);
+    for (size_t j = 0; j < n; ++j) rank[p[j] & 63u] = static_cast<uint8_t>(j);
+#endif
+  }
+
+  // stable: the items whose bit is set in `first` before the others (hi - lo <= 64)
+  void split_by_mask(size_t lo, size_t hi, uint64_t first) {
+    size_t o0 = lo, o2 = 0;
+#if LIDARNN_KD_AVX512
+    for (size_t i = lo; i < hi; i += 16) {
+      const size_t left = hi - i;
+      const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+      const __mmask16 m0 = static_cast<__mmask16>((first >> (i - lo)) & t);
+      const __mmask16 m2 = static_cast<__mmask16>(t & ~m0);
+      const unsigned c0 = static_cast<unsigned>(__builtin_popcount(m0));
+      const __mmask16 s0 = static_cast<__mmask16>((1u << c0) - 1u);
+      __m512 v[3];
+      for (int a = 0; a < 3; ++a) v[a] = _mm512_maskz_loadu_ps(t, c_[a] + i);
+      const __m512i vi = _mm512_maskz_loadu_epi32(t, id_ + i);
+      for (int a = 0; a < 3; ++a) {
+        _mm512_mask_storeu_ps(c_[a] + o0, s0, _mm512_maskz_compress_ps(m0, v[a]));
+        _mm512_storeu_ps(up_[a].data() + o2, _mm512_maskz_compress_ps(m2, v[a]));
+      }
+      _mm512_mask_storeu_epi32(id_ + o0, s0, _mm512_maskz_compress_epi32(m0, vi));
+      _mm512_storeu_si512(up_id_.data() + o2, _mm512_maskz_compress_epi32(m2, vi));
+      o0 += c0;
+      o2 += static_cast<unsigned>(__builtin_popcount(m2));
+    }
+#else
+    for (size_t i = lo; i < hi; ++i) {  // branch-free: both places written, one advances
+      const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
+      const uint32_t d = id_[i];
+      const bool f = (first >> (i - lo)) & 1u;
+      c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
+      up_[0][o2] = x, up_[1][o2] = y, up_[2][o2] = z, up_id_[o2] = d;
+      o0 += f;
+      o2 += !f;
+    }
+#endif
+    for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
+    std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
+  }
+
+  // nth_element on (key, position) packed in 64 bits, then the same stable split
+  void select_packed(size_t lo, size_t hi, size_t m, int axis) {
+    const size_t n = hi - lo;
+    packed_.resize(n);
+    const float* key = c_[axis];
+    for (size_t i = 0; i < n; ++i) packed_[i] = (uint64_t{order_bits(key[lo + i])} << 32) | i;
+    std::vector<uint64_t> sorted = packed_;
+    std::nth_element(sorted.begin(), sorted.begin() + (m - lo), sorted.end());
+    const uint64_t cut = sorted[m - lo];
+    size_t o0 = lo, o2 = 0;
+    for (size_t i = lo; i < hi; ++i) {
+      const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
+      const uint32_t d = id_[i];
+      if (packed_[i - lo] < cut) {
+        c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
+        ++o0;
+      } else {
+        up_[0][o2] = x, up_[1][o2] = y, up_[2][o2] = z, up_id_[o2] = d;
+        ++o2;
+      }
+    }
+    for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
+    std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
+  }
+
+  // Stable three-way partition of [lo, hi) by c[axis]: below p1 (written in place, from lo:
+  // a write never passes the read), p1 .. p2 and above p2 (into scratch, then copied back).
+  void partition(size_t lo, size_t hi, int axis, float p1, float p2, size_t& n0, size_t& n1) {
+    const float* key = c_[axis];
+    float* mf[3] = {mid_[0].data(), mid_[1].data(), mid_[2].data()};
+    float* uf[3] = {up_[0].data(), up_[1].data(), up_[2].data()};
+    uint32_t* mi = mid_id_.data();
+    uint32_t* ui = up_id_.data();
+    size_t o0 = lo, o1 = 0, o2 = 0;
+    size_t i = lo;
+#if LIDARNN_KD_AVX512
+    const __m512 vp1 = _mm512_set1_ps(p1), vp2 = _mm512_set1_ps(p2);
+    for (; i < hi; i += 16) {
+      const size_t left = hi - i;
+      const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+      const __m512 k = _mm512_maskz_loadu_ps(t, key + i);
+      const __mmask16 m0 = _mm512_mask_cmp_ps_mask(t, k, vp1, _CMP_LT_OQ);
+      const __mmask16 m2 = _mm512_mask_cmp_ps_mask(t, k, vp2, _CMP_GT_OQ);
+      const __mmask16 m1 = static_cast<__mmask16>(t & ~(m0 | m2));
+      const unsigned c0 = static_cast<unsigned>(__builtin_popcount(m0));
+      const unsigned c1 = static_cast<unsigned>(__builtin_popcount(m1));
+      const unsigned c2 = static_cast<unsigned>(__builtin_popcount(m2));
+      // the in-place part is stored under a mask: it must not write past its count
+      const __mmask16 s0 = static_cast<__mmask16>((1u << c0) - 1u);
+      __m512 v[3];
+      for (int a = 0; a < 3; ++a) v[a] = _mm512_maskz_loadu_ps(t, c_[a] + i);
+      const __m512i vi = _mm512_maskz_loadu_epi32(t, id_ + i);
+      for (int a = 0; a < 3; ++a) {
+        _mm512_mask_storeu_ps(c_[a] + o0, s0, _mm512_maskz_compress_ps(m0, v[a]));
+        _mm512_storeu_ps(mf[a] + o1, _mm512_maskz_compress_ps(m1, v[a]));
+        _mm512_storeu_ps(uf[a] + o2, _mm512_maskz_compress_ps(m2, v[a]));
+      }
+      _mm512_mask_storeu_epi32(id_ + o0, s0, _mm512_maskz_compress_epi32(m0, vi));
+      _mm512_storeu_si512(mi + o1, _mm512_maskz_compress_epi32(m1, vi));
+      _mm512_storeu_si512(ui + o2, _mm512_maskz_compress_epi32(m2, vi));
+      o0 += c0, o1 += c1, o2 += c2;
+    }
+#else
+    for (; i < hi; ++i) {  // branch-free: all three places written, one advances
+      const float k = key[i];
+      const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
+      const uint32_t d = id_[i];
+      const bool below = k < p1, above = k > p2;  // NaN in the middle, as the vector compare
+      c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
+      mf[0][o1] = x, mf[1][o1] = y, mf[2][o1] = z, mi[o1] = d;
+      uf[0][o2] = x, uf[1][o2] = y, uf[2][o2] = z, ui[o2] = d;
+      o0 += below;
+      o1 += !below && !above;
+      o2 += above;
+    }
+#endif
+    for (int a = 0; a < 3; ++a) {
+      std::memcpy(c_[a] + o0, mf[a], o1 * sizeof(float));
+      std::memcpy(c_[a] + o0 + o1, uf[a], o2 * sizeof(float));
+    }
+    std::memcpy(id_ + o0, mi, o1 * sizeof(uint32_t));
+    std::memcpy(id_ + o0 + o1, ui, o2 * sizeof(uint32_t));
+    n0 = o0 - lo;
+    n1 = o1;
+  }
+
+  float* c_[3];
+  uint32_t* id_;
+  Buffer<float> mid_[3], up_[3];
+  Buffer<uint32_t> mid_id_, up_id_;
+  std::vector<uint64_t> packed_;
+};
+
+}  // namespace
+
+void kd_order(KdItems& items, size_t fanout) {
+  const size_t n = items.size();
+  if (n <= fanout || fanout < 2) return;
+  Orderer ord(items, n);
+  size_t top_chunk = 1;  // items per child of the root
+  while (top_chunk * fanout < n) top_chunk *= fanout;
+  struct Range {
+    size_t lo, hi, chunk;
+    Box box;  // of its centres
+  };
+  std::vector<Range> todo;
+  todo.push_back({0, n, top_chunk, ord.box(0, n)});
+  while (!todo.empty()) {
+    const Range r = todo.back();
+    todo.pop_back();
+    const size_t chunks = (r.hi - r.lo + r.chunk - 1) / r.chunk;
+    if (chunks <= 1) {  // one node: order its children, unless they are the lowest level's
+      if (r.chunk > fanout) todo.push_back({r.lo, r.hi, r.chunk / fanout, r.box});
+      continue;
+    }
+    int axis = 0;
+    for (int a = 1; a < 3; ++a) axis = r.box.hi[a] - r.box.lo[a] > r.box.hi[axis] - r.box.lo[axis] ? a : axis;
+    const size_t mid = r.lo + (chunks / 2) * r.chunk;
+    ord.select(r.lo, r.hi, mid, axis);
+    todo.push_back({r.lo, mid, r.chunk, ord.box(r.lo, mid)});
+    todo.push_back({mid, r.hi, r.chunk, ord.box(mid, r.hi)});
+  }
+}
+
+}  // namespace lidarnn::nn
