@@ -2,10 +2,11 @@
 // before it. Here, as in Floyd and Rivest's select, a sorted sample of the range gives two
 // pivots that bracket rank m with high probability; one stable pass moves the items below,
 // between and above them (with AVX-512, sixteen items per step compressed into the three
-// outputs); the selection goes on in the part holding rank m, which is about a quarter of the
-// range, until it is small enough for nth_element. Measured on 14,400 leaves (bench/nn_query.cpp
-// builds): the order took 1.5 ms with the previous histogram-and-scatter split, whose passes
-// moved 16-byte items one at a time.
+// outputs); the selection goes on in the part holding rank m, about a quarter of the range,
+// until at most 64 items are left, which are ranked against each other in vectors. Measured on
+// the 14,381 leaves of five simulated 16 x 900 bases (the exact engine's build, minimum of 40):
+// 0.97 ms, against 1.48 ms for the previous split (a histogram, then a scatter moving 16-byte
+// items one at a time, then nth_element in the median's bin).
 #include "lidarnn/nn/kd_order.hpp"
 
 #include <algorithm>
