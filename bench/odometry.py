@@ -220,7 +220,10 @@ def main() -> int:
                 ms = np.min([r[1] for r in runs], axis=0)
                 if extra:
                     sm = np.min([r[3]["search_match_ms"] for r in runs], axis=0)
-                    extra = [{"search_match_ms_median": float(np.median(sm[1:]))}]
+                    # the goal is per frame: the mean and the worst frame with the median
+                    extra = [{"search_match_ms_median": float(np.median(sm[1:])),
+                              "search_match_ms_mean": float(np.mean(sm[1:])),
+                              "search_match_ms_max": float(np.max(sm[1:]))}]
                 acc = pipeline.evaluate(stamps, poses, *gt)
                 row = {"workload": f"sim-{scene}-{speed:g}mps-{yaw:g}dps", "peer": name,
                        "frames": len(frames), "frame_points": int(frames[0].valid.size),
@@ -230,7 +233,9 @@ def main() -> int:
                        "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc,
                        **(extra[0] if extra else {})}
                 rows.append(row)
-                sm = f" (search + matching {extra[0]['search_match_ms_median']:.1f})" if extra else ""
+                sm = (f" (search + matching {extra[0]['search_match_ms_median']:.1f}, mean "
+                      f"{extra[0]['search_match_ms_mean']:.1f}, max {extra[0]['search_match_ms_max']:.1f})"
+                      if extra else "")
                 print(f"{row['workload']:28s} {name:15s} {row['ms_per_frame_median']:8.1f} ms{sm} "
                       f"ATE {acc['ate_m']:.3f} m drift {acc['drift_pct']:.2f} %", file=sys.stderr)
     pair = hdl32_pair()
