@@ -63,7 +63,7 @@ sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanit
 
 bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp (BENCHMARK.md)
 	$(PY) -m pip install -q ".[bench]"
-	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py -o bench/results/odometry.json
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py --reps 5 -o bench/results/odometry.json
 
 # The compiled module built with ASan + UBSan, loaded by the venv's Python with libasan preloaded;
 # leak checks off (the interpreter keeps its objects to the end by design).
