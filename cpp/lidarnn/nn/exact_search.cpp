@@ -187,9 +187,9 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   // (measured: twice as fast on the 145,000-point Helios bases as reading the points in scan
   // order from the BaseSet). An engine built with `reuse` is one of a sequence of rebuilds (an
   // odometry, at every new base), where the copy is paid again and again for the kept bases: it
-  // points at its bases' leaves instead (measured, bench/odometry_stages.cpp: 0.4-0.7 ms less per
-  // rebuild over 12,000 leaves, the same search time; on dense real bases whole-scan queries
-  // were up to 10-25 % slower that way, hence the copy for one-off engines).
+  // points at its bases' leaves instead (measured on the simulated drives at 10 and 20 m/s: the
+  // rebuild over 12,000 leaves 0.3-0.4 ms shorter, the same search time; but the whole-scan
+  // query on the dense Helios bases 17 % slower that way, hence the copy for one-off engines).
   const bool share = reuse != nullptr;
   own_leaves_.clear();
   if (!share) own_leaves_.resize(nl);

@@ -24,7 +24,7 @@ namespace lidarnn::nn {
 namespace {
 
 constexpr float kInf = std::numeric_limits<float>::infinity();
-constexpr size_t kSmall = 64;  // ranges up to this size are selected by nth_element
+constexpr size_t kSmall = 64;  // ranges up to this size are ranked item against item (rank_small)
 constexpr int kSamples = 64;
 constexpr int kReach = 8;  // pivots kReach sample ranks either side of m: about 2 sigma at 64
 

@@ -26,7 +26,8 @@ struct KdItems {
 /// Reorders `items` so that every run of fanout^l items starting at a multiple of fanout^l
 /// (l >= 1) holds the items of one node of a k-d tree: a range is split at such a multiple (the
 /// one nearest its middle) along the longest axis of its centres' box, every item before the
-/// split at most every item after it on that axis. The order within a run of `fanout` items
+/// split at most every item after it on that axis (within 64 float steps, where ranges of up to
+/// 64 items order such near-ties by position). The order within a run of `fanout` items
 /// (the children of one node of the lowest level) is left as it comes. Deterministic: the same
 /// items in the same order give the same order, with or without the vector kernel.
 void kd_order(KdItems& items, size_t fanout);
