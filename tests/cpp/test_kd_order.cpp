@@ -87,15 +87,19 @@ void expect_kd(const std::vector<float>& xyz, const KdItems& it, size_t fanout) 
   EXPECT_GT(splits, 0u);
 }
 
+void order_and_check(const std::vector<float>& xyz, size_t fanout = 8) {
+  KdItems it = make(xyz);
+  kd_order(it, fanout);
+  expect_kd(xyz, it, fanout);
+}
+
 TEST(KdOrder, RandomCloudsOfManySizes) {
   std::mt19937 rng(21);
   std::normal_distribution<float> g(0.0f, 10.0f);
   for (size_t n : {2, 8, 9, 63, 64, 65, 100, 511, 512, 513, 4097, 14400}) {
     std::vector<float> xyz(3 * n);
     for (size_t i = 0; i < n; ++i) xyz[3 * i] = g(rng), xyz[3 * i + 1] = 0.5f * g(rng), xyz[3 * i + 2] = 0.1f * g(rng);
-    KdItems it = make(xyz);
-    kd_order(it, 8);
-    expect_kd(xyz, it, 8);
+    order_and_check(xyz);
   }
 }
 
@@ -103,15 +107,10 @@ TEST(KdOrder, DuplicatesAndFewDistinctValues) {
   std::mt19937 rng(22);
   std::uniform_int_distribution<int> pick(0, 3);
   for (size_t n : {70, 1000, 9000}) {
-    std::vector<float> same(3 * n, 1.5f);  // every centre the same
-    KdItems a = make(same);
-    kd_order(a, 8);
-    expect_kd(same, a, 8);
+    order_and_check(std::vector<float>(3 * n, 1.5f));  // every centre the same
     std::vector<float> few(3 * n);  // four values per axis (an axis-aligned simulated wall)
     for (auto& v : few) v = 0.25f * static_cast<float>(pick(rng));
-    KdItems b = make(few);
-    kd_order(b, 8);
-    expect_kd(few, b, 8);
+    order_and_check(few);
   }
 }
 
@@ -127,9 +126,7 @@ TEST(KdOrder, FarFromTheOriginWhereFloatsAreCoarse) {
     xyz[3 * i + 1] = static_cast<float>(-2.1e6 + u(rng));
     xyz[3 * i + 2] = static_cast<float>(3.0e4 + 0.1 * u(rng));
   }
-  KdItems it = make(xyz);
-  kd_order(it, 8);
-  expect_kd(xyz, it, 8);
+  order_and_check(xyz);
 }
 
 TEST(KdOrder, DeterministicAndOtherFanouts) {
@@ -142,11 +139,7 @@ TEST(KdOrder, DeterministicAndOtherFanouts) {
   kd_order(a, 8);
   kd_order(b, 8);
   EXPECT_EQ(std::vector<uint32_t>(a.id.begin(), a.id.end()), std::vector<uint32_t>(b.id.begin(), b.id.end()));
-  for (size_t fanout : {2, 4, 16}) {
-    KdItems c = make(xyz);
-    kd_order(c, fanout);
-    expect_kd(xyz, c, fanout);
-  }
+  for (size_t fanout : {2, 4, 16}) order_and_check(xyz, fanout);
 }
 
 }  // namespace

@@ -6,7 +6,9 @@
 // until at most 64 items are left, which are ranked against each other in vectors. Measured on
 // the 14,381 leaves of five simulated 16 x 900 bases (the exact engine's build, minimum of 40):
 // 0.97 ms, against 1.48 ms for the previous split (a histogram, then a scatter moving 16-byte
-// items one at a time, then nth_element in the median's bin).
+// items one at a time, then nth_element in the median's bin). Without AVX-512 the same steps
+// run as scalar loops (the same order results): about 2 ms for 13,600 centres alone, where
+// the vector kernel takes 0.7 ms, so a build without AVX-512 is slower than before this split.
 #include "lidarnn/nn/kd_order.hpp"
 
 #include <algorithm>
@@ -15,6 +17,10 @@
 #include <vector>
 
 #if defined(__AVX512F__)
+#if defined(__GNUC__) && !defined(__clang__)
+// GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug 105593)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #include <immintrin.h>
 #define LIDARNN_KD_AVX512 1
 #endif
@@ -69,7 +75,14 @@ class Orderer {
       mn = _mm512_reduce_min_ps(vmn);
       mx = _mm512_reduce_max_ps(vmx);
 #else
-      for (; i < hi; ++i) mn = std::min(mn, v[i]), mx = std::max(mx, v[i]);
+      // eight independent minima and maxima: one chain would wait on each compare in turn
+      float mns[8], mxs[8];
+      std::fill(mns, mns + 8, kInf);
+      std::fill(mxs, mxs + 8, -kInf);
+      for (; i + 8 <= hi; i += 8)
+        for (int l = 0; l < 8; ++l) mns[l] = std::min(mns[l], v[i + l]), mxs[l] = std::max(mxs[l], v[i + l]);
+      for (; i < hi; ++i) mns[0] = std::min(mns[0], v[i]), mxs[0] = std::max(mxs[0], v[i]);
+      for (int l = 0; l < 8; ++l) mn = std::min(mn, mns[l]), mx = std::max(mx, mxs[l]);
 #endif
       b.lo[a] = mn;
       b.hi[a] = mx;
@@ -151,17 +164,18 @@ class Orderer {
       rank[i] = static_cast<uint8_t>(cnt);
     }
 #else
-    uint32_t p[kSmall];
-    std::copy(key32, key32 + n, p);
-    std::sort(p, p + n);
-    for (size_t j = 0; j < n; ++j) rank[p[j] & 63u] = static_cast<uint8_t>(j);
+    for (size_t i = 0; i < n; ++i) {  // the same counts; the compiler vectorises the inner loop
+      unsigned cnt = 0;
+      for (size_t j = 0; j < n; ++j) cnt += key32[j] < key32[i];
+      rank[i] = static_cast<uint8_t>(cnt);
+    }
 #endif
   }
 
   // stable: the items whose bit is set in `first` before the others (hi - lo <= 64)
   void split_by_mask(size_t lo, size_t hi, uint64_t first) {
-    size_t o0 = lo, o2 = 0;
 #if LIDARNN_KD_AVX512
+    size_t o0 = lo, o2 = 0;
     for (size_t i = lo; i < hi; i += 16) {
       const size_t left = hi - i;
       const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
@@ -181,17 +195,27 @@ class Orderer {
       o0 += c0;
       o2 += static_cast<unsigned>(__builtin_popcount(m2));
     }
+    for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
+    std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
 #else
-    for (size_t i = lo; i < hi; ++i) {  // branch-free: both places written, one advances
+    split_stable(lo, hi, [&](size_t i) { return ((first >> (i - lo)) & 1u) != 0; });
+#endif
+  }
+
+  // stable: the items i of [lo, hi) for which first(i) holds before the others. Branch-free:
+  // both places are written and one advances (a write to the first never passes the read).
+  template <class First>
+  void split_stable(size_t lo, size_t hi, First first) {
+    size_t o0 = lo, o2 = 0;
+    for (size_t i = lo; i < hi; ++i) {
       const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
       const uint32_t d = id_[i];
-      const bool f = (first >> (i - lo)) & 1u;
+      const bool f = first(i);
       c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
       up_[0][o2] = x, up_[1][o2] = y, up_[2][o2] = z, up_id_[o2] = d;
       o0 += f;
       o2 += !f;
     }
-#endif
     for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
     std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
   }
@@ -205,20 +229,7 @@ class Orderer {
     std::vector<uint64_t> sorted = packed_;
     std::nth_element(sorted.begin(), sorted.begin() + (m - lo), sorted.end());
     const uint64_t cut = sorted[m - lo];
-    size_t o0 = lo, o2 = 0;
-    for (size_t i = lo; i < hi; ++i) {
-      const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
-      const uint32_t d = id_[i];
-      if (packed_[i - lo] < cut) {
-        c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
-        ++o0;
-      } else {
-        up_[0][o2] = x, up_[1][o2] = y, up_[2][o2] = z, up_id_[o2] = d;
-        ++o2;
-      }
-    }
-    for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
-    std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
+    split_stable(lo, hi, [&](size_t i) { return packed_[i - lo] < cut; });
   }
 
   // Stable three-way partition of [lo, hi) by c[axis]: below p1 (written in place, from lo:
@@ -259,17 +270,20 @@ class Orderer {
       o0 += c0, o1 += c1, o2 += c2;
     }
 #else
-    for (; i < hi; ++i) {  // branch-free: all three places written, one advances
+    for (; i < hi; ++i) {
       const float k = key[i];
       const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
       const uint32_t d = id_[i];
-      const bool below = k < p1, above = k > p2;  // NaN in the middle, as the vector compare
-      c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
-      mf[0][o1] = x, mf[1][o1] = y, mf[2][o1] = z, mi[o1] = d;
-      uf[0][o2] = x, uf[1][o2] = y, uf[2][o2] = z, ui[o2] = d;
-      o0 += below;
-      o1 += !below && !above;
-      o2 += above;
+      if (k < p1) {
+        c_[0][o0] = x, c_[1][o0] = y, c_[2][o0] = z, id_[o0] = d;
+        ++o0;
+      } else if (k > p2) {
+        uf[0][o2] = x, uf[1][o2] = y, uf[2][o2] = z, ui[o2] = d;
+        ++o2;
+      } else {  // NaN in the middle, as the vector compare
+        mf[0][o1] = x, mf[1][o1] = y, mf[2][o1] = z, mi[o1] = d;
+        ++o1;
+      }
     }
 #endif
     for (int a = 0; a < 3; ++a) {
