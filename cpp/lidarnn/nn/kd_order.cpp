@@ -68,8 +68,7 @@ class Orderer {
       const __m512 inf = _mm512_set1_ps(kInf), ninf = _mm512_set1_ps(-kInf);
       __m512 vmn = inf, vmx = ninf;
       for (; i < hi; i += 16) {
-        const size_t left = hi - i;
-        const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+        const __mmask16 t = lanes(hi - i);
         vmn = _mm512_min_ps(vmn, _mm512_mask_loadu_ps(inf, t, v + i));
         vmx = _mm512_max_ps(vmx, _mm512_mask_loadu_ps(ninf, t, v + i));
       }
@@ -152,12 +151,8 @@ class Orderer {
 #if LIDARNN_KD_AVX512
     __m512i k[4];
     const int nv = static_cast<int>((n + 15) / 16);
-    for (int v = 0; v < nv; ++v) {
-      const size_t left = n - 16 * v;
-      const __mmask16 valid = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
-      // absent lanes hold the largest key, which no key is above
-      k[v] = _mm512_mask_loadu_epi32(_mm512_set1_epi32(-1), valid, key32 + 16 * v);
-    }
+    for (int v = 0; v < nv; ++v)  // absent lanes hold the largest key, which no key is above
+      k[v] = _mm512_mask_loadu_epi32(_mm512_set1_epi32(-1), lanes(n - 16 * v), key32 + 16 * v);
     for (size_t i = 0; i < n; ++i) {
       const __m512i b = _mm512_set1_epi32(static_cast<int>(key32[i]));
       unsigned cnt = 0;
@@ -173,28 +168,43 @@ class Orderer {
 #endif
   }
 
+#if LIDARNN_KD_AVX512
+  static __mmask16 lanes(size_t left) {  // the lanes of a block with `left` items to go
+    return left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+  }
+
+  // The items of one block [i, i + 16) (lanes t) moved by class: m0 compressed into place at o0
+  // (under a mask: it must not write past its count; a write never passes the read), m1 into
+  // the middle scratch at o1 (if kMiddle), m2 into the upper scratch at o2.
+  template <bool kMiddle>
+  void move_block(size_t i, __mmask16 t, __mmask16 m0, __mmask16 m1, __mmask16 m2, size_t& o0,
+                  size_t& o1, size_t& o2) {
+    const unsigned c0 = static_cast<unsigned>(__builtin_popcount(m0));
+    const __mmask16 s0 = static_cast<__mmask16>((1u << c0) - 1u);
+    for (int a = 0; a < 3; ++a) {
+      const __m512 v = _mm512_maskz_loadu_ps(t, c_[a] + i);
+      _mm512_mask_storeu_ps(c_[a] + o0, s0, _mm512_maskz_compress_ps(m0, v));
+      if (kMiddle) _mm512_storeu_ps(mid_[a].data() + o1, _mm512_maskz_compress_ps(m1, v));
+      _mm512_storeu_ps(up_[a].data() + o2, _mm512_maskz_compress_ps(m2, v));
+    }
+    const __m512i vi = _mm512_maskz_loadu_epi32(t, id_ + i);
+    _mm512_mask_storeu_epi32(id_ + o0, s0, _mm512_maskz_compress_epi32(m0, vi));
+    if (kMiddle) _mm512_storeu_si512(mid_id_.data() + o1, _mm512_maskz_compress_epi32(m1, vi));
+    _mm512_storeu_si512(up_id_.data() + o2, _mm512_maskz_compress_epi32(m2, vi));
+    o0 += c0;
+    if (kMiddle) o1 += static_cast<unsigned>(__builtin_popcount(m1));
+    o2 += static_cast<unsigned>(__builtin_popcount(m2));
+  }
+#endif
+
   // stable: the items whose bit is set in `first` before the others (hi - lo <= 64)
   void split_by_mask(size_t lo, size_t hi, uint64_t first) {
 #if LIDARNN_KD_AVX512
-    size_t o0 = lo, o2 = 0;
+    size_t o0 = lo, o1 = 0, o2 = 0;
     for (size_t i = lo; i < hi; i += 16) {
-      const size_t left = hi - i;
-      const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+      const __mmask16 t = lanes(hi - i);
       const __mmask16 m0 = static_cast<__mmask16>((first >> (i - lo)) & t);
-      const __mmask16 m2 = static_cast<__mmask16>(t & ~m0);
-      const unsigned c0 = static_cast<unsigned>(__builtin_popcount(m0));
-      const __mmask16 s0 = static_cast<__mmask16>((1u << c0) - 1u);
-      __m512 v[3];
-      for (int a = 0; a < 3; ++a) v[a] = _mm512_maskz_loadu_ps(t, c_[a] + i);
-      const __m512i vi = _mm512_maskz_loadu_epi32(t, id_ + i);
-      for (int a = 0; a < 3; ++a) {
-        _mm512_mask_storeu_ps(c_[a] + o0, s0, _mm512_maskz_compress_ps(m0, v[a]));
-        _mm512_storeu_ps(up_[a].data() + o2, _mm512_maskz_compress_ps(m2, v[a]));
-      }
-      _mm512_mask_storeu_epi32(id_ + o0, s0, _mm512_maskz_compress_epi32(m0, vi));
-      _mm512_storeu_si512(up_id_.data() + o2, _mm512_maskz_compress_epi32(m2, vi));
-      o0 += c0;
-      o2 += static_cast<unsigned>(__builtin_popcount(m2));
+      move_block<false>(i, t, m0, 0, static_cast<__mmask16>(t & ~m0), o0, o1, o2);
     }
     for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
     std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
@@ -246,29 +256,11 @@ class Orderer {
 #if LIDARNN_KD_AVX512
     const __m512 vp1 = _mm512_set1_ps(p1), vp2 = _mm512_set1_ps(p2);
     for (; i < hi; i += 16) {
-      const size_t left = hi - i;
-      const __mmask16 t = left >= 16 ? static_cast<__mmask16>(0xFFFF) : static_cast<__mmask16>((1u << left) - 1u);
+      const __mmask16 t = lanes(hi - i);
       const __m512 k = _mm512_maskz_loadu_ps(t, key + i);
       const __mmask16 m0 = _mm512_mask_cmp_ps_mask(t, k, vp1, _CMP_LT_OQ);
       const __mmask16 m2 = _mm512_mask_cmp_ps_mask(t, k, vp2, _CMP_GT_OQ);
-      const __mmask16 m1 = static_cast<__mmask16>(t & ~(m0 | m2));
-      const unsigned c0 = static_cast<unsigned>(__builtin_popcount(m0));
-      const unsigned c1 = static_cast<unsigned>(__builtin_popcount(m1));
-      const unsigned c2 = static_cast<unsigned>(__builtin_popcount(m2));
-      // the in-place part is stored under a mask: it must not write past its count
-      const __mmask16 s0 = static_cast<__mmask16>((1u << c0) - 1u);
-      __m512 v[3];
-      for (int a = 0; a < 3; ++a) v[a] = _mm512_maskz_loadu_ps(t, c_[a] + i);
-      const __m512i vi = _mm512_maskz_loadu_epi32(t, id_ + i);
-      for (int a = 0; a < 3; ++a) {
-        _mm512_mask_storeu_ps(c_[a] + o0, s0, _mm512_maskz_compress_ps(m0, v[a]));
-        _mm512_storeu_ps(mf[a] + o1, _mm512_maskz_compress_ps(m1, v[a]));
-        _mm512_storeu_ps(uf[a] + o2, _mm512_maskz_compress_ps(m2, v[a]));
-      }
-      _mm512_mask_storeu_epi32(id_ + o0, s0, _mm512_maskz_compress_epi32(m0, vi));
-      _mm512_storeu_si512(mi + o1, _mm512_maskz_compress_epi32(m1, vi));
-      _mm512_storeu_si512(ui + o2, _mm512_maskz_compress_epi32(m2, vi));
-      o0 += c0, o1 += c1, o2 += c2;
+      move_block<true>(i, t, m0, static_cast<__mmask16>(t & ~(m0 | m2)), m2, o0, o1, o2);
     }
 #else
     for (; i < hi; ++i) {
