@@ -8,7 +8,7 @@
 // 0.97 ms, against 1.48 ms for the previous split (a histogram, then a scatter moving 16-byte
 // items one at a time, then nth_element in the median's bin). Without AVX-512 the same steps
 // run as scalar loops (the same order results): about 2 ms for 13,600 centres alone, where
-// the vector kernel takes 0.7 ms; a whole build without AVX-512 measured within the noise of
+// the vector kernel takes 0.5-0.7 ms; a whole build without AVX-512 measured within the noise of
 // the previous split's (4.3 ms against 3.6-4.5 over the 14,381 leaves, minimum of 30).
 #include "lidarnn/nn/kd_order.hpp"
 
