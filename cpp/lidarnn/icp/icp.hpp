@@ -70,6 +70,12 @@ using SearchFn =
 struct SearchState {
   std::vector<int32_t> hint_base, hint_index;
   nn::ExactCarry carry;
+  /// Forget hints and carry (other points follow) but keep the memory for the next ones.
+  void reset() {
+    hint_base.clear();
+    hint_index.clear();
+    carry.reset();
+  }
 };
 
 /// Registers sensor-frame points (n x 3, float64) against the targets, starting from T_init.

@@ -316,9 +316,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
   icp::IcpResult r;
   Eigen::Isometry3d T = T_pred;
   // across the stages: same points, same engine; kept from frame to frame for its memory only
-  search_state_.hint_base.clear();
-  search_state_.hint_index.clear();
-  search_state_.carry.reset();
+  search_state_.reset();
   for (double th : stages) {
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
