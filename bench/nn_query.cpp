@@ -4,7 +4,10 @@
 // same queries again with the first answers as hints (an ICP iteration), and the mismatches
 // against brute force. The figures that compare with peers come from `lidarnn bench nn`.
 //
-//   nn_query CAPTURE POSES.tum [engine=exact] [reps=7]
+//   nn_query CAPTURE POSES.tum [engine=exact] [reps=7] [stride=1]
+//
+// stride > 1 queries every stride-th valid point only: sparse queries, as the odometry's
+// subsampled frame (1 m voxels keep about one point in ten of a 28,800-point frame).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -48,12 +51,13 @@ std::vector<Eigen::Isometry3d> read_tum(const std::string& path) {
 
 int main(int argc, char** argv) {
   if (argc < 3) {
-    std::fprintf(stderr, "usage: %s CAPTURE POSES.tum [engine] [reps]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s CAPTURE POSES.tum [engine] [reps] [stride]\n", argv[0]);
     return 2;
   }
   try {
     const std::string method = argc > 3 ? argv[3] : "exact";
     const int reps = argc > 4 ? std::max(1, std::atoi(argv[4])) : 7;
+    const size_t stride = argc > 5 ? static_cast<size_t>(std::max(1, std::atoi(argv[5]))) : 1;
     const auto poses = read_tum(argv[2]);
     auto reader = lidarnn::open_reader(argv[1], lidarnn::ReaderOptions{});
     std::vector<lidarnn::Frame> frames;
@@ -67,8 +71,9 @@ int main(int argc, char** argv) {
     }
     const auto& qf = frames[5];
     std::vector<double> q;
+    size_t seen = 0;
     for (size_t c = 0; c < qf.cells(); ++c) {
-      if (!qf.first.valid[c]) continue;
+      if (!qf.first.valid[c] || seen++ % stride != 0) continue;
       const float* p = qf.first.xyz_m.data() + 3 * c;
       const Eigen::Vector3d w = poses[qf.index] * Eigen::Vector3d(p[0], p[1], p[2]);
       q.insert(q.end(), {w.x(), w.y(), w.z()});

@@ -3,6 +3,7 @@
 // compare with peers come from bench/odometry.py.
 //
 //   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2] [reps=1]
+//                   [coarse_stride=4]
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -14,6 +15,11 @@
 #include "lidarnn/reader/reader.hpp"
 
 namespace {
+double mean(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return v.empty() ? 0 : s / double(v.size());
+}
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -23,7 +29,7 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps] [coarse_stride]\n", argv[0]);
     return 2;
   }
   try {
@@ -32,6 +38,7 @@ int main(int argc, char** argv) {
     if (argc > 3) cfg.combined_engine = std::atoi(argv[3]) != 0;
     if (argc > 4) cfg.voxel_m = std::atof(argv[4]);
     if (argc > 5) cfg.base_voxel_m = std::atof(argv[5]);
+    if (argc > 7) cfg.coarse_stride = std::atoi(argv[7]);
     auto reader = lidarnn::open_reader(argv[1], lidarnn::ReaderOptions{});
     std::vector<lidarnn::Frame> frames;
     while (auto f = reader->next())
@@ -41,7 +48,7 @@ int main(int argc, char** argv) {
     const int reps = argc > 6 ? std::max(1, std::atoi(argv[6])) : 1;
     const size_t nf = frames.size() > 0 ? frames.size() - 1 : 0;
     std::vector<double> search(nf, 1e300), build(nf, 1e300), solve(nf, 1e300), other(nf, 1e300),
-        total(nf, 1e300), deskew(nf, 1e300), cache(nf, 1e300), subsample(nf, 1e300), queries(nf),
+        total(nf, 1e300), match(nf, 1e300), deskew(nf, 1e300), cache(nf, 1e300), subsample(nf, 1e300), queries(nf),
         iterations(nf), comps(nf);
     int bases = 0, flagged = 0;
     for (int rep = 0; rep < reps; ++rep) {
@@ -60,6 +67,8 @@ int main(int argc, char** argv) {
         cache[k] = std::min(cache[k], r.cache_ms);
         subsample[k] = std::min(subsample[k], r.subsample_ms);
         total[k] = std::min(total[k], r.search_ms + r.build_ms + r.solve_ms + rest);
+        // issue C's goal: search + matching (build, transform, search, solve), as bench/odometry.py
+        match[k] = std::min(match[k], r.build_ms + r.transform_ms + r.search_ms + r.solve_ms);
         queries[k] = double(r.queries);
         iterations[k] = r.iterations;
         comps[k] = double(r.computations) / std::max<double>(1, double(r.queries) * r.iterations);
@@ -70,9 +79,10 @@ int main(int argc, char** argv) {
     std::printf(
         "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, \"computations_per_query\": %.1f, "
         "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f (deskew %.3f, cache %.3f, subsample %.3f), "
-        "\"total_ms\": %.3f}\n",
+        "\"total_ms\": %.3f, \"search_match_ms\": {\"median\": %.3f, \"mean\": %.3f, \"max\": %.3f}}\n",
         frames.size(), bases, flagged, median(queries), median(iterations), median(comps), median(search),
-        median(build), median(solve), median(other), median(deskew), median(cache), median(subsample), median(total));
+        median(build), median(solve), median(other), median(deskew), median(cache), median(subsample), median(total),
+        median(match), mean(match), match.empty() ? 0.0 : *std::max_element(match.begin(), match.end()));
   } catch (const lidarnn::Error& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

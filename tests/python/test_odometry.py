@@ -44,22 +44,53 @@ def test_odometry_follows_a_fast_simulated_drive(drive):
         assert table[stage]["median"] >= 0 and table[stage]["p99"] >= table[stage]["median"]
 
 
-def test_straight_drive_does_not_oscillate(tmp_path):
+@pytest.fixture(scope="module")
+def street5(tmp_path_factory):
+    """16 revolutions down the straight street at 5 m/s, with the truth."""
+    from lidarnn.sim import simulate
+    d = tmp_path_factory.mktemp("street5")
+    simulate(d / "s.pcap", frames=16, scene="street", speed_mps=5.0, yaw_rate_dps=0.0,
+             seed=3, tum_path=d / "s.tum")
+    return d / "s.pcap", d / "s.tum"
+
+
+def test_straight_drive_does_not_oscillate(street5):
     # A straight street at 5 m/s: along it the scene constrains the match least, so the
     # deskew's velocity feeds back into the pose there. Deskewing to the start of each sweep
     # made that feedback an oscillation growing from 3 mm to 15 cm per frame in 20 frames; the
     # error of every frame-to-frame motion stays under 1.5 cm now (measured: under 6 mm).
-    from lidarnn.sim import simulate
-    simulate(tmp_path / "s.pcap", frames=16, scene="street", speed_mps=5.0, yaw_rate_dps=0.0,
-             seed=3, tum_path=tmp_path / "s.tum")
-    r = pipeline.run(tmp_path / "s.pcap")
-    gt_stamps, gt_poses = pipeline.read_tum(tmp_path / "s.tum")
+    pcap, tum = street5
+    r = pipeline.run(pcap)
+    gt_stamps, gt_poses = pipeline.read_tum(tum)
     ei, gi = pipeline.associate(r.stamps_ns, gt_stamps)
     assert len(ei) == 16 and all(x.ok for x in r.results)
     E, G = r.poses[ei], gt_poses[gi]
     err = [np.linalg.norm((np.linalg.inv(np.linalg.inv(G[i]) @ G[i + 1]) @ (np.linalg.inv(E[i]) @ E[i + 1]))[:3, 3])
            for i in range(len(E) - 1)]
     assert max(err) < 0.015, np.round(err, 4)
+    # On this drive a neighbour switching between two base points made ICP step back and forth
+    # by 0.34 mm until max_iterations (30 on the eighth frame, 35 over the stages of the fourth);
+    # such a two-step cycle counts as converged now, so every frame converges, in few iterations.
+    assert all(x.converged for x in r.results[1:]), [x.iterations for x in r.results]
+    assert max(x.iterations for x in r.results) <= 20, [x.iterations for x in r.results]
+
+
+def test_coarse_stages_match_a_subset(street5):
+    # The second frame is matched before any motion is known: coarse-to-fine from a 4 m cut-off.
+    # With coarse_stride 4 its coarse stages search a quarter of the queries (fewer distance
+    # computations), the last stage all of them, and the trajectory is as good as with every
+    # query in every stage.
+    pcap, tum = street5
+    gt = pipeline.read_tum(tum)
+    runs = {s: pipeline.run(pcap, {"coarse_stride": s}, max_frames=6) for s in (1, 4)}
+    assert runs[4].results[1].computations < 0.8 * runs[1].results[1].computations
+    assert runs[4].results[1].queries == runs[1].results[1].queries
+    for s, r in runs.items():
+        assert all(x.ok for x in r.results), s
+        acc = pipeline.evaluate(r.stamps_ns, r.poses, *gt)
+        assert acc["ate_m"] < 0.01, (s, acc)
+    with pytest.raises(lidarnn.Error, match="coarse_stride"):
+        Odometry(coarse_stride=0)
 
 
 @pytest.mark.parametrize("engine,frames", [("kdtree", 6), ("paper", 2)])

@@ -98,6 +98,7 @@ Odometry::Odometry(OdometryConfig cfg)
   if (std::find(m.begin(), m.end(), cfg_.engine) == m.end())
     throw Error("odometry: unknown engine '" + cfg_.engine + "'; known: exact, paper, kdtree, brute");
   if (!(cfg_.voxel_m >= 0)) throw Error("odometry: voxel_m must be >= 0");
+  if (cfg_.coarse_stride < 1) throw Error("odometry: coarse_stride must be >= 1");
   if (!cfg_.T_world_first.matrix().allFinite()) throw Error("odometry: the first pose is not finite");
   // the ICP options are checked on use; check them now so a bad config fails at construction
   if (!(cfg_.icp.max_correspondence_m > 0) || !std::isfinite(cfg_.icp.max_correspondence_m))
@@ -315,9 +316,22 @@ FrameReport Odometry::register_frame(const Frame& f) {
   stages.push_back(cfg_.icp.max_correspondence_m);
   icp::IcpResult r;
   Eigen::Isometry3d T = T_pred;
-  // across the stages: same points, same engine; kept from frame to frame for its memory only
+  // the coarse stages' points: every coarse_stride-th query (the queries are in scan order,
+  // one per voxel, so these still cover the whole scan); all of them where that would leave
+  // few (a sparse scene: a coarse stage must not fail for want of correspondences)
+  const size_t stride = static_cast<size_t>(cfg_.coarse_stride);
+  const size_t min_coarse = std::max<size_t>(64, 2 * static_cast<size_t>(std::max(0, cfg_.icp.min_correspondences)));
+  coarse_query_.clear();
+  if (stages.size() > 1 && stride > 1 && rep.queries / stride >= min_coarse)
+    for (size_t i = 0; i < rep.queries; i += stride)
+      coarse_query_.insert(coarse_query_.end(), query_.begin() + 3 * i, query_.begin() + 3 * i + 3);
+  // across the stages of one subset: same points, same engine; kept from frame to frame for
+  // their memory only
   search_state_.reset();
-  for (double th : stages) {
+  coarse_state_.reset();
+  for (size_t si = 0; si < stages.size(); ++si) {
+    const double th = stages[si];
+    const bool coarse = si + 1 < stages.size() && !coarse_query_.empty();
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
@@ -326,7 +340,8 @@ FrameReport Odometry::register_frame(const Frame& f) {
           if (combined_) combined_->query(q, m, qo, res);
           else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
         },
-        targets_, query_.data(), rep.queries, T, o, &search_state_);
+        targets_, coarse ? coarse_query_.data() : query_.data(),
+        coarse ? coarse_query_.size() / 3 : rep.queries, T, o, coarse ? &coarse_state_ : &search_state_);
     rep.iterations += r.iterations;
     rep.computations += r.computations;
     rep.transform_ms += r.transform_ms;

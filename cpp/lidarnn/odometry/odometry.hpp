@@ -40,10 +40,20 @@ struct OdometryConfig {
   /// Coarse-to-fine cut-offs: the first ICP stage uses 3 sigma of recent prediction errors
   /// (this much before any is known), halving down to icp.max_correspondence_m.
   double initial_threshold_m = 4.0;
+  /// The coarse stages (every one but the last, at icp.max_correspondence_m) match every
+  /// coarse_stride-th query point only: they only have to bring the pose within the next
+  /// stage's cut-off, and while the motion is still unknown their ICP steps are too long for
+  /// the exact engine's carry, so each of their iterations searches every query afresh. The
+  /// last stage matches every point. 1, or a subset of fewer than max(64, 2 x
+  /// icp.min_correspondences) points: every stage matches every point.
+  int coarse_stride = 4;
   double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
-  double base_min_translation_m = 1.0;  ///< from the newest base, or
-  double base_min_rotation_deg = 5.0;   ///< rotation from it, makes a candidate
+  /// Translation from the newest base, or (next) rotation from it, that makes a candidate.
+  /// 2 m: measured on the simulated streets at 5 and 10 m/s, ATE 3.4 mm against 4.6 and 3.8 mm
+  /// with 1 m (and a rebuild every other frame at 10 m/s, not every frame); 3 m: 4.9 and 4.2 mm.
+  double base_min_translation_m = 2.0;
+  double base_min_rotation_deg = 5.0;
   double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
   Eigen::Isometry3d T_world_first = Eigen::Isometry3d::Identity();  ///< pose of the first frame
 };
@@ -108,7 +118,7 @@ class Odometry {
   uint64_t engine_generation_ = ~uint64_t{0};
   uint64_t next_key_ = 1;
   nn::QueryResult part_;
-  icp::SearchState search_state_;  // per frame (reset there); a member for its memory
+  icp::SearchState search_state_, coarse_state_;  // per frame (reset there); members for their memory
   // the poses at each frame's reference time (the middle of its sweep when deskewing, else its
   // stamp), and those times: what prediction, deskew and the bases use
   std::vector<Eigen::Isometry3d> poses_;
@@ -121,7 +131,7 @@ class Odometry {
   double motion_sigma_m_;  // RMS of recent prediction errors (exponential average)
   // scratch
   std::vector<float> grid_;
-  std::vector<double> s_, deskewed_, pts_, query_;
+  std::vector<double> s_, deskewed_, pts_, query_, coarse_query_;
 };
 
 /// One point per voxel of edge voxel_m (the first in the input order); n x 3 in and out.
