@@ -38,6 +38,11 @@ def test_odometry_follows_a_fast_simulated_drive(drive):
     assert acc["ate_m"] < 0.05, acc
     assert acc["drift_pct"] < 1.0, acc
     assert np.allclose(r.poses[0], np.eye(4))
+    # Coarse-to-fine cut-offs from the prediction errors: the second frame's is the whole first
+    # motion (no velocity known yet) and must not count, or it kept the first cut-off wide and
+    # the iterations many for five frames (10, 10, 9, 6, 5 on frames 3-7); once the velocity is
+    # known every frame needs a few (measured: 3).
+    assert max(x.iterations for x in r.results[3:]) <= 6, [x.iterations for x in r.results]
     assert r.cache["bases"] <= 5 and r.cache["allocated_bytes"] <= r.cache["budget_bytes"]
     table = r.stage_table()
     for stage in ("decode", "convert", "search", "solve", "transform", "total"):

@@ -225,6 +225,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
   if (!stamps_.empty() && ref_ns <= stamps_.back()) ref_ns = f.stamp_ns;  // stamps out of order
   const double interval_ns = stamps_.empty() ? 0.0 : double(ref_ns - stamps_.back());
   const Eigen::Isometry3d T_pred = predict(ref_ns);
+  const bool extrapolated = poses_.size() >= 2;  // T_pred carries a known motion on
   // the pose at the stamp, from the pose at the reference time and the motion since the last
   // frame's reference pose
   const auto at_stamp = [&](const Eigen::Isometry3d& T_ref) {
@@ -354,12 +355,19 @@ FrameReport Odometry::register_frame(const Frame& f) {
   rep.correspondences = r.correspondences;
   rep.rmse_m = r.rmse_m;
   rep.nn_dist_m = r.nn_dist_m;
-  if (r.failure.empty()) {
-    // the prediction's error, as the translation it causes at ref_range_m
+  if (r.failure.empty() && extrapolated) {
+    // The prediction's error, as the translation it causes at ref_range_m. Only extrapolations
+    // count: the second frame's prediction is the first pose (no motion known yet), and its
+    // "error" is the whole first motion (at 20 m/s and 60 deg/s: 4 m, which kept the first
+    // cut-off above 4 m for five frames more). The average starts from the first such error;
+    // initial_threshold_m stands in until then.
     const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
     const double dev_m = dev.translation().norm() +
                          cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
-    motion_sigma_m_ = std::sqrt(0.5 * motion_sigma_m_ * motion_sigma_m_ + 0.5 * dev_m * dev_m);
+    motion_sigma_m_ = prediction_errors_ == 0
+                          ? dev_m
+                          : std::sqrt(0.5 * motion_sigma_m_ * motion_sigma_m_ + 0.5 * dev_m * dev_m);
+    ++prediction_errors_;
   }
   if (!r.failure.empty()) {
     cache_.clear(slot);
