@@ -40,7 +40,7 @@ DEFAULTS = {
     "initial_threshold_m": 4.0,     # first coarse cut-off, before prediction errors are known
     "coarse_stride": 4,             # coarse stages match every 4th query point (1: all)
     "ref_range_m": 20.0,            # a rotation error counts as the shift it causes this far
-    "base_min_translation_m": 2.0,  # a frame becomes a base after this much motion ...
+    "base_min_translation_m": 1.0,  # a frame becomes a base after this much motion ...
     "base_min_rotation_deg": 5.0,   # ... or this much rotation since the newest base,
     "base_min_inlier_fraction": 0.2,  # if its match used at least this share of its queries
 }

@@ -98,6 +98,21 @@ def test_coarse_stages_match_a_subset(street5):
         Odometry(coarse_stride=0)
 
 
+def test_fast_drive_to_the_end_of_the_street_keeps_every_frame(tmp_path):
+    # 20 m/s and 30 deg/s for 30 frames: past the 20th the scan overlaps its bases little.
+    # Measured there: a base every 2 m instead of 1 m lost the drive (6.8 m ATE, 9 frames
+    # flagged), and coarse stages on a quarter of the queries alone flagged a frame (13
+    # correspondences); such a stage now runs again on every query.
+    from lidarnn.sim import simulate
+    simulate(tmp_path / "f.pcap", frames=30, scene="street", speed_mps=20.0, yaw_rate_dps=30.0,
+             seed=3, tum_path=tmp_path / "f.tum")
+    r = pipeline.run(tmp_path / "f.pcap")
+    assert len(r.results) == 30
+    assert [i for i, x in enumerate(r.results) if not x.ok] == [], [x.flag for x in r.results]
+    acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(tmp_path / "f.tum"))
+    assert acc["ate_m"] < 0.05, acc  # measured: 18 mm
+
+
 @pytest.mark.parametrize("engine,frames", [("kdtree", 6), ("paper", 2)])
 def test_other_engines_drive_too(drive, engine, frames):
     # the paper engine walks far in storage order for queries whose neighbour is elsewhere

@@ -332,22 +332,32 @@ FrameReport Odometry::register_frame(const Frame& f) {
   coarse_state_.reset();
   for (size_t si = 0; si < stages.size(); ++si) {
     const double th = stages[si];
-    const bool coarse = si + 1 < stages.size() && !coarse_query_.empty();
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
-    r = icp::register_points(
-        [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
-          if (combined_) combined_->query(q, m, qo, res);
-          else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
-        },
-        targets_, coarse ? coarse_query_.data() : query_.data(),
-        coarse ? coarse_query_.size() / 3 : rep.queries, T, o, coarse ? &coarse_state_ : &search_state_);
-    rep.iterations += r.iterations;
-    rep.computations += r.computations;
-    rep.transform_ms += r.transform_ms;
-    rep.search_ms += r.search_ms;
-    rep.solve_ms += r.solve_ms;
+    const auto match = [&](bool coarse) {
+      r = icp::register_points(
+          [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
+            if (combined_) combined_->query(q, m, qo, res);
+            else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
+          },
+          targets_, coarse ? coarse_query_.data() : query_.data(),
+          coarse ? coarse_query_.size() / 3 : rep.queries, T, o, coarse ? &coarse_state_ : &search_state_);
+      rep.iterations += r.iterations;
+      rep.computations += r.computations;
+      rep.transform_ms += r.transform_ms;
+      rep.search_ms += r.search_ms;
+      rep.solve_ms += r.solve_ms;
+    };
+    const bool coarse = si + 1 < stages.size() && !coarse_query_.empty();
+    match(coarse);
+    // a subset can fail where every point would not (too few correspondences where the scan
+    // overlaps the bases little: measured on a 20 m/s drive leaving the scene): that stage again
+    // with every point, and the coarse stages after it too
+    if (coarse && !r.failure.empty()) {
+      coarse_query_.clear();
+      match(false);
+    }
     if (!r.failure.empty()) break;
     T = r.T_world_sensor;
   }

@@ -50,9 +50,11 @@ struct OdometryConfig {
   double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
   /// Translation from the newest base, or (next) rotation from it, that makes a candidate.
-  /// 2 m: measured on the simulated streets at 5 and 10 m/s, ATE 3.4 mm against 4.6 and 3.8 mm
-  /// with 1 m (and a rebuild every other frame at 10 m/s, not every frame); 3 m: 4.9 and 4.2 mm.
-  double base_min_translation_m = 2.0;
+  /// 1 m: 2 m gave lower ATE on the 20-frame simulated streets (3.4 mm against 4.6 and 3.8 mm
+  /// at 5 and 10 m/s) but lost a 30-frame 20 m/s, 30 deg/s drive past its 20th frame (6.8 m
+  /// ATE, 9 frames flagged; 18 mm with 1 m): measured again after the changes of this commit's
+  /// predecessors, as before them.
+  double base_min_translation_m = 1.0;
   double base_min_rotation_deg = 5.0;
   double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
   Eigen::Isometry3d T_world_first = Eigen::Isometry3d::Identity();  ///< pose of the first frame
