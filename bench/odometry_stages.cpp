@@ -3,7 +3,7 @@
 // compare with peers come from bench/odometry.py.
 //
 //   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2] [reps=1]
-//                   [coarse_stride=4]
+//                   [coarse_stride=1]
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>

@@ -38,7 +38,7 @@ DEFAULTS = {
     "max_range_m": 1e9,
     "deskew": True,                 # undo motion within the sweep (per-point stamps)
     "initial_threshold_m": 4.0,     # first coarse cut-off, before prediction errors are known
-    "coarse_stride": 4,             # coarse stages match every 4th query point (1: all)
+    "coarse_stride": 1,             # coarse stages match every n-th query (faster first frames, riskier)
     "ref_range_m": 20.0,            # a rotation error counts as the shift it causes this far
     "base_min_translation_m": 1.0,  # a frame becomes a base after this much motion ...
     "base_min_rotation_deg": 5.0,   # ... or this much rotation since the newest base,

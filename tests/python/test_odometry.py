@@ -82,9 +82,9 @@ def test_straight_drive_does_not_oscillate(street5):
 
 def test_coarse_stages_match_a_subset(street5):
     # The second frame is matched before any motion is known: coarse-to-fine from a 4 m cut-off.
-    # With coarse_stride 4 its coarse stages search a quarter of the queries (fewer distance
-    # computations), the last stage all of them, and the trajectory is as good as with every
-    # query in every stage.
+    # With coarse_stride 4 (an option, off by default: see OdometryConfig) its coarse stages
+    # search a quarter of the queries (fewer distance computations), the last stage all of them,
+    # and the trajectory is as good as with every query in every stage.
     pcap, tum = street5
     gt = pipeline.read_tum(tum)
     runs = {s: pipeline.run(pcap, {"coarse_stride": s}, max_frames=6) for s in (1, 4)}
@@ -106,11 +106,12 @@ def test_fast_drive_to_the_end_of_the_street_keeps_every_frame(tmp_path):
     from lidarnn.sim import simulate
     simulate(tmp_path / "f.pcap", frames=30, scene="street", speed_mps=20.0, yaw_rate_dps=30.0,
              seed=3, tum_path=tmp_path / "f.tum")
-    r = pipeline.run(tmp_path / "f.pcap")
-    assert len(r.results) == 30
-    assert [i for i, x in enumerate(r.results) if not x.ok] == [], [x.flag for x in r.results]
-    acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(tmp_path / "f.tum"))
-    assert acc["ate_m"] < 0.05, acc  # measured: 18 mm
+    for cfg in ({}, {"coarse_stride": 4}):
+        r = pipeline.run(tmp_path / "f.pcap", cfg)
+        assert len(r.results) == 30
+        assert [i for i, x in enumerate(r.results) if not x.ok] == [], (cfg, [x.flag for x in r.results])
+        acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(tmp_path / "f.tum"))
+        assert acc["ate_m"] < 0.05, (cfg, acc)  # measured: 18 mm both
 
 
 @pytest.mark.parametrize("engine,frames", [("kdtree", 6), ("paper", 2)])

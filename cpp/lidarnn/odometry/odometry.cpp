@@ -368,9 +368,9 @@ FrameReport Odometry::register_frame(const Frame& f) {
   if (r.failure.empty() && extrapolated) {
     // The prediction's error, as the translation it causes at ref_range_m. Only extrapolations
     // count: the second frame's prediction is the first pose (no motion known yet), and its
-    // "error" is the whole first motion (at 20 m/s and 60 deg/s: 4 m, which kept the first
-    // cut-off above 4 m for five frames more). The average starts from the first such error;
-    // initial_threshold_m stands in until then.
+    // "error" is the whole first motion (at 20 m/s and 60 deg/s: 4 m, which put the next
+    // frame's first cut-off at 9 m and kept it above 1 m for six frames more). The average
+    // starts from the first such error; initial_threshold_m stands in until then.
     const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
     const double dev_m = dev.translation().norm() +
                          cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();

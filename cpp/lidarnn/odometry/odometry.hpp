@@ -44,16 +44,19 @@ struct OdometryConfig {
   /// coarse_stride-th query point only: they only have to bring the pose within the next
   /// stage's cut-off, and while the motion is still unknown their ICP steps are too long for
   /// the exact engine's carry, so each of their iterations searches every query afresh. The
-  /// last stage matches every point. 1, or a subset of fewer than max(64, 2 x
-  /// icp.min_correspondences) points: every stage matches every point.
-  int coarse_stride = 4;
+  /// last stage matches every point; a coarse stage that fails on the subset runs again on
+  /// every point. 1 (the default), or a subset of fewer than max(64, 2 x
+  /// icp.min_correspondences) points: every stage matches every point. Measured with 4: the
+  /// worst frame of the simulated streets (the second, matched before any motion is known)
+  /// 11-16 -> 8 ms at the same ATE, but a real Helios frame moved by 2 m and 10 deg converged
+  /// 12 deg off (332 mm against 18 mm), hence off by default.
+  int coarse_stride = 1;
   double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
   /// Translation from the newest base, or (next) rotation from it, that makes a candidate.
-  /// 1 m: 2 m gave lower ATE on the 20-frame simulated streets (3.4 mm against 4.6 and 3.8 mm
-  /// at 5 and 10 m/s) but lost a 30-frame 20 m/s, 30 deg/s drive past its 20th frame (6.8 m
-  /// ATE, 9 frames flagged; 18 mm with 1 m): measured again after the changes of this commit's
-  /// predecessors, as before them.
+  /// 1 m: with 2 m the 20-frame simulated streets came out faster and more accurate (ATE 3.4 mm
+  /// against 4.6 and 3.8 mm at 5 and 10 m/s), but a 30-frame 20 m/s, 30 deg/s drive was lost
+  /// past its 20th frame (6.8 m ATE, 9 frames flagged; 18 mm with 1 m; a test now).
   double base_min_translation_m = 1.0;
   double base_min_rotation_deg = 5.0;
   double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
