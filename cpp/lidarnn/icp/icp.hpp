@@ -25,7 +25,9 @@ struct IcpOptions {
   double kernel_scale_m = 0.2;          ///< sigma of the robust kernel
   double max_correspondence_m = 1.0;    ///< pairs farther apart are not used (NN cut-off)
   int max_iterations = 30;
-  double converged_rotation_rad = 1e-4;     ///< stop when an increment is smaller than both
+  /// Converged when an increment is smaller than both, or when two increments in a row cancel
+  /// to within both (a two-step cycle: a neighbour flipping between two base points).
+  double converged_rotation_rad = 1e-4;
   double converged_translation_m = 1e-4;
   int min_correspondences = 20;         ///< fewer: the result is flagged, the pose not moved
   /// An increment beyond these (rotation, translation) is treated as divergence.
