@@ -121,7 +121,7 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   st.carry.first_margin_m = st.carry.margin_m;
   st.carry.follow_step = false;
   Eigen::Isometry3d T = T_init;
-  Eigen::Isometry3d T_before = T_init;  // the pose before the last increment (the cycle test)
+  Eigen::Isometry3d T_prev = T_init;  // the pose before T's increment (the cycle test below)
   for (int it = 0; it < opt.max_iterations; ++it) {
     auto t0 = Clock::now();
     transform_points(T, p_sensor, n, q.data());
@@ -205,26 +205,20 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     Eigen::Isometry3d T_next = se3_exp(xi) * T;
     // keep R orthonormal over many small updates
     T_next.linear() = Eigen::Quaterniond(T_next.rotation()).normalized().toRotationMatrix();
-    const Eigen::Isometry3d T_two_back = T_before;
-    T_before = T;
-    T = T_next;
-    if (xi.head<3>().norm() < opt.converged_rotation_rad &&
-        xi.tail<3>().norm() < opt.converged_translation_m) {
-      res.converged = true;
-      break;
-    }
     // A two-step cycle: the increment undid the one before (a neighbour that switches between
     // two base points as the pose flips back and forth, each pose's correspondences pointing at
     // the other; measured on the simulated street at 5 m/s: 0.34 mm steps repeated until
     // max_iterations). The two poses are within the convergence thresholds of each other, as
     // close as ICP gets on these correspondences: converged.
-    if (it > 0) {
-      const Eigen::Isometry3d back = T_two_back.inverse() * T;
-      if (Eigen::AngleAxisd(back.rotation()).angle() < opt.converged_rotation_rad &&
-          back.translation().norm() < opt.converged_translation_m) {
-        res.converged = true;
-        break;
-      }
+    const Eigen::Isometry3d back = T_prev.inverse() * T_next;
+    const bool cycle = it > 0 && Eigen::AngleAxisd(back.rotation()).angle() < opt.converged_rotation_rad &&
+                       back.translation().norm() < opt.converged_translation_m;
+    T_prev = T;
+    T = T_next;
+    if (cycle || (xi.head<3>().norm() < opt.converged_rotation_rad &&
+                  xi.tail<3>().norm() < opt.converged_translation_m)) {
+      res.converged = true;
+      break;
     }
   }
   if (res.failure.empty()) res.T_world_sensor = T;  // a failed match leaves the pose at T_init

@@ -330,19 +330,19 @@ FrameReport Odometry::register_frame(const Frame& f) {
   // their memory only
   search_state_.reset();
   coarse_state_.reset();
+  const icp::SearchFn search = [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
+    if (combined_) combined_->query(q, m, qo, res);
+    else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
+  };
   for (size_t si = 0; si < stages.size(); ++si) {
     const double th = stages[si];
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
     const auto match = [&](bool coarse) {
-      r = icp::register_points(
-          [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
-            if (combined_) combined_->query(q, m, qo, res);
-            else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
-          },
-          targets_, coarse ? coarse_query_.data() : query_.data(),
-          coarse ? coarse_query_.size() / 3 : rep.queries, T, o, coarse ? &coarse_state_ : &search_state_);
+      r = icp::register_points(search, targets_, coarse ? coarse_query_.data() : query_.data(),
+                               coarse ? coarse_query_.size() / 3 : rep.queries, T, o,
+                               coarse ? &coarse_state_ : &search_state_);
       rep.iterations += r.iterations;
       rep.computations += r.computations;
       rep.transform_ms += r.transform_ms;
@@ -374,10 +374,10 @@ FrameReport Odometry::register_frame(const Frame& f) {
     const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
     const double dev_m = dev.translation().norm() +
                          cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
-    motion_sigma_m_ = prediction_errors_ == 0
-                          ? dev_m
-                          : std::sqrt(0.5 * motion_sigma_m_ * motion_sigma_m_ + 0.5 * dev_m * dev_m);
-    ++prediction_errors_;
+    motion_sigma_m_ = have_prediction_error_
+                          ? std::sqrt(0.5 * motion_sigma_m_ * motion_sigma_m_ + 0.5 * dev_m * dev_m)
+                          : dev_m;
+    have_prediction_error_ = true;
   }
   if (!r.failure.empty()) {
     cache_.clear(slot);

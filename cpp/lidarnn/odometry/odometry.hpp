@@ -134,7 +134,7 @@ class Odometry {
   bool have_base_ = false;
   int first_slot_ = -1;
   double motion_sigma_m_;  // RMS of recent prediction errors (exponential average)
-  int64_t prediction_errors_ = 0;  // extrapolations measured so far
+  bool have_prediction_error_ = false;  // an extrapolation was measured (motion_sigma_m_ is real)
   // scratch
   std::vector<float> grid_;
   std::vector<double> s_, deskewed_, pts_, query_, coarse_query_;
