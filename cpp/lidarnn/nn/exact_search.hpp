@@ -91,9 +91,15 @@ class ExactSearch {
 
   static constexpr int kBlock = 8;   ///< points per leaf: one AVX-512 vector of float64
   static constexpr int kFanout = 8;  ///< children per tree node: one vector of box bounds
-  /// A leaf ends early where consecutive scan points are farther apart than this (a depth edge),
-  /// so a leaf box does not span foreground and background.
+  /// A leaf ends early where consecutive scan points are farther apart than kJumpM or, farther
+  /// out, kJumpPerRange times the point's range from its base's sensor (a depth edge), so a
+  /// leaf box does not span foreground and background. The part relative to range: beyond
+  /// 12.5 m a ring's neighbours are that far apart anyway (and more so in a thinned base), and
+  /// with 0.5 m alone 44 % of the leaves of the simulated streets' thinned bases held a single
+  /// point (10 % of the points); with 0.04 the leaves fell from 2,200 to 1,400 a base, the
+  /// odometry's rebuild at 10 m/s from 2.1 to 1.6 ms (the search the same).
   static constexpr double kJumpM = 0.5;
+  static constexpr double kJumpPerRange = 0.04;
   /// Queries are searched in groups of up to kGroup consecutive ones whose box stays within
   /// kGroupSpanM on every axis (less where the bases are dense: the span adapts, down to
   /// kMinSpanM): one walk of the tree serves the group (a node is skipped only
