@@ -91,7 +91,8 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   if (!T_init.matrix().allFinite()) throw Error("icp: the initial pose is not finite");
   const bool plane = opt.metric == Metric::kPointToPlane;
   for (const TargetBase& t : targets)
-    if (plane && !t.normal_world) throw Error("icp: point-to-plane needs normals for every base");
+    if (plane && !t.normal_world && !t.normal_sensor)
+      throw Error("icp: point-to-plane needs normals for every base");
 
   IcpResult res;
   res.T_world_sensor = T_init;
@@ -151,8 +152,14 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
       const Eigen::Vector3d d = p - target;
       // left increment: d(exp(xi) p)/d(xi) = [-[p]x | I]
       if (plane) {
-        const double* nw = b.normal_world + 3 * size_t(cell);
-        const Eigen::Vector3d nv(nw[0], nw[1], nw[2]);
+        Eigen::Vector3d nv;
+        if (b.normal_world != nullptr) {
+          const double* nw = b.normal_world + 3 * size_t(cell);
+          nv = Eigen::Vector3d(nw[0], nw[1], nw[2]);
+        } else {
+          const float* ns = b.normal_sensor + 3 * size_t(cell);
+          nv = b.T_world_base.linear() * Eigen::Vector3d(ns[0], ns[1], ns[2]);
+        }
         if (!nv.allFinite()) continue;  // no plane known there
         const double r = nv.dot(d);
         const Eigen::Vector3d pn = p.cross(nv);

@@ -55,11 +55,15 @@ struct IcpResult {
 };
 
 /// What a correspondence points at: base b's cell i is T_world_base * xyz_m[3 i .. 3 i + 2],
-/// with world normal normal_world[3 i ..] (null: no normals, point-to-point only).
+/// with world normal normal_world[3 i ..], or else the rotation of T_world_base times
+/// normal_sensor[3 i ..] (the same values as rotate_normals; computed for the matched cells
+/// only, where a whole frame's rotation costs a new base 0.2-0.6 ms); both null: no normals,
+/// point-to-point only.
 struct TargetBase {
   const float* xyz_m = nullptr;
   Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
   const double* normal_world = nullptr;
+  const float* normal_sensor = nullptr;
 };
 /// The NN search ICP runs each iteration: (q_world n x 3, n, options, result), results' base
 /// index into the TargetBase list.

@@ -42,19 +42,25 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse,
     const size_t cells = static_cast<size_t>(f.rings) * f.columns;
     b->xyz_m.assign(f.xyz_m, f.xyz_m + 3 * cells);
     b->valid.resize(cells);
-    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->reserve(cells);
-    b->cell.reserve(cells);
+    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->resize(cells);
+    b->cell.resize(cells);
+    // branch-free: every cell is transformed and written at the next free place, which only a
+    // valid one takes (a thinned base's valid cells follow no pattern a branch predicts; the
+    // pushes were most of a new odometry base's 0.4 ms here)
+    size_t k = 0;
     for (size_t c = 0; c < cells; ++c) {
       const float* p = f.xyz_m + 3 * c;
-      const bool finite = finite3(p);
-      b->valid[c] = finite && (!f.valid || f.valid[c]);
-      if (!b->valid[c]) continue;
+      const bool valid = finite3(p) && (!f.valid || f.valid[c]);
+      b->valid[c] = valid;
       const Eigen::Vector3d w = f.T_world_base * Eigen::Vector3d(p[0], p[1], p[2]);
-      b->wx.push_back(w.x());
-      b->wy.push_back(w.y());
-      b->wz.push_back(w.z());
-      b->cell.push_back(static_cast<int32_t>(c));
+      b->wx[k] = w.x();
+      b->wy[k] = w.y();
+      b->wz[k] = w.z();
+      b->cell[k] = static_cast<int32_t>(c);
+      k += valid;
     }
+    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->resize(k);
+    b->cell.resize(k);
     points_ += b->cell.size();
     bases_.push_back(std::move(b));
   }

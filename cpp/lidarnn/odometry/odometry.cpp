@@ -148,7 +148,7 @@ void Odometry::sync_bases(FrameReport& rep) {
     v.key = e.key;
     if (!cfg_.combined_engine)
       e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
-    e.normal_world = icp::rotate_normals(d.T_world_sensor, d.normal.data(), d.valid.size());
+    e.normal_sensor.assign(d.normal.begin(), d.normal.end());
     next.push_back(std::move(e));
   }
   engines_ = std::move(next);
@@ -171,7 +171,7 @@ void Odometry::sync_bases(FrameReport& rep) {
     if (e.engine) engine_ptrs_.push_back(e.engine.get());
     // the engine's own copy of the frame (the pins go at the end of this function)
     const nn::Base& base = e.engine ? e.engine->bases().base(0) : combined_->bases().base(b);
-    targets_.push_back({base.xyz_m.data(), base.T_world_base, e.normal_world.data()});
+    targets_.push_back({base.xyz_m.data(), base.T_world_base, nullptr, e.normal_sensor.data()});
   }
   rep.build_ms += ms_since(t0);
 }

@@ -15,6 +15,7 @@
 #include "lidarnn/cache/frame_cache.hpp"
 #include "lidarnn/frame/frame.hpp"
 #include "lidarnn/icp/icp.hpp"
+#include "lidarnn/nn/buffer.hpp"
 #include "lidarnn/nn/engine.hpp"
 
 namespace lidarnn::odometry {
@@ -105,7 +106,7 @@ class Odometry {
     int64_t frame_index = -1;  // with the slot: a reused slot is another frame
     uint64_t key = 0;          // this content (points, pose) for the engine's reuse across rebuilds
     std::unique_ptr<nn::Engine> engine;
-    std::vector<double> normal_world;
+    nn::Buffer<float> normal_sensor;  // the frame's normals (sensor frame; ICP rotates those it uses)
     std::vector<uint8_t> searched;  // the cells the engine searches (valid, one per base voxel)
   };
   std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
