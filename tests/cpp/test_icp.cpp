@@ -181,6 +181,38 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
   EXPECT_GT(state.carry.reused, state.carry.walked);
 }
 
+// Sensor-frame normals, rotated by ICP for the cells it matches (what the odometry gives it),
+// make the same registration as world normals rotated beforehand: the same pose, bit for bit.
+// Without either, point-to-plane is refused.
+TEST(Icp, SensorFrameNormalsEqualWorldNormals) {
+  const Scans s = make_setup(pose_xyz_yaw(0.3, 0.1, 1.8, 2.0));
+  // a base pose with roll and pitch too, so the rotation of the normals is not a yaw alone
+  const Eigen::Isometry3d T_base = s.T_base * Eigen::Isometry3d(Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitX()) *
+                                                                 Eigen::AngleAxisd(-0.03, Eigen::Vector3d::UnitY()));
+  nn::BaseFrameView v{s.base.rings, s.base.columns, s.base.first.xyz_m.data(), s.base.first.valid.data(), T_base};
+  const nn::Engine engine("exact", {v});
+  std::vector<float> n_sensor(3 * s.base.cells());
+  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900, n_sensor.data());
+  const std::vector<double> n_world = icp::rotate_normals(T_base, n_sensor.data(), s.base.cells());
+  const float* xyz = engine.bases().base(0).xyz_m.data();
+  const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
+    engine.query(q, m, o, r);
+  };
+  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(), valid_points(s.query).size() / 3, 0.5);
+  icp::IcpOptions o;
+  o.max_correspondence_m = 1.5;
+  const icp::IcpResult world = icp::register_points(search, {{xyz, T_base, n_world.data(), nullptr}}, q.data(),
+                                                    q.size() / 3, T_base, o);
+  const icp::IcpResult sensor = icp::register_points(search, {{xyz, T_base, nullptr, n_sensor.data()}}, q.data(),
+                                                     q.size() / 3, T_base, o);
+  ASSERT_TRUE(world.failure.empty()) << world.failure;
+  EXPECT_GT(world.iterations, 1);
+  EXPECT_EQ(world.iterations, sensor.iterations);
+  EXPECT_EQ(world.T_world_sensor.matrix(), sensor.T_world_sensor.matrix());
+  EXPECT_THROW(icp::register_points(search, {{xyz, T_base, nullptr, nullptr}}, q.data(), q.size() / 3, T_base, o),
+               Error);
+}
+
 TEST(Icp, TooFewCorrespondencesAndDivergenceAreFlagged) {
   const Scans s = make_setup(pose_xyz_yaw(0, 0, 1.8, 0));
   nn::BaseFrameView v{16, 900, s.base.first.xyz_m.data(), s.base.first.valid.data(), s.T_base};
