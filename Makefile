@@ -69,6 +69,7 @@ bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp 
 # leak checks off (the interpreter keeps its objects to the end by design).
 ASAN_PKG := build/py-asan/pkg
 sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn._core
+	$(PY) -m pip install -q "nanobind>=2.0"  # pip install . builds in isolation: not in .venv
 	cmake -S . -B build/py-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSKBUILD=ON \
 	  -DSKBUILD_PROJECT_VERSION=$$($(PY) -c "import tomllib;print(tomllib.load(open('pyproject.toml','rb'))['project']['version'])") \
 	  -DPython_EXECUTABLE=$(CURDIR)/$(PY) -Dnanobind_DIR=$$($(PY) -c "import nanobind;print(nanobind.cmake_dir())") \

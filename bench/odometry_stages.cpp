@@ -4,6 +4,9 @@
 //
 //   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2] [reps=1]
 //                   [coarse_stride=1]
+//
+// ODOMETRY_STAGES_PER_FRAME=1 also prints each frame's times, iterations, queries and distance
+// computations (stderr; the computations do not depend on the machine's load).
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -49,7 +52,7 @@ int main(int argc, char** argv) {
     const size_t nf = frames.size() > 0 ? frames.size() - 1 : 0;
     std::vector<double> search(nf, 1e300), build(nf, 1e300), solve(nf, 1e300), other(nf, 1e300),
         total(nf, 1e300), match(nf, 1e300), deskew(nf, 1e300), cache(nf, 1e300), subsample(nf, 1e300), queries(nf),
-        iterations(nf), comps(nf);
+        iterations(nf), comps(nf), comps_total(nf);
     int bases = 0, flagged = 0;
     for (int rep = 0; rep < reps; ++rep) {
       lidarnn::odometry::Odometry odo(cfg);
@@ -72,10 +75,15 @@ int main(int argc, char** argv) {
         queries[k] = double(r.queries);
         iterations[k] = r.iterations;
         comps[k] = double(r.computations) / std::max<double>(1, double(r.queries) * r.iterations);
+        comps_total[k] = double(r.computations);
         bases += r.base;
         flagged += !r.ok;
       }
     }
+    if (std::getenv("ODOMETRY_STAGES_PER_FRAME") != nullptr)
+      for (size_t k = 0; k < nf; ++k)
+        std::fprintf(stderr, "frame %zu: match %.3f ms (build %.3f search %.3f solve %.3f) iterations %.0f queries %.0f computations %.0f\n",
+                     k + 1, match[k], build[k], search[k], solve[k], iterations[k], queries[k], comps_total[k]);
     std::printf(
         "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, \"computations_per_query\": %.1f, "
         "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f (deskew %.3f, cache %.3f, subsample %.3f), "
