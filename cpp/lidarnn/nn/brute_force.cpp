@@ -246,12 +246,12 @@ double brute_force_peak_pairs_per_s() {
       y[j] = static_cast<T>(1.0 - 0.002 * j);
       z[j] = static_cast<T>(0.5);
     }
-    T g[12] = {0.1f, 0.2f, 0.3f, 1, 2, 3, -1, 0, 2, 5, 5, 5}, out[4];
+    T g[12] = {0, 0.2f, 0.3f, 1, 2, 3, 2, 0, 2, 3, 5, 5}, out[4];
     constexpr int kPasses = 16000;
     T sink = 0;
     const auto t0 = std::chrono::steady_clock::now();
     for (int it = 0; it < kPasses; ++it) {
-      g[0] = static_cast<T>(0.1 + 1e-6 * (it & 255));
+      for (int t = 0; t < 4; ++t) g[3 * t] = static_cast<T>(t + 1e-6 * (it & 255));  // every query moves
       block_mins(x.data(), y.data(), z.data(), 0, g, out);
       sink += out[0] + out[1] + out[2] + out[3];
     }
