@@ -621,7 +621,8 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
 
 // The oracle's float32 pass must not change a bit: BruteForce against the plainest float64 loop
 // (every point offered to a KBest), on scans with ties (a frame twice), queries near and far,
-// a centre far from the origin, and a spread too large for the float pass (float64 alone).
+// non-finite ones among them, a centre far from the origin, a spread too large for the float
+// pass (float64 alone), one thread and three.
 // An engine rebuilt over bases it shares by key with an earlier one (the odometry's sliding
 // window) answers exactly as a fresh engine, computation counts included.
 TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
@@ -685,26 +686,30 @@ TEST(BruteForce, FloatPassEqualsPlainFloat64) {
       const Eigen::Vector3d p = frames[0].T_world_sensor.translation() + 3000.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
       q.insert(q.end(), {p.x(), p.y(), p.z()});
     }
+    // non-finite queries in every chunk of the brute force's queries (64), at changing slots
+    for (size_t i = 5; i < q.size() / 3; i += 37) q[3 * i + i % 3] = i % 2 ? NAN : -INFINITY;
     const size_t n = q.size() / 3;
     for (int k : {1, 5})
-      for (double max_d : {kInf, 0.3}) {
-        QueryOptions opt = options(k, max_d);
-        QueryResult want, got;
-        want.reset(n, k);
-        for (size_t i = 0; i < n; ++i) {
-          if (!finite3(&q[3 * i])) continue;
-          KBest best;
-          best.init(k, max_d * max_d);
-          for (size_t j = 0; j < set.points(); ++j)
-            best.offer(sq_dist_m2(q[3 * i], q[3 * i + 1], q[3 * i + 2], set.wx()[j], set.wy()[j], set.wz()[j]),
-                       set.base_of()[j], set.cell_of()[j]);
-          best.store(want, i);
+      for (double max_d : {kInf, 0.3})
+        for (int threads : {1, 3}) {
+          QueryOptions opt = options(k, max_d);
+          opt.threads = threads;
+          QueryResult want, got;
+          want.reset(n, k);
+          for (size_t i = 0; i < n; ++i) {
+            if (!finite3(&q[3 * i])) continue;
+            KBest best;
+            best.init(k, max_d * max_d);
+            for (size_t j = 0; j < set.points(); ++j)
+              best.offer(sq_dist_m2(q[3 * i], q[3 * i + 1], q[3 * i + 2], set.wx()[j], set.wy()[j], set.wz()[j]),
+                         set.base_of()[j], set.cell_of()[j]);
+            best.store(want, i);
+          }
+          BruteForce(set).query(q.data(), n, opt, got);
+          char what[80];
+          std::snprintf(what, sizeof what, "brute offset %.0f k %d max %.1f threads %d", offset_m, k, max_d, threads);
+          expect_same(got, want, what);
         }
-        BruteForce(set).query(q.data(), n, opt, got);
-        char what[80];
-        std::snprintf(what, sizeof what, "brute offset %.0f k %d max %.1f", offset_m, k, max_d);
-        expect_same(got, want, what);
-      }
   }
 }
 
