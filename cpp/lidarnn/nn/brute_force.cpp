@@ -36,6 +36,7 @@ void check_options(const QueryOptions& opt) {
 // each flagged point is then offered with its float64 distance, exactly as before. The float
 // pass runs only while S_p <= kMaxFloatSpreadM (beyond, e and so T grow: the float64 pass runs
 // alone). Built without fast-math and with -ffp-contract=off (no fused operations).
+//
 // The search, and why it is exact. Two phases per chunk of queries. A: for each block of
 // kBlock base points, each query's least float32 distance to it (a branch-free vector min; the
 // block stays in L1 while every query of the chunk takes it). B: per query, the blocks in
@@ -45,9 +46,9 @@ void check_options(const QueryOptions& opt) {
 // (the proof above), and w only shrinks, so every later block in that order is skipped too.
 // The KBest keeps the k least under a total order (distance, then base, then index), so the
 // order of the offers does not change the answer. Without the float pass (spread too large)
-// the same runs on float64 with T(w) = w. With random scan order, the single-phase form
-// (one pass that offers as it goes) rescanned a block each time w improved; phase B scans
-// about one block a query.
+// the same runs on float64 with T(w) = w. Why two phases: the base points lie in scan order,
+// not near any query, so a single pass that offers as it goes improved w in many blocks and
+// rescanned each of them; phase B scans about one block a query.
 namespace {
 constexpr size_t kBlock = 256;  // base points per block: B scans one block a query, A's min per block
 constexpr size_t kTile = 4;     // queries sharing one pass over a block (unrolled below)
