@@ -3,7 +3,7 @@
 // compare with peers come from bench/odometry.py.
 //
 //   odometry_stages CAPTURE [engine=exact] [combined=1] [voxel_m=1.0] [base_voxel_m=0.2] [reps=1]
-//                   [coarse_stride=1]
+//                   [coarse_stride=1] [first_prediction_trial=1]
 //
 // ODOMETRY_STAGES_PER_FRAME=1 also prints each frame's times, iterations, queries and distance
 // computations (stderr; the computations do not depend on the machine's load).
@@ -32,7 +32,7 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps] [coarse_stride]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps] [coarse_stride] [first_prediction_trial]\n", argv[0]);
     return 2;
   }
   try {
@@ -42,6 +42,7 @@ int main(int argc, char** argv) {
     if (argc > 4) cfg.voxel_m = std::atof(argv[4]);
     if (argc > 5) cfg.base_voxel_m = std::atof(argv[5]);
     if (argc > 7) cfg.coarse_stride = std::atoi(argv[7]);
+    if (argc > 8) cfg.first_prediction_trial = std::atoi(argv[8]) != 0;
     auto reader = lidarnn::open_reader(argv[1], lidarnn::ReaderOptions{});
     std::vector<lidarnn::Frame> frames;
     while (auto f = reader->next())

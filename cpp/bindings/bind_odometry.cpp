@@ -51,6 +51,7 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
     else if (key == "deskew") c.deskew = nb::cast<bool>(v);
     else if (key == "initial_threshold_m") c.initial_threshold_m = nb::cast<double>(v);
     else if (key == "coarse_stride") c.coarse_stride = nb::cast<int>(v);
+    else if (key == "first_prediction_trial") c.first_prediction_trial = nb::cast<bool>(v);
     else if (key == "ref_range_m") c.ref_range_m = nb::cast<double>(v);
     else if (key == "base_min_translation_m") c.base_min_translation_m = nb::cast<double>(v);
     else if (key == "base_min_rotation_deg") c.base_min_rotation_deg = nb::cast<double>(v);

@@ -39,6 +39,7 @@ DEFAULTS = {
     "deskew": True,                 # undo motion within the sweep (per-point stamps)
     "initial_threshold_m": 4.0,     # first coarse cut-off, before prediction errors are known
     "coarse_stride": 1,             # coarse stages match every n-th query (faster first frames, riskier)
+    "first_prediction_trial": True,  # 3rd frame: the fine stage alone first, kept if near the prediction
     "ref_range_m": 20.0,            # a rotation error counts as the shift it causes this far
     "base_min_translation_m": 1.0,  # a frame becomes a base after this much motion ...
     "base_min_rotation_deg": 5.0,   # ... or this much rotation since the newest base,

@@ -98,6 +98,31 @@ def test_coarse_stages_match_a_subset(street5):
         Odometry(coarse_stride=0)
 
 
+def test_third_frame_tries_its_prediction_first(drive):
+    # The third frame is the first with a constant-velocity prediction, but no prediction error
+    # is known yet, so the stages would start at the 4 m cut-off. The last stage alone, from
+    # the prediction, is tried first and kept if it converged near it (measured on this drive:
+    # 4 iterations against 10, the same trajectory).
+    pcap, tum = drive
+    gt = pipeline.read_tum(tum)
+    runs = {t: pipeline.run(pcap, {"first_prediction_trial": t}, max_frames=6) for t in (True, False)}
+    assert runs[True].results[2].iterations <= 6 < runs[False].results[2].iterations
+    assert runs[True].results[2].computations < 0.7 * runs[False].results[2].computations
+    for t, r in runs.items():
+        assert all(x.ok for x in r.results), t
+        assert pipeline.evaluate(r.stamps_ns, r.poses, *gt)["ate_m"] < 0.02, t
+    # A sudden stop: the third frame is the second seen again, 1.5 m behind its prediction. The
+    # trial does not stay near the prediction, so it is dropped, and the stages find the pose.
+    frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")]
+    odo = Odometry(deskew=False)
+    odo.register(frames[0])
+    T1 = odo.register(frames[1])
+    stop = replace(frames[1], index=2, meta={**frames[1].meta, "stamp_ns": frames[1].meta["stamp_ns"] + 100_000_000})
+    T2 = odo.register(stop)
+    assert odo.results[-1].ok
+    assert np.linalg.norm(T2[:3, 3] - T1[:3, 3]) < 0.01, (T1[:3, 3], T2[:3, 3])
+
+
 def test_fast_drive_to_the_end_of_the_street_keeps_every_frame(tmp_path):
     # 20 m/s and 30 deg/s for 30 frames: past the 20th the scan overlaps its bases little.
     # Measured there: a base every 2 m instead of 1 m lost the drive (6.8 m ATE, 9 frames

@@ -334,7 +334,30 @@ FrameReport Odometry::register_frame(const Frame& f) {
     if (combined_) combined_->query(q, m, qo, res);
     else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
   };
-  for (size_t si = 0; si < stages.size(); ++si) {
+  // The first extrapolated frame: no prediction error is known yet, so the stages start at
+  // initial_threshold_m although the prediction now carries a measured motion. The last stage
+  // alone is tried from the prediction first, and kept if it converged within a third of its
+  // cut-off of the prediction: the error that, from the next frame on, makes the schedule a
+  // single stage anyway (3 sigma). Otherwise the stages run from the prediction as always.
+  bool trial_kept = false;
+  if (extrapolated && !have_prediction_error_ && stages.size() > 1 && cfg_.first_prediction_trial) {
+    icp::IcpOptions o = cfg_.icp;
+    o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, o.max_correspondence_m / 3.0);
+    // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
+    // still moving after 8 has gone wrong (a sudden stop: 14 iterations before it was rejected)
+    o.max_iterations = std::min(o.max_iterations, 8);
+    r = icp::register_points(search, targets_, query_.data(), rep.queries, T_pred, o, &search_state_);
+    rep.iterations += r.iterations;
+    rep.computations += r.computations;
+    rep.transform_ms += r.transform_ms;
+    rep.search_ms += r.search_ms;
+    rep.solve_ms += r.solve_ms;
+    const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
+    const double dev_m = dev.translation().norm() + cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
+    trial_kept = r.failure.empty() && r.converged && 3.0 * dev_m <= cfg_.icp.max_correspondence_m;
+    if (!trial_kept) search_state_.reset();  // the stages start afresh
+  }
+  for (size_t si = 0; si < stages.size() && !trial_kept; ++si) {
     const double th = stages[si];
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;

@@ -52,6 +52,11 @@ struct OdometryConfig {
   /// 11-16 -> 8 ms at the same ATE, but a real Helios frame moved by 2 m and 10 deg converged
   /// 12 deg off (332 mm against 18 mm), hence off by default.
   int coarse_stride = 1;
+  /// The first frame matched with a known motion (the third) tries the last stage alone from
+  /// its constant-velocity prediction, and keeps it if it converged within a third of
+  /// icp.max_correspondence_m of the prediction (see register_frame); false: the stages from
+  /// initial_threshold_m, as for the second frame.
+  bool first_prediction_trial = true;
   double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
   /// Translation from the newest base, or (next) rotation from it, that makes a candidate.
