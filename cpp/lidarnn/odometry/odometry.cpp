@@ -339,47 +339,44 @@ FrameReport Odometry::register_frame(const Frame& f) {
   // alone is tried from the prediction first, and kept if it converged within a third of its
   // cut-off of the prediction: the error that, from the next frame on, makes the schedule a
   // single stage anyway (3 sigma). Otherwise the stages run from the prediction as always.
-  bool trial_kept = false;
-  if (extrapolated && !have_prediction_error_ && stages.size() > 1 && cfg_.first_prediction_trial) {
+  // one ICP run from T_start at cut-off th, into r, its counts and times into rep
+  const auto match = [&](bool coarse, const Eigen::Isometry3d& T_start, double th, int max_iterations) {
     icp::IcpOptions o = cfg_.icp;
-    o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, o.max_correspondence_m / 3.0);
-    // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
-    // still moving after 8 has gone wrong (a sudden stop: 14 iterations before it was rejected)
-    o.max_iterations = std::min(o.max_iterations, 8);
-    r = icp::register_points(search, targets_, query_.data(), rep.queries, T_pred, o, &search_state_);
+    o.max_correspondence_m = th;
+    o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
+    o.max_iterations = max_iterations;
+    r = icp::register_points(search, targets_, coarse ? coarse_query_.data() : query_.data(),
+                             coarse ? coarse_query_.size() / 3 : rep.queries, T_start, o,
+                             coarse ? &coarse_state_ : &search_state_);
     rep.iterations += r.iterations;
     rep.computations += r.computations;
     rep.transform_ms += r.transform_ms;
     rep.search_ms += r.search_ms;
     rep.solve_ms += r.solve_ms;
-    const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
-    const double dev_m = dev.translation().norm() + cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
-    trial_kept = r.failure.empty() && r.converged && 3.0 * dev_m <= cfg_.icp.max_correspondence_m;
+  };
+  // how far a pose is from the prediction, as the translation it causes at ref_range_m
+  const auto deviation_m = [&](const Eigen::Isometry3d& T_est) {
+    const Eigen::Isometry3d dev = T_pred.inverse() * T_est;
+    return dev.translation().norm() + cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
+  };
+  bool trial_kept = false;
+  if (extrapolated && !have_prediction_error_ && stages.size() > 1 && cfg_.first_prediction_trial) {
+    // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
+    // still moving after 8 has gone wrong (a sudden stop: 14 iterations before it was rejected)
+    match(false, T_pred, cfg_.icp.max_correspondence_m, std::min(cfg_.icp.max_iterations, 8));
+    trial_kept = r.failure.empty() && r.converged && 3.0 * deviation_m(r.T_world_sensor) <= cfg_.icp.max_correspondence_m;
     if (!trial_kept) search_state_.reset();  // the stages start afresh
   }
   for (size_t si = 0; si < stages.size() && !trial_kept; ++si) {
     const double th = stages[si];
-    icp::IcpOptions o = cfg_.icp;
-    o.max_correspondence_m = th;
-    o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
-    const auto match = [&](bool coarse) {
-      r = icp::register_points(search, targets_, coarse ? coarse_query_.data() : query_.data(),
-                               coarse ? coarse_query_.size() / 3 : rep.queries, T, o,
-                               coarse ? &coarse_state_ : &search_state_);
-      rep.iterations += r.iterations;
-      rep.computations += r.computations;
-      rep.transform_ms += r.transform_ms;
-      rep.search_ms += r.search_ms;
-      rep.solve_ms += r.solve_ms;
-    };
     const bool coarse = si + 1 < stages.size() && !coarse_query_.empty();
-    match(coarse);
+    match(coarse, T, th, cfg_.icp.max_iterations);
     // a subset can fail where every point would not (too few correspondences where the scan
     // overlaps the bases little: measured on a 20 m/s drive leaving the scene): that stage again
     // with every point, and the coarse stages after it too
     if (coarse && !r.failure.empty()) {
       coarse_query_.clear();
-      match(false);
+      match(false, T, th, cfg_.icp.max_iterations);
     }
     if (!r.failure.empty()) break;
     T = r.T_world_sensor;
@@ -394,9 +391,7 @@ FrameReport Odometry::register_frame(const Frame& f) {
     // "error" is the whole first motion (at 20 m/s and 60 deg/s: 4 m, which put the next
     // frame's first cut-off at 9 m and kept it above 1 m for six frames more). The average
     // starts from the first such error; initial_threshold_m stands in until then.
-    const Eigen::Isometry3d dev = T_pred.inverse() * r.T_world_sensor;
-    const double dev_m = dev.translation().norm() +
-                         cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
+    const double dev_m = deviation_m(r.T_world_sensor);
     motion_sigma_m_ = have_prediction_error_
                           ? std::sqrt(0.5 * motion_sigma_m_ * motion_sigma_m_ + 0.5 * dev_m * dev_m)
                           : dev_m;
