@@ -2,9 +2,7 @@
 // least float32 distance to every block of base points (a chunk of queries takes each block in
 // turn while it stays in L1); then each query scans its blocks nearest first, the float32 test
 // with a proven margin, then the float64 distance: the answer is the float64 one bit for bit
-// (the proofs are in brute_force.cpp). A float32 pass
-// with a proven margin finds the candidates, which are then computed in float64: the answer is
-// the float64 one bit for bit (the margin's proof is in brute_force.cpp).
+// (the proofs are in brute_force.cpp).
 #pragma once
 
 #include "lidarnn/nn/base_set.hpp"

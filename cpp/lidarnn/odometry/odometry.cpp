@@ -334,11 +334,6 @@ FrameReport Odometry::register_frame(const Frame& f) {
     if (combined_) combined_->query(q, m, qo, res);
     else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
   };
-  // The first extrapolated frame: no prediction error is known yet, so the stages start at
-  // initial_threshold_m although the prediction now carries a measured motion. The last stage
-  // alone is tried from the prediction first, and kept if it converged within a third of its
-  // cut-off of the prediction: the error that, from the next frame on, makes the schedule a
-  // single stage anyway (3 sigma). Otherwise the stages run from the prediction as always.
   // one ICP run from T_start at cut-off th, into r, its counts and times into rep
   const auto match = [&](bool coarse, const Eigen::Isometry3d& T_start, double th, int max_iterations) {
     icp::IcpOptions o = cfg_.icp;
@@ -359,6 +354,11 @@ FrameReport Odometry::register_frame(const Frame& f) {
     const Eigen::Isometry3d dev = T_pred.inverse() * T_est;
     return dev.translation().norm() + cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
   };
+  // The first extrapolated frame: no prediction error is known yet, so the stages start at
+  // initial_threshold_m although the prediction now carries a measured motion. The last stage
+  // alone is tried from the prediction first, and kept if it converged within a third of its
+  // cut-off of the prediction: the error that, from the next frame on, makes the schedule a
+  // single stage anyway (3 sigma). Otherwise the stages run from the prediction as always.
   bool trial_kept = false;
   if (extrapolated && !have_prediction_error_ && stages.size() > 1 && cfg_.first_prediction_trial) {
     // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
