@@ -106,7 +106,7 @@ fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS e
 	set -e; for t in $(FUZZ_TARGETS); do \
 	  mkdir -p build/fuzz/corpus/$$t; \
 	  case $$t in calibration) len=32768;; formats) len=300000;; *) len=8192;; esac; \
-	  if [ $$t = formats ]; then run="env PYTHONPATH=python $(PY) fuzz/fuzz_formats.py"; \
+	  if [ $$t = formats ]; then run="$(PY) fuzz/fuzz_formats.py"; \
 	  else run=build/fuzz/fuzz_$$t; fi; \
 	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then $$run fuzz/regressions/$$t/*; fi; \
 	  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 $$run build/fuzz/corpus/$$t \
@@ -131,7 +131,7 @@ fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input co
 	  -object build/fuzz-cov/fuzz_calibration -instr-profile build/fuzz-cov/all.profdata \
 	  $(addprefix $(CURDIR)/cpp/lidarnn/,source sensors reader frame convert) | tee build/fuzz-cov/report.txt
 	$(PY) -m pip install -q coverage atheris
-	PYTHONPATH=python $(PY) -m coverage run --include='*/lidarnn/formats.py' fuzz/fuzz_formats.py \
+	$(PY) -m coverage run --include='*/lidarnn/formats.py' fuzz/fuzz_formats.py \
 	  --replay build/fuzz/corpus/formats
 	$(PY) -m coverage report | tee -a build/fuzz-cov/report.txt
 

@@ -18,11 +18,10 @@ import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
-import lidarnn  # noqa: E402
-from lidarnn import _core  # noqa: E402
-from lidarnn.io import free_port_offset  # noqa: E402
-from lidarnn.sim import simulate  # noqa: E402
+import lidarnn
+from lidarnn import _core
+from lidarnn.io import free_port_offset
+from lidarnn.sim import simulate
 
 RSS_BOUND_MIB = 64  # growth allowed from start to end (queues are bounded; frames are dropped)
 

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
-import lidarnn  # noqa: E402
-from lidarnn import bench, pipeline  # noqa: E402
-from lidarnn.odometry import DEFAULTS, Odometry  # noqa: E402
+import lidarnn
+from lidarnn import bench, pipeline
+from lidarnn.odometry import DEFAULTS, Odometry
 
 SCENARIOS = [  # scene, speed m/s, yaw deg/s
     ("street", 5.0, 0.0), ("street", 10.0, 20.0), ("street", 20.0, 60.0), ("room", 3.0, 45.0),

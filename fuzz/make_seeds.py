@@ -64,7 +64,6 @@ def main() -> int:
         (out / t).mkdir(parents=True, exist_ok=True)
     pcaps = sorted(data.glob("*/*.pcap"))
     try:  # no real RS-16 capture exists: the simulator's packets seed that decoder
-        sys.path.insert(0, str(ROOT / "python"))
         from lidarnn.sim import simulate
         sim = out / "rs16-simulated" / "sim.pcap"
         sim.parent.mkdir(parents=True, exist_ok=True)
@@ -124,7 +123,6 @@ def synthetic_format_seeds(d: Path) -> None:
     import tempfile
 
     import numpy as np
-    sys.path.insert(0, str(ROOT / "python"))
     try:
         from lidarnn import formats
     except ImportError as e:
