@@ -55,6 +55,36 @@ def run_lidarnn(frames, engine):
     return odo.poses, ms, flagged, {"search_match_ms": sm}
 
 
+# A motion prior from another source over one frame (0.1 s), as wheel odometry or an IMU give
+# it: 5 cm along x and 0.3 deg of yaw off the truth
+GUESS_ERROR = (0.05, 0.3)
+
+
+def second_frame_with_a_guess(frames, gt, reps):
+    """The second frame's search + matching (ms, least of reps, alternated) without and with a
+    pose guess GUESS_ERROR off the truth, and how far apart the two poses came out (mm)."""
+    gst, gT = gt
+    at = [gT[np.argmin(np.abs(gst - f.meta["stamp_ns"]))] for f in frames[:2]]
+    a = np.radians(GUESS_ERROR[1])
+    D = np.eye(4)
+    D[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    D[0, 3] = GUESS_ERROR[0]
+    guess = np.linalg.inv(at[0]) @ at[1] @ D  # in the odometry's world: the first frame's pose
+    ms, poses, its = {False: [], True: []}, {}, {}
+    for _ in range(max(1, reps)):
+        for guided in (False, True):
+            odo = Odometry()
+            odo.register(frames[0])
+            poses[guided] = odo.register(frames[1], guess if guided else None)
+            r = odo.results[1]
+            ms[guided].append(sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve")))
+            its[guided] = r.iterations
+    return {"second_frame_ms": float(min(ms[False])), "second_frame_guided_ms": float(min(ms[True])),
+            "second_frame_iterations": its[False], "second_frame_guided_iterations": its[True],
+            "guess_error_m_deg": list(GUESS_ERROR),
+            "guided_pose_difference_mm": float(np.linalg.norm(poses[True][:3, 3] - poses[False][:3, 3]) * 1e3)}
+
+
 def _points_and_times(f):
     v = f.valid
     pts = f.xyz[v].astype(np.float64)
@@ -231,6 +261,12 @@ def main() -> int:
                        "ms_per_frame_p99": float(np.percentile(ms[1:], 99)),
                        "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc,
                        **(extra[0] if extra else {})}
+                if name == "lidarnn-exact":
+                    row.update(second_frame_with_a_guess(frames, gt, a.reps))
+                    print(f"{row['workload']:28s} second frame {row['second_frame_ms']:.1f} ms, "
+                          f"with a guess {GUESS_ERROR[0] * 100:g} cm / {GUESS_ERROR[1]:g} deg off "
+                          f"{row['second_frame_guided_ms']:.1f} ms ({row['guided_pose_difference_mm']:.2f} mm apart)",
+                          file=sys.stderr)
                 rows.append(row)
                 sm = (f" (search + matching {extra[0]['search_match_ms_median']:.1f}, mean "
                       f"{extra[0]['search_match_ms_mean']:.1f}, max {extra[0]['search_match_ms_max']:.1f})"

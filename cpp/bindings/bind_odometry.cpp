@@ -1,8 +1,11 @@
 // lidarnn._core.Odometry (issue C): the cache -> transform -> search -> ICP -> base loop over
 // frames given as numpy grids; lidarnn.Odometry wraps it. Also the ICP of one frame against
 // bases (lidarnn.register_frame) and the pose-transform stage.
+#include <optional>
+
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
@@ -131,16 +134,19 @@ void bind_odometry(nb::module_& m) {
         new (self) odometry::Odometry(odometry_config(config));
       }, nb::arg("config"))
       .def("register", [](odometry::Odometry& o, Grid xyz, Mask valid, Stamps stamp_ns,
-                          int64_t frame_stamp_ns, int64_t end_stamp_ns, int64_t index) {
+                          int64_t frame_stamp_ns, int64_t end_stamp_ns, int64_t index,
+                          std::optional<lidarnn_py::Pose> T_guess) {
         Frame f = frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index);
+        const std::optional<Eigen::Isometry3d> guess =
+            T_guess ? std::optional<Eigen::Isometry3d>(to_isometry(*T_guess)) : std::nullopt;
         odometry::FrameReport r;
         {
           nb::gil_scoped_release nogil;
-          r = o.register_frame(f);
+          r = o.register_frame(f, guess ? &*guess : nullptr);
         }
         return report_dict(std::move(r));
       }, nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
-         nb::arg("end_stamp_ns"), nb::arg("index"))
+         nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("T_guess") = nb::none())
       .def("cache_stats", [](const odometry::Odometry& o) { return cache_dict(o.cache_stats()); })
       .def_prop_ro("engine", [](const odometry::Odometry& o) { return o.config().engine; });
 

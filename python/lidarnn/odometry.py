@@ -96,24 +96,37 @@ class Odometry:
         self._core = _core.Odometry(core_cfg)
         self.results: list[FrameResult] = []
 
-    def register_frame(self, frame: Frame) -> FrameResult:
-        """Registers one frame; returns everything learnt about it (pose, flags, stage times)."""
+    def register_frame(self, frame: Frame, T_guess=None) -> FrameResult:
+        """Registers one frame; returns everything learnt about it (pose, flags, stage times).
+
+        ``T_guess`` (optional, 4 x 4): the frame's pose ``T_world_sensor`` at its stamp from
+        another source (wheel odometry, an IMU, a GNSS fix), in this odometry's world. It
+        replaces the constant-velocity prediction (on the first frame, ``T_world_first``); the
+        match starts there, and until a prediction error is known the fine stage alone is
+        tried from it first, so a good guess saves the second frame its coarse stages. Not a
+        finite rigid transform: ``lidarnn.Error``, and the frame is not registered."""
+        guess = None
+        if T_guess is not None:
+            guess = np.ascontiguousarray(T_guess, dtype=np.float64)
+            if guess.shape != (4, 4):
+                raise ValueError(f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}")
         xyz = np.ascontiguousarray(frame.xyz, dtype=np.float32)
         valid = np.ascontiguousarray(frame.valid, dtype=np.uint8)
         stamps = np.ascontiguousarray(frame.stamp_ns, dtype=np.int64)
         meta = frame.meta or {}
         start = int(meta.get("stamp_ns", frame.stamp))
         end = int(meta.get("end_stamp_ns", start))
-        r = self._core.register(xyz, valid, stamps, start, end, int(frame.index))
+        r = self._core.register(xyz, valid, stamps, start, end, int(frame.index), guess)
         res = FrameResult(**r)
         if "convert_ns" in meta:
             res.ms["convert"] = meta["convert_ns"] * 1e-6
         self.results.append(res)
         return res
 
-    def register(self, frame: Frame) -> np.ndarray:
-        """Registers one frame; returns its 4 x 4 ``T_world_sensor``."""
-        return self.register_frame(frame).T_world_sensor
+    def register(self, frame: Frame, T_guess=None) -> np.ndarray:
+        """Registers one frame (``T_guess``: see ``register_frame``); returns its 4 x 4
+        ``T_world_sensor``."""
+        return self.register_frame(frame, T_guess).T_world_sensor
 
     @property
     def poses(self) -> np.ndarray:

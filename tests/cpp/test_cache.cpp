@@ -204,4 +204,37 @@ TEST(Odometry, FollowsAKnownPathAndFlagsBadFrames) {
   EXPECT_THROW(odometry::Odometry{bad}, Error);
 }
 
+TEST(Odometry, APoseGuessStartsTheMatchAndIsCheckedFirst) {
+  const sim::Scene scene = sim::Scene::make("street", 2);
+  odometry::OdometryConfig cfg;
+  cfg.deskew = false;
+  // 1.5 m and 4 deg in one frame: no motion known, the second frame's stages start at 4 m
+  const Eigen::Isometry3d T0 = lidarnn_test::pose_xyz_yaw(0, 0, 1.8, 0);
+  const Eigen::Isometry3d T1 = lidarnn_test::pose_xyz_yaw(1.5, 0.1, 1.8, 4.0);
+  const Frame f0 = lidarnn_test::organized_scan(scene, T0, 900, 1'000'000'000, 0);
+  const Frame f1 = lidarnn_test::organized_scan(scene, T1, 900, 1'100'000'000, 1);
+  const Eigen::Isometry3d truth = T0.inverse() * T1;
+  odometry::Odometry plain(cfg), guided(cfg);
+  plain.register_frame(f0);
+  guided.register_frame(f0);
+  const auto a = plain.register_frame(f1);
+  // a guess 5 cm and 0.3 deg off (wheel odometry, an IMU): the fine stage alone from it
+  const Eigen::Isometry3d guess = truth * lidarnn_test::pose_xyz_yaw(0.05, 0, 0, 0.3);
+  Eigen::Isometry3d bad = guess;
+  bad.matrix()(0, 0) = std::nan("");
+  EXPECT_THROW(guided.register_frame(f1, &bad), Error);
+  bad = guess;
+  bad.linear() *= 2.0;  // not a rotation
+  EXPECT_THROW(guided.register_frame(f1, &bad), Error);
+  const auto b = guided.register_frame(f1, &guess);  // the rejected guesses left no trace
+  ASSERT_TRUE(a.ok && b.ok) << a.flag << b.flag;
+  EXPECT_LT(b.iterations, a.iterations);
+  EXPECT_LT(2 * b.computations, a.computations);
+  EXPECT_LT((a.T_world_sensor.translation() - truth.translation()).norm(), 0.02);
+  EXPECT_LT((b.T_world_sensor.translation() - a.T_world_sensor.translation()).norm(), 1e-3);
+  // a guess on the first frame is its pose
+  odometry::Odometry placed(cfg);
+  EXPECT_TRUE(placed.register_frame(f0, &T1).T_world_sensor.isApprox(T1, 1e-12));
+}
+
 }  // namespace

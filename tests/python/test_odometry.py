@@ -123,6 +123,54 @@ def test_third_frame_tries_its_prediction_first(drive):
     assert np.linalg.norm(T2[:3, 3] - T1[:3, 3]) < 0.01, (T1[:3, 3], T2[:3, 3])
 
 
+def _yawed(T, dx_m, yaw_deg):
+    a = np.radians(yaw_deg)
+    D = np.eye(4)
+    D[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    D[0, 3] = dx_m
+    return T @ D
+
+
+def test_a_pose_guess_replaces_the_prediction(drive):
+    # A guess from another source (wheel odometry, an IMU) starts the second frame's match,
+    # which otherwise has no motion known and runs the coarse stages from 4 m.
+    pcap, tum = drive
+    frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")][:2]
+    gst, gT = pipeline.read_tum(tum)
+    at = [gT[np.argmin(np.abs(gst - f.meta["stamp_ns"]))] for f in frames]
+    truth = np.linalg.inv(at[0]) @ at[1]  # in the odometry's world: the first frame's pose
+    plain = Odometry()
+    plain.register(frames[0])
+    T_plain = plain.register(frames[1])
+    runs = {}
+    for name, guess in (("good", _yawed(truth, 0.05, 0.3)), ("far", _yawed(truth, 1.5, 0.0))):
+        odo = Odometry()
+        odo.register(frames[0])
+        runs[name] = (odo.register(frames[1], guess), odo.results[1])
+    p, good, far = plain.results[1], runs["good"][1], runs["far"][1]
+    assert good.ok and far.ok
+    # measured: 4 iterations and 54,146 computations against 13 and 193,289 (far: 21 and
+    # 369,067, the trial's and the stages')
+    assert good.iterations <= p.iterations - 4 and good.computations < 0.5 * p.computations
+    # 1.5 m off: the fine stage's trial does not stay near the guess; the stages find the pose
+    for T in (runs["good"][0], runs["far"][0]):
+        assert np.linalg.norm(T[:3, 3] - T_plain[:3, 3]) < 1e-3
+    # (the two sweeps are matched as measured, both skewed alike; measured: 31 mm from the truth)
+    assert np.linalg.norm(T_plain[:3, 3] - truth[:3, 3]) < 0.06
+    # bad guesses: an error before anything is registered, and the odometry goes on
+    odo = Odometry()
+    odo.register(frames[0])
+    with pytest.raises(ValueError, match="4 x 4"):
+        odo.register(frames[1], truth[:3])
+    for bad in (np.full((4, 4), np.nan), 2.0 * truth):
+        with pytest.raises(lidarnn.Error, match="rigid|orthonormal"):
+            odo.register(frames[1], bad)
+    assert len(odo.results) == 1
+    assert np.linalg.norm(odo.register(frames[1])[:3, 3] - T_plain[:3, 3]) < 1e-6
+    # on the first frame, the guess is its pose
+    assert np.allclose(Odometry().register(frames[0], truth), truth)
+
+
 def test_fast_drive_to_the_end_of_the_street_keeps_every_frame(tmp_path):
     # 20 m/s and 30 deg/s for 30 frames: past the 20th the scan overlaps its bases little.
     # Measured there: a base every 2 m instead of 1 m lost the drive (6.8 m ATE, 9 frames

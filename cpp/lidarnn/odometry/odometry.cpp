@@ -114,6 +114,15 @@ Eigen::Isometry3d Odometry::predict(int64_t stamp_ns) const {
   return icp::predict_constant_velocity(poses_[n - 2], poses_[n - 1], dt_prev, dt_next);
 }
 
+Eigen::Isometry3d Odometry::at_reference(const Eigen::Isometry3d& T_stamp, int64_t stamp_ns,
+                                         int64_t ref_ns) const {
+  // until a motion is known the reference poses are the stamps' (register_frame)
+  if (poses_.size() < 2 || ref_ns == stamp_ns || stamp_ns <= stamps_.back()) return T_stamp;
+  const Eigen::Isometry3d& P = poses_.back();
+  const double s = double(ref_ns - stamps_.back()) / double(stamp_ns - stamps_.back());
+  return Eigen::Isometry3d(P * icp::se3_interpolate(P.inverse() * T_stamp, s));
+}
+
 void Odometry::sync_bases(FrameReport& rep) {
   const auto t0 = Clock::now();
   const std::vector<cache::FrameCache::Pin> pins = cache_.pin_bases();
@@ -210,7 +219,15 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
               thin_.end());
 }
 
-FrameReport Odometry::register_frame(const Frame& f) {
+FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
+  if (T_guess != nullptr) {
+    const Eigen::Matrix4d& M = T_guess->matrix();
+    const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+    if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1) ||
+        (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 || !(R.determinant() > 0))
+      throw Error("odometry: the pose guess is not a finite rigid transform (orthonormal R, det +1, "
+                  "last row 0 0 0 1)");
+  }
   FrameReport rep;
   rep.frame_index = f.index;
   rep.stamp_ns = f.stamp_ns;
@@ -224,12 +241,16 @@ FrameReport Odometry::register_frame(const Frame& f) {
   int64_t ref_ns = cfg_.deskew && shaped ? sweep_middle(f) : f.stamp_ns;
   if (!stamps_.empty() && ref_ns <= stamps_.back()) ref_ns = f.stamp_ns;  // stamps out of order
   const double interval_ns = stamps_.empty() ? 0.0 : double(ref_ns - stamps_.back());
-  const Eigen::Isometry3d T_pred = predict(ref_ns);
-  const bool extrapolated = poses_.size() >= 2;  // T_pred carries a known motion on
+  const Eigen::Isometry3d T_pred = T_guess == nullptr ? predict(ref_ns)
+                                   : poses_.empty()   ? *T_guess
+                                                      : at_reference(*T_guess, f.stamp_ns, ref_ns);
+  // T_pred carries a known motion on, or is a guess from elsewhere
+  const bool predicted = poses_.size() >= 2 || (T_guess != nullptr && !poses_.empty());
   // the pose at the stamp, from the pose at the reference time and the motion since the last
   // frame's reference pose
   const auto at_stamp = [&](const Eigen::Isometry3d& T_ref) {
-    if (poses_.empty() || !(interval_ns > 0) || ref_ns == f.stamp_ns) return T_ref;
+    // (the second frame's poses are its stamp's, as the first frame's: see below)
+    if (poses_.size() < 2 || !(interval_ns > 0) || ref_ns == f.stamp_ns) return T_ref;
     return Eigen::Isometry3d(T_ref * icp::se3_interpolate(poses_.back().inverse() * T_ref, double(f.stamp_ns - ref_ns) / interval_ns));
   };
   const auto push = [&](const Eigen::Isometry3d& T_ref, const Eigen::Isometry3d& T_stamp) {
@@ -259,7 +280,10 @@ FrameReport Odometry::register_frame(const Frame& f) {
       const int64_t st = f.first.stamp_ns[c];
       s_[c] = st ? double(st - ref_ns) / interval_ns : 0.0;
     }
-    const Eigen::Isometry3d delta = poses_.back().inverse() * T_pred;  // one interval's motion
+    // one interval's motion; none for the second frame, whose points and the first frame's are
+    // deskewed once their motion is measured (below), a guess only starting its match
+    const Eigen::Isometry3d delta =
+        poses_.size() >= 2 ? poses_.back().inverse() * T_pred : Eigen::Isometry3d::Identity();
     deskewed_.resize(3 * cells);
     icp::deskew(delta, s_.data(), f.first.xyz_m.data(), cells, deskewed_.data());
     grid_.assign(deskewed_.begin(), deskewed_.end());
@@ -354,13 +378,14 @@ FrameReport Odometry::register_frame(const Frame& f) {
     const Eigen::Isometry3d dev = T_pred.inverse() * T_est;
     return dev.translation().norm() + cfg_.ref_range_m * Eigen::AngleAxisd(dev.rotation()).angle();
   };
-  // The first extrapolated frame: no prediction error is known yet, so the stages start at
-  // initial_threshold_m although the prediction now carries a measured motion. The last stage
+  // The first predicted frame (the third, or one with a guess): no prediction error is known
+  // yet, so the stages start at initial_threshold_m although the prediction now carries a
+  // measured motion (or another source's). The last stage
   // alone is tried from the prediction first, and kept if it converged within a third of its
   // cut-off of the prediction: the error that, from the next frame on, makes the schedule a
   // single stage anyway (3 sigma). Otherwise the stages run from the prediction as always.
   bool trial_kept = false;
-  if (extrapolated && !have_prediction_error_ && stages.size() > 1 && cfg_.first_prediction_trial) {
+  if (predicted && !have_prediction_error_ && stages.size() > 1 && cfg_.first_prediction_trial) {
     // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
     // still moving after 8 has gone wrong (a sudden stop: 14 iterations before it was rejected)
     match(false, T_pred, cfg_.icp.max_correspondence_m, std::min(cfg_.icp.max_iterations, 8));
@@ -385,9 +410,9 @@ FrameReport Odometry::register_frame(const Frame& f) {
   rep.correspondences = r.correspondences;
   rep.rmse_m = r.rmse_m;
   rep.nn_dist_m = r.nn_dist_m;
-  if (r.failure.empty() && extrapolated) {
-    // The prediction's error, as the translation it causes at ref_range_m. Only extrapolations
-    // count: the second frame's prediction is the first pose (no motion known yet), and its
+  if (r.failure.empty() && predicted) {
+    // The prediction's error, as the translation it causes at ref_range_m. Only predictions
+    // count: without a guess the second frame's is the first pose (no motion known yet), and its
     // "error" is the whole first motion (at 20 m/s and 60 deg/s: 4 m, which put the next
     // frame's first cut-off at 9 m and kept it above 1 m for six frames more). The average
     // starts from the first such error; initial_threshold_m stands in until then.

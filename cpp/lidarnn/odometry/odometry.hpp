@@ -89,7 +89,13 @@ struct FrameReport {
 class Odometry {
  public:
   explicit Odometry(OdometryConfig cfg);
-  FrameReport register_frame(const Frame& f);
+  /// Registers one frame. T_guess (optional): its pose T_world_sensor at the frame's stamp
+  /// from another source (wheel odometry, an IMU), which replaces the constant-velocity
+  /// prediction, and on the first frame T_world_first. It is treated like a prediction: until
+  /// a prediction error has been measured, the last stage alone is tried from it first (see
+  /// first_prediction_trial), so a good guess saves the second frame its coarse stages.
+  /// Throws lidarnn::Error, before any state changes, if it is not a finite rigid transform.
+  FrameReport register_frame(const Frame& f, const Eigen::Isometry3d* T_guess = nullptr);
   const OdometryConfig& config() const { return cfg_; }
   cache::CacheStats cache_stats() const { return cache_.stats(); }
   /// every frame's pose at its stamp (FrameReport::T_world_sensor)
@@ -98,6 +104,9 @@ class Odometry {
  private:
   void sync_bases(FrameReport& rep);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
+  // a pose at the frame's stamp moved to its reference time, on the constant twist from the
+  // last reference pose
+  Eigen::Isometry3d at_reference(const Eigen::Isometry3d& T_stamp, int64_t stamp_ns, int64_t ref_ns) const;
   void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns, int64_t ref_offset_ns,
                    const Eigen::Isometry3d* T_world_ref = nullptr);
   void mark_base(int slot);
