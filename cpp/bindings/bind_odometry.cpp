@@ -1,6 +1,7 @@
 // lidarnn._core.Odometry (issue C): the cache -> transform -> search -> ICP -> base loop over
 // frames given as numpy grids; lidarnn.Odometry wraps it. Also the ICP of one frame against
 // bases (lidarnn.register_frame) and the pose-transform stage.
+#include <cmath>
 #include <optional>
 
 #include <nanobind/nanobind.h>
@@ -150,6 +151,15 @@ void bind_odometry(nb::module_& m) {
       .def("cache_stats", [](const odometry::Odometry& o) { return cache_dict(o.cache_stats()); })
       .def_prop_ro("engine", [](const odometry::Odometry& o) { return o.config().engine; });
 
+  // the constant-twist interpolation the odometry uses (deskew, poses at stamps)
+  m.def("se3_interpolate", [](lidarnn_py::Pose delta, double s) {
+    if (!std::isfinite(s)) throw Error("se3_interpolate: s must be finite");
+    const Eigen::Isometry3d T = icp::se3_interpolate(to_isometry(delta), s);
+    std::vector<double> out(16);
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) out[4 * r + c] = T.matrix()(r, c);
+    return to_numpy(std::move(out), {4, 4});
+  }, nb::arg("delta"), nb::arg("s"));
   m.def("transform_points", [](Points p, lidarnn_py::Pose pose) {
     if (p.shape(1) != 3) throw Error("points must be (N, 3) float64");
     std::vector<double> out(3 * p.shape(0));

@@ -164,13 +164,14 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     if a.cache_mib is not None:
         config["cache_bytes"] = int(a.cache_mib * 2**20)
     gt = pipeline.read_tum(a.ground_truth) if a.ground_truth else None
+    prior = pipeline.Prior(*pipeline.read_tum(a.prior)) if a.prior else None
     err = Console(stderr=True)
     with _progress() as prog:
         task = prog.add_task("registering frames", total=None)
         try:
             r = pipeline.run(a.input, config, sensor=a.sensor, reader_options=_reader_options(a),
                              complete_only=not a.include_incomplete, max_frames=a.max_frames,
-                             on_frame=lambda _: prog.update(task, advance=1))
+                             on_frame=lambda _: prog.update(task, advance=1), prior=prior)
         except KeyboardInterrupt:  # live mode: Ctrl-C ends the run, nothing is written
             return 130
     if not r.results:
@@ -187,6 +188,8 @@ def cmd_odometry(a: argparse.Namespace) -> int:
                               "p99": float(np.percentile(r.latency_ms, 99))},
                "deadline_misses": r.deadline_misses(), "cache": r.cache,
                "config": config, "trajectory": str(a.output)}
+    if prior is not None:
+        summary["prior"] = {"file": str(a.prior), "guessed": r.guessed, "unguessed": r.unguessed}
     if gt is not None:
         summary["accuracy"] = pipeline.evaluate(r.stamps_ns, r.poses, *gt)
     if a.plot:
@@ -211,6 +214,9 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     con.print(f"frame cache: {c['allocated_bytes'] / 2**20:.1f} MiB allocated of "
               f"{c['budget_bytes'] / 2**20:.0f} MiB ({c['slots']} slots of "
               f"{c['slot_bytes'] / 2**10:.0f} KiB), {c['bases']} bases")
+    if prior is not None:
+        con.print(f"prior {a.prior}: {r.guessed} frames guessed from it, {r.unguessed} outside it "
+                  f"(predicted)")
     if gt is not None:
         acc = summary["accuracy"]
         con.print(f"accuracy vs {a.ground_truth}: ATE {acc['ate_m']:.3f} m, RTE "
@@ -288,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--threads", type=int, default=1, help="NN search threads (default 1)")
     s.add_argument("--cache-mib", type=float, help="frame cache budget, MiB (default 2048)")
     s.add_argument("--ground-truth", help="TUM file to evaluate against (ATE, RTE, drift)")
+    s.add_argument("--prior", help="TUM file of sensor poses from another source (wheel odometry, "
+                                   "IMU, GNSS; any world frame): each frame starts from the last "
+                                   "pose moved by its motion, instead of the prediction")
     s.add_argument("--plot", help="PNG: trajectory top view, stage times, NN distances")
     s.add_argument("--max-frames", type=int, help="stop after this many frames")
     s.add_argument("--include-incomplete", action="store_true",

@@ -70,6 +70,11 @@ class FrameResult:
     nn_dist_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def frame_stamp_ns(frame: Frame) -> int:
+    """The stamp a frame's pose refers to (its first firing, as the decoder stamped it)."""
+    return int((frame.meta or {}).get("stamp_ns", frame.stamp))
+
+
 def poses_of(results: list[FrameResult]) -> np.ndarray:
     """(N, 4, 4) ``T_world_sensor`` of each result."""
     return np.array([r.T_world_sensor for r in results]).reshape(-1, 4, 4)
@@ -114,7 +119,7 @@ class Odometry:
         valid = np.ascontiguousarray(frame.valid, dtype=np.uint8)
         stamps = np.ascontiguousarray(frame.stamp_ns, dtype=np.int64)
         meta = frame.meta or {}
-        start = int(meta.get("stamp_ns", frame.stamp))
+        start = frame_stamp_ns(frame)
         end = int(meta.get("end_stamp_ns", start))
         r = self._core.register(xyz, valid, stamps, start, end, int(frame.index), guess)
         res = FrameResult(**r)

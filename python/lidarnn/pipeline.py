@@ -11,8 +11,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from . import _core
 from .io import Stream
-from .odometry import STAGES, FrameResult, Odometry, poses_of, stamps_of
+from .odometry import STAGES, FrameResult, Odometry, frame_stamp_ns, poses_of, stamps_of
 
 
 @dataclass
@@ -25,6 +26,8 @@ class Run:
     stats: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    guessed: int = 0    # frames given a guess from the prior
+    unguessed: int = 0  # frames after the first outside the prior's span (predicted as usual)
 
     @property
     def poses(self) -> np.ndarray:
@@ -54,13 +57,45 @@ class Run:
                        for r in self.results))
 
 
+class Prior:
+    """A motion prior from another source (wheel odometry, an IMU, GNSS): sensor poses
+    ``T_world_sensor`` (N, 4, 4) at increasing stamps, in any world frame. ``motion(t0, t1)`` is
+    the sensor's motion between two stamps, each pose interpolated on the constant twist between
+    its neighbours (the odometry's own model); None outside the prior's span."""
+
+    def __init__(self, stamps_ns: np.ndarray, poses: np.ndarray):
+        self.stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        self.poses = np.asarray(poses, dtype=np.float64)
+        if self.poses.ndim != 3 or self.poses.shape[1:] != (4, 4) or len(self.poses) != len(self.stamps_ns):
+            raise ValueError(f"a prior needs N stamps and (N, 4, 4) poses, got {self.stamps_ns.shape} "
+                             f"and {self.poses.shape}")
+        if len(self.stamps_ns) < 2 or np.any(np.diff(self.stamps_ns) <= 0):
+            raise ValueError("a prior needs at least two poses at strictly increasing stamps")
+
+    def at(self, stamp_ns: int) -> Optional[np.ndarray]:
+        st = self.stamps_ns
+        if stamp_ns < st[0] or stamp_ns > st[-1]:
+            return None
+        i = int(np.clip(np.searchsorted(st, stamp_ns, side="right") - 1, 0, len(st) - 2))
+        a, b = self.poses[i], self.poses[i + 1]
+        s = (stamp_ns - st[i]) / (st[i + 1] - st[i])
+        return a @ _core.se3_interpolate(np.ascontiguousarray(np.linalg.inv(a) @ b), float(s))
+
+    def motion(self, t0_ns: int, t1_ns: int) -> Optional[np.ndarray]:
+        a, b = self.at(t0_ns), self.at(t1_ns)
+        return None if a is None or b is None else np.linalg.inv(a) @ b
+
+
 def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, sensor: str = "auto",
         reader_options: Optional[dict] = None, complete_only: bool = True,
         max_frames: Optional[int] = None,
-        on_frame: Optional[Callable[[FrameResult], None]] = None) -> Run:
+        on_frame: Optional[Callable[[FrameResult], None]] = None,
+        prior: Optional[Prior] = None) -> Run:
     """Runs the odometry over a source (a path or URI, or an open ``Stream``: a live one opened
     before its sender starts). Incomplete frames (the partial first and last revolutions, by
-    default) are skipped and counted."""
+    default) are skipped and counted. ``prior``: each frame after the first is guessed at the
+    last pose moved by the prior's motion between the two frames' stamps (``Odometry.register``'s
+    ``T_guess``); frames outside its span are predicted as without one, and counted."""
     stream = source if isinstance(source, Stream) else Stream(source, sensor=sensor,
                                                               **(reader_options or {}))
     odom = Odometry(**(config or {}))
@@ -77,7 +112,16 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
         if complete_only and not frame.meta.get("complete", True):
             out.skipped_incomplete += 1
             continue
-        res = odom.register_frame(frame)
+        guess = None
+        if prior is not None and out.results:
+            last = out.results[-1]
+            delta = prior.motion(last.stamp_ns, frame_stamp_ns(frame))
+            if delta is None:
+                out.unguessed += 1
+            else:
+                guess = last.T_world_sensor @ delta
+                out.guessed += 1
+        res = odom.register_frame(frame, guess)
         t_done = time.perf_counter()
         convert_ms = res.ms.get("convert", 0.0)
         res.ms["decode"] = max(0.0, (t_ready - t0) * 1e3 - convert_ms)

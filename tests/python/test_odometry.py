@@ -308,6 +308,44 @@ def test_cli_odometry(tmp_path, drive, capsys):
     assert main(["odometry", str(tmp_path / "missing.pcap"), "-o", str(out)]) == 2
 
 
+def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
+    # Sensor poses from another source, in another world frame (here the truth moved by 100 m and
+    # 90 deg, and sampled at 5 Hz so each frame's pose is interpolated): each frame starts from
+    # the last pose moved by the prior's motion.
+    from lidarnn.cli import main
+    pcap, tum = drive
+    gst, gT = pipeline.read_tum(tum)
+    W = np.eye(4)
+    W[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    W[:3, 3] = [100.0, -20.0, 3.0]
+    keep = slice(0, 8, 2)  # the first 7 frames' span only: frames past it are predicted
+    prior = pipeline.Prior(gst[keep], W @ gT[keep])
+    at = prior.at(int(gst[1]))  # halfway: the constant twist between its neighbours
+    assert np.linalg.norm(at[:3, 3] - (W @ gT[1])[:3, 3]) < 0.01
+    assert prior.at(int(gst[0]) - 1) is None and prior.motion(int(gst[6]), int(gst[7])) is None
+    plain = pipeline.run(pcap, max_frames=10)
+    guided = pipeline.run(pcap, max_frames=10, prior=prior)
+    st = plain.stamps_ns
+    inside = (st >= gst[0]) & (st <= gst[6])
+    covered = int(np.sum(inside[1:] & inside[:-1]))
+    assert covered >= 4 and (guided.guessed, guided.unguessed) == (covered, len(st) - 1 - covered)
+    assert all(x.ok for x in guided.results)
+    # the second frame skips its coarse stages; the trajectory stays as accurate
+    assert guided.results[1].iterations < plain.results[1].iterations
+    acc = {n: pipeline.evaluate(r.stamps_ns, r.poses, gst, gT)["ate_m"] for n, r in
+           (("plain", plain), ("guided", guided))}
+    assert acc["guided"] < 0.03 and acc["plain"] < 0.03, acc
+    out = tmp_path / "traj.tum"
+    pipeline.write_trajectory(tmp_path / "prior.tum", gst[keep], W @ gT[keep], "tum")
+    assert main(["odometry", str(pcap), "-o", str(out), "--prior", str(tmp_path / "prior.tum"),
+                 "--max-frames", "10", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["prior"]["guessed"] == covered
+    with pytest.raises(ValueError, match="increasing"):
+        pipeline.Prior(gst[[1, 0]], gT[[1, 0]])
+    with pytest.raises(ValueError, match="4, 4"):
+        pipeline.Prior(gst, gT[:, :3])
+
+
 @pytest.mark.parametrize("rate", [1.0, 10.0])
 def test_live_odometry_loses_no_frame(drive, rate):
     pcap, _ = drive
