@@ -71,6 +71,13 @@ class Prior:
                              f"and {self.poses.shape}")
         if len(self.stamps_ns) < 2 or np.any(np.diff(self.stamps_ns) <= 0):
             raise ValueError("a prior needs at least two poses at strictly increasing stamps")
+        R = np.where(np.isfinite(self.poses), self.poses, 0.0)[:, :3, :3]  # NaN: no det warning
+        rigid = (np.isfinite(self.poses).all(axis=(1, 2))
+                 & np.all(self.poses[:, 3] == [0, 0, 0, 1], axis=1)
+                 & (np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) <= 1e-6)
+                 & (np.linalg.det(R) > 0))
+        if not rigid.all():
+            raise ValueError(f"prior pose {int(np.argmin(rigid))} is not a finite rigid transform")
 
     def at(self, stamp_ns: int) -> Optional[np.ndarray]:
         st = self.stamps_ns

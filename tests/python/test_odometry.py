@@ -344,6 +344,13 @@ def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
         pipeline.Prior(gst[[1, 0]], gT[[1, 0]])
     with pytest.raises(ValueError, match="4, 4"):
         pipeline.Prior(gst, gT[:, :3])
+    bad = gT.copy()
+    bad[3, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="prior pose 3 is not a finite rigid"):
+        pipeline.Prior(gst, bad)
+    (tmp_path / "short.tum").write_text("1.0 0 0 0 0 0 0 1\n")  # one pose: a clear error, exit 2
+    assert main(["odometry", str(pcap), "-o", str(out), "--prior", str(tmp_path / "short.tum")]) == 2
+    assert "at least two poses" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("rate", [1.0, 10.0])
