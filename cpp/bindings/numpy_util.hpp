@@ -6,9 +6,11 @@
 #include <nanobind/ndarray.h>
 
 #include "lidarnn/error.hpp"
+#include "lidarnn/icp/transform.hpp"
 
 #include <Eigen/Geometry>
 #include <initializer_list>
+#include <string>
 #include <vector>
 
 namespace lidarnn_py {
@@ -29,12 +31,7 @@ inline Eigen::Isometry3d to_isometry(const Pose& pose) {
   Eigen::Matrix4d M;
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) M(r, c) = pose.data()[4 * r + c];
-  if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
-    throw lidarnn::Error("pose must be a finite 4 x 4 rigid transform with last row 0 0 0 1");
-  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
-      R.determinant() < 0)
-    throw lidarnn::Error("pose rotation is not orthonormal (R^T R != I or det R < 0)");
+  if (const char* why = lidarnn::icp::rigid_violation(M)) throw lidarnn::Error(std::string("pose ") + why);
   Eigen::Isometry3d T;
   T.matrix() = M;
   return T;

@@ -71,6 +71,8 @@ class Prior:
                              f"and {self.poses.shape}")
         if len(self.stamps_ns) < 2 or np.any(np.diff(self.stamps_ns) <= 0):
             raise ValueError("a prior needs at least two poses at strictly increasing stamps")
+        # the core's icp::rigid_violation over all poses at once, so that an unusable prior
+        # fails here, not in the middle of a run
         R = np.where(np.isfinite(self.poses), self.poses, 0.0)[:, :3, :3]  # NaN: no det warning
         rigid = (np.isfinite(self.poses).all(axis=(1, 2))
                  & np.all(self.poses[:, 3] == [0, 0, 0, 1], axis=1)

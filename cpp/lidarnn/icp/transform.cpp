@@ -99,6 +99,15 @@ Twist twist_of(const Eigen::Isometry3d& delta) {
 }
 }  // namespace
 
+const char* rigid_violation(const Eigen::Matrix4d& M) {
+  if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
+    return "must be a finite 4 x 4 rigid transform with last row 0 0 0 1";
+  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 || R.determinant() < 0)
+    return "rotation is not orthonormal (R^T R != I or det R < 0)";
+  return nullptr;
+}
+
 Eigen::Isometry3d se3_interpolate(const Eigen::Isometry3d& delta, double s) {
   const Twist w = twist_of(delta);
   const double phi = s * w.theta;

@@ -24,6 +24,11 @@ fixed::PoseQ quantize_pose(const Eigen::Isometry3d& T);
 void transform_points_fixed(const fixed::PoseQ& T, const fixed::Xyz32* p, size_t n,
                             fixed::Xyz32* out);
 
+/// Why a 4 x 4 matrix is not a rigid transform ("must be a finite 4 x 4 rigid transform with
+/// last row 0 0 0 1", or "rotation is not orthonormal ..."), or nullptr if it is one (R^T R = I
+/// within 1e-6, det R > 0). Every pose taken from a caller is checked with it.
+const char* rigid_violation(const Eigen::Matrix4d& M);
+
 /// SE(3) increments as 6-vectors (rotation vector omega in rad, translation v in m), applied on
 /// the left: exp(xi) * T with exp(xi) = (AngleAxis(omega), v).
 Eigen::Isometry3d se3_exp(const Eigen::Matrix<double, 6, 1>& xi);

@@ -220,14 +220,9 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
 }
 
 FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
-  if (T_guess != nullptr) {
-    const Eigen::Matrix4d& M = T_guess->matrix();
-    const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-    if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1) ||
-        (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 || !(R.determinant() > 0))
-      throw Error("odometry: the pose guess is not a finite rigid transform (orthonormal R, det +1, "
-                  "last row 0 0 0 1)");
-  }
+  if (T_guess != nullptr)
+    if (const char* why = icp::rigid_violation(T_guess->matrix()))
+      throw Error(std::string("odometry: the pose guess ") + why);
   FrameReport rep;
   rep.frame_index = f.index;
   rep.stamp_ns = f.stamp_ns;
