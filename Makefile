@@ -65,27 +65,39 @@ bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp 
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py --reps 5 -o bench/results/odometry.json
 
-# The compiled module built with ASan + UBSan, loaded by the venv's Python with libasan preloaded;
-# leak checks off (the interpreter keeps its objects to the end by design).
-ASAN_PKG := build/py-asan/pkg
-sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn._core
+# The compiled module built with sanitizers $(1) in build/py-$(2), beside a copy of the Python
+# package in build/py-$(2)/pkg, for the venv's Python to load with the sanitizer's runtime preloaded.
+define sanitized_module
 	$(PY) -m pip install -q "nanobind>=2.0"  # pip install . builds in isolation: not in .venv
-	cmake -S . -B build/py-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSKBUILD=ON \
+	cmake -S . -B build/py-$(2) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSKBUILD=ON \
 	  -DSKBUILD_PROJECT_VERSION=$$($(PY) -c "import tomllib;print(tomllib.load(open('pyproject.toml','rb'))['project']['version'])") \
 	  -DPython_EXECUTABLE=$(CURDIR)/$(PY) -Dnanobind_DIR=$$($(PY) -c "import nanobind;print(nanobind.cmake_dir())") \
-	  -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF -DLIDARNN_SANITIZE=address,undefined
-	cmake --build build/py-asan -j $(JOBS)
-	rm -rf $(ASAN_PKG) && mkdir -p $(ASAN_PKG) && cp -r python/lidarnn $(ASAN_PKG)/ && \
-	  rm -f $(ASAN_PKG)/lidarnn/_core*.so && cp build/py-asan/_core*.so $(ASAN_PKG)/lidarnn/
+	  -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF -DLIDARNN_SANITIZE=$(1)
+	cmake --build build/py-$(2) -j $(JOBS)
+	rm -rf build/py-$(2)/pkg && mkdir -p build/py-$(2)/pkg && cp -r python/lidarnn build/py-$(2)/pkg/ && \
+	  rm -f build/py-$(2)/pkg/lidarnn/_core*.so && cp build/py-$(2)/_core*.so build/py-$(2)/pkg/lidarnn/
+endef
+ASAN_UBSAN := address,undefined
+
+# Leak checks off: the interpreter keeps its objects to the end by design.
+sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn._core
+	$(call sanitized_module,$(ASAN_UBSAN),asan)
 	LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libubsan.so)" \
 	  ASAN_OPTIONS=detect_leaks=0 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
-	  LIDARNN_HW_DIR=$(CURDIR)/hw PYTHONPATH=$(ASAN_PKG) $(PY) -m pytest -q -p no:cacheprovider tests/python
+	  LIDARNN_HW_DIR=$(CURDIR)/hw PYTHONPATH=build/py-asan/pkg $(PY) -m pytest -q -p no:cacheprovider tests/python
 
-tsan: deps  ## the frame cache (one writer, two readers), odometry and live UDP C++ tests under ThreadSanitizer
+# The C++ tests of shared objects, then the Python thread tests (tests/python/test_threads.py) over
+# a ThreadSanitizer build of the module: the bindings' locks and guards, the engines' concurrent
+# queries. CPython itself is not instrumented; its locks (the GIL) are seen through TSan's
+# interceptors, so what the module does on both sides of a released GIL is checked.
+tsan: venv  ## ThreadSanitizer: cache, odometry, live UDP, engines (C++), and the Python thread tests
 	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
 	  -DLIDARNN_SANITIZE=thread
 	cmake --build build/tsan -j $(JOBS)
-	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*:Buffer.*'
+	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*:Buffer.*:Threads.*'
+	$(call sanitized_module,thread,tsan)
+	LD_PRELOAD="$$(gcc -print-file-name=libtsan.so)" TSAN_OPTIONS=halt_on_error=1 \
+	  PYTHONPATH=build/py-tsan/pkg $(PY) -m pytest -q -p no:cacheprovider tests/python/test_threads.py
 
 flood: venv  ## live UDP at 10x the sensor rate for 60 s plus a foreign host (bench/flood.py)
 	$(PY) bench/flood.py --seconds 60 -o bench/results/flood.json

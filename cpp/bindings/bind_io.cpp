@@ -1,5 +1,8 @@
 // lidarnn._core.Reader: a source read into organized frames (dicts of numpy arrays; the Python
 // layer wraps them in lidarnn.Frame).
+#include <memory>
+#include <mutex>
+
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/map.h>
 #include <nanobind/stl/pair.h>
@@ -12,6 +15,7 @@
 #include "lidarnn/source/queue_source.hpp"
 #include "lidarnn/source/udp_source.hpp"
 #include "numpy_util.hpp"
+#include "options.hpp"
 
 namespace nb = nanobind;
 using namespace lidarnn;
@@ -20,31 +24,42 @@ using lidarnn_py::to_numpy;
 namespace {
 
 ReaderOptions parse_options(const nb::dict& d) {
+  using lidarnn_py::option;
   ReaderOptions o;
   for (auto [k, v] : d) {
     const std::string key = nb::cast<std::string>(k);
     if (v.is_none()) continue;
-    if (key == "sensor") o.sensor = nb::cast<std::string>(v);
-    else if (key == "split_deg") o.split_deg = nb::cast<double>(v);
+    if (key == "sensor") o.sensor = option<std::string>(key, v);
+    else if (key == "split_deg") o.split_deg = option<double>(key, v);
     else if (key == "calibration_file") o.decoder.calibration_file = nb::cast<std::string>(nb::str(v));
-    else if (key == "distance_resolution_m") o.decoder.distance_resolution_m = nb::cast<double>(v);
-    else if (key == "resolution_from_difop") o.decoder.resolution_from_difop = nb::cast<bool>(v);
-    else if (key == "min_range_m") o.decoder.min_range_m = nb::cast<double>(v);
-    else if (key == "max_range_m") o.decoder.max_range_m = nb::cast<double>(v);
-    else if (key == "time_source") o.decoder.time_source = nb::cast<std::string>(v);
-    else if (key == "msop_port" || key == "data_port") o.decoder.msop_port = nb::cast<int>(v);
-    else if (key == "difop_port" || key == "info_port") o.decoder.difop_port = nb::cast<int>(v);
-    else if (key == "rx_m") o.decoder.rx_m = nb::cast<double>(v);
-    else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = nb::cast<int>(v);
-    else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = nb::cast<int>(v);
-    else if (key == "calibration_wait_packets") o.calibration_wait_packets = nb::cast<size_t>(v);
-    else if (key == "raw_payload_bytes") o.raw_payload_bytes = nb::cast<size_t>(v);
-    else if (key == "sensor_address") o.udp.sensor_address = nb::cast<std::string>(v);
-    else if (key == "timeout_s") o.udp.timeout_s = nb::cast<double>(v);
-    else if (key == "queue_packets") o.udp.queue_packets = nb::cast<size_t>(v);
+    else if (key == "distance_resolution_m") o.decoder.distance_resolution_m = option<double>(key, v);
+    else if (key == "resolution_from_difop") o.decoder.resolution_from_difop = option<bool>(key, v);
+    else if (key == "min_range_m") o.decoder.min_range_m = option<double>(key, v);
+    else if (key == "max_range_m") o.decoder.max_range_m = option<double>(key, v);
+    else if (key == "time_source") o.decoder.time_source = option<std::string>(key, v);
+    else if (key == "msop_port" || key == "data_port") o.decoder.msop_port = option<int>(key, v);
+    else if (key == "difop_port" || key == "info_port") o.decoder.difop_port = option<int>(key, v);
+    else if (key == "rx_m") o.decoder.rx_m = option<double>(key, v);
+    else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = option<int>(key, v);
+    else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = option<int>(key, v);
+    else if (key == "calibration_wait_packets") o.calibration_wait_packets = option<size_t>(key, v);
+    else if (key == "raw_payload_bytes") o.raw_payload_bytes = option<size_t>(key, v);
+    else if (key == "sensor_address") o.udp.sensor_address = option<std::string>(key, v);
+    else if (key == "timeout_s") o.udp.timeout_s = option<double>(key, v);
+    else if (key == "queue_packets") o.udp.queue_packets = option<size_t>(key, v);
     else throw Error("unknown option '" + key + "'");
   }
+  check_reader_options(o);
   return o;
+}
+
+/// Options that only a live source reads, given for a file: an error, not silently ignored.
+void check_live_only(const std::string& uri, const nb::dict& d) {
+  if (uri.rfind("udp://", 0) == 0) return;
+  for (const char* key : {"sensor_address", "timeout_s", "queue_packets"})
+    if (d.contains(key) && !d[key].is_none())
+      throw Error(std::string("option '") + key + "' applies to live sources (udp://HOST:PORT) "
+                  "only, not to " + uri);
 }
 
 nb::dict grid_dict(ReturnGrid&& g, size_t rings, size_t cols) {
@@ -94,22 +109,43 @@ nb::dict frame_dict(Frame&& f) {
   return d;
 }
 
+/// A Reader and the lock that serialises its calls: threads may share one stream, each frame
+/// going to exactly one of them; stats() and the like wait for a next() in flight. The lock is
+/// taken with the GIL released (next() re-takes the GIL to pull a bag's messages).
+struct LockedReader {
+  explicit LockedReader(Reader&& r) : reader(std::move(r)) {}
+  Reader reader;
+  std::mutex mu;
+};
+
+template <class F>
+auto locked(LockedReader& s, F&& f) {
+  nb::gil_scoped_release nogil;
+  std::lock_guard<std::mutex> lock(s.mu);
+  return f(s.reader);
+}
+
 }  // namespace
 
 void bind_io(nb::module_& m) {
   nb::exception<Error>(m, "Error", PyExc_ValueError);
 
-  nb::class_<Reader>(m, "Reader")
+  nb::class_<LockedReader>(m, "Reader")
       .def("__init__",
-           [](Reader* self, const std::string& uri, const nb::dict& options) {
+           [](LockedReader* self, const std::string& uri, const nb::dict& options) {
+             check_live_only(uri, options);
              ReaderOptions o = parse_options(options);
              // live sources wait with the GIL released: let Ctrl-C end the stream
              o.udp.interrupted = [] {
                nb::gil_scoped_acquire gil;
                return PyErr_CheckSignals() != 0;
              };
-             auto r = open_reader(uri, o);
-             new (self) Reader(std::move(*r));
+             std::unique_ptr<Reader> r;
+             {
+               nb::gil_scoped_release nogil;  // opening a pipe waits for its writer
+               r = open_reader(uri, o);
+             }
+             new (self) LockedReader(std::move(*r));
            },
            nb::arg("uri"), nb::arg("options") = nb::dict())
       .def_static("fed",
@@ -130,32 +166,52 @@ void bind_io(nb::module_& m) {
                out.dst_port = nb::cast<uint16_t>(t[2]);
                return true;
              };
-             return new Reader(make_fed_source(pull, description), parse_options(options));
+             check_live_only(description, options);
+             return new LockedReader(Reader(make_fed_source(pull, description), parse_options(options)));
            }, nb::arg("iterator"), nb::arg("options"), nb::arg("description"),
            nb::rv_policy::take_ownership)
       .def("next",
-           [](Reader& r) -> nb::object {
-             std::optional<Frame> f;
-             {
-               nb::gil_scoped_release nogil;
-               f = r.next();
-             }
+           [](LockedReader& s) -> nb::object {
+             std::optional<Frame> f = locked(s, [](Reader& r) { return r.next(); });
              if (PyErr_Occurred()) throw nb::python_error();  // Ctrl-C while waiting
              if (!f) return nb::none();
              return frame_dict(std::move(*f));
            })
-      .def("stats", &Reader::stats)
-      .def_prop_ro("sensor", &Reader::sensor)
-      .def("describe", &Reader::describe)
-      .def("info", [](const Reader& r) {
+      .def("stats", [](LockedReader& s) { return locked(s, [](Reader& r) { return r.stats(); }); })
+      .def_prop_ro("sensor",
+                   [](LockedReader& s) { return locked(s, [](Reader& r) { return r.sensor(); }); })
+      .def("describe",
+           [](LockedReader& s) { return locked(s, [](Reader& r) { return r.describe(); }); })
+      .def("info", [](LockedReader& s) {
+        struct Seen {
+          std::string truncation;
+          bool decoded = false;
+          double rpm = 0, column_step_cdeg = 0;
+          std::string return_mode;
+          int channels = 0;
+          std::shared_ptr<const Calibration> calibration;
+        };
+        const Seen v = locked(s, [](Reader& r) {
+          Seen o;
+          o.truncation = r.source_stats().truncation;
+          if (const Decoder* dec = r.decoder()) {
+            o.decoded = true;
+            o.rpm = dec->rpm();
+            o.return_mode = dec->return_mode();
+            o.channels = dec->channels();
+            o.column_step_cdeg = dec->column_step_cdeg();
+            o.calibration = dec->calibration();
+          }
+          return o;
+        });
         nb::dict d;
-        d["truncation"] = r.source_stats().truncation;
-        if (const Decoder* dec = r.decoder()) {
-          d["rpm"] = dec->rpm();
-          d["return_mode"] = dec->return_mode();
-          d["channels"] = dec->channels();
-          d["column_step_deg"] = dec->column_step_cdeg() / 100.0;
-          d["calibration"] = calibration_dict(*dec->calibration());
+        d["truncation"] = v.truncation;
+        if (v.decoded) {
+          d["rpm"] = v.rpm;
+          d["return_mode"] = v.return_mode;
+          d["channels"] = v.channels;
+          d["column_step_deg"] = v.column_step_cdeg / 100.0;
+          d["calibration"] = calibration_dict(*v.calibration);
         }
         return d;
       });

@@ -5,8 +5,11 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <algorithm>
 #include <chrono>
 #include <memory>
+#include <mutex>
+#include <unordered_set>
 
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/base_set.hpp"
@@ -29,6 +32,36 @@ using lidarnn_py::Pose;
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Ids = nb::ndarray<const int32_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
+/// Marks a carry as used by one query; a second concurrent query with it is a clear error.
+class CarryLease {
+ public:
+  explicit CarryLease(const ExactCarry* c) : c_(c) {
+    if (!c_) return;
+    std::lock_guard<std::mutex> lock(mu());
+    if (!in_use().insert(c_).second)
+      throw Error("this hint's carry is in use by a query in another thread: a carry follows "
+                  "one series of queries (ICP iterations), so give each thread its own");
+  }
+  ~CarryLease() {
+    if (!c_) return;
+    std::lock_guard<std::mutex> lock(mu());
+    in_use().erase(c_);
+  }
+  CarryLease(const CarryLease&) = delete;
+  CarryLease& operator=(const CarryLease&) = delete;
+
+ private:
+  static std::mutex& mu() {
+    static std::mutex m;
+    return m;
+  }
+  static std::unordered_set<const ExactCarry*>& in_use() {
+    static std::unordered_set<const ExactCarry*> s;
+    return s;
+  }
+  const ExactCarry* c_;
+};
+
 class NN {
  public:
   NN(const std::string& method, const std::vector<nb::tuple>& bases) {
@@ -50,32 +83,53 @@ class NN {
     engine_ = std::make_unique<Engine>(method, views);
   }
 
-  nb::dict query(Points pts, const QueryOptions& opt) const {
+  // Options come by value: copied from the Python object while the GIL is held, so another
+  // thread changing that object cannot reach a query in flight. The engine is read-only while
+  // it answers, so any number of threads may query one NN at once.
+  nb::dict query(Points pts, QueryOptions opt) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
+    check_query_options(opt);
+    const double* q = pts.data();
     QueryResult r;
-    const double ms = timed([&] { engine_->query(pts.data(), pts.shape(0), opt, r); });
+    const double ms = timed([&] {
+      run_chunked(pts.shape(0), chunk_queries(), r, [&](size_t i0, size_t m, QueryResult& part) {
+        engine_->query(q + 3 * i0, m, opt, part);
+      });
+    });
     return pack(std::move(r), ms);
   }
 
   /// query() starting each walk at an earlier neighbour (base, index per query; -1: none), and
-  /// with the exact engine's carry from an earlier query (None: none kept).
-  nb::dict query_hinted(Points pts, const QueryOptions& opt, Ids hint_base, Ids hint_index,
+  /// with the exact engine's carry from an earlier query (None: none kept). A carry is written by
+  /// the query that uses it, so one carry serves one query at a time (a clear error otherwise).
+  nb::dict query_hinted(Points pts, QueryOptions opt, Ids hint_base, Ids hint_index,
                         ExactCarry* carry) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     if (hint_base.shape(0) != pts.shape(0) || hint_index.shape(0) != pts.shape(0))
       throw Error("hints: one base and one index per query point");
-    QueryOptions o = opt;
-    o.hint_base = hint_base.data();
-    o.hint_index = hint_index.data();
-    o.carry = carry;
+    check_query_options(opt);
+    opt.hint_base = hint_base.data();
+    opt.hint_index = hint_index.data();
+    opt.carry = carry;
+    CarryLease lease(carry);
+    const double* q = pts.data();
+    // a carry holds what one run of queries found for the next run of the same points: one chunk
+    const size_t chunk = carry ? pts.shape(0) : chunk_queries();
     QueryResult r;
-    const double ms = timed([&] { engine_->query(pts.data(), pts.shape(0), o, r); });
+    const double ms = timed([&] {
+      run_chunked(pts.shape(0), chunk, r, [&](size_t i0, size_t m, QueryResult& part) {
+        QueryOptions o = opt;
+        o.hint_base += i0;
+        o.hint_index += i0;
+        engine_->query(q + 3 * i0, m, o, part);
+      });
+    });
     return pack(std::move(r), ms);
   }
 
   /// A whole frame and its pose: the paper engine starts each cell at its own storage position;
   /// the others get the same world points (invalid cells: no result, no computations).
-  nb::dict query_frame(Grid xyz, Mask valid, Pose pose, const QueryOptions& opt) const {
+  nb::dict query_frame(Grid xyz, Mask valid, Pose pose, QueryOptions opt) const {
     if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1))
       throw Error("frame arrays disagree: xyz must be (rings, columns, 3), valid (rings, columns)");
     const Eigen::Isometry3d T = to_isometry(pose);
@@ -92,6 +146,44 @@ class NN {
     const auto t0 = std::chrono::steady_clock::now();
     f();
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  }
+
+  /// Queries per chunk: about 1e9 candidate distances for brute force, whose cost grows with the
+  /// bases, so that Ctrl-C is seen within a second or so; chunks never change an answer.
+  size_t chunk_queries() const {
+    constexpr size_t kMaxChunk = size_t{1} << 16;
+    if (engine_->method() != "brute") return kMaxChunk;
+    const size_t points = std::max<size_t>(1, engine_->bases().points());
+    return std::clamp<size_t>(size_t{1000000000} / points, 64, kMaxChunk);
+  }
+
+  /// Runs `one(first, count, part)` over [0, n) in chunks, appending each part to out, and
+  /// checks for Ctrl-C between chunks (Python's KeyboardInterrupt ends the call).
+  template <class One>
+  static void run_chunked(size_t n, size_t chunk, QueryResult& out, One&& one) {
+    if (n <= chunk) {
+      one(0, n, out);
+      return;
+    }
+    QueryResult part;
+    for (size_t i0 = 0; i0 < n; i0 += chunk) {
+      const size_t m = std::min(chunk, n - i0);
+      one(i0, m, part);
+      append(out, part);
+      nb::gil_scoped_acquire gil;
+      if (PyErr_CheckSignals() != 0) throw nb::python_error();
+    }
+  }
+
+  static void append(QueryResult& out, const QueryResult& part) {
+    auto cat = [](auto& a, const auto& b) { a.insert(a.end(), b.begin(), b.end()); };
+    out.n += part.n;
+    out.k = part.k;
+    cat(out.sq_dist_m2, part.sq_dist_m2);
+    cat(out.base, part.base);
+    cat(out.index, part.index);
+    cat(out.found, part.found);
+    cat(out.computations, part.computations);
   }
 
   static nb::dict pack(QueryResult&& r, double ms) {
@@ -124,6 +216,7 @@ void bind_nn(nb::module_& m) {
       .def_rw("nnt_m", &QueryOptions::nnt_m)
       .def_rw("lookahead", &QueryOptions::lookahead)
       .def_rw("threads", &QueryOptions::threads);
+  m.def("check_query_options", &check_query_options, nb::arg("options"));
   nb::class_<ExactCarry>(m, "ExactCarry")
       .def(nb::init<>())
       .def_rw("margin_m", &ExactCarry::margin_m)

@@ -13,7 +13,9 @@
 #include "lidarnn/error.hpp"
 #include "lidarnn/icp/transform.hpp"
 #include "lidarnn/odometry/odometry.hpp"
+#include "concurrency.hpp"
 #include "numpy_util.hpp"
+#include "options.hpp"
 
 namespace nb = nanobind;
 using namespace lidarnn;
@@ -29,37 +31,39 @@ using Stamps = nb::ndarray<const int64_t, nb::ndim<2>, nb::c_contig, nb::device:
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 
 odometry::OdometryConfig odometry_config(const nb::dict& d) {
+  using lidarnn_py::option;
   odometry::OdometryConfig c;
   for (auto [k, v] : d) {
     const std::string key = nb::cast<std::string>(k);
     if (v.is_none()) continue;
-    if (key == "engine") c.engine = nb::cast<std::string>(v);
-    else if (key == "combined_engine") c.combined_engine = nb::cast<bool>(v);
-    else if (key == "cache_bytes") c.cache.budget_bytes = nb::cast<size_t>(v);
-    else if (key == "max_bases") c.cache.max_bases = nb::cast<int>(v);
-    else if (key == "metric") c.icp.metric = icp::parse_metric(nb::cast<std::string>(v));
-    else if (key == "kernel") c.icp.kernel = icp::parse_kernel(nb::cast<std::string>(v));
-    else if (key == "kernel_scale_m") c.icp.kernel_scale_m = nb::cast<double>(v);
-    else if (key == "max_correspondence_m") c.icp.max_correspondence_m = nb::cast<double>(v);
-    else if (key == "max_iterations") c.icp.max_iterations = nb::cast<int>(v);
-    else if (key == "converged_rotation_rad") c.icp.converged_rotation_rad = nb::cast<double>(v);
-    else if (key == "converged_translation_m") c.icp.converged_translation_m = nb::cast<double>(v);
-    else if (key == "min_correspondences") c.icp.min_correspondences = nb::cast<int>(v);
-    else if (key == "threads") c.icp.threads = nb::cast<int>(v);
-    else if (key == "nnt_m") c.icp.nnt_m = nb::cast<double>(v);
-    else if (key == "lookahead") c.icp.lookahead = nb::cast<int>(v);
-    else if (key == "voxel_m") c.voxel_m = nb::cast<double>(v);
-    else if (key == "base_voxel_m") c.base_voxel_m = nb::cast<double>(v);
-    else if (key == "min_range_m") c.min_range_m = nb::cast<double>(v);
-    else if (key == "max_range_m") c.max_range_m = nb::cast<double>(v);
-    else if (key == "deskew") c.deskew = nb::cast<bool>(v);
-    else if (key == "initial_threshold_m") c.initial_threshold_m = nb::cast<double>(v);
-    else if (key == "coarse_stride") c.coarse_stride = nb::cast<int>(v);
-    else if (key == "first_prediction_trial") c.first_prediction_trial = nb::cast<bool>(v);
-    else if (key == "ref_range_m") c.ref_range_m = nb::cast<double>(v);
-    else if (key == "base_min_translation_m") c.base_min_translation_m = nb::cast<double>(v);
-    else if (key == "base_min_rotation_deg") c.base_min_rotation_deg = nb::cast<double>(v);
-    else if (key == "base_min_inlier_fraction") c.base_min_inlier_fraction = nb::cast<double>(v);
+    if (key == "engine") c.engine = option<std::string>(key, v);
+    else if (key == "combined_engine") c.combined_engine = option<bool>(key, v);
+    else if (key == "cache_bytes") c.cache.budget_bytes = option<size_t>(key, v);
+    else if (key == "max_bases") c.cache.max_bases = option<int>(key, v);
+    else if (key == "metric") c.icp.metric = icp::parse_metric(option<std::string>(key, v));
+    else if (key == "kernel") c.icp.kernel = icp::parse_kernel(option<std::string>(key, v));
+    else if (key == "kernel_scale_m") c.icp.kernel_scale_m = option<double>(key, v);
+    else if (key == "max_correspondence_m") c.icp.max_correspondence_m = option<double>(key, v);
+    else if (key == "max_iterations") c.icp.max_iterations = option<int>(key, v);
+    else if (key == "converged_rotation_rad") c.icp.converged_rotation_rad = option<double>(key, v);
+    else if (key == "converged_translation_m") c.icp.converged_translation_m = option<double>(key, v);
+    else if (key == "min_correspondences") c.icp.min_correspondences = option<int>(key, v);
+    else if (key == "threads") c.icp.threads = option<int>(key, v);
+    else if (key == "nnt_m") c.icp.nnt_m = option<double>(key, v);
+    else if (key == "lookahead") c.icp.lookahead = option<int>(key, v);
+    else if (key == "voxel_m") c.voxel_m = option<double>(key, v);
+    else if (key == "base_voxel_m") c.base_voxel_m = option<double>(key, v);
+    else if (key == "min_range_m") c.min_range_m = option<double>(key, v);
+    else if (key == "max_range_m") c.max_range_m = option<double>(key, v);
+    else if (key == "deskew") c.deskew = option<bool>(key, v);
+    else if (key == "initial_threshold_m") c.initial_threshold_m = option<double>(key, v);
+    else if (key == "coarse_stride") c.coarse_stride = option<int>(key, v);
+    else if (key == "first_prediction_trial") c.first_prediction_trial = option<bool>(key, v);
+    else if (key == "ref_range_m") c.ref_range_m = option<double>(key, v);
+    else if (key == "base_min_translation_m") c.base_min_translation_m = option<double>(key, v);
+    else if (key == "base_min_rotation_deg") c.base_min_rotation_deg = option<double>(key, v);
+    else if (key == "base_min_inlier_fraction") c.base_min_inlier_fraction = option<double>(key, v);
+    else if (key == "include_incomplete") c.include_incomplete = option<bool>(key, v);
     else if (key == "T_world_first") c.T_world_first = to_isometry(nb::cast<lidarnn_py::Pose>(v));
     else throw Error("unknown odometry option '" + key + "'");
   }
@@ -67,7 +71,7 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
 }
 
 Frame frame_from_arrays(Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_stamp_ns,
-                        int64_t end_stamp_ns, int64_t index) {
+                        int64_t end_stamp_ns, int64_t index, bool complete) {
   if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1) ||
       stamp_ns.shape(0) != xyz.shape(0) || stamp_ns.shape(1) != xyz.shape(1))
     throw Error("frame arrays disagree: xyz (rings, columns, 3), valid and stamp_ns (rings, columns)");
@@ -77,6 +81,7 @@ Frame frame_from_arrays(Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_sta
   f.index = index;
   f.stamp_ns = frame_stamp_ns;
   f.end_stamp_ns = end_stamp_ns;
+  f.complete = complete;
   const size_t cells = f.cells();
   f.first.xyz_m.assign(xyz.data(), xyz.data() + 3 * cells);
   f.first.valid.assign(valid.data(), valid.data() + cells);
@@ -127,29 +132,41 @@ nb::dict cache_dict(const cache::CacheStats& s) {
   return d;
 }
 
+/// An Odometry and its guard: the order of registered frames is the trajectory, so two threads
+/// registering at once is refused (lidarnn.Error) rather than serialised in an arbitrary order.
+/// cache_stats() and engine read state that is safe to read meanwhile (the cache locks).
+struct GuardedOdometry {
+  explicit GuardedOdometry(const odometry::OdometryConfig& c) : odo(c) {}
+  odometry::Odometry odo;
+  lidarnn_py::ExclusiveUse use;
+};
+
 }  // namespace
 
 void bind_odometry(nb::module_& m) {
-  nb::class_<odometry::Odometry>(m, "Odometry")
-      .def("__init__", [](odometry::Odometry* self, const nb::dict& config) {
-        new (self) odometry::Odometry(odometry_config(config));
+  nb::class_<GuardedOdometry>(m, "Odometry")
+      .def("__init__", [](GuardedOdometry* self, const nb::dict& config) {
+        new (self) GuardedOdometry(odometry_config(config));
       }, nb::arg("config"))
-      .def("register", [](odometry::Odometry& o, Grid xyz, Mask valid, Stamps stamp_ns,
+      .def("register", [](GuardedOdometry& g, Grid xyz, Mask valid, Stamps stamp_ns,
                           int64_t frame_stamp_ns, int64_t end_stamp_ns, int64_t index,
-                          std::optional<lidarnn_py::Pose> T_guess) {
-        Frame f = frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index);
+                          bool complete, std::optional<lidarnn_py::Pose> T_guess) {
+        lidarnn_py::ExclusiveUse::Lease lease(g.use, "Odometry.register");
+        Frame f = frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index,
+                                    complete);
         const std::optional<Eigen::Isometry3d> guess =
             T_guess ? std::optional<Eigen::Isometry3d>(to_isometry(*T_guess)) : std::nullopt;
         odometry::FrameReport r;
         {
           nb::gil_scoped_release nogil;
-          r = o.register_frame(f, guess ? &*guess : nullptr);
+          r = g.odo.register_frame(f, guess ? &*guess : nullptr);
         }
         return report_dict(std::move(r));
       }, nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
-         nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("T_guess") = nb::none())
-      .def("cache_stats", [](const odometry::Odometry& o) { return cache_dict(o.cache_stats()); })
-      .def_prop_ro("engine", [](const odometry::Odometry& o) { return o.config().engine; });
+         nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("complete"),
+         nb::arg("T_guess") = nb::none())
+      .def("cache_stats", [](const GuardedOdometry& g) { return cache_dict(g.odo.cache_stats()); })
+      .def_prop_ro("engine", [](const GuardedOdometry& g) { return g.odo.config().engine; });
 
   // the constant-twist interpolation the odometry uses (deskew, poses at stamps)
   m.def("se3_interpolate", [](lidarnn_py::Pose delta, double s) {

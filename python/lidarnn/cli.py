@@ -15,6 +15,20 @@ _INPUT_HELP = ("pcap/pcapng file, ROS 2 bag (.db3 or its folder), raw payload fi
                "udp://HOST:PORT (live)")
 
 
+def _positive(kind):
+    """An argparse type: a finite number of `kind` above 0 (a usage error otherwise)."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not (0 < v < float("inf")):
+            raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text}")
+        return v
+    parse.__name__ = kind.__name__
+    return parse
+
+
 def _add_reader_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("decoder options")
     g.add_argument("--sensor", default="auto", help="sensor model or 'auto' (default)")
@@ -285,14 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="NN engine (default exact)")
     s.add_argument("--metric", choices=["point_to_plane", "point_to_point"],
                    default="point_to_plane")
-    s.add_argument("--max-bases", type=int, default=5, help="base frames searched (default 5)")
+    s.add_argument("--max-bases", type=_positive(int), default=5, help="base frames searched (default 5)")
     s.add_argument("--voxel", type=float, default=1.0,
                    help="query subsampling voxel, m (0: every point; default 1)")
-    s.add_argument("--max-correspondence", type=float, default=1.0,
+    s.add_argument("--max-correspondence", type=_positive(float), default=1.0,
                    help="final ICP cut-off, m (default 1)")
     s.add_argument("--no-deskew", action="store_true", help="do not undo motion within a sweep")
-    s.add_argument("--threads", type=int, default=1, help="NN search threads (default 1)")
-    s.add_argument("--cache-mib", type=float, help="frame cache budget, MiB (default 2048)")
+    s.add_argument("--threads", type=_positive(int), default=1, help="NN search threads (default 1)")
+    s.add_argument("--cache-mib", type=_positive(float), help="frame cache budget, MiB (default 2048)")
     s.add_argument("--ground-truth", help="TUM file to evaluate against (ATE, RTE, drift)")
     s.add_argument("--prior", help="TUM file of sensor poses from another source (wheel odometry, "
                                    "IMU, GNSS; any world frame): each frame starts from the last "

@@ -11,6 +11,8 @@ from typing import Optional
 
 import numpy as np
 
+from . import _core
+
 
 @dataclass(eq=False)
 class Frame:
@@ -55,14 +57,30 @@ class Frame:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        r, c = self.valid.shape
-        if self.xyz.shape != (r, c, 3):
-            raise ValueError(f"xyz has shape {self.xyz.shape}, expected {(r, c, 3)}")
-        for name in ("intensity", "stamp_ns"):
-            if getattr(self, name).shape != (r, c):
-                raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected {(r, c)}")
+        self._check_shapes()
         if self.channel_of_ring is None:
-            self.channel_of_ring = np.arange(r, dtype=np.uint8)
+            self.channel_of_ring = np.arange(self.valid.shape[0], dtype=np.uint8)
+
+    def _check_shapes(self) -> None:
+        """lidarnn.Error (a ValueError) unless the arrays form one rings x columns grid."""
+        valid = np.asarray(self.valid)
+        if valid.ndim != 2:
+            raise _core.Error(f"valid must be (rings, columns), got shape {valid.shape}: an organized "
+                              "frame is a grid; lidarnn.organize() makes one from an (N, 3) cloud")
+        r, c = valid.shape
+        for name, want in (("xyz", (r, c, 3)), ("intensity", (r, c)), ("stamp_ns", (r, c))):
+            got = np.shape(getattr(self, name))
+            if got != want:
+                raise _core.Error(f"{name} has shape {got}, expected {want} (rings, columns"
+                                  f"{', 3' if name == 'xyz' else ''})")
+
+    def grid_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(xyz float32, valid uint8, stamp_ns int64), C-contiguous, as the core takes them;
+        the shapes are checked again (arrays may have been replaced since construction)."""
+        self._check_shapes()
+        return (np.ascontiguousarray(self.xyz, dtype=np.float32),
+                np.ascontiguousarray(self.valid, dtype=np.uint8),
+                np.ascontiguousarray(self.stamp_ns, dtype=np.int64))
 
     @property
     def rings(self) -> int:

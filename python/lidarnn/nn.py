@@ -44,12 +44,32 @@ class NNResult:
 def _pose(p) -> np.ndarray:
     m = np.ascontiguousarray(np.asarray(p, dtype=np.float64))
     if m.shape != (4, 4):
-        raise ValueError(f"a pose must be a 4 x 4 matrix T_world_base, got shape {m.shape}")
+        raise _core.Error(f"a pose must be a 4 x 4 matrix T_world_base, got shape {m.shape}")
     return m
+
+
+def _index(name: str, v) -> int:
+    """An integer option as C++ takes it (int32): anything else is a clear ``lidarnn.Error``."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        raise _core.Error(f"{name} must be an integer, got {v!r}")
+    if not -2**31 <= int(v) < 2**31:
+        raise _core.Error(f"{name} is out of range: {v}")
+    return int(v)
+
+
+def _real(name: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise _core.Error(f"{name} must be a number, got {v!r}")
+    return float(v)
 
 
 class NearestNeighbors:
     """One NN engine over base frames.
+
+    Thread safety: queries only read the engine, so any number of threads may call ``query`` /
+    ``query_frame`` on one object at once (the GIL is released; each call runs in parallel with
+    the others). A hinted query's ``carry`` is written by that query: one carry serves one thread
+    at a time (a second concurrent query with it raises ``lidarnn.Error``).
 
     Args:
         bases: ``Frame``s (organized grids); their ``xyz`` is in each base's sensor frame.
@@ -72,27 +92,37 @@ class NearestNeighbors:
                  nnt: Optional[float] = None, lookahead: int = 50, threads: int = 1,
                  carry_margin_m: float = 0.0):
         if method not in METHODS:
-            raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+            raise _core.Error(f"unknown method {method!r}; known: {', '.join(METHODS)}")
         bases = list(bases)
         if not bases:
-            raise ValueError("at least one base frame is needed")
+            raise _core.Error("at least one base frame is needed")
         if poses is None:
             poses = [np.eye(4)] * len(bases)
         poses = list(poses)
         if len(poses) != len(bases):
-            raise ValueError(f"{len(bases)} bases but {len(poses)} poses")
+            raise _core.Error(f"{len(bases)} bases but {len(poses)} poses")
         self.method = method
         self.carry_margin_m = float(carry_margin_m)
         self.shapes = [b.shape for b in bases]
-        self._opts = _core.QueryOptions()
-        self._opts.max_distance_m = float("inf") if max_distance is None else float(max_distance)
-        self._opts.nnt_m = 0.0 if nnt is None else float(nnt)
-        self._opts.lookahead = int(lookahead)
-        self._opts.threads = int(threads)
-        args = [(np.ascontiguousarray(b.xyz, dtype=np.float32),
-                 np.ascontiguousarray(b.valid, dtype=np.uint8), _pose(p))
-                for b, p in zip(bases, poses)]
+        self.max_distance_m = float("inf") if max_distance is None else _real("max_distance", max_distance)
+        self.nnt_m = 0.0 if nnt is None else _real("nnt", nnt)
+        self.lookahead = int(lookahead)
+        self.threads = int(threads)
+        self._options(1)  # out-of-range settings fail here, not at the first query
+        args = [(*b.grid_arrays()[:2], _pose(p)) for b, p in zip(bases, poses)]
         self._nn = _core.NN(method, args)
+
+    def _options(self, k) -> "_core.QueryOptions":
+        """Fresh options for one call: nothing per call lives in this shared object, so threads
+        querying it at once cannot see each other's ``k``."""
+        o = _core.QueryOptions()
+        o.k = _index("k", k)
+        o.max_distance_m = self.max_distance_m
+        o.nnt_m = self.nnt_m
+        o.lookahead = _index("lookahead", self.lookahead)
+        o.threads = _index("threads", self.threads)
+        _core.check_query_options(o)
+        return o
 
     @property
     def build_ms(self) -> float:
@@ -115,19 +145,19 @@ class NearestNeighbors:
         """
         q = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64))
         if q.ndim != 2 or q.shape[1] != 3:
-            raise ValueError(f"points must have shape (N, 3), got {q.shape}")
-        self._opts.k = int(k)
+            raise _core.Error(f"points must have shape (N, 3), got {q.shape}")
+        opts = self._options(k)
         if hint is None:
-            return NNResult(**self._nn.query(q, self._opts))
+            return NNResult(**self._nn.query(q, opts))
         hb = np.ascontiguousarray(np.asarray(hint.base)[:, 0], dtype=np.int32)
         hi = np.ascontiguousarray(np.asarray(hint.index)[:, 0], dtype=np.int32)
         if hb.shape[0] != q.shape[0]:
-            raise ValueError(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
+            raise _core.Error(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
         carry = hint.carry
         if carry is None and self.method == "exact" and self.carry_margin_m > 0:
             carry = _core.ExactCarry()
             carry.margin_m = self.carry_margin_m
-        return NNResult(**self._nn.query_hinted(q, self._opts, hb, hi, carry), carry=carry)
+        return NNResult(**self._nn.query_hinted(q, opts, hb, hi, carry), carry=carry)
 
     def query_frame(self, frame: Frame, pose=None, k: int = 1) -> NNResult:
         """Every cell of ``frame`` (its sensor-frame ``xyz``) moved by ``pose`` (T_world_query).
@@ -137,7 +167,6 @@ class NearestNeighbors:
         (frames start at the same azimuth, so no sorting); the others search the same points.
         """
         T = _pose(np.eye(4) if pose is None else pose)
-        self._opts.k = int(k)
-        return NNResult(**self._nn.query_frame(np.ascontiguousarray(frame.xyz, dtype=np.float32),
-                                               np.ascontiguousarray(frame.valid, dtype=np.uint8),
-                                               T, self._opts))
+        opts = self._options(k)
+        xyz, valid, _ = frame.grid_arrays()
+        return NNResult(**self._nn.query_frame(xyz, valid, T, opts))

@@ -44,6 +44,7 @@ DEFAULTS = {
     "base_min_translation_m": 1.0,  # a frame becomes a base after this much motion ...
     "base_min_rotation_deg": 5.0,   # ... or this much rotation since the newest base,
     "base_min_inlier_fraction": 0.2,  # if its match used at least this share of its queries
+    "include_incomplete": False,    # register partial revolutions too (else skipped, flagged)
 }
 
 STAGES = ("decode", "convert", "cache", "deskew", "subsample", "transform", "search", "solve",
@@ -87,7 +88,15 @@ def stamps_of(results: list[FrameResult]) -> np.ndarray:
 
 class Odometry:
     """Frame-to-bases odometry. ``register(frame)`` returns the frame's 4 x 4 ``T_world_sensor``
-    (the first frame defines the world unless ``T_world_first`` is given)."""
+    (the first frame defines the world unless ``T_world_first`` is given).
+
+    A frame that does not cover a revolution (``frame.meta["complete"]`` False: a capture's
+    partial first and last sweeps) is skipped unless ``include_incomplete=True``: its result is
+    flagged "incomplete revolution", its pose the predicted one, and it never becomes the world
+    or a base (as ``lidarnn odometry`` does without ``--include-incomplete``).
+
+    Thread safety: one ``register`` at a time (frame order is the trajectory); a second thread
+    calling it while one runs gets ``lidarnn.Error``. ``cache_stats`` may be read meanwhile."""
 
     def __init__(self, **config):
         unknown = set(config) - set(DEFAULTS) - {"T_world_first"}
@@ -97,7 +106,10 @@ class Odometry:
         self.config = {**DEFAULTS, **config}
         core_cfg = dict(self.config)
         if core_cfg.get("T_world_first") is not None:
-            core_cfg["T_world_first"] = np.ascontiguousarray(core_cfg["T_world_first"], np.float64)
+            T = np.ascontiguousarray(core_cfg["T_world_first"], np.float64)
+            if T.shape != (4, 4):
+                raise _core.Error(f"T_world_first must be a 4 x 4 matrix, got shape {T.shape}")
+            core_cfg["T_world_first"] = T
         self._core = _core.Odometry(core_cfg)
         self.results: list[FrameResult] = []
 
@@ -114,14 +126,13 @@ class Odometry:
         if T_guess is not None:
             guess = np.ascontiguousarray(T_guess, dtype=np.float64)
             if guess.shape != (4, 4):
-                raise ValueError(f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}")
-        xyz = np.ascontiguousarray(frame.xyz, dtype=np.float32)
-        valid = np.ascontiguousarray(frame.valid, dtype=np.uint8)
-        stamps = np.ascontiguousarray(frame.stamp_ns, dtype=np.int64)
+                raise _core.Error(f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}")
+        xyz, valid, stamps = frame.grid_arrays()
         meta = frame.meta or {}
         start = frame_stamp_ns(frame)
         end = int(meta.get("end_stamp_ns", start))
-        r = self._core.register(xyz, valid, stamps, start, end, int(frame.index), guess)
+        complete = bool(meta.get("complete", True))  # clouds from organize() are whole sweeps
+        r = self._core.register(xyz, valid, stamps, start, end, int(frame.index), complete, guess)
         res = FrameResult(**r)
         if "convert_ns" in meta:
             res.ms["convert"] = meta["convert_ns"] * 1e-6

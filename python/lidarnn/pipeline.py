@@ -107,7 +107,8 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
     ``T_guess``); frames outside its span are predicted as without one, and counted."""
     stream = source if isinstance(source, Stream) else Stream(source, sensor=sensor,
                                                               **(reader_options or {}))
-    odom = Odometry(**(config or {}))
+    # the library's rule and the run's agree: partial sweeps are registered only when asked for
+    odom = Odometry(**{"include_incomplete": not complete_only, **(config or {})})
     out = Run()
     it = iter(stream)
     t_start = time.perf_counter()

@@ -237,4 +237,34 @@ TEST(Odometry, APoseGuessStartsTheMatchAndIsCheckedFirst) {
   EXPECT_TRUE(placed.register_frame(f0, &T1).T_world_sensor.isApprox(T1, 1e-12));
 }
 
+TEST(Odometry, AnIncompleteFrameIsSkippedUnlessIncluded) {
+  // a partial first sweep must not become the world and the base the next frames match
+  const sim::Scene scene = sim::Scene::make("street", 2);
+  odometry::OdometryConfig cfg;
+  cfg.deskew = false;
+  const Eigen::Isometry3d T0 = lidarnn_test::pose_xyz_yaw(0, 0, 1.8, 0);
+  const Eigen::Isometry3d T1 = lidarnn_test::pose_xyz_yaw(0.5, 0, 1.8, 1.0);
+  Frame partial = lidarnn_test::organized_scan(scene, lidarnn_test::pose_xyz_yaw(3, 2, 1.8, 30),
+                                               900, 900'000'000, 0);
+  partial.complete = false;
+  const Frame f0 = lidarnn_test::organized_scan(scene, T0, 900, 1'000'000'000, 1);
+  const Frame f1 = lidarnn_test::organized_scan(scene, T1, 900, 1'100'000'000, 2);
+  odometry::Odometry odo(cfg);
+  const auto skipped = odo.register_frame(partial);
+  EXPECT_FALSE(skipped.ok);
+  EXPECT_NE(skipped.flag.find("incomplete revolution"), std::string::npos);
+  EXPECT_TRUE(skipped.T_world_sensor.isApprox(cfg.T_world_first));
+  EXPECT_EQ(odo.cache_stats().bases, 0u);
+  EXPECT_TRUE(odo.poses().empty());
+  ASSERT_TRUE(odo.register_frame(f0).ok);  // the world
+  const auto r = odo.register_frame(f1);
+  ASSERT_TRUE(r.ok) << r.flag;
+  EXPECT_LT((r.T_world_sensor.translation() - (T0.inverse() * T1).translation()).norm(), 0.02);
+
+  cfg.include_incomplete = true;
+  odometry::Odometry all(cfg);
+  EXPECT_TRUE(all.register_frame(partial).ok);  // registered: the first frame, the world
+  EXPECT_EQ(all.poses().size(), 1u);
+}
+
 }  // namespace

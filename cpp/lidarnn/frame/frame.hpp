@@ -54,8 +54,9 @@ struct Frame {
   int64_t convert_ns = 0;     ///< time the conversion stage took for this frame
   /// A whole revolution: it began at the split (its first firing within one column of it, or
   /// the previous frame ended there) and ended at it (crossing it, or reaching its last column
-  /// when the stream ends). Partial first and last frames are delivered too, complete = false.
-  bool complete = false;
+  /// when the stream ends). Partial first and last frames are delivered too, complete = false
+  /// (the assembler decides); a frame made from a whole cloud (organize, a test) is complete.
+  bool complete = true;
 
   size_t cells() const { return static_cast<size_t>(rings) * static_cast<size_t>(columns); }
   int64_t valid_points() const;

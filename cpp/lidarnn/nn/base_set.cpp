@@ -78,6 +78,20 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse,
   }
 }
 
+void check_query_options(const QueryOptions& opt) {
+  auto bad = [](const std::string& what) { throw Error("query options: " + what); };
+  if (opt.k < 1 || opt.k > kMaxNeighbours)
+    bad("k must be in 1.." + std::to_string(kMaxNeighbours) + ", got " + std::to_string(opt.k));
+  if (opt.threads < 1 || opt.threads > kMaxQueryThreads)
+    bad("threads must be in 1.." + std::to_string(kMaxQueryThreads) + ", got " +
+        std::to_string(opt.threads));
+  if (!(opt.max_distance_m >= 0))  // NaN fails too
+    bad("max_distance_m must be >= 0 (inf: no cut-off), got " + std::to_string(opt.max_distance_m));
+  if (!(opt.nnt_m >= 0) || !std::isfinite(opt.nnt_m))
+    bad("nnt_m must be finite and >= 0, got " + std::to_string(opt.nnt_m));
+  if (opt.lookahead < 0) bad("lookahead must be >= 0, got " + std::to_string(opt.lookahead));
+}
+
 void QueryResult::reset(size_t n_queries, int k_neighbours) {
   n = n_queries;
   k = k_neighbours;

@@ -99,6 +99,13 @@ struct QueryOptions {
   ExactCarry* carry = nullptr;
 };
 
+/// The most neighbours a query may ask for (KBest's fixed capacity).
+inline constexpr int kMaxNeighbours = 64;
+/// The most worker threads a query may ask for.
+inline constexpr int kMaxQueryThreads = 1024;
+/// Throws lidarnn::Error naming the first option out of range (k, threads, distances, lookahead).
+void check_query_options(const QueryOptions& opt);
+
 /// Results for n queries, k neighbours each, row-major (n, k); unfound slots: sq_dist inf,
 /// base -1, index -1, found 0.
 struct QueryResult {

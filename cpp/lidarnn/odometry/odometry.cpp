@@ -92,17 +92,55 @@ std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t
   return keep;
 }
 
+namespace {
+
+/// Every option in range before anything runs: a bad one is a clear error at construction,
+/// never a silent no-op (a range gate that keeps nothing) or a failure frames later.
+void check_config(const OdometryConfig& c) {
+  const auto bad = [](const std::string& why) { throw Error("odometry: " + why); };
+  const auto& m = nn::Engine::methods();
+  if (std::find(m.begin(), m.end(), c.engine) == m.end())
+    bad("unknown engine '" + c.engine + "'; known: exact, paper, kdtree, brute");
+  const auto positive = [&](double v, const char* name) {
+    if (!(v > 0) || !std::isfinite(v)) bad(std::string(name) + " must be finite and > 0");
+  };
+  const auto non_negative = [&](double v, const char* name) {
+    if (!(v >= 0) || !std::isfinite(v)) bad(std::string(name) + " must be finite and >= 0");
+  };
+  non_negative(c.voxel_m, "voxel_m");
+  non_negative(c.base_voxel_m, "base_voxel_m");
+  non_negative(c.min_range_m, "min_range_m");
+  positive(c.max_range_m, "max_range_m");
+  if (!(c.min_range_m < c.max_range_m))
+    bad("min_range_m (" + std::to_string(c.min_range_m) + ") must be below max_range_m (" +
+        std::to_string(c.max_range_m) + "): no point would be used");
+  positive(c.initial_threshold_m, "initial_threshold_m");
+  positive(c.ref_range_m, "ref_range_m");
+  non_negative(c.base_min_translation_m, "base_min_translation_m");
+  non_negative(c.base_min_rotation_deg, "base_min_rotation_deg");
+  if (!(c.base_min_inlier_fraction >= 0 && c.base_min_inlier_fraction <= 1))
+    bad("base_min_inlier_fraction must be in [0, 1]");
+  if (c.coarse_stride < 1) bad("coarse_stride must be >= 1");
+  if (c.cache.max_bases < 1 || c.cache.max_bases > kMaxBases)
+    bad("max_bases must be in 1.." + std::to_string(kMaxBases));
+  if (!c.T_world_first.matrix().allFinite()) bad("the first pose is not finite");
+  positive(c.icp.max_correspondence_m, "max_correspondence_m");
+  positive(c.icp.kernel_scale_m, "kernel_scale_m");
+  positive(c.icp.converged_rotation_rad, "converged_rotation_rad");
+  positive(c.icp.converged_translation_m, "converged_translation_m");
+  non_negative(c.icp.nnt_m, "nnt_m");
+  if (c.icp.max_iterations < 1) bad("max_iterations must be >= 1");
+  if (c.icp.min_correspondences < 1) bad("min_correspondences must be >= 1");
+  if (c.icp.lookahead < 0) bad("lookahead must be >= 0");
+  if (c.icp.threads < 1 || c.icp.threads > nn::kMaxQueryThreads)
+    bad("threads must be in 1.." + std::to_string(nn::kMaxQueryThreads));
+}
+
+}  // namespace
+
 Odometry::Odometry(OdometryConfig cfg)
     : cfg_(std::move(cfg)), cache_(cfg_.cache), motion_sigma_m_(cfg_.initial_threshold_m / 3.0) {
-  const auto& m = nn::Engine::methods();
-  if (std::find(m.begin(), m.end(), cfg_.engine) == m.end())
-    throw Error("odometry: unknown engine '" + cfg_.engine + "'; known: exact, paper, kdtree, brute");
-  if (!(cfg_.voxel_m >= 0)) throw Error("odometry: voxel_m must be >= 0");
-  if (cfg_.coarse_stride < 1) throw Error("odometry: coarse_stride must be >= 1");
-  if (!cfg_.T_world_first.matrix().allFinite()) throw Error("odometry: the first pose is not finite");
-  // the ICP options are checked on use; check them now so a bad config fails at construction
-  if (!(cfg_.icp.max_correspondence_m > 0) || !std::isfinite(cfg_.icp.max_correspondence_m))
-    throw Error("odometry: max_correspondence_m must be finite and > 0");
+  check_config(cfg_);
 }
 
 Eigen::Isometry3d Odometry::predict(int64_t stamp_ns) const {
@@ -219,10 +257,22 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
               thin_.end());
 }
 
+// No state changes: the frame is not cached, not a base, and its pose does not feed the motion.
+FrameReport Odometry::skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const {
+  FrameReport rep;
+  rep.frame_index = f.index;
+  rep.stamp_ns = f.stamp_ns;
+  rep.ok = false;
+  rep.flag = "incomplete revolution: skipped (include_incomplete registers it)";
+  rep.T_world_sensor = T_guess != nullptr ? *T_guess : predict(f.stamp_ns);
+  return rep;
+}
+
 FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
   if (T_guess != nullptr)
     if (const char* why = icp::rigid_violation(T_guess->matrix()))
       throw Error(std::string("odometry: the pose guess ") + why);
+  if (!f.complete && !cfg_.include_incomplete) return skip_incomplete(f, T_guess);
   FrameReport rep;
   rep.frame_index = f.index;
   rep.stamp_ns = f.stamp_ns;

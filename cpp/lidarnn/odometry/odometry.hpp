@@ -20,6 +20,9 @@
 
 namespace lidarnn::odometry {
 
+/// The most base frames an odometry searches (the paper's n is 5).
+inline constexpr int kMaxBases = 64;
+
 struct OdometryConfig {
   std::string engine = "exact";  ///< exact | paper | kdtree | brute
   /// One engine over all bases, rebuilt when they change (fewer computations per query: the
@@ -67,6 +70,11 @@ struct OdometryConfig {
   double base_min_rotation_deg = 5.0;
   double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
   Eigen::Isometry3d T_world_first = Eigen::Isometry3d::Identity();  ///< pose of the first frame
+  /// Register frames that do not cover a revolution (Frame::complete false: a capture's partial
+  /// first and last sweeps). Off: such a frame is skipped (flagged, given the predicted pose)
+  /// and never becomes the world or a base: a partial first sweep made the base of a static
+  /// VLP-16 capture, which the next frames then matched 0.8 m off and diverged from.
+  bool include_incomplete = false;
 };
 
 struct FrameReport {
@@ -98,10 +106,12 @@ class Odometry {
   FrameReport register_frame(const Frame& f, const Eigen::Isometry3d* T_guess = nullptr);
   const OdometryConfig& config() const { return cfg_; }
   cache::CacheStats cache_stats() const { return cache_.stats(); }
-  /// every frame's pose at its stamp (FrameReport::T_world_sensor)
+  /// every registered frame's pose at its stamp (FrameReport::T_world_sensor; skipped
+  /// incomplete frames have none)
   const std::vector<Eigen::Isometry3d>& poses() const { return reported_; }
 
  private:
+  FrameReport skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const;
   void sync_bases(FrameReport& rep);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   // a pose at the frame's stamp moved to its reference time, on the constant twist from the

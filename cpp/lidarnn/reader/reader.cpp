@@ -4,6 +4,8 @@
 #include <cmath>
 #include <fstream>
 
+#include <sys/stat.h>
+
 #include "lidarnn/error.hpp"
 #include "lidarnn/source/raw_payload.hpp"
 #include "lidarnn/source/udp_source.hpp"
@@ -188,6 +190,11 @@ Counters Reader::stats() const {
 }
 
 namespace {
+bool regular_file(const std::string& path) {
+  struct stat st {};
+  return ::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
 bool pcap_magic(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   uint8_t m[4] = {0, 0, 0, 0};
@@ -199,12 +206,17 @@ bool pcap_magic(const std::string& path) {
 }  // namespace
 
 std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions& opt) {
+  check_reader_options(opt);
   if (uri.rfind("udp://", 0) == 0) {
     UdpOptions u = opt.udp;
     if (u.info_port == 0 && opt.decoder.difop_port > 0) u.info_port = opt.decoder.difop_port;
     return std::make_unique<Reader>(open_udp(uri, u), opt);
   }
-  if (!pcap_magic(uri) && (opt.raw_payload_bytes > 0 || looks_like_raw_payloads(uri)))
+  // a pipe, FIFO or /dev/stdin cannot be sniffed and then read again from its start: it is read
+  // as pcap / pcapng (what tcpdump -w - writes), or as raw payloads of a given size
+  const bool seekable = regular_file(uri);
+  if (opt.raw_payload_bytes > 0 ? !seekable || !pcap_magic(uri)
+                                : seekable && !pcap_magic(uri) && looks_like_raw_payloads(uri))
     return std::make_unique<Reader>(open_raw_payloads(uri, opt.raw_payload_bytes), opt);
   return std::make_unique<Reader>(open_pcap(uri, opt.pcap), opt);  // libpcap says what is wrong
 }

@@ -62,6 +62,9 @@ class Reader {
   bool ended_ = false;
 };
 
+/// Throws lidarnn::Error naming the first option out of range (reader/options.cpp).
+void check_reader_options(const ReaderOptions& o);
+
 /// Opens a source by name: `udp://HOST:PORT` (live), a pcap/pcapng file, or a raw payload file
 /// (ROS 2 bags are read in Python and fed through make_fed_source). Throws lidarnn::Error
 /// saying what and where.

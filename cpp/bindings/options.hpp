@@ -1,0 +1,57 @@
+// Option values from Python dicts, checked for type and range with the option's name in the
+// error (lidarnn.Error), instead of nanobind's bare std::bad_cast or TypeError.
+#pragma once
+
+#include <nanobind/nanobind.h>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <type_traits>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn_py {
+
+namespace nb = nanobind;
+
+[[noreturn]] inline void bad_option(const std::string& key, const char* want, nb::handle v) {
+  throw lidarnn::Error("option '" + key + "' must be " + want + ", got " +
+                       nb::cast<std::string>(nb::repr(v)));
+}
+
+/// bool, integer (range of T; no bool, no float), float (int or float; finite unless
+/// allow_inf), or string.
+template <class T>
+T option(const std::string& key, nb::handle v, bool allow_inf = false) {
+  if constexpr (std::is_same_v<T, bool>) {
+    if (!PyBool_Check(v.ptr())) bad_option(key, "True or False", v);
+    return v.ptr() == Py_True;
+  } else if constexpr (std::is_integral_v<T>) {
+    const char* want = std::is_unsigned_v<T> ? "a non-negative integer" : "an integer";
+    if (PyBool_Check(v.ptr()) || !PyLong_Check(v.ptr())) bad_option(key, want, v);
+    int overflow = 0;
+    const long long x = PyLong_AsLongLongAndOverflow(v.ptr(), &overflow);
+    if (overflow != 0 || x < static_cast<long long>(std::numeric_limits<T>::min()) ||
+        (x > 0 && static_cast<unsigned long long>(x) > std::numeric_limits<T>::max()))
+      bad_option(key, want, v);  // out of T's range (negative for a count)
+    return static_cast<T>(x);
+  } else if constexpr (std::is_floating_point_v<T>) {
+    if (PyBool_Check(v.ptr()) || !(PyFloat_Check(v.ptr()) || PyLong_Check(v.ptr())))
+      bad_option(key, "a number", v);
+    const double x = PyFloat_AsDouble(v.ptr());
+    if (x == -1.0 && PyErr_Occurred()) {
+      PyErr_Clear();
+      bad_option(key, "a number", v);
+    }
+    if (std::isnan(x) || (!allow_inf && std::isinf(x))) bad_option(key, "a finite number", v);
+    return static_cast<T>(x);
+  } else {
+    static_assert(std::is_same_v<T, std::string>);
+    if (!PyUnicode_Check(v.ptr())) bad_option(key, "a string", v);
+    return nb::cast<std::string>(v);
+  }
+}
+
+}  // namespace lidarnn_py
