@@ -38,6 +38,7 @@ ReaderOptions parse_options(const nb::dict& d) {
     else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = nb::cast<int>(v);
     else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = nb::cast<int>(v);
     else if (key == "calibration_wait_packets") o.calibration_wait_packets = nb::cast<size_t>(v);
+    else if (key == "calibration_wait_bytes") o.calibration_wait_bytes = nb::cast<size_t>(v);
     else if (key == "raw_payload_bytes") o.raw_payload_bytes = nb::cast<size_t>(v);
     else if (key == "sensor_address") o.udp.sensor_address = nb::cast<std::string>(v);
     else if (key == "timeout_s") o.udp.timeout_s = nb::cast<double>(v);

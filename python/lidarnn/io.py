@@ -25,6 +25,7 @@ OPTIONS = {
     "user_layer_bytes": "bytes before the sensor payload in each UDP payload",
     "tail_layer_bytes": "bytes after it",
     "calibration_wait_packets": "data packets buffered while waiting for DIFOP (default 60000)",
+    "calibration_wait_bytes": "the same wait in bytes (default 128 MiB)",
     "raw_payload_bytes": "raw payload files: bytes per payload (default: recognised, 1206/1248)",
     "sensor_address": "udp://: accept datagrams only from this IPv4 address",
     "timeout_s": "udp://: end the stream after this long without a packet (default: never)",

@@ -8,7 +8,9 @@
 #include <vector>
 
 #include "lidarnn/error.hpp"
+#include "lidarnn/reader/reader.hpp"
 #include "lidarnn/sensors/velodyne/velodyne.hpp"
+#include "lidarnn/source/queue_source.hpp"
 #include "lidarnn/sensors/velodyne/velodyne_common.hpp"
 
 using namespace lidarnn;
@@ -268,4 +270,56 @@ TEST(VelodyneYaml, RotCorrectionSignUnitsAndIgnoredOffsets) {
     EXPECT_THROW(read_velodyne_yaml(path, 16), Error) << doc;
   }
   std::remove(path.c_str());
+}
+
+// Azimuths jumping 179.90 deg per block (issue E2's crafted file): no step the estimator
+// accepts. It gives up after 32 packets, counted, instead of holding every packet back.
+TEST(VelodyneVlp16, RpmEstimateGivesUpAfter32Packets) {
+  VelodyneDecoder d(kVlp16Model, DecoderOptions{});
+  Collect sink;
+  int fed = 0;
+  for (int az = 0; fed < 100 && !d.calibrated(); ++fed, az = (az + 12 * 17990) % 36000)
+    d.feed(as_packet(vlp16(az, 17990)), sink);
+  EXPECT_EQ(fed, 32);
+  EXPECT_EQ(d.counters().at("rpm_not_measured"), 1);
+  EXPECT_EQ(d.rpm(), 600);  // the factory speed
+  EXPECT_EQ(d.column_step_cdeg(), 20);
+  VelodyneDecoder good(kVlp16Model, DecoderOptions{});
+  for (int i = 0; i < 8 && !good.calibrated(); ++i) good.feed(as_packet(vlp16(80 * 12 * i)), sink);
+  EXPECT_TRUE(good.calibrated());
+  EXPECT_EQ(good.counters().count("rpm_not_measured"), 0u);
+}
+
+// The same packets through the reader: frames come out as they close, a packet's worth at a
+// time after the 32 packets of the rpm wait (they took 8.9 GB when the wait lasted 60,000
+// packets and its replay queued every frame), and none of a few firings is complete.
+TEST(VelodyneVlp16, ReaderHandsOutFramesAsTheyClose) {
+  std::vector<std::vector<uint8_t>> packets;
+  for (int i = 0, az = 0; i < 100; ++i, az = (az + 12 * 17990) % 36000)
+    packets.push_back(vlp16(az, 17990));
+  size_t pulled = 0;
+  auto src = make_fed_source(
+      [&](FedPacket& out) {
+        if (pulled == packets.size()) return false;
+        out.payload = packets[pulled++];
+        return true;
+      },
+      "crafted");
+  Reader r(std::move(src), ReaderOptions{});
+  std::optional<Frame> f = r.next();
+  ASSERT_TRUE(f);
+  EXPECT_LE(pulled, 33u);
+  int frames = 1;
+  bool complete = f->complete;
+  while ((f = r.next())) {
+    ++frames;
+    complete |= f->complete;
+  }
+  EXPECT_FALSE(complete);
+  EXPECT_GT(frames, 400);
+  const Counters st = r.stats();
+  EXPECT_EQ(st.at("rpm_not_measured"), 1);
+  EXPECT_EQ(st.at("frames"), frames);
+  EXPECT_EQ(st.at("complete_frames"), 0);
+  EXPECT_EQ(st.count("calibration_wait_limit"), 0u);
 }

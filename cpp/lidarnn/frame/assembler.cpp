@@ -23,6 +23,12 @@ void ReturnGrid::resize(size_t cells) {
   stamp_ns.assign(cells, 0);
 }
 
+size_t ReturnGrid::bytes() const {
+  return xyz_m.size() * sizeof(float) + valid.size() + intensity.size() +
+         (raw_distance.size() + azimuth_cdeg.size()) * sizeof(uint16_t) +
+         stamp_ns.size() * sizeof(int64_t);
+}
+
 int64_t Frame::valid_points() const {
   int64_t n = 0;
   for (uint8_t v : first.valid) n += v;
@@ -58,8 +64,12 @@ void FrameAssembler::start(const Firing& f, bool at_split) {
 
 void FrameAssembler::close(bool by_split) {
   if (!cur_) return;
-  cur_->complete = started_at_split_ && by_split;
-  if (cur_->firings > 0) {
+  const bool filled = static_cast<double>(cur_->firings) >= kMinCompleteFill * columns_;
+  cur_->complete = started_at_split_ && by_split && filled;
+  if (cur_->firings > 0 && !ready_.empty() &&
+      ready_bytes_ + cur_->bytes() > cfg_.max_ready_bytes) {
+    counters_["frames_dropped_queue_full"] += 1;
+  } else if (cur_->firings > 0) {
     const auto t0 = std::chrono::steady_clock::now();
     convert_grid(cur_->first);
     if (cur_->second) convert_grid(*cur_->second);
@@ -68,6 +78,7 @@ void FrameAssembler::close(bool by_split) {
     counters_["complete_frames"] += cur_->complete;
     counters_["frames"] += 1;
     counters_["gap_firings"] += cur_->gap_firings;
+    ready_bytes_ += cur_->bytes();
     ready_.push_back(std::move(*cur_));
   }
   cur_.reset();
@@ -79,6 +90,7 @@ void FrameAssembler::finish() { close(prev_rel_ >= kFull - 2 * cfg_.column_step_
 Frame FrameAssembler::pop() {
   Frame f = std::move(ready_.front());
   ready_.pop_front();
+  ready_bytes_ -= f.bytes();
   return f;
 }
 

@@ -13,6 +13,12 @@
 
 namespace lidarnn {
 
+/// Bytes of closed frames the assembler queues for its reader. The reader takes them after every
+/// packet, so it holds the frames of one packet (at most a dozen); the bound is for a sink that
+/// does not: past it a closed frame is dropped and counted (`frames_dropped_queue_full`); a frame
+/// always fits an empty queue.
+inline constexpr size_t kMaxReadyFrameBytes = size_t{256} << 20;
+
 struct AssemblerConfig {
   std::string sensor;
   int channels = 16;
@@ -20,6 +26,7 @@ struct AssemblerConfig {
   int split_cdeg = 0;
   std::string stamp_source = "sensor";
   std::shared_ptr<const Calibration> calibration;
+  size_t max_ready_bytes = kMaxReadyFrameBytes;
 };
 
 class FrameAssembler final : public FiringSink {
@@ -30,6 +37,7 @@ class FrameAssembler final : public FiringSink {
   void finish();
   bool has_frame() const { return !ready_.empty(); }
   Frame pop();
+  size_t ready_bytes() const { return ready_bytes_; }
   const Counters& counters() const { return counters_; }
   int columns() const { return columns_; }
 
@@ -50,6 +58,7 @@ class FrameAssembler final : public FiringSink {
   bool started_at_split_ = false;
   int64_t next_index_ = 0;
   std::deque<Frame> ready_;
+  size_t ready_bytes_ = 0;
   Counters counters_;
   // conversion scratch, kept between frames
   std::vector<uint16_t> conv_raw_, conv_az_;

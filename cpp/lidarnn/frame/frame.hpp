@@ -21,6 +21,11 @@ namespace lidarnn {
 
 inline constexpr uint16_t kNoAzimuth = 0xFFFF;
 
+/// Share of the columns a complete frame's firings fill at least. A revolution fills them all but
+/// a firing or two (collisions); the VLP-32C capture's 181 deg field of view fills half; a few
+/// firings between two split crossings (azimuths jumping half a turn) are no revolution.
+inline constexpr double kMinCompleteFill = 0.25;
+
 /// One return's grid; every vector has rings * columns cells (xyz: 3 per cell), row-major.
 struct ReturnGrid {
   std::vector<float> xyz_m;            ///< sensor frame, NaN where invalid
@@ -31,6 +36,7 @@ struct ReturnGrid {
   std::vector<int64_t> stamp_ns;       ///< per point, 0 if no firing reached the cell
 
   void resize(size_t cells);
+  size_t bytes() const;  ///< what the grid's vectors hold
 };
 
 struct Frame {
@@ -53,11 +59,13 @@ struct Frame {
   int64_t gap_firings = 0;    ///< firings missing inside the frame (estimated from azimuth jumps)
   int64_t convert_ns = 0;     ///< time the conversion stage took for this frame
   /// A whole revolution: it began at the split (its first firing within one column of it, or
-  /// the previous frame ended there) and ended at it (crossing it, or reaching its last column
-  /// when the stream ends). Partial first and last frames are delivered too, complete = false.
+  /// the previous frame ended there), ended at it (crossing it, or reaching its last column
+  /// when the stream ends) and its firings fill at least kMinCompleteFill of the columns.
+  /// Partial first and last frames are delivered too, complete = false.
   bool complete = false;
 
   size_t cells() const { return static_cast<size_t>(rings) * static_cast<size_t>(columns); }
+  size_t bytes() const { return first.bytes() + (second ? second->bytes() : 0); }
   int64_t valid_points() const;
 };
 

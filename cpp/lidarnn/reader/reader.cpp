@@ -66,17 +66,17 @@ void Reader::handle(const Packet& p) {
     if (!decoder_) {
       // Info packets (DIFOP) do not name the model: keep them for the decoder to come.
       if (robosense::is_difop(p.data, p.size)) {
-        info_before_detect_.emplace_back(p.data, p.data + p.size);
-        info_meta_.push_back(p);
+        if (info_before_detect_.size() < kMaxInfoBeforeDetect)
+          info_before_detect_.push_back({p, std::vector<uint8_t>(p.data, p.data + p.size)});
+        else
+          counts_["info_before_detect_dropped"] += 1;
       } else {
         counts_["foreign"] += 1;
       }
       return;
     }
-    for (size_t i = 0; i < info_before_detect_.size(); ++i)
-      feed(with_data(info_meta_[i], info_before_detect_[i]));
+    for (const Waiting& w : info_before_detect_) feed(with_data(w.meta, w.bytes));
     info_before_detect_.clear();
-    info_meta_.clear();
   }
   feed(p);
 }
@@ -94,35 +94,37 @@ void Reader::count(PacketKind k) {
 }
 
 void Reader::feed(const Packet& p) {
-  if (decoder_->calibrated()) {
+  if (decoder_->calibrated() && waiting_.empty()) {
     on_calibrated();
     count(decoder_->feed(p, *frames_));
     return;
   }
+  if (decoder_->calibrated()) {  // still replaying: behind the waiting packets, in order
+    wait_for_calibration(p);
+    return;
+  }
   NoSink none;
   const PacketKind k = decoder_->feed(p, none);
-  if (k == PacketKind::kData) {
-    waiting_.emplace_back(p.data, p.data + p.size);
-    waiting_meta_.push_back(p);
-    if (waiting_.size() > opt_.calibration_wait_packets) {
-      counts_["calibration_wait_limit"] = 1;
-      decoder_->use_default_calibration();
-    }
-  } else {
-    count(k);
-  }
-  if (decoder_->calibrated()) replay_waiting();
+  if (k == PacketKind::kData) wait_for_calibration(p);
+  else count(k);
 }
 
-void Reader::replay_waiting() {
-  on_calibrated();
-  while (!waiting_.empty()) {  // in arrival order
-    const std::vector<uint8_t> bytes = std::move(waiting_.front());
-    const Packet meta = waiting_meta_.front();
-    waiting_.pop_front();
-    waiting_meta_.pop_front();
-    count(decoder_->feed(with_data(meta, bytes), *frames_));
+void Reader::wait_for_calibration(const Packet& p) {
+  waiting_.push_back({p, std::vector<uint8_t>(p.data, p.data + p.size)});
+  waiting_bytes_ += sizeof(Waiting) + p.size;
+  if (!decoder_->calibrated() && (waiting_.size() > opt_.calibration_wait_packets ||
+                                  waiting_bytes_ > opt_.calibration_wait_bytes)) {
+    counts_["calibration_wait_limit"] = 1;
+    decoder_->use_default_calibration();
   }
+}
+
+void Reader::replay_one() {
+  on_calibrated();
+  Waiting w = std::move(waiting_.front());  // in arrival order
+  waiting_.pop_front();
+  waiting_bytes_ -= sizeof(Waiting) + w.bytes.size();
+  count(decoder_->feed(with_data(w.meta, w.bytes), *frames_));
 }
 
 void Reader::on_calibrated() {
@@ -137,22 +139,31 @@ void Reader::on_calibrated() {
   frames_ = std::make_unique<FrameAssembler>(cfg);
 }
 
+void Reader::pull() {
+  Packet p;
+  if (src_->next(p)) handle(p);
+  else end_of_stream();
+}
+
 void Reader::end_of_stream() {
   ended_ = true;
-  if (!decoder_) return;
-  if (!decoder_->calibrated() && !waiting_.empty()) {
-    decoder_->use_default_calibration();  // no calibration packet came: keep the frames anyway
-    replay_waiting();
-  }
-  if (frames_) frames_->finish();
+  // no calibration packet came: keep the frames anyway (next() replays them)
+  if (decoder_ && !decoder_->calibrated() && !waiting_.empty()) decoder_->use_default_calibration();
 }
 
 std::optional<Frame> Reader::next() {
+  // one step at a time: a waiting packet, a source packet, or the end of the last frame
   while (!(frames_ && frames_->has_frame())) {
-    if (ended_) return std::nullopt;
-    Packet p;
-    if (src_->next(p)) handle(p);
-    else end_of_stream();
+    if (decoder_ && decoder_->calibrated() && !waiting_.empty()) {
+      replay_one();
+    } else if (!ended_) {
+      pull();
+    } else if (!finished_) {
+      finished_ = true;
+      if (frames_) frames_->finish();
+    } else {
+      return std::nullopt;
+    }
   }
   Frame f = frames_->pop();
   counts_["points"] += f.valid_points();

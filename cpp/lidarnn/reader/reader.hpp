@@ -24,15 +24,26 @@ struct ReaderOptions {
   UdpOptions udp;
   size_t raw_payload_bytes = 0;  ///< raw payload files: 0 = recognise (1206 or 1248)
   double split_deg = 0;
-  /// Data packets kept while waiting for the calibration packet; past this the documented
-  /// default calibration is used (a counted warning). 60,000 RS-16 packets = 80 s.
+  /// Data packets kept while waiting for the calibration packet; past this, or past
+  /// calibration_wait_bytes, the documented default calibration is used (a counted warning,
+  /// `calibration_wait_limit`). 60,000 RS-16 packets = 80 s.
   size_t calibration_wait_packets = 60000;
+  /// The same wait in bytes (payloads and their bookkeeping): 60,000 RS-16 packets take about
+  /// 80 MB, so this binds first only for larger packets.
+  size_t calibration_wait_bytes = size_t{128} << 20;
 };
+
+/// Info packets kept while no data packet has named the model yet (RoboSense DIFOPs do not):
+/// the first ones are enough to calibrate; later ones are dropped and counted
+/// (`info_before_detect_dropped`).
+inline constexpr size_t kMaxInfoBeforeDetect = 16;
 
 class Reader {
  public:
   Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt);
-  /// Next complete frame, or nullopt at the end of the source.
+  /// Next frame, or nullopt at the end of the source. Packets are decoded one at a time (also
+  /// those replayed after a late calibration), so a frame comes out as soon as it is closed and
+  /// at most the frames of one packet are ever queued.
   std::optional<Frame> next();
   /// Every counter: source, packets by kind, decoder and frame warnings (see docs).
   Counters stats() const;
@@ -46,20 +57,26 @@ class Reader {
   void handle(const Packet& p);
   void feed(const Packet& p);
   void count(PacketKind k);
-  void replay_waiting();
+  void wait_for_calibration(const Packet& p);
+  void replay_one();
   void on_calibrated();
+  void pull();
   void end_of_stream();
+
+  struct Waiting {
+    Packet meta;
+    std::vector<uint8_t> bytes;
+  };
 
   std::unique_ptr<PacketSource> src_;
   ReaderOptions opt_;
   std::unique_ptr<Decoder> decoder_;
   std::unique_ptr<FrameAssembler> frames_;
-  std::deque<std::vector<uint8_t>> waiting_;     // data packets before calibration
-  std::deque<Packet> waiting_meta_;
-  std::vector<std::vector<uint8_t>> info_before_detect_;  // info packets before the model is known
-  std::vector<Packet> info_meta_;
+  std::deque<Waiting> waiting_;  // data packets before calibration, replayed one per step
+  size_t waiting_bytes_ = 0;
+  std::vector<Waiting> info_before_detect_;  // info packets before the model is known
   Counters counts_;
-  bool ended_ = false;
+  bool ended_ = false, finished_ = false;
 };
 
 /// Opens a source by name: `udp://HOST:PORT` (live), a pcap/pcapng file, or a raw payload file

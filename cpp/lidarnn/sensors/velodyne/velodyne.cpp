@@ -34,6 +34,11 @@ constexpr double kVlp32cHorizontal[32] = {
 
 constexpr int kMinRpm = 300, kMaxRpm = 1200, kRpmStep = 60;  // the motor's settable speeds
 constexpr size_t kObserveSteps = 24;  // block steps measured before the first frame
+// Packets watched for those steps (a real one gives 11, 5 in dual mode); past this the rpm comes
+// from the steps seen, or is the factory 600 (counted: rpm_not_measured). 32 packets are under
+// one revolution at any settable speed (1200 rpm: 37 packets), so no frame waits longer than its
+// own packets, whatever the azimuths hold.
+constexpr int kObserveMaxPackets = 32;
 
 bool starts_like_data(const uint8_t* d, size_t n) { return n >= 2 && block_flag_ok(d); }
 
@@ -124,7 +129,9 @@ void VelodyneDecoder::observe(const uint8_t* d) {
     const int step = (a1 - a0 + 36000) % 36000;
     if (step > 0 && step <= max_step) block_step_cdeg_.push_back(step);
   }
-  if (block_step_cdeg_.size() >= kObserveSteps) {
+  ++observed_packets_;
+  if (block_step_cdeg_.size() >= kObserveSteps || observed_packets_ >= kObserveMaxPackets) {
+    if (block_step_cdeg_.size() < kObserveSteps) warn("rpm_not_measured");
     rpm_ = rpm();
     rpm_known_ = true;
   }

@@ -52,6 +52,7 @@ class VelodyneDecoder final : public Decoder {
   bool rpm_known_ = false;
   int mode_byte_ = -1;                  // of the first data packet
   std::vector<int> block_step_cdeg_;  // azimuth advance per (distinct) block, observed
+  int observed_packets_ = 0;
   double rpm_ = 0;
   bool capture_time_;
   Firing firing_[2];
