@@ -63,6 +63,7 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
 }  // namespace
 
 void bind_organize(nb::module_& m) {
+  m.attr("organize_max_cells") = lidarnn::kMaxOrganizeCells;
   m.def("organize", &organize_py, nb::arg("xyz"), nb::arg("vertical_deg").none(),
         nb::arg("rings"), nb::arg("columns"), nb::arg("split_deg"),
         "Project an (N, 3) float32 cloud onto a rings x columns grid. Returns a dict: xyz "

@@ -16,6 +16,9 @@ from . import _core
 from .formats import read_points
 from .frame import Frame
 
+#: Most rings x columns a grid may have (cpp/lidarnn/frame/organize.hpp, kMaxOrganizeCells).
+MAX_CELLS = _core.organize_max_cells
+
 # Per-point intensity fields as the common writers name them (CloudCompare adds "scalar_").
 _INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance")
 
@@ -39,7 +42,8 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
         stamp_ns: (N,) int64 per-point time (Frame.stamp_source "sensor"), else stamps are 0.
 
     ``meta`` holds ``collisions`` (points that lost their cell) and ``dropped`` (NaN, zero range
-    or outside the ring range).
+    or outside the ring range). A grid of more than ``MAX_CELLS`` (2^23) rings x columns is a
+    :class:`lidarnn.Error`, raised before it is allocated.
     """
     if isinstance(points, (str, os.PathLike)):
         xyz, fields = read_points(points)

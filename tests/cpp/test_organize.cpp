@@ -7,6 +7,7 @@
 #include <limits>
 #include <numeric>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "lidarnn/error.hpp"
@@ -224,3 +225,29 @@ TEST(Organize, RejectsInvalidArguments) {
 }
 
 }  // namespace
+
+// rings x columns is checked before anything is allocated: 10^4 given angles at 36,000 columns
+// took 8.6 GB, 10^5 ended in std::bad_alloc.
+TEST(Organize, GridOverTheCellLimitIsAnErrorBeforeAllocation) {
+  std::vector<float> xyz;
+  for (int i = 0; i < 1000; ++i) {
+    const double a = i * 0.0061;
+    xyz.insert(xyz.end(), {float(10 * std::cos(a)), float(-10 * std::sin(a)), float(0.01 * (i % 50))});
+  }
+  for (const size_t n : {size_t{10000}, size_t{100000}}) {
+    std::vector<double> angles(n);
+    for (size_t k = 0; k < n; ++k) angles[k] = -15.0 + 30.0 * double(k) / double(n);
+    try {
+      lidarnn::organize(xyz.data(), 1000, angles, 0, lidarnn::kMaxOrganizeColumns);
+      ADD_FAILURE() << n << " rings accepted";
+    } catch (const lidarnn::Error& e) {
+      EXPECT_NE(std::string(e.what()).find("exceeds the limit of 8388608 cells"), std::string::npos)
+          << e.what();
+    }
+    // estimated columns stay within the limit
+    const lidarnn::OrganizeResult r = lidarnn::organize(xyz.data(), 1000, angles, 0, 0);
+    EXPECT_LE(size_t(r.rings) * size_t(r.columns), lidarnn::kMaxOrganizeCells);
+  }
+  const std::vector<double> angles(1, 0.0);  // a grid under the limit is fine
+  EXPECT_EQ(lidarnn::organize(xyz.data(), 1000, angles, 0, lidarnn::kMaxOrganizeColumns).columns, lidarnn::kMaxOrganizeColumns);
+}

@@ -116,20 +116,33 @@ int64_t count_collisions(const std::vector<Polar>& pts, const std::vector<int>& 
 
 // Fallback when the data carries no firing order: the smallest column count whose collisions
 // stay under 1 % of the placed points, by bisection (collisions fall almost monotonically with
-// the column count); kMaxOrganizeColumns if none does.
+// the column count); max_columns if none does.
 int columns_for_collisions(const std::vector<Polar>& pts, const std::vector<int>& ring_of,
-                           int rings, int64_t placed, double split_deg) {
+                           int rings, int64_t placed, double split_deg, int max_columns) {
   const auto ok = [&](int c) {
     const int64_t coll = count_collisions(pts, ring_of, rings, c, split_deg);
     return coll == 0 || static_cast<double>(coll) < kMaxCollisionFraction * placed;
   };
-  int lo = 1, hi = kMaxOrganizeColumns;
+  int lo = 1, hi = max_columns;
   if (!ok(hi)) return hi;
   while (lo < hi) {
     const int mid = lo + (hi - lo) / 2;
     if (ok(mid)) hi = mid; else lo = mid + 1;
   }
   return lo;
+}
+
+void check_grid(size_t rings, size_t columns) {
+  if (rings * columns <= kMaxOrganizeCells) return;  // a vector's size times <= 36,000: fits
+  throw Error("organize: a " + std::to_string(rings) + " x " + std::to_string(columns) + " grid (" +
+              std::to_string(rings * columns) + " cells) exceeds the limit of " +
+              std::to_string(kMaxOrganizeCells) + " cells (kMaxOrganizeCells)");
+}
+
+// Most columns the cell limit leaves for `rings` (>= 1).
+int max_columns_for(int rings) {
+  const size_t fit = kMaxOrganizeCells / static_cast<size_t>(std::max(rings, 1));
+  return static_cast<int>(std::min<size_t>(kMaxOrganizeColumns, std::max<size_t>(fit, 1)));
 }
 
 }  // namespace
@@ -229,6 +242,7 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
     throw Error("organize: at most 2^31 - 1 points, got " + std::to_string(n));
   }
   if (n > 0 && xyz == nullptr) throw Error("organize: null point buffer");
+  check_grid(vertical_deg.size(), std::max(columns, 1));  // before anything grows with them
   std::vector<double> given = vertical_deg;
   std::sort(given.begin(), given.end());
   for (size_t i = 0; i < given.size(); ++i) {
@@ -271,11 +285,13 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
 
   res.columns = columns;
   if (res.columns == 0 && placed > 0) {
-    res.columns = columns_from_steps(pts, ring_of, res.rings);
+    res.columns = columns_from_steps(pts, ring_of, res.rings);  // too many: an error below
     if (res.columns == 0) {
-      res.columns = columns_for_collisions(pts, ring_of, res.rings, placed, split_deg);
+      res.columns = columns_for_collisions(pts, ring_of, res.rings, placed, split_deg,
+                                           max_columns_for(res.rings));
     }
   }
+  check_grid(static_cast<size_t>(res.rings), static_cast<size_t>(res.columns));
 
   const size_t cells = static_cast<size_t>(res.rings) * static_cast<size_t>(res.columns);
   res.xyz_m.assign(3 * cells, std::numeric_limits<float>::quiet_NaN());

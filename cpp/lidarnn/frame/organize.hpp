@@ -25,6 +25,11 @@ namespace lidarnn {
 
 /// Upper bound on columns, given or estimated: 0.01 deg, the resolution of azimuth_cdeg.
 inline constexpr int kMaxOrganizeColumns = 36000;
+/// Upper bound on rings x columns, checked before anything is allocated (given angles and
+/// columns) or the columns are estimated (they stay within it): 2^23 cells take 25 bytes each
+/// here (210 MB) and 9 more in lidarnn.organize's Frame. The largest sensor grids are far below
+/// it (128 rings x 2048 columns: 0.26 M cells; 128 x 36,000: 4.6 M).
+inline constexpr size_t kMaxOrganizeCells = size_t{1} << 23;
 
 struct OrganizeResult {
   int rings = 0, columns = 0;
@@ -38,8 +43,8 @@ struct OrganizeResult {
 
 /// Projects n points (xyz: 3 floats each, metres). vertical_deg empty: estimate `rings` angles
 /// (rings == 0: as many as the data shows). columns == 0: estimate. split_deg: azimuth of column
-/// 0's left edge. Throws lidarnn::Error on invalid arguments; degenerate data (n == 0, all NaN)
-/// gives an empty grid.
+/// 0's left edge. Throws lidarnn::Error on invalid arguments and on a grid over
+/// kMaxOrganizeCells; degenerate data (n == 0, all NaN) gives an empty grid.
 OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
                         int rings, int columns, double split_deg = 0.0);
 
