@@ -11,12 +11,17 @@ numpy only. Readers return plain arrays, one per field, in file order; malformed
 * KITTI .bin: float32 x y z reflectance per point.
 * Frames: ``write_frame`` writes a :class:`~lidarnn.frame.Frame` as a cloud (pcd, ply, bin) or,
   as npz, its whole grids; ``read_frame_npz`` reads the npz back.
+
+Sizes a file declares are checked before anything is allocated for them: compressed data (npz
+members, PCD ``binary_compressed``) may expand to at most :data:`MAX_ARRAY_BYTES` per file, and
+only the npz members a reader uses are decompressed.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Optional, Union
@@ -26,6 +31,16 @@ import numpy as np
 from .frame import Frame
 
 PathLike = Union[str, os.PathLike]
+
+#: Most bytes of array data one file may expand to (npz members read, PCD binary_compressed),
+#: checked against the sizes the file declares before decompressing: a 1 MB npz can declare a
+#: gigabyte of zeros. 512 MiB hold an archive of 340 RS-Helios frames (1.5 MB each) or a cloud
+#: of 40 M points; past it a file is refused with this name in the message.
+MAX_ARRAY_BYTES = 512 << 20
+
+# Longest value an ascii PCD/PLY row may hold: float64 needs 24 characters to round-trip. numpy
+# sizes its string table by the longest value, so one long word would cost that much per value.
+_MAX_VALUE_CHARS = 64
 
 # ---------------------------------------------------------------------------------------------
 # shared helpers
@@ -57,7 +72,12 @@ def _parse_ascii_rows(path: PathLike, text_rows: list[str], columns: list[tuple[
         got = len(row.split())
         if got != width:
             raise ValueError(f"{path}: {kind} data row {i} has {got} values, expected {width}")
-    table = np.array(" ".join(text_rows).split(), dtype=str).reshape(len(text_rows), width)
+    words = " ".join(text_rows).split()
+    longest = max(map(len, words), default=0)
+    if longest > _MAX_VALUE_CHARS:
+        raise ValueError(f"{path}: {kind} data holds a value of {longest} characters; a number "
+                         f"has at most {_MAX_VALUE_CHARS}")
+    table = np.array(words, dtype=str).reshape(len(text_rows), width)
     out, col = [], 0
     for name, dtype, count in columns:
         cells = table[:, col:col + count]
@@ -220,6 +240,9 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
         if len(body) < 8:
             raise ValueError(f"{path}: PCD binary_compressed data has no size header")
         packed, unpacked = np.frombuffer(body[:8], dtype="<u4").tolist()
+        if unpacked > MAX_ARRAY_BYTES:
+            raise ValueError(f"{path}: PCD binary_compressed declares {unpacked} bytes, over the "
+                             f"limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)")
         if unpacked != points * record.itemsize:
             raise ValueError(f"{path}: PCD binary_compressed declares {unpacked} bytes, {points} "
                              f"points need {points * record.itemsize}")
@@ -460,22 +483,27 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
             fields["extra"] = a[:, 4:].copy()
         return np.ascontiguousarray(a[:, :3], dtype=np.float32), fields
     if suffix == ".npz":
-        arrays = _load_npz(path)
-        if _FRAME_KEY in arrays:
-            return frame_to_fields(_frame_from_arrays(path, arrays))
-        if "xyz" not in arrays:
-            raise ValueError(f"{path}: npz has neither an 'xyz' array nor a lidarnn frame")
-        xyz = arrays.pop("xyz")
-        if xyz.ndim != 2 or xyz.shape[1] != 3 or xyz.dtype.kind not in "fiu":
-            raise ValueError(f"{path}: 'xyz' must be a numeric (N, 3) array, got {xyz.dtype} "
-                             f"{xyz.shape}")
-        for key, values in arrays.items():
-            if values.ndim == 0 or len(values) != len(xyz):
-                raise ValueError(f"{path}: array {key!r} has shape {values.shape}, not one value "
-                                 f"per point ({len(xyz)})")
-        return xyz.astype(np.float32), arrays
+        with _Npz(path) as npz:
+            return _points_npz(path, npz)
     raise ValueError(f"{path}: unknown point-cloud suffix {suffix!r} "
                      f"(expected .pcd .ply .bin .npy .npz)")
+
+
+def _points_npz(path: PathLike, npz: "_Npz") -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    if _FRAME_KEY in npz:
+        return frame_to_fields(_frame_from_arrays(path, npz))
+    if "xyz" not in npz:
+        raise ValueError(f"{path}: npz has neither an 'xyz' array nor a lidarnn frame")
+    shape, dtype = npz.shape("xyz")  # every shape checked before any member is read
+    if len(shape) != 2 or shape[1] != 3 or dtype.kind not in "fiu":
+        raise ValueError(f"{path}: 'xyz' must be a numeric (N, 3) array, got {dtype} {shape}")
+    others = [k for k in npz.keys() if k != "xyz"]
+    for key in others:
+        member_shape, _ = npz.shape(key)
+        if len(member_shape) == 0 or member_shape[0] != shape[0]:
+            raise ValueError(f"{path}: array {key!r} has shape {member_shape}, not one value "
+                             f"per point ({shape[0]})")
+    return npz["xyz"].astype(np.float32), {k: npz[k] for k in others}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -568,26 +596,94 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
 _NUMPY_ERRORS = (Exception,)
 
 
-def _load_npz(path: PathLike) -> dict[str, np.ndarray]:
-    bad = _NUMPY_ERRORS
-    try:
-        loaded = np.load(path, allow_pickle=False)
-    except bad as e:
-        raise ValueError(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
-    if not isinstance(loaded, np.lib.npyio.NpzFile):
-        raise ValueError(f"{path}: holds a single array, not an npz archive")
-    with loaded as z:
+class _Npz:
+    """The arrays of an npz archive, each read when first asked for. Before a member is
+    decompressed its .npy header is read and its size checked: within its zip entry's declared
+    uncompressed size (zipfile never inflates past that) and, with the members read before it,
+    within MAX_ARRAY_BYTES. Members nobody asks for are never decompressed."""
+
+    def __init__(self, path: PathLike):
+        self.path = path
+        with open(path, "rb") as fh:  # a missing file: the usual OSError
+            if fh.read(6) == b"\x93NUMPY":
+                raise ValueError(f"{path}: holds a single array, not an npz archive")
         try:
-            arrays = {k: z[k] for k in z.files}
-        except bad as e:  # a truncated member, or object arrays (pickles are refused)
-            raise ValueError(f"{path}: npz member unreadable ({type(e).__name__}: {e})") from None
-    for k, v in arrays.items():  # numpy hands back a member without the .npy magic as bytes
-        if not isinstance(v, np.ndarray):
-            raise ValueError(f"{path}: npz member {k!r} is not a numpy array")
-    return arrays
+            self._zip = zipfile.ZipFile(path)
+            self._entries = {(i.filename[:-4] if i.filename.endswith(".npy") else i.filename): i
+                             for i in self._zip.infolist()}
+        except _NUMPY_ERRORS as e:
+            raise ValueError(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
+        self._headers: dict[str, tuple] = {}
+        self._left = MAX_ARRAY_BYTES
+
+    def __enter__(self) -> "_Npz":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._zip.close()
+
+    def keys(self) -> list[str]:
+        return list(self._entries)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._entries
+
+    def _header(self, key: str) -> tuple[tuple, np.dtype, int, int]:
+        """(shape, dtype, data bytes, header bytes) from the member's .npy header."""
+        if key in self._headers:
+            return self._headers[key]
+        if key not in self._entries:
+            raise ValueError(f"{self.path}: npz has no member {key!r}")
+        magic, header = b"", None
+        try:
+            with self._zip.open(self._entries[key]) as fp:
+                magic = fp.read(8)
+                read = {b"\x93NUMPY\x01\x00": np.lib.format.read_array_header_1_0,
+                        b"\x93NUMPY\x02\x00": np.lib.format.read_array_header_2_0}.get(magic)
+                if read is not None:
+                    shape, _, dtype = read(fp)
+                    header = (tuple(shape), dtype, fp.tell())
+        except _NUMPY_ERRORS as e:  # a cut or corrupt member, an unknown zip version
+            raise ValueError(f"{self.path}: npz member {key!r} unreadable "
+                             f"({type(e).__name__}: {e})") from None
+        if not magic.startswith(b"\x93NUMPY"):
+            raise ValueError(f"{self.path}: npz member {key!r} is not a numpy array")
+        if header is None:
+            raise ValueError(f"{self.path}: npz member {key!r}: .npy version {tuple(magic[6:])} "
+                             f"is not read (1.0 and 2.0 are)")
+        shape, dtype, offset = header
+        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        self._headers[key] = (shape, dtype, nbytes, offset)
+        return self._headers[key]
+
+    def shape(self, key: str) -> tuple[tuple, np.dtype]:
+        """The member's shape and dtype, from its header alone."""
+        shape, dtype, _, _ = self._header(key)
+        return shape, dtype
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        shape, dtype, nbytes, offset = self._header(key)
+        entry = self._entries[key]
+        if nbytes > entry.file_size - offset:
+            raise ValueError(f"{self.path}: npz member {key!r} declares {nbytes} bytes of "
+                             f"{dtype} {shape}, its zip entry holds {entry.file_size - offset}")
+        if nbytes > self._left:
+            raise ValueError(f"{self.path}: npz member {key!r} declares {nbytes} bytes; with the "
+                             f"members read before it that exceeds the limit of "
+                             f"{MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)")
+        try:
+            with self._zip.open(entry) as fp:
+                array = np.lib.format.read_array(fp, allow_pickle=False)
+        except _NUMPY_ERRORS as e:  # a truncated member, or object arrays (pickles are refused)
+            raise ValueError(f"{self.path}: npz member unreadable ({type(e).__name__}: {e})") from None
+        self._left -= nbytes
+        return array
+
+    def get(self, key: str, default=None):
+        return self[key] if key in self else default
 
 
-def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "") -> Frame:
+def _frame_from_arrays(path: PathLike, a: _Npz, prefix: str = "") -> Frame:
     if prefix == "" and int(a[_FRAME_KEY]) != _FRAME_VERSION:
         raise ValueError(f"{path}: lidarnn frame npz version {int(a[_FRAME_KEY])}, this reader "
                          f"knows {_FRAME_VERSION}")
@@ -599,7 +695,7 @@ def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "
         if prefix + "calibration" in a:
             calibration = json.loads(str(a[prefix + "calibration"]))
             tag = prefix + "calibration."
-            calibration.update({k[len(tag):]: v for k, v in a.items() if k.startswith(tag)})
+            calibration.update({k[len(tag):]: a[k] for k in a.keys() if k.startswith(tag)})
         frame = Frame(
             xyz=a[prefix + "xyz"].astype(np.float32, copy=False),
             valid=a[prefix + "valid"].astype(bool, copy=False),
@@ -620,10 +716,10 @@ def _frame_from_arrays(path: PathLike, a: dict[str, np.ndarray], prefix: str = "
 
 def read_frame_npz(path: PathLike) -> Frame:
     """The frame written by ``write_frame(path, frame, "npz")``."""
-    arrays = _load_npz(path)
-    if _FRAME_KEY not in arrays:
-        raise ValueError(f"{path}: not a lidarnn frame npz (no {_FRAME_KEY!r} entry)")
-    return _frame_from_arrays(path, arrays)
+    with _Npz(path) as arrays:
+        if _FRAME_KEY not in arrays:
+            raise ValueError(f"{path}: not a lidarnn frame npz (no {_FRAME_KEY!r} entry)")
+        return _frame_from_arrays(path, arrays)
 
 
 _ARCHIVE_KEY = "lidarnn_archive_frames"
@@ -640,12 +736,13 @@ def write_archive(path: PathLike, frames) -> None:
 
 
 def read_archive(path: PathLike) -> list[Frame]:
-    """The frames written by :func:`write_archive`, in order."""
-    arrays = _load_npz(path)
-    if _ARCHIVE_KEY not in arrays:
-        raise ValueError(f"{path}: not a lidarnn frame archive (no {_ARCHIVE_KEY!r} entry)")
-    if int(arrays[_FRAME_KEY]) != _FRAME_VERSION:
-        raise ValueError(f"{path}: archive version {int(arrays[_FRAME_KEY])}, this reader knows "
-                         f"{_FRAME_VERSION}")
-    return [_frame_from_arrays(path, arrays, f"frame{i:06d}/")
-            for i in range(int(arrays[_ARCHIVE_KEY]))]
+    """The frames written by :func:`write_archive`, in order (together within
+    MAX_ARRAY_BYTES)."""
+    with _Npz(path) as arrays:
+        if _ARCHIVE_KEY not in arrays:
+            raise ValueError(f"{path}: not a lidarnn frame archive (no {_ARCHIVE_KEY!r} entry)")
+        if int(arrays[_FRAME_KEY]) != _FRAME_VERSION:
+            raise ValueError(f"{path}: archive version {int(arrays[_FRAME_KEY])}, this reader "
+                             f"knows {_FRAME_VERSION}")
+        return [_frame_from_arrays(path, arrays, f"frame{i:06d}/")
+                for i in range(int(arrays[_ARCHIVE_KEY]))]
