@@ -74,6 +74,28 @@ TEST(FrameCache, BudgetAndMarksThroughALongRun) {
   for (size_t k = 0; k < 5; ++k) EXPECT_EQ(pins[k].data().frame_index, 1986 + 3 * int64_t(k));
 }
 
+// The slot table grows with the slots used, not with the budget: 2^44 bytes of budget cost a
+// gigabyte of records and 2^62 a bad_alloc before it did.
+TEST(FrameCache, HugeBudgetsCostOnlyTheSlotsUsed) {
+  for (const size_t budget : {size_t{1} << 44, size_t{1} << 62, ~size_t{0}}) {
+    cache::CacheConfig cfg;
+    cfg.budget_bytes = budget;
+    FrameCache c(cfg);
+    for (int i = 0; i < 50; ++i) {
+      const int s = c.write(filled_frame(16, 1800, i, float(i)));
+      ASSERT_GE(s, 0);
+      if (i % 10) c.clear(s);  // five kept, the rest reused
+    }
+    const cache::CacheStats st = c.stats();
+    const size_t slot = FrameCache::slot_bytes(16, 1800);
+    EXPECT_EQ(st.slots, std::min<size_t>(budget / slot, std::numeric_limits<int>::max()));
+    EXPECT_EQ(st.slots_created, 6u);  // 5 kept + 1 for the frames cleared after writing
+    EXPECT_EQ(st.allocated_bytes, 6 * slot);
+    EXPECT_LE(st.table_bytes, 8 * 64u);
+    EXPECT_GT(st.table_bytes, 0u);
+  }
+}
+
 TEST(FrameCache, FullCacheRefusesAndCounts) {
   cache::CacheConfig cfg;
   cfg.budget_bytes = 2 * FrameCache::slot_bytes(4, 10);

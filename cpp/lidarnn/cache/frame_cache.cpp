@@ -22,8 +22,9 @@ FrameCache::FrameCache(CacheConfig cfg) : cfg_(cfg) {
 
 size_t FrameCache::slot_bytes(int rings, int columns) {
   const size_t cells = static_cast<size_t>(rings) * static_cast<size_t>(columns);
-  // xyz (12) + valid (1) + dt (4) + normal (12) per cell, plus the slot record itself
-  return cells * (3 * sizeof(float) + 1 + sizeof(int32_t) + 3 * sizeof(float)) + sizeof(SlotData);
+  // xyz (12) + valid (1) + dt (4) + normal (12) per cell, plus the slot's records
+  return cells * (3 * sizeof(float) + 1 + sizeof(int32_t) + 3 * sizeof(float)) + sizeof(SlotData) +
+         sizeof(Slot);
 }
 
 void FrameCache::check_slot(int slot) const {
@@ -40,16 +41,17 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
   int slot = -1;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (slots_.empty()) {  // the first frame fixes the slot geometry
-      slot_bytes_ = slot_bytes(f.rings, f.columns);
-      const size_t n = cfg_.budget_bytes / slot_bytes_;
+    if (slot_bytes_ == 0) {  // the first frame fixes the slot geometry
+      const size_t bytes = slot_bytes(f.rings, f.columns);
+      const size_t n = std::min<size_t>(cfg_.budget_bytes / bytes, std::numeric_limits<int>::max());
       if (n == 0)
         throw Error("frame cache: one " + std::to_string(f.rings) + " x " +
-                    std::to_string(f.columns) + " frame (" + std::to_string(slot_bytes_) +
+                    std::to_string(f.columns) + " frame (" + std::to_string(bytes) +
                     " bytes) exceeds the budget of " + std::to_string(cfg_.budget_bytes) + " bytes");
+      slot_bytes_ = bytes;
       rings_ = f.rings;
       columns_ = f.columns;
-      slots_.resize(n);
+      max_slots_ = n;
       counts_.slot_bytes = slot_bytes_;
       counts_.slots = n;
     } else if (f.rings != rings_ || f.columns != columns_) {
@@ -57,19 +59,10 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
                   std::to_string(f.columns) + " differs from the cache's " +
                   std::to_string(rings_) + " x " + std::to_string(columns_));
     }
-    // prefer a slot that already has memory, so allocation stays at the working-set size
-    for (size_t i = 0; i < slots_.size() && !target; ++i)
-      if (!slots_[i].marks && !slots_[i].pins && slots_[i].data) slot = int(i), target = &slots_[i];
-    for (size_t i = 0; i < slots_.size() && !target; ++i)
-      if (!slots_[i].marks && !slots_[i].pins) slot = int(i), target = &slots_[i];
+    target = claim_locked(slot);
     if (!target) {
       ++counts_.full;
       return -1;
-    }
-    target->marks = kAll;  // claimed: no reader touches it until Data is set
-    if (!target->data) {
-      target->data = std::make_unique<SlotData>();
-      allocated_ += slot_bytes_;
     }
   }
   SlotData& d = *target->data;
@@ -90,6 +83,25 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
   target->marks = kAll | kData;
   ++counts_.written;
   return slot;
+}
+
+// A free slot (one that exists first, so memory stays at the working-set size), or a new one
+// while fewer than max_slots_ exist; marked All. nullptr when every slot is taken.
+FrameCache::Slot* FrameCache::claim_locked(int& slot) {
+  Slot* target = nullptr;
+  for (size_t i = 0; i < slots_.size() && !target; ++i)
+    if (!slots_[i].marks && !slots_[i].pins) slot = int(i), target = &slots_[i];
+  if (!target && slots_.size() < max_slots_) {
+    if (slots_.size() == slots_.capacity())  // doubling, but never past max_slots_ records
+      slots_.reserve(std::min(max_slots_, std::max<size_t>(8, 2 * slots_.size())));
+    slots_.emplace_back();
+    slot = int(slots_.size() - 1);
+    target = &slots_.back();
+    target->data = std::make_unique<SlotData>();
+    allocated_ += slot_bytes_;
+  }
+  if (target) target->marks = kAll;  // claimed: no reader touches it until Data is set
+  return target;
 }
 
 void FrameCache::set_pose(int slot, const Eigen::Isometry3d& T_world_sensor) {
@@ -183,7 +195,7 @@ FrameCache::Pin FrameCache::pin(int slot) const {
   if (!(s.marks & kData) || s.free_when_unpinned)
     throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
   ++s.pins;
-  return Pin(this, slot);
+  return Pin(this, slot, s.data.get());
 }
 
 std::vector<FrameCache::Pin> FrameCache::pin_bases() const {
@@ -197,7 +209,7 @@ std::vector<FrameCache::Pin> FrameCache::pin_bases() const {
   std::vector<Pin> pins;
   for (int i : idx) {
     ++slots_[i].pins;
-    pins.push_back(Pin(this, i));
+    pins.push_back(Pin(this, i, slots_[i].data.get()));
   }
   return pins;
 }
@@ -216,6 +228,7 @@ FrameCache::Pin& FrameCache::Pin::operator=(Pin&& o) noexcept {
     reset();
     cache_ = o.cache_;
     slot_ = o.slot_;
+    data_ = o.data_;
     o.cache_ = nullptr;
   }
   return *this;
@@ -228,7 +241,7 @@ void FrameCache::Pin::reset() {
 
 const SlotData& FrameCache::Pin::data() const {
   if (!cache_) throw Error("frame cache: empty pin");
-  return *cache_->slots_[slot_].data;  // the data pointer never changes once allocated
+  return *data_;
 }
 
 uint8_t FrameCache::marks(int slot) const {
@@ -245,6 +258,8 @@ uint64_t FrameCache::base_generation() const {
 CacheStats FrameCache::stats() const {
   std::lock_guard<std::mutex> lock(mu_);
   CacheStats s = counts_;
+  s.slots_created = slots_.size();
+  s.table_bytes = slots_.capacity() * sizeof(Slot);
   s.allocated_bytes = allocated_;
   for (const Slot& sl : slots_) {
     s.occupied += sl.marks != 0;

@@ -4,8 +4,10 @@
 //   Data = the frame is written completely (readers may use it),
 //   Base = the frame was selected as a base frame (at most max_bases at a time).
 // The slot size follows the first frame's grid (every later frame must have the same grid);
-// slots = budget / slot_bytes. Slot memory is allocated when a slot is first used and reused
-// afterwards, so allocated_bytes() <= budget_bytes at all times.
+// slots = budget / slot_bytes (at most 2^31 - 1, slot numbers being ints). A slot, its memory and
+// its record in the slot table, is created when no existing one is free and reused afterwards:
+// what exists follows the frames kept, not the budget (a budget of 2^64 - 1 bytes is fine), and
+// allocated_bytes (data and records) <= budget_bytes at all times.
 //
 // Concurrency: one writer (the decoder side) and any number of readers (the search side).
 // A reader pins a slot (Pin, RAII); a slot released while pinned is freed when the last pin
@@ -44,7 +46,9 @@ struct SlotData {
 
 struct CacheStats {
   size_t budget_bytes = 0, slot_bytes = 0, slots = 0;
-  size_t allocated_bytes = 0;   ///< slots whose memory exists (<= budget_bytes)
+  size_t allocated_bytes = 0;   ///< slots that exist, data and records (<= budget_bytes)
+  size_t slots_created = 0;     ///< slots that exist (<= slots)
+  size_t table_bytes = 0;       ///< the slot table: records and the spare room of its doubling
   size_t occupied = 0, bases = 0;
   int64_t written = 0, cleared = 0, bases_dropped = 0, full = 0;  ///< full: writes refused
 };
@@ -53,7 +57,8 @@ class FrameCache {
  public:
   explicit FrameCache(CacheConfig cfg = {});
 
-  /// Bytes one slot takes for a rings x columns grid (data and bookkeeping).
+  /// Bytes one slot takes for a rings x columns grid (data and bookkeeping: its record in the
+  /// slot table included).
   static size_t slot_bytes(int rings, int columns);
 
   // ---- writer ----
@@ -80,7 +85,7 @@ class FrameCache {
   class Pin {
    public:
     Pin() = default;
-    Pin(Pin&& o) noexcept : cache_(o.cache_), slot_(o.slot_) { o.cache_ = nullptr; }
+    Pin(Pin&& o) noexcept : cache_(o.cache_), slot_(o.slot_), data_(o.data_) { o.cache_ = nullptr; }
     Pin& operator=(Pin&& o) noexcept;
     Pin(const Pin&) = delete;
     Pin& operator=(const Pin&) = delete;
@@ -91,9 +96,10 @@ class FrameCache {
 
    private:
     friend class FrameCache;
-    Pin(const FrameCache* c, int s) : cache_(c), slot_(s) {}
+    Pin(const FrameCache* c, int s, const SlotData* d) : cache_(c), slot_(s), data_(d) {}
     const FrameCache* cache_ = nullptr;
     int slot_ = -1;
+    const SlotData* data_ = nullptr;  // fixed once the slot exists; the table may grow meanwhile
   };
   /// Pins a slot that has Data; throws lidarnn::Error otherwise.
   Pin pin(int slot) const;
@@ -113,15 +119,17 @@ class FrameCache {
     uint8_t marks = 0;
     int pins = 0;
     bool free_when_unpinned = false;
-    std::unique_ptr<SlotData> data;  ///< allocated on first use
+    std::unique_ptr<SlotData> data;  ///< allocated with the slot
   };
+  Slot* claim_locked(int& slot);
   void unpin(int slot) const;
   void free_locked(int slot);
   void check_slot(int slot) const;
 
   CacheConfig cfg_;
   mutable std::mutex mu_;
-  mutable std::vector<Slot> slots_;
+  mutable std::vector<Slot> slots_;  // the slots created, grown on demand up to max_slots_
+  size_t max_slots_ = 0;
   int rings_ = 0, columns_ = 0;
   size_t slot_bytes_ = 0;
   size_t allocated_ = 0;
