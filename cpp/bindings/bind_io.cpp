@@ -43,6 +43,7 @@ ReaderOptions parse_options(const nb::dict& d) {
     else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = option<int>(key, v);
     else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = option<int>(key, v);
     else if (key == "calibration_wait_packets") o.calibration_wait_packets = option<size_t>(key, v);
+    else if (key == "calibration_wait_bytes") o.calibration_wait_bytes = option<size_t>(key, v);
     else if (key == "raw_payload_bytes") o.raw_payload_bytes = option<size_t>(key, v);
     else if (key == "sensor_address") o.udp.sensor_address = option<std::string>(key, v);
     else if (key == "timeout_s") o.udp.timeout_s = option<double>(key, v);

@@ -196,3 +196,15 @@ def test_the_readme_loop_skips_partial_sweeps(rel):
     incl = lidarnn.Odometry(include_incomplete=True)
     first = next(iter(lidarnn.open(real_file(rel))))
     assert incl.register_frame(first).ok  # registered when asked for: the world
+
+
+def test_a_cache_budget_below_the_bases_is_an_error(frames):
+    """A budget of 3 slots never evicted: 22 of 25 frames were flagged "frame cache is full".
+    It is refused at the first frame, before anything is cached."""
+    slot = lidarnn.Odometry().cache_stats()  # nothing cached yet
+    assert slot["slots"] == 0
+    odom = lidarnn.Odometry(cache_bytes=3 * 30 * frames[0].valid.size)
+    with pytest.raises(lidarnn.Error, match=r"max_bases \+ 1 = 6 are needed"):
+        odom.register(frames[0])
+    assert odom.cache_stats()["occupied"] == 0
+    assert lidarnn.Odometry(max_bases=2, cache_bytes=3 * 30 * frames[0].valid.size).register(frames[0]) is not None

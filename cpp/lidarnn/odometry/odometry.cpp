@@ -268,6 +268,19 @@ FrameReport Odometry::skip_incomplete(const Frame& f, const Eigen::Isometry3d* T
   return rep;
 }
 
+// The cache must hold the bases and the frame being matched; with fewer slots it would never
+// evict and flag every frame "full" (22 of 25 on a budget of 3 slots): an error at the start.
+void Odometry::check_budget(const Frame& f) const {
+  const size_t slot = cache::FrameCache::slot_bytes(f.rings, f.columns);
+  const size_t need = static_cast<size_t>(cfg_.cache.max_bases) + 1;
+  if (cfg_.cache.budget_bytes / slot < need)
+    throw Error("odometry: the frame cache budget of " + std::to_string(cfg_.cache.budget_bytes) +
+                " bytes holds " + std::to_string(cfg_.cache.budget_bytes / slot) + " slots of this " +
+                std::to_string(f.rings) + " x " + std::to_string(f.columns) + " grid (" +
+                std::to_string(slot) + " bytes each); max_bases + 1 = " + std::to_string(need) +
+                " are needed (the bases and the frame being matched)");
+}
+
 FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
   if (T_guess != nullptr)
     if (const char* why = icp::rigid_violation(T_guess->matrix()))
@@ -312,6 +325,7 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   };
   if (!shaped) return flag("frame grid arrays are inconsistent");
   if (f.valid_points() == 0) return flag("frame has no valid cell");
+  if (!have_base_) check_budget(f);
   if (have_base_ && (f.rings != cache_.rings() || f.columns != cache_.columns()))
     return flag("frame grid differs from the base frames'");
 

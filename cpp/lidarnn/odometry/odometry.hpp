@@ -112,6 +112,7 @@ class Odometry {
 
  private:
   FrameReport skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const;
+  void check_budget(const Frame& f) const;
   void sync_bases(FrameReport& rep);
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   // a pose at the frame's stamp moved to its reference time, on the constant twist from the
