@@ -9,7 +9,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python test-hw synth bench bench-odometry sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
+.PHONY: deps venv demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -39,6 +39,18 @@ test-cpp: deps build/cpp/build.ninja
 
 test-python: venv
 	$(PY) -m pytest -q tests/python --ignore=tests/python/test_hw.py
+
+# pyproject.toml's dependency floors pinned (>= read as ==) in a venv of their own; the package
+# installs under them as constraints, so a floor that does not satisfy another fails here too
+MIN_VENV := build/venv-min
+test-min-deps: deps  ## the bag and bad-input tests on the oldest dependency versions declared
+	python3 -m venv $(MIN_VENV)
+	$(MIN_VENV)/bin/python -m pip install -q --upgrade pip
+	$(MIN_VENV)/bin/python -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb')); \
+	  print('\n'.join(x.replace('>=', '==') for x in d['project']['dependencies']))" > $(MIN_VENV)/floors.txt
+	$(MIN_VENV)/bin/python -m pip install -q -c $(MIN_VENV)/floors.txt ".[test]"
+	LIDARNN_MIN_DEPS=1 $(MIN_VENV)/bin/python -m pytest -q tests/python/test_bad_units.py \
+	  tests/python/test_bad_input.py tests/python/test_sources.py -k "not live_udp"
 
 test-hw: venv  ## the hardware twin: RTL vs the C++ model, lint, gate level (about 5 min)
 	$(PY) -m pytest -q tests/python/test_hw.py
@@ -94,8 +106,9 @@ FUZZ_SECONDS ?= 60
 FUZZ_RUNS ?=
 FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS))
 # max_len: 8 KB holds six packets, so every decoder, split and calibration path is reachable, and
-# short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s)
-FUZZ_TARGETS ?= reader pcap calibration formats
+# short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s); 64 KB for bags:
+# a dozen packets in a sqlite3 bag of 4 KB pages
+FUZZ_TARGETS ?= reader pcap calibration formats bag
 fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
 	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
 	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
@@ -105,8 +118,8 @@ fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS e
 	$(PY) -m pip install -q atheris
 	set -e; for t in $(FUZZ_TARGETS); do \
 	  mkdir -p build/fuzz/corpus/$$t; \
-	  case $$t in calibration) len=32768;; formats) len=300000;; *) len=8192;; esac; \
-	  if [ $$t = formats ]; then run="$(PY) fuzz/fuzz_formats.py"; \
+	  case $$t in calibration) len=32768;; formats) len=300000;; bag) len=65536;; *) len=8192;; esac; \
+	  if [ -f fuzz/fuzz_$$t.py ]; then run="$(PY) fuzz/fuzz_$$t.py"; \
 	  else run=build/fuzz/fuzz_$$t; fi; \
 	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then $$run fuzz/regressions/$$t/*; fi; \
 	  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 $$run build/fuzz/corpus/$$t \

@@ -60,7 +60,7 @@ def main() -> int:
     if not data.is_dir():
         print(f"make_seeds: no data folder {data} (set LIDARNN_DATA)", file=sys.stderr)
         return 2
-    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats"):
+    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats", "fuzz_bag"):
         (out / t).mkdir(parents=True, exist_ok=True)
     pcaps = sorted(data.glob("*/*.pcap"))
     try:  # no real RS-16 capture exists: the simulator's packets seed that decoder
@@ -94,6 +94,7 @@ def main() -> int:
         for p in sorted(data.glob(pat))[:2]:
             (out / "fuzz_formats" / p.name).write_bytes(bytes([i % 3]) + p.read_bytes()[:200_000])
     synthetic_format_seeds(out / "fuzz_formats")
+    bag_seeds(out / "fuzz_bag", data, pcaps)
     print(f"seeds -> {out}", file=sys.stderr)
     return 0
 
@@ -164,6 +165,78 @@ def synthetic_format_seeds(d: Path) -> None:
     buf = io.BytesIO()
     np.savez(buf, xyz=xyz, intensity=inten)
     (d / "synthetic-points.npz").write_bytes(bytes([4]) + buf.getvalue())
+
+
+def write_scan_bag(folder: Path, msgtype: str, packets, per_message: int, mcap: bool) -> None:
+    """A rosbag2 folder of one packet-scan topic (`msgtype`, lidarnn's shipped definition)."""
+    import inspect
+
+    import numpy as np
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from lidarnn.bag import _BUILTIN
+    pkg, _, scan = msgtype.split("/")
+    packet = scan.replace("Scan", "Packet")
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    for name in (packet, scan):
+        types.update(get_types_from_msg((_BUILTIN / pkg / f"{name}.msg").read_text(),
+                                        f"{pkg}/msg/{name}"))
+    ts.register(types)
+    Packet, Scan = ts.types[f"{pkg}/msg/{packet}"], ts.types[msgtype]
+    Time, Header = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
+    fields = {f for f in Packet.__dataclass_fields__}
+    kw = {"version": 8} if "version" in inspect.signature(Writer).parameters else {}
+    if mcap:
+        kw["storage_plugin"] = StoragePlugin.MCAP
+    with Writer(folder, **kw) as w:
+        conn = w.add_connection("/packets", msgtype, typestore=ts)
+        for i in range(0, len(packets), per_message):
+            chunk = packets[i:i + per_message]
+            pk = []
+            for stamp_ns, payload in chunk:
+                t = Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+                if "size" in fields:  # robosense: a 1500-byte buffer and its length
+                    buf = np.zeros(1500, np.uint8)
+                    buf[:len(payload)] = np.frombuffer(payload, np.uint8)
+                    pk.append(Packet(stamp=t, is_difop=0, data=buf, size=len(payload)))
+                else:
+                    pk.append(Packet(stamp=t, data=np.frombuffer(payload[:1206].ljust(1206, b"\0"),
+                                                                 np.uint8)))
+            msg = Scan(header=Header(stamp=pk[0].stamp, frame_id="lidar"), packets=pk)
+            w.write(conn, chunk[0][0], ts.serialize_cdr(msg, msgtype))
+
+
+def bag_seeds(d: Path, data: Path, pcaps) -> None:
+    """Small bags in both storages, as fuzz_bag.py frames them: [storage/open byte][u16 yaml
+    length][metadata.yaml][storage file]; packets of the simulated RS-16 and of a real VLP-16."""
+    import shutil
+    import tempfile
+    try:
+        import rosbags  # noqa: F401
+    except ImportError as e:
+        print(f"make_seeds: no bag seeds ({e})", file=sys.stderr)
+        return
+    sources = []
+    for pcap, msgtype in ((d.parent / "rs16-simulated" / "sim.pcap", "robosense_msgs/msg/RobosenseScan"),
+                          (data / "velodyne-vlp16-veloview" / "vlp-16-test-90deg-1-50-frames.pcap",
+                           "velodyne_msgs/msg/VelodyneScan")):
+        if pcap.exists():
+            pk = [(1_700_000_000_000_000_000 + 1_000_000 * i, p)
+                  for i, (port, p) in enumerate(udp_payloads(pcap, 2000)) if len(p) in (1206, 1248)]
+            sources.append((pcap.parent.name, msgtype, pk[:12]))
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, msgtype, pk in sources:
+            for kind, suffix in ((0, ".db3"), (1, ".mcap")):
+                folder = Path(tmp) / "bag"
+                shutil.rmtree(folder, ignore_errors=True)
+                write_scan_bag(folder, msgtype, pk, 4, mcap=bool(kind))
+                meta = (folder / "metadata.yaml").read_text().replace(
+                    next(folder.glob(f"*{suffix}")).name, f"bag_0{suffix}").encode()
+                storage = next(folder.glob(f"*{suffix}")).read_bytes()
+                for open_file in (0, 2):
+                    (d / f"{name}-{kind | open_file}{suffix}").write_bytes(
+                        bytes([kind | open_file]) + struct.pack("<H", len(meta)) + meta + storage)
 
 
 if __name__ == "__main__":

@@ -1,28 +1,78 @@
-"""ROS 2 bags (``.db3``) of sensor packet messages, read with the ``rosbags`` package.
+"""ROS 2 bags (``.db3``, MCAP) of sensor packet messages, read with the ``rosbags`` package.
 
 Bags do not store their message definitions: they are registered at run time from ``.msg``
 files — ``msg_dir`` if given, else beside the bag, else the definitions lidarnn ships for
 ``velodyne_msgs`` and ``robosense_msgs``. Every message type with a ``packets`` list of
 ``{stamp, data[, size]}`` works; the packets are fed to the same decoders as a pcap.
+
+A bag that cannot be opened (not a database, bad ``metadata.yaml``, missing file) is one
+``lidarnn.Error``. A message that does not deserialize costs that message only: it is counted
+(``bag_bad_messages``, also in ``malformed``) and the rest are decoded. Storage that becomes
+unreadable part-way ends the stream like a cut capture (``truncated_file``), every earlier
+message kept.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import struct
+from importlib import metadata
 from pathlib import Path
 from typing import Iterator, Optional
 
+from ._core import Error
+
 _BUILTIN = Path(__file__).parent / "msgs"
+
+#: The oldest rosbags this reader works with (``Typestore.fielddefs``, 0.10.2); pyproject.toml
+#: declares the same floor, and ``make test-min-deps`` runs the bag tests on it.
+MIN_ROSBAGS = "0.10.2"
+
+_STORAGE_SUFFIXES = (".db3", ".mcap")
 
 
 def is_bag(source: str) -> bool:
     p = Path(source)
-    return p.suffix == ".db3" or (p.is_dir() and (p / "metadata.yaml").exists())
+    return p.suffix in _STORAGE_SUFFIXES or (p.is_dir() and (p / "metadata.yaml").exists())
 
 
-def _bag_dir(source: str) -> Path:
-    p = Path(source)
-    return p if p.is_dir() else p.parent
+def _installed_version(package: str) -> Optional[str]:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _release(version: str) -> tuple[int, ...]:
+    """The leading numeric release of a version string: "0.10.2rc1" -> (0, 10, 2)."""
+    m = re.match(r"\d+(?:\.\d+)*", version)
+    return tuple(int(x) for x in m.group(0).split(".")) if m else ()
+
+
+def require_rosbags() -> None:
+    """Raise lidarnn.Error naming the version needed unless a usable rosbags is installed
+    (another package may pin an older one beside lidarnn: ouster-sdk 1.0.1 pins 0.9.23)."""
+    have = _installed_version("rosbags")
+    fix = f"pip install 'rosbags>={MIN_ROSBAGS}'"
+    if have is None:
+        raise Error(f"reading ROS 2 bags needs the package rosbags>={MIN_ROSBAGS}, which is not "
+                    f"installed: {fix}")
+    if _release(have) < _release(MIN_ROSBAGS):
+        raise Error(f"reading ROS 2 bags needs rosbags>={MIN_ROSBAGS}; rosbags {have} is "
+                    f"installed: {fix}")
+
+
+def _bag_dir(source: Path) -> Path:
+    """The bag folder of a bag folder or of a storage file in one (its metadata.yaml beside)."""
+    if source.is_dir():
+        return source
+    if not source.exists():
+        raise Error(f"cannot open ROS 2 bag '{source}': no such file")
+    if not (source.parent / "metadata.yaml").exists():
+        raise Error(f"cannot open ROS 2 bag '{source}': no metadata.yaml beside it (a bag is "
+                    f"the folder rosbag2 wrote)")
+    return source.parent
 
 
 def _find_msg(name: str, dirs: list[Path]) -> Optional[Path]:
@@ -41,26 +91,37 @@ def _register(typestore, msgtypes: set[str], dirs: list[Path]) -> None:
         if t in done or t in typestore.fielddefs:
             continue
         done.add(t)
-        pkg, _, name = t.split("/")
+        parts = t.split("/")
+        if len(parts) != 3 or not all(parts):
+            raise Error(f"bad message type name {t!r} (want package/msg/Name)")
+        pkg, _, name = parts
         path = _find_msg(name, dirs)
         if path is None:
-            raise ValueError(f"no definition for message type {t} (looked for {name}.msg in "
-                             f"{', '.join(map(str, dirs))}); pass msg_dir=")
-        types = get_types_from_msg(path.read_text(), t)
+            raise Error(f"no definition for message type {t} (looked for {name}.msg in "
+                        f"{', '.join(map(str, dirs))}); pass msg_dir=")
+        try:
+            types = get_types_from_msg(path.read_text(), t)
+        except Exception as e:  # rosbags' parser errors have no common base below Exception
+            raise Error(f"{path}: not a usable message definition: {e}") from None
         add.update(types)
         # nested types of the same package, named without it in the file
         for _, fields in types.values():
             for _, (kind, spec) in fields:
-                for sub in _nested_names(kind, spec):
-                    full = sub if "/" in sub else f"{pkg}/msg/{sub}"
-                    if full.count("/") == 1:
-                        full = full.replace("/", "/msg/")
-                    todo.append(full)
-    typestore.register(add)
+                todo += [_qualified(sub, pkg) for sub in _nested_names(kind, spec)]
+    try:
+        typestore.register(add)
+    except Exception as e:  # a definition clashing with a built-in one
+        raise Error(f"cannot register message types {sorted(add)}: {e}") from None
+
+
+def _qualified(name: str, pkg: str) -> str:
+    """A nested type as the typestore names it: Name -> pkg/msg/Name, p/Name -> p/msg/Name."""
+    full = name if "/" in name else f"{pkg}/msg/{name}"
+    return full.replace("/", "/msg/") if full.count("/") == 1 else full
 
 
 def _nested_names(kind, spec) -> list[str]:
-    from rosbags.typesys.base import Nodetype
+    from rosbags.interfaces import Nodetype
     if kind == Nodetype.NAME:
         return [spec]
     if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
@@ -69,29 +130,117 @@ def _nested_names(kind, spec) -> list[str]:
     return []
 
 
-def packets(source: str, msg_dir: Optional[str] = None, topic: Optional[str] = None
-            ) -> Iterator[tuple[bytes, int, int]]:
-    """(payload, capture_ns, dst_port=0) of every packet in the bag, in bag order."""
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-    bag = _bag_dir(source)
-    dirs = ([Path(msg_dir)] if msg_dir else []) + [bag, _BUILTIN]
-    typestore = get_typestore(Stores.ROS2_HUMBLE)
-    with Reader(bag) as reader:
-        conns = [c for c in reader.connections
+def _check_packet_type(typestore, msgtype: str) -> None:
+    """A scan type must hold `packets` of {stamp, data}: anything else is no packet stream."""
+    from rosbags.interfaces import Nodetype
+    _, fields = typestore.fielddefs[msgtype]
+    spec = dict(fields).get("packets")
+    if spec is None or spec[0] not in (Nodetype.SEQUENCE, Nodetype.ARRAY) \
+            or spec[1][0][0] != Nodetype.NAME:
+        raise Error(f"message type {msgtype} has no 'packets' list of messages")
+    packet = _qualified(spec[1][0][1], msgtype.split("/")[0])
+    have = {name for name, _ in typestore.fielddefs[packet][1]}
+    if not {"stamp", "data"} <= have:
+        raise Error(f"message type {packet} (the packets of {msgtype}) has no 'stamp' and 'data'")
+
+
+# What a message that does not deserialize raises: rosbags >= 0.11 wraps struct / unicode /
+# value errors in SerdeError, 0.10 lets them through; short buffers also surface as IndexError.
+def _serde_errors() -> tuple[type[BaseException], ...]:
+    from rosbags.serde import SerdeError
+    return (SerdeError, struct.error, ValueError, IndexError, TypeError, OverflowError)
+
+
+class Bag:
+    """An opened bag: its packet topics found and their types registered. Iterating yields
+    (payload, capture_ns, dst_port=0) of every packet, in bag order, once."""
+
+    def __init__(self, source: str | os.PathLike, msg_dir: Optional[str] = None,
+                 topic: Optional[str] = None):
+        require_rosbags()
+        from rosbags.rosbag2 import Reader
+        from rosbags.typesys import Stores, get_typestore
+        self.source = os.fspath(source)
+        self.counters = {"bag_bad_messages": 0, "truncated_file": 0}
+        self.truncation = ""
+        bag = _bag_dir(Path(source))
+        dirs = ([Path(msg_dir)] if msg_dir else []) + [bag, _BUILTIN]
+        self._typestore = get_typestore(Stores.ROS2_HUMBLE)
+        self._reader = None  # set once open: close() closes it once (rosbags 0.10 has no is_open)
+        try:
+            reader = Reader(bag)
+            reader.open()
+            self._reader = reader
+        except Exception as e:  # sqlite, YAML, MCAP and rosbags' own errors: one clear line
+            raise Error(f"cannot read ROS 2 bag '{self.source}': {_one_line(e)}") from None
+        try:
+            self._conns = self._packet_connections(topic)
+            _register(self._typestore, {c.msgtype for c in self._conns}, dirs)
+            for t in {c.msgtype for c in self._conns}:
+                _check_packet_type(self._typestore, t)
+        except BaseException:
+            self.close()
+            raise
+
+    def _packet_connections(self, topic: Optional[str]) -> list:
+        all_conns = self._reader.connections
+        conns = [c for c in all_conns
                  if (topic is None or c.topic == topic) and c.msgtype.split("/")[-1].endswith("Scan")]
         if topic is not None and not conns:
-            raise ValueError(f"{bag}: no topic {topic!r}; topics: "
-                             f"{sorted(c.topic for c in reader.connections)}")
+            raise Error(f"{self.source}: no topic {topic!r}; topics: "
+                        f"{sorted(c.topic for c in all_conns)}")
         if not conns:
-            raise ValueError(f"{bag}: no packet-scan topic; topics: "
-                             f"{sorted((c.topic, c.msgtype) for c in reader.connections)}")
-        _register(typestore, {c.msgtype for c in conns}, dirs)
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = typestore.deserialize_cdr(raw, conn.msgtype)
-            for p in msg.packets:
-                data = p.data[: int(p.size)] if hasattr(p, "size") else p.data
-                yield bytes(data), int(p.stamp.sec) * 1_000_000_000 + int(p.stamp.nanosec), 0
+            raise Error(f"{self.source}: no packet-scan topic; topics: "
+                        f"{sorted((c.topic, c.msgtype) for c in all_conns)}")
+        return conns
+
+    def __iter__(self) -> Iterator[tuple[bytes, int, int]]:
+        if self._reader is None:  # read (or closed) already
+            return
+        serde_errors = _serde_errors()
+        read = 0
+        try:
+            messages = self._reader.messages(connections=self._conns)
+            while True:
+                try:
+                    conn, _, raw = next(messages)
+                except StopIteration:
+                    return
+                # a damaged database page or MCAP chunk: the storage readers (sqlite3 or apsw,
+                # mcap with lz4 / zstd, by rosbags version) share no exception base
+                except Exception as e:  # noqa: BLE001
+                    self.counters["truncated_file"] = 1
+                    self.truncation = (f"{self.source}: storage unreadable after message {read}: "
+                                       f"{_one_line(e)}")
+                    return
+                read += 1
+                try:
+                    msg = self._typestore.deserialize_cdr(raw, conn.msgtype)
+                    pk = [_packet(p) for p in msg.packets]
+                except serde_errors:
+                    self.counters["bag_bad_messages"] += 1
+                    continue
+                yield from pk
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        r, self._reader = self._reader, None
+        if r is not None:
+            r.close()
+
+    def describe(self) -> str:
+        return describe(self.source)
+
+
+def _packet(p) -> tuple[bytes, int, int]:
+    data = p.data[: int(p.size)] if hasattr(p, "size") else p.data
+    return bytes(data), int(p.stamp.sec) * 1_000_000_000 + int(p.stamp.nanosec), 0
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    return text if len(text) <= 300 else text[:297] + "..."
 
 
 def describe(source: str) -> str:

@@ -61,10 +61,12 @@ class Stream:
             raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
         self.source = os.fspath(source)
         from . import bag
+        self._bag = None
         if bag.is_bag(self.source):
-            pk = bag.packets(self.source, options.pop("msg_dir", None), options.pop("topic", None))
-            self._reader = _core.Reader.fed(pk, {"sensor": sensor, **options},
-                                            bag.describe(self.source))
+            self._bag = bag.Bag(self.source, options.pop("msg_dir", None),
+                                options.pop("topic", None))
+            self._reader = _core.Reader.fed(iter(self._bag), {"sensor": sensor, **options},
+                                            self._bag.describe())
         else:
             for k in ("msg_dir", "topic"):
                 if k in options:
@@ -81,11 +83,20 @@ class Stream:
 
     def stats(self) -> dict:
         """Counters so far: packets by kind, warnings, frames, points (see docs/frame_contract.md)."""
-        return dict(self._reader.stats())
+        st = dict(self._reader.stats())
+        if self._bag is not None:  # what the bag reader counted before the packets
+            st["bag_bad_messages"] = self._bag.counters["bag_bad_messages"]
+            st["malformed"] = st.get("malformed", 0) + self._bag.counters["bag_bad_messages"]
+            st["truncated_file"] = max(st.get("truncated_file", 0),
+                                       self._bag.counters["truncated_file"])
+        return st
 
     def info(self) -> dict:
         """What the decoder learned: rpm, return mode, channels, column step, calibration."""
-        return dict(self._reader.info())
+        d = dict(self._reader.info())
+        if self._bag is not None and self._bag.truncation:
+            d["truncation"] = self._bag.truncation
+        return d
 
     def describe(self) -> str:
         return self._reader.describe()

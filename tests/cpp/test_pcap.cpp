@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 #include <pcap/pcap.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
@@ -709,6 +710,239 @@ TEST(Pcap, UserAndTailLayers) {
   EXPECT_EQ(packets[1].position, 3);
   EXPECT_EQ(src->stats().malformed, 1);
   EXPECT_EQ(src->stats().udp_packets, 2);
+}
+
+// ---- reading on past what libpcap refuses (pcap_recovery) ----
+
+Bytes file_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return Bytes(std::istreambuf_iterator<char>(in), {});
+}
+void put_bytes(const std::string& path, const Bytes& b) {
+  std::ofstream(path, std::ios::binary)
+      .write(reinterpret_cast<const char*>(b.data()), static_cast<std::streamsize>(b.size()));
+}
+uint32_t le32_at(const Bytes& b, size_t off) {
+  return b[off] | (b[off + 1] << 8) | (b[off + 2] << 16) | (uint32_t{b[off + 3]} << 24);
+}
+void put_le32(Bytes& b, size_t off, uint32_t v) {
+  for (int i = 0; i < 4; ++i) b[off + i] = static_cast<uint8_t>(v >> (8 * i));
+}
+
+// 30 records of 100-byte payloads (payload i filled with i), 1 ms apart, and their offsets.
+std::vector<size_t> write_thirty(const std::string& path) {
+  {
+    PcapWriter w(path);
+    for (int i = 0; i < 30; ++i) {
+      PcapRecord r;
+      r.stamp_ns = 1'700'000'000'000'000'000LL + 1'000'000LL * i;
+      r.payload = payload_of(100, static_cast<uint8_t>(i));
+      w.write(r);
+    }
+  }
+  std::vector<size_t> offs;
+  const Bytes b = file_bytes(path);
+  for (size_t off = 24; off + 16 <= b.size(); off += 16 + le32_at(b, off + 8)) offs.push_back(off);
+  return offs;
+}
+
+int64_t counter(const SourceStats& s, const std::string& k) {
+  auto it = s.counters.find(k);
+  return it == s.counters.end() ? 0 : it->second;
+}
+
+TEST(PcapRecovery, RecordHeaderClaimingTooMuchIsSkipped) {
+  // above libpcap's maximum (it gives up) and between the snaplen and the maximum (it would read
+  // the snaplen and skip the rest, the next records with it)
+  for (uint32_t claim : {300000u, 70000u}) {
+    SCOPED_TRACE(claim);
+    const std::string path = temp_path("lying.pcap");
+    const auto offs = write_thirty(path);
+    Bytes b = file_bytes(path);
+    put_le32(b, offs[10] + 8, claim);
+    put_bytes(path, b);
+    auto src = open_pcap(path);
+    std::vector<Bytes> payloads;
+    const auto packets = read_all(*src, &payloads);
+    ASSERT_EQ(packets.size(), 29u);
+    EXPECT_EQ(payloads[9], payload_of(100, 9));
+    EXPECT_EQ(payloads[10], payload_of(100, 11));
+    EXPECT_EQ(packets[28].capture_ns, 1'700'000'000'000'000'000LL + 29'000'000LL);
+    EXPECT_EQ(counter(src->stats(), "capture_resyncs"), 1);
+    EXPECT_EQ(counter(src->stats(), "capture_skipped_bytes"),
+              static_cast<int64_t>(offs[11] - offs[10]));
+    EXPECT_FALSE(src->stats().truncated_file);
+  }
+}
+
+TEST(PcapRecovery, FirstRecordAndByteSwappedFile) {
+  const std::string path = temp_path("first.pcap");
+  const auto offs = write_thirty(path);
+  Bytes b = file_bytes(path);
+  put_le32(b, offs[0] + 8, 0xFFFFFFF0u);  // no neighbour before it to compare the time with
+  put_bytes(path, b);
+  auto src = open_pcap(path);
+  EXPECT_EQ(read_all(*src).size(), 29u);
+  EXPECT_EQ(counter(src->stats(), "capture_resyncs"), 1);
+
+  // the same file big-endian: every header field swapped
+  Bytes be = file_bytes(path);
+  auto swap32 = [&be](size_t off) { std::reverse(be.begin() + off, be.begin() + off + 4); };
+  for (size_t off : {0, 8, 12, 16, 20}) swap32(off);
+  std::reverse(be.begin() + 4, be.begin() + 6);
+  std::reverse(be.begin() + 6, be.begin() + 8);
+  for (size_t off : offs)
+    for (size_t f = 0; f < 16; f += 4) swap32(off + f);
+  put_bytes(path, be);
+  auto src2 = open_pcap(path);
+  std::vector<Bytes> payloads;
+  ASSERT_EQ(read_all(*src2, &payloads).size(), 29u);
+  EXPECT_EQ(payloads[0], payload_of(100, 1));
+  EXPECT_EQ(counter(src2->stats(), "capture_resyncs"), 1);
+}
+
+TEST(PcapRecovery, NothingPlausibleAfterTheDamageIsATruncation) {
+  const std::string path = temp_path("garbage_tail.pcap");
+  const auto offs = write_thirty(path);
+  Bytes b = file_bytes(path);
+  b.resize(offs[20]);
+  put_le32(b, offs[19] + 8, 300000);
+  for (int i = 0; i < 5000; ++i) b.push_back(static_cast<uint8_t>(i * 131 + 7));  // no headers
+  put_bytes(path, b);
+  auto src = open_pcap(path);
+  EXPECT_EQ(read_all(*src).size(), 19u);
+  EXPECT_TRUE(src->stats().truncated_file);
+  EXPECT_NE(src->stats().truncation.find("capture ends inside record 20"), std::string::npos)
+      << src->stats().truncation;
+  EXPECT_EQ(counter(src->stats(), "capture_resyncs"), 0);
+}
+
+// pcapng of `ifaces` (link type, snaplen, if_tsresol byte, if_tsoffset s) and EPBs.
+struct NgIface {
+  uint16_t linktype;
+  uint32_t snaplen;
+  uint8_t tsresol;
+  int64_t tsoffset_s = 0;
+};
+Bytes shb_block() {
+  Bytes file, shb;
+  append_le32(shb, 0x1A2B3C4D);
+  append16_le(shb, 1);
+  append16_le(shb, 0);
+  for (int i = 0; i < 8; ++i) shb.push_back(0xFF);
+  append_block(file, 0x0A0D0D0A, shb);
+  return file;
+}
+void append_idb(Bytes& file, const NgIface& i) {
+  Bytes idb;
+  append16_le(idb, i.linktype);
+  append16_le(idb, 0);
+  append_le32(idb, i.snaplen);
+  append16_le(idb, 9);
+  append16_le(idb, 1);
+  idb.insert(idb.end(), {i.tsresol, 0, 0, 0});
+  if (i.tsoffset_s != 0) {
+    append16_le(idb, 14);
+    append16_le(idb, 8);
+    append_le32(idb, static_cast<uint32_t>(i.tsoffset_s));
+    append_le32(idb, static_cast<uint32_t>(static_cast<uint64_t>(i.tsoffset_s) >> 32));
+  }
+  append_le32(idb, 0);
+  append_block(file, 1, idb);
+}
+void append_epb(Bytes& file, uint32_t iface, uint64_t ts, const Bytes& frame) {
+  Bytes b = epb_body(ts, frame);
+  put_le32(b, 0, iface);
+  append_block(file, 6, b);
+}
+
+TEST(PcapRecovery, PcapngInterfacesOfDifferentSnaplenAndLinkType) {
+  Bytes file = shb_block();
+  append_idb(file, {1, 65535, 9});
+  append_idb(file, {1, 262144, 6});                    // microseconds, other snaplen
+  append_idb(file, {101, 1500, 0x80 | 10, 1000});      // raw IPv4, 2^-10 s, +1000 s
+  const uint64_t t = 1'700'000'000'123'456'789ULL;
+  append_epb(file, 0, t, ethernet(ipv4_udp(payload_of(10, 0))));
+  append_epb(file, 1, t / 1000, ethernet(ipv4_udp(payload_of(10, 1))));
+  append_epb(file, 2, (uint64_t{1'700'000'000} << 10) | 512, ipv4_udp(payload_of(10, 2)));
+  append_epb(file, 3, t, ethernet(ipv4_udp(payload_of(10, 3))));  // no such interface
+  append_epb(file, 0, t + 5, ethernet(ipv4_udp(payload_of(10, 4))));
+  const std::string path = temp_path("ifaces.pcapng");
+  put_bytes(path, file);
+  auto src = open_pcap(path);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), 4u);
+  for (int i : {0, 1, 2}) EXPECT_EQ(payloads[i], payload_of(10, static_cast<uint8_t>(i)));
+  EXPECT_EQ(payloads[3], payload_of(10, 4));
+  EXPECT_EQ(packets[0].capture_ns, static_cast<int64_t>(t));
+  EXPECT_EQ(packets[1].capture_ns, static_cast<int64_t>(t / 1000 * 1000));
+  EXPECT_EQ(packets[2].capture_ns, 1'700'001'000'500'000'000LL);
+  EXPECT_EQ(counter(src->stats(), "pcapng_fallback"), 1);
+  EXPECT_EQ(counter(src->stats(), "pcapng_bad_packets"), 1);
+  EXPECT_EQ(src->stats().records, 4);
+  EXPECT_FALSE(src->stats().truncated_file);
+}
+
+TEST(PcapRecovery, PcapngDamagedBlockSkippedAndCutEnd) {
+  Bytes file = shb_block();
+  append_idb(file, {1, 65535, 9});
+  std::vector<size_t> starts;
+  for (int i = 0; i < 12; ++i) {
+    starts.push_back(file.size());
+    append_epb(file, 0, 1000 + i, ethernet(ipv4_udp(payload_of(40, static_cast<uint8_t>(i)))));
+  }
+  put_le32(file, starts[5] + 4, 0x00FFFFF0);  // the leading length lies
+  file.resize(file.size() - 9);               // and the last block is cut
+  const std::string path = temp_path("damaged.pcapng");
+  put_bytes(path, file);
+  auto src = open_pcap(path);
+  std::vector<Bytes> payloads;
+  const auto packets = read_all(*src, &payloads);
+  ASSERT_EQ(packets.size(), 10u);
+  EXPECT_EQ(payloads[4], payload_of(40, 4));
+  EXPECT_EQ(payloads[5], payload_of(40, 6));
+  EXPECT_EQ(counter(src->stats(), "capture_resyncs"), 1);
+  EXPECT_EQ(counter(src->stats(), "capture_skipped_bytes"),
+            static_cast<int64_t>(starts[6] - starts[5]));
+  EXPECT_TRUE(src->stats().truncated_file);
+  EXPECT_NE(src->stats().truncation.find("capture ends inside record 11"), std::string::npos)
+      << src->stats().truncation;
+}
+
+TEST(PcapRecovery, RandomDamageStaysInBounds) {
+  std::mt19937 rng(11);
+  const std::string classic = temp_path("random.pcap");
+  const auto offs = write_thirty(classic);
+  const Bytes intact = file_bytes(classic);
+  for (int trial = 0; trial < 200; ++trial) {  // header fields of a few records, maybe a cut end
+    Bytes b = intact;
+    for (int k = 0; k < 3; ++k) b[offs[rng() % offs.size()] + rng() % 16] = static_cast<uint8_t>(rng());
+    if (trial % 3 == 0) b.resize(b.size() - rng() % 200);
+    put_bytes(classic, b);
+    auto src = open_pcap(classic);
+    EXPECT_LE(read_all(*src).size(), 30u);
+  }
+  Bytes good = shb_block();
+  append_idb(good, {1, 65535, 9});
+  append_idb(good, {113, 9000, 6});
+  for (int i = 0; i < 40; ++i)
+    append_epb(good, static_cast<uint32_t>(i % 2), 1000 + i,
+               i % 2 ? sll(ipv4_udp(payload_of(30))) : ethernet(ipv4_udp(payload_of(30))));
+  const std::string path = temp_path("random.pcapng");
+  for (int trial = 0; trial < 200; ++trial) {
+    Bytes b = good;
+    for (int k = 0; k < 6; ++k) b[28 + rng() % (b.size() - 28)] = static_cast<uint8_t>(rng());
+    if (trial % 3 == 0) b.resize(b.size() - rng() % 200);
+    put_bytes(path, b);
+    std::unique_ptr<PacketSource> src;
+    try {
+      src = open_pcap(path);
+    } catch (const Error&) {
+      continue;
+    }
+    EXPECT_LE(read_all(*src).size(), 40u);
+  }
 }
 
 }  // namespace

@@ -243,14 +243,15 @@ TEST(VelodyneYaml, RotCorrectionSignUnitsAndIgnoredOffsets) {
     std::ofstream out(path);
     out.precision(17);
     out << "lasers:\n";
-    for (int i = 0; i < 16; ++i)
+    for (int i = 0; i < 16; ++i)  // the VLP-16's own laser table, in radians
       out << "- {laser_id: " << i << ", rot_correction: " << (i == 2 ? 0.1 : 0.0)
-          << ", vert_correction: " << (i == 1 ? -0.2617993877991494 : 0.0)
+          << ", vert_correction: " << kVlp16Model.vertical_deg[i] * M_PI / 180
           << ", dist_correction: " << (i == 3 ? 0.01 : 0.0) << ", vert_offset_correction: 0.0}\n";
     out << "num_lasers: 16\ndistance_resolution: 0.002\n";
   }
   const YamlCalibration y = read_velodyne_yaml(path, 16);
-  EXPECT_NEAR(y.cal.vertical_deg[1], -15.0, 1e-9);
+  EXPECT_NEAR(y.cal.vertical_deg[0], -15.0, 1e-9);
+  EXPECT_NEAR(y.cal.vertical_deg[1], 1.0, 1e-9);
   EXPECT_NEAR(y.cal.horizontal_deg[2], -0.1 * 180 / M_PI, 1e-9);  // ROS turns by -rot_correction
   EXPECT_EQ(y.offsets_ignored, 1);
   EXPECT_DOUBLE_EQ(y.cal.distance_resolution_m, 0.002);
@@ -268,4 +269,63 @@ TEST(VelodyneYaml, RotCorrectionSignUnitsAndIgnoredOffsets) {
     EXPECT_THROW(read_velodyne_yaml(path, 16), Error) << doc;
   }
   std::remove(path.c_str());
+}
+
+namespace {
+
+// A YAML of `n` lasers with `model`'s nominal angles (radians, rot_correction = -offset),
+// `pad` all-zero entries after them, and num_lasers if `num_lasers` >= 0.
+std::string model_yaml(const std::string& name, const VelodyneModel& model, int pad, int num_lasers) {
+  const std::string path = ::testing::TempDir() + name;
+  std::ofstream out(path);
+  out.precision(17);
+  out << "lasers:\n";
+  for (int i = 0; i < model.channels + pad; ++i) {
+    const bool real = i < model.channels;
+    out << "- {laser_id: " << i << ", rot_correction: "
+        << (real ? -model.horizontal_deg[i] * M_PI / 180 : 0.0)
+        << ", vert_correction: " << (real ? model.vertical_deg[i] * M_PI / 180 : 0.0) << "}\n";
+  }
+  if (num_lasers >= 0) out << "num_lasers: " << num_lasers << "\n";
+  return path;
+}
+
+std::string decoder_error(const VelodyneModel& model, const std::string& yaml) {
+  DecoderOptions opt;
+  opt.calibration_file = yaml;
+  try {
+    VelodyneDecoder d(model, opt);
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST(VelodyneYaml, CalibrationForAnotherModelIsAnError) {
+  // a VLP-32C file on a VLP-16: with and without num_lasers, never its first 16 lasers
+  for (int num : {32, -1}) {
+    const std::string y = model_yaml("vlp32c.yaml", kVlp32cModel, 0, num);
+    const std::string msg = decoder_error(kVlp16Model, y);
+    EXPECT_NE(msg.find(y + ": a calibration for 32 lasers, the vlp16 has 16"), std::string::npos)
+        << msg;
+  }
+  // a VLP-16 file on a VLP-32C: both counts named
+  const std::string y16 = model_yaml("vlp16.yaml", kVlp16Model, 0, 16);
+  EXPECT_NE(decoder_error(kVlp32cModel, y16).find("the vlp32c has 32"), std::string::npos)
+      << decoder_error(kVlp32cModel, y16);
+  const std::string y16n = model_yaml("vlp16n.yaml", kVlp16Model, 0, -1);
+  EXPECT_NE(decoder_error(kVlp32cModel, y16n).find("the vlp32c has 32 lasers, the file 16"),
+            std::string::npos) << decoder_error(kVlp32cModel, y16n);
+  // same count, another model: the laser table tells them apart
+  const std::string y32 = model_yaml("vlp32c.yaml", kVlp32cModel, 0, 32);
+  EXPECT_NE(decoder_error(kHdl32eModel, y32)
+                .find(y32 + ": laser 0 at -25.00 deg, the hdl32e's laser 0 at -30.67 deg"),
+            std::string::npos) << decoder_error(kHdl32eModel, y32);
+  // each model's own file passes, ROS's 32db.yaml layout (64 entries, num_lasers 32) included
+  EXPECT_EQ(decoder_error(kVlp32cModel, y32), "");
+  EXPECT_EQ(decoder_error(kVlp16Model, y16), "");
+  EXPECT_EQ(decoder_error(kHdl32eModel, model_yaml("32db.yaml", kHdl32eModel, 32, 32)), "");
+  EXPECT_EQ(decoder_error(kHdl32eModel, model_yaml("32db_nonum.yaml", kHdl32eModel, 32, -1)), "");
 }

@@ -123,3 +123,21 @@ def write_pcapng(path, datagrams, linktype: int = LINKTYPE_ETHERNET, vlan_id=Non
         blocks.append(_block(6, epb))
     with open(path, "wb") as f:
         f.write(b"".join(blocks))
+
+
+def write_pcapng_interfaces(path, interfaces, packets) -> None:
+    """A little-endian pcapng of several interfaces, as a capture on two NICs (or mergecap)
+    writes it: `interfaces` holds (linktype, snaplen, tsresol) per Interface Description Block
+    (tsresol = n: 10^-n s), all written up front; `packets` holds (interface, Datagram)."""
+    shb = struct.pack("<IHHq", 0x1A2B3C4D, 1, 0, -1)
+    blocks = [_block(0x0A0D0D0A, shb)]
+    for linktype, snaplen, tsresol in interfaces:
+        blocks.append(_block(1, struct.pack("<HHI", linktype, 0, snaplen)
+                             + struct.pack("<HHB3x", 9, 1, tsresol) + bytes(4)))
+    for i, (iface, d) in enumerate(packets):
+        frame = link_frame(interfaces[iface][0], ipv4_udp(d, i))
+        ts = d.stamp_ns // 10 ** (9 - interfaces[iface][2])
+        blocks.append(_block(6, struct.pack("<IIIII", iface, ts >> 32, ts & 0xFFFFFFFF, len(frame),
+                                            len(frame)) + frame))
+    with open(path, "wb") as f:
+        f.write(b"".join(blocks))

@@ -3,6 +3,7 @@ Each must give the same frames as the pcap of the same packets."""
 
 from __future__ import annotations
 
+import inspect
 import threading
 
 import numpy as np
@@ -50,8 +51,9 @@ def test_unrecognised_file_is_a_clear_error(tmp_path):
         lidarnn.open(p)
 
 
-def _write_robosense_bag(path, datagrams):
-    """A ROS 2 bag of robosense_msgs/RobosenseScan, 76 packets per message (like nebula)."""
+def _write_robosense_bag(path, datagrams, per_message=76, mcap=False):
+    """A ROS 2 bag of robosense_msgs/RobosenseScan, 76 packets per message (like nebula);
+    sqlite3 storage, or MCAP (rosbags >= 0.11 writes it)."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
     from lidarnn.bag import _BUILTIN
@@ -67,10 +69,15 @@ def _write_robosense_bag(path, datagrams):
     def stamp(ns):
         return Time(sec=ns // 10**9, nanosec=ns % 10**9)
 
-    with Writer(path, version=8) as w:
+    # rosbags >= 0.10.9 asks for the bag version (8: what Humble writes); older ones write 8
+    kw = {"version": 8} if "version" in inspect.signature(Writer).parameters else {}
+    if mcap:
+        from rosbags.rosbag2 import StoragePlugin
+        kw["storage_plugin"] = StoragePlugin.MCAP
+    with Writer(path, **kw) as w:
         conn = w.add_connection("/robosense_packets", Scan.__msgtype__, typestore=ts)
-        for i in range(0, len(datagrams), 76):
-            chunk = datagrams[i:i + 76]
+        for i in range(0, len(datagrams), per_message):
+            chunk = datagrams[i:i + per_message]
             pk = []
             for d in chunk:
                 buf = np.zeros(1500, np.uint8)

@@ -169,6 +169,7 @@ Counters Reader::stats() const {
   c["truncated_records"] = s.truncated_records;
   c["ip_length_mismatch"] = s.ip_length_mismatch;
   c["truncated_file"] = s.truncated_file ? 1 : 0;
+  for (const auto& [k, v] : s.counters) c[k] += v;
   c["frames"] = 0;
   if (decoder_)
     for (const auto& [k, v] : decoder_->counters()) c[k] += v;

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -22,6 +23,9 @@ struct SourceStats {
   int64_t ip_length_mismatch = 0; ///< IPv4 total length beyond the frame (UDP length used)
   bool truncated_file = false;    ///< the file ended inside a record
   std::string truncation;         ///< where, when truncated_file
+  /// Warnings of one kind of source, by their stats name (pcap: capture_resyncs,
+  /// capture_skipped_bytes, pcapng_fallback, pcapng_bad_packets).
+  std::map<std::string, int64_t> counters;
 };
 
 class PacketSource {

@@ -2,8 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numeric>
+#include <string>
 
+#include "lidarnn/error.hpp"
 #include "lidarnn/sensors/velodyne/velodyne_common.hpp"
 
 namespace lidarnn {
@@ -39,6 +42,21 @@ bool starts_like_data(const uint8_t* d, size_t n) { return n >= 2 && block_flag_
 
 int64_t block_ns(const VelodyneModel& m) { return m.firings_per_block * m.firing_ns; }
 
+// Factory calibrations of one model stay within a fraction of a degree of its nominal laser
+// table; models differ by degrees (laser 0: VLP-32C -25, HDL-32E -30.67).
+constexpr double kModelToleranceDeg = 2.0;
+
+void check_model(const Calibration& cal, const VelodyneModel& m, const std::string& path) {
+  for (int c = 0; c < m.channels; ++c) {
+    if (std::abs(cal.vertical_deg[c] - m.vertical_deg[c]) <= kModelToleranceDeg) continue;
+    char msg[160];
+    std::snprintf(msg, sizeof msg, ": laser %d at %.2f deg, the %s's laser %d at %.2f deg (a "
+                  "calibration for another model?)", c, cal.vertical_deg[c], m.name, c,
+                  m.vertical_deg[c]);
+    throw Error(path + msg);
+  }
+}
+
 // Largest plausible advance per block (1200 rpm, with margin); larger jumps are blind zones.
 int max_block_step_cdeg(const VelodyneModel& m) {
   return static_cast<int>(1.5 * 36000.0 * kMaxRpm / 60.0 * block_ns(m) * 1e-9);
@@ -63,7 +81,8 @@ VelodyneDecoder::VelodyneDecoder(const VelodyneModel& model, const DecoderOption
     : model_(model), cal_(std::make_shared<Calibration>()), capture_time_(opt.time_source == "capture") {
   const int n = model.channels;
   if (!opt.calibration_file.empty()) {
-    YamlCalibration y = read_velodyne_yaml(opt.calibration_file, n);
+    YamlCalibration y = read_velodyne_yaml(opt.calibration_file, n, model.name);
+    check_model(y.cal, model, opt.calibration_file);
     *cal_ = std::move(y.cal);
     if (y.offsets_ignored > 0) warn("calibration_offsets_ignored", y.offsets_ignored);
   } else {

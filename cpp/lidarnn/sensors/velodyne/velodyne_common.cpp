@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <vector>
@@ -58,7 +59,31 @@ std::optional<int64_t> hour_stamp_ns(uint32_t us_past_hour, int64_t capture_ns) 
   return t;
 }
 
-YamlCalibration read_velodyne_yaml(const std::string& path, int channels) {
+namespace {
+
+// Lasers the file calibrates: its num_lasers, else every entry with a nonzero correction
+// (ROS's 32db.yaml pads 32 lasers with 32 all-zero entries and says num_lasers: 32).
+int lasers_in_file(const YAML::Node& root, const std::string& path) {
+  if (root["num_lasers"]) {
+    const int n = root["num_lasers"].as<int>();
+    if (n <= 0) throw Error(path + ": num_lasers " + std::to_string(n) + " is not a laser count");
+    return n;
+  }
+  const YAML::Node lasers = root["lasers"];
+  int n = 0;
+  for (size_t i = 0; i < lasers.size(); ++i) {
+    const YAML::Node l = lasers[i];
+    const int id = l["laser_id"] ? l["laser_id"].as<int>() : static_cast<int>(i);
+    bool used = false;
+    for (const char* k : {"vert_correction", "rot_correction"}) used |= l[k] && l[k].as<double>() != 0.0;
+    if (used) n = std::max(n, id + 1);
+  }
+  return n;
+}
+
+}  // namespace
+
+YamlCalibration read_velodyne_yaml(const std::string& path, int channels, const std::string& model) {
   YAML::Node root;
   try {
     root = YAML::LoadFile(path);
@@ -72,6 +97,16 @@ YamlCalibration read_velodyne_yaml(const std::string& path, int channels) {
   if (!root.IsMap() || !root["lasers"] || !root["lasers"].IsSequence())
     throw Error(path + ": no 'lasers' list (Velodyne YAML)");
   const YAML::Node lasers = root["lasers"];
+  int in_file = 0;
+  try {
+    in_file = lasers_in_file(root, path);
+  } catch (const YAML::Exception& e) {
+    throw Error(path + ": bad Velodyne calibration entry: " + e.what());
+  }
+  // a VLP-32C file on a VLP-16 would lend it its first 16 lasers (-25 .. deg) unnoticed
+  if (in_file > channels || (root["num_lasers"] && in_file != channels))
+    throw Error(path + ": a calibration for " + std::to_string(in_file) + " lasers, the " + model +
+                " has " + std::to_string(channels) + " (a file for another model?)");
   YamlCalibration out;
   Calibration& cal = out.cal;
   cal.vertical_deg.assign(channels, 0.0);
@@ -83,7 +118,7 @@ YamlCalibration read_velodyne_yaml(const std::string& path, int channels) {
       const YAML::Node l = lasers[i];
       const int id = l["laser_id"] ? l["laser_id"].as<int>() : static_cast<int>(i);
       if (id < 0) throw Error(path + ": laser " + std::to_string(i) + ": negative laser_id");
-      if (id >= channels) continue;  // ROS 32db.yaml lists 64 lasers, the upper 32 unused
+      if (id >= channels) continue;  // padding beyond num_lasers (ROS 32db.yaml lists 64)
       if (seen[id]) throw Error(path + ": laser_id " + std::to_string(id) + " twice");
       seen[id] = true;
       const double v = l["vert_correction"].as<double>() * deg;
@@ -105,8 +140,9 @@ YamlCalibration read_velodyne_yaml(const std::string& path, int channels) {
     throw Error(path + ": bad Velodyne calibration entry: " + e.what());
   }
   for (int c = 0; c < channels; ++c)
-    if (!seen[c]) throw Error(path + ": no entry for laser_id " + std::to_string(c) + " (" +
-                              std::to_string(channels) + " lasers expected)");
+    if (!seen[c]) throw Error(path + ": no entry for laser_id " + std::to_string(c) + " (the " +
+                              model + " has " + std::to_string(channels) + " lasers, the file " +
+                              std::to_string(in_file) + ")");
   if (!(cal.distance_resolution_m >= 0 && cal.distance_resolution_m < 1))
     throw Error(path + ": distance_resolution out of range");
   cal.source = "file:" + path;

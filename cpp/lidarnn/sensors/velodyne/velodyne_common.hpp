@@ -47,11 +47,14 @@ std::optional<int64_t> hour_stamp_ns(uint32_t us_past_hour, int64_t capture_ns);
 /// ROS velodyne_pointcloud / nebula calibration YAML: `lasers` with laser_id, vert_correction,
 /// rot_correction (radians), optional `distance_resolution` (m, 0 = not given). The converter
 /// has no term for dist_correction* / vert_offset_correction / horiz_offset_correction: lasers
-/// with a nonzero one are counted in `offsets_ignored`. Throws lidarnn::Error naming the file.
+/// with a nonzero one are counted in `offsets_ignored`. A file for more lasers than `channels`
+/// (its num_lasers, else its entries with nonzero corrections) or for fewer is an error naming
+/// both counts and `model`. Throws lidarnn::Error naming the file.
 struct YamlCalibration {
   Calibration cal;
   int offsets_ignored = 0;
 };
-YamlCalibration read_velodyne_yaml(const std::string& path, int channels);
+YamlCalibration read_velodyne_yaml(const std::string& path, int channels,
+                                   const std::string& model = "sensor");
 
 }  // namespace lidarnn::velodyne
