@@ -46,6 +46,24 @@ def _reader_options(a: argparse.Namespace) -> dict:
     return {k: getattr(a, k) for k in keys if getattr(a, k) is not None}
 
 
+def _check_live(a: argparse.Namespace, describe: str, st: dict) -> None:
+    """A live run that decoded no data packet is an error (exit 2), in one line saying what
+    arrived and why none of it decoded, instead of an empty result."""
+    if not str(a.input).startswith("udp://") or st.get("data_packets", 0) > 0:
+        return
+    from . import Error
+    if not st.get("records", 0):
+        wait = f" in {a.timeout_s:g} s" if a.timeout_s else ""
+        raise Error(f"{describe}: no UDP datagram arrived{wait}")
+    why = {"udp_rejected_source": f"not from --sensor-address {a.sensor_address}",
+           "foreign": "not a known sensor's packets on the data port",
+           "malformed": "malformed", "info_packets": "info packets",
+           "udp_queue_overflow": "dropped at the full queue",
+           "udp_kernel_drops": "dropped by the kernel"}
+    parts = [f"{st[k]} {text}" for k, text in why.items() if st.get(k)]
+    raise Error(f"{describe}, 0 decoded: {', '.join(parts) or 'no sensor recognised in them'}")
+
+
 def _progress():
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}"),
@@ -55,6 +73,7 @@ def _progress():
 def cmd_info(a: argparse.Namespace) -> int:
     from .io import info
     r = info(a.input, sensor=a.sensor, **_reader_options(a))
+    _check_live(a, r["describe"], r["counters"])
     if a.json:
         r.pop("counters")
         print(json.dumps(r, indent=2, sort_keys=True))
@@ -83,6 +102,7 @@ def cmd_decode(a: argparse.Namespace) -> int:
         task = prog.add_task("decoding frames", total=None)
         if a.archive:
             frames = list(stream)
+            _check_live(a, stream.describe(), stream.stats())
             formats.write_archive(out, frames)
             n = len(frames)
         else:
@@ -92,6 +112,7 @@ def cmd_decode(a: argparse.Namespace) -> int:
                 n += 1
                 prog.update(task, advance=1)
     st = stream.stats()
+    _check_live(a, stream.describe(), st)
     print(f"{n} frames, {st.get('points', 0)} points -> {out}", file=sys.stderr)
     return EXIT_OK
 
@@ -158,6 +179,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     from rich.table import Table
 
     from . import pipeline
+    from .io import Stream
     config = {"engine": a.engine, "max_bases": a.max_bases, "metric": a.metric,
               "voxel_m": a.voxel, "max_correspondence_m": a.max_correspondence,
               "deskew": not a.no_deskew, "threads": a.threads}
@@ -166,14 +188,18 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     gt = pipeline.read_tum(a.ground_truth) if a.ground_truth else None
     prior = pipeline.Prior(*pipeline.read_tum(a.prior)) if a.prior else None
     err = Console(stderr=True)
+    live = str(a.input).startswith("udp://")  # opened here to say at the end what arrived
+    source = Stream(a.input, a.sensor, **_reader_options(a)) if live else a.input
     with _progress() as prog:
         task = prog.add_task("registering frames", total=None)
         try:
-            r = pipeline.run(a.input, config, sensor=a.sensor, reader_options=_reader_options(a),
+            r = pipeline.run(source, config, sensor=a.sensor, reader_options=_reader_options(a),
                              complete_only=not a.include_incomplete, max_frames=a.max_frames,
                              on_frame=lambda _: prog.update(task, advance=1), prior=prior)
         except KeyboardInterrupt:  # live mode: Ctrl-C ends the run, nothing is written
             return 130
+    if live:
+        _check_live(a, source.describe(), r.stats)
     if not r.results:
         err.print(f"lidarnn odometry: error: no frame to register in {a.input} "
                   f"({r.frames_read} read, {r.skipped_incomplete} incomplete)")

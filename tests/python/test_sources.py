@@ -112,10 +112,12 @@ def _free_offset():
         pytest.fail(str(e))
 
 
-def _live(capture, rate, extra_senders=(), **opts):
+def _live(capture, rate, extra_senders=(), name_msop_port=True, **opts):
     off = _free_offset()
-    stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off,
-                          difop_port=7788 + off, timeout_s=1.5, **opts)
+    if name_msop_port:
+        opts["msop_port"] = 6699 + off
+    stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", difop_port=7788 + off, timeout_s=1.5,
+                          **opts)
     sent = {}
 
     def play():
@@ -150,6 +152,61 @@ def test_live_udp_rejects_other_hosts(sim_pcap):
     ref = list(lidarnn.open(sim_pcap))
     assert st["udp_rejected_source"] == sent["n"]  # every packet of the second host
     assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
+
+
+def test_live_udp_uri_port_is_the_data_port(sim_pcap):
+    # 6699 + offset is no sensor's default port: the URI names it, no msop_port needed
+    frames, st, sent = _live(sim_pcap, 10.0, name_msop_port=False)
+    ref = list(lidarnn.open(sim_pcap))
+    assert st["foreign"] == 0 and st["packets"] == sent["n"]
+    assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
+
+
+def test_live_udp_sensor_address_any_is_an_error():
+    port = 7000 + free_port_offset(8, 7000, 7001)
+    with pytest.raises(lidarnn.Error, match=r"sensor_address 0\.0\.0\.0 is the 'any' address"):
+        lidarnn.open(f"udp://127.0.0.1:{port}", sensor_address="0.0.0.0")
+
+
+def _send_when_bound(port, datagrams, source="127.0.0.1"):
+    """Waits until a socket is bound to UDP `port` (Linux's /proc/net/udp lists it: a probe
+    bind would hold the port itself for a moment), then sends."""
+    import socket
+    import time
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        with open("/proc/net/udp") as f:
+            local = [line.split()[1] for line in f.readlines()[1:]]
+        if any(a.endswith(f":{port:04X}") for a in local):
+            break
+        time.sleep(0.01)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((source, 0))
+        for d in datagrams:
+            s.sendto(d, ("127.0.0.1", port))
+
+
+@pytest.mark.parametrize("case", ["junk", "other_host", "nothing"])
+def test_cli_live_run_that_decodes_nothing_exits_2(case, capsys):
+    from lidarnn.cli import main
+    port = 7000 + free_port_offset(9, 7000, 7001)
+    rng = np.random.default_rng(3)
+    junk = [rng.integers(0, 256, 300, dtype=np.uint8).tobytes() for _ in range(30)]
+    args = ["info", f"udp://127.0.0.1:{port}", "--timeout", "0.5"]
+    if case == "other_host":
+        args += ["--sensor-address", "127.0.0.3"]
+    t = threading.Thread(target=_send_when_bound, args=(port, [] if case == "nothing" else junk))
+    t.start()
+    rc = main(args)
+    t.join()
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith(f"lidarnn info: error: live UDP udp://127.0.0.1:{port} (port {port})")
+    arrived = f"30 UDP datagrams on port {port} from 127.0.0.1, 0 decoded: "
+    assert err.endswith({
+        "junk": arrived + "30 not a known sensor's packets on the data port",
+        "other_host": arrived + "30 not from --sensor-address 127.0.0.3",
+        "nothing": "no UDP datagram arrived in 0.5 s"}[case]), err
 
 
 def test_live_udp_bad_uri():

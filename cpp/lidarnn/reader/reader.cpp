@@ -198,11 +198,22 @@ bool pcap_magic(const std::string& path) {
 }
 }  // namespace
 
+DecoderOptions with_udp_ports(DecoderOptions d, const UdpEndpoint& ep, const std::string& uri) {
+  if (d.msop_port > 0 && d.msop_port != ep.data_port)
+    throw Error(uri + " receives data on port " + std::to_string(ep.data_port) +
+                " but msop_port is " + std::to_string(d.msop_port) +
+                ": the URI's port is the data port (leave msop_port out, or make them equal)");
+  if (d.msop_port == 0) d.msop_port = ep.data_port;
+  if (d.difop_port == 0 && ep.info_port > 0) d.difop_port = ep.info_port;
+  return d;
+}
+
 std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions& opt) {
   if (uri.rfind("udp://", 0) == 0) {
-    UdpOptions u = opt.udp;
-    if (u.info_port == 0 && opt.decoder.difop_port > 0) u.info_port = opt.decoder.difop_port;
-    return std::make_unique<Reader>(open_udp(uri, u), opt);
+    ReaderOptions o = opt;
+    if (o.udp.info_port == 0 && o.decoder.difop_port > 0) o.udp.info_port = o.decoder.difop_port;
+    o.decoder = with_udp_ports(o.decoder, parse_udp_uri(uri, o.udp), uri);
+    return std::make_unique<Reader>(open_udp(uri, o.udp), o);
   }
   if (!pcap_magic(uri) && (opt.raw_payload_bytes > 0 || looks_like_raw_payloads(uri)))
     return std::make_unique<Reader>(open_raw_payloads(uri, opt.raw_payload_bytes), opt);

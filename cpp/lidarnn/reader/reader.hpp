@@ -62,6 +62,10 @@ class Reader {
   bool ended_ = false;
 };
 
+/// The decoder's ports for a live source: the URI's port is the data port (a different
+/// msop_port is a clear error), the endpoint's info port the info port, unless set.
+DecoderOptions with_udp_ports(DecoderOptions d, const UdpEndpoint& ep, const std::string& uri);
+
 /// Opens a source by name: `udp://HOST:PORT` (live), a pcap/pcapng file, or a raw payload file
 /// (ROS 2 bags are read in Python and fed through make_fed_source). Throws lidarnn::Error
 /// saying what and where.

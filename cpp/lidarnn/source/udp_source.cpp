@@ -6,6 +6,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -22,8 +23,6 @@ namespace lidarnn {
 
 namespace {
 
-constexpr size_t kMaxPayload = 2048;  // every sensor payload here is <= 1248 bytes
-
 int64_t now_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(
              std::chrono::system_clock::now().time_since_epoch()).count();
@@ -36,11 +35,30 @@ uint32_t parse_ipv4(const std::string& host, const std::string& what) {
   return ntohl(a.s_addr);
 }
 
+std::string ipv4_text(uint32_t ip) {
+  in_addr a{};
+  a.s_addr = htonl(ip);
+  char buf[INET_ADDRSTRLEN] = {};
+  inet_ntop(AF_INET, &a, buf, sizeof buf);
+  return buf;
+}
+
+// Addresses no datagram comes from: a filter on one would silently match nothing.
+void check_sensor_address(uint32_t ip, const std::string& text) {
+  const bool any = ip == 0, broadcast = ip == 0xFFFFFFFFu, multicast = (ip >> 28) == 0xE;
+  if (any || broadcast || multicast)
+    throw Error("sensor_address " + text + " is " +
+                (any ? "the 'any' address (it means any only in udp://0.0.0.0:PORT)"
+                     : broadcast ? "the broadcast address" : "a multicast group") +
+                ", never a sender: give the sensor's own IPv4 address, or leave sensor_address "
+                "out to accept every sender");
+}
+
 int bind_udp(uint32_t host, int port, int rcvbuf, const std::string& uri) {
   const int fd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
   if (fd < 0) throw Error(uri + ": socket: " + std::strerror(errno));
+  // No SO_REUSEADDR: with it a second receiver binds the same port and takes the traffic.
   const int one = 1;
-  setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
   setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
   setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one);  // kernel drop counter per datagram
   sockaddr_in sa{};
@@ -48,9 +66,13 @@ int bind_udp(uint32_t host, int port, int rcvbuf, const std::string& uri) {
   sa.sin_port = htons(static_cast<uint16_t>(port));
   sa.sin_addr.s_addr = htonl(host);
   if (bind(fd, reinterpret_cast<sockaddr*>(&sa), sizeof sa) != 0) {
-    const std::string e = std::strerror(errno);
+    const int err = errno;
     close(fd);
-    throw Error(uri + ": cannot bind UDP port " + std::to_string(port) + ": " + e);
+    const std::string where = "UDP port " + std::to_string(port) + " on " + ipv4_text(host);
+    if (err == EADDRINUSE)
+      throw Error(uri + ": " + where + " is in use: another program (or another lidarnn) is "
+                  "receiving on it; stop it, or listen on another port");
+    throw Error(uri + ": cannot bind " + where + ": " + std::strerror(err));
   }
   return fd;
 }
@@ -62,43 +84,79 @@ struct Datagram {
   uint16_t src_port = 0, dst_port = 0;
 };
 
-class UdpSource final : public PacketSource {
+size_t entry_bytes(const Datagram& d) { return d.bytes.capacity() + kUdpEntryOverheadBytes; }
+
+// Datagrams per (sender, port), for saying what arrived; a few senders, the rest summed.
+class SenderTable {
  public:
-  UdpSource(std::string uri, uint32_t host, int data_port, int info_port, const UdpOptions& opt)
-      : uri_(std::move(uri)), opt_(opt) {
-    ports_.push_back(data_port);
-    fds_.push_back(bind_udp(host, data_port, opt.receive_buffer_bytes, uri_));
-    if (info_port > 0 && info_port != data_port) {
-      try {
-        fds_.push_back(bind_udp(host, info_port, opt.receive_buffer_bytes, uri_));
-        ports_.push_back(info_port);
-      } catch (...) {
-        close(fds_[0]);
-        throw;
+  void count(uint32_t ip, uint16_t port) {
+    for (Entry& e : entries_)
+      if (e.ip == ip && e.port == port) {
+        ++e.datagrams;
+        return;
       }
-    }
-    if (!opt.sensor_address.empty()) sensor_ip_ = parse_ipv4(opt.sensor_address, uri_);
-    last_packet_ = std::chrono::steady_clock::now();
-    thread_ = std::thread([this] { receive_loop(); });
+    if (entries_.size() < kMax) entries_.push_back({ip, port, 1});
+    else ++others_;
+  }
+  /// e.g. "222 UDP datagrams on port 7000 from 10.0.0.5" ("" before the first).
+  std::string text(int64_t total) const {
+    if (entries_.empty() && others_ == 0) return "";
+    std::vector<Entry> e = entries_;
+    std::stable_sort(e.begin(), e.end(),
+                     [](const Entry& a, const Entry& b) { return a.datagrams > b.datagrams; });
+    std::string s = std::to_string(total) + (total == 1 ? " UDP datagram" : " UDP datagrams");
+    if (e.size() == 1 && others_ == 0) return s + on(e[0]);
+    s += ":";
+    for (size_t i = 0; i < e.size(); ++i)
+      s += (i ? ", " : " ") + std::to_string(e[i].datagrams) + on(e[i]);
+    if (others_) s += ", " + std::to_string(others_) + " from further senders";
+    return s;
   }
 
-  ~UdpSource() override {
-    stop_ = true;
-    thread_.join();
-    for (int fd : fds_) close(fd);
+ private:
+  struct Entry {
+    uint32_t ip;
+    uint16_t port;
+    int64_t datagrams;
+  };
+  static std::string on(const Entry& e) {
+    return " on port " + std::to_string(e.port) + " from " + ipv4_text(e.ip);
+  }
+  static constexpr size_t kMax = 8;
+  std::vector<Entry> entries_;
+  int64_t others_ = 0;
+};
+
+class Intake : public UdpIntake {
+ public:
+  Intake(std::string uri, const UdpEndpoint& ep, const UdpOptions& opt)
+      : uri_(std::move(uri)), ep_(ep), opt_(opt) {
+    if (!opt.sensor_address.empty()) {
+      sensor_ip_ = parse_ipv4(opt.sensor_address, uri_ + ": sensor_address");
+      check_sensor_address(sensor_ip_, opt.sensor_address);
+      filter_source_ = true;
+    }
+    if (opt.queue_packets < 1) throw Error(uri_ + ": queue_packets must be at least 1");
+    const size_t least = kUdpMaxPayloadBytes + kUdpEntryOverheadBytes;
+    if (opt.queue_bytes < least)
+      throw Error(uri_ + ": queue_bytes " + std::to_string(opt.queue_bytes) +
+                  " holds no datagram: at least " + std::to_string(least));
+    last_accepted_ = std::chrono::steady_clock::now();
   }
 
   bool next(Packet& out) override {
     std::unique_lock<std::mutex> lock(mu_);
     while (queue_.empty()) {
+      if (finished_) return false;
       if (opt_.interrupted && opt_.interrupted()) return false;
-      if (opt_.timeout_s > 0 && std::chrono::steady_clock::now() - last_packet_ >
+      if (opt_.timeout_s > 0 && std::chrono::steady_clock::now() - last_accepted_ >
                                     std::chrono::duration<double>(opt_.timeout_s))
         return false;
       cv_.wait_for(lock, std::chrono::milliseconds(100));
     }
     cur_ = std::move(queue_.front());
     queue_.pop_front();
+    queued_bytes_ -= entry_bytes(cur_);
     ++stats_.udp_packets;
     out = Packet{};
     out.data = cur_.bytes.data();
@@ -111,29 +169,130 @@ class UdpSource final : public PacketSource {
     return true;
   }
 
+  void receive(const UdpDatagram& in) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++stats_.records;
+    senders_.count(in.src_ip, in.dst_port);
+    if (filter_source_ && in.src_ip != sensor_ip_) {
+      ++counters_.rejected_source;  // another host on our port: never decoded
+      return;
+    }
+    if (in.size > kUdpMaxPayloadBytes) {
+      ++counters_.oversize;
+      ++stats_.malformed;
+      return;
+    }
+    last_accepted_ = std::chrono::steady_clock::now();  // the sensor is alive, queued or not
+    const size_t cost = in.size + kUdpEntryOverheadBytes;
+    if (queue_.size() >= opt_.queue_packets || queued_bytes_ + cost > opt_.queue_bytes) {
+      ++counters_.queue_overflow;
+      return;
+    }
+    Datagram d;
+    d.bytes.assign(in.data, in.data + in.size);
+    d.capture_ns = in.capture_ns;
+    d.src_ip = in.src_ip;
+    d.src_port = in.src_port;
+    d.dst_port = in.dst_port;
+    queued_bytes_ += entry_bytes(d);
+    counters_.queue_peak_bytes =
+        std::max(counters_.queue_peak_bytes, static_cast<int64_t>(queued_bytes_));
+    queue_.push_back(std::move(d));
+    cv_.notify_one();
+  }
+
+  void add_kernel_drops(int64_t n) {
+    std::lock_guard<std::mutex> lock(mu_);
+    counters_.kernel_drops += n;
+  }
+
+  void finish() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    finished_ = true;
+    cv_.notify_one();
+  }
+
   const SourceStats& stats() const override {
     std::lock_guard<std::mutex> lock(mu_);
     snapshot_ = stats_;
     return snapshot_;
   }
+  /// The ports, then what arrived so far: "live UDP udp://0.0.0.0:7000 (port 7000); 222 UDP
+  /// datagrams on port 7000 from 10.0.0.5".
   std::string describe() const override {
-    std::string p;
-    for (int port : ports_) p += (p.empty() ? "" : ", ") + std::to_string(port);
-    return "live UDP " + uri_ + " (ports " + p + ")";
+    std::string p = std::to_string(ep_.data_port);
+    if (ep_.info_port > 0 && ep_.info_port != ep_.data_port)
+      p = "ports " + p + ", " + std::to_string(ep_.info_port);
+    else
+      p = "port " + p;
+    std::lock_guard<std::mutex> lock(mu_);
+    const std::string arrived = senders_.text(stats_.records);
+    return "live UDP " + uri_ + " (" + p + ")" + (arrived.empty() ? "" : "; " + arrived);
   }
-  const UdpCounters& counters() const {
+  UdpCounters counters() const override {
+    std::lock_guard<std::mutex> lock(mu_);
+    return counters_;
+  }
+  const UdpCounters* counters_snapshot() const {
     std::lock_guard<std::mutex> lock(mu_);
     counters_snapshot_ = counters_;
-    return counters_snapshot_;
+    return &counters_snapshot_;
+  }
+
+ protected:
+  const std::string uri_;
+  const UdpEndpoint ep_;
+  const UdpOptions opt_;
+
+ private:
+  uint32_t sensor_ip_ = 0;
+  bool filter_source_ = false;
+  mutable std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<Datagram> queue_;
+  size_t queued_bytes_ = 0;
+  bool finished_ = false;
+  Datagram cur_;
+  std::chrono::steady_clock::time_point last_accepted_;
+  SourceStats stats_;
+  UdpCounters counters_;
+  SenderTable senders_;
+  mutable SourceStats snapshot_;
+  mutable UdpCounters counters_snapshot_;
+};
+
+// The intake fed by a receiver thread from the bound sockets.
+class UdpSource final : public Intake {
+ public:
+  UdpSource(std::string uri, const UdpEndpoint& ep, const UdpOptions& opt)
+      : Intake(std::move(uri), ep, opt) {
+    fds_.push_back(bind_udp(ep.host, ep.data_port, opt.receive_buffer_bytes, uri_));
+    ports_.push_back(ep.data_port);
+    if (ep.info_port > 0 && ep.info_port != ep.data_port) {
+      try {
+        fds_.push_back(bind_udp(ep.host, ep.info_port, opt.receive_buffer_bytes, uri_));
+        ports_.push_back(ep.info_port);
+      } catch (...) {
+        close(fds_[0]);
+        throw;
+      }
+    }
+    thread_ = std::thread([this] { receive_loop(); });
+  }
+
+  ~UdpSource() override {
+    stop_ = true;
+    thread_.join();
+    for (int fd : fds_) close(fd);
   }
 
  private:
   void receive_loop() {
     std::vector<pollfd> pfd;
     for (int fd : fds_) pfd.push_back({fd, POLLIN, 0});
-    uint8_t buf[kMaxPayload + 1];
+    std::vector<uint32_t> kernel_drops_seen(fds_.size(), 0);  // SO_RXQ_OVFL: a total per socket
+    uint8_t buf[kUdpMaxPayloadBytes + 1];  // one more: a larger datagram shows as oversize
     alignas(cmsghdr) char control[CMSG_SPACE(sizeof(uint32_t))];
-    uint32_t kernel_drops_seen = 0;
     while (!stop_) {
       if (poll(pfd.data(), pfd.size(), 100) <= 0) continue;
       for (size_t i = 0; i < pfd.size(); ++i) {
@@ -149,68 +308,38 @@ class UdpSource final : public PacketSource {
         msg.msg_controllen = sizeof control;
         const ssize_t n = recvmsg(fds_[i], &msg, MSG_DONTWAIT);
         if (n < 0) continue;
-        const int64_t t = now_ns();
         for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c; c = CMSG_NXTHDR(&msg, c))
           if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
             uint32_t total = 0;
             std::memcpy(&total, CMSG_DATA(c), sizeof total);
-            // a running total per socket; both sockets share one counter only approximately
-            if (total > kernel_drops_seen) {
-              std::lock_guard<std::mutex> lock(mu_);
-              counters_.kernel_drops += total - kernel_drops_seen;
-              kernel_drops_seen = total;
+            if (total > kernel_drops_seen[i]) {
+              add_kernel_drops(total - kernel_drops_seen[i]);
+              kernel_drops_seen[i] = total;
             }
           }
-        const uint32_t src = ntohl(from.sin_addr.s_addr);
-        std::lock_guard<std::mutex> lock(mu_);
-        ++stats_.records;
-        last_packet_ = std::chrono::steady_clock::now();
-        if (sensor_ip_ && src != sensor_ip_) {
-          ++counters_.rejected_source;  // another host on our port: never decoded
-          continue;
-        }
-        if (static_cast<size_t>(n) > kMaxPayload) {
-          ++counters_.oversize;
-          ++stats_.malformed;
-          continue;
-        }
-        if (queue_.size() >= opt_.queue_packets) {
-          ++counters_.queue_overflow;
-          continue;
-        }
-        Datagram d;
-        d.bytes.assign(buf, buf + n);
-        d.capture_ns = t;
-        d.src_ip = src;
+        UdpDatagram d;
+        d.data = buf;
+        d.size = static_cast<size_t>(n);
+        d.src_ip = ntohl(from.sin_addr.s_addr);
         d.src_port = ntohs(from.sin_port);
         d.dst_port = static_cast<uint16_t>(ports_[i]);
-        queue_.push_back(std::move(d));
-        cv_.notify_one();
+        d.capture_ns = now_ns();
+        receive(d);
       }
     }
   }
 
-  std::string uri_;
-  UdpOptions opt_;
   std::vector<int> fds_, ports_;
-  uint32_t sensor_ip_ = 0;
   std::thread thread_;
   std::atomic<bool> stop_{false};
-  mutable std::mutex mu_;
-  std::condition_variable cv_;
-  std::deque<Datagram> queue_;
-  Datagram cur_;
-  std::chrono::steady_clock::time_point last_packet_;
-  SourceStats stats_;
-  UdpCounters counters_;
-  mutable SourceStats snapshot_;
-  mutable UdpCounters counters_snapshot_;
 };
 
 }  // namespace
 
-std::unique_ptr<PacketSource> open_udp(const std::string& uri, const UdpOptions& opt) {
-  const std::string rest = uri.substr(6);  // after "udp://"
+UdpEndpoint parse_udp_uri(const std::string& uri, const UdpOptions& opt) {
+  if (uri.rfind("udp://", 0) != 0)
+    throw Error("'" + uri + "': expected udp://HOST:PORT (e.g. udp://0.0.0.0:6699)");
+  const std::string rest = uri.substr(6);
   const size_t colon = rest.rfind(':');
   if (colon == std::string::npos)
     throw Error("'" + uri + "': expected udp://HOST:PORT (e.g. udp://0.0.0.0:6699)");
@@ -224,15 +353,27 @@ std::unique_ptr<PacketSource> open_udp(const std::string& uri, const UdpOptions&
     port = -1;
   }
   if (port <= 0 || port > 65535) throw Error("'" + uri + "': bad port");
-  int info = opt.info_port;
-  if (info == 0) info = port == 6699 ? 7788 : port == 2368 ? 8308 : 0;
-  return std::make_unique<UdpSource>(uri, parse_ipv4(host.empty() ? "0.0.0.0" : host, uri), port,
-                                     info, opt);
+  UdpEndpoint ep;
+  ep.host = parse_ipv4(host.empty() ? "0.0.0.0" : host, uri);
+  ep.data_port = port;
+  ep.info_port = opt.info_port;
+  if (ep.info_port == 0) ep.info_port = port == 6699 ? 7788 : port == 2368 ? 8308 : 0;
+  if (ep.info_port < 0 || ep.info_port > 65535)
+    throw Error("'" + uri + "': bad info port " + std::to_string(ep.info_port));
+  return ep;
+}
+
+std::unique_ptr<UdpIntake> make_udp_intake(const std::string& uri, const UdpOptions& opt) {
+  return std::make_unique<Intake>(uri, parse_udp_uri(uri, opt), opt);
+}
+
+std::unique_ptr<PacketSource> open_udp(const std::string& uri, const UdpOptions& opt) {
+  return std::make_unique<UdpSource>(uri, parse_udp_uri(uri, opt), opt);
 }
 
 const UdpCounters* udp_counters(const PacketSource& src) {
-  const auto* u = dynamic_cast<const UdpSource*>(&src);
-  return u ? &u->counters() : nullptr;
+  const auto* u = dynamic_cast<const Intake*>(&src);
+  return u ? u->counters_snapshot() : nullptr;
 }
 
 ReplayResult replay_udp(const std::string& capture_path, const ReplayOptions& opt) {
