@@ -95,7 +95,7 @@ FUZZ_RUNS ?=
 FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS))
 # max_len: 8 KB holds six packets, so every decoder, split and calibration path is reachable, and
 # short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s)
-FUZZ_TARGETS ?= reader pcap calibration formats
+FUZZ_TARGETS ?= reader pcap calibration formats udp
 fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
 	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
 	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
@@ -123,12 +123,13 @@ fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input co
 	  -DCMAKE_EXE_LINKER_FLAGS="-fprofile-instr-generate"
 	cmake --build build/fuzz-cov -j $(JOBS)
 	rm -f build/fuzz-cov/*.profraw
-	for t in reader pcap calibration; do \
+	for t in reader pcap calibration udp; do \
 	  LLVM_PROFILE_FILE=build/fuzz-cov/$$t.profraw build/fuzz-cov/fuzz_$$t -runs=0 \
 	    build/fuzz/corpus/$$t $$(ls -d fuzz/regressions/$$t 2>/dev/null) 2>&1 | grep -E "DONE" | tail -1; done
 	llvm-profdata merge -o build/fuzz-cov/all.profdata build/fuzz-cov/*.profraw
 	llvm-cov report build/fuzz-cov/fuzz_reader -object build/fuzz-cov/fuzz_pcap \
-	  -object build/fuzz-cov/fuzz_calibration -instr-profile build/fuzz-cov/all.profdata \
+	  -object build/fuzz-cov/fuzz_calibration -object build/fuzz-cov/fuzz_udp \
+	  -instr-profile build/fuzz-cov/all.profdata \
 	  $(addprefix $(CURDIR)/cpp/lidarnn/,source sensors reader frame convert) | tee build/fuzz-cov/report.txt
 	$(PY) -m pip install -q coverage atheris
 	$(PY) -m coverage run --include='*/lidarnn/formats.py' fuzz/fuzz_formats.py \

@@ -51,6 +51,18 @@ def framed(records, sensor_byte: int = 0) -> bytes:
     return bytes(out)
 
 
+def datagrams(records, filtered: bool) -> bytes:
+    """fuzz_udp's input: the URI's port from the data port (2368: Velodyne, else 6699), the
+    queue's bounds at their largest, every datagram from 127.0.0.1 (the sensor_address when
+    filtered), info-port payloads flagged."""
+    info_ports = {7788, 8308}
+    pick = 1 if any(port == 2368 for port, _ in records) else 0
+    out = bytearray([(pick << 1) | int(filtered), 255, 255, 0])
+    for port, payload in records:
+        out += bytes([1, int(port in info_ports)]) + struct.pack("<H", len(payload)) + payload
+    return bytes(out)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=os.environ.get("LIDARNN_DATA", ROOT.parent / "shared" / "data"))
@@ -60,7 +72,7 @@ def main() -> int:
     if not data.is_dir():
         print(f"make_seeds: no data folder {data} (set LIDARNN_DATA)", file=sys.stderr)
         return 2
-    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats"):
+    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats", "fuzz_udp"):
         (out / t).mkdir(parents=True, exist_ok=True)
     pcaps = sorted(data.glob("*/*.pcap"))
     try:  # no real RS-16 capture exists: the simulator's packets seed that decoder
@@ -81,6 +93,9 @@ def main() -> int:
         for port, lst in by_port.items():
             pick += lst[:40]
         (out / "fuzz_reader" / f"{pcap.parent.name}.bin").write_bytes(framed(pick))
+        for filtered in (False, True):
+            (out / "fuzz_udp" / f"{pcap.parent.name}-{int(filtered)}.bin").write_bytes(
+                datagrams(pick, filtered))
         (out / "fuzz_pcap" / f"{pcap.parent.name}.pcap").write_bytes(pcap.read_bytes()[:120_000])
     for i, pat in enumerate(("robosense-rs16-calibration/angle.csv",
                              "robosense-helios16p/RobosenseHelios16P_calibration.csv",
