@@ -48,6 +48,7 @@ ReaderOptions parse_options(const nb::dict& d) {
     else if (key == "sensor_address") o.udp.sensor_address = option<std::string>(key, v);
     else if (key == "timeout_s") o.udp.timeout_s = option<double>(key, v);
     else if (key == "queue_packets") o.udp.queue_packets = option<size_t>(key, v);
+    else if (key == "queue_bytes") o.udp.queue_bytes = option<size_t>(key, v);
     else throw Error("unknown option '" + key + "'");
   }
   check_reader_options(o);
@@ -57,7 +58,7 @@ ReaderOptions parse_options(const nb::dict& d) {
 /// Options that only a live source reads, given for a file: an error, not silently ignored.
 void check_live_only(const std::string& uri, const nb::dict& d) {
   if (uri.rfind("udp://", 0) == 0) return;
-  for (const char* key : {"sensor_address", "timeout_s", "queue_packets"})
+  for (const char* key : {"sensor_address", "timeout_s", "queue_packets", "queue_bytes"})
     if (d.contains(key) && !d[key].is_none())
       throw Error(std::string("option '") + key + "' applies to live sources (udp://HOST:PORT) "
                   "only, not to " + uri);

@@ -30,6 +30,7 @@ OPTIONS = {
     "sensor_address": "udp://: accept datagrams only from this IPv4 address",
     "timeout_s": "udp://: end the stream after this long without a packet (default: never)",
     "queue_packets": "udp://: packets queued between receiver thread and decoder (16384)",
+    "queue_bytes": "udp://: bytes that queue may hold (32 MiB; payload + 96 per packet)",
     "msg_dir": "ROS 2 bags: folder with the .msg definitions (default: beside the bag)",
     "topic": "ROS 2 bags: the packet topic (default: every *Scan topic)",
 }

@@ -11,6 +11,8 @@ namespace lidarnn {
 
 namespace {
 
+constexpr size_t kMinQueueBytes = 64 << 10;
+
 [[noreturn]] void bad(const std::string& key, const std::string& want, double got) {
   std::string g = std::to_string(got);
   if (std::isnan(got)) g = "nan";
@@ -56,6 +58,9 @@ void check_reader_options(const ReaderOptions& o) {
   if (!(o.udp.timeout_s >= 0) || !std::isfinite(o.udp.timeout_s))
     bad("timeout_s", "finite and >= 0 (0: never)", o.udp.timeout_s);
   if (o.udp.queue_packets < 1) bad("queue_packets", ">= 1", 0);
+  if (o.udp.queue_bytes < kMinQueueBytes)
+    bad("queue_bytes", ">= " + std::to_string(kMinQueueBytes) + " (a few of the largest datagrams)",
+        static_cast<double>(o.udp.queue_bytes));
 }
 
 }  // namespace lidarnn
