@@ -31,12 +31,22 @@ T option(const std::string& key, nb::handle v, bool allow_inf = false) {
   } else if constexpr (std::is_integral_v<T>) {
     const char* want = std::is_unsigned_v<T> ? "a non-negative integer" : "an integer";
     if (PyBool_Check(v.ptr()) || !PyLong_Check(v.ptr())) bad_option(key, want, v);
-    int overflow = 0;
-    const long long x = PyLong_AsLongLongAndOverflow(v.ptr(), &overflow);
-    if (overflow != 0 || x < static_cast<long long>(std::numeric_limits<T>::min()) ||
-        (x > 0 && static_cast<unsigned long long>(x) > std::numeric_limits<T>::max()))
-      bad_option(key, want, v);  // out of T's range (negative for a count)
-    return static_cast<T>(x);
+    if constexpr (std::is_unsigned_v<T>) {
+      const unsigned long long x = PyLong_AsUnsignedLongLong(v.ptr());  // negative: an error
+      if (PyErr_Occurred()) {
+        PyErr_Clear();
+        bad_option(key, want, v);
+      }
+      if (x > std::numeric_limits<T>::max()) bad_option(key, want, v);
+      return static_cast<T>(x);
+    } else {
+      int overflow = 0;
+      const long long x = PyLong_AsLongLongAndOverflow(v.ptr(), &overflow);
+      if (overflow != 0 || x < static_cast<long long>(std::numeric_limits<T>::min()) ||
+          x > static_cast<long long>(std::numeric_limits<T>::max()))
+        bad_option(key, want, v);
+      return static_cast<T>(x);
+    }
   } else if constexpr (std::is_floating_point_v<T>) {
     if (PyBool_Check(v.ptr()) || !(PyFloat_Check(v.ptr()) || PyLong_Check(v.ptr())))
       bad_option(key, "a number", v);

@@ -66,6 +66,7 @@ def test_live_only_options_on_a_bag_are_an_error():
 @pytest.mark.parametrize("config,match", [
     ({"cache_bytes": -1}, "'cache_bytes' must be a non-negative integer"),
     ({"cache_bytes": 1.5}, "'cache_bytes' must be a non-negative integer"),
+    ({"cache_bytes": 2**64}, "'cache_bytes' must be a non-negative integer"),
     ({"deskew": "yes"}, "'deskew' must be True or False"),
     ({"max_bases": 0}, "max_bases"),
     ({"max_bases": 10**6}, "max_bases must be in 1..64"),
