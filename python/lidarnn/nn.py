@@ -15,6 +15,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from . import _core
+from ._checks import integer, real
 from .frame import Frame
 
 METHODS = ("exact", "paper", "kdtree", "brute")
@@ -46,21 +47,6 @@ def _pose(p) -> np.ndarray:
     if m.shape != (4, 4):
         raise _core.Error(f"a pose must be a 4 x 4 matrix T_world_base, got shape {m.shape}")
     return m
-
-
-def _index(name: str, v) -> int:
-    """An integer option as C++ takes it (int32): anything else is a clear ``lidarnn.Error``."""
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-        raise _core.Error(f"{name} must be an integer, got {v!r}")
-    if not -2**31 <= int(v) < 2**31:
-        raise _core.Error(f"{name} is out of range: {v}")
-    return int(v)
-
-
-def _real(name: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise _core.Error(f"{name} must be a number, got {v!r}")
-    return float(v)
 
 
 class NearestNeighbors:
@@ -102,12 +88,12 @@ class NearestNeighbors:
         if len(poses) != len(bases):
             raise _core.Error(f"{len(bases)} bases but {len(poses)} poses")
         self.method = method
-        self.carry_margin_m = float(carry_margin_m)
+        self.carry_margin_m = real("carry_margin_m", carry_margin_m)
         self.shapes = [b.shape for b in bases]
-        self.max_distance_m = float("inf") if max_distance is None else _real("max_distance", max_distance)
-        self.nnt_m = 0.0 if nnt is None else _real("nnt", nnt)
-        self.lookahead = int(lookahead)
-        self.threads = int(threads)
+        self.max_distance_m = float("inf") if max_distance is None else real("max_distance", max_distance)
+        self.nnt_m = 0.0 if nnt is None else real("nnt", nnt)
+        self.lookahead = integer("lookahead", lookahead, 0)
+        self.threads = integer("threads", threads, 1)
         self._options(1)  # out-of-range settings fail here, not at the first query
         args = [(*b.grid_arrays()[:2], _pose(p)) for b, p in zip(bases, poses)]
         self._nn = _core.NN(method, args)
@@ -116,11 +102,11 @@ class NearestNeighbors:
         """Fresh options for one call: nothing per call lives in this shared object, so threads
         querying it at once cannot see each other's ``k``."""
         o = _core.QueryOptions()
-        o.k = _index("k", k)
+        o.k = integer("k", k)
         o.max_distance_m = self.max_distance_m
         o.nnt_m = self.nnt_m
-        o.lookahead = _index("lookahead", self.lookahead)
-        o.threads = _index("threads", self.threads)
+        o.lookahead = integer("lookahead", self.lookahead)
+        o.threads = integer("threads", self.threads)
         _core.check_query_options(o)
         return o
 

@@ -13,6 +13,7 @@ from typing import Optional
 import numpy as np
 
 from . import _core
+from ._checks import integer, real
 from .formats import read_points
 from .frame import Frame
 
@@ -72,7 +73,9 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
         angles = angles.tolist()
     else:
         angles = None
-    res = _core.organize(xyz, angles, int(rings or 0), int(columns or 0), float(split_deg))
+    res = _core.organize(xyz, angles, 0 if rings is None else integer("rings", rings),
+                         0 if columns is None else integer("columns", columns),
+                         real("split_deg", split_deg))
 
     src = res["source_index"]
     filled = src >= 0

@@ -101,6 +101,23 @@ def test_frames_of_the_wrong_shape_are_clear_errors(frames):
         lidarnn.Odometry().register(f, np.eye(3))
 
 
+@pytest.mark.parametrize("kw,match", [
+    ({"columns": 2**31}, "columns must be in"), ({"rings": 2**40}, "rings must be in"),
+    ({"columns": "x"}, "columns must be an integer"), ({"split_deg": "0"}, "split_deg must be a number"),
+])
+def test_organize_arguments_are_checked(kw, match):
+    pts = np.random.default_rng(1).uniform(-10, 10, (1000, 3))
+    with pytest.raises(lidarnn.Error, match=match):
+        lidarnn.organize(pts, **kw)
+
+
+@pytest.mark.parametrize("kw", [{"threads": 0}, {"lookahead": -1}, {"threads": "2"},
+                                {"max_distance": "1"}, {"nnt": float("nan")}])
+def test_engine_settings_are_checked(frames, kw):
+    with pytest.raises(lidarnn.Error):
+        lidarnn.NearestNeighbors(frames[:1], **kw)
+
+
 @pytest.mark.parametrize("method", ["exact", "paper", "kdtree", "brute"])
 def test_far_queries_find_nothing_in_every_engine(frames, method):
     """A neighbour 1e300 m away has an infinite squared distance: no neighbour, in every engine
