@@ -101,6 +101,44 @@ def test_vlp16_azimuth_bomb_frames_come_out_as_they_complete(tmp_path):
     assert not any(got["complete"]) and st["complete_frames"] == 0
 
 
+UDP_BOMB = """
+import resource, socket, threading, time, lidarnn
+payloads = open(path, "rb").read()
+base_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+s = lidarnn.open(f"udp://127.0.0.1:{port}", sensor_address="127.0.0.1", timeout_s=1.0,
+                 difop_port=port + 1)
+
+def send():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:
+        for i in range(0, len(payloads), 1206):
+            out.sendto(payloads[i:i + 1206], ("127.0.0.1", port))
+            if i % (50 * 1206) == 0:
+                time.sleep(0.002)  # paced in bursts, so that the kernel drops none
+
+t = threading.Thread(target=send)
+t.start()
+frames = sum(1 for _ in s)
+t.join()
+st = s.stats()
+print(json.dumps({"frames": frames, "packets": st["packets"], "growth_kib":
+                  resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base_kib,
+                  "complete": st["complete_frames"]}))
+"""
+
+
+def test_vlp16_azimuth_bomb_over_live_udp_grows_memory_little(tmp_path):
+    """The same crafted payloads sent over UDP from the allowed sensor_address: 1.2 MB in took
+    4.46 GB in the receiver; now the receiver grows by under 64 MiB."""
+    from lidarnn.io import free_port_offset
+    path = tmp_path / "crafted.bin"
+    crafted_vlp16(path, packets=1000)
+    port = 7000 + free_port_offset(11, 7000, 7001)
+    got, _ = run_child(tmp_path, UDP_BOMB, path=str(path), port=port)
+    assert got["packets"] > 900, got  # loopback: (almost) every datagram arrived
+    assert got["frames"] > 1000 and got["complete"] == 0
+    assert got["growth_kib"] * 1024 < 64 * MiB, f"grew {got['growth_kib'] / 1024:.0f} MiB"
+
+
 def test_real_vlp16_frames_unchanged_by_the_rpm_wait(tmp_path):
     """The untouched recording still measures its rpm (no warning) and gives its 12 whole
     revolutions, the first one as soon as it is complete."""
