@@ -11,10 +11,10 @@ OSError, or be read with counted warnings; nothing else.
 import os
 import shutil
 import struct
-import sys
 import tempfile
 
 import atheris
+import atheris_main
 import numpy  # noqa: F401 - imported first so that only the bag reading is instrumented
 
 with atheris.instrument_imports():
@@ -56,21 +56,5 @@ def one(data: bytes) -> None:
         pass
 
 
-def replay(paths) -> int:
-    """Every file (or every file in each folder) once, outside libFuzzer (coverage runs)."""
-    n = 0
-    for p in paths:
-        files = sorted(os.path.join(p, f) for f in os.listdir(p)) if os.path.isdir(p) else [p]
-        for f in files:
-            with open(f, "rb") as fh:
-                one(fh.read())
-            n += 1
-    print(f"replayed {n} inputs")
-    return 0
-
-
 if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "--replay":
-        sys.exit(replay(sys.argv[2:]))
-    atheris.Setup(sys.argv, one)
-    atheris.Fuzz()
+    atheris_main.main(one)

@@ -7,10 +7,10 @@ is one) or OSError, nothing else.
 """
 
 import os
-import sys
 import tempfile
 
 import atheris
+import atheris_main
 
 with atheris.instrument_imports():
     import numpy as np  # noqa: F401 - imported under instrumentation with the readers
@@ -32,22 +32,5 @@ def one(data: bytes) -> None:
         pass
 
 
-def replay(paths) -> int:
-    """Every file (or every file in each folder) once, outside libFuzzer, which ends the process
-    without Python's exit hooks: `make fuzz-coverage` measures line coverage this way."""
-    n = 0
-    for p in paths:
-        files = sorted(os.path.join(p, f) for f in os.listdir(p)) if os.path.isdir(p) else [p]
-        for f in files:
-            with open(f, "rb") as fh:
-                one(fh.read())
-            n += 1
-    print(f"replayed {n} inputs")
-    return 0
-
-
 if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "--replay":
-        sys.exit(replay(sys.argv[2:]))
-    atheris.Setup(sys.argv, one)
-    atheris.Fuzz()
+    atheris_main.main(one)
