@@ -1,7 +1,8 @@
 """Issue E2, limits on memory: small inputs that used to make the process allocate gigabytes.
 
 Each bomb runs in a fresh interpreter (its peak RSS read with os.wait4, under a 4 GiB address
-space limit so that an unfixed build fails with MemoryError instead of taking the machine) and
+space limit, except under a sanitizer, so that an unfixed build fails with MemoryError instead of
+taking the machine) and
 must stay under 1 GiB, with the right behaviour besides: a clear error naming the limit, or a
 counted warning and the good data kept. The limits are documented in docs/frame_contract.md
 ("Limits")."""
@@ -29,8 +30,14 @@ GiB = 1 << 30
 MiB = 1 << 20
 
 
+# A sanitizer's runtime (make sanitize-python, make tsan) reserves terabytes of address space for
+# its shadow memory at start: no address-space limit there, peak RSS is still measured.
+SANITIZED = any(n in os.environ.get("LD_PRELOAD", "") for n in ("libasan", "libtsan"))
+
+
 def _limits():  # in the child, before exec
-    resource.setrlimit(resource.RLIMIT_AS, (4 * GiB, 4 * GiB))
+    if not SANITIZED:
+        resource.setrlimit(resource.RLIMIT_AS, (4 * GiB, 4 * GiB))
     resource.setrlimit(resource.RLIMIT_CPU, (60, 60))
 
 
@@ -136,7 +143,9 @@ def test_vlp16_azimuth_bomb_over_live_udp_grows_memory_little(tmp_path):
     got, _ = run_child(tmp_path, UDP_BOMB, path=str(path), port=port)
     assert got["packets"] > 900, got  # loopback: (almost) every datagram arrived
     assert got["frames"] > 1000 and got["complete"] == 0
-    assert got["growth_kib"] * 1024 < 64 * MiB, f"grew {got['growth_kib'] / 1024:.0f} MiB"
+    # a sanitizer's allocator keeps freed memory in quarantine (256 MiB): the bomb's 4.46 GB still shows
+    bound = GiB if SANITIZED else 64 * MiB
+    assert got["growth_kib"] * 1024 < bound, f"grew {got['growth_kib'] / 1024:.0f} MiB"
 
 
 def test_real_vlp16_frames_unchanged_by_the_rpm_wait(tmp_path):
