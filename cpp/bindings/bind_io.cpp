@@ -51,7 +51,6 @@ ReaderOptions parse_options(const nb::dict& d) {
     else if (key == "queue_bytes") o.udp.queue_bytes = option<size_t>(key, v);
     else throw Error("unknown option '" + key + "'");
   }
-  check_reader_options(o);
   return o;
 }
 
@@ -169,7 +168,9 @@ void bind_io(nb::module_& m) {
                return true;
              };
              check_live_only(description, options);
-             return new LockedReader(Reader(make_fed_source(pull, description), parse_options(options)));
+             const ReaderOptions o = parse_options(options);
+             check_reader_options(o);  // open_reader checks its own; a fed source has none
+             return new LockedReader(Reader(make_fed_source(pull, description), o));
            }, nb::arg("iterator"), nb::arg("options"), nb::arg("description"),
            nb::rv_policy::take_ownership)
       .def("next",

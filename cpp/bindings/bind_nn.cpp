@@ -88,7 +88,6 @@ class NN {
   // it answers, so any number of threads may query one NN at once.
   nb::dict query(Points pts, QueryOptions opt) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
-    check_query_options(opt);
     const double* q = pts.data();
     QueryResult r;
     const double ms = timed([&] {
@@ -107,7 +106,7 @@ class NN {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     if (hint_base.shape(0) != pts.shape(0) || hint_index.shape(0) != pts.shape(0))
       throw Error("hints: one base and one index per query point");
-    check_query_options(opt);
+    check_query_options(opt);  // before the carry is leased
     opt.hint_base = hint_base.data();
     opt.hint_index = hint_index.data();
     opt.carry = carry;

@@ -94,7 +94,7 @@ class NearestNeighbors:
         self.nnt_m = 0.0 if nnt is None else real("nnt", nnt)
         self.lookahead = integer("lookahead", lookahead, 0)
         self.threads = integer("threads", threads, 1)
-        self._options(1)  # out-of-range settings fail here, not at the first query
+        _core.check_query_options(self._options(1))  # bad settings fail here, not at a query
         args = [(*b.grid_arrays()[:2], _pose(p)) for b, p in zip(bases, poses)]
         self._nn = _core.NN(method, args)
 
@@ -107,8 +107,7 @@ class NearestNeighbors:
         o.nnt_m = self.nnt_m
         o.lookahead = integer("lookahead", self.lookahead)
         o.threads = integer("threads", self.threads)
-        _core.check_query_options(o)
-        return o
+        return o  # the core checks it
 
     @property
     def build_ms(self) -> float:

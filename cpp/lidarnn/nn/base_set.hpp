@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <algorithm>
 #include <limits>
 #include <memory>
 #include <vector>
@@ -105,6 +106,12 @@ inline constexpr int kMaxNeighbours = 64;
 inline constexpr int kMaxQueryThreads = 1024;
 /// Throws lidarnn::Error naming the first option out of range (k, threads, distances, lookahead).
 void check_query_options(const QueryOptions& opt);
+
+/// The squared cut-off every engine prunes with: finite even without a cut-off, so a candidate
+/// whose squared distance overflows float64 (a query near 1e300 m) is no neighbour in any engine.
+inline double cutoff_m2(const QueryOptions& opt) {
+  return std::min(opt.max_distance_m * opt.max_distance_m, std::numeric_limits<double>::max());
+}
 
 /// Results for n queries, k neighbours each, row-major (n, k); unfound slots: sq_dist inf,
 /// base -1, index -1, found 0.

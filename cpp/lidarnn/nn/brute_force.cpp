@@ -157,7 +157,7 @@ void search_chunk(const T* const* c, size_t m, const BaseSet& set, const double*
   const int32_t* cell_of = set.cell_of().data();
   const size_t blocks = (m + kBlock - 1) / kBlock;
   const size_t np = (nc + kTile - 1) / kTile * kTile;  // padded to whole tiles
-  const double limit = opt.max_distance_m * opt.max_distance_m;
+  const double limit = cutoff_m2(opt);
   T g[3 * kChunk];
   double err[kChunk];
   for (size_t t = 0; t < np; ++t) {

@@ -54,25 +54,10 @@ Engine::Engine(Engine&&) noexcept = default;
 Engine& Engine::operator=(Engine&&) noexcept = default;
 Engine::~Engine() = default;
 
-namespace {
-
-/// One rule for every engine: a neighbour whose squared distance overflows float64 (a query
-/// near 1e300 m) is no neighbour at all, as the k-d tree already answered.
-void drop_unbounded(QueryResult& out) {
-  for (size_t j = 0; j < out.sq_dist_m2.size(); ++j)
-    if (out.found[j] && !(out.sq_dist_m2[j] < kInf)) {
-      out.found[j] = 0;
-      out.base[j] = out.index[j] = -1;
-    }
-}
-
-}  // namespace
-
 void Engine::query(const double* q_world, size_t n, const QueryOptions& opt,
                    QueryResult& out) const {
   check_query_options(opt);
   query_(q_world, n, opt, out);
-  drop_unbounded(out);
 }
 
 void Engine::query_frame(const float* xyz_sensor_m, const uint8_t* valid, int rings, int columns,
@@ -86,7 +71,6 @@ void Engine::query_frame(const float* xyz_sensor_m, const uint8_t* valid, int ri
         xyz_sensor_m, valid, static_cast<size_t>(rings) * columns, T_world_query);
     query_(q.data(), q.size() / 3, opt, out);
   }
-  drop_unbounded(out);
 }
 
 void query_merged(const std::vector<const Engine*>& engines, const double* q_world, size_t n,

@@ -257,7 +257,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
   check_options(opt);
   out.reset(n, opt.k);
   if (leaves_.empty()) return;
-  const double limit = opt.max_distance_m * opt.max_distance_m;
+  const double limit = cutoff_m2(opt);
   const int top = static_cast<int>(boxes_.size()) - 1;  // boxes_[top] holds the root's box
   // Queries go in runs of kHintRun: groups and seeds start afresh with every run, so results
   // and computation counts do not depend on how the runs are split between threads.

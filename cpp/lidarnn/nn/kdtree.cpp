@@ -66,7 +66,7 @@ void KdTree::query(const double* q, size_t n, const QueryOptions& opt, QueryResu
   out.reset(n, opt.k);
   const size_t m = set_.points();
   if (m == 0) return;
-  const double limit = opt.max_distance_m * opt.max_distance_m;
+  const double limit = cutoff_m2(opt);
   // a few extra neighbours so exact distance ties at the k-th place resolve to the lowest index
   const size_t want = std::min(m, static_cast<size_t>(opt.k) + 4);
   parallel_for(n, opt.threads, [&](size_t begin, size_t end) {

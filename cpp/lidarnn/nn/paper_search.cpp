@@ -194,7 +194,7 @@ void PaperSearch::query(const double* q, size_t n, const QueryOptions& opt,
                         QueryResult& out) const {
   check_options(opt);
   out.reset(n, opt.k);
-  const double limit = opt.max_distance_m * opt.max_distance_m;
+  const double limit = cutoff_m2(opt);
   parallel_for(n, opt.threads, [&](size_t begin, size_t end) {
     std::vector<int32_t> starts(walks_.size());
     std::vector<double> d_m2(walks_.size() * kBlockRounds);
@@ -226,7 +226,7 @@ void PaperSearch::query_frame(const float* xyz, const uint8_t* valid, int rings,
   const size_t cells = static_cast<size_t>(rings) * columns;
   const std::vector<double> q = frame_to_world(xyz, valid, cells, T_world_query);
   out.reset(cells, opt.k);
-  const double limit = opt.max_distance_m * opt.max_distance_m;
+  const double limit = cutoff_m2(opt);
   parallel_for(cells, opt.threads, [&](size_t begin, size_t end) {
     std::vector<int32_t> starts(walks_.size());
     std::vector<double> d_m2(walks_.size() * kBlockRounds);
