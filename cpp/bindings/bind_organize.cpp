@@ -18,8 +18,21 @@ namespace {
 // Any array is accepted by the signature so that a wrong dtype or shape gets a ValueError
 // (lidarnn::Error is _core.Error, a ValueError, see bind_io) saying what was expected, not
 // nanobind's generic TypeError.
+// An optional int32 (N,) placement array (ring or column per point), checked like xyz.
+const int32_t* placement(const std::optional<nb::ndarray<nb::ro>>& a, size_t n, const char* name) {
+  if (!a) return nullptr;
+  if (a->device_type() != nb::device::cpu::value || a->dtype() != nb::dtype<int32_t>() ||
+      a->ndim() != 1 || a->shape(0) != n || (n > 1 && a->stride(0) != 1)) {
+    throw lidarnn::Error(std::string("organize: ") + name + " must be a contiguous int32 array " +
+                         "of one value per point (" + std::to_string(n) + ")");
+  }
+  return static_cast<const int32_t*>(a->data());
+}
+
 nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>> vertical_deg,
-                     int rings, int columns, double split_deg) {
+                     int rings, int columns, double split_deg,
+                     std::optional<nb::ndarray<nb::ro>> ring,
+                     std::optional<nb::ndarray<nb::ro>> column) {
   if (xyz.device_type() != nb::device::cpu::value) {
     throw lidarnn::Error("organize: xyz must be a CPU array");
   }
@@ -35,13 +48,14 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
     throw lidarnn::Error("organize: xyz must be C-contiguous");
   }
   const std::vector<double> angles = vertical_deg.value_or(std::vector<double>{});
+  const lidarnn::PointPlacement given{placement(ring, n, "ring"), placement(column, n, "column")};
 
   auto* res = new lidarnn::OrganizeResult();
   nb::capsule owner(res, [](void* p) noexcept { delete static_cast<lidarnn::OrganizeResult*>(p); });
   {
     nb::gil_scoped_release unlocked;
     *res = lidarnn::organize(static_cast<const float*>(xyz.data()), n, angles, rings, columns,
-                             split_deg);
+                             split_deg, given);
   }
   const size_t r = static_cast<size_t>(res->rings), c = static_cast<size_t>(res->columns);
   nb::dict out;
@@ -64,9 +78,20 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
 
 void bind_organize(nb::module_& m) {
   m.attr("organize_max_cells") = lidarnn::kMaxOrganizeCells;
+  m.def("estimate_vertical_deg",
+        [](const std::vector<double>& elevation_deg, int rings) {
+          if (rings < 0) throw lidarnn::Error("rings must be >= 0, got " + std::to_string(rings));
+          nb::gil_scoped_release unlocked;
+          return lidarnn::estimate_vertical_deg(elevation_deg, rings);
+        },
+        nb::arg("elevation_deg"), nb::arg("rings"),
+        "The lasers' elevations (ascending, deg) from the points' elevations; rings 0: as many "
+        "as show clear peaks.");
   m.def("organize", &organize_py, nb::arg("xyz"), nb::arg("vertical_deg").none(),
         nb::arg("rings"), nb::arg("columns"), nb::arg("split_deg"),
-        "Project an (N, 3) float32 cloud onto a rings x columns grid. Returns a dict: xyz "
+        nb::arg("ring").none() = nb::none(), nb::arg("column").none() = nb::none(),
+        "Project an (N, 3) float32 cloud onto a rings x columns grid (ring, column: int32 (N,) "
+        "placement from the data, or None). Returns a dict: xyz "
         "(R, C, 3) float32, valid (R, C) uint8, source_index (R, C) int32 (-1 empty), "
         "vertical_deg (R,), rings, columns, collisions, dropped.");
 }

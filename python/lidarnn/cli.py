@@ -11,8 +11,13 @@ import numpy as np
 from typing import Sequence
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
-_INPUT_HELP = ("pcap/pcapng file, ROS 2 bag (.db3 or its folder), raw payload file, or "
-               "udp://HOST:PORT (live)")
+#: Share of dropped points (no cell in the grid) above which info and odometry warn.
+DROPPED_WARNING_FRACTION = 0.02
+#: Share of flagged frames above which an odometry run fails (exit 2).
+MAX_FLAGGED_FRACTION = 0.1
+_INPUT_HELP = ("pcap/pcapng file, ROS 2 bag (.db3/.mcap or its folder) of packets or "
+               "PointCloud2, raw payload file, udp://HOST:PORT (live), or a point-cloud "
+               "sequence: a folder or glob of KITTI .bin / PCD / PLY / .npy scans")
 
 
 def _positive(kind):
@@ -50,14 +55,39 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--timeout", dest="timeout_s", type=float,
                    help="udp://: stop after this many seconds without a packet")
     g.add_argument("--msg-dir", help="ROS 2 bags: folder with the .msg definitions")
-    g.add_argument("--topic", help="ROS 2 bags: the packet topic")
+    g.add_argument("--topic", help="ROS 2 bags: the packet or PointCloud2 topic")
+    g = p.add_argument_group("point-cloud sequence options (folders, globs, PointCloud2 bags)")
+    g.add_argument("--rings", type=_positive(int),
+                   help="rows of the grid (default: ring field, laser order or elevations)")
+    g.add_argument("--columns", type=_positive(int),
+                   help="columns of the grid (default: from the azimuth step)")
+    g.add_argument("--vertical-angles", dest="vertical_angles", metavar="FILE",
+                   help="the lasers' elevations, deg, one per line (e.g. a vendor angle.csv)")
+    g.add_argument("--period", dest="period_s", type=_positive(float),
+                   help="frame period, s, when the scans carry no stamp (default 0.1)")
+
+
+_PACKET_KEYS = ["split_deg", "calibration_file", "distance_resolution_m", "time_source",
+                "msop_port", "difop_port", "min_range_m", "max_range_m", "user_layer_bytes",
+                "tail_layer_bytes", "sensor_address", "timeout_s", "msg_dir", "topic"]
+_CLOUD_KEYS = ["split_deg", "topic", "rings", "columns", "vertical_angles", "period_s"]
 
 
 def _reader_options(a: argparse.Namespace) -> dict:
-    keys = ["split_deg", "calibration_file", "distance_resolution_m", "time_source", "msop_port",
-            "difop_port", "min_range_m", "max_range_m", "user_layer_bytes", "tail_layer_bytes",
-            "sensor_address", "timeout_s", "msg_dir", "topic"]
-    return {k: getattr(a, k) for k in keys if getattr(a, k) is not None}
+    """The options given, for the kind of source the input is (packets or point clouds); one
+    that applies to the other kind only is a usage error, raised by lidarnn.open."""
+    from .io import source_kind
+    kind = source_kind(a.input, a.topic)
+    keys = _PACKET_KEYS if kind == "packets" else _CLOUD_KEYS
+    given = {k: getattr(a, k) for k in set(_PACKET_KEYS + _CLOUD_KEYS)
+             if getattr(a, k, None) is not None}
+    wrong = sorted(set(given) - set(keys))
+    if wrong:
+        flags = ", ".join("--" + k.replace("_", "-") for k in wrong)
+        what = "packet captures" if kind != "packets" else "point-cloud sequences"
+        raise TypeError(f"{flags}: only for {what}; {a.input} is "
+                        f"{'a point-cloud sequence' if kind != 'packets' else 'a packet capture'}")
+    return given
 
 
 def _check_live(a: argparse.Namespace, describe: str, st: dict) -> None:
@@ -95,6 +125,8 @@ def cmd_info(a: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
     t = Table(title=f"{a.input}", show_header=False)
+    if r["sensor"] == "organized":  # a point-cloud sequence
+        return _print_sequence_info(r, t)
     for k in ["sensor", "describe", "packets", "data_packets", "info_packets", "frames",
               "complete_frames", "points",
               "points_per_frame_median", "rpm", "return_mode", "columns", "calibration",
@@ -106,10 +138,34 @@ def cmd_info(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _print_sequence_info(r: dict, t) -> int:
+    from rich.console import Console
+    for k in ["describe", "frames", "rings", "columns", "ring_source", "points",
+              "points_per_frame_median", "points_dropped", "points_invalid", "stamp_source",
+              "period_s", "malformed"]:
+        t.add_row(k, str(r[k]))
+    for k, v in sorted(r["warnings"].items()):
+        t.add_row(f"warning: {k}", str(v))
+    Console().print(t)
+    err = Console(stderr=True)
+    for note in r["notes"]:
+        err.print(f"note: {note}")
+    for problem in r["problems"]:
+        err.print(f"skipped: {problem}")
+    if r["dropped_fraction"] > DROPPED_WARNING_FRACTION:
+        err.print(f"warning: {r['points_dropped']} points ({r['dropped_fraction']:.1%}) found no "
+                  f"cell of the {r['rings']} x {r['columns']} grid; --columns or --rings may fit "
+                  f"the sensor better")
+    if not r["frames"]:
+        err.print(f"lidarnn info: error: no cloud could be read from {r['source']}")
+        return EXIT_ERROR
+    return EXIT_OK
+
+
 def cmd_decode(a: argparse.Namespace) -> int:
     from . import formats
-    from .io import Stream
-    stream = Stream(a.input, sensor=a.sensor, **_reader_options(a))
+    from .io import open as open_source
+    stream = open_source(a.input, sensor=a.sensor, **_reader_options(a))
     out = Path(a.output)
     n = 0
     with _progress() as prog:
@@ -193,7 +249,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     from rich.table import Table
 
     from . import pipeline
-    from .io import Stream
+    from .io import open as open_source
     config = {"engine": a.engine, "max_bases": a.max_bases, "metric": a.metric,
               "voxel_m": a.voxel, "max_correspondence_m": a.max_correspondence,
               "deskew": not a.no_deskew, "threads": a.threads}
@@ -203,11 +259,12 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     prior = pipeline.Prior(*pipeline.read_tum(a.prior)) if a.prior else None
     err = Console(stderr=True)
     live = str(a.input).startswith("udp://")  # opened here to say at the end what arrived
-    source = Stream(a.input, a.sensor, **_reader_options(a)) if live else a.input
+    options = _reader_options(a)
+    source = open_source(a.input, a.sensor, **options)
     with _progress() as prog:
         task = prog.add_task("registering frames", total=None)
         try:
-            r = pipeline.run(source, config, sensor=a.sensor, reader_options=_reader_options(a),
+            r = pipeline.run(source, config, sensor=a.sensor, reader_options=options,
                              complete_only=not a.include_incomplete, max_frames=a.max_frames,
                              on_frame=lambda _: prog.update(task, advance=1), prior=prior)
         except KeyboardInterrupt:  # live mode: Ctrl-C ends the run, nothing is written
@@ -219,8 +276,10 @@ def cmd_odometry(a: argparse.Namespace) -> int:
                   f"({r.frames_read} read, {r.skipped_incomplete} incomplete)")
         return EXIT_ERROR
     pipeline.write_trajectory(a.output, r.stamps_ns, r.poses, a.format)
+    flags = r.flag_counts()
     summary = {"input": str(a.input), "frames": len(r.results), "flagged":
-               sum(not x.ok for x in r.results), "skipped_incomplete": r.skipped_incomplete,
+               sum(flags.values()), "flags": flags, "reprojected": r.reprojected,
+               "skipped_incomplete": r.skipped_incomplete,
                "bases": sum(x.base for x in r.results), "wall_s": r.wall_s,
                "fps": len(r.results) / r.wall_s if r.wall_s else 0.0,
                "stages_ms": r.stage_table(), "period_ms": r.period_ms,
@@ -237,7 +296,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
         summary["plot"] = str(a.plot)
     if a.json:
         print(json.dumps(summary, indent=2))
-        return EXIT_OK
+        return _check_flagged(summary, err)
     t = Table(title=f"per-stage time, ms per frame ({len(r.results)} frames, engine {a.engine})")
     for c in ("stage", "median", "p99", "mean"):
         t.add_column(c, justify="right" if c != "stage" else "left")
@@ -266,8 +325,23 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     for x in r.results:
         if not x.ok:
             err.print(f"frame {x.frame_index}: flagged: {x.flag}")
+    if r.reprojected:
+        con.print(f"{r.reprojected} frames re-projected onto the first frame's grid")
     con.print(f"trajectory ({a.format}) -> {a.output}" + (f"; plot -> {a.plot}" if a.plot else ""))
-    return EXIT_OK
+    return _check_flagged(summary, err)
+
+
+def _check_flagged(summary: dict, err) -> int:
+    """A run that flags more than a tenth of its frames fails (exit 2), its reasons counted:
+    its trajectory is mostly predicted, not measured."""
+    if summary["flagged"] <= MAX_FLAGGED_FRACTION * summary["frames"]:
+        return EXIT_OK
+    reasons = "; ".join(f"{n} x {why}" for why, n in sorted(summary["flags"].items(),
+                                                             key=lambda kv: -kv[1]))
+    err.print(f"lidarnn odometry: error: {summary['flagged']} of {summary['frames']} frames "
+              f"flagged (over {MAX_FLAGGED_FRACTION:.0%}): {reasons}; the trajectory written is "
+              f"mostly predicted")
+    return EXIT_ERROR
 
 
 def build_parser() -> argparse.ArgumentParser:

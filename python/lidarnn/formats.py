@@ -266,10 +266,12 @@ def _native(values: np.ndarray, count: int) -> np.ndarray:
     return values[:, 0].copy() if count == 1 else values
 
 
-def write_pcd(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True) -> None:
+def write_pcd(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True,
+              comment: str = "") -> None:
     """Writes a PCD v0.7 cloud: x y z (F4, or F8 for float64 xyz) then ``fields`` in order, each
     (N,) or (N, k) (COUNT k) of a numpy integer or float dtype (bool as U1); e.g. intensity
-    uint8 -> U 1, ring uint16 -> U 2, stamp uint64 -> U 8, t float64 -> F 8."""
+    uint8 -> U 1, ring uint16 -> U 2, stamp uint64 -> U 8, t float64 -> F 8. ``comment``: one
+    more ``#`` header line."""
     xyz = _check_xyz(xyz)
     n = len(xyz)
     columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], **_check_fields(fields, n, "PCD")}
@@ -280,7 +282,8 @@ def write_pcd(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: boo
         types.append(code)
         sizes.append(str(size))
         counts.append(str(1 if values.ndim == 1 else values.shape[1]))
-    header = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n"
+    header = ("# .PCD v0.7 - Point Cloud Data file format\n"
+              + (f"# {comment}\n" if comment else "") + "VERSION 0.7\n"
               f"FIELDS {' '.join(names)}\nSIZE {' '.join(sizes)}\nTYPE {' '.join(types)}\n"
               f"COUNT {' '.join(counts)}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
               f"POINTS {n}\nDATA {'binary' if binary else 'ascii'}\n")
@@ -401,14 +404,17 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
     return {p: rec[p].astype(dt.newbyteorder("="), copy=True) for p, dt in props}
 
 
-def write_ply(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True) -> None:
+def write_ply(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True,
+              comment: str = "") -> None:
     """Writes a PLY vertex cloud (binary_little_endian or ascii): x y z (float, or double for
-    float64 xyz) then one scalar property per ``fields`` entry (N,)."""
+    float64 xyz) then one scalar property per ``fields`` entry (N,); ``comment``: one more
+    comment line."""
     xyz = _check_xyz(xyz)
     n = len(xyz)
     columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], **_check_fields(fields, n, "PLY")}
     lines = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
-             "comment written by lidarnn", f"element vertex {n}"]
+             "comment written by lidarnn"] + ([f"comment {comment}"] if comment else []) + [
+             f"element vertex {n}"]
     for name, values in columns.items():
         if values.ndim != 1:
             raise ValueError(f"PLY field {name!r} must be (N,): PLY properties are scalars")
@@ -544,17 +550,50 @@ def write_frame(path: PathLike, frame: Frame, fmt: Optional[str] = None) -> None
             np.savez_compressed(f, **_frame_arrays(frame))
         return
     xyz, fields = frame_to_fields(frame)
+    grid = grid_comment_of(frame)
     if fmt == "pcd":
-        write_pcd(path, xyz, fields)
+        write_pcd(path, xyz, fields, comment=grid)
     elif fmt == "ply":
         stamp = fields.pop("stamp_ns")
         if frame.stamp:
             fields["t"] = np.where(stamp != 0, (stamp - frame.stamp) * 1e-9, np.nan)
-        write_ply(path, xyz, fields)
+        write_ply(path, xyz, fields, comment=grid)
     elif fmt == "bin":
         write_kitti_bin(path, xyz, fields["intensity"] / np.float32(255))
     else:
         raise ValueError(f"{path}: unknown frame format {fmt!r} (expected pcd, ply, bin or npz)")
+
+
+_GRID_COMMENT = "lidarnn grid"
+
+
+def grid_comment_of(frame: Frame) -> str:
+    """The header comment a frame's PCD/PLY carries: its grid, so that reading the ring and
+    column fields back gives the same rings x columns (the last columns may hold no point)."""
+    return (f"{_GRID_COMMENT} rings={frame.rings} columns={frame.columns} "
+            f"split_deg={frame.split_deg:.9g}")
+
+
+def read_grid_comment(path: PathLike) -> Optional[dict]:
+    """{"rings", "columns", "split_deg"} from a PCD/PLY header written by write_frame, else
+    None (any other file, or no such comment)."""
+    if Path(path).suffix.lower() not in (".pcd", ".ply"):
+        return None
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    for raw in head.split(b"\n")[:40]:
+        line = raw.decode("ascii", "replace").strip().lstrip("#").strip()
+        if line.startswith("comment "):
+            line = line[len("comment "):]
+        if not line.startswith(_GRID_COMMENT + " "):
+            continue
+        try:
+            values = dict(w.split("=", 1) for w in line[len(_GRID_COMMENT):].split())
+            return {"rings": int(values["rings"]), "columns": int(values["columns"]),
+                    "split_deg": float(values.get("split_deg", 0.0))}
+        except (ValueError, KeyError):
+            return None
+    return None
 
 
 def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:

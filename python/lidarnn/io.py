@@ -104,15 +104,45 @@ class Stream:
         return self._reader.describe()
 
 
-def open(source: str | os.PathLike, sensor: str = "auto", **options) -> Stream:  # noqa: A001
-    """Open a capture and iterate over its organized frames.
+def open(source: str | os.PathLike, sensor: str = "auto", **options):  # noqa: A001
+    """Open a capture or a point-cloud sequence and iterate over its organized frames.
 
-    ``source`` is a pcap or pcapng file, a ROS 2 bag (``.db3`` or its folder), a raw payload
-    file, or ``udp://HOST:PORT`` (live: binds PORT and the sensor's info port on HOST); ``sensor`` is "auto" (detected from the packets) or a
-    model name from ``lidarnn.sensors()``. Options are listed in ``lidarnn.io.OPTIONS``.
+    ``source`` is a pcap or pcapng file, a ROS 2 bag (``.db3``/``.mcap`` or its folder) of
+    packets or of ``sensor_msgs/msg/PointCloud2``, a raw payload file, ``udp://HOST:PORT``
+    (live: binds PORT and the sensor's info port on HOST), or a point-cloud sequence: a folder
+    or glob of KITTI ``.bin`` / PCD / PLY / ``.npy`` scans, or one scan. ``sensor`` is "auto"
+    (detected from the packets) or a model name from ``lidarnn.sensors()``. Options: packets
+    ``lidarnn.io.OPTIONS``, sequences ``lidarnn.sequence.OPTIONS``; a sequence returns a
+    :class:`lidarnn.sequence.CloudStream` (the same interface as :class:`Stream`).
     Raises ``lidarnn.Error`` (a ValueError) with what and where on unreadable input.
     """
-    return Stream(source, sensor, **options)
+    kind = source_kind(source, options.get("topic"))
+    if kind == "packets":
+        return Stream(source, sensor, **options)
+    from .sequence import OPTIONS as CLOUD_OPTIONS, CloudStream
+    if sensor not in ("auto", "organized"):
+        raise TypeError(f"sensor={sensor!r} applies to packet captures; {os.fspath(source)} "
+                        f"holds point clouds")
+    wrong = set(options) - set(CLOUD_OPTIONS)
+    if wrong:
+        raise TypeError(f"option(s) {sorted(wrong)} apply to packet captures, not to point-cloud "
+                        f"sequences; these take {sorted(CLOUD_OPTIONS)}")
+    return CloudStream(source, bag=kind == "cloud_bag", **options)
+
+
+def source_kind(source, topic: Optional[str] = None) -> str:
+    """"packets" (pcap, packet bag, raw payloads, UDP), "cloud_bag" (a ROS 2 bag of
+    PointCloud2: the topic named, else when it has no packet topic) or "clouds" (scan files)."""
+    from . import bag
+    from .sequence import is_sequence
+    text = os.fspath(source)
+    if bag.is_bag(text):
+        from .pointcloud2 import has_clouds, bag_topics
+        if topic is not None:
+            return "cloud_bag" if has_clouds(text, topic) else "packets"
+        scans = [t for t, msgtype, _ in bag_topics(text) if msgtype.split("/")[-1].endswith("Scan")]
+        return "cloud_bag" if not scans and has_clouds(text) else "packets"
+    return "clouds" if is_sequence(text) else "packets"
 
 
 def sensors() -> dict[str, str]:
@@ -122,7 +152,9 @@ def sensors() -> dict[str, str]:
 
 def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
     """Read a whole source and summarise it (what ``lidarnn info --json`` prints)."""
-    stream = Stream(source, sensor, **options)
+    stream = open(source, sensor, **options)
+    if not isinstance(stream, Stream):
+        return _sequence_info(stream)
     frames = complete = 0
     points_per_frame = []
     stamp_source = None
@@ -154,6 +186,31 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "dropped": st.get("dropped", 0),
         "truncation": inf.get("truncation") or None,
         "warnings": {k: v for k, v in st.items() if k not in _PLAIN_COUNTERS and v},
+        "counters": st,
+    }
+
+
+def _sequence_info(stream) -> dict:
+    """info() of a point-cloud sequence: the grid, points placed and dropped, stamps."""
+    points = []
+    for f in stream:
+        points.append(f.num_valid)
+    st = stream.stats()
+    inf = stream.info()
+    read = st["points_in"] - st["points_invalid"]
+    return {
+        "source": stream.source, "describe": stream.describe(), "sensor": "organized",
+        "frames": st["frames"], "complete_frames": st["frames"], "points": st["points"],
+        "points_per_frame_median": float(np.median(points)) if points else 0.0,
+        "points_dropped": st["points_dropped"], "points_invalid": st["points_invalid"],
+        "dropped_fraction": st["points_dropped"] / read if read else 0.0,
+        "rings": inf.get("rings"), "columns": inf.get("columns"),
+        "ring_source": inf.get("ring_source"), "vertical_deg": inf.get("vertical_deg"),
+        "stamp_source": inf.get("stamp_source"), "period_s": inf.get("period_s"),
+        "malformed": st["malformed"], "notes": inf.get("notes", []),
+        "problems": list(stream.problems)[:20], "truncation": inf.get("truncation") or None,
+        "warnings": {k: st[k] for k in ("bad_clouds", "bag_bad_messages", "frames_over_dropped",
+                                        "truncated_file") if st.get(k)},
         "counters": st,
     }
 

@@ -69,6 +69,26 @@ class FrameResult:
     computations: int
     ms: dict = field(default_factory=dict)  # stage -> milliseconds for this frame
     nn_dist_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reprojected: bool = False  # its grid differed from the first frame's: projected onto that
+
+
+def reproject(frame: Frame, like: Frame) -> Frame:
+    """``frame``'s valid points (with their intensity and stamps) projected onto ``like``'s grid:
+    its rows' vertical angles, columns and split."""
+    from .organize import organize
+    angles = np.unique(np.asarray(like.vertical_deg, dtype=np.float64))
+    if angles.size != like.rings:
+        raise _core.Error(f"frame {frame.index}: its {frame.shape} grid differs from the first "
+                          f"frame's {like.shape}, whose rows have no distinct vertical angles to "
+                          f"project onto")
+    v = frame.valid
+    out = organize(frame.xyz[v], vertical_angles_deg=angles, columns=like.columns,
+                   split_deg=like.split_deg, intensity=frame.intensity[v],
+                   stamp_ns=frame.stamp_ns[v].astype(np.int64))
+    out.index, out.sensor, out.stamp_source = frame.index, frame.sensor, frame.stamp_source
+    out.meta = {**(frame.meta or {}), "reprojected_from": list(frame.shape),
+                "reprojection_dropped": out.meta["collisions"] + out.meta["dropped"]}
+    return out
 
 
 def frame_stamp_ns(frame: Frame) -> int:
@@ -95,6 +115,10 @@ class Odometry:
     flagged "incomplete revolution", its pose the predicted one, and it never becomes the world
     or a base (as ``lidarnn odometry`` does without ``--include-incomplete``).
 
+    A frame whose grid differs from the first frame's (another organize() estimate, a
+    sensor mode change) is re-projected onto that grid (``FrameResult.reprojected``), not
+    flagged.
+
     Thread safety: one ``register`` at a time (frame order is the trajectory); a second thread
     calling it while one runs gets ``lidarnn.Error``. ``cache_stats`` may be read meanwhile."""
 
@@ -112,6 +136,7 @@ class Odometry:
             core_cfg["T_world_first"] = T
         self._core = _core.Odometry(core_cfg)
         self.results: list[FrameResult] = []
+        self._grid: Frame | None = None  # the first registered frame: its grid is the bases'
 
     def register_frame(self, frame: Frame, T_guess=None) -> FrameResult:
         """Registers one frame; returns everything learnt about it (pose, flags, stage times).
@@ -127,13 +152,19 @@ class Odometry:
             guess = np.ascontiguousarray(T_guess, dtype=np.float64)
             if guess.shape != (4, 4):
                 raise _core.Error(f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}")
+        frame.grid_arrays()  # shapes checked before anything else
+        reprojected = False
+        if self._grid is None and frame.num_valid:
+            self._grid = frame
+        elif self._grid is not None and frame.shape != self._grid.shape:
+            frame, reprojected = reproject(frame, self._grid), True
         xyz, valid, stamps = frame.grid_arrays()
         meta = frame.meta or {}
         start = frame_stamp_ns(frame)
         end = int(meta.get("end_stamp_ns", start))
         complete = bool(meta.get("complete", True))  # clouds from organize() are whole sweeps
         r = self._core.register(xyz, valid, stamps, start, end, int(frame.index), complete, guess)
-        res = FrameResult(**r)
+        res = FrameResult(**r, reprojected=reprojected)
         if "convert_ns" in meta:
             res.ms["convert"] = meta["convert_ns"] * 1e-6
         self.results.append(res)

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import _core
 from ._checks import integer, real
-from .formats import read_points
+from .formats import read_grid_comment, read_points
 from .frame import Frame
 
 #: Most rings x columns a grid may have (cpp/lidarnn/frame/organize.hpp, kMaxOrganizeCells).
@@ -48,6 +48,10 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
     """
     if isinstance(points, (str, os.PathLike)):
         xyz, fields = read_points(points)
+        if (vertical_angles_deg is None and columns is None and rings is None
+                and {"ring", "column"} <= set(fields)):
+            return _organize_placed(xyz, fields, read_grid_comment(points), split_deg,
+                                    intensity, stamp_ns)
         if intensity is None:
             intensity = next((fields[k] for k in _INTENSITY_FIELDS if k in fields), None)
         if stamp_ns is None:
@@ -76,7 +80,12 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
     res = _core.organize(xyz, angles, 0 if rings is None else integer("rings", rings),
                          0 if columns is None else integer("columns", columns),
                          real("split_deg", split_deg))
+    return _frame(res, n, intensity, stamp_ns, split_deg)
 
+
+def _frame(res: dict, n: int, intensity, stamp_ns, split_deg: float) -> Frame:
+    """The Frame of a _core.organize result, with the points' intensity and stamps moved to
+    their cells."""
     src = res["source_index"]
     filled = src >= 0
     grid_intensity = np.zeros(src.shape, dtype=np.uint8)
@@ -95,6 +104,30 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
                  stamp_source="sensor" if stamp_ns is not None else "none",
                  split_deg=float(split_deg), column_step_deg=360.0 / cols if cols else 0.0,
                  meta={"collisions": res["collisions"], "dropped": res["dropped"]})
+
+
+def _organize_placed(xyz: np.ndarray, fields: dict, grid: Optional[dict], split_deg: float,
+                     intensity, stamp_ns) -> Frame:
+    """A cloud that says where each point goes (``ring`` and ``column`` fields, as write_frame
+    writes them) on exactly that grid: its header's rings x columns, else the largest ring and
+    column + 1; each row's angle is its points' median elevation."""
+    from .sequence import row_angles
+    ring = np.asarray(fields["ring"]).astype(np.int64)
+    column = np.asarray(fields["column"]).astype(np.int64)
+    rings = grid["rings"] if grid else int(ring.max(initial=-1)) + 1
+    cols = grid["columns"] if grid else int(column.max(initial=-1)) + 1
+    if grid and not split_deg:
+        split_deg = grid["split_deg"]
+    xyz = np.ascontiguousarray(xyz, dtype=np.float32)
+    angles = row_angles(xyz, ring, rings)
+    res = _core.organize(xyz, angles.tolist(), 0, max(cols, 1), real("split_deg", split_deg),
+                         np.clip(ring, -1, 2**31 - 1).astype(np.int32),
+                         np.clip(column, -1, 2**31 - 1).astype(np.int32))
+    if intensity is None:
+        intensity = next((fields[k] for k in _INTENSITY_FIELDS if k in fields), None)
+    if stamp_ns is None:
+        stamp_ns = fields.get("stamp_ns")
+    return _frame(res, len(xyz), intensity, stamp_ns, split_deg)
 
 
 def _intensity_u8(values, n: int) -> np.ndarray:

@@ -13,6 +13,7 @@ import numpy as np
 
 from . import _core
 from .io import Stream
+from .io import open as open_source
 from .odometry import STAGES, FrameResult, Odometry, frame_stamp_ns, poses_of, stamps_of
 
 
@@ -47,6 +48,19 @@ class Run:
             if v.size:
                 out[s] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)),
                           "mean": float(v.mean())}
+        return out
+
+    @property
+    def reprojected(self) -> int:
+        """Frames re-projected onto the first frame's grid (their own grid differed)."""
+        return sum(r.reprojected for r in self.results)
+
+    def flag_counts(self) -> dict[str, int]:
+        """Flagged frames by reason."""
+        out: dict[str, int] = {}
+        for r in self.results:
+            if not r.ok:
+                out[r.flag] = out.get(r.flag, 0) + 1
         return out
 
     def deadline_misses(self) -> int:
@@ -105,10 +119,16 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
     default) are skipped and counted. ``prior``: each frame after the first is guessed at the
     last pose moved by the prior's motion between the two frames' stamps (``Odometry.register``'s
     ``T_guess``); frames outside its span are predicted as without one, and counted."""
-    stream = source if isinstance(source, Stream) else Stream(source, sensor=sensor,
-                                                              **(reader_options or {}))
+    stream = (open_source(source, sensor=sensor, **(reader_options or {}))
+              if isinstance(source, (str, os.PathLike)) else source)
     # the library's rule and the run's agree: partial sweeps are registered only when asked for
-    odom = Odometry(**{"include_incomplete": not complete_only, **(config or {})})
+    config = {"include_incomplete": not complete_only, **(config or {})}
+    grid = getattr(stream, "grid_hint", lambda: None)()
+    if grid == "uniform" and "metric" not in config:
+        # rows of its own choosing leave cells without grid neighbours, so no normal: a
+        # ring-less cloud is matched point to point (measured: docs/sequences.md)
+        config["metric"] = "point_to_point"
+    odom = Odometry(**config)
     out = Run()
     it = iter(stream)
     t_start = time.perf_counter()

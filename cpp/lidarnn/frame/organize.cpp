@@ -21,6 +21,10 @@ constexpr int kMinSeparationBins = 4;
 // Azimuth steps below this are a second return of the same firing, not a step.
 constexpr double kMinStepDeg = 1e-3;
 constexpr double kMaxCollisionFraction = 0.01;
+// Widening the firing step's columns stops at this share of colliding points: the estimate is
+// fitted on one cloud and must hold for the next ones (a 1 % fit gave 2.4 % on the next
+// clouds of the garage HDL-32 sequence).
+constexpr double kWidenCollisionFraction = 0.002;
 
 struct Polar {
   int32_t index;  // input point
@@ -132,6 +136,25 @@ int columns_for_collisions(const std::vector<Polar>& pts, const std::vector<int>
   return lo;
 }
 
+// Estimated columns from the firing step, widened while too many points collide: a near point
+// seen through a lens off the rotation axis, or a laser with its own azimuth correction, lands
+// up to a few columns from its firing's. The first of x1, x1.25, x1.5, x2, x3, x4 under 0.2 %
+// (else the one with the fewest collisions) within max_columns.
+int widen_for_collisions(const std::vector<Polar>& pts, const std::vector<int>& ring_of,
+                         int rings, int64_t placed, double split_deg, int columns,
+                         int max_columns) {
+  int best = columns;
+  int64_t best_coll = std::numeric_limits<int64_t>::max();
+  for (double factor : {1.0, 1.25, 1.5, 2.0, 3.0, 4.0}) {
+    const int c = static_cast<int>(std::lround(columns * factor));
+    if (c > max_columns) break;
+    const int64_t coll = count_collisions(pts, ring_of, rings, c, split_deg);
+    if (coll < best_coll) best = c, best_coll = coll;
+    if (static_cast<double>(coll) <= kWidenCollisionFraction * placed) break;
+  }
+  return best;
+}
+
 void check_grid(size_t rings, size_t columns) {
   if (rings * columns <= kMaxOrganizeCells) return;  // a vector's size times <= 36,000: fits
   throw Error("organize: a " + std::to_string(rings) + " x " + std::to_string(columns) + " grid (" +
@@ -231,7 +254,7 @@ std::vector<double> estimate_vertical_deg(const std::vector<double>& elevation_d
 }
 
 OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
-                        int rings, int columns, double split_deg) {
+                        int rings, int columns, double split_deg, const PointPlacement& given) {
   if (rings < 0) throw Error("organize: rings must be >= 0, got " + std::to_string(rings));
   if (columns < 0 || columns > kMaxOrganizeColumns) {
     throw Error("organize: columns must be in [0, " + std::to_string(kMaxOrganizeColumns) +
@@ -243,12 +266,19 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   }
   if (n > 0 && xyz == nullptr) throw Error("organize: null point buffer");
   check_grid(vertical_deg.size(), std::max(columns, 1));  // before anything grows with them
-  std::vector<double> given = vertical_deg;
-  std::sort(given.begin(), given.end());
-  for (size_t i = 0; i < given.size(); ++i) {
-    if (!std::isfinite(given[i])) throw Error("organize: vertical angles must be finite");
-    if (i > 0 && given[i] == given[i - 1]) {
-      throw Error("organize: vertical angle " + std::to_string(given[i]) + " deg given twice");
+  if (given.ring != nullptr && vertical_deg.empty()) {
+    throw Error("organize: a ring per point needs the rows' vertical angles");
+  }
+  if (given.column != nullptr && columns == 0) {
+    throw Error("organize: a column per point needs the column count");
+  }
+  std::vector<double> angles = vertical_deg;
+  // given rows keep their order (the caller's); angles to project onto must ascend
+  if (given.ring == nullptr) std::sort(angles.begin(), angles.end());
+  for (size_t i = 0; i < angles.size(); ++i) {
+    if (!std::isfinite(angles[i])) throw Error("organize: vertical angles must be finite");
+    if (given.ring == nullptr && i > 0 && angles[i] == angles[i - 1]) {
+      throw Error("organize: vertical angle " + std::to_string(angles[i]) + " deg given twice");
     }
   }
 
@@ -266,29 +296,42 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
                    wrap360(std::atan2(-y, x) * kRadToDeg)});
   }
 
-  if (given.empty()) {
+  if (angles.empty()) {
     std::vector<double> elevation(pts.size());
     std::transform(pts.begin(), pts.end(), elevation.begin(),
                    [](const Polar& p) { return p.elevation_deg; });
     res.vertical_deg = estimate_vertical_deg(elevation, rings);
   } else {
-    res.vertical_deg = std::move(given);
+    res.vertical_deg = std::move(angles);
   }
   res.rings = static_cast<int>(res.vertical_deg.size());
 
   std::vector<int> ring_of(pts.size());
   int64_t placed = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
-    ring_of[i] = nearest_ring(res.vertical_deg, pts[i].elevation_deg);
+    if (given.ring != nullptr) {
+      const int32_t r = given.ring[pts[i].index];
+      ring_of[i] = r >= 0 && r < res.rings ? r : -1;
+    } else {
+      ring_of[i] = nearest_ring(res.vertical_deg, pts[i].elevation_deg);
+    }
+    if (given.column != nullptr && (given.column[pts[i].index] < 0 ||
+                                    given.column[pts[i].index] >= columns)) {
+      ring_of[i] = -1;
+    }
     if (ring_of[i] < 0) ++res.dropped; else ++placed;
   }
 
   res.columns = columns;
   if (res.columns == 0 && placed > 0) {
+    const int max_columns = max_columns_for(res.rings);
     res.columns = columns_from_steps(pts, ring_of, res.rings);  // too many: an error below
     if (res.columns == 0) {
       res.columns = columns_for_collisions(pts, ring_of, res.rings, placed, split_deg,
-                                           max_columns_for(res.rings));
+                                           max_columns);
+    } else if (res.columns <= max_columns) {
+      res.columns = widen_for_collisions(pts, ring_of, res.rings, placed, split_deg,
+                                         res.columns, max_columns);
     }
   }
   check_grid(static_cast<size_t>(res.rings), static_cast<size_t>(res.columns));
@@ -301,7 +344,8 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   std::vector<double> off_centre(cells, 0.0);
   for (size_t i = 0; i < pts.size(); ++i) {
     if (ring_of[i] < 0) continue;
-    const Placement p = place(pts[i].azimuth_deg, split_deg, res.columns);
+    Placement p = place(pts[i].azimuth_deg, split_deg, res.columns);
+    if (given.column != nullptr) p = {given.column[pts[i].index], 0.0};  // ties: lower index
     const size_t cell = static_cast<size_t>(ring_of[i]) * static_cast<size_t>(res.columns) +
                         static_cast<size_t>(p.column);
     if (res.source_index[cell] >= 0) {

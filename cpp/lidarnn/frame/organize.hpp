@@ -13,8 +13,14 @@
 //   * vertical angles: peaks of a 0.05 deg elevation histogram ranked by prominence, each refined
 //     to the mean elevation of the points near it;
 //   * columns: the azimuth step between consecutive points of one ring in input order (median,
-//     refined to swept azimuth / steps); if that is unreliable (shuffled data), the smallest
-//     column count keeping collisions under 1 %.
+//     refined to swept azimuth / steps), widened (x1.25 .. x4) while over 0.2 % of the points
+//     collide (lens offsets and per-laser azimuth corrections scatter near points across
+//     columns); if the step is unreliable (shuffled data), the smallest column count keeping
+//     collisions under 1 %.
+//
+// Given placement (PointPlacement): the ring and/or column of every point may come from the
+// data instead (a ring field, the laser order of a KITTI scan, a column field); a value out of
+// range drops that point (counted).
 #pragma once
 
 #include <cstddef>
@@ -41,12 +47,22 @@ struct OrganizeResult {
   std::vector<double> vertical_deg;     ///< per ring, ascending
 };
 
+/// Per-point placement from the data, each null or n entries.
+struct PointPlacement {
+  /// Row of each point; needs vertical_deg (one entry per row, any order: it is only reported).
+  const int32_t* ring = nullptr;
+  /// Column of each point; needs columns > 0.
+  const int32_t* column = nullptr;
+};
+
 /// Projects n points (xyz: 3 floats each, metres). vertical_deg empty: estimate `rings` angles
 /// (rings == 0: as many as the data shows). columns == 0: estimate. split_deg: azimuth of column
 /// 0's left edge. Throws lidarnn::Error on invalid arguments and on a grid over
-/// kMaxOrganizeCells; degenerate data (n == 0, all NaN) gives an empty grid.
+/// kMaxOrganizeCells; degenerate data (n == 0, all NaN) gives an empty grid. `given`: rings
+/// and/or columns taken from the data (see PointPlacement).
 OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
-                        int rings, int columns, double split_deg = 0.0);
+                        int rings, int columns, double split_deg = 0.0,
+                        const PointPlacement& given = {});
 
 /// The estimators on their own (also used by organize). elevation_deg: one per usable point.
 /// rings == 0: count the clear peaks. Returns ascending angles, possibly fewer than `rings`.

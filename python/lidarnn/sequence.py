@@ -1,0 +1,685 @@
+"""Point-cloud sequences as organized frames on one grid: folders (or globs) of KITTI ``.bin``,
+PCD, PLY and ``.npy`` scans, and ROS 2 bags of ``sensor_msgs/msg/PointCloud2``.
+
+A sequence's frames share one rings x columns grid, fitted once over its first clouds
+(:class:`Grid`), so that the cache, the engines and the scan order apply unchanged. Rows come,
+in this order of preference, from the vertical angles given (``vertical_angles``), a ring field
+(``ring``, ``laser_id``), the laser order of the points (a KITTI scan stores laser after laser:
+the azimuth wraps once per laser), or vertical angles estimated from the elevations; a cloud
+that shows no rings at all (solid-state, non-repetitive, merged) gets uniform rows. Columns come
+from a ``column`` field, else the azimuth. Points that find no cell (another point took it, out
+of the ring range) are counted, never silently lost. The design and its reasons:
+docs/sequences.md.
+"""
+
+from __future__ import annotations
+
+import glob as _glob
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Optional
+
+import numpy as np
+
+from . import _core, formats
+from ._checks import integer, real
+from .frame import Frame
+
+#: Scan files a folder or glob may hold, read by lidarnn.formats.read_points.
+CLOUD_SUFFIXES = (".bin", ".pcd", ".ply", ".npy")
+
+#: Options of a sequence source (``lidarnn.open(DIR, **options)``), all optional.
+OPTIONS = {
+    "rings": "rows of the grid (default: from a ring field, the laser order, or the elevations)",
+    "columns": "columns of the grid (default: from the azimuth step, widened while points collide)",
+    "vertical_angles": "the lasers' elevations, deg: a list, or a file with one angle per line",
+    "split_deg": "azimuth of column 0's left edge, degrees (default 0)",
+    "period_s": "frame period when no stamp is known, and for times from the azimuth (0.1)",
+    "topic": "ROS 2 bags: the PointCloud2 topic (default: found by type)",
+    "fit_frames": "clouds the grid is fitted over (default 3)",
+}
+
+_RING_FIELDS = ("ring", "laser_id", "laser", "channel")
+_INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance", "reflectivity", "i")
+# Per-point time as the drivers name it: velodyne_pointcloud "time" (float s after the header
+# stamp), ouster-ros "t" (uint32 ns after it), rslidar_sdk / Hesai "timestamp" (float64
+# absolute s), Livox "offset_time" (ns after it), lidarnn's own "stamp_ns" (absolute ns).
+_TIME_FIELDS = ("stamp_ns", "time", "t", "timestamp", "offset_time", "time_stamp")
+# A time below this is relative to the cloud's stamp (1e6 s = 11.6 days), above it absolute.
+_RELATIVE_LIMIT_S = 1e6
+_DEFAULT_PERIOD_S = 0.1
+_DEFAULT_FIT_FRAMES = 3
+# Rings found from the laser order: at least 8 lasers of at least 100 points each.
+_MIN_ORDER_RINGS, _MIN_RING_POINTS = 8, 100
+# Rows whose points lie within a quarter of the ring spacing of their angle, below this share
+# the elevations show no rings (uniform points lie there half the time).
+_MIN_RING_FIT = 0.75
+# Uniform rows for ring-less clouds: one per this many degrees of elevation, within bounds.
+_UNIFORM_ROW_DEG, _UNIFORM_ROWS = 0.5, (8, 256)
+# More dropped points than this share of a frame's valid points is a warning.
+DROPPED_WARNING_FRACTION = 0.02
+
+
+@dataclass
+class Cloud:
+    """One scan as read: points, per-point fields, and its stamp (0: unknown)."""
+
+    xyz: np.ndarray                  # float32 (N, 3)
+    fields: dict                     # name -> (N,) or (N, k) array
+    stamp_ns: int = 0
+    name: str = ""
+
+
+# ---- sources --------------------------------------------------------------------------------
+
+
+def _has_glob(text: str) -> bool:
+    return any(ch in text for ch in "*?[")
+
+
+def is_sequence(source) -> bool:
+    """A folder of scans (not a ROS 2 bag), a glob, or one .pcd/.ply/.npy scan or KITTI .bin
+    (not a raw payload file); a PointCloud2 bag is found by :func:`lidarnn.io.open`."""
+    text = os.fspath(source)
+    if text.startswith("udp://"):
+        return False
+    if _has_glob(text) and not Path(text).exists():
+        return True
+    p = Path(text)
+    if p.is_dir():
+        return not (p / "metadata.yaml").exists()
+    suffix = p.suffix.lower()
+    if suffix in (".pcd", ".ply", ".npy"):
+        return True
+    return suffix == ".bin" and p.is_file() and not _is_payload_file(p)
+
+
+def _is_payload_file(path: Path) -> bool:
+    """Raw sensor payloads (Velodyne blocks open with 0xFFEE, RoboSense MSOP with its magic)."""
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+    return head[:2] == b"\xff\xee" or head == b"\x55\xaa\x05\x0a\x5a\xa5\x50\xa0"
+
+
+def _name_key(path: Path):
+    """Name order, numbers compared as numbers (scan_9 before scan_10; 1e9-stamped names)."""
+    return [(0, float(t), "") if re.fullmatch(r"\d+(\.\d+)?", t) else (1, 0.0, t)
+            for t in re.split(r"(\d+(?:\.\d+)?)", path.name) if t]
+
+
+def list_scans(source) -> tuple[list[Path], list[Path]]:
+    """(scans in name order, other files ignored) of a folder, glob or single scan. A KITTI
+    sequence folder with a ``velodyne/`` sub-folder reads that. Raises lidarnn.Error when no
+    scan is found or the scans mix formats."""
+    text = os.fspath(source)
+    p = Path(text)
+    if p.is_file():
+        return [p], []
+    if p.is_dir():
+        if (p / "velodyne").is_dir() and not any(_is_scan(q) for q in p.iterdir()):
+            p = p / "velodyne"
+        entries = [q for q in p.iterdir() if q.is_file()]
+    elif _has_glob(text):
+        entries = [Path(q) for q in _glob.glob(text) if Path(q).is_file()]
+    else:
+        raise _core.Error(f"cannot open point-cloud sequence '{text}': no such file or folder")
+    scans = sorted((q for q in entries if _is_scan(q)), key=_name_key)
+    ignored = sorted(q for q in entries if not _is_scan(q))
+    if not scans:
+        raise _core.Error(f"'{text}' holds no point-cloud scan ({', '.join(CLOUD_SUFFIXES)}); "
+                          f"{len(ignored)} other file(s)")
+    kinds = {}
+    for q in scans:
+        kinds[q.suffix.lower()] = kinds.get(q.suffix.lower(), 0) + 1
+    if len(kinds) > 1:
+        counts = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
+        raise _core.Error(f"'{text}' mixes scan formats ({counts}); choose one with a glob, "
+                          f"e.g. '{Path(text) / ('*' + max(kinds, key=kinds.get))}'")
+    return scans, ignored
+
+
+def _is_scan(path: Path) -> bool:
+    return path.suffix.lower() in CLOUD_SUFFIXES and not path.name.startswith(".")
+
+
+def file_stamps_ns(scans: list[Path]) -> tuple[Optional[np.ndarray], str]:
+    """Stamps of a folder's scans: a KITTI ``times.txt`` (seconds, one per scan) in the scans'
+    folder or the one above, else numeric file names (a decimal point: seconds; 17 digits or
+    more: nanoseconds; 9 or 10 digits: seconds), else None. Returns (stamps, source)."""
+    folder = scans[0].parent
+    for times in (folder / "times.txt", folder.parent / "times.txt"):
+        if times.is_file():
+            values = _read_numbers(times)
+            if len(values) != len(scans):
+                raise _core.Error(f"{times}: {len(values)} stamps for {len(scans)} scans")
+            return np.rint(values * 1e9).astype(np.int64), "times.txt"
+    stamps = [_stamp_from_name(q.stem) for q in scans]
+    if all(s is not None for s in stamps):
+        return np.array(stamps, dtype=np.int64), "file names"
+    return None, ""
+
+
+def _stamp_from_name(stem: str) -> Optional[int]:
+    if re.fullmatch(r"\d{9,10}\.\d+", stem):
+        sec, frac = stem.split(".")
+        return int(sec) * 10**9 + int((frac + "000000000")[:9])
+    if re.fullmatch(r"\d{17,20}", stem):
+        return int(stem)
+    if re.fullmatch(r"\d{9,10}", stem):
+        return int(stem) * 10**9
+    return None  # 000042: an index, not a time
+
+
+def _read_numbers(path: Path) -> np.ndarray:
+    values = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        for word in line.replace(",", " ").split():
+            try:
+                values.append(float(word))
+            except ValueError:
+                raise _core.Error(f"{path}:{n}: not a number: {word!r}") from None
+    return np.array(values, dtype=np.float64)
+
+
+def read_vertical_angles(value) -> list[float]:
+    """A list of angles, or a file of them (one per line or comma-separated, as angle.csv)."""
+    if isinstance(value, (str, os.PathLike)):
+        angles = _read_numbers(Path(value))
+        if angles.size == 0:
+            raise _core.Error(f"{value}: no vertical angle in it")
+        return angles.tolist()
+    return [real("vertical_angles", v) for v in value]
+
+
+def _file_clouds(scans: list[Path], stamps: Optional[np.ndarray], counters: dict,
+                 problems: list[str]) -> Iterator[Cloud]:
+    for i, path in enumerate(scans):
+        try:
+            xyz, fields = formats.read_points(path)
+        except (ValueError, OSError) as e:  # one damaged scan costs that scan only
+            counters["bad_clouds"] += 1
+            problems.append(str(e))
+            continue
+        yield Cloud(xyz, fields, int(stamps[i]) if stamps is not None else 0, path.name)
+
+
+# ---- per-point fields -----------------------------------------------------------------------
+
+
+def _field(fields: dict, names) -> Optional[tuple[str, np.ndarray]]:
+    for name in names:
+        v = fields.get(name)
+        if v is not None and np.ndim(v) == 1:
+            return name, np.asarray(v)
+    return None
+
+
+def point_stamps_ns(fields: dict, cloud_stamp_ns: int) -> Optional[np.ndarray]:
+    """Absolute per-point stamps (int64 ns) from a time field, None without one. Floats are
+    seconds, integers nanoseconds; relative times (under 1e6 s) count from the cloud's stamp."""
+    hit = _field(fields, _TIME_FIELDS)
+    if hit is None:
+        return None
+    v = hit[1]
+    if v.dtype.kind == "f":
+        finite = np.where(np.isfinite(v), v, 0.0).astype(np.float64)
+        if not _absolute(finite):
+            return cloud_stamp_ns + np.rint(finite * 1e9).astype(np.int64)
+        # absolute seconds: split to keep ns resolution (float64 holds ~0.2 us at 1.7e9 s)
+        whole = np.floor(finite)
+        return whole.astype(np.int64) * 10**9 + np.rint((finite - whole) * 1e9).astype(np.int64)
+    v = v.astype(np.int64)
+    return v if _absolute(v * 1e-9) else cloud_stamp_ns + v
+
+
+def _absolute(seconds: np.ndarray) -> bool:
+    return bool(np.abs(seconds).max(initial=0.0) >= _RELATIVE_LIMIT_S)
+
+
+def has_absolute_times(fields: dict) -> bool:
+    """Whether the per-point times are absolute (they then give the cloud's stamp)."""
+    hit = _field(fields, _TIME_FIELDS)
+    if hit is None:
+        return False
+    v = hit[1].astype(np.float64)
+    v = np.where(np.isfinite(v), v, 0.0)
+    return _absolute(v if hit[1].dtype.kind == "f" else v * 1e-9)
+
+
+def _intensity(fields: dict) -> Optional[np.ndarray]:
+    hit = _field(fields, _INTENSITY_FIELDS)
+    return None if hit is None else hit[1]
+
+
+def _polar_deg(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(elevation, clockwise azimuth in [0, 360)) of each point, as organize places them."""
+    x, y, z = (xyz[:, k].astype(np.float64) for k in range(3))
+    elevation = np.degrees(np.arctan2(z, np.hypot(x, y)))
+    azimuth = np.mod(np.degrees(np.arctan2(-y, x)), 360.0)
+    return elevation, azimuth
+
+
+def _usable(xyz: np.ndarray) -> np.ndarray:
+    return np.isfinite(xyz).all(axis=1) & np.any(xyz != 0, axis=1)
+
+
+# ---- rings from the data --------------------------------------------------------------------
+
+
+def order_rings(azimuth_deg: np.ndarray) -> Optional[np.ndarray]:
+    """Laser of each point of a scan stored laser after laser (KITTI): each laser sweeps once
+    around, so the azimuth wraps once per laser; a point belongs to the laser of the wraps
+    before it, less one while it has not yet come back to where the scan started. None when
+    the points are not in laser order (fewer than 8 wraps, short lasers, or no steady sweep)."""
+    n = azimuth_deg.size
+    if n < _MIN_ORDER_RINGS * _MIN_RING_POINTS:
+        return None
+    step = np.diff(azimuth_deg)
+    small = np.abs(step) < 5.0
+    if small.mean() < 0.9:
+        return None  # shuffled or resampled points
+    sense = 1.0 if np.median(step[small]) >= 0 else -1.0
+    u = np.mod(sense * azimuth_deg, 360.0)  # grows along each sweep
+    wraps = np.concatenate([[0], np.cumsum(np.diff(u) < -180.0)])
+    if not (_MIN_ORDER_RINGS - 1 <= wraps[-1] <= 1024) or n / (wraps[-1] + 1) < _MIN_RING_POINTS:
+        return None
+    ring = wraps - (u < u[0]).astype(np.int64)
+    return np.maximum(ring, 0).astype(np.int64)
+
+
+def _ring_medians(ring: np.ndarray, elevation: np.ndarray, rings: int) -> np.ndarray:
+    """Median elevation of each ring value 0..rings-1 (NaN where a ring has no point)."""
+    out = np.full(rings, np.nan)
+    order = np.argsort(ring, kind="stable")
+    r, e = ring[order], elevation[order]
+    starts = np.searchsorted(r, np.arange(rings))
+    ends = np.searchsorted(r, np.arange(rings), side="right")
+    for k in range(rings):
+        if ends[k] > starts[k]:
+            out[k] = np.median(e[starts[k]:ends[k]])
+    return out
+
+
+def row_angles(xyz: np.ndarray, ring: np.ndarray, rings: int) -> np.ndarray:
+    """Each row's median elevation, rows without points filled in from their neighbours (the
+    mean spacing past the ends), so that every row has an angle."""
+    ok = _usable(xyz) & (ring >= 0) & (ring < rings)
+    medians = _ring_medians(ring[ok], _polar_deg(xyz[ok])[0], rings)
+    return _fill_rows(medians)
+
+
+def _fill_rows(medians: np.ndarray) -> np.ndarray:
+    seen = np.flatnonzero(~np.isnan(medians))
+    rows = np.arange(medians.size, dtype=np.float64)
+    if seen.size == 0:
+        return np.zeros(medians.size)
+    if seen.size == 1:
+        return np.full(medians.size, medians[seen[0]])
+    m = medians[seen]
+    spacing = (m[-1] - m[0]) / (seen[-1] - seen[0])
+    out = np.interp(rows, seen, m)
+    out[rows < seen[0]] = m[0] + (rows[rows < seen[0]] - seen[0]) * spacing
+    out[rows > seen[-1]] = m[-1] + (rows[rows > seen[-1]] - seen[-1]) * spacing
+    return out
+
+
+def _ring_fit(elevation: np.ndarray, angles: np.ndarray) -> float:
+    """Share of elevations within a quarter of the local spacing of their nearest angle."""
+    if angles.size < 2 or elevation.size == 0:
+        return 1.0 if angles.size else 0.0
+    a = np.sort(angles)
+    hi = np.clip(np.searchsorted(a, elevation), 1, a.size - 1)
+    lo = hi - 1
+    near = np.where(elevation - a[lo] <= a[hi] - elevation, lo, hi)
+    spacing = a[hi] - a[lo]
+    return float(np.mean(np.abs(elevation - a[near]) <= 0.25 * spacing))
+
+
+# ---- the grid -------------------------------------------------------------------------------
+
+
+@dataclass
+class Grid:
+    """One sequence's grid: rows (their elevations, ascending) and columns, and how each point
+    finds its row: "given" / "angles" / "uniform" (the nearest row angle), "field" (a ring
+    field, through ``ring_rows``: ring value -> row) or "order" (the laser order, each laser
+    to the row nearest its median elevation)."""
+
+    vertical_deg: np.ndarray
+    columns: int
+    split_deg: float = 0.0
+    ring_source: str = "angles"
+    ring_field: str = ""
+    ring_rows: Optional[np.ndarray] = None
+    column_field: bool = False
+    notes: list = field(default_factory=list)
+
+    @property
+    def rings(self) -> int:
+        return int(self.vertical_deg.size)
+
+    def describe(self) -> dict:
+        return {"rings": self.rings, "columns": self.columns, "ring_source": self.ring_source,
+                "vertical_deg": [round(float(v), 4) for v in self.vertical_deg],
+                "split_deg": self.split_deg}
+
+    def rows_of(self, cloud: Cloud, elevation: np.ndarray,
+                azimuth: np.ndarray) -> Optional[np.ndarray]:
+        """int32 row of every point (-1: none), or None for the nearest-angle rule in C++."""
+        if self.ring_source == "field":
+            values = np.asarray(cloud.fields[self.ring_field]).astype(np.int64)
+            inside = (values >= 0) & (values < self.ring_rows.size)
+            return np.where(inside, self.ring_rows[np.clip(values, 0, self.ring_rows.size - 1)],
+                            -1).astype(np.int32)
+        if self.ring_source == "order":
+            ring = order_rings(azimuth)
+            if ring is None:
+                return np.full(azimuth.size, -1, np.int32)  # counted as dropped by organize
+            usable = _usable(cloud.xyz)
+            medians = _ring_medians(ring[usable], elevation[usable], int(ring.max()) + 1)
+            rows = np.abs(medians[:, None] - self.vertical_deg[None, :])
+            to_row = np.where(np.isnan(medians), -1, np.argmin(np.nan_to_num(rows, nan=1e9), 1))
+            return to_row[ring].astype(np.int32)
+        return None
+
+
+def _ring_field_name(fields: dict) -> str:
+    hit = _field(fields, _RING_FIELDS)
+    return hit[0] if hit is not None and hit[1].dtype.kind in "iu" else ""
+
+
+def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional[int] = None,
+             vertical_angles=None, split_deg: float = 0.0) -> Grid:
+    """The grid of a sequence from its first clouds (see the module docstring)."""
+    xyz = np.concatenate([c.xyz[_usable(c.xyz)] for c in clouds]) if clouds else np.zeros((0, 3))
+    elevation, _ = _polar_deg(xyz)
+    ring_field = _ring_field_name(clouds[0].fields) if clouds else ""
+    if vertical_angles is not None:
+        angles = np.sort(np.asarray(read_vertical_angles(vertical_angles), dtype=np.float64))
+        if rings is not None and rings != angles.size:
+            raise _core.Error(f"rings={rings} but {angles.size} vertical angles were given")
+        grid = Grid(angles, 0, split_deg, "given")
+    elif ring_field:
+        grid = _grid_from_ring_field(clouds, ring_field, split_deg, rings)
+    elif (order := _grid_from_order(clouds, split_deg)) is not None:
+        grid = order
+    else:
+        grid = _grid_from_elevations(elevation, rings, split_deg)
+    if rings is not None and grid.rings != rings and grid.ring_source in ("field", "order"):
+        grid.notes.append(f"rings={rings} given, the data shows {grid.rings} ({grid.ring_source})")
+    grid.column_field = bool(clouds) and "column" in clouds[0].fields and columns is not None
+    if columns is not None:
+        grid.columns = integer("columns", columns)
+    elif clouds:
+        grid.columns = _fit_columns(clouds[0], grid)
+    return grid
+
+
+def _grid_from_ring_field(clouds: list[Cloud], name: str, split_deg: float,
+                          rings: Optional[int] = None) -> Grid:
+    """Rows from a ring field, ordered by elevation (drivers disagree on ring 0: velodyne's is
+    the lowest laser, ouster-ros' the highest). Ring values 0..max with monotonic elevations map
+    to rows directly (a ring missing from the first clouds keeps its row); interleaved ones (laser
+    ids) are sorted, and a value first seen later finds no row (counted)."""
+    values, elevations = [], []
+    for c in clouds:
+        ok = _usable(c.xyz)
+        values.append(np.asarray(c.fields[name])[ok].astype(np.int64))
+        elevations.append(_polar_deg(c.xyz[ok])[0])
+    v, e = np.concatenate(values), np.concatenate(elevations)
+    v_ok = v >= 0
+    v, e = v[v_ok], e[v_ok]
+    top = max(int(v.max()) + 1 if v.size else 0, rings or 0)
+    if top > 4096:
+        raise _core.Error(f"ring field {name!r} holds ring {top - 1}: not a ring index")
+    medians = _ring_medians(v, e, top)
+    seen = np.flatnonzero(~np.isnan(medians))
+    m = medians[seen]
+    if seen.size >= 2 and (np.all(np.diff(m) > 0) or np.all(np.diff(m) < 0)):
+        ascending = np.all(np.diff(m) > 0)
+        angles = _fill_rows(medians)  # unseen rings between (or past) their neighbours
+        rows = np.arange(top) if ascending else top - 1 - np.arange(top)
+        return Grid(np.sort(angles), 0, split_deg, "field", name, rows.astype(np.int32))
+    rows = np.full(top, -1, np.int32)
+    order = seen[np.argsort(m, kind="stable")]
+    rows[order] = np.arange(order.size, dtype=np.int32)
+    return Grid(np.sort(m), 0, split_deg, "field", name, rows)
+
+
+def _grid_from_order(clouds: list[Cloud], split_deg: float) -> Optional[Grid]:
+    """Rows from the laser order of the first cloud, each laser at its median elevation; None
+    unless the order shows lasers whose median elevations all differ."""
+    c = clouds[0] if clouds else None
+    if c is None:
+        return None
+    elevation, azimuth = _polar_deg(c.xyz)
+    ring = order_rings(azimuth)
+    if ring is None:
+        return None
+    ok = _usable(c.xyz)
+    medians = _ring_medians(ring[ok], elevation[ok], int(ring.max()) + 1)
+    m = np.sort(medians[~np.isnan(medians)])
+    if m.size < _MIN_ORDER_RINGS or np.any(np.diff(m) <= 0):
+        return None  # two lasers at one elevation: not laser order after all
+    # checked against the elevations: most points lie nearer their own laser's elevation than
+    # any other's (a merged cloud repeats each laser at almost the same elevation)
+    own = np.abs(elevation[ok] - medians[ring[ok]])
+    nearest = np.abs(elevation[ok][:, None] - m[None, :]).min(axis=1) if m.size <= 256 else own
+    if np.mean(own <= nearest + 1e-9) < 0.5:
+        return None
+    return Grid(m, 0, split_deg, "order")
+
+
+def _grid_from_elevations(elevation: np.ndarray, rings: Optional[int], split_deg: float) -> Grid:
+    """Vertical angles estimated from the elevation histogram (organize's estimator), or uniform
+    rows when the elevations show no rings."""
+    angles = np.asarray(_core.estimate_vertical_deg(
+        np.ascontiguousarray(elevation, np.float64), 0 if rings is None else integer("rings", rings)))
+    fit = _ring_fit(elevation, angles)
+    if rings is not None or fit >= _MIN_RING_FIT:
+        return Grid(angles, 0, split_deg, "angles")
+    lo, hi = (float(elevation.min()), float(elevation.max())) if elevation.size else (0.0, 0.0)
+    n = int(np.clip(round((hi - lo) / _UNIFORM_ROW_DEG), *_UNIFORM_ROWS))
+    step = (hi - lo) / n if hi > lo else 1.0
+    grid = Grid(lo + (np.arange(n) + 0.5) * step, 0, split_deg, "uniform")
+    grid.notes.append(f"the elevations show no rings (only {fit:.0%} of the points near "
+                      f"{angles.size} estimated angles): {n} uniform rows")
+    return grid
+
+
+def _fit_columns(cloud: Cloud, grid: Grid) -> int:
+    """Columns estimated on the first cloud with its rows placed (organize's estimator: the
+    firing step, widened while points collide; the fewest columns under 1 % collisions when
+    the points carry no firing order)."""
+    xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
+    elevation, azimuth = _polar_deg(xyz)
+    rows = grid.rows_of(cloud, elevation, azimuth)
+    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, 0, grid.split_deg, rows, None)
+    return int(res["columns"])
+
+
+# ---- projection -----------------------------------------------------------------------------
+
+
+def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
+    """One cloud on the sequence grid, as a Frame; meta counts what found no cell."""
+    xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
+    n = len(xyz)
+    usable = _usable(xyz)
+    elevation, azimuth = _polar_deg(xyz)
+    rows = grid.rows_of(cloud, elevation, azimuth)
+    cols = None
+    if grid.column_field:
+        cols = np.asarray(cloud.fields["column"]).astype(np.int32)
+    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, grid.columns, grid.split_deg,
+                         rows, cols)
+    src = res["source_index"]
+    filled = src >= 0
+    stamps = point_stamps_ns(cloud.fields, cloud.stamp_ns)
+    time_source = "field" if stamps is not None else ""
+    if stamps is None and grid.ring_source != "uniform":
+        stamps = _azimuth_stamps(azimuth, cloud.stamp_ns, period_ns)
+        time_source = "azimuth"
+    start = cloud.stamp_ns
+    if stamps is not None and not cloud.stamp_ns:
+        start = int(stamps[usable].min()) if usable.any() else 0
+    grid_stamp = np.zeros(src.shape, np.int64)
+    if stamps is not None:
+        grid_stamp[filled] = stamps[src[filled]]
+    grid_intensity = np.zeros(src.shape, np.uint8)
+    values = _intensity(cloud.fields)
+    if values is not None:
+        from .organize import _intensity_u8
+        grid_intensity[filled] = _intensity_u8(values, n)[src[filled]]
+    invalid = int(n - np.count_nonzero(usable))
+    placed = int(np.count_nonzero(filled))
+    meta = {"complete": True, "stamp_ns": int(start), "end_stamp_ns": int(start + period_ns),
+            "source": cloud.name, "points_in": n, "points_invalid": invalid,
+            "points_dropped": int(n - invalid - placed), "collisions": int(res["collisions"]),
+            "time_source": time_source}
+    return Frame(xyz=res["xyz"], valid=res["valid"].view(bool), intensity=grid_intensity,
+                 stamp_ns=grid_stamp, sensor="organized", index=index,
+                 vertical_deg=np.asarray(grid.vertical_deg, np.float64),
+                 stamp_source="sensor" if stamps is not None else "none",
+                 split_deg=grid.split_deg, column_step_deg=360.0 / grid.columns, meta=meta)
+
+
+def _azimuth_stamps(azimuth: np.ndarray, start_ns: int, period_ns: int) -> Optional[np.ndarray]:
+    """Per-point times of a spinning sensor's cloud that has none (as KISS-ICP does for KITTI):
+    the share of the sweep from the first point's azimuth, clockwise, times the period."""
+    if azimuth.size == 0:
+        return None
+    frac = np.mod(azimuth - azimuth[0], 360.0) / 360.0
+    return start_ns + np.rint(frac * period_ns).astype(np.int64)
+
+
+# ---- the stream -----------------------------------------------------------------------------
+
+
+class CloudStream:
+    """An iterable of ``Frame``s over a point-cloud sequence (folder, glob, scan file or
+    PointCloud2 bag), one grid for all, with the counters in ``stats()`` (the interface of
+    :class:`lidarnn.io.Stream`)."""
+
+    def __init__(self, source, rings: Optional[int] = None, columns: Optional[int] = None,
+                 vertical_angles=None, split_deg: float = 0.0, period_s: Optional[float] = None,
+                 topic: Optional[str] = None, fit_frames: int = _DEFAULT_FIT_FRAMES,
+                 bag: bool = False):
+        self.source = os.fspath(source)
+        self._rings = None if rings is None else integer("rings", rings)
+        self._columns = None if columns is None else integer("columns", columns)
+        if self._columns is not None and self._columns < 1:
+            raise _core.Error(f"columns must be >= 1, got {columns}")
+        self._vertical = vertical_angles
+        self._split = real("split_deg", split_deg)
+        period = _DEFAULT_PERIOD_S if period_s is None else real("period_s", period_s)
+        if not period > 0:
+            raise _core.Error(f"period_s must be > 0, got {period_s}")
+        self._period_ns = int(round(period * 1e9))
+        self._fit_frames = max(1, integer("fit_frames", fit_frames))
+        self.counters = {"frames": 0, "points": 0, "points_in": 0, "points_invalid": 0,
+                         "points_dropped": 0, "collisions": 0, "bad_clouds": 0,
+                         "ignored_files": 0, "frames_over_dropped": 0}
+        self.problems: list[str] = []
+        self.grid: Optional[Grid] = None
+        self._pending: list[Cloud] = []
+        self._bag = None
+        if bag:
+            from .pointcloud2 import CloudBag
+            self._bag = CloudBag(self.source, topic)
+            self.stamp_source = "header"
+            self._clouds = iter(self._bag)
+        else:
+            if topic is not None:
+                raise TypeError("option 'topic' applies to ROS 2 bags only")
+            scans, ignored = list_scans(self.source)
+            self.counters["ignored_files"] = len(ignored)
+            written = formats.read_grid_comment(scans[0])  # lidarnn's own decode output
+            if written and self._columns is None and self._vertical is None:
+                self._rings = self._rings or written["rings"]
+                self._columns = written["columns"]
+                self._split = split_deg or written["split_deg"]
+            stamps, self.stamp_source = file_stamps_ns(scans)
+            if period_s is None and stamps is not None and len(stamps) > 1:
+                measured = int(np.median(np.diff(stamps)))
+                self._period_ns = measured if measured > 0 else self._period_ns
+            self._scans = len(scans)
+            self._clouds = _file_clouds(scans, stamps, self.counters, self.problems)
+
+    @property
+    def sensor(self) -> str:
+        return "organized"
+
+    def grid_hint(self) -> Optional[str]:
+        """How the grid's rows are found ("field", "order", "angles", "given", "uniform"),
+        fitting the grid first if no frame was read yet (the first clouds are kept)."""
+        if self.grid is None:
+            self._prefetch()
+        return self.grid.ring_source if self.grid is not None else None
+
+    def _prefetch(self) -> None:
+        first = []
+        for cloud in self._clouds:
+            first.append(cloud)
+            if len(first) == self._fit_frames:
+                break
+        if first:
+            self.grid = fit_grid(first, self._rings, self._columns, self._vertical, self._split)
+        self._pending = first
+
+    def __iter__(self) -> Iterator[Frame]:
+        if self.grid is None:
+            self._prefetch()  # the grid is fitted over the first clouds, then they are framed
+        if self.grid is not None and (self.grid.rings == 0 or self.grid.columns == 0):
+            raise _core.Error(f"{self.describe()}: no grid fits the first clouds (no usable point)")
+        pending, self._pending = self._pending, []
+        for cloud in pending:
+            yield self._frame(cloud)
+        for cloud in self._clouds:
+            yield self._frame(cloud)
+
+    def _frame(self, cloud: Cloud) -> Frame:
+        index = self.counters["frames"]
+        if not cloud.stamp_ns:
+            if has_absolute_times(cloud.fields):
+                self.stamp_source = self.stamp_source or "point times"
+            else:  # no time anywhere: the stated period
+                cloud.stamp_ns = index * self._period_ns
+                self.stamp_source = self.stamp_source or "period"
+        f = project(cloud, self.grid, index, self._period_ns)
+        f.index = index
+        c = self.counters
+        c["frames"] += 1
+        c["points"] += f.num_valid
+        for k in ("points_in", "points_invalid", "points_dropped", "collisions"):
+            c[k] += f.meta[k]
+        kept = f.meta["points_in"] - f.meta["points_invalid"]
+        if kept and f.meta["points_dropped"] > DROPPED_WARNING_FRACTION * kept:
+            c["frames_over_dropped"] += 1
+        return f
+
+    def stats(self) -> dict:
+        st = dict(self.counters)
+        if self._bag is not None:
+            st["bag_bad_messages"] = self._bag.counters.get("bag_bad_messages", 0)
+            st["truncated_file"] = self._bag.counters.get("truncated_file", 0)
+        st["malformed"] = st["bad_clouds"] + st.get("bag_bad_messages", 0)
+        return st
+
+    def info(self) -> dict:
+        d = {"period_s": self._period_ns * 1e-9, "stamp_source": self.stamp_source}
+        if self.grid is not None:
+            d.update(self.grid.describe())
+            d["notes"] = list(self.grid.notes)
+        if self._bag is not None:
+            d["topic"] = self._bag.topic
+            if self._bag.truncation:
+                d["truncation"] = self._bag.truncation
+        return d
+
+    def describe(self) -> str:
+        if self._bag is not None:
+            return f"PointCloud2 bag '{self.source}' topic {self._bag.topic}"
+        return f"point-cloud sequence '{self.source}' ({self._scans} scans)"
