@@ -144,6 +144,42 @@ def _check_packet_type(typestore, msgtype: str) -> None:
         raise Error(f"message type {packet} (the packets of {msgtype}) has no 'stamp' and 'data'")
 
 
+def open_reader(source: str | os.PathLike):
+    """An opened rosbags Reader of a bag folder or of a storage file in one; a bag that cannot
+    be opened (not a database, bad metadata.yaml, missing file) is one lidarnn.Error line."""
+    require_rosbags()
+    from rosbags.rosbag2 import Reader
+    bag = _bag_dir(Path(source))
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except Exception as e:  # sqlite, YAML, MCAP and rosbags' own errors: one clear line
+        raise Error(f"cannot read ROS 2 bag '{os.fspath(source)}': {_one_line(e)}") from None
+    return reader
+
+
+def storage_messages(owner, connections) -> Iterator[tuple[object, bytes]]:
+    """(connection, raw message) of ``owner._reader``'s messages on ``connections``, in bag
+    order. Storage that becomes unreadable part-way ends it like a cut capture: it sets
+    ``owner.counters["truncated_file"]`` and ``owner.truncation`` (naming ``owner.source``)."""
+    messages = owner._reader.messages(connections=connections)
+    read = 0
+    while True:
+        try:
+            conn, _, raw = next(messages)
+        except StopIteration:
+            return
+        # a damaged database page or MCAP chunk: the storage readers (sqlite3 or apsw, mcap
+        # with lz4 / zstd, by rosbags version) share no exception base
+        except Exception as e:  # noqa: BLE001
+            owner.counters["truncated_file"] = 1
+            owner.truncation = (f"{owner.source}: storage unreadable after message {read}: "
+                                f"{_one_line(e)}")
+            return
+        read += 1
+        yield conn, raw
+
+
 # What a message that does not deserialize raises: rosbags >= 0.11 wraps struct / unicode /
 # value errors in SerdeError, 0.10 lets them through; short buffers also surface as IndexError.
 def _serde_errors() -> tuple[type[BaseException], ...]:
@@ -157,22 +193,14 @@ class Bag:
 
     def __init__(self, source: str | os.PathLike, msg_dir: Optional[str] = None,
                  topic: Optional[str] = None):
-        require_rosbags()
-        from rosbags.rosbag2 import Reader
-        from rosbags.typesys import Stores, get_typestore
         self.source = os.fspath(source)
         self.counters = {"bag_bad_messages": 0, "truncated_file": 0}
         self.truncation = ""
-        bag = _bag_dir(Path(source))
-        dirs = ([Path(msg_dir)] if msg_dir else []) + [bag, _BUILTIN]
+        # None once closed: close() closes it once (rosbags 0.10 has no is_open)
+        self._reader = open_reader(source)
+        from rosbags.typesys import Stores, get_typestore
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
-        self._reader = None  # set once open: close() closes it once (rosbags 0.10 has no is_open)
-        try:
-            reader = Reader(bag)
-            reader.open()
-            self._reader = reader
-        except Exception as e:  # sqlite, YAML, MCAP and rosbags' own errors: one clear line
-            raise Error(f"cannot read ROS 2 bag '{self.source}': {_one_line(e)}") from None
+        dirs = ([Path(msg_dir)] if msg_dir else []) + [_bag_dir(Path(source)), _BUILTIN]
         try:
             self._conns = self._packet_connections(topic)
             _register(self._typestore, {c.msgtype for c in self._conns}, dirs)
@@ -198,22 +226,8 @@ class Bag:
         if self._reader is None:  # read (or closed) already
             return
         serde_errors = _serde_errors()
-        read = 0
         try:
-            messages = self._reader.messages(connections=self._conns)
-            while True:
-                try:
-                    conn, _, raw = next(messages)
-                except StopIteration:
-                    return
-                # a damaged database page or MCAP chunk: the storage readers (sqlite3 or apsw,
-                # mcap with lz4 / zstd, by rosbags version) share no exception base
-                except Exception as e:  # noqa: BLE001
-                    self.counters["truncated_file"] = 1
-                    self.truncation = (f"{self.source}: storage unreadable after message {read}: "
-                                       f"{_one_line(e)}")
-                    return
-                read += 1
+            for conn, raw in storage_messages(self, self._conns):
                 try:
                     msg = self._typestore.deserialize_cdr(raw, conn.msgtype)
                     pk = [_packet(p) for p in msg.packets]
