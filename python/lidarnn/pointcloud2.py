@@ -30,6 +30,7 @@ from ._core import Error
 from .bag import _one_line, _serde_errors, describe as _describe_bag, open_reader, \
     require_rosbags, storage_messages
 from .formats import MAX_ARRAY_BYTES
+from .sequence import Cloud
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 
@@ -72,17 +73,6 @@ def _humble():
     require_rosbags()
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_HUMBLE)
-
-
-@dataclass
-class Cloud:
-    """One PointCloud2 message: N = height * width points, row-major (organized clouds flat)."""
-    stamp_ns: int                  # header.stamp
-    xyz: np.ndarray                # float32 (N, 3)
-    fields: dict[str, np.ndarray]  # every other field, (N,) or (N, count), native byte order
-    height: int
-    width: int
-    name: str                      # "<topic>@<stamp_ns>" for messages of a bag
 
 
 # ---------------------------------------------------------------------------------------------

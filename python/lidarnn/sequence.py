@@ -64,12 +64,14 @@ DROPPED_WARNING_FRACTION = 0.02
 
 @dataclass
 class Cloud:
-    """One scan as read: points, per-point fields, and its stamp (0: unknown)."""
+    """One scan as read (a file, a PointCloud2 message): points, per-point fields, its stamp."""
 
-    xyz: np.ndarray                  # float32 (N, 3)
-    fields: dict                     # name -> (N,) or (N, k) array
-    stamp_ns: int = 0
-    name: str = ""
+    xyz: np.ndarray                  # float32 (N, 3); N = height * width, row-major
+    fields: dict                     # every other field: (N,) or (N, k), native byte order
+    stamp_ns: int = 0                # 0: unknown (file names, times.txt or point times decide)
+    name: str = ""                   # file name, or "<topic>@<stamp_ns>" of a bag message
+    height: int = 1
+    width: int = 0
 
 
 # ---- sources --------------------------------------------------------------------------------
