@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import lidarnn
-from lidarnn import bench, pipeline
+from lidarnn import bench, evaluation
 from lidarnn.odometry import DEFAULTS, Odometry
 
 SCENARIOS = [  # scene, speed m/s, yaw deg/s
@@ -38,7 +38,7 @@ def _frames(scene, speed, yaw, n, tmp):
     pcap, tum = Path(tmp) / f"{scene}_{speed}_{yaw}.pcap", Path(tmp) / f"{scene}_{speed}_{yaw}.tum"
     simulate(pcap, frames=n, scene=scene, speed_mps=speed, yaw_rate_dps=yaw, seed=3, tum_path=tum)
     frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")]
-    return frames, pipeline.read_tum(tum)
+    return frames, evaluation.read_tum(tum)
 
 
 def run_lidarnn(frames, engine):
@@ -253,7 +253,7 @@ def main() -> int:
                     extra = [{"search_match_ms_median": float(np.median(sm[1:])),
                               "search_match_ms_mean": float(np.mean(sm[1:])),
                               "search_match_ms_max": float(np.max(sm[1:]))}]
-                acc = pipeline.evaluate(stamps, poses, *gt)
+                acc = evaluation.evaluate(stamps, poses, *gt)
                 row = {"workload": f"sim-{scene}-{speed:g}mps-{yaw:g}dps", "peer": name,
                        "frames": len(frames), "frame_points": int(frames[0].valid.size),
                        "reps": max(1, a.reps),

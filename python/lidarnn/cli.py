@@ -192,15 +192,15 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from . import pipeline
+    from . import evaluation, pipeline
     from .io import Stream
     config = {"engine": a.engine, "max_bases": a.max_bases, "metric": a.metric,
               "voxel_m": a.voxel, "max_correspondence_m": a.max_correspondence,
               "deskew": not a.no_deskew, "threads": a.threads}
     if a.cache_mib is not None:
         config["cache_bytes"] = int(a.cache_mib * 2**20)
-    gt = pipeline.read_tum(a.ground_truth) if a.ground_truth else None
-    prior = pipeline.Prior(*pipeline.read_tum(a.prior)) if a.prior else None
+    gt = evaluation.load_ground_truth(a.ground_truth, a.calib)
+    prior = pipeline.Prior(*evaluation.read_tum(a.prior)) if a.prior else None
     err = Console(stderr=True)
     live = str(a.input).startswith("udp://")  # opened here to say at the end what arrived
     source = Stream(a.input, a.sensor, **_reader_options(a)) if live else a.input
@@ -218,7 +218,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
         err.print(f"lidarnn odometry: error: no frame to register in {a.input} "
                   f"({r.frames_read} read, {r.skipped_incomplete} incomplete)")
         return EXIT_ERROR
-    pipeline.write_trajectory(a.output, r.stamps_ns, r.poses, a.format)
+    evaluation.write_trajectory(a.output, r.stamps_ns, r.poses, a.format)
     summary = {"input": str(a.input), "frames": len(r.results), "flagged":
                sum(not x.ok for x in r.results), "skipped_incomplete": r.skipped_incomplete,
                "bases": sum(x.base for x in r.results), "wall_s": r.wall_s,
@@ -231,10 +231,14 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     if prior is not None:
         summary["prior"] = {"file": str(a.prior), "guessed": r.guessed, "unguessed": r.unguessed}
     if gt is not None:
-        summary["accuracy"] = pipeline.evaluate(r.stamps_ns, r.poses, *gt)
+        summary["accuracy"] = evaluation.evaluate(r.stamps_ns, r.poses, *gt)
     if a.plot:
         pipeline.plot(a.plot, r, gt, title=str(a.input))
         summary["plot"] = str(a.plot)
+    if a.results:
+        summary["results"] = a.results
+        evaluation.write_results(a.results, evaluation.results_name(a.input), r.stamps_ns,
+                                 r.poses, config, summary, gt)
     if a.json:
         print(json.dumps(summary, indent=2))
         return EXIT_OK
@@ -258,15 +262,13 @@ def cmd_odometry(a: argparse.Namespace) -> int:
         con.print(f"prior {a.prior}: {r.guessed} frames guessed from it, {r.unguessed} outside it "
                   f"(predicted)")
     if gt is not None:
-        acc = summary["accuracy"]
-        con.print(f"accuracy vs {a.ground_truth}: ATE {acc['ate_m']:.3f} m, RTE "
-                  f"{acc['rte_m_per_frame'] * 1e3:.1f} mm / {acc['rte_deg_per_frame'] * 1e3:.0f} "
-                  f"mdeg per frame, drift {acc['drift_pct']:.2f} % over "
-                  f"{acc['drift_segment_m']:.0f} m segments ({acc['path_m']:.0f} m path)")
+        con.print("\n".join(evaluation.accuracy_lines(summary["accuracy"], a.ground_truth)),
+                  markup=False, highlight=False, soft_wrap=True)
     for x in r.results:
         if not x.ok:
             err.print(f"frame {x.frame_index}: flagged: {x.flag}")
-    con.print(f"trajectory ({a.format}) -> {a.output}" + (f"; plot -> {a.plot}" if a.plot else ""))
+    con.print(f"trajectory ({a.format}) -> {a.output}" + (f"; plot -> {a.plot}" if a.plot else "")
+              + (f"; results -> {a.results}" if a.results else ""))
     return EXIT_OK
 
 
@@ -333,7 +335,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-deskew", action="store_true", help="do not undo motion within a sweep")
     s.add_argument("--threads", type=_positive(int), default=1, help="NN search threads (default 1)")
     s.add_argument("--cache-mib", type=_positive(float), help="frame cache budget, MiB (default 2048)")
-    s.add_argument("--ground-truth", help="TUM file to evaluate against (ATE, RTE, drift)")
+    s.add_argument("--ground-truth", help="TUM or KITTI pose file (told apart by its columns) to "
+                                          "evaluate against: APE, RPE as evo computes them, KITTI "
+                                          "segment errors over 100-800 m")
+    s.add_argument("--calib", help="KITTI calib.txt (its Tr line): turns a KITTI ground truth, "
+                                   "camera poses, into LiDAR poses")
+    s.add_argument("--results", metavar="DIR", help="also write a results folder like KISS-ICP's: "
+                                                    "NAME_poses_tum.txt / _kitti.txt, stamps, "
+                                                    "config, summary (NAME: the input's)")
     s.add_argument("--prior", help="TUM file of sensor poses from another source (wheel odometry, "
                                    "IMU, GNSS; any world frame): each frame starts from the last "
                                    "pose moved by its motion, instead of the prediction")

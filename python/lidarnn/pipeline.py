@@ -1,6 +1,6 @@
 """The odometry pipeline as the CLI runs it: decode -> convert -> cache -> transform -> search ->
-ICP -> base decision for every frame of a source, with per-stage timing, trajectory files (TUM,
-KITTI; readable by evo) and an accuracy report against ground truth."""
+ICP -> base decision for every frame of a source, with per-stage timing and a plot (trajectory
+files and the accuracy against ground truth: ``lidarnn.evaluation``)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import _core
+from .evaluation import associate_poses
 from .io import Stream
 from .odometry import STAGES, FrameResult, Odometry, frame_stamp_ns, poses_of, stamps_of
 
@@ -148,133 +149,6 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
     return out
 
 
-# ---- trajectory files -------------------------------------------------------------------------
-
-def _quat_from_R(R: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) of a rotation matrix (Shepperd's method, numerically safe)."""
-    m = R
-    tr = np.trace(m)
-    if tr > 0:
-        s = np.sqrt(tr + 1.0) * 2
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
-
-
-def _R_from_quat(x: float, y: float, z: float, w: float) -> np.ndarray:
-    n = np.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def write_trajectory(path: str | os.PathLike, stamps_ns: np.ndarray, poses: np.ndarray,
-                     fmt: str = "tum") -> None:
-    """TUM: 'stamp_s tx ty tz qx qy qz qw' per line; KITTI: the 3 x 4 [R|t] row-major."""
-    with open(path, "w") as f:
-        for s, T in zip(stamps_ns, poses):
-            if fmt == "tum":
-                q = _quat_from_R(T[:3, :3])
-                f.write(f"{int(s) // 10**9}.{int(s) % 10**9:09d} "
-                        + " ".join(f"{v:.9f}" for v in (*T[:3, 3], *q)) + "\n")
-            elif fmt == "kitti":
-                f.write(" ".join(f"{v:.9e}" for v in T[:3, :4].reshape(-1)) + "\n")
-            else:
-                raise ValueError(f"unknown trajectory format {fmt!r}; known: tum, kitti")
-
-
-def read_tum(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """(stamps_ns, poses (N, 4, 4)) from a TUM file; '#' lines are comments."""
-    stamps, poses = [], []
-    with open(path) as f:
-        for n, line in enumerate(f, 1):
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            v = line.split()
-            if len(v) != 8:
-                raise ValueError(f"{path}:{n}: a TUM line has 8 numbers, this has {len(v)}")
-            sec, _, frac = v[0].partition(".")
-            stamps.append(int(sec) * 10**9 + int((frac + "000000000")[:9]))
-            T = np.eye(4)
-            T[:3, :3] = _R_from_quat(*map(float, v[4:8]))
-            T[:3, 3] = list(map(float, v[1:4]))
-            poses.append(T)
-    return np.array(stamps, dtype=np.int64), np.array(poses).reshape(-1, 4, 4)
-
-
-# ---- accuracy -----------------------------------------------------------------------------------
-
-def associate(stamps_ns: np.ndarray, gt_stamps_ns: np.ndarray, max_diff_ns: int = 20_000_000
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (estimate, ground truth) with the nearest ground-truth stamp within
-    max_diff_ns (the simulator's poses are at the 0 deg crossing, a frame's stamp is its first
-    firing: at most one firing, 55.5 us, apart)."""
-    gi = np.clip(np.searchsorted(gt_stamps_ns, stamps_ns), 1, len(gt_stamps_ns) - 1)
-    left = gt_stamps_ns[gi - 1]
-    pick = np.where(np.abs(stamps_ns - left) <= np.abs(gt_stamps_ns[gi] - stamps_ns), gi - 1, gi)
-    ok = np.abs(gt_stamps_ns[pick] - stamps_ns) <= max_diff_ns
-    return np.nonzero(ok)[0], pick[ok]
-
-
-def _umeyama_rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The rigid T minimising sum |T src - dst|^2 (no scale)."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    H = (src - mu_s).T @ (dst - mu_d)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = mu_d - R @ mu_s
-    return T
-
-
-def evaluate(stamps_ns: np.ndarray, poses: np.ndarray, gt_stamps_ns: np.ndarray,
-             gt_poses: np.ndarray) -> dict:
-    """ATE (RMSE after a rigid alignment, m), RTE per frame (m, deg) and drift (% of distance
-    over segments of min(100 m, half the path))."""
-    ei, gi = associate(stamps_ns, gt_stamps_ns)
-    if ei.size < 2:
-        raise ValueError("fewer than two estimated poses match a ground-truth stamp")
-    E, G = poses[ei], gt_poses[gi]
-    A = _umeyama_rigid(E[:, :3, 3], G[:, :3, 3])
-    ate = np.sqrt(np.mean(np.sum(((A[:3, :3] @ E[:, :3, 3].T).T + A[:3, 3] - G[:, :3, 3]) ** 2, 1)))
-    rel_t, rel_r = [], []
-    for i in range(len(E) - 1):
-        dE = np.linalg.inv(E[i]) @ E[i + 1]
-        dG = np.linalg.inv(G[i]) @ G[i + 1]
-        err = np.linalg.inv(dG) @ dE
-        rel_t.append(np.linalg.norm(err[:3, 3]))
-        rel_r.append(np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1))))
-    step = np.linalg.norm(np.diff(G[:, :3, 3], axis=0), axis=1)
-    dist = np.concatenate([[0], np.cumsum(step)])
-    seg = min(100.0, dist[-1] / 2)
-    drift = []
-    if seg > 0:
-        for i in range(len(G)):
-            j = np.searchsorted(dist, dist[i] + seg)
-            if j >= len(G):
-                break
-            dE = np.linalg.inv(E[i]) @ E[j]
-            dG = np.linalg.inv(G[i]) @ G[j]
-            drift.append(np.linalg.norm((np.linalg.inv(dG) @ dE)[:3, 3]) / (dist[j] - dist[i]))
-    return {"frames": int(ei.size), "path_m": float(dist[-1]), "ate_m": float(ate),
-            "rte_m_per_frame": float(np.mean(rel_t)), "rte_deg_per_frame": float(np.mean(rel_r)),
-            "drift_pct": float(100 * np.mean(drift)) if drift else float("nan"),
-            "drift_segment_m": float(seg)}
-
-
 # ---- plot ---------------------------------------------------------------------------------------
 
 def plot(path: str | os.PathLike, run_: Run, gt: Optional[tuple[np.ndarray, np.ndarray]] = None,
@@ -285,8 +159,8 @@ def plot(path: str | os.PathLike, run_: Run, gt: Optional[tuple[np.ndarray, np.n
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 3, figsize=(16, 5))
     P = run_.poses
-    if gt is not None:
-        ei, gi = associate(run_.stamps_ns, gt[0])
+    if gt is not None:  # (stamps_ns or None, poses), as evaluation.load_ground_truth gives it
+        ei, gi, _ = associate_poses(run_.stamps_ns, len(P), gt[0], len(gt[1]))
         G = gt[1][gi]
         if ei.size:
             G = np.linalg.inv(G[0]) @ G if np.allclose(P[ei[0]], np.eye(4)) else G

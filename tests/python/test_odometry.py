@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import lidarnn
-from lidarnn import _core, pipeline
+from lidarnn import _core, evaluation, pipeline
 from lidarnn.frame import Frame  # noqa: F401 - the type the tests build
 from lidarnn.odometry import Odometry
 
@@ -33,7 +33,7 @@ def test_odometry_follows_a_fast_simulated_drive(drive):
     pcap, gt = drive
     r = pipeline.run(pcap)
     assert len(r.results) == 12 and all(x.ok for x in r.results)
-    acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(gt))
+    acc = evaluation.evaluate(r.stamps_ns, r.poses, *evaluation.read_tum(gt))
     # stated bound (README): ATE under 5 cm and drift under 1 % on this 17 m drive
     assert acc["ate_m"] < 0.05, acc
     assert acc["drift_pct"] < 1.0, acc
@@ -66,8 +66,8 @@ def test_straight_drive_does_not_oscillate(street5):
     # error of every frame-to-frame motion stays under 1.5 cm now (measured: under 6 mm).
     pcap, tum = street5
     r = pipeline.run(pcap)
-    gt_stamps, gt_poses = pipeline.read_tum(tum)
-    ei, gi = pipeline.associate(r.stamps_ns, gt_stamps)
+    gt_stamps, gt_poses = evaluation.read_tum(tum)
+    ei, gi = evaluation.associate(r.stamps_ns, gt_stamps)
     assert len(ei) == 16 and all(x.ok for x in r.results)
     E, G = r.poses[ei], gt_poses[gi]
     err = [np.linalg.norm((np.linalg.inv(np.linalg.inv(G[i]) @ G[i + 1]) @ (np.linalg.inv(E[i]) @ E[i + 1]))[:3, 3])
@@ -86,13 +86,13 @@ def test_coarse_stages_match_a_subset(street5):
     # search a quarter of the queries (fewer distance computations), the last stage all of them,
     # and the trajectory is as good as with every query in every stage.
     pcap, tum = street5
-    gt = pipeline.read_tum(tum)
+    gt = evaluation.read_tum(tum)
     runs = {s: pipeline.run(pcap, {"coarse_stride": s}, max_frames=6) for s in (1, 4)}
     assert runs[4].results[1].computations < 0.8 * runs[1].results[1].computations
     assert runs[4].results[1].queries == runs[1].results[1].queries
     for s, r in runs.items():
         assert all(x.ok for x in r.results), s
-        acc = pipeline.evaluate(r.stamps_ns, r.poses, *gt)
+        acc = evaluation.evaluate(r.stamps_ns, r.poses, *gt)
         assert acc["ate_m"] < 0.01, (s, acc)
     with pytest.raises(lidarnn.Error, match="coarse_stride"):
         Odometry(coarse_stride=0)
@@ -104,13 +104,13 @@ def test_third_frame_tries_its_prediction_first(drive):
     # the prediction, is tried first and kept if it converged near it (measured on this drive:
     # 4 iterations against 10, the same trajectory).
     pcap, tum = drive
-    gt = pipeline.read_tum(tum)
+    gt = evaluation.read_tum(tum)
     runs = {t: pipeline.run(pcap, {"first_prediction_trial": t}, max_frames=6) for t in (True, False)}
     assert runs[True].results[2].iterations <= 6 < runs[False].results[2].iterations
     assert runs[True].results[2].computations < 0.7 * runs[False].results[2].computations
     for t, r in runs.items():
         assert all(x.ok for x in r.results), t
-        assert pipeline.evaluate(r.stamps_ns, r.poses, *gt)["ate_m"] < 0.02, t
+        assert evaluation.evaluate(r.stamps_ns, r.poses, *gt)["ate_m"] < 0.02, t
     # A sudden stop: the third frame is the second seen again, 1.5 m behind its prediction. The
     # trial does not stay near the prediction, so it is dropped, and the stages find the pose.
     frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")]
@@ -136,7 +136,7 @@ def test_a_pose_guess_replaces_the_prediction(drive):
     # which otherwise has no motion known and runs the coarse stages from 4 m.
     pcap, tum = drive
     frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")][:2]
-    gst, gT = pipeline.read_tum(tum)
+    gst, gT = evaluation.read_tum(tum)
     at = [gT[np.argmin(np.abs(gst - f.meta["stamp_ns"]))] for f in frames]
     truth = np.linalg.inv(at[0]) @ at[1]  # in the odometry's world: the first frame's pose
     plain = Odometry()
@@ -183,7 +183,7 @@ def test_fast_drive_to_the_end_of_the_street_keeps_every_frame(tmp_path):
         r = pipeline.run(tmp_path / "f.pcap", cfg)
         assert len(r.results) == 30
         assert [i for i, x in enumerate(r.results) if not x.ok] == [], (cfg, [x.flag for x in r.results])
-        acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(tmp_path / "f.tum"))
+        acc = evaluation.evaluate(r.stamps_ns, r.poses, *evaluation.read_tum(tmp_path / "f.tum"))
         assert acc["ate_m"] < 0.05, (cfg, acc)  # measured: 18 mm both
 
 
@@ -194,7 +194,7 @@ def test_other_engines_drive_too(drive, engine, frames):
     pcap, gt = drive
     r = pipeline.run(pcap, {"engine": engine, "voxel_m": 2.0 if engine == "paper" else 1.0},
                      max_frames=frames)
-    acc = pipeline.evaluate(r.stamps_ns, r.poses, *pipeline.read_tum(gt))
+    acc = evaluation.evaluate(r.stamps_ns, r.poses, *evaluation.read_tum(gt))
     assert acc["ate_m"] < 0.1, (engine, acc)
 
 
@@ -284,15 +284,15 @@ def test_bad_configuration_is_an_error():
 def test_trajectory_files_round_trip(tmp_path, drive):
     pcap, _ = drive
     r = pipeline.run(pcap, max_frames=4)
-    pipeline.write_trajectory(tmp_path / "t.tum", r.stamps_ns, r.poses, "tum")
-    st, P = pipeline.read_tum(tmp_path / "t.tum")
+    evaluation.write_trajectory(tmp_path / "t.tum", r.stamps_ns, r.poses, "tum")
+    st, P = evaluation.read_tum(tmp_path / "t.tum")
     assert (st == r.stamps_ns).all() and np.abs(P - r.poses).max() < 1e-8
-    pipeline.write_trajectory(tmp_path / "t.kitti", r.stamps_ns, r.poses, "kitti")
+    evaluation.write_trajectory(tmp_path / "t.kitti", r.stamps_ns, r.poses, "kitti")
     K = np.loadtxt(tmp_path / "t.kitti").reshape(-1, 3, 4)
     assert np.abs(K - r.poses[:, :3, :]).max() < 1e-8
     (tmp_path / "bad.tum").write_text("1.0 2 3\n")
     with pytest.raises(ValueError, match="8 numbers"):
-        pipeline.read_tum(tmp_path / "bad.tum")
+        evaluation.read_tum(tmp_path / "bad.tum")
 
 
 def test_cli_odometry(tmp_path, drive, capsys):
@@ -314,7 +314,7 @@ def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
     # the last pose moved by the prior's motion.
     from lidarnn.cli import main
     pcap, tum = drive
-    gst, gT = pipeline.read_tum(tum)
+    gst, gT = evaluation.read_tum(tum)
     W = np.eye(4)
     W[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
     W[:3, 3] = [100.0, -20.0, 3.0]
@@ -332,11 +332,11 @@ def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
     assert all(x.ok for x in guided.results)
     # the second frame skips its coarse stages; the trajectory stays as accurate
     assert guided.results[1].iterations < plain.results[1].iterations
-    acc = {n: pipeline.evaluate(r.stamps_ns, r.poses, gst, gT)["ate_m"] for n, r in
+    acc = {n: evaluation.evaluate(r.stamps_ns, r.poses, gst, gT)["ate_m"] for n, r in
            (("plain", plain), ("guided", guided))}
     assert acc["guided"] < 0.03 and acc["plain"] < 0.03, acc
     out = tmp_path / "traj.tum"
-    pipeline.write_trajectory(tmp_path / "prior.tum", gst[keep], W @ gT[keep], "tum")
+    evaluation.write_trajectory(tmp_path / "prior.tum", gst[keep], W @ gT[keep], "tum")
     assert main(["odometry", str(pcap), "-o", str(out), "--prior", str(tmp_path / "prior.tum"),
                  "--max-frames", "10", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["prior"]["guessed"] == covered
