@@ -264,7 +264,9 @@ def test_bad_frames_are_flagged_and_the_loop_goes_on(drive):
                          stamp_ns=frames[3].stamp_ns[:, :100].copy(),
                          intensity=frames[3].intensity[:, :100].copy(), second=None,
                          raw_distance=None, azimuth_cdeg=None, index=99)
-    assert not odo.register_frame(other_grid).ok
+    # another grid (a slice of the sweep here) is re-projected onto the bases' grid, not flagged
+    r = odo.register_frame(other_grid)
+    assert r.reprojected and r.ok, r.flag
     assert len(odo.poses) == 5
 
 

@@ -170,9 +170,12 @@ def test_real_hdl32_ply(name):
     assert f.rings == 32
     np.testing.assert_allclose(f.vertical_deg, HDL32_DEG, atol=0.02)
     assert f.meta["dropped"] == len(xyz) - usable  # only the padding
-    assert f.num_valid >= 0.95 * usable  # most points placed; the rest are collisions
+    # the firing step (~0.166 deg: HDL-32E at ~10 Hz, 2100-2250 columns) widened until under
+    # 0.2 % of the points collide (near points seen through the lens offset)
     assert f.meta["collisions"] == usable - f.num_valid
-    assert 2100 <= f.columns <= 2250  # ~0.166 deg: HDL-32E at ~10 Hz
+    assert f.num_valid >= 0.998 * usable
+    assert any(lo * k <= f.columns <= hi * k for lo, hi in [(2100, 2250)]
+               for k in (1.0, 1.25, 1.5, 2.0))
     src = _core.organize(xyz, None, 0, 0, 0.0)["source_index"]  # the cell -> point map
     np.testing.assert_array_equal(f.xyz[f.valid], xyz[src[f.valid]])
     np.testing.assert_array_equal(f.intensity[f.valid],
