@@ -70,6 +70,11 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
 _PACKET_KEYS = ["split_deg", "calibration_file", "distance_resolution_m", "time_source",
                 "msop_port", "difop_port", "min_range_m", "max_range_m", "user_layer_bytes",
                 "tail_layer_bytes", "sensor_address", "timeout_s", "msg_dir", "topic"]
+# option -> its flag, where the two are spelled differently
+_FLAGS = {"calibration_file": "--calibration", "distance_resolution_m": "--resolution",
+          "min_range_m": "--min-range", "max_range_m": "--max-range",
+          "user_layer_bytes": "--user-layer", "tail_layer_bytes": "--tail-layer",
+          "timeout_s": "--timeout", "period_s": "--period"}
 _CLOUD_KEYS = ["split_deg", "topic", "rings", "columns", "vertical_angles", "period_s"]
 
 
@@ -83,7 +88,7 @@ def _reader_options(a: argparse.Namespace) -> dict:
              if getattr(a, k, None) is not None}
     wrong = sorted(set(given) - set(keys))
     if wrong:
-        flags = ", ".join("--" + k.replace("_", "-") for k in wrong)
+        flags = ", ".join(_FLAGS.get(k, "--" + k.replace("_", "-")) for k in wrong)
         what = "packet captures" if kind != "packets" else "point-cloud sequences"
         raise TypeError(f"{flags}: only for {what}; {a.input} is "
                         f"{'a point-cloud sequence' if kind != 'packets' else 'a packet capture'}")

@@ -553,7 +553,10 @@ def _azimuth_stamps(azimuth: np.ndarray, start_ns: int, period_ns: int) -> Optio
     the share of the sweep from the first point's azimuth, clockwise, times the period."""
     if azimuth.size == 0:
         return None
-    frac = np.mod(azimuth - azimuth[0], 360.0) / 360.0
+    first = azimuth[np.isfinite(azimuth)][:1]
+    if first.size == 0:
+        return None
+    frac = np.nan_to_num(np.mod(azimuth - first[0], 360.0) / 360.0)  # NaN points: never placed
     return start_ns + np.rint(frac * period_ns).astype(np.int64)
 
 
