@@ -251,3 +251,39 @@ TEST(Organize, GridOverTheCellLimitIsAnErrorBeforeAllocation) {
   const std::vector<double> angles(1, 0.0);  // a grid under the limit is fine
   EXPECT_EQ(lidarnn::organize(xyz.data(), 1000, angles, 0, lidarnn::kMaxOrganizeColumns).columns, lidarnn::kMaxOrganizeColumns);
 }
+
+TEST(Organize, GivenRingsAndColumnsPlaceEveryPointThere) {
+  // elevations 0.9 deg off their ring (past half the 2 deg spacing): only a given ring keeps
+  // them in place; a given column overrides the azimuth
+  Cloud c = make_cloud(rs16_angles_deg(), 900, 0.0, 0.3, 0.9, 21);
+  const size_t n = count(c);
+  std::vector<int32_t> ring(c.ring.begin(), c.ring.end()), column(n);
+  for (size_t i = 0; i < n; ++i) column[i] = (c.column[i] + 7) % 900;
+  ring[0] = 16;  // out of range: dropped
+  lidarnn::PointPlacement given{ring.data(), column.data()};
+  const auto res = lidarnn::organize(c.xyz.data(), n, rs16_angles_deg(), 0, 900, 0.0, given);
+  EXPECT_EQ(res.rings, 16);
+  EXPECT_EQ(res.columns, 900);
+  EXPECT_EQ(res.dropped, 1);
+  EXPECT_EQ(res.collisions, 0);
+  for (size_t i = 1; i < n; ++i) {
+    const size_t cell = static_cast<size_t>(ring[i]) * 900 + static_cast<size_t>(column[i]);
+    ASSERT_EQ(res.source_index[cell], static_cast<int32_t>(i));
+  }
+  EXPECT_THROW(lidarnn::organize(c.xyz.data(), n, {}, 0, 900, 0.0, given), lidarnn::Error);
+  EXPECT_THROW(lidarnn::organize(c.xyz.data(), n, rs16_angles_deg(), 0, 0, 0.0, given),
+               lidarnn::Error);
+}
+
+TEST(Organize, EstimatedColumnsWidenWhilePointsCollide) {
+  // azimuth jitter of +-0.8 columns: the firing step's 900 columns lose many points, a
+  // widened grid (a multiple of 1.25 .. 4 of it) keeps all but 0.2 %
+  Cloud c = make_cloud(rs16_angles_deg(), 900, 0.0, 0.8, 0.0, 31);
+  const size_t n = count(c);
+  const auto at_step = lidarnn::organize(c.xyz.data(), n, rs16_angles_deg(), 0, 900);
+  EXPECT_GT(static_cast<double>(at_step.collisions), 0.01 * static_cast<double>(n));
+  const auto res = lidarnn::organize(c.xyz.data(), n, rs16_angles_deg(), 0, 0);
+  EXPECT_GT(res.columns, 900);
+  EXPECT_LE(res.columns, 3600);
+  EXPECT_LT(res.collisions, at_step.collisions);
+}
