@@ -276,14 +276,20 @@ TEST(Organize, GivenRingsAndColumnsPlaceEveryPointThere) {
 }
 
 TEST(Organize, EstimatedColumnsWidenWhilePointsCollide) {
-  // azimuth jitter of +-0.8 columns: the firing step's 900 columns lose many points, a
-  // widened grid (a multiple of 1.25 .. 4 of it) keeps all but 0.2 %
-  Cloud c = make_cloud(rs16_angles_deg(), 900, 0.0, 0.8, 0.0, 31);
+  // every 8th point seen 0.7 columns later (a near point through the lens offset): the
+  // firing step's 900 columns lose many, a widened grid (x1.25 .. x4) fewer
+  Cloud c = make_cloud(rs16_angles_deg(), 900, 0.0, 0.2, 0.0, 31);
   const size_t n = count(c);
+  const double turn = -0.7 * 0.4 * kDegToRad;  // clockwise azimuth: rotate by -angle about z
+  for (size_t i = 0; i < n; i += 8) {
+    const double x = c.xyz[3 * i], y = c.xyz[3 * i + 1];
+    c.xyz[3 * i] = static_cast<float>(x * std::cos(turn) - y * std::sin(turn));
+    c.xyz[3 * i + 1] = static_cast<float>(x * std::sin(turn) + y * std::cos(turn));
+  }
   const auto at_step = lidarnn::organize(c.xyz.data(), n, rs16_angles_deg(), 0, 900);
   EXPECT_GT(static_cast<double>(at_step.collisions), 0.01 * static_cast<double>(n));
   const auto res = lidarnn::organize(c.xyz.data(), n, rs16_angles_deg(), 0, 0);
   EXPECT_GT(res.columns, 900);
-  EXPECT_LE(res.columns, 3600);
+  EXPECT_LE(res.columns, 3700);  // at most x4 of the step (~902 here)
   EXPECT_LT(res.collisions, at_step.collisions);
 }

@@ -1,0 +1,162 @@
+#!/usr/bin/env python3
+"""Odometry on point-cloud sequences against exact poses, KISS-ICP in the same run (issue F).
+
+Simulated 16/32/64/128-beam drives written as KITTI folders (laser order, no ring field) and as
+PointCloud2 bags (velodyne_pointcloud layout, firing order, ring and time), and the real garage
+HDL-32 PCD folder (static). Each side reads the files itself, one thread each:
+  * lidarnn as its users call it: ``pipeline.run(path)`` (what ``lidarnn odometry PATH`` runs):
+    reading, organizing onto the sequence grid, deskew, matching; a frame's time is from asking
+    the stream for it to its pose (the per-stage split is in the row);
+  * KISS-ICP's own pipeline parts: its dataloader (``GenericDataset`` for folders,
+    ``RosbagDataset`` for bags) and ``KissICP`` with its default config (``load_config(None)``,
+    one thread), a frame timed from reading to ``register_frame``'s return.
+Accuracy: evo-style APE (rmse after SE(3) alignment) and RPE per frame (lidarnn.evaluation).
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/sequences.py -o bench/results/sequences.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lidarnn import bench, evaluation, pipeline, pointcloud2, sim
+
+BEAMS = ["vlp16", "hdl32", "hdl64", "os128"]
+
+
+def _data_dir() -> Path:
+    return Path(os.environ.get("LIDARNN_DATA",
+                               Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+
+def make_kitti(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:
+    out = tmp / f"kitti_{beams}"
+    r = sim.simulate_sequence(out, format="kitti", beams=beams, frames=frames, **drive)
+    return out / "velodyne", evaluation.read_tum(r["tum"])
+
+
+def make_bag(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:
+    """A PointCloud2 bag of the same drive in velodyne_pointcloud's layout (firing order)."""
+    r = sim.simulate_clouds(beams=beams, frames=frames, order="firing", **drive)
+    clouds = []
+    for f in r["frames"]:
+        rel = ((f["stamp_ns"] - f["start_ns"]) * 1e-9).astype(np.float32)
+        clouds.append((int(f["start_ns"]), f["xyz"], {
+            "intensity": f["intensity"].astype(np.float32), "ring": f["ring"].astype(np.uint16),
+            "time": rel}))
+    out = tmp / f"bag_{beams}"
+    pointcloud2.write_cloud_bag(out, clouds, layout="velodyne", storage="sqlite3")
+    stamps = np.array([c[0] for c in clouds], dtype=np.int64)
+    return out, (stamps, sim.poses_at(stamps, beams=beams, **drive))
+
+
+def run_lidarnn(path: Path) -> dict:
+    r = pipeline.run(path)
+    ms = [sum(x.ms.values()) for x in r.results]  # decode (read + organize) + the stages
+    table = r.stage_table()
+    return {"stamps": r.stamps_ns, "poses": r.poses, "ms": ms, "flagged": sum(r.flag_counts().values()),
+            "stages_ms": {k: v["median"] for k, v in table.items()},
+            "grid": getattr(r, "grid", None)}
+
+
+def run_kiss(path: Path, topic: str | None = None) -> dict:
+    from kiss_icp.config import load_config
+    from kiss_icp.kiss_icp import KissICP
+    if topic is None:
+        from kiss_icp.datasets.generic import GenericDataset
+        data = GenericDataset(path)
+    else:
+        from kiss_icp.datasets.rosbag import RosbagDataset
+        data = RosbagDataset(path, topic)
+    cfg = load_config(None)
+    cfg.registration.max_num_threads = 1
+    kiss = KissICP(cfg)
+    poses, ms = [], []
+    for idx in range(len(data)):
+        t = time.perf_counter()
+        frame, timestamps = data[idx]
+        kiss.register_frame(frame, timestamps)
+        ms.append((time.perf_counter() - t) * 1e3)
+        poses.append(np.array(kiss.last_pose))
+    return {"poses": np.array(poses), "ms": ms}
+
+
+def _accuracy(stamps, poses, truth) -> dict:
+    acc = evaluation.evaluate(stamps, poses, *truth)
+    return {"ape_m": acc["ape_m"]["rmse"], "rpe_m": acc["rpe_m"]["rmse"],
+            "rpe_deg": acc["rpe_deg"]["rmse"], "path_m": acc["path_m"]}
+
+
+def workload(name: str, path: Path, truth, topic: str | None, frames: int) -> list[dict]:
+    rows = []
+    ours = run_lidarnn(path)
+    acc = _accuracy(ours["stamps"], ours["poses"], truth)
+    rows.append({"workload": name, "peer": "lidarnn", "frames": len(ours["ms"]),
+                 "ms_per_frame_median": float(np.median(ours["ms"][1:])),
+                 "flagged": ours["flagged"], "stages_ms_median": ours["stages_ms"], **acc})
+    try:
+        kiss = run_kiss(path, topic)
+    except ImportError as e:
+        print(f"skip kiss-icp: {e}", file=sys.stderr)
+        return rows
+    # KISS-ICP's poses are in its first frame; lidarnn's stamps pair them with the truth
+    acc = _accuracy(ours["stamps"][:len(kiss["poses"])], kiss["poses"], truth)
+    rows.append({"workload": name, "peer": "kiss-icp", "frames": len(kiss["ms"]),
+                 "ms_per_frame_median": float(np.median(kiss["ms"][1:])), **acc})
+    ratio = rows[1]["ms_per_frame_median"] / rows[0]["ms_per_frame_median"]
+    rows[0]["speedup_vs_kiss_icp"] = ratio
+    for r in rows:
+        print(f"{name:18s} {r['peer']:9s} {r['ms_per_frame_median']:8.1f} ms/frame  APE "
+              f"{r['ape_m'] * 100:6.2f} cm  RPE {r['rpe_m'] * 100:5.2f} cm "
+              f"{r['rpe_deg']:.3f} deg", file=sys.stderr)
+    print(f"{name:18s} lidarnn {ratio:.2f}x KISS-ICP's frame rate", file=sys.stderr)
+    return rows
+
+
+def garage() -> dict:
+    folder = _data_dir() / "velodyne-hdl32-garage-pcd"
+    if not folder.is_dir():
+        return {"skipped": f"{folder} absent"}
+    r = pipeline.run(folder)
+    return {"frames": len(r.results), "flagged": sum(r.flag_counts().values()),
+            "max_offset_m": float(np.linalg.norm(r.poses[:, :3, 3], axis=1).max()),
+            "ms_per_frame_median": float(np.median([sum(x.ms.values()) for x in r.results][1:]))}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("-o", "--output", help="JSON file to write")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--beams", default=",".join(BEAMS))
+    ap.add_argument("--speed", type=float, default=8.0, help="m/s")
+    ap.add_argument("--yaw-rate", type=float, default=15.0, help="deg/s")
+    a = ap.parse_args()
+    drive = {"speed_mps": a.speed, "yaw_rate_dps": a.yaw_rate, "seed": 5, "scene": "street"}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for beams in a.beams.split(","):
+            path, truth = make_kitti(Path(tmp), beams, a.frames, **drive)
+            rows += workload(f"kitti-{beams}", path, truth, None, a.frames)
+            path, truth = make_bag(Path(tmp), beams, a.frames, **drive)
+            rows += workload(f"bag-{beams}", path, truth, "/points", a.frames)
+    g = garage()
+    print(f"garage (static, real): {g}", file=sys.stderr)
+    out = {"machine": bench.machine(), "command": "bench/sequences.py " + " ".join(sys.argv[1:]),
+           "drive": drive, "rows": rows, "garage_pcd": g}
+    text = json.dumps(out, indent=2)
+    if a.output:
+        Path(a.output).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
