@@ -9,6 +9,7 @@
 #include <limits>
 #include <string>
 #include <type_traits>
+#include <vector>
 
 #include "lidarnn/error.hpp"
 
@@ -62,6 +63,33 @@ T option(const std::string& key, nb::handle v, bool allow_inf = false) {
     if (!PyUnicode_Check(v.ptr())) bad_option(key, "a string", v);
     return nb::cast<std::string>(v);
   }
+}
+
+/// A list, tuple or 1-D array of numbers, each checked as option<T> (numpy scalars as their
+/// Python values); a string is not a list here.
+template <class T>
+std::vector<T> option_list(const std::string& key, nb::handle v) {
+  if (PyUnicode_Check(v.ptr()) || PyBytes_Check(v.ptr()) || !PySequence_Check(v.ptr()))
+    bad_option(key, "a list of numbers", v);
+  const Py_ssize_t n = PySequence_Size(v.ptr());
+  if (n < 0) {
+    PyErr_Clear();
+    bad_option(key, "a list of numbers", v);
+  }
+  std::vector<T> out;
+  out.reserve(static_cast<size_t>(n));
+  for (Py_ssize_t i = 0; i < n; ++i) {
+    nb::object item = nb::steal(PySequence_GetItem(v.ptr(), i));
+    if (!item.is_valid()) {
+      PyErr_Clear();
+      bad_option(key, "a list of numbers", v);
+    }
+    if (!PyFloat_Check(item.ptr()) && !PyLong_Check(item.ptr()) && !PyUnicode_Check(item.ptr()) &&
+        nb::hasattr(item, "item"))
+      item = item.attr("item")();  // numpy scalar -> float / int / bool
+    out.push_back(option<T>(key + "[" + std::to_string(i) + "]", item));
+  }
+  return out;
 }
 
 }  // namespace lidarnn_py

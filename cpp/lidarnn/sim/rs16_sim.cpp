@@ -168,12 +168,7 @@ std::vector<uint8_t> make_rs16_difop(const Rs16SimOptions& opt, int64_t stamp_ns
 }
 
 Trajectory rs16_trajectory(const Rs16SimOptions& opt) {
-  Trajectory t;
-  t.speed_mps = opt.speed_mps;
-  t.yaw_rate_dps = opt.yaw_rate_dps;
-  t.wobble_pitch_deg = opt.wobble_deg;
-  t.wobble_roll_deg = opt.wobble_deg;
-  return t;
+  return drive_trajectory(opt.speed_mps, opt.yaw_rate_dps, opt.wobble_deg);
 }
 
 SimOutput simulate_rs16(const Rs16SimOptions& opt) {
@@ -257,7 +252,7 @@ SimOutput simulate_rs16(const Rs16SimOptions& opt) {
             echoes[1] = h.count == 2 ? h.second : h.first;
             n_echoes = 2;
           } else {
-            echoes[0] = h.count == 2 && h.second.intensity > h.first.intensity ? h.second : h.first;
+            echoes[0] = h.strongest();
           }
           uint16_t raws[2] = {0, 0};
           for (int j = 0; j < n_echoes; ++j) {

@@ -46,6 +46,11 @@ struct Echo {
 struct Hit {
   int count = 0;
   Echo first, second;
+
+  /// The echo a strongest-return sensor reports (the first on a tie).
+  const Echo& strongest() const {
+    return count == 2 && second.intensity > first.intensity ? second : first;
+  }
 };
 
 class Scene {

@@ -24,4 +24,13 @@ Eigen::Isometry3d Trajectory::T_world_sensor(double t_s) const {
   return T;
 }
 
+Trajectory drive_trajectory(double speed_mps, double yaw_rate_dps, double wobble_deg) {
+  Trajectory t;
+  t.speed_mps = speed_mps;
+  t.yaw_rate_dps = yaw_rate_dps;
+  t.wobble_pitch_deg = wobble_deg;
+  t.wobble_roll_deg = wobble_deg;
+  return t;
+}
+
 }  // namespace lidarnn::sim

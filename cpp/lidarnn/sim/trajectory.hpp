@@ -21,4 +21,8 @@ struct Trajectory {
   Eigen::Isometry3d T_world_sensor(double t_s) const;
 };
 
+/// The simulators' drive: from the origin along +x at constant speed and yaw rate, pitch and roll
+/// swaying with amplitude wobble_deg; t = 0 at the sensor's first firing.
+Trajectory drive_trajectory(double speed_mps, double yaw_rate_dps, double wobble_deg);
+
 }  // namespace lidarnn::sim
