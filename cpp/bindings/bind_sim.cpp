@@ -111,7 +111,10 @@ sim::SpinningSimOptions spinning_options(const nb::dict& d) {
     }
     else if (key == "vertical_deg") o.vertical_deg = option_list<double>(key, v);
     else if (key == "firing_offset_ns") o.firing_offset_ns = option_list<int64_t>(key, v);
-    else if (key == "columns") o.columns = option<int>(key, v);
+    else if (key == "columns") {
+      o.columns = option<int>(key, v);
+      if (o.columns < 1) throw Error("option 'columns' must be >= 1, got " + std::to_string(o.columns));
+    }
     else if (key == "rpm") o.rpm = option<double>(key, v);
     else if (key == "first_frame") o.first_frame = option<int>(key, v);
     else if (key == "frames") o.frames = option<int>(key, v);

@@ -208,7 +208,8 @@ class Caster {
       const Echo& e = h.strongest();
       const uint64_t ray =
           (static_cast<uint64_t>(frame) * b_.columns + column) * lasers_ + static_cast<uint64_t>(l);
-      const double range_m = e.range_m + (o_.noise_m > 0 ? o_.noise_m * ray_gauss(o_.seed, ray) : 0);
+      const double noise_m = o_.noise_m > 0 ? o_.noise_m * ray_gauss(o_.seed, ray) : 0.0;
+      const double range_m = e.range_m + noise_m;
       if (!(range_m >= o_.min_range_m && range_m <= o_.max_range_m)) continue;
       for (int k = 0; k < 3; ++k) r.xyz[k] = static_cast<float>(range_m * dir_s[k]);
       r.intensity = e.intensity;
@@ -261,7 +262,8 @@ void append_points(const Caster& caster, const SpinningBeams& b, const std::stri
   std::vector<int> lasers(L);
   std::iota(lasers.begin(), lasers.end(), 0);
   if (order == "elevation")
-    std::stable_sort(lasers.begin(), lasers.end(), [&](int a, int c) { return b.ring[a] > b.ring[c]; });
+    std::stable_sort(lasers.begin(), lasers.end(),
+                     [&](int a, int c) { return b.ring[a] > b.ring[c]; });
   for (int l : lasers)
     for (int c = 0; c < C; ++c) emit(c, l);
 }
@@ -307,7 +309,8 @@ SpinningBeams spinning_beams(const SpinningSimOptions& o) {
   std::stable_sort(by_elevation.begin(), by_elevation.end(),
                    [&](int a, int c) { return b.vertical_deg[a] < b.vertical_deg[c]; });
   b.ring.resize(by_elevation.size());
-  for (size_t r = 0; r < by_elevation.size(); ++r) b.ring[by_elevation[r]] = static_cast<uint16_t>(r);
+  for (size_t r = 0; r < by_elevation.size(); ++r)
+    b.ring[by_elevation[r]] = static_cast<uint16_t>(r);
   return b;
 }
 
@@ -320,8 +323,9 @@ SpinningOutput simulate_spinning(const SpinningSimOptions& o) {
   SpinningOutput out;
   out.beams = spinning_beams(o);
   const Caster caster(o, out.beams);
-  const int threads = o.threads > 0 ? o.threads
-                                    : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  const int threads =
+      o.threads > 0 ? o.threads
+                    : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   std::vector<RayResult> grid(static_cast<size_t>(out.beams.columns) * caster.lasers());
   out.frames.reserve(o.frames);
   for (int k = 0; k < o.frames; ++k)
