@@ -40,7 +40,8 @@ def _data_dir() -> Path:
 def make_kitti(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:
     out = tmp / f"kitti_{beams}"
     r = sim.simulate_sequence(out, format="kitti", beams=beams, frames=frames, **drive)
-    return out / "velodyne", evaluation.read_tum(r["tum"])
+    stamps, poses = evaluation.read_tum(r["tum"])
+    return out / "velodyne", (stamps - stamps[0], poses)  # times.txt counts from the first scan
 
 
 def make_bag(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:

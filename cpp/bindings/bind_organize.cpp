@@ -29,10 +29,8 @@ const int32_t* placement(const std::optional<nb::ndarray<nb::ro>>& a, size_t n, 
   return static_cast<const int32_t*>(a->data());
 }
 
-nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>> vertical_deg,
-                     int rings, int columns, double split_deg,
-                     std::optional<nb::ndarray<nb::ro>> ring,
-                     std::optional<nb::ndarray<nb::ro>> column) {
+// The (N, 3) float32 C-contiguous points of an array, or a lidarnn::Error saying what is wrong.
+size_t check_points(const nb::ndarray<nb::ro>& xyz) {
   if (xyz.device_type() != nb::device::cpu::value) {
     throw lidarnn::Error("organize: xyz must be a CPU array");
   }
@@ -47,8 +45,52 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
   if ((n > 0 && xyz.stride(1) != 1) || (n > 1 && xyz.stride(0) != 3)) {
     throw lidarnn::Error("organize: xyz must be C-contiguous");
   }
+  return n;
+}
+
+template <class T>
+nb::ndarray<nb::numpy, T, nb::shape<-1>> to_numpy(std::vector<T>&& v) {
+  auto* owned = new std::vector<T>(std::move(v));
+  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+  return nb::ndarray<nb::numpy, T, nb::shape<-1>>(owned->data(), {owned->size()}, owner);
+}
+
+nb::dict rows_from_laser_order_py(nb::ndarray<nb::ro> xyz, const std::vector<double>& row_deg) {
+  const size_t n = check_points(xyz);
+  lidarnn::LaserOrder order;
+  {
+    nb::gil_scoped_release unlocked;
+    order = lidarnn::rows_from_laser_order(static_cast<const float*>(xyz.data()), n, row_deg);
+  }
+  nb::dict out;
+  out["median_deg"] = to_numpy(std::move(order.median_deg));
+  out["row"] = order.row.empty() ? nb::none() : nb::cast(to_numpy(std::move(order.row)));
+  return out;
+}
+
+nb::ndarray<nb::numpy, int64_t, nb::shape<-1>> azimuth_stamps_py(nb::ndarray<nb::ro> xyz,
+                                                                 int64_t start_ns,
+                                                                 int64_t period_ns) {
+  const size_t n = check_points(xyz);
+  if (period_ns <= 0) throw lidarnn::Error("azimuth_stamps: period_ns must be > 0");
+  std::vector<int64_t> stamps;
+  {
+    nb::gil_scoped_release unlocked;
+    stamps = lidarnn::azimuth_stamps(static_cast<const float*>(xyz.data()), n, start_ns, period_ns);
+  }
+  return to_numpy(std::move(stamps));
+}
+
+nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>> vertical_deg,
+                     int rings, int columns, double split_deg,
+                     std::optional<nb::ndarray<nb::ro>> ring,
+                     std::optional<nb::ndarray<nb::ro>> column, bool laser_order,
+                     int64_t azimuth_period_ns, int64_t azimuth_start_ns) {
+  const size_t n = check_points(xyz);
+  if (azimuth_period_ns < 0) throw lidarnn::Error("organize: azimuth_period_ns must be >= 0");
   const std::vector<double> angles = vertical_deg.value_or(std::vector<double>{});
-  const lidarnn::PointPlacement given{placement(ring, n, "ring"), placement(column, n, "column")};
+  const lidarnn::PointPlacement given{placement(ring, n, "ring"), placement(column, n, "column"),
+                                      laser_order, azimuth_period_ns, azimuth_start_ns};
 
   auto* res = new lidarnn::OrganizeResult();
   nb::capsule owner(res, [](void* p) noexcept { delete static_cast<lidarnn::OrganizeResult*>(p); });
@@ -71,6 +113,12 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
   out["columns"] = res->columns;
   out["collisions"] = res->collisions;
   out["dropped"] = res->dropped;
+  out["invalid"] = res->invalid;
+  out["laser_order"] = res->laser_order;
+  out["stamp_ns"] = res->stamp_ns.empty()
+                        ? nb::none()
+                        : nb::cast(nb::ndarray<nb::numpy, int64_t, nb::shape<-1, -1>>(
+                              res->stamp_ns.data(), {r, c}, owner));
   return out;
 }
 
@@ -78,6 +126,12 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
 
 void bind_organize(nb::module_& m) {
   m.attr("organize_max_cells") = lidarnn::kMaxOrganizeCells;
+  m.def("rows_from_laser_order", &rows_from_laser_order_py, nb::arg("xyz"), nb::arg("row_deg"),
+        "Rows of a scan stored laser after laser (KITTI): dict row (int32 (N,), or None when "
+        "the points are not in laser order), median_deg (per laser).");
+  m.def("azimuth_stamps", &azimuth_stamps_py, nb::arg("xyz"), nb::arg("start_ns"),
+        nb::arg("period_ns"),
+        "int64 (N,) per-point times from the clockwise azimuth over one period.");
   m.def("estimate_vertical_deg",
         [](const std::vector<double>& elevation_deg, int rings) {
           if (rings < 0) throw lidarnn::Error("rings must be >= 0, got " + std::to_string(rings));
@@ -90,8 +144,11 @@ void bind_organize(nb::module_& m) {
   m.def("organize", &organize_py, nb::arg("xyz"), nb::arg("vertical_deg").none(),
         nb::arg("rings"), nb::arg("columns"), nb::arg("split_deg"),
         nb::arg("ring").none() = nb::none(), nb::arg("column").none() = nb::none(),
+        nb::arg("laser_order") = false, nb::arg("azimuth_period_ns") = 0,
+        nb::arg("azimuth_start_ns") = 0,
         "Project an (N, 3) float32 cloud onto a rings x columns grid (ring, column: int32 (N,) "
-        "placement from the data, or None). Returns a dict: xyz "
+        "placement from the data, or None; laser_order: rows from it; azimuth_period_ns > 0: "
+        "stamp_ns per cell from the azimuth). Returns a dict: xyz "
         "(R, C, 3) float32, valid (R, C) uint8, source_index (R, C) int32 (-1 empty), "
         "vertical_deg (R,), rings, columns, collisions, dropped.");
 }

@@ -26,6 +26,7 @@ import numpy as np
 from . import _core, formats
 from ._checks import integer, real
 from .frame import Frame
+from .organize import _intensity_u8
 
 #: Scan files a folder or glob may hold, read by lidarnn.formats.read_points.
 CLOUD_SUFFIXES = (".bin", ".pcd", ".ply", ".npy")
@@ -270,27 +271,6 @@ def _usable(xyz: np.ndarray) -> np.ndarray:
 # ---- rings from the data --------------------------------------------------------------------
 
 
-def order_rings(azimuth_deg: np.ndarray) -> Optional[np.ndarray]:
-    """Laser of each point of a scan stored laser after laser (KITTI): each laser sweeps once
-    around, so the azimuth wraps once per laser; a point belongs to the laser of the wraps
-    before it, less one while it has not yet come back to where the scan started. None when
-    the points are not in laser order (fewer than 8 wraps, short lasers, or no steady sweep)."""
-    n = azimuth_deg.size
-    if n < _MIN_ORDER_RINGS * _MIN_RING_POINTS:
-        return None
-    step = np.diff(azimuth_deg)
-    small = np.abs(step) < 5.0
-    if small.mean() < 0.9:
-        return None  # shuffled or resampled points
-    sense = 1.0 if np.median(step[small]) >= 0 else -1.0
-    u = np.mod(sense * azimuth_deg, 360.0)  # grows along each sweep
-    wraps = np.concatenate([[0], np.cumsum(np.diff(u) < -180.0)])
-    if not (_MIN_ORDER_RINGS - 1 <= wraps[-1] <= 1024) or n / (wraps[-1] + 1) < _MIN_RING_POINTS:
-        return None
-    ring = wraps - (u < u[0]).astype(np.int64)
-    return np.maximum(ring, 0).astype(np.int64)
-
-
 def _ring_medians(ring: np.ndarray, elevation: np.ndarray, rings: int) -> np.ndarray:
     """Median elevation of each ring value 0..rings-1 (NaN where a ring has no point)."""
     out = np.full(rings, np.nan)
@@ -367,24 +347,24 @@ class Grid:
                 "vertical_deg": [round(float(v), 4) for v in self.vertical_deg],
                 "split_deg": self.split_deg}
 
-    def rows_of(self, cloud: Cloud, elevation: np.ndarray,
-                azimuth: np.ndarray) -> Optional[np.ndarray]:
-        """int32 row of every point (-1: none), or None for the nearest-angle rule in C++."""
+    def rows_of(self, cloud: Cloud, xyz: np.ndarray) -> Optional[np.ndarray]:
+        """int32 row of every point (-1: none), or None for a rule organize applies in C++
+        (the nearest angle; the laser order, with ``laser_order``)."""
         if self.ring_source == "field":
             values = np.asarray(cloud.fields[self.ring_field]).astype(np.int64)
             inside = (values >= 0) & (values < self.ring_rows.size)
             return np.where(inside, self.ring_rows[np.clip(values, 0, self.ring_rows.size - 1)],
                             -1).astype(np.int32)
-        if self.ring_source == "order":
-            ring = order_rings(azimuth)
-            if ring is None:
-                return np.full(azimuth.size, -1, np.int32)  # counted as dropped by organize
-            usable = _usable(cloud.xyz)
-            medians = _ring_medians(ring[usable], elevation[usable], int(ring.max()) + 1)
-            rows = np.abs(medians[:, None] - self.vertical_deg[None, :])
-            to_row = np.where(np.isnan(medians), -1, np.argmin(np.nan_to_num(rows, nan=1e9), 1))
-            return to_row[ring].astype(np.int32)
         return None
+
+    def placement(self, cloud: Cloud, xyz: np.ndarray) -> dict:
+        """The keyword arguments of _core.organize placing this cloud's points on the grid."""
+        cols = None
+        if self.column_field:
+            cols = np.asarray(cloud.fields["column"]).astype(np.int32)
+        # laser order: a cloud not in it (another writer, a damaged scan) places no point, counted
+        return {"ring": self.rows_of(cloud, xyz), "column": cols,
+                "laser_order": self.ring_source == "order"}
 
 
 def _ring_field_name(fields: dict) -> str:
@@ -452,23 +432,23 @@ def _grid_from_ring_field(clouds: list[Cloud], name: str, split_deg: float,
 
 def _grid_from_order(clouds: list[Cloud], split_deg: float) -> Optional[Grid]:
     """Rows from the laser order of the first cloud, each laser at its median elevation; None
-    unless the order shows lasers whose median elevations all differ."""
-    c = clouds[0] if clouds else None
-    if c is None:
+    unless the order shows lasers at distinct elevations, most points nearer their own laser's
+    than any other's (a merged cloud repeats each laser at almost the same elevation)."""
+    if not clouds:
         return None
-    elevation, azimuth = _polar_deg(c.xyz)
-    ring = order_rings(azimuth)
-    if ring is None:
+    xyz = np.ascontiguousarray(clouds[0].xyz, dtype=np.float32)
+    order = _core.rows_from_laser_order(xyz, [])
+    if order["row"] is None:
         return None
-    ok = _usable(c.xyz)
-    medians = _ring_medians(ring[ok], elevation[ok], int(ring.max()) + 1)
+    medians = np.asarray(order["median_deg"])
     m = np.sort(medians[~np.isnan(medians)])
     if m.size < _MIN_ORDER_RINGS or np.any(np.diff(m) <= 0):
         return None  # two lasers at one elevation: not laser order after all
-    # checked against the elevations: most points lie nearer their own laser's elevation than
-    # any other's (a merged cloud repeats each laser at almost the same elevation)
-    own = np.abs(elevation[ok] - medians[ring[ok]])
-    nearest = np.abs(elevation[ok][:, None] - m[None, :]).min(axis=1) if m.size <= 256 else own
+    ok = _usable(xyz) & (order["row"] >= 0)
+    elevation = _polar_deg(xyz[ok])[0]
+    own = np.abs(elevation - medians[order["row"][ok]])
+    hi = np.clip(np.searchsorted(m, elevation), 1, m.size - 1)
+    nearest = np.minimum(np.abs(elevation - m[hi - 1]), np.abs(elevation - m[hi]))
     if np.mean(own <= nearest + 1e-9) < 0.5:
         return None
     return Grid(m, 0, split_deg, "order")
@@ -496,9 +476,8 @@ def _fit_columns(cloud: Cloud, grid: Grid) -> int:
     firing step, widened while points collide; the fewest columns under 1 % collisions when
     the points carry no firing order)."""
     xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
-    elevation, azimuth = _polar_deg(xyz)
-    rows = grid.rows_of(cloud, elevation, azimuth)
-    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, 0, grid.split_deg, rows, None)
+    place = {**grid.placement(cloud, xyz), "column": None}
+    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, 0, grid.split_deg, **place)
     return int(res["columns"])
 
 
@@ -509,34 +488,32 @@ def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
     """One cloud on the sequence grid, as a Frame; meta counts what found no cell."""
     xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
     n = len(xyz)
-    usable = _usable(xyz)
-    elevation, azimuth = _polar_deg(xyz)
-    rows = grid.rows_of(cloud, elevation, azimuth)
-    cols = None
-    if grid.column_field:
-        cols = np.asarray(cloud.fields["column"]).astype(np.int32)
+    stamps = point_stamps_ns(cloud.fields, cloud.stamp_ns)
+    # a spinning sensor's cloud without times gets them from the azimuth (not a ring-less one)
+    from_azimuth = stamps is None and grid.ring_source != "uniform"
     res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, grid.columns, grid.split_deg,
-                         rows, cols)
+                         **grid.placement(cloud, xyz),
+                         azimuth_period_ns=period_ns if from_azimuth else 0,
+                         azimuth_start_ns=cloud.stamp_ns)
     src = res["source_index"]
     filled = src >= 0
-    stamps = point_stamps_ns(cloud.fields, cloud.stamp_ns)
-    time_source = "field" if stamps is not None else ""
-    if stamps is None and grid.ring_source != "uniform":
-        stamps = _azimuth_stamps(azimuth, cloud.stamp_ns, period_ns)
-        time_source = "azimuth"
+    placed_from = src[filled]
+    time_source = "field" if stamps is not None else "azimuth" if from_azimuth else ""
     start = cloud.stamp_ns
-    if stamps is not None and not cloud.stamp_ns:
-        start = int(stamps[usable].min()) if usable.any() else 0
-    grid_stamp = np.zeros(src.shape, np.int64)
-    if stamps is not None:
-        grid_stamp[filled] = stamps[src[filled]]
+    if from_azimuth:
+        grid_stamp = res["stamp_ns"]
+    else:
+        grid_stamp = np.zeros(src.shape, np.int64)
+        if stamps is not None:
+            grid_stamp[filled] = stamps[placed_from]
+    if stamps is not None and not start and placed_from.size:
+        start = int(grid_stamp[filled].min())
     grid_intensity = np.zeros(src.shape, np.uint8)
     values = _intensity(cloud.fields)
     if values is not None:
-        from .organize import _intensity_u8
-        grid_intensity[filled] = _intensity_u8(values, n)[src[filled]]
-    invalid = int(n - np.count_nonzero(usable))
-    placed = int(np.count_nonzero(filled))
+        grid_intensity[filled] = _intensity_u8(np.asarray(values)[placed_from], placed_from.size)
+    invalid = int(res["invalid"])
+    placed = int(placed_from.size)
     meta = {"complete": True, "stamp_ns": int(start), "end_stamp_ns": int(start + period_ns),
             "source": cloud.name, "points_in": n, "points_invalid": invalid,
             "points_dropped": int(n - invalid - placed), "collisions": int(res["collisions"]),
@@ -544,20 +521,8 @@ def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
     return Frame(xyz=res["xyz"], valid=res["valid"].view(bool), intensity=grid_intensity,
                  stamp_ns=grid_stamp, sensor="organized", index=index,
                  vertical_deg=np.asarray(grid.vertical_deg, np.float64),
-                 stamp_source="sensor" if stamps is not None else "none",
+                 stamp_source="sensor" if time_source else "none",
                  split_deg=grid.split_deg, column_step_deg=360.0 / grid.columns, meta=meta)
-
-
-def _azimuth_stamps(azimuth: np.ndarray, start_ns: int, period_ns: int) -> Optional[np.ndarray]:
-    """Per-point times of a spinning sensor's cloud that has none (as KISS-ICP does for KITTI):
-    the share of the sweep from the first point's azimuth, clockwise, times the period."""
-    if azimuth.size == 0:
-        return None
-    first = azimuth[np.isfinite(azimuth)][:1]
-    if first.size == 0:
-        return None
-    frac = np.nan_to_num(np.mod(azimuth - first[0], 360.0) / 360.0)  # NaN points: never placed
-    return start_ns + np.rint(frac * period_ns).astype(np.int64)
 
 
 # ---- the stream -----------------------------------------------------------------------------

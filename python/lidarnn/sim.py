@@ -153,7 +153,7 @@ def _write_poses(out: Path, format: str, stamps_ns: np.ndarray, poses_w: np.ndar
                  tum_path: Optional[str | os.PathLike]) -> dict:
     """poses_tum.txt (and tum_path); for KITTI also poses.txt (relative to the first scan) and
     times.txt."""
-    from .pipeline import write_trajectory
+    from .evaluation import write_trajectory
     tum = out / "poses_tum.txt"
     write_trajectory(tum, stamps_ns, poses_w, "tum")
     if tum_path:

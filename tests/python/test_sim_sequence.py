@@ -12,7 +12,7 @@ import pytest
 
 import lidarnn
 from lidarnn import formats, sim
-from lidarnn.pipeline import read_tum
+from lidarnn.evaluation import read_tum
 
 # A moving, turning, swaying sensor: every frame is skewed, and the sway makes the skew show in z.
 DRIVE = dict(speed_mps=12.0, yaw_rate_dps=25.0, wobble_deg=2.0, seed=7)

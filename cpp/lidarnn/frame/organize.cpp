@@ -32,20 +32,26 @@ struct Polar {
 };
 
 double wrap360(double deg) {
-  double r = std::fmod(deg, 360.0);
+  // angles here lie within a turn or two of [0, 360): fmod (slow) only past that
+  double r = deg >= -360.0 && deg < 720.0 ? (deg < 0.0 ? deg + 360.0 : deg >= 360.0 ? deg - 360.0 : deg)
+                                          : std::fmod(deg, 360.0);
   if (r < 0.0) r += 360.0;
   return r >= 360.0 ? 0.0 : r;  // -1e-17 + 360 rounds to 360
 }
 
-// Index of the nearest angle (ties: lower), or -1 further than half the local spacing.
-int nearest_ring(const std::vector<double>& v, double el) {
+// Index of the nearest angle (ties: lower), or -1 further than half the local spacing; hi is
+// lower_bound(v, el).
+int nearest_ring(const std::vector<double>& v, double el, size_t hi) {
   const size_t r = v.size();
   if (r == 0) return -1;
   if (r == 1) return 0;
-  const size_t hi = static_cast<size_t>(std::lower_bound(v.begin(), v.end(), el) - v.begin());
   if (hi == 0) return v[0] - el <= 0.5 * (v[1] - v[0]) ? 0 : -1;
   if (hi == r) return el - v[r - 1] <= 0.5 * (v[r - 1] - v[r - 2]) ? static_cast<int>(r - 1) : -1;
   return static_cast<int>(el - v[hi - 1] <= v[hi] - el ? hi - 1 : hi);
+}
+
+int nearest_ring(const std::vector<double>& v, double el) {
+  return nearest_ring(v, el, static_cast<size_t>(std::lower_bound(v.begin(), v.end(), el) - v.begin()));
 }
 
 struct Placement {
@@ -168,6 +174,124 @@ int max_columns_for(int rings) {
   return static_cast<int>(std::min<size_t>(kMaxOrganizeColumns, std::max<size_t>(fit, 1)));
 }
 
+constexpr int kMinOrderLasers = 8;
+constexpr size_t kMinLaserPoints = 100;
+constexpr int kMaxOrderWraps = 1024;
+
+// atan2 within 2.5e-7 rad (1.4e-5 deg, far below a ring spacing or a column of 0.1 deg) at a
+// fraction of libm's cost, which was half the time of projecting a 120,000-point scan: atan on
+// [0, 1] by a degree-13 odd polynomial (least-squares fit with error weighting), then octants.
+double fast_atan2(double y, double x) {
+  const double ax = std::fabs(x), ay = std::fabs(y);
+  const double hi = std::max(ax, ay), lo = std::min(ax, ay);
+  if (hi == 0.0) return 0.0;
+  const double a = lo / hi, s = a * a;
+  double r = a * (0.999996117133194 +
+                  s * (-0.33317387361727596 +
+                       s * (0.19807998027669904 +
+                            s * (-0.1323405931713908 +
+                                 s * (0.0796370828007231 +
+                                      s * (-0.03361605950650594 + s * 0.006815761401447046))))));
+  if (ay > ax) r = 1.5707963267948966 - r;
+  if (x < 0.0) r = 3.141592653589793 - r;
+  return y < 0.0 ? -r : r;
+}
+
+// Usable points (finite, not at the origin) with their elevation and clockwise azimuth, in
+// input order; `invalid` counts the others.
+std::vector<Polar> polar_points(const float* xyz, size_t n, int64_t& invalid) {
+  std::vector<Polar> pts;
+  pts.reserve(n);
+  for (size_t i = 0; i < n; ++i) {
+    const double x = xyz[3 * i], y = xyz[3 * i + 1], z = xyz[3 * i + 2];
+    const double rho = std::sqrt(x * x + y * y);  // floats: no overflow, hypot's care not needed
+    if (!std::isfinite(rho) || !std::isfinite(z) || (rho == 0.0 && z == 0.0)) {
+      ++invalid;
+      continue;
+    }
+    pts.push_back({static_cast<int32_t>(i), fast_atan2(z, rho) * kRadToDeg,
+                   wrap360(fast_atan2(-y, x) * kRadToDeg)});
+  }
+  return pts;
+}
+
+// The laser of every point by its azimuth wraps (rows_from_laser_order), or empty when the
+// azimuth does not sweep steadily.
+std::vector<int32_t> lasers_by_wraps(const std::vector<Polar>& pts) {
+  const size_t n = pts.size();
+  if (n < kMinOrderLasers * kMinLaserPoints) return {};
+  size_t small = 0, forward = 0;
+  for (size_t i = 1; i < n; ++i) {
+    const double d = pts[i].azimuth_deg - pts[i - 1].azimuth_deg;
+    if (std::fabs(d) < 5.0) ++small, forward += d >= 0.0;
+  }
+  if (10 * small < 9 * (n - 1)) return {};  // shuffled or resampled points
+  const double sense = 2 * forward >= small ? 1.0 : -1.0;
+  const double first = wrap360(sense * pts[0].azimuth_deg);
+  double last = first;
+  int32_t wraps = 0;
+  std::vector<int32_t> laser(n);
+  for (size_t i = 0; i < n; ++i) {
+    const double u = wrap360(sense * pts[i].azimuth_deg);  // grows along each sweep
+    if (u - last < -180.0 && ++wraps > kMaxOrderWraps) return {};
+    last = u;
+    laser[i] = std::max(0, wraps - (u < first ? 1 : 0));
+  }
+  if (wraps + 1 < kMinOrderLasers || n / static_cast<size_t>(wraps + 1) < kMinLaserPoints) return {};
+  return laser;
+}
+
+// Each laser's median elevation, and its row: the nearest of row_deg (empty: its own index).
+LaserOrder laser_rows(const std::vector<Polar>& pts, const std::vector<int32_t>& laser,
+                      const std::vector<double>& row_deg) {
+  LaserOrder out;
+  const int32_t lasers = *std::max_element(laser.begin(), laser.end()) + 1;
+  std::vector<std::vector<double>> elevations(static_cast<size_t>(lasers));
+  for (size_t i = 0; i < pts.size(); ++i) {
+    elevations[static_cast<size_t>(laser[i])].push_back(pts[i].elevation_deg);
+  }
+  out.median_deg.assign(static_cast<size_t>(lasers), kNaN);
+  std::vector<int32_t> row_of_laser(static_cast<size_t>(lasers), -1);
+  for (size_t k = 0; k < elevations.size(); ++k) {
+    auto& e = elevations[k];
+    if (e.empty()) continue;
+    const auto mid = e.begin() + static_cast<std::ptrdiff_t>(e.size() / 2);
+    std::nth_element(e.begin(), mid, e.end());
+    out.median_deg[k] = *mid;
+    if (row_deg.empty()) {
+      row_of_laser[k] = static_cast<int32_t>(k);
+      continue;
+    }
+    double best = std::numeric_limits<double>::infinity();
+    for (size_t r = 0; r < row_deg.size(); ++r) {
+      const double d = std::fabs(row_deg[r] - *mid);
+      if (d < best) best = d, row_of_laser[k] = static_cast<int32_t>(r);
+    }
+  }
+  out.row.resize(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) out.row[i] = row_of_laser[static_cast<size_t>(laser[i])];
+  return out;
+}
+
+// Per cell, the time of its point from the azimuth: the clockwise share of the sweep from the
+// first usable point's azimuth, times the period.
+std::vector<int64_t> cell_stamps(const std::vector<Polar>& pts, const OrganizeResult& res,
+                                 const PointPlacement& given) {
+  std::vector<int64_t> out(res.source_index.size(), 0);
+  if (pts.empty()) return out;
+  std::vector<double> azimuth_of_input(static_cast<size_t>(pts.back().index) + 1, 0.0);
+  for (const Polar& p : pts) azimuth_of_input[static_cast<size_t>(p.index)] = p.azimuth_deg;
+  const double first = pts.front().azimuth_deg;
+  const double period = static_cast<double>(given.azimuth_period_ns);
+  for (size_t cell = 0; cell < out.size(); ++cell) {
+    const int32_t src = res.source_index[cell];
+    if (src < 0) continue;
+    out[cell] = given.azimuth_start_ns +
+                std::llround(wrap360(azimuth_of_input[static_cast<size_t>(src)] - first) / 360.0 * period);
+  }
+  return out;
+}
+
 }  // namespace
 
 // Vertical angles from the elevation histogram (0.05 deg bins, smoothed with [1 2 1]):
@@ -274,26 +398,28 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   }
   std::vector<double> angles = vertical_deg;
   // given rows keep their order (the caller's); angles to project onto must ascend
-  if (given.ring == nullptr) std::sort(angles.begin(), angles.end());
+  const bool rows_given = given.ring != nullptr || given.laser_order;
+  if (!rows_given) std::sort(angles.begin(), angles.end());
   for (size_t i = 0; i < angles.size(); ++i) {
     if (!std::isfinite(angles[i])) throw Error("organize: vertical angles must be finite");
-    if (given.ring == nullptr && i > 0 && angles[i] == angles[i - 1]) {
+    if (!rows_given && i > 0 && angles[i] == angles[i - 1]) {
       throw Error("organize: vertical angle " + std::to_string(angles[i]) + " deg given twice");
     }
   }
 
+  if (given.laser_order && (vertical_deg.empty() || given.ring != nullptr)) {
+    throw Error("organize: rows from the laser order need the rows' vertical angles, and no "
+                "ring per point");
+  }
   OrganizeResult res;
-  std::vector<Polar> pts;
-  pts.reserve(n);
-  for (size_t i = 0; i < n; ++i) {
-    const double x = xyz[3 * i], y = xyz[3 * i + 1], z = xyz[3 * i + 2];
-    const double rho = std::hypot(x, y);
-    if (!std::isfinite(rho) || !std::isfinite(z) || (rho == 0.0 && z == 0.0)) {
-      ++res.dropped;
-      continue;
-    }
-    pts.push_back({static_cast<int32_t>(i), std::atan2(z, rho) * kRadToDeg,
-                   wrap360(std::atan2(-y, x) * kRadToDeg)});
+  std::vector<Polar> pts = polar_points(xyz, n, res.invalid);
+  res.dropped = res.invalid;
+  std::vector<int32_t> order_rows;
+  if (given.laser_order) {
+    const std::vector<int32_t> laser = lasers_by_wraps(pts);
+    res.laser_order = !laser.empty();
+    order_rows = laser.empty() ? std::vector<int32_t>(pts.size(), -1)
+                               : laser_rows(pts, laser, vertical_deg).row;
   }
 
   if (angles.empty()) {
@@ -309,8 +435,8 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   std::vector<int> ring_of(pts.size());
   int64_t placed = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
-    if (given.ring != nullptr) {
-      const int32_t r = given.ring[pts[i].index];
+    if (given.ring != nullptr || given.laser_order) {
+      const int32_t r = given.laser_order ? order_rows[i] : given.ring[pts[i].index];
       ring_of[i] = r >= 0 && r < res.rings ? r : -1;
     } else {
       ring_of[i] = nearest_ring(res.vertical_deg, pts[i].elevation_deg);
@@ -362,7 +488,33 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
     res.valid[cell] = 1;
     std::copy_n(xyz + 3 * static_cast<size_t>(src), 3, res.xyz_m.data() + 3 * cell);
   }
+  if (given.azimuth_period_ns > 0) res.stamp_ns = cell_stamps(pts, res, given);
   return res;
+}
+
+LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg) {
+  int64_t invalid = 0;
+  const std::vector<Polar> pts = polar_points(xyz, n, invalid);
+  const std::vector<int32_t> laser = lasers_by_wraps(pts);
+  if (laser.empty()) return {};
+  LaserOrder by_point = laser_rows(pts, laser, row_deg);
+  LaserOrder out{std::vector<int32_t>(n, -1), std::move(by_point.median_deg)};
+  for (size_t i = 0; i < pts.size(); ++i) out.row[static_cast<size_t>(pts[i].index)] = by_point.row[i];
+  return out;
+}
+
+std::vector<int64_t> azimuth_stamps(const float* xyz, size_t n, int64_t start_ns,
+                                    int64_t period_ns) {
+  int64_t invalid = 0;
+  const std::vector<Polar> pts = polar_points(xyz, n, invalid);
+  std::vector<int64_t> out(n, 0);
+  if (pts.empty()) return out;
+  const double first = pts.front().azimuth_deg;
+  for (const Polar& p : pts) {
+    out[static_cast<size_t>(p.index)] =
+        start_ns + std::llround(wrap360(p.azimuth_deg - first) / 360.0 * static_cast<double>(period_ns));
+  }
+  return out;
 }
 
 }  // namespace lidarnn

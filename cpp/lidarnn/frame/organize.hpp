@@ -44,6 +44,9 @@ struct OrganizeResult {
   std::vector<int32_t> source_index;    ///< input point of each cell, -1 where empty
   int64_t collisions = 0;               ///< points that lost their cell to a better-centred one
   int64_t dropped = 0;                  ///< NaN/inf/zero-range or outside the ring range
+  int64_t invalid = 0;                  ///< of those, NaN/inf/zero-range (no point at all)
+  std::vector<int64_t> stamp_ns;        ///< per cell, with PointPlacement::azimuth_period_ns
+  bool laser_order = false;             ///< PointPlacement::laser_order found the lasers
   std::vector<double> vertical_deg;     ///< per ring, ascending
 };
 
@@ -53,6 +56,12 @@ struct PointPlacement {
   const int32_t* ring = nullptr;
   /// Column of each point; needs columns > 0.
   const int32_t* column = nullptr;
+  /// Rows from the laser order (rows_from_laser_order's rule) onto vertical_deg; a cloud not in
+  /// laser order places no point (all counted in dropped).
+  bool laser_order = false;
+  /// > 0: OrganizeResult::stamp_ns per cell from its point's azimuth (azimuth_stamps' rule).
+  int64_t azimuth_period_ns = 0;
+  int64_t azimuth_start_ns = 0;
 };
 
 /// Projects n points (xyz: 3 floats each, metres). vertical_deg empty: estimate `rings` angles
@@ -63,6 +72,25 @@ struct PointPlacement {
 OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
                         int rings, int columns, double split_deg = 0.0,
                         const PointPlacement& given = {});
+
+/// Rows of the points of a scan stored laser after laser (a KITTI scan): each laser sweeps
+/// once around, so the azimuth wraps once per laser. A point belongs to the laser of the wraps
+/// before it, less one while it has not yet come back to where the scan started; each laser goes
+/// to the row of `row_deg` nearest its median elevation (row_deg empty: the laser's own index).
+struct LaserOrder {
+  std::vector<int32_t> row;            ///< per point; empty when the points are not in laser order
+  std::vector<double> median_deg;      ///< per laser: its points' median elevation (NaN: none)
+};
+
+/// Laser order needs at least 8 lasers of 100 points, nine in ten consecutive steps under 5 deg
+/// and at most 1024 wraps; otherwise `row` is empty.
+LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg);
+
+/// Per-point times of a spinning sensor's cloud that carries none: the clockwise share of the
+/// sweep from the first usable point's azimuth, times the period, after start_ns (0 where a point
+/// is unusable).
+std::vector<int64_t> azimuth_stamps(const float* xyz, size_t n, int64_t start_ns,
+                                    int64_t period_ns);
 
 /// The estimators on their own (also used by organize). elevation_deg: one per usable point.
 /// rings == 0: count the clear peaks. Returns ascending angles, possibly fewer than `rings`.
