@@ -3,13 +3,15 @@
 
 Simulated 16/32/64/128-beam drives written as KITTI folders (laser order, no ring field) and as
 PointCloud2 bags (velodyne_pointcloud layout, firing order, ring and time), and the real garage
-HDL-32 PCD folder (static). Each side reads the files itself, one thread each:
+HDL-32 PCD folder (static). Each side reads the files itself; frame rate = frames / wall time of
+the whole run:
   * lidarnn as its users call it: ``pipeline.run(path)`` (what ``lidarnn odometry PATH`` runs):
-    reading, organizing onto the sequence grid, deskew, matching; a frame's time is from asking
-    the stream for it to its pose (the per-stage split is in the row);
+    reading, organizing onto the sequence grid, deskew, matching; one thread (read_ahead 0) and
+    with the reader thread of the CLI (read_ahead 2: two threads); the per-stage split is in
+    the row (decode = reading + organizing);
   * KISS-ICP's own pipeline parts: its dataloader (``GenericDataset`` for folders,
-    ``RosbagDataset`` for bags) and ``KissICP`` with its default config (``load_config(None)``,
-    one thread), a frame timed from reading to ``register_frame``'s return.
+    ``RosbagDataset`` for bags) and ``KissICP`` with its default config (``load_config(None)``)
+    on one thread and on every core (its default).
 Accuracy: evo-style APE (rmse after SE(3) alignment) and RPE per frame (lidarnn.evaluation).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/sequences.py -o bench/results/sequences.json
@@ -59,16 +61,17 @@ def make_bag(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:
     return out, (stamps, sim.poses_at(stamps, beams=beams, **drive))
 
 
-def run_lidarnn(path: Path) -> dict:
-    r = pipeline.run(path)
-    ms = [sum(x.ms.values()) for x in r.results]  # decode (read + organize) + the stages
+def run_lidarnn(path: Path, read_ahead: int) -> dict:
+    """pipeline.run as ``lidarnn odometry`` calls it: read_ahead 2 lets a reader thread read
+    and organize the next frame while this one is matched; 0 does one after the other."""
+    r = pipeline.run(path, read_ahead=read_ahead)
     table = r.stage_table()
-    return {"stamps": r.stamps_ns, "poses": r.poses, "ms": ms, "flagged": sum(r.flag_counts().values()),
-            "stages_ms": {k: v["median"] for k, v in table.items()},
-            "grid": getattr(r, "grid", None)}
+    return {"stamps": r.stamps_ns, "poses": r.poses, "wall_s": r.wall_s,
+            "frames": len(r.results), "flagged": sum(r.flag_counts().values()),
+            "stages_ms": {k: v["median"] for k, v in table.items()}}
 
 
-def run_kiss(path: Path, topic: str | None = None) -> dict:
+def run_kiss(path: Path, topic: str | None, threads: int) -> dict:
     from kiss_icp.config import load_config
     from kiss_icp.kiss_icp import KissICP
     if topic is None:
@@ -78,16 +81,15 @@ def run_kiss(path: Path, topic: str | None = None) -> dict:
         from kiss_icp.datasets.rosbag import RosbagDataset
         data = RosbagDataset(path, topic)
     cfg = load_config(None)
-    cfg.registration.max_num_threads = 1
+    cfg.registration.max_num_threads = threads  # 0: every core (its default)
     kiss = KissICP(cfg)
-    poses, ms = [], []
+    poses = []
+    t = time.perf_counter()
     for idx in range(len(data)):
-        t = time.perf_counter()
         frame, timestamps = data[idx]
         kiss.register_frame(frame, timestamps)
-        ms.append((time.perf_counter() - t) * 1e3)
         poses.append(np.array(kiss.last_pose))
-    return {"poses": np.array(poses), "ms": ms}
+    return {"poses": np.array(poses), "wall_s": time.perf_counter() - t, "frames": len(data)}
 
 
 def _accuracy(stamps, poses, truth) -> dict:
@@ -96,29 +98,36 @@ def _accuracy(stamps, poses, truth) -> dict:
             "rpe_deg": acc["rpe_deg"]["rmse"], "path_m": acc["path_m"]}
 
 
-def workload(name: str, path: Path, truth, topic: str | None, frames: int) -> list[dict]:
+def workload(name: str, path: Path, truth, topic: str | None) -> list[dict]:
+    """lidarnn with and without read-ahead, KISS-ICP on one thread and on every core; frame rate
+    = frames / wall time of the whole run (reading included), ratios against KISS-ICP's."""
     rows = []
-    ours = run_lidarnn(path)
-    acc = _accuracy(ours["stamps"], ours["poses"], truth)
-    rows.append({"workload": name, "peer": "lidarnn", "frames": len(ours["ms"]),
-                 "ms_per_frame_median": float(np.median(ours["ms"][1:])),
-                 "flagged": ours["flagged"], "stages_ms_median": ours["stages_ms"], **acc})
-    try:
-        kiss = run_kiss(path, topic)
-    except ImportError as e:
-        print(f"skip kiss-icp: {e}", file=sys.stderr)
-        return rows
-    # KISS-ICP's poses are in its first frame; lidarnn's stamps pair them with the truth
-    acc = _accuracy(ours["stamps"][:len(kiss["poses"])], kiss["poses"], truth)
-    rows.append({"workload": name, "peer": "kiss-icp", "frames": len(kiss["ms"]),
-                 "ms_per_frame_median": float(np.median(kiss["ms"][1:])), **acc})
-    ratio = rows[1]["ms_per_frame_median"] / rows[0]["ms_per_frame_median"]
-    rows[0]["speedup_vs_kiss_icp"] = ratio
+    for read_ahead, threads in ((0, 1), (2, 2)):
+        ours = run_lidarnn(path, read_ahead)
+        rows.append({"workload": name, "peer": "lidarnn", "threads": threads,
+                     "read_ahead": read_ahead, "frames": ours["frames"],
+                     "fps": ours["frames"] / ours["wall_s"], "flagged": ours["flagged"],
+                     "stages_ms_median": ours["stages_ms"],
+                     **_accuracy(ours["stamps"], ours["poses"], truth)})
+    for threads, label in ((1, 1), (0, os.cpu_count())):
+        try:
+            kiss = run_kiss(path, topic, threads)
+        except ImportError as e:
+            print(f"skip kiss-icp: {e}", file=sys.stderr)
+            break
+        # KISS-ICP's poses are in its first frame; lidarnn's stamps pair them with the truth
+        rows.append({"workload": name, "peer": "kiss-icp", "threads": label,
+                     "frames": kiss["frames"], "fps": kiss["frames"] / kiss["wall_s"],
+                     **_accuracy(ours["stamps"][:kiss["frames"]], kiss["poses"], truth)})
+    kiss_fps = {r["threads"]: r["fps"] for r in rows if r["peer"] == "kiss-icp"}
     for r in rows:
-        print(f"{name:18s} {r['peer']:9s} {r['ms_per_frame_median']:8.1f} ms/frame  APE "
+        if r["peer"] == "lidarnn" and r["threads"] in kiss_fps:
+            r["fps_ratio_vs_kiss_icp_same_threads"] = r["fps"] / kiss_fps[r["threads"]]
+        if r["peer"] == "lidarnn" and 1 in kiss_fps:
+            r["fps_ratio_vs_kiss_icp_1_thread"] = r["fps"] / kiss_fps[1]
+        print(f"{name:12s} {r['peer']:8s} {r['threads']} thr {r['fps']:6.1f} frames/s  APE "
               f"{r['ape_m'] * 100:6.2f} cm  RPE {r['rpe_m'] * 100:5.2f} cm "
               f"{r['rpe_deg']:.3f} deg", file=sys.stderr)
-    print(f"{name:18s} lidarnn {ratio:.2f}x KISS-ICP's frame rate", file=sys.stderr)
     return rows
 
 
@@ -129,7 +138,7 @@ def garage() -> dict:
     r = pipeline.run(folder)
     return {"frames": len(r.results), "flagged": sum(r.flag_counts().values()),
             "max_offset_m": float(np.linalg.norm(r.poses[:, :3, 3], axis=1).max()),
-            "ms_per_frame_median": float(np.median([sum(x.ms.values()) for x in r.results][1:]))}
+            "fps": len(r.results) / r.wall_s}
 
 
 def main() -> int:
@@ -145,9 +154,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for beams in a.beams.split(","):
             path, truth = make_kitti(Path(tmp), beams, a.frames, **drive)
-            rows += workload(f"kitti-{beams}", path, truth, None, a.frames)
+            rows += workload(f"kitti-{beams}", path, truth, None)
             path, truth = make_bag(Path(tmp), beams, a.frames, **drive)
-            rows += workload(f"bag-{beams}", path, truth, "/points", a.frames)
+            rows += workload(f"bag-{beams}", path, truth, "/points")
     g = garage()
     print(f"garage (static, real): {g}", file=sys.stderr)
     out = {"machine": bench.machine(), "command": "bench/sequences.py " + " ".join(sys.argv[1:]),

@@ -110,16 +110,68 @@ class Prior:
         return None if a is None or b is None else np.linalg.inv(a) @ b
 
 
+class _ReadAhead:
+    """Frames of a stream read by a thread of their own, at most ``depth`` ahead, so that reading
+    and organizing the next frame overlap matching this one (both release the GIL in C++). Each
+    item is (frame or None at the end, seconds spent producing it); an exception in the reader
+    is raised in the consumer. Bounded in bytes by ``depth`` frames (a grid holds at most
+    lidarnn.organize.MAX_CELLS cells). ``close`` stops the reader (Ctrl-C, max_frames)."""
+
+    def __init__(self, it, depth: int):
+        import queue
+        import threading
+        self._it, self._q = it, queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._read, name="lidarnn-read-ahead", daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        import queue
+        try:
+            while not self._stop.is_set():
+                t0 = time.perf_counter()
+                frame = next(self._it, None)
+                item = (frame, time.perf_counter() - t0)
+                while not self._stop.is_set():
+                    try:
+                        self._q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if frame is None:
+                    return
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            self._q.put((e, 0.0))
+
+    def next(self):
+        import queue
+        while True:
+            try:
+                item, seconds = self._q.get(timeout=0.1)  # a timeout keeps Ctrl-C responsive
+            except queue.Empty:
+                continue
+            if isinstance(item, BaseException):
+                raise item
+            return item, seconds
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
 def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, sensor: str = "auto",
         reader_options: Optional[dict] = None, complete_only: bool = True,
         max_frames: Optional[int] = None,
         on_frame: Optional[Callable[[FrameResult], None]] = None,
-        prior: Optional[Prior] = None) -> Run:
+        prior: Optional[Prior] = None, read_ahead: int = 2) -> Run:
     """Runs the odometry over a source (a path or URI, or an open ``Stream``: a live one opened
     before its sender starts). Incomplete frames (the partial first and last revolutions, by
     default) are skipped and counted. ``prior``: each frame after the first is guessed at the
     last pose moved by the prior's motion between the two frames' stamps (``Odometry.register``'s
-    ``T_guess``); frames outside its span are predicted as without one, and counted."""
+    ``T_guess``); frames outside its span are predicted as without one, and counted.
+    ``read_ahead``: frames a reader thread may decode ahead of the matching (0: one thread,
+    reading then matching each frame in turn). A frame's ``ms["decode"]`` is what reading and
+    organizing it cost, whichever thread did it."""
     stream = (open_source(source, sensor=sensor, **(reader_options or {}))
               if isinstance(source, (str, os.PathLike)) else source)
     # the library's rule and the run's agree: partial sweeps are registered only when asked for
@@ -132,34 +184,36 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
     odom = Odometry(**config)
     out = Run()
     it = iter(stream)
-    t_start = time.perf_counter()
-    while max_frames is None or len(out.results) < max_frames:
+    ahead = _ReadAhead(it, read_ahead) if read_ahead > 0 else None
+
+    def next_frame():
+        if ahead is not None:
+            return ahead.next()
         t0 = time.perf_counter()
         frame = next(it, None)
-        t_ready = time.perf_counter()
-        if frame is None:
-            break
-        out.frames_read += 1
-        if complete_only and not frame.meta.get("complete", True):
-            out.skipped_incomplete += 1
-            continue
-        guess = None
-        if prior is not None and out.results:
-            last = out.results[-1]
-            delta = prior.motion(last.stamp_ns, frame_stamp_ns(frame))
-            if delta is None:
-                out.unguessed += 1
-            else:
-                guess = last.T_world_sensor @ delta
-                out.guessed += 1
-        res = odom.register_frame(frame, guess)
-        t_done = time.perf_counter()
-        convert_ms = res.ms.get("convert", 0.0)
-        res.ms["decode"] = max(0.0, (t_ready - t0) * 1e3 - convert_ms)
-        out.latency_ms.append((t_done - t_ready) * 1e3)
-        out.results.append(res)
-        if on_frame:
-            on_frame(res)
+        return frame, time.perf_counter() - t0
+
+    t_start = time.perf_counter()
+    try:
+        while max_frames is None or len(out.results) < max_frames:
+            frame, read_s = next_frame()
+            t_ready = time.perf_counter()
+            if frame is None:
+                break
+            out.frames_read += 1
+            if complete_only and not frame.meta.get("complete", True):
+                out.skipped_incomplete += 1
+                continue
+            res = odom.register_frame(frame, _guess(prior, out, frame))
+            t_done = time.perf_counter()
+            res.ms["decode"] = max(0.0, read_s * 1e3 - res.ms.get("convert", 0.0))
+            out.latency_ms.append((t_done - t_ready) * 1e3)
+            out.results.append(res)
+            if on_frame:
+                on_frame(res)
+    finally:
+        if ahead is not None:
+            ahead.close()
     out.wall_s = time.perf_counter() - t_start
     st = out.stamps_ns
     if st.size > 1:
@@ -167,6 +221,19 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
     out.stats = stream.stats()
     out.cache = odom.cache_stats()
     return out
+
+
+def _guess(prior: Optional[Prior], out: Run, frame) -> Optional[np.ndarray]:
+    """The frame's pose from the prior's motion since the last frame, counted in ``out``."""
+    if prior is None or not out.results:
+        return None
+    last = out.results[-1]
+    delta = prior.motion(last.stamp_ns, frame_stamp_ns(frame))
+    if delta is None:
+        out.unguessed += 1
+        return None
+    out.guessed += 1
+    return last.T_world_sensor @ delta
 
 
 # ---- plot ---------------------------------------------------------------------------------------

@@ -314,3 +314,35 @@ def test_real_garage_pcd_folder_is_static():
     assert st["points"] >= 0.97 * st["points_in"]
     assert not run.flag_counts() and len(run.results) == 20
     assert np.linalg.norm(run.poses[:, :3, 3], axis=1).max() < 0.03
+
+
+@pytest.mark.parametrize("beams", ["vlp16", "hdl32", "hdl64", "os128"])
+def test_rings_of_simulated_16_to_128_beam_folders(tmp_path, beams):
+    """Every layout finds all the lasers: the KITTI laser order, the elevations of a firing-order
+    PCD without ring field, and a PCD's ring field; each keeps at least 97 % of the points."""
+    from lidarnn.sim import simulate_sequence
+    want = {"vlp16": 16, "hdl32": 32, "hdl64": 64, "os128": 128}[beams]
+    cases = [("kitti", {}, "order"), ("pcd", {"ring_field": False}, "angles"),
+             ("pcd", {"ring_field": True}, "field")]
+    for fmt, extra, source in cases:
+        out = tmp_path / f"{fmt}_{source}"
+        r = simulate_sequence(out, format=fmt, beams=beams, frames=2, seed=3, **extra)
+        s = lidarnn.open(out / "velodyne" if fmt == "kitti" else out)
+        frames = list(s)
+        inf, st = s.info(), s.stats()
+        assert (inf["ring_source"], inf["rings"]) == (source, want), (fmt, source)
+        assert st["points"] >= 0.97 * r["points"], (fmt, source, st)
+        assert len({f.shape for f in frames}) == 1
+
+
+def test_odometry_of_a_simulated_64_beam_kitti_folder(tmp_path):
+    """A short HDL-64E-like drive as a KITTI folder (no ring field, no per-point time): every
+    frame registered, APE under 2 cm and RPE under 1 cm per frame against the exact poses."""
+    from lidarnn.sim import simulate_sequence
+    r = simulate_sequence(tmp_path / "00", format="kitti", beams="hdl64", frames=8,
+                          speed_mps=8.0, yaw_rate_dps=15.0, seed=5)
+    stamps, poses = evaluation.read_tum(r["tum"])
+    run = pipeline.run(tmp_path / "00")
+    assert not run.flag_counts() and len(run.results) == 8
+    acc = evaluation.evaluate(run.stamps_ns, run.poses, stamps - stamps[0], poses)
+    assert acc["ape_m"]["rmse"] < 0.02 and acc["rpe_m"]["rmse"] < 0.01, acc
