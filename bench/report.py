@@ -79,12 +79,39 @@ def nn(rows):
     return "\n".join(out)
 
 
+def sequences(doc):
+    """bench/sequences.py: odometry on point-cloud sequences, KISS-ICP in the same run."""
+    m = doc["machine"]
+    out = [f"`{doc['command']}` at commit {m.get('commit')}, {m['cores']} cores of an "
+           f"\"{m['cpu']}\"; drive {doc['drive']}.", "",
+           "| workload | peer | threads | frames/s | x KISS-ICP (same threads) | APE rmse (cm) | "
+           "RPE rmse (cm / frame) | RPE rmse (deg / frame) | flagged | read + organize (ms, "
+           "median) | matching (ms, median) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in doc["rows"]:
+        st = r.get("stages_ms_median", {})
+        decode = st.get("decode")
+        match = st["total"] - decode if decode is not None else None
+        out.append(f"| {r['workload']} | {r['peer']} | {r['threads']} | {r['fps']:.1f} | "
+                   f"{fmt(r.get('fps_ratio_vs_kiss_icp_same_threads', ''))} | "
+                   f"{r['ape_m'] * 100:.2f} | {r['rpe_m'] * 100:.2f} | {r['rpe_deg']:.3f} | "
+                   f"{r.get('flagged', '')} | {fmt(decode) if decode is not None else ''} | "
+                   f"{fmt(match) if match is not None else ''} |")
+    g = doc.get("garage_pcd", {})
+    if "frames" in g:
+        out += ["", f"Real garage HDL-32 PCD folder (static, {g['frames']} frames): "
+                    f"{g['flagged']} flagged, the sensor within {g['max_offset_m'] * 100:.1f} cm of "
+                    f"where it started, {g['fps']:.0f} frames/s."]
+    return "\n".join(out)
+
+
 def main():
     d = Path(sys.argv[1] if len(sys.argv) > 1 else "bench/results")
     if (d / "frontend.json").exists():
         print(frontend(json.loads((d / "frontend.json").read_text())))
     if (d / "nn.json").exists():
         print(nn(json.loads((d / "nn.json").read_text())))
+    if (d / "sequences.json").exists():
+        print(sequences(json.loads((d / "sequences.json").read_text())))
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/vector.h>
 
+#include <cmath>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -64,33 +66,27 @@ nb::dict rows_from_laser_order_py(nb::ndarray<nb::ro> xyz, const std::vector<dou
   }
   nb::dict out;
   out["median_deg"] = to_numpy(std::move(order.median_deg));
+  out["start_deg"] = order.start_deg;
   out["row"] = order.row.empty() ? nb::none() : nb::cast(to_numpy(std::move(order.row)));
   return out;
-}
-
-nb::ndarray<nb::numpy, int64_t, nb::shape<-1>> azimuth_stamps_py(nb::ndarray<nb::ro> xyz,
-                                                                 int64_t start_ns,
-                                                                 int64_t period_ns) {
-  const size_t n = check_points(xyz);
-  if (period_ns <= 0) throw lidarnn::Error("azimuth_stamps: period_ns must be > 0");
-  std::vector<int64_t> stamps;
-  {
-    nb::gil_scoped_release unlocked;
-    stamps = lidarnn::azimuth_stamps(static_cast<const float*>(xyz.data()), n, start_ns, period_ns);
-  }
-  return to_numpy(std::move(stamps));
 }
 
 nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>> vertical_deg,
                      int rings, int columns, double split_deg,
                      std::optional<nb::ndarray<nb::ro>> ring,
                      std::optional<nb::ndarray<nb::ro>> column, bool laser_order,
-                     int64_t azimuth_period_ns, int64_t azimuth_start_ns) {
+                     std::optional<double> laser_start_deg, int64_t azimuth_period_ns,
+                     int64_t azimuth_start_ns) {
   const size_t n = check_points(xyz);
   if (azimuth_period_ns < 0) throw lidarnn::Error("organize: azimuth_period_ns must be >= 0");
   const std::vector<double> angles = vertical_deg.value_or(std::vector<double>{});
-  const lidarnn::PointPlacement given{placement(ring, n, "ring"), placement(column, n, "column"),
-                                      laser_order, azimuth_period_ns, azimuth_start_ns};
+  if (laser_start_deg && !std::isfinite(*laser_start_deg)) {
+    throw lidarnn::Error("organize: laser_start_deg must be finite");
+  }
+  const lidarnn::PointPlacement given{
+      placement(ring, n, "ring"), placement(column, n, "column"), laser_order,
+      laser_start_deg.value_or(std::numeric_limits<double>::quiet_NaN()), azimuth_period_ns,
+      azimuth_start_ns};
 
   auto* res = new lidarnn::OrganizeResult();
   nb::capsule owner(res, [](void* p) noexcept { delete static_cast<lidarnn::OrganizeResult*>(p); });
@@ -115,6 +111,7 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
   out["dropped"] = res->dropped;
   out["invalid"] = res->invalid;
   out["laser_order"] = res->laser_order;
+  out["start_deg"] = res->start_deg;
   out["stamp_ns"] = res->stamp_ns.empty()
                         ? nb::none()
                         : nb::cast(nb::ndarray<nb::numpy, int64_t, nb::shape<-1, -1>>(
@@ -129,9 +126,6 @@ void bind_organize(nb::module_& m) {
   m.def("rows_from_laser_order", &rows_from_laser_order_py, nb::arg("xyz"), nb::arg("row_deg"),
         "Rows of a scan stored laser after laser (KITTI): dict row (int32 (N,), or None when "
         "the points are not in laser order), median_deg (per laser).");
-  m.def("azimuth_stamps", &azimuth_stamps_py, nb::arg("xyz"), nb::arg("start_ns"),
-        nb::arg("period_ns"),
-        "int64 (N,) per-point times from the clockwise azimuth over one period.");
   m.def("estimate_vertical_deg",
         [](const std::vector<double>& elevation_deg, int rings) {
           if (rings < 0) throw lidarnn::Error("rings must be >= 0, got " + std::to_string(rings));
@@ -144,7 +138,8 @@ void bind_organize(nb::module_& m) {
   m.def("organize", &organize_py, nb::arg("xyz"), nb::arg("vertical_deg").none(),
         nb::arg("rings"), nb::arg("columns"), nb::arg("split_deg"),
         nb::arg("ring").none() = nb::none(), nb::arg("column").none() = nb::none(),
-        nb::arg("laser_order") = false, nb::arg("azimuth_period_ns") = 0,
+        nb::arg("laser_order") = false, nb::arg("laser_start_deg").none() = nb::none(),
+        nb::arg("azimuth_period_ns") = 0,
         nb::arg("azimuth_start_ns") = 0,
         "Project an (N, 3) float32 cloud onto a rings x columns grid (ring, column: int32 (N,) "
         "placement from the data, or None; laser_order: rows from it; azimuth_period_ns > 0: "

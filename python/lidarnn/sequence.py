@@ -17,6 +17,7 @@ from __future__ import annotations
 import glob as _glob
 import os
 import re
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Optional
@@ -336,6 +337,7 @@ class Grid:
     ring_field: str = ""
     ring_rows: Optional[np.ndarray] = None
     column_field: bool = False
+    start_deg: Optional[float] = None  # "order": where the lasers' sweeps start (clockwise azimuth)
     notes: list = field(default_factory=list)
 
     @property
@@ -344,6 +346,7 @@ class Grid:
 
     def describe(self) -> dict:
         return {"rings": self.rings, "columns": self.columns, "ring_source": self.ring_source,
+                "sweep_start_deg": self.start_deg,
                 "vertical_deg": [round(float(v), 4) for v in self.vertical_deg],
                 "split_deg": self.split_deg}
 
@@ -364,7 +367,7 @@ class Grid:
             cols = np.asarray(cloud.fields["column"]).astype(np.int32)
         # laser order: a cloud not in it (another writer, a damaged scan) places no point, counted
         return {"ring": self.rows_of(cloud, xyz), "column": cols,
-                "laser_order": self.ring_source == "order"}
+                "laser_order": self.ring_source == "order", "laser_start_deg": self.start_deg}
 
 
 def _ring_field_name(fields: dict) -> str:
@@ -451,7 +454,7 @@ def _grid_from_order(clouds: list[Cloud], split_deg: float) -> Optional[Grid]:
     nearest = np.minimum(np.abs(elevation - m[hi - 1]), np.abs(elevation - m[hi]))
     if np.mean(own <= nearest + 1e-9) < 0.5:
         return None
-    return Grid(m, 0, split_deg, "order")
+    return Grid(m, 0, split_deg, "order", start_deg=float(order["start_deg"]))
 
 
 def _grid_from_elevations(elevation: np.ndarray, rings: Optional[int], split_deg: float) -> Grid:
@@ -555,6 +558,8 @@ class CloudStream:
         self.problems: list[str] = []
         self.grid: Optional[Grid] = None
         self._pending: list[Cloud] = []
+        self._lock = threading.Lock()
+        self._frames_left: Optional[Iterator[Frame]] = None
         self._bag = None
         if bag:
             from .pointcloud2 import CloudBag
@@ -585,8 +590,9 @@ class CloudStream:
     def grid_hint(self) -> Optional[str]:
         """How the grid's rows are found ("field", "order", "angles", "given", "uniform"),
         fitting the grid first if no frame was read yet (the first clouds are kept)."""
-        if self.grid is None:
-            self._prefetch()
+        with self._lock:
+            if self.grid is None and self._frames_left is None:
+                self._prefetch()
         return self.grid.ring_source if self.grid is not None else None
 
     def _prefetch(self) -> None:
@@ -600,6 +606,18 @@ class CloudStream:
         self._pending = first
 
     def __iter__(self) -> Iterator[Frame]:
+        """The frames, once; several threads may iterate at once, each frame going to exactly
+        one of them (one lock around reading and projecting, as lidarnn.io.Stream does)."""
+        while True:
+            with self._lock:
+                if self._frames_left is None:
+                    self._frames_left = self._frames()
+                frame = next(self._frames_left, None)
+            if frame is None:
+                return
+            yield frame
+
+    def _frames(self) -> Iterator[Frame]:
         if self.grid is None:
             self._prefetch()  # the grid is fitted over the first clouds, then they are framed
         if self.grid is not None and (self.grid.rings == 0 or self.grid.columns == 0):

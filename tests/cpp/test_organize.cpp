@@ -293,3 +293,43 @@ TEST(Organize, EstimatedColumnsWidenWhilePointsCollide) {
   EXPECT_LE(res.columns, 3700);  // at most x4 of the step (~902 here)
   EXPECT_LT(res.collisions, at_step.collisions);
 }
+
+TEST(Organize, LaserOrderFindsEveryLaserAndTheSweepStart) {
+  // 16 lasers stored one after another in an interleaved id order, each sweeping 900 columns
+  // clockwise from 180 deg; the first laser has no return over its first 40 columns, so the
+  // scan's first point is not where the sweeps start
+  const std::vector<double> angles = rs16_angles_deg();
+  const int ids[16] = {0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15};
+  std::vector<float> xyz;
+  std::vector<int32_t> want;
+  for (int k = 0; k < 16; ++k) {
+    for (int col = (k == 0 ? 40 : 0); col < 900; ++col) {
+      push_point(xyz, 10.0 + (col % 7), angles[static_cast<size_t>(ids[k])],
+                 180.0 + (col + 0.5) * 0.4);
+      want.push_back(ids[k]);  // angles ascend: the row is the id here
+    }
+  }
+  const size_t n = want.size();
+  const auto order = lidarnn::rows_from_laser_order(xyz.data(), n, angles);
+  ASSERT_EQ(order.row.size(), n);
+  EXPECT_EQ(order.row, want);
+  EXPECT_NEAR(order.start_deg, 180.0, 0.5);
+  lidarnn::PointPlacement given;
+  given.laser_order = true;
+  given.azimuth_period_ns = 100'000'000;
+  const auto res = lidarnn::organize(xyz.data(), n, angles, 0, 900, 0.0, given);
+  EXPECT_TRUE(res.laser_order);
+  EXPECT_EQ(res.collisions + res.dropped, 0);
+  // times from the sweep start: the column at 180 + 0.2 deg is 0.5 / 900 of a period in
+  const size_t cell = 3 * 900 + 450;  // row 3, column 450 (azimuth 180.2 deg)
+  ASSERT_TRUE(res.valid[cell]);
+  EXPECT_NEAR(static_cast<double>(res.stamp_ns[cell]), 0.5 / 900 * 1e8, 0.01 * 1e8 / 900);
+  // shuffled: no laser order
+  std::vector<float> shuffled(xyz);
+  std::mt19937 rng(5);
+  for (size_t i = n - 1; i > 0; --i) {
+    const size_t j = rng() % (i + 1);
+    std::swap_ranges(&shuffled[3 * i], &shuffled[3 * i + 3], &shuffled[3 * j]);
+  }
+  EXPECT_TRUE(lidarnn::rows_from_laser_order(shuffled.data(), n, angles).row.empty());
+}

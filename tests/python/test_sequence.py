@@ -346,3 +346,26 @@ def test_odometry_of_a_simulated_64_beam_kitti_folder(tmp_path):
     assert not run.flag_counts() and len(run.results) == 8
     acc = evaluation.evaluate(run.stamps_ns, run.poses, stamps - stamps[0], poses)
     assert acc["ape_m"]["rmse"] < 0.02 and acc["rpe_m"]["rmse"] < 0.01, acc
+
+
+def test_threads_share_a_sequence_each_frame_once(tmp_path, drive):
+    import threading
+    _, frames, _ = drive
+    for f in frames:
+        formats.write_frame(tmp_path / f"{f.meta['stamp_ns']}.pcd", f)
+    s = lidarnn.open(tmp_path)
+    got, errors = [], []
+
+    def read():
+        try:
+            got.extend(f.index for f in s)
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=read) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and sorted(got) == list(range(len(frames)))
+    assert s.stats()["frames"] == len(frames)

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <string>
 
 #include "lidarnn/error.hpp"
@@ -215,29 +216,82 @@ std::vector<Polar> polar_points(const float* xyz, size_t n, int64_t& invalid) {
   return pts;
 }
 
-// The laser of every point by its azimuth wraps (rows_from_laser_order), or empty when the
-// azimuth does not sweep steadily.
-std::vector<int32_t> lasers_by_wraps(const std::vector<Polar>& pts) {
+// A scan in laser order: each point's azimuth along the sweep (u, growing) and the number of
+// wraps before it; none when the azimuth does not sweep steadily (shuffled, resampled).
+struct Sweep {
+  double sense = 1.0;             // +1: clockwise azimuth grows along the sweep
+  std::vector<double> u;          // per point, in [0, 360)
+  std::vector<int32_t> wraps;     // per point
+};
+
+std::optional<Sweep> laser_sweep(const std::vector<Polar>& pts) {
   const size_t n = pts.size();
-  if (n < kMinOrderLasers * kMinLaserPoints) return {};
+  if (n < kMinOrderLasers * kMinLaserPoints) return std::nullopt;
   size_t small = 0, forward = 0;
   for (size_t i = 1; i < n; ++i) {
     const double d = pts[i].azimuth_deg - pts[i - 1].azimuth_deg;
     if (std::fabs(d) < 5.0) ++small, forward += d >= 0.0;
   }
-  if (10 * small < 9 * (n - 1)) return {};  // shuffled or resampled points
-  const double sense = 2 * forward >= small ? 1.0 : -1.0;
-  const double first = wrap360(sense * pts[0].azimuth_deg);
-  double last = first;
+  if (10 * small < 9 * (n - 1)) return std::nullopt;
+  Sweep s;
+  s.sense = 2 * forward >= small ? 1.0 : -1.0;
+  s.u.resize(n);
+  s.wraps.resize(n);
   int32_t wraps = 0;
-  std::vector<int32_t> laser(n);
   for (size_t i = 0; i < n; ++i) {
-    const double u = wrap360(sense * pts[i].azimuth_deg);  // grows along each sweep
-    if (u - last < -180.0 && ++wraps > kMaxOrderWraps) return {};
-    last = u;
-    laser[i] = std::max(0, wraps - (u < first ? 1 : 0));
+    s.u[i] = wrap360(s.sense * pts[i].azimuth_deg);
+    if (i > 0 && s.u[i] - s.u[i - 1] < -180.0 && ++wraps > kMaxOrderWraps) return std::nullopt;
+    s.wraps[i] = wraps;
   }
-  if (wraps + 1 < kMinOrderLasers || n / static_cast<size_t>(wraps + 1) < kMinLaserPoints) return {};
+  if (wraps + 1 < kMinOrderLasers || n / static_cast<size_t>(wraps + 1) < kMinLaserPoints) {
+    return std::nullopt;
+  }
+  return s;
+}
+
+// The laser of each point when every sweep starts at u_start: the wraps before it, less one
+// while it has not yet come back to the start.
+int32_t laser_at(const Sweep& s, size_t i, double u_start) {
+  return std::max(0, s.wraps[i] - (s.u[i] < u_start ? 1 : 0));
+}
+
+// Where the sweeps start (u), common to all lasers: the split that leaves each laser's
+// elevations tightest (the sum of their variances, by sums of squares). The scan's first point
+// is no answer: its laser may have no return at the start (a quarter of a 128-beam scan's lasers
+// begin 11-13 deg late), and each point before it would go to the previous laser. 1 deg steps,
+// then 0.05 deg around the best.
+double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts) {
+  const size_t lasers = static_cast<size_t>(s.wraps.back()) + 1;
+  const auto spread = [&](double u_start) {
+    std::vector<double> n(lasers, 0.0), sum(lasers, 0.0), sq(lasers, 0.0);
+    for (size_t i = 0; i < pts.size(); ++i) {
+      const size_t k = static_cast<size_t>(laser_at(s, i, u_start));
+      const double e = pts[i].elevation_deg;
+      n[k] += 1.0, sum[k] += e, sq[k] += e * e;
+    }
+    double total = 0.0;
+    for (size_t k = 0; k < lasers; ++k) {
+      if (n[k] > 0.0) total += sq[k] - sum[k] * sum[k] / n[k];
+    }
+    return total;
+  };
+  double best = s.u.front(), best_spread = spread(best);
+  for (int deg = 0; deg < 360; ++deg) {
+    const double v = spread(deg);
+    if (v < best_spread) best = deg, best_spread = v;
+  }
+  const double coarse = best;
+  for (double d = -1.0; d <= 1.0; d += 0.05) {
+    const double u_start = wrap360(coarse + d);
+    const double v = spread(u_start);
+    if (v < best_spread) best = u_start, best_spread = v;
+  }
+  return best;
+}
+
+std::vector<int32_t> lasers_of(const Sweep& s, double u_start) {
+  std::vector<int32_t> laser(s.u.size());
+  for (size_t i = 0; i < laser.size(); ++i) laser[i] = laser_at(s, i, u_start);
   return laser;
 }
 
@@ -273,15 +327,15 @@ LaserOrder laser_rows(const std::vector<Polar>& pts, const std::vector<int32_t>&
   return out;
 }
 
-// Per cell, the time of its point from the azimuth: the clockwise share of the sweep from the
-// first usable point's azimuth, times the period.
-std::vector<int64_t> cell_stamps(const std::vector<Polar>& pts, const OrganizeResult& res,
-                                 const PointPlacement& given) {
+// Per cell, the time of its point from the azimuth (PointPlacement::azimuth_period_ns).
+// Starts where the sweep does (start_deg; NaN: the first point), clockwise.
+std::vector<int64_t> cell_stamps(const std::vector<Polar>& pts, double start_deg,
+                                 const OrganizeResult& res, const PointPlacement& given) {
   std::vector<int64_t> out(res.source_index.size(), 0);
   if (pts.empty()) return out;
   std::vector<double> azimuth_of_input(static_cast<size_t>(pts.back().index) + 1, 0.0);
   for (const Polar& p : pts) azimuth_of_input[static_cast<size_t>(p.index)] = p.azimuth_deg;
-  const double first = pts.front().azimuth_deg;
+  const double first = std::isnan(start_deg) ? pts.front().azimuth_deg : start_deg;
   const double period = static_cast<double>(given.azimuth_period_ns);
   for (size_t cell = 0; cell < out.size(); ++cell) {
     const int32_t src = res.source_index[cell];
@@ -415,11 +469,19 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   std::vector<Polar> pts = polar_points(xyz, n, res.invalid);
   res.dropped = res.invalid;
   std::vector<int32_t> order_rows;
+  double start_deg = kNaN;  // where the sweep starts, for times from the azimuth
   if (given.laser_order) {
-    const std::vector<int32_t> laser = lasers_by_wraps(pts);
-    res.laser_order = !laser.empty();
-    order_rows = laser.empty() ? std::vector<int32_t>(pts.size(), -1)
-                               : laser_rows(pts, laser, vertical_deg).row;
+    const std::optional<Sweep> sweep = laser_sweep(pts);
+    res.laser_order = sweep.has_value();
+    if (sweep) {
+      const double u_start = std::isnan(given.laser_start_deg)
+                                 ? sweep_start_u(*sweep, pts)
+                                 : wrap360(sweep->sense * given.laser_start_deg);
+      start_deg = wrap360(sweep->sense * u_start);
+      order_rows = laser_rows(pts, lasers_of(*sweep, u_start), vertical_deg).row;
+    } else {
+      order_rows.assign(pts.size(), -1);
+    }
   }
 
   if (angles.empty()) {
@@ -488,32 +550,21 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
     res.valid[cell] = 1;
     std::copy_n(xyz + 3 * static_cast<size_t>(src), 3, res.xyz_m.data() + 3 * cell);
   }
-  if (given.azimuth_period_ns > 0) res.stamp_ns = cell_stamps(pts, res, given);
+  if (given.azimuth_period_ns > 0) res.stamp_ns = cell_stamps(pts, start_deg, res, given);
+  res.start_deg = start_deg;
   return res;
 }
 
 LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg) {
   int64_t invalid = 0;
   const std::vector<Polar> pts = polar_points(xyz, n, invalid);
-  const std::vector<int32_t> laser = lasers_by_wraps(pts);
-  if (laser.empty()) return {};
-  LaserOrder by_point = laser_rows(pts, laser, row_deg);
-  LaserOrder out{std::vector<int32_t>(n, -1), std::move(by_point.median_deg)};
+  const std::optional<Sweep> sweep = laser_sweep(pts);
+  if (!sweep) return {};
+  const double u_start = sweep_start_u(*sweep, pts);
+  LaserOrder by_point = laser_rows(pts, lasers_of(*sweep, u_start), row_deg);
+  LaserOrder out{std::vector<int32_t>(n, -1), std::move(by_point.median_deg),
+                 wrap360(sweep->sense * u_start)};
   for (size_t i = 0; i < pts.size(); ++i) out.row[static_cast<size_t>(pts[i].index)] = by_point.row[i];
-  return out;
-}
-
-std::vector<int64_t> azimuth_stamps(const float* xyz, size_t n, int64_t start_ns,
-                                    int64_t period_ns) {
-  int64_t invalid = 0;
-  const std::vector<Polar> pts = polar_points(xyz, n, invalid);
-  std::vector<int64_t> out(n, 0);
-  if (pts.empty()) return out;
-  const double first = pts.front().azimuth_deg;
-  for (const Polar& p : pts) {
-    out[static_cast<size_t>(p.index)] =
-        start_ns + std::llround(wrap360(p.azimuth_deg - first) / 360.0 * static_cast<double>(period_ns));
-  }
   return out;
 }
 

@@ -25,6 +25,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 namespace lidarnn {
@@ -47,6 +48,7 @@ struct OrganizeResult {
   int64_t invalid = 0;                  ///< of those, NaN/inf/zero-range (no point at all)
   std::vector<int64_t> stamp_ns;        ///< per cell, with PointPlacement::azimuth_period_ns
   bool laser_order = false;             ///< PointPlacement::laser_order found the lasers
+  double start_deg = std::numeric_limits<double>::quiet_NaN();  ///< the sweep start used
   std::vector<double> vertical_deg;     ///< per ring, ascending
 };
 
@@ -59,7 +61,13 @@ struct PointPlacement {
   /// Rows from the laser order (rows_from_laser_order's rule) onto vertical_deg; a cloud not in
   /// laser order places no point (all counted in dropped).
   bool laser_order = false;
-  /// > 0: OrganizeResult::stamp_ns per cell from its point's azimuth (azimuth_stamps' rule).
+  /// Where the lasers' sweeps start (clockwise azimuth, deg); NaN: found from the points
+  /// (rows_from_laser_order's rule, 360 trial splits: fit it once per sequence and pass it).
+  double laser_start_deg = std::numeric_limits<double>::quiet_NaN();
+  /// > 0: OrganizeResult::stamp_ns per cell from its point's azimuth, for a spinning sensor's
+  /// cloud that carries no times: the clockwise share of the sweep from where the scan starts
+  /// (the first point; in laser order, laser_start_deg), times the period, after
+  /// azimuth_start_ns.
   int64_t azimuth_period_ns = 0;
   int64_t azimuth_start_ns = 0;
 };
@@ -75,22 +83,18 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
 
 /// Rows of the points of a scan stored laser after laser (a KITTI scan): each laser sweeps
 /// once around, so the azimuth wraps once per laser. A point belongs to the laser of the wraps
-/// before it, less one while it has not yet come back to where the scan started; each laser goes
-/// to the row of `row_deg` nearest its median elevation (row_deg empty: the laser's own index).
+/// before it, less one while it has not yet come back to where the sweeps start (the split
+/// leaving each laser's elevations tightest: the first point's laser may start late); each laser
+/// goes to the row of `row_deg` nearest its median elevation (row_deg empty: its own index).
 struct LaserOrder {
   std::vector<int32_t> row;            ///< per point; empty when the points are not in laser order
   std::vector<double> median_deg;      ///< per laser: its points' median elevation (NaN: none)
+  double start_deg = std::numeric_limits<double>::quiet_NaN();  ///< where the sweeps start
 };
 
 /// Laser order needs at least 8 lasers of 100 points, nine in ten consecutive steps under 5 deg
 /// and at most 1024 wraps; otherwise `row` is empty.
 LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg);
-
-/// Per-point times of a spinning sensor's cloud that carries none: the clockwise share of the
-/// sweep from the first usable point's azimuth, times the period, after start_ns (0 where a point
-/// is unusable).
-std::vector<int64_t> azimuth_stamps(const float* xyz, size_t n, int64_t start_ns,
-                                    int64_t period_ns);
 
 /// The estimators on their own (also used by organize). elevation_deg: one per usable point.
 /// rings == 0: count the clear peaks. Returns ascending angles, possibly fewer than `rings`.
