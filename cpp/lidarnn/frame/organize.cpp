@@ -296,13 +296,19 @@ std::vector<int32_t> lasers_of(const Sweep& s, double u_start) {
 }
 
 // Each laser's median elevation, and its row: the nearest of row_deg (empty: its own index).
+// The median of every 4th point (a 64-beam laser still has ~500), a third of the frame's
+// projection time otherwise.
 LaserOrder laser_rows(const std::vector<Polar>& pts, const std::vector<int32_t>& laser,
                       const std::vector<double>& row_deg) {
   LaserOrder out;
   const int32_t lasers = *std::max_element(laser.begin(), laser.end()) + 1;
   std::vector<std::vector<double>> elevations(static_cast<size_t>(lasers));
+  const size_t stride = pts.size() / static_cast<size_t>(lasers) >= 256 ? 4 : 1;
   for (size_t i = 0; i < pts.size(); ++i) {
-    elevations[static_cast<size_t>(laser[i])].push_back(pts[i].elevation_deg);
+    // every stride-th point, and each laser's first (a laser of a few points keeps a median)
+    if (i % stride == 0 || i == 0 || laser[i] != laser[i - 1]) {
+      elevations[static_cast<size_t>(laser[i])].push_back(pts[i].elevation_deg);
+    }
   }
   out.median_deg.assign(static_cast<size_t>(lasers), kNaN);
   std::vector<int32_t> row_of_laser(static_cast<size_t>(lasers), -1);
