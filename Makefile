@@ -9,7 +9,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
+.PHONY: deps venv demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -50,7 +50,8 @@ test-min-deps: deps  ## the bag and bad-input tests on the oldest dependency ver
 	  print('\n'.join(x.replace('>=', '==') for x in d['project']['dependencies']))" > $(MIN_VENV)/floors.txt
 	$(MIN_VENV)/bin/python -m pip install -q -c $(MIN_VENV)/floors.txt ".[test]"
 	LIDARNN_MIN_DEPS=1 $(MIN_VENV)/bin/python -m pytest -q tests/python/test_bad_units.py \
-	  tests/python/test_bad_input.py tests/python/test_sources.py -k "not live_udp"
+	  tests/python/test_bad_input.py tests/python/test_sources.py tests/python/test_pointcloud2.py \
+	  tests/python/test_sequence.py -k "not live_udp"
 
 test-hw: venv  ## the hardware twin: RTL vs the C++ model, lint, gate level (about 5 min)
 	$(PY) -m pytest -q tests/python/test_hw.py
@@ -76,6 +77,10 @@ sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanit
 bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp (BENCHMARK.md)
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py --reps 5 -o bench/results/odometry.json
+
+bench-sequences: venv  ## odometry on point-cloud sequences (KITTI folders, PointCloud2 bags) vs KISS-ICP
+	$(PY) -m pip install -q ".[bench]"
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/sequences.py --frames 20 -o bench/results/sequences.json
 
 # The compiled module built with sanitizers $(1) in build/py-$(2), beside a copy of the Python
 # package in build/py-$(2)/pkg, for the venv's Python to load with the sanitizer's runtime preloaded.

@@ -448,11 +448,15 @@ def write_kitti_bin(path: PathLike, xyz, intensity) -> None:
 
 def read_kitti_bin(path: PathLike) -> np.ndarray:
     """(N, 4) float32 x y z reflectance."""
-    blob = Path(path).read_bytes()
-    if len(blob) % 16:
-        raise ValueError(f"{path}: {len(blob)} bytes is not a whole number of KITTI points "
-                         f"(4 float32 = 16 bytes each)")
-    return np.frombuffer(blob, dtype="<f4").reshape(-1, 4).astype(np.float32)
+    with open(path, "rb") as fh:  # read straight into the array: no bytes copy (a 2 MB scan)
+        size = os.fstat(fh.fileno()).st_size
+        if size % 16:
+            raise ValueError(f"{path}: {size} bytes is not a whole number of KITTI points "
+                             f"(4 float32 = 16 bytes each)")
+        a = np.fromfile(fh, dtype="<f4", count=size // 4)
+    if a.size * 4 != size:
+        raise ValueError(f"{path}: read {a.size * 4} of its {size} bytes")
+    return a.reshape(-1, 4).astype(np.float32, copy=False)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -471,7 +475,7 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         return _xyz_from(path, read_ply(path))
     if suffix == ".bin":
         a = read_kitti_bin(path)
-        return np.ascontiguousarray(a[:, :3]), {"intensity": a[:, 3].copy()}
+        return np.ascontiguousarray(a[:, :3]), {"intensity": a[:, 3]}
     if suffix == ".npy":
         with open(path, "rb") as fh:
             if fh.read(6) != b"\x93NUMPY":  # else np.load would also try zip and pickle files

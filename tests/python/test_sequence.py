@@ -280,9 +280,11 @@ def test_pointcloud2_bags_of_each_driver_layout(tmp_path, drive):
             "ring": fields["ring"][order], "time": rel.astype(np.float32),
             "t": (rel * 1e9).astype(np.uint32),
             "timestamp": f.meta["stamp_ns"] * 1e-9 + rel}))
+    from test_pointcloud2 import _writes_mcap
+    mcap = "mcap" if _writes_mcap() else "sqlite3"  # rosbags 0.10 (make test-min-deps) writes none
     shapes = set()
-    for layout, storage in [("velodyne", "sqlite3"), ("ouster", "mcap"), ("rslidar", "sqlite3"),
-                            ("hesai", "mcap")]:
+    for layout, storage in [("velodyne", "sqlite3"), ("ouster", mcap), ("rslidar", "sqlite3"),
+                            ("hesai", mcap)]:
         bag = tmp_path / f"{layout}_{storage}"
         names = {"velodyne": ("intensity", "ring", "time"), "ouster": ("intensity", "ring", "t"),
                  "rslidar": ("intensity", "ring", "timestamp"),

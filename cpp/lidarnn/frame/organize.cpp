@@ -32,12 +32,21 @@ struct Polar {
   double elevation_deg, azimuth_deg;
 };
 
-double wrap360(double deg) {
-  // angles here lie within a turn or two of [0, 360): fmod (slow) only past that
-  double r = deg >= -360.0 && deg < 720.0 ? (deg < 0.0 ? deg + 360.0 : deg >= 360.0 ? deg - 360.0 : deg)
-                                          : std::fmod(deg, 360.0);
+[[gnu::noinline]] double wrap360_far(double deg) {
+  double r = std::fmod(deg, 360.0);
   if (r < 0.0) r += 360.0;
   return r >= 360.0 ? 0.0 : r;  // -1e-17 + 360 rounds to 360
+}
+
+// Angles here lie within a turn of [0, 360): fmod (slow, once per point per use) only past it.
+inline double wrap360(double deg) {
+  if (deg >= 0.0 && deg < 360.0) return deg;
+  if (deg >= -360.0 && deg < 0.0) {
+    const double r = deg + 360.0;
+    return r >= 360.0 ? 0.0 : r;
+  }
+  if (deg >= 360.0 && deg < 720.0) return deg - 360.0;
+  return wrap360_far(deg);
 }
 
 // Index of the nearest angle (ties: lower), or -1 further than half the local spacing; hi is
@@ -182,19 +191,18 @@ constexpr int kMaxOrderWraps = 1024;
 // atan2 within 2.5e-7 rad (1.4e-5 deg, far below a ring spacing or a column of 0.1 deg) at a
 // fraction of libm's cost, which was half the time of projecting a 120,000-point scan: atan on
 // [0, 1] by a degree-13 odd polynomial (least-squares fit with error weighting), then octants.
-double fast_atan2(double y, double x) {
+inline double fast_atan2(double y, double x) {
   const double ax = std::fabs(x), ay = std::fabs(y);
   const double hi = std::max(ax, ay), lo = std::min(ax, ay);
-  if (hi == 0.0) return 0.0;
-  const double a = lo / hi, s = a * a;
+  const double a = hi > 0.0 ? lo / hi : 0.0, s = a * a;
   double r = a * (0.999996117133194 +
                   s * (-0.33317387361727596 +
                        s * (0.19807998027669904 +
                             s * (-0.1323405931713908 +
                                  s * (0.0796370828007231 +
                                       s * (-0.03361605950650594 + s * 0.006815761401447046))))));
-  if (ay > ax) r = 1.5707963267948966 - r;
-  if (x < 0.0) r = 3.141592653589793 - r;
+  r = ay > ax ? 1.5707963267948966 - r : r;
+  r = x < 0.0 ? 3.141592653589793 - r : r;
   return y < 0.0 ? -r : r;
 }
 
@@ -347,7 +355,7 @@ std::vector<int64_t> cell_stamps(const std::vector<Polar>& pts, double start_deg
     const int32_t src = res.source_index[cell];
     if (src < 0) continue;
     out[cell] = given.azimuth_start_ns +
-                std::llround(wrap360(azimuth_of_input[static_cast<size_t>(src)] - first) / 360.0 * period);
+                static_cast<int64_t>(wrap360(azimuth_of_input[static_cast<size_t>(src)] - first) / 360.0 * period + 0.5);
   }
   return out;
 }
