@@ -467,8 +467,13 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """xyz float32 (N, 3) and the other per-point fields, by suffix:
     .pcd/.ply (every field), .bin (KITTI: intensity), .npy ((N, >=3): column 3 is intensity,
     columns 4.. are returned as ``extra`` (N, k)), .npz (a ``write_frame`` grid file: its valid
-    points as ``frame_to_fields``; else an ``xyz`` (N, 3) array plus per-point arrays)."""
+    points as ``frame_to_fields``; else an ``xyz`` (N, 3) array plus per-point arrays).
+    A file over MAX_ARRAY_BYTES is refused before it is read."""
     suffix = Path(path).suffix.lower()
+    size = os.stat(path).st_size  # a missing file: the usual OSError
+    if suffix != ".npz" and size > MAX_ARRAY_BYTES:  # npz members are checked one by one
+        raise ValueError(f"{path}: {size} bytes, over the limit of {MAX_ARRAY_BYTES} bytes a "
+                         f"point-cloud file may hold (lidarnn.formats.MAX_ARRAY_BYTES)")
     if suffix == ".pcd":
         return _xyz_from(path, read_pcd(path))
     if suffix == ".ply":

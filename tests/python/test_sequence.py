@@ -231,6 +231,16 @@ def test_bad_input_is_counted_or_a_clear_error(tmp_path, drive):
     out = list(s)
     st = s.stats()
     assert len(out) == 3 and st["bad_clouds"] == 1 and "truncated" in s.problems[0]
+    # a scan larger than a file may be (a sparse file: nothing is written) is refused unread
+    huge = tmp_path / "huge"
+    huge.mkdir()
+    for i, f in enumerate(frames[:2]):
+        formats.write_kitti_bin(huge / f"{i:06d}.bin", *_laser_order(f))
+    with open(huge / "000002.bin", "wb") as fh:
+        fh.truncate(formats.MAX_ARRAY_BYTES + 16)
+    s = lidarnn.open(huge)
+    assert len(list(s)) == 2 and s.stats()["bad_clouds"] == 1
+    assert "MAX_ARRAY_BYTES" in s.problems[0]
     assert out[-1].meta["points_invalid"] == (len(_firing_order(frames[3])[0]) + 9) // 10
     assert np.isfinite(out[-1].xyz[out[-1].valid]).all()
 
