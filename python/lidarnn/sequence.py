@@ -288,9 +288,8 @@ def _ring_medians(ring: np.ndarray, elevation: np.ndarray, rings: int) -> np.nda
 def row_angles(xyz: np.ndarray, ring: np.ndarray, rings: int) -> np.ndarray:
     """Each row's median elevation, rows without points filled in from their neighbours (the
     mean spacing past the ends), so that every row has an angle."""
-    ok = _usable(xyz) & (ring >= 0) & (ring < rings)
-    medians = _ring_medians(ring[ok], _polar_deg(xyz[ok])[0], rings)
-    return _fill_rows(medians)
+    inside = (ring >= 0) & (ring < rings)
+    return _fill_rows(_ring_medians_of(xyz[inside], ring[inside], rings))
 
 
 def _fill_rows(medians: np.ndarray) -> np.ndarray:
@@ -327,8 +326,9 @@ def _ring_fit(elevation: np.ndarray, angles: np.ndarray) -> float:
 class Grid:
     """One sequence's grid: rows (their elevations, ascending) and columns, and how each point
     finds its row: "given" / "angles" / "uniform" (the nearest row angle), "field" (a ring
-    field, through ``ring_rows``: ring value -> row) or "order" (the laser order, each laser
-    to the row nearest its median elevation)."""
+    field, through ``ring_rows``: ring value -> row), "organized" (an organized cloud's own
+    row, through ``ring_rows``, and column) or "order" (the laser order, each laser to the row
+    nearest its median elevation)."""
 
     vertical_deg: np.ndarray
     columns: int
@@ -350,9 +350,18 @@ class Grid:
                 "vertical_deg": [round(float(v), 4) for v in self.vertical_deg],
                 "split_deg": self.split_deg}
 
+    def fits_organized(self, cloud: Cloud) -> bool:
+        """An organized cloud (height > 1) of this grid's own rows x columns."""
+        return (self.ring_source == "organized" and cloud.height == self.ring_rows.size
+                and cloud.width == self.columns and len(cloud.xyz) == cloud.height * cloud.width)
+
     def rows_of(self, cloud: Cloud, xyz: np.ndarray) -> Optional[np.ndarray]:
         """int32 row of every point (-1: none), or None for a rule organize applies in C++
         (the nearest angle; the laser order, with ``laser_order``)."""
+        if self.ring_source == "organized":
+            if not self.fits_organized(cloud):
+                return None  # another shape: each point to the nearest row angle
+            return np.repeat(self.ring_rows, cloud.width).astype(np.int32)
         if self.ring_source == "field":
             values = np.asarray(cloud.fields[self.ring_field]).astype(np.int64)
             inside = (values >= 0) & (values < self.ring_rows.size)
@@ -365,6 +374,8 @@ class Grid:
         cols = None
         if self.column_field:
             cols = np.asarray(cloud.fields["column"]).astype(np.int32)
+        elif self.fits_organized(cloud):
+            cols = np.tile(np.arange(cloud.width, dtype=np.int32), cloud.height)
         # laser order: a cloud not in it (another writer, a damaged scan) places no point, counted
         return {"ring": self.rows_of(cloud, xyz), "column": cols,
                 "laser_order": self.ring_source == "order", "laser_start_deg": self.start_deg}
@@ -386,6 +397,9 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
         if rings is not None and rings != angles.size:
             raise _core.Error(f"rings={rings} but {angles.size} vertical angles were given")
         grid = Grid(angles, 0, split_deg, "given")
+    elif clouds and _organized(clouds[0]) and columns is None:
+        grid = _grid_from_organized(clouds[0], split_deg)
+        return grid
     elif ring_field:
         grid = _grid_from_ring_field(clouds, ring_field, split_deg, rings)
     elif (order := _grid_from_order(clouds, split_deg)) is not None:
@@ -400,6 +414,33 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
     elif clouds:
         grid.columns = _fit_columns(clouds[0], grid)
     return grid
+
+
+def _organized(cloud: Cloud) -> bool:
+    return cloud.height > 1 and cloud.width > 0 and len(cloud.xyz) == cloud.height * cloud.width
+
+
+def _grid_from_organized(cloud: Cloud, split_deg: float) -> Grid:
+    """An organized cloud (PointCloud2 height > 1: ouster-ros, lidarnn's own) is its grid: its
+    rows, ordered by their points' median elevation, and its columns."""
+    row_of_point = np.repeat(np.arange(cloud.height), cloud.width)
+    medians = _ring_medians_of(cloud.xyz, row_of_point, cloud.height)
+    seen = ~np.isnan(medians)
+    m = medians[seen]
+    if m.size >= 2 and np.all(np.diff(m) < 0):
+        rows = cloud.height - 1 - np.arange(cloud.height)  # row 0 the top beam (ouster-ros)
+    elif m.size < 2 or np.all(np.diff(m) > 0):
+        rows = np.arange(cloud.height)
+    else:
+        rows = np.empty(cloud.height, np.int64)
+        rows[np.argsort(np.where(seen, medians, np.inf), kind="stable")] = np.arange(cloud.height)
+    angles = np.sort(_fill_rows(medians))
+    return Grid(angles, cloud.width, split_deg, "organized", ring_rows=rows.astype(np.int32))
+
+
+def _ring_medians_of(xyz: np.ndarray, ring: np.ndarray, rings: int) -> np.ndarray:
+    ok = _usable(xyz)
+    return _ring_medians(ring[ok], _polar_deg(xyz[ok])[0], rings)
 
 
 def _grid_from_ring_field(clouds: list[Cloud], name: str, split_deg: float,

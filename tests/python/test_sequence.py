@@ -381,3 +381,30 @@ def test_threads_share_a_sequence_each_frame_once(tmp_path, drive):
         t.join()
     assert not errors and sorted(got) == list(range(len(frames)))
     assert s.stats()["frames"] == len(frames)
+
+
+def test_organized_pointcloud2_round_trips_to_the_same_grids(tmp_path, drive):
+    """decode -> organized PointCloud2 (height = rings, NaN where no return, as ouster-ros and
+    lidarnn write them) -> open: exactly the decoded grids; rows stored top beam first too."""
+    from lidarnn import pointcloud2
+    _, frames, _ = drive
+    for flip in (False, True):
+        clouds = []
+        for f in frames:
+            xyz, fields = formats.frame_to_fields(f, organized=True)
+            rel = np.where(f.valid.reshape(-1), fields["stamp_ns"] - f.meta["stamp_ns"], 0)
+            if flip:  # ouster-ros: row 0 is the top beam
+                order = np.arange(f.valid.size).reshape(f.shape)[::-1].reshape(-1)
+                xyz, rel, fields = xyz[order], rel[order], {k: v[order] for k, v in fields.items()}
+            clouds.append((f.meta["stamp_ns"], xyz, {"intensity": fields["intensity"].astype(
+                np.float32), "t": rel.astype(np.uint32)}))
+        bag = tmp_path / f"organized_{flip}"
+        pointcloud2.write_cloud_bag(bag, clouds, layout="ouster", height=frames[0].rings)
+        s = lidarnn.open(bag)
+        out = list(s)
+        assert s.info()["ring_source"] == "organized"
+        for a, b in zip(out, frames):
+            assert a.shape == b.shape
+            np.testing.assert_array_equal(a.valid, b.valid)
+            np.testing.assert_array_equal(a.xyz[a.valid], b.xyz[b.valid])
+            np.testing.assert_array_equal(a.stamp_ns[a.valid], b.stamp_ns[b.valid])
