@@ -218,8 +218,8 @@ class Bag:
             raise Error(f"{self.source}: no topic {topic!r}; topics: "
                         f"{sorted(c.topic for c in all_conns)}")
         if not conns:
-            raise Error(f"{self.source}: no packet-scan topic; topics: "
-                        f"{sorted((c.topic, c.msgtype) for c in all_conns)}")
+            raise Error(f"{self.source}: no packet-scan or sensor_msgs/msg/PointCloud2 topic; "
+                        f"topics: {sorted((c.topic, c.msgtype) for c in all_conns)}")
         return conns
 
     def __iter__(self) -> Iterator[tuple[bytes, int, int]]:

@@ -408,3 +408,14 @@ def test_organized_pointcloud2_round_trips_to_the_same_grids(tmp_path, drive):
             np.testing.assert_array_equal(a.valid, b.valid)
             np.testing.assert_array_equal(a.xyz[a.valid], b.xyz[b.valid])
             np.testing.assert_array_equal(a.stamp_ns[a.valid], b.stamp_ns[b.valid])
+
+
+def test_a_bag_with_neither_packets_nor_clouds_names_its_topics(tmp_path):
+    from lidarnn import pointcloud2
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    String = store.types["std_msgs/msg/String"]
+    pointcloud2.write_bag(tmp_path / "b", [("/chatter", 1, String(data="hi"))], "sqlite3")
+    with pytest.raises(lidarnn.Error, match=r"no packet-scan or sensor_msgs/msg/PointCloud2 "
+                                            r"topic.*/chatter"):
+        lidarnn.open(tmp_path / "b")
