@@ -291,9 +291,11 @@ def cmd_odometry(a: argparse.Namespace) -> int:
 
     from . import evaluation, pipeline
     from .io import open as open_source
-    config = {"engine": a.engine, "max_bases": a.max_bases, "metric": a.metric,
-              "voxel_m": a.voxel, "max_correspondence_m": a.max_correspondence,
-              "deskew": not a.no_deskew, "threads": a.threads}
+    config = {"engine": a.engine, "max_bases": a.max_bases, "voxel_m": a.voxel,
+              "max_correspondence_m": a.max_correspondence, "deskew": not a.no_deskew,
+              "threads": a.threads}
+    if a.metric is not None:  # else the run's choice (point to point for ring-less clouds)
+        config["metric"] = a.metric
     if a.cache_mib is not None:
         config["cache_bytes"] = int(a.cache_mib * 2**20)
     gt = evaluation.load_ground_truth(a.ground_truth, a.calib)
@@ -327,7 +329,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
                "latency_ms": {"p50": float(np.median(r.latency_ms)),
                               "p99": float(np.percentile(r.latency_ms, 99))},
                "deadline_misses": r.deadline_misses(), "cache": r.cache,
-               "config": config, "trajectory": str(a.output)}
+               "config": r.config, "trajectory": str(a.output)}
     if prior is not None:
         summary["prior"] = {"file": str(a.prior), "guessed": r.guessed, "unguessed": r.unguessed}
     if gt is not None:
@@ -338,7 +340,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     if a.results:
         summary["results"] = a.results
         evaluation.write_results(a.results, evaluation.results_name(a.input), r.stamps_ns,
-                                 r.poses, config, summary, gt)
+                                 r.poses, r.config, summary, gt)
     if a.json:
         print(json.dumps(summary, indent=2))
         return _check_flagged(summary, err)
@@ -456,7 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", choices=["exact", "paper", "kdtree", "brute"], default="exact",
                    help="NN engine (default exact)")
     s.add_argument("--metric", choices=["point_to_plane", "point_to_point"],
-                   default="point_to_plane")
+                   help="ICP metric (default point_to_plane; point_to_point for clouds without "
+                        "rings)")
     s.add_argument("--max-bases", type=_positive(int), default=5, help="base frames searched (default 5)")
     s.add_argument("--voxel", type=float, default=1.0,
                    help="query subsampling voxel, m (0: every point; default 1)")

@@ -28,6 +28,7 @@ class Run:
     stats: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    config: dict = field(default_factory=dict)  # the odometry's options, defaults included
     guessed: int = 0    # frames given a guess from the prior
     unguessed: int = 0  # frames after the first outside the prior's span (predicted as usual)
 
@@ -182,7 +183,7 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
         # ring-less cloud is matched point to point (measured: docs/sequences.md)
         config["metric"] = "point_to_point"
     odom = Odometry(**config)
-    out = Run()
+    out = Run(config={k: v for k, v in odom.config.items() if k != "T_world_first"})
     it = iter(stream)
     ahead = _ReadAhead(it, read_ahead) if read_ahead > 0 else None
 
