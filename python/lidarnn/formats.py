@@ -470,6 +470,9 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     points as ``frame_to_fields``; else an ``xyz`` (N, 3) array plus per-point arrays).
     A file over MAX_ARRAY_BYTES is refused before it is read."""
     suffix = Path(path).suffix.lower()
+    if suffix not in (".pcd", ".ply", ".bin", ".npy", ".npz"):
+        raise ValueError(f"{path}: unknown point-cloud suffix {suffix!r} "
+                         f"(expected .pcd .ply .bin .npy .npz)")
     size = os.stat(path).st_size  # a missing file: the usual OSError
     if suffix != ".npz" and size > MAX_ARRAY_BYTES:  # npz members are checked one by one
         raise ValueError(f"{path}: {size} bytes, over the limit of {MAX_ARRAY_BYTES} bytes a "

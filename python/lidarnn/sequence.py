@@ -97,14 +97,25 @@ def is_sequence(source) -> bool:
     suffix = p.suffix.lower()
     if suffix in (".pcd", ".ply", ".npy"):
         return True
-    return suffix == ".bin" and p.is_file() and not _is_payload_file(p)
+    return suffix == ".bin" and p.is_file() and _looks_like_kitti_scan(p)
 
 
-def _is_payload_file(path: Path) -> bool:
-    """Raw sensor payloads (Velodyne blocks open with 0xFFEE, RoboSense MSOP with its magic)."""
+# A raw payload file opens with a packet: Velodyne's first block flag, RoboSense MSOP or DIFOP.
+_PAYLOAD_MAGIC = (b"\xff\xee", b"\x55\xaa\x05\x0a\x5a\xa5\x50\xa0", b"\xa5\xff\x00\x5a\x11\x11\x55\x55")
+
+
+def _looks_like_kitti_scan(path: Path) -> bool:
+    """One .bin file is a KITTI scan (float32 x y z reflectance) unless it opens with a sensor
+    packet, or its first points are not points (most not finite, or not 0.1 m to 10 km away):
+    the packet reader then says what it is not."""
     with open(path, "rb") as fh:
-        head = fh.read(8)
-    return head[:2] == b"\xff\xee" or head == b"\x55\xaa\x05\x0a\x5a\xa5\x50\xa0"
+        head = fh.read(65536)
+    if any(head.startswith(m) for m in _PAYLOAD_MAGIC) or len(head) < 16:
+        return False
+    pts = np.frombuffer(head[: len(head) // 16 * 16], dtype="<f4").reshape(-1, 4)[:, :3]
+    with np.errstate(invalid="ignore", over="ignore"):
+        r = np.linalg.norm(pts.astype(np.float64), axis=1)
+    return bool(np.mean((r > 0.1) & (r < 1e4)) >= 0.5)
 
 
 def _name_key(path: Path):
