@@ -332,6 +332,8 @@ def cmd_odometry(a: argparse.Namespace) -> int:
                "config": r.config, "trajectory": str(a.output)}
     if prior is not None:
         summary["prior"] = {"file": str(a.prior), "guessed": r.guessed, "unguessed": r.unguessed}
+    if getattr(source, "grid", None) is not None:  # a point-cloud sequence
+        summary["grid"] = _sequence_summary(source, err)
     if gt is not None:
         summary["accuracy"] = evaluation.evaluate(r.stamps_ns, r.poses, *gt)
     if a.plot:
@@ -374,6 +376,22 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     con.print(f"trajectory ({a.format}) -> {a.output}" + (f"; plot -> {a.plot}" if a.plot else "")
               + (f"; results -> {a.results}" if a.results else ""))
     return _check_flagged(summary, err)
+
+
+def _sequence_summary(stream, err) -> dict:
+    """A sequence's grid and losses for the odometry summary; over 2 % of the points without a
+    cell is a warning on stderr."""
+    st, inf = stream.stats(), stream.info()
+    read = st["points_in"] - st["points_invalid"]
+    out = {k: inf.get(k) for k in ("rings", "columns", "ring_source", "stamp_source")}
+    out.update({k: st[k] for k in ("points", "points_dropped", "points_invalid", "bad_clouds")})
+    if read and st["points_dropped"] > DROPPED_WARNING_FRACTION * read:
+        err.print(f"warning: {st['points_dropped']} of {read} points "
+                  f"({st['points_dropped'] / read:.1%}) found no cell of the {out['rings']} x "
+                  f"{out['columns']} grid; --columns or --rings may fit the sensor better")
+    for problem in stream.problems[:20]:
+        err.print(f"skipped: {problem}")
+    return out
 
 
 def _check_flagged(summary: dict, err) -> int:

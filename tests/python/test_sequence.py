@@ -257,6 +257,7 @@ def test_cli_info_and_odometry_on_a_folder(tmp_path, drive, capsys):
                      "--results", str(tmp_path / "res")]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["flagged"] == 0 and (tmp_path / "res" / "00_poses_kitti.txt").exists()
+    assert summary["grid"]["rings"] == 16 and summary["grid"]["ring_source"] == "order"
     assert cli.main(["info", str(tmp_path / "00"), "--rings", "16", "--min-range", "1"]) == 2
     assert "--min-range: only for packet captures" in capsys.readouterr().err
 
