@@ -118,9 +118,10 @@ FUZZ_SECONDS ?= 60
 FUZZ_RUNS ?=
 FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS))
 # max_len: 8 KB holds six packets, so every decoder, split and calibration path is reachable, and
-# short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s); 64 KB for bags:
-# a dozen packets in a sqlite3 bag of 4 KB pages
-FUZZ_TARGETS ?= reader pcap calibration formats bag udp
+# short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s); 64 KB for bags
+# (a dozen packets in a sqlite3 bag of 4 KB pages) and PointCloud2 messages (a VLP-16 sweep of
+# 120-200 columns); 300 KB for point-cloud files and sequence folders (three 3,000-point scans)
+FUZZ_TARGETS ?= reader pcap calibration formats bag udp pointcloud2 sequence
 fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
 	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
 	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
@@ -130,7 +131,8 @@ fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS e
 	$(PY) -m pip install -q atheris
 	set -e; for t in $(FUZZ_TARGETS); do \
 	  mkdir -p build/fuzz/corpus/$$t; \
-	  case $$t in calibration) len=32768;; formats) len=300000;; bag) len=65536;; *) len=8192;; esac; \
+	  case $$t in calibration) len=32768;; formats|sequence) len=300000;; \
+	    bag|pointcloud2) len=65536;; *) len=8192;; esac; \
 	  if [ -f fuzz/fuzz_$$t.py ]; then run="$(PY) fuzz/fuzz_$$t.py"; \
 	  else run=build/fuzz/fuzz_$$t; fi; \
 	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then $$run fuzz/regressions/$$t/*; fi; \
@@ -159,6 +161,9 @@ fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input co
 	$(PY) -m pip install -q coverage atheris
 	$(PY) -m coverage run --include='*/lidarnn/formats.py' fuzz/fuzz_formats.py \
 	  --replay build/fuzz/corpus/formats
+	for t in pointcloud2 sequence; do $(PY) -m coverage run -a \
+	  --include='*/lidarnn/sequence.py,*/lidarnn/pointcloud2.py' fuzz/fuzz_$$t.py \
+	  --replay build/fuzz/corpus/$$t; done
 	$(PY) -m coverage report | tee -a build/fuzz-cov/report.txt
 
 clean:

@@ -72,7 +72,8 @@ def main() -> int:
     if not data.is_dir():
         print(f"make_seeds: no data folder {data} (set LIDARNN_DATA)", file=sys.stderr)
         return 2
-    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats", "fuzz_bag", "fuzz_udp"):
+    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats", "fuzz_bag",
+              "fuzz_udp", "fuzz_pointcloud2", "fuzz_sequence"):
         (out / t).mkdir(parents=True, exist_ok=True)
     pcaps = sorted(data.glob("*/*.pcap"))
     try:  # no real RS-16 capture exists: the simulator's packets seed that decoder
@@ -110,6 +111,8 @@ def main() -> int:
             (out / "fuzz_formats" / p.name).write_bytes(bytes([i % 3]) + p.read_bytes()[:200_000])
     synthetic_format_seeds(out / "fuzz_formats")
     bag_seeds(out / "fuzz_bag", data, pcaps)
+    pointcloud2_seeds(out / "fuzz_pointcloud2")
+    sequence_seeds(out / "fuzz_sequence")
     print(f"seeds -> {out}", file=sys.stderr)
     return 0
 
@@ -252,6 +255,161 @@ def bag_seeds(d: Path, data: Path, pcaps) -> None:
                 for open_file in (0, 2):
                     (d / f"{name}-{kind | open_file}{suffix}").write_bytes(
                         bytes([kind | open_file]) + struct.pack("<H", len(meta)) + meta + storage)
+
+
+# fuzz_pointcloud2's inputs are cut at 64 KB, fuzz_sequence's at 300 KB: seeds stay under them
+POINTCLOUD2_MAX_BYTES, SEQUENCE_MAX_BYTES = 60_000, 290_000
+
+
+def _cloud_fields(frame: dict, layout: str) -> dict:
+    """A simulated frame's per-point fields as the driver of ``layout`` publishes them."""
+    rel_s = (frame["stamp_ns"] - frame["start_ns"]) * 1e-9
+    inten = frame["intensity"].astype("f4")
+    if layout == "velodyne":  # ring 0 the lowest laser, time s after the header stamp
+        return {"intensity": inten, "ring": frame["ring"], "time": rel_s.astype("f4")}
+    if layout == "ouster":  # ring 0 the top beam, t ns after the header stamp, range mm
+        import numpy as np
+        rng_mm = np.rint(np.linalg.norm(frame["xyz"], axis=1) * 1e3)
+        return {"intensity": inten, "t": (rel_s * 1e9).astype("u4"),
+                "reflectivity": frame["intensity"].astype("u2"),
+                "ring": (frame["ring"].max() - frame["ring"]).astype("u2"),
+                "ambient": frame["intensity"].astype("u2")[::-1].copy(),
+                "range": np.where(np.isfinite(rng_mm), rng_mm, 0).astype("u4")}
+    # rslidar_sdk / Hesai: absolute seconds
+    return {"intensity": inten, "ring": frame["ring"], "timestamp": frame["stamp_ns"] * 1e-9}
+
+
+def _organized(frame: dict, beams: int, columns: int) -> tuple:
+    """An organized (rings x columns) cloud of a simulated frame, NaN where no return, rows
+    top down as ouster-ros publishes; fields as the ouster layout's."""
+    import numpy as np
+    fields = _cloud_fields(frame, "ouster")
+    cell = (beams - 1 - frame["ring"].astype(np.int64)) * columns + frame["column"].astype(np.int64)
+    xyz = np.full((beams * columns, 3), np.nan, np.float32)
+    xyz[cell] = frame["xyz"]
+    grid = {}
+    for name, v in fields.items():
+        grid[name] = np.zeros(beams * columns, v.dtype)
+        grid[name][cell] = v
+    grid["ring"] = np.repeat(np.arange(beams, dtype=np.uint16), columns)
+    return xyz, grid
+
+
+def pointcloud2_seeds(d: Path) -> None:
+    """CDR-serialized sensor_msgs/msg/PointCloud2 messages of a simulated VLP-16 in firing order
+    (as the ROS drivers publish): each driver layout, big-endian, organized, padded; the most
+    columns of 200 / 160 / ... that keep a message under the 64 KB inputs."""
+    try:
+        from lidarnn import pointcloud2
+        from lidarnn.sim import simulate_clouds
+    except ImportError as e:
+        print(f"make_seeds: no PointCloud2 seeds ({e})", file=sys.stderr)
+        return
+    ts = pointcloud2._humble()
+    variants = [(layout, layout, {}) for layout in pointcloud2.LAYOUTS]
+    variants += [("velodyne-big-endian", "velodyne", {"bigendian": True}),
+                 ("rslidar-big-endian", "rslidar", {"bigendian": True}),
+                 ("velodyne-padded", "velodyne", {"point_step": 32, "pad_row": 16}),
+                 ("ouster-organized", "ouster", {"organized": True})]
+    # and each small (12 columns, ~190 points), so that more mutations reach the header and fields
+    sizes = [("", (200, 160, 120, 100, 80, 64, 48)), ("-small", (12,))]
+    for (name, layout, opts), (size, tries) in ((v, z) for v in variants for z in sizes):
+        for columns in tries:
+            sim = simulate_clouds(beams="vlp16", columns=columns, frames=1, order="firing", seed=3)
+            frame = sim["frames"][0]
+            kw = {k: v for k, v in opts.items() if k in ("bigendian", "point_step")}
+            if opts.get("organized"):
+                xyz, fields = _organized(frame, 16, columns)
+                kw["height"] = 16
+            else:
+                xyz, fields = frame["xyz"], _cloud_fields(frame, layout)
+            if "pad_row" in opts:
+                width = len(xyz) // kw.get("height", 1)
+                kw["row_step"] = width * opts["point_step"] + opts["pad_row"]
+            msg = pointcloud2.cloud_message(frame["start_ns"], xyz, fields, layout, **kw)
+            raw = bytes(ts.serialize_cdr(msg, pointcloud2.POINTCLOUD2))
+            if len(raw) <= POINTCLOUD2_MAX_BYTES:
+                (d / f"{name}{size}-{columns}.cdr").write_bytes(raw)
+                break
+
+
+def sequence_input(files: list[tuple[str, bytes]], naming: int = 0,
+                   times_txt: bytes | None = None) -> bytes:
+    """fuzz_sequence's input: [u8 scan count - 1 | naming << 2 | times.txt << 4] then per file
+    (times.txt first) [u8 suffix index][u32 length][bytes] (suffixes as
+    fuzz_sequence.SUFFIXES: .bin .pcd .ply .npy)."""
+    suffixes = (".bin", ".pcd", ".ply", ".npy")
+    out = bytearray([(len(files) - 1) | (naming << 2) | ((times_txt is not None) << 4)])
+    if times_txt is not None:
+        files = [(".bin", times_txt)] + files
+    for suffix, blob in files:
+        out += bytes([suffixes.index(suffix)]) + struct.pack("<I", len(blob)) + blob
+    return bytes(out)
+
+
+def sequence_seeds(d: Path) -> None:
+    """Folders of simulated VLP-16 scans as fuzz_sequence frames them, written with lidarnn's
+    writers: KITTI .bin in laser order, PCD in firing order with and without a ring field, PLY
+    and .npy, a NaN-heavy PCD, and a KITTI folder with one scan cut short."""
+    import io
+    import tempfile
+
+    import numpy as np
+    try:
+        from lidarnn import formats
+        from lidarnn.sim import simulate_clouds
+    except ImportError as e:
+        print(f"make_seeds: no sequence seeds ({e})", file=sys.stderr)
+        return
+    by_order = {order: simulate_clouds(beams="vlp16", columns=200, frames=3, order=order,
+                                       seed=5, speed_mps=4.0)["frames"]
+                for order in ("laser", "firing")}
+
+    def written(suffix: str, frame: dict, fields: str, nan_every: int = 0) -> bytes:
+        xyz = frame["xyz"].copy()
+        if nan_every:
+            xyz[::nan_every] = np.nan
+            xyz[1::nan_every] = np.nan
+        extra = {"intensity": frame["intensity"]}
+        if "ring" in fields:
+            extra["ring"] = frame["ring"]
+        if "time" in fields:
+            extra["time"] = ((frame["stamp_ns"] - frame["start_ns"]) * 1e-9).astype("f4")
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / f"scan{suffix}"
+            if suffix == ".bin":
+                formats.write_kitti_bin(path, xyz, frame["intensity"] / np.float32(255))
+            elif suffix == ".pcd":
+                formats.write_pcd(path, xyz, extra)
+            elif suffix == ".ply":
+                formats.write_ply(path, xyz, extra)
+            else:
+                buf = io.BytesIO()
+                np.save(buf, np.c_[xyz, frame["intensity"].astype("f4")])
+                return buf.getvalue()
+            return path.read_bytes()
+
+    laser, firing = by_order["laser"], by_order["firing"]
+    seeds = {
+        "kitti-laser-order": (0, [written(".bin", f, "") for f in laser]),
+        "pcd-ring-time": (2, [written(".pcd", f, "ring time") for f in firing[:2]]),
+        "pcd-no-ring": (1, [written(".pcd", f, "") for f in firing[:2]]),
+        "ply-ring": (0, [written(".ply", f, "ring") for f in firing[:2]]),
+        "npy-laser-order": (0, [written(".npy", f, "") for f in laser[:2]]),
+        "pcd-nan-heavy": (0, [written(".pcd", f, "ring", nan_every=3) for f in firing[:2]]),
+    }
+    cut = [written(".bin", f, "") for f in laser]
+    cut[1] = cut[1][:len(cut[1]) // 2 + 5]  # not a whole number of points: costs that scan
+    seeds["kitti-one-cut"] = (0, cut)
+    # a KITTI odometry folder: times.txt, seconds from the first scan
+    times = "".join(f"{(f['start_ns'] - laser[0]['start_ns']) * 1e-9:.6e}\n" for f in laser)
+    seeds["kitti-times-txt"] = (0, seeds["kitti-laser-order"][1], times.encode())
+    for name, (naming, blobs, *times_txt) in seeds.items():
+        suffix = {"kitti": ".bin", "pcd": ".pcd", "ply": ".ply", "npy": ".npy"}[name.split("-")[0]]
+        raw = sequence_input([(suffix, b) for b in blobs], naming, *times_txt)
+        if len(raw) > SEQUENCE_MAX_BYTES:
+            raise SystemExit(f"make_seeds: sequence seed {name} is {len(raw)} bytes")
+        (d / f"{name}.bin").write_bytes(raw)
 
 
 if __name__ == "__main__":
