@@ -155,7 +155,8 @@ def decode_pointcloud2(msg, name: Optional[str] = None) -> Cloud:
     else:
         points = np.zeros((0, 0), dtype)
     columns = {f: _native_column(points[f], n) for f in dtype.names}
-    xyz = np.stack([columns.pop(a) for a in "xyz"], axis=1).astype(np.float32, copy=False)
+    with np.errstate(invalid="ignore"):  # a signalling NaN (damaged bytes) warns in any cast
+        xyz = np.stack([columns.pop(a) for a in "xyz"], axis=1).astype(np.float32, copy=False)
     return Cloud(stamp_ns=stamp_ns, xyz=xyz, fields=columns, height=height, width=width,
                  name=name if name is not None else f"PointCloud2@{stamp_ns}")
 

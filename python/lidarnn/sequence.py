@@ -51,6 +51,9 @@ _INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance", "reflectivi
 _TIME_FIELDS = ("stamp_ns", "time", "t", "timestamp", "offset_time", "time_stamp")
 # A time below this is relative to the cloud's stamp (1e6 s = 11.6 days), above it absolute.
 _RELATIVE_LIMIT_S = 1e6
+# Past this a time is damaged, not a time: int64 nanoseconds end at 9.22e9 s (the year 2262).
+_MAX_TIME_S = 9.2e9
+_MAX_STAMP_NS = int(np.iinfo(np.int64).max)
 _DEFAULT_PERIOD_S = 0.1
 _DEFAULT_FIT_FRAMES = 3
 # Rings found from the laser order: at least 8 lasers of at least 100 points each.
@@ -158,6 +161,10 @@ def file_stamps_ns(scans: list[Path]) -> tuple[Optional[np.ndarray], str]:
             values = _read_numbers(times)
             if len(values) != len(scans):
                 raise _core.Error(f"{times}: {len(values)} stamps for {len(scans)} scans")
+            bad = np.flatnonzero(~(np.abs(values) < _MAX_TIME_S))  # NaN too
+            if bad.size:
+                raise _core.Error(f"{times}: stamp {bad[0] + 1} ({values[bad[0]]}) is not a time "
+                                  f"in seconds (int64 nanoseconds end at 9.2e9 s)")
             return np.rint(values * 1e9).astype(np.int64), "times.txt"
     stamps = [_stamp_from_name(q.stem) for q in scans]
     if all(s is not None for s in stamps):
@@ -166,19 +173,25 @@ def file_stamps_ns(scans: list[Path]) -> tuple[Optional[np.ndarray], str]:
 
 
 def _stamp_from_name(stem: str) -> Optional[int]:
+    stamp = None  # 000042: an index, not a time
     if re.fullmatch(r"\d{9,10}\.\d+", stem):
         sec, frac = stem.split(".")
-        return int(sec) * 10**9 + int((frac + "000000000")[:9])
-    if re.fullmatch(r"\d{17,20}", stem):
-        return int(stem)
-    if re.fullmatch(r"\d{9,10}", stem):
-        return int(stem) * 10**9
-    return None  # 000042: an index, not a time
+        stamp = int(sec) * 10**9 + int((frac + "000000000")[:9])
+    elif re.fullmatch(r"\d{17,20}", stem):
+        stamp = int(stem)
+    elif re.fullmatch(r"\d{9,10}", stem):
+        stamp = int(stem) * 10**9
+    # past int64 nanoseconds (9.2e9 s, 20 digits from 9223372036854775808): not a time either
+    return stamp if stamp is not None and stamp <= _MAX_STAMP_NS else None
 
 
 def _read_numbers(path: Path) -> np.ndarray:
     values = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as e:
+        raise _core.Error(f"{path}: not a text file ({e})") from None
+    for n, line in enumerate(text.splitlines(), 1):
         for word in line.replace(",", " ").split():
             try:
                 values.append(float(word))
@@ -222,34 +235,48 @@ def _field(fields: dict, names) -> Optional[tuple[str, np.ndarray]]:
 
 def point_stamps_ns(fields: dict, cloud_stamp_ns: int) -> Optional[np.ndarray]:
     """Absolute per-point stamps (int64 ns) from a time field, None without one. Floats are
-    seconds, integers nanoseconds; relative times (under 1e6 s) count from the cloud's stamp."""
+    seconds, integers nanoseconds; relative times (under 1e6 s) count from the cloud's stamp.
+    A damaged time (see :func:`_point_times`) is 0: no time, as for a cell no point reached."""
+    times = _point_times(fields)
+    if times is None:
+        return None
+    v, usable, absolute = times
+    if v.dtype.kind == "f":
+        seconds = np.where(usable, v, 0.0).astype(np.float64)
+        if absolute:  # split to keep ns resolution (float64 holds ~0.2 us at 1.7e9 s)
+            whole = np.floor(seconds)
+            ns = whole.astype(np.int64) * 10**9 + np.rint((seconds - whole) * 1e9).astype(np.int64)
+        else:
+            ns = cloud_stamp_ns + np.rint(seconds * 1e9).astype(np.int64)
+    else:
+        ns = np.where(usable, v, 0).astype(np.int64)
+        if not absolute:
+            ns = cloud_stamp_ns + ns
+    return np.where(usable, ns, 0)
+
+
+def _point_times(fields: dict) -> Optional[tuple[np.ndarray, np.ndarray, bool]]:
+    """(the time field, where each time is usable, whether the times are absolute), None
+    without a time field. The median usable time decides absolute or relative, so that damaged
+    points decide nothing; a time is usable when finite, within int64 nanoseconds and on the
+    side of _RELATIVE_LIMIT_S its field is."""
     hit = _field(fields, _TIME_FIELDS)
     if hit is None:
         return None
     v = hit[1]
-    if v.dtype.kind == "f":
-        finite = np.where(np.isfinite(v), v, 0.0).astype(np.float64)
-        if not _absolute(finite):
-            return cloud_stamp_ns + np.rint(finite * 1e9).astype(np.int64)
-        # absolute seconds: split to keep ns resolution (float64 holds ~0.2 us at 1.7e9 s)
-        whole = np.floor(finite)
-        return whole.astype(np.int64) * 10**9 + np.rint((finite - whole) * 1e9).astype(np.int64)
-    v = v.astype(np.int64)
-    return v if _absolute(v * 1e-9) else cloud_stamp_ns + v
-
-
-def _absolute(seconds: np.ndarray) -> bool:
-    return bool(np.abs(seconds).max(initial=0.0) >= _RELATIVE_LIMIT_S)
+    with np.errstate(invalid="ignore"):  # a signalling NaN (damaged bytes) warns in any cast
+        seconds = np.abs(v.astype(np.float64))
+    if v.dtype.kind != "f":
+        seconds *= 1e-9
+    usable = np.isfinite(seconds) & (seconds < _MAX_TIME_S)
+    absolute = bool(usable.any() and np.median(seconds[usable]) >= _RELATIVE_LIMIT_S)
+    return v, usable & ((seconds >= _RELATIVE_LIMIT_S) == absolute), absolute
 
 
 def has_absolute_times(fields: dict) -> bool:
     """Whether the per-point times are absolute (they then give the cloud's stamp)."""
-    hit = _field(fields, _TIME_FIELDS)
-    if hit is None:
-        return False
-    v = hit[1].astype(np.float64)
-    v = np.where(np.isfinite(v), v, 0.0)
-    return _absolute(v if hit[1].dtype.kind == "f" else v * 1e-9)
+    times = _point_times(fields)
+    return times is not None and times[2]
 
 
 def _intensity(fields: dict) -> Optional[np.ndarray]:
@@ -364,10 +391,20 @@ class Grid:
         """The keyword arguments of _core.organize placing this cloud's points on the grid."""
         cols = None
         if self.column_field:
-            cols = np.asarray(cloud.fields["column"]).astype(np.int32)
+            cols = _column_indices(cloud.fields["column"], self.columns)
         # laser order: a cloud not in it (another writer, a damaged scan) places no point, counted
         return {"ring": self.rows_of(cloud, xyz), "column": cols,
                 "laser_order": self.ring_source == "order", "laser_start_deg": self.start_deg}
+
+
+def _column_indices(values, columns: int) -> np.ndarray:
+    """int32 column of each point from a column field; -1 (no cell: counted as dropped) where
+    a value is no column of the grid (NaN, negative, past it, or past int32)."""
+    v = np.asarray(values)
+    inside = (v >= 0) & (v < columns)  # NaN is neither
+    cols = np.full(v.shape, -1, np.int32)
+    cols[inside] = v[inside].astype(np.int32)
+    return cols
 
 
 def _ring_field_name(fields: dict) -> str:
@@ -509,8 +546,10 @@ def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
         grid_stamp = np.zeros(src.shape, np.int64)
         if stamps is not None:
             grid_stamp[filled] = stamps[placed_from]
-    if stamps is not None and not start and placed_from.size:
-        start = int(grid_stamp[filled].min())
+    if stamps is not None and not start:  # absolute point times: the earliest known one
+        known = grid_stamp[filled]
+        known = known[known != 0]
+        start = int(known.min()) if known.size else 0
     grid_intensity = np.zeros(src.shape, np.uint8)
     values = _intensity(cloud.fields)
     if values is not None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sqlite3
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -381,3 +382,58 @@ def test_real_packet_bag_has_no_clouds():
     assert not has_clouds(bag) and not has_clouds(bag / "rosbag2_2023_08_03-11_02_46_0.db3")
     with pytest.raises(lidarnn.Error, match="/robosense_packets"):
         CloudBag(bag)
+
+
+@pytest.mark.filterwarnings("error:invalid value encountered in cast:RuntimeWarning")
+def test_damaged_point_times_cost_those_points_only(tmp_path):
+    """fuzz/regressions/pointcloud2 (found by fuzz_pointcloud2.py): simulated VLP-16 clouds
+    whose per-point times are partly damaged (velodyne "time" 6e37 s, rslidar "timestamp"
+    1e30 s or NaN) made numpy casts of garbage, INT64_MIN stamps, and the relative times
+    absolute. The other points keep their times, within the sweep; the damaged ones have none."""
+    from lidarnn import sequence
+    from lidarnn.pointcloud2 import POINTCLOUD2, _humble
+    regressions = Path(__file__).resolve().parents[2] / "fuzz/regressions/pointcloud2"
+    msgs = [_humble().deserialize_cdr((regressions / name).read_bytes(), POINTCLOUD2)
+            for name in ("relative-time-damaged", "absolute-time-damaged")]
+    write_bag(tmp_path / "bag", [("/points", m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                  m) for m in msgs[:1]])
+    frames = [next(iter(lidarnn.open(tmp_path / "bag")))]
+    for m in msgs:
+        cloud = decode_pointcloud2(m)
+        frames.append(sequence.project(cloud, sequence.fit_grid([cloud]), 0, 100_000_000))
+    for f in frames:
+        start = f.meta["stamp_ns"]
+        assert start == 1_700_000_000_000_000_000
+        known = f.stamp_ns[f.valid & (f.stamp_ns != 0)]
+        assert known.size >= 0.7 * f.num_valid
+        assert known.min() >= start and known.max() < start + 100_000_000
+
+
+def test_signalling_nans_are_nans_without_a_warning():
+    """fuzz/regressions/pointcloud2/time-signalling-nan: damaged bytes that make a signalling
+    NaN (here a time, 0xffbbc69b) warned "invalid value encountered in cast" in every float
+    cast, as a garbage integer cast does; in float64 coordinates as well. They are NaN."""
+    import warnings
+    from lidarnn import sequence
+    from lidarnn.pointcloud2 import POINTCLOUD2, _humble
+    ts = _humble()
+    rng = np.random.default_rng(11)
+    xyz = rng.uniform(-20, 20, (40, 3))
+    time = np.linspace(0, 0.09, 40).astype(np.float32)
+    msg = cloud_message(T0_NS, xyz.astype(np.float32), {"time": time})  # then float64 x y z
+    time.view(np.uint32)[3] = 0xFFBBC69B
+    xyz.view(np.uint64)[5, 1] = 0x7FF0000000000001  # a float64 signalling NaN
+    Field = ts.types["sensor_msgs/msg/PointField"]
+    data = np.zeros(40, [("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("time", "<f4")])
+    data["x"], data["y"], data["z"], data["time"] = *xyz.T, time
+    msg.fields = [Field(name=n, offset=o, datatype=d, count=1)
+                  for n, o, d in (("x", 0, 8), ("y", 8, 8), ("z", 16, 8), ("time", 24, 7))]
+    msg.point_step, msg.row_step = 28, 28 * 40
+    msg.data = data.view(np.uint8)
+    raw = ts.serialize_cdr(msg, POINTCLOUD2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cloud = decode_pointcloud2(ts.deserialize_cdr(raw, POINTCLOUD2))
+        stamps = sequence.point_stamps_ns(cloud.fields, T0_NS)
+    assert np.isnan(cloud.xyz[5, 1]) and np.isnan(cloud.fields["time"][3])
+    assert stamps[3] == 0 and stamps[4] == T0_NS + round(float(time[4]) * 1e9)

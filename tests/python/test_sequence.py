@@ -369,3 +369,93 @@ def test_threads_share_a_sequence_each_frame_once(tmp_path, drive):
         t.join()
     assert not errors and sorted(got) == list(range(len(frames)))
     assert s.stats()["frames"] == len(frames)
+
+
+# ---- damaged times (found by fuzz/fuzz_sequence.py and fuzz/fuzz_pointcloud2.py) -------------
+
+
+# numpy's "invalid value encountered in cast" (a float made an integer it does not fit: garbage,
+# silently) as an error
+no_invalid_casts = pytest.mark.filterwarnings(
+    "error:invalid value encountered in cast:RuntimeWarning")
+
+
+@no_invalid_casts
+def test_damaged_point_times_cost_those_points_only(tmp_path):
+    """One damaged time (NaN, 6e37 s, past int64 ns) made numpy casts of garbage (INT64_MIN
+    stamps) and, being the largest, turned a field of relative times absolute: every point
+    near 1970. Now the median time decides, and a damaged time is 0 (no time)."""
+    cloud_ns = 1_700_000_000_000_000_000
+    rel = np.linspace(0.0, 0.099, 50).astype(np.float32)
+    rel[::5], rel[1] = np.float32(6e37), np.nan
+    good = np.isfinite(rel) & (rel < 1)
+    got = sequence.point_stamps_ns({"time": rel}, cloud_ns)
+    assert not sequence.has_absolute_times({"time": rel})
+    want = cloud_ns + np.rint(rel[good].astype(np.float64) * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(got[good], want)
+    assert (got[~good] == 0).all()
+    # absolute seconds (rslidar_sdk, Hesai): the same
+    absolute = 1.7e9 + np.linspace(0.25, 0.34, 50)
+    absolute[::7], absolute[3] = 1e30, np.nan
+    good = np.abs(absolute) < 1e10
+    got = sequence.point_stamps_ns({"timestamp": absolute}, 0)
+    assert sequence.has_absolute_times({"timestamp": absolute})
+    assert np.abs(got[good] - np.rint(absolute[good] * 1e9)).max() < 1000
+    assert (got[~good] == 0).all()
+    # absolute uint64 ns past int64, and a relative-looking one among absolute ones
+    ns = np.array([cloud_ns, 2**63 + 5, cloud_ns + 7, 12], np.uint64)
+    assert sequence.point_stamps_ns({"stamp_ns": ns}, 0).tolist() == [cloud_ns, 0, cloud_ns + 7, 0]
+    # through a folder: the frame's stamp is the earliest known time, not 0 or garbage
+    xyz = np.random.default_rng(5).normal(size=(50, 3)).astype(np.float32) * 10
+    (tmp_path / "pt").mkdir()
+    formats.write_pcd(tmp_path / "pt" / "000000.pcd", xyz, {"timestamp": absolute})
+    f = next(iter(lidarnn.open(tmp_path / "pt")))
+    known = f.stamp_ns[f.valid & (f.stamp_ns != 0)]
+    assert f.meta["stamp_ns"] == known.min() and known.min() >= 1_700_000_000_250_000_000
+    assert known.max() <= 1_700_000_000_340_000_000 and f.stamp_ns.min() == 0
+
+
+@no_invalid_casts
+def test_stamps_from_names_and_times_txt_past_int64(tmp_path):
+    """File names of 20 digits past int64 nanoseconds (or seconds past 9.2e9) raised
+    OverflowError: they are no stamps. A times.txt of NaN (or past int64 ns) made garbage
+    stamps, one that is not text a UnicodeDecodeError naming no file: both a clear error."""
+    xyz = np.random.default_rng(6).normal(size=(50, 3)).astype(np.float32) * 10
+    for name in ("99999999999999999990", "9999999999.5"):
+        d = tmp_path / name
+        d.mkdir()
+        formats.write_pcd(d / f"{name}.pcd", xyz)
+        assert sequence.file_stamps_ns(sequence.list_scans(d)[0]) == (None, "")
+        s = lidarnn.open(d)
+        assert [f.meta["stamp_ns"] for f in s] == [0] and s.info()["stamp_source"] == "period"
+    kitti = tmp_path / "kitti"
+    kitti.mkdir()
+    formats.write_kitti_bin(kitti / "000000.bin", xyz, np.zeros(len(xyz), np.float32))
+    for text, match in ((b"nan\n", "stamp 1 \\(nan\\) is not a time"),
+                        (b"1e10\n", "stamp 1 .* is not a time"),
+                        (b"\xff\xfe1\n", "times.txt: not a text file")):
+        (kitti / "times.txt").write_bytes(text)
+        with pytest.raises(lidarnn.Error, match=match):
+            lidarnn.open(kitti)
+
+
+@no_invalid_casts
+def test_column_field_values_off_the_grid_are_dropped(tmp_path):
+    """A column field (used when columns are given) was cast to int32 as it came: NaN warned
+    and became INT32_MIN, 2**32 + 5 wrapped to column 5. Values off the grid find no cell,
+    counted as dropped."""
+    rng = np.random.default_rng(7)
+    xyz = rng.normal(size=(40, 3)).astype(np.float32) * 10
+    column = np.arange(40, dtype=np.float64)
+    column[[3, 9, 17]] = [np.nan, 1e12, -1]
+    d = tmp_path / "float"
+    d.mkdir()
+    formats.write_pcd(d / "000000.pcd", xyz, {"column": column})
+    big = tmp_path / "int64"
+    big.mkdir()
+    formats.write_pcd(big / "000000.pcd", xyz, {"column": np.where(
+        np.arange(40) == 5, 2**32 + 5, np.arange(40)).astype(np.int64)})
+    f = next(iter(lidarnn.open(d, columns=64, rings=1)))
+    g = next(iter(lidarnn.open(big, columns=64, rings=1)))
+    assert f.meta["points_dropped"] == 3 and f.num_valid == 37
+    assert g.meta["points_dropped"] == 1 and not g.valid[:, 5].any()
