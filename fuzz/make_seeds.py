@@ -349,13 +349,15 @@ def sequence_input(files: list[tuple[str, bytes]], naming: int = 0,
 
 def sequence_seeds(d: Path) -> None:
     """Folders of simulated VLP-16 scans as fuzz_sequence frames them, written with lidarnn's
-    writers: KITTI .bin in laser order, PCD in firing order with and without a ring field, PLY
-    and .npy, a NaN-heavy PCD, and a KITTI folder with one scan cut short."""
+    writers: KITTI .bin in laser order (with and without times.txt), PCD in firing order with and
+    without a ring field, with relative and absolute point times, PLY and .npy, a NaN-heavy PCD,
+    lidarnn's own frame files, and a KITTI folder with one scan cut short."""
     import io
     import tempfile
 
     import numpy as np
     try:
+        import lidarnn
         from lidarnn import formats
         from lidarnn.sim import simulate_clouds
     except ImportError as e:
@@ -370,11 +372,14 @@ def sequence_seeds(d: Path) -> None:
         if nan_every:
             xyz[::nan_every] = np.nan
             xyz[1::nan_every] = np.nan
+        fields = fields.split()
         extra = {"intensity": frame["intensity"]}
         if "ring" in fields:
             extra["ring"] = frame["ring"]
         if "time" in fields:
             extra["time"] = ((frame["stamp_ns"] - frame["start_ns"]) * 1e-9).astype("f4")
+        if "timestamp" in fields:  # rslidar_sdk / Hesai: absolute seconds
+            extra["timestamp"] = frame["stamp_ns"] * 1e-9
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / f"scan{suffix}"
             if suffix == ".bin":
@@ -389,6 +394,21 @@ def sequence_seeds(d: Path) -> None:
                 return buf.getvalue()
             return path.read_bytes()
 
+    def lidarnn_frames(frames: list) -> list[bytes]:
+        """PCD files as lidarnn writes frames: valid points, ring, column and stamp_ns fields,
+        the grid in a header comment (read back as the sequence's grid)."""
+        with tempfile.TemporaryDirectory() as tmp:
+            for i, f in enumerate(frames):
+                fields = {k: f[k] for k in ("intensity", "ring", "stamp_ns")}
+                formats.write_pcd(Path(tmp) / f"{f['start_ns']}.pcd", f["xyz"], fields)
+            stream = lidarnn.open(tmp)
+            out = []
+            for frame in stream:
+                path = Path(tmp) / "frame.pcd"
+                formats.write_frame(path, frame)
+                out.append(path.read_bytes())
+            return out
+
     laser, firing = by_order["laser"], by_order["firing"]
     seeds = {
         "kitti-laser-order": (0, [written(".bin", f, "") for f in laser]),
@@ -398,6 +418,8 @@ def sequence_seeds(d: Path) -> None:
         "npy-laser-order": (0, [written(".npy", f, "") for f in laser[:2]]),
         "pcd-nan-heavy": (0, [written(".pcd", f, "ring", nan_every=3) for f in firing[:2]]),
     }
+    seeds["pcd-absolute-times"] = (0, [written(".pcd", f, "ring timestamp") for f in firing[:2]])
+    seeds["pcd-lidarnn-frames"] = (2, lidarnn_frames(firing[:2]))
     cut = [written(".bin", f, "") for f in laser]
     cut[1] = cut[1][:len(cut[1]) // 2 + 5]  # not a whole number of points: costs that scan
     seeds["kitti-one-cut"] = (0, cut)
