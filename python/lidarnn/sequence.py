@@ -461,7 +461,23 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
         grid.columns = integer("columns", columns)
     elif clouds:
         grid.columns = _fit_columns(clouds[0], grid)
+        if grid.ring_source == "uniform":
+            grid.columns = _bounded_columns(grid, len(clouds[0].xyz))
     return grid
+
+
+# Rows of its own choosing hold a ring-less cloud at up to this many cells per point: fewer
+# columns than 1 % collisions would ask for on a sparse cloud (a 190-point cloud asked for the
+# 2^23-cell limit, 250 MB a frame), each lost point counted.
+_MAX_CELLS_PER_POINT = 32
+
+
+def _bounded_columns(grid: Grid, points: int) -> int:
+    cap = max(360, _MAX_CELLS_PER_POINT * points // max(grid.rings, 1))
+    if grid.columns > cap:
+        grid.notes.append(f"{grid.columns} columns would keep 99 % of the points; {cap} "
+                          f"({_MAX_CELLS_PER_POINT} cells a point) used")
+    return min(grid.columns, cap)
 
 
 def _organized(cloud: Cloud) -> bool:

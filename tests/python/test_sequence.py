@@ -510,3 +510,15 @@ def test_column_field_values_off_the_grid_are_dropped(tmp_path):
     g = next(iter(lidarnn.open(big, columns=64, rings=1)))
     assert f.meta["points_dropped"] == 3 and f.num_valid == 37
     assert g.meta["points_dropped"] == 1 and not g.valid[:, 5].any()
+
+
+def test_a_sparse_ring_less_cloud_gets_a_bounded_grid(tmp_path):
+    rng = np.random.default_rng(8)
+    d = rng.normal(size=(190, 3))
+    xyz = (d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(2, 30, (190, 1)))
+    np.save(tmp_path / "000000.npy", xyz.astype(np.float32))
+    s = lidarnn.open(tmp_path)
+    f = next(iter(s))
+    assert s.info()["ring_source"] == "uniform"
+    assert f.valid.size <= max(360 * f.rings, 32 * 190)
+    assert f.meta["points_in"] == f.num_valid + f.meta["points_dropped"] + f.meta["points_invalid"]
