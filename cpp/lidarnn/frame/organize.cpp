@@ -445,8 +445,13 @@ std::vector<double> estimate_vertical_deg(const std::vector<double>& elevation_d
   return angles;
 }
 
-OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
-                        int rings, int columns, double split_deg, const PointPlacement& given) {
+namespace {
+
+// The arguments checked; the row angles to use (given rows keep the caller's order, angles to
+// project onto must ascend).
+std::vector<double> checked_angles(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
+                                   int rings, int columns, double split_deg,
+                                   const PointPlacement& given) {
   if (rings < 0) throw Error("organize: rings must be >= 0, got " + std::to_string(rings));
   if (columns < 0 || columns > kMaxOrganizeColumns) {
     throw Error("organize: columns must be in [0, " + std::to_string(kMaxOrganizeColumns) +
@@ -464,8 +469,11 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   if (given.column != nullptr && columns == 0) {
     throw Error("organize: a column per point needs the column count");
   }
+  if (given.laser_order && (vertical_deg.empty() || given.ring != nullptr)) {
+    throw Error("organize: rows from the laser order need the rows' vertical angles, and no "
+                "ring per point");
+  }
   std::vector<double> angles = vertical_deg;
-  // given rows keep their order (the caller's); angles to project onto must ascend
   const bool rows_given = given.ring != nullptr || given.laser_order;
   if (!rows_given) std::sort(angles.begin(), angles.end());
   for (size_t i = 0; i < angles.size(); ++i) {
@@ -474,41 +482,29 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
       throw Error("organize: vertical angle " + std::to_string(angles[i]) + " deg given twice");
     }
   }
+  return angles;
+}
 
-  if (given.laser_order && (vertical_deg.empty() || given.ring != nullptr)) {
-    throw Error("organize: rows from the laser order need the rows' vertical angles, and no "
-                "ring per point");
-  }
-  OrganizeResult res;
-  std::vector<Polar> pts = polar_points(xyz, n, res.invalid);
-  res.dropped = res.invalid;
-  std::vector<int32_t> order_rows;
-  double start_deg = kNaN;  // where the sweep starts, for times from the azimuth
-  if (given.laser_order) {
-    const std::optional<Sweep> sweep = laser_sweep(pts);
-    res.laser_order = sweep.has_value();
-    if (sweep) {
-      const double u_start = std::isnan(given.laser_start_deg)
-                                 ? sweep_start_u(*sweep, pts)
-                                 : wrap360(sweep->sense * given.laser_start_deg);
-      start_deg = wrap360(sweep->sense * u_start);
-      order_rows = laser_rows(pts, lasers_of(*sweep, u_start), vertical_deg).row;
-    } else {
-      order_rows.assign(pts.size(), -1);
-    }
-  }
+// Rows of the points from the laser order (PointPlacement::laser_order): res.laser_order and
+// res.start_deg say what was found; every point -1 when the cloud is not in laser order.
+std::vector<int32_t> laser_order_rows(const std::vector<Polar>& pts,
+                                      const std::vector<double>& vertical_deg,
+                                      const PointPlacement& given, OrganizeResult& res) {
+  const std::optional<Sweep> sweep = laser_sweep(pts);
+  res.laser_order = sweep.has_value();
+  if (!sweep) return std::vector<int32_t>(pts.size(), -1);
+  const double u_start = std::isnan(given.laser_start_deg)
+                             ? sweep_start_u(*sweep, pts)
+                             : wrap360(sweep->sense * given.laser_start_deg);
+  res.start_deg = wrap360(sweep->sense * u_start);
+  return laser_rows(pts, lasers_of(*sweep, u_start), vertical_deg).row;
+}
 
-  if (angles.empty()) {
-    std::vector<double> elevation(pts.size());
-    std::transform(pts.begin(), pts.end(), elevation.begin(),
-                   [](const Polar& p) { return p.elevation_deg; });
-    res.vertical_deg = estimate_vertical_deg(elevation, rings);
-  } else {
-    res.vertical_deg = std::move(angles);
-  }
-  res.rings = static_cast<int>(res.vertical_deg.size());
-
-  std::vector<int> ring_of(pts.size());
+// The row of every point (-1: dropped, counted in res.dropped); returns how many were placed.
+int64_t assign_rows(const std::vector<Polar>& pts, const std::vector<int32_t>& order_rows,
+                    int columns, const PointPlacement& given, OrganizeResult& res,
+                    std::vector<int>& ring_of) {
+  ring_of.resize(pts.size());
   int64_t placed = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     if (given.ring != nullptr || given.laser_order) {
@@ -523,26 +519,29 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
     }
     if (ring_of[i] < 0) ++res.dropped; else ++placed;
   }
+  return placed;
+}
 
-  res.columns = columns;
-  if (res.columns == 0 && placed > 0) {
-    const int max_columns = max_columns_for(res.rings);
-    res.columns = columns_from_steps(pts, ring_of, res.rings);  // too many: an error below
-    if (res.columns == 0) {
-      res.columns = columns_for_collisions(pts, ring_of, res.rings, placed, split_deg,
-                                           max_columns);
-    } else if (res.columns <= max_columns) {
-      res.columns = widen_for_collisions(pts, ring_of, res.rings, placed, split_deg,
-                                         res.columns, max_columns);
-    }
-  }
-  check_grid(static_cast<size_t>(res.rings), static_cast<size_t>(res.columns));
+// Columns estimated when not given (see the header): the firing step, widened while points
+// collide, or the fewest columns under 1 % collisions.
+int estimated_columns(const std::vector<Polar>& pts, const std::vector<int>& ring_of, int rings,
+                      int64_t placed, double split_deg) {
+  const int max_columns = max_columns_for(rings);
+  const int at_step = columns_from_steps(pts, ring_of, rings);  // too many: an error after
+  if (at_step == 0) return columns_for_collisions(pts, ring_of, rings, placed, split_deg, max_columns);
+  if (at_step > max_columns) return at_step;
+  return widen_for_collisions(pts, ring_of, rings, placed, split_deg, at_step, max_columns);
+}
 
+// Each point into its cell; of several, the one nearest the column centre (ties: the lower
+// index); then the cells' coordinates copied.
+void fill_cells(const float* xyz, const std::vector<Polar>& pts, const std::vector<int>& ring_of,
+                double split_deg, const PointPlacement& given, OrganizeResult& res) {
   const size_t cells = static_cast<size_t>(res.rings) * static_cast<size_t>(res.columns);
   res.xyz_m.assign(3 * cells, std::numeric_limits<float>::quiet_NaN());
   res.valid.assign(cells, 0);
   res.source_index.assign(cells, -1);
-  if (cells == 0) return res;  // nothing was placed: no rings, or no usable point
+  if (cells == 0) return;  // nothing was placed: no rings, or no usable point
   std::vector<double> off_centre(cells, 0.0);
   for (size_t i = 0; i < pts.size(); ++i) {
     if (ring_of[i] < 0) continue;
@@ -564,8 +563,36 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
     res.valid[cell] = 1;
     std::copy_n(xyz + 3 * static_cast<size_t>(src), 3, res.xyz_m.data() + 3 * cell);
   }
-  if (given.azimuth_period_ns > 0) res.stamp_ns = cell_stamps(pts, start_deg, res, given);
-  res.start_deg = start_deg;
+}
+
+}  // namespace
+
+OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
+                        int rings, int columns, double split_deg, const PointPlacement& given) {
+  std::vector<double> angles =
+      checked_angles(xyz, n, vertical_deg, rings, columns, split_deg, given);
+  OrganizeResult res;
+  const std::vector<Polar> pts = polar_points(xyz, n, res.invalid);
+  res.dropped = res.invalid;
+  const std::vector<int32_t> order_rows =
+      given.laser_order ? laser_order_rows(pts, vertical_deg, given, res) : std::vector<int32_t>{};
+  if (angles.empty()) {
+    std::vector<double> elevation(pts.size());
+    std::transform(pts.begin(), pts.end(), elevation.begin(),
+                   [](const Polar& p) { return p.elevation_deg; });
+    res.vertical_deg = estimate_vertical_deg(elevation, rings);
+  } else {
+    res.vertical_deg = std::move(angles);
+  }
+  res.rings = static_cast<int>(res.vertical_deg.size());
+  std::vector<int> ring_of;
+  const int64_t placed = assign_rows(pts, order_rows, columns, given, res, ring_of);
+  res.columns = columns == 0 && placed > 0
+                    ? estimated_columns(pts, ring_of, res.rings, placed, split_deg)
+                    : columns;
+  check_grid(static_cast<size_t>(res.rings), static_cast<size_t>(res.columns));
+  fill_cells(xyz, pts, ring_of, split_deg, given, res);
+  if (given.azimuth_period_ns > 0) res.stamp_ns = cell_stamps(pts, res.start_deg, res, given);
   return res;
 }
 
