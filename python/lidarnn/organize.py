@@ -1,8 +1,9 @@
 """Unorganized clouds (KITTI .bin, PCD, PLY, numpy) -> organized frames, by projection.
 
 The projection runs in C++ (``cpp/lidarnn/frame/organize.hpp``): ring = nearest vertical angle of
-the point's elevation, column from the clockwise azimuth atan2(-y, x), one point per cell (the
-one nearest the column centre). Angles and columns are estimated when not given.
+the point's elevation (or, for a scan stored laser after laser such as KITTI's, its laser),
+column from the clockwise azimuth atan2(-y, x), one point per cell (the one nearest the column
+centre). Angles and columns are estimated when not given.
 """
 
 from __future__ import annotations
@@ -77,10 +78,29 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
         angles = angles.tolist()
     else:
         angles = None
+        if rings is None:  # a scan stored laser after laser (KITTI): its lasers are its rows
+            laser_order = _laser_order_frame(xyz, columns, split_deg, intensity, stamp_ns)
+            if laser_order is not None:
+                return laser_order
     res = _core.organize(xyz, angles, 0 if rings is None else integer("rings", rings),
                          0 if columns is None else integer("columns", columns),
                          real("split_deg", split_deg))
     return _frame(res, n, intensity, stamp_ns, split_deg)
+
+
+def _laser_order_frame(xyz: np.ndarray, columns: Optional[int], split_deg: float, intensity,
+                       stamp_ns) -> Optional[Frame]:
+    """The Frame of a cloud in laser order, one row per laser (lidarnn.sequence's rule), or
+    None when the points are not in laser order. An HDL-64E's lasers sit at different heights,
+    so its elevations alone blur into fewer peaks (23 of 64 on a KITTI scan)."""
+    from .sequence import Cloud, _grid_from_order
+    grid = _grid_from_order([Cloud(xyz, {})], real("split_deg", split_deg))
+    if grid is None:
+        return None
+    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0,
+                         0 if columns is None else integer("columns", columns), grid.split_deg,
+                         laser_order=True, laser_start_deg=grid.start_deg)
+    return _frame(res, len(xyz), intensity, stamp_ns, split_deg)
 
 
 def _frame(res: dict, n: int, intensity, stamp_ns, split_deg: float) -> Frame:

@@ -186,3 +186,12 @@ def test_real_hdl32_ply(name):
     np.testing.assert_array_equal(f.xyz[f.valid], xyz[src[f.valid]])
     np.testing.assert_array_equal(f.intensity[f.valid],
                                   np.rint(fields["scalar_intensity"][src[f.valid]]))
+
+
+def test_a_kitti_scan_in_laser_order_keeps_every_laser():
+    """A 64-beam scan stored laser after laser (as KITTI's): one row per laser, over 90 % of
+    the points placed, without rings or angles given."""
+    from lidarnn.sim import simulate_clouds
+    f = simulate_clouds(beams="hdl64", frames=1, order="laser", seed=2)["frames"][0]
+    g = lidarnn.organize(np.column_stack([f["xyz"], f["intensity"]]))
+    assert g.rings == 64 and g.num_valid >= 0.9 * len(f["xyz"])
