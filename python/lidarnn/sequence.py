@@ -56,6 +56,8 @@ _MAX_TIME_S = 9.2e9
 _MAX_STAMP_NS = int(np.iinfo(np.int64).max)
 _DEFAULT_PERIOD_S = 0.1
 _DEFAULT_FIT_FRAMES = 3
+# Clouds read ahead at most while looking for ones to fit the grid on (empty ones are skipped).
+_MAX_PENDING = 64
 # Rings found from the laser order: at least 8 lasers of at least 100 points each.
 _MIN_ORDER_RINGS, _MIN_RING_POINTS = 8, 100
 # Rows whose points lie within a quarter of the ring spacing of their angle, below this share
@@ -463,6 +465,9 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
         grid.columns = _fit_columns(clouds[0], grid)
         if grid.ring_source == "uniform":
             grid.columns = _bounded_columns(grid, len(clouds[0].xyz))
+    if grid.rings == 0 or grid.columns == 0:
+        raise _core.Error(f"no grid fits the first {len(clouds)} cloud(s): no usable point "
+                          f"(finite, not at the origin) to place")
     return grid
 
 
@@ -703,14 +708,25 @@ class CloudStream:
         return self.grid.ring_source if self.grid is not None else None
 
     def _prefetch(self) -> None:
-        first = []
+        """Reads the first clouds until fit_frames of them hold points (empty ones, as a sensor
+        starting up sends, are kept as frames but fit nothing), at most _MAX_PENDING clouds."""
+        pending, fit = [], []
         for cloud in self._clouds:
-            first.append(cloud)
-            if len(first) == self._fit_frames:
+            pending.append(cloud)
+            if _usable(cloud.xyz).any():
+                fit.append(cloud)
+            if len(fit) == self._fit_frames or len(pending) == _MAX_PENDING:
                 break
-        if first:
-            self.grid = fit_grid(first, self._rings, self._columns, self._vertical, self._split)
-        self._pending = first
+        self._pending = pending
+        if not pending:
+            return
+        if not fit:
+            raise _core.Error(f"{self.describe()}: none of the first {len(pending)} clouds holds "
+                              f"a usable point (finite, not at the origin): no grid to fit")
+        try:
+            self.grid = fit_grid(fit, self._rings, self._columns, self._vertical, self._split)
+        except _core.Error as e:
+            raise _core.Error(f"{self.describe()}: {e}") from None
 
     def __iter__(self) -> Iterator[Frame]:
         """The frames, once; several threads may iterate at once, each frame going to exactly
@@ -727,8 +743,6 @@ class CloudStream:
     def _frames(self) -> Iterator[Frame]:
         if self.grid is None:
             self._prefetch()  # the grid is fitted over the first clouds, then they are framed
-        if self.grid is not None and (self.grid.rings == 0 or self.grid.columns == 0):
-            raise _core.Error(f"{self.describe()}: no grid fits the first clouds (no usable point)")
         pending, self._pending = self._pending, []
         for cloud in pending:
             yield self._frame(cloud)

@@ -522,3 +522,22 @@ def test_a_sparse_ring_less_cloud_gets_a_bounded_grid(tmp_path):
     assert s.info()["ring_source"] == "uniform"
     assert f.valid.size <= max(360 * f.rings, 32 * 190)
     assert f.meta["points_in"] == f.num_valid + f.meta["points_dropped"] + f.meta["points_invalid"]
+
+
+def test_empty_first_clouds_are_frames_and_the_grid_fits_the_rest(tmp_path, drive):
+    _, frames, _ = drive
+    for i in range(2):
+        np.save(tmp_path / f"{i:06d}.npy", np.zeros((100, 3), np.float32))  # a sensor starting up
+    for i, f in enumerate(frames[:3], start=2):
+        np.save(tmp_path / f"{i:06d}.npy", f.points())
+    s = lidarnn.open(tmp_path)
+    out = list(s)
+    assert len(out) == 5 and out[0].num_valid == 0 and out[2].num_valid > 0
+    assert s.stats()["points_invalid"] == 200
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    np.save(empty / "000000.npy", np.full((10, 3), np.nan, np.float32))
+    with pytest.raises(lidarnn.Error, match="holds a usable point"):
+        list(lidarnn.open(empty))
+    with pytest.raises(lidarnn.Error, match="no usable point"):
+        sequence.fit_grid([sequence.Cloud(np.full((5, 3), np.nan, np.float32), {})])
