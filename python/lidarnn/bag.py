@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import re
 import struct
+import threading
 from importlib import metadata
 from pathlib import Path
 from typing import Iterator, Optional
@@ -161,7 +162,16 @@ def open_reader(source: str | os.PathLike):
 def storage_messages(owner, connections) -> Iterator[tuple[object, bytes]]:
     """(connection, raw message) of ``owner._reader``'s messages on ``connections``, in bag
     order. Storage that becomes unreadable part-way ends it like a cut capture: it sets
-    ``owner.counters["truncated_file"]`` and ``owner.truncation`` (naming ``owner.source``)."""
+    ``owner.counters["truncated_file"]`` and ``owner.truncation`` (naming ``owner.source``).
+    Read from another thread than the one that opened it (an odometry run's reader thread),
+    the bag is opened again there: rosbags 0.10's sqlite3 objects work in their own thread only
+    (``owner._opened_in``)."""
+    if getattr(owner, "_opened_in", None) != threading.get_ident():
+        owner._reader.close()
+        owner._reader = open_reader(owner.source)
+        owner._opened_in = threading.get_ident()
+        wanted = {(c.topic, c.msgtype) for c in connections}
+        connections = [c for c in owner._reader.connections if (c.topic, c.msgtype) in wanted]
     messages = owner._reader.messages(connections=connections)
     read = 0
     while True:
@@ -198,6 +208,7 @@ class Bag:
         self.truncation = ""
         # None once closed: close() closes it once (rosbags 0.10 has no is_open)
         self._reader = open_reader(source)
+        self._opened_in = threading.get_ident()
         from rosbags.typesys import Stores, get_typestore
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
         dirs = ([Path(msg_dir)] if msg_dir else []) + [_bag_dir(Path(source)), _BUILTIN]

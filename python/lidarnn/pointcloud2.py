@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import inspect
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Optional
@@ -219,6 +220,7 @@ class CloudBag:
         self.bad_message = ""
         self.msgtype = POINTCLOUD2
         self._reader = open_reader(source)  # None once closed
+        self._opened_in = threading.get_ident()  # see bag.storage_messages
         try:
             conns = self._reader.connections
             self.topic = _cloud_topic(self.source, conns, topic)
