@@ -17,7 +17,6 @@ from __future__ import annotations
 import os
 import re
 import struct
-import threading
 from importlib import metadata
 from pathlib import Path
 from typing import Iterator, Optional
@@ -160,34 +159,33 @@ def open_reader(source: str | os.PathLike):
 
 
 def storage_messages(owner, connections) -> Iterator[tuple[object, bytes]]:
-    """(connection, raw message) of ``owner._reader``'s messages on ``connections``, in bag
-    order. Storage that becomes unreadable part-way ends it like a cut capture: it sets
-    ``owner.counters["truncated_file"]`` and ``owner.truncation`` (naming ``owner.source``).
-    Read from another thread than the one that opened it (an odometry run's reader thread),
-    the bag is opened again there: rosbags 0.10's sqlite3 objects work in their own thread only
-    (``owner._opened_in``)."""
-    if getattr(owner, "_opened_in", None) != threading.get_ident():
-        owner._reader.close()
-        owner._reader = open_reader(owner.source)
-        owner._opened_in = threading.get_ident()
+    """(connection, raw message) of the bag ``owner.source``'s messages on ``connections``
+    (matched by topic and type), in bag order. The bag is opened here, by the thread that reads
+    it, and closed when done: rosbags 0.10's sqlite3 objects work in their own thread only, and
+    an odometry run reads on a thread of its own. Storage that becomes unreadable part-way ends
+    it like a cut capture: it sets ``owner.counters["truncated_file"]`` and ``owner.truncation``."""
+    reader = open_reader(owner.source)
+    try:
         wanted = {(c.topic, c.msgtype) for c in connections}
-        connections = [c for c in owner._reader.connections if (c.topic, c.msgtype) in wanted]
-    messages = owner._reader.messages(connections=connections)
-    read = 0
-    while True:
-        try:
-            conn, _, raw = next(messages)
-        except StopIteration:
-            return
-        # a damaged database page or MCAP chunk: the storage readers (sqlite3 or apsw, mcap
-        # with lz4 / zstd, by rosbags version) share no exception base
-        except Exception as e:  # noqa: BLE001
-            owner.counters["truncated_file"] = 1
-            owner.truncation = (f"{owner.source}: storage unreadable after message {read}: "
-                                f"{_one_line(e)}")
-            return
-        read += 1
-        yield conn, raw
+        messages = reader.messages(
+            connections=[c for c in reader.connections if (c.topic, c.msgtype) in wanted])
+        read = 0
+        while True:
+            try:
+                conn, _, raw = next(messages)
+            except StopIteration:
+                return
+            # a damaged database page or MCAP chunk: the storage readers (sqlite3 or apsw, mcap
+            # with lz4 / zstd, by rosbags version) share no exception base
+            except Exception as e:  # noqa: BLE001
+                owner.counters["truncated_file"] = 1
+                owner.truncation = (f"{owner.source}: storage unreadable after message {read}: "
+                                    f"{_one_line(e)}")
+                return
+            read += 1
+            yield conn, raw
+    finally:
+        reader.close()
 
 
 # What a message that does not deserialize raises: rosbags >= 0.11 wraps struct / unicode /
@@ -206,23 +204,20 @@ class Bag:
         self.source = os.fspath(source)
         self.counters = {"bag_bad_messages": 0, "truncated_file": 0}
         self.truncation = ""
-        # None once closed: close() closes it once (rosbags 0.10 has no is_open)
-        self._reader = open_reader(source)
-        self._opened_in = threading.get_ident()
+        self._done = False  # iterated (or closed) already
         from rosbags.typesys import Stores, get_typestore
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
         dirs = ([Path(msg_dir)] if msg_dir else []) + [_bag_dir(Path(source)), _BUILTIN]
+        reader = open_reader(source)  # topics listed here, messages read by storage_messages
         try:
-            self._conns = self._packet_connections(topic)
+            self._conns = self._packet_connections(reader.connections, topic)
             _register(self._typestore, {c.msgtype for c in self._conns}, dirs)
             for t in {c.msgtype for c in self._conns}:
                 _check_packet_type(self._typestore, t)
-        except BaseException:
-            self.close()
-            raise
+        finally:
+            reader.close()
 
-    def _packet_connections(self, topic: Optional[str]) -> list:
-        all_conns = self._reader.connections
+    def _packet_connections(self, all_conns, topic: Optional[str]) -> list:
         conns = [c for c in all_conns
                  if (topic is None or c.topic == topic) and c.msgtype.split("/")[-1].endswith("Scan")]
         if topic is not None and not conns:
@@ -234,8 +229,9 @@ class Bag:
         return conns
 
     def __iter__(self) -> Iterator[tuple[bytes, int, int]]:
-        if self._reader is None:  # read (or closed) already
+        if self._done:
             return
+        self._done = True
         serde_errors = _serde_errors()
         try:
             for conn, raw in storage_messages(self, self._conns):
@@ -250,9 +246,8 @@ class Bag:
             self.close()
 
     def close(self) -> None:
-        r, self._reader = self._reader, None
-        if r is not None:
-            r.close()
+        """No more messages (the storage is open only while iterating)."""
+        self._done = True
 
     def describe(self) -> str:
         return describe(self.source)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import functools
 import inspect
 import os
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Optional
@@ -219,20 +218,20 @@ class CloudBag:
         self.truncation = ""
         self.bad_message = ""
         self.msgtype = POINTCLOUD2
-        self._reader = open_reader(source)  # None once closed
-        self._opened_in = threading.get_ident()  # see bag.storage_messages
+        self._done = False  # iterated (or closed) already
+        reader = open_reader(source)  # topics listed here, messages read by storage_messages
         try:
-            conns = self._reader.connections
+            conns = reader.connections
             self.topic = _cloud_topic(self.source, conns, topic)
             self._conns = [c for c in conns if c.topic == self.topic]
             self.messages = sum(int(c.msgcount) for c in self._conns)
-        except BaseException:
-            self.close()
-            raise
+        finally:
+            reader.close()
 
     def __iter__(self) -> Iterator[Cloud]:
-        if self._reader is None:  # read (or closed) already
+        if self._done:
             return
+        self._done = True
         bad = _serde_errors() + (Error,)
         try:
             for k, (conn, raw) in enumerate(storage_messages(self, self._conns)):
@@ -256,9 +255,8 @@ class CloudBag:
         return cloud
 
     def close(self) -> None:
-        r, self._reader = self._reader, None
-        if r is not None:
-            r.close()
+        """No more clouds (the storage is open only while iterating)."""
+        self._done = True
 
     def __enter__(self) -> "CloudBag":
         return self
