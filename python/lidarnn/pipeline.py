@@ -177,12 +177,7 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
               if isinstance(source, (str, os.PathLike)) else source)
     # the library's rule and the run's agree: partial sweeps are registered only when asked for
     config = {"include_incomplete": not complete_only, **(config or {})}
-    grid = getattr(stream, "grid_hint", lambda: None)()
-    if grid == "uniform" and "metric" not in config:
-        # rows of its own choosing leave cells without grid neighbours, so no normal: a
-        # ring-less cloud is matched point to point (measured: docs/sequences.md)
-        config["metric"] = "point_to_point"
-    odom = Odometry(**config)
+    odom = Odometry(**config)  # the options checked before anything is read
     out = Run(config={k: v for k, v in odom.config.items() if k != "T_world_first"})
     it = iter(stream)
     ahead = _ReadAhead(it, read_ahead) if read_ahead > 0 else None
@@ -205,6 +200,12 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
             if complete_only and not frame.meta.get("complete", True):
                 out.skipped_incomplete += 1
                 continue
+            if not out.results and frame.meta.get("ring_source") == "uniform" \
+                    and "metric" not in config:
+                # rows of its own choosing leave cells without grid neighbours, so no normal:
+                # a ring-less cloud is matched point to point (measured: docs/sequences.md)
+                odom = Odometry(**{**config, "metric": "point_to_point"})
+                out.config["metric"] = "point_to_point"
             res = odom.register_frame(frame, _guess(prior, out, frame))
             t_done = time.perf_counter()
             res.ms["decode"] = max(0.0, read_s * 1e3 - res.ms.get("convert", 0.0))

@@ -630,6 +630,7 @@ def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
     invalid = int(res["invalid"])
     placed = int(placed_from.size)
     meta = {"complete": True, "stamp_ns": int(start), "end_stamp_ns": int(start + period_ns),
+            "ring_source": grid.ring_source,
             "source": cloud.name, "points_in": n, "points_invalid": invalid,
             "points_dropped": int(n - invalid - placed), "collisions": int(res["collisions"]),
             "time_source": time_source}
@@ -698,14 +699,6 @@ class CloudStream:
     @property
     def sensor(self) -> str:
         return "organized"
-
-    def grid_hint(self) -> Optional[str]:
-        """How the grid's rows are found ("field", "order", "angles", "given", "uniform"),
-        fitting the grid first if no frame was read yet (the first clouds are kept)."""
-        with self._lock:
-            if self.grid is None and self._frames_left is None:
-                self._prefetch()
-        return self.grid.ring_source if self.grid is not None else None
 
     def _prefetch(self) -> None:
         """Reads the first clouds until fit_frames of them hold points (empty ones, as a sensor
