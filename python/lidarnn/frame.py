@@ -33,7 +33,9 @@ class Frame:
         vertical_deg: float64 (rings,) elevation of each row's laser.
         calibration: vertical_deg / horizontal_deg per channel, distance_resolution_m, rx_m,
             rz_m and source ("difop", "file:...", "default") of a decoded frame.
-        stamp_source: "sensor" (the packet's clock), "capture" (capture/receive time) or "none".
+        stamp_source: "sensor" (the packet's clock, or a cloud's per-point time field),
+            "capture" (capture/receive time), "azimuth" (a cloud without times: from its
+            azimuth over one period) or "none".
         split_deg, column_step_deg: where the frame starts and the azimuth width of one column.
         meta: extra per-frame counters (firings, collisions, duplicates, gap_firings, ...).
     """

@@ -637,7 +637,7 @@ def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
     return Frame(xyz=res["xyz"], valid=res["valid"].view(bool), intensity=grid_intensity,
                  stamp_ns=grid_stamp, sensor="organized", index=index,
                  vertical_deg=np.asarray(grid.vertical_deg, np.float64),
-                 stamp_source="sensor" if time_source else "none",
+                 stamp_source={"field": "sensor", "azimuth": "azimuth"}.get(time_source, "none"),
                  split_deg=grid.split_deg, column_step_deg=360.0 / grid.columns, meta=meta)
 
 
