@@ -49,19 +49,15 @@ inline double wrap360(double deg) {
   return wrap360_far(deg);
 }
 
-// Index of the nearest angle (ties: lower), or -1 further than half the local spacing; hi is
-// lower_bound(v, el).
-int nearest_ring(const std::vector<double>& v, double el, size_t hi) {
+// Index of the nearest angle (ties: lower), or -1 further than half the local spacing.
+int nearest_ring(const std::vector<double>& v, double el) {
   const size_t r = v.size();
   if (r == 0) return -1;
   if (r == 1) return 0;
+  const size_t hi = static_cast<size_t>(std::lower_bound(v.begin(), v.end(), el) - v.begin());
   if (hi == 0) return v[0] - el <= 0.5 * (v[1] - v[0]) ? 0 : -1;
   if (hi == r) return el - v[r - 1] <= 0.5 * (v[r - 1] - v[r - 2]) ? static_cast<int>(r - 1) : -1;
   return static_cast<int>(el - v[hi - 1] <= v[hi] - el ? hi - 1 : hi);
-}
-
-int nearest_ring(const std::vector<double>& v, double el) {
-  return nearest_ring(v, el, static_cast<size_t>(std::lower_bound(v.begin(), v.end(), el) - v.begin()));
 }
 
 struct Placement {
@@ -341,25 +337,6 @@ LaserOrder laser_rows(const std::vector<Polar>& pts, const std::vector<int32_t>&
   return out;
 }
 
-// Per cell, the time of its point from the azimuth (PointPlacement::azimuth_period_ns).
-// Starts where the sweep does (start_deg; NaN: the first point), clockwise.
-std::vector<int64_t> cell_stamps(const std::vector<Polar>& pts, double start_deg,
-                                 const OrganizeResult& res, const PointPlacement& given) {
-  std::vector<int64_t> out(res.source_index.size(), 0);
-  if (pts.empty()) return out;
-  std::vector<double> azimuth_of_input(static_cast<size_t>(pts.back().index) + 1, 0.0);
-  for (const Polar& p : pts) azimuth_of_input[static_cast<size_t>(p.index)] = p.azimuth_deg;
-  const double first = std::isnan(start_deg) ? pts.front().azimuth_deg : start_deg;
-  const double period = static_cast<double>(given.azimuth_period_ns);
-  for (size_t cell = 0; cell < out.size(); ++cell) {
-    const int32_t src = res.source_index[cell];
-    if (src < 0) continue;
-    out[cell] = given.azimuth_start_ns +
-                static_cast<int64_t>(wrap360(azimuth_of_input[static_cast<size_t>(src)] - first) / 360.0 * period + 0.5);
-  }
-  return out;
-}
-
 }  // namespace
 
 // Vertical angles from the elevation histogram (0.05 deg bins, smoothed with [1 2 1]):
@@ -534,14 +511,22 @@ int estimated_columns(const std::vector<Polar>& pts, const std::vector<int>& rin
 }
 
 // Each point into its cell; of several, the one nearest the column centre (ties: the lower
-// index); then the cells' coordinates copied.
+// index); then the cells' coordinates copied. With PointPlacement::azimuth_period_ns, each cell's
+// time from its point's azimuth: the clockwise share of the sweep from where it starts
+// (res.start_deg; NaN: the first point), times the period.
 void fill_cells(const float* xyz, const std::vector<Polar>& pts, const std::vector<int>& ring_of,
                 double split_deg, const PointPlacement& given, OrganizeResult& res) {
   const size_t cells = static_cast<size_t>(res.rings) * static_cast<size_t>(res.columns);
   res.xyz_m.assign(3 * cells, std::numeric_limits<float>::quiet_NaN());
   res.valid.assign(cells, 0);
   res.source_index.assign(cells, -1);
+  const bool stamped = given.azimuth_period_ns > 0;
+  if (stamped) res.stamp_ns.assign(cells, 0);
   if (cells == 0) return;  // nothing was placed: no rings, or no usable point
+  const double start = !std::isnan(res.start_deg) ? res.start_deg
+                       : pts.empty()              ? 0.0
+                                                  : pts.front().azimuth_deg;
+  const double period = static_cast<double>(given.azimuth_period_ns);
   std::vector<double> off_centre(cells, 0.0);
   for (size_t i = 0; i < pts.size(); ++i) {
     if (ring_of[i] < 0) continue;
@@ -556,6 +541,10 @@ void fill_cells(const float* xyz, const std::vector<Polar>& pts, const std::vect
     }
     res.source_index[cell] = pts[i].index;
     off_centre[cell] = p.off_centre_deg;
+    if (stamped) {
+      res.stamp_ns[cell] = given.azimuth_start_ns +
+          static_cast<int64_t>(wrap360(pts[i].azimuth_deg - start) / 360.0 * period + 0.5);
+    }
   }
   for (size_t cell = 0; cell < cells; ++cell) {
     const int32_t src = res.source_index[cell];
@@ -592,7 +581,6 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
                     : columns;
   check_grid(static_cast<size_t>(res.rings), static_cast<size_t>(res.columns));
   fill_cells(xyz, pts, ring_of, split_deg, given, res);
-  if (given.azimuth_period_ns > 0) res.stamp_ns = cell_stamps(pts, res.start_deg, res, given);
   return res;
 }
 
