@@ -11,7 +11,6 @@ the end within a stated bound of the start.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import threading
@@ -19,7 +18,7 @@ import time
 from pathlib import Path
 
 import lidarnn
-from lidarnn import _core
+from lidarnn import _core, bench
 from lidarnn.io import free_port_offset
 from lidarnn.sim import simulate
 
@@ -82,10 +81,7 @@ def main() -> int:
     ok = (out["rejected_foreign"] > 0 and out["received"] <= out["sent_own"]
           and rss1 - rss0 <= RSS_BOUND_MIB)
     out["ok"] = bool(ok)
-    text = json.dumps(out, indent=2)
-    print(text)
-    if a.output:
-        Path(a.output).write_text(text + "\n")
+    bench.write_json(out, a.output)
     return 0 if ok else 1
 
 

@@ -14,7 +14,6 @@ frames of those).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -282,10 +281,7 @@ def main() -> int:
               f"{r['base_voxel_m']} m: "
               f"{r['error_mm']:.2f} mm {r['error_mdeg']:.1f} mdeg", file=sys.stderr)
     out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair, "real_known_motions": real}
-    text = json.dumps(out, indent=2)
-    if a.output:
-        Path(a.output).write_text(text + "\n")
-    print(text)
+    bench.write_json(out, a.output)
     return 0
 
 

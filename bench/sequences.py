@@ -20,7 +20,6 @@ Accuracy: evo-style APE (rmse after SE(3) alignment) and RPE per frame (lidarnn.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -161,10 +160,7 @@ def main() -> int:
     print(f"garage (static, real): {g}", file=sys.stderr)
     out = {"machine": bench.machine(), "command": "bench/sequences.py " + " ".join(sys.argv[1:]),
            "drive": drive, "rows": rows, "garage_pcd": g}
-    text = json.dumps(out, indent=2)
-    if a.output:
-        Path(a.output).write_text(text + "\n")
-    print(text)
+    bench.write_json(out, a.output)
     return 0
 
 

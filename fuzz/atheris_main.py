@@ -13,6 +13,19 @@ import os
 import sys
 
 
+def check_frame_counters(frame) -> None:
+    """A sequence frame's counters add up (placed + invalid + dropped = read, none negative)
+    and its valid cells hold finite points: the rule both point-cloud targets check."""
+    import numpy as np
+    m = frame.meta
+    if min(m["points_invalid"], m["points_dropped"], m["collisions"]) < 0:
+        raise AssertionError(f"negative counter in {m}")
+    if frame.num_valid != m["points_in"] - m["points_invalid"] - m["points_dropped"]:
+        raise AssertionError(f"{frame.num_valid} placed, counters {m}")
+    if not np.isfinite(frame.xyz[frame.valid]).all():
+        raise AssertionError("a valid cell holds a non-finite point")
+
+
 def replay(one, paths) -> int:
     """Every file (or every file in each folder) once."""
     n = 0

@@ -17,7 +17,7 @@ import warnings
 
 import atheris
 import atheris_main
-import numpy as np  # imported first so that only the decoding and the grid are instrumented
+import numpy  # noqa: F401 - imported first so that only the decoding and the grid are instrumented
 
 with atheris.instrument_imports(include=["lidarnn", "rosbags.serde"]):
     from lidarnn import pointcloud2, sequence
@@ -37,15 +37,9 @@ PERIOD_NS = 100_000_000
 
 def check_frame(frame, cloud) -> None:
     """The frame's counters add up and its valid cells hold finite points."""
-    m = frame.meta
-    if m["points_in"] != len(cloud.xyz):
-        raise AssertionError(f"points_in {m['points_in']} of a cloud of {len(cloud.xyz)}")
-    if min(m["points_invalid"], m["points_dropped"], m["collisions"]) < 0:
-        raise AssertionError(f"negative counter in {m}")
-    if frame.num_valid != m["points_in"] - m["points_invalid"] - m["points_dropped"]:
-        raise AssertionError(f"{frame.num_valid} placed, counters {m}")
-    if not np.isfinite(frame.xyz[frame.valid]).all():
-        raise AssertionError("a valid cell holds a non-finite point")
+    if frame.meta["points_in"] != len(cloud.xyz):
+        raise AssertionError(f"points_in {frame.meta['points_in']} of a cloud of {len(cloud.xyz)}")
+    atheris_main.check_frame_counters(frame)
 
 
 def one(data: bytes) -> None:

@@ -22,7 +22,7 @@ import warnings
 
 import atheris
 import atheris_main
-import numpy as np  # imported first so that only lidarnn's reading is instrumented
+import numpy  # noqa: F401 - imported first so that only lidarnn's reading is instrumented
 
 with atheris.instrument_imports(include=["lidarnn"]):
     import lidarnn
@@ -74,13 +74,7 @@ def check(stream, frames: list, scans: int) -> None:
     """Every frame's counters add up, and the stream's sum them; every scan is a frame or a
     counted bad cloud."""
     for f in frames:
-        m = f.meta
-        if min(m["points_invalid"], m["points_dropped"], m["collisions"]) < 0:
-            raise AssertionError(f"negative counter in {m}")
-        if f.num_valid != m["points_in"] - m["points_invalid"] - m["points_dropped"]:
-            raise AssertionError(f"{f.num_valid} placed, counters {m}")
-        if not np.isfinite(f.xyz[f.valid]).all():
-            raise AssertionError("a valid cell holds a non-finite point")
+        atheris_main.check_frame_counters(f)
     st = stream.stats()
     if st["frames"] != len(frames) or st["frames"] + st["bad_clouds"] != scans:
         raise AssertionError(f"{scans} scans, {len(frames)} frames, stats {st}")

@@ -103,6 +103,16 @@ def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
     return [row, peer]
 
 
+def write_json(doc, path=None) -> None:
+    """A benchmark's results: printed, and written to ``path`` (bench/results/*.json) if given."""
+    import json
+    from pathlib import Path
+    text = json.dumps(doc, indent=2)
+    if path:
+        Path(path).write_text(text + "\n")
+    print(text)
+
+
 def machine() -> dict:
     """What the numbers depend on: CPU, cores, compiler and flags, commit."""
     import platform

@@ -11,8 +11,6 @@ import numpy as np
 from typing import Sequence
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
-#: Share of dropped points (no cell in the grid) above which info and odometry warn.
-DROPPED_WARNING_FRACTION = 0.02
 #: Share of flagged frames above which an odometry run fails (exit 2).
 MAX_FLAGGED_FRACTION = 0.1
 _INPUT_HELP = ("pcap/pcapng file, ROS 2 bag (.db3/.mcap or its folder) of packets or "
@@ -157,6 +155,7 @@ def _print_sequence_info(r: dict, t) -> int:
         err.print(f"note: {note}")
     for problem in r["problems"]:
         err.print(f"skipped: {problem}")
+    from .sequence import DROPPED_WARNING_FRACTION
     if r["dropped_fraction"] > DROPPED_WARNING_FRACTION:
         err.print(f"warning: {r['points_dropped']} points ({r['dropped_fraction']:.1%}) found no "
                   f"cell of the {r['rings']} x {r['columns']} grid; --columns or --rings may fit "
@@ -381,13 +380,13 @@ def cmd_odometry(a: argparse.Namespace) -> int:
 def _sequence_summary(stream, err) -> dict:
     """A sequence's grid and losses for the odometry summary; over 2 % of the points without a
     cell is a warning on stderr."""
+    from .sequence import DROPPED_WARNING_FRACTION, dropped_fraction
     st, inf = stream.stats(), stream.info()
-    read = st["points_in"] - st["points_invalid"]
     out = {k: inf.get(k) for k in ("rings", "columns", "ring_source", "stamp_source")}
     out.update({k: st[k] for k in ("points", "points_dropped", "points_invalid", "bad_clouds")})
-    if read and st["points_dropped"] > DROPPED_WARNING_FRACTION * read:
-        err.print(f"warning: {st['points_dropped']} of {read} points "
-                  f"({st['points_dropped'] / read:.1%}) found no cell of the {out['rings']} x "
+    if dropped_fraction(st) > DROPPED_WARNING_FRACTION:
+        err.print(f"warning: {st['points_dropped']} of {st['points_in'] - st['points_invalid']} "
+                  f"points ({dropped_fraction(st):.1%}) found no cell of the {out['rings']} x "
                   f"{out['columns']} grid; --columns or --rings may fit the sensor better")
     for problem in stream.problems[:20]:
         err.print(f"skipped: {problem}")

@@ -137,11 +137,13 @@ def source_kind(source, topic: Optional[str] = None) -> str:
     from .sequence import is_sequence
     text = os.fspath(source)
     if bag.is_bag(text):
-        from .pointcloud2 import has_clouds, bag_topics
+        from .pointcloud2 import POINTCLOUD2, bag_topics
+        topics = bag_topics(text)  # the bag opened once to list them
+        clouds = {name for name, msgtype, _ in topics if msgtype == POINTCLOUD2}
         if topic is not None:
-            return "cloud_bag" if has_clouds(text, topic) else "packets"
-        scans = [t for t, msgtype, _ in bag_topics(text) if msgtype.split("/")[-1].endswith("Scan")]
-        return "cloud_bag" if not scans and has_clouds(text) else "packets"
+            return "cloud_bag" if topic in clouds else "packets"
+        scans = [t for t, msgtype, _ in topics if msgtype.split("/")[-1].endswith("Scan")]
+        return "cloud_bag" if not scans and clouds else "packets"
     return "clouds" if is_sequence(text) else "packets"
 
 
@@ -192,18 +194,16 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
 
 def _sequence_info(stream) -> dict:
     """info() of a point-cloud sequence: the grid, points placed and dropped, stamps."""
-    points = []
-    for f in stream:
-        points.append(f.num_valid)
+    from .sequence import dropped_fraction
+    points = [f.num_valid for f in stream]
     st = stream.stats()
     inf = stream.info()
-    read = st["points_in"] - st["points_invalid"]
     return {
         "source": stream.source, "describe": stream.describe(), "sensor": "organized",
         "frames": st["frames"], "complete_frames": st["frames"], "points": st["points"],
         "points_per_frame_median": float(np.median(points)) if points else 0.0,
         "points_dropped": st["points_dropped"], "points_invalid": st["points_invalid"],
-        "dropped_fraction": st["points_dropped"] / read if read else 0.0,
+        "dropped_fraction": dropped_fraction(st),
         "rings": inf.get("rings"), "columns": inf.get("columns"),
         "ring_source": inf.get("ring_source"), "vertical_deg": inf.get("vertical_deg"),
         "stamp_source": inf.get("stamp_source"), "period_s": inf.get("period_s"),

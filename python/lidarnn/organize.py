@@ -21,8 +21,9 @@ from .frame import Frame
 #: Most rings x columns a grid may have (cpp/lidarnn/frame/organize.hpp, kMaxOrganizeCells).
 MAX_CELLS = _core.organize_max_cells
 
-# Per-point intensity fields as the common writers name them (CloudCompare adds "scalar_").
-_INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance")
+# Per-point intensity fields as the common writers name them (CloudCompare adds "scalar_",
+# ouster-ros also writes "reflectivity"); the first present is used.
+INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance", "reflectivity", "i")
 
 
 def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
@@ -49,14 +50,14 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
     """
     if isinstance(points, (str, os.PathLike)):
         xyz, fields = read_points(points)
+        if intensity is None:
+            intensity = next((fields[k] for k in INTENSITY_FIELDS if k in fields), None)
+        if stamp_ns is None:
+            stamp_ns = fields.get("stamp_ns")
         if (vertical_angles_deg is None and columns is None and rings is None
                 and {"ring", "column"} <= set(fields)):
             return _organize_placed(xyz, fields, read_grid_comment(points), split_deg,
                                     intensity, stamp_ns)
-        if intensity is None:
-            intensity = next((fields[k] for k in _INTENSITY_FIELDS if k in fields), None)
-        if stamp_ns is None:
-            stamp_ns = fields.get("stamp_ns")
     else:
         arr = np.asarray(points)
         if arr.ndim != 2 or arr.shape[1] < 3 or arr.dtype.kind not in "fiu":
@@ -131,22 +132,17 @@ def _organize_placed(xyz: np.ndarray, fields: dict, grid: Optional[dict], split_
     """A cloud that says where each point goes (``ring`` and ``column`` fields, as write_frame
     writes them) on exactly that grid: its header's rings x columns, else the largest ring and
     column + 1; each row's angle is its points' median elevation."""
-    from .sequence import row_angles
+    from .sequence import indices_within, row_angles
     ring = np.asarray(fields["ring"]).astype(np.int64)
     column = np.asarray(fields["column"]).astype(np.int64)
     rings = grid["rings"] if grid else int(ring.max(initial=-1)) + 1
-    cols = grid["columns"] if grid else int(column.max(initial=-1)) + 1
+    cols = max(grid["columns"] if grid else int(column.max(initial=-1)) + 1, 1)
     if grid and not split_deg:
         split_deg = grid["split_deg"]
     xyz = np.ascontiguousarray(xyz, dtype=np.float32)
     angles = row_angles(xyz, ring, rings)
-    res = _core.organize(xyz, angles.tolist(), 0, max(cols, 1), real("split_deg", split_deg),
-                         np.clip(ring, -1, 2**31 - 1).astype(np.int32),
-                         np.clip(column, -1, 2**31 - 1).astype(np.int32))
-    if intensity is None:
-        intensity = next((fields[k] for k in _INTENSITY_FIELDS if k in fields), None)
-    if stamp_ns is None:
-        stamp_ns = fields.get("stamp_ns")
+    res = _core.organize(xyz, angles.tolist(), 0, cols, real("split_deg", split_deg),
+                         indices_within(ring, rings), indices_within(column, cols))
     return _frame(res, len(xyz), intensity, stamp_ns, split_deg)
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 import functools
 import inspect
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Optional
 

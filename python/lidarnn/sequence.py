@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob as _glob
 import os
+from collections import Counter
 import re
 import threading
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import numpy as np
 from . import _core, formats
 from ._checks import integer, real
 from .frame import Frame
-from .organize import _intensity_u8
+from .organize import INTENSITY_FIELDS, _intensity_u8
 
 #: Scan files a folder or glob may hold, read by lidarnn.formats.read_points.
 CLOUD_SUFFIXES = (".bin", ".pcd", ".ply", ".npy")
@@ -44,7 +45,6 @@ OPTIONS = {
 }
 
 _RING_FIELDS = ("ring", "laser_id", "laser", "channel")
-_INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance", "reflectivity", "i")
 # Per-point time as the drivers name it: velodyne_pointcloud "time" (float s after the header
 # stamp), ouster-ros "t" (uint32 ns after it), rslidar_sdk / Hesai "timestamp" (float64
 # absolute s), Livox "offset_time" (ns after it), lidarnn's own "stamp_ns" (absolute ns).
@@ -67,6 +67,12 @@ _MIN_RING_FIT = 0.75
 _UNIFORM_ROW_DEG, _UNIFORM_ROWS = 0.5, (8, 256)
 # More dropped points than this share of a frame's valid points is a warning.
 DROPPED_WARNING_FRACTION = 0.02
+
+
+def dropped_fraction(stats: dict) -> float:
+    """Share of the usable points read that found no cell (stats: CloudStream.stats())."""
+    read = stats["points_in"] - stats["points_invalid"]
+    return stats["points_dropped"] / read if read else 0.0
 
 
 @dataclass
@@ -150,9 +156,7 @@ def list_scans(source) -> tuple[list[Path], list[Path]]:
     if not scans:
         raise _core.Error(f"'{text}' holds no point-cloud scan ({', '.join(CLOUD_SUFFIXES)}); "
                           f"{len(ignored)} other file(s)")
-    kinds = {}
-    for q in scans:
-        kinds[q.suffix.lower()] = kinds.get(q.suffix.lower(), 0) + 1
+    kinds = Counter(q.suffix.lower() for q in scans)
     if len(kinds) > 1:
         counts = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
         raise _core.Error(f"'{text}' mixes scan formats ({counts}); choose one with a glob, "
@@ -223,6 +227,10 @@ def read_vertical_angles(value) -> list[float]:
     return [real("vertical_angles", v) for v in value]
 
 
+# Reasons kept for the scans that could not be read (all are counted in bad_clouds).
+_MAX_PROBLEMS = 100
+
+
 def _file_clouds(scans: list[Path], stamps: Optional[np.ndarray], counters: dict,
                  problems: list[str]) -> Iterator[Cloud]:
     for i, path in enumerate(scans):
@@ -230,7 +238,8 @@ def _file_clouds(scans: list[Path], stamps: Optional[np.ndarray], counters: dict
             xyz, fields = formats.read_points(path)
         except (ValueError, OSError) as e:  # one damaged scan costs that scan only
             counters["bad_clouds"] += 1
-            problems.append(str(e))
+            if len(problems) < _MAX_PROBLEMS:
+                problems.append(str(e))
             continue
         yield Cloud(xyz, fields, int(stamps[i]) if stamps is not None else 0, path.name)
 
@@ -250,7 +259,11 @@ def point_stamps_ns(fields: dict, cloud_stamp_ns: int) -> Optional[np.ndarray]:
     """Absolute per-point stamps (int64 ns) from a time field, None without one. Floats are
     seconds, integers nanoseconds; relative times (under 1e6 s) count from the cloud's stamp.
     A damaged time (see :func:`_point_times`) is 0: no time, as for a cell no point reached."""
-    times = _point_times(fields)
+    return _stamps_from(_point_times(fields), cloud_stamp_ns)
+
+
+def _stamps_from(times: Optional[tuple], cloud_stamp_ns: int) -> Optional[np.ndarray]:
+    """point_stamps_ns of a time field already parsed by _point_times."""
     if times is None:
         return None
     v, usable, absolute = times
@@ -293,7 +306,7 @@ def has_absolute_times(fields: dict) -> bool:
 
 
 def _intensity(fields: dict) -> Optional[np.ndarray]:
-    hit = _field(fields, _INTENSITY_FIELDS)
+    hit = _field(fields, INTENSITY_FIELDS)
     return None if hit is None else hit[1]
 
 
@@ -395,7 +408,7 @@ class Grid:
         return (self.ring_source == "organized" and cloud.height == self.ring_rows.size
                 and cloud.width == self.columns and len(cloud.xyz) == cloud.height * cloud.width)
 
-    def rows_of(self, cloud: Cloud, xyz: np.ndarray) -> Optional[np.ndarray]:
+    def rows_of(self, cloud: Cloud) -> Optional[np.ndarray]:
         """int32 row of every point (-1: none), or None for a rule organize applies in C++
         (the nearest angle; the laser order, with ``laser_order``)."""
         if self.ring_source == "organized":
@@ -403,32 +416,30 @@ class Grid:
                 return None  # another shape: each point to the nearest row angle
             return np.repeat(self.ring_rows, cloud.width).astype(np.int32)
         if self.ring_source == "field":
-            values = np.asarray(cloud.fields[self.ring_field]).astype(np.int64)
-            inside = (values >= 0) & (values < self.ring_rows.size)
-            return np.where(inside, self.ring_rows[np.clip(values, 0, self.ring_rows.size - 1)],
-                            -1).astype(np.int32)
+            values = indices_within(cloud.fields[self.ring_field], self.ring_rows.size)
+            return np.where(values >= 0, self.ring_rows[values], -1).astype(np.int32)
         return None
 
-    def placement(self, cloud: Cloud, xyz: np.ndarray) -> dict:
+    def placement(self, cloud: Cloud) -> dict:
         """The keyword arguments of _core.organize placing this cloud's points on the grid."""
         cols = None
         if self.column_field:
-            cols = _column_indices(cloud.fields["column"], self.columns)
+            cols = indices_within(cloud.fields["column"], self.columns)
         elif self.fits_organized(cloud):
             cols = np.tile(np.arange(cloud.width, dtype=np.int32), cloud.height)
         # laser order: a cloud not in it (another writer, a damaged scan) places no point, counted
-        return {"ring": self.rows_of(cloud, xyz), "column": cols,
+        return {"ring": self.rows_of(cloud), "column": cols,
                 "laser_order": self.ring_source == "order", "laser_start_deg": self.start_deg}
 
 
-def _column_indices(values, columns: int) -> np.ndarray:
-    """int32 column of each point from a column field; -1 (no cell: counted as dropped) where
-    a value is no column of the grid (NaN, negative, past it, or past int32)."""
+def indices_within(values, size: int) -> np.ndarray:
+    """int32 index of each point from a ring or column field; -1 (no cell: counted as dropped)
+    where a value is no index below ``size`` (NaN, negative, past it, or past int32)."""
     v = np.asarray(values)
-    inside = (v >= 0) & (v < columns)  # NaN is neither
-    cols = np.full(v.shape, -1, np.int32)
-    cols[inside] = v[inside].astype(np.int32)
-    return cols
+    inside = (v >= 0) & (v < size)  # NaN is neither
+    out = np.full(v.shape, -1, np.int32)
+    out[inside] = v[inside].astype(np.int32)
+    return out
 
 
 def _ring_field_name(fields: dict) -> str:
@@ -439,8 +450,6 @@ def _ring_field_name(fields: dict) -> str:
 def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional[int] = None,
              vertical_angles=None, split_deg: float = 0.0) -> Grid:
     """The grid of a sequence from its first clouds (see the module docstring)."""
-    xyz = np.concatenate([c.xyz[_usable(c.xyz)] for c in clouds]) if clouds else np.zeros((0, 3))
-    elevation, _ = _polar_deg(xyz)
     ring_field = _ring_field_name(clouds[0].fields) if clouds else ""
     if vertical_angles is not None:
         angles = np.sort(np.asarray(read_vertical_angles(vertical_angles), dtype=np.float64))
@@ -448,14 +457,14 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
             raise _core.Error(f"rings={rings} but {angles.size} vertical angles were given")
         grid = Grid(angles, 0, split_deg, "given")
     elif clouds and _organized(clouds[0]) and columns is None:
-        grid = _grid_from_organized(clouds[0], split_deg)
-        return grid
+        return _grid_from_organized(clouds[0], split_deg)
     elif ring_field:
         grid = _grid_from_ring_field(clouds, ring_field, split_deg, rings)
     elif (order := _grid_from_order(clouds, split_deg)) is not None:
         grid = order
     else:
-        grid = _grid_from_elevations(elevation, rings, split_deg)
+        xyz = np.concatenate([c.xyz[_usable(c.xyz)] for c in clouds]) if clouds else np.zeros((0, 3))
+        grid = _grid_from_elevations(_polar_deg(xyz)[0], rings, split_deg)
     if rings is not None and grid.rings != rings and grid.ring_source in ("field", "order"):
         grid.notes.append(f"rings={rings} given, the data shows {grid.rings} ({grid.ring_source})")
     grid.column_field = bool(clouds) and "column" in clouds[0].fields and columns is not None
@@ -494,17 +503,30 @@ def _grid_from_organized(cloud: Cloud, split_deg: float) -> Grid:
     rows, ordered by their points' median elevation, and its columns."""
     row_of_point = np.repeat(np.arange(cloud.height), cloud.width)
     medians = _ring_medians_of(cloud.xyz, row_of_point, cloud.height)
+    rows, angles = _rows_by_elevation(medians, keep_unseen=True)
+    return Grid(angles, cloud.width, split_deg, "organized", ring_rows=rows)
+
+
+def _rows_by_elevation(medians: np.ndarray, keep_unseen: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(row of each ring value, the rows' angles ascending) from each value's median elevation
+    (NaN: no point). Monotonic elevations map to rows directly, reversed when they fall (ouster's
+    ring 0 is its top beam), a ring without points keeping its row between its neighbours;
+    interleaved ones (laser ids) are sorted, and a ring without points gets the last rows
+    (``keep_unseen``) or none (-1: its points, if any come, are counted as dropped)."""
+    n = medians.size
     seen = ~np.isnan(medians)
     m = medians[seen]
     if m.size >= 2 and np.all(np.diff(m) < 0):
-        rows = cloud.height - 1 - np.arange(cloud.height)  # row 0 the top beam (ouster-ros)
-    elif m.size < 2 or np.all(np.diff(m) > 0):
-        rows = np.arange(cloud.height)
-    else:
-        rows = np.empty(cloud.height, np.int64)
-        rows[np.argsort(np.where(seen, medians, np.inf), kind="stable")] = np.arange(cloud.height)
-    angles = np.sort(_fill_rows(medians))
-    return Grid(angles, cloud.width, split_deg, "organized", ring_rows=rows.astype(np.int32))
+        return (n - 1 - np.arange(n)).astype(np.int32), np.sort(_fill_rows(medians))
+    if (m.size >= 2 and np.all(np.diff(m) > 0)) or (keep_unseen and m.size < 2):
+        return np.arange(n, dtype=np.int32), np.sort(_fill_rows(medians))
+    rows = np.full(n, -1, np.int32)
+    if keep_unseen:
+        rows[np.argsort(np.where(seen, medians, np.inf), kind="stable")] = np.arange(n)
+        return rows, np.sort(_fill_rows(medians))
+    order = np.flatnonzero(seen)[np.argsort(m, kind="stable")]
+    rows[order] = np.arange(order.size, dtype=np.int32)
+    return rows, np.sort(m)
 
 
 def _ring_medians_of(xyz: np.ndarray, ring: np.ndarray, rings: int) -> np.ndarray:
@@ -515,9 +537,8 @@ def _ring_medians_of(xyz: np.ndarray, ring: np.ndarray, rings: int) -> np.ndarra
 def _grid_from_ring_field(clouds: list[Cloud], name: str, split_deg: float,
                           rings: Optional[int] = None) -> Grid:
     """Rows from a ring field, ordered by elevation (drivers disagree on ring 0: velodyne's is
-    the lowest laser, ouster-ros' the highest). Ring values 0..max with monotonic elevations map
-    to rows directly (a ring missing from the first clouds keeps its row); interleaved ones (laser
-    ids) are sorted, and a value first seen later finds no row (counted)."""
+    the lowest laser, ouster-ros' the highest; see _rows_by_elevation): a ring value first seen
+    after the first clouds keeps its row when the rings are monotonic, else finds none."""
     values, elevations = [], []
     for c in clouds:
         ok = _usable(c.xyz)
@@ -529,18 +550,8 @@ def _grid_from_ring_field(clouds: list[Cloud], name: str, split_deg: float,
     top = max(int(v.max()) + 1 if v.size else 0, rings or 0)
     if top > 4096:
         raise _core.Error(f"ring field {name!r} holds ring {top - 1}: not a ring index")
-    medians = _ring_medians(v, e, top)
-    seen = np.flatnonzero(~np.isnan(medians))
-    m = medians[seen]
-    if seen.size >= 2 and (np.all(np.diff(m) > 0) or np.all(np.diff(m) < 0)):
-        ascending = np.all(np.diff(m) > 0)
-        angles = _fill_rows(medians)  # unseen rings between (or past) their neighbours
-        rows = np.arange(top) if ascending else top - 1 - np.arange(top)
-        return Grid(np.sort(angles), 0, split_deg, "field", name, rows.astype(np.int32))
-    rows = np.full(top, -1, np.int32)
-    order = seen[np.argsort(m, kind="stable")]
-    rows[order] = np.arange(order.size, dtype=np.int32)
-    return Grid(np.sort(m), 0, split_deg, "field", name, rows)
+    rows, angles = _rows_by_elevation(_ring_medians(v, e, top), keep_unseen=False)
+    return Grid(angles, 0, split_deg, "field", name, rows)
 
 
 def _grid_from_order(clouds: list[Cloud], split_deg: float) -> Optional[Grid]:
@@ -589,7 +600,7 @@ def _fit_columns(cloud: Cloud, grid: Grid) -> int:
     firing step, widened while points collide; the fewest columns under 1 % collisions when
     the points carry no firing order)."""
     xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
-    place = {**grid.placement(cloud, xyz), "column": None}
+    place = {**grid.placement(cloud), "column": None}
     res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, 0, grid.split_deg, **place)
     return int(res["columns"])
 
@@ -597,15 +608,18 @@ def _fit_columns(cloud: Cloud, grid: Grid) -> int:
 # ---- projection -----------------------------------------------------------------------------
 
 
-def project(cloud: Cloud, grid: Grid, index: int, period_ns: int) -> Frame:
-    """One cloud on the sequence grid, as a Frame; meta counts what found no cell."""
+def project(cloud: Cloud, grid: Grid, index: int, period_ns: int,
+            times: Optional[tuple] = None) -> Frame:
+    """One cloud on the sequence grid, as a Frame; meta counts what found no cell. ``times``:
+    the cloud's time field as _point_times parsed it, if the caller did already."""
     xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
     n = len(xyz)
-    stamps = point_stamps_ns(cloud.fields, cloud.stamp_ns)
+    stamps = _stamps_from(times if times is not None else _point_times(cloud.fields),
+                          cloud.stamp_ns)
     # a spinning sensor's cloud without times gets them from the azimuth (not a ring-less one)
     from_azimuth = stamps is None and grid.ring_source != "uniform"
     res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, grid.columns, grid.split_deg,
-                         **grid.placement(cloud, xyz),
+                         **grid.placement(cloud),
                          azimuth_period_ns=period_ns if from_azimuth else 0,
                          azimuth_start_ns=cloud.stamp_ns)
     src = res["source_index"]
@@ -744,21 +758,20 @@ class CloudStream:
 
     def _frame(self, cloud: Cloud) -> Frame:
         index = self.counters["frames"]
+        times = _point_times(cloud.fields)  # parsed once: it decides the stamp, then places
         if not cloud.stamp_ns:
-            if has_absolute_times(cloud.fields):
+            if times is not None and times[2]:  # absolute point times
                 self.stamp_source = self.stamp_source or "point times"
             else:  # no time anywhere: the stated period
                 cloud.stamp_ns = index * self._period_ns
                 self.stamp_source = self.stamp_source or "period"
-        f = project(cloud, self.grid, index, self._period_ns)
-        f.index = index
+        f = project(cloud, self.grid, index, self._period_ns, times)
         c = self.counters
         c["frames"] += 1
         c["points"] += f.num_valid
         for k in ("points_in", "points_invalid", "points_dropped", "collisions"):
             c[k] += f.meta[k]
-        kept = f.meta["points_in"] - f.meta["points_invalid"]
-        if kept and f.meta["points_dropped"] > DROPPED_WARNING_FRACTION * kept:
+        if dropped_fraction(f.meta) > DROPPED_WARNING_FRACTION:
             c["frames_over_dropped"] += 1
         return f
 

@@ -5,7 +5,6 @@ simulator's exact poses."""
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
