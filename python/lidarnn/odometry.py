@@ -152,13 +152,13 @@ class Odometry:
             guess = np.ascontiguousarray(T_guess, dtype=np.float64)
             if guess.shape != (4, 4):
                 raise _core.Error(f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}")
-        frame.grid_arrays()  # shapes checked before anything else
+        xyz, valid, stamps = frame.grid_arrays()  # shapes checked before anything else
         reprojected = False
         if self._grid is None and frame.num_valid:
             self._grid = frame
         elif self._grid is not None and frame.shape != self._grid.shape:
             frame, reprojected = reproject(frame, self._grid), True
-        xyz, valid, stamps = frame.grid_arrays()
+            xyz, valid, stamps = frame.grid_arrays()
         meta = frame.meta or {}
         start = frame_stamp_ns(frame)
         end = int(meta.get("end_stamp_ns", start))

@@ -5,7 +5,10 @@ files and the accuracy against ground truth: ``lidarnn.evaluation``)."""
 from __future__ import annotations
 
 import os
+import queue
+import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -59,11 +62,7 @@ class Run:
 
     def flag_counts(self) -> dict[str, int]:
         """Flagged frames by reason."""
-        out: dict[str, int] = {}
-        for r in self.results:
-            if not r.ok:
-                out[r.flag] = out.get(r.flag, 0) + 1
-        return out
+        return dict(Counter(r.flag for r in self.results if not r.ok))
 
     def deadline_misses(self) -> int:
         """Frames whose processing (decode to pose) took longer than the sensor period."""
@@ -119,15 +118,12 @@ class _ReadAhead:
     lidarnn.organize.MAX_CELLS cells). ``close`` stops the reader (Ctrl-C, max_frames)."""
 
     def __init__(self, it, depth: int):
-        import queue
-        import threading
         self._it, self._q = it, queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._read, name="lidarnn-read-ahead", daemon=True)
         self._thread.start()
 
     def _read(self) -> None:
-        import queue
         try:
             while not self._stop.is_set():
                 t0 = time.perf_counter()
@@ -145,7 +141,6 @@ class _ReadAhead:
             self._q.put((e, 0.0))
 
     def next(self):
-        import queue
         while True:
             try:
                 item, seconds = self._q.get(timeout=0.1)  # a timeout keeps Ctrl-C responsive
