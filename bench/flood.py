@@ -50,10 +50,17 @@ def main() -> int:
                 n, _ = _core.replay_udp(str(pcap), "127.0.0.1", a.rate, off, src)
                 sent[key] += n
 
-        stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off,
-                              difop_port=7788 + off, sensor_address="127.0.0.1", timeout_s=2.0)
-        threads = [threading.Thread(target=sender, args=("", "own")),
-                   threading.Thread(target=sender, args=("127.0.0.2", "foreign"))]
+        stream = lidarnn.open(
+            f"udp://127.0.0.1:{6699 + off}",
+            msop_port=6699 + off,
+            difop_port=7788 + off,
+            sensor_address="127.0.0.1",
+            timeout_s=2.0,
+        )
+        threads = [
+            threading.Thread(target=sender, args=("", "own")),
+            threading.Thread(target=sender, args=("127.0.0.2", "foreign")),
+        ]
         rss0 = rss_mib()
         t0 = time.perf_counter()
         for t in threads:
@@ -71,15 +78,28 @@ def main() -> int:
             t.join()
         rss1 = rss_mib()
         st = stream.stats()
-    out = {"seconds": time.perf_counter() - t0, "rate_x": a.rate, "sent_own": sent["own"],
-           "sent_foreign": sent["foreign"], "received": st.get("packets", 0),
-           "rejected_foreign": st.get("udp_rejected_source", 0),
-           "queue_overflow": st.get("udp_queue_overflow", 0),
-           "kernel_drops": st.get("udp_kernel_drops", 0), "frames": frames, "points": points,
-           "rss_start_mib": rss0, "rss_peak_mib": rss_peak, "rss_end_mib": rss1,
-           "rss_bound_mib": RSS_BOUND_MIB, "lost": sent["own"] - st.get("packets", 0)}
-    ok = (out["rejected_foreign"] > 0 and out["received"] <= out["sent_own"]
-          and rss1 - rss0 <= RSS_BOUND_MIB)
+    out = {
+        "seconds": time.perf_counter() - t0,
+        "rate_x": a.rate,
+        "sent_own": sent["own"],
+        "sent_foreign": sent["foreign"],
+        "received": st.get("packets", 0),
+        "rejected_foreign": st.get("udp_rejected_source", 0),
+        "queue_overflow": st.get("udp_queue_overflow", 0),
+        "kernel_drops": st.get("udp_kernel_drops", 0),
+        "frames": frames,
+        "points": points,
+        "rss_start_mib": rss0,
+        "rss_peak_mib": rss_peak,
+        "rss_end_mib": rss1,
+        "rss_bound_mib": RSS_BOUND_MIB,
+        "lost": sent["own"] - st.get("packets", 0),
+    }
+    ok = (
+        out["rejected_foreign"] > 0
+        and out["received"] <= out["sent_own"]
+        and rss1 - rss0 <= RSS_BOUND_MIB
+    )
     out["ok"] = bool(ok)
     bench.write_json(out, a.output)
     return 0 if ok else 1

@@ -9,6 +9,7 @@ in the data folder (points/s per core for each sensor)."""
 from __future__ import annotations
 
 import os
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # numpy BLAS threads spin on the 2 cores
 
 import argparse
@@ -34,8 +35,11 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=2.0)
     a = ap.parse_args()
     rows = bench.run("convert", seconds=a.seconds) + bench.run("decode", seconds=a.seconds)
-    data = Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[1].parent
-                               / "shared" / "data"))
+    data = Path(
+        os.environ.get(
+            "LIDARNN_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"
+        )
+    )
     for sensor, rel in REAL:
         if (data / rel).exists():
             for r in bench.run("decode", input=str(data / rel), seconds=a.seconds)[:1]:

@@ -39,7 +39,8 @@ std::vector<Eigen::Isometry3d> read_tum(const std::string& path) {
     if (line.empty() || line[0] == '#') continue;
     std::istringstream s(line);
     double t, x, y, z, qx, qy, qz, qw;
-    if (!(s >> t >> x >> y >> z >> qx >> qy >> qz >> qw)) throw lidarnn::Error("bad TUM line: " + line);
+    if (!(s >> t >> x >> y >> z >> qx >> qy >> qz >> qw))
+      throw lidarnn::Error("bad TUM line: " + line);
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     T.linear() = Eigen::Quaterniond(qw, qx, qy, qz).normalized().toRotationMatrix();
     T.translation() = Eigen::Vector3d(x, y, z);
@@ -62,12 +63,14 @@ int main(int argc, char** argv) {
     auto reader = lidarnn::open_reader(argv[1], lidarnn::ReaderOptions{});
     std::vector<lidarnn::Frame> frames;
     while (auto f = reader->next())
-      if (f->complete && f->index < static_cast<int64_t>(poses.size())) frames.push_back(std::move(*f));
+      if (f->complete && f->index < static_cast<int64_t>(poses.size()))
+        frames.push_back(std::move(*f));
     if (frames.size() < 6) throw lidarnn::Error("need 6 complete frames with poses");
     std::vector<lidarnn::nn::BaseFrameView> views;
     for (int b = 0; b < 5; ++b) {
       const auto& f = frames[b];
-      views.push_back({f.rings, f.columns, f.first.xyz_m.data(), f.first.valid.data(), poses[f.index], 0});
+      views.push_back(
+          {f.rings, f.columns, f.first.xyz_m.data(), f.first.valid.data(), poses[f.index], 0});
     }
     const auto& qf = frames[5];
     std::vector<double> q;
@@ -111,11 +114,13 @@ int main(int argc, char** argv) {
       comps += double(res.computations[i]);
     }
     std::printf(
-        "{\"engine\": \"%s\", \"queries\": %zu, \"base_points\": %zu, \"build_ms\": %.3f, \"build_min_ms\": %.3f, \"query_ms\": %.3f, \"query_min_ms\": %.3f, "
+        "{\"engine\": \"%s\", \"queries\": %zu, \"base_points\": %zu, \"build_ms\": %.3f, "
+        "\"build_min_ms\": %.3f, \"query_ms\": %.3f, \"query_min_ms\": %.3f, "
         "\"hinted_query_ms\": %.3f, \"ns_per_query\": %.1f, \"computations_per_query\": %.1f, "
         "\"mismatches\": %zu}\n",
-        method.c_str(), n, oracle.bases().points(), median(build), *std::min_element(build.begin(), build.end()),
-        median(query), *std::min_element(query.begin(), query.end()), median(hinted),
+        method.c_str(), n, oracle.bases().points(), median(build),
+        *std::min_element(build.begin(), build.end()), median(query),
+        *std::min_element(query.begin(), query.end()), median(hinted),
         median(query) * 1e6 / double(n), comps / double(n), bad);
     return bad == 0 ? 0 : 1;
   } catch (const lidarnn::Error& e) {

@@ -28,12 +28,16 @@ from lidarnn import bench, evaluation
 from lidarnn.odometry import DEFAULTS, Odometry
 
 SCENARIOS = [  # scene, speed m/s, yaw deg/s
-    ("street", 5.0, 0.0), ("street", 10.0, 20.0), ("street", 20.0, 60.0), ("room", 3.0, 45.0),
+    ("street", 5.0, 0.0),
+    ("street", 10.0, 20.0),
+    ("street", 20.0, 60.0),
+    ("room", 3.0, 45.0),
 ]
 
 
 def _frames(scene, speed, yaw, n, tmp):
     from lidarnn.sim import simulate
+
     pcap, tum = Path(tmp) / f"{scene}_{speed}_{yaw}.pcap", Path(tmp) / f"{scene}_{speed}_{yaw}.tum"
     simulate(pcap, frames=n, scene=scene, speed_mps=speed, yaw_rate_dps=yaw, seed=3, tum_path=tum)
     frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")]
@@ -50,7 +54,10 @@ def run_lidarnn(frames, engine):
     flagged = sum(not r.ok for r in odo.results)
     # issue C's 5 ms goal is for search + matching: the engine (its rebuilds included), the
     # pose transform, the search and the solve, without decode, cache, deskew and subsampling
-    sm = [sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve")) for r in odo.results]
+    sm = [
+        sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve"))
+        for r in odo.results
+    ]
     return odo.poses, ms, flagged, {"search_match_ms": sm}
 
 
@@ -76,12 +83,20 @@ def second_frame_with_a_guess(frames, gt, reps):
             odo.register(frames[0])
             poses[guided] = odo.register(frames[1], guess if guided else None)
             r = odo.results[1]
-            ms[guided].append(sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve")))
+            ms[guided].append(
+                sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve"))
+            )
             its[guided] = r.iterations
-    return {"second_frame_ms": float(min(ms[False])), "second_frame_guided_ms": float(min(ms[True])),
-            "second_frame_iterations": its[False], "second_frame_guided_iterations": its[True],
-            "guess_error_m_deg": list(GUESS_ERROR),
-            "guided_pose_difference_mm": float(np.linalg.norm(poses[True][:3, 3] - poses[False][:3, 3]) * 1e3)}
+    return {
+        "second_frame_ms": float(min(ms[False])),
+        "second_frame_guided_ms": float(min(ms[True])),
+        "second_frame_iterations": its[False],
+        "second_frame_guided_iterations": its[True],
+        "guess_error_m_deg": list(GUESS_ERROR),
+        "guided_pose_difference_mm": float(
+            np.linalg.norm(poses[True][:3, 3] - poses[False][:3, 3]) * 1e3
+        ),
+    }
 
 
 def _points_and_times(f):
@@ -95,6 +110,7 @@ def _points_and_times(f):
 def run_kiss(frames):
     from kiss_icp.config import KISSConfig
     from kiss_icp.kiss_icp import KissICP
+
     cfg = KISSConfig()
     cfg.data.max_range = 100.0
     cfg.data.deskew = True
@@ -113,6 +129,7 @@ def run_kiss(frames):
 
 def run_small_gicp(frames):
     import small_gicp
+
     vmap = small_gicp.GaussianVoxelMap(1.0)
     T = np.eye(4)
     prev = [np.eye(4), np.eye(4)]
@@ -132,20 +149,27 @@ def run_small_gicp(frames):
     return np.array(poses), ms, 0
 
 
-PEERS = {"lidarnn-exact": lambda fr: run_lidarnn(fr, "exact"),
-         "lidarnn-kdtree": lambda fr: run_lidarnn(fr, "kdtree"),
-         "kiss-icp": run_kiss, "small_gicp": run_small_gicp}
+PEERS = {
+    "lidarnn-exact": lambda fr: run_lidarnn(fr, "exact"),
+    "lidarnn-kdtree": lambda fr: run_lidarnn(fr, "kdtree"),
+    "kiss-icp": run_kiss,
+    "small_gicp": run_small_gicp,
+}
 
 
-REAL = ["velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
-        "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
-        "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap",
-        "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"]
+REAL = [
+    "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+    "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
+    "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap",
+    "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
+]
 MOTIONS = [(0.5, 1.0), (1.0, 5.0), (2.0, 10.0)]  # metres along a diagonal, degrees of yaw
 
 
 def _data_dir() -> Path:
-    return Path(os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    return Path(
+        os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
+    )
 
 
 def real_known_motions() -> list[dict]:
@@ -170,8 +194,13 @@ def real_known_motions() -> list[dict]:
             xyz = xyz * (1 + rng.normal(0, 0.01, r.shape) / np.where(r > 0, r, 1))
             keep = frame.valid & (rng.random(frame.valid.shape) < 0.5)
             xyz = np.where(keep[..., None], xyz @ Ti[:3, :3].T + Ti[:3, 3], np.nan)
-            moved = replace(frame, xyz=xyz.astype(np.float32), valid=keep, index=1,
-                            meta={"stamp_ns": frame.stamp + 100_000_000})
+            moved = replace(
+                frame,
+                xyz=xyz.astype(np.float32),
+                valid=keep,
+                index=1,
+                meta={"stamp_ns": frame.stamp + 100_000_000},
+            )
             # the default thinned bases, and every base point searched (base_voxel_m 0)
             for base_voxel in (DEFAULTS["base_voxel_m"], 0.0):
                 odo = Odometry(deskew=False, voxel_m=0.5, base_voxel_m=base_voxel)
@@ -180,12 +209,21 @@ def real_known_motions() -> list[dict]:
                 est = odo.register(moved)
                 ms = (time.perf_counter() - t) * 1e3
                 e = np.linalg.inv(T) @ est
-                rows.append({"capture": rel.split("/")[0], "motion_m": dist, "motion_deg": yaw,
-                             "base_voxel_m": base_voxel,
-                             "error_mm": float(np.linalg.norm(e[:3, 3]) * 1e3),
-                             "error_mdeg": float(np.degrees(np.arccos(np.clip(
-                                 (np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3),
-                             "ms": ms, "ok": bool(odo.results[-1].ok)})
+                rows.append(
+                    {
+                        "capture": rel.split("/")[0],
+                        "motion_m": dist,
+                        "motion_deg": yaw,
+                        "base_voxel_m": base_voxel,
+                        "error_mm": float(np.linalg.norm(e[:3, 3]) * 1e3),
+                        "error_mdeg": float(
+                            np.degrees(np.arccos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1, 1)))
+                            * 1e3
+                        ),
+                        "ms": ms,
+                        "ok": bool(odo.results[-1].ok),
+                    }
+                )
     return rows
 
 
@@ -200,8 +238,9 @@ def hdl32_pair() -> list[dict]:
     T_fg = np.loadtxt(fg).reshape(4, 4) if fg.exists() else None
     # the clouds come without ring or time fields: organize() estimates the 32 rings and columns
     tgt = lidarnn.organize(d / "target.ply")
-    src = lidarnn.organize(d / "source.ply", vertical_angles_deg=tgt.vertical_deg,
-                           columns=tgt.columns)
+    src = lidarnn.organize(
+        d / "source.ply", vertical_angles_deg=tgt.vertical_deg, columns=tgt.columns
+    )
     rows = []
     for engine in ("exact", "kdtree"):
         odo = Odometry(engine=engine, deskew=False, voxel_m=0.5)
@@ -215,7 +254,9 @@ def hdl32_pair() -> list[dict]:
                 continue
             e = np.linalg.inv(ref) @ T
             row[f"vs_{name}_mm"] = float(np.linalg.norm(e[:3, 3]) * 1e3)
-            row[f"vs_{name}_mdeg"] = float(np.degrees(np.arccos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3)
+            row[f"vs_{name}_mdeg"] = float(
+                np.degrees(np.arccos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1, 1))) * 1e3
+            )
         rows.append(row)
     return rows
 
@@ -249,37 +290,58 @@ def main() -> int:
                 if extra:
                     sm = np.min([r[3]["search_match_ms"] for r in runs], axis=0)
                     # the goal is per frame: the mean and the worst frame with the median
-                    extra = [{"search_match_ms_median": float(np.median(sm[1:])),
-                              "search_match_ms_mean": float(np.mean(sm[1:])),
-                              "search_match_ms_max": float(np.max(sm[1:]))}]
+                    extra = [
+                        {
+                            "search_match_ms_median": float(np.median(sm[1:])),
+                            "search_match_ms_mean": float(np.mean(sm[1:])),
+                            "search_match_ms_max": float(np.max(sm[1:])),
+                        }
+                    ]
                 acc = evaluation.evaluate(stamps, poses, *gt)
-                row = {"workload": f"sim-{scene}-{speed:g}mps-{yaw:g}dps", "peer": name,
-                       "frames": len(frames), "frame_points": int(frames[0].valid.size),
-                       "reps": max(1, a.reps),
-                       "ms_per_frame_median": float(np.median(ms[1:])),
-                       "ms_per_frame_p99": float(np.percentile(ms[1:], 99)),
-                       "fps": float(1e3 / np.mean(ms[1:])), "flagged": flagged, **acc,
-                       **(extra[0] if extra else {})}
+                row = {
+                    "workload": f"sim-{scene}-{speed:g}mps-{yaw:g}dps",
+                    "peer": name,
+                    "frames": len(frames),
+                    "frame_points": int(frames[0].valid.size),
+                    "reps": max(1, a.reps),
+                    "ms_per_frame_median": float(np.median(ms[1:])),
+                    "ms_per_frame_p99": float(np.percentile(ms[1:], 99)),
+                    "fps": float(1e3 / np.mean(ms[1:])),
+                    "flagged": flagged,
+                    **acc,
+                    **(extra[0] if extra else {}),
+                }
                 if name == "lidarnn-exact":
                     row.update(second_frame_with_a_guess(frames, gt, a.reps))
-                    print(f"{row['workload']:28s} second frame {row['second_frame_ms']:.1f} ms, "
-                          f"with a guess {GUESS_ERROR[0] * 100:g} cm / {GUESS_ERROR[1]:g} deg off "
-                          f"{row['second_frame_guided_ms']:.1f} ms ({row['guided_pose_difference_mm']:.2f} mm apart)",
-                          file=sys.stderr)
+                    print(
+                        f"{row['workload']:28s} second frame {row['second_frame_ms']:.1f} ms, "
+                        f"with a guess {GUESS_ERROR[0] * 100:g} cm / {GUESS_ERROR[1]:g} deg off "
+                        f"{row['second_frame_guided_ms']:.1f} ms ({row['guided_pose_difference_mm']:.2f} mm apart)",
+                        file=sys.stderr,
+                    )
                 rows.append(row)
-                sm = (f" (search + matching {extra[0]['search_match_ms_median']:.1f}, mean "
-                      f"{extra[0]['search_match_ms_mean']:.1f}, max {extra[0]['search_match_ms_max']:.1f})"
-                      if extra else "")
-                print(f"{row['workload']:28s} {name:15s} {row['ms_per_frame_median']:8.1f} ms{sm} "
-                      f"ATE {acc['ate_m']:.3f} m drift {acc['drift_pct']:.2f} %", file=sys.stderr)
+                sm = (
+                    f" (search + matching {extra[0]['search_match_ms_median']:.1f}, mean "
+                    f"{extra[0]['search_match_ms_mean']:.1f}, max {extra[0]['search_match_ms_max']:.1f})"
+                    if extra
+                    else ""
+                )
+                print(
+                    f"{row['workload']:28s} {name:15s} {row['ms_per_frame_median']:8.1f} ms{sm} "
+                    f"ATE {acc['ate_m']:.3f} m drift {acc['drift_pct']:.2f} %",
+                    file=sys.stderr,
+                )
     pair = hdl32_pair()
     for r in pair:
         print(f"hdl32 pair {r['engine']}: {r}", file=sys.stderr)
     real = real_known_motions()
     for r in real:
-        print(f"real {r['capture']:28s} {r['motion_m']} m {r['motion_deg']} deg, base voxel "
-              f"{r['base_voxel_m']} m: "
-              f"{r['error_mm']:.2f} mm {r['error_mdeg']:.1f} mdeg", file=sys.stderr)
+        print(
+            f"real {r['capture']:28s} {r['motion_m']} m {r['motion_deg']} deg, base voxel "
+            f"{r['base_voxel_m']} m: "
+            f"{r['error_mm']:.2f} mm {r['error_mdeg']:.1f} mdeg",
+            file=sys.stderr,
+        )
     out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair, "real_known_motions": real}
     bench.write_json(out, a.output)
     return 0

@@ -32,7 +32,10 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps] [coarse_stride] [first_prediction_trial]\n", argv[0]);
+    std::fprintf(stderr,
+                 "usage: %s CAPTURE [engine] [combined 0|1] [voxel_m] [base_voxel_m] [reps] "
+                 "[coarse_stride] [first_prediction_trial]\n",
+                 argv[0]);
     return 2;
   }
   try {
@@ -52,8 +55,8 @@ int main(int argc, char** argv) {
     const int reps = argc > 6 ? std::max(1, std::atoi(argv[6])) : 1;
     const size_t nf = frames.size() > 0 ? frames.size() - 1 : 0;
     std::vector<double> search(nf, 1e300), build(nf, 1e300), solve(nf, 1e300), other(nf, 1e300),
-        total(nf, 1e300), match(nf, 1e300), deskew(nf, 1e300), cache(nf, 1e300), subsample(nf, 1e300), queries(nf),
-        iterations(nf), comps(nf), comps_total(nf);
+        total(nf, 1e300), match(nf, 1e300), deskew(nf, 1e300), cache(nf, 1e300),
+        subsample(nf, 1e300), queries(nf), iterations(nf), comps(nf), comps_total(nf);
     int bases = 0, flagged = 0;
     for (int rep = 0; rep < reps; ++rep) {
       lidarnn::odometry::Odometry odo(cfg);
@@ -83,15 +86,22 @@ int main(int argc, char** argv) {
     }
     if (std::getenv("ODOMETRY_STAGES_PER_FRAME") != nullptr)
       for (size_t k = 0; k < nf; ++k)
-        std::fprintf(stderr, "frame %zu: match %.3f ms (build %.3f search %.3f solve %.3f) iterations %.0f queries %.0f computations %.0f\n",
-                     k + 1, match[k], build[k], search[k], solve[k], iterations[k], queries[k], comps_total[k]);
+        std::fprintf(stderr,
+                     "frame %zu: match %.3f ms (build %.3f search %.3f solve %.3f) iterations %.0f "
+                     "queries %.0f computations %.0f\n",
+                     k + 1, match[k], build[k], search[k], solve[k], iterations[k], queries[k],
+                     comps_total[k]);
     std::printf(
-        "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": %.0f, \"computations_per_query\": %.1f, "
-        "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f (deskew %.3f, cache %.3f, subsample %.3f), "
-        "\"total_ms\": %.3f, \"search_match_ms\": {\"median\": %.3f, \"mean\": %.3f, \"max\": %.3f}}\n",
-        frames.size(), bases, flagged, median(queries), median(iterations), median(comps), median(search),
-        median(build), median(solve), median(other), median(deskew), median(cache), median(subsample), median(total),
-        median(match), mean(match), match.empty() ? 0.0 : *std::max_element(match.begin(), match.end()));
+        "{\"frames\": %zu, \"bases\": %d, \"flagged\": %d, \"queries\": %.0f, \"iterations\": "
+        "%.0f, \"computations_per_query\": %.1f, "
+        "\"search_ms\": %.3f, \"build_ms\": %.3f, \"solve_ms\": %.3f, \"other_ms\": %.3f (deskew "
+        "%.3f, cache %.3f, subsample %.3f), "
+        "\"total_ms\": %.3f, \"search_match_ms\": {\"median\": %.3f, \"mean\": %.3f, \"max\": "
+        "%.3f}}\n",
+        frames.size(), bases, flagged, median(queries), median(iterations), median(comps),
+        median(search), median(build), median(solve), median(other), median(deskew), median(cache),
+        median(subsample), median(total), median(match), mean(match),
+        match.empty() ? 0.0 : *std::max_element(match.begin(), match.end()));
   } catch (const lidarnn::Error& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

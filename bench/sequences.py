@@ -34,8 +34,9 @@ BEAMS = ["vlp16", "hdl32", "hdl64", "os128"]
 
 
 def _data_dir() -> Path:
-    return Path(os.environ.get("LIDARNN_DATA",
-                               Path(__file__).resolve().parents[2] / "shared" / "data"))
+    return Path(
+        os.environ.get("LIDARNN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
+    )
 
 
 def make_kitti(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:
@@ -51,9 +52,17 @@ def make_bag(tmp: Path, beams: str, frames: int, **drive) -> tuple[Path, tuple]:
     clouds = []
     for f in r["frames"]:
         rel = ((f["stamp_ns"] - f["start_ns"]) * 1e-9).astype(np.float32)
-        clouds.append((int(f["start_ns"]), f["xyz"], {
-            "intensity": f["intensity"].astype(np.float32), "ring": f["ring"].astype(np.uint16),
-            "time": rel}))
+        clouds.append(
+            (
+                int(f["start_ns"]),
+                f["xyz"],
+                {
+                    "intensity": f["intensity"].astype(np.float32),
+                    "ring": f["ring"].astype(np.uint16),
+                    "time": rel,
+                },
+            )
+        )
     out = tmp / f"bag_{beams}"
     pointcloud2.write_cloud_bag(out, clouds, layout="velodyne", storage="sqlite3")
     stamps = np.array([c[0] for c in clouds], dtype=np.int64)
@@ -65,19 +74,27 @@ def run_lidarnn(path: Path, read_ahead: int) -> dict:
     and organize the next frame while this one is matched; 0 does one after the other."""
     r = pipeline.run(path, read_ahead=read_ahead)
     table = r.stage_table()
-    return {"stamps": r.stamps_ns, "poses": r.poses, "wall_s": r.wall_s,
-            "frames": len(r.results), "flagged": sum(r.flag_counts().values()),
-            "stages_ms": {k: v["median"] for k, v in table.items()}}
+    return {
+        "stamps": r.stamps_ns,
+        "poses": r.poses,
+        "wall_s": r.wall_s,
+        "frames": len(r.results),
+        "flagged": sum(r.flag_counts().values()),
+        "stages_ms": {k: v["median"] for k, v in table.items()},
+    }
 
 
 def run_kiss(path: Path, topic: str | None, threads: int) -> dict:
     from kiss_icp.config import load_config
     from kiss_icp.kiss_icp import KissICP
+
     if topic is None:
         from kiss_icp.datasets.generic import GenericDataset
+
         data = GenericDataset(path)
     else:
         from kiss_icp.datasets.rosbag import RosbagDataset
+
         data = RosbagDataset(path, topic)
     cfg = load_config(None)
     cfg.registration.max_num_threads = threads  # 0: every core (its default)
@@ -93,8 +110,12 @@ def run_kiss(path: Path, topic: str | None, threads: int) -> dict:
 
 def _accuracy(stamps, poses, truth) -> dict:
     acc = evaluation.evaluate(stamps, poses, *truth)
-    return {"ape_m": acc["ape_m"]["rmse"], "rpe_m": acc["rpe_m"]["rmse"],
-            "rpe_deg": acc["rpe_deg"]["rmse"], "path_m": acc["path_m"]}
+    return {
+        "ape_m": acc["ape_m"]["rmse"],
+        "rpe_m": acc["rpe_m"]["rmse"],
+        "rpe_deg": acc["rpe_deg"]["rmse"],
+        "path_m": acc["path_m"],
+    }
 
 
 def workload(name: str, path: Path, truth, topic: str | None) -> list[dict]:
@@ -103,11 +124,19 @@ def workload(name: str, path: Path, truth, topic: str | None) -> list[dict]:
     rows = []
     for read_ahead, threads in ((0, 1), (2, 2)):
         ours = run_lidarnn(path, read_ahead)
-        rows.append({"workload": name, "peer": "lidarnn", "threads": threads,
-                     "read_ahead": read_ahead, "frames": ours["frames"],
-                     "fps": ours["frames"] / ours["wall_s"], "flagged": ours["flagged"],
-                     "stages_ms_median": ours["stages_ms"],
-                     **_accuracy(ours["stamps"], ours["poses"], truth)})
+        rows.append(
+            {
+                "workload": name,
+                "peer": "lidarnn",
+                "threads": threads,
+                "read_ahead": read_ahead,
+                "frames": ours["frames"],
+                "fps": ours["frames"] / ours["wall_s"],
+                "flagged": ours["flagged"],
+                "stages_ms_median": ours["stages_ms"],
+                **_accuracy(ours["stamps"], ours["poses"], truth),
+            }
+        )
     for threads, label in ((1, 1), (0, os.cpu_count())):
         try:
             kiss = run_kiss(path, topic, threads)
@@ -115,18 +144,28 @@ def workload(name: str, path: Path, truth, topic: str | None) -> list[dict]:
             print(f"skip kiss-icp: {e}", file=sys.stderr)
             break
         # KISS-ICP's poses are in its first frame; lidarnn's stamps pair them with the truth
-        rows.append({"workload": name, "peer": "kiss-icp", "threads": label,
-                     "frames": kiss["frames"], "fps": kiss["frames"] / kiss["wall_s"],
-                     **_accuracy(ours["stamps"][:kiss["frames"]], kiss["poses"], truth)})
+        rows.append(
+            {
+                "workload": name,
+                "peer": "kiss-icp",
+                "threads": label,
+                "frames": kiss["frames"],
+                "fps": kiss["frames"] / kiss["wall_s"],
+                **_accuracy(ours["stamps"][: kiss["frames"]], kiss["poses"], truth),
+            }
+        )
     kiss_fps = {r["threads"]: r["fps"] for r in rows if r["peer"] == "kiss-icp"}
     for r in rows:
         if r["peer"] == "lidarnn" and r["threads"] in kiss_fps:
             r["fps_ratio_vs_kiss_icp_same_threads"] = r["fps"] / kiss_fps[r["threads"]]
         if r["peer"] == "lidarnn" and 1 in kiss_fps:
             r["fps_ratio_vs_kiss_icp_1_thread"] = r["fps"] / kiss_fps[1]
-        print(f"{name:12s} {r['peer']:8s} {r['threads']} thr {r['fps']:6.1f} frames/s  APE "
-              f"{r['ape_m'] * 100:6.2f} cm  RPE {r['rpe_m'] * 100:5.2f} cm "
-              f"{r['rpe_deg']:.3f} deg", file=sys.stderr)
+        print(
+            f"{name:12s} {r['peer']:8s} {r['threads']} thr {r['fps']:6.1f} frames/s  APE "
+            f"{r['ape_m'] * 100:6.2f} cm  RPE {r['rpe_m'] * 100:5.2f} cm "
+            f"{r['rpe_deg']:.3f} deg",
+            file=sys.stderr,
+        )
     return rows
 
 
@@ -135,9 +174,12 @@ def garage() -> dict:
     if not folder.is_dir():
         return {"skipped": f"{folder} absent"}
     r = pipeline.run(folder)
-    return {"frames": len(r.results), "flagged": sum(r.flag_counts().values()),
-            "max_offset_m": float(np.linalg.norm(r.poses[:, :3, 3], axis=1).max()),
-            "fps": len(r.results) / r.wall_s}
+    return {
+        "frames": len(r.results),
+        "flagged": sum(r.flag_counts().values()),
+        "max_offset_m": float(np.linalg.norm(r.poses[:, :3, 3], axis=1).max()),
+        "fps": len(r.results) / r.wall_s,
+    }
 
 
 def main() -> int:
@@ -158,8 +200,13 @@ def main() -> int:
             rows += workload(f"bag-{beams}", path, truth, "/points")
     g = garage()
     print(f"garage (static, real): {g}", file=sys.stderr)
-    out = {"machine": bench.machine(), "command": "bench/sequences.py " + " ".join(sys.argv[1:]),
-           "drive": drive, "rows": rows, "garage_pcd": g}
+    out = {
+        "machine": bench.machine(),
+        "command": "bench/sequences.py " + " ".join(sys.argv[1:]),
+        "drive": drive,
+        "rows": rows,
+        "garage_pcd": g,
+    }
     bench.write_json(out, a.output)
     return 0
 

@@ -17,6 +17,7 @@ def check_frame_counters(frame) -> None:
     """A sequence frame's counters add up (placed + invalid + dropped = read, none negative)
     and its valid cells hold finite points: the rule both point-cloud targets check."""
     import numpy as np
+
     m = frame.meta
     if min(m["points_invalid"], m["points_dropped"], m["collisions"]) < 0:
         raise AssertionError(f"negative counter in {m}")
@@ -39,14 +40,15 @@ def replay(one, paths) -> int:
     return 0
 
 
-_probe = None      # an instrumented comparison, made once
-_checked = None    # the atheris._trace_cmp last checked (atheris.Fuzz binds a new one)
+_probe = None  # an instrumented comparison, made once
+_checked = None  # the atheris._trace_cmp last checked (atheris.Fuzz binds a new one)
 
 
 def _hook_keeps_result() -> bool:
     """Whether an instrumented comparison's result comes back with an extra reference."""
     global _probe
     import atheris
+
     if _probe is None:
         _probe = atheris.instrument_func(lambda a, b: a < b)
 
@@ -65,6 +67,7 @@ def plug_compare_leak() -> None:
     cheap when the hook in use was checked already."""
     global _checked
     import atheris
+
     if atheris._trace_cmp is _checked:
         return
     if _hook_keeps_result():

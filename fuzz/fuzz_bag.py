@@ -32,7 +32,7 @@ def split(data: bytes):
     if len(data) < 3:
         return None
     n = struct.unpack_from("<H", data, 1)[0]
-    return data[0] & 1, bool(data[0] & 2), data[3:3 + n], data[3 + n:]
+    return data[0] & 1, bool(data[0] & 2), data[3 : 3 + n], data[3 + n :]
 
 
 def one(data: bytes) -> None:

@@ -27,8 +27,9 @@ with atheris.instrument_imports(include=["lidarnn", "rosbags.serde"]):
 # a float cast to an integer type that cannot hold it (NaN, inf, out of range) makes garbage
 # numbers silently (numpy only warns): a finding in the modules under test, as an exception
 # would be (their float-to-float casts, where a signalling NaN warns the same, are quieted)
-warnings.filterwarnings("error", "invalid value encountered in cast", RuntimeWarning,
-                        r"lidarnn\.(sequence|pointcloud2)")
+warnings.filterwarnings(
+    "error", "invalid value encountered in cast", RuntimeWarning, r"lidarnn\.(sequence|pointcloud2)"
+)
 
 TYPESTORE = pointcloud2._humble()
 SERDE_ERRORS = _serde_errors()

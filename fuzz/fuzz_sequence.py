@@ -31,8 +31,9 @@ with atheris.instrument_imports(include=["lidarnn"]):
 # a float cast to an integer type that cannot hold it (NaN, inf, out of range) makes garbage
 # numbers silently (numpy only warns): a finding in the modules under test, as an exception
 # would be (their float-to-float casts, where a signalling NaN warns the same, are quieted)
-warnings.filterwarnings("error", "invalid value encountered in cast", RuntimeWarning,
-                        r"lidarnn\.(sequence|pointcloud2)")
+warnings.filterwarnings(
+    "error", "invalid value encountered in cast", RuntimeWarning, r"lidarnn\.(sequence|pointcloud2)"
+)
 
 # the scans' folder in a folder of its own: a times.txt beside it would be read too
 TOP = os.path.join(tempfile.gettempdir(), f"lidarnn_fuzz_sequence_{os.getpid()}")
@@ -64,7 +65,7 @@ def split(data: bytes):
             break
         suffix = SUFFIXES[data[pos] % len(SUFFIXES)]
         n = struct.unpack_from("<I", data, pos + 1)[0]
-        files.append((suffix, data[pos + 5:pos + 5 + n]))
+        files.append((suffix, data[pos + 5 : pos + 5 + n]))
         pos += 5 + n
     times_txt = files.pop(0)[1] if times and files else None
     return (naming, times_txt, files) if files else None

@@ -48,8 +48,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     for (size_t pos = 4; pos + 4 <= size; ++datagrams) {
       lidarnn::UdpDatagram d;
       d.src_ip = 0x7F000000u | data[pos];
-      d.dst_port = static_cast<uint16_t>((data[pos + 1] & 1) && ep.info_port ? ep.info_port
-                                                                              : ep.data_port);
+      d.dst_port =
+          static_cast<uint16_t>((data[pos + 1] & 1) && ep.info_port ? ep.info_port : ep.data_port);
       size_t len = size_t(data[pos + 2] | (data[pos + 3] << 8));
       pos += 4;
       if (len > size - pos) len = size - pos;
@@ -71,7 +71,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     check(src.records == datagrams);
     check(src.udp_packets <= static_cast<int64_t>(opt.udp.queue_packets));
     check(src.udp_packets + st["udp_rejected_source"] + st["udp_oversize"] +
-              st["udp_queue_overflow"] == datagrams);
+              st["udp_queue_overflow"] ==
+          datagrams);
     (void)reader.describe();
     (void)points;
   } catch (const lidarnn::Error&) {

@@ -24,8 +24,8 @@ def udp_payloads(pcap: Path, limit: int = 4000):
     linktype = struct.unpack(endian + "I", b[20:24])[0]
     pos, n = 24, 0
     while pos + 16 <= len(b) and n < limit:
-        incl = struct.unpack(endian + "I", b[pos + 8:pos + 12])[0]
-        frame = b[pos + 16:pos + 16 + incl]
+        incl = struct.unpack(endian + "I", b[pos + 8 : pos + 12])[0]
+        frame = b[pos + 16 : pos + 16 + incl]
         pos += 16 + incl
         off = {1: 14, 113: 16, 101: 0}.get(linktype)
         if off is None:
@@ -33,14 +33,14 @@ def udp_payloads(pcap: Path, limit: int = 4000):
         if linktype == 1:
             etype = struct.unpack(">H", frame[12:14])[0]
             while etype in (0x8100, 0x88A8) and len(frame) >= off + 4:
-                etype = struct.unpack(">H", frame[off + 2:off + 4])[0]
+                etype = struct.unpack(">H", frame[off + 2 : off + 4])[0]
                 off += 4
         ip = frame[off:]
         if len(ip) < 28 or ip[0] >> 4 != 4 or ip[9] != 17:
             continue
         ihl = (ip[0] & 15) * 4
-        port = struct.unpack(">H", ip[ihl + 2:ihl + 4])[0]
-        yield port, ip[ihl + 8:]
+        port = struct.unpack(">H", ip[ihl + 2 : ihl + 4])[0]
+        yield port, ip[ihl + 8 :]
         n += 1
 
 
@@ -65,19 +65,30 @@ def datagrams(records, filtered: bool) -> bytes:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", default=os.environ.get("LIDARNN_DATA", ROOT.parent / "shared" / "data"))
+    ap.add_argument(
+        "--data", default=os.environ.get("LIDARNN_DATA", ROOT.parent / "shared" / "data")
+    )
     ap.add_argument("--out", default=ROOT / "build" / "fuzz" / "seeds")
     a = ap.parse_args()
     data, out = Path(a.data), Path(a.out)
     if not data.is_dir():
         print(f"make_seeds: no data folder {data} (set LIDARNN_DATA)", file=sys.stderr)
         return 2
-    for t in ("fuzz_reader", "fuzz_pcap", "fuzz_calibration", "fuzz_formats", "fuzz_bag",
-              "fuzz_udp", "fuzz_pointcloud2", "fuzz_sequence"):
+    for t in (
+        "fuzz_reader",
+        "fuzz_pcap",
+        "fuzz_calibration",
+        "fuzz_formats",
+        "fuzz_bag",
+        "fuzz_udp",
+        "fuzz_pointcloud2",
+        "fuzz_sequence",
+    ):
         (out / t).mkdir(parents=True, exist_ok=True)
     pcaps = sorted(data.glob("*/*.pcap"))
     try:  # no real RS-16 capture exists: the simulator's packets seed that decoder
         from lidarnn.sim import simulate
+
         sim = out / "rs16-simulated" / "sim.pcap"
         sim.parent.mkdir(parents=True, exist_ok=True)
         simulate(sim, frames=1, seed=1)
@@ -96,17 +107,27 @@ def main() -> int:
         (out / "fuzz_reader" / f"{pcap.parent.name}.bin").write_bytes(framed(pick))
         for filtered in (False, True):
             (out / "fuzz_udp" / f"{pcap.parent.name}-{int(filtered)}.bin").write_bytes(
-                datagrams(pick, filtered))
+                datagrams(pick, filtered)
+            )
         (out / "fuzz_pcap" / f"{pcap.parent.name}.pcap").write_bytes(pcap.read_bytes()[:120_000])
-    for i, pat in enumerate(("robosense-rs16-calibration/angle.csv",
-                             "robosense-helios16p/RobosenseHelios16P_calibration.csv",
-                             "velodyne-vlp16-dual-nebula/VLP16_calibration.yaml",
-                             "velodyne-vlp32c-nebula/VLP32_calibration.yaml")):
+    for i, pat in enumerate(
+        (
+            "robosense-rs16-calibration/angle.csv",
+            "robosense-helios16p/RobosenseHelios16P_calibration.csv",
+            "velodyne-vlp16-dual-nebula/VLP16_calibration.yaml",
+            "velodyne-vlp32c-nebula/VLP32_calibration.yaml",
+        )
+    ):
         p = data / pat
         if p.exists():
             (out / "fuzz_calibration" / p.name).write_bytes(bytes([i]) + p.read_bytes())
-    for i, pat in enumerate(("robosense-helios16p/*.pcd", "scan-pair-hdl32/small_gicp/*.ply",
-                             "scan-pair-hdl32/fast_gicp/*.pcd")):
+    for i, pat in enumerate(
+        (
+            "robosense-helios16p/*.pcd",
+            "scan-pair-hdl32/small_gicp/*.ply",
+            "scan-pair-hdl32/fast_gicp/*.pcd",
+        )
+    ):
         for p in sorted(data.glob(pat))[:2]:
             (out / "fuzz_formats" / p.name).write_bytes(bytes([i % 3]) + p.read_bytes()[:200_000])
     synthetic_format_seeds(out / "fuzz_formats")
@@ -122,13 +143,13 @@ def _lzf_literals_and_repeat(raw: bytes) -> bytes:
     reference (a repeat of the 4 bytes before) where raw repeats them, so both codes are seeded."""
     out, i = bytearray(), 0
     while i < len(raw):
-        if i >= 4 and raw[i:i + 4] == raw[i - 4:i]:
+        if i >= 4 and raw[i : i + 4] == raw[i - 4 : i]:
             out += bytes([(2 << 5) | 0, 3])  # length 2 + 2 = 4, offset 3 + 1 = 4 back
             i += 4
             continue
-        run = raw[i:i + 32]
-        j = next((k for k in range(4, len(run)) if run[k:k + 4] == run[k - 4:k]), len(run))
-        run = run[:max(1, j)]
+        run = raw[i : i + 32]
+        j = next((k for k in range(4, len(run)) if run[k : k + 4] == run[k - 4 : k]), len(run))
+        run = run[: max(1, j)]
         out += bytes([len(run) - 1]) + run
         i += len(run)
     return bytes(out)
@@ -142,6 +163,7 @@ def synthetic_format_seeds(d: Path) -> None:
     import tempfile
 
     import numpy as np
+
     try:
         from lidarnn import formats
     except ImportError as e:
@@ -153,29 +175,36 @@ def synthetic_format_seeds(d: Path) -> None:
     inten = rng.uniform(0, 255, 24).astype(np.float32)
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
-        for name, fn in (("ascii.pcd", lambda p: formats.write_pcd(p, xyz, {"intensity": inten}, binary=False)),
-                         ("binary.pcd", lambda p: formats.write_pcd(p, xyz, {"intensity": inten})),
-                         ("ascii.ply", lambda p: formats.write_ply(p, xyz, {"intensity": inten}, binary=False)),
-                         ("binary.ply", lambda p: formats.write_ply(p, xyz, {"intensity": inten})),
-                         ("kitti.bin", lambda p: formats.write_kitti_bin(p, xyz, inten))):
+        for name, fn in (
+            ("ascii.pcd", lambda p: formats.write_pcd(p, xyz, {"intensity": inten}, binary=False)),
+            ("binary.pcd", lambda p: formats.write_pcd(p, xyz, {"intensity": inten})),
+            ("ascii.ply", lambda p: formats.write_ply(p, xyz, {"intensity": inten}, binary=False)),
+            ("binary.ply", lambda p: formats.write_ply(p, xyz, {"intensity": inten})),
+            ("kitti.bin", lambda p: formats.write_kitti_bin(p, xyz, inten)),
+        ):
             fn(t / name)
             code = {".pcd": 0, ".ply": 1, ".bin": 2}[Path(name).suffix]
             (d / f"synthetic-{name}").write_bytes(bytes([code]) + (t / name).read_bytes())
     # binary_compressed PCD: column-major x, y, z, intensity, LZF-packed
     raw = b"".join(np.ascontiguousarray(c, "<f4").tobytes() for c in (*xyz.T, inten))
     packed = _lzf_literals_and_repeat(raw)
-    head = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\n"
-            "COUNT 1 1 1 1\nWIDTH 24\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 24\n"
-            "DATA binary_compressed\n").encode()
+    head = (
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\n"
+        "COUNT 1 1 1 1\nWIDTH 24\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 24\n"
+        "DATA binary_compressed\n"
+    ).encode()
     (d / "synthetic-compressed.pcd").write_bytes(
-        bytes([0]) + head + struct.pack("<II", len(packed), len(raw)) + packed)
+        bytes([0]) + head + struct.pack("<II", len(packed), len(raw)) + packed
+    )
     # big-endian PLY with a uchar and a double property
     v = np.zeros(24, dtype=[("x", ">f4"), ("y", ">f4"), ("z", ">f4"), ("c", "u1"), ("t", ">f8")])
     v["x"], v["y"], v["z"] = xyz.T
     v["t"] = np.arange(24) * 1e-3
-    head = ("ply\nformat binary_big_endian 1.0\nelement vertex 24\nproperty float x\n"
-            "property float y\nproperty float z\nproperty uchar c\nproperty double t\n"
-            "end_header\n").encode()
+    head = (
+        "ply\nformat binary_big_endian 1.0\nelement vertex 24\nproperty float x\n"
+        "property float y\nproperty float z\nproperty uchar c\nproperty double t\n"
+        "end_header\n"
+    ).encode()
     (d / "synthetic-big-endian.ply").write_bytes(bytes([1]) + head + v.tobytes())
     buf = io.BytesIO()
     np.save(buf, np.c_[xyz, inten])
@@ -193,13 +222,15 @@ def write_scan_bag(folder: Path, msgtype: str, packets, per_message: int, mcap: 
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     from lidarnn.bag import _BUILTIN
+
     pkg, _, scan = msgtype.split("/")
     packet = scan.replace("Scan", "Packet")
     ts = get_typestore(Stores.ROS2_HUMBLE)
     types = {}
     for name in (packet, scan):
-        types.update(get_types_from_msg((_BUILTIN / pkg / f"{name}.msg").read_text(),
-                                        f"{pkg}/msg/{name}"))
+        types.update(
+            get_types_from_msg((_BUILTIN / pkg / f"{name}.msg").read_text(), f"{pkg}/msg/{name}")
+        )
     ts.register(types)
     Packet, Scan = ts.types[f"{pkg}/msg/{packet}"], ts.types[msgtype]
     Time, Header = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
@@ -210,17 +241,20 @@ def write_scan_bag(folder: Path, msgtype: str, packets, per_message: int, mcap: 
     with Writer(folder, **kw) as w:
         conn = w.add_connection("/packets", msgtype, typestore=ts)
         for i in range(0, len(packets), per_message):
-            chunk = packets[i:i + per_message]
+            chunk = packets[i : i + per_message]
             pk = []
             for stamp_ns, payload in chunk:
                 t = Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
                 if "size" in fields:  # robosense: a 1500-byte buffer and its length
                     buf = np.zeros(1500, np.uint8)
-                    buf[:len(payload)] = np.frombuffer(payload, np.uint8)
+                    buf[: len(payload)] = np.frombuffer(payload, np.uint8)
                     pk.append(Packet(stamp=t, is_difop=0, data=buf, size=len(payload)))
                 else:
-                    pk.append(Packet(stamp=t, data=np.frombuffer(payload[:1206].ljust(1206, b"\0"),
-                                                                 np.uint8)))
+                    pk.append(
+                        Packet(
+                            stamp=t, data=np.frombuffer(payload[:1206].ljust(1206, b"\0"), np.uint8)
+                        )
+                    )
             msg = Scan(header=Header(stamp=pk[0].stamp, frame_id="lidar"), packets=pk)
             w.write(conn, chunk[0][0], ts.serialize_cdr(msg, msgtype))
 
@@ -230,18 +264,26 @@ def bag_seeds(d: Path, data: Path, pcaps) -> None:
     length][metadata.yaml][storage file]; packets of the simulated RS-16 and of a real VLP-16."""
     import shutil
     import tempfile
+
     try:
         import rosbags  # noqa: F401
     except ImportError as e:
         print(f"make_seeds: no bag seeds ({e})", file=sys.stderr)
         return
     sources = []
-    for pcap, msgtype in ((d.parent / "rs16-simulated" / "sim.pcap", "robosense_msgs/msg/RobosenseScan"),
-                          (data / "velodyne-vlp16-veloview" / "vlp-16-test-90deg-1-50-frames.pcap",
-                           "velodyne_msgs/msg/VelodyneScan")):
+    for pcap, msgtype in (
+        (d.parent / "rs16-simulated" / "sim.pcap", "robosense_msgs/msg/RobosenseScan"),
+        (
+            data / "velodyne-vlp16-veloview" / "vlp-16-test-90deg-1-50-frames.pcap",
+            "velodyne_msgs/msg/VelodyneScan",
+        ),
+    ):
         if pcap.exists():
-            pk = [(1_700_000_000_000_000_000 + 1_000_000 * i, p)
-                  for i, (port, p) in enumerate(udp_payloads(pcap, 2000)) if len(p) in (1206, 1248)]
+            pk = [
+                (1_700_000_000_000_000_000 + 1_000_000 * i, p)
+                for i, (port, p) in enumerate(udp_payloads(pcap, 2000))
+                if len(p) in (1206, 1248)
+            ]
             sources.append((pcap.parent.name, msgtype, pk[:12]))
     with tempfile.TemporaryDirectory() as tmp:
         for name, msgtype, pk in sources:
@@ -249,12 +291,17 @@ def bag_seeds(d: Path, data: Path, pcaps) -> None:
                 folder = Path(tmp) / "bag"
                 shutil.rmtree(folder, ignore_errors=True)
                 write_scan_bag(folder, msgtype, pk, 4, mcap=bool(kind))
-                meta = (folder / "metadata.yaml").read_text().replace(
-                    next(folder.glob(f"*{suffix}")).name, f"bag_0{suffix}").encode()
+                meta = (
+                    (folder / "metadata.yaml")
+                    .read_text()
+                    .replace(next(folder.glob(f"*{suffix}")).name, f"bag_0{suffix}")
+                    .encode()
+                )
                 storage = next(folder.glob(f"*{suffix}")).read_bytes()
                 for open_file in (0, 2):
                     (d / f"{name}-{kind | open_file}{suffix}").write_bytes(
-                        bytes([kind | open_file]) + struct.pack("<H", len(meta)) + meta + storage)
+                        bytes([kind | open_file]) + struct.pack("<H", len(meta)) + meta + storage
+                    )
 
 
 # fuzz_pointcloud2's inputs are cut at 64 KB, fuzz_sequence's at 300 KB: seeds stay under them
@@ -269,12 +316,16 @@ def _cloud_fields(frame: dict, layout: str) -> dict:
         return {"intensity": inten, "ring": frame["ring"], "time": rel_s.astype("f4")}
     if layout == "ouster":  # ring 0 the top beam, t ns after the header stamp, range mm
         import numpy as np
+
         rng_mm = np.rint(np.linalg.norm(frame["xyz"], axis=1) * 1e3)
-        return {"intensity": inten, "t": (rel_s * 1e9).astype("u4"),
-                "reflectivity": frame["intensity"].astype("u2"),
-                "ring": (frame["ring"].max() - frame["ring"]).astype("u2"),
-                "ambient": frame["intensity"].astype("u2")[::-1].copy(),
-                "range": np.where(np.isfinite(rng_mm), rng_mm, 0).astype("u4")}
+        return {
+            "intensity": inten,
+            "t": (rel_s * 1e9).astype("u4"),
+            "reflectivity": frame["intensity"].astype("u2"),
+            "ring": (frame["ring"].max() - frame["ring"]).astype("u2"),
+            "ambient": frame["intensity"].astype("u2")[::-1].copy(),
+            "range": np.where(np.isfinite(rng_mm), rng_mm, 0).astype("u4"),
+        }
     # rslidar_sdk / Hesai: absolute seconds
     return {"intensity": inten, "ring": frame["ring"], "timestamp": frame["stamp_ns"] * 1e-9}
 
@@ -283,6 +334,7 @@ def _organized(frame: dict, beams: int, columns: int) -> tuple:
     """An organized (rings x columns) cloud of a simulated frame, NaN where no return, rows
     top down as ouster-ros publishes; fields as the ouster layout's."""
     import numpy as np
+
     fields = _cloud_fields(frame, "ouster")
     cell = (beams - 1 - frame["ring"].astype(np.int64)) * columns + frame["column"].astype(np.int64)
     xyz = np.full((beams * columns, 3), np.nan, np.float32)
@@ -307,10 +359,12 @@ def pointcloud2_seeds(d: Path) -> None:
         return
     ts = pointcloud2._humble()
     variants = [(layout, layout, {}) for layout in pointcloud2.LAYOUTS]
-    variants += [("velodyne-big-endian", "velodyne", {"bigendian": True}),
-                 ("rslidar-big-endian", "rslidar", {"bigendian": True}),
-                 ("velodyne-padded", "velodyne", {"point_step": 32, "pad_row": 16}),
-                 ("ouster-organized", "ouster", {"organized": True})]
+    variants += [
+        ("velodyne-big-endian", "velodyne", {"bigendian": True}),
+        ("rslidar-big-endian", "rslidar", {"bigendian": True}),
+        ("velodyne-padded", "velodyne", {"point_step": 32, "pad_row": 16}),
+        ("ouster-organized", "ouster", {"organized": True}),
+    ]
     # and each small (12 columns, ~190 points), so that more mutations reach the header and fields
     sizes = [("", (200, 160, 120, 100, 80, 64, 48)), ("-small", (12,))]
     for (name, layout, opts), (size, tries) in ((v, z) for v in variants for z in sizes):
@@ -333,8 +387,9 @@ def pointcloud2_seeds(d: Path) -> None:
                 break
 
 
-def sequence_input(files: list[tuple[str, bytes]], naming: int = 0,
-                   times_txt: bytes | None = None) -> bytes:
+def sequence_input(
+    files: list[tuple[str, bytes]], naming: int = 0, times_txt: bytes | None = None
+) -> bytes:
     """fuzz_sequence's input: [u8 scan count - 1 | naming << 2 | times.txt << 4] then per file
     (times.txt first) [u8 suffix index][u32 length][bytes] (suffixes as
     fuzz_sequence.SUFFIXES: .bin .pcd .ply .npy)."""
@@ -356,6 +411,7 @@ def sequence_seeds(d: Path) -> None:
     import tempfile
 
     import numpy as np
+
     try:
         import lidarnn
         from lidarnn import formats
@@ -363,9 +419,12 @@ def sequence_seeds(d: Path) -> None:
     except ImportError as e:
         print(f"make_seeds: no sequence seeds ({e})", file=sys.stderr)
         return
-    by_order = {order: simulate_clouds(beams="vlp16", columns=200, frames=3, order=order,
-                                       seed=5, speed_mps=4.0)["frames"]
-                for order in ("laser", "firing")}
+    by_order = {
+        order: simulate_clouds(
+            beams="vlp16", columns=200, frames=3, order=order, seed=5, speed_mps=4.0
+        )["frames"]
+        for order in ("laser", "firing")
+    }
 
     def written(suffix: str, frame: dict, fields: str, nan_every: int = 0) -> bytes:
         xyz = frame["xyz"].copy()
@@ -421,7 +480,7 @@ def sequence_seeds(d: Path) -> None:
     seeds["pcd-absolute-times"] = (0, [written(".pcd", f, "ring timestamp") for f in firing[:2]])
     seeds["pcd-lidarnn-frames"] = (2, lidarnn_frames(firing[:2]))
     cut = [written(".bin", f, "") for f in laser]
-    cut[1] = cut[1][:len(cut[1]) // 2 + 5]  # not a whole number of points: costs that scan
+    cut[1] = cut[1][: len(cut[1]) // 2 + 5]  # not a whole number of points: costs that scan
     seeds["kitti-one-cut"] = (0, cut)
     # a KITTI odometry folder: times.txt, seconds from the first scan
     times = "".join(f"{(f['start_ns'] - laser[0]['start_ns']) * 1e-9:.6e}\n" for f in laser)

@@ -64,7 +64,8 @@ std::vector<fixed::Xyz32> xyz_from(const I32x3& a) {
 std::vector<BaseStore> bases_from(const std::vector<nb::tuple>& list) {
   std::vector<BaseStore> out;
   for (const nb::tuple& t : list) {
-    if (t.size() != 3) throw Error("a base is (xyz_mm (n,3) int32, cell (n,) uint32, first_at uint32)");
+    if (t.size() != 3)
+      throw Error("a base is (xyz_mm (n,3) int32, cell (n,) uint32, first_at uint32)");
     BaseStore s;
     s.xyz_mm = xyz_from(nb::cast<I32x3>(t[0]));
     U32 cell = nb::cast<U32>(t[1]), first = nb::cast<U32>(t[2]);
@@ -83,7 +84,8 @@ nb::tuple base_to_py(const BaseStore& s) {
     xyz[3 * i + 2] = s.xyz_mm[i].z;
   }
   const size_t n = s.xyz_mm.size();
-  return nb::make_tuple(to_numpy(std::move(xyz), {n, 3}), to_numpy(std::vector<uint32_t>(s.cell), {n}),
+  return nb::make_tuple(to_numpy(std::move(xyz), {n, 3}),
+                        to_numpy(std::vector<uint32_t>(s.cell), {n}),
                         to_numpy(std::vector<uint32_t>(s.first_at), {s.first_at.size()}));
 }
 
@@ -102,8 +104,13 @@ nb::dict results_to_py(const std::vector<ArrayResult>& r, uint64_t cycles) {
   std::vector<uint64_t> d(n), cyc(n);
   std::vector<uint8_t> found(n);
   for (size_t i = 0; i < n; ++i) {
-    qid[i] = r[i].qid; base[i] = r[i].base; cell[i] = r[i].cell; comps[i] = r[i].computations;
-    d[i] = r[i].sq_dist_mm2; cyc[i] = r[i].cycle; found[i] = r[i].found;
+    qid[i] = r[i].qid;
+    base[i] = r[i].base;
+    cell[i] = r[i].cell;
+    comps[i] = r[i].computations;
+    d[i] = r[i].sq_dist_mm2;
+    cyc[i] = r[i].cycle;
+    found[i] = r[i].found;
   }
   nb::dict out;
   out["qid"] = to_numpy(std::move(qid), {n});
@@ -123,9 +130,11 @@ class HwFrame {
   HwFrame(U16g raw, U16g az, U8g valid, U8 channel_of_ring, const nb::dict& calib, Pose pose) {
     rings_ = static_cast<int>(raw.shape(0));
     columns_ = static_cast<int>(raw.shape(1));
-    if (az.shape(0) != raw.shape(0) || az.shape(1) != raw.shape(1) || valid.shape(0) != raw.shape(0) ||
-        valid.shape(1) != raw.shape(1) || channel_of_ring.shape(0) != raw.shape(0))
-      throw Error("hw frame: raw, azimuth, valid (rings, columns) and channel_of_ring (rings,) disagree");
+    if (az.shape(0) != raw.shape(0) || az.shape(1) != raw.shape(1) ||
+        valid.shape(0) != raw.shape(0) || valid.shape(1) != raw.shape(1) ||
+        channel_of_ring.shape(0) != raw.shape(0))
+      throw Error(
+          "hw frame: raw, azimuth, valid (rings, columns) and channel_of_ring (rings,) disagree");
     raw_.assign(raw.data(), raw.data() + raw.size());
     az_.assign(az.data(), az.data() + az.size());
     valid_.assign(valid.data(), valid.data() + valid.size());
@@ -145,7 +154,9 @@ class HwFrame {
     for (size_t i = 0; i < q.size(); ++i) {
       qid[i] = q[i].qid;
       pos[i] = q[i].pos;
-      xyz[3 * i] = q[i].p_mm.x; xyz[3 * i + 1] = q[i].p_mm.y; xyz[3 * i + 2] = q[i].p_mm.z;
+      xyz[3 * i] = q[i].p_mm.x;
+      xyz[3 * i + 1] = q[i].p_mm.y;
+      xyz[3 * i + 2] = q[i].p_mm.z;
     }
     const size_t n = q.size();
     return nb::make_tuple(to_numpy(std::move(qid), {n}), to_numpy(std::move(pos), {n}),
@@ -160,10 +171,15 @@ class HwFrame {
       const fixed::Xyz32 p = convert_slot(tables_, s), w = fixed::transform(pose_, p);
       int32_t* a = sensor.data() + 3 * s.qid;
       int32_t* b = world.data() + 3 * s.qid;
-      a[0] = p.x; a[1] = p.y; a[2] = p.z;
-      b[0] = w.x; b[1] = w.y; b[2] = w.z;
+      a[0] = p.x;
+      a[1] = p.y;
+      a[2] = p.z;
+      b[0] = w.x;
+      b[1] = w.y;
+      b[2] = w.z;
     }
-    return nb::make_tuple(to_numpy(std::move(sensor), {cells, 3}), to_numpy(std::move(world), {cells, 3}));
+    return nb::make_tuple(to_numpy(std::move(sensor), {cells, 3}),
+                          to_numpy(std::move(world), {cells, 3}));
   }
   nb::dict simulate_top(const nb::dict& params, const std::vector<nb::tuple>& bases,
                         const nb::dict& config, const std::string& vec_dir) const {
@@ -186,7 +202,8 @@ class HwFrame {
     write_transform_vectors(dir, pose_, in);
   }
   nb::tuple pose_q() const {
-    return nb::make_tuple(std::vector<int32_t>(pose_.r, pose_.r + 9), std::vector<int32_t>(pose_.t, pose_.t + 3));
+    return nb::make_tuple(std::vector<int32_t>(pose_.r, pose_.r + 9),
+                          std::vector<int32_t>(pose_.t, pose_.t + 3));
   }
   int rings() const { return rings_; }
   int columns() const { return columns_; }
@@ -204,8 +221,9 @@ class HwFrame {
 
 void bind_hw_frame(nb::module_& m) {
   nb::class_<HwFrame>(m, "HwFrame")
-      .def(nb::init<U16g, U16g, U8g, U8, const nb::dict&, Pose>(), nb::arg("raw"), nb::arg("azimuth_cdeg"),
-           nb::arg("valid"), nb::arg("channel_of_ring"), nb::arg("calibration"), nb::arg("pose"))
+      .def(nb::init<U16g, U16g, U8g, U8, const nb::dict&, Pose>(), nb::arg("raw"),
+           nb::arg("azimuth_cdeg"), nb::arg("valid"), nb::arg("channel_of_ring"),
+           nb::arg("calibration"), nb::arg("pose"))
       .def("base", &HwFrame::base, "this frame stored as a base: (xyz_mm, cell, first_at)")
       .def("queries", &HwFrame::queries, "(qid, pos, xyz_mm) in storage order")
       .def("points", &HwFrame::points, "(sensor_mm, world_mm) per row-major cell")
@@ -220,43 +238,44 @@ void bind_hw_frame(nb::module_& m) {
 
 void bind_hw(nb::module_& m) {
   m.def("hw_pipe_depth", [] { return kArrayPipeDepth; });
-  m.def("hw_array_simulate",
-        [](const nb::dict& params, const std::vector<nb::tuple>& bases, const nb::dict& config,
-           U32 qid, U32 pos, I32x3 xyz, const std::string& vec_dir) {
-          const ArrayParams p = params_from(params);
-          const std::vector<BaseStore> b = bases_from(bases);
-          const ArrayConfig c = config_from(config);
-          const std::vector<ArrayQuery> q = queries_from(qid, pos, xyz);
-          ArrayRun run;
-          {
-            nb::gil_scoped_release unlock;
-            run = simulate_array(p, b, c, q);
-            if (!vec_dir.empty()) write_array_vectors(vec_dir, p, b, c, q, run);
-          }
-          return results_to_py(run.results, run.cycles);
-        },
-        nb::arg("params"), nb::arg("bases"), nb::arg("config"), nb::arg("qid"), nb::arg("pos"),
-        nb::arg("xyz"), nb::arg("vec_dir") = "",
-        "Cycle-accurate model of nn_array; writes the test bench's vectors into vec_dir if given.");
-  m.def("hw_array_reference",
-        [](const nb::dict& params, const std::vector<nb::tuple>& bases, const nb::dict& config,
-           U32 qid, U32 pos, I32x3 xyz) {
-          const ArrayParams p = params_from(params);
-          const std::vector<BaseStore> b = bases_from(bases);
-          const ArrayConfig c = config_from(config);
-          const std::vector<ArrayQuery> q = queries_from(qid, pos, xyz);
-          check_inputs(p, b, c, q);
-          std::vector<ArrayResult> r(q.size());
-          {
-            nb::gil_scoped_release unlock;
-            for (size_t i = 0; i < q.size(); ++i) r[i] = search_reference(p, b, c, q[i]);
-          }
-          return results_to_py(r, 0);
-        },
-        "The integer paper search without cycles (one result per query, in query order).");
-  m.def("hw_brute_force_cycles",
-        [](const nb::dict& params, uint64_t queries, uint64_t max_points) {
-          return brute_force_cycles(params_from(params), queries, max_points);
-        });
+  m.def(
+      "hw_array_simulate",
+      [](const nb::dict& params, const std::vector<nb::tuple>& bases, const nb::dict& config,
+         U32 qid, U32 pos, I32x3 xyz, const std::string& vec_dir) {
+        const ArrayParams p = params_from(params);
+        const std::vector<BaseStore> b = bases_from(bases);
+        const ArrayConfig c = config_from(config);
+        const std::vector<ArrayQuery> q = queries_from(qid, pos, xyz);
+        ArrayRun run;
+        {
+          nb::gil_scoped_release unlock;
+          run = simulate_array(p, b, c, q);
+          if (!vec_dir.empty()) write_array_vectors(vec_dir, p, b, c, q, run);
+        }
+        return results_to_py(run.results, run.cycles);
+      },
+      nb::arg("params"), nb::arg("bases"), nb::arg("config"), nb::arg("qid"), nb::arg("pos"),
+      nb::arg("xyz"), nb::arg("vec_dir") = "",
+      "Cycle-accurate model of nn_array; writes the test bench's vectors into vec_dir if given.");
+  m.def(
+      "hw_array_reference",
+      [](const nb::dict& params, const std::vector<nb::tuple>& bases, const nb::dict& config,
+         U32 qid, U32 pos, I32x3 xyz) {
+        const ArrayParams p = params_from(params);
+        const std::vector<BaseStore> b = bases_from(bases);
+        const ArrayConfig c = config_from(config);
+        const std::vector<ArrayQuery> q = queries_from(qid, pos, xyz);
+        check_inputs(p, b, c, q);
+        std::vector<ArrayResult> r(q.size());
+        {
+          nb::gil_scoped_release unlock;
+          for (size_t i = 0; i < q.size(); ++i) r[i] = search_reference(p, b, c, q[i]);
+        }
+        return results_to_py(r, 0);
+      },
+      "The integer paper search without cycles (one result per query, in query order).");
+  m.def("hw_brute_force_cycles", [](const nb::dict& params, uint64_t queries, uint64_t max_points) {
+    return brute_force_cycles(params_from(params), queries, max_points);
+  });
   bind_hw_frame(m);
 }

@@ -29,27 +29,48 @@ ReaderOptions parse_options(const nb::dict& d) {
   for (auto [k, v] : d) {
     const std::string key = nb::cast<std::string>(k);
     if (v.is_none()) continue;
-    if (key == "sensor") o.sensor = option<std::string>(key, v);
-    else if (key == "split_deg") o.split_deg = option<double>(key, v);
-    else if (key == "calibration_file") o.decoder.calibration_file = nb::cast<std::string>(nb::str(v));
-    else if (key == "distance_resolution_m") o.decoder.distance_resolution_m = option<double>(key, v);
-    else if (key == "resolution_from_difop") o.decoder.resolution_from_difop = option<bool>(key, v);
-    else if (key == "min_range_m") o.decoder.min_range_m = option<double>(key, v);
-    else if (key == "max_range_m") o.decoder.max_range_m = option<double>(key, v);
-    else if (key == "time_source") o.decoder.time_source = option<std::string>(key, v);
-    else if (key == "msop_port" || key == "data_port") o.decoder.msop_port = option<int>(key, v);
-    else if (key == "difop_port" || key == "info_port") o.decoder.difop_port = option<int>(key, v);
-    else if (key == "rx_m") o.decoder.rx_m = option<double>(key, v);
-    else if (key == "user_layer_bytes") o.pcap.user_layer_bytes = option<int>(key, v);
-    else if (key == "tail_layer_bytes") o.pcap.tail_layer_bytes = option<int>(key, v);
-    else if (key == "calibration_wait_packets") o.calibration_wait_packets = option<size_t>(key, v);
-    else if (key == "calibration_wait_bytes") o.calibration_wait_bytes = option<size_t>(key, v);
-    else if (key == "raw_payload_bytes") o.raw_payload_bytes = option<size_t>(key, v);
-    else if (key == "sensor_address") o.udp.sensor_address = option<std::string>(key, v);
-    else if (key == "timeout_s") o.udp.timeout_s = option<double>(key, v);
-    else if (key == "queue_packets") o.udp.queue_packets = option<size_t>(key, v);
-    else if (key == "queue_bytes") o.udp.queue_bytes = option<size_t>(key, v);
-    else throw Error("unknown option '" + key + "'");
+    if (key == "sensor")
+      o.sensor = option<std::string>(key, v);
+    else if (key == "split_deg")
+      o.split_deg = option<double>(key, v);
+    else if (key == "calibration_file")
+      o.decoder.calibration_file = nb::cast<std::string>(nb::str(v));
+    else if (key == "distance_resolution_m")
+      o.decoder.distance_resolution_m = option<double>(key, v);
+    else if (key == "resolution_from_difop")
+      o.decoder.resolution_from_difop = option<bool>(key, v);
+    else if (key == "min_range_m")
+      o.decoder.min_range_m = option<double>(key, v);
+    else if (key == "max_range_m")
+      o.decoder.max_range_m = option<double>(key, v);
+    else if (key == "time_source")
+      o.decoder.time_source = option<std::string>(key, v);
+    else if (key == "msop_port" || key == "data_port")
+      o.decoder.msop_port = option<int>(key, v);
+    else if (key == "difop_port" || key == "info_port")
+      o.decoder.difop_port = option<int>(key, v);
+    else if (key == "rx_m")
+      o.decoder.rx_m = option<double>(key, v);
+    else if (key == "user_layer_bytes")
+      o.pcap.user_layer_bytes = option<int>(key, v);
+    else if (key == "tail_layer_bytes")
+      o.pcap.tail_layer_bytes = option<int>(key, v);
+    else if (key == "calibration_wait_packets")
+      o.calibration_wait_packets = option<size_t>(key, v);
+    else if (key == "calibration_wait_bytes")
+      o.calibration_wait_bytes = option<size_t>(key, v);
+    else if (key == "raw_payload_bytes")
+      o.raw_payload_bytes = option<size_t>(key, v);
+    else if (key == "sensor_address")
+      o.udp.sensor_address = option<std::string>(key, v);
+    else if (key == "timeout_s")
+      o.udp.timeout_s = option<double>(key, v);
+    else if (key == "queue_packets")
+      o.udp.queue_packets = option<size_t>(key, v);
+    else if (key == "queue_bytes")
+      o.udp.queue_bytes = option<size_t>(key, v);
+    else
+      throw Error("unknown option '" + key + "'");
   }
   return o;
 }
@@ -59,8 +80,10 @@ void check_live_only(const std::string& uri, const nb::dict& d) {
   if (uri.rfind("udp://", 0) == 0) return;
   for (const char* key : {"sensor_address", "timeout_s", "queue_packets", "queue_bytes"})
     if (d.contains(key) && !d[key].is_none())
-      throw Error(std::string("option '") + key + "' applies to live sources (udp://HOST:PORT) "
-                  "only, not to " + uri);
+      throw Error(std::string("option '") + key +
+                  "' applies to live sources (udp://HOST:PORT) "
+                  "only, not to " +
+                  uri);
 }
 
 nb::dict grid_dict(ReturnGrid&& g, size_t rings, size_t cols) {
@@ -132,47 +155,50 @@ void bind_io(nb::module_& m) {
   nb::exception<Error>(m, "Error", PyExc_ValueError);
 
   nb::class_<LockedReader>(m, "Reader")
-      .def("__init__",
-           [](LockedReader* self, const std::string& uri, const nb::dict& options) {
-             check_live_only(uri, options);
-             ReaderOptions o = parse_options(options);
-             // live sources wait with the GIL released: let Ctrl-C end the stream
-             o.udp.interrupted = [] {
-               nb::gil_scoped_acquire gil;
-               return PyErr_CheckSignals() != 0;
-             };
-             std::unique_ptr<Reader> r;
-             {
-               nb::gil_scoped_release nogil;  // opening a pipe waits for its writer
-               r = open_reader(uri, o);
-             }
-             new (self) LockedReader(std::move(*r));
-           },
-           nb::arg("uri"), nb::arg("options") = nb::dict())
-      .def_static("fed",
-           [](nb::object iterator, const nb::dict& options, const std::string& description) {
-             // items: (payload bytes, capture_ns, dst_port); called with the GIL re-taken
-             auto pull = [it = nb::borrow(iterator)](FedPacket& out) {
-               nb::gil_scoped_acquire gil;
-               PyObject* item = PyIter_Next(it.ptr());
-               if (!item) {
-                 if (PyErr_Occurred()) throw nb::python_error();
-                 return false;
-               }
-               nb::tuple t = nb::steal<nb::tuple>(item);
-               nb::bytes b = nb::cast<nb::bytes>(t[0]);
-               const auto* d = static_cast<const uint8_t*>(b.data());
-               out.payload.assign(d, d + b.size());
-               out.capture_ns = nb::cast<int64_t>(t[1]);
-               out.dst_port = nb::cast<uint16_t>(t[2]);
-               return true;
-             };
-             check_live_only(description, options);
-             const ReaderOptions o = parse_options(options);
-             check_reader_options(o);  // open_reader checks its own; a fed source has none
-             return new LockedReader(Reader(make_fed_source(pull, description), o));
-           }, nb::arg("iterator"), nb::arg("options"), nb::arg("description"),
-           nb::rv_policy::take_ownership)
+      .def(
+          "__init__",
+          [](LockedReader* self, const std::string& uri, const nb::dict& options) {
+            check_live_only(uri, options);
+            ReaderOptions o = parse_options(options);
+            // live sources wait with the GIL released: let Ctrl-C end the stream
+            o.udp.interrupted = [] {
+              nb::gil_scoped_acquire gil;
+              return PyErr_CheckSignals() != 0;
+            };
+            std::unique_ptr<Reader> r;
+            {
+              nb::gil_scoped_release nogil;  // opening a pipe waits for its writer
+              r = open_reader(uri, o);
+            }
+            new (self) LockedReader(std::move(*r));
+          },
+          nb::arg("uri"), nb::arg("options") = nb::dict())
+      .def_static(
+          "fed",
+          [](nb::object iterator, const nb::dict& options, const std::string& description) {
+            // items: (payload bytes, capture_ns, dst_port); called with the GIL re-taken
+            auto pull = [it = nb::borrow(iterator)](FedPacket& out) {
+              nb::gil_scoped_acquire gil;
+              PyObject* item = PyIter_Next(it.ptr());
+              if (!item) {
+                if (PyErr_Occurred()) throw nb::python_error();
+                return false;
+              }
+              nb::tuple t = nb::steal<nb::tuple>(item);
+              nb::bytes b = nb::cast<nb::bytes>(t[0]);
+              const auto* d = static_cast<const uint8_t*>(b.data());
+              out.payload.assign(d, d + b.size());
+              out.capture_ns = nb::cast<int64_t>(t[1]);
+              out.dst_port = nb::cast<uint16_t>(t[2]);
+              return true;
+            };
+            check_live_only(description, options);
+            const ReaderOptions o = parse_options(options);
+            check_reader_options(o);  // open_reader checks its own; a fed source has none
+            return new LockedReader(Reader(make_fed_source(pull, description), o));
+          },
+          nb::arg("iterator"), nb::arg("options"), nb::arg("description"),
+          nb::rv_policy::take_ownership)
       .def("next",
            [](LockedReader& s) -> nb::object {
              std::optional<Frame> f = locked(s, [](Reader& r) { return r.next(); });
@@ -228,18 +254,21 @@ void bind_io(nb::module_& m) {
 
 // The decoding benchmark's floor: read every UDP payload of a capture and do nothing with it.
 void bind_io_bench(nb::module_& m) {
-  m.def("replay_udp", [](const std::string& path, const std::string& dest_host, double rate,
-                         int port_offset, const std::string& source_host) {
-    ReplayOptions o;
-    o.dest_host = dest_host;
-    o.rate = rate;
-    o.port_offset = port_offset;
-    o.source_host = source_host;
-    nb::gil_scoped_release nogil;
-    const ReplayResult r = replay_udp(path, o);
-    return std::make_pair(r.sent, r.seconds);
-  }, nb::arg("path"), nb::arg("dest_host") = "127.0.0.1", nb::arg("rate") = 1.0,
-     nb::arg("port_offset") = 0, nb::arg("source_host") = "");
+  m.def(
+      "replay_udp",
+      [](const std::string& path, const std::string& dest_host, double rate, int port_offset,
+         const std::string& source_host) {
+        ReplayOptions o;
+        o.dest_host = dest_host;
+        o.rate = rate;
+        o.port_offset = port_offset;
+        o.source_host = source_host;
+        nb::gil_scoped_release nogil;
+        const ReplayResult r = replay_udp(path, o);
+        return std::make_pair(r.sent, r.seconds);
+      },
+      nb::arg("path"), nb::arg("dest_host") = "127.0.0.1", nb::arg("rate") = 1.0,
+      nb::arg("port_offset") = 0, nb::arg("source_host") = "");
   m.def("count_packets", [](const std::string& path) {
     nb::gil_scoped_release nogil;
     auto src = open_pcap(path);

@@ -39,8 +39,9 @@ class CarryLease {
     if (!c_) return;
     std::lock_guard<std::mutex> lock(mu());
     if (!in_use().insert(c_).second)
-      throw Error("this hint's carry is in use by a query in another thread: a carry follows "
-                  "one series of queries (ICP iterations), so give each thread its own");
+      throw Error(
+          "this hint's carry is in use by a query in another thread: a carry follows "
+          "one series of queries (ICP iterations), so give each thread its own");
   }
   ~CarryLease() {
     if (!c_) return;
@@ -71,7 +72,8 @@ class NN {
       Mask valid = nb::cast<Mask>(t[1]);
       Pose pose = nb::cast<Pose>(t[2]);
       if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1))
-        throw Error("base frame arrays disagree: xyz must be (rings, columns, 3), valid (rings, columns)");
+        throw Error(
+            "base frame arrays disagree: xyz must be (rings, columns, 3), valid (rings, columns)");
       BaseFrameView v;
       v.rings = static_cast<int>(xyz.shape(0));
       v.columns = static_cast<int>(xyz.shape(1));
@@ -134,8 +136,8 @@ class NN {
     const Eigen::Isometry3d T = to_isometry(pose);
     const int rings = static_cast<int>(xyz.shape(0)), cols = static_cast<int>(xyz.shape(1));
     QueryResult r;
-    const double ms = timed(
-        [&] { engine_->query_frame(xyz.data(), valid.data(), rings, cols, T, opt, r); });
+    const double ms =
+        timed([&] { engine_->query_frame(xyz.data(), valid.data(), rings, cols, T, opt, r); });
     return pack(std::move(r), ms);
   }
 
@@ -235,10 +237,13 @@ void bind_nn(nb::module_& m) {
 
 // The ceiling brute force is measured against (nn::brute_force_peak_pairs_per_s).
 void bind_nn_peak(nb::module_& m) {
-  m.def("brute_peak_pairs_per_s", [](int reps) {
-    std::vector<double> rates;
-    nb::gil_scoped_release nogil;
-    for (int r = 0; r < reps; ++r) rates.push_back(brute_force_peak_pairs_per_s());
-    return rates;
-  }, nb::arg("reps") = 7);
+  m.def(
+      "brute_peak_pairs_per_s",
+      [](int reps) {
+        std::vector<double> rates;
+        nb::gil_scoped_release nogil;
+        for (int r = 0; r < reps; ++r) rates.push_back(brute_force_peak_pairs_per_s());
+        return rates;
+      },
+      nb::arg("reps") = 7);
 }

@@ -36,36 +36,66 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
   for (auto [k, v] : d) {
     const std::string key = nb::cast<std::string>(k);
     if (v.is_none()) continue;
-    if (key == "engine") c.engine = option<std::string>(key, v);
-    else if (key == "combined_engine") c.combined_engine = option<bool>(key, v);
-    else if (key == "cache_bytes") c.cache.budget_bytes = option<size_t>(key, v);
-    else if (key == "max_bases") c.cache.max_bases = option<int>(key, v);
-    else if (key == "metric") c.icp.metric = icp::parse_metric(option<std::string>(key, v));
-    else if (key == "kernel") c.icp.kernel = icp::parse_kernel(option<std::string>(key, v));
-    else if (key == "kernel_scale_m") c.icp.kernel_scale_m = option<double>(key, v);
-    else if (key == "max_correspondence_m") c.icp.max_correspondence_m = option<double>(key, v);
-    else if (key == "max_iterations") c.icp.max_iterations = option<int>(key, v);
-    else if (key == "converged_rotation_rad") c.icp.converged_rotation_rad = option<double>(key, v);
-    else if (key == "converged_translation_m") c.icp.converged_translation_m = option<double>(key, v);
-    else if (key == "min_correspondences") c.icp.min_correspondences = option<int>(key, v);
-    else if (key == "threads") c.icp.threads = option<int>(key, v);
-    else if (key == "nnt_m") c.icp.nnt_m = option<double>(key, v);
-    else if (key == "lookahead") c.icp.lookahead = option<int>(key, v);
-    else if (key == "voxel_m") c.voxel_m = option<double>(key, v);
-    else if (key == "base_voxel_m") c.base_voxel_m = option<double>(key, v);
-    else if (key == "min_range_m") c.min_range_m = option<double>(key, v);
-    else if (key == "max_range_m") c.max_range_m = option<double>(key, v);
-    else if (key == "deskew") c.deskew = option<bool>(key, v);
-    else if (key == "initial_threshold_m") c.initial_threshold_m = option<double>(key, v);
-    else if (key == "coarse_stride") c.coarse_stride = option<int>(key, v);
-    else if (key == "first_prediction_trial") c.first_prediction_trial = option<bool>(key, v);
-    else if (key == "ref_range_m") c.ref_range_m = option<double>(key, v);
-    else if (key == "base_min_translation_m") c.base_min_translation_m = option<double>(key, v);
-    else if (key == "base_min_rotation_deg") c.base_min_rotation_deg = option<double>(key, v);
-    else if (key == "base_min_inlier_fraction") c.base_min_inlier_fraction = option<double>(key, v);
-    else if (key == "include_incomplete") c.include_incomplete = option<bool>(key, v);
-    else if (key == "T_world_first") c.T_world_first = to_isometry(nb::cast<lidarnn_py::Pose>(v));
-    else throw Error("unknown odometry option '" + key + "'");
+    if (key == "engine")
+      c.engine = option<std::string>(key, v);
+    else if (key == "combined_engine")
+      c.combined_engine = option<bool>(key, v);
+    else if (key == "cache_bytes")
+      c.cache.budget_bytes = option<size_t>(key, v);
+    else if (key == "max_bases")
+      c.cache.max_bases = option<int>(key, v);
+    else if (key == "metric")
+      c.icp.metric = icp::parse_metric(option<std::string>(key, v));
+    else if (key == "kernel")
+      c.icp.kernel = icp::parse_kernel(option<std::string>(key, v));
+    else if (key == "kernel_scale_m")
+      c.icp.kernel_scale_m = option<double>(key, v);
+    else if (key == "max_correspondence_m")
+      c.icp.max_correspondence_m = option<double>(key, v);
+    else if (key == "max_iterations")
+      c.icp.max_iterations = option<int>(key, v);
+    else if (key == "converged_rotation_rad")
+      c.icp.converged_rotation_rad = option<double>(key, v);
+    else if (key == "converged_translation_m")
+      c.icp.converged_translation_m = option<double>(key, v);
+    else if (key == "min_correspondences")
+      c.icp.min_correspondences = option<int>(key, v);
+    else if (key == "threads")
+      c.icp.threads = option<int>(key, v);
+    else if (key == "nnt_m")
+      c.icp.nnt_m = option<double>(key, v);
+    else if (key == "lookahead")
+      c.icp.lookahead = option<int>(key, v);
+    else if (key == "voxel_m")
+      c.voxel_m = option<double>(key, v);
+    else if (key == "base_voxel_m")
+      c.base_voxel_m = option<double>(key, v);
+    else if (key == "min_range_m")
+      c.min_range_m = option<double>(key, v);
+    else if (key == "max_range_m")
+      c.max_range_m = option<double>(key, v);
+    else if (key == "deskew")
+      c.deskew = option<bool>(key, v);
+    else if (key == "initial_threshold_m")
+      c.initial_threshold_m = option<double>(key, v);
+    else if (key == "coarse_stride")
+      c.coarse_stride = option<int>(key, v);
+    else if (key == "first_prediction_trial")
+      c.first_prediction_trial = option<bool>(key, v);
+    else if (key == "ref_range_m")
+      c.ref_range_m = option<double>(key, v);
+    else if (key == "base_min_translation_m")
+      c.base_min_translation_m = option<double>(key, v);
+    else if (key == "base_min_rotation_deg")
+      c.base_min_rotation_deg = option<double>(key, v);
+    else if (key == "base_min_inlier_fraction")
+      c.base_min_inlier_fraction = option<double>(key, v);
+    else if (key == "include_incomplete")
+      c.include_incomplete = option<bool>(key, v);
+    else if (key == "T_world_first")
+      c.T_world_first = to_isometry(nb::cast<lidarnn_py::Pose>(v));
+    else
+      throw Error("unknown odometry option '" + key + "'");
   }
   return c;
 }
@@ -74,7 +104,8 @@ Frame frame_from_arrays(Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_sta
                         int64_t end_stamp_ns, int64_t index, bool complete) {
   if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1) ||
       stamp_ns.shape(0) != xyz.shape(0) || stamp_ns.shape(1) != xyz.shape(1))
-    throw Error("frame arrays disagree: xyz (rings, columns, 3), valid and stamp_ns (rings, columns)");
+    throw Error(
+        "frame arrays disagree: xyz (rings, columns, 3), valid and stamp_ns (rings, columns)");
   Frame f;
   f.rings = static_cast<int>(xyz.shape(0));
   f.columns = static_cast<int>(xyz.shape(1));
@@ -145,51 +176,65 @@ struct GuardedOdometry {
 
 void bind_odometry(nb::module_& m) {
   nb::class_<GuardedOdometry>(m, "Odometry")
-      .def("__init__", [](GuardedOdometry* self, const nb::dict& config) {
-        new (self) GuardedOdometry(odometry_config(config));
-      }, nb::arg("config"))
-      .def("register", [](GuardedOdometry& g, Grid xyz, Mask valid, Stamps stamp_ns,
-                          int64_t frame_stamp_ns, int64_t end_stamp_ns, int64_t index,
-                          bool complete, std::optional<lidarnn_py::Pose> T_guess) {
-        lidarnn_py::ExclusiveUse::Lease lease(g.use, "Odometry.register");
-        Frame f = frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index,
-                                    complete);
-        const std::optional<Eigen::Isometry3d> guess =
-            T_guess ? std::optional<Eigen::Isometry3d>(to_isometry(*T_guess)) : std::nullopt;
-        odometry::FrameReport r;
-        {
-          nb::gil_scoped_release nogil;
-          r = g.odo.register_frame(f, guess ? &*guess : nullptr);
-        }
-        return report_dict(std::move(r));
-      }, nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
-         nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("complete"),
-         nb::arg("T_guess") = nb::none())
+      .def(
+          "__init__",
+          [](GuardedOdometry* self, const nb::dict& config) {
+            new (self) GuardedOdometry(odometry_config(config));
+          },
+          nb::arg("config"))
+      .def(
+          "register",
+          [](GuardedOdometry& g, Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_stamp_ns,
+             int64_t end_stamp_ns, int64_t index, bool complete,
+             std::optional<lidarnn_py::Pose> T_guess) {
+            lidarnn_py::ExclusiveUse::Lease lease(g.use, "Odometry.register");
+            Frame f = frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index,
+                                        complete);
+            const std::optional<Eigen::Isometry3d> guess =
+                T_guess ? std::optional<Eigen::Isometry3d>(to_isometry(*T_guess)) : std::nullopt;
+            odometry::FrameReport r;
+            {
+              nb::gil_scoped_release nogil;
+              r = g.odo.register_frame(f, guess ? &*guess : nullptr);
+            }
+            return report_dict(std::move(r));
+          },
+          nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
+          nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("complete"),
+          nb::arg("T_guess") = nb::none())
       .def("cache_stats", [](const GuardedOdometry& g) { return cache_dict(g.odo.cache_stats()); })
       .def_prop_ro("engine", [](const GuardedOdometry& g) { return g.odo.config().engine; });
 
   // the constant-twist interpolation the odometry uses (deskew, poses at stamps)
-  m.def("se3_interpolate", [](lidarnn_py::Pose delta, double s) {
-    if (!std::isfinite(s)) throw Error("se3_interpolate: s must be finite");
-    const Eigen::Isometry3d T = icp::se3_interpolate(to_isometry(delta), s);
-    std::vector<double> out(16);
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) out[4 * r + c] = T.matrix()(r, c);
-    return to_numpy(std::move(out), {4, 4});
-  }, nb::arg("delta"), nb::arg("s"));
-  m.def("transform_points", [](Points p, lidarnn_py::Pose pose) {
-    if (p.shape(1) != 3) throw Error("points must be (N, 3) float64");
-    std::vector<double> out(3 * p.shape(0));
-    icp::transform_points(to_isometry(pose), p.data(), p.shape(0), out.data());
-    return to_numpy(std::move(out), {p.shape(0), 3});
-  }, nb::arg("points"), nb::arg("T"));
-  m.def("transform_points_fixed", [](nb::ndarray<const int32_t, nb::ndim<2>, nb::c_contig> p,
-                                     lidarnn_py::Pose pose) {
-    if (p.shape(1) != 3) throw Error("points must be (N, 3) int32 millimetres");
-    const fixed::PoseQ q = icp::quantize_pose(to_isometry(pose));
-    std::vector<int32_t> out(3 * p.shape(0));
-    icp::transform_points_fixed(q, reinterpret_cast<const fixed::Xyz32*>(p.data()), p.shape(0),
-                                reinterpret_cast<fixed::Xyz32*>(out.data()));
-    return to_numpy(std::move(out), {p.shape(0), 3});
-  }, nb::arg("points_mm"), nb::arg("T"));
+  m.def(
+      "se3_interpolate",
+      [](lidarnn_py::Pose delta, double s) {
+        if (!std::isfinite(s)) throw Error("se3_interpolate: s must be finite");
+        const Eigen::Isometry3d T = icp::se3_interpolate(to_isometry(delta), s);
+        std::vector<double> out(16);
+        for (int r = 0; r < 4; ++r)
+          for (int c = 0; c < 4; ++c) out[4 * r + c] = T.matrix()(r, c);
+        return to_numpy(std::move(out), {4, 4});
+      },
+      nb::arg("delta"), nb::arg("s"));
+  m.def(
+      "transform_points",
+      [](Points p, lidarnn_py::Pose pose) {
+        if (p.shape(1) != 3) throw Error("points must be (N, 3) float64");
+        std::vector<double> out(3 * p.shape(0));
+        icp::transform_points(to_isometry(pose), p.data(), p.shape(0), out.data());
+        return to_numpy(std::move(out), {p.shape(0), 3});
+      },
+      nb::arg("points"), nb::arg("T"));
+  m.def(
+      "transform_points_fixed",
+      [](nb::ndarray<const int32_t, nb::ndim<2>, nb::c_contig> p, lidarnn_py::Pose pose) {
+        if (p.shape(1) != 3) throw Error("points must be (N, 3) int32 millimetres");
+        const fixed::PoseQ q = icp::quantize_pose(to_isometry(pose));
+        std::vector<int32_t> out(3 * p.shape(0));
+        icp::transform_points_fixed(q, reinterpret_cast<const fixed::Xyz32*>(p.data()), p.shape(0),
+                                    reinterpret_cast<fixed::Xyz32*>(out.data()));
+        return to_numpy(std::move(out), {p.shape(0), 3});
+      },
+      nb::arg("points_mm"), nb::arg("T"));
 }

@@ -84,8 +84,11 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
     throw lidarnn::Error("organize: laser_start_deg must be finite");
   }
   const lidarnn::PointPlacement given{
-      placement(ring, n, "ring"), placement(column, n, "column"), laser_order,
-      laser_start_deg.value_or(std::numeric_limits<double>::quiet_NaN()), azimuth_period_ns,
+      placement(ring, n, "ring"),
+      placement(column, n, "column"),
+      laser_order,
+      laser_start_deg.value_or(std::numeric_limits<double>::quiet_NaN()),
+      azimuth_period_ns,
       azimuth_start_ns};
 
   auto* res = new lidarnn::OrganizeResult();
@@ -126,20 +129,20 @@ void bind_organize(nb::module_& m) {
   m.def("rows_from_laser_order", &rows_from_laser_order_py, nb::arg("xyz"), nb::arg("row_deg"),
         "Rows of a scan stored laser after laser (KITTI): dict row (int32 (N,), or None when "
         "the points are not in laser order), median_deg (per laser).");
-  m.def("estimate_vertical_deg",
-        [](const std::vector<double>& elevation_deg, int rings) {
-          if (rings < 0) throw lidarnn::Error("rings must be >= 0, got " + std::to_string(rings));
-          nb::gil_scoped_release unlocked;
-          return lidarnn::estimate_vertical_deg(elevation_deg, rings);
-        },
-        nb::arg("elevation_deg"), nb::arg("rings"),
-        "The lasers' elevations (ascending, deg) from the points' elevations; rings 0: as many "
-        "as show clear peaks.");
-  m.def("organize", &organize_py, nb::arg("xyz"), nb::arg("vertical_deg").none(),
-        nb::arg("rings"), nb::arg("columns"), nb::arg("split_deg"),
-        nb::arg("ring").none() = nb::none(), nb::arg("column").none() = nb::none(),
-        nb::arg("laser_order") = false, nb::arg("laser_start_deg").none() = nb::none(),
-        nb::arg("azimuth_period_ns") = 0,
+  m.def(
+      "estimate_vertical_deg",
+      [](const std::vector<double>& elevation_deg, int rings) {
+        if (rings < 0) throw lidarnn::Error("rings must be >= 0, got " + std::to_string(rings));
+        nb::gil_scoped_release unlocked;
+        return lidarnn::estimate_vertical_deg(elevation_deg, rings);
+      },
+      nb::arg("elevation_deg"), nb::arg("rings"),
+      "The lasers' elevations (ascending, deg) from the points' elevations; rings 0: as many "
+      "as show clear peaks.");
+  m.def("organize", &organize_py, nb::arg("xyz"), nb::arg("vertical_deg").none(), nb::arg("rings"),
+        nb::arg("columns"), nb::arg("split_deg"), nb::arg("ring").none() = nb::none(),
+        nb::arg("column").none() = nb::none(), nb::arg("laser_order") = false,
+        nb::arg("laser_start_deg").none() = nb::none(), nb::arg("azimuth_period_ns") = 0,
         nb::arg("azimuth_start_ns") = 0,
         "Project an (N, 3) float32 cloud onto a rings x columns grid (ring, column: int32 (N,) "
         "placement from the data, or None; laser_order: rows from it; azimuth_period_ns > 0: "

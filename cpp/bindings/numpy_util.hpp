@@ -31,7 +31,8 @@ inline Eigen::Isometry3d to_isometry(const Pose& pose) {
   Eigen::Matrix4d M;
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) M(r, c) = pose.data()[4 * r + c];
-  if (const char* why = lidarnn::icp::rigid_violation(M)) throw lidarnn::Error(std::string("pose ") + why);
+  if (const char* why = lidarnn::icp::rigid_violation(M))
+    throw lidarnn::Error(std::string("pose ") + why);
   Eigen::Isometry3d T;
   T.matrix() = M;
   return T;

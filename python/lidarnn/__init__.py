@@ -16,5 +16,16 @@ from .organize import organize
 
 __version__ = _core.__version__
 
-__all__ = ["Error", "Frame", "NNResult", "NearestNeighbors", "Odometry", "Stream", "info", "open", "organize",
-           "sensors", "__version__"]
+__all__ = [
+    "Error",
+    "Frame",
+    "NNResult",
+    "NearestNeighbors",
+    "Odometry",
+    "Stream",
+    "info",
+    "open",
+    "organize",
+    "sensors",
+    "__version__",
+]

@@ -8,7 +8,7 @@ import numpy as np
 from . import _core
 
 
-def integer(name: str, v, lo: int = -2**31, hi: int = 2**31 - 1) -> int:
+def integer(name: str, v, lo: int = -(2**31), hi: int = 2**31 - 1) -> int:
     """An integer in [lo, hi] (int32 by default, as C++ takes it); bool is not an integer here."""
     if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
         raise _core.Error(f"{name} must be an integer, got {v!r}")

@@ -56,11 +56,14 @@ def require_rosbags() -> None:
     have = _installed_version("rosbags")
     fix = f"pip install 'rosbags>={MIN_ROSBAGS}'"
     if have is None:
-        raise Error(f"reading ROS 2 bags needs the package rosbags>={MIN_ROSBAGS}, which is not "
-                    f"installed: {fix}")
+        raise Error(
+            f"reading ROS 2 bags needs the package rosbags>={MIN_ROSBAGS}, which is not "
+            f"installed: {fix}"
+        )
     if _release(have) < _release(MIN_ROSBAGS):
-        raise Error(f"reading ROS 2 bags needs rosbags>={MIN_ROSBAGS}; rosbags {have} is "
-                    f"installed: {fix}")
+        raise Error(
+            f"reading ROS 2 bags needs rosbags>={MIN_ROSBAGS}; rosbags {have} is installed: {fix}"
+        )
 
 
 def _bag_dir(source: Path) -> Path:
@@ -70,8 +73,10 @@ def _bag_dir(source: Path) -> Path:
     if not source.exists():
         raise Error(f"cannot open ROS 2 bag '{source}': no such file")
     if not (source.parent / "metadata.yaml").exists():
-        raise Error(f"cannot open ROS 2 bag '{source}': no metadata.yaml beside it (a bag is "
-                    f"the folder rosbag2 wrote)")
+        raise Error(
+            f"cannot open ROS 2 bag '{source}': no metadata.yaml beside it (a bag is "
+            f"the folder rosbag2 wrote)"
+        )
     return source.parent
 
 
@@ -85,6 +90,7 @@ def _find_msg(name: str, dirs: list[Path]) -> Optional[Path]:
 
 def _register(typestore, msgtypes: set[str], dirs: list[Path]) -> None:
     from rosbags.typesys import get_types_from_msg
+
     todo, done, add = list(msgtypes), set(), {}
     while todo:
         t = todo.pop()
@@ -97,8 +103,10 @@ def _register(typestore, msgtypes: set[str], dirs: list[Path]) -> None:
         pkg, _, name = parts
         path = _find_msg(name, dirs)
         if path is None:
-            raise Error(f"no definition for message type {t} (looked for {name}.msg in "
-                        f"{', '.join(map(str, dirs))}); pass msg_dir=")
+            raise Error(
+                f"no definition for message type {t} (looked for {name}.msg in "
+                f"{', '.join(map(str, dirs))}); pass msg_dir="
+            )
         try:
             types = get_types_from_msg(path.read_text(), t)
         except Exception as e:  # rosbags' parser errors have no common base below Exception
@@ -122,6 +130,7 @@ def _qualified(name: str, pkg: str) -> str:
 
 def _nested_names(kind, spec) -> list[str]:
     from rosbags.interfaces import Nodetype
+
     if kind == Nodetype.NAME:
         return [spec]
     if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
@@ -133,10 +142,14 @@ def _nested_names(kind, spec) -> list[str]:
 def _check_packet_type(typestore, msgtype: str) -> None:
     """A scan type must hold `packets` of {stamp, data}: anything else is no packet stream."""
     from rosbags.interfaces import Nodetype
+
     _, fields = typestore.fielddefs[msgtype]
     spec = dict(fields).get("packets")
-    if spec is None or spec[0] not in (Nodetype.SEQUENCE, Nodetype.ARRAY) \
-            or spec[1][0][0] != Nodetype.NAME:
+    if (
+        spec is None
+        or spec[0] not in (Nodetype.SEQUENCE, Nodetype.ARRAY)
+        or spec[1][0][0] != Nodetype.NAME
+    ):
         raise Error(f"message type {msgtype} has no 'packets' list of messages")
     packet = _qualified(spec[1][0][1], msgtype.split("/")[0])
     have = {name for name, _ in typestore.fielddefs[packet][1]}
@@ -149,6 +162,7 @@ def open_reader(source: str | os.PathLike):
     be opened (not a database, bad metadata.yaml, missing file) is one lidarnn.Error line."""
     require_rosbags()
     from rosbags.rosbag2 import Reader
+
     bag = _bag_dir(Path(source))
     try:
         reader = Reader(bag)
@@ -168,7 +182,8 @@ def storage_messages(owner, connections) -> Iterator[tuple[object, bytes]]:
     try:
         wanted = {(c.topic, c.msgtype) for c in connections}
         messages = reader.messages(
-            connections=[c for c in reader.connections if (c.topic, c.msgtype) in wanted])
+            connections=[c for c in reader.connections if (c.topic, c.msgtype) in wanted]
+        )
         read = 0
         while True:
             try:
@@ -179,8 +194,9 @@ def storage_messages(owner, connections) -> Iterator[tuple[object, bytes]]:
             # with lz4 / zstd, by rosbags version) share no exception base
             except Exception as e:  # noqa: BLE001
                 owner.counters["truncated_file"] = 1
-                owner.truncation = (f"{owner.source}: storage unreadable after message {read}: "
-                                    f"{_one_line(e)}")
+                owner.truncation = (
+                    f"{owner.source}: storage unreadable after message {read}: {_one_line(e)}"
+                )
                 return
             read += 1
             yield conn, raw
@@ -192,6 +208,7 @@ def storage_messages(owner, connections) -> Iterator[tuple[object, bytes]]:
 # value errors in SerdeError, 0.10 lets them through; short buffers also surface as IndexError.
 def _serde_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
+
     return (SerdeError, struct.error, ValueError, IndexError, TypeError, OverflowError)
 
 
@@ -199,13 +216,15 @@ class Bag:
     """An opened bag: its packet topics found and their types registered. Iterating yields
     (payload, capture_ns, dst_port=0) of every packet, in bag order, once."""
 
-    def __init__(self, source: str | os.PathLike, msg_dir: Optional[str] = None,
-                 topic: Optional[str] = None):
+    def __init__(
+        self, source: str | os.PathLike, msg_dir: Optional[str] = None, topic: Optional[str] = None
+    ):
         self.source = os.fspath(source)
         self.counters = {"bag_bad_messages": 0, "truncated_file": 0}
         self.truncation = ""
         self._done = False  # iterated (or closed) already
         from rosbags.typesys import Stores, get_typestore
+
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
         dirs = ([Path(msg_dir)] if msg_dir else []) + [_bag_dir(Path(source)), _BUILTIN]
         reader = open_reader(source)  # topics listed here, messages read by storage_messages
@@ -218,14 +237,20 @@ class Bag:
             reader.close()
 
     def _packet_connections(self, all_conns, topic: Optional[str]) -> list:
-        conns = [c for c in all_conns
-                 if (topic is None or c.topic == topic) and c.msgtype.split("/")[-1].endswith("Scan")]
+        conns = [
+            c
+            for c in all_conns
+            if (topic is None or c.topic == topic) and c.msgtype.split("/")[-1].endswith("Scan")
+        ]
         if topic is not None and not conns:
-            raise Error(f"{self.source}: no topic {topic!r}; topics: "
-                        f"{sorted(c.topic for c in all_conns)}")
+            raise Error(
+                f"{self.source}: no topic {topic!r}; topics: {sorted(c.topic for c in all_conns)}"
+            )
         if not conns:
-            raise Error(f"{self.source}: no packet-scan or sensor_msgs/msg/PointCloud2 topic; "
-                        f"topics: {sorted((c.topic, c.msgtype) for c in all_conns)}")
+            raise Error(
+                f"{self.source}: no packet-scan or sensor_msgs/msg/PointCloud2 topic; "
+                f"topics: {sorted((c.topic, c.msgtype) for c in all_conns)}"
+            )
         return conns
 
     def __iter__(self) -> Iterator[tuple[bytes, int, int]]:

@@ -17,10 +17,31 @@ import numpy as np
 
 from . import _core
 
-_FACTORY_RS16 = [-14.9994, -12.9766, -10.9894, -8.9750, -6.9734, -4.9900, -2.9946, -0.9918,
-                 14.9860, 12.9630, 10.9756, 8.9960, 6.9945, 5.0113, 2.9803, 1.0133]
-_CAL = {"vertical_deg": _FACTORY_RS16, "horizontal_deg": [0.0] * 16,
-        "distance_resolution_m": 0.005, "rx_m": 0.03825, "rz_m": 0.0}
+_FACTORY_RS16 = [
+    -14.9994,
+    -12.9766,
+    -10.9894,
+    -8.9750,
+    -6.9734,
+    -4.9900,
+    -2.9946,
+    -0.9918,
+    14.9860,
+    12.9630,
+    10.9756,
+    8.9960,
+    6.9945,
+    5.0113,
+    2.9803,
+    1.0133,
+]
+_CAL = {
+    "vertical_deg": _FACTORY_RS16,
+    "horizontal_deg": [0.0] * 16,
+    "distance_resolution_m": 0.005,
+    "rx_m": 0.03825,
+    "rz_m": 0.0,
+}
 
 
 def _numpy_convert(raw, chan, az, cw, sw, cos_t, sin_t, rx):
@@ -38,10 +59,19 @@ def bench_convert(seconds: float = 1.0) -> list[dict]:
         _core.bench_convert(path, _CAL, 3, columns)  # warm-up
         reps = max(5, int(seconds * 40))
         rates = _core.bench_convert(path, _CAL, reps, columns)
-        rows.append({"bench": "convert", "engine": f"lidarnn {path}", "library": "lidarnn",
-                     "threads": 1, "frame_points": n, "repetitions": reps,
-                     "points_per_s_median": median(rates), "points_per_s_min": min(rates),
-                     "points_per_s_max": max(rates)})
+        rows.append(
+            {
+                "bench": "convert",
+                "engine": f"lidarnn {path}",
+                "library": "lidarnn",
+                "threads": 1,
+                "frame_points": n,
+                "repetitions": reps,
+                "points_per_s_median": median(rates),
+                "points_per_s_min": min(rates),
+                "points_per_s_max": max(rates),
+            }
+        )
     # peer: numpy, same inputs and formula (float32)
     rng = np.random.default_rng(12345)
     raw = rng.integers(80, 24080, n).astype(np.uint16)
@@ -58,10 +88,19 @@ def bench_convert(seconds: float = 1.0) -> list[dict]:
         t0 = time.perf_counter()
         _numpy_convert(raw, chan, az, cw, sw, cos_t, sin_t, np.float32(0.03825))
         rates.append(n / (time.perf_counter() - t0))
-    rows.append({"bench": "convert", "engine": "numpy float32", "library": f"numpy {np.__version__}",
-                 "threads": 1, "frame_points": n, "repetitions": len(rates),
-                 "points_per_s_median": median(rates), "points_per_s_min": min(rates),
-                 "points_per_s_max": max(rates)})
+    rows.append(
+        {
+            "bench": "convert",
+            "engine": "numpy float32",
+            "library": f"numpy {np.__version__}",
+            "threads": 1,
+            "frame_points": n,
+            "repetitions": len(rates),
+            "points_per_s_median": median(rates),
+            "points_per_s_min": min(rates),
+            "points_per_s_max": max(rates),
+        }
+    )
     base = rows[-1]["points_per_s_median"]
     for r in rows:
         r["ratio_vs_numpy"] = r["points_per_s_median"] / base
@@ -71,6 +110,7 @@ def bench_convert(seconds: float = 1.0) -> list[dict]:
 def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
     from .io import Stream
     from .sim import simulate
+
     label = None
     with tempfile.TemporaryDirectory() as tmp:
         if input is None:
@@ -90,15 +130,32 @@ def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
             t0 = time.perf_counter()
             _core.count_packets(input)
             floor.append(time.perf_counter() - t0)
-    row = {"bench": "decode", "engine": "lidarnn.open (pcap -> frames)", "library": "lidarnn",
-           "threads": 1, "input": label or os.path.basename(input), "input_mb": round(size_mb, 2),
-           "packets": packets, "points": points, "repetitions": len(decode),
-           "seconds_median": median(decode), "points_per_s_median": points / median(decode),
-           "packets_per_s_median": packets / median(decode)}
-    peer = {"bench": "decode", "engine": "libpcap read only (floor)", "library": "libpcap",
-            "threads": 1, "input": row["input"], "input_mb": row["input_mb"], "packets": packets,
-            "repetitions": len(floor), "seconds_median": median(floor),
-            "packets_per_s_median": packets / median(floor)}
+    row = {
+        "bench": "decode",
+        "engine": "lidarnn.open (pcap -> frames)",
+        "library": "lidarnn",
+        "threads": 1,
+        "input": label or os.path.basename(input),
+        "input_mb": round(size_mb, 2),
+        "packets": packets,
+        "points": points,
+        "repetitions": len(decode),
+        "seconds_median": median(decode),
+        "points_per_s_median": points / median(decode),
+        "packets_per_s_median": packets / median(decode),
+    }
+    peer = {
+        "bench": "decode",
+        "engine": "libpcap read only (floor)",
+        "library": "libpcap",
+        "threads": 1,
+        "input": row["input"],
+        "input_mb": row["input_mb"],
+        "packets": packets,
+        "repetitions": len(floor),
+        "seconds_median": median(floor),
+        "packets_per_s_median": packets / median(floor),
+    }
     row["ratio_vs_floor"] = median(decode) / median(floor)
     return [row, peer]
 
@@ -107,6 +164,7 @@ def write_json(doc, path=None) -> None:
     """A benchmark's results: printed, and written to ``path`` (bench/results/*.json) if given."""
     import json
     from pathlib import Path
+
     text = json.dumps(doc, indent=2)
     if path:
         Path(path).write_text(text + "\n")
@@ -117,6 +175,7 @@ def machine() -> dict:
     """What the numbers depend on: CPU, cores, compiler and flags, commit."""
     import platform
     import subprocess
+
     cpu = platform.processor()
     try:
         with open("/proc/cpuinfo") as f:
@@ -124,13 +183,24 @@ def machine() -> dict:
     except (OSError, StopIteration):
         pass
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=os.path.dirname(__file__), timeout=5).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=os.path.dirname(__file__),
+            timeout=5,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
     compiler, flags = _core.build_info
-    return {"cpu": cpu, "cores": os.cpu_count(), "compiler": compiler, "flags": flags.strip(),
-            "commit": commit or None, "lidarnn": _core.__version__}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "compiler": compiler,
+        "flags": flags.strip(),
+        "commit": commit or None,
+        "lidarnn": _core.__version__,
+    }
 
 
 def run(what: str, input: str | None = None, seconds: float = 1.0) -> list[dict]:
@@ -150,14 +220,25 @@ def print_table(rows: list[dict]) -> None:
     """The headline columns; ``--json`` gives every field."""
     from rich.console import Console
     from rich.table import Table
-    wanted = ["engine", "library", "threads", "frame_points", "points", "packets",
-              "points_per_s_median", "packets_per_s_median", "seconds_median"]
+
+    wanted = [
+        "engine",
+        "library",
+        "threads",
+        "frame_points",
+        "points",
+        "packets",
+        "points_per_s_median",
+        "packets_per_s_median",
+        "seconds_median",
+    ]
     cols = [c for c in wanted if any(c in r for r in rows)]
     cols += sorted({k for r in rows for k in r if k.startswith("ratio_")})
     t = Table(title=f"lidarnn bench {rows[0]['bench']} (medians)")
     for c in cols:
         t.add_column(c)
     for r in rows:
-        t.add_row(*[(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, "")))
-                    for c in cols])
+        t.add_row(
+            *[(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, ""))) for c in cols]
+        )
     Console().print(t)

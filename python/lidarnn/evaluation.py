@@ -62,13 +62,18 @@ def _quat_from_R(R: np.ndarray) -> np.ndarray:
 def _R_from_quat(x: float, y: float, z: float, w: float) -> np.ndarray:
     n = np.sqrt(x * x + y * y + z * z + w * w)
     x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
-def write_trajectory(path: str | os.PathLike, stamps_ns: np.ndarray, poses: np.ndarray,
-                     fmt: str = "tum") -> None:
+def write_trajectory(
+    path: str | os.PathLike, stamps_ns: np.ndarray, poses: np.ndarray, fmt: str = "tum"
+) -> None:
     """TUM: 'stamp_s tx ty tz qx qy qz qw' per line; KITTI: the 3 x 4 [R|t] row-major."""
     if fmt not in ("tum", "kitti"):
         raise ValueError(f"unknown trajectory format {fmt!r}; known: tum, kitti")
@@ -104,8 +109,9 @@ def _numbers(path, n: int, words: list[str], what: str) -> list[float]:
     try:
         v = [float(w) for w in words]
     except ValueError:
-        raise ValueError(f"{path}:{n}: {what} holds a word that is not a number: "
-                         f"{' '.join(words)[:80]!r}") from None
+        raise ValueError(
+            f"{path}:{n}: {what} holds a word that is not a number: {' '.join(words)[:80]!r}"
+        ) from None
     if not all(math.isfinite(x) for x in v):
         raise ValueError(f"{path}:{n}: {what} holds a value that is not finite")
     return v
@@ -114,8 +120,10 @@ def _numbers(path, n: int, words: list[str], what: str) -> list[float]:
 def _check_rotation(path, n: int, T: np.ndarray) -> None:
     R = T[:3, :3]
     if np.abs(R.T @ R - np.eye(3)).max() > _ROTATION_TOL or np.linalg.det(R) <= 0:
-        raise ValueError(f"{path}:{n}: the 3 x 3 part is not a rotation (|R^T R - I| = "
-                         f"{np.abs(R.T @ R - np.eye(3)).max():.3g}, det {np.linalg.det(R):.3g})")
+        raise ValueError(
+            f"{path}:{n}: the 3 x 3 part is not a rotation (|R^T R - I| = "
+            f"{np.abs(R.T @ R - np.eye(3)).max():.3g}, det {np.linalg.det(R):.3g})"
+        )
 
 
 def _parse_stamp_ns(path, n: int, word: str) -> int:
@@ -182,8 +190,10 @@ def read_kitti_calib(path: str | os.PathLike) -> np.ndarray:
             break
     else:
         if "R" not in rows or "T" not in rows:
-            raise ValueError(f"{path}: no 'Tr:' line (nor 'Tr_velo_to_cam:', nor 'R:' and 'T:'); "
-                             f"keys seen: {', '.join(rows) or 'none'}")
+            raise ValueError(
+                f"{path}: no 'Tr:' line (nor 'Tr_velo_to_cam:', nor 'R:' and 'T:'); "
+                f"keys seen: {', '.join(rows) or 'none'}"
+            )
         (n, r), (m, t) = rows["R"], rows["T"]
         if len(r) != 9 or len(t) != 3:
             bad, got, want = (n, len(r), 9) if len(r) != 9 else (m, len(t), 3)
@@ -200,8 +210,9 @@ def kitti_camera_to_lidar(poses_cam: np.ndarray, Tr: np.ndarray) -> np.ndarray:
     return np.linalg.inv(Tr) @ np.asarray(poses_cam, dtype=np.float64) @ Tr
 
 
-def read_trajectory(path: str | os.PathLike, stamps_ns: Optional[np.ndarray] = None
-                    ) -> tuple[Optional[np.ndarray], np.ndarray]:
+def read_trajectory(
+    path: str | os.PathLike, stamps_ns: Optional[np.ndarray] = None
+) -> tuple[Optional[np.ndarray], np.ndarray]:
     """(stamps_ns or None, poses (N, 4, 4)) from a TUM (8 columns) or KITTI (12) file, told
     apart by the first data line. KITTI poses have no stamps: ``stamps_ns`` (one per line, as
     from KITTI's times.txt) gives them some; a TUM file has its own."""
@@ -221,12 +232,15 @@ def read_trajectory(path: str | os.PathLike, stamps_ns: Optional[np.ndarray] = N
         if stamps_ns.shape != (len(poses),):
             raise ValueError(f"{path}: {len(poses)} poses but {stamps_ns.size} stamps given")
         return stamps_ns, poses
-    raise ValueError(f"{path}:{n}: {len(words)} columns: neither TUM (8: stamp tx ty tz qx qy qz "
-                     f"qw) nor KITTI (12: a 3 x 4 pose)")
+    raise ValueError(
+        f"{path}:{n}: {len(words)} columns: neither TUM (8: stamp tx ty tz qx qy qz "
+        f"qw) nor KITTI (12: a 3 x 4 pose)"
+    )
 
 
-def load_ground_truth(path: Optional[str | os.PathLike], calib: Optional[str | os.PathLike] = None
-                      ) -> Optional[tuple[Optional[np.ndarray], np.ndarray]]:
+def load_ground_truth(
+    path: Optional[str | os.PathLike], calib: Optional[str | os.PathLike] = None
+) -> Optional[tuple[Optional[np.ndarray], np.ndarray]]:
     """The CLI's ``--ground-truth`` (TUM or KITTI) and ``--calib`` (KITTI's calib.txt, turning
     camera poses into LiDAR poses): (stamps_ns or None, poses), or None without a file."""
     if path is None:
@@ -243,8 +257,10 @@ def load_ground_truth(path: Optional[str | os.PathLike], calib: Optional[str | o
 
 # ---- association ------------------------------------------------------------------------------
 
-def associate(stamps_ns: np.ndarray, gt_stamps_ns: np.ndarray,
-              max_diff_ns: int = MAX_STAMP_DIFF_NS) -> tuple[np.ndarray, np.ndarray]:
+
+def associate(
+    stamps_ns: np.ndarray, gt_stamps_ns: np.ndarray, max_diff_ns: int = MAX_STAMP_DIFF_NS
+) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (estimate, ground truth) with the nearest ground-truth stamp within
     max_diff_ns."""
     stamps_ns, gt_stamps_ns = np.asarray(stamps_ns), np.asarray(gt_stamps_ns)
@@ -255,32 +271,39 @@ def associate(stamps_ns: np.ndarray, gt_stamps_ns: np.ndarray,
     else:
         gi = np.clip(np.searchsorted(gt_stamps_ns, stamps_ns), 1, len(gt_stamps_ns) - 1)
         left = gt_stamps_ns[gi - 1]
-        pick = np.where(np.abs(stamps_ns - left) <= np.abs(gt_stamps_ns[gi] - stamps_ns), gi - 1, gi)
+        pick = np.where(
+            np.abs(stamps_ns - left) <= np.abs(gt_stamps_ns[gi] - stamps_ns), gi - 1, gi
+        )
     ok = np.abs(gt_stamps_ns[pick] - stamps_ns) <= max_diff_ns
     return np.nonzero(ok)[0], pick[ok]
 
 
-def associate_poses(stamps_ns: Optional[np.ndarray], n_poses: int,
-                    gt_stamps_ns: Optional[np.ndarray], n_gt: int
-                    ) -> tuple[np.ndarray, np.ndarray, str]:
+def associate_poses(
+    stamps_ns: Optional[np.ndarray], n_poses: int, gt_stamps_ns: Optional[np.ndarray], n_gt: int
+) -> tuple[np.ndarray, np.ndarray, str]:
     """(estimate indices, ground-truth indices, "stamps" or "index"): by stamps when both sides
     have them, else frame i <-> pose i when the counts match (KITTI poses have no stamps)."""
     if stamps_ns is not None and gt_stamps_ns is not None:
         if np.any(np.diff(gt_stamps_ns) < 0):
             i = int(np.argmax(np.diff(gt_stamps_ns) < 0))
-            raise ValueError(f"ground-truth stamps go back in time at pose {i + 1} "
-                             f"({gt_stamps_ns[i] * 1e-9:.9f} -> {gt_stamps_ns[i + 1] * 1e-9:.9f} s)")
+            raise ValueError(
+                f"ground-truth stamps go back in time at pose {i + 1} "
+                f"({gt_stamps_ns[i] * 1e-9:.9f} -> {gt_stamps_ns[i + 1] * 1e-9:.9f} s)"
+            )
         ei, gi = associate(stamps_ns, gt_stamps_ns)
         if ei.size < 2:
             raise ValueError(
                 f"{ei.size} of {n_poses} estimated poses have a ground-truth stamp within "
                 f"{MAX_STAMP_DIFF_NS / 1e6:g} ms (need 2): estimates "
-                f"{_span_s(stamps_ns)}, ground truth {_span_s(gt_stamps_ns)}")
+                f"{_span_s(stamps_ns)}, ground truth {_span_s(gt_stamps_ns)}"
+            )
         return ei, gi, "stamps"
     if n_poses != n_gt:
         side = "the ground truth has" if gt_stamps_ns is None else "the estimate has"
-        raise ValueError(f"{side} no stamps, so poses pair by index, which needs equal counts: "
-                         f"{n_poses} estimated poses, {n_gt} ground-truth poses")
+        raise ValueError(
+            f"{side} no stamps, so poses pair by index, which needs equal counts: "
+            f"{n_poses} estimated poses, {n_gt} ground-truth poses"
+        )
     if n_poses < 2:
         raise ValueError(f"{n_poses} poses: the metrics need at least 2")
     idx = np.arange(n_poses)
@@ -293,6 +316,7 @@ def _span_s(stamps_ns: np.ndarray) -> str:
 
 
 # ---- metrics ----------------------------------------------------------------------------------
+
 
 def umeyama_rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """The rigid T minimising sum |T src - dst|^2 (Umeyama without scale: evo_ape -a)."""
@@ -309,16 +333,23 @@ def umeyama_rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 def _stats(err: np.ndarray) -> dict[str, float]:
     """evo's statistics of an error array (std: the population's, as numpy's default)."""
-    return {"rmse": float(np.sqrt(np.mean(err ** 2))), "mean": float(np.mean(err)),
-            "median": float(np.median(err)), "std": float(np.std(err)),
-            "min": float(np.min(err)), "max": float(np.max(err))}
+    return {
+        "rmse": float(np.sqrt(np.mean(err**2))),
+        "mean": float(np.mean(err)),
+        "median": float(np.median(err)),
+        "std": float(np.std(err)),
+        "min": float(np.min(err)),
+        "max": float(np.max(err)),
+    }
 
 
 def _angle_rad(R: np.ndarray) -> np.ndarray:
     """Rotation angles of (..., 3, 3) matrices; atan2 keeps small angles exact where the
     devkit's acos((trace - 1) / 2) loses them near 0."""
-    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                  R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    v = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        axis=-1,
+    )
     c = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
     return np.arctan2(np.linalg.norm(v, axis=-1) / 2, c)
 
@@ -359,8 +390,12 @@ def segment_errors(E: np.ndarray, G: np.ndarray, lengths_m, step_frames: int) ->
     keep = last < len(G)
     f, seg, last = f[keep], seg[keep], last[keep]
     err = np.linalg.inv(_relative(E, f, last)) @ _relative(G, f, last)
-    return {"first": f, "length_m": seg, "t_err": np.linalg.norm(err[:, :3, 3], axis=1) / seg,
-            "r_err": _angle_rad(err[:, :3, :3]) / seg}
+    return {
+        "first": f,
+        "length_m": seg,
+        "t_err": np.linalg.norm(err[:, :3, 3], axis=1) / seg,
+        "r_err": _angle_rad(err[:, :3, :3]) / seg,
+    }
 
 
 def kitti_metrics(E: np.ndarray, G: np.ndarray) -> tuple[Optional[dict], Optional[str]]:
@@ -369,22 +404,35 @@ def kitti_metrics(E: np.ndarray, G: np.ndarray) -> tuple[Optional[dict], Optiona
     KITTI table print % and deg/m; papers often deg/100 m."""
     s = segment_errors(E, G, KITTI_LENGTHS_M, KITTI_STEP_FRAMES)
     if s["t_err"].size == 0:
-        return None, (f"the ground-truth path is {path_lengths_m(G)[-1]:.1f} m: no segment of "
-                      f"{KITTI_LENGTHS_M[0]:.0f} m from any {KITTI_STEP_FRAMES}th frame")
+        return None, (
+            f"the ground-truth path is {path_lengths_m(G)[-1]:.1f} m: no segment of "
+            f"{KITTI_LENGTHS_M[0]:.0f} m from any {KITTI_STEP_FRAMES}th frame"
+        )
 
     def summary(m):
         r = float(np.degrees(np.mean(s["r_err"][m])))
-        return {"translation_pct": float(100 * np.mean(s["t_err"][m])),
-                "rotation_deg_per_m": r, "rotation_deg_per_100m": 100 * r, "segments": int(m.sum())}
+        return {
+            "translation_pct": float(100 * np.mean(s["t_err"][m])),
+            "rotation_deg_per_m": r,
+            "rotation_deg_per_100m": 100 * r,
+            "segments": int(m.sum()),
+        }
 
     out = summary(np.ones(s["t_err"].size, dtype=bool))
-    out["by_length"] = [{"length_m": L, **summary(s["length_m"] == L)}
-                        for L in KITTI_LENGTHS_M if np.any(s["length_m"] == L)]
+    out["by_length"] = [
+        {"length_m": L, **summary(s["length_m"] == L)}
+        for L in KITTI_LENGTHS_M
+        if np.any(s["length_m"] == L)
+    ]
     return out, None
 
 
-def evaluate(stamps_ns: Optional[np.ndarray], poses: np.ndarray,
-             gt_stamps_ns: Optional[np.ndarray], gt_poses: np.ndarray) -> dict:
+def evaluate(
+    stamps_ns: Optional[np.ndarray],
+    poses: np.ndarray,
+    gt_stamps_ns: Optional[np.ndarray],
+    gt_poses: np.ndarray,
+) -> dict:
     """APE / RPE as evo computes them and the KITTI devkit's errors, as one JSON-able dict:
     frames, associated_by, path_m, ape_m, rpe_m, rpe_deg (each {rmse, mean, median, std, min,
     max}), kitti ({translation_pct, rotation_deg_per_m, rotation_deg_per_100m, segments,
@@ -400,10 +448,18 @@ def evaluate(stamps_ns: Optional[np.ndarray], poses: np.ndarray,
     path_m = float(path_lengths_m(G)[-1])
     seg = min(KITTI_LENGTHS_M[0], path_m / 2)
     drift = segment_errors(E, G, [seg], 1)["t_err"] if seg > 0 else np.zeros(0)
-    out = {"frames": int(ei.size), "associated_by": by, "path_m": path_m, "ape_m": ape,
-           "rpe_m": _stats(rpe_m), "rpe_deg": _stats(rpe_deg), "kitti": kitti,
-           "ate_m": ape["rmse"], "drift_pct": float(100 * np.mean(drift)) if drift.size else None,
-           "drift_segment_m": float(seg)}
+    out = {
+        "frames": int(ei.size),
+        "associated_by": by,
+        "path_m": path_m,
+        "ape_m": ape,
+        "rpe_m": _stats(rpe_m),
+        "rpe_deg": _stats(rpe_deg),
+        "kitti": kitti,
+        "ate_m": ape["rmse"],
+        "drift_pct": float(100 * np.mean(drift)) if drift.size else None,
+        "drift_segment_m": float(seg),
+    }
     if note:
         out["kitti_note"] = note
     return out
@@ -412,27 +468,33 @@ def evaluate(stamps_ns: Optional[np.ndarray], poses: np.ndarray,
 def accuracy_lines(acc: dict, against: str) -> list[str]:
     """What ``lidarnn odometry`` prints of ``evaluate``'s dict (no rich markup in it)."""
     a, t, r = acc["ape_m"], acc["rpe_m"], acc["rpe_deg"]
-    lines = [f"accuracy vs {against} ({acc['frames']} poses paired by {acc['associated_by']}, "
-             f"{acc['path_m']:.1f} m path):",
-             f"  APE (aligned SE(3)): rmse {a['rmse']:.3f} m, mean {a['mean']:.3f}, median "
-             f"{a['median']:.3f}, max {a['max']:.3f} m",
-             f"  RPE per frame: translation rmse {t['rmse'] * 1e3:.1f} mm (mean "
-             f"{t['mean'] * 1e3:.1f}, max {t['max'] * 1e3:.1f}), rotation rmse "
-             f"{r['rmse'] * 1e3:.0f} mdeg (mean {r['mean'] * 1e3:.0f}, max {r['max'] * 1e3:.0f})"]
+    lines = [
+        f"accuracy vs {against} ({acc['frames']} poses paired by {acc['associated_by']}, "
+        f"{acc['path_m']:.1f} m path):",
+        f"  APE (aligned SE(3)): rmse {a['rmse']:.3f} m, mean {a['mean']:.3f}, median "
+        f"{a['median']:.3f}, max {a['max']:.3f} m",
+        f"  RPE per frame: translation rmse {t['rmse'] * 1e3:.1f} mm (mean "
+        f"{t['mean'] * 1e3:.1f}, max {t['max'] * 1e3:.1f}), rotation rmse "
+        f"{r['rmse'] * 1e3:.0f} mdeg (mean {r['mean'] * 1e3:.0f}, max {r['max'] * 1e3:.0f})",
+    ]
     k = acc["kitti"]
     if k:
-        lines.append(f"  KITTI: translation {k['translation_pct']:.3f} %, rotation "
-                     f"{k['rotation_deg_per_100m']:.4f} deg/100 m ({k['segments']} segments "
-                     f"of 100-800 m)")
+        lines.append(
+            f"  KITTI: translation {k['translation_pct']:.3f} %, rotation "
+            f"{k['rotation_deg_per_100m']:.4f} deg/100 m ({k['segments']} segments "
+            f"of 100-800 m)"
+        )
     else:
         lines.append(f"  KITTI: none ({acc.get('kitti_note', '')})")
     if acc["drift_pct"] is not None:
-        lines.append(f"  drift {acc['drift_pct']:.2f} % over {acc['drift_segment_m']:.0f} m "
-                     f"segments")
+        lines.append(
+            f"  drift {acc['drift_pct']:.2f} % over {acc['drift_segment_m']:.0f} m segments"
+        )
     return lines
 
 
 # ---- results folder ---------------------------------------------------------------------------
+
 
 def results_name(source: str | os.PathLike) -> str:
     """A run's name from its input, as KISS-ICP names its result files: a file's stem
@@ -489,9 +551,15 @@ def _jsonable(v):
     return v
 
 
-def write_results(directory: str | os.PathLike, name: str, stamps_ns: np.ndarray,
-                  poses: np.ndarray, config: dict, summary: dict,
-                  gt: Optional[tuple[Optional[np.ndarray], np.ndarray]] = None) -> list[str]:
+def write_results(
+    directory: str | os.PathLike,
+    name: str,
+    stamps_ns: np.ndarray,
+    poses: np.ndarray,
+    config: dict,
+    summary: dict,
+    gt: Optional[tuple[Optional[np.ndarray], np.ndarray]] = None,
+) -> list[str]:
     """A results folder like KISS-ICP's: <name>_poses_tum.txt, <name>_poses_kitti.txt,
     <name>_poses.npy, <name>_stamps.txt (seconds, 9 decimals, one per line),
     <name>_config.yaml, <name>_summary.json; with ``gt`` (stamps or None, poses) also the ground
@@ -517,5 +585,6 @@ def write_results(directory: str | os.PathLike, name: str, stamps_ns: np.ndarray
         write_trajectory(path("_gt_poses_tum.txt"), stamps_ns[ei], gt[1][gi], "tum")
         write_trajectory(path("_gt_poses_kitti.txt"), stamps_ns[ei], gt[1][gi], "kitti")
     Path(path("_summary.json")).write_text(
-        json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
+        json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n"
+    )
     return written

@@ -64,8 +64,9 @@ def _header_lines(path: PathLike, blob: bytes, last_key: str, kind: str):
             return
 
 
-def _parse_ascii_rows(path: PathLike, text_rows: list[str], columns: list[tuple[str, np.dtype, int]],
-                      kind: str) -> list[np.ndarray]:
+def _parse_ascii_rows(
+    path: PathLike, text_rows: list[str], columns: list[tuple[str, np.dtype, int]], kind: str
+) -> list[np.ndarray]:
     """Rows of whitespace-separated values -> one array per (name, dtype, count) column."""
     width = sum(c for _, _, c in columns)
     for i, row in enumerate(text_rows):
@@ -75,18 +76,21 @@ def _parse_ascii_rows(path: PathLike, text_rows: list[str], columns: list[tuple[
     words = " ".join(text_rows).split()
     longest = max(map(len, words), default=0)
     if longest > _MAX_VALUE_CHARS:
-        raise ValueError(f"{path}: {kind} data holds a value of {longest} characters; a number "
-                         f"has at most {_MAX_VALUE_CHARS}")
+        raise ValueError(
+            f"{path}: {kind} data holds a value of {longest} characters; a number "
+            f"has at most {_MAX_VALUE_CHARS}"
+        )
     table = np.array(words, dtype=str).reshape(len(text_rows), width)
     out, col = [], 0
     for name, dtype, count in columns:
-        cells = table[:, col:col + count]
+        cells = table[:, col : col + count]
         col += count
         try:
             values = cells.astype(dtype)
         except (ValueError, OverflowError):
-            raise ValueError(f"{path}: {kind} field {name!r} has values that are not "
-                             f"{np.dtype(dtype).name}") from None
+            raise ValueError(
+                f"{path}: {kind} field {name!r} has values that are not {np.dtype(dtype).name}"
+            ) from None
         out.append(values[:, 0] if count == 1 else values)
     return out
 
@@ -112,8 +116,9 @@ def _check_fields(fields: Optional[Mapping], n: int, fmt: str) -> dict[str, np.n
         if values.dtype.newbyteorder("=") not in _PCD_CODE:  # the numpy ints, float32/64
             raise ValueError(f"{fmt} field {name!r} has unsupported dtype {values.dtype}")
         if values.ndim not in (1, 2) or values.shape[0] != n:
-            raise ValueError(f"{fmt} field {name!r} has shape {values.shape}, expected ({n},) "
-                             f"or ({n}, k)")
+            raise ValueError(
+                f"{fmt} field {name!r} has shape {values.shape}, expected ({n},) or ({n}, k)"
+            )
         out[name] = values
     return out
 
@@ -129,9 +134,18 @@ def _xyz_from(path: PathLike, data: dict[str, np.ndarray]) -> tuple[np.ndarray, 
 # ---------------------------------------------------------------------------------------------
 # PCD
 
-_PCD_TYPES = {("F", 4): np.float32, ("F", 8): np.float64,
-              ("U", 1): np.uint8, ("U", 2): np.uint16, ("U", 4): np.uint32, ("U", 8): np.uint64,
-              ("I", 1): np.int8, ("I", 2): np.int16, ("I", 4): np.int32, ("I", 8): np.int64}
+_PCD_TYPES = {
+    ("F", 4): np.float32,
+    ("F", 8): np.float64,
+    ("U", 1): np.uint8,
+    ("U", 2): np.uint16,
+    ("U", 4): np.uint32,
+    ("U", 8): np.uint64,
+    ("I", 1): np.int8,
+    ("I", 2): np.int16,
+    ("I", 4): np.int32,
+    ("I", 8): np.int64,
+}
 _PCD_CODE = {np.dtype(t): code for code, t in _PCD_TYPES.items()}
 
 
@@ -148,7 +162,7 @@ def _lzf_decompress(path: PathLike, src: bytes, out_len: int) -> bytes:
             length = ctrl + 1
             if i + length > n:
                 raise ValueError(f"{path}: binary_compressed data: literal run past the end")
-            out += src[i:i + length]
+            out += src[i : i + length]
             i += length
         else:
             length = ctrl >> 5
@@ -165,16 +179,18 @@ def _lzf_decompress(path: PathLike, src: bytes, out_len: int) -> bytes:
             if ref < 0:
                 raise ValueError(f"{path}: binary_compressed data: back reference before the start")
             if ref + length <= len(out):
-                out += out[ref:ref + length]
+                out += out[ref : ref + length]
             else:  # an overlapping copy repeats the period out[ref:] (byte by byte in liblzf)
                 period = out[ref:]
                 out += (period * (length // len(period) + 1))[:length]
         if len(out) > out_len:
-            raise ValueError(f"{path}: binary_compressed data inflates past the declared "
-                             f"{out_len} bytes")
+            raise ValueError(
+                f"{path}: binary_compressed data inflates past the declared {out_len} bytes"
+            )
     if len(out) != out_len:
-        raise ValueError(f"{path}: binary_compressed data inflates to {len(out)} bytes, header "
-                         f"says {out_len}")
+        raise ValueError(
+            f"{path}: binary_compressed data inflates to {len(out)} bytes, header says {out_len}"
+        )
     return bytes(out)
 
 
@@ -203,8 +219,9 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
         width, height = int(header["WIDTH"][0]), int(header["HEIGHT"][0])
         points = int(header["POINTS"][0]) if "POINTS" in header else width * height
     except (ValueError, IndexError):
-        raise ValueError(f"{path}: PCD header SIZE/COUNT/WIDTH/HEIGHT/POINTS must be "
-                         f"integers") from None
+        raise ValueError(
+            f"{path}: PCD header SIZE/COUNT/WIDTH/HEIGHT/POINTS must be integers"
+        ) from None
     if width < 0 or height < 0 or points != width * height:
         raise ValueError(f"{path}: PCD header POINTS {points} != WIDTH {width} x HEIGHT {height}")
     dtypes = []
@@ -232,8 +249,9 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
     if data_kind == "binary":
         need = points * record.itemsize
         if len(body) < need:
-            raise ValueError(f"{path}: PCD binary data truncated: {len(body)} bytes, {points} "
-                             f"points need {need}")
+            raise ValueError(
+                f"{path}: PCD binary data truncated: {len(body)} bytes, {points} points need {need}"
+            )
         rec = np.frombuffer(body, dtype=record, count=points)
         return {names[i]: _native(rec[f"f{i}"], counts[i]) for i in keep}
     if data_kind == "binary_compressed":
@@ -241,15 +259,21 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: PCD binary_compressed data has no size header")
         packed, unpacked = np.frombuffer(body[:8], dtype="<u4").tolist()
         if unpacked > MAX_ARRAY_BYTES:
-            raise ValueError(f"{path}: PCD binary_compressed declares {unpacked} bytes, over the "
-                             f"limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)")
+            raise ValueError(
+                f"{path}: PCD binary_compressed declares {unpacked} bytes, over the "
+                f"limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)"
+            )
         if unpacked != points * record.itemsize:
-            raise ValueError(f"{path}: PCD binary_compressed declares {unpacked} bytes, {points} "
-                             f"points need {points * record.itemsize}")
+            raise ValueError(
+                f"{path}: PCD binary_compressed declares {unpacked} bytes, {points} "
+                f"points need {points * record.itemsize}"
+            )
         if len(body) - 8 < packed:
-            raise ValueError(f"{path}: PCD binary_compressed data truncated: {len(body) - 8} "
-                             f"bytes, header says {packed}")
-        raw = _lzf_decompress(path, body[8:8 + packed], unpacked) if unpacked else b""
+            raise ValueError(
+                f"{path}: PCD binary_compressed data truncated: {len(body) - 8} "
+                f"bytes, header says {packed}"
+            )
+        raw = _lzf_decompress(path, body[8 : 8 + packed], unpacked) if unpacked else b""
         out, offset = {}, 0
         for i, (dt, c) in enumerate(zip(dtypes, counts)):  # column-major: field after field
             column = np.frombuffer(raw, dtype=dt, count=points * c, offset=offset)
@@ -266,8 +290,9 @@ def _native(values: np.ndarray, count: int) -> np.ndarray:
     return values[:, 0].copy() if count == 1 else values
 
 
-def write_pcd(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True,
-              comment: str = "") -> None:
+def write_pcd(
+    path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True, comment: str = ""
+) -> None:
     """Writes a PCD v0.7 cloud: x y z (F4, or F8 for float64 xyz) then ``fields`` in order, each
     (N,) or (N, k) (COUNT k) of a numpy integer or float dtype (bool as U1); e.g. intensity
     uint8 -> U 1, ring uint16 -> U 2, stamp uint64 -> U 8, t float64 -> F 8. ``comment``: one
@@ -282,11 +307,14 @@ def write_pcd(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: boo
         types.append(code)
         sizes.append(str(size))
         counts.append(str(1 if values.ndim == 1 else values.shape[1]))
-    header = ("# .PCD v0.7 - Point Cloud Data file format\n"
-              + (f"# {comment}\n" if comment else "") + "VERSION 0.7\n"
-              f"FIELDS {' '.join(names)}\nSIZE {' '.join(sizes)}\nTYPE {' '.join(types)}\n"
-              f"COUNT {' '.join(counts)}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
-              f"POINTS {n}\nDATA {'binary' if binary else 'ascii'}\n")
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\n"
+        + (f"# {comment}\n" if comment else "")
+        + "VERSION 0.7\n"
+        f"FIELDS {' '.join(names)}\nSIZE {' '.join(sizes)}\nTYPE {' '.join(types)}\n"
+        f"COUNT {' '.join(counts)}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
+        f"POINTS {n}\nDATA {'binary' if binary else 'ascii'}\n"
+    )
     with open(path, "wb") as f:
         f.write(header.encode("ascii"))
         if binary:
@@ -319,14 +347,34 @@ def _ascii_rows(columns: Mapping[str, np.ndarray]) -> str:
 # ---------------------------------------------------------------------------------------------
 # PLY
 
-_PLY_TYPES = {"char": np.int8, "int8": np.int8, "uchar": np.uint8, "uint8": np.uint8,
-              "short": np.int16, "int16": np.int16, "ushort": np.uint16, "uint16": np.uint16,
-              "int": np.int32, "int32": np.int32, "uint": np.uint32, "uint32": np.uint32,
-              "float": np.float32, "float32": np.float32, "double": np.float64,
-              "float64": np.float64}
-_PLY_NAME = {np.dtype(np.int8): "char", np.dtype(np.uint8): "uchar", np.dtype(np.int16): "short",
-             np.dtype(np.uint16): "ushort", np.dtype(np.int32): "int", np.dtype(np.uint32): "uint",
-             np.dtype(np.float32): "float", np.dtype(np.float64): "double"}
+_PLY_TYPES = {
+    "char": np.int8,
+    "int8": np.int8,
+    "uchar": np.uint8,
+    "uint8": np.uint8,
+    "short": np.int16,
+    "int16": np.int16,
+    "ushort": np.uint16,
+    "uint16": np.uint16,
+    "int": np.int32,
+    "int32": np.int32,
+    "uint": np.uint32,
+    "uint32": np.uint32,
+    "float": np.float32,
+    "float32": np.float32,
+    "double": np.float64,
+    "float64": np.float64,
+}
+_PLY_NAME = {
+    np.dtype(np.int8): "char",
+    np.dtype(np.uint8): "uchar",
+    np.dtype(np.int16): "short",
+    np.dtype(np.uint16): "ushort",
+    np.dtype(np.int32): "int",
+    np.dtype(np.uint32): "uint",
+    np.dtype(np.float32): "float",
+    np.dtype(np.float64): "double",
+}
 
 
 def read_ply(path: PathLike) -> dict[str, np.ndarray]:
@@ -348,15 +396,17 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
             try:
                 elements.append([words[1], int(words[2]), []])
             except ValueError:
-                raise ValueError(f"{path}: PLY element {words[1]!r} count {words[2]!r} is not an "
-                                 f"integer") from None
+                raise ValueError(
+                    f"{path}: PLY element {words[1]!r} count {words[2]!r} is not an integer"
+                ) from None
         elif words[0] == "property" and elements:
             if len(words) == 5 and words[1] == "list":
                 elements[-1][2].append((words[4], None))
             elif len(words) == 3:
                 if words[1] not in _PLY_TYPES:
-                    raise ValueError(f"{path}: PLY property {words[2]!r} has unknown type "
-                                     f"{words[1]!r}")
+                    raise ValueError(
+                        f"{path}: PLY property {words[2]!r} has unknown type {words[1]!r}"
+                    )
                 elements[-1][2].append((words[2], np.dtype(_PLY_TYPES[words[1]])))
             else:
                 raise ValueError(f"{path}: PLY header line {line!r} is malformed")
@@ -381,10 +431,11 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
         except UnicodeDecodeError:
             raise ValueError(f"{path}: PLY ascii data is not ascii text") from None
         first = sum(e[1] for e in elements[:at])  # one row per element instance
-        rows = rows[first:first + count]
+        rows = rows[first : first + count]
         if len(rows) != count:
-            raise ValueError(f"{path}: PLY ascii data truncated: {len(rows)} vertex rows, header "
-                             f"says {count}")
+            raise ValueError(
+                f"{path}: PLY ascii data truncated: {len(rows)} vertex rows, header says {count}"
+            )
         parsed = _parse_ascii_rows(path, rows, [(p, dt, 1) for p, dt in props], "PLY")
         return {p: values for (p, _), values in zip(props, parsed)}
 
@@ -392,36 +443,48 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
     offset = 0
     for name, n_items, element_props in elements[:at]:
         if any(dt is None for _, dt in element_props):
-            raise ValueError(f"{path}: PLY element {name!r} with list properties before the "
-                             f"vertices is not supported")
+            raise ValueError(
+                f"{path}: PLY element {name!r} with list properties before the "
+                f"vertices is not supported"
+            )
         offset += n_items * sum(dt.itemsize for _, dt in element_props)
     record = np.dtype([(p, dt.newbyteorder(order)) for p, dt in props])
     need = offset + count * record.itemsize
     if len(body) < need:
-        raise ValueError(f"{path}: PLY binary data truncated: {len(body)} bytes, {count} vertices "
-                         f"need {need}")
+        raise ValueError(
+            f"{path}: PLY binary data truncated: {len(body)} bytes, {count} vertices need {need}"
+        )
     rec = np.frombuffer(body, dtype=record, count=count, offset=offset)
     return {p: rec[p].astype(dt.newbyteorder("="), copy=True) for p, dt in props}
 
 
-def write_ply(path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True,
-              comment: str = "") -> None:
+def write_ply(
+    path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True, comment: str = ""
+) -> None:
     """Writes a PLY vertex cloud (binary_little_endian or ascii): x y z (float, or double for
     float64 xyz) then one scalar property per ``fields`` entry (N,); ``comment``: one more
     comment line."""
     xyz = _check_xyz(xyz)
     n = len(xyz)
     columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], **_check_fields(fields, n, "PLY")}
-    lines = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
-             "comment written by lidarnn"] + ([f"comment {comment}"] if comment else []) + [
-             f"element vertex {n}"]
+    lines = (
+        [
+            "ply",
+            f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
+            "comment written by lidarnn",
+        ]
+        + ([f"comment {comment}"] if comment else [])
+        + [f"element vertex {n}"]
+    )
     for name, values in columns.items():
         if values.ndim != 1:
             raise ValueError(f"PLY field {name!r} must be (N,): PLY properties are scalars")
         dtype = values.dtype.newbyteorder("=")
         if dtype not in _PLY_NAME:
-            raise ValueError(f"PLY field {name!r}: PLY has no {dtype} type (no 64-bit integers); "
-                             f"convert it first")
+            raise ValueError(
+                f"PLY field {name!r}: PLY has no {dtype} type (no 64-bit integers); "
+                f"convert it first"
+            )
         lines.append(f"property {_PLY_NAME[dtype]} {name}")
     lines.append("end_header")
     with open(path, "wb") as f:
@@ -441,8 +504,9 @@ def write_kitti_bin(path: PathLike, xyz, intensity) -> None:
     xyz = _check_xyz(xyz)
     intensity = np.asarray(intensity)
     if intensity.shape != (len(xyz),) or intensity.dtype.kind not in "fiub":
-        raise ValueError(f"intensity must be numeric ({len(xyz)},), got {intensity.dtype} "
-                         f"{intensity.shape}")
+        raise ValueError(
+            f"intensity must be numeric ({len(xyz)},), got {intensity.dtype} {intensity.shape}"
+        )
     np.column_stack([xyz, intensity]).astype("<f4").tofile(path)
 
 
@@ -451,8 +515,10 @@ def read_kitti_bin(path: PathLike) -> np.ndarray:
     with open(path, "rb") as fh:  # read straight into the array: no bytes copy (a 2 MB scan)
         size = os.fstat(fh.fileno()).st_size
         if size % 16:
-            raise ValueError(f"{path}: {size} bytes is not a whole number of KITTI points "
-                             f"(4 float32 = 16 bytes each)")
+            raise ValueError(
+                f"{path}: {size} bytes is not a whole number of KITTI points "
+                f"(4 float32 = 16 bytes each)"
+            )
         a = np.fromfile(fh, dtype="<f4", count=size // 4)
     if a.size * 4 != size:
         raise ValueError(f"{path}: read {a.size * 4} of its {size} bytes")
@@ -471,12 +537,15 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     A file over MAX_ARRAY_BYTES is refused before it is read."""
     suffix = Path(path).suffix.lower()
     if suffix not in (".pcd", ".ply", ".bin", ".npy", ".npz"):
-        raise ValueError(f"{path}: unknown point-cloud suffix {suffix!r} "
-                         f"(expected .pcd .ply .bin .npy .npz)")
+        raise ValueError(
+            f"{path}: unknown point-cloud suffix {suffix!r} (expected .pcd .ply .bin .npy .npz)"
+        )
     size = os.stat(path).st_size  # a missing file: the usual OSError
     if suffix != ".npz" and size > MAX_ARRAY_BYTES:  # npz members are checked one by one
-        raise ValueError(f"{path}: {size} bytes, over the limit of {MAX_ARRAY_BYTES} bytes a "
-                         f"point-cloud file may hold (lidarnn.formats.MAX_ARRAY_BYTES)")
+        raise ValueError(
+            f"{path}: {size} bytes, over the limit of {MAX_ARRAY_BYTES} bytes a "
+            f"point-cloud file may hold (lidarnn.formats.MAX_ARRAY_BYTES)"
+        )
     if suffix == ".pcd":
         return _xyz_from(path, read_pcd(path))
     if suffix == ".ply":
@@ -491,7 +560,9 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         try:
             a = np.load(path, allow_pickle=False)
         except _NUMPY_ERRORS as e:
-            raise ValueError(f"{path}: not a plain numpy array file ({type(e).__name__}: {e})") from None
+            raise ValueError(
+                f"{path}: not a plain numpy array file ({type(e).__name__}: {e})"
+            ) from None
         if a.ndim != 2 or a.shape[1] < 3 or a.dtype.kind not in "fiu":
             raise ValueError(f"{path}: expected a numeric (N, >=3) array, got {a.dtype} {a.shape}")
         fields = {}
@@ -503,8 +574,9 @@ def read_points(path: PathLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     if suffix == ".npz":
         with _Npz(path) as npz:
             return _points_npz(path, npz)
-    raise ValueError(f"{path}: unknown point-cloud suffix {suffix!r} "
-                     f"(expected .pcd .ply .bin .npy .npz)")
+    raise ValueError(
+        f"{path}: unknown point-cloud suffix {suffix!r} (expected .pcd .ply .bin .npy .npz)"
+    )
 
 
 def _points_npz(path: PathLike, npz: "_Npz") -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -519,8 +591,10 @@ def _points_npz(path: PathLike, npz: "_Npz") -> tuple[np.ndarray, dict[str, np.n
     for key in others:
         member_shape, _ = npz.shape(key)
         if len(member_shape) == 0 or member_shape[0] != shape[0]:
-            raise ValueError(f"{path}: array {key!r} has shape {member_shape}, not one value "
-                             f"per point ({shape[0]})")
+            raise ValueError(
+                f"{path}: array {key!r} has shape {member_shape}, not one value "
+                f"per point ({shape[0]})"
+            )
     return npz["xyz"].astype(np.float32), {k: npz[k] for k in others}
 
 
@@ -533,17 +607,23 @@ _GRIDS = ("xyz", "valid", "intensity", "stamp_ns")
 _OPTIONAL = ("raw_distance", "azimuth_cdeg", "channel_of_ring", "vertical_deg", "horizontal_deg")
 
 
-def frame_to_fields(frame: Frame, organized: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def frame_to_fields(
+    frame: Frame, organized: bool = False
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """xyz float32 (N, 3) and fields intensity (uint8), ring, column (uint16), stamp_ns (int64)
     of the valid points in storage order (ring, then column); ``organized``: every cell, row-major
     (N = rings * columns), NaN xyz where invalid."""
+
     def pick(grid: np.ndarray) -> np.ndarray:
         cells = grid.reshape(-1, *grid.shape[2:]) if organized else grid[frame.valid]
         return np.ascontiguousarray(cells)
 
-    fields = {"intensity": pick(frame.intensity).astype(np.uint8, copy=False),
-              "ring": pick(frame.ring), "column": pick(frame.column),
-              "stamp_ns": pick(frame.stamp_ns).astype(np.int64, copy=False)}
+    fields = {
+        "intensity": pick(frame.intensity).astype(np.uint8, copy=False),
+        "ring": pick(frame.ring),
+        "column": pick(frame.column),
+        "stamp_ns": pick(frame.stamp_ns).astype(np.int64, copy=False),
+    }
     return pick(frame.xyz).astype(np.float32, copy=False), fields
 
 
@@ -582,8 +662,10 @@ _GRID_COMMENT = "lidarnn grid"
 def grid_comment_of(frame: Frame) -> str:
     """The header comment a frame's PCD/PLY carries: its grid, so that reading the ring and
     column fields back gives the same rings x columns (the last columns may hold no point)."""
-    return (f"{_GRID_COMMENT} rings={frame.rings} columns={frame.columns} "
-            f"split_deg={frame.split_deg:.9g}")
+    return (
+        f"{_GRID_COMMENT} rings={frame.rings} columns={frame.columns} "
+        f"split_deg={frame.split_deg:.9g}"
+    )
 
 
 def read_grid_comment(path: PathLike) -> Optional[dict]:
@@ -596,13 +678,16 @@ def read_grid_comment(path: PathLike) -> Optional[dict]:
     for raw in head.split(b"\n")[:40]:
         line = raw.decode("ascii", "replace").strip().lstrip("#").strip()
         if line.startswith("comment "):
-            line = line[len("comment "):]
+            line = line[len("comment ") :]
         if not line.startswith(_GRID_COMMENT + " "):
             continue
         try:
-            values = dict(w.split("=", 1) for w in line[len(_GRID_COMMENT):].split())
-            return {"rings": int(values["rings"]), "columns": int(values["columns"]),
-                    "split_deg": float(values.get("split_deg", 0.0))}
+            values = dict(w.split("=", 1) for w in line[len(_GRID_COMMENT) :].split())
+            return {
+                "rings": int(values["rings"]),
+                "columns": int(values["columns"]),
+                "split_deg": float(values.get("split_deg", 0.0)),
+            }
         except (ValueError, KeyError):
             return None
     return None
@@ -610,8 +695,13 @@ def read_grid_comment(path: PathLike) -> Optional[dict]:
 
 def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
     out = {prefix + name: np.asarray(getattr(frame, name)) for name in _GRIDS}
-    out.update({prefix + name: np.asarray(getattr(frame, name)) for name in _OPTIONAL
-                if getattr(frame, name) is not None})
+    out.update(
+        {
+            prefix + name: np.asarray(getattr(frame, name))
+            for name in _OPTIONAL
+            if getattr(frame, name) is not None
+        }
+    )
 
     def plain(o):
         if isinstance(o, np.generic):
@@ -626,11 +716,16 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
             calibration_scalars[key] = value
     if frame.calibration is not None:
         out[prefix + "calibration"] = np.array(json.dumps(calibration_scalars, default=plain))
-    out.update({prefix + "sensor": np.array(frame.sensor), prefix + "index": np.array(frame.index),
-                prefix + "stamp_source": np.array(frame.stamp_source),
-                prefix + "split_deg": np.array(frame.split_deg),
-                prefix + "column_step_deg": np.array(frame.column_step_deg),
-                prefix + "meta": np.array(json.dumps(frame.meta, default=plain))})
+    out.update(
+        {
+            prefix + "sensor": np.array(frame.sensor),
+            prefix + "index": np.array(frame.index),
+            prefix + "stamp_source": np.array(frame.stamp_source),
+            prefix + "split_deg": np.array(frame.split_deg),
+            prefix + "column_step_deg": np.array(frame.column_step_deg),
+            prefix + "meta": np.array(json.dumps(frame.meta, default=plain)),
+        }
+    )
     if not prefix.endswith("second_"):
         if not prefix:
             out[_FRAME_KEY] = np.array(_FRAME_VERSION)
@@ -660,8 +755,10 @@ class _Npz:
                 raise ValueError(f"{path}: holds a single array, not an npz archive")
         try:
             self._zip = zipfile.ZipFile(path)
-            self._entries = {(i.filename[:-4] if i.filename.endswith(".npy") else i.filename): i
-                             for i in self._zip.infolist()}
+            self._entries = {
+                (i.filename[:-4] if i.filename.endswith(".npy") else i.filename): i
+                for i in self._zip.infolist()
+            }
         except _NUMPY_ERRORS as e:
             raise ValueError(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
         self._headers: dict[str, tuple] = {}
@@ -689,19 +786,24 @@ class _Npz:
         try:
             with self._zip.open(self._entries[key]) as fp:
                 magic = fp.read(8)
-                read = {b"\x93NUMPY\x01\x00": np.lib.format.read_array_header_1_0,
-                        b"\x93NUMPY\x02\x00": np.lib.format.read_array_header_2_0}.get(magic)
+                read = {
+                    b"\x93NUMPY\x01\x00": np.lib.format.read_array_header_1_0,
+                    b"\x93NUMPY\x02\x00": np.lib.format.read_array_header_2_0,
+                }.get(magic)
                 if read is not None:
                     shape, _, dtype = read(fp)
                     header = (tuple(shape), dtype, fp.tell())
         except _NUMPY_ERRORS as e:  # a cut or corrupt member, an unknown zip version
-            raise ValueError(f"{self.path}: npz member {key!r} unreadable "
-                             f"({type(e).__name__}: {e})") from None
+            raise ValueError(
+                f"{self.path}: npz member {key!r} unreadable ({type(e).__name__}: {e})"
+            ) from None
         if not magic.startswith(b"\x93NUMPY"):
             raise ValueError(f"{self.path}: npz member {key!r} is not a numpy array")
         if header is None:
-            raise ValueError(f"{self.path}: npz member {key!r}: .npy version {tuple(magic[6:])} "
-                             f"is not read (1.0 and 2.0 are)")
+            raise ValueError(
+                f"{self.path}: npz member {key!r}: .npy version {tuple(magic[6:])} "
+                f"is not read (1.0 and 2.0 are)"
+            )
         shape, dtype, offset = header
         nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
         self._headers[key] = (shape, dtype, nbytes, offset)
@@ -716,17 +818,23 @@ class _Npz:
         shape, dtype, nbytes, offset = self._header(key)
         entry = self._entries[key]
         if nbytes > entry.file_size - offset:
-            raise ValueError(f"{self.path}: npz member {key!r} declares {nbytes} bytes of "
-                             f"{dtype} {shape}, its zip entry holds {entry.file_size - offset}")
+            raise ValueError(
+                f"{self.path}: npz member {key!r} declares {nbytes} bytes of "
+                f"{dtype} {shape}, its zip entry holds {entry.file_size - offset}"
+            )
         if nbytes > self._left:
-            raise ValueError(f"{self.path}: npz member {key!r} declares {nbytes} bytes; with the "
-                             f"members read before it that exceeds the limit of "
-                             f"{MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)")
+            raise ValueError(
+                f"{self.path}: npz member {key!r} declares {nbytes} bytes; with the "
+                f"members read before it that exceeds the limit of "
+                f"{MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)"
+            )
         try:
             with self._zip.open(entry) as fp:
                 array = np.lib.format.read_array(fp, allow_pickle=False)
         except _NUMPY_ERRORS as e:  # a truncated member, or object arrays (pickles are refused)
-            raise ValueError(f"{self.path}: npz member unreadable ({type(e).__name__}: {e})") from None
+            raise ValueError(
+                f"{self.path}: npz member unreadable ({type(e).__name__}: {e})"
+            ) from None
         self._left -= nbytes
         return array
 
@@ -736,8 +844,10 @@ class _Npz:
 
 def _frame_from_arrays(path: PathLike, a: _Npz, prefix: str = "") -> Frame:
     if prefix == "" and int(a[_FRAME_KEY]) != _FRAME_VERSION:
-        raise ValueError(f"{path}: lidarnn frame npz version {int(a[_FRAME_KEY])}, this reader "
-                         f"knows {_FRAME_VERSION}")
+        raise ValueError(
+            f"{path}: lidarnn frame npz version {int(a[_FRAME_KEY])}, this reader "
+            f"knows {_FRAME_VERSION}"
+        )
     missing = [k for k in _GRIDS + ("sensor", "index", "meta") if prefix + k not in a]
     if missing:
         raise ValueError(f"{path}: frame npz lacks {', '.join(prefix + k for k in missing)}")
@@ -746,18 +856,21 @@ def _frame_from_arrays(path: PathLike, a: _Npz, prefix: str = "") -> Frame:
         if prefix + "calibration" in a:
             calibration = json.loads(str(a[prefix + "calibration"]))
             tag = prefix + "calibration."
-            calibration.update({k[len(tag):]: a[k] for k in a.keys() if k.startswith(tag)})
+            calibration.update({k[len(tag) :]: a[k] for k in a.keys() if k.startswith(tag)})
         frame = Frame(
             xyz=a[prefix + "xyz"].astype(np.float32, copy=False),
             valid=a[prefix + "valid"].astype(bool, copy=False),
             intensity=a[prefix + "intensity"].astype(np.uint8, copy=False),
             stamp_ns=a[prefix + "stamp_ns"].astype(np.int64, copy=False),
-            sensor=str(a[prefix + "sensor"]), index=int(a[prefix + "index"]),
+            sensor=str(a[prefix + "sensor"]),
+            index=int(a[prefix + "index"]),
             stamp_source=str(a.get(prefix + "stamp_source", "none")),
             split_deg=float(a.get(prefix + "split_deg", 0.0)),
             column_step_deg=float(a.get(prefix + "column_step_deg", 0.0)),
-            meta=json.loads(str(a[prefix + "meta"])), calibration=calibration,
-            **{k: a[prefix + k] for k in _OPTIONAL if prefix + k in a})
+            meta=json.loads(str(a[prefix + "meta"])),
+            calibration=calibration,
+            **{k: a[prefix + k] for k in _OPTIONAL if prefix + k in a},
+        )
     except (ValueError, TypeError) as e:
         raise ValueError(f"{path}: frame npz is inconsistent ({e})") from None
     if not prefix.endswith("second_") and prefix + "second_xyz" in a:
@@ -793,7 +906,11 @@ def read_archive(path: PathLike) -> list[Frame]:
         if _ARCHIVE_KEY not in arrays:
             raise ValueError(f"{path}: not a lidarnn frame archive (no {_ARCHIVE_KEY!r} entry)")
         if int(arrays[_FRAME_KEY]) != _FRAME_VERSION:
-            raise ValueError(f"{path}: archive version {int(arrays[_FRAME_KEY])}, this reader "
-                             f"knows {_FRAME_VERSION}")
-        return [_frame_from_arrays(path, arrays, f"frame{i:06d}/")
-                for i in range(int(arrays[_ARCHIVE_KEY]))]
+            raise ValueError(
+                f"{path}: archive version {int(arrays[_FRAME_KEY])}, this reader "
+                f"knows {_FRAME_VERSION}"
+            )
+        return [
+            _frame_from_arrays(path, arrays, f"frame{i:06d}/")
+            for i in range(int(arrays[_ARCHIVE_KEY]))
+        ]

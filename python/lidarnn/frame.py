@@ -67,22 +67,28 @@ class Frame:
         """lidarnn.Error (a ValueError) unless the arrays form one rings x columns grid."""
         valid = np.asarray(self.valid)
         if valid.ndim != 2:
-            raise _core.Error(f"valid must be (rings, columns), got shape {valid.shape}: an organized "
-                              "frame is a grid; lidarnn.organize() makes one from an (N, 3) cloud")
+            raise _core.Error(
+                f"valid must be (rings, columns), got shape {valid.shape}: an organized "
+                "frame is a grid; lidarnn.organize() makes one from an (N, 3) cloud"
+            )
         r, c = valid.shape
         for name, want in (("xyz", (r, c, 3)), ("intensity", (r, c)), ("stamp_ns", (r, c))):
             got = np.shape(getattr(self, name))
             if got != want:
-                raise _core.Error(f"{name} has shape {got}, expected {want} (rings, columns"
-                                  f"{', 3' if name == 'xyz' else ''})")
+                raise _core.Error(
+                    f"{name} has shape {got}, expected {want} (rings, columns"
+                    f"{', 3' if name == 'xyz' else ''})"
+                )
 
     def grid_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(xyz float32, valid uint8, stamp_ns int64), C-contiguous, as the core takes them;
         the shapes are checked again (arrays may have been replaced since construction)."""
         self._check_shapes()
-        return (np.ascontiguousarray(self.xyz, dtype=np.float32),
-                np.ascontiguousarray(self.valid, dtype=np.uint8),
-                np.ascontiguousarray(self.stamp_ns, dtype=np.int64))
+        return (
+            np.ascontiguousarray(self.xyz, dtype=np.float32),
+            np.ascontiguousarray(self.valid, dtype=np.uint8),
+            np.ascontiguousarray(self.stamp_ns, dtype=np.int64),
+        )
 
     @property
     def rings(self) -> int:
@@ -122,5 +128,7 @@ class Frame:
 
     def __repr__(self) -> str:
         dual = ", dual" if self.second is not None else ""
-        return (f"Frame(sensor={self.sensor!r}, index={self.index}, shape={self.shape}, "
-                f"valid={self.num_valid}{dual})")
+        return (
+            f"Frame(sensor={self.sensor!r}, index={self.index}, shape={self.shape}, "
+            f"valid={self.num_valid}{dual})"
+        )

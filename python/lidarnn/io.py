@@ -40,13 +40,24 @@ def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
     cal = d["calibration"]
     ch = np.asarray(d["channel_of_ring"], dtype=np.uint8)
     return Frame(
-        xyz=g["xyz"], valid=g["valid"].view(bool), intensity=g["intensity"],
-        stamp_ns=g["stamp_ns"], sensor=d["sensor"], index=d["index"], second=second,
-        raw_distance=g["raw_distance"], azimuth_cdeg=g["azimuth_cdeg"], channel_of_ring=ch,
+        xyz=g["xyz"],
+        valid=g["valid"].view(bool),
+        intensity=g["intensity"],
+        stamp_ns=g["stamp_ns"],
+        sensor=d["sensor"],
+        index=d["index"],
+        second=second,
+        raw_distance=g["raw_distance"],
+        azimuth_cdeg=g["azimuth_cdeg"],
+        channel_of_ring=ch,
         vertical_deg=np.asarray(cal["vertical_deg"])[ch],
-        horizontal_deg=np.asarray(cal["horizontal_deg"])[ch], calibration=cal,
-        stamp_source=d["stamp_source"], split_deg=d["split_deg"],
-        column_step_deg=d["column_step_deg"], meta=dict(d["meta"]))
+        horizontal_deg=np.asarray(cal["horizontal_deg"])[ch],
+        calibration=cal,
+        stamp_source=d["stamp_source"],
+        split_deg=d["split_deg"],
+        column_step_deg=d["column_step_deg"],
+        meta=dict(d["meta"]),
+    )
 
 
 def _to_frame(d: dict) -> Frame:
@@ -63,12 +74,15 @@ class Stream:
             raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
         self.source = os.fspath(source)
         from . import bag
+
         self._bag = None
         if bag.is_bag(self.source):
-            self._bag = bag.Bag(self.source, options.pop("msg_dir", None),
-                                options.pop("topic", None))
-            self._reader = _core.Reader.fed(iter(self._bag), {"sensor": sensor, **options},
-                                            self._bag.describe())
+            self._bag = bag.Bag(
+                self.source, options.pop("msg_dir", None), options.pop("topic", None)
+            )
+            self._reader = _core.Reader.fed(
+                iter(self._bag), {"sensor": sensor, **options}, self._bag.describe()
+            )
         else:
             for k in ("msg_dir", "topic"):
                 if k in options:
@@ -89,8 +103,9 @@ class Stream:
         if self._bag is not None:  # what the bag reader counted before the packets
             st["bag_bad_messages"] = self._bag.counters["bag_bad_messages"]
             st["malformed"] = st.get("malformed", 0) + self._bag.counters["bag_bad_messages"]
-            st["truncated_file"] = max(st.get("truncated_file", 0),
-                                       self._bag.counters["truncated_file"])
+            st["truncated_file"] = max(
+                st.get("truncated_file", 0), self._bag.counters["truncated_file"]
+            )
         return st
 
     def info(self) -> dict:
@@ -120,24 +135,30 @@ def open(source: str | os.PathLike, sensor: str = "auto", **options):  # noqa: A
     if kind == "packets":
         return Stream(source, sensor, **options)
     from .sequence import OPTIONS as CLOUD_OPTIONS, CloudStream
+
     if sensor not in ("auto", "organized"):
-        raise TypeError(f"sensor={sensor!r} applies to packet captures; {os.fspath(source)} "
-                        f"holds point clouds")
+        raise TypeError(
+            f"sensor={sensor!r} applies to packet captures; {os.fspath(source)} holds point clouds"
+        )
     wrong = set(options) - set(CLOUD_OPTIONS)
     if wrong:
-        raise TypeError(f"option(s) {sorted(wrong)} apply to packet captures, not to point-cloud "
-                        f"sequences; these take {sorted(CLOUD_OPTIONS)}")
+        raise TypeError(
+            f"option(s) {sorted(wrong)} apply to packet captures, not to point-cloud "
+            f"sequences; these take {sorted(CLOUD_OPTIONS)}"
+        )
     return CloudStream(source, bag=kind == "cloud_bag", **options)
 
 
 def source_kind(source, topic: Optional[str] = None) -> str:
-    """"packets" (pcap, packet bag, raw payloads, UDP), "cloud_bag" (a ROS 2 bag of
+    """ "packets" (pcap, packet bag, raw payloads, UDP), "cloud_bag" (a ROS 2 bag of
     PointCloud2: the topic named, else when it has no packet topic) or "clouds" (scan files)."""
     from . import bag
     from .sequence import is_sequence
+
     text = os.fspath(source)
     if bag.is_bag(text):
         from .pointcloud2 import POINTCLOUD2, bag_topics
+
         topics = bag_topics(text)  # the bag opened once to list them
         clouds = {name for name, msgtype, _ in topics if msgtype == POINTCLOUD2}
         if topic is not None:
@@ -180,7 +201,9 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "points_per_frame_median": float(np.median(points_per_frame)) if frames else 0.0,
         "rpm": inf.get("rpm"),
         "return_mode": inf.get("return_mode"),
-        "columns": int(round(360.0 / inf["column_step_deg"])) if inf.get("column_step_deg") else None,
+        "columns": int(round(360.0 / inf["column_step_deg"]))
+        if inf.get("column_step_deg")
+        else None,
         "calibration": (inf.get("calibration") or {}).get("source"),
         "stamp_source": stamp_source,
         "malformed": st.get("malformed", 0),
@@ -195,29 +218,57 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
 def _sequence_info(stream) -> dict:
     """info() of a point-cloud sequence: the grid, points placed and dropped, stamps."""
     from .sequence import dropped_fraction
+
     points = [f.num_valid for f in stream]
     st = stream.stats()
     inf = stream.info()
     return {
-        "source": stream.source, "describe": stream.describe(), "sensor": "organized",
-        "frames": st["frames"], "complete_frames": st["frames"], "points": st["points"],
+        "source": stream.source,
+        "describe": stream.describe(),
+        "sensor": "organized",
+        "frames": st["frames"],
+        "complete_frames": st["frames"],
+        "points": st["points"],
         "points_per_frame_median": float(np.median(points)) if points else 0.0,
-        "points_dropped": st["points_dropped"], "points_invalid": st["points_invalid"],
+        "points_dropped": st["points_dropped"],
+        "points_invalid": st["points_invalid"],
         "dropped_fraction": dropped_fraction(st),
-        "rings": inf.get("rings"), "columns": inf.get("columns"),
-        "ring_source": inf.get("ring_source"), "vertical_deg": inf.get("vertical_deg"),
-        "stamp_source": inf.get("stamp_source"), "period_s": inf.get("period_s"),
-        "malformed": st["malformed"], "notes": inf.get("notes", []),
-        "problems": list(stream.problems)[:20], "truncation": inf.get("truncation") or None,
-        "warnings": {k: st[k] for k in ("bad_clouds", "bag_bad_messages", "frames_over_dropped",
-                                        "truncated_file") if st.get(k)},
+        "rings": inf.get("rings"),
+        "columns": inf.get("columns"),
+        "ring_source": inf.get("ring_source"),
+        "vertical_deg": inf.get("vertical_deg"),
+        "stamp_source": inf.get("stamp_source"),
+        "period_s": inf.get("period_s"),
+        "malformed": st["malformed"],
+        "notes": inf.get("notes", []),
+        "problems": list(stream.problems)[:20],
+        "truncation": inf.get("truncation") or None,
+        "warnings": {
+            k: st[k]
+            for k in ("bad_clouds", "bag_bad_messages", "frames_over_dropped", "truncated_file")
+            if st.get(k)
+        },
         "counters": st,
     }
 
 
-_PLAIN_COUNTERS = {"packets", "data_packets", "info_packets", "records", "frames", "points",
-                   "foreign", "malformed", "non_udp", "dropped", "complete_frames", "gap_firings", "column_collisions",
-                   "ip_fragments", "truncated_records"}
+_PLAIN_COUNTERS = {
+    "packets",
+    "data_packets",
+    "info_packets",
+    "records",
+    "frames",
+    "points",
+    "foreign",
+    "malformed",
+    "non_udp",
+    "dropped",
+    "complete_frames",
+    "gap_firings",
+    "column_collisions",
+    "ip_fragments",
+    "truncated_records",
+}
 
 
 def free_port_offset(seed: int = 7, data_port: int = 6699, info_port: int = 7788) -> int:
@@ -226,6 +277,7 @@ def free_port_offset(seed: int = 7, data_port: int = 6699, info_port: int = 7788
     when 50 tries find none."""
     import random
     import socket
+
     rng = random.Random(seed)
     for _ in range(50):
         off = rng.randrange(20000, 40000)

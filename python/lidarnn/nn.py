@@ -73,10 +73,17 @@ class NearestNeighbors:
             ICP series), hence off by default. Answers do not depend on it.
     """
 
-    def __init__(self, bases: Sequence[Frame], poses: Optional[Sequence] = None,
-                 method: str = "exact", max_distance: Optional[float] = None,
-                 nnt: Optional[float] = None, lookahead: int = 50, threads: int = 1,
-                 carry_margin_m: float = 0.0):
+    def __init__(
+        self,
+        bases: Sequence[Frame],
+        poses: Optional[Sequence] = None,
+        method: str = "exact",
+        max_distance: Optional[float] = None,
+        nnt: Optional[float] = None,
+        lookahead: int = 50,
+        threads: int = 1,
+        carry_margin_m: float = 0.0,
+    ):
         if method not in METHODS:
             raise _core.Error(f"unknown method {method!r}; known: {', '.join(METHODS)}")
         bases = list(bases)
@@ -90,7 +97,9 @@ class NearestNeighbors:
         self.method = method
         self.carry_margin_m = real("carry_margin_m", carry_margin_m)
         self.shapes = [b.shape for b in bases]
-        self.max_distance_m = float("inf") if max_distance is None else real("max_distance", max_distance)
+        self.max_distance_m = (
+            float("inf") if max_distance is None else real("max_distance", max_distance)
+        )
         self.nnt_m = 0.0 if nnt is None else real("nnt", nnt)
         self.lookahead = integer("lookahead", lookahead, 0)
         self.threads = integer("threads", threads, 1)

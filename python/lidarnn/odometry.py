@@ -17,38 +17,47 @@ from .frame import Frame
 
 #: Options ``Odometry`` accepts, with their defaults (cpp/lidarnn/odometry/odometry.hpp).
 DEFAULTS = {
-    "engine": "exact",              # NN engine: exact | paper | kdtree | brute
-    "combined_engine": True,        # one engine over all bases (else one per base, merged)
-    "cache_bytes": 2 << 30,         # frame cache budget (the paper's 2 GiB DDR3)
-    "max_bases": 5,                 # base frames searched (n of the paper)
-    "metric": "point_to_plane",     # or point_to_point
-    "kernel": "geman_mcclure",      # robust kernel: none | huber | cauchy | geman_mcclure
+    "engine": "exact",  # NN engine: exact | paper | kdtree | brute
+    "combined_engine": True,  # one engine over all bases (else one per base, merged)
+    "cache_bytes": 2 << 30,  # frame cache budget (the paper's 2 GiB DDR3)
+    "max_bases": 5,  # base frames searched (n of the paper)
+    "metric": "point_to_plane",  # or point_to_point
+    "kernel": "geman_mcclure",  # robust kernel: none | huber | cauchy | geman_mcclure
     "kernel_scale_m": 0.2,
-    "max_correspondence_m": 1.0,    # NN cut-off: farther pairs are not used
+    "max_correspondence_m": 1.0,  # NN cut-off: farther pairs are not used
     "max_iterations": 30,
     "converged_rotation_rad": 1e-4,
     "converged_translation_m": 1e-4,
     "min_correspondences": 20,
-    "threads": 1,                   # NN search threads
-    "nnt_m": 0.2,                   # paper engine: early-stop threshold (NNT)
-    "lookahead": 50,                # paper engine: candidates checked after an NNT hit
-    "voxel_m": 1.0,                 # query subsampling (0: every point)
-    "base_voxel_m": 0.2,            # base thinning: one searched point per voxel (0: all)
+    "threads": 1,  # NN search threads
+    "nnt_m": 0.2,  # paper engine: early-stop threshold (NNT)
+    "lookahead": 50,  # paper engine: candidates checked after an NNT hit
+    "voxel_m": 1.0,  # query subsampling (0: every point)
+    "base_voxel_m": 0.2,  # base thinning: one searched point per voxel (0: all)
     "min_range_m": 0.0,
     "max_range_m": 1e9,
-    "deskew": True,                 # undo motion within the sweep (per-point stamps)
-    "initial_threshold_m": 4.0,     # first coarse cut-off, before prediction errors are known
-    "coarse_stride": 1,             # coarse stages match every n-th query (faster first frames, riskier)
+    "deskew": True,  # undo motion within the sweep (per-point stamps)
+    "initial_threshold_m": 4.0,  # first coarse cut-off, before prediction errors are known
+    "coarse_stride": 1,  # coarse stages match every n-th query (faster first frames, riskier)
     "first_prediction_trial": True,  # 3rd frame: the fine stage alone first, kept if near the prediction
-    "ref_range_m": 20.0,            # a rotation error counts as the shift it causes this far
+    "ref_range_m": 20.0,  # a rotation error counts as the shift it causes this far
     "base_min_translation_m": 1.0,  # a frame becomes a base after this much motion ...
-    "base_min_rotation_deg": 5.0,   # ... or this much rotation since the newest base,
+    "base_min_rotation_deg": 5.0,  # ... or this much rotation since the newest base,
     "base_min_inlier_fraction": 0.2,  # if its match used at least this share of its queries
-    "include_incomplete": False,    # register partial revolutions too (else skipped, flagged)
+    "include_incomplete": False,  # register partial revolutions too (else skipped, flagged)
 }
 
-STAGES = ("decode", "convert", "cache", "deskew", "subsample", "transform", "search", "solve",
-          "build")
+STAGES = (
+    "decode",
+    "convert",
+    "cache",
+    "deskew",
+    "subsample",
+    "transform",
+    "search",
+    "solve",
+    "build",
+)
 
 
 @dataclass
@@ -58,9 +67,9 @@ class FrameResult:
     frame_index: int
     stamp_ns: int
     T_world_sensor: np.ndarray
-    ok: bool                 # False: flagged (see flag); the pose is the prediction
+    ok: bool  # False: flagged (see flag); the pose is the prediction
     flag: str
-    base: bool               # kept as a base frame
+    base: bool  # kept as a base frame
     iterations: int
     converged: bool
     queries: int
@@ -76,18 +85,29 @@ def reproject(frame: Frame, like: Frame) -> Frame:
     """``frame``'s valid points (with their intensity and stamps) projected onto ``like``'s grid:
     its rows' vertical angles, columns and split."""
     from .organize import organize
+
     angles = np.unique(np.asarray(like.vertical_deg, dtype=np.float64))
     if angles.size != like.rings:
-        raise _core.Error(f"frame {frame.index}: its {frame.shape} grid differs from the first "
-                          f"frame's {like.shape}, whose rows have no distinct vertical angles to "
-                          f"project onto")
+        raise _core.Error(
+            f"frame {frame.index}: its {frame.shape} grid differs from the first "
+            f"frame's {like.shape}, whose rows have no distinct vertical angles to "
+            f"project onto"
+        )
     v = frame.valid
-    out = organize(frame.xyz[v], vertical_angles_deg=angles, columns=like.columns,
-                   split_deg=like.split_deg, intensity=frame.intensity[v],
-                   stamp_ns=frame.stamp_ns[v].astype(np.int64))
+    out = organize(
+        frame.xyz[v],
+        vertical_angles_deg=angles,
+        columns=like.columns,
+        split_deg=like.split_deg,
+        intensity=frame.intensity[v],
+        stamp_ns=frame.stamp_ns[v].astype(np.int64),
+    )
     out.index, out.sensor, out.stamp_source = frame.index, frame.sensor, frame.stamp_source
-    out.meta = {**(frame.meta or {}), "reprojected_from": list(frame.shape),
-                "reprojection_dropped": out.meta["collisions"] + out.meta["dropped"]}
+    out.meta = {
+        **(frame.meta or {}),
+        "reprojected_from": list(frame.shape),
+        "reprojection_dropped": out.meta["collisions"] + out.meta["dropped"],
+    }
     return out
 
 
@@ -125,8 +145,10 @@ class Odometry:
     def __init__(self, **config):
         unknown = set(config) - set(DEFAULTS) - {"T_world_first"}
         if unknown:
-            raise TypeError(f"unknown odometry option(s): {', '.join(sorted(unknown))}; "
-                            f"known: {', '.join(DEFAULTS)}, T_world_first")
+            raise TypeError(
+                f"unknown odometry option(s): {', '.join(sorted(unknown))}; "
+                f"known: {', '.join(DEFAULTS)}, T_world_first"
+            )
         self.config = {**DEFAULTS, **config}
         core_cfg = dict(self.config)
         if core_cfg.get("T_world_first") is not None:
@@ -151,7 +173,9 @@ class Odometry:
         if T_guess is not None:
             guess = np.ascontiguousarray(T_guess, dtype=np.float64)
             if guess.shape != (4, 4):
-                raise _core.Error(f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}")
+                raise _core.Error(
+                    f"T_guess must be a 4 x 4 matrix T_world_sensor, got shape {guess.shape}"
+                )
         xyz, valid, stamps = frame.grid_arrays()  # shapes checked before anything else
         reprojected = False
         if self._grid is None and frame.num_valid:

@@ -26,9 +26,15 @@ MAX_CELLS = _core.organize_max_cells
 INTENSITY_FIELDS = ("intensity", "scalar_intensity", "reflectance", "reflectivity", "i")
 
 
-def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
-             rings: Optional[int] = None, split_deg: float = 0.0, intensity=None,
-             stamp_ns=None) -> Frame:
+def organize(
+    points,
+    vertical_angles_deg=None,
+    columns: Optional[int] = None,
+    rings: Optional[int] = None,
+    split_deg: float = 0.0,
+    intensity=None,
+    stamp_ns=None,
+) -> Frame:
     """Projects a cloud onto a rings x columns :class:`Frame` (sensor "organized").
 
     Args:
@@ -54,15 +60,21 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
             intensity = next((fields[k] for k in INTENSITY_FIELDS if k in fields), None)
         if stamp_ns is None:
             stamp_ns = fields.get("stamp_ns")
-        if (vertical_angles_deg is None and columns is None and rings is None
-                and {"ring", "column"} <= set(fields)):
-            return _organize_placed(xyz, fields, read_grid_comment(points), split_deg,
-                                    intensity, stamp_ns)
+        if (
+            vertical_angles_deg is None
+            and columns is None
+            and rings is None
+            and {"ring", "column"} <= set(fields)
+        ):
+            return _organize_placed(
+                xyz, fields, read_grid_comment(points), split_deg, intensity, stamp_ns
+            )
     else:
         arr = np.asarray(points)
         if arr.ndim != 2 or arr.shape[1] < 3 or arr.dtype.kind not in "fiu":
-            raise ValueError(f"points must be a numeric (N, 3) or (N, >=4) array, got "
-                             f"{arr.dtype} {arr.shape}")
+            raise ValueError(
+                f"points must be a numeric (N, 3) or (N, >=4) array, got {arr.dtype} {arr.shape}"
+            )
         xyz = arr[:, :3]
         if intensity is None and arr.shape[1] >= 4:
             intensity = arr[:, 3]
@@ -72,8 +84,9 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
     if vertical_angles_deg is not None:
         angles = np.asarray(vertical_angles_deg, dtype=np.float64)
         if angles.ndim != 1 or angles.size == 0:
-            raise ValueError(f"vertical_angles_deg must be a non-empty list of angles, got "
-                             f"shape {angles.shape}")
+            raise ValueError(
+                f"vertical_angles_deg must be a non-empty list of angles, got shape {angles.shape}"
+            )
         if rings is not None and rings != angles.size:
             raise ValueError(f"rings={rings} but {angles.size} vertical angles were given")
         angles = angles.tolist()
@@ -83,24 +96,36 @@ def organize(points, vertical_angles_deg=None, columns: Optional[int] = None,
             laser_order = _laser_order_frame(xyz, columns, split_deg, intensity, stamp_ns)
             if laser_order is not None:
                 return laser_order
-    res = _core.organize(xyz, angles, 0 if rings is None else integer("rings", rings),
-                         0 if columns is None else integer("columns", columns),
-                         real("split_deg", split_deg))
+    res = _core.organize(
+        xyz,
+        angles,
+        0 if rings is None else integer("rings", rings),
+        0 if columns is None else integer("columns", columns),
+        real("split_deg", split_deg),
+    )
     return _frame(res, n, intensity, stamp_ns, split_deg)
 
 
-def _laser_order_frame(xyz: np.ndarray, columns: Optional[int], split_deg: float, intensity,
-                       stamp_ns) -> Optional[Frame]:
+def _laser_order_frame(
+    xyz: np.ndarray, columns: Optional[int], split_deg: float, intensity, stamp_ns
+) -> Optional[Frame]:
     """The Frame of a cloud in laser order, one row per laser (lidarnn.sequence's rule), or
     None when the points are not in laser order. An HDL-64E's lasers sit at different heights,
     so its elevations alone blur into fewer peaks (23 of 64 on a KITTI scan)."""
     from .sequence import Cloud, _grid_from_order
+
     grid = _grid_from_order([Cloud(xyz, {})], real("split_deg", split_deg))
     if grid is None:
         return None
-    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0,
-                         0 if columns is None else integer("columns", columns), grid.split_deg,
-                         laser_order=True, laser_start_deg=grid.start_deg)
+    res = _core.organize(
+        xyz,
+        grid.vertical_deg.tolist(),
+        0,
+        0 if columns is None else integer("columns", columns),
+        grid.split_deg,
+        laser_order=True,
+        laser_start_deg=grid.start_deg,
+    )
     return _frame(res, len(xyz), intensity, stamp_ns, split_deg)
 
 
@@ -116,23 +141,33 @@ def _frame(res: dict, n: int, intensity, stamp_ns, split_deg: float) -> Frame:
     if stamp_ns is not None:
         stamp_ns = np.asarray(stamp_ns)
         if stamp_ns.shape != (n,) or stamp_ns.dtype.kind not in "iu":
-            raise ValueError(f"stamp_ns must be integer ({n},), got {stamp_ns.dtype} "
-                             f"{stamp_ns.shape}")
+            raise ValueError(
+                f"stamp_ns must be integer ({n},), got {stamp_ns.dtype} {stamp_ns.shape}"
+            )
         grid_stamp[filled] = stamp_ns[src[filled]]
     cols = res["columns"]
-    return Frame(xyz=res["xyz"], valid=res["valid"].view(bool), intensity=grid_intensity,
-                 stamp_ns=grid_stamp, sensor="organized", vertical_deg=res["vertical_deg"],
-                 stamp_source="sensor" if stamp_ns is not None else "none",
-                 split_deg=float(split_deg), column_step_deg=360.0 / cols if cols else 0.0,
-                 meta={"collisions": res["collisions"], "dropped": res["dropped"]})
+    return Frame(
+        xyz=res["xyz"],
+        valid=res["valid"].view(bool),
+        intensity=grid_intensity,
+        stamp_ns=grid_stamp,
+        sensor="organized",
+        vertical_deg=res["vertical_deg"],
+        stamp_source="sensor" if stamp_ns is not None else "none",
+        split_deg=float(split_deg),
+        column_step_deg=360.0 / cols if cols else 0.0,
+        meta={"collisions": res["collisions"], "dropped": res["dropped"]},
+    )
 
 
-def _organize_placed(xyz: np.ndarray, fields: dict, grid: Optional[dict], split_deg: float,
-                     intensity, stamp_ns) -> Frame:
+def _organize_placed(
+    xyz: np.ndarray, fields: dict, grid: Optional[dict], split_deg: float, intensity, stamp_ns
+) -> Frame:
     """A cloud that says where each point goes (``ring`` and ``column`` fields, as write_frame
     writes them) on exactly that grid: its header's rings x columns, else the largest ring and
     column + 1; each row's angle is its points' median elevation."""
     from .sequence import indices_within, row_angles
+
     ring = np.asarray(fields["ring"]).astype(np.int64)
     column = np.asarray(fields["column"]).astype(np.int64)
     rings = grid["rings"] if grid else int(ring.max(initial=-1)) + 1
@@ -141,8 +176,15 @@ def _organize_placed(xyz: np.ndarray, fields: dict, grid: Optional[dict], split_
         split_deg = grid["split_deg"]
     xyz = np.ascontiguousarray(xyz, dtype=np.float32)
     angles = row_angles(xyz, ring, rings)
-    res = _core.organize(xyz, angles.tolist(), 0, cols, real("split_deg", split_deg),
-                         indices_within(ring, rings), indices_within(column, cols))
+    res = _core.organize(
+        xyz,
+        angles.tolist(),
+        0,
+        cols,
+        real("split_deg", split_deg),
+        indices_within(ring, rings),
+        indices_within(column, cols),
+    )
     return _frame(res, len(xyz), intensity, stamp_ns, split_deg)
 
 

@@ -27,12 +27,12 @@ class Run:
     frames_read: int = 0
     skipped_incomplete: int = 0
     latency_ms: list[float] = field(default_factory=list)  # frame handed out -> pose out
-    period_ms: float = 0.0          # sensor period (median frame interval)
+    period_ms: float = 0.0  # sensor period (median frame interval)
     stats: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict)
     wall_s: float = 0.0
     config: dict = field(default_factory=dict)  # the odometry's options, defaults included
-    guessed: int = 0    # frames given a guess from the prior
+    guessed: int = 0  # frames given a guess from the prior
     unguessed: int = 0  # frames after the first outside the prior's span (predicted as usual)
 
     @property
@@ -48,11 +48,18 @@ class Run:
         rows = self.results[1:] or self.results
         out = {}
         for s in STAGES + ("total",):
-            v = np.array([sum(r.ms.get(k, 0.0) for k in STAGES) if s == "total" else
-                          r.ms.get(s, 0.0) for r in rows])
+            v = np.array(
+                [
+                    sum(r.ms.get(k, 0.0) for k in STAGES) if s == "total" else r.ms.get(s, 0.0)
+                    for r in rows
+                ]
+            )
             if v.size:
-                out[s] = {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)),
-                          "mean": float(v.mean())}
+                out[s] = {
+                    "median": float(np.median(v)),
+                    "p99": float(np.percentile(v, 99)),
+                    "mean": float(v.mean()),
+                }
         return out
 
     @property
@@ -68,8 +75,9 @@ class Run:
         """Frames whose processing (decode to pose) took longer than the sensor period."""
         if not self.period_ms:
             return 0
-        return int(sum(sum(r.ms.get(k, 0.0) for k in STAGES) > self.period_ms
-                       for r in self.results))
+        return int(
+            sum(sum(r.ms.get(k, 0.0) for k in STAGES) > self.period_ms for r in self.results)
+        )
 
 
 class Prior:
@@ -81,18 +89,26 @@ class Prior:
     def __init__(self, stamps_ns: np.ndarray, poses: np.ndarray):
         self.stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         self.poses = np.asarray(poses, dtype=np.float64)
-        if self.poses.ndim != 3 or self.poses.shape[1:] != (4, 4) or len(self.poses) != len(self.stamps_ns):
-            raise ValueError(f"a prior needs N stamps and (N, 4, 4) poses, got {self.stamps_ns.shape} "
-                             f"and {self.poses.shape}")
+        if (
+            self.poses.ndim != 3
+            or self.poses.shape[1:] != (4, 4)
+            or len(self.poses) != len(self.stamps_ns)
+        ):
+            raise ValueError(
+                f"a prior needs N stamps and (N, 4, 4) poses, got {self.stamps_ns.shape} "
+                f"and {self.poses.shape}"
+            )
         if len(self.stamps_ns) < 2 or np.any(np.diff(self.stamps_ns) <= 0):
             raise ValueError("a prior needs at least two poses at strictly increasing stamps")
         # the core's icp::rigid_violation over all poses at once, so that an unusable prior
         # fails here, not in the middle of a run
         R = np.where(np.isfinite(self.poses), self.poses, 0.0)[:, :3, :3]  # NaN: no det warning
-        rigid = (np.isfinite(self.poses).all(axis=(1, 2))
-                 & np.all(self.poses[:, 3] == [0, 0, 0, 1], axis=1)
-                 & (np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) <= 1e-6)
-                 & (np.linalg.det(R) > 0))
+        rigid = (
+            np.isfinite(self.poses).all(axis=(1, 2))
+            & np.all(self.poses[:, 3] == [0, 0, 0, 1], axis=1)
+            & (np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) <= 1e-6)
+            & (np.linalg.det(R) > 0)
+        )
         if not rigid.all():
             raise ValueError(f"prior pose {int(np.argmin(rigid))} is not a finite rigid transform")
 
@@ -155,11 +171,17 @@ class _ReadAhead:
         self._thread.join(timeout=5.0)
 
 
-def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, sensor: str = "auto",
-        reader_options: Optional[dict] = None, complete_only: bool = True,
-        max_frames: Optional[int] = None,
-        on_frame: Optional[Callable[[FrameResult], None]] = None,
-        prior: Optional[Prior] = None, read_ahead: int = 2) -> Run:
+def run(
+    source: str | os.PathLike | Stream,
+    config: Optional[dict] = None,
+    sensor: str = "auto",
+    reader_options: Optional[dict] = None,
+    complete_only: bool = True,
+    max_frames: Optional[int] = None,
+    on_frame: Optional[Callable[[FrameResult], None]] = None,
+    prior: Optional[Prior] = None,
+    read_ahead: int = 2,
+) -> Run:
     """Runs the odometry over a source (a path or URI, or an open ``Stream``: a live one opened
     before its sender starts). Incomplete frames (the partial first and last revolutions, by
     default) are skipped and counted. ``prior``: each frame after the first is guessed at the
@@ -168,8 +190,11 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
     ``read_ahead``: frames a reader thread may decode ahead of the matching (0: one thread,
     reading then matching each frame in turn). A frame's ``ms["decode"]`` is what reading and
     organizing it cost, whichever thread did it."""
-    stream = (open_source(source, sensor=sensor, **(reader_options or {}))
-              if isinstance(source, (str, os.PathLike)) else source)
+    stream = (
+        open_source(source, sensor=sensor, **(reader_options or {}))
+        if isinstance(source, (str, os.PathLike))
+        else source
+    )
     # the library's rule and the run's agree: partial sweeps are registered only when asked for
     config = {"include_incomplete": not complete_only, **(config or {})}
     odom = Odometry(**config)  # the options checked before anything is read
@@ -195,8 +220,11 @@ def run(source: str | os.PathLike | Stream, config: Optional[dict] = None, senso
             if complete_only and not frame.meta.get("complete", True):
                 out.skipped_incomplete += 1
                 continue
-            if not out.results and frame.meta.get("ring_source") == "uniform" \
-                    and "metric" not in config:
+            if (
+                not out.results
+                and frame.meta.get("ring_source") == "uniform"
+                and "metric" not in config
+            ):
                 # rows of its own choosing leave cells without grid neighbours, so no normal:
                 # a ring-less cloud is matched point to point (measured: docs/sequences.md)
                 odom = Odometry(**{**config, "metric": "point_to_point"})
@@ -235,12 +263,19 @@ def _guess(prior: Optional[Prior], out: Run, frame) -> Optional[np.ndarray]:
 
 # ---- plot ---------------------------------------------------------------------------------------
 
-def plot(path: str | os.PathLike, run_: Run, gt: Optional[tuple[np.ndarray, np.ndarray]] = None,
-         title: str = "") -> None:
+
+def plot(
+    path: str | os.PathLike,
+    run_: Run,
+    gt: Optional[tuple[np.ndarray, np.ndarray]] = None,
+    title: str = "",
+) -> None:
     """Top view of the trajectory (with ground truth), per-stage time, NN-distance histogram."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 3, figsize=(16, 5))
     P = run_.poses
     if gt is not None:  # (stamps_ns or None, poses), as evaluation.load_ground_truth gives it
@@ -263,9 +298,14 @@ def plot(path: str | os.PathLike, run_: Run, gt: Optional[tuple[np.ndarray, np.n
     table = run_.stage_table()
     stages = [s for s in STAGES if s in table]
     ax[1].barh(stages, [table[s]["median"] for s in stages], color="tab:blue", label="median")
-    ax[1].barh(stages, [table[s]["p99"] - table[s]["median"] for s in stages],
-               left=[table[s]["median"] for s in stages], color="tab:gray", alpha=0.5,
-               label="to p99")
+    ax[1].barh(
+        stages,
+        [table[s]["p99"] - table[s]["median"] for s in stages],
+        left=[table[s]["median"] for s in stages],
+        color="tab:gray",
+        alpha=0.5,
+        label="to p99",
+    )
     ax[1].invert_yaxis()
     ax[1].set_xlabel("ms per frame")
     ax[1].set_title(f"stages (total median {table.get('total', {}).get('median', 0):.1f} ms)")

@@ -26,8 +26,14 @@ from typing import Iterable, Iterator, Optional
 import numpy as np
 
 from ._core import Error
-from .bag import _one_line, _serde_errors, describe as _describe_bag, open_reader, \
-    require_rosbags, storage_messages
+from .bag import (
+    _one_line,
+    _serde_errors,
+    describe as _describe_bag,
+    open_reader,
+    require_rosbags,
+    storage_messages,
+)
 from .formats import MAX_ARRAY_BYTES
 from .sequence import Cloud
 
@@ -45,22 +51,48 @@ LAYOUTS: dict[str, list[tuple[str, int, int]]] = {
     # ros-drivers/velodyne (ROS 2), velodyne_pointcloud/src/lib/pointcloudXYZIRT.cpp via
     # datacontainerbase.hpp: time is seconds after the header stamp. 22 bytes, no padding (the
     # ROS 1 driver's PCL PointXYZIR struct was 32).
-    "velodyne": [("x", FLOAT32, 0), ("y", FLOAT32, 4), ("z", FLOAT32, 8),
-                 ("intensity", FLOAT32, 12), ("ring", UINT16, 16), ("time", FLOAT32, 18)],
+    "velodyne": [
+        ("x", FLOAT32, 0),
+        ("y", FLOAT32, 4),
+        ("z", FLOAT32, 8),
+        ("intensity", FLOAT32, 12),
+        ("ring", UINT16, 16),
+        ("time", FLOAT32, 18),
+    ],
     # ouster-lidar/ouster-ros, include/ouster_ros/os_point.h: ouster_ros::Point (the default
     # "original" point type), EIGEN_ALIGN16 with PCL_ADD_POINT4D, so x y z are padded to 16 and
     # the struct to 48; t is ns after the scan's first column; ring 0 is the top beam.
-    "ouster": [("x", FLOAT32, 0), ("y", FLOAT32, 4), ("z", FLOAT32, 8),
-               ("intensity", FLOAT32, 16), ("t", UINT32, 20), ("reflectivity", UINT16, 24),
-               ("ring", UINT16, 26), ("ambient", UINT16, 28), ("range", UINT32, 32)],
+    "ouster": [
+        ("x", FLOAT32, 0),
+        ("y", FLOAT32, 4),
+        ("z", FLOAT32, 8),
+        ("intensity", FLOAT32, 16),
+        ("t", UINT32, 20),
+        ("reflectivity", UINT16, 24),
+        ("ring", UINT16, 26),
+        ("ambient", UINT16, 28),
+        ("range", UINT32, 32),
+    ],
     # RoboSense-LiDAR/rslidar_sdk, src/source/source_pointcloud_ros.hpp toRosMsg, POINT_TYPE_XYZIRT
     # (intensity is uint8 in the driver's point, published as float32); timestamp is absolute s.
-    "rslidar": [("x", FLOAT32, 0), ("y", FLOAT32, 4), ("z", FLOAT32, 8),
-                ("intensity", FLOAT32, 12), ("ring", UINT16, 16), ("timestamp", FLOAT64, 18)],
+    "rslidar": [
+        ("x", FLOAT32, 0),
+        ("y", FLOAT32, 4),
+        ("z", FLOAT32, 8),
+        ("intensity", FLOAT32, 12),
+        ("ring", UINT16, 16),
+        ("timestamp", FLOAT64, 18),
+    ],
     # HesaiTechnology/HesaiLidar_ROS_2.0, src/manager/source_driver_ros2.hpp ToRosMsg: the same
     # fields in the same order as rslidar_sdk (ring before timestamp); timestamp absolute s.
-    "hesai": [("x", FLOAT32, 0), ("y", FLOAT32, 4), ("z", FLOAT32, 8),
-              ("intensity", FLOAT32, 12), ("ring", UINT16, 16), ("timestamp", FLOAT64, 18)],
+    "hesai": [
+        ("x", FLOAT32, 0),
+        ("y", FLOAT32, 4),
+        ("z", FLOAT32, 8),
+        ("intensity", FLOAT32, 12),
+        ("ring", UINT16, 16),
+        ("timestamp", FLOAT64, 18),
+    ],
 }
 LAYOUT_POINT_STEPS = {"velodyne": 22, "ouster": 48, "rslidar": 26, "hesai": 26}
 
@@ -71,6 +103,7 @@ def _humble():
     registers types into it."""
     require_rosbags()
     from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_HUMBLE)
 
 
@@ -94,8 +127,10 @@ def _field_dtype(msg) -> np.dtype:
             raise Error(f"field {f.name!r} has count {count}")
         size = np.dtype(code).itemsize * count
         if int(f.offset) + size > int(msg.point_step):
-            raise Error(f"field {f.name!r} (offset {int(f.offset)}, {size} bytes) ends past "
-                        f"point_step {int(msg.point_step)}")
+            raise Error(
+                f"field {f.name!r} (offset {int(f.offset)}, {size} bytes) ends past "
+                f"point_step {int(msg.point_step)}"
+            )
         if f.name in names:
             raise Error(f"field {f.name!r} appears twice")
         names.append(f.name)
@@ -107,26 +142,37 @@ def _field_dtype(msg) -> np.dtype:
         if isinstance(formats[names.index(axis)], tuple):
             raise Error(f"field {axis!r} has count > 1")
     try:
-        return np.dtype({"names": names, "formats": formats, "offsets": offsets,
-                         "itemsize": int(msg.point_step)})
+        return np.dtype(
+            {
+                "names": names,
+                "formats": formats,
+                "offsets": offsets,
+                "itemsize": int(msg.point_step),
+            }
+        )
     except (ValueError, TypeError) as e:  # a point_step past numpy's item size, a bad name
-        raise Error(f"fields {names} do not make a point of {int(msg.point_step)} bytes: "
-                    f"{_one_line(e)}") from None
+        raise Error(
+            f"fields {names} do not make a point of {int(msg.point_step)} bytes: {_one_line(e)}"
+        ) from None
 
 
 def _check_sizes(msg, dtype: np.dtype, data_bytes: int) -> None:
     height, width, row_step = int(msg.height), int(msg.width), int(msg.row_step)
     if height and width and row_step < width * int(msg.point_step):
-        raise Error(f"row_step {row_step} is less than width {width} x point_step "
-                    f"{int(msg.point_step)}")
+        raise Error(
+            f"row_step {row_step} is less than width {width} x point_step {int(msg.point_step)}"
+        )
     declared = row_step * height
     decoded = height * width * (12 + sum(dtype.fields[n][0].itemsize for n in dtype.names))
     if max(declared, decoded) > MAX_ARRAY_BYTES:
-        raise Error(f"a cloud of {height} x {width} points ({max(declared, decoded)} bytes) is "
-                    f"over the limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)")
+        raise Error(
+            f"a cloud of {height} x {width} points ({max(declared, decoded)} bytes) is "
+            f"over the limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)"
+        )
     if data_bytes < declared:
-        raise Error(f"data holds {data_bytes} bytes, less than row_step {row_step} x height "
-                    f"{height}")
+        raise Error(
+            f"data holds {data_bytes} bytes, less than row_step {row_step} x height {height}"
+        )
 
 
 def _native_column(values: np.ndarray, n: int) -> np.ndarray:
@@ -149,15 +195,22 @@ def decode_pointcloud2(msg, name: Optional[str] = None) -> Cloud:
     stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
     n = height * width
     if n:
-        points = np.ndarray((height, width), dtype, buffer=data,
-                            strides=(int(msg.row_step), int(msg.point_step)))
+        points = np.ndarray(
+            (height, width), dtype, buffer=data, strides=(int(msg.row_step), int(msg.point_step))
+        )
     else:
         points = np.zeros((0, 0), dtype)
     columns = {f: _native_column(points[f], n) for f in dtype.names}
     with np.errstate(invalid="ignore"):  # a signalling NaN (damaged bytes) warns in any cast
         xyz = np.stack([columns.pop(a) for a in "xyz"], axis=1).astype(np.float32, copy=False)
-    return Cloud(stamp_ns=stamp_ns, xyz=xyz, fields=columns, height=height, width=width,
-                 name=name if name is not None else f"PointCloud2@{stamp_ns}")
+    return Cloud(
+        stamp_ns=stamp_ns,
+        xyz=xyz,
+        fields=columns,
+        height=height,
+        width=width,
+        name=name if name is not None else f"PointCloud2@{stamp_ns}",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -176,8 +229,9 @@ def bag_topics(source: str | os.PathLike) -> list[tuple[str, str, int]]:
 
 def has_clouds(source: str | os.PathLike, topic: Optional[str] = None) -> bool:
     """Whether the bag has a PointCloud2 topic (the one named, if ``topic`` is given)."""
-    return any(t == POINTCLOUD2 and (topic is None or name == topic)
-               for name, t, _ in bag_topics(source))
+    return any(
+        t == POINTCLOUD2 and (topic is None or name == topic) for name, t, _ in bag_topics(source)
+    )
 
 
 def _cloud_topic(source: str, connections, topic: Optional[str]) -> str:
@@ -192,8 +246,9 @@ def _cloud_topic(source: str, connections, topic: Optional[str]) -> str:
         if topic not in types:
             raise Error(f"{source}: no topic {topic!r}; topics: {listing}")
         if topic not in counts:
-            raise Error(f"{source}: topic {topic!r} is {', '.join(sorted(types[topic]))}, not "
-                        f"{POINTCLOUD2}")
+            raise Error(
+                f"{source}: topic {topic!r} is {', '.join(sorted(types[topic]))}, not {POINTCLOUD2}"
+            )
         return topic
     if not counts:
         raise Error(f"{source}: no {POINTCLOUD2} topic; topics: {listing}")
@@ -247,8 +302,10 @@ class CloudBag:
     def _decode(self, raw, msgtype: str) -> Cloud:
         # refused before deserializing: the data it holds cannot be smaller
         if len(raw) > MAX_ARRAY_BYTES:
-            raise Error(f"a message of {len(raw)} bytes is over the limit of {MAX_ARRAY_BYTES} "
-                        f"bytes (lidarnn.formats.MAX_ARRAY_BYTES)")
+            raise Error(
+                f"a message of {len(raw)} bytes is over the limit of {MAX_ARRAY_BYTES} "
+                f"bytes (lidarnn.formats.MAX_ARRAY_BYTES)"
+            )
         cloud = decode_pointcloud2(_humble().deserialize_cdr(raw, msgtype))
         cloud.name = f"{self.topic}@{cloud.stamp_ns}"
         return cloud
@@ -264,17 +321,27 @@ class CloudBag:
         self.close()
 
     def describe(self) -> str:
-        return f"{_describe_bag(self.source)} topic {self.topic} ({POINTCLOUD2}, " \
-               f"{self.messages} messages)"
+        return (
+            f"{_describe_bag(self.source)} topic {self.topic} ({POINTCLOUD2}, "
+            f"{self.messages} messages)"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
 # writing (fixtures)
 
 
-def cloud_message(stamp_ns: int, xyz, fields: Optional[dict] = None, layout: str = "velodyne",
-                  frame_id: str = "lidar", height: int = 1, bigendian: bool = False,
-                  point_step: Optional[int] = None, row_step: Optional[int] = None):
+def cloud_message(
+    stamp_ns: int,
+    xyz,
+    fields: Optional[dict] = None,
+    layout: str = "velodyne",
+    frame_id: str = "lidar",
+    height: int = 1,
+    bigendian: bool = False,
+    point_step: Optional[int] = None,
+    row_step: Optional[int] = None,
+):
     """A rosbags ``sensor_msgs/msg/PointCloud2`` of N points in a driver's layout
     (:data:`LAYOUTS`), the given fields filled and the layout's others zero. ``height`` > 1
     makes an organized cloud (N = height * width); ``point_step`` / ``row_step`` larger than
@@ -295,17 +362,24 @@ def cloud_message(stamp_ns: int, xyz, fields: Optional[dict] = None, layout: str
     point_step = packed if point_step is None else int(point_step)
     row_step = width * point_step if row_step is None else int(row_step)
     if point_step < packed or row_step < width * point_step:
-        raise Error(f"point_step {point_step} / row_step {row_step} smaller than the layout's "
-                    f"{packed} / {width * packed}")
+        raise Error(
+            f"point_step {point_step} / row_step {row_step} smaller than the layout's "
+            f"{packed} / {width * packed}"
+        )
     unknown = set(fields) - {name for name, _, _ in spec}
     if unknown:
         raise Error(f"fields {sorted(unknown)} are not in the {layout} layout")
     order = ">" if bigendian else "<"
-    dtype = np.dtype({"names": [s[0] for s in spec],
-                      "formats": [order + _DATATYPES[s[1]] for s in spec],
-                      "offsets": [s[2] for s in spec], "itemsize": point_step})
+    dtype = np.dtype(
+        {
+            "names": [s[0] for s in spec],
+            "formats": [order + _DATATYPES[s[1]] for s in spec],
+            "offsets": [s[2] for s in spec],
+            "itemsize": point_step,
+        }
+    )
     rows = np.zeros((height, row_step), np.uint8)
-    points = rows[:, :width * point_step].view(dtype) if width else np.zeros((height, 0), dtype)
+    points = rows[:, : width * point_step].view(dtype) if width else np.zeros((height, 0), dtype)
     for axis, name in enumerate("xyz"):
         points[name] = xyz[:, axis].reshape(height, width)
     for name, values in fields.items():
@@ -313,13 +387,21 @@ def cloud_message(stamp_ns: int, xyz, fields: Optional[dict] = None, layout: str
     Time, Header = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
     PointField, PointCloud2 = ts.types["sensor_msgs/msg/PointField"], ts.types[POINTCLOUD2]
     return PointCloud2(
-        header=Header(stamp=Time(sec=int(stamp_ns) // 10**9, nanosec=int(stamp_ns) % 10**9),
-                      frame_id=frame_id),
-        height=height, width=width,
-        fields=[PointField(name=name, offset=offset, datatype=datatype, count=1)
-                for name, datatype, offset in spec],
-        is_bigendian=bool(bigendian), point_step=point_step, row_step=row_step,
-        data=rows.reshape(-1), is_dense=bool(np.isfinite(xyz).all()))
+        header=Header(
+            stamp=Time(sec=int(stamp_ns) // 10**9, nanosec=int(stamp_ns) % 10**9), frame_id=frame_id
+        ),
+        height=height,
+        width=width,
+        fields=[
+            PointField(name=name, offset=offset, datatype=datatype, count=1)
+            for name, datatype, offset in spec
+        ],
+        is_bigendian=bool(bigendian),
+        point_step=point_step,
+        row_step=row_step,
+        data=rows.reshape(-1),
+        is_dense=bool(np.isfinite(xyz).all()),
+    )
 
 
 def write_bag(path: str | os.PathLike, messages: Iterable, storage: str = "sqlite3") -> None:
@@ -328,6 +410,7 @@ def write_bag(path: str | os.PathLike, messages: Iterable, storage: str = "sqlit
     topic's type taken from its first message; ``storage`` "sqlite3" or "mcap"."""
     ts = _humble()
     from rosbags.rosbag2 import Writer
+
     kw = _writer_options(storage, Writer)
     try:
         with Writer(Path(path), **kw) as w:
@@ -347,6 +430,7 @@ def _writer_options(storage: str, Writer) -> dict:
     kw = {"version": 8} if "version" in inspect.signature(Writer).parameters else {}
     if storage == "mcap":
         from rosbags import rosbag2
+
         if not hasattr(rosbag2, "StoragePlugin"):
             raise Error("this rosbags writes no MCAP bags (rosbags >= 0.11 does)")
         kw["storage_plugin"] = rosbag2.StoragePlugin.MCAP
@@ -355,13 +439,32 @@ def _writer_options(storage: str, Writer) -> dict:
     return kw
 
 
-def write_cloud_bag(path: str | os.PathLike, clouds: Iterable, layout: str = "velodyne",
-                    storage: str = "sqlite3", topic: str = "/points", frame_id: str = "lidar",
-                    height: int = 1, bigendian: bool = False, point_step: Optional[int] = None,
-                    row_step: Optional[int] = None) -> None:
+def write_cloud_bag(
+    path: str | os.PathLike,
+    clouds: Iterable,
+    layout: str = "velodyne",
+    storage: str = "sqlite3",
+    topic: str = "/points",
+    frame_id: str = "lidar",
+    height: int = 1,
+    bigendian: bool = False,
+    point_step: Optional[int] = None,
+    row_step: Optional[int] = None,
+) -> None:
     """Write a ROS 2 bag of PointCloud2 messages on ``topic``: clouds are (stamp_ns, xyz (N, 3),
     fields dict) in the driver ``layout`` (see :func:`cloud_message` for the others), each
     message stamped stamp_ns in the bag and in its header."""
-    write_bag(path, ((topic, stamp_ns, cloud_message(stamp_ns, xyz, f, layout, frame_id, height,
-                                                       bigendian, point_step, row_step))
-                     for stamp_ns, xyz, f in clouds), storage)
+    write_bag(
+        path,
+        (
+            (
+                topic,
+                stamp_ns,
+                cloud_message(
+                    stamp_ns, xyz, f, layout, frame_id, height, bigendian, point_step, row_step
+                ),
+            )
+            for stamp_ns, xyz, f in clouds
+        ),
+        storage,
+    )

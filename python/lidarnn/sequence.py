@@ -79,10 +79,10 @@ def dropped_fraction(stats: dict) -> float:
 class Cloud:
     """One scan as read (a file, a PointCloud2 message): points, per-point fields, its stamp."""
 
-    xyz: np.ndarray                  # float32 (N, 3); N = height * width, row-major
-    fields: dict                     # every other field: (N,) or (N, k), native byte order
-    stamp_ns: int = 0                # 0: unknown (file names, times.txt or point times decide)
-    name: str = ""                   # file name, or "<topic>@<stamp_ns>" of a bag message
+    xyz: np.ndarray  # float32 (N, 3); N = height * width, row-major
+    fields: dict  # every other field: (N,) or (N, k), native byte order
+    stamp_ns: int = 0  # 0: unknown (file names, times.txt or point times decide)
+    name: str = ""  # file name, or "<topic>@<stamp_ns>" of a bag message
     height: int = 1
     width: int = 0
 
@@ -112,7 +112,11 @@ def is_sequence(source) -> bool:
 
 
 # A raw payload file opens with a packet: Velodyne's first block flag, RoboSense MSOP or DIFOP.
-_PAYLOAD_MAGIC = (b"\xff\xee", b"\x55\xaa\x05\x0a\x5a\xa5\x50\xa0", b"\xa5\xff\x00\x5a\x11\x11\x55\x55")
+_PAYLOAD_MAGIC = (
+    b"\xff\xee",
+    b"\x55\xaa\x05\x0a\x5a\xa5\x50\xa0",
+    b"\xa5\xff\x00\x5a\x11\x11\x55\x55",
+)
 
 
 def _looks_like_kitti_scan(path: Path) -> bool:
@@ -131,8 +135,11 @@ def _looks_like_kitti_scan(path: Path) -> bool:
 
 def _name_key(path: Path):
     """Name order, numbers compared as numbers (scan_9 before scan_10; 1e9-stamped names)."""
-    return [(0, float(t), "") if re.fullmatch(r"\d+(\.\d+)?", t) else (1, 0.0, t)
-            for t in re.split(r"(\d+(?:\.\d+)?)", path.name) if t]
+    return [
+        (0, float(t), "") if re.fullmatch(r"\d+(\.\d+)?", t) else (1, 0.0, t)
+        for t in re.split(r"(\d+(?:\.\d+)?)", path.name)
+        if t
+    ]
 
 
 def list_scans(source) -> tuple[list[Path], list[Path]]:
@@ -154,13 +161,17 @@ def list_scans(source) -> tuple[list[Path], list[Path]]:
     scans = sorted((q for q in entries if _is_scan(q)), key=_name_key)
     ignored = sorted(q for q in entries if not _is_scan(q))
     if not scans:
-        raise _core.Error(f"'{text}' holds no point-cloud scan ({', '.join(CLOUD_SUFFIXES)}); "
-                          f"{len(ignored)} other file(s)")
+        raise _core.Error(
+            f"'{text}' holds no point-cloud scan ({', '.join(CLOUD_SUFFIXES)}); "
+            f"{len(ignored)} other file(s)"
+        )
     kinds = Counter(q.suffix.lower() for q in scans)
     if len(kinds) > 1:
         counts = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
-        raise _core.Error(f"'{text}' mixes scan formats ({counts}); choose one with a glob, "
-                          f"e.g. '{Path(text) / ('*' + max(kinds, key=kinds.get))}'")
+        raise _core.Error(
+            f"'{text}' mixes scan formats ({counts}); choose one with a glob, "
+            f"e.g. '{Path(text) / ('*' + max(kinds, key=kinds.get))}'"
+        )
     return scans, ignored
 
 
@@ -180,8 +191,10 @@ def file_stamps_ns(scans: list[Path]) -> tuple[Optional[np.ndarray], str]:
                 raise _core.Error(f"{times}: {len(values)} stamps for {len(scans)} scans")
             bad = np.flatnonzero(~(np.abs(values) < _MAX_TIME_S))  # NaN too
             if bad.size:
-                raise _core.Error(f"{times}: stamp {bad[0] + 1} ({values[bad[0]]}) is not a time "
-                                  f"in seconds (int64 nanoseconds end at 9.2e9 s)")
+                raise _core.Error(
+                    f"{times}: stamp {bad[0] + 1} ({values[bad[0]]}) is not a time "
+                    f"in seconds (int64 nanoseconds end at 9.2e9 s)"
+                )
             return np.rint(values * 1e9).astype(np.int64), "times.txt"
     stamps = [_stamp_from_name(q.stem) for q in scans]
     if all(s is not None for s in stamps):
@@ -231,8 +244,9 @@ def read_vertical_angles(value) -> list[float]:
 _MAX_PROBLEMS = 100
 
 
-def _file_clouds(scans: list[Path], stamps: Optional[np.ndarray], counters: dict,
-                 problems: list[str]) -> Iterator[Cloud]:
+def _file_clouds(
+    scans: list[Path], stamps: Optional[np.ndarray], counters: dict, problems: list[str]
+) -> Iterator[Cloud]:
     for i, path in enumerate(scans):
         try:
             xyz, fields = formats.read_points(path)
@@ -334,7 +348,7 @@ def _ring_medians(ring: np.ndarray, elevation: np.ndarray, rings: int) -> np.nda
     ends = np.searchsorted(r, np.arange(rings), side="right")
     for k in range(rings):
         if ends[k] > starts[k]:
-            out[k] = np.median(e[starts[k]:ends[k]])
+            out[k] = np.median(e[starts[k] : ends[k]])
     return out
 
 
@@ -398,15 +412,23 @@ class Grid:
         return int(self.vertical_deg.size)
 
     def describe(self) -> dict:
-        return {"rings": self.rings, "columns": self.columns, "ring_source": self.ring_source,
-                "sweep_start_deg": self.start_deg,
-                "vertical_deg": [round(float(v), 4) for v in self.vertical_deg],
-                "split_deg": self.split_deg}
+        return {
+            "rings": self.rings,
+            "columns": self.columns,
+            "ring_source": self.ring_source,
+            "sweep_start_deg": self.start_deg,
+            "vertical_deg": [round(float(v), 4) for v in self.vertical_deg],
+            "split_deg": self.split_deg,
+        }
 
     def fits_organized(self, cloud: Cloud) -> bool:
         """An organized cloud (height > 1) of this grid's own rows x columns."""
-        return (self.ring_source == "organized" and cloud.height == self.ring_rows.size
-                and cloud.width == self.columns and len(cloud.xyz) == cloud.height * cloud.width)
+        return (
+            self.ring_source == "organized"
+            and cloud.height == self.ring_rows.size
+            and cloud.width == self.columns
+            and len(cloud.xyz) == cloud.height * cloud.width
+        )
 
     def rows_of(self, cloud: Cloud) -> Optional[np.ndarray]:
         """int32 row of every point (-1: none), or None for a rule organize applies in C++
@@ -428,8 +450,12 @@ class Grid:
         elif self.fits_organized(cloud):
             cols = np.tile(np.arange(cloud.width, dtype=np.int32), cloud.height)
         # laser order: a cloud not in it (another writer, a damaged scan) places no point, counted
-        return {"ring": self.rows_of(cloud), "column": cols,
-                "laser_order": self.ring_source == "order", "laser_start_deg": self.start_deg}
+        return {
+            "ring": self.rows_of(cloud),
+            "column": cols,
+            "laser_order": self.ring_source == "order",
+            "laser_start_deg": self.start_deg,
+        }
 
 
 def indices_within(values, size: int) -> np.ndarray:
@@ -447,8 +473,13 @@ def _ring_field_name(fields: dict) -> str:
     return hit[0] if hit is not None and hit[1].dtype.kind in "iu" else ""
 
 
-def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional[int] = None,
-             vertical_angles=None, split_deg: float = 0.0) -> Grid:
+def fit_grid(
+    clouds: list[Cloud],
+    rings: Optional[int] = None,
+    columns: Optional[int] = None,
+    vertical_angles=None,
+    split_deg: float = 0.0,
+) -> Grid:
     """The grid of a sequence from its first clouds (see the module docstring)."""
     ring_field = _ring_field_name(clouds[0].fields) if clouds else ""
     if vertical_angles is not None:
@@ -463,7 +494,9 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
     elif (order := _grid_from_order(clouds, split_deg)) is not None:
         grid = order
     else:
-        xyz = np.concatenate([c.xyz[_usable(c.xyz)] for c in clouds]) if clouds else np.zeros((0, 3))
+        xyz = (
+            np.concatenate([c.xyz[_usable(c.xyz)] for c in clouds]) if clouds else np.zeros((0, 3))
+        )
         grid = _grid_from_elevations(_polar_deg(xyz)[0], rings, split_deg)
     if rings is not None and grid.rings != rings and grid.ring_source in ("field", "order"):
         grid.notes.append(f"rings={rings} given, the data shows {grid.rings} ({grid.ring_source})")
@@ -475,8 +508,10 @@ def fit_grid(clouds: list[Cloud], rings: Optional[int] = None, columns: Optional
         if grid.ring_source == "uniform":
             grid.columns = _bounded_columns(grid, len(clouds[0].xyz))
     if grid.rings == 0 or grid.columns == 0:
-        raise _core.Error(f"no grid fits the first {len(clouds)} cloud(s): no usable point "
-                          f"(finite, not at the origin) to place")
+        raise _core.Error(
+            f"no grid fits the first {len(clouds)} cloud(s): no usable point "
+            f"(finite, not at the origin) to place"
+        )
     return grid
 
 
@@ -489,8 +524,10 @@ _MAX_CELLS_PER_POINT = 32
 def _bounded_columns(grid: Grid, points: int) -> int:
     cap = max(360, _MAX_CELLS_PER_POINT * points // max(grid.rings, 1))
     if grid.columns > cap:
-        grid.notes.append(f"{grid.columns} columns would keep 99 % of the points; {cap} "
-                          f"({_MAX_CELLS_PER_POINT} cells a point) used")
+        grid.notes.append(
+            f"{grid.columns} columns would keep 99 % of the points; {cap} "
+            f"({_MAX_CELLS_PER_POINT} cells a point) used"
+        )
     return min(grid.columns, cap)
 
 
@@ -534,8 +571,9 @@ def _ring_medians_of(xyz: np.ndarray, ring: np.ndarray, rings: int) -> np.ndarra
     return _ring_medians(ring[ok], _polar_deg(xyz[ok])[0], rings)
 
 
-def _grid_from_ring_field(clouds: list[Cloud], name: str, split_deg: float,
-                          rings: Optional[int] = None) -> Grid:
+def _grid_from_ring_field(
+    clouds: list[Cloud], name: str, split_deg: float, rings: Optional[int] = None
+) -> Grid:
     """Rows from a ring field, ordered by elevation (drivers disagree on ring 0: velodyne's is
     the lowest laser, ouster-ros' the highest; see _rows_by_elevation): a ring value first seen
     after the first clouds keeps its row when the rings are monotonic, else finds none."""
@@ -581,8 +619,12 @@ def _grid_from_order(clouds: list[Cloud], split_deg: float) -> Optional[Grid]:
 def _grid_from_elevations(elevation: np.ndarray, rings: Optional[int], split_deg: float) -> Grid:
     """Vertical angles estimated from the elevation histogram (organize's estimator), or uniform
     rows when the elevations show no rings."""
-    angles = np.asarray(_core.estimate_vertical_deg(
-        np.ascontiguousarray(elevation, np.float64), 0 if rings is None else integer("rings", rings)))
+    angles = np.asarray(
+        _core.estimate_vertical_deg(
+            np.ascontiguousarray(elevation, np.float64),
+            0 if rings is None else integer("rings", rings),
+        )
+    )
     fit = _ring_fit(elevation, angles)
     if rings is not None or fit >= _MIN_RING_FIT:
         return Grid(angles, 0, split_deg, "angles")
@@ -590,8 +632,10 @@ def _grid_from_elevations(elevation: np.ndarray, rings: Optional[int], split_deg
     n = int(np.clip(round((hi - lo) / _UNIFORM_ROW_DEG), *_UNIFORM_ROWS))
     step = (hi - lo) / n if hi > lo else 1.0
     grid = Grid(lo + (np.arange(n) + 0.5) * step, 0, split_deg, "uniform")
-    grid.notes.append(f"the elevations show no rings (only {fit:.0%} of the points near "
-                      f"{angles.size} estimated angles): {n} uniform rows")
+    grid.notes.append(
+        f"the elevations show no rings (only {fit:.0%} of the points near "
+        f"{angles.size} estimated angles): {n} uniform rows"
+    )
     return grid
 
 
@@ -608,20 +652,28 @@ def _fit_columns(cloud: Cloud, grid: Grid) -> int:
 # ---- projection -----------------------------------------------------------------------------
 
 
-def project(cloud: Cloud, grid: Grid, index: int, period_ns: int,
-            times: Optional[tuple] = None) -> Frame:
+def project(
+    cloud: Cloud, grid: Grid, index: int, period_ns: int, times: Optional[tuple] = None
+) -> Frame:
     """One cloud on the sequence grid, as a Frame; meta counts what found no cell. ``times``:
     the cloud's time field as _point_times parsed it, if the caller did already."""
     xyz = np.ascontiguousarray(cloud.xyz, dtype=np.float32)
     n = len(xyz)
-    stamps = _stamps_from(times if times is not None else _point_times(cloud.fields),
-                          cloud.stamp_ns)
+    stamps = _stamps_from(
+        times if times is not None else _point_times(cloud.fields), cloud.stamp_ns
+    )
     # a spinning sensor's cloud without times gets them from the azimuth (not a ring-less one)
     from_azimuth = stamps is None and grid.ring_source != "uniform"
-    res = _core.organize(xyz, grid.vertical_deg.tolist(), 0, grid.columns, grid.split_deg,
-                         **grid.placement(cloud),
-                         azimuth_period_ns=period_ns if from_azimuth else 0,
-                         azimuth_start_ns=cloud.stamp_ns)
+    res = _core.organize(
+        xyz,
+        grid.vertical_deg.tolist(),
+        0,
+        grid.columns,
+        grid.split_deg,
+        **grid.placement(cloud),
+        azimuth_period_ns=period_ns if from_azimuth else 0,
+        azimuth_start_ns=cloud.stamp_ns,
+    )
     src = res["source_index"]
     filled = src >= 0
     placed_from = src[filled]
@@ -643,16 +695,31 @@ def project(cloud: Cloud, grid: Grid, index: int, period_ns: int,
         grid_intensity[filled] = _intensity_u8(np.asarray(values)[placed_from], placed_from.size)
     invalid = int(res["invalid"])
     placed = int(placed_from.size)
-    meta = {"complete": True, "stamp_ns": int(start), "end_stamp_ns": int(start + period_ns),
-            "ring_source": grid.ring_source,
-            "source": cloud.name, "points_in": n, "points_invalid": invalid,
-            "points_dropped": int(n - invalid - placed), "collisions": int(res["collisions"]),
-            "time_source": time_source}
-    return Frame(xyz=res["xyz"], valid=res["valid"].view(bool), intensity=grid_intensity,
-                 stamp_ns=grid_stamp, sensor="organized", index=index,
-                 vertical_deg=np.asarray(grid.vertical_deg, np.float64),
-                 stamp_source={"field": "sensor", "azimuth": "azimuth"}.get(time_source, "none"),
-                 split_deg=grid.split_deg, column_step_deg=360.0 / grid.columns, meta=meta)
+    meta = {
+        "complete": True,
+        "stamp_ns": int(start),
+        "end_stamp_ns": int(start + period_ns),
+        "ring_source": grid.ring_source,
+        "source": cloud.name,
+        "points_in": n,
+        "points_invalid": invalid,
+        "points_dropped": int(n - invalid - placed),
+        "collisions": int(res["collisions"]),
+        "time_source": time_source,
+    }
+    return Frame(
+        xyz=res["xyz"],
+        valid=res["valid"].view(bool),
+        intensity=grid_intensity,
+        stamp_ns=grid_stamp,
+        sensor="organized",
+        index=index,
+        vertical_deg=np.asarray(grid.vertical_deg, np.float64),
+        stamp_source={"field": "sensor", "azimuth": "azimuth"}.get(time_source, "none"),
+        split_deg=grid.split_deg,
+        column_step_deg=360.0 / grid.columns,
+        meta=meta,
+    )
 
 
 # ---- the stream -----------------------------------------------------------------------------
@@ -663,10 +730,18 @@ class CloudStream:
     PointCloud2 bag), one grid for all, with the counters in ``stats()`` (the interface of
     :class:`lidarnn.io.Stream`)."""
 
-    def __init__(self, source, rings: Optional[int] = None, columns: Optional[int] = None,
-                 vertical_angles=None, split_deg: float = 0.0, period_s: Optional[float] = None,
-                 topic: Optional[str] = None, fit_frames: int = _DEFAULT_FIT_FRAMES,
-                 bag: bool = False):
+    def __init__(
+        self,
+        source,
+        rings: Optional[int] = None,
+        columns: Optional[int] = None,
+        vertical_angles=None,
+        split_deg: float = 0.0,
+        period_s: Optional[float] = None,
+        topic: Optional[str] = None,
+        fit_frames: int = _DEFAULT_FIT_FRAMES,
+        bag: bool = False,
+    ):
         self.source = os.fspath(source)
         self._rings = None if rings is None else integer("rings", rings)
         self._columns = None if columns is None else integer("columns", columns)
@@ -679,9 +754,17 @@ class CloudStream:
             raise _core.Error(f"period_s must be > 0, got {period_s}")
         self._period_ns = int(round(period * 1e9))
         self._fit_frames = max(1, integer("fit_frames", fit_frames))
-        self.counters = {"frames": 0, "points": 0, "points_in": 0, "points_invalid": 0,
-                         "points_dropped": 0, "collisions": 0, "bad_clouds": 0,
-                         "ignored_files": 0, "frames_over_dropped": 0}
+        self.counters = {
+            "frames": 0,
+            "points": 0,
+            "points_in": 0,
+            "points_invalid": 0,
+            "points_dropped": 0,
+            "collisions": 0,
+            "bad_clouds": 0,
+            "ignored_files": 0,
+            "frames_over_dropped": 0,
+        }
         self.problems: list[str] = []
         self.grid: Optional[Grid] = None
         self._pending: list[Cloud] = []
@@ -690,6 +773,7 @@ class CloudStream:
         self._bag = None
         if bag:
             from .pointcloud2 import CloudBag
+
             self._bag = CloudBag(self.source, topic)
             self.stamp_source = "header"
             self._clouds = iter(self._bag)
@@ -728,8 +812,10 @@ class CloudStream:
         if not pending:
             return
         if not fit:
-            raise _core.Error(f"{self.describe()}: none of the first {len(pending)} clouds holds "
-                              f"a usable point (finite, not at the origin): no grid to fit")
+            raise _core.Error(
+                f"{self.describe()}: none of the first {len(pending)} clouds holds "
+                f"a usable point (finite, not at the origin): no grid to fit"
+            )
         try:
             self.grid = fit_grid(fit, self._rings, self._columns, self._vertical, self._split)
         except _core.Error as e:

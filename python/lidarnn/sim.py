@@ -19,18 +19,36 @@ from . import _checks, _core
 from .formats import write_kitti_bin, write_pcd
 
 
-def simulate(path: str | os.PathLike, frames: int = 10, rpm: float = 600, dual: bool = False,
-             scene: str = "street", speed_mps: float = 5.0, yaw_rate_dps: float = 0.0,
-             seed: int = 1, noise_m: float = 0.0, tum_path: Optional[str | os.PathLike] = None,
-             **options) -> dict:
+def simulate(
+    path: str | os.PathLike,
+    frames: int = 10,
+    rpm: float = 600,
+    dual: bool = False,
+    scene: str = "street",
+    speed_mps: float = 5.0,
+    yaw_rate_dps: float = 0.0,
+    seed: int = 1,
+    noise_m: float = 0.0,
+    tum_path: Optional[str | os.PathLike] = None,
+    **options,
+) -> dict:
     """Write a simulated capture to ``path``; returns {"packets", "frames"}.
 
     More options (see cpp/lidarnn/sim/rs16_sim.hpp): distance_resolution_m, vertical_deg, rx_m,
     start_ns, difop_period_s, difop_first, max_range_m, min_range_m, start_azimuth_deg,
     wobble_deg, pose_every_packet.
     """
-    opts = dict(frames=frames, rpm=rpm, dual=dual, scene=scene, speed_mps=speed_mps,
-                yaw_rate_dps=yaw_rate_dps, seed=seed, noise_m=noise_m, **options)
+    opts = dict(
+        frames=frames,
+        rpm=rpm,
+        dual=dual,
+        scene=scene,
+        speed_mps=speed_mps,
+        yaw_rate_dps=yaw_rate_dps,
+        seed=seed,
+        noise_m=noise_m,
+        **options,
+    )
     r = _core.simulate_rs16(opts, os.fspath(path), os.fspath(tum_path) if tum_path else "", False)
     return {"packets": int(r["packets"]), "frames": frames}
 
@@ -80,11 +98,17 @@ def poses_at(stamps_ns, **options) -> np.ndarray:
     return _core.spinning_poses(options, stamps)
 
 
-def simulate_sequence(out_dir: str | os.PathLike, format: str = "kitti",  # noqa: A002
-                      beams: str | Sequence[float] = "hdl64", frames: int = 10,
-                      ring_field: bool = True, time_field: bool = True,
-                      order: Optional[str] = None,
-                      tum_path: Optional[str | os.PathLike] = None, **options) -> dict:
+def simulate_sequence(
+    out_dir: str | os.PathLike,
+    format: str = "kitti",  # noqa: A002
+    beams: str | Sequence[float] = "hdl64",
+    frames: int = 10,
+    ring_field: bool = True,
+    time_field: bool = True,
+    order: Optional[str] = None,
+    tum_path: Optional[str | os.PathLike] = None,
+    **options,
+) -> dict:
     """Write a simulated spinning-LiDAR sequence into the folder ``out_dir``.
 
     format "kitti": the KITTI odometry layout, velodyne/000000.bin ... (float32 x y z
@@ -133,10 +157,19 @@ def simulate_sequence(out_dir: str | os.PathLike, format: str = "kitti",  # noqa
         points += len(f["stamp_ns"])
     stamps_ns, poses_w = np.array(stamps, dtype=np.int64), np.array(poses)
     written = _write_poses(out, format, stamps_ns, poses_w, tum_path)
-    return {"frames": frames, "points": points, "beams": head["beams"],
-            "lasers": len(head["vertical_deg"]), "columns": head["columns"], "format": format,
-            "order": head["order"], "dir": str(out), "files": files, "stamps_ns": stamps_ns,
-            **written}
+    return {
+        "frames": frames,
+        "points": points,
+        "beams": head["beams"],
+        "lasers": len(head["vertical_deg"]),
+        "columns": head["columns"],
+        "format": format,
+        "order": head["order"],
+        "dir": str(out),
+        "files": files,
+        "stamps_ns": stamps_ns,
+        **written,
+    }
 
 
 def _pcd_fields(f: dict, ring_field: bool, time_field: bool) -> dict:
@@ -149,11 +182,17 @@ def _pcd_fields(f: dict, ring_field: bool, time_field: bool) -> dict:
     return fields
 
 
-def _write_poses(out: Path, format: str, stamps_ns: np.ndarray, poses_w: np.ndarray,  # noqa: A002
-                 tum_path: Optional[str | os.PathLike]) -> dict:
+def _write_poses(
+    out: Path,
+    format: str,
+    stamps_ns: np.ndarray,
+    poses_w: np.ndarray,  # noqa: A002
+    tum_path: Optional[str | os.PathLike],
+) -> dict:
     """poses_tum.txt (and tum_path); for KITTI also poses.txt (relative to the first scan) and
     times.txt."""
     from .evaluation import write_trajectory
+
     tum = out / "poses_tum.txt"
     write_trajectory(tum, stamps_ns, poses_w, "tum")
     if tum_path:

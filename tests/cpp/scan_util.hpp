@@ -27,7 +27,8 @@ inline lidarnn::Frame organized_scan(const lidarnn::sim::Scene& scene,
     for (int c = 0; c < columns; ++c) {
       const double a = 2 * kPi * (c + 0.5) / columns;
       const Eigen::Vector3d d(std::cos(w) * std::cos(a), -std::cos(w) * std::sin(a), std::sin(w));
-      const auto hit = scene.raycast(T_world_sensor.translation(), T_world_sensor.linear() * d, 100);
+      const auto hit =
+          scene.raycast(T_world_sensor.translation(), T_world_sensor.linear() * d, 100);
       const size_t cell = size_t(r) * columns + c;
       f.first.stamp_ns[cell] = stamp_ns + int64_t(1e8 * c / columns);
       f.first.azimuth_cdeg[cell] = static_cast<uint16_t>(36000.0 * c / columns);

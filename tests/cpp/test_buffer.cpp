@@ -39,7 +39,8 @@ TEST(Buffer, LargeBlocksAreRecycledAndAligned) {
 TEST(Buffer, PoolStaysWithinItsCap) {
   const size_t block = size_t{32} << 20;
   std::vector<void*> blocks;
-  for (size_t i = 0; i < kBufferPoolCapBytes / block + 4; ++i) blocks.push_back(buffer_allocate(block));
+  for (size_t i = 0; i < kBufferPoolCapBytes / block + 4; ++i)
+    blocks.push_back(buffer_allocate(block));
   for (void* p : blocks) buffer_free(p, block);
   EXPECT_LE(buffer_pool_bytes(), kBufferPoolCapBytes);
   EXPECT_GE(buffer_pool_bytes(), kBufferPoolCapBytes - block);  // it did keep what fitted

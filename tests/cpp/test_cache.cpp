@@ -120,8 +120,8 @@ TEST(FrameCache, ClearWhilePinnedIsDeferred) {
   {
     FrameCache::Pin p = c.pin(s);
     c.clear(s);
-    EXPECT_EQ(c.pin_bases().size(), 0u);       // no longer offered as a base
-    EXPECT_EQ(p.data().xyz_m[0], 5.0f);        // but the reader's data stays
+    EXPECT_EQ(c.pin_bases().size(), 0u);                            // no longer offered as a base
+    EXPECT_EQ(p.data().xyz_m[0], 5.0f);                             // but the reader's data stays
     EXPECT_EQ(c.write(filled_frame(4, 10, 1, 6)), s == 0 ? 1 : 0);  // the slot is not reused
   }
   EXPECT_EQ(c.marks(s), 0);  // freed with the last pin
@@ -151,8 +151,10 @@ TEST(FrameCache, OneWriterTwoReaders) {
     int s;
     while ((s = c.write(filled_frame(16, 100, i, float(i)))) < 0) std::this_thread::yield();
     c.set_pose(s, at_x(i));
-    if (i % 2) c.mark_base(s);
-    else c.clear(s);
+    if (i % 2)
+      c.mark_base(s);
+    else
+      c.clear(s);
   }
   done = true;
   r1.join();
@@ -213,7 +215,8 @@ TEST(Odometry, FollowsAKnownPathAndFlagsBadFrames) {
     const Eigen::Isometry3d expect = T0.inverse() * T_true;
     EXPECT_LT((r.T_world_sensor.translation() - expect.translation()).norm(), 0.05) << i;
     EXPECT_LT(Eigen::AngleAxisd((r.T_world_sensor.inverse() * expect).rotation()).angle(),
-              0.5 * M_PI / 180) << i;  // 11 frames: a few 0.01 deg of yaw drift each
+              0.5 * M_PI / 180)
+        << i;  // 11 frames: a few 0.01 deg of yaw drift each
   }
   EXPECT_LE(odo.cache_stats().bases, 5u);
   Frame empty;

@@ -23,9 +23,9 @@ inline bool in_ci() {
 }  // namespace lidarnn_test
 
 /// Path of a real data file, or skip (fail under CI) when it is absent.
-#define LIDARNN_DATA_FILE(var, rel)                                                    \
-  const std::string var = lidarnn_test::data_dir() + "/" + (rel);                      \
-  if (!std::filesystem::exists(var)) {                                                 \
-    if (lidarnn_test::in_ci()) FAIL() << "real data missing under CI: " << var;        \
-    GTEST_SKIP() << "real data not found: " << var << " (set LIDARNN_DATA)";           \
+#define LIDARNN_DATA_FILE(var, rel)                                             \
+  const std::string var = lidarnn_test::data_dir() + "/" + (rel);               \
+  if (!std::filesystem::exists(var)) {                                          \
+    if (lidarnn_test::in_ci()) FAIL() << "real data missing under CI: " << var; \
+    GTEST_SKIP() << "real data not found: " << var << " (set LIDARNN_DATA)";    \
   }

@@ -45,7 +45,7 @@ double cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
     if (d[a] < 0) t = std::min(t, (kRoom.lo[a] - o[a]) / d[a]);
   }
   if (std::isfinite(t) && o.z() + t * d.z() > kRoom.hi.z()) t = kInf;  // over the wall: sky
-  for (const Box& b : kBoxes) {  // slab test
+  for (const Box& b : kBoxes) {                                        // slab test
     double t0 = 0, t1 = kInf;
     for (int a = 0; a < 3; ++a) {
       if (d[a] == 0) {
@@ -64,10 +64,10 @@ double cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
 
 struct Sensor {
   int rings = 16, columns = 900;
-  double lens_m = 0;       ///< RX of the frame contract
-  bool offsets = false;    ///< per-channel horizontal offsets of a few degrees
-  double holes = 0.02;     ///< fraction of cells without return
-  int dropped_columns = 0; ///< a dropped packet: a run of empty columns
+  double lens_m = 0;        ///< RX of the frame contract
+  bool offsets = false;     ///< per-channel horizontal offsets of a few degrees
+  double holes = 0.02;      ///< fraction of cells without return
+  int dropped_columns = 0;  ///< a dropped packet: a run of empty columns
 };
 
 struct Frame {
@@ -122,7 +122,8 @@ Eigen::Isometry3d random_pose(std::mt19937& rng, double shift_m, bool any_rotati
 // The views point into `frames`, which must outlive them (no temporaries).
 std::vector<BaseFrameView> views(const std::vector<Frame>& frames) {
   std::vector<BaseFrameView> v;
-  for (const Frame& f : frames) v.push_back({f.rings, f.columns, f.xyz.data(), nullptr, f.T_world_sensor});
+  for (const Frame& f : frames)
+    v.push_back({f.rings, f.columns, f.xyz.data(), nullptr, f.T_world_sensor});
   return v;
 }
 
@@ -141,7 +142,8 @@ void add_special_queries(const std::vector<Frame>& bases, double radius_m, int p
   std::uniform_real_distribution<double> u(-1, 1);
   for (const Frame& b : bases)
     for (int i = 0; i < per_base; ++i) {
-      const Eigen::Vector3d p = b.T_world_sensor * (radius_m * Eigen::Vector3d(u(rng), u(rng), u(rng)));
+      const Eigen::Vector3d p =
+          b.T_world_sensor * (radius_m * Eigen::Vector3d(u(rng), u(rng), u(rng)));
       q.insert(q.end(), {p.x(), p.y(), p.z()});
     }
   q.insert(q.end(), {NAN, 0, 0, 1, INFINITY, 2, 0, 0, -INFINITY, NAN, NAN, NAN});
@@ -150,7 +152,8 @@ void add_special_queries(const std::vector<Frame>& bases, double radius_m, int p
 // Every k-th query only, to keep the oracle's time short.
 std::vector<double> subsample(const std::vector<double>& q, size_t step) {
   std::vector<double> s;
-  for (size_t i = 0; i < q.size() / 3; i += step) s.insert(s.end(), q.begin() + 3 * i, q.begin() + 3 * i + 3);
+  for (size_t i = 0; i < q.size() / 3; i += step)
+    s.insert(s.end(), q.begin() + 3 * i, q.begin() + 3 * i + 3);
   return s;
 }
 
@@ -159,7 +162,8 @@ void expect_same(const QueryResult& a, const QueryResult& b, const char* what) {
   ASSERT_EQ(a.k, b.k) << what;
   size_t bad = 0;
   for (size_t i = 0; i < a.sq_dist_m2.size(); ++i) {
-    const bool same = a.found[i] == b.found[i] && a.base[i] == b.base[i] && a.index[i] == b.index[i] &&
+    const bool same = a.found[i] == b.found[i] && a.base[i] == b.base[i] &&
+                      a.index[i] == b.index[i] &&
                       (a.sq_dist_m2[i] == b.sq_dist_m2[i] ||
                        (std::isinf(a.sq_dist_m2[i]) && std::isinf(b.sq_dist_m2[i])));
     if (!same && bad++ < 5)
@@ -216,7 +220,8 @@ struct Stats {
 Stats computation_stats(const QueryResult& r, const std::vector<double>& q) {
   std::vector<int64_t> c;
   for (size_t i = 0; i < r.n; ++i) {
-    const bool finite = std::isfinite(q[3 * i]) && std::isfinite(q[3 * i + 1]) && std::isfinite(q[3 * i + 2]);
+    const bool finite =
+        std::isfinite(q[3 * i]) && std::isfinite(q[3 * i + 1]) && std::isfinite(q[3 * i + 2]);
     if (finite)
       c.push_back(r.computations[i]);
     else
@@ -244,7 +249,8 @@ struct Case {
 void check_case(const Case& cs, unsigned seed) {
   std::mt19937 rng(seed);
   std::vector<Frame> frames;
-  for (int b = 0; b < cs.bases; ++b) frames.push_back(scan(cs.sensor, random_pose(rng, cs.shift_m, cs.any_rotation), rng));
+  for (int b = 0; b < cs.bases; ++b)
+    frames.push_back(scan(cs.sensor, random_pose(rng, cs.shift_m, cs.any_rotation), rng));
   const Frame qf = scan(cs.sensor, random_pose(rng, cs.shift_m, cs.any_rotation), rng);
   std::vector<double> all;
   add_frame_queries(qf, Eigen::Isometry3d::Identity(), all);  // on the surfaces
@@ -289,7 +295,8 @@ void check_case(const Case& cs, unsigned seed) {
       // a rotated sensor sees other walls than the bases: far neighbours, wide searches
       EXPECT_LT(s.mean, (cs.any_rotation ? 0.5 : 0.1) * set.points()) << what;
       std::printf("  %-32s computations mean %.1f p99 %lld max %lld (brute force %zu)\n", what,
-                  s.mean, static_cast<long long>(s.p99), static_cast<long long>(s.max), set.points());
+                  s.mean, static_cast<long long>(s.p99), static_cast<long long>(s.max),
+                  set.points());
     }
 }
 
@@ -349,7 +356,9 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
   for (int c = 0; c < 300; ++c) {
     const size_t j = pick(rng);
     const Eigen::Vector3d centre(set.wx()[j], set.wy()[j], set.wz()[j]);
-    const double spread = c % 3 == 0 ? 0.02 : c % 3 == 1 ? 0.3 : 2.0;  // within, around, beyond the span
+    const double spread = c % 3 == 0   ? 0.02
+                          : c % 3 == 1 ? 0.3
+                                       : 2.0;  // within, around, beyond the span
     const int size = 1 + c % 13;
     for (int i = 0; i < size; ++i) {
       if ((c + i) % 11 == 5) {
@@ -366,7 +375,8 @@ TEST(ExactSearch, GroupsOfNearbyQueriesEachGetTheirOwnAnswer) {
     for (double max_d : {kInf, 0.05}) {
       QueryOptions opt = options(k, max_d);
       QueryResult want, got;
-      expect_oracle_and_two_threads(exact, oracle, q, opt, "k " + std::to_string(k) + " max " + std::to_string(max_d),
+      expect_oracle_and_two_threads(exact, oracle, q, opt,
+                                    "k " + std::to_string(k) + " max " + std::to_string(max_d),
                                     want, got);
       computation_stats(got, q);  // non-finite queries cost nothing
     }
@@ -405,7 +415,8 @@ TEST(ExactSearch, DenseClusterShrinksTheGroups) {
     for (double max_d : {kInf, 0.2}) {
       QueryResult want, got;
       expect_oracle_and_two_threads(exact, oracle, q, options(k, max_d),
-                                    "k " + std::to_string(k) + " max " + std::to_string(max_d), want, got);
+                                    "k " + std::to_string(k) + " max " + std::to_string(max_d),
+                                    want, got);
       if (k == 1 && max_d == kInf) {
         const Stats st = computation_stats(got, q);
         EXPECT_LT(st.mean, 700) << st.mean;
@@ -451,7 +462,8 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
           oracle.query(q.data(), n, opt, want);
           exact.query(q.data(), n, opt, got);
           const std::string what = "k " + std::to_string(k) + " max " + std::to_string(max_d) +
-                                   " threads " + std::to_string(threads) + " step " + std::to_string(it);
+                                   " threads " + std::to_string(threads) + " step " +
+                                   std::to_string(it);
           expect_same(got, want, what.c_str());
           // beyond the margin almost every group walks again (a query far from every point may not)
           if (it > 0 && steps[it - 1] > 1.0) EXPECT_GT(carry.walked, 20 * carry.reused) << what;
@@ -459,12 +471,15 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
           if (it == steps.size()) break;
           // a small rigid motion of the query set (rotation about a point near the sensor)
           Eigen::Isometry3d step = Eigen::Isometry3d::Identity();
-          step.translation() = steps[it] * Eigen::Vector3d(u(rng), u(rng), 0.3 * u(rng)).normalized();
-          step.linear() = Eigen::AngleAxisd(0.1 * steps[it] * u(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+          step.translation() =
+              steps[it] * Eigen::Vector3d(u(rng), u(rng), 0.3 * u(rng)).normalized();
+          step.linear() = Eigen::AngleAxisd(0.1 * steps[it] * u(rng), Eigen::Vector3d::UnitZ())
+                              .toRotationMatrix();
           T = step * T;
           for (size_t i = 0; i < n; ++i) {
             const Eigen::Vector3d p = T * Eigen::Vector3d(q0[3 * i], q0[3 * i + 1], q0[3 * i + 2]);
-            for (int a = 0; a < 3; ++a) q[3 * i + a] = std::isfinite(q0[3 * i + a]) ? p[a] : q0[3 * i + a];
+            for (int a = 0; a < 3; ++a)
+              q[3 * i + a] = std::isfinite(q0[3 * i + a]) ? p[a] : q0[3 * i + a];
           }
         }
         EXPECT_GT(reused, 0u) << "k " << k << " max " << max_d;  // small steps use the carry
@@ -510,7 +525,8 @@ TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
   const std::vector<Frame> frames = {g, f, f};
   const BaseSet set(views(frames));
   std::vector<double> q;
-  for (size_t i = 0; i < set.points(); i += 7) q.insert(q.end(), {set.wx()[i], set.wy()[i], set.wz()[i]});
+  for (size_t i = 0; i < set.points(); i += 7)
+    q.insert(q.end(), {set.wx()[i], set.wy()[i], set.wz()[i]});
   std::vector<double> around;
   add_frame_queries(f, Eigen::Isometry3d::Identity(), around);
   around = subsample(around, 9);
@@ -569,7 +585,8 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
     std::vector<Frame> frames;
     for (int b = 0; b < 3; ++b) {
       frames.push_back(scan(s, random_pose(rng, 3, b == 2), rng));
-      frames.back().T_world_sensor.translation() += Eigen::Vector3d(offset_m, -0.7 * offset_m, 0.01 * offset_m);
+      frames.back().T_world_sensor.translation() +=
+          Eigen::Vector3d(offset_m, -0.7 * offset_m, 0.01 * offset_m);
     }
     const BaseSet set(views(frames));
     std::vector<double> q;
@@ -579,7 +596,8 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
     const Eigen::Vector3d centre = frames[0].T_world_sensor.translation();
     for (int i = 0; i < 300; ++i) {  // inside the scene, far above it, and kilometres away
       const double scale = i < 100 ? 40.0 : i < 200 ? 300.0 : 5000.0;
-      const Eigen::Vector3d p = centre + scale * Eigen::Vector3d(u(rng), u(rng), i < 100 ? 0.1 * u(rng) : u(rng));
+      const Eigen::Vector3d p =
+          centre + scale * Eigen::Vector3d(u(rng), u(rng), i < 100 ? 0.1 * u(rng) : u(rng));
       q.insert(q.end(), {p.x(), p.y(), p.z()});
     }
     std::vector<size_t> perm(q.size() / 3);
@@ -673,17 +691,21 @@ TEST(BruteForce, FloatPassEqualsPlainFloat64) {
   for (double offset_m : {0.0, 2.5e5, 4.0e7}) {
     const Frame f = scan(s, random_pose(rng, 3, false), rng);
     std::vector<Frame> frames = {f, scan(s, random_pose(rng, 3, true), rng), f};
-    for (Frame& g : frames) g.T_world_sensor.translation() += Eigen::Vector3d(offset_m, 0.3 * offset_m, 0);
-    if (offset_m > 1e7) frames[1].T_world_sensor.translation() = Eigen::Vector3d::Zero();  // spread > 1e7 m
+    for (Frame& g : frames)
+      g.T_world_sensor.translation() += Eigen::Vector3d(offset_m, 0.3 * offset_m, 0);
+    if (offset_m > 1e7)
+      frames[1].T_world_sensor.translation() = Eigen::Vector3d::Zero();  // spread > 1e7 m
     const BaseSet set(views(frames));
     std::vector<double> q;
     add_frame_queries(frames[0], Eigen::Isometry3d::Identity(), q);
     q = subsample(q, 7);
-    for (size_t i = 0; i < set.points(); i += 53) q.insert(q.end(), {set.wx()[i], set.wy()[i], set.wz()[i]});
+    for (size_t i = 0; i < set.points(); i += 53)
+      q.insert(q.end(), {set.wx()[i], set.wy()[i], set.wz()[i]});
     add_special_queries(frames, 1.0, 10, rng, q);
     std::uniform_real_distribution<double> u(-1, 1);
     for (int i = 0; i < 50; ++i) {
-      const Eigen::Vector3d p = frames[0].T_world_sensor.translation() + 3000.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
+      const Eigen::Vector3d p =
+          frames[0].T_world_sensor.translation() + 3000.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
       q.insert(q.end(), {p.x(), p.y(), p.z()});
     }
     // non-finite queries in every chunk of the brute force's queries (64), at changing slots
@@ -701,13 +723,15 @@ TEST(BruteForce, FloatPassEqualsPlainFloat64) {
             KBest best;
             best.init(k, max_d * max_d);
             for (size_t j = 0; j < set.points(); ++j)
-              best.offer(sq_dist_m2(q[3 * i], q[3 * i + 1], q[3 * i + 2], set.wx()[j], set.wy()[j], set.wz()[j]),
+              best.offer(sq_dist_m2(q[3 * i], q[3 * i + 1], q[3 * i + 2], set.wx()[j], set.wy()[j],
+                                    set.wz()[j]),
                          set.base_of()[j], set.cell_of()[j]);
             best.store(want, i);
           }
           BruteForce(set).query(q.data(), n, opt, got);
           char what[80];
-          std::snprintf(what, sizeof what, "brute offset %.0f k %d max %.1f threads %d", offset_m, k, max_d, threads);
+          std::snprintf(what, sizeof what, "brute offset %.0f k %d max %.1f threads %d", offset_m,
+                        k, max_d, threads);
           expect_same(got, want, what);
         }
   }
@@ -759,12 +783,15 @@ TEST(ExactSearch, StatsAgainstBruteForceAndKdTree) {
                                                   [](int64_t c) { return c > 0; })),
                 set.points());
     std::printf("  exact   computations mean %.1f p99 %lld max %lld; build %.2f ms query %.2f ms\n",
-                se.mean, static_cast<long long>(se.p99), static_cast<long long>(se.max), ex_build, ex_query);
+                se.mean, static_cast<long long>(se.p99), static_cast<long long>(se.max), ex_build,
+                ex_query);
     std::printf("  kd-tree computations mean %.1f p99 %lld max %lld; build %.2f ms query %.2f ms\n",
-                sk.mean, static_cast<long long>(sk.p99), static_cast<long long>(sk.max), kd_build, kd_query);
-    std::printf("  brute force %.1f ms; exact query is %.0fx faster than brute force, build+query %.1fx"
-                " faster than the k-d tree's\n",
-                bf_ms, bf_ms / ex_query, (kd_build + kd_query) / (ex_build + ex_query));
+                sk.mean, static_cast<long long>(sk.p99), static_cast<long long>(sk.max), kd_build,
+                kd_query);
+    std::printf(
+        "  brute force %.1f ms; exact query is %.0fx faster than brute force, build+query %.1fx"
+        " faster than the k-d tree's\n",
+        bf_ms, bf_ms / ex_query, (kd_build + kd_query) / (ex_build + ex_query));
   }
 }
 

@@ -140,20 +140,28 @@ TEST(Fixed, PoseTransformMatchesDouble) {
     // R = Rz(a) Ry(b) Rx(c)
     const double ca = std::cos(a), sa = std::sin(a), cb = std::cos(b), sb = std::sin(b),
                  cc = std::cos(c), sc = std::sin(c);
-    const double R[9] = {ca * cb, ca * sb * sc - sa * cc, ca * sb * cc + sa * sc,
-                         sa * cb, sa * sb * sc + ca * cc, sa * sb * cc - ca * sc,
-                         -sb,     cb * sc,                cb * cc};
+    const double R[9] = {ca * cb,
+                         ca * sb * sc - sa * cc,
+                         ca * sb * cc + sa * sc,
+                         sa * cb,
+                         sa * sb * sc + ca * cc,
+                         sa * sb * cc - ca * sc,
+                         -sb,
+                         cb * sc,
+                         cb * cc};
     const double t[3] = {tr(rng), tr(rng), tr(rng) / 100};
     PoseQ T{};
     for (int i = 0; i < 9; ++i) T.r[i] = static_cast<int32_t>(std::llround(R[i] * (1 << kRotFrac)));
-    for (int i = 0; i < 3; ++i) T.t[i] = static_cast<int32_t>(std::llround(t[i] * (1 << kTransFrac)));
+    for (int i = 0; i < 3; ++i)
+      T.t[i] = static_cast<int32_t>(std::llround(t[i] * (1 << kTransFrac)));
     const Xyz32 p{static_cast<int32_t>(pos(rng)), static_cast<int32_t>(pos(rng)),
                   static_cast<int32_t>(pos(rng) / 10)};
     const Xyz32 o = transform(T, p);
     const double ref[3] = {R[0] * p.x + R[1] * p.y + R[2] * p.z + t[0],
                            R[3] * p.x + R[4] * p.y + R[5] * p.z + t[1],
                            R[6] * p.x + R[7] * p.y + R[8] * p.z + t[2]};
-    worst = std::max({worst, std::abs(o.x - ref[0]), std::abs(o.y - ref[1]), std::abs(o.z - ref[2])});
+    worst =
+        std::max({worst, std::abs(o.x - ref[0]), std::abs(o.y - ref[1]), std::abs(o.z - ref[2])});
   }
   EXPECT_LE(worst, 0.6);  // output rounding 0.5 mm plus < 0.1 mm from R and t
 }

@@ -46,7 +46,8 @@ void put_angle(std::vector<uint8_t>& b, size_t off, double deg) {
   put16(b, off + 1, static_cast<int>(std::labs(v)));
 }
 
-std::vector<uint8_t> difop(int rpm, int mode, const std::vector<double>& v, const std::vector<double>& h) {
+std::vector<uint8_t> difop(int rpm, int mode, const std::vector<double>& v,
+                           const std::vector<double>& h) {
   std::vector<uint8_t> b(1248, 0);
   std::memcpy(b.data(), robosense::kDifopMagic, 8);
   put16(b, 8, rpm);
@@ -126,8 +127,10 @@ TEST(Helios, DifopAnglesMatchCalibrationCsv) {
   EXPECT_DOUBLE_EQ((*d->vertical_deg)[31], -53.7);
   const Calibration file = read_angle_csv(csv, 16);
   for (int c = 0; c < 16; ++c) {  // both in 0.01 deg: exact
-    EXPECT_EQ(std::lround((*d->vertical_deg)[c] * 100), std::lround(file.vertical_deg[c] * 100)) << c;
-    EXPECT_EQ(std::lround((*d->horizontal_deg)[c] * 100), std::lround(file.horizontal_deg[c] * 100)) << c;
+    EXPECT_EQ(std::lround((*d->vertical_deg)[c] * 100), std::lround(file.vertical_deg[c] * 100))
+        << c;
+    EXPECT_EQ(std::lround((*d->horizontal_deg)[c] * 100), std::lround(file.horizontal_deg[c] * 100))
+        << c;
   }
   EXPECT_DOUBLE_EQ((*d->vertical_deg)[0], 14.94);
   EXPECT_DOUBLE_EQ((*d->horizontal_deg)[0], -4.05);
@@ -159,7 +162,8 @@ TEST(Helios, SingleReturnSlotsAzimuthsAndTimes) {
         EXPECT_EQ(fi.raw[0][c], 1000 + s);
         EXPECT_EQ(fi.intensity[0][c], s * 3);
         // A_b + trunc(20 * 1.73 s / 55.56), wrapped; the last block uses the nominal 20
-        EXPECT_EQ(fi.slot_azimuth_cdeg[c], (35990 + 20 * k + 20 * 173 * s / 5556) % 36000) << k << " " << s;
+        EXPECT_EQ(fi.slot_azimuth_cdeg[c], (35990 + 20 * k + 20 * 173 * s / 5556) % 36000)
+            << k << " " << s;
       }
     }
   }
@@ -174,8 +178,8 @@ TEST(Helios, DualHalvesResolutionGateAndBadBytes) {
   EXPECT_EQ(dec.return_mode(), "dual");
   EXPECT_EQ(dec.firings_per_packet(), 12);
   auto b = msop(100, 10, 1000, /*res_byte=*/0);  // 0.5 cm units: rescaled to 0.25 cm
-  put16(b, 42 + 4, 10);                            // 5 cm: below the 0.1 m gate
-  b[42 + 100 * 5] = 0x00;                          // bad flag: blocks 5.. are dropped
+  put16(b, 42 + 4, 10);                          // 5 cm: below the 0.1 m gate
+  b[42 + 100 * 5] = 0x00;                        // bad flag: blocks 5.. are dropped
   dec.feed(pkt(b), sink);
   ASSERT_EQ(sink.firings.size(), 5u);
   const Firing& f = sink.firings[1];
@@ -228,7 +232,8 @@ std::vector<double> alternating_h(int n) {
 std::string write_csv(const std::string& name, int rows) {
   const std::string path = testing::TempDir() + name;
   std::ofstream out(path);
-  for (int c = 0; c < rows; ++c) out << (c < 32 ? k5515V[c] : 0.5 * c) << "," << (c % 2 ? 3.6 : -4) << "\n";
+  for (int c = 0; c < rows; ++c)
+    out << (c < 32 ? k5515V[c] : 0.5 * c) << "," << (c % 2 ? 3.6 : -4) << "\n";
   return path;
 }
 bool rule(const std::vector<double>& v, const std::vector<double>& h) {
@@ -309,7 +314,8 @@ TEST(Helios, Beams32SlotsAzimuthsAndTimes) {
       EXPECT_EQ(fi.dt_ns[s], s * 1730);  // slot s = laser s at 1.73 us * s
       EXPECT_EQ(fi.raw[0][s], 1000 + s);
       EXPECT_EQ(fi.intensity[0][s], s * 3);
-      EXPECT_EQ(fi.slot_azimuth_cdeg[s], (35990 + 20 * k + 20 * 173 * s / 5556) % 36000) << k << " " << s;
+      EXPECT_EQ(fi.slot_azimuth_cdeg[s], (35990 + 20 * k + 20 * 173 * s / 5556) % 36000)
+          << k << " " << s;
     }
   }
   EXPECT_EQ(sink.firings[0].slot_azimuth_cdeg[31], 9);  // 35990 + trunc(19.3), wrapped

@@ -43,7 +43,8 @@ std::vector<ArrayQuery> make_queries(int n, int positions, uint32_t seed) {
   for (int i = 0; i < n; ++i) {
     const int p = static_cast<int>(u(rng) * positions) % positions;
     const double a = 6.283185307179586 * p / positions;
-    q.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(p),
+    q.push_back({static_cast<uint32_t>(i),
+                 static_cast<uint32_t>(p),
                  {static_cast<int32_t>(10000 * std::cos(a) + 400 * (u(rng) - 0.5)),
                   static_cast<int32_t>(-10000 * std::sin(a) + 400 * (u(rng) - 0.5)),
                   static_cast<int32_t>(600 * (u(rng) - 0.5))}});
@@ -82,7 +83,10 @@ TEST(HwArray, CycleModelEqualsFunctionalSearch) {
 
 TEST(HwArray, EarlyStopComputesLess) {
   ArrayParams p;
-  p.rows = 4; p.lanes = 6; p.bases = 3; p.addr_bits = 10;
+  p.rows = 4;
+  p.lanes = 6;
+  p.bases = 3;
+  p.addr_bits = 10;
   const auto bases = make_bases(3, 500, 0.8, 3);
   const auto q = make_queries(60, 500, 4);
   ArrayConfig bf;
@@ -98,7 +102,10 @@ TEST(HwArray, EarlyStopComputesLess) {
 TEST(HwArray, BruteForceCyclesAsStated) {
   for (int rows : {1, 3, 5}) {
     ArrayParams p;
-    p.rows = rows; p.lanes = 4; p.bases = 2; p.addr_bits = 9;
+    p.rows = rows;
+    p.lanes = 4;
+    p.bases = 2;
+    p.addr_bits = 9;
     const auto bases = make_bases(2, 300, 0.9, 5);
     const auto q = make_queries(rows * 4, 300, 6);
     ArrayConfig c;
@@ -127,7 +134,10 @@ TEST(HwArray, BadInputIsRejected) {
   p.qfifo_depth = 6;
   EXPECT_THROW(p.check(), Error);
   p = ArrayParams{};
-  p.rows = 2; p.lanes = 4; p.bases = 2; p.addr_bits = 9;
+  p.rows = 2;
+  p.lanes = 4;
+  p.bases = 2;
+  p.addr_bits = 9;
   const auto bases = make_bases(2, 300, 0.9, 5);
   ArrayConfig c;
   c.lookahead = 0;  // R = 2: a hit's own cycle would be cut
@@ -171,7 +181,12 @@ TEST(HwTop, ChainEqualsFunctionalSearch) {
   const double T[16] = {0.6, -0.8, 0, 12.5, 0.8, 0.6, 0, -3.25, 0, 0, 1, 1.5, 0, 0, 0, 1};
   const fixed::PoseQ P = hw::quantize_pose(T);
   hw::ArrayParams p;
-  p.rows = 3; p.lanes = 4; p.bases = 2; p.addr_bits = 9; p.qfifo_depth = 2; p.rfifo_depth = 2;
+  p.rows = 3;
+  p.lanes = 4;
+  p.bases = 2;
+  p.addr_bits = 9;
+  p.qfifo_depth = 2;
+  p.rfifo_depth = 2;
   std::vector<hw::BaseStore> bases = {hw::make_base(t, f, P), hw::make_base(t, f, P)};
   const std::vector<hw::ConvertIn> slots = hw::frame_slots(t, f);
   const std::vector<hw::ArrayQuery> q = hw::frame_queries(t, f, P);

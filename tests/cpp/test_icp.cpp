@@ -38,7 +38,8 @@ Scans make_setup(const Eigen::Isometry3d& T_query) {
 std::vector<double> valid_points(const Frame& f) {
   std::vector<double> p;
   for (size_t c = 0; c < f.cells(); ++c)
-    if (f.first.valid[c]) p.insert(p.end(), f.first.xyz_m.begin() + 3 * c, f.first.xyz_m.begin() + 3 * c + 3);
+    if (f.first.valid[c])
+      p.insert(p.end(), f.first.xyz_m.begin() + 3 * c, f.first.xyz_m.begin() + 3 * c + 3);
   return p;
 }
 
@@ -56,14 +57,15 @@ TEST_P(IcpEngines, PointToPlaneRecoversAKnownTransform) {
   std::vector<float> n_sensor(3 * s.base.cells());
   cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
                            n_sensor.data());
-  const icp::WorldNormals normals = {icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells())};
-  const std::vector<double> q = odometry::voxel_subsample(
-      valid_points(s.query).data(), valid_points(s.query).size() / 3, 0.5);
+  const icp::WorldNormals normals = {
+      icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells())};
+  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(),
+                                                          valid_points(s.query).size() / 3, 0.5);
   icp::IcpOptions o;
   o.max_correspondence_m = 1.5;
   o.kernel_scale_m = 0.5;
-  const icp::IcpResult r = icp::register_points(engine, &normals, q.data(), q.size() / 3,
-                                                s.T_base, o);
+  const icp::IcpResult r =
+      icp::register_points(engine, &normals, q.data(), q.size() / 3, s.T_base, o);
   EXPECT_TRUE(r.failure.empty()) << r.failure;
   EXPECT_TRUE(r.converged);
   // the two scans sample the scene differently: mm-level, not bit-level, agreement
@@ -94,7 +96,8 @@ TEST(MergedSearch, PerBaseEnginesEqualOneEngineOverAllBases) {
   for (const auto& e : each) ptrs.push_back(&e);
   const Frame qf = organized_scan(scene, pose_xyz_yaw(1.5, 0.3, 1.8, 3.0));
   std::vector<double> q(3 * qf.cells());
-  icp::transform_points(pose_xyz_yaw(1.5, 0.3, 1.8, 3.0), qf.first.xyz_m.data(), qf.cells(), q.data());
+  icp::transform_points(pose_xyz_yaw(1.5, 0.3, 1.8, 3.0), qf.first.xyz_m.data(), qf.cells(),
+                        q.data());
   std::vector<double> qv;
   for (size_t c = 0; c < qf.cells(); c += 7)
     if (qf.first.valid[c]) qv.insert(qv.end(), q.begin() + 3 * c, q.begin() + 3 * c + 3);
@@ -137,8 +140,8 @@ TEST(Icp, PointToPointRecoversTheSameCloudMoved) {
   o.max_iterations = 100;
   o.converged_translation_m = 1e-7;
   o.converged_rotation_rad = 1e-8;
-  const icp::IcpResult r = icp::register_points(engine, nullptr, q.data(), q.size() / 3,
-                                                s.T_base, o);
+  const icp::IcpResult r =
+      icp::register_points(engine, nullptr, q.data(), q.size() / 3, s.T_base, o);
   ASSERT_TRUE(r.failure.empty()) << r.failure;
   const Eigen::Isometry3d expect = s.T_base * T_true;
   EXPECT_LT((r.T_world_sensor.translation() - expect.translation()).norm(), 1e-4);
@@ -155,20 +158,24 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
                       s.base.first.valid.data(), s.T_base};
   const nn::Engine engine("exact", {v});
   std::vector<float> n_sensor(3 * s.base.cells());
-  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900, n_sensor.data());
-  const std::vector<double> n_world = icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells());
-  const std::vector<icp::TargetBase> targets = {{engine.bases().base(0).xyz_m.data(), s.T_base, n_world.data()}};
-  const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
-    engine.query(q, m, o, r);
-  };
-  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(), valid_points(s.query).size() / 3, 0.5);
+  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
+                           n_sensor.data());
+  const std::vector<double> n_world =
+      icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells());
+  const std::vector<icp::TargetBase> targets = {
+      {engine.bases().base(0).xyz_m.data(), s.T_base, n_world.data()}};
+  const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o,
+                                   nn::QueryResult& r) { engine.query(q, m, o, r); };
+  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(),
+                                                          valid_points(s.query).size() / 3, 0.5);
   const size_t n = q.size() / 3;
   icp::IcpOptions o;
   o.max_correspondence_m = 1.5;
   o.kernel_scale_m = 0.5;
   const icp::IcpResult plain = icp::register_points(search, targets, q.data(), n, s.T_base, o);
   icp::SearchState state;
-  const icp::IcpResult first = icp::register_points(search, targets, q.data(), n, s.T_base, o, &state);
+  const icp::IcpResult first =
+      icp::register_points(search, targets, q.data(), n, s.T_base, o, &state);
   ASSERT_TRUE(first.failure.empty()) << first.failure;
   EXPECT_TRUE(first.T_world_sensor.isApprox(plain.T_world_sensor, 1e-12));  // answers unchanged
   EXPECT_EQ(state.hint_base.size(), n);
@@ -176,7 +183,8 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
   EXPECT_GT(state.carry.reused, state.carry.walked);  // the last iteration, from the carry
   // a second registration from the result: its first query is answered from the carry too
   o.max_iterations = 1;
-  const icp::IcpResult again = icp::register_points(search, targets, q.data(), n, first.T_world_sensor, o, &state);
+  const icp::IcpResult again =
+      icp::register_points(search, targets, q.data(), n, first.T_world_sensor, o, &state);
   ASSERT_TRUE(again.failure.empty()) << again.failure;
   EXPECT_GT(state.carry.reused, state.carry.walked);
 }
@@ -187,29 +195,33 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
 TEST(Icp, SensorFrameNormalsEqualWorldNormals) {
   const Scans s = make_setup(pose_xyz_yaw(0.3, 0.1, 1.8, 2.0));
   // a base pose with roll and pitch too, so the rotation of the normals is not a yaw alone
-  const Eigen::Isometry3d T_base = s.T_base * Eigen::Isometry3d(Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitX()) *
-                                                                 Eigen::AngleAxisd(-0.03, Eigen::Vector3d::UnitY()));
-  nn::BaseFrameView v{s.base.rings, s.base.columns, s.base.first.xyz_m.data(), s.base.first.valid.data(), T_base};
+  const Eigen::Isometry3d T_base =
+      s.T_base * Eigen::Isometry3d(Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitX()) *
+                                   Eigen::AngleAxisd(-0.03, Eigen::Vector3d::UnitY()));
+  nn::BaseFrameView v{s.base.rings, s.base.columns, s.base.first.xyz_m.data(),
+                      s.base.first.valid.data(), T_base};
   const nn::Engine engine("exact", {v});
   std::vector<float> n_sensor(3 * s.base.cells());
-  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900, n_sensor.data());
+  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
+                           n_sensor.data());
   const std::vector<double> n_world = icp::rotate_normals(T_base, n_sensor.data(), s.base.cells());
   const float* xyz = engine.bases().base(0).xyz_m.data();
-  const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
-    engine.query(q, m, o, r);
-  };
-  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(), valid_points(s.query).size() / 3, 0.5);
+  const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o,
+                                   nn::QueryResult& r) { engine.query(q, m, o, r); };
+  const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(),
+                                                          valid_points(s.query).size() / 3, 0.5);
   icp::IcpOptions o;
   o.max_correspondence_m = 1.5;
-  const icp::IcpResult world = icp::register_points(search, {{xyz, T_base, n_world.data(), nullptr}}, q.data(),
-                                                    q.size() / 3, T_base, o);
-  const icp::IcpResult sensor = icp::register_points(search, {{xyz, T_base, nullptr, n_sensor.data()}}, q.data(),
-                                                     q.size() / 3, T_base, o);
+  const icp::IcpResult world = icp::register_points(
+      search, {{xyz, T_base, n_world.data(), nullptr}}, q.data(), q.size() / 3, T_base, o);
+  const icp::IcpResult sensor = icp::register_points(
+      search, {{xyz, T_base, nullptr, n_sensor.data()}}, q.data(), q.size() / 3, T_base, o);
   ASSERT_TRUE(world.failure.empty()) << world.failure;
   EXPECT_GT(world.iterations, 1);
   EXPECT_EQ(world.iterations, sensor.iterations);
   EXPECT_EQ(world.T_world_sensor.matrix(), sensor.T_world_sensor.matrix());
-  EXPECT_THROW(icp::register_points(search, {{xyz, T_base, nullptr, nullptr}}, q.data(), q.size() / 3, T_base, o),
+  EXPECT_THROW(icp::register_points(search, {{xyz, T_base, nullptr, nullptr}}, q.data(),
+                                    q.size() / 3, T_base, o),
                Error);
 }
 
@@ -228,8 +240,8 @@ TEST(Icp, TooFewCorrespondencesAndDivergenceAreFlagged) {
   std::vector<double> p = valid_points(s.base);
   o.max_step_translation_m = 0;
   o.max_step_rotation_rad = 0;
-  r = icp::register_points(engine, nullptr, p.data(), p.size() / 3,
-                           pose_xyz_yaw(0.2, 0, 1.8, 0), o);
+  r = icp::register_points(engine, nullptr, p.data(), p.size() / 3, pose_xyz_yaw(0.2, 0, 1.8, 0),
+                           o);
   EXPECT_NE(r.failure.find("diverged"), std::string::npos);
   // point-to-plane without normals, non-finite start: errors
   o.metric = icp::Metric::kPointToPlane;
@@ -314,12 +326,15 @@ TEST(Motion, InterpolationIsTheConstantTwistThroughDelta) {
     delta.linear() = Eigen::AngleAxisd(angle_deg * M_PI / 180, axis).toRotationMatrix();
     delta.translation() = Eigen::Vector3d(u(rng), u(rng), u(rng)) * 2;
     EXPECT_LT(near(icp::se3_interpolate(delta, 1.0), delta), 1e-12) << angle_deg;
-    EXPECT_LT(near(icp::se3_interpolate(delta, 0.0), Eigen::Isometry3d::Identity()), 1e-15) << angle_deg;
+    EXPECT_LT(near(icp::se3_interpolate(delta, 0.0), Eigen::Isometry3d::Identity()), 1e-15)
+        << angle_deg;
     const Eigen::Isometry3d tenth = icp::se3_interpolate(delta, 0.1);
     Eigen::Isometry3d acc = Eigen::Isometry3d::Identity();
     for (int i = 0; i < 3; ++i) acc = acc * tenth;
     EXPECT_LT(near(acc, icp::se3_interpolate(delta, 0.3)), 1e-12) << angle_deg;
-    EXPECT_LT(near(icp::se3_interpolate(delta, -0.4) * icp::se3_interpolate(delta, 0.4), Eigen::Isometry3d::Identity()), 1e-12)
+    EXPECT_LT(near(icp::se3_interpolate(delta, -0.4) * icp::se3_interpolate(delta, 0.4),
+                   Eigen::Isometry3d::Identity()),
+              1e-12)
         << angle_deg;
   }
   // a quarter turn about z while moving 1 m along the chord x: the path is a circle arc, its
@@ -356,7 +371,8 @@ TEST(Motion, DeskewMatchesAngleAxisAtEveryAngle) {
       // the rotation by Eigen's AngleAxis, the translation the twist's (checked above)
       const Eigen::Vector3d want = Eigen::AngleAxisd(aa.angle() * s[i], aa.axis()) * q +
                                    icp::se3_interpolate(delta, s[i]).translation();
-      for (int k = 0; k < 3; ++k) ASSERT_NEAR(out[3 * i + k], want[k], 1e-12 * 200) << angle_deg << " deg, point " << i;
+      for (int k = 0; k < 3; ++k)
+        ASSERT_NEAR(out[3 * i + k], want[k], 1e-12 * 200) << angle_deg << " deg, point " << i;
     }
   }
   // non-finite points and stamps are left as they are
@@ -379,7 +395,7 @@ TEST(VoxelSubsample, FirstPointOfEveryVoxelInInputOrder) {
   std::uniform_real_distribution<double> u(-60, 60);
   std::vector<double> p;
   for (int i = 0; i < 20000; ++i) p.insert(p.end(), {u(rng), u(rng), 0.05 * u(rng)});
-  p.insert(p.end(), p.begin(), p.begin() + 3000);  // repeats
+  p.insert(p.end(), p.begin(), p.begin() + 3000);                             // repeats
   p.insert(p.end(), {-0.0, 0.0, 0.0, -1e-12, 0.0, 0.0, 0.999999, 0.0, 0.0});  // voxel borders
   for (double voxel : {1.0, 0.3}) {
     std::set<std::array<int64_t, 3>> seen;
@@ -388,7 +404,8 @@ TEST(VoxelSubsample, FirstPointOfEveryVoxelInInputOrder) {
       const std::array<int64_t, 3> key = {static_cast<int64_t>(std::floor(p[3 * i] / voxel)),
                                           static_cast<int64_t>(std::floor(p[3 * i + 1] / voxel)),
                                           static_cast<int64_t>(std::floor(p[3 * i + 2] / voxel))};
-      if (seen.insert(key).second) want.insert(want.end(), p.begin() + 3 * i, p.begin() + 3 * i + 3);
+      if (seen.insert(key).second)
+        want.insert(want.end(), p.begin() + 3 * i, p.begin() + 3 * i + 3);
     }
     EXPECT_EQ(odometry::voxel_subsample(p.data(), p.size() / 3, voxel), want) << voxel;
   }

@@ -13,8 +13,8 @@
 
 namespace {
 
-using lidarnn::nn::KdItems;
 using lidarnn::nn::kd_order;
+using lidarnn::nn::KdItems;
 
 // the distance of two floats in float steps (both finite)
 int64_t steps(float a, float b) {
@@ -79,7 +79,8 @@ void expect_kd(const std::vector<float>& xyz, const KdItems& it, size_t fanout) 
     const float left_max = *std::max_element(k.begin() + r.lo, k.begin() + mid);
     const float right_min = *std::min_element(k.begin() + mid, k.begin() + r.hi);
     EXPECT_TRUE(left_max <= right_min || steps(left_max, right_min) < 64)
-        << "range " << r.lo << ".." << r.hi << " split " << mid << ": " << left_max << " > " << right_min;
+        << "range " << r.lo << ".." << r.hi << " split " << mid << ": " << left_max << " > "
+        << right_min;
     ++splits;
     todo.push_back({r.lo, mid, r.chunk});
     todo.push_back({mid, r.hi, r.chunk});
@@ -98,7 +99,8 @@ TEST(KdOrder, RandomCloudsOfManySizes) {
   std::normal_distribution<float> g(0.0f, 10.0f);
   for (size_t n : {2, 8, 9, 63, 64, 65, 100, 511, 512, 513, 4097, 14400}) {
     std::vector<float> xyz(3 * n);
-    for (size_t i = 0; i < n; ++i) xyz[3 * i] = g(rng), xyz[3 * i + 1] = 0.5f * g(rng), xyz[3 * i + 2] = 0.1f * g(rng);
+    for (size_t i = 0; i < n; ++i)
+      xyz[3 * i] = g(rng), xyz[3 * i + 1] = 0.5f * g(rng), xyz[3 * i + 2] = 0.1f * g(rng);
     order_and_check(xyz);
   }
 }
@@ -138,7 +140,8 @@ TEST(KdOrder, DeterministicAndOtherFanouts) {
   KdItems a = make(xyz), b = make(xyz);
   kd_order(a, 8);
   kd_order(b, 8);
-  EXPECT_EQ(std::vector<uint32_t>(a.id.begin(), a.id.end()), std::vector<uint32_t>(b.id.begin(), b.id.end()));
+  EXPECT_EQ(std::vector<uint32_t>(a.id.begin(), a.id.end()),
+            std::vector<uint32_t>(b.id.begin(), b.id.end()));
   for (size_t fanout : {2, 4, 16}) order_and_check(xyz, fanout);
 }
 

@@ -24,9 +24,9 @@ std::vector<double> rs16_angles_deg() {
 
 // VLP-32C: non-uniform, 0.333 deg apart around the horizon.
 std::vector<double> vlp32c_angles_deg() {
-  return {-25.0,  -15.639, -11.31, -8.843, -7.254, -6.148, -5.333, -4.667, -4.0,  -3.667, -3.333,
-          -3.0,   -2.667,  -2.333, -2.0,   -1.667, -1.333, -1.0,   -0.667, -0.333, 0.0,   0.333,
-          0.667,  1.0,     1.333,  1.667,  2.333,  3.333,  4.667,  7.0,    10.333, 15.0};
+  return {-25.0, -15.639, -11.31, -8.843, -7.254, -6.148, -5.333, -4.667, -4.0,   -3.667, -3.333,
+          -3.0,  -2.667,  -2.333, -2.0,   -1.667, -1.333, -1.0,   -0.667, -0.333, 0.0,    0.333,
+          0.667, 1.0,     1.333,  1.667,  2.333,  3.333,  4.667,  7.0,    10.333, 15.0};
 }
 
 void push_point(std::vector<float>& xyz, double range_m, double elevation_deg, double azimuth_deg) {
@@ -232,7 +232,8 @@ TEST(Organize, GridOverTheCellLimitIsAnErrorBeforeAllocation) {
   std::vector<float> xyz;
   for (int i = 0; i < 1000; ++i) {
     const double a = i * 0.0061;
-    xyz.insert(xyz.end(), {float(10 * std::cos(a)), float(-10 * std::sin(a)), float(0.01 * (i % 50))});
+    xyz.insert(xyz.end(),
+               {float(10 * std::cos(a)), float(-10 * std::sin(a)), float(0.01 * (i % 50))});
   }
   for (const size_t n : {size_t{10000}, size_t{100000}}) {
     std::vector<double> angles(n);
@@ -249,7 +250,8 @@ TEST(Organize, GridOverTheCellLimitIsAnErrorBeforeAllocation) {
     EXPECT_LE(size_t(r.rings) * size_t(r.columns), lidarnn::kMaxOrganizeCells);
   }
   const std::vector<double> angles(1, 0.0);  // a grid under the limit is fine
-  EXPECT_EQ(lidarnn::organize(xyz.data(), 1000, angles, 0, lidarnn::kMaxOrganizeColumns).columns, lidarnn::kMaxOrganizeColumns);
+  EXPECT_EQ(lidarnn::organize(xyz.data(), 1000, angles, 0, lidarnn::kMaxOrganizeColumns).columns,
+            lidarnn::kMaxOrganizeColumns);
 }
 
 TEST(Organize, GivenRingsAndColumnsPlaceEveryPointThere) {

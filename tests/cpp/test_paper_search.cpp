@@ -27,7 +27,9 @@ struct Frame {
   std::vector<float> xyz_m;
   std::vector<uint8_t> valid;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();
-  BaseFrameView view() const { return {rings, columns, xyz_m.data(), valid.data(), T_world_sensor}; }
+  BaseFrameView view() const {
+    return {rings, columns, xyz_m.data(), valid.data(), T_world_sensor};
+  }
   size_t valid_count() const {
     size_t n = 0;
     for (uint8_t v : valid) n += v;
@@ -74,7 +76,8 @@ Frame render(const Eigen::Isometry3d& T_world_sensor, uint32_t seed, double hole
       const double r_noise = range_noise_m * noise(rng);
       if (!std::isfinite(range_m) || u(rng) < hole_fraction) continue;
       const size_t c = static_cast<size_t>(ring) * kColumns + col;
-      for (int k = 0; k < 3; ++k) f.xyz_m[3 * c + k] = static_cast<float>((range_m + r_noise) * d_s[k]);
+      for (int k = 0; k < 3; ++k)
+        f.xyz_m[3 * c + k] = static_cast<float>((range_m + r_noise) * d_s[k]);
       f.valid[c] = 1;
     }
   return f;
@@ -134,7 +137,8 @@ TEST(PaperSearch, PaperFullWalkEqualsBruteForce) {
   ps.query(qs.data(), qs.size() / 3, opt, r);
   expect_same(r, brute(set, qs, opt));
   for (size_t i = 0; i < r.n; ++i)
-    if (std::isfinite(qs[3 * i])) EXPECT_EQ(r.computations[i], PaperSearch::worst_case_computations(set));
+    if (std::isfinite(qs[3 * i]))
+      EXPECT_EQ(r.computations[i], PaperSearch::worst_case_computations(set));
 }
 
 TEST(PaperSearch, PaperSelfQueryFindsItselfWithinLookahead) {
@@ -194,11 +198,12 @@ TEST(PaperSearch, PaperRecallRisesWithLookahead) {
       }
       const double recall = static_cast<double>(same) / n, mean = computations / n;
       const double mean_near = computations_near / n_near;
-      std::printf("[paper] yaw %+.0f deg, 0.5 m, nnt 0.2 m, lookahead %3d: recall %.4f, mean "
-                  "computations %.0f = %.1f%% of brute force %.0f; the %.1f%% of queries with "
-                  "a NN within the NNT: %.0f = %.1f%%\n",
-                  yaw_deg, lookahead, recall, mean, 100 * mean / worst, worst,
-                  100.0 * n_near / n, mean_near, 100 * mean_near / worst);
+      std::printf(
+          "[paper] yaw %+.0f deg, 0.5 m, nnt 0.2 m, lookahead %3d: recall %.4f, mean "
+          "computations %.0f = %.1f%% of brute force %.0f; the %.1f%% of queries with "
+          "a NN within the NNT: %.0f = %.1f%%\n",
+          yaw_deg, lookahead, recall, mean, 100 * mean / worst, worst, 100.0 * n_near / n,
+          mean_near, 100 * mean_near / worst);
       EXPECT_GE(recall, previous_recall);  // a longer look-ahead visits a superset
       previous_recall = recall;
       min_recall = std::min(min_recall, recall);

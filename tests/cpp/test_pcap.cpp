@@ -101,11 +101,11 @@ Bytes sll(const Bytes& l3, uint16_t protocol = 0x0800) {
 Bytes sll2(const Bytes& l3, uint16_t protocol = 0x0800) {
   Bytes b;
   append16(b, protocol);
-  append16(b, 0);   // reserved
-  append32(b, 2);   // interface index
-  append16(b, 1);   // ARPHRD_ETHER
-  b.push_back(0);   // packet type
-  b.push_back(6);   // address length
+  append16(b, 0);  // reserved
+  append32(b, 2);  // interface index
+  append16(b, 1);  // ARPHRD_ETHER
+  b.push_back(0);  // packet type
+  b.push_back(6);  // address length
   for (int i = 0; i < 8; ++i) b.push_back(static_cast<uint8_t>(i));
   return cat(b, l3);
 }
@@ -299,8 +299,7 @@ TEST(Link, TruncatedRecord) {
   Ipv4Spec tcp;
   tcp.protocol = 6;
   const Bytes tcp_frame = ethernet(ipv4_udp(payload_of(200), tcp));
-  EXPECT_EQ(parse_link(DLT_EN10MB, tcp_frame.data(), 60, tcp_frame.size(), v),
-            LinkResult::kNotUdp);
+  EXPECT_EQ(parse_link(DLT_EN10MB, tcp_frame.data(), 60, tcp_frame.size(), v), LinkResult::kNotUdp);
 }
 
 TEST(Link, UnknownDlt) {
@@ -535,11 +534,11 @@ TEST(Pcap, TruncatedRecords) {
   const std::string path = temp_path("snaplen.pcap");
   const Bytes full = ethernet(ipv4_udp(payload_of(100)));
   const Bytes padded = cat(ethernet(ipv4_udp(payload_of(2))), Bytes(16, 0));
-  write_frames(path, DLT_EN10MB,
-               {{Bytes(full.begin(), full.begin() + 60), static_cast<uint32_t>(full.size()), 1},
-                // Only Ethernet padding is missing: the datagram is whole and is delivered.
-                {Bytes(padded.begin(), padded.end() - 10), static_cast<uint32_t>(padded.size()),
-                 2}});
+  write_frames(
+      path, DLT_EN10MB,
+      {{Bytes(full.begin(), full.begin() + 60), static_cast<uint32_t>(full.size()), 1},
+       // Only Ethernet padding is missing: the datagram is whole and is delivered.
+       {Bytes(padded.begin(), padded.end() - 10), static_cast<uint32_t>(padded.size()), 2}});
   auto src = open_pcap(path);
   std::vector<Bytes> payloads;
   const auto packets = read_all(*src, &payloads);
@@ -652,9 +651,9 @@ Bytes epb_body(uint64_t stamp_ns, const Bytes& frame) {
 
 TEST(Pcap, PcapngReads) {
   Bytes file, shb, idb;
-  append_le32(shb, 0x1A2B3C4D);  // byte-order magic
-  append16_le(shb, 1);           // major
-  append16_le(shb, 0);           // minor
+  append_le32(shb, 0x1A2B3C4D);                     // byte-order magic
+  append16_le(shb, 1);                              // major
+  append16_le(shb, 0);                              // minor
   for (int i = 0; i < 8; ++i) shb.push_back(0xFF);  // section length: unknown
   append_block(file, 0x0A0D0D0A, shb);
   append16_le(idb, 1);  // LINKTYPE_ETHERNET
@@ -859,8 +858,8 @@ void append_epb(Bytes& file, uint32_t iface, uint64_t ts, const Bytes& frame) {
 TEST(PcapRecovery, PcapngInterfacesOfDifferentSnaplenAndLinkType) {
   Bytes file = shb_block();
   append_idb(file, {1, 65535, 9});
-  append_idb(file, {1, 262144, 6});                    // microseconds, other snaplen
-  append_idb(file, {101, 1500, 0x80 | 10, 1000});      // raw IPv4, 2^-10 s, +1000 s
+  append_idb(file, {1, 262144, 6});                // microseconds, other snaplen
+  append_idb(file, {101, 1500, 0x80 | 10, 1000});  // raw IPv4, 2^-10 s, +1000 s
   const uint64_t t = 1'700'000'000'123'456'789ULL;
   append_epb(file, 0, t, ethernet(ipv4_udp(payload_of(10, 0))));
   append_epb(file, 1, t / 1000, ethernet(ipv4_udp(payload_of(10, 1))));
@@ -917,7 +916,8 @@ TEST(PcapRecovery, RandomDamageStaysInBounds) {
   const Bytes intact = file_bytes(classic);
   for (int trial = 0; trial < 200; ++trial) {  // header fields of a few records, maybe a cut end
     Bytes b = intact;
-    for (int k = 0; k < 3; ++k) b[offs[rng() % offs.size()] + rng() % 16] = static_cast<uint8_t>(rng());
+    for (int k = 0; k < 3; ++k)
+      b[offs[rng() % offs.size()] + rng() % 16] = static_cast<uint8_t>(rng());
     if (trial % 3 == 0) b.resize(b.size() - rng() % 200);
     put_bytes(classic, b);
     auto src = open_pcap(classic);
@@ -966,5 +966,6 @@ TEST(Link, Ipv4LengthBeyondFrameTrustsUdpLength) {
   EXPECT_EQ(u.size, 512u);
   EXPECT_EQ(u.dst_port, 8308);
   f[34 + 4] = 0x09;  // UDP length beyond the frame too: malformed
-  EXPECT_EQ(lidarnn::parse_link(1, f.data(), f.size(), f.size(), u), lidarnn::LinkResult::kMalformed);
+  EXPECT_EQ(lidarnn::parse_link(1, f.data(), f.size(), f.size(), u),
+            lidarnn::LinkResult::kMalformed);
 }

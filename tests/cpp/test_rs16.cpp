@@ -63,9 +63,9 @@ Packet pkt(const std::vector<uint8_t>& b, int64_t capture_ns = 5) {
   return p;
 }
 
-const double kFactory[16] = {-14.9994, -12.9766, -10.9894, -8.9750, -6.9734, -4.9900, -2.9946,
-                             -0.9918,  14.9860,  12.9630,  10.9756,  8.9960,  6.9945,  5.0113,
-                             2.9803,   1.0133};
+const double kFactory[16] = {-14.9994, -12.9766, -10.9894, -8.9750, -6.9734, -4.9900,
+                             -2.9946,  -0.9918,  14.9860,  12.9630, 10.9756, 8.9960,
+                             6.9945,   5.0113,   2.9803,   1.0133};
 
 }  // namespace
 
@@ -81,7 +81,8 @@ TEST(Rs16, YmdTimestampIsUtc) {
 TEST(Rs16, TemperaturePacking) {
   const uint8_t pos[2] = {static_cast<uint8_t>((568 % 32) << 3), static_cast<uint8_t>(568 / 32)};
   EXPECT_DOUBLE_EQ(robosense::temperature_c(pos), 35.5);  // 35.5 * 16 = 568
-  const uint8_t neg[2] = {static_cast<uint8_t>((80 % 32) << 3), static_cast<uint8_t>(0x80 | 80 / 32)};
+  const uint8_t neg[2] = {static_cast<uint8_t>((80 % 32) << 3),
+                          static_cast<uint8_t>(0x80 | 80 / 32)};
   EXPECT_DOUBLE_EQ(robosense::temperature_c(neg), -5.0);
 }
 

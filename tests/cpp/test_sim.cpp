@@ -53,9 +53,7 @@ int wraps(const std::vector<unsigned>& az) {
   for (size_t i = 1; i < az.size(); ++i) n += az[i] < az[i - 1];
   return n;
 }
-double yaw_of(const Eigen::Isometry3d& T) {
-  return std::atan2(T.linear()(1, 0), T.linear()(0, 0));
-}
+double yaw_of(const Eigen::Isometry3d& T) { return std::atan2(T.linear()(1, 0), T.linear()(0, 0)); }
 
 const SimOutput& default_single() {
   static const SimOutput out = simulate_rs16(Rs16SimOptions{});
@@ -84,8 +82,8 @@ TEST(SimScene, GroundRangeFromHeightAndAngle) {
     EXPECT_NEAR(h.first.range_m, 1.8 / std::sin(-e), 1e-9);
     EXPECT_EQ(h.first.intensity, 40);
   }
-  EXPECT_EQ(s.raycast({0, 0, 1.8}, {0, 0, 1}, 200).count, 0);   // up: nothing
-  EXPECT_EQ(s.raycast({0, 0, 1.8}, {1, 0, 0}, 200).count, 0);   // parallel
+  EXPECT_EQ(s.raycast({0, 0, 1.8}, {0, 0, 1}, 200).count, 0);  // up: nothing
+  EXPECT_EQ(s.raycast({0, 0, 1.8}, {1, 0, 0}, 200).count, 0);  // parallel
   const double e = -1.0 * kDeg;  // 103 m away: beyond a 100 m max range
   EXPECT_EQ(s.raycast({0, 0, 1.8}, {std::cos(e), 0, std::sin(e)}, 100).count, 0);
 }
@@ -130,7 +128,7 @@ TEST(SimScene, WallAtAnyYaw) {
   ASSERT_EQ(h.count, 1);
   EXPECT_NEAR(h.first.range_m, 5.0, 1e-12);
   h = s.raycast({10, 10, 1}, Eigen::Vector3d(-1, -1, 0).normalized(), 200);  // other side
-  EXPECT_NEAR(h.first.range_m, 15 / std::sqrt(2.0), 1e-12);  // meets it at (2.5, 2.5)
+  EXPECT_NEAR(h.first.range_m, 15 / std::sqrt(2.0), 1e-12);    // meets it at (2.5, 2.5)
   EXPECT_EQ(s.raycast({0, 0, 3.5}, {1, 0, 0}, 200).count, 0);  // over the top
   EXPECT_EQ(s.raycast({0, -6, 1}, {1, 0, 0}, 200).count, 0);   // line at x = 11: past the end
 }
@@ -406,8 +404,8 @@ void expect_points_decode(const SimOutput& out, bool dual, double res_m, double 
   ASSERT_TRUE(is_difop(out.records.front()));
   for (int c = 0; c < 16; ++c) {
     const auto& p = out.records.front().payload;
-    vert[c] = (c < 8 ? -1 : 1) * ((p[1165 + 3 * c] << 16) | (p[1166 + 3 * c] << 8) |
-                                  p[1167 + 3 * c]) / 10000.0;
+    vert[c] = (c < 8 ? -1 : 1) *
+              ((p[1165 + 3 * c] << 16) | (p[1166 + 3 * c] << 8) | p[1167 + 3 * c]) / 10000.0;
   }
   const double D = std::round(36000 * (600 / 60) * 55.5e-6);  // 20 at 600 rpm
   std::map<std::tuple<int64_t, int, int>, const SimPoint*> truth;

@@ -41,8 +41,9 @@ TEST(SimSpinning, PresetTables) {
     int columns;
     double lo_deg, hi_deg;
   };
-  for (const Want& w : {Want{"vlp16", 16, 1800, -15, 15}, Want{"hdl32", 32, 2170, -30.67, 10.67},
-                        Want{"hdl64", 64, 2000, -24.9, 2.0}, Want{"os128", 128, 2048, -22.5, 22.5}}) {
+  for (const Want& w :
+       {Want{"vlp16", 16, 1800, -15, 15}, Want{"hdl32", 32, 2170, -30.67, 10.67},
+        Want{"hdl64", 64, 2000, -24.9, 2.0}, Want{"os128", 128, 2048, -22.5, 22.5}}) {
     SCOPED_TRACE(w.name);
     const SpinningBeams b = spinning_beams(small(w.name));
     ASSERT_EQ(b.vertical_deg.size(), w.lasers);
@@ -72,7 +73,8 @@ TEST(SimSpinning, PresetTables) {
   }
   EXPECT_FALSE(std::is_sorted(h.vertical_deg.begin(), h.vertical_deg.begin() + 32));
   EXPECT_FALSE(std::is_sorted(h.vertical_deg.rbegin() + 32, h.vertical_deg.rend()));
-  EXPECT_EQ(std::max_element(h.vertical_deg.begin(), h.vertical_deg.end()) - h.vertical_deg.begin(), 29);
+  EXPECT_EQ(std::max_element(h.vertical_deg.begin(), h.vertical_deg.end()) - h.vertical_deg.begin(),
+            29);
 }
 
 TEST(SimSpinning, FiringTimesAndFrameStamps) {
@@ -94,8 +96,8 @@ TEST(SimSpinning, FiringTimesAndFrameStamps) {
     }
     // Poses at the frame's ends are the trajectory's there.
     const Trajectory traj = spinning_trajectory(o);
-    EXPECT_TRUE(f.T_world_sensor_end.isApprox(
-        traj.T_world_sensor((f.end_ns - o.start_ns) * 1e-9), 1e-12));
+    EXPECT_TRUE(
+        f.T_world_sensor_end.isApprox(traj.T_world_sensor((f.end_ns - o.start_ns) * 1e-9), 1e-12));
   }
 }
 
@@ -149,7 +151,8 @@ TEST(SimSpinning, PointsAreInTheSensorFrameAtTheirOwnFiringTime) {
     ASSERT_GT(p.z(), -1e-5) << "point " << i;
     ground += std::abs(p.z()) < 1e-5;
     const Eigen::Vector3d q =
-        f.T_world_sensor_start * Eigen::Vector3d(f.xyz_m[3 * i], f.xyz_m[3 * i + 1], f.xyz_m[3 * i + 2]);
+        f.T_world_sensor_start *
+        Eigen::Vector3d(f.xyz_m[3 * i], f.xyz_m[3 * i + 1], f.xyz_m[3 * i + 2]);
     below_with_start_pose += q.z() < -0.02;
   }
   EXPECT_GT(ground, f.stamp_ns.size() / 4);
@@ -227,7 +230,8 @@ TEST(SimSpinning, RangeNoiseHasTheRequestedSigma) {
                      double(f.xyz_m[3 * i + 1]) * f.xyz_m[3 * i + 1] +
                      double(f.xyz_m[3 * i + 2]) * f.xyz_m[3 * i + 2]);
   };
-  for (size_t i = 0; i < clean.laser.size(); ++i) range[{clean.column[i], clean.laser[i]}] = norm(clean, i);
+  for (size_t i = 0; i < clean.laser.size(); ++i)
+    range[{clean.column[i], clean.laser[i]}] = norm(clean, i);
   double sum = 0, sum2 = 0;
   size_t n = 0;
   for (size_t i = 0; i < noisy.laser.size(); ++i) {

@@ -86,7 +86,8 @@ LiveRun live(const std::string& capture, const ReplayOptions& replay, ReaderOpti
   std::thread sender([&] { run.sent = replay_udp(capture, replay); });
   while (auto f = reader->next()) {
     run.valid_points.push_back(f->valid_points());
-    if (consumer_sleep_us > 0) std::this_thread::sleep_for(std::chrono::microseconds(consumer_sleep_us));
+    if (consumer_sleep_us > 0)
+      std::this_thread::sleep_for(std::chrono::microseconds(consumer_sleep_us));
   }
   sender.join();
   run.stats = reader->stats();
@@ -124,8 +125,8 @@ TEST(Udp, ForeignHostRejectedAndCounted) {
   const std::string cap = sim_capture("foreign", 2);
   ReplayOptions r;
   r.port_offset = free_offset(13);
-  r.rate = 0;                     // flat out
-  r.source_host = "127.0.0.2";    // Linux routes all of 127/8 to loopback
+  r.rate = 0;                   // flat out
+  r.source_host = "127.0.0.2";  // Linux routes all of 127/8 to loopback
   ReaderOptions opt;
   opt.udp.sensor_address = "127.0.0.1";
   const LiveRun run = live(cap, r, opt);
@@ -186,9 +187,9 @@ class Sender {
     to.sin_family = AF_INET;
     to.sin_port = htons(static_cast<uint16_t>(port));
     to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    EXPECT_EQ(sendto(fd_, bytes.data(), bytes.size(), 0, reinterpret_cast<sockaddr*>(&to),
-                     sizeof to),
-              static_cast<ssize_t>(bytes.size()));
+    EXPECT_EQ(
+        sendto(fd_, bytes.data(), bytes.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to),
+        static_cast<ssize_t>(bytes.size()));
   }
 
  private:
@@ -235,7 +236,8 @@ TEST(Udp, SensorAddressThatMatchesNoSenderIsAnError) {
     UdpOptions opt;
     opt.sensor_address = addr;
     const std::string e = error_of([&] { open_udp(loopback_uri(port), opt); });
-    EXPECT_NE(e.find(std::string("sensor_address ") + addr), std::string::npos) << addr << ": " << e;
+    EXPECT_NE(e.find(std::string("sensor_address ") + addr), std::string::npos)
+        << addr << ": " << e;
     EXPECT_NE(e.find("never a sender"), std::string::npos) << e;
   }
 }
@@ -262,8 +264,10 @@ TEST(Udp, PortInUseIsRefused) {
   auto first = open_udp(loopback_uri(port), UdpOptions{});
   const std::string e = error_of([&] { open_udp(loopback_uri(port), UdpOptions{}); });
   EXPECT_NE(e.find("UDP port " + std::to_string(port) + " on 127.0.0.1 is in use"),
-            std::string::npos) << "a second receiver bound the port: " << e;
-  const std::string any = error_of([&] { open_udp("udp://0.0.0.0:" + std::to_string(port), UdpOptions{}); });
+            std::string::npos)
+      << "a second receiver bound the port: " << e;
+  const std::string any =
+      error_of([&] { open_udp("udp://0.0.0.0:" + std::to_string(port), UdpOptions{}); });
   EXPECT_NE(any.find("is in use"), std::string::npos) << any;
 }
 
@@ -347,11 +351,12 @@ TEST(Udp, FloodWithoutConsumerStaysBoundedInBytes) {
                          static_cast<int64_t>(kUdpMaxPayloadBytes + kUdpEntryOverheadBytes);
   EXPECT_EQ(c.queue_overflow, received - queued);
   if (!kSanitized) EXPECT_LT(growth, int64_t{64} << 20) << "RSS grew by " << growth << " bytes";
-  std::printf("flood: %lld sent, %lld received, %lld queued, %lld dropped at the queue, "
-              "%lld by the kernel; RSS +%.1f MiB\n",
-              static_cast<long long>(sent), static_cast<long long>(received),
-              static_cast<long long>(queued), static_cast<long long>(c.queue_overflow),
-              static_cast<long long>(c.kernel_drops), growth / 1048576.0);
+  std::printf(
+      "flood: %lld sent, %lld received, %lld queued, %lld dropped at the queue, "
+      "%lld by the kernel; RSS +%.1f MiB\n",
+      static_cast<long long>(sent), static_cast<long long>(received),
+      static_cast<long long>(queued), static_cast<long long>(c.queue_overflow),
+      static_cast<long long>(c.kernel_drops), growth / 1048576.0);
 }
 
 }  // namespace

@@ -51,7 +51,8 @@ std::vector<uint8_t> packet(int az0, int step, uint8_t mode, uint8_t product, F 
   return b;
 }
 
-std::vector<uint8_t> vlp16(int az0, int step = 80, uint8_t mode = kModeStrongest, uint8_t product = 0x22) {
+std::vector<uint8_t> vlp16(int az0, int step = 80, uint8_t mode = kModeStrongest,
+                           uint8_t product = 0x22) {
   return packet(az0, step, mode, product, [](int, int s) { return 1000 + 37 * (s % 16); });
 }
 
@@ -102,7 +103,9 @@ TEST(VelodyneDetect, ProductByteAndSlotLayout) {
   const auto& vlp = vlp16_sensor_entry();
   const auto& hdl = hdl32e_sensor_entry();
   const auto& v32 = vlp32c_sensor_entry();
-  auto det = [](const SensorEntry& e, const std::vector<uint8_t>& b) { return e.detect(b.data(), b.size()); };
+  auto det = [](const SensorEntry& e, const std::vector<uint8_t>& b) {
+    return e.detect(b.data(), b.size());
+  };
   const auto p22 = vlp16(0, 80, kModeStrongest, kProductVlp16);
   EXPECT_TRUE(det(vlp, p22));
   EXPECT_FALSE(det(hdl, p22));
@@ -112,7 +115,8 @@ TEST(VelodyneDetect, ProductByteAndSlotLayout) {
   EXPECT_TRUE(det(vlp, p21));
   EXPECT_FALSE(det(hdl, p21));
   // HDL-32E: 32 different lasers per block, each laser alike from block to block
-  const auto h = packet(0, 20, kModeStrongest, kProductHdl32e, [](int, int s) { return 1000 + 150 * s; });
+  const auto h =
+      packet(0, 20, kModeStrongest, kProductHdl32e, [](int, int s) { return 1000 + 150 * s; });
   EXPECT_EQ(firing_layout(h.data()), -1);
   EXPECT_TRUE(det(hdl, h));
   EXPECT_FALSE(det(vlp, h));
@@ -161,7 +165,8 @@ TEST(VelodyneVlp16, SingleReturnTimingAndAzimuth) {
 TEST(VelodyneVlp16, DualReturnPairsShareTimeAndAzimuth) {
   VelodyneDecoder d(kVlp16Model, {});
   auto dual = [](int az0) {
-    return packet(az0, 40, kModeDual, 0x22, [](int k, int s) { return k % 2 ? 2000 + s : 1000 + s; });
+    return packet(az0, 40, kModeDual, 0x22,
+                  [](int k, int s) { return k % 2 ? 2000 + s : 1000 + s; });
   };
   const auto firings = decode_after_warmup(d, dual(0), dual(500));
   EXPECT_EQ(d.return_mode(), "dual");
@@ -180,7 +185,9 @@ TEST(VelodyneVlp16, DualReturnPairsShareTimeAndAzimuth) {
 
 TEST(VelodyneHdl32e, OneFiringPerBlockTiming) {
   VelodyneDecoder d(kHdl32eModel, {});
-  auto p = [](int az0) { return packet(az0, 20, kModeLast, 0x21, [](int, int s) { return 1000 + s; }); };
+  auto p = [](int az0) {
+    return packet(az0, 20, kModeLast, 0x21, [](int, int s) { return 1000 + s; });
+  };
   const auto firings = decode_after_warmup(d, p(0), p(3000));
   EXPECT_DOUBLE_EQ(d.rpm(), 720);  // 20 cdeg per 46.08 us = 723 rpm
   EXPECT_EQ(d.column_step_cdeg(), 20);
@@ -198,7 +205,9 @@ TEST(VelodyneVlp32c, LaserPairsFireTogether) {
   VelodyneDecoder d(kVlp32cModel, {});
   EXPECT_DOUBLE_EQ(d.calibration()->horizontal_deg[1], -4.2);
   EXPECT_DOUBLE_EQ(d.calibration()->distance_resolution_m, 0.004);
-  auto p = [](int az0) { return packet(az0, 20, kModeStrongest, 0x28, [](int, int s) { return 100 + s; }); };
+  auto p = [](int az0) {
+    return packet(az0, 20, kModeStrongest, 0x28, [](int, int s) { return 100 + s; });
+  };
   const auto firings = decode_after_warmup(d, p(0), p(100));
   EXPECT_DOUBLE_EQ(d.rpm(), 600);  // 20 cdeg per 55.296 us = 603 rpm
   EXPECT_EQ(firings[0].dt_ns[0], 0);
@@ -329,15 +338,16 @@ namespace {
 
 // A YAML of `n` lasers with `model`'s nominal angles (radians, rot_correction = -offset),
 // `pad` all-zero entries after them, and num_lasers if `num_lasers` >= 0.
-std::string model_yaml(const std::string& name, const VelodyneModel& model, int pad, int num_lasers) {
+std::string model_yaml(const std::string& name, const VelodyneModel& model, int pad,
+                       int num_lasers) {
   const std::string path = ::testing::TempDir() + name;
   std::ofstream out(path);
   out.precision(17);
   out << "lasers:\n";
   for (int i = 0; i < model.channels + pad; ++i) {
     const bool real = i < model.channels;
-    out << "- {laser_id: " << i << ", rot_correction: "
-        << (real ? -model.horizontal_deg[i] * M_PI / 180 : 0.0)
+    out << "- {laser_id: " << i
+        << ", rot_correction: " << (real ? -model.horizontal_deg[i] * M_PI / 180 : 0.0)
         << ", vert_correction: " << (real ? model.vertical_deg[i] * M_PI / 180 : 0.0) << "}\n";
   }
   if (num_lasers >= 0) out << "num_lasers: " << num_lasers << "\n";
@@ -371,12 +381,14 @@ TEST(VelodyneYaml, CalibrationForAnotherModelIsAnError) {
       << decoder_error(kVlp32cModel, y16);
   const std::string y16n = model_yaml("vlp16n.yaml", kVlp16Model, 0, -1);
   EXPECT_NE(decoder_error(kVlp32cModel, y16n).find("the vlp32c has 32 lasers, the file 16"),
-            std::string::npos) << decoder_error(kVlp32cModel, y16n);
+            std::string::npos)
+      << decoder_error(kVlp32cModel, y16n);
   // same count, another model: the laser table tells them apart
   const std::string y32 = model_yaml("vlp32c.yaml", kVlp32cModel, 0, 32);
   EXPECT_NE(decoder_error(kHdl32eModel, y32)
                 .find(y32 + ": laser 0 at -25.00 deg, the hdl32e's laser 0 at -30.67 deg"),
-            std::string::npos) << decoder_error(kHdl32eModel, y32);
+            std::string::npos)
+      << decoder_error(kHdl32eModel, y32);
   // each model's own file passes, ROS's 32db.yaml layout (64 entries, num_lasers 32) included
   EXPECT_EQ(decoder_error(kVlp32cModel, y32), "");
   EXPECT_EQ(decoder_error(kVlp16Model, y16), "");

@@ -28,6 +28,7 @@ def real_file(rel: str) -> Path:
 def sim_single(tmp_path_factory):
     """3 revolutions, single return, with the per-point truth."""
     from lidarnn.sim import simulate_truth
+
     path = tmp_path_factory.mktemp("sim") / "single.pcap"
     truth = simulate_truth(path, frames=3, seed=11, speed_mps=8.0, yaw_rate_dps=20.0)
     return path, truth
@@ -36,6 +37,7 @@ def sim_single(tmp_path_factory):
 @pytest.fixture(scope="session")
 def sim_dual(tmp_path_factory):
     from lidarnn.sim import simulate_truth
+
     path = tmp_path_factory.mktemp("sim") / "dual.pcap"
     truth = simulate_truth(path, frames=2, seed=12, dual=True)
     return path, truth

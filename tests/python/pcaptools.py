@@ -46,8 +46,9 @@ def ipv4_checksum(header: bytes) -> int:
 def ipv4_udp(d: Datagram, ident: int = 0) -> bytes:
     """IPv4 (no options, DF, TTL 64, valid checksum) + UDP (checksum 0) + payload."""
     udp = struct.pack("!HHHH", d.src_port, d.dst_port, 8 + len(d.payload), 0) + d.payload
-    header = struct.pack("!BBHHHBBHII", 0x45, 0, 20 + len(udp), ident & 0xFFFF, 0x4000, 64, 17,
-                         0, d.src_ip, d.dst_ip)
+    header = struct.pack(
+        "!BBHHHBBHII", 0x45, 0, 20 + len(udp), ident & 0xFFFF, 0x4000, 64, 17, 0, d.src_ip, d.dst_ip
+    )
     header = header[:10] + struct.pack("!H", ipv4_checksum(header)) + header[12:]
     return header + udp
 
@@ -72,8 +73,9 @@ def link_frame(linktype: int, ip_packet: bytes, vlan_id=None) -> bytes:
     raise ValueError(f"no frame builder for link type {linktype}")
 
 
-def write_pcap_frames(path, frames, linktype: int, nanoseconds: bool = True,
-                      snaplen: int = 65535) -> None:
+def write_pcap_frames(
+    path, frames, linktype: int, nanoseconds: bool = True, snaplen: int = 65535
+) -> None:
     """Write a little-endian classic pcap of raw frames.
 
     `frames` holds (stamp_ns, frame_bytes) or (stamp_ns, frame_bytes, wire_len) tuples; a
@@ -88,17 +90,22 @@ def write_pcap_frames(path, frames, linktype: int, nanoseconds: bool = True,
             stamp_ns, data = frame[0], frame[1]
             wire_len = frame[2] if len(frame) > 2 else len(data)
             sub = stamp_ns * sub_per_second // 1_000_000_000
-            f.write(struct.pack("<IIII", sub // sub_per_second, sub % sub_per_second, len(data),
-                                wire_len))
+            f.write(
+                struct.pack(
+                    "<IIII", sub // sub_per_second, sub % sub_per_second, len(data), wire_len
+                )
+            )
             f.write(data)
 
 
-def write_pcap(path, datagrams, linktype: int = LINKTYPE_ETHERNET, nanoseconds: bool = True,
-               vlan_id=None) -> None:
+def write_pcap(
+    path, datagrams, linktype: int = LINKTYPE_ETHERNET, nanoseconds: bool = True, vlan_id=None
+) -> None:
     """Write `datagrams` (Datagram objects) as a classic pcap of `linktype`
     (ETHERNET with optional VLAN tag, LINUX_SLL, LINUX_SLL2, RAW or IPV4)."""
-    frames = [(d.stamp_ns, link_frame(linktype, ipv4_udp(d, i), vlan_id))
-              for i, d in enumerate(datagrams)]
+    frames = [
+        (d.stamp_ns, link_frame(linktype, ipv4_udp(d, i), vlan_id)) for i, d in enumerate(datagrams)
+    ]
     write_pcap_frames(path, frames, linktype, nanoseconds)
 
 
@@ -118,8 +125,12 @@ def write_pcapng(path, datagrams, linktype: int = LINKTYPE_ETHERNET, vlan_id=Non
     blocks = [_block(0x0A0D0D0A, shb), _block(1, idb)]
     for i, d in enumerate(datagrams):
         frame = link_frame(linktype, ipv4_udp(d, i), vlan_id)
-        epb = struct.pack("<IIIII", 0, d.stamp_ns >> 32, d.stamp_ns & 0xFFFFFFFF, len(frame),
-                          len(frame)) + frame
+        epb = (
+            struct.pack(
+                "<IIIII", 0, d.stamp_ns >> 32, d.stamp_ns & 0xFFFFFFFF, len(frame), len(frame)
+            )
+            + frame
+        )
         blocks.append(_block(6, epb))
     with open(path, "wb") as f:
         f.write(b"".join(blocks))
@@ -132,12 +143,23 @@ def write_pcapng_interfaces(path, interfaces, packets) -> None:
     shb = struct.pack("<IHHq", 0x1A2B3C4D, 1, 0, -1)
     blocks = [_block(0x0A0D0D0A, shb)]
     for linktype, snaplen, tsresol in interfaces:
-        blocks.append(_block(1, struct.pack("<HHI", linktype, 0, snaplen)
-                             + struct.pack("<HHB3x", 9, 1, tsresol) + bytes(4)))
+        blocks.append(
+            _block(
+                1,
+                struct.pack("<HHI", linktype, 0, snaplen)
+                + struct.pack("<HHB3x", 9, 1, tsresol)
+                + bytes(4),
+            )
+        )
     for i, (iface, d) in enumerate(packets):
         frame = link_frame(interfaces[iface][0], ipv4_udp(d, i))
         ts = d.stamp_ns // 10 ** (9 - interfaces[iface][2])
-        blocks.append(_block(6, struct.pack("<IIIII", iface, ts >> 32, ts & 0xFFFFFFFF, len(frame),
-                                            len(frame)) + frame))
+        blocks.append(
+            _block(
+                6,
+                struct.pack("<IIIII", iface, ts >> 32, ts & 0xFFFFFFFF, len(frame), len(frame))
+                + frame,
+            )
+        )
     with open(path, "wb") as f:
         f.write(b"".join(blocks))

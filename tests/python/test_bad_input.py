@@ -20,17 +20,21 @@ def read_datagrams(path):
     out, off = [], 24
     while off < len(data):
         sec, nsec, incl, _ = struct.unpack_from("<IIII", data, off)
-        rec = data[off + 16: off + 16 + incl]
+        rec = data[off + 16 : off + 16 + incl]
         off += 16 + incl
         sport, dport = struct.unpack_from("!HH", rec, 34)
-        out.append(pt.Datagram(payload=rec[42:], stamp_ns=sec * 10**9 + nsec, src_port=sport,
-                               dst_port=dport))
+        out.append(
+            pt.Datagram(
+                payload=rec[42:], stamp_ns=sec * 10**9 + nsec, src_port=sport, dst_port=dport
+            )
+        )
     return out
 
 
 @pytest.fixture(scope="module")
 def stream(tmp_path_factory):
     from lidarnn.sim import simulate
+
     p = tmp_path_factory.mktemp("bad") / "base.pcap"
     simulate(p, frames=3, seed=5, difop_period_s=0.05)
     return read_datagrams(p)
@@ -42,10 +46,13 @@ def frames_of(path, **kw):
 
 
 def same(a, b):
-    return (a.shape == b.shape and np.array_equal(a.valid, b.valid)
-            and np.array_equal(a.raw_distance, b.raw_distance)
-            and np.array_equal(a.stamp_ns, b.stamp_ns)
-            and np.allclose(a.xyz[a.valid], b.xyz[b.valid], atol=0, rtol=0))
+    return (
+        a.shape == b.shape
+        and np.array_equal(a.valid, b.valid)
+        and np.array_equal(a.raw_distance, b.raw_distance)
+        and np.array_equal(a.stamp_ns, b.stamp_ns)
+        and np.allclose(a.xyz[a.valid], b.xyz[b.valid], atol=0, rtol=0)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -62,13 +69,23 @@ def is_msop(d):
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "lidarnn", *map(str, args)], capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "lidarnn", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
-@pytest.mark.parametrize("linktype,vlan", [
-    (pt.LINKTYPE_ETHERNET, 42), (pt.LINKTYPE_LINUX_SLL, None), (pt.LINKTYPE_LINUX_SLL2, None),
-    (pt.LINKTYPE_RAW, None)])
+@pytest.mark.parametrize(
+    "linktype,vlan",
+    [
+        (pt.LINKTYPE_ETHERNET, 42),
+        (pt.LINKTYPE_LINUX_SLL, None),
+        (pt.LINKTYPE_LINUX_SLL2, None),
+        (pt.LINKTYPE_RAW, None),
+    ],
+)
 def test_link_layers_give_identical_frames(stream, baseline, tmp_path, linktype, vlan):
     p = tmp_path / "x.pcap"
     pt.write_pcap(p, stream, linktype=linktype, vlan_id=vlan, nanoseconds=False)
@@ -85,8 +102,10 @@ def test_pcapng(stream, baseline, tmp_path):
 
 
 def test_user_and_tail_layers(stream, baseline, tmp_path):
-    wrapped = [pt.Datagram(b"\xAB" * 16 + d.payload + b"\xCD" * 4, d.stamp_ns, d.src_port,
-                           d.dst_port) for d in stream]
+    wrapped = [
+        pt.Datagram(b"\xab" * 16 + d.payload + b"\xcd" * 4, d.stamp_ns, d.src_port, d.dst_port)
+        for d in stream
+    ]
     p = tmp_path / "layers.pcap"
     pt.write_pcap(p, wrapped)
     frames, st = frames_of(p, user_layer_bytes=16, tail_layer_bytes=4)
@@ -134,16 +153,21 @@ def test_wrong_payload_length_and_foreign_traffic(stream, baseline, tmp_path):
     bad = list(stream)
     k = 40
     bad[k] = pt.Datagram(bad[k].payload[:1000], bad[k].stamp_ns, 6699, 6699)  # cut MSOP
-    noise = [pt.Datagram(b"\x01" * 300, stream[5].stamp_ns, 5000, 6699),      # junk on 6699
-             pt.Datagram(b"hello", stream[6].stamp_ns, 1234, 53)]             # another port
+    noise = [
+        pt.Datagram(b"\x01" * 300, stream[5].stamp_ns, 5000, 6699),  # junk on 6699
+        pt.Datagram(b"hello", stream[6].stamp_ns, 1234, 53),
+    ]  # another port
     p = tmp_path / "mixed.pcap"
     pt.write_pcap(p, bad[:7] + noise + bad[7:])
     frames, st = frames_of(p)
     assert st["malformed"] == 1 and st["msop_bad_length"] == 1
     assert st["foreign"] == 2
     assert len(frames) == len(baseline)
-    k_frame = [i for i, f in enumerate(baseline)
-               if f.meta["stamp_ns"] <= stream[k].stamp_ns <= f.meta["end_stamp_ns"]]
+    k_frame = [
+        i
+        for i, f in enumerate(baseline)
+        if f.meta["stamp_ns"] <= stream[k].stamp_ns <= f.meta["end_stamp_ns"]
+    ]
     for i, (a, b) in enumerate(zip(frames, baseline)):
         if i not in k_frame:
             assert same(a, b)
@@ -163,6 +187,7 @@ def test_missing_difop_uses_defaults_with_warning(stream, baseline, tmp_path):
 
 def test_missing_difop_with_vendor_file(stream, baseline, tmp_path):
     from conftest import real_file
+
     csv = real_file("robosense-rs16-calibration/angle.csv")
     p = tmp_path / "nodifop.pcap"
     pt.write_pcap(p, [d for d in stream if is_msop(d)])
@@ -187,7 +212,7 @@ def test_late_difop_loses_no_frame(stream, baseline, tmp_path):
 def test_duplicate_and_reordered_packets(stream, baseline, tmp_path):
     s = list(stream)
     i = next(j for j in range(100, len(s)) if is_msop(s[j]) and is_msop(s[j + 1]))
-    s.insert(i + 1, s[i])                  # duplicate
+    s.insert(i + 1, s[i])  # duplicate
     s[i + 10], s[i + 11] = s[i + 11], s[i + 10]  # swap two neighbours
     p = tmp_path / "dup.pcap"
     pt.write_pcap(p, s)
@@ -207,7 +232,7 @@ def test_azimuth_jump_and_zero_distances(stream, baseline, tmp_path):
     for blk in range(12):
         for slot in range(32):
             o = 42 + 100 * blk + 4 + 3 * slot
-            b[o:o + 2] = b"\x00\x00"
+            b[o : o + 2] = b"\x00\x00"
     s[j0] = pt.Datagram(bytes(b), s[j0].stamp_ns, 6699, 6699)
     # drop 20 packets: an azimuth jump of ~19 degrees
     gone = set(msop_idx[200:220])

@@ -27,6 +27,7 @@ PER_MESSAGE = 58  # 4 messages of about one RS-16 revolution each
 @pytest.fixture(scope="module")
 def datagrams(tmp_path_factory):
     from lidarnn.sim import simulate
+
     p = tmp_path_factory.mktemp("units") / "sim.pcap"
     simulate(p, frames=3, seed=21, difop_period_s=0.1, speed_mps=10.0)
     return read_datagrams(p)
@@ -44,11 +45,16 @@ def pcap_frames(tmp_path, datagrams, name="ref.pcap"):
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "lidarnn", *map(str, args)], capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "lidarnn", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 # ---- ROS 2 bags ----
+
 
 def bag_of(tmp_path, datagrams, name="bag"):
     bag = tmp_path / name
@@ -58,8 +64,10 @@ def bag_of(tmp_path, datagrams, name="bag"):
 
 def cut_message(db3, message_id):
     with sqlite3.connect(db3) as con:
-        con.execute("UPDATE messages SET data = substr(data, 1, length(data) / 2) WHERE id = ?",
-                    (message_id,))
+        con.execute(
+            "UPDATE messages SET data = substr(data, 1, length(data) / 2) WHERE id = ?",
+            (message_id,),
+        )
         assert con.execute("SELECT count(*) FROM messages").fetchone()[0] == 4
 
 
@@ -82,6 +90,7 @@ def test_bag_message_cut_in_half_costs_that_message_only(datagrams, tmp_path, ba
 def test_bag_storage_unreadable_part_way_keeps_what_came_before(datagrams, tmp_path, monkeypatch):
     bag, _ = bag_of(tmp_path, datagrams)
     from rosbags.rosbag2 import Reader
+
     real = Reader.messages
 
     def failing(self, *a, **kw):  # a damaged database page under the third message
@@ -89,16 +98,18 @@ def test_bag_storage_unreadable_part_way_keeps_what_came_before(datagrams, tmp_p
             if k == 2:
                 raise sqlite3.DatabaseError("database disk image is malformed")
             yield m
+
     monkeypatch.setattr(Reader, "messages", failing)
     frames, st, s = frames_of(bag)
     assert st["truncated_file"] == 1 and st["packets"] == 2 * PER_MESSAGE
     assert "after message 2" in s.info()["truncation"] and "malformed" in s.info()["truncation"]
-    ref = pcap_frames(tmp_path, datagrams[:2 * PER_MESSAGE])
+    ref = pcap_frames(tmp_path, datagrams[: 2 * PER_MESSAGE])
     assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
 
 
 def test_mcap_bag_and_its_storage_file(datagrams, tmp_path):
     from rosbags import rosbag2
+
     if not hasattr(rosbag2, "StoragePlugin"):
         pytest.skip("this rosbags writes no MCAP (it reads it)")
     bag = tmp_path / "mcap_bag"
@@ -134,8 +145,10 @@ def _empty_yaml(bag, db3):
     (bag / "metadata.yaml").write_text("")
 
 
-@pytest.mark.parametrize("damage", [_garbage_db3, _not_sqlite, _bad_yaml, _yaml_not_a_map,
-                                    _yaml_missing_keys, _empty_yaml])
+@pytest.mark.parametrize(
+    "damage",
+    [_garbage_db3, _not_sqlite, _bad_yaml, _yaml_not_a_map, _yaml_missing_keys, _empty_yaml],
+)
 def test_unreadable_bag_is_one_line_error(datagrams, tmp_path, damage):
     bag, db3 = bag_of(tmp_path, datagrams[:20])
     damage(bag, db3)
@@ -171,7 +184,7 @@ def test_bag_damaged_database_pages_keep_earlier_messages_or_error_clearly(datag
     damaged = [whole[: len(whole) * k // 4] for k in (1, 2, 3)]
     for p in range(2, len(whole) // page, 9):
         b = bytearray(whole)
-        b[(p - 1) * page:(p - 1) * page + 100] = bytes((i * 37 + 11) % 256 for i in range(100))
+        b[(p - 1) * page : (p - 1) * page + 100] = bytes((i * 37 + 11) % 256 for i in range(100))
         damaged.append(bytes(b))
     stopped = 0
     for data in damaged:
@@ -201,9 +214,12 @@ def test_message_type_without_packets_is_clear(datagrams, tmp_path):
 
 def test_rosbags_version_check(datagrams, tmp_path, monkeypatch):
     from lidarnn import bag as bagmod
+
     bag, _ = bag_of(tmp_path, datagrams[:20])
     monkeypatch.setattr(bagmod, "_installed_version", lambda pkg: "0.9.23")
-    with pytest.raises(lidarnn.Error, match=r"needs rosbags>=0\.10\.2; rosbags 0\.9\.23 is installed"):
+    with pytest.raises(
+        lidarnn.Error, match=r"needs rosbags>=0\.10\.2; rosbags 0\.9\.23 is installed"
+    ):
         lidarnn.open(bag)
     monkeypatch.setattr(bagmod, "_installed_version", lambda pkg: None)
     with pytest.raises(lidarnn.Error, match="not installed"):
@@ -219,22 +235,27 @@ def _floors():
 
 def test_declared_rosbags_floor_is_the_one_checked():
     from lidarnn import bag as bagmod
+
     assert _floors()["rosbags"] == bagmod.MIN_ROSBAGS
 
 
-@pytest.mark.skipif(os.environ.get("LIDARNN_MIN_DEPS") != "1",
-                    reason="make test-min-deps runs this in a venv of the declared floors")
+@pytest.mark.skipif(
+    os.environ.get("LIDARNN_MIN_DEPS") != "1",
+    reason="make test-min-deps runs this in a venv of the declared floors",
+)
 def test_running_on_the_declared_floors():
     from importlib import metadata
 
     def release(v):  # "1.24" and "1.24.0" are one version
         parts = [int(x) for x in v.split(".")]
         return parts + [0] * (3 - len(parts))
+
     for pkg, floor in _floors().items():
         assert release(metadata.version(pkg)) == release(floor), pkg
 
 
 # ---- pcap: a record header that lies ----
+
 
 def record_offsets(data: bytes):
     off, out = 24, []
@@ -247,6 +268,7 @@ def record_offsets(data: bytes):
 @pytest.fixture(scope="module")
 def long_stream(tmp_path_factory):
     from lidarnn.sim import simulate
+
     p = tmp_path_factory.mktemp("units") / "long.pcap"
     simulate(p, frames=8, seed=9, difop_period_s=0.1)
     d = read_datagrams(p)
@@ -290,7 +312,7 @@ def test_pcap_junk_between_records_loses_nothing(long_stream, tmp_path):
     offs = record_offsets(good)
     junk = bytes((i * 97 + 13) % 256 for i in range(37))
     p = tmp_path / "junk.pcap"
-    p.write_bytes(good[:offs[300]] + junk + good[offs[300]:])
+    p.write_bytes(good[: offs[300]] + junk + good[offs[300] :])
     frames, st, _ = frames_of(p)
     assert st["capture_resyncs"] == 1 and st["capture_skipped_bytes"] == 37
     assert st["records"] == len(offs) and st["truncated_file"] == 0
@@ -315,14 +337,21 @@ def test_pcap_several_damaged_headers_and_a_cut_end(long_stream, tmp_path):
 
 # ---- pcapng: interfaces libpcap refuses, damaged blocks ----
 
-@pytest.mark.parametrize("second", [(pt.LINKTYPE_ETHERNET, 262144, 6),   # other snaplen
-                                    (pt.LINKTYPE_LINUX_SLL, 65535, 9),   # other link type
-                                    (pt.LINKTYPE_RAW, 1500, 3)])
+
+@pytest.mark.parametrize(
+    "second",
+    [
+        (pt.LINKTYPE_ETHERNET, 262144, 6),  # other snaplen
+        (pt.LINKTYPE_LINUX_SLL, 65535, 9),  # other link type
+        (pt.LINKTYPE_RAW, 1500, 3),
+    ],
+)
 def test_pcapng_interfaces_of_different_snaplen_or_link_type(long_stream, tmp_path, second):
     d, _, ref = long_stream
     p = tmp_path / "two.pcapng"
-    pt.write_pcapng_interfaces(p, [(pt.LINKTYPE_ETHERNET, 65535, 9), second],
-                               [(i % 2, x) for i, x in enumerate(d)])
+    pt.write_pcapng_interfaces(
+        p, [(pt.LINKTYPE_ETHERNET, 65535, 9), second], [(i % 2, x) for i, x in enumerate(d)]
+    )
     frames, st, _ = frames_of(p)
     assert st["truncated_file"] == 0 and st["records"] == len(d)
     assert st["pcapng_fallback"] == 1
@@ -335,13 +364,16 @@ def test_pcapng_second_interface_mid_file(long_stream, tmp_path):
     p = tmp_path / "late.pcapng"
     pt.write_pcapng_interfaces(p, [(pt.LINKTYPE_ETHERNET, 65535, 9)], [(0, x) for x in d[:100]])
     tail = tmp_path / "tail.pcapng"
-    pt.write_pcapng_interfaces(tail, [(pt.LINKTYPE_ETHERNET, 65535, 9), (pt.LINKTYPE_ETHERNET, 9000, 9)],
-                               [(1, x) for x in d[100:]])
+    pt.write_pcapng_interfaces(
+        tail,
+        [(pt.LINKTYPE_ETHERNET, 65535, 9), (pt.LINKTYPE_ETHERNET, 9000, 9)],
+        [(1, x) for x in d[100:]],
+    )
     blocks = tail.read_bytes()
     shb_len = struct.unpack_from("<I", blocks, 4)[0]
     idb_len = struct.unpack_from("<I", blocks, shb_len + 4)[0]
     # the second IDB and its packets appended after the first section's packets
-    p.write_bytes(p.read_bytes() + blocks[shb_len + idb_len:])
+    p.write_bytes(p.read_bytes() + blocks[shb_len + idb_len :])
     frames, st, _ = frames_of(p)
     assert st["records"] == len(d) and st["pcapng_fallback"] == 1
     assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
@@ -367,6 +399,7 @@ def test_pcapng_damaged_block_is_skipped(long_stream, tmp_path):
 
 # ---- calibration for another model ----
 
+
 def test_vlp32c_yaml_on_a_vlp16_is_an_error():
     pcap = real_file("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap")
     yaml = real_file("velodyne-vlp32c-nebula/VLP32_calibration.yaml")
@@ -379,7 +412,9 @@ def test_vlp32c_yaml_on_a_vlp16_is_an_error():
 def test_vlp32c_yaml_on_an_hdl32e_is_an_error():
     pcap = real_file("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap")
     yaml = real_file("velodyne-vlp32c-nebula/VLP32_calibration.yaml")
-    with pytest.raises(lidarnn.Error, match="laser 0 at -25.00 deg, the hdl32e's laser 0 at -30.67"):
+    with pytest.raises(
+        lidarnn.Error, match="laser 0 at -25.00 deg, the hdl32e's laser 0 at -30.67"
+    ):
         list(lidarnn.open(pcap, calibration_file=str(yaml)))
 
 

@@ -33,25 +33,36 @@ def frames(capture):
 
 
 def run_cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "lidarnn", *map(str, args)], capture_output=True,
-                          text=True, timeout=120, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "lidarnn", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **kw,
+    )
 
 
-@pytest.mark.parametrize("options,match", [
-    ({"split_deg": "abc"}, "'split_deg' must be a number"),
-    ({"split_deg": float("nan")}, "'split_deg' must be a finite number"),
-    ({"calibration_wait_packets": -1}, "'calibration_wait_packets' must be a non-negative integer"),
-    ({"raw_payload_bytes": -1}, "'raw_payload_bytes' must be a non-negative integer"),
-    ({"raw_payload_bytes": 10**12}, "'raw_payload_bytes' must be a UDP payload size"),
-    ({"distance_resolution_m": -1.0}, "distance_resolution_m"),
-    ({"distance_resolution_m": float("nan")}, "distance_resolution_m"),
-    ({"min_range_m": 10.0, "max_range_m": 5.0}, "keeps no point"),
-    ({"msop_port": 70000}, "'msop_port' must be a UDP port"),
-    ({"msop_port": 2**40}, "'msop_port' must be an integer"),
-    ({"resolution_from_difop": "yes"}, "True or False"),
-    ({"sensor_address": "10.0.0.1"}, "applies to live sources"),
-    ({"timeout_s": 2.0}, "applies to live sources"),
-])
+@pytest.mark.parametrize(
+    "options,match",
+    [
+        ({"split_deg": "abc"}, "'split_deg' must be a number"),
+        ({"split_deg": float("nan")}, "'split_deg' must be a finite number"),
+        (
+            {"calibration_wait_packets": -1},
+            "'calibration_wait_packets' must be a non-negative integer",
+        ),
+        ({"raw_payload_bytes": -1}, "'raw_payload_bytes' must be a non-negative integer"),
+        ({"raw_payload_bytes": 10**12}, "'raw_payload_bytes' must be a UDP payload size"),
+        ({"distance_resolution_m": -1.0}, "distance_resolution_m"),
+        ({"distance_resolution_m": float("nan")}, "distance_resolution_m"),
+        ({"min_range_m": 10.0, "max_range_m": 5.0}, "keeps no point"),
+        ({"msop_port": 70000}, "'msop_port' must be a UDP port"),
+        ({"msop_port": 2**40}, "'msop_port' must be an integer"),
+        ({"resolution_from_difop": "yes"}, "True or False"),
+        ({"sensor_address": "10.0.0.1"}, "applies to live sources"),
+        ({"timeout_s": 2.0}, "applies to live sources"),
+    ],
+)
 def test_reader_options_are_checked(capture, options, match):
     with pytest.raises(lidarnn.Error, match=match):
         lidarnn.open(capture, **options)
@@ -63,21 +74,24 @@ def test_live_only_options_on_a_bag_are_an_error():
         lidarnn.open(bag, sensor_address="10.0.0.1")
 
 
-@pytest.mark.parametrize("config,match", [
-    ({"cache_bytes": -1}, "'cache_bytes' must be a non-negative integer"),
-    ({"cache_bytes": 1.5}, "'cache_bytes' must be a non-negative integer"),
-    ({"cache_bytes": 2**64}, "'cache_bytes' must be a non-negative integer"),
-    ({"deskew": "yes"}, "'deskew' must be True or False"),
-    ({"max_bases": 0}, "max_bases"),
-    ({"max_bases": 10**6}, "max_bases must be in 1..64"),
-    ({"threads": 0}, "threads"),
-    ({"voxel_m": float("nan")}, "voxel_m"),
-    ({"min_range_m": 10.0, "max_range_m": 5.0}, "must be below max_range_m"),
-    ({"max_correspondence_m": float("inf")}, "max_correspondence_m"),
-    ({"base_min_inlier_fraction": 2.0}, "base_min_inlier_fraction"),
-    ({"engine": 3}, "'engine' must be a string"),
-    ({"T_world_first": np.eye(3)}, "T_world_first must be a 4 x 4"),
-])
+@pytest.mark.parametrize(
+    "config,match",
+    [
+        ({"cache_bytes": -1}, "'cache_bytes' must be a non-negative integer"),
+        ({"cache_bytes": 1.5}, "'cache_bytes' must be a non-negative integer"),
+        ({"cache_bytes": 2**64}, "'cache_bytes' must be a non-negative integer"),
+        ({"deskew": "yes"}, "'deskew' must be True or False"),
+        ({"max_bases": 0}, "max_bases"),
+        ({"max_bases": 10**6}, "max_bases must be in 1..64"),
+        ({"threads": 0}, "threads"),
+        ({"voxel_m": float("nan")}, "voxel_m"),
+        ({"min_range_m": 10.0, "max_range_m": 5.0}, "must be below max_range_m"),
+        ({"max_correspondence_m": float("inf")}, "max_correspondence_m"),
+        ({"base_min_inlier_fraction": 2.0}, "base_min_inlier_fraction"),
+        ({"engine": 3}, "'engine' must be a string"),
+        ({"T_world_first": np.eye(3)}, "T_world_first must be a 4 x 4"),
+    ],
+)
 def test_odometry_options_are_checked(config, match):
     with pytest.raises(lidarnn.Error, match=match):
         lidarnn.Odometry(**config)
@@ -92,8 +106,12 @@ def test_frames_of_the_wrong_shape_are_clear_errors(frames):
     with pytest.raises(lidarnn.Error, match="xyz has shape"):
         lidarnn.NearestNeighbors([flat])
     with pytest.raises(lidarnn.Error, match="valid must be"):
-        lidarnn.Frame(xyz=f.xyz.reshape(-1, 3), valid=f.valid.ravel(), intensity=f.intensity,
-                      stamp_ns=f.stamp_ns)
+        lidarnn.Frame(
+            xyz=f.xyz.reshape(-1, 3),
+            valid=f.valid.ravel(),
+            intensity=f.intensity,
+            stamp_ns=f.stamp_ns,
+        )
     nn = lidarnn.NearestNeighbors([f])
     with pytest.raises(lidarnn.Error, match="4 x 4"):
         nn.query_frame(f, np.eye(3))
@@ -101,18 +119,31 @@ def test_frames_of_the_wrong_shape_are_clear_errors(frames):
         lidarnn.Odometry().register(f, np.eye(3))
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"columns": 2**31}, "columns must be in"), ({"rings": 2**40}, "rings must be in"),
-    ({"columns": "x"}, "columns must be an integer"), ({"split_deg": "0"}, "split_deg must be a number"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"columns": 2**31}, "columns must be in"),
+        ({"rings": 2**40}, "rings must be in"),
+        ({"columns": "x"}, "columns must be an integer"),
+        ({"split_deg": "0"}, "split_deg must be a number"),
+    ],
+)
 def test_organize_arguments_are_checked(kw, match):
     pts = np.random.default_rng(1).uniform(-10, 10, (1000, 3))
     with pytest.raises(lidarnn.Error, match=match):
         lidarnn.organize(pts, **kw)
 
 
-@pytest.mark.parametrize("kw", [{"threads": 0}, {"lookahead": -1}, {"threads": "2"},
-                                {"max_distance": "1"}, {"nnt": float("nan")}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"threads": 0},
+        {"lookahead": -1},
+        {"threads": "2"},
+        {"max_distance": "1"},
+        {"nnt": float("nan")},
+    ],
+)
 def test_engine_settings_are_checked(frames, kw):
     with pytest.raises(lidarnn.Error):
         lidarnn.NearestNeighbors(frames[:1], **kw)
@@ -126,7 +157,9 @@ def test_far_queries_find_nothing_in_every_engine(frames, method):
     q = np.array([[1e300, 0, 0], [0, -1e300, 5], [1.0, 2.0, 0.0]])
     r = nn.query(q, k=2)
     assert not r.found[:2].any()
-    assert np.all(r.base[:2] == -1) and np.all(r.index[:2] == -1) and np.all(np.isinf(r.sq_dist[:2]))
+    assert (
+        np.all(r.base[:2] == -1) and np.all(r.index[:2] == -1) and np.all(np.isinf(r.sq_dist[:2]))
+    )
     assert r.found[2].all() and np.isfinite(r.sq_dist[2]).all()
 
 
@@ -134,7 +167,8 @@ def test_a_long_query_sees_ctrl_c(tmp_path):
     """SIGINT in the middle of a brute-force query over many points ends it with
     KeyboardInterrupt within seconds (it was ignored for the whole call: 72 s)."""
     script = tmp_path / "long.py"
-    script.write_text(textwrap.dedent("""
+    script.write_text(
+        textwrap.dedent("""
         import time, sys, numpy as np, lidarnn
         rng = np.random.default_rng(3)
         xyz = rng.uniform(-50, 50, (64, 4000, 3)).astype(np.float32)
@@ -150,7 +184,8 @@ def test_a_long_query_sees_ctrl_c(tmp_path):
             print("finished", time.monotonic() - t0, flush=True)
         except KeyboardInterrupt:
             print("interrupted", time.monotonic() - t0, flush=True)
-    """))
+    """)
+    )
     p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "ready"
     threading.Timer(1.0, lambda: p.send_signal(signal.SIGINT)).start()
@@ -169,21 +204,29 @@ def test_a_pipe_reads_like_the_file(capture, tmp_path):
     ref = list(lidarnn.open(capture))
     assert len(frames) == len(ref)
     assert all(np.array_equal(a.raw_distance, b.raw_distance) for a, b in zip(frames, ref))
-    r = subprocess.run(f"cat '{capture}' | '{sys.executable}' -m lidarnn info /dev/stdin --json",
-                       shell=True, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        f"cat '{capture}' | '{sys.executable}' -m lidarnn info /dev/stdin --json",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert '"frames": %d' % len(ref) in r.stdout
 
 
-@pytest.mark.parametrize("args,match", [
-    (["--cache-mib", "-1"], "--cache-mib"),
-    (["--max-bases", "0"], "--max-bases"),
-    (["--resolution", "-1"], "distance_resolution_m"),
-    (["--resolution", "nan"], "distance_resolution_m"),
-    (["--min-range", "10", "--max-range", "5"], "keeps no point"),
-    (["--msop-port", "70000"], "msop_port"),
-    (["--sensor-address", "10.0.0.1"], "applies to live sources"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["--cache-mib", "-1"], "--cache-mib"),
+        (["--max-bases", "0"], "--max-bases"),
+        (["--resolution", "-1"], "distance_resolution_m"),
+        (["--resolution", "nan"], "distance_resolution_m"),
+        (["--min-range", "10", "--max-range", "5"], "keeps no point"),
+        (["--msop-port", "70000"], "msop_port"),
+        (["--sensor-address", "10.0.0.1"], "applies to live sources"),
+    ],
+)
 def test_cli_rejects_bad_values(capture, tmp_path, args, match):
     r = run_cli("odometry", capture, "-o", tmp_path / "t.tum", *args)
     assert r.returncode == 2, (r.returncode, r.stderr)
@@ -191,8 +234,13 @@ def test_cli_rejects_bad_values(capture, tmp_path, args, match):
     assert "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("rel", ["velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
-                                 "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap"])
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+        "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap",
+    ],
+)
 def test_the_readme_loop_skips_partial_sweeps(rel):
     """The README's loop on the (nearly) static VeloView VLP-16 capture: the partial first
     revolution became the world and the base, frames 1-2 were ok 0.8 m off, and the pose ended
@@ -225,4 +273,7 @@ def test_a_cache_budget_below_the_bases_is_an_error(frames):
     with pytest.raises(lidarnn.Error, match=r"max_bases \+ 1 = 6 are needed"):
         odom.register(frames[0])
     assert odom.cache_stats()["occupied"] == 0
-    assert lidarnn.Odometry(max_bases=2, cache_bytes=3 * 30 * frames[0].valid.size).register(frames[0]) is not None
+    assert (
+        lidarnn.Odometry(max_bases=2, cache_bytes=3 * 30 * frames[0].valid.size).register(frames[0])
+        is not None
+    )

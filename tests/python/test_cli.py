@@ -15,8 +15,12 @@ from lidarnn import formats
 
 
 def run(*args, check=True):
-    r = subprocess.run([sys.executable, "-m", "lidarnn", *map(str, args)], capture_output=True,
-                       text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "lidarnn", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if check:
         assert r.returncode == 0, r.stderr
     return r
@@ -101,19 +105,48 @@ def test_bench_json_rows():
 
 
 def test_bench_nn_json_rows():
-    r = run("bench", "nn", "--frame-points", "14400", "--source", "sim", "--reps", "1",
-            "--threads", "1", "--no-peers", "--json")
+    r = run(
+        "bench",
+        "nn",
+        "--frame-points",
+        "14400",
+        "--source",
+        "sim",
+        "--reps",
+        "1",
+        "--threads",
+        "1",
+        "--no-peers",
+        "--json",
+    )
     rows = json.loads(r.stdout)
     assert isinstance(rows, list)
     icp = [x for x in rows if "iterations" in x]  # the measured ICP series (bench_nn.icp_measured)
     rows = [x for x in rows if "iterations" not in x]
     assert {x["engine"] for x in rows} == {
-        "lidarnn exact", "lidarnn paper", "lidarnn kdtree", "lidarnn brute"}
-    assert {x["engine"] for x in icp} == {"lidarnn exact", "lidarnn exact (hinted)", "lidarnn kdtree"}
+        "lidarnn exact",
+        "lidarnn paper",
+        "lidarnn kdtree",
+        "lidarnn brute",
+    }
+    assert {x["engine"] for x in icp} == {
+        "lidarnn exact",
+        "lidarnn exact (hinted)",
+        "lidarnn kdtree",
+    }
     assert all(x["iterations"] == 10 and x["mismatches"] == 0 for x in icp)
     for x in rows + icp:
-        for k in ("engine", "library", "threads", "frame_points", "bases", "build_ms", "query_ms",
-                  "total_ms", "mismatches"):
+        for k in (
+            "engine",
+            "library",
+            "threads",
+            "frame_points",
+            "bases",
+            "build_ms",
+            "query_ms",
+            "total_ms",
+            "mismatches",
+        ):
             assert k in x, k
         assert x["frame_points"] == 14400 and x["bases"] == 5
         assert x["machine"]["compiler"] and x["machine"]["brute_peak_pairs_per_s"] > 0

@@ -40,8 +40,9 @@ def pose(R=np.eye(3), t=(0, 0, 0)) -> np.ndarray:
 def circle(n: int, radius_m: float, turns: float = 1.0) -> np.ndarray:
     """Poses along a planar circle, heading along it."""
     a = np.linspace(0, 2 * np.pi * turns, n, endpoint=False)
-    return np.array([pose(rot_z(x + np.pi / 2), (radius_m * np.cos(x), radius_m * np.sin(x), 0))
-                     for x in a])
+    return np.array(
+        [pose(rot_z(x + np.pi / 2), (radius_m * np.cos(x), radius_m * np.sin(x), 0)) for x in a]
+    )
 
 
 def straight(n: int, step_m: float) -> np.ndarray:
@@ -55,8 +56,10 @@ def random_walk(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     G, E = [np.eye(4)], [np.eye(4)]
     for _ in range(n - 1):
-        step = pose(rot(np.array([0.002, 0.003, 0.03]) * rng.standard_normal(3)),
-                    (1.0 + 0.1 * rng.standard_normal(), 0.05 * rng.standard_normal(), 0.0))
+        step = pose(
+            rot(np.array([0.002, 0.003, 0.03]) * rng.standard_normal(3)),
+            (1.0 + 0.1 * rng.standard_normal(), 0.05 * rng.standard_normal(), 0.0),
+        )
         noise = pose(rot(0.002 * rng.standard_normal(3)), 0.02 * rng.standard_normal(3))
         G.append(G[-1] @ step)
         E.append(E[-1] @ step @ noise)
@@ -68,6 +71,7 @@ def stamps(n: int) -> np.ndarray:
 
 
 # ---- metrics with known answers -----------------------------------------------------------------
+
 
 def test_a_trajectory_against_itself_has_no_error():
     G = circle(400, 50.0)  # 314 m: KITTI segments of 100-300 m
@@ -89,7 +93,9 @@ def test_a_world_offset_is_aligned_away_and_a_height_error_is_not():
     W = pose(rot([0.1, -0.2, 1.0]), (5.0, -3.0, 2.0))
     acc = ev.evaluate(None, W @ G, None, G)
     assert acc["associated_by"] == "index"
-    assert acc["ape_m"]["max"] < 1e-9 and acc["rpe_m"]["max"] < 1e-9 and acc["rpe_deg"]["max"] < 1e-9
+    assert (
+        acc["ape_m"]["max"] < 1e-9 and acc["rpe_m"]["max"] < 1e-9 and acc["rpe_deg"]["max"] < 1e-9
+    )
     # every other pose 5 cm high, the rest 5 cm low: no rigid motion removes that (the circle's
     # cross-covariance with the alternating offsets is zero), so APE is 5 cm everywhere
     E = G.copy()
@@ -117,7 +123,7 @@ def test_a_rotation_error_per_step_is_the_rpe_angle():
     want = 2 * 1.0 * np.sin(np.arange(n - 1) * eps / 2)
     assert acc["rpe_m"]["max"] == pytest.approx(want.max(), rel=1e-6)
     assert acc["rpe_m"]["mean"] == pytest.approx(want.mean(), rel=1e-6)
-    assert acc["rpe_m"]["rmse"] == pytest.approx(np.sqrt(np.mean(want ** 2)), rel=1e-6)
+    assert acc["rpe_m"]["rmse"] == pytest.approx(np.sqrt(np.mean(want**2)), rel=1e-6)
 
 
 def test_kitti_translation_error_of_a_one_percent_scale_error():
@@ -129,8 +135,9 @@ def test_kitti_translation_error_of_a_one_percent_scale_error():
     E = G.copy()
     E[:, 0, 3] *= 1.01
     acc = ev.evaluate(None, E, None, G)
-    errs = [0.01 * (L + 1) / L for f in range(0, n, 10) for L in range(100, 900, 100)
-            if f + L + 1 < n]
+    errs = [
+        0.01 * (L + 1) / L for f in range(0, n, 10) for L in range(100, 900, 100) if f + L + 1 < n
+    ]
     k = acc["kitti"]
     assert k["segments"] == len(errs)
     assert k["translation_pct"] == pytest.approx(100 * np.mean(errs), rel=1e-9)
@@ -178,9 +185,9 @@ def test_kitti_agrees_with_kiss_icps_devkit_port():
 
 # ---- files --------------------------------------------------------------------------------------
 
+
 def write_kitti(path, poses):
-    path.write_text("".join(" ".join(f"{v:.12e}" for v in T[:3, :4].ravel()) + "\n"
-                            for T in poses))
+    path.write_text("".join(" ".join(f"{v:.12e}" for v in T[:3, :4].ravel()) + "\n" for T in poses))
 
 
 def test_kitti_camera_poses_through_calib_become_lidar_poses(tmp_path):
@@ -189,11 +196,15 @@ def test_kitti_camera_poses_through_calib_become_lidar_poses(tmp_path):
     write_kitti(tmp_path / "00.txt", Tr @ G_lidar @ np.linalg.inv(Tr))
     row = " ".join(f"{v:.12e}" for v in Tr[:3, :4].ravel())
     P0 = "P0: 7.188560000000e+02 0 6.071928000000e+02 0 0 7.188560000000e+02 1.852157e+02 0 0 0 1 0"
-    calibs = {"calib.txt": f"{P0}\nP1: {P0[4:]}\nTr: {row}\n",
-              "velo_to_cam.txt": f"Tr_velo_to_cam: {row}\n",
-              "raw.txt": "calib_time: 15-Mar-2012 11:37:16\nR: "
-                         + " ".join(f"{v:.12e}" for v in Tr[:3, :3].ravel())
-                         + "\nT: " + " ".join(f"{v:.12e}" for v in Tr[:3, 3]) + "\n"}
+    calibs = {
+        "calib.txt": f"{P0}\nP1: {P0[4:]}\nTr: {row}\n",
+        "velo_to_cam.txt": f"Tr_velo_to_cam: {row}\n",
+        "raw.txt": "calib_time: 15-Mar-2012 11:37:16\nR: "
+        + " ".join(f"{v:.12e}" for v in Tr[:3, :3].ravel())
+        + "\nT: "
+        + " ".join(f"{v:.12e}" for v in Tr[:3, 3])
+        + "\n",
+    }
     for name, text in calibs.items():
         (tmp_path / name).write_text(text)
         assert np.abs(ev.read_kitti_calib(tmp_path / name) - Tr).max() < 1e-11, name
@@ -231,16 +242,22 @@ def test_read_trajectory_tells_tum_from_kitti(tmp_path):
         ev.read_trajectory(tmp_path / "a.kitti", stamps_ns=st[:4])
     with pytest.raises(ValueError, match="its own stamps"):
         ev.read_trajectory(tmp_path / "a.tum", stamps_ns=st)
-    bad = {"cols.txt": ("# a comment\n1 2 3 4 5 6\n", r"cols.txt:2: 6 columns: neither TUM"),
-           "empty.txt": ("# nothing\n\n", "empty.txt: no pose"),
-           "word.tum": ("0.1 1 2 3 0 0 0 1\n0.2 1 x 3 0 0 0 1\n", r"word.tum:2: .*not a number"),
-           "stamp.tum": ("abc 1 2 3 0 0 0 1\n", r"stamp.tum:1: the stamp 'abc'"),
-           "quat.tum": ("0.1 1 2 3 0 0 0 0\n", r"quat.tum:1: the quaternion is zero"),
-           "inf.kitti": ("1 0 0 inf 0 1 0 0 0 0 1 0\n", r"inf.kitti:1: .*not finite"),
-           "rot.kitti": ("1 0 0 0 0 1 0 0 0 0 1 0\n2 0 0 0 0 1 0 0 0 0 1 0\n",
-                         r"rot.kitti:2: the 3 x 3 part is not a rotation"),
-           "mixed.kitti": ("1 0 0 0 0 1 0 0 0 0 1 0\n0.1 1 2 3 0 0 0 1\n",
-                           r"mixed.kitti:2: a KITTI pose line has 12 numbers, this has 8")}
+    bad = {
+        "cols.txt": ("# a comment\n1 2 3 4 5 6\n", r"cols.txt:2: 6 columns: neither TUM"),
+        "empty.txt": ("# nothing\n\n", "empty.txt: no pose"),
+        "word.tum": ("0.1 1 2 3 0 0 0 1\n0.2 1 x 3 0 0 0 1\n", r"word.tum:2: .*not a number"),
+        "stamp.tum": ("abc 1 2 3 0 0 0 1\n", r"stamp.tum:1: the stamp 'abc'"),
+        "quat.tum": ("0.1 1 2 3 0 0 0 0\n", r"quat.tum:1: the quaternion is zero"),
+        "inf.kitti": ("1 0 0 inf 0 1 0 0 0 0 1 0\n", r"inf.kitti:1: .*not finite"),
+        "rot.kitti": (
+            "1 0 0 0 0 1 0 0 0 0 1 0\n2 0 0 0 0 1 0 0 0 0 1 0\n",
+            r"rot.kitti:2: the 3 x 3 part is not a rotation",
+        ),
+        "mixed.kitti": (
+            "1 0 0 0 0 1 0 0 0 0 1 0\n0.1 1 2 3 0 0 0 1\n",
+            r"mixed.kitti:2: a KITTI pose line has 12 numbers, this has 8",
+        ),
+    }
     for name, (text, match) in bad.items():
         (tmp_path / name).write_text(text)
         with pytest.raises(ValueError, match=match):
@@ -273,17 +290,34 @@ def test_association_by_stamps_else_by_index(tmp_path):
 
 # ---- results folder -----------------------------------------------------------------------------
 
+
 def test_results_folder_reads_back(tmp_path):
     G, E = random_walk(30, seed=7)
     st = stamps(30)
-    config = {"engine": "exact", "voxel_m": 1.0, "deskew": True, "cache_bytes": None,
-              "note": 'a "quoted": value', "bad": float("nan")}
+    config = {
+        "engine": "exact",
+        "voxel_m": 1.0,
+        "deskew": True,
+        "cache_bytes": None,
+        "note": 'a "quoted": value',
+        "bad": float("nan"),
+    }
     summary = {"frames": 30, "accuracy": ev.evaluate(st, E, st, G), "nan": float("nan")}
     files = ev.write_results(tmp_path / "out", "drive", st, E, config, summary, gt=(st, G))
     names = sorted(p.rsplit("/", 1)[1] for p in files)
-    assert names == sorted(f"drive_{s}" for s in (
-        "poses_tum.txt", "poses_kitti.txt", "poses.npy", "stamps.txt", "config.yaml",
-        "summary.json", "gt_poses_tum.txt", "gt_poses_kitti.txt"))
+    assert names == sorted(
+        f"drive_{s}"
+        for s in (
+            "poses_tum.txt",
+            "poses_kitti.txt",
+            "poses.npy",
+            "stamps.txt",
+            "config.yaml",
+            "summary.json",
+            "gt_poses_tum.txt",
+            "gt_poses_kitti.txt",
+        )
+    )
     d = tmp_path / "out"
     s, P = ev.read_trajectory(d / "drive_poses_tum.txt")
     assert (s == st).all() and np.abs(P - E).max() < 1e-8
@@ -296,8 +330,13 @@ def test_results_folder_reads_back(tmp_path):
     s, P = ev.read_trajectory(d / "drive_gt_poses_tum.txt")
     assert (s == st).all() and np.abs(P - G).max() < 1e-8
     assert (d / "drive_config.yaml").read_text().splitlines() == [
-        'engine: "exact"', "voxel_m: 1.0", "deskew: true", "cache_bytes: null",
-        'note: "a \\"quoted\\": value"', "bad: .nan"]
+        'engine: "exact"',
+        "voxel_m: 1.0",
+        "deskew: true",
+        "cache_bytes: null",
+        'note: "a \\"quoted\\": value"',
+        "bad: .nan",
+    ]
     back = json.loads((d / "drive_summary.json").read_text())
     assert back["nan"] is None and back["accuracy"]["ape_m"] == summary["accuracy"]["ape_m"]
 
@@ -311,9 +350,11 @@ def test_results_name():
 
 # ---- the CLI ------------------------------------------------------------------------------------
 
+
 def test_cli_kitti_ground_truth_with_calib_and_results(tmp_path, capsys):
     from lidarnn.cli import main
     from lidarnn.sim import simulate
+
     pcap, tum = tmp_path / "drive.pcap", tmp_path / "gt.tum"
     simulate(pcap, frames=6, speed_mps=10.0, yaw_rate_dps=10.0, seed=5, tum_path=tum)
     traj = tmp_path / "t.tum"
@@ -327,8 +368,24 @@ def test_cli_kitti_ground_truth_with_calib_and_results(tmp_path, capsys):
     write_kitti(tmp_path / "gt.kitti", Tr @ gP[gi] @ np.linalg.inv(Tr))
     (tmp_path / "calib.txt").write_text("Tr: " + " ".join(f"{v:.12e}" for v in Tr[:3, :4].ravel()))
     out = tmp_path / "res"
-    assert main(["odometry", str(pcap), "-o", str(traj), "--ground-truth", str(tmp_path / "gt.kitti"),
-                 "--calib", str(tmp_path / "calib.txt"), "--results", str(out), "--json"]) == 0
+    assert (
+        main(
+            [
+                "odometry",
+                str(pcap),
+                "-o",
+                str(traj),
+                "--ground-truth",
+                str(tmp_path / "gt.kitti"),
+                "--calib",
+                str(tmp_path / "calib.txt"),
+                "--results",
+                str(out),
+                "--json",
+            ]
+        )
+        == 0
+    )
     s = json.loads(capsys.readouterr().out)
     acc = s["accuracy"]
     assert acc["associated_by"] == "index" and acc["frames"] == by_tum["frames"]
@@ -342,6 +399,19 @@ def test_cli_kitti_ground_truth_with_calib_and_results(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "APE (aligned SE(3)): rmse" in text and "RPE per frame" in text and "KITTI: none" in text
     # --calib wants a KITTI ground truth; checked before the run
-    assert main(["odometry", str(pcap), "-o", str(traj), "--ground-truth", str(tum),
-                 "--calib", str(tmp_path / "calib.txt")]) == 2
+    assert (
+        main(
+            [
+                "odometry",
+                str(pcap),
+                "-o",
+                str(traj),
+                "--ground-truth",
+                str(tum),
+                "--calib",
+                str(tmp_path / "calib.txt"),
+            ]
+        )
+        == 2
+    )
     assert "is TUM" in capsys.readouterr().err

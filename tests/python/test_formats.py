@@ -12,7 +12,6 @@ from lidarnn import Frame
 from lidarnn import formats as F
 
 
-
 from conftest import real_file as data_file  # skips locally, fails under CI
 
 
@@ -39,6 +38,7 @@ def assert_fields_equal(got: dict, want: dict):
 
 
 # --- PCD ------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("binary", [True, False], ids=["binary", "ascii"])
 def test_pcd_round_trip(tmp_path, binary):
@@ -78,7 +78,7 @@ def lzf_compress(data: bytes) -> bytes:
             del lit[:32]
 
     while i < n:
-        key = data[i:i + 3]
+        key = data[i : i + 3]
         ref = table.get(key) if len(key) == 3 else None
         if len(key) == 3:
             table[key] = i
@@ -107,16 +107,24 @@ def compressed_pcd(columns: dict, pad=True) -> bytes:
     n = len(next(iter(columns.values())))
     if pad:
         columns = {**columns, "_": np.zeros(n, np.uint8)}
-    codes = {np.dtype(np.float32): ("F", 4), np.dtype(np.uint8): ("U", 1),
-             np.dtype(np.uint16): ("U", 2), np.dtype(np.float64): ("F", 8)}
-    raw = b"".join(np.ascontiguousarray(columns[k]).astype(columns[k].dtype.newbyteorder("<")).tobytes()
-                   for k in names)
+    codes = {
+        np.dtype(np.float32): ("F", 4),
+        np.dtype(np.uint8): ("U", 1),
+        np.dtype(np.uint16): ("U", 2),
+        np.dtype(np.float64): ("F", 8),
+    }
+    raw = b"".join(
+        np.ascontiguousarray(columns[k]).astype(columns[k].dtype.newbyteorder("<")).tobytes()
+        for k in names
+    )
     packed = lzf_compress(raw)
-    header = (f"VERSION 0.7\nFIELDS {' '.join(names)}\n"
-              f"SIZE {' '.join(str(codes[columns[k].dtype][1]) for k in names)}\n"
-              f"TYPE {' '.join(codes[columns[k].dtype][0] for k in names)}\n"
-              f"COUNT {' '.join('1' for _ in names)}\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\n"
-              f"DATA binary_compressed\n").encode()
+    header = (
+        f"VERSION 0.7\nFIELDS {' '.join(names)}\n"
+        f"SIZE {' '.join(str(codes[columns[k].dtype][1]) for k in names)}\n"
+        f"TYPE {' '.join(codes[columns[k].dtype][0] for k in names)}\n"
+        f"COUNT {' '.join('1' for _ in names)}\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\n"
+        f"DATA binary_compressed\n"
+    ).encode()
     return header + struct.pack("<II", len(packed), len(raw)) + packed
 
 
@@ -124,9 +132,14 @@ def test_pcd_binary_compressed(tmp_path):
     rng = np.random.default_rng(2)
     n = 3000
     ring = np.tile(np.arange(16, dtype=np.uint16), n // 16 + 1)[:n]  # repetitive: long refs
-    cols = {"x": rng.normal(size=n).astype(np.float32), "y": np.zeros(n, np.float32),
-            "z": np.repeat(np.float32(1.5), n), "ring": ring,
-            "intensity": rng.integers(0, 4, n).astype(np.uint8), "t": np.linspace(0, 0.1, n)}
+    cols = {
+        "x": rng.normal(size=n).astype(np.float32),
+        "y": np.zeros(n, np.float32),
+        "z": np.repeat(np.float32(1.5), n),
+        "ring": ring,
+        "intensity": rng.integers(0, 4, n).astype(np.uint8),
+        "t": np.linspace(0, 0.1, n),
+    }
     blob = compressed_pcd(cols)
     assert len(blob) < n * 23 // 2  # it did compress
     (tmp_path / "c.pcd").write_bytes(blob)
@@ -146,40 +159,92 @@ def test_lzf_overlapping_and_extended_references():
 
 
 def test_pcd_organized_height_reads_flat(tmp_path):
-    text = ("VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 3\nDATA ascii\n" +
-            "".join(f"{i} {i} nan\n" for i in range(6)))
+    text = (
+        "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 3\nDATA ascii\n"
+        + "".join(f"{i} {i} nan\n" for i in range(6))
+    )
     (tmp_path / "o.pcd").write_text(text)  # no COUNT, no POINTS: defaults
     got = F.read_pcd(tmp_path / "o.pcd")
     np.testing.assert_array_equal(got["x"], np.arange(6, dtype=np.float32))
     assert np.isnan(got["z"]).all()
 
 
-GOOD_HEADER = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\n"
+GOOD_HEADER = (
+    "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\n"
+)
 
 
-@pytest.mark.parametrize("blob, message", [
-    (GOOD_HEADER.encode(), "no DATA line"),
-    (GOOD_HEADER.replace("TYPE F F F", "TYPE F F X").encode() + b"DATA ascii\n1 2 3\n4 5 6\n",
-     "unknown TYPE X SIZE 4"),
-    (GOOD_HEADER.replace("SIZE 4 4 4", "SIZE 4 4").encode() + b"DATA ascii\n", "lengths differ"),
-    (GOOD_HEADER.replace("WIDTH 2", "WIDTH two").encode() + b"DATA ascii\n", "must be integers"),
-    (GOOD_HEADER.replace("POINTS 2", "POINTS 3").encode() + b"DATA ascii\n", "POINTS 3 != WIDTH 2"),
-    (GOOD_HEADER.replace("FIELDS x y z\n", "").encode() + b"DATA ascii\n", "no FIELDS line"),
-    (GOOD_HEADER.encode() + b"DATA binary\n" + bytes(20), "truncated: 20 bytes, 2 points need 24"),
-    (GOOD_HEADER.encode() + b"DATA ascii\n1 2 3\n", "1 rows, POINTS says 2"),
-    (GOOD_HEADER.encode() + b"DATA ascii\n1 2 3\n4 5\n", "row 1 has 2 values, expected 3"),
-    (GOOD_HEADER.encode() + b"DATA ascii\n1 2 3\n4 5 six\n", "field 'z' has values that are not"),
-    (GOOD_HEADER.encode() + b"DATA lzma\n", "DATA 'lzma' is not"),
-    (GOOD_HEADER.encode() + b"DATA binary_compressed\n" + struct.pack("<II", 4, 24) + b"ab",
-     "binary_compressed data truncated"),
-    (GOOD_HEADER.encode() + b"DATA binary_compressed\n" + struct.pack("<II", 4, 99) + bytes(4),
-     "declares 99 bytes, 2 points need 24"),
-    (GOOD_HEADER.encode() + b"DATA binary_compressed\n" + struct.pack("<II", 2, 24) + bytes([0x20, 9]),
-     "back reference before the start"),
-    (b"\x89PNG\r\n\x1a\n\xff\xfe\n", "not ascii text"),
-], ids=["no-data", "bad-type", "sizes", "width", "points", "no-fields", "truncated-binary",
-        "few-rows", "short-row", "not-a-number", "data-kind", "truncated-compressed",
-        "compressed-size", "corrupt-lzf", "binary-junk"])
+@pytest.mark.parametrize(
+    "blob, message",
+    [
+        (GOOD_HEADER.encode(), "no DATA line"),
+        (
+            GOOD_HEADER.replace("TYPE F F F", "TYPE F F X").encode()
+            + b"DATA ascii\n1 2 3\n4 5 6\n",
+            "unknown TYPE X SIZE 4",
+        ),
+        (
+            GOOD_HEADER.replace("SIZE 4 4 4", "SIZE 4 4").encode() + b"DATA ascii\n",
+            "lengths differ",
+        ),
+        (
+            GOOD_HEADER.replace("WIDTH 2", "WIDTH two").encode() + b"DATA ascii\n",
+            "must be integers",
+        ),
+        (
+            GOOD_HEADER.replace("POINTS 2", "POINTS 3").encode() + b"DATA ascii\n",
+            "POINTS 3 != WIDTH 2",
+        ),
+        (GOOD_HEADER.replace("FIELDS x y z\n", "").encode() + b"DATA ascii\n", "no FIELDS line"),
+        (
+            GOOD_HEADER.encode() + b"DATA binary\n" + bytes(20),
+            "truncated: 20 bytes, 2 points need 24",
+        ),
+        (GOOD_HEADER.encode() + b"DATA ascii\n1 2 3\n", "1 rows, POINTS says 2"),
+        (GOOD_HEADER.encode() + b"DATA ascii\n1 2 3\n4 5\n", "row 1 has 2 values, expected 3"),
+        (
+            GOOD_HEADER.encode() + b"DATA ascii\n1 2 3\n4 5 six\n",
+            "field 'z' has values that are not",
+        ),
+        (GOOD_HEADER.encode() + b"DATA lzma\n", "DATA 'lzma' is not"),
+        (
+            GOOD_HEADER.encode() + b"DATA binary_compressed\n" + struct.pack("<II", 4, 24) + b"ab",
+            "binary_compressed data truncated",
+        ),
+        (
+            GOOD_HEADER.encode()
+            + b"DATA binary_compressed\n"
+            + struct.pack("<II", 4, 99)
+            + bytes(4),
+            "declares 99 bytes, 2 points need 24",
+        ),
+        (
+            GOOD_HEADER.encode()
+            + b"DATA binary_compressed\n"
+            + struct.pack("<II", 2, 24)
+            + bytes([0x20, 9]),
+            "back reference before the start",
+        ),
+        (b"\x89PNG\r\n\x1a\n\xff\xfe\n", "not ascii text"),
+    ],
+    ids=[
+        "no-data",
+        "bad-type",
+        "sizes",
+        "width",
+        "points",
+        "no-fields",
+        "truncated-binary",
+        "few-rows",
+        "short-row",
+        "not-a-number",
+        "data-kind",
+        "truncated-compressed",
+        "compressed-size",
+        "corrupt-lzf",
+        "binary-junk",
+    ],
+)
 def test_pcd_malformed_raises(tmp_path, blob, message):
     path = tmp_path / "bad.pcd"
     path.write_bytes(blob)
@@ -189,20 +254,25 @@ def test_pcd_malformed_raises(tmp_path, blob, message):
 
 
 def test_pcd_uint8_overflow_in_ascii_raises(tmp_path):
-    text = ("FIELDS x y z i\nSIZE 4 4 4 1\nTYPE F F F U\nWIDTH 1\nHEIGHT 1\nPOINTS 1\n"
-            "DATA ascii\n1 2 3 300\n")
+    text = (
+        "FIELDS x y z i\nSIZE 4 4 4 1\nTYPE F F F U\nWIDTH 1\nHEIGHT 1\nPOINTS 1\n"
+        "DATA ascii\n1 2 3 300\n"
+    )
     (tmp_path / "o.pcd").write_text(text)
     with pytest.raises(ValueError, match="field 'i' has values that are not uint8"):
         F.read_pcd(tmp_path / "o.pcd")
 
 
-@pytest.mark.parametrize("fields, message", [
-    ({"x": np.zeros(3)}, "clashes with the coordinates"),
-    ({"bad name": np.zeros(3)}, "must be a non-empty word"),
-    ({"i": np.zeros(4)}, "has shape (4,), expected (3,)"),
-    ({"c": np.zeros(3, np.complex64)}, "unsupported dtype complex64"),
-    ({"h": np.zeros(3, np.float16)}, "unsupported dtype float16"),
-])
+@pytest.mark.parametrize(
+    "fields, message",
+    [
+        ({"x": np.zeros(3)}, "clashes with the coordinates"),
+        ({"bad name": np.zeros(3)}, "must be a non-empty word"),
+        ({"i": np.zeros(4)}, "has shape (4,), expected (3,)"),
+        ({"c": np.zeros(3, np.complex64)}, "unsupported dtype complex64"),
+        ({"h": np.zeros(3, np.float16)}, "unsupported dtype float16"),
+    ],
+)
 def test_write_rejects_bad_fields(tmp_path, fields, message):
     for write in (F.write_pcd, F.write_ply):
         with pytest.raises(ValueError, match=re.escape(message)):
@@ -213,6 +283,7 @@ def test_write_rejects_bad_fields(tmp_path, fields, message):
 
 # --- PLY ------------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("binary", [True, False], ids=["binary", "ascii"])
 def test_ply_round_trip(tmp_path, binary):
     xyz, fields = cloud(seed=3)
@@ -220,8 +291,13 @@ def test_ply_round_trip(tmp_path, binary):
     fields["scalar_intensity"] = fields["intensity"].astype(np.float32) / 3
     path = tmp_path / "c.ply"
     F.write_ply(path, xyz, fields, binary=binary)
-    assert f"format {'binary_little_endian' if binary else 'ascii'} 1.0" in path.read_bytes()[:200].decode()
-    assert_fields_equal(F.read_ply(path), {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], **fields})
+    assert (
+        f"format {'binary_little_endian' if binary else 'ascii'} 1.0"
+        in path.read_bytes()[:200].decode()
+    )
+    assert_fields_equal(
+        F.read_ply(path), {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], **fields}
+    )
 
 
 def test_ply_refuses_what_it_cannot_store(tmp_path):
@@ -232,19 +308,28 @@ def test_ply_refuses_what_it_cannot_store(tmp_path):
 
 
 def test_ply_big_endian_and_other_elements(tmp_path):
-    head = ("ply\nformat binary_big_endian 1.0\nelement camera 1\nproperty uchar id\n"
-            "element vertex 2\nproperty double x\nproperty double y\nproperty double z\n"
-            "property ushort ring\nelement face 1\nproperty list uchar int vertex_indices\n"
-            "end_header\n").encode()
-    body = b"\x07" + struct.pack(">dddH", 1, 2, 3, 5) + struct.pack(">dddH", 4, 5, 6, 9) + \
-        b"\x03" + struct.pack(">iii", 0, 1, 0)
+    head = (
+        "ply\nformat binary_big_endian 1.0\nelement camera 1\nproperty uchar id\n"
+        "element vertex 2\nproperty double x\nproperty double y\nproperty double z\n"
+        "property ushort ring\nelement face 1\nproperty list uchar int vertex_indices\n"
+        "end_header\n"
+    ).encode()
+    body = (
+        b"\x07"
+        + struct.pack(">dddH", 1, 2, 3, 5)
+        + struct.pack(">dddH", 4, 5, 6, 9)
+        + b"\x03"
+        + struct.pack(">iii", 0, 1, 0)
+    )
     (tmp_path / "be.ply").write_bytes(head + body)
     got = F.read_ply(tmp_path / "be.ply")
     np.testing.assert_array_equal(got["z"], [3.0, 6.0])
     np.testing.assert_array_equal(got["ring"], [5, 9])
-    text = ("ply\nformat ascii 1.0\nelement camera 2\nproperty uchar id\nelement vertex 2\n"
-            "property float x\nproperty float y\nproperty float z\nend_header\n7\n8\n1 2 3\n4 5 6\n"
-            "3 0 1 0\n")
+    text = (
+        "ply\nformat ascii 1.0\nelement camera 2\nproperty uchar id\nelement vertex 2\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n7\n8\n1 2 3\n4 5 6\n"
+        "3 0 1 0\n"
+    )
     (tmp_path / "a.ply").write_text(text)
     np.testing.assert_array_equal(F.read_ply(tmp_path / "a.ply")["x"], [1.0, 4.0])
 
@@ -252,22 +337,52 @@ def test_ply_big_endian_and_other_elements(tmp_path):
 PLY_HEAD = "ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\n"
 
 
-@pytest.mark.parametrize("blob, message", [
-    (b"PCD\n", "no 'ply' magic line"),
-    (PLY_HEAD.encode(), "no end_header line"),
-    (PLY_HEAD.replace("float z", "float128 z").encode() + b"end_header\n", "unknown type 'float128'"),
-    (PLY_HEAD.replace("binary_little_endian", "binary_middle_endian").encode() + b"end_header\n",
-     "format 'binary_middle_endian'"),
-    (PLY_HEAD.encode() + b"end_header\n" + bytes(20), "truncated: 20 bytes, 2 vertices need 24"),
-    (PLY_HEAD.replace("binary_little_endian", "ascii").encode() + b"end_header\n1 2 3\n",
-     "1 vertex rows, header says 2"),
-    (PLY_HEAD.replace("element vertex 2", "element vertex two").encode() + b"end_header\n",
-     "count 'two' is not an integer"),
-    (PLY_HEAD.encode() + b"property list uchar int idx\nend_header\n", "vertex list properties"),
-    (PLY_HEAD.replace("vertex", "point").encode() + b"end_header\n", "no vertex element"),
-    (PLY_HEAD.encode() + b"banana\nend_header\n", "'banana' is not understood"),
-], ids=["magic", "no-end", "type", "format", "truncated", "ascii-rows", "count", "list",
-        "no-vertex", "junk-line"])
+@pytest.mark.parametrize(
+    "blob, message",
+    [
+        (b"PCD\n", "no 'ply' magic line"),
+        (PLY_HEAD.encode(), "no end_header line"),
+        (
+            PLY_HEAD.replace("float z", "float128 z").encode() + b"end_header\n",
+            "unknown type 'float128'",
+        ),
+        (
+            PLY_HEAD.replace("binary_little_endian", "binary_middle_endian").encode()
+            + b"end_header\n",
+            "format 'binary_middle_endian'",
+        ),
+        (
+            PLY_HEAD.encode() + b"end_header\n" + bytes(20),
+            "truncated: 20 bytes, 2 vertices need 24",
+        ),
+        (
+            PLY_HEAD.replace("binary_little_endian", "ascii").encode() + b"end_header\n1 2 3\n",
+            "1 vertex rows, header says 2",
+        ),
+        (
+            PLY_HEAD.replace("element vertex 2", "element vertex two").encode() + b"end_header\n",
+            "count 'two' is not an integer",
+        ),
+        (
+            PLY_HEAD.encode() + b"property list uchar int idx\nend_header\n",
+            "vertex list properties",
+        ),
+        (PLY_HEAD.replace("vertex", "point").encode() + b"end_header\n", "no vertex element"),
+        (PLY_HEAD.encode() + b"banana\nend_header\n", "'banana' is not understood"),
+    ],
+    ids=[
+        "magic",
+        "no-end",
+        "type",
+        "format",
+        "truncated",
+        "ascii-rows",
+        "count",
+        "list",
+        "no-vertex",
+        "junk-line",
+    ],
+)
 def test_ply_malformed_raises(tmp_path, blob, message):
     path = tmp_path / "bad.ply"
     path.write_bytes(blob)
@@ -277,6 +392,7 @@ def test_ply_malformed_raises(tmp_path, blob, message):
 
 
 # --- KITTI, numpy, dispatch -----------------------------------------------------------------
+
 
 def test_kitti_bin_round_trip(tmp_path):
     xyz, fields = cloud(seed=4)
@@ -320,10 +436,14 @@ def test_read_points_dispatch(tmp_path):
         F.read_points(tmp_path / "flat.npy")
     # found by fuzz_formats.py (fuzz/regressions/formats/npy-*): an empty .npy raised EOFError,
     # a cut header TokenError; a zip or pickle named .npy is refused by its magic
-    for name, blob in (("empty.npy", b""), ("short.npy", b"\x93NUMPY\x01\x00"),
-                       ("zip.npy", b"PK\x03\x04"), ("pickle.npy", b"\x80\x04K\x01."),
-                       # a header cut inside its dict: numpy's parser raised tokenize.TokenError
-                       ("cut.npy", b"\x93NUMPY\x01\x00\x76\x00{'descr': '<f4', 'shape': (48,  ")):
+    for name, blob in (
+        ("empty.npy", b""),
+        ("short.npy", b"\x93NUMPY\x01\x00"),
+        ("zip.npy", b"PK\x03\x04"),
+        ("pickle.npy", b"\x80\x04K\x01."),
+        # a header cut inside its dict: numpy's parser raised tokenize.TokenError
+        ("cut.npy", b"\x93NUMPY\x01\x00\x76\x00{'descr': '<f4', 'shape': (48,  "),
+    ):
         (tmp_path / name).write_bytes(blob)
         with pytest.raises(ValueError, match="numpy"):
             F.read_points(tmp_path / name)
@@ -340,7 +460,9 @@ def test_read_points_dispatch(tmp_path):
     with pytest.raises(ValueError, match="unknown point-cloud suffix '.las'"):
         F.read_points(tmp_path / "x.las")
     F.write_pcd(tmp_path / "q.pcd", xyz, binary=False)
-    (tmp_path / "q.pcd").write_text((tmp_path / "q.pcd").read_text().replace("FIELDS x", "FIELDS q"))
+    (tmp_path / "q.pcd").write_text(
+        (tmp_path / "q.pcd").read_text().replace("FIELDS x", "FIELDS q")
+    )
     with pytest.raises(ValueError, match="no x field"):
         F.read_points(tmp_path / "q.pcd")
     with pytest.raises(FileNotFoundError):
@@ -349,22 +471,34 @@ def test_read_points_dispatch(tmp_path):
 
 # --- frames ---------------------------------------------------------------------------------
 
+
 def make_frame(rings=4, columns=6, seed=6):
     rng = np.random.default_rng(seed)
     valid = rng.uniform(size=(rings, columns)) < 0.7
     xyz = rng.normal(size=(rings, columns, 3)).astype(np.float32)
     xyz[~valid] = np.nan
     stamp = np.where(valid, 1_700_000_000_000_000_000 + rng.integers(0, 10**8, (rings, columns)), 0)
-    return Frame(xyz=xyz, valid=valid, intensity=rng.integers(0, 256, (rings, columns)).astype(np.uint8),
-                 stamp_ns=stamp.astype(np.int64), sensor="rs16", index=7,
-                 raw_distance=rng.integers(0, 60000, (rings, columns)).astype(np.uint16),
-                 azimuth_cdeg=rng.integers(0, 36000, (rings, columns)).astype(np.uint16),
-                 channel_of_ring=np.arange(rings, dtype=np.uint8)[::-1].copy(),
-                 vertical_deg=np.linspace(-15, 15, rings), stamp_source="sensor",
-                 split_deg=12.5, column_step_deg=60.0,
-                 calibration={"vertical_deg": np.linspace(-15, 15, rings), "rx_m": 0.038,
-                              "source": "default"},
-                 meta={"collisions": 2, "firings": np.int64(9)})
+    return Frame(
+        xyz=xyz,
+        valid=valid,
+        intensity=rng.integers(0, 256, (rings, columns)).astype(np.uint8),
+        stamp_ns=stamp.astype(np.int64),
+        sensor="rs16",
+        index=7,
+        raw_distance=rng.integers(0, 60000, (rings, columns)).astype(np.uint16),
+        azimuth_cdeg=rng.integers(0, 36000, (rings, columns)).astype(np.uint16),
+        channel_of_ring=np.arange(rings, dtype=np.uint8)[::-1].copy(),
+        vertical_deg=np.linspace(-15, 15, rings),
+        stamp_source="sensor",
+        split_deg=12.5,
+        column_step_deg=60.0,
+        calibration={
+            "vertical_deg": np.linspace(-15, 15, rings),
+            "rx_m": 0.038,
+            "source": "default",
+        },
+        meta={"collisions": 2, "firings": np.int64(9)},
+    )
 
 
 def test_frame_to_fields():
@@ -406,12 +540,25 @@ def test_frame_npz_round_trip(tmp_path):
     F.write_frame(tmp_path / "f.npz", f)
     g = F.read_frame_npz(tmp_path / "f.npz")
     for a, b in ((f, g), (f.second, g.second)):
-        for name in ("xyz", "valid", "intensity", "stamp_ns", "raw_distance", "azimuth_cdeg",
-                     "channel_of_ring", "vertical_deg"):
+        for name in (
+            "xyz",
+            "valid",
+            "intensity",
+            "stamp_ns",
+            "raw_distance",
+            "azimuth_cdeg",
+            "channel_of_ring",
+            "vertical_deg",
+        ):
             np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
             assert getattr(b, name).dtype == getattr(a, name).dtype, name
-        assert (b.sensor, b.index, b.stamp_source, b.split_deg, b.column_step_deg) == \
-            ("rs16", 7, "sensor", 12.5, 60.0)
+        assert (b.sensor, b.index, b.stamp_source, b.split_deg, b.column_step_deg) == (
+            "rs16",
+            7,
+            "sensor",
+            12.5,
+            60.0,
+        )
         assert b.meta == {"collisions": 2, "firings": 9}
         assert b.calibration["rx_m"] == 0.038 and b.calibration["source"] == "default"
         np.testing.assert_array_equal(b.calibration["vertical_deg"], a.calibration["vertical_deg"])
@@ -419,8 +566,12 @@ def test_frame_npz_round_trip(tmp_path):
     xyz, fields = F.read_points(tmp_path / "f.npz")  # a frame npz reads as its valid points
     np.testing.assert_array_equal(xyz, f.points())
 
-    plain = Frame(xyz=np.zeros((0, 0, 3), np.float32), valid=np.zeros((0, 0), bool),
-                  intensity=np.zeros((0, 0), np.uint8), stamp_ns=np.zeros((0, 0), np.int64))
+    plain = Frame(
+        xyz=np.zeros((0, 0, 3), np.float32),
+        valid=np.zeros((0, 0), bool),
+        intensity=np.zeros((0, 0), np.uint8),
+        stamp_ns=np.zeros((0, 0), np.int64),
+    )
     F.write_frame(tmp_path / "e.npz", plain, "npz")
     e = F.read_frame_npz(tmp_path / "e.npz")
     assert e.shape == (0, 0) and e.raw_distance is None and e.calibration is None
@@ -445,6 +596,7 @@ def test_frame_npz_malformed(tmp_path):
 
 # --- real files -----------------------------------------------------------------------------
 
+
 def header_count(path: Path, key: bytes) -> int:
     """The point count a file's own header declares (POINTS / element vertex)."""
     head = path.read_bytes()[:2000]
@@ -461,7 +613,9 @@ REAL_PCDS = [  # (file, DATA kind, points)
 ]
 
 
-@pytest.mark.parametrize("rel, kind, points", REAL_PCDS, ids=[r[0].split("/")[-1] for r in REAL_PCDS])
+@pytest.mark.parametrize(
+    "rel, kind, points", REAL_PCDS, ids=[r[0].split("/")[-1] for r in REAL_PCDS]
+)
 def test_real_pcd_reads_every_point(rel, kind, points):
     path = data_file(rel)
     assert f"DATA {kind}".encode() in path.read_bytes()[:1000]
@@ -472,8 +626,15 @@ def test_real_pcd_reads_every_point(rel, kind, points):
     assert xyz.shape == (points, 3) and np.isfinite(xyz).all()
     assert "intensity" in fields
     if kind == "ascii":  # the RoboSense driver's fields, with their PCD types
-        assert list(fields) == ["intensity", "return_type", "channel", "azimuth", "elevation",
-                                "distance", "time_stamp"]
+        assert list(fields) == [
+            "intensity",
+            "return_type",
+            "channel",
+            "azimuth",
+            "elevation",
+            "distance",
+            "time_stamp",
+        ]
         assert fields["channel"].dtype == np.uint16 and fields["channel"].max() == 15
 
 

@@ -42,16 +42,15 @@ def nearest(a, b, radius=0.01, chunk=64):
     a, b = a[oa], b[ob]
     out = np.full(len(a), np.inf)
     for i in range(0, len(a), chunk):
-        q = a[i:i + chunk]
+        q = a[i : i + chunk]
         lo, hi = np.searchsorted(b[:, 0], [q[0, 0] - radius, q[-1, 0] + radius])
         if hi > lo:
             c = b[lo:hi]
             d2 = ((q[:, None, :] - c[None, :, :]) ** 2).sum(-1)
-            out[i:i + chunk] = np.sqrt(d2.min(1))
+            out[i : i + chunk] = np.sqrt(d2.min(1))
     res = np.empty_like(out)
     res[oa] = out
     return res
-
 
 
 def slot_points(f, slots):
@@ -59,15 +58,25 @@ def slot_points(f, slots):
     ch = np.asarray(f.channel_of_ring)
     m = f.valid & np.isin(ch, list(slots))[:, None]
     slot = np.broadcast_to(ch[:, None], f.valid.shape)[m].astype(np.int64)
-    return (f.xyz[m].astype(np.float64), f.raw_distance[m] * 0.0025,
-            f.azimuth_cdeg[m].astype(np.float64), slot)
+    return (
+        f.xyz[m].astype(np.float64),
+        f.raw_distance[m] * 0.0025,
+        f.azimuth_cdeg[m].astype(np.float64),
+        slot,
+    )
 
 
 def to_xyz(dist, az_cdeg, v_deg, h_deg):
     """rs_driver's conversion (x forward, y left, clockwise azimuth, lens RX off the axis)."""
     a, t, v = np.deg2rad(az_cdeg / 100), np.deg2rad(az_cdeg / 100 + h_deg), np.deg2rad(v_deg)
-    return np.stack([dist * np.cos(v) * np.cos(t) + RX * np.cos(a),
-                     -dist * np.cos(v) * np.sin(t) - RX * np.sin(a), dist * np.sin(v)], 1)
+    return np.stack(
+        [
+            dist * np.cos(v) * np.cos(t) + RX * np.cos(a),
+            -dist * np.cos(v) * np.sin(t) - RX * np.sin(a),
+            dist * np.sin(v),
+        ],
+        1,
+    )
 
 
 def fit_plane(p, band=0.05):
@@ -208,8 +217,10 @@ def test_helios5515_floor_is_one_plane_16p_reading_is_not(auto_frames):
     floor = np.flatnonzero(low)[keep]
     tilt = np.degrees(np.arccos(n[2]))
     lasers = np.unique(slot[floor])
-    print(f"5515 floor: {len(floor)} of {low.sum()} points below -0.5 m, height {c @ n:.3f} m, "
-          f"tilt {tilt:.2f} deg, RMS {100 * rms:.2f} cm, lasers {lasers.min()}-{lasers.max()}")
+    print(
+        f"5515 floor: {len(floor)} of {low.sum()} points below -0.5 m, height {c @ n:.3f} m, "
+        f"tilt {tilt:.2f} deg, RMS {100 * rms:.2f} cm, lasers {lasers.min()}-{lasers.max()}"
+    )
     assert len(floor) > 0.4 * low.sum() and rms < 0.03 and tilt < 5
     assert -0.75 < c @ n < -0.55
     # the same plane from disjoint sets of lasers: even / odd (-4 / +3.6 deg offsets), and upper
@@ -219,30 +230,38 @@ def test_helios5515_floor_is_one_plane_16p_reading_is_not(auto_frames):
         nb_, cb, rb, _ = fit_plane(p[floor][~a])
         dn = np.degrees(np.arccos(min(1.0, na @ nb_)))
         dz = abs(ca @ n - cb @ n)
-        print(f"  {name}: planes {dn:.2f} deg and {100 * dz:.2f} cm apart, RMS {100 * ra:.2f} / "
-              f"{100 * rb:.2f} cm")
+        print(
+            f"  {name}: planes {dn:.2f} deg and {100 * dz:.2f} cm apart, RMS {100 * ra:.2f} / "
+            f"{100 * rb:.2f} cm"
+        )
         assert dn < 2 and dz < 0.02
     # and every laser with a ring of floor points (>= 200; 10-15 see only far bits), on it
     r = (p[floor] - c) @ n
     off = {int(s): np.mean(r[slot[floor] == s]) for s in lasers if np.sum(slot[floor] == s) >= 200}
-    print("  mean height above the plane by laser (cm):",
-          " ".join(f"{s}:{100 * o:+.1f}" for s, o in off.items()))
+    print(
+        "  mean height above the plane by laser (cm):",
+        " ".join(f"{s}:{100 * o:+.1f}" for s, o in off.items()),
+    )
     assert min(off) <= 20 and max(np.abs(list(off.values()))) < 0.02
 
     # nebula's reading of the same returns: slot 16 + k as laser k (angles k, same slot azimuth)
     f2 = floor[slot[floor] >= 16]
     k = slot[f2] - 16
     p16 = to_xyz(dist[f2], az[f2], v[k], h[k])
+
     def lsq(q):  # one plane through all of them, no outlier left out: RMS, per-laser heights
         c = q.mean(0)
         n = np.linalg.svd(q - c, full_matrices=False)[2][2]
         r = (q - c) @ n
-        return np.sqrt(np.mean(r ** 2)), np.ptp([np.mean(r[k == j]) for j in np.unique(k)])
+        return np.sqrt(np.mean(r**2)), np.ptp([np.mean(r[k == j]) for j in np.unique(k)])
+
     rms32, spread32 = lsq(p[f2])
     rms16, spread16 = lsq(p16)
-    print(f"slots 16-31 floor returns, one plane: 5515 RMS {100 * rms32:.2f} cm, lasers' mean "
-          f"heights {100 * spread32:.1f} cm apart; 16P RMS {100 * rms16:.2f} cm, "
-          f"{100 * spread16:.1f} cm apart (z {p16[:, 2].min():.2f}..{p16[:, 2].max():.2f} m)")
+    print(
+        f"slots 16-31 floor returns, one plane: 5515 RMS {100 * rms32:.2f} cm, lasers' mean "
+        f"heights {100 * spread32:.1f} cm apart; 16P RMS {100 * rms16:.2f} cm, "
+        f"{100 * spread16:.1f} cm apart (z {p16[:, 2].min():.2f}..{p16[:, 2].max():.2f} m)"
+    )
     assert rms16 > 4 * rms32 and spread16 > 0.15 and spread32 < 0.04
     # ... nor does it land on what lasers 0-15 see at that time (its second firing would)
     second = slot >= 16
@@ -255,6 +274,8 @@ def test_helios5515_floor_is_one_plane_16p_reading_is_not(auto_frames):
     one = np.concatenate([q[3] for q in pts[:1]]) < 16
     rest = np.concatenate([q[0][q[3] < 16] for q in pts[1:]])
     d0 = nearest(pts[0][0][one][::7], rest, radius=0.05)
-    print(f"within 3 cm of the lasers 0-15 surfaces: 16P slots 16-31 {np.mean(d16 < 0.03):.3f}, "
-          f"lasers 0-15 of another revolution {np.mean(d0 < 0.03):.3f}")
+    print(
+        f"within 3 cm of the lasers 0-15 surfaces: 16P slots 16-31 {np.mean(d16 < 0.03):.3f}, "
+        f"lasers 0-15 of another revolution {np.mean(d0 < 0.03):.3f}"
+    )
     assert np.mean(d0 < 0.03) > 0.9 and np.mean(d16 < 0.03) < 0.5

@@ -18,7 +18,7 @@ def payloads(path):
     off, out = 24, []
     while off + 16 <= len(data):
         _, _, incl, _ = struct.unpack_from("<IIII", data, off)
-        rec = data[off + 16: off + 16 + incl]
+        rec = data[off + 16 : off + 16 + incl]
         off += 16 + incl
         out.append((struct.unpack_from("!H", rec, 36)[0], rec[42:]))
     return out
@@ -38,7 +38,7 @@ def test_helios_packets_have_the_shared_layout():
         az = []
         for b in range(12):
             o = 42 + 100 * b
-            assert p[o:o + 2] == b"\xff\xee"
+            assert p[o : o + 2] == b"\xff\xee"
             az.append(struct.unpack_from("!H", p, o + 2)[0])  # big-endian
         assert max(az) < 36000
         steps += [(a1 - a0) % 36000 for a0, a1 in zip(az, az[1:])]

@@ -70,11 +70,15 @@ def run_array(tmp_path, prm, cfg, n_queries, seed, simulator="iverilog", netlist
     return model
 
 
-@pytest.mark.parametrize("cfg", [
-    {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3},
-    {"nnt_enable": True, "nnt_mm2": 350 ** 2, "lookahead": 1, "ready_period": 0},
-    {"nnt_enable": False, "lookahead": 50, "ready_period": 2},
-], ids=["nnt-stall", "nnt-short-lookahead", "brute-force"])
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        {"nnt_enable": True, "nnt_mm2": 200**2, "lookahead": 3, "ready_period": 3},
+        {"nnt_enable": True, "nnt_mm2": 350**2, "lookahead": 1, "ready_period": 0},
+        {"nnt_enable": False, "lookahead": 50, "ready_period": 2},
+    ],
+    ids=["nnt-stall", "nnt-short-lookahead", "brute-force"],
+)
 def test_array_rtl_equals_model(tmp_path, cfg):
     need("iverilog")
     m = run_array(tmp_path, SMALL, cfg, 40, seed=7)
@@ -112,6 +116,7 @@ def sim_frames(tmp_path_factory):
     walks every base entirely for the queries that find none: millions of cycles, see the
     README's figures; `lidarnn hw simulate` runs such frames.)"""
     from lidarnn.sim import simulate
+
     path = tmp_path_factory.mktemp("hwsim") / "still.pcap"
     simulate(path, frames=4, speed_mps=0.0, yaw_rate_dps=0.0, noise_m=0.01, seed=21)
     frames = hw.read_frames(path, 3)
@@ -127,9 +132,13 @@ def _tum_poses(tum, stamps_ns):
     for s in stamps_ns:
         r = rows[np.argmin(np.abs(rows[:, 0] - s * 1e-9))]
         x, y, z, w = r[4:8]
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R, r[1:4]
         out.append(T)
@@ -141,8 +150,16 @@ def test_end_to_end_simulated_frame(tmp_path, sim_frames):
     two earlier frames as bases, every query's result and cycle equal to the model's."""
     need("verilator")
     frames, poses = sim_frames
-    e = hw.end_to_end(frames[:2], poses[:2], frames[2], poses[2], tmp_path, nnt_m=0.2,
-                      simulator="verilator", ready_period=7)
+    e = hw.end_to_end(
+        frames[:2],
+        poses[:2],
+        frames[2],
+        poses[2],
+        tmp_path,
+        nnt_m=0.2,
+        simulator="verilator",
+        ready_period=7,
+    )
     assert e.queries > 10000
     assert e.agreement["differ"] == 0, e.agreement["first"]
     assert e.agreement["lines"] == e.queries
@@ -155,8 +172,7 @@ def test_end_to_end_real_frame(tmp_path):
     path = real_file("robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap")
     frames = hw.read_frames(path, 3)
     I = np.eye(4)
-    e = hw.end_to_end(frames[:2], [I, I], frames[2], I, tmp_path, nnt_m=0.1,
-                      simulator="verilator")
+    e = hw.end_to_end(frames[:2], [I, I], frames[2], I, tmp_path, nnt_m=0.1, simulator="verilator")
     assert e.queries > 20000
     assert e.agreement["differ"] == 0, e.agreement["first"]
 
@@ -189,19 +205,29 @@ def test_converter_rtl_equals_model(tmp_path, sim_frames):
 
 def _columns(f, c0, c1):
     from dataclasses import replace
+
     sl = (slice(None), slice(c0, c1))
-    return replace(f, xyz=f.xyz[sl], valid=f.valid[sl], raw_distance=f.raw_distance[sl],
-                   azimuth_cdeg=f.azimuth_cdeg[sl],
-                   **{k: getattr(f, k)[sl] for k in ("intensity", "stamp_ns")
-                      if getattr(f, k, None) is not None})
+    return replace(
+        f,
+        xyz=f.xyz[sl],
+        valid=f.valid[sl],
+        raw_distance=f.raw_distance[sl],
+        azimuth_cdeg=f.azimuth_cdeg[sl],
+        **{
+            k: getattr(f, k)[sl]
+            for k in ("intensity", "stamp_ns")
+            if getattr(f, k, None) is not None
+        },
+    )
 
 
 def test_transform_rtl_equals_model(tmp_path, sim_frames):
     need("iverilog")
     frames, _ = sim_frames
     T = _pose(-123.4567, 987.6543, 137.0)
-    T[:3, :3] = T[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)],
-                                      [0, np.sin(0.1), np.cos(0.1)]])
+    T[:3, :3] = T[:3, :3] @ np.array(
+        [[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)], [0, np.sin(0.1), np.cos(0.1)]]
+    )
     hw.hw_frame(_columns(frames[0], 0, 200), T).write_transform_vectors(str(tmp_path))
     r = hw.run_bench("transform", tmp_path, {}, "iverilog")
     expect = (tmp_path / "xf_expect.txt").read_text().splitlines()
@@ -215,8 +241,11 @@ def test_lint_clean():
     need("verilator")
     d = hw.hw_dir()
     files = [str(d / f) for f in hw.RTL + hw.FRONT]
-    r = subprocess.run(["verilator", "--lint-only", "-Wall", "--top-module", "lidarnn_top"] + files,
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        ["verilator", "--lint-only", "-Wall", "--top-module", "lidarnn_top"] + files,
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0 and r.stdout + r.stderr == "", r.stdout + r.stderr
 
 
@@ -230,22 +259,49 @@ def test_bad_parameters_fail_elaboration(tmp_path):
     files = [str(d / f) for f in hw.RTL]
     rule = "nn_param_check_failed_lanes_must_be_a_multiple_of_bases"
     runs = {
-        "verilator": ["verilator", "--lint-only", "--top-module", "nn_array",
-                      *[f"-G{k}={v}" for k, v in BAD.items()], *files],
-        "iverilog": ["iverilog", "-g2005", "-o", str(tmp_path / "x.vvp"), "-s", "nn_array",
-                     *[f"-Pnn_array.{k}={v}" for k, v in BAD.items()], *files],
-        "yosys": ["yosys", "-q", "-p", f"read_verilog -defer {' '.join(files)}; chparam "
-                  + " ".join(f"-set {k} {v}" for k, v in BAD.items())
-                  + " nn_array; hierarchy -check -top nn_array"],
+        "verilator": [
+            "verilator",
+            "--lint-only",
+            "--top-module",
+            "nn_array",
+            *[f"-G{k}={v}" for k, v in BAD.items()],
+            *files,
+        ],
+        "iverilog": [
+            "iverilog",
+            "-g2005",
+            "-o",
+            str(tmp_path / "x.vvp"),
+            "-s",
+            "nn_array",
+            *[f"-Pnn_array.{k}={v}" for k, v in BAD.items()],
+            *files,
+        ],
+        "yosys": [
+            "yosys",
+            "-q",
+            "-p",
+            f"read_verilog -defer {' '.join(files)}; chparam "
+            + " ".join(f"-set {k} {v}" for k, v in BAD.items())
+            + " nn_array; hierarchy -check -top nn_array",
+        ],
     }
     for name, cmd in runs.items():
         r = subprocess.run(cmd, capture_output=True, text=True)
         assert r.returncode != 0, name
         assert rule in r.stdout + r.stderr, (name, r.stdout + r.stderr)
     # and the good parameters elaborate in all three
-    ok = subprocess.run(["yosys", "-q", "-p", f"read_verilog -defer {' '.join(files)}; chparam "
-                         "-set LANES 10 -set BASES 5 nn_array; hierarchy -check -top nn_array"],
-                        capture_output=True, text=True)
+    ok = subprocess.run(
+        [
+            "yosys",
+            "-q",
+            "-p",
+            f"read_verilog -defer {' '.join(files)}; chparam "
+            "-set LANES 10 -set BASES 5 nn_array; hierarchy -check -top nn_array",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert ok.returncode == 0, ok.stderr
 
 
@@ -259,13 +315,16 @@ def test_gate_level_small_netlist(tmp_path):
     assert rep["dsp"] == 3 * prm["rows"] * prm["lanes"]  # three DSP48E1 per distance unit
     vec = tmp_path / "vec"
     vec.mkdir()
-    cfg = {"nnt_enable": True, "nnt_mm2": 200 ** 2, "lookahead": 3, "ready_period": 3}
-    run_array(vec, prm, cfg, 25, seed=5, simulator="verilator",
-              netlist=tmp_path / "synth" / "netlist.v")
+    cfg = {"nnt_enable": True, "nnt_mm2": 200**2, "lookahead": 3, "ready_period": 3}
+    run_array(
+        vec, prm, cfg, 25, seed=5, simulator="verilator", netlist=tmp_path / "synth" / "netlist.v"
+    )
     # `lidarnn hw report` reads a synthesis folder's report
-    import io, json
+    import io
+    import json
     from contextlib import redirect_stdout
     from lidarnn.cli import main
+
     buf = io.StringIO()
     with redirect_stdout(buf):
         assert main(["hw", "report", "--json", "--out", str(tmp_path / "synth")]) == 0
@@ -301,6 +360,7 @@ def test_cli_simulate_model_only(sim_frames, tmp_path, capsys):
     import json
     from lidarnn.cli import main
     from lidarnn.sim import simulate
+
     path = tmp_path / "still.pcap"
     simulate(path, frames=3, speed_mps=0.0, seed=4)
     assert main(["hw", "simulate", str(path), "--bases", "1", "--simulator", "none", "--json"]) == 0
@@ -313,8 +373,14 @@ def test_cli_simulate_model_only(sim_frames, tmp_path, capsys):
 
 def test_bad_input_is_a_clear_error():
     with pytest.raises(Exception, match="lanes"):
-        _core.hw_array_simulate({"lanes": 7}, [], {}, np.zeros(0, np.uint32),
-                                np.zeros(0, np.uint32), np.zeros((0, 3), np.int32))
+        _core.hw_array_simulate(
+            {"lanes": 7},
+            [],
+            {},
+            np.zeros(0, np.uint32),
+            np.zeros(0, np.uint32),
+            np.zeros((0, 3), np.int32),
+        )
     bases, qid, pos, q = random_case(SMALL, 3, seed=1)
     with pytest.raises(Exception, match="lookahead"):
         _core.hw_array_simulate(SMALL, bases, {"lookahead": 0}, qid, pos, q)

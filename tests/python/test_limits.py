@@ -14,15 +14,25 @@ from lidarnn.frame import Frame
 
 def _frame(xyz: np.ndarray) -> Frame:
     r, c, _ = xyz.shape
-    return Frame(xyz=xyz.astype(np.float32), valid=np.ones((r, c), bool),
-                 intensity=np.zeros((r, c), np.uint8), stamp_ns=np.zeros((r, c), np.int64))
+    return Frame(
+        xyz=xyz.astype(np.float32),
+        valid=np.ones((r, c), bool),
+        intensity=np.zeros((r, c), np.uint8),
+        stamp_ns=np.zeros((r, c), np.int64),
+    )
 
 
 def _sphere(radius_m: float, rings: int = 16, columns: int = 900) -> np.ndarray:
     el = np.radians(np.linspace(-15, 15, rings))[:, None]
     az = np.radians(np.arange(columns) * 360.0 / columns)[None, :]
-    return np.stack([radius_m * np.cos(el) * np.cos(az), -radius_m * np.cos(el) * np.sin(az),
-                     radius_m * np.sin(el) * np.ones_like(az)], axis=-1)
+    return np.stack(
+        [
+            radius_m * np.cos(el) * np.cos(az),
+            -radius_m * np.cos(el) * np.sin(az),
+            radius_m * np.sin(el) * np.ones_like(az),
+        ],
+        axis=-1,
+    )
 
 
 CASES = {
@@ -39,8 +49,12 @@ def test_computations_within_the_worst_case(case, method):
     poses = [np.eye(4)] * 3
     worst = 3 * base.valid.sum() * (2 if method == "kdtree" else 1)
     rng = np.random.default_rng(3)
-    q = np.concatenate([rng.uniform(-250, 250, (200, 3)),  # anywhere, near and far
-                        base.xyz.reshape(-1, 3)[::97].astype(np.float64)])
+    q = np.concatenate(
+        [
+            rng.uniform(-250, 250, (200, 3)),  # anywhere, near and far
+            base.xyz.reshape(-1, 3)[::97].astype(np.float64),
+        ]
+    )
     nn = lidarnn.NearestNeighbors(bases, poses, method=method)
     r = nn.query(q)
     assert r.computations.max() <= worst, (method, case, r.computations.max(), worst)

@@ -45,15 +45,22 @@ def run_child(tmp_path: Path, code: str, **params) -> tuple[dict, int]:
     """Runs ``code`` (``params`` bound as globals, JSON-encoded) in a new interpreter; returns the
     JSON object it prints last and its peak RSS in bytes. A crash fails the test with its output."""
     script = tmp_path / "child.py"
-    script.write_text("import json\n" + "".join(f"{k} = json.loads({json.dumps(json.dumps(v))})\n"
-                                                for k, v in params.items())
-                      + textwrap.dedent(code))
+    script.write_text(
+        "import json\n"
+        + "".join(f"{k} = json.loads({json.dumps(json.dumps(v))})\n" for k, v in params.items())
+        + textwrap.dedent(code)
+    )
     log = tmp_path / "child.log"
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     with open(log, "wb") as out:
-        p = subprocess.Popen([sys.executable, str(script)], stdout=out, stderr=subprocess.STDOUT,
-                             preexec_fn=_limits, env=env,
-                             cwd=Path(__file__).resolve().parent)
+        p = subprocess.Popen(
+            [sys.executable, str(script)],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_limits,
+            env=env,
+            cwd=Path(__file__).resolve().parent,
+        )
         _, status, usage = os.wait4(p.pid, 0)
     p.returncode = os.waitstatus_to_exitcode(status)
     text = log.read_text(errors="replace")
@@ -63,13 +70,14 @@ def run_child(tmp_path: Path, code: str, **params) -> tuple[dict, int]:
 
 # --- raw VLP-16 payloads whose azimuth jumps 179.90 deg per block ---------------------------
 
+
 def crafted_vlp16(path: Path, packets: int = 2000) -> None:
     """The real einride payloads, each block's azimuth advanced 179.90 deg: no step the rpm
     estimator accepts, and a split crossed every other block."""
     rec = real_file("velodyne-vlp16-einride/recording.bin").read_bytes()
     out, az = bytearray(), 0
     for i in range(packets):
-        p = bytearray(rec[(i % 1000) * 1206:(i % 1000 + 1) * 1206])
+        p = bytearray(rec[(i % 1000) * 1206 : (i % 1000 + 1) * 1206])
         for b in range(12):
             struct.pack_into("<H", p, 100 * b + 2, az % 36000)
             az += 17990
@@ -137,6 +145,7 @@ def test_vlp16_azimuth_bomb_over_live_udp_grows_memory_little(tmp_path):
     """The same crafted payloads sent over UDP from the allowed sensor_address: 1.2 MB in took
     4.46 GB in the receiver; now the receiver grows by under 64 MiB."""
     from lidarnn.io import free_port_offset
+
     path = tmp_path / "crafted.bin"
     crafted_vlp16(path, packets=1000)
     port = 7000 + free_port_offset(11, 7000, 7001)
@@ -168,6 +177,7 @@ def test_calibration_wait_is_bounded_in_bytes(tmp_path):
     import pcaptools as pt
     from lidarnn.sim import simulate
     from test_bad_input import is_msop, read_datagrams
+
     sim = tmp_path / "sim.pcap"
     simulate(sim, frames=3, seed=5, difop_period_s=0.05)
     nodifop = tmp_path / "nodifop.pcap"
@@ -231,15 +241,16 @@ def deflated_zeros(prefix: bytes, total: int) -> tuple[bytes, int]:
     crc, zeros = zlib.crc32(prefix + bytes(CHUNK - len(prefix))), bytes(64 * CHUNK)
     left = total - CHUNK
     while left:
-        crc = zlib.crc32(zeros[:min(left, len(zeros))], crc)
+        crc = zlib.crc32(zeros[: min(left, len(zeros))], crc)
         left -= min(left, len(zeros))
     return head + middle * chunks + tail, crc
 
 
 def npy_header(dtype: str, shape: tuple) -> bytes:
     buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False,
-                                               "shape": shape})
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": dtype, "fortran_order": False, "shape": shape}
+    )
     return buf.getvalue()
 
 
@@ -250,12 +261,39 @@ def write_zip(path: Path, members: dict[str, tuple[bytes, int, int]]) -> None:
     for name, (data, crc, size) in members.items():
         n = name.encode()
         offset = len(out)
-        out += struct.pack("<IHHHHHIIIHH", 0x04034B50, 20, 0, 8, 0, 0x21, crc, len(data), size,
-                           len(n), 0) + n + data
-        central += struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, 20, 20, 0, 8, 0, 0x21, crc,
-                               len(data), size, len(n), 0, 0, 0, 0, 0, offset) + n
-    eocd = struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, len(members), len(members), len(central),
-                       len(out), 0)
+        out += (
+            struct.pack(
+                "<IHHHHHIIIHH", 0x04034B50, 20, 0, 8, 0, 0x21, crc, len(data), size, len(n), 0
+            )
+            + n
+            + data
+        )
+        central += (
+            struct.pack(
+                "<IHHHHHHIIIHHHHHII",
+                0x02014B50,
+                20,
+                20,
+                0,
+                8,
+                0,
+                0x21,
+                crc,
+                len(data),
+                size,
+                len(n),
+                0,
+                0,
+                0,
+                0,
+                0,
+                offset,
+            )
+            + n
+        )
+    eocd = struct.pack(
+        "<IHHHHIIH", 0x06054B50, 0, 0, len(members), len(members), len(central), len(out), 0
+    )
     path.write_bytes(bytes(out + central + eocd))
 
 
@@ -296,8 +334,9 @@ def test_npz_members_are_checked_before_decompression(tmp_path):
     write_zip(big, {"xyz.npy": bomb_member("<f4", (100_000_000, 3))})
     # a good cloud with a 1.5 GB member it does not need (not one value per point)
     unused = tmp_path / "unused.npz"
-    write_zip(unused, {"xyz.npy": small_member(xyz),
-                       "junk.npy": bomb_member("|u1", (1_500_000_000,))})
+    write_zip(
+        unused, {"xyz.npy": small_member(xyz), "junk.npy": bomb_member("|u1", (1_500_000_000,))}
+    )
     # a frame npz with the same junk beside it: read, the junk never decompressed
     frame = lidarnn.organize(xyz, vertical_angles_deg=[-1.0, 0.0, 1.0], columns=90)
     good = tmp_path / "frame.npz"
@@ -316,10 +355,13 @@ def test_npz_members_are_checked_before_decompression(tmp_path):
     write_zip(liar, {"xyz.npy": (c.compress(raw) + c.flush(), zlib.crc32(raw), len(raw))})
     assert big.stat().st_size < 2 * MiB and unused.stat().st_size < 2 * MiB
 
-    paths = {"big": str(big), "unused": str(unused), "framejunk": str(framejunk),
-             "liar": str(liar)}
-    calls = [("big", "read_points"), ("unused", "read_points"), ("framejunk", "read_frame_npz"),
-             ("liar", "read_points")]
+    paths = {"big": str(big), "unused": str(unused), "framejunk": str(framejunk), "liar": str(liar)}
+    calls = [
+        ("big", "read_points"),
+        ("unused", "read_points"),
+        ("framejunk", "read_frame_npz"),
+        ("liar", "read_points"),
+    ]
     got, peak = run_child(tmp_path, NPZ, path_of=paths, calls=calls)
     assert peak < GiB, f"peak RSS {peak / MiB:.0f} MiB"
     limit = lidarnn.formats.MAX_ARRAY_BYTES
@@ -354,18 +396,23 @@ def test_pcd_declared_sizes_are_checked(tmp_path):
     word of 100,000 characters among 3,000 values made 1.2 GB of a 100 kB file)."""
     limit = lidarnn.formats.MAX_ARRAY_BYTES
     points = limit // 12 + 1
-    head = (f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {points}\n"
-            f"HEIGHT 1\nPOINTS {points}\nDATA binary_compressed\n").encode()
+    head = (
+        f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {points}\n"
+        f"HEIGHT 1\nPOINTS {points}\nDATA binary_compressed\n"
+    ).encode()
     big = tmp_path / "big.pcd"
     big.write_bytes(head + struct.pack("<II", 4, points * 12) + bytes(4))
-    ascii_head = ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1001\n"
-                  "HEIGHT 1\nPOINTS 1001\nDATA ascii\n")
+    ascii_head = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1001\n"
+        "HEIGHT 1\nPOINTS 1001\nDATA ascii\n"
+    )
     long = tmp_path / "long.pcd"
     long.write_text(ascii_head + "1 2 3\n" * 1000 + "1 2 " + "3" * 100_000 + "\n")
     fine = tmp_path / "fine.pcd"
     fine.write_text(ascii_head + "1 2 3\n" * 1000 + "1 2 " + "3.25e-07" + "\n")
-    got, peak = run_child(tmp_path, PCD, paths={"big": str(big), "long": str(long),
-                                               "fine": str(fine)})
+    got, peak = run_child(
+        tmp_path, PCD, paths={"big": str(big), "long": str(long), "fine": str(fine)}
+    )
     assert peak < GiB, f"peak RSS {peak / MiB:.0f} MiB"
     assert f"limit of {limit} bytes" in got["big"], got
     assert "a value of 100000 characters" in got["long"], got

@@ -48,8 +48,9 @@ def test_every_variant_ends_cleanly_and_keeps_the_good_frames(rel, tmp_path):
         f = tmp_path / f"{v.name}.pcap"
         f.write_bytes(v.data)
         files.append(str(f))
-    proc = subprocess.run([sys.executable, "-c", DRIVER, *files], capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", DRIVER, *files], capture_output=True, text=True, timeout=600
+    )
     assert proc.returncode == 0, f"driver ended by {proc.returncode}: {proc.stderr[-2000:]}"
     results = [json.loads(line) for line in proc.stdout.splitlines()]
     assert len(results) == len(vs)

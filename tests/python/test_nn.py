@@ -45,7 +45,7 @@ def oracle(bases, poses, q, k, max_distance=None):
     for i, x in enumerate(q):
         d = ((pts - x) ** 2).sum(1)
         if max_distance is not None:
-            d = np.where(d <= max_distance ** 2, d, np.inf)
+            d = np.where(d <= max_distance**2, d, np.inf)
         cand = np.flatnonzero(d <= np.partition(d, k - 1)[k - 1])  # the k smallest and ties
         order = cand[np.lexsort((idx[cand], bid[cand], d[cand]))][:k]
         out_d[i] = d[order]
@@ -96,7 +96,9 @@ def test_ties_go_to_lowest_base_and_index(frames):
     q = f.points()[:500].astype(np.float64)
     for m in EXACT:
         r = lidarnn.NearestNeighbors([f, f], method=m).query(q, k=2)
-        assert np.all(r.sq_dist[:, 0] == 0) and np.all(r.base[:, 0] == 0) and np.all(r.base[:, 1] == 1)
+        assert (
+            np.all(r.sq_dist[:, 0] == 0) and np.all(r.base[:, 0] == 0) and np.all(r.base[:, 1] == 1)
+        )
         assert np.array_equal(r.index[:, 0], r.index[:, 1])
     assert nn.points == 2 * f.num_valid
 
@@ -115,8 +117,14 @@ def test_hints_speed_up_the_next_iteration_but_never_change_the_answer(frames):
     # counted, not timed: the walk that starts at the last neighbour computes fewer distances
     assert hinted.computations.sum() < plain.computations.sum()
     # wrong hints (another query's neighbours) cost, never mislead
-    wrong = lidarnn.NNResult(first.sq_dist, np.roll(first.base, 7, axis=0),
-                             np.roll(first.index, 7, axis=0), first.found, first.computations, 0.0)
+    wrong = lidarnn.NNResult(
+        first.sq_dist,
+        np.roll(first.base, 7, axis=0),
+        np.roll(first.index, 7, axis=0),
+        first.found,
+        first.computations,
+        0.0,
+    )
     assert np.array_equal(nn.query(q1, hint=wrong).index, plain.index)
     # the other engines take the argument and ignore it
     assert np.array_equal(brute.query(q1, hint=first).index, want.index)
@@ -165,9 +173,12 @@ def test_bad_queries_and_empty_bases(frames, method):
     r = nn.query(q)
     assert not r.found[:3].any() and np.all(r.index[:3] == -1) and np.all(np.isinf(r.sq_dist[:3]))
     assert r.computations[0] == 0 and r.computations[1] == 0
-    empty = lidarnn.Frame(xyz=np.full((16, 10, 3), np.nan, np.float32),
-                          valid=np.zeros((16, 10), bool), intensity=np.zeros((16, 10), np.uint8),
-                          stamp_ns=np.zeros((16, 10), np.int64))
+    empty = lidarnn.Frame(
+        xyz=np.full((16, 10, 3), np.nan, np.float32),
+        valid=np.zeros((16, 10), bool),
+        intensity=np.zeros((16, 10), np.uint8),
+        stamp_ns=np.zeros((16, 10), np.int64),
+    )
     r = lidarnn.NearestNeighbors([empty], method=method).query(q)
     assert not r.found.any()
     r = nn.query(np.zeros((0, 3)))
@@ -214,8 +225,9 @@ def test_paper_engine_full_walk_is_exact_and_nnt_trades_recall(frames20):
     ok = ref.found[:, 0].astype(bool)
     recall, cost = [], []
     for la in (5, 50, 400):
-        r = lidarnn.NearestNeighbors(bases, poses, method="paper", nnt=0.3,
-                                     lookahead=la).query_frame(qf, T)
+        r = lidarnn.NearestNeighbors(
+            bases, poses, method="paper", nnt=0.3, lookahead=la
+        ).query_frame(qf, T)
         recall.append(np.mean(r.sq_dist[ok, 0] == ref.sq_dist[ok, 0]))
         cost.append(r.computations[ok].mean())
     assert recall[0] <= recall[1] <= recall[2] and recall[0] < 1.0  # the paper's misses are real
@@ -223,13 +235,21 @@ def test_paper_engine_full_walk_is_exact_and_nnt_trades_recall(frames20):
 
 
 def _same(a, b):
-    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("sq_dist", "base", "index", "found"))
+    return all(
+        np.array_equal(getattr(a, f), getattr(b, f)) for f in ("sq_dist", "base", "index", "found")
+    )
 
 
-@pytest.mark.parametrize("rel", ["velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
-                                 "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"])
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+        "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
+    ],
+)
 def test_exact_equals_oracle_on_real_frames(rel):
     from conftest import real_file
+
     frames = [f for f in lidarnn.open(real_file(rel))]
     full = sorted(frames, key=lambda f: -f.num_valid)[:4]
     bases, qf = full[:3], full[3]
@@ -247,18 +267,24 @@ def test_exact_equals_oracle_on_real_frames(rel):
 
 def test_exact_with_dropped_packets_and_near_sensor_queries(frames):
     base = frames[0]
-    holed = lidarnn.Frame(xyz=base.xyz.copy(), valid=base.valid.copy(),
-                          intensity=base.intensity, stamp_ns=base.stamp_ns)
-    holed.valid[:, 300:420] = False            # a run of lost packets
+    holed = lidarnn.Frame(
+        xyz=base.xyz.copy(),
+        valid=base.valid.copy(),
+        intensity=base.intensity,
+        stamp_ns=base.stamp_ns,
+    )
+    holed.valid[:, 300:420] = False  # a run of lost packets
     holed.xyz[:, 300:420] = np.nan
-    holed.valid[5, ::7] = False                # scattered missing returns
+    holed.valid[5, ::7] = False  # scattered missing returns
     rng = np.random.default_rng(6)
-    near = rng.uniform(-0.8, 0.8, (500, 3))    # |q| below the max distance
+    near = rng.uniform(-0.8, 0.8, (500, 3))  # |q| below the max distance
     far = queries(frames[1], pose(3.0, 1.0, 0.2, 120.0), 1500, seed=7)
     q = np.vstack([near, far])
     for md in (None, 1.5):
-        a = lidarnn.NearestNeighbors([holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)],
-                                     method="exact", max_distance=md).query(q, k=3)
-        b = lidarnn.NearestNeighbors([holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)],
-                                     method="brute", max_distance=md).query(q, k=3)
+        a = lidarnn.NearestNeighbors(
+            [holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)], method="exact", max_distance=md
+        ).query(q, k=3)
+        b = lidarnn.NearestNeighbors(
+            [holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)], method="brute", max_distance=md
+        ).query(q, k=3)
         assert _same(a, b)

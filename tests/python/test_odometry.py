@@ -23,9 +23,16 @@ from test_sources import _free_offset
 def drive(tmp_path_factory):
     """12 revolutions at 15 m/s and 45 deg/s (1.5 m and 4.5 deg per frame), with the truth."""
     from lidarnn.sim import simulate
+
     d = tmp_path_factory.mktemp("drive")
-    simulate(d / "drive.pcap", frames=12, speed_mps=15.0, yaw_rate_dps=45.0, seed=5,
-             tum_path=d / "gt.tum")
+    simulate(
+        d / "drive.pcap",
+        frames=12,
+        speed_mps=15.0,
+        yaw_rate_dps=45.0,
+        seed=5,
+        tum_path=d / "gt.tum",
+    )
     return d / "drive.pcap", d / "gt.tum"
 
 
@@ -53,9 +60,17 @@ def test_odometry_follows_a_fast_simulated_drive(drive):
 def street5(tmp_path_factory):
     """16 revolutions down the straight street at 5 m/s, with the truth."""
     from lidarnn.sim import simulate
+
     d = tmp_path_factory.mktemp("street5")
-    simulate(d / "s.pcap", frames=16, scene="street", speed_mps=5.0, yaw_rate_dps=0.0,
-             seed=3, tum_path=d / "s.tum")
+    simulate(
+        d / "s.pcap",
+        frames=16,
+        scene="street",
+        speed_mps=5.0,
+        yaw_rate_dps=0.0,
+        seed=3,
+        tum_path=d / "s.tum",
+    )
     return d / "s.pcap", d / "s.tum"
 
 
@@ -70,8 +85,14 @@ def test_straight_drive_does_not_oscillate(street5):
     ei, gi = evaluation.associate(r.stamps_ns, gt_stamps)
     assert len(ei) == 16 and all(x.ok for x in r.results)
     E, G = r.poses[ei], gt_poses[gi]
-    err = [np.linalg.norm((np.linalg.inv(np.linalg.inv(G[i]) @ G[i + 1]) @ (np.linalg.inv(E[i]) @ E[i + 1]))[:3, 3])
-           for i in range(len(E) - 1)]
+    err = [
+        np.linalg.norm(
+            (np.linalg.inv(np.linalg.inv(G[i]) @ G[i + 1]) @ (np.linalg.inv(E[i]) @ E[i + 1]))[
+                :3, 3
+            ]
+        )
+        for i in range(len(E) - 1)
+    ]
     assert max(err) < 0.015, np.round(err, 4)
     # On this drive a neighbour switching between two base points made ICP step back and forth
     # by 0.34 mm until max_iterations (30 on the eighth frame, 35 over the stages of the fourth);
@@ -105,7 +126,9 @@ def test_third_frame_tries_its_prediction_first(drive):
     # 4 iterations against 10, the same trajectory).
     pcap, tum = drive
     gt = evaluation.read_tum(tum)
-    runs = {t: pipeline.run(pcap, {"first_prediction_trial": t}, max_frames=6) for t in (True, False)}
+    runs = {
+        t: pipeline.run(pcap, {"first_prediction_trial": t}, max_frames=6) for t in (True, False)
+    }
     assert runs[True].results[2].iterations <= 6 < runs[False].results[2].iterations
     assert runs[True].results[2].computations < 0.7 * runs[False].results[2].computations
     for t, r in runs.items():
@@ -117,7 +140,11 @@ def test_third_frame_tries_its_prediction_first(drive):
     odo = Odometry(deskew=False)
     odo.register(frames[0])
     T1 = odo.register(frames[1])
-    stop = replace(frames[1], index=2, meta={**frames[1].meta, "stamp_ns": frames[1].meta["stamp_ns"] + 100_000_000})
+    stop = replace(
+        frames[1],
+        index=2,
+        meta={**frames[1].meta, "stamp_ns": frames[1].meta["stamp_ns"] + 100_000_000},
+    )
     T2 = odo.register(stop)
     assert odo.results[-1].ok
     assert np.linalg.norm(T2[:3, 3] - T1[:3, 3]) < 0.01, (T1[:3, 3], T2[:3, 3])
@@ -177,12 +204,23 @@ def test_fast_drive_to_the_end_of_the_street_keeps_every_frame(tmp_path):
     # flagged), and coarse stages on a quarter of the queries alone flagged a frame (13
     # correspondences); such a stage now runs again on every query.
     from lidarnn.sim import simulate
-    simulate(tmp_path / "f.pcap", frames=30, scene="street", speed_mps=20.0, yaw_rate_dps=30.0,
-             seed=3, tum_path=tmp_path / "f.tum")
+
+    simulate(
+        tmp_path / "f.pcap",
+        frames=30,
+        scene="street",
+        speed_mps=20.0,
+        yaw_rate_dps=30.0,
+        seed=3,
+        tum_path=tmp_path / "f.tum",
+    )
     for cfg in ({}, {"coarse_stride": 4}):
         r = pipeline.run(tmp_path / "f.pcap", cfg)
         assert len(r.results) == 30
-        assert [i for i, x in enumerate(r.results) if not x.ok] == [], (cfg, [x.flag for x in r.results])
+        assert [i for i, x in enumerate(r.results) if not x.ok] == [], (
+            cfg,
+            [x.flag for x in r.results],
+        )
         acc = evaluation.evaluate(r.stamps_ns, r.poses, *evaluation.read_tum(tmp_path / "f.tum"))
         assert acc["ate_m"] < 0.05, (cfg, acc)  # measured: 18 mm both
 
@@ -192,8 +230,9 @@ def test_other_engines_drive_too(drive, engine, frames):
     # the paper engine walks far in storage order for queries whose neighbour is elsewhere
     # (its nature, measured in BENCHMARK.md): two frames keep it short here
     pcap, gt = drive
-    r = pipeline.run(pcap, {"engine": engine, "voxel_m": 2.0 if engine == "paper" else 1.0},
-                     max_frames=frames)
+    r = pipeline.run(
+        pcap, {"engine": engine, "voxel_m": 2.0 if engine == "paper" else 1.0}, max_frames=frames
+    )
     acc = evaluation.evaluate(r.stamps_ns, r.poses, *evaluation.read_tum(gt))
     assert acc["ate_m"] < 0.1, (engine, acc)
 
@@ -218,8 +257,13 @@ def _moved(frame: Frame, T: np.ndarray, index: int) -> Frame:
     """The same scan taken from pose T (the points expressed in the moved sensor frame)."""
     Ti = np.linalg.inv(T)
     xyz = frame.xyz.astype(np.float64) @ Ti[:3, :3].T + Ti[:3, 3]
-    return replace(frame, xyz=xyz.astype(np.float32), stamp_ns=frame.stamp_ns + 100_000_000,
-                   index=index, meta={"stamp_ns": frame.stamp + 100_000_000})
+    return replace(
+        frame,
+        xyz=xyz.astype(np.float32),
+        stamp_ns=frame.stamp_ns + 100_000_000,
+        index=index,
+        meta={"stamp_ns": frame.stamp + 100_000_000},
+    )
 
 
 def _rot(yaw_deg: float, t) -> np.ndarray:
@@ -230,10 +274,13 @@ def _rot(yaw_deg: float, t) -> np.ndarray:
     return T
 
 
-@pytest.mark.parametrize("rel,T", [
-    ("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap", _rot(5.0, [0.5, 0.2, 0.0])),
-    ("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap", _rot(-3.0, [1.0, -0.4, 0.05])),
-])
+@pytest.mark.parametrize(
+    "rel,T",
+    [
+        ("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap", _rot(5.0, [0.5, 0.2, 0.0])),
+        ("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap", _rot(-3.0, [1.0, -0.4, 0.05])),
+    ],
+)
 def test_real_frames_moved_by_a_known_transform(rel, T):
     frame = next(f for f in lidarnn.open(real_file(rel)) if f.meta.get("complete"))
     odo = Odometry(deskew=False, voxel_m=0.5)
@@ -249,8 +296,9 @@ def test_bad_frames_are_flagged_and_the_loop_goes_on(drive):
     frames = [f for f in lidarnn.open(pcap) if f.meta.get("complete")][:4]
     odo = Odometry()
     odo.register(frames[0])
-    empty = replace(frames[1], xyz=np.full_like(frames[1].xyz, np.nan),
-                    valid=np.zeros_like(frames[1].valid))
+    empty = replace(
+        frames[1], xyz=np.full_like(frames[1].xyz, np.nan), valid=np.zeros_like(frames[1].valid)
+    )
     r = odo.register_frame(empty)
     assert not r.ok and "no valid cell" in r.flag
     # a scan of somewhere else entirely: nothing within the cut-offs
@@ -259,11 +307,17 @@ def test_bad_frames_are_flagged_and_the_loop_goes_on(drive):
     assert not r.ok and "too few correspondences" in r.flag
     r = odo.register_frame(frames[3])
     assert r.ok, r.flag
-    other_grid = replace(frames[3], xyz=frames[3].xyz[:, :100].copy(),
-                         valid=frames[3].valid[:, :100].copy(),
-                         stamp_ns=frames[3].stamp_ns[:, :100].copy(),
-                         intensity=frames[3].intensity[:, :100].copy(), second=None,
-                         raw_distance=None, azimuth_cdeg=None, index=99)
+    other_grid = replace(
+        frames[3],
+        xyz=frames[3].xyz[:, :100].copy(),
+        valid=frames[3].valid[:, :100].copy(),
+        stamp_ns=frames[3].stamp_ns[:, :100].copy(),
+        intensity=frames[3].intensity[:, :100].copy(),
+        second=None,
+        raw_distance=None,
+        azimuth_cdeg=None,
+        index=99,
+    )
     # another grid (a slice of the sweep here) is re-projected onto the bases' grid, not flagged
     r = odo.register_frame(other_grid)
     assert r.reprojected and r.ok, r.flag
@@ -299,10 +353,29 @@ def test_trajectory_files_round_trip(tmp_path, drive):
 
 def test_cli_odometry(tmp_path, drive, capsys):
     from lidarnn.cli import main
+
     pcap, gt = drive
     out, png = tmp_path / "traj.txt", tmp_path / "odo.png"
-    assert main(["odometry", str(pcap), "-o", str(out), "--ground-truth", str(gt), "--plot",
-                 str(png), "--json", "--max-frames", "6", "--format", "kitti"]) == 0
+    assert (
+        main(
+            [
+                "odometry",
+                str(pcap),
+                "-o",
+                str(out),
+                "--ground-truth",
+                str(gt),
+                "--plot",
+                str(png),
+                "--json",
+                "--max-frames",
+                "6",
+                "--format",
+                "kitti",
+            ]
+        )
+        == 0
+    )
     s = json.loads(capsys.readouterr().out)
     assert s["frames"] == 6 and s["flagged"] == 0 and s["accuracy"]["ate_m"] < 0.05
     assert set(s["stages_ms"]) >= {"decode", "convert", "transform", "search", "solve", "total"}
@@ -315,6 +388,7 @@ def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
     # 90 deg, and sampled at 5 Hz so each frame's pose is interpolated): each frame starts from
     # the last pose moved by the prior's motion.
     from lidarnn.cli import main
+
     pcap, tum = drive
     gst, gT = evaluation.read_tum(tum)
     W = np.eye(4)
@@ -334,13 +408,29 @@ def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
     assert all(x.ok for x in guided.results)
     # the second frame skips its coarse stages; the trajectory stays as accurate
     assert guided.results[1].iterations < plain.results[1].iterations
-    acc = {n: evaluation.evaluate(r.stamps_ns, r.poses, gst, gT)["ate_m"] for n, r in
-           (("plain", plain), ("guided", guided))}
+    acc = {
+        n: evaluation.evaluate(r.stamps_ns, r.poses, gst, gT)["ate_m"]
+        for n, r in (("plain", plain), ("guided", guided))
+    }
     assert acc["guided"] < 0.03 and acc["plain"] < 0.03, acc
     out = tmp_path / "traj.tum"
     evaluation.write_trajectory(tmp_path / "prior.tum", gst[keep], W @ gT[keep], "tum")
-    assert main(["odometry", str(pcap), "-o", str(out), "--prior", str(tmp_path / "prior.tum"),
-                 "--max-frames", "10", "--json"]) == 0
+    assert (
+        main(
+            [
+                "odometry",
+                str(pcap),
+                "-o",
+                str(out),
+                "--prior",
+                str(tmp_path / "prior.tum"),
+                "--max-frames",
+                "10",
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["prior"]["guessed"] == covered
     with pytest.raises(ValueError, match="increasing"):
         pipeline.Prior(gst[[1, 0]], gT[[1, 0]])
@@ -351,7 +441,9 @@ def test_a_prior_guesses_every_frame_it_covers(tmp_path, drive, capsys):
     with pytest.raises(ValueError, match="prior pose 3 is not a finite rigid"):
         pipeline.Prior(gst, bad)
     (tmp_path / "short.tum").write_text("1.0 0 0 0 0 0 0 1\n")  # one pose: a clear error, exit 2
-    assert main(["odometry", str(pcap), "-o", str(out), "--prior", str(tmp_path / "short.tum")]) == 2
+    assert (
+        main(["odometry", str(pcap), "-o", str(out), "--prior", str(tmp_path / "short.tum")]) == 2
+    )
     assert "at least two poses" in capsys.readouterr().err
 
 
@@ -361,10 +453,12 @@ def test_live_odometry_loses_no_frame(drive, rate):
     ref = pipeline.run(pcap)
     off = _free_offset()
     sent = {}
-    stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off,
-                          difop_port=7788 + off, timeout_s=1.5)  # bound before the sender starts
-    t = threading.Thread(target=lambda: sent.update(
-        n=_core.replay_udp(str(pcap), "127.0.0.1", rate, off, "")[0]))
+    stream = lidarnn.open(
+        f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off, difop_port=7788 + off, timeout_s=1.5
+    )  # bound before the sender starts
+    t = threading.Thread(
+        target=lambda: sent.update(n=_core.replay_udp(str(pcap), "127.0.0.1", rate, off, "")[0])
+    )
     t.start()
     live = pipeline.run(stream)
     t.join()

@@ -24,12 +24,15 @@ def capture(angles=RS16_DEG, columns=1800, split_deg=0.0, jitter=0.1, seed=1):
     ring, col = ring.reshape(-1), col.reshape(-1)
     keep = rng.uniform(size=ring.size) >= 0.1
     ring, col = ring[keep], col[keep]
-    az = np.radians(split_deg + (col + 0.5 + rng.uniform(-jitter, jitter, col.size)) * 360.0 / columns)
+    az = np.radians(
+        split_deg + (col + 0.5 + rng.uniform(-jitter, jitter, col.size)) * 360.0 / columns
+    )
     el = np.radians(angles[ring])
     r = rng.uniform(1.0, 60.0, ring.size)
     # azimuth = atan2(-y, x): clockwise seen from above
-    xyz = np.column_stack([r * np.cos(el) * np.cos(az), -r * np.cos(el) * np.sin(az),
-                           r * np.sin(el)]).astype(np.float32)
+    xyz = np.column_stack(
+        [r * np.cos(el) * np.cos(az), -r * np.cos(el) * np.sin(az), r * np.sin(el)]
+    ).astype(np.float32)
     intensity = rng.integers(0, 256, ring.size).astype(np.uint8)
     stamp = 1_700_000_000_000_000_000 + np.arange(ring.size, dtype=np.int64) * 1000
     return xyz, ring, col, intensity, stamp
@@ -61,8 +64,9 @@ def test_estimates_rings_and_columns_and_carries_fields():
 
 def test_given_angles_columns_and_split():
     xyz, ring, col, intensity, _ = capture(columns=900, split_deg=-77.5, jitter=0.4, seed=2)
-    f = lidarnn.organize(xyz, vertical_angles_deg=RS16_DEG[::-1], columns=900, split_deg=-77.5,
-                         intensity=intensity)
+    f = lidarnn.organize(
+        xyz, vertical_angles_deg=RS16_DEG[::-1], columns=900, split_deg=-77.5, intensity=intensity
+    )
     np.testing.assert_array_equal(f.vertical_deg, RS16_DEG)
     assert f.split_deg == -77.5 and f.column_step_deg == 0.4 and f.stamp_source == "none"
     assert_cells(f, xyz, ring, col, intensity)
@@ -111,22 +115,26 @@ def test_paths_give_the_same_frame(tmp_path):
         if name == "c.pcd":
             np.testing.assert_array_equal(f.stamp_ns, want.stamp_ns)
     formats.write_frame(tmp_path / "f.npz", want)
-    again = lidarnn.organize(tmp_path / "f.npz", vertical_angles_deg=want.vertical_deg,
-                             columns=want.columns)
+    again = lidarnn.organize(
+        tmp_path / "f.npz", vertical_angles_deg=want.vertical_deg, columns=want.columns
+    )
     np.testing.assert_array_equal(again.xyz, want.xyz)
     np.testing.assert_array_equal(again.stamp_ns, want.stamp_ns)
 
 
 def test_intensity_conventions():
     xyz = np.array([[10, 0, 0], [0, 10, 0], [-10, 0, 0]], np.float32)
-    f = lidarnn.organize(xyz, vertical_angles_deg=[0.0], columns=4,
-                         intensity=np.array([0.0, 0.5, 1.0], np.float32))  # KITTI reflectance
+    f = lidarnn.organize(
+        xyz, vertical_angles_deg=[0.0], columns=4, intensity=np.array([0.0, 0.5, 1.0], np.float32)
+    )  # KITTI reflectance
     assert sorted(f.intensity[f.valid]) == [0, 128, 255]
-    f = lidarnn.organize(xyz, vertical_angles_deg=[0.0], columns=4,
-                         intensity=np.array([3.4, 300.0, np.nan]))
+    f = lidarnn.organize(
+        xyz, vertical_angles_deg=[0.0], columns=4, intensity=np.array([3.4, 300.0, np.nan])
+    )
     assert sorted(f.intensity[f.valid]) == [0, 3, 255]
-    f = lidarnn.organize(xyz, vertical_angles_deg=[0.0], columns=4,
-                         intensity=np.array([7, 70000, 0], np.uint32))
+    f = lidarnn.organize(
+        xyz, vertical_angles_deg=[0.0], columns=4, intensity=np.array([7, 70000, 0], np.uint32)
+    )
     assert sorted(f.intensity[f.valid]) == [0, 7, 255]
 
 
@@ -141,17 +149,22 @@ def test_degenerate_clouds():
     assert f.shape == (1, 1) and f.intensity[0, 0] == 9
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"points": np.zeros((4, 2))}, "points must be a numeric (N, 3) or (N, >=4) array"),
-    ({"points": np.zeros((4, 3)), "vertical_angles_deg": [1.0, 2.0], "rings": 3},
-     "rings=3 but 2 vertical angles"),
-    ({"points": np.zeros((4, 3)), "vertical_angles_deg": []}, "non-empty list of angles"),
-    ({"points": np.zeros((4, 3)), "intensity": np.zeros(3)}, "intensity must be numeric (4,)"),
-    ({"points": np.zeros((4, 3)), "stamp_ns": np.zeros(4)}, "stamp_ns must be integer (4,)"),
-    ({"points": np.zeros((4, 3)), "vertical_angles_deg": [1.0, 1.0]}, "given twice"),
-    ({"points": np.zeros((4, 3)), "columns": 10**6}, "columns must be in [0, 36000]"),
-    ({"points": np.zeros((4, 3)), "rings": -2}, "rings must be >= 0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"points": np.zeros((4, 2))}, "points must be a numeric (N, 3) or (N, >=4) array"),
+        (
+            {"points": np.zeros((4, 3)), "vertical_angles_deg": [1.0, 2.0], "rings": 3},
+            "rings=3 but 2 vertical angles",
+        ),
+        ({"points": np.zeros((4, 3)), "vertical_angles_deg": []}, "non-empty list of angles"),
+        ({"points": np.zeros((4, 3)), "intensity": np.zeros(3)}, "intensity must be numeric (4,)"),
+        ({"points": np.zeros((4, 3)), "stamp_ns": np.zeros(4)}, "stamp_ns must be integer (4,)"),
+        ({"points": np.zeros((4, 3)), "vertical_angles_deg": [1.0, 1.0]}, "given twice"),
+        ({"points": np.zeros((4, 3)), "columns": 10**6}, "columns must be in [0, 36000]"),
+        ({"points": np.zeros((4, 3)), "rings": -2}, "rings must be >= 0"),
+    ],
+)
 def test_bad_arguments_raise_value_error(kwargs, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         lidarnn.organize(**kwargs)
@@ -160,9 +173,12 @@ def test_bad_arguments_raise_value_error(kwargs, message):
 def test_core_validates_its_array():
     good = np.zeros((4, 3), np.float32)
     assert _core.organize(good, None, 0, 0, 0.0)["dropped"] == 4
-    for bad, message in ((good.astype(np.float64), "float32"), (np.zeros((4, 4), np.float32), "(N, 3), got (4, 4)"),
-                         (np.zeros((8, 3), np.float32)[::2], "C-contiguous"),
-                         (np.zeros(3, np.float32), "got (3,)")):
+    for bad, message in (
+        (good.astype(np.float64), "float32"),
+        (np.zeros((4, 4), np.float32), "(N, 3), got (4, 4)"),
+        (np.zeros((8, 3), np.float32)[::2], "C-contiguous"),
+        (np.zeros(3, np.float32), "got (3,)"),
+    ):
         with pytest.raises(ValueError, match=re.escape(message)):
             _core.organize(bad, None, 0, 0, 0.0)
 
@@ -180,18 +196,21 @@ def test_real_hdl32_ply(name):
     # 0.2 % of the points collide (near points seen through the lens offset)
     assert f.meta["collisions"] == usable - f.num_valid
     assert f.num_valid >= 0.998 * usable
-    assert any(lo * k <= f.columns <= hi * k for lo, hi in [(2100, 2250)]
-               for k in (1.0, 1.25, 1.5, 2.0))
+    assert any(
+        lo * k <= f.columns <= hi * k for lo, hi in [(2100, 2250)] for k in (1.0, 1.25, 1.5, 2.0)
+    )
     src = _core.organize(xyz, None, 0, 0, 0.0)["source_index"]  # the cell -> point map
     np.testing.assert_array_equal(f.xyz[f.valid], xyz[src[f.valid]])
-    np.testing.assert_array_equal(f.intensity[f.valid],
-                                  np.rint(fields["scalar_intensity"][src[f.valid]]))
+    np.testing.assert_array_equal(
+        f.intensity[f.valid], np.rint(fields["scalar_intensity"][src[f.valid]])
+    )
 
 
 def test_a_kitti_scan_in_laser_order_keeps_every_laser():
     """A 64-beam scan stored laser after laser (as KITTI's): one row per laser, over 90 % of
     the points placed, without rings or angles given."""
     from lidarnn.sim import simulate_clouds
+
     f = simulate_clouds(beams="hdl64", frames=1, order="laser", seed=2)["frames"][0]
     g = lidarnn.organize(np.column_stack([f["xyz"], f["intensity"]]))
     assert g.rings == 64 and g.num_valid >= 0.9 * len(f["xyz"])

@@ -14,20 +14,42 @@ import pytest
 import lidarnn
 from conftest import real_file
 
-from lidarnn.pointcloud2 import (LAYOUT_POINT_STEPS, LAYOUTS, CloudBag, bag_topics,
-                                 cloud_message, decode_pointcloud2, has_clouds, write_bag,
-                                 write_cloud_bag)
+from lidarnn.pointcloud2 import (
+    LAYOUT_POINT_STEPS,
+    LAYOUTS,
+    CloudBag,
+    bag_topics,
+    cloud_message,
+    decode_pointcloud2,
+    has_clouds,
+    write_bag,
+    write_cloud_bag,
+)
+
 
 def _writes_mcap() -> bool:
     from rosbags import rosbag2
+
     return hasattr(rosbag2, "StoragePlugin")  # rosbags >= 0.11 writes MCAP; older ones read it
 
 
-STORAGES = ["sqlite3", pytest.param("mcap", marks=pytest.mark.skipif(
-    not _writes_mcap(), reason="this rosbags writes no MCAP"))]
+STORAGES = [
+    "sqlite3",
+    pytest.param(
+        "mcap", marks=pytest.mark.skipif(not _writes_mcap(), reason="this rosbags writes no MCAP")
+    ),
+]
 T0_NS = 1_700_000_000_123_456_789
-_NUMPY = {1: np.int8, 2: np.uint8, 3: np.int16, 4: np.uint16, 5: np.int32, 6: np.uint32,
-          7: np.float32, 8: np.float64}
+_NUMPY = {
+    1: np.int8,
+    2: np.uint8,
+    3: np.int16,
+    4: np.uint16,
+    5: np.int32,
+    6: np.uint32,
+    7: np.float32,
+    8: np.float64,
+}
 
 
 def random_cloud(rng, layout, n):
@@ -38,15 +60,18 @@ def random_cloud(rng, layout, n):
         if name in "xyz":
             continue
         t = _NUMPY[datatype]
-        fields[name] = (rng.normal(0, 1e3, n).astype(t) if np.issubdtype(t, np.floating)
-                        else rng.integers(np.iinfo(t).min, np.iinfo(t).max, n, dtype=t,
-                                          endpoint=True))
+        fields[name] = (
+            rng.normal(0, 1e3, n).astype(t)
+            if np.issubdtype(t, np.floating)
+            else rng.integers(np.iinfo(t).min, np.iinfo(t).max, n, dtype=t, endpoint=True)
+        )
     return xyz, fields
 
 
 def clouds_of(rng, layout, sizes):
-    return [(T0_NS + k * 100_000_000 + 7, *random_cloud(rng, layout, n))
-            for k, n in enumerate(sizes)]
+    return [
+        (T0_NS + k * 100_000_000 + 7, *random_cloud(rng, layout, n)) for k, n in enumerate(sizes)
+    ]
 
 
 def assert_same(got, want, topic="/points"):
@@ -70,6 +95,7 @@ def raw_messages(bag_dir):
     """The stored PointCloud2 messages, deserialized by rosbags itself."""
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
+
     ts = get_typestore(Stores.ROS2_HUMBLE)
     with Reader(bag_dir) as r:
         return [ts.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages()]
@@ -84,8 +110,9 @@ def test_driver_layouts_round_trip(tmp_path, layout, storage):
     write_cloud_bag(bag, want, layout=layout, storage=storage)
     # the bag holds the driver's layout: its fields at their offsets, its point_step
     msg = raw_messages(bag)[0]
-    assert [(f.name, f.datatype, f.offset, f.count) for f in msg.fields] == \
-        [(n, d, o, 1) for n, d, o in LAYOUTS[layout]]
+    assert [(f.name, f.datatype, f.offset, f.count) for f in msg.fields] == [
+        (n, d, o, 1) for n, d, o in LAYOUTS[layout]
+    ]
     assert msg.point_step == LAYOUT_POINT_STEPS[layout] and msg.row_step == 300 * msg.point_step
     assert not msg.is_bigendian and msg.header.frame_id == "lidar"
     ext = {"sqlite3": "*.db3", "mcap": "*.mcap"}[storage]
@@ -162,7 +189,7 @@ def test_row_step_past_the_points_is_skipped(tmp_path, storage):
     for stamp_ns, xyz, fields in want:
         m = cloud_message(stamp_ns, xyz, fields, layout="rslidar", height=rows, row_step=row_step)
         data = m.data.reshape(rows, row_step)
-        data[:, cols * 26:] = 0xAB
+        data[:, cols * 26 :] = 0xAB
         msgs.append(("/points", stamp_ns, m))
     write_bag(tmp_path / "bag", msgs, storage=storage)
     stored = raw_messages(tmp_path / "bag")[0]
@@ -173,6 +200,7 @@ def test_row_step_past_the_points_is_skipped(tmp_path, storage):
 
 def test_bag_without_clouds_lists_its_topics(tmp_path):
     from rosbags.typesys import Stores, get_typestore
+
     String = get_typestore(Stores.ROS2_HUMBLE).types["std_msgs/msg/String"]
     write_bag(tmp_path / "bag", [("/chatter", T0_NS + k, String(data=f"m{k}")) for k in range(3)])
     assert bag_topics(tmp_path / "bag") == [("/chatter", "std_msgs/msg/String", 3)]
@@ -188,14 +216,21 @@ def test_topic_choice_among_cloud_topics(tmp_path):
     rng = np.random.default_rng(7)
     a, b, c = (clouds_of(rng, "velodyne", [40] * k) for k in (2, 3, 3))
     from rosbags.typesys import Stores, get_typestore
+
     String = get_typestore(Stores.ROS2_HUMBLE).types["std_msgs/msg/String"]
-    msgs = [(topic, s, cloud_message(s, xyz, f))
-            for topic, clouds in (("/a", a), ("/c", c), ("/b", b)) for s, xyz, f in clouds]
+    msgs = [
+        (topic, s, cloud_message(s, xyz, f))
+        for topic, clouds in (("/a", a), ("/c", c), ("/b", b))
+        for s, xyz, f in clouds
+    ]
     msgs += [("/log", T0_NS + k, String(data="x")) for k in range(9)]
     write_bag(tmp_path / "bag", sorted(msgs, key=lambda m: m[1]))
     assert sorted(bag_topics(tmp_path / "bag")) == [
-        ("/a", "sensor_msgs/msg/PointCloud2", 2), ("/b", "sensor_msgs/msg/PointCloud2", 3),
-        ("/c", "sensor_msgs/msg/PointCloud2", 3), ("/log", "std_msgs/msg/String", 9)]
+        ("/a", "sensor_msgs/msg/PointCloud2", 2),
+        ("/b", "sensor_msgs/msg/PointCloud2", 3),
+        ("/c", "sensor_msgs/msg/PointCloud2", 3),
+        ("/log", "std_msgs/msg/String", 9),
+    ]
     got, bag = read(tmp_path / "bag")  # most messages: /b and /c tie, /b is first by name
     assert bag.topic == "/b"
     assert_same(got, b, topic="/b")
@@ -233,9 +268,14 @@ def _row_step_under_width(m):
     m.row_step = m.width * m.point_step - 1
 
 
-BAD_LAYOUTS = {_cut_data: "less than row_step", _offset_past_point_step: "past point_step",
-               _point_step_under_fields: "past point_step", _unknown_datatype: "unknown datatype 9",
-               _no_z: "no field 'z'", _row_step_under_width: "less than width"}
+BAD_LAYOUTS = {
+    _cut_data: "less than row_step",
+    _offset_past_point_step: "past point_step",
+    _point_step_under_fields: "past point_step",
+    _unknown_datatype: "unknown datatype 9",
+    _no_z: "no field 'z'",
+    _row_step_under_width: "less than width",
+}
 
 
 @pytest.mark.parametrize("storage", STORAGES)
@@ -289,10 +329,10 @@ def test_random_layout_damage_is_an_error_or_a_consistent_cloud():
     cut data: each decode gives a cloud of height * width points or lidarnn.Error, no other
     exception."""
     import copy
+
     rng = np.random.default_rng(14)
     base = cloud_message(T0_NS, *random_cloud(rng, "ouster", 24), layout="ouster", height=4)
-    edges = [0, 1, 2, 4, 8, 9, 16, 47, 48, 49, 255, 1 << 16, (1 << 31) - 1, 1 << 31,
-             (1 << 32) - 1]
+    edges = [0, 1, 2, 4, 8, 9, 16, 47, 48, 49, 255, 1 << 16, (1 << 31) - 1, 1 << 31, (1 << 32) - 1]
     decoded = 0
     for _ in range(400):
         m = copy.deepcopy(base)
@@ -304,7 +344,7 @@ def test_random_layout_damage_is_an_error_or_a_consistent_cloud():
             elif what < 7:
                 setattr(f, ("offset", "datatype", "count")[what - 4], v % 256 if what == 5 else v)
             else:
-                m.data = m.data[:rng.integers(0, len(m.data) + 1)]
+                m.data = m.data[: rng.integers(0, len(m.data) + 1)]
         try:
             c = decode_pointcloud2(m)
         except lidarnn.Error:
@@ -322,7 +362,7 @@ def test_empty_and_count_fields():
     assert c.name == f"PointCloud2@{T0_NS}"
     # a field of count 3, and PCL's "_" padding field, in a hand-built message
     m = cloud_message(T0_NS, np.arange(12, dtype=np.float32).reshape(4, 3), point_step=32)
-    m.fields[5].datatype, m.fields[5].count = 2, 3   # "time" as 3 uint8 at offset 18
+    m.fields[5].datatype, m.fields[5].count = 2, 3  # "time" as 3 uint8 at offset 18
     m.fields.append(type(m.fields[0])(name="_", offset=21, datatype=2, count=11))
     m.data.reshape(4, 32)[:, 18:21] = np.arange(12, dtype=np.uint8).reshape(4, 3)
     c = decode_pointcloud2(m)
@@ -392,11 +432,16 @@ def test_damaged_point_times_cost_those_points_only(tmp_path):
     absolute. The other points keep their times, within the sweep; the damaged ones have none."""
     from lidarnn import sequence
     from lidarnn.pointcloud2 import POINTCLOUD2, _humble
+
     regressions = Path(__file__).resolve().parents[2] / "fuzz/regressions/pointcloud2"
-    msgs = [_humble().deserialize_cdr((regressions / name).read_bytes(), POINTCLOUD2)
-            for name in ("relative-time-damaged", "absolute-time-damaged")]
-    write_bag(tmp_path / "bag", [("/points", m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
-                                  m) for m in msgs[:1]])
+    msgs = [
+        _humble().deserialize_cdr((regressions / name).read_bytes(), POINTCLOUD2)
+        for name in ("relative-time-damaged", "absolute-time-damaged")
+    ]
+    write_bag(
+        tmp_path / "bag",
+        [("/points", m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m) for m in msgs[:1]],
+    )
     frames = [next(iter(lidarnn.open(tmp_path / "bag")))]
     for m in msgs:
         cloud = decode_pointcloud2(m)
@@ -416,6 +461,7 @@ def test_signalling_nans_are_nans_without_a_warning():
     import warnings
     from lidarnn import sequence
     from lidarnn.pointcloud2 import POINTCLOUD2, _humble
+
     ts = _humble()
     rng = np.random.default_rng(11)
     xyz = rng.uniform(-20, 20, (40, 3))
@@ -426,8 +472,10 @@ def test_signalling_nans_are_nans_without_a_warning():
     Field = ts.types["sensor_msgs/msg/PointField"]
     data = np.zeros(40, [("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("time", "<f4")])
     data["x"], data["y"], data["z"], data["time"] = *xyz.T, time
-    msg.fields = [Field(name=n, offset=o, datatype=d, count=1)
-                  for n, o, d in (("x", 0, 8), ("y", 8, 8), ("z", 16, 8), ("time", 24, 7))]
+    msg.fields = [
+        Field(name=n, offset=o, datatype=d, count=1)
+        for n, o, d in (("x", 0, 8), ("y", 8, 8), ("z", 16, 8), ("time", 24, 7))
+    ]
     msg.point_step, msg.row_step = 28, 28 * 40
     msg.data = data.view(np.uint8)
     raw = ts.serialize_cdr(msg, POINTCLOUD2)

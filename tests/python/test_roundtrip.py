@@ -17,7 +17,13 @@ def _cells(frames, ret=0):
         rr, cc = np.nonzero(g.valid)
         for r, c in zip(rr, cc):
             out[(int(g.stamp_ns[r, c]), int(f.channel_of_ring[r]))] = (
-                g.xyz[r, c], int(g.raw_distance[r, c]), int(g.azimuth_cdeg[r, c]), f.index, r, c)
+                g.xyz[r, c],
+                int(g.raw_distance[r, c]),
+                int(g.azimuth_cdeg[r, c]),
+                f.index,
+                r,
+                c,
+            )
     return out
 
 

@@ -20,8 +20,7 @@ from conftest import real_file as data_file  # skip locally, fail under CI
 def drive(tmp_path_factory):
     """A simulated RS-16 drive: its complete frames and the exact poses."""
     d = tmp_path_factory.mktemp("seq")
-    simulate(d / "d.pcap", frames=7, speed_mps=6.0, yaw_rate_dps=15.0, seed=4,
-             tum_path=d / "d.tum")
+    simulate(d / "d.pcap", frames=7, speed_mps=6.0, yaw_rate_dps=15.0, seed=4, tum_path=d / "d.tum")
     frames = [f for f in lidarnn.open(d / "d.pcap") if f.meta.get("complete")]
     return d, frames, evaluation.read_tum(d / "d.tum")
 
@@ -93,8 +92,11 @@ def test_kitti_folder_rings_from_the_laser_order(tmp_path, drive):
     assert st["ignored_files"] == 1 and inf["stamp_source"] == "times.txt"
     kept = st["points"] / (st["points_in"] - st["points_invalid"])
     assert kept >= 0.99, kept
-    np.testing.assert_allclose([f.meta["stamp_ns"] for f in out],  # times.txt: 7 digits
-                               [f.meta["stamp_ns"] - t0 for f in frames], atol=1e3)
+    np.testing.assert_allclose(
+        [f.meta["stamp_ns"] for f in out],  # times.txt: 7 digits
+        [f.meta["stamp_ns"] - t0 for f in frames],
+        atol=1e3,
+    )
     # per-point times from the azimuth (the scan carries none), within the frame period
     f = out[1]
     span = f.stamp_ns[f.valid].max() - f.stamp_ns[f.valid].min()
@@ -127,8 +129,15 @@ def test_clouds_without_rings_get_uniform_rows_and_still_move(tmp_path):
     """Three frames of a swaying drive merged into one cloud (as a deskewed map piece): its
     elevations show no rings; odometry runs on a grid of its own choosing, point to point, and
     follows the truth."""
-    simulate(tmp_path / "m.pcap", frames=8, speed_mps=8.0, yaw_rate_dps=20.0, wobble_deg=2.0,
-             seed=2, tum_path=tmp_path / "m.tum")
+    simulate(
+        tmp_path / "m.pcap",
+        frames=8,
+        speed_mps=8.0,
+        yaw_rate_dps=20.0,
+        wobble_deg=2.0,
+        seed=2,
+        tum_path=tmp_path / "m.tum",
+    )
     frames = [f for f in lidarnn.open(tmp_path / "m.pcap") if f.meta.get("complete")]
     truth = evaluation.read_tum(tmp_path / "m.tum")
     stamps = np.array([f.meta["stamp_ns"] for f in frames])
@@ -178,7 +187,9 @@ def test_stamps_from_names_times_and_point_fields(tmp_path):
     for stamp in (1691031766781547066, 1691031766880833506):
         formats.write_pcd(ns / f"{stamp}.pcd", xyz)
     assert sequence.file_stamps_ns(sequence.list_scans(ns)[0])[0].tolist() == [
-        1691031766781547066, 1691031766880833506]
+        1691031766781547066,
+        1691031766880833506,
+    ]
     idx = tmp_path / "idx"
     idx.mkdir()
     for i in range(3):
@@ -252,8 +263,20 @@ def test_cli_info_and_odometry_on_a_folder(tmp_path, drive, capsys):
     assert r["rings"] == 16 and r["frames"] == len(frames) and r["points"] > 0
     assert r["points_dropped"] <= 0.01 * r["points"] and "columns" in r
     out = tmp_path / "traj.tum"
-    assert cli.main(["odometry", str(tmp_path / "00"), "-o", str(out), "--json",
-                     "--results", str(tmp_path / "res")]) == 0
+    assert (
+        cli.main(
+            [
+                "odometry",
+                str(tmp_path / "00"),
+                "-o",
+                str(out),
+                "--json",
+                "--results",
+                str(tmp_path / "res"),
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     assert summary["flagged"] == 0 and (tmp_path / "res" / "00_poses_kitti.txt").exists()
     assert summary["grid"]["rings"] == 16 and summary["grid"]["ring_source"] == "order"
@@ -269,7 +292,7 @@ def test_cli_fails_when_most_frames_are_flagged(tmp_path, drive, capsys):
         xyz, inten = _firing_order(f)
         if i >= 2:  # a few points far away: nothing to match
             xyz = xyz[:30] + np.float32(5e3)
-        formats.write_pcd(seq / f"{f.meta['stamp_ns']}.pcd", xyz, {"intensity": inten[:len(xyz)]})
+        formats.write_pcd(seq / f"{f.meta['stamp_ns']}.pcd", xyz, {"intensity": inten[: len(xyz)]})
     code = cli.main(["odometry", str(seq), "-o", str(tmp_path / "t.tum"), "--rings", "16"])
     err = capsys.readouterr().err
     assert code == 2 and "5 of 7 frames flagged" in err and "5 x " in err
@@ -279,29 +302,49 @@ def test_pointcloud2_bags_of_each_driver_layout(tmp_path, drive):
     """PointCloud2 bags (sqlite3 and MCAP, the four driver layouts) give the same grid as the
     folder of the same clouds, and register without a flag."""
     from lidarnn import pointcloud2
+
     _, frames, truth = drive
     clouds = []
     for f in frames:
         xyz, fields = formats.frame_to_fields(f)
         order = np.lexsort((fields["ring"], fields["column"]))  # firing order
         rel = (fields["stamp_ns"][order] - f.meta["stamp_ns"]) * 1e-9
-        clouds.append((f.meta["stamp_ns"], xyz[order], {
-            "intensity": fields["intensity"][order].astype(np.float32),
-            "ring": fields["ring"][order], "time": rel.astype(np.float32),
-            "t": (rel * 1e9).astype(np.uint32),
-            "timestamp": f.meta["stamp_ns"] * 1e-9 + rel}))
+        clouds.append(
+            (
+                f.meta["stamp_ns"],
+                xyz[order],
+                {
+                    "intensity": fields["intensity"][order].astype(np.float32),
+                    "ring": fields["ring"][order],
+                    "time": rel.astype(np.float32),
+                    "t": (rel * 1e9).astype(np.uint32),
+                    "timestamp": f.meta["stamp_ns"] * 1e-9 + rel,
+                },
+            )
+        )
     from test_pointcloud2 import _writes_mcap
+
     mcap = "mcap" if _writes_mcap() else "sqlite3"  # rosbags 0.10 (make test-min-deps) writes none
     shapes = set()
-    for layout, storage in [("velodyne", "sqlite3"), ("ouster", mcap), ("rslidar", "sqlite3"),
-                            ("hesai", mcap)]:
+    for layout, storage in [
+        ("velodyne", "sqlite3"),
+        ("ouster", mcap),
+        ("rslidar", "sqlite3"),
+        ("hesai", mcap),
+    ]:
         bag = tmp_path / f"{layout}_{storage}"
-        names = {"velodyne": ("intensity", "ring", "time"), "ouster": ("intensity", "ring", "t"),
-                 "rslidar": ("intensity", "ring", "timestamp"),
-                 "hesai": ("intensity", "ring", "timestamp")}[layout]
-        pointcloud2.write_cloud_bag(bag, [(st, xyz, {k: v[k] for k in names})
-                                          for st, xyz, v in clouds], layout=layout,
-                                    storage=storage)
+        names = {
+            "velodyne": ("intensity", "ring", "time"),
+            "ouster": ("intensity", "ring", "t"),
+            "rslidar": ("intensity", "ring", "timestamp"),
+            "hesai": ("intensity", "ring", "timestamp"),
+        }[layout]
+        pointcloud2.write_cloud_bag(
+            bag,
+            [(st, xyz, {k: v[k] for k in names}) for st, xyz, v in clouds],
+            layout=layout,
+            storage=storage,
+        )
         s = lidarnn.open(bag)
         out = list(s)
         assert len(out) == len(frames) and s.info()["ring_source"] == "field", layout
@@ -333,9 +376,13 @@ def test_rings_of_simulated_16_to_128_beam_folders(tmp_path, beams):
     """Every layout finds all the lasers: the KITTI laser order, the elevations of a firing-order
     PCD without ring field, and a PCD's ring field; each keeps at least 97 % of the points."""
     from lidarnn.sim import simulate_sequence
+
     want = {"vlp16": 16, "hdl32": 32, "hdl64": 64, "os128": 128}[beams]
-    cases = [("kitti", {}, "order"), ("pcd", {"ring_field": False}, "angles"),
-             ("pcd", {"ring_field": True}, "field")]
+    cases = [
+        ("kitti", {}, "order"),
+        ("pcd", {"ring_field": False}, "angles"),
+        ("pcd", {"ring_field": True}, "field"),
+    ]
     for fmt, extra, source in cases:
         out = tmp_path / f"{fmt}_{source}"
         r = simulate_sequence(out, format=fmt, beams=beams, frames=2, seed=3, **extra)
@@ -351,8 +398,16 @@ def test_odometry_of_a_simulated_64_beam_kitti_folder(tmp_path):
     """A short HDL-64E-like drive as a KITTI folder (no ring field, no per-point time): every
     frame registered, APE under 2 cm and RPE under 1 cm per frame against the exact poses."""
     from lidarnn.sim import simulate_sequence
-    r = simulate_sequence(tmp_path / "00", format="kitti", beams="hdl64", frames=8,
-                          speed_mps=8.0, yaw_rate_dps=15.0, seed=5)
+
+    r = simulate_sequence(
+        tmp_path / "00",
+        format="kitti",
+        beams="hdl64",
+        frames=8,
+        speed_mps=8.0,
+        yaw_rate_dps=15.0,
+        seed=5,
+    )
     stamps, poses = evaluation.read_tum(r["tum"])
     run = pipeline.run(tmp_path / "00")
     assert not run.flag_counts() and len(run.results) == 8
@@ -362,6 +417,7 @@ def test_odometry_of_a_simulated_64_beam_kitti_folder(tmp_path):
 
 def test_threads_share_a_sequence_each_frame_once(tmp_path, drive):
     import threading
+
     _, frames, _ = drive
     for f in frames:
         formats.write_frame(tmp_path / f"{f.meta['stamp_ns']}.pcd", f)
@@ -387,6 +443,7 @@ def test_organized_pointcloud2_round_trips_to_the_same_grids(tmp_path, drive):
     """decode -> organized PointCloud2 (height = rings, NaN where no return, as ouster-ros and
     lidarnn write them) -> open: exactly the decoded grids; rows stored top beam first too."""
     from lidarnn import pointcloud2
+
     _, frames, _ = drive
     for flip in (False, True):
         clouds = []
@@ -396,8 +453,16 @@ def test_organized_pointcloud2_round_trips_to_the_same_grids(tmp_path, drive):
             if flip:  # ouster-ros: row 0 is the top beam
                 order = np.arange(f.valid.size).reshape(f.shape)[::-1].reshape(-1)
                 xyz, rel, fields = xyz[order], rel[order], {k: v[order] for k, v in fields.items()}
-            clouds.append((f.meta["stamp_ns"], xyz, {"intensity": fields["intensity"].astype(
-                np.float32), "t": rel.astype(np.uint32)}))
+            clouds.append(
+                (
+                    f.meta["stamp_ns"],
+                    xyz,
+                    {
+                        "intensity": fields["intensity"].astype(np.float32),
+                        "t": rel.astype(np.uint32),
+                    },
+                )
+            )
         bag = tmp_path / f"organized_{flip}"
         pointcloud2.write_cloud_bag(bag, clouds, layout="ouster", height=frames[0].rings)
         s = lidarnn.open(bag)
@@ -413,11 +478,15 @@ def test_organized_pointcloud2_round_trips_to_the_same_grids(tmp_path, drive):
 def test_a_bag_with_neither_packets_nor_clouds_names_its_topics(tmp_path):
     from lidarnn import pointcloud2
     from rosbags.typesys import Stores, get_typestore
+
     store = get_typestore(Stores.ROS2_HUMBLE)
     String = store.types["std_msgs/msg/String"]
     pointcloud2.write_bag(tmp_path / "b", [("/chatter", 1, String(data="hi"))], "sqlite3")
-    with pytest.raises(lidarnn.Error, match=r"no packet-scan or sensor_msgs/msg/PointCloud2 "
-                                            r"topic.*/chatter"):
+    with pytest.raises(
+        lidarnn.Error,
+        match=r"no packet-scan or sensor_msgs/msg/PointCloud2 "
+        r"topic.*/chatter",
+    ):
         lidarnn.open(tmp_path / "b")
 
 
@@ -427,7 +496,8 @@ def test_a_bag_with_neither_packets_nor_clouds_names_its_topics(tmp_path):
 # numpy's "invalid value encountered in cast" (a float made an integer it does not fit: garbage,
 # silently) as an error
 no_invalid_casts = pytest.mark.filterwarnings(
-    "error:invalid value encountered in cast:RuntimeWarning")
+    "error:invalid value encountered in cast:RuntimeWarning"
+)
 
 
 @no_invalid_casts
@@ -481,9 +551,11 @@ def test_stamps_from_names_and_times_txt_past_int64(tmp_path):
     kitti = tmp_path / "kitti"
     kitti.mkdir()
     formats.write_kitti_bin(kitti / "000000.bin", xyz, np.zeros(len(xyz), np.float32))
-    for text, match in ((b"nan\n", "stamp 1 \\(nan\\) is not a time"),
-                        (b"1e10\n", "stamp 1 .* is not a time"),
-                        (b"\xff\xfe1\n", "times.txt: not a text file")):
+    for text, match in (
+        (b"nan\n", "stamp 1 \\(nan\\) is not a time"),
+        (b"1e10\n", "stamp 1 .* is not a time"),
+        (b"\xff\xfe1\n", "times.txt: not a text file"),
+    ):
         (kitti / "times.txt").write_bytes(text)
         with pytest.raises(lidarnn.Error, match=match):
             lidarnn.open(kitti)
@@ -503,8 +575,11 @@ def test_column_field_values_off_the_grid_are_dropped(tmp_path):
     formats.write_pcd(d / "000000.pcd", xyz, {"column": column})
     big = tmp_path / "int64"
     big.mkdir()
-    formats.write_pcd(big / "000000.pcd", xyz, {"column": np.where(
-        np.arange(40) == 5, 2**32 + 5, np.arange(40)).astype(np.int64)})
+    formats.write_pcd(
+        big / "000000.pcd",
+        xyz,
+        {"column": np.where(np.arange(40) == 5, 2**32 + 5, np.arange(40)).astype(np.int64)},
+    )
     f = next(iter(lidarnn.open(d, columns=64, rings=1)))
     g = next(iter(lidarnn.open(big, columns=64, rings=1)))
     assert f.meta["points_dropped"] == 3 and f.num_valid == 37
@@ -514,7 +589,7 @@ def test_column_field_values_off_the_grid_are_dropped(tmp_path):
 def test_a_sparse_ring_less_cloud_gets_a_bounded_grid(tmp_path):
     rng = np.random.default_rng(8)
     d = rng.normal(size=(190, 3))
-    xyz = (d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(2, 30, (190, 1)))
+    xyz = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(2, 30, (190, 1))
     np.save(tmp_path / "000000.npy", xyz.astype(np.float32))
     s = lidarnn.open(tmp_path)
     f = next(iter(s))

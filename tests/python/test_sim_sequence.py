@@ -34,8 +34,9 @@ def _world(xyz, T):
 @pytest.fixture(scope="module")
 def kitti(tmp_path_factory):
     d = tmp_path_factory.mktemp("kitti")
-    r = sim.simulate_sequence(d, format="kitti", beams="hdl64", frames=3, columns=600,
-                              first_frame=5, **DRIVE)  # the first scan's pose is not identity
+    r = sim.simulate_sequence(
+        d, format="kitti", beams="hdl64", frames=3, columns=600, first_frame=5, **DRIVE
+    )  # the first scan's pose is not identity
     return d, r
 
 
@@ -75,8 +76,9 @@ def test_kitti_points_are_in_laser_order(kitti):
 
 
 def test_elevation_order_puts_the_highest_beam_first(tmp_path):
-    r = sim.simulate_sequence(tmp_path, format="kitti", beams="hdl64", frames=1, columns=300,
-                              order="elevation")
+    r = sim.simulate_sequence(
+        tmp_path, format="kitti", beams="hdl64", frames=1, columns=300, order="elevation"
+    )
     assert r["order"] == "elevation"
     xyz = formats.read_kitti_bin(tmp_path / "velodyne" / "000000.bin")[:, :3]
     groups = np.split(_elevation_deg(xyz), np.flatnonzero(np.diff(_azimuth(xyz)) > np.pi) + 1)
@@ -123,14 +125,24 @@ def test_pcd_fields_order_and_names(pcd):
     assert total == r["points"]
 
 
-@pytest.mark.parametrize("ring_field,time_field,fields", [
-    (False, True, ["x", "y", "z", "intensity", "time"]),
-    (True, False, ["x", "y", "z", "intensity", "ring"]),
-    (False, False, ["x", "y", "z", "intensity"]),
-])
+@pytest.mark.parametrize(
+    "ring_field,time_field,fields",
+    [
+        (False, True, ["x", "y", "z", "intensity", "time"]),
+        (True, False, ["x", "y", "z", "intensity", "ring"]),
+        (False, False, ["x", "y", "z", "intensity"]),
+    ],
+)
 def test_pcd_ring_and_time_fields_can_be_left_out(tmp_path, ring_field, time_field, fields):
-    sim.simulate_sequence(tmp_path, format="pcd", beams="vlp16", frames=1, columns=360,
-                          ring_field=ring_field, time_field=time_field)
+    sim.simulate_sequence(
+        tmp_path,
+        format="pcd",
+        beams="vlp16",
+        frames=1,
+        columns=360,
+        ring_field=ring_field,
+        time_field=time_field,
+    )
     (f,) = tmp_path.glob("*.pcd")
     assert list(formats.read_pcd(f)) == fields
 
@@ -152,85 +164,143 @@ def test_pcd_points_land_on_the_ground_at_their_own_firing_time(pcd):
 
 
 def test_clouds_in_memory(tmp_path):
-    r = sim.simulate_clouds(beams="os128", frames=2, columns=256, scene="room", speed_mps=1.0,
-                            noise_m=0.01, seed=3)
+    r = sim.simulate_clouds(
+        beams="os128", frames=2, columns=256, scene="room", speed_mps=1.0, noise_m=0.01, seed=3
+    )
     assert r["beams"] == "os128" and r["columns"] == 256 and len(r["vertical_deg"]) == 128
     f = r["frames"][1]
     n = len(f["stamp_ns"])
     assert n > 0.9 * 128 * 256  # a closed room
     assert f["xyz"].shape == (n, 3) and f["xyz"].dtype == np.float32
-    for k, dt in [("intensity", np.uint8), ("ring", np.uint16), ("laser", np.uint16),
-                  ("column", np.uint32), ("stamp_ns", np.int64)]:
+    for k, dt in [
+        ("intensity", np.uint8),
+        ("ring", np.uint16),
+        ("laser", np.uint16),
+        ("column", np.uint32),
+        ("stamp_ns", np.int64),
+    ]:
         assert f[k].shape == (n,) and f[k].dtype == dt
     assert f["start_ns"] == f["stamp_ns"].min() and f["end_ns"] == f["stamp_ns"].max()
-    assert np.allclose(f["T_world_sensor_end"], sim.poses_at([f["end_ns"]], scene="room",
-                                                             speed_mps=1.0)[0])
+    assert np.allclose(
+        f["T_world_sensor_end"], sim.poses_at([f["end_ns"]], scene="room", speed_mps=1.0)[0]
+    )
     assert np.array_equal(r["ring_of_laser"][f["laser"]], f["ring"])
-    again = sim.simulate_clouds(beams="os128", frames=2, columns=256, scene="room",
-                                speed_mps=1.0, noise_m=0.01, seed=3, threads=1)
+    again = sim.simulate_clouds(
+        beams="os128",
+        frames=2,
+        columns=256,
+        scene="room",
+        speed_mps=1.0,
+        noise_m=0.01,
+        seed=3,
+        threads=1,
+    )
     assert np.array_equal(again["frames"][1]["xyz"], f["xyz"])
 
 
 def test_custom_beam_list_and_firing_offsets():
-    r = sim.simulate_clouds(beams=sim.uniform_beams(8), columns=100, frames=1,
-                            firing_offset_ns=[1000 * i for i in range(8)], order="laser")
+    r = sim.simulate_clouds(
+        beams=sim.uniform_beams(8),
+        columns=100,
+        frames=1,
+        firing_offset_ns=[1000 * i for i in range(8)],
+        order="laser",
+    )
     assert np.allclose(r["vertical_deg"], np.linspace(-15, 15, 8)) and r["beams"] == "custom"
     f = r["frames"][0]
     assert np.array_equal(f["laser"], f["ring"])  # ascending elevations: ids are ranks
-    column_ns = (f["stamp_ns"] - f["start_ns"] - 1000 * f["laser"].astype(np.int64))
+    column_ns = f["stamp_ns"] - f["start_ns"] - 1000 * f["laser"].astype(np.int64)
     assert np.allclose(column_ns, f["column"] * 1e6, atol=1)  # 100 columns per 100 ms
     assert sim.uniform_beams(1) == [0.0]
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(format="las"), "format"),
-    (dict(beams="hdl65"), "hdl65"),
-    (dict(beams=[-10, 95]), r"vertical_deg\[1\]"),
-    (dict(beams=["a"]), r"beams\[0\]"),
-    (dict(columns=0), "columns"),
-    (dict(columns=2.5), "columns"),
-    (dict(frames=0), "frames"),
-    (dict(order="random"), "order"),
-    (dict(ring_field="yes"), "ring_field"),
-    (dict(rpm=10), "rpm"),
-    (dict(noise_m=-0.1), "noise_m"),
-    (dict(scene="moon"), "moon"),
-    (dict(beams="vlp16", columns=4000), "firing_offset_ns"),  # laser 15 past a 25 us column
-    (dict(min_range_m=5, max_range_m=1), "range"),
-    (dict(beams=[0, 1], vertical_deg=[0, 1]), "not both"),
-    (dict(bogus=1), "bogus"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(format="las"), "format"),
+        (dict(beams="hdl65"), "hdl65"),
+        (dict(beams=[-10, 95]), r"vertical_deg\[1\]"),
+        (dict(beams=["a"]), r"beams\[0\]"),
+        (dict(columns=0), "columns"),
+        (dict(columns=2.5), "columns"),
+        (dict(frames=0), "frames"),
+        (dict(order="random"), "order"),
+        (dict(ring_field="yes"), "ring_field"),
+        (dict(rpm=10), "rpm"),
+        (dict(noise_m=-0.1), "noise_m"),
+        (dict(scene="moon"), "moon"),
+        (dict(beams="vlp16", columns=4000), "firing_offset_ns"),  # laser 15 past a 25 us column
+        (dict(min_range_m=5, max_range_m=1), "range"),
+        (dict(beams=[0, 1], vertical_deg=[0, 1]), "not both"),
+        (dict(bogus=1), "bogus"),
+    ],
+)
 def test_bad_options_are_errors(tmp_path, kwargs, match):
     with pytest.raises(lidarnn.Error, match=match):
         sim.simulate_sequence(tmp_path / "out", **{"frames": 1, **kwargs})
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "lidarnn", *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "lidarnn", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_cli_kitti_and_pcd(tmp_path):
-    r = run("simulate", "--format", "kitti", "-o", tmp_path / "k", "--beams", "8", "--columns",
-            "360", "--frames", "2", "--speed", "3", "--tum", tmp_path / "gt.tum")
+    r = run(
+        "simulate",
+        "--format",
+        "kitti",
+        "-o",
+        tmp_path / "k",
+        "--beams",
+        "8",
+        "--columns",
+        "360",
+        "--frames",
+        "2",
+        "--speed",
+        "3",
+        "--tum",
+        tmp_path / "gt.tum",
+    )
     assert r.returncode == 0, r.stderr
     assert len(list((tmp_path / "k" / "velodyne").glob("*.bin"))) == 2
     assert (tmp_path / "gt.tum").read_text() == (tmp_path / "k" / "poses_tum.txt").read_text()
     assert "8 lasers x 360 columns" in r.stderr
-    r = run("simulate", "--format", "pcd", "-o", tmp_path / "p", "--beams", "vlp16",
-            "--columns", "360", "--frames", "1", "--no-ring-field", "--no-time-field")
+    r = run(
+        "simulate",
+        "--format",
+        "pcd",
+        "-o",
+        tmp_path / "p",
+        "--beams",
+        "vlp16",
+        "--columns",
+        "360",
+        "--frames",
+        "1",
+        "--no-ring-field",
+        "--no-time-field",
+    )
     assert r.returncode == 0, r.stderr
     (f,) = (tmp_path / "p").glob("*.pcd")
     assert list(formats.read_pcd(f)) == ["x", "y", "z", "intensity"]
 
 
-@pytest.mark.parametrize("args,match", [
-    (["-o", "x.pcap", "--beams", "hdl64"], "--beams: only for --format kitti or pcd"),
-    (["--format", "kitti", "-o", "k", "--no-ring-field"], "only for --format pcd"),
-    (["--format", "pcd", "-o", "p", "--dual"], "--dual"),
-    (["--format", "pcd", "-o", "p", "--beams", "hdl65"], "--beams must be one of"),
-    (["--format", "pcd", "-o", "p", "--beams", "0"], "beams must be in 1..1024"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["-o", "x.pcap", "--beams", "hdl64"], "--beams: only for --format kitti or pcd"),
+        (["--format", "kitti", "-o", "k", "--no-ring-field"], "only for --format pcd"),
+        (["--format", "pcd", "-o", "p", "--dual"], "--dual"),
+        (["--format", "pcd", "-o", "p", "--beams", "hdl65"], "--beams must be one of"),
+        (["--format", "pcd", "-o", "p", "--beams", "0"], "beams must be in 1..1024"),
+    ],
+)
 def test_cli_rejects_options_of_the_other_format(tmp_path, args, match):
     r = run("simulate", *[str(tmp_path / a) if a in ("x.pcap", "k", "p") else a for a in args])
     assert r.returncode == 2 and match in r.stderr

@@ -19,6 +19,7 @@ from test_bad_input import read_datagrams, same
 @pytest.fixture(scope="module")
 def sim_pcap(tmp_path_factory):
     from lidarnn.sim import simulate
+
     p = tmp_path_factory.mktemp("src") / "sim.pcap"
     simulate(p, frames=3, seed=21, difop_period_s=0.1, speed_mps=10.0)
     return p
@@ -57,13 +58,21 @@ def _write_robosense_bag(path, datagrams, per_message=76, mcap=False):
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
     from lidarnn.bag import _BUILTIN
+
     ts = get_typestore(Stores.ROS2_HUMBLE)
     types = {}
     for name in ("RobosensePacket", "RobosenseScan"):
-        types.update(get_types_from_msg((_BUILTIN / "robosense_msgs" / f"{name}.msg").read_text(),
-                                        f"robosense_msgs/msg/{name}"))
+        types.update(
+            get_types_from_msg(
+                (_BUILTIN / "robosense_msgs" / f"{name}.msg").read_text(),
+                f"robosense_msgs/msg/{name}",
+            )
+        )
     ts.register(types)
-    Packet, Scan = ts.types["robosense_msgs/msg/RobosensePacket"], ts.types["robosense_msgs/msg/RobosenseScan"]
+    Packet, Scan = (
+        ts.types["robosense_msgs/msg/RobosensePacket"],
+        ts.types["robosense_msgs/msg/RobosenseScan"],
+    )
     Time, Header = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Header"]
 
     def stamp(ns):
@@ -73,17 +82,24 @@ def _write_robosense_bag(path, datagrams, per_message=76, mcap=False):
     kw = {"version": 8} if "version" in inspect.signature(Writer).parameters else {}
     if mcap:
         from rosbags.rosbag2 import StoragePlugin
+
         kw["storage_plugin"] = StoragePlugin.MCAP
     with Writer(path, **kw) as w:
         conn = w.add_connection("/robosense_packets", Scan.__msgtype__, typestore=ts)
         for i in range(0, len(datagrams), per_message):
-            chunk = datagrams[i:i + per_message]
+            chunk = datagrams[i : i + per_message]
             pk = []
             for d in chunk:
                 buf = np.zeros(1500, np.uint8)
-                buf[:len(d.payload)] = np.frombuffer(d.payload, np.uint8)
-                pk.append(Packet(stamp=stamp(d.stamp_ns), is_difop=int(d.dst_port == 7788),
-                                 data=buf, size=len(d.payload)))
+                buf[: len(d.payload)] = np.frombuffer(d.payload, np.uint8)
+                pk.append(
+                    Packet(
+                        stamp=stamp(d.stamp_ns),
+                        is_difop=int(d.dst_port == 7788),
+                        data=buf,
+                        size=len(d.payload),
+                    )
+                )
             msg = Scan(header=Header(stamp=stamp(chunk[0].stamp_ns), frame_id="rs16"), packets=pk)
             w.write(conn, chunk[0].stamp_ns, ts.serialize_cdr(msg, Scan.__msgtype__))
 
@@ -105,8 +121,10 @@ def test_bag_without_definitions_is_clear(tmp_path, sim_pcap):
 
 
 def test_real_bags_read_every_packet():
-    for rel, n in [("robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3", 751),
-                   ("velodyne-vlp16-dual-nebula/1673400471837873222_0.db3", 603)]:
+    for rel, n in [
+        ("robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3", 751),
+        ("velodyne-vlp16-dual-nebula/1673400471837873222_0.db3", 603),
+    ]:
         s = lidarnn.open(real_file(rel))
         list(s)
         assert s.stats()["packets"] == n
@@ -123,8 +141,9 @@ def _live(capture, rate, extra_senders=(), name_msop_port=True, **opts):
     off = _free_offset()
     if name_msop_port:
         opts["msop_port"] = 6699 + off
-    stream = lidarnn.open(f"udp://127.0.0.1:{6699 + off}", difop_port=7788 + off, timeout_s=1.5,
-                          **opts)
+    stream = lidarnn.open(
+        f"udp://127.0.0.1:{6699 + off}", difop_port=7788 + off, timeout_s=1.5, **opts
+    )
     sent = {}
 
     def play():
@@ -132,8 +151,11 @@ def _live(capture, rate, extra_senders=(), name_msop_port=True, **opts):
 
     threads = [threading.Thread(target=play)]
     for src in extra_senders:
-        threads.append(threading.Thread(
-            target=lambda src=src: _core.replay_udp(str(capture), "127.0.0.1", rate, off, src)))
+        threads.append(
+            threading.Thread(
+                target=lambda src=src: _core.replay_udp(str(capture), "127.0.0.1", rate, off, src)
+            )
+        )
     for t in threads:
         t.start()
     frames = list(stream)
@@ -154,8 +176,9 @@ def test_live_udp_matches_file(sim_pcap, rate):
 
 
 def test_live_udp_rejects_other_hosts(sim_pcap):
-    frames, st, sent = _live(sim_pcap, 10.0, extra_senders=("127.0.0.2",),
-                             sensor_address="127.0.0.1")
+    frames, st, sent = _live(
+        sim_pcap, 10.0, extra_senders=("127.0.0.2",), sensor_address="127.0.0.1"
+    )
     ref = list(lidarnn.open(sim_pcap))
     assert st["udp_rejected_source"] == sent["n"]  # every packet of the second host
     assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
@@ -180,6 +203,7 @@ def _send_when_bound(port, datagrams, source="127.0.0.1"):
     bind would hold the port itself for a moment), then sends."""
     import socket
     import time
+
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline:
         with open("/proc/net/udp") as f:
@@ -196,6 +220,7 @@ def _send_when_bound(port, datagrams, source="127.0.0.1"):
 @pytest.mark.parametrize("case", ["junk", "other_host", "nothing"])
 def test_cli_live_run_that_decodes_nothing_exits_2(case, capsys):
     from lidarnn.cli import main
+
     port = 7000 + free_port_offset(9, 7000, 7001)
     rng = np.random.default_rng(3)
     junk = [rng.integers(0, 256, 300, dtype=np.uint8).tobytes() for _ in range(30)]
@@ -210,10 +235,13 @@ def test_cli_live_run_that_decodes_nothing_exits_2(case, capsys):
     assert rc == 2 and len(err.splitlines()) == 1, err
     assert err.startswith(f"lidarnn info: error: live UDP udp://127.0.0.1:{port} (port {port})")
     arrived = f"30 UDP datagrams on port {port} from 127.0.0.1, 0 decoded: "
-    assert err.endswith({
-        "junk": arrived + "30 not a known sensor's packets on the data port",
-        "other_host": arrived + "30 not from --sensor-address 127.0.0.3",
-        "nothing": "no UDP datagram arrived in 0.5 s"}[case]), err
+    assert err.endswith(
+        {
+            "junk": arrived + "30 not a known sensor's packets on the data port",
+            "other_host": arrived + "30 not from --sensor-address 127.0.0.3",
+            "nothing": "no UDP datagram arrived in 0.5 s",
+        }[case]
+    ), err
 
 
 def test_live_udp_bad_uri():
@@ -223,23 +251,31 @@ def test_live_udp_bad_uri():
         lidarnn.open("udp://127.0.0.1:99999")
 
 
-@pytest.mark.parametrize("rel", [
-    "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
-    "robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3",
-    "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
-    "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
-    "velodyne-vlp16-dual-nebula/1673400471837873222_0.db3",
-    "velodyne-vlp32c-nebula/1713492677464078412_0.db3",
-    "velodyne-vlp16-einride/recording.bin",
-    "velodyne-vlp16-lidar-utils/velodyne_vlp16.pcap",
-])
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
+        "robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3",
+        "velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap",
+        "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
+        "velodyne-vlp16-dual-nebula/1673400471837873222_0.db3",
+        "velodyne-vlp32c-nebula/1713492677464078412_0.db3",
+        "velodyne-vlp16-einride/recording.bin",
+        "velodyne-vlp16-lidar-utils/velodyne_vlp16.pcap",
+    ],
+)
 def test_info_json_on_every_source(rel):
     import json
     import subprocess
     import sys
+
     p = real_file(rel)
-    r = subprocess.run([sys.executable, "-m", "lidarnn", "info", str(p), "--json"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "lidarnn", "info", str(p), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     for k in ("sensor", "packets", "frames", "points", "malformed", "dropped"):
@@ -248,12 +284,20 @@ def test_info_json_on_every_source(rel):
 
 
 def test_bag_and_pcap_of_the_same_capture_are_identical():
-    for bag, pcap in [("robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3",
-                       "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap"),
-                      ("velodyne-vlp16-dual-nebula/1673400471837873222_0.db3",
-                       "velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap"),
-                      ("velodyne-vlp32c-nebula/1713492677464078412_0.db3",
-                       "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap")]:
+    for bag, pcap in [
+        (
+            "robosense-helios16p/rosbag2_2023_08_03-11_02_46_0.db3",
+            "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
+        ),
+        (
+            "velodyne-vlp16-dual-nebula/1673400471837873222_0.db3",
+            "velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap",
+        ),
+        (
+            "velodyne-vlp32c-nebula/1713492677464078412_0.db3",
+            "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap",
+        ),
+    ]:
         a = list(lidarnn.open(real_file(bag)))
         b = list(lidarnn.open(real_file(pcap)))
         assert len(a) == len(b) > 0
@@ -264,15 +308,18 @@ def test_bag_and_pcap_of_the_same_capture_are_identical():
                 assert same(x.second, y.second)
 
 
-@pytest.mark.parametrize("rel,split_deg,sensor,complete", [
-    # captures cut by another driver (nebula bags) split where its scans begin
-    ("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap", 0.0, "vlp16", 50),
-    ("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap", 0.0, "hdl32e", 17),
-    ("velodyne-vlp16-einride/recording.bin", 0.0, "vlp16", 12),
-    ("velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap", 0.6, "vlp16", 4),
-    ("velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap", 270.2, "vlp32c", 5),
-    ("robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap", 4.6, "helios5515", 5),
-])
+@pytest.mark.parametrize(
+    "rel,split_deg,sensor,complete",
+    [
+        # captures cut by another driver (nebula bags) split where its scans begin
+        ("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap", 0.0, "vlp16", 50),
+        ("velodyne-hdl32e-veloview/monterey-first-100-packets.pcap", 0.0, "hdl32e", 17),
+        ("velodyne-vlp16-einride/recording.bin", 0.0, "vlp16", 12),
+        ("velodyne-vlp16-dual-nebula/vlp16_dual_4frames_DERIVED_from_rosbag.pcap", 0.6, "vlp16", 4),
+        ("velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap", 270.2, "vlp32c", 5),
+        ("robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap", 4.6, "helios5515", 5),
+    ],
+)
 def test_complete_frames_per_capture(rel, split_deg, sensor, complete):
     d = lidarnn.info(real_file(rel), split_deg=split_deg)
     assert d["sensor"] == sensor and d["complete_frames"] == complete

@@ -39,6 +39,7 @@ def run_threads(*targets):
                 f()
             except BaseException as e:  # noqa: BLE001 - reported to the test below
                 errors.append(e)
+
         return run
 
     ts = [threading.Thread(target=wrap(f)) for f in targets]
@@ -126,6 +127,7 @@ def test_hinted_queries_in_threads_each_with_its_own_carry(frames):
                 r = nn.query(moved, hint=r)
                 same(r, nn.query(moved))
             same(nn.query(q, hint=r), ref)
+
         return run
 
     run_threads(icp_like(1), icp_like(2), icp_like(3))
@@ -186,6 +188,7 @@ def test_odometry_from_a_thread_pool_in_turn_gives_the_single_thread_trajectory(
             for f in part:
                 with lock:
                     got.append((f.index, odom.register(f)))
+
         return run
 
     # in turn: frame i only after frame i - 1 (one thread per frame, each waiting for its turn)
@@ -197,6 +200,7 @@ def test_odometry_from_a_thread_pool_in_turn_gives_the_single_thread_trajectory(
             turns[i].wait()
             worker([frames[i]])()
             turns[i + 1].set()
+
         return run
 
     run_threads(*[nth(i) for i in range(len(frames))])
@@ -227,6 +231,7 @@ def test_a_bag_stream_shared_by_threads():
     """A bag's messages are pulled from Python inside the reader (the GIL re-taken under the
     reader's lock): threads waiting for the lock must not hold the GIL (else: a deadlock)."""
     from conftest import real_file
+
     bag = real_file("velodyne-vlp16-dual-nebula")
     ref = [f.index for f in lidarnn.open(bag)]
     s = lidarnn.open(bag)

@@ -22,8 +22,10 @@ DUAL16_REF = "velodyne-vlp16-dual-nebula/1673400472138016708_reference.pcd"
 VLP32 = "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap"
 VLP32_YAML = "velodyne-vlp32c-nebula/VLP32_calibration.yaml"
 VLP32_REF = "velodyne-vlp32c-nebula/1713492677464078412_reference.pcd"
-UTILS = ["velodyne-vlp16-lidar-utils/velodyne_example.pcap",
-         "velodyne-vlp16-lidar-utils/velodyne_vlp16.pcap"]
+UTILS = [
+    "velodyne-vlp16-lidar-utils/velodyne_example.pcap",
+    "velodyne-vlp16-lidar-utils/velodyne_vlp16.pcap",
+]
 
 
 def read_frames(rel, **kw):
@@ -42,6 +44,7 @@ def full(frames, fraction=0.95, of=None):
 
 
 # ---- frames, points, detection -------------------------------------------------------------
+
 
 def test_veloview_vlp16_50_frames_at_20hz():
     s, frames = read_frames(VELOVIEW16)
@@ -125,6 +128,7 @@ def test_time_source_capture():
 
 # ---- reference clouds (nebula) --------------------------------------------------------------
 
+
 def read_pcd_xyz(path):
     raw = path.read_bytes()
     start = raw.index(b"DATA binary\n") + len(b"DATA binary\n")
@@ -135,7 +139,7 @@ def read_pcd_xyz(path):
     n = int(re.search(r"POINTS (\d+)", head).group(1))
     code = {("F", 4): "<f4", ("U", 1): "u1", ("U", 2): "<u2", ("U", 4): "<u4"}
     dt = np.dtype([(f, code[(t, s)]) for f, s, t in zip(fields, sizes, types)])
-    a = np.frombuffer(raw[start:start + n * dt.itemsize], dt)
+    a = np.frombuffer(raw[start : start + n * dt.itemsize], dt)
     return np.stack([a["x"], a["y"], a["z"]], 1).astype(np.float64)
 
 
@@ -189,23 +193,31 @@ def test_vlp32c_matches_nebula_reference():
 
 # ---- bad input ----------------------------------------------------------------------------
 
+
 def read_datagrams(path, limit):
     data = path.read_bytes()
     scale = 1 if struct.unpack_from("<I", data)[0] == pt.MAGIC_NANOSECONDS else 1000
     out, off = [], 24
     while off < len(data) and len(out) < limit:
         sec, frac, incl, _ = struct.unpack_from("<IIII", data, off)
-        rec = data[off + 16: off + 16 + incl]
+        rec = data[off + 16 : off + 16 + incl]
         off += 16 + incl
         ihl = (rec[14] & 0x0F) * 4
         sport, dport, ulen = struct.unpack_from("!HHH", rec, 14 + ihl)
-        out.append(pt.Datagram(payload=rec[14 + ihl + 8: 14 + ihl + ulen], stamp_ns=sec * 10**9 + frac * scale,
-                               src_port=sport, dst_port=dport))
+        out.append(
+            pt.Datagram(
+                payload=rec[14 + ihl + 8 : 14 + ihl + ulen],
+                stamp_ns=sec * 10**9 + frac * scale,
+                src_port=sport,
+                dst_port=dport,
+            )
+        )
     return out
 
 
-@pytest.mark.parametrize("rel,sensor,limit", [(VELOVIEW16, "vlp16", 240), (HDL32, "hdl32e", 400),
-                                              (VLP32, "vlp32c", 200)])
+@pytest.mark.parametrize(
+    "rel,sensor,limit", [(VELOVIEW16, "vlp16", 240), (HDL32, "hdl32e", 400), (VLP32, "vlp32c", 200)]
+)
 def test_bad_input_counted_good_frames_kept(rel, sensor, limit, tmp_path):
     grams = [g for g in read_datagrams(real_file(rel), limit) if len(g.payload) == 1206]
     good = tmp_path / "good.pcap"
@@ -216,11 +228,13 @@ def test_bad_input_counted_good_frames_kept(rel, sensor, limit, tmp_path):
     flag = bytearray(grams[k].payload)
     flag[700:702] = b"\x00\x00"  # block 7's FF EE
     bad[k] = pt.Datagram(bytes(flag), grams[k].stamp_ns, 2368, 2368)
-    junk = [pt.Datagram(grams[k].payload[:1000], grams[k].stamp_ns, 2368, 2368),   # truncated
-            pt.Datagram(grams[k].payload + b"\0\0\0\0", grams[k].stamp_ns, 2368, 2368),  # 1210
-            pt.Datagram(bytes([0x11]) * 1206, grams[k].stamp_ns, 2368, 2368),    # foreign
-            pt.Datagram(bytes(512), grams[k].stamp_ns, 8308, 8308)]               # position
-    bad[k + 1:k + 1] = junk
+    junk = [
+        pt.Datagram(grams[k].payload[:1000], grams[k].stamp_ns, 2368, 2368),  # truncated
+        pt.Datagram(grams[k].payload + b"\0\0\0\0", grams[k].stamp_ns, 2368, 2368),  # 1210
+        pt.Datagram(bytes([0x11]) * 1206, grams[k].stamp_ns, 2368, 2368),  # foreign
+        pt.Datagram(bytes(512), grams[k].stamp_ns, 8308, 8308),
+    ]  # position
+    bad[k + 1 : k + 1] = junk
     path = tmp_path / "bad.pcap"
     pt.write_pcap(path, bad)
     s = lidarnn.open(path)

@@ -47,7 +47,8 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
       if (n == 0)
         throw Error("frame cache: one " + std::to_string(f.rings) + " x " +
                     std::to_string(f.columns) + " frame (" + std::to_string(bytes) +
-                    " bytes) exceeds the budget of " + std::to_string(cfg_.budget_bytes) + " bytes");
+                    " bytes) exceeds the budget of " + std::to_string(cfg_.budget_bytes) +
+                    " bytes");
       slot_bytes_ = bytes;
       rings_ = f.rings;
       columns_ = f.columns;
@@ -66,8 +67,10 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
     }
   }
   SlotData& d = *target->data;
-  if (xyz_m) d.xyz_m.assign(xyz_m, xyz_m + 3 * cells);
-  else d.xyz_m.assign(f.first.xyz_m.begin(), f.first.xyz_m.end());
+  if (xyz_m)
+    d.xyz_m.assign(xyz_m, xyz_m + 3 * cells);
+  else
+    d.xyz_m.assign(f.first.xyz_m.begin(), f.first.xyz_m.end());
   d.valid.assign(f.first.valid.begin(), f.first.valid.end());
   d.dt_ns.resize(cells);
   for (size_t i = 0; i < cells; ++i) {
@@ -109,7 +112,8 @@ void FrameCache::set_pose(int slot, const Eigen::Isometry3d& T_world_sensor) {
   std::lock_guard<std::mutex> lock(mu_);
   check_slot(slot);
   Slot& s = slots_[slot];
-  if (!(s.marks & kData)) throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+  if (!(s.marks & kData))
+    throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
   if (s.marks & kBase) throw Error("frame cache: a base frame's pose is fixed");
   s.data->T_world_sensor = T_world_sensor;
 }
@@ -119,12 +123,14 @@ int FrameCache::mark_base(int slot, const uint8_t* normal_cells) {
     std::lock_guard<std::mutex> lock(mu_);
     check_slot(slot);
     Slot& s = slots_[slot];
-    if (!(s.marks & kData)) throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+    if (!(s.marks & kData))
+      throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
     if (s.marks & kBase) return -1;
   }
   // normals before the Base mark: readers of a base see them complete
   SlotData& d = *slots_[slot].data;
-  organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data(), 1.0, normal_cells);
+  organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data(), 1.0,
+                    normal_cells);
   std::lock_guard<std::mutex> lock(mu_);
   slots_[slot].marks |= kBase;
   ++base_generation_;
@@ -147,7 +153,8 @@ int FrameCache::mark_base(int slot, const uint8_t* normal_cells) {
   return drop;
 }
 
-void FrameCache::replace_points(int slot, const float* xyz_m, const Eigen::Isometry3d* T_world_sensor) {
+void FrameCache::replace_points(int slot, const float* xyz_m,
+                                const Eigen::Isometry3d* T_world_sensor) {
   if (T_world_sensor && !T_world_sensor->matrix().allFinite())
     throw Error("frame cache: the pose is not finite");
   bool base = false;
@@ -155,7 +162,8 @@ void FrameCache::replace_points(int slot, const float* xyz_m, const Eigen::Isome
     std::lock_guard<std::mutex> lock(mu_);
     check_slot(slot);
     const Slot& s = slots_[slot];
-    if (!(s.marks & kData)) throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+    if (!(s.marks & kData))
+      throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
     if (s.pins > 0) throw Error("frame cache: slot " + std::to_string(slot) + " is being read");
     base = (s.marks & kBase) != 0;
     slots_[slot].marks &= static_cast<uint8_t>(~kData);  // not readable while it changes

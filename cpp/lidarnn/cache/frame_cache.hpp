@@ -35,10 +35,10 @@ struct CacheConfig {
 
 /// One frame as stored: sensor-frame points in scan order (row-major ring x column cells).
 struct SlotData {
-  std::vector<float> xyz_m;        ///< 3 per cell, NaN where invalid
+  std::vector<float> xyz_m;  ///< 3 per cell, NaN where invalid
   std::vector<uint8_t> valid;
-  std::vector<int32_t> dt_ns;      ///< per cell, time after the frame's stamp_ns (0 if none)
-  std::vector<float> normal;       ///< 3 per cell, unit normals (NaN where unknown); Base frames
+  std::vector<int32_t> dt_ns;  ///< per cell, time after the frame's stamp_ns (0 if none)
+  std::vector<float> normal;   ///< 3 per cell, unit normals (NaN where unknown); Base frames
   int64_t frame_index = 0;
   int64_t stamp_ns = 0, end_stamp_ns = 0;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();
@@ -46,9 +46,9 @@ struct SlotData {
 
 struct CacheStats {
   size_t budget_bytes = 0, slot_bytes = 0, slots = 0;
-  size_t allocated_bytes = 0;   ///< slots that exist, data and records (<= budget_bytes)
-  size_t slots_created = 0;     ///< slots that exist (<= slots)
-  size_t table_bytes = 0;       ///< the slot table: records and the spare room of its doubling
+  size_t allocated_bytes = 0;  ///< slots that exist, data and records (<= budget_bytes)
+  size_t slots_created = 0;    ///< slots that exist (<= slots)
+  size_t table_bytes = 0;      ///< the slot table: records and the spare room of its doubling
   size_t occupied = 0, bases = 0;
   int64_t written = 0, cleared = 0, bases_dropped = 0, full = 0;  ///< full: writes refused
 };
@@ -77,7 +77,8 @@ class FrameCache {
   /// Replaces a written frame's points (3 per cell), e.g. once a deskew motion is known, and
   /// its pose if given (also a base's: its points change with it; the base generation moves on).
   /// Throws lidarnn::Error while the slot is pinned (a reader may be using the old points).
-  void replace_points(int slot, const float* xyz_m, const Eigen::Isometry3d* T_world_sensor = nullptr);
+  void replace_points(int slot, const float* xyz_m,
+                      const Eigen::Isometry3d* T_world_sensor = nullptr);
   /// Clears the marks and frees the slot (deferred while it is pinned).
   void clear(int slot);
 

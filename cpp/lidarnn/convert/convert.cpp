@@ -38,7 +38,8 @@ void convert_float(const ConversionTables& t, const uint16_t* raw, const uint8_t
 void convert_fixed(const ConversionTables& t, const uint16_t* raw, const uint8_t* chan,
                    const uint16_t* az_cdeg, size_t n, int32_t* xyz_mm) {
   const int32_t* h = t.h_cdeg.data();
-  const bool no_offsets = std::all_of(t.h_cdeg.begin(), t.h_cdeg.end(), [](int32_t v) { return v == 0; });
+  const bool no_offsets =
+      std::all_of(t.h_cdeg.begin(), t.h_cdeg.end(), [](int32_t v) { return v == 0; });
   if (no_offsets) {
     // theta == alpha (RS-16): the same kernel with one look-up; the compiler folds the two
     // products sharing COS(alpha), bit for bit the same result
@@ -53,15 +54,16 @@ void convert_fixed(const ConversionTables& t, const uint16_t* raw, const uint8_t
   }
   for (size_t i = 0; i < n; ++i) {
     const int c = chan[i], a = az_cdeg[i];
-    const fixed::Xyz32 p = fixed::convert(raw[i], t.ch_q[c], t.trig_q[add_az(a, h[c])],
-                                          t.trig_q[a], t.rx_q, t.rz_q);
+    const fixed::Xyz32 p =
+        fixed::convert(raw[i], t.ch_q[c], t.trig_q[add_az(a, h[c])], t.trig_q[a], t.rx_q, t.rz_q);
     xyz_mm[3 * i] = p.x;
     xyz_mm[3 * i + 1] = p.y;
     xyz_mm[3 * i + 2] = p.z;
   }
 }
 
-void convert_reference(const Calibration& cal, uint16_t raw, int chan, int az_cdeg, double xyz_m[3]) {
+void convert_reference(const Calibration& cal, uint16_t raw, int chan, int az_cdeg,
+                       double xyz_m[3]) {
   const double deg = M_PI / 180.0;
   const double r = raw * cal.distance_resolution_m;
   const double w = cal.vertical_deg[chan] * deg;

@@ -22,6 +22,7 @@ void convert_fixed(const ConversionTables& t, const uint16_t* raw, const uint8_t
                    const uint16_t* az_cdeg, size_t n, int32_t* xyz_mm);
 
 /// Float64 reference straight from the calibration (no tables), for tests and error reports.
-void convert_reference(const Calibration& cal, uint16_t raw, int chan, int az_cdeg, double xyz_m[3]);
+void convert_reference(const Calibration& cal, uint16_t raw, int chan, int az_cdeg,
+                       double xyz_m[3]);
 
 }  // namespace lidarnn

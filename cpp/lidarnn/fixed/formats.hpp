@@ -7,8 +7,8 @@
 //
 //   quantity                      type   scale (LSB)            range / width
 //   raw distance                  u16    sensor unit (0.25/0.5/1 cm)   0..65535
-//   channel coefficient  CW, SW   s25    mm per raw unit / 2^20   |res_mm * cos|sin w| * 2^20 < 2^24
-//   ray length in xy      r_xy    s25    1/16 mm                  <= 655.35 m * 16e3 < 2^24
+//   channel coefficient  CW, SW   s25    mm per raw unit / 2^20   |res_mm * cos|sin w| * 2^20 <
+//   2^24 ray length in xy      r_xy    s25    1/16 mm                  <= 655.35 m * 16e3 < 2^24
 //   azimuth trig    COS, SIN      s24    1 / 2^22                 cos = 1.0 -> 4194304
 //   lens offset RX, RZ            s25    1/16 mm
 //   point coordinate    xyz_mm    s32    1 mm                     (sensor or world frame)
@@ -36,14 +36,14 @@
 
 namespace lidarnn::fixed {
 
-inline constexpr int kChanFrac = 20;     // CW/SW: mm per raw unit, 2^-20
-inline constexpr int kRayFrac = 4;       // r_xy, RX, RZ, t: 2^-4 mm
-inline constexpr int kTrigFrac = 22;     // COS/SIN of the azimuth
-inline constexpr int kRotFrac = 23;      // rotation matrix entries
+inline constexpr int kChanFrac = 20;  // CW/SW: mm per raw unit, 2^-20
+inline constexpr int kRayFrac = 4;    // r_xy, RX, RZ, t: 2^-4 mm
+inline constexpr int kTrigFrac = 22;  // COS/SIN of the azimuth
+inline constexpr int kRotFrac = 23;   // rotation matrix entries
 inline constexpr int kTransFrac = kRayFrac;
-inline constexpr int kDiffBits = 18;     // signed width of one coordinate difference
-inline constexpr int32_t kDiffMax = (1 << (kDiffBits - 1)) - 1;   // 131071 mm
-inline constexpr int32_t kDiffMin = -kDiffMax;                    // symmetric: |d| fits 17 bits
+inline constexpr int kDiffBits = 18;  // signed width of one coordinate difference
+inline constexpr int32_t kDiffMax = (1 << (kDiffBits - 1)) - 1;  // 131071 mm
+inline constexpr int32_t kDiffMin = -kDiffMax;                   // symmetric: |d| fits 17 bits
 inline constexpr int kAzimuthSteps = 36000;  // trig table entries: one per 0.01 deg
 
 constexpr int64_t round_shift(int64_t v, int s) { return (v + (int64_t{1} << (s - 1))) >> s; }
@@ -73,16 +73,16 @@ struct Xyz32 {
 ///   stage 3: add the lens offset RX * (COS(alpha), -SIN(alpha)) and RZ; round to mm.
 /// theta is the laser's azimuth (alpha plus the channel's horizontal offset), alpha the encoder
 /// azimuth of the slot; the lens offset turns with the head, so it uses alpha (rs_driver).
-constexpr Xyz32 convert(uint16_t raw, ChannelCoef ch, TrigCoef theta, TrigCoef alpha,
-                        int32_t rx_q, int32_t rz_q) {
+constexpr Xyz32 convert(uint16_t raw, ChannelCoef ch, TrigCoef theta, TrigCoef alpha, int32_t rx_q,
+                        int32_t rz_q) {
   const int64_t r_xy = round_shift(int64_t{raw} * ch.cw, kChanFrac - kRayFrac);
-  const int64_t z_acc = int64_t{raw} * ch.sw;                 // mm * 2^20
-  const int64_t x_acc = r_xy * theta.cos_q + int64_t{rx_q} * alpha.cos_q;   // mm * 2^26
+  const int64_t z_acc = int64_t{raw} * ch.sw;                              // mm * 2^20
+  const int64_t x_acc = r_xy * theta.cos_q + int64_t{rx_q} * alpha.cos_q;  // mm * 2^26
   const int64_t y_acc = -(r_xy * theta.sin_q) - int64_t{rx_q} * alpha.sin_q;
   const int s = kRayFrac + kTrigFrac;
   return {static_cast<int32_t>(round_shift(x_acc, s)), static_cast<int32_t>(round_shift(y_acc, s)),
-          static_cast<int32_t>(round_shift(z_acc + int64_t{rz_q} * (int64_t{1} << (kChanFrac - kRayFrac)),
-                                           kChanFrac))};
+          static_cast<int32_t>(round_shift(
+              z_acc + int64_t{rz_q} * (int64_t{1} << (kChanFrac - kRayFrac)), kChanFrac))};
 }
 
 /// Pose transform p_out = R p + t (paper eq. 3): R in 2^-23, t in 1/16 mm, p and result in mm.

@@ -55,7 +55,8 @@ void FrameAssembler::start(const Firing& f, bool at_split) {
   fr.stamp_source = cfg_.stamp_source;
   fr.calibration = cfg_.calibration;
   fr.channel_of_ring.resize(cfg_.channels);
-  for (int c = 0; c < cfg_.channels; ++c) fr.channel_of_ring[ring_of_channel_[c]] = static_cast<uint8_t>(c);
+  for (int c = 0; c < cfg_.channels; ++c)
+    fr.channel_of_ring[ring_of_channel_[c]] = static_cast<uint8_t>(c);
   fr.first.resize(fr.cells());
   fr.stamp_ns = f.stamp_ns;
   col_rel_.assign(columns_, -1);
@@ -66,15 +67,15 @@ void FrameAssembler::close(bool by_split) {
   if (!cur_) return;
   const bool filled = static_cast<double>(cur_->firings) >= kMinCompleteFill * columns_;
   cur_->complete = started_at_split_ && by_split && filled;
-  if (cur_->firings > 0 && !ready_.empty() &&
-      ready_bytes_ + cur_->bytes() > cfg_.max_ready_bytes) {
+  if (cur_->firings > 0 && !ready_.empty() && ready_bytes_ + cur_->bytes() > cfg_.max_ready_bytes) {
     counters_["frames_dropped_queue_full"] += 1;
   } else if (cur_->firings > 0) {
     const auto t0 = std::chrono::steady_clock::now();
     convert_grid(cur_->first);
     if (cur_->second) convert_grid(*cur_->second);
-    cur_->convert_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                           std::chrono::steady_clock::now() - t0).count();
+    cur_->convert_ns =
+        std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0)
+            .count();
     counters_["complete_frames"] += cur_->complete;
     counters_["frames"] += 1;
     counters_["gap_firings"] += cur_->gap_firings;

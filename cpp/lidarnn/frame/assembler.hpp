@@ -52,7 +52,7 @@ class FrameAssembler final : public FiringSink {
   ConversionTables tables_;
   std::vector<uint8_t> ring_of_channel_;
   std::unique_ptr<Frame> cur_;
-  std::vector<int32_t> col_rel_;       // per column: relative azimuth of the firing stored, -1 empty
+  std::vector<int32_t> col_rel_;  // per column: relative azimuth of the firing stored, -1 empty
   std::vector<int64_t> col_stamp_;
   int prev_rel_ = 0;
   bool started_at_split_ = false;

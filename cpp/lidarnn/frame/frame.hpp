@@ -28,7 +28,7 @@ inline constexpr double kMinCompleteFill = 0.25;
 
 /// One return's grid; every vector has rings * columns cells (xyz: 3 per cell), row-major.
 struct ReturnGrid {
-  std::vector<float> xyz_m;            ///< sensor frame, NaN where invalid
+  std::vector<float> xyz_m;  ///< sensor frame, NaN where invalid
   std::vector<uint8_t> valid;
   std::vector<uint8_t> intensity;
   std::vector<uint16_t> raw_distance;  ///< sensor units, 0 where invalid
@@ -41,23 +41,23 @@ struct ReturnGrid {
 
 struct Frame {
   std::string sensor;
-  int64_t index = 0;          ///< 0, 1, ... in stream order
+  int64_t index = 0;  ///< 0, 1, ... in stream order
   int rings = 0, columns = 0;
-  int32_t split_cdeg = 0;     ///< split azimuth, 0.01 deg
+  int32_t split_cdeg = 0;  ///< split azimuth, 0.01 deg
   int32_t column_step_cdeg = 0;
-  int64_t stamp_ns = 0;       ///< time of the first firing stored
-  int64_t end_stamp_ns = 0;   ///< time of the last firing stored
-  std::string stamp_source;   ///< "sensor" (clock in the packet) or "capture" (pcap/receive time)
+  int64_t stamp_ns = 0;      ///< time of the first firing stored
+  int64_t end_stamp_ns = 0;  ///< time of the last firing stored
+  std::string stamp_source;  ///< "sensor" (clock in the packet) or "capture" (pcap/receive time)
   std::vector<uint8_t> channel_of_ring;
   std::shared_ptr<const Calibration> calibration;
   ReturnGrid first;
   std::optional<ReturnGrid> second;  ///< dual return: the other return
   // bookkeeping
-  int64_t firings = 0;        ///< firings stored
-  int64_t collisions = 0;     ///< firings that fell in an occupied column (nearest-centre kept)
-  int64_t duplicates = 0;     ///< identical firings seen twice (dropped)
-  int64_t gap_firings = 0;    ///< firings missing inside the frame (estimated from azimuth jumps)
-  int64_t convert_ns = 0;     ///< time the conversion stage took for this frame
+  int64_t firings = 0;      ///< firings stored
+  int64_t collisions = 0;   ///< firings that fell in an occupied column (nearest-centre kept)
+  int64_t duplicates = 0;   ///< identical firings seen twice (dropped)
+  int64_t gap_firings = 0;  ///< firings missing inside the frame (estimated from azimuth jumps)
+  int64_t convert_ns = 0;   ///< time the conversion stage took for this frame
   /// A whole revolution: it began at the split (its first firing within one column of it, or
   /// the previous frame ended there), ended at it (crossing it, or reaching its last column
   /// when the stream ends) and its firings fill at least kMinCompleteFill of the columns.

@@ -75,8 +75,7 @@ Placement place(double azimuth_deg, double split_deg, int columns) {
 // Columns from the azimuth step between consecutive points of one ring in input order (captures
 // are stored in firing order). Unreliable, returns 0, when fewer than 8 steps exist or
 // fewer than half of them lie within 25 % of the median (shuffled or resampled data).
-int columns_from_steps(const std::vector<Polar>& pts, const std::vector<int>& ring_of,
-                       int rings) {
+int columns_from_steps(const std::vector<Polar>& pts, const std::vector<int>& ring_of, int rings) {
   std::vector<double> last(static_cast<size_t>(rings), kNaN);
   std::vector<double> steps;
   steps.reserve(pts.size());
@@ -143,7 +142,10 @@ int columns_for_collisions(const std::vector<Polar>& pts, const std::vector<int>
   if (!ok(hi)) return hi;
   while (lo < hi) {
     const int mid = lo + (hi - lo) / 2;
-    if (ok(mid)) hi = mid; else lo = mid + 1;
+    if (ok(mid))
+      hi = mid;
+    else
+      lo = mid + 1;
   }
   return lo;
 }
@@ -152,9 +154,8 @@ int columns_for_collisions(const std::vector<Polar>& pts, const std::vector<int>
 // seen through a lens off the rotation axis, or a laser with its own azimuth correction, lands
 // up to a few columns from its firing's. The first of x1, x1.25, x1.5, x2, x3, x4 under 0.2 %
 // (else the one with the fewest collisions) within max_columns.
-int widen_for_collisions(const std::vector<Polar>& pts, const std::vector<int>& ring_of,
-                         int rings, int64_t placed, double split_deg, int columns,
-                         int max_columns) {
+int widen_for_collisions(const std::vector<Polar>& pts, const std::vector<int>& ring_of, int rings,
+                         int64_t placed, double split_deg, int columns, int max_columns) {
   int best = columns;
   int64_t best_coll = std::numeric_limits<int64_t>::max();
   for (double factor : {1.0, 1.25, 1.5, 2.0, 3.0, 4.0}) {
@@ -223,9 +224,9 @@ std::vector<Polar> polar_points(const float* xyz, size_t n, int64_t& invalid) {
 // A scan in laser order: each point's azimuth along the sweep (u, growing) and the number of
 // wraps before it; none when the azimuth does not sweep steadily (shuffled, resampled).
 struct Sweep {
-  double sense = 1.0;             // +1: clockwise azimuth grows along the sweep
-  std::vector<double> u;          // per point, in [0, 360)
-  std::vector<int32_t> wraps;     // per point
+  double sense = 1.0;          // +1: clockwise azimuth grows along the sweep
+  std::vector<double> u;       // per point, in [0, 360)
+  std::vector<int32_t> wraps;  // per point
 };
 
 std::optional<Sweep> laser_sweep(const std::vector<Polar>& pts) {
@@ -353,8 +354,7 @@ std::vector<double> estimate_vertical_deg(const std::vector<double>& elevation_d
   std::vector<double> sorted = elevation_deg;
   std::sort(sorted.begin(), sorted.end());
   const double origin = sorted.front() - 2 * kBinDeg;  // two empty bins each side
-  const size_t bins =
-      static_cast<size_t>((sorted.back() - sorted.front()) / kBinDeg) + 5;
+  const size_t bins = static_cast<size_t>((sorted.back() - sorted.front()) / kBinDeg) + 5;
   std::vector<double> hist(bins, 0.0), smooth(bins, 0.0);
   for (double e : sorted) {
     hist[std::min(bins - 1, static_cast<size_t>((e - origin) / kBinDeg))] += 1.0;
@@ -426,9 +426,9 @@ namespace {
 
 // The arguments checked; the row angles to use (given rows keep the caller's order, angles to
 // project onto must ascend).
-std::vector<double> checked_angles(const float* xyz, size_t n, const std::vector<double>& vertical_deg,
-                                   int rings, int columns, double split_deg,
-                                   const PointPlacement& given) {
+std::vector<double> checked_angles(const float* xyz, size_t n,
+                                   const std::vector<double>& vertical_deg, int rings, int columns,
+                                   double split_deg, const PointPlacement& given) {
   if (rings < 0) throw Error("organize: rings must be >= 0, got " + std::to_string(rings));
   if (columns < 0 || columns > kMaxOrganizeColumns) {
     throw Error("organize: columns must be in [0, " + std::to_string(kMaxOrganizeColumns) +
@@ -447,8 +447,9 @@ std::vector<double> checked_angles(const float* xyz, size_t n, const std::vector
     throw Error("organize: a column per point needs the column count");
   }
   if (given.laser_order && (vertical_deg.empty() || given.ring != nullptr)) {
-    throw Error("organize: rows from the laser order need the rows' vertical angles, and no "
-                "ring per point");
+    throw Error(
+        "organize: rows from the laser order need the rows' vertical angles, and no "
+        "ring per point");
   }
   std::vector<double> angles = vertical_deg;
   const bool rows_given = given.ring != nullptr || given.laser_order;
@@ -490,11 +491,14 @@ int64_t assign_rows(const std::vector<Polar>& pts, const std::vector<int32_t>& o
     } else {
       ring_of[i] = nearest_ring(res.vertical_deg, pts[i].elevation_deg);
     }
-    if (given.column != nullptr && (given.column[pts[i].index] < 0 ||
-                                    given.column[pts[i].index] >= columns)) {
+    if (given.column != nullptr &&
+        (given.column[pts[i].index] < 0 || given.column[pts[i].index] >= columns)) {
       ring_of[i] = -1;
     }
-    if (ring_of[i] < 0) ++res.dropped; else ++placed;
+    if (ring_of[i] < 0)
+      ++res.dropped;
+    else
+      ++placed;
   }
   return placed;
 }
@@ -505,7 +509,8 @@ int estimated_columns(const std::vector<Polar>& pts, const std::vector<int>& rin
                       int64_t placed, double split_deg) {
   const int max_columns = max_columns_for(rings);
   const int at_step = columns_from_steps(pts, ring_of, rings);  // too many: an error after
-  if (at_step == 0) return columns_for_collisions(pts, ring_of, rings, placed, split_deg, max_columns);
+  if (at_step == 0)
+    return columns_for_collisions(pts, ring_of, rings, placed, split_deg, max_columns);
   if (at_step > max_columns) return at_step;
   return widen_for_collisions(pts, ring_of, rings, placed, split_deg, at_step, max_columns);
 }
@@ -542,7 +547,8 @@ void fill_cells(const float* xyz, const std::vector<Polar>& pts, const std::vect
     res.source_index[cell] = pts[i].index;
     off_centre[cell] = p.off_centre_deg;
     if (stamped) {
-      res.stamp_ns[cell] = given.azimuth_start_ns +
+      res.stamp_ns[cell] =
+          given.azimuth_start_ns +
           static_cast<int64_t>(wrap360(pts[i].azimuth_deg - start) / 360.0 * period + 0.5);
     }
   }
@@ -593,7 +599,8 @@ LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<d
   LaserOrder by_point = laser_rows(pts, lasers_of(*sweep, u_start), row_deg);
   LaserOrder out{std::vector<int32_t>(n, -1), std::move(by_point.median_deg),
                  wrap360(sweep->sense * u_start)};
-  for (size_t i = 0; i < pts.size(); ++i) out.row[static_cast<size_t>(pts[i].index)] = by_point.row[i];
+  for (size_t i = 0; i < pts.size(); ++i)
+    out.row[static_cast<size_t>(pts[i].index)] = by_point.row[i];
   return out;
 }
 

@@ -40,16 +40,16 @@ inline constexpr size_t kMaxOrganizeCells = size_t{1} << 23;
 
 struct OrganizeResult {
   int rings = 0, columns = 0;
-  std::vector<float> xyz_m;             ///< rings * columns * 3, row-major, NaN where invalid
-  std::vector<uint8_t> valid;           ///< rings * columns
-  std::vector<int32_t> source_index;    ///< input point of each cell, -1 where empty
-  int64_t collisions = 0;               ///< points that lost their cell to a better-centred one
-  int64_t dropped = 0;                  ///< NaN/inf/zero-range or outside the ring range
-  int64_t invalid = 0;                  ///< of those, NaN/inf/zero-range (no point at all)
-  std::vector<int64_t> stamp_ns;        ///< per cell, with PointPlacement::azimuth_period_ns
-  bool laser_order = false;             ///< PointPlacement::laser_order found the lasers
+  std::vector<float> xyz_m;           ///< rings * columns * 3, row-major, NaN where invalid
+  std::vector<uint8_t> valid;         ///< rings * columns
+  std::vector<int32_t> source_index;  ///< input point of each cell, -1 where empty
+  int64_t collisions = 0;             ///< points that lost their cell to a better-centred one
+  int64_t dropped = 0;                ///< NaN/inf/zero-range or outside the ring range
+  int64_t invalid = 0;                ///< of those, NaN/inf/zero-range (no point at all)
+  std::vector<int64_t> stamp_ns;      ///< per cell, with PointPlacement::azimuth_period_ns
+  bool laser_order = false;           ///< PointPlacement::laser_order found the lasers
   double start_deg = std::numeric_limits<double>::quiet_NaN();  ///< the sweep start used
-  std::vector<double> vertical_deg;     ///< per ring, ascending
+  std::vector<double> vertical_deg;                             ///< per ring, ascending
 };
 
 /// Per-point placement from the data, each null or n entries.
@@ -87,8 +87,8 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
 /// leaving each laser's elevations tightest: the first point's laser may start late); each laser
 /// goes to the row of `row_deg` nearest its median elevation (row_deg empty: its own index).
 struct LaserOrder {
-  std::vector<int32_t> row;            ///< per point; empty when the points are not in laser order
-  std::vector<double> median_deg;      ///< per laser: its points' median elevation (NaN: none)
+  std::vector<int32_t> row;        ///< per point; empty when the points are not in laser order
+  std::vector<double> median_deg;  ///< per laser: its points' median elevation (NaN: none)
   double start_deg = std::numeric_limits<double>::quiet_NaN();  ///< where the sweeps start
 };
 

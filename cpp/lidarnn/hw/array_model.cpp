@@ -70,8 +70,14 @@ struct Fifo {
   explicit Fifo(int depth) : v(static_cast<size_t>(depth)) {}
   bool full() const { return count == v.size(); }
   uint64_t head() const { return v[rd]; }
-  void push(uint64_t x) { v[(rd + count) % v.size()] = x; ++count; }
-  void pop() { rd = (rd + 1) % v.size(); --count; }
+  void push(uint64_t x) {
+    v[(rd + count) % v.size()] = x;
+    ++count;
+  }
+  void pop() {
+    rd = (rd + 1) % v.size();
+    --count;
+  }
 };
 
 struct Derived {
@@ -118,8 +124,10 @@ int ArrayParams::base_bits() const {
 }
 
 void ArrayParams::check() const {
-  if (rows < 1 || rows > 64) throw Error("hw array: rows must be 1..64, got " + std::to_string(rows));
-  if (bases < 1 || bases > 8) throw Error("hw array: bases must be 1..8, got " + std::to_string(bases));
+  if (rows < 1 || rows > 64)
+    throw Error("hw array: rows must be 1..64, got " + std::to_string(rows));
+  if (bases < 1 || bases > 8)
+    throw Error("hw array: bases must be 1..8, got " + std::to_string(bases));
   if (lanes < 1 || lanes > 16 || lanes % bases != 0)  // the RTL's tree has 4 levels
     throw Error("hw array: lanes (" + std::to_string(lanes) + ") must be a multiple of bases (" +
                 std::to_string(bases) + ") and at most 16");
@@ -140,7 +148,8 @@ void check_inputs(const ArrayParams& p, const std::vector<BaseStore>& bases, con
   for (size_t b = 0; b < bases.size(); ++b) {
     const BaseStore& s = bases[b];
     if (s.xyz_mm.size() >= lim || s.cell.size() != s.xyz_mm.size())
-      throw Error("hw array: base " + std::to_string(b) + " has " + std::to_string(s.xyz_mm.size()) +
+      throw Error("hw array: base " + std::to_string(b) + " has " +
+                  std::to_string(s.xyz_mm.size()) +
                   " points (limit 2^addr_bits - 1) or cells disagree");
     if (b == 0) positions = s.first_at.size();
     if (s.first_at.size() != positions || positions > lim)
@@ -148,12 +157,15 @@ void check_inputs(const ArrayParams& p, const std::vector<BaseStore>& bases, con
     for (uint32_t v : s.cell)
       if (v >= lim) throw Error("hw array: cell index beyond 2^addr_bits");
     for (uint32_t v : s.first_at)
-      if (!s.xyz_mm.empty() && v >= s.xyz_mm.size()) throw Error("hw array: first_at beyond the base");
+      if (!s.xyz_mm.empty() && v >= s.xyz_mm.size())
+        throw Error("hw array: first_at beyond the base");
   }
   const int R = p.rounds_per_cycle();
   if (c.lookahead < R - 1 || c.lookahead >= static_cast<int>(lim) - 1)
-    throw Error("hw array: lookahead must be " + std::to_string(R - 1) + " .. 2^addr_bits - 2 (a hit's "
-                "own cycle is always kept whole), got " + std::to_string(c.lookahead));
+    throw Error("hw array: lookahead must be " + std::to_string(R - 1) +
+                " .. 2^addr_bits - 2 (a hit's "
+                "own cycle is always kept whole), got " +
+                std::to_string(c.lookahead));
   if (c.nnt_mm2 >= (uint64_t{1} << kDistBits)) throw Error("hw array: nnt_mm2 beyond 36 bits");
   if (c.ready_period < 0) throw Error("hw array: ready_period must be >= 0");
   for (const ArrayQuery& x : q)
@@ -234,7 +246,8 @@ ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& base
     // ---- combinational decisions from the registers of this cycle ----
     const bool q_ready = !qf.full();
     const bool q_push = src.valid() && q_ready;
-    const bool r_ready = !(c.ready_period > 0 && cyc % c.ready_period == static_cast<uint64_t>(c.ready_period - 1));
+    const bool r_ready =
+        !(c.ready_period > 0 && cyc % c.ready_period == static_cast<uint64_t>(c.ready_period - 1));
     const bool r_pop = rf.count > 0 && r_ready;
     int idle = -1, done = -1;
     for (int i = 0; i < p.rows; ++i) {
@@ -352,7 +365,8 @@ ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& base
       const uint32_t pos = pushed[d1_q].pos;
       for (int b = 0; b < NB; ++b)
         d1_start[b] = static_cast<size_t>(b) < bases.size() && !bases[b].first_at.empty()
-                          ? bases[b].first_at[pos] : 0;
+                          ? bases[b].first_at[pos]
+                          : 0;
       qf.pop();
     }
     if (q_push) {
@@ -420,7 +434,8 @@ void write_array_vectors(const std::string& dir, const ArrayParams& p,
       f << "@" << std::hex << b * lim << std::dec << "\n";
       for (size_t j = 0; j < bases[b].xyz_mm.size(); ++j) {
         const fixed::Xyz32& v = bases[b].xyz_mm[j];
-        std::snprintf(buf, sizeof buf, "%04x%08x%08x%08x\n", bases[b].cell[j], u32(v.z), u32(v.y), u32(v.x));
+        std::snprintf(buf, sizeof buf, "%04x%08x%08x%08x\n", bases[b].cell[j], u32(v.z), u32(v.y),
+                      u32(v.x));
         f << buf;
       }
     }

@@ -29,12 +29,12 @@ namespace lidarnn::hw {
 
 /// Elaboration parameters of nn_array (checked the same way in the RTL).
 struct ArrayParams {
-  int rows = 20;         ///< i: queries in flight
-  int lanes = 10;        ///< k: candidates per row per cycle
-  int bases = 5;         ///< base frames; lanes % bases == 0
-  int qfifo_depth = 8;   ///< query FIFO entries (power of two)
-  int rfifo_depth = 8;   ///< result FIFO entries (power of two)
-  int addr_bits = 16;    ///< points per base, storage positions and query ids < 2^addr_bits
+  int rows = 20;        ///< i: queries in flight
+  int lanes = 10;       ///< k: candidates per row per cycle
+  int bases = 5;        ///< base frames; lanes % bases == 0
+  int qfifo_depth = 8;  ///< query FIFO entries (power of two)
+  int rfifo_depth = 8;  ///< result FIFO entries (power of two)
+  int addr_bits = 16;   ///< points per base, storage positions and query ids < 2^addr_bits
 
   int rounds_per_cycle() const { return lanes / bases; }
   int base_bits() const;  ///< bits of a base index (at least 1)
@@ -54,15 +54,15 @@ struct BaseStore {
 
 /// Run-time configuration (static during a frame).
 struct ArrayConfig {
-  bool nnt_enable = true;   ///< false: no early stop (the paper's worst case, brute force)
-  uint64_t nnt_mm2 = 0;     ///< hit: sq_dist_mm2 <= nnt_mm2
-  int lookahead = 50;       ///< rounds after the hit round (paper: "the following 50")
-  int ready_period = 0;     ///< test bench: result ready low every ready_period-th cycle (0: never)
+  bool nnt_enable = true;  ///< false: no early stop (the paper's worst case, brute force)
+  uint64_t nnt_mm2 = 0;    ///< hit: sq_dist_mm2 <= nnt_mm2
+  int lookahead = 50;      ///< rounds after the hit round (paper: "the following 50")
+  int ready_period = 0;    ///< test bench: result ready low every ready_period-th cycle (0: never)
 };
 
 struct ArrayQuery {
-  uint32_t qid = 0;   ///< returned with the result (the cell index for frame queries)
-  uint32_t pos = 0;   ///< storage position the walk starts at in every base
+  uint32_t qid = 0;  ///< returned with the result (the cell index for frame queries)
+  uint32_t pos = 0;  ///< storage position the walk starts at in every base
   fixed::Xyz32 p_mm{0, 0, 0};
 };
 
@@ -72,7 +72,7 @@ struct ArrayResult {
   uint64_t sq_dist_mm2 = 0;
   uint32_t base = 0, cell = 0;
   uint32_t computations = 0;
-  uint64_t cycle = 0;   ///< cycle of the output handshake (0 = first cycle after reset)
+  uint64_t cycle = 0;  ///< cycle of the output handshake (0 = first cycle after reset)
   friend bool operator==(const ArrayResult& a, const ArrayResult& b) {
     return a.qid == b.qid && a.found == b.found && a.sq_dist_mm2 == b.sq_dist_mm2 &&
            a.base == b.base && a.cell == b.cell && a.computations == b.computations &&

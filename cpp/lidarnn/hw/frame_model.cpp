@@ -23,7 +23,8 @@ std::ofstream open_out(const std::string& dir, const char* name) {
 std::string hx(int64_t v, int digits) {
   const uint64_t mask = digits >= 16 ? ~uint64_t{0} : (uint64_t{1} << (4 * digits)) - 1;
   char buf[32];
-  std::snprintf(buf, sizeof buf, "%0*llx", digits, static_cast<unsigned long long>(static_cast<uint64_t>(v) & mask));
+  std::snprintf(buf, sizeof buf, "%0*llx", digits,
+                static_cast<unsigned long long>(static_cast<uint64_t>(v) & mask));
   return buf;
 }
 
@@ -150,7 +151,8 @@ void write_convert_tables(const std::string& dir, const ConversionTables& t) {
     std::ofstream f = open_out(dir, "chan.hex");
     for (int c = 0; c < t.channels; ++c) {
       const int64_t h = t.h_cdeg[c];
-      f << hx(h - fixed::kAzimuthSteps, 5) << hx(h, 4) << hx(t.ch_q[c].sw, 7) << hx(t.ch_q[c].cw, 7) << "\n";
+      f << hx(h - fixed::kAzimuthSteps, 5) << hx(h, 4) << hx(t.ch_q[c].sw, 7) << hx(t.ch_q[c].cw, 7)
+        << "\n";
     }
   }
   {
@@ -214,7 +216,8 @@ void write_top_vectors(const std::string& dir, const ArrayParams& p,
   std::ofstream f = open_out(dir, "slots.hex");
   for (const ConvertIn& s : slots) f << slot_word(s) << "\n";
   std::ofstream n = open_out(dir, "count.hex");
-  n << hx(static_cast<int64_t>(slots.size()), 8) << "\n" << hx(static_cast<int64_t>(expect.results.size()), 8) << "\n";
+  n << hx(static_cast<int64_t>(slots.size()), 8) << "\n"
+    << hx(static_cast<int64_t>(expect.results.size()), 8) << "\n";
 }
 
 }  // namespace lidarnn::hw

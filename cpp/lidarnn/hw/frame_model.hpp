@@ -21,9 +21,9 @@ inline constexpr int kTransformLatency = 4;  ///< cycles, pose_transform.v
 /// A frame's raw grid (row-major rings x columns), as the decoder stores it.
 struct FrameRaw {
   int rings = 0, columns = 0;
-  const uint16_t* raw = nullptr;       ///< raw distance, sensor units
-  const uint16_t* az_cdeg = nullptr;   ///< encoder azimuth of the slot, 0..35999
-  const uint8_t* valid = nullptr;      ///< cell holds a return
+  const uint16_t* raw = nullptr;      ///< raw distance, sensor units
+  const uint16_t* az_cdeg = nullptr;  ///< encoder azimuth of the slot, 0..35999
+  const uint8_t* valid = nullptr;     ///< cell holds a return
   const uint8_t* channel_of_ring = nullptr;
 };
 
@@ -35,9 +35,9 @@ fixed::PoseQ quantize_pose(const double* T_4x4);
 struct ConvertIn {
   uint16_t raw = 0, az_cdeg = 0;
   uint8_t chan = 0;
-  bool point = false;   ///< the slot holds a return (invalid slots flow through and are dropped)
-  uint32_t qid = 0;     ///< row-major cell index
-  uint32_t pos = 0;     ///< storage position (column * rings + ring)
+  bool point = false;  ///< the slot holds a return (invalid slots flow through and are dropped)
+  uint32_t qid = 0;    ///< row-major cell index
+  uint32_t pos = 0;    ///< storage position (column * rings + ring)
 };
 
 /// The frame's slots in storage order (the sensor's output order).

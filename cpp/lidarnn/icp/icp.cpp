@@ -18,9 +18,12 @@ double ms_since(Clock::time_point t0) {
 /// IRLS weight of a residual r for the kernel (w(0) = 1).
 double weight(Kernel k, double sigma, double r) {
   switch (k) {
-    case Kernel::kNone: return 1.0;
-    case Kernel::kHuber: return std::abs(r) <= sigma ? 1.0 : sigma / std::abs(r);
-    case Kernel::kCauchy: return 1.0 / (1.0 + (r * r) / (sigma * sigma));
+    case Kernel::kNone:
+      return 1.0;
+    case Kernel::kHuber:
+      return std::abs(r) <= sigma ? 1.0 : sigma / std::abs(r);
+    case Kernel::kCauchy:
+      return 1.0 / (1.0 + (r * r) / (sigma * sigma));
     case Kernel::kGemanMcClure: {
       const double s2 = sigma * sigma, d = s2 + r * r;
       return (s2 * s2) / (d * d);
@@ -58,8 +61,8 @@ std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const 
   std::vector<double> out(3 * cells);
   const Eigen::Matrix3d R = T_world_base.rotation();
   for (size_t c = 0; c < cells; ++c) {
-    const Eigen::Vector3d n = R * Eigen::Vector3d(n_sensor[3 * c], n_sensor[3 * c + 1],
-                                                  n_sensor[3 * c + 2]);
+    const Eigen::Vector3d n =
+        R * Eigen::Vector3d(n_sensor[3 * c], n_sensor[3 * c + 1], n_sensor[3 * c + 2]);
     out[3 * c] = n.x();
     out[3 * c + 1] = n.y();
     out[3 * c + 2] = n.z();
@@ -77,11 +80,9 @@ IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
   for (size_t b = 0; b < bases.size(); ++b)
     targets.push_back({bases.base(b).xyz_m.data(), bases.base(b).T_world_base,
                        normals ? (*normals)[b].data() : nullptr});
-  return register_points(
-      [&engine](const double* q, size_t m, const nn::QueryOptions& o, nn::QueryResult& r) {
-        engine.query(q, m, o, r);
-      },
-      targets, p_sensor, n, T_init, opt);
+  return register_points([&engine](const double* q, size_t m, const nn::QueryOptions& o,
+                                   nn::QueryResult& r) { engine.query(q, m, o, r); },
+                         targets, p_sensor, n, T_init, opt);
 }
 
 IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>& targets,
@@ -218,7 +219,8 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     // max_iterations). The two poses are within the convergence thresholds of each other, as
     // close as ICP gets on these correspondences: converged.
     const Eigen::Isometry3d back = T_prev.inverse() * T_next;
-    const bool cycle = it > 0 && Eigen::AngleAxisd(back.rotation()).angle() < opt.converged_rotation_rad &&
+    const bool cycle = it > 0 &&
+                       Eigen::AngleAxisd(back.rotation()).angle() < opt.converged_rotation_rad &&
                        back.translation().norm() < opt.converged_translation_m;
     T_prev = T;
     T = T_next;

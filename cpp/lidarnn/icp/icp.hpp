@@ -22,19 +22,19 @@ enum class Kernel { kNone, kHuber, kCauchy, kGemanMcClure };
 struct IcpOptions {
   Metric metric = Metric::kPointToPlane;
   Kernel kernel = Kernel::kGemanMcClure;
-  double kernel_scale_m = 0.2;          ///< sigma of the robust kernel
-  double max_correspondence_m = 1.0;    ///< pairs farther apart are not used (NN cut-off)
+  double kernel_scale_m = 0.2;        ///< sigma of the robust kernel
+  double max_correspondence_m = 1.0;  ///< pairs farther apart are not used (NN cut-off)
   int max_iterations = 30;
   /// Converged when an increment is smaller than both, or when two increments in a row cancel
   /// to within both (a two-step cycle: a neighbour flipping between two base points).
   double converged_rotation_rad = 1e-4;
   double converged_translation_m = 1e-4;
-  int min_correspondences = 20;         ///< fewer: the result is flagged, the pose not moved
+  int min_correspondences = 20;  ///< fewer: the result is flagged, the pose not moved
   /// An increment beyond these (rotation, translation) is treated as divergence.
   double max_step_rotation_rad = 0.5, max_step_translation_m = 5.0;
-  int threads = 1;                      ///< NN search threads
-  double nnt_m = 0.2;                   ///< paper engine: early-stop threshold (NNT)
-  int lookahead = 50;                   ///< paper engine: candidates checked after an NNT hit
+  int threads = 1;     ///< NN search threads
+  double nnt_m = 0.2;  ///< paper engine: early-stop threshold (NNT)
+  int lookahead = 50;  ///< paper engine: candidates checked after an NNT hit
 };
 
 /// Unit normals of every base cell in the world frame (3 per cell, NaN where unknown), per base
@@ -51,7 +51,7 @@ struct IcpResult {
   double rmse_m = 0;                        ///< of the last iteration's correspondences
   int64_t computations = 0;                 ///< distance computations over all iterations
   double transform_ms = 0, search_ms = 0, solve_ms = 0;
-  std::vector<double> nn_dist_m;            ///< last iteration's correspondence distances
+  std::vector<double> nn_dist_m;  ///< last iteration's correspondence distances
 };
 
 /// What a correspondence points at: base b's cell i is T_world_base * xyz_m[3 i .. 3 i + 2],

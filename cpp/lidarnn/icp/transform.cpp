@@ -89,9 +89,11 @@ Twist twist_of(const Eigen::Isometry3d& delta) {
   Eigen::Matrix3d K;
   K << 0, -w.k.z(), w.k.y(), w.k.z(), 0, -w.k.x(), -w.k.y(), w.k.x(), 0;
   const double th = w.theta;
-  const Eigen::Matrix3d V = th < 1e-12 ? Eigen::Matrix3d::Identity()
-                                       : Eigen::Matrix3d(Eigen::Matrix3d::Identity() + 2 * std::sin(0.5 * th) * std::sin(0.5 * th) / th * K +
-                                                         (th - std::sin(th)) / th * K * K);
+  const Eigen::Matrix3d V =
+      th < 1e-12 ? Eigen::Matrix3d::Identity()
+                 : Eigen::Matrix3d(Eigen::Matrix3d::Identity() +
+                                   2 * std::sin(0.5 * th) * std::sin(0.5 * th) / th * K +
+                                   (th - std::sin(th)) / th * K * K);
   w.v = V.partialPivLu().solve(delta.translation());
   w.kv = w.k.cross(w.v);
   w.kkv = w.k.cross(w.kv);
@@ -103,7 +105,8 @@ const char* rigid_violation(const Eigen::Matrix4d& M) {
   if (!M.allFinite() || M.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
     return "must be a finite 4 x 4 rigid transform with last row 0 0 0 1";
   const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 || R.determinant() < 0)
+  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
+      R.determinant() < 0)
     return "rotation is not orthonormal (R^T R != I or det R < 0)";
   return nullptr;
 }
@@ -111,7 +114,8 @@ const char* rigid_violation(const Eigen::Matrix4d& M) {
 Eigen::Isometry3d se3_interpolate(const Eigen::Isometry3d& delta, double s) {
   const Twist w = twist_of(delta);
   const double phi = s * w.theta;
-  const double inv_th = w.theta > 1e-12 ? 1 / w.theta : 0;  // (the terms it scales vanish with theta)
+  const double inv_th =
+      w.theta > 1e-12 ? 1 / w.theta : 0;  // (the terms it scales vanish with theta)
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   T.linear() = Eigen::AngleAxisd(phi, w.k).toRotationMatrix();
   const double omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
@@ -137,7 +141,8 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
   // it vectorises), then libm for the few beyond the series' range; non-finite points or stamps
   // are left as they are.
   constexpr size_t kChunk = 256;
-  double px[kChunk], py[kChunk], pz[kChunk], ox[kChunk], oy[kChunk], oz[kChunk], arc_a[kChunk], arc_b[kChunk];
+  double px[kChunk], py[kChunk], pz[kChunk], ox[kChunk], oy[kChunk], oz[kChunk], arc_a[kChunk],
+      arc_b[kChunk];
   for (size_t i0 = 0; i0 < n; i0 += kChunk) {
     const size_t m = std::min(kChunk, n - i0);
     for (size_t j = 0; j < m; ++j) {
@@ -149,10 +154,20 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
       const double x = px[j], y = py[j], z = pz[j], si = s[i0 + j];
       const double phi = theta * si, x2 = phi * phi;
       // (products by constant reciprocals: a division per term did not vectorise well)
-      constexpr double r6 = 1.0 / 6, r20 = 1.0 / 20, r42 = 1.0 / 42, r72 = 1.0 / 72, r110 = 1.0 / 110, r156 = 1.0 / 156;
-      constexpr double r12 = 1.0 / 12, r30 = 1.0 / 30, r56 = 1.0 / 56, r90 = 1.0 / 90, r132 = 1.0 / 132, r182 = 1.0 / 182;
-      const double sn = phi * (1 - x2 * r6 * (1 - x2 * r20 * (1 - x2 * r42 * (1 - x2 * r72 * (1 - x2 * r110 * (1 - x2 * r156))))));
-      const double omc = x2 * 0.5 * (1 - x2 * r12 * (1 - x2 * r30 * (1 - x2 * r56 * (1 - x2 * r90 * (1 - x2 * r132 * (1 - x2 * r182))))));
+      constexpr double r6 = 1.0 / 6, r20 = 1.0 / 20, r42 = 1.0 / 42, r72 = 1.0 / 72,
+                       r110 = 1.0 / 110, r156 = 1.0 / 156;
+      constexpr double r12 = 1.0 / 12, r30 = 1.0 / 30, r56 = 1.0 / 56, r90 = 1.0 / 90,
+                       r132 = 1.0 / 132, r182 = 1.0 / 182;
+      const double sn =
+          phi *
+          (1 - x2 * r6 *
+                   (1 - x2 * r20 *
+                            (1 - x2 * r42 * (1 - x2 * r72 * (1 - x2 * r110 * (1 - x2 * r156))))));
+      const double omc =
+          x2 * 0.5 *
+          (1 - x2 * r12 *
+                   (1 - x2 * r30 *
+                            (1 - x2 * r56 * (1 - x2 * r90 * (1 - x2 * r132 * (1 - x2 * r182))))));
       const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
       const double ux = ky * z - kz * y, uy = kz * x - kx * z, uz = kx * y - ky * x;
       const bool ok = std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z);
@@ -180,7 +195,8 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
   for (size_t i = 0; i < n; ++i) {
     const double x = p[3 * i], y = p[3 * i + 1], z = p[3 * i + 2], si = s[i];
     const double phi = theta * si;
-    if (!(std::abs(phi) > 0.25) || !std::isfinite(phi) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z))
+    if (!(std::abs(phi) > 0.25) || !std::isfinite(phi) || !std::isfinite(x) || !std::isfinite(y) ||
+        !std::isfinite(z))
       continue;
     const double sn = std::sin(phi), omc = 2 * std::sin(0.5 * phi) * std::sin(0.5 * phi);
     const double c = 1 - omc, kv = kx * x + ky * y + kz * z;

@@ -49,7 +49,6 @@ Eigen::Isometry3d se3_interpolate(const Eigen::Isometry3d& delta, double s);
 /// p0 = se3_interpolate(delta, s) p (the constant twist's rotation and its arc, not the chord:
 /// a linear translation was off by up to 8 cm at a sweep's end at 20 m/s and 60 deg/s).
 /// s_i per point, any sign (NaN point or non-finite s: left as it is).
-void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, size_t n,
-            double* out);
+void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, size_t n, double* out);
 
 }  // namespace lidarnn::icp

@@ -15,11 +15,10 @@ std::shared_ptr<const Base> BaseSet::find(uint64_t key) const {
   return nullptr;
 }
 
-void BaseSet::throw_not_flat() {
-  throw Error("BaseSet: built without flat arrays (flat = false)");
-}
+void BaseSet::throw_not_flat() { throw Error("BaseSet: built without flat arrays (flat = false)"); }
 
-BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse, bool flat) : flat_(flat) {
+BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse, bool flat)
+    : flat_(flat) {
   for (size_t bi = 0; bi < frames.size(); ++bi) {
     const BaseFrameView& f = frames[bi];
     if (f.rings <= 0 || f.columns <= 0 || !f.xyz_m)

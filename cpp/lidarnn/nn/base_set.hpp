@@ -25,8 +25,8 @@ namespace lidarnn::nn {
 /// One organized base frame as the caller holds it (no copy is kept of these pointers).
 struct BaseFrameView {
   int rings = 0, columns = 0;
-  const float* xyz_m = nullptr;     ///< rings * columns * 3, sensor frame; NaN where invalid
-  const uint8_t* valid = nullptr;   ///< rings * columns; null = valid wherever xyz is finite
+  const float* xyz_m = nullptr;    ///< rings * columns * 3, sensor frame; NaN where invalid
+  const uint8_t* valid = nullptr;  ///< rings * columns; null = valid wherever xyz is finite
   Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
   /// Names these points at this pose across rebuilds (0: none). An engine rebuilt over a base
   /// set that shares keyed frames with an earlier engine reuses their prepared data (world
@@ -39,12 +39,12 @@ struct BaseFrameView {
 struct Base {
   int rings = 0, columns = 0;
   Eigen::Isometry3d T_world_base, T_base_world;
-  Buffer<float> xyz_m;         ///< sensor frame, all cells (NaN where invalid)
-  Buffer<uint8_t> valid;       ///< all cells
+  Buffer<float> xyz_m;    ///< sensor frame, all cells (NaN where invalid)
+  Buffer<uint8_t> valid;  ///< all cells
   // valid points only, in cell order (row-major), world frame, structure of arrays
   Buffer<double> wx, wy, wz;
-  Buffer<int32_t> cell;        ///< cell index of each valid point
-  uint64_t key = 0;                 ///< BaseFrameView::key
+  Buffer<int32_t> cell;  ///< cell index of each valid point
+  uint64_t key = 0;      ///< BaseFrameView::key
 };
 
 class BaseSet {
@@ -136,7 +136,11 @@ struct KBest {
   double d[64];
   int32_t b[64], i[64];
 
-  void init(int k_, double limit) { k = k_; limit_m2 = limit; n = 0; }
+  void init(int k_, double limit) {
+    k = k_;
+    limit_m2 = limit;
+    n = 0;
+  }
   /// the current pruning radius^2: k-th best, or the cut-off while fewer than k are known
   double worst() const { return n < k ? limit_m2 : d[n - 1]; }
   static bool before(double d1, int32_t b1, int32_t i1, double d2, int32_t b2, int32_t i2) {

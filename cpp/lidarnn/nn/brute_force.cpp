@@ -27,15 +27,15 @@ void check_options(const QueryOptions& opt) {
 // |f_i - (p_i - c_i)| <= (u32 + 2 u64) S_p + 2^-149 with S_p >= |p_i - c_i| for every point, and
 // the same for g with S_q = max_i |q_i - c_i|; so the float difference vector is within
 // sqrt(3) e of q - p, e = (u32 + 2 u64)(S_p + S_q) + 2^-148, and its exact length
-// D_f <= D + sqrt(3) e, D = |q - p|. The float32 squared distance (3 differences, 3 squares, 2 sums,
-// each rounded: relative error u32, plus 2^-149 absolute per operation near underflow) is
-// d32 <= D_f^2 (1 + 6 u32) + 1e-44. A point can enter the KBest only if its float64 distance
-// d64 <= w; d64 >= D^2 (1 - u64)^5, so D <= sqrt(w) (1 + 3 u64). Hence every such point has
-// d32 <= T(w) = (sqrt(w) (1 + 1e-12) + 2 e)^2 (1 + 1e-6) + 1e-30, even after T is rounded to
-// float (another u32): the float pass flags every point the float64 pass would offer, and
-// each flagged point is then offered with its float64 distance, exactly as before. The float
-// pass runs only while S_p <= kMaxFloatSpreadM (beyond, e and so T grow: the float64 pass runs
-// alone). Built without fast-math and with -ffp-contract=off (no fused operations).
+// D_f <= D + sqrt(3) e, D = |q - p|. The float32 squared distance (3 differences, 3 squares, 2
+// sums, each rounded: relative error u32, plus 2^-149 absolute per operation near underflow) is d32
+// <= D_f^2 (1 + 6 u32) + 1e-44. A point can enter the KBest only if its float64 distance d64 <= w;
+// d64 >= D^2 (1 - u64)^5, so D <= sqrt(w) (1 + 3 u64). Hence every such point has d32 <= T(w) =
+// (sqrt(w) (1 + 1e-12) + 2 e)^2 (1 + 1e-6) + 1e-30, even after T is rounded to float (another u32):
+// the float pass flags every point the float64 pass would offer, and each flagged point is then
+// offered with its float64 distance, exactly as before. The float pass runs only while S_p <=
+// kMaxFloatSpreadM (beyond, e and so T grow: the float64 pass runs alone). Built without fast-math
+// and with -ffp-contract=off (no fused operations).
 //
 // The search, and why it is exact. Two phases per chunk of queries. A: for each block of
 // kBlock base points, each query's least float32 distance to it (a branch-free vector min; the
@@ -50,9 +50,10 @@ void check_options(const QueryOptions& opt) {
 // not near any query, so a single pass that offers as it goes improved w in many blocks and
 // rescanned each of them; phase B scans about one block a query.
 namespace {
-constexpr size_t kBlock = 256;  // base points per block: B scans one block a query, A's min per block
-constexpr size_t kTile = 4;     // queries sharing one pass over a block (unrolled below)
-constexpr size_t kChunk = 64;   // queries taking each block in turn while it is in L1
+constexpr size_t kBlock =
+    256;                     // base points per block: B scans one block a query, A's min per block
+constexpr size_t kTile = 4;  // queries sharing one pass over a block (unrolled below)
+constexpr size_t kChunk = 64;  // queries taking each block in turn while it is in L1
 constexpr double kU32 = 5.9604644775390625e-8;   // 2^-24
 constexpr double kU64 = 1.1102230246251565e-16;  // 2^-53
 constexpr double kMaxFloatSpreadM = 1e7;
@@ -61,9 +62,16 @@ constexpr double kMaxFloatSpreadM = 1e7;
 // operations in the order of sq_dist_m2, so a lane's distance equals the scalar one bit for bit
 typedef float VecF __attribute__((vector_size(64)));
 typedef double VecD __attribute__((vector_size(64)));
-template <typename T> struct VecOf;
-template <> struct VecOf<float> { using type = VecF; };
-template <> struct VecOf<double> { using type = VecD; };
+template <typename T>
+struct VecOf;
+template <>
+struct VecOf<float> {
+  using type = VecF;
+};
+template <>
+struct VecOf<double> {
+  using type = VecD;
+};
 
 template <typename T>
 inline T sq_dist(T qx, T qy, T qz, T bx, T by, T bz) {
@@ -77,8 +85,9 @@ float float_threshold(double w, double e) {
   if (!(w >= 0)) return -1.0f;
   const double r = std::sqrt(w) * (1 + 1e-12) + 2 * e;
   const double t = r * r * (1 + 1e-6) + 1e-30;
-  return t < static_cast<double>(std::numeric_limits<float>::max()) ? static_cast<float>(t)
-                                                                     : std::numeric_limits<float>::infinity();
+  return t < static_cast<double>(std::numeric_limits<float>::max())
+             ? static_cast<float>(t)
+             : std::numeric_limits<float>::infinity();
 }
 
 // Phase A's kernel: the least distance of each of 4 queries (g: x, y, z of each) to the block
@@ -146,9 +155,9 @@ BruteForce::BruteForce(const BaseSet& bases) : set_(bases) {
 namespace {
 // One chunk of at most kChunk queries; T: float (the float pass) or double. Writes best[].
 template <typename T>
-void search_chunk(const T* const* c, size_t m, const BaseSet& set, const double* centre, double float_err,
-                  const double* q, size_t nc, const QueryOptions& opt, KBest* best, std::vector<T>& bm,
-                  bool* finite) {
+void search_chunk(const T* const* c, size_t m, const BaseSet& set, const double* centre,
+                  double float_err, const double* q, size_t nc, const QueryOptions& opt,
+                  KBest* best, std::vector<T>& bm, bool* finite) {
   constexpr bool kFloat = std::is_same_v<T, float>;
   const double* bx = set.wx().data();
   const double* by = set.wy().data();
@@ -169,7 +178,8 @@ void search_chunk(const T* const* c, size_t m, const BaseSet& set, const double*
     if (!finite[t]) continue;
     const double d[3] = {p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]};
     if (kFloat) {
-      const double s_q = std::max({std::abs(d[0]), std::abs(d[1]), std::abs(d[2])}) * (1 + 4 * kU64);
+      const double s_q =
+          std::max({std::abs(d[0]), std::abs(d[1]), std::abs(d[2])}) * (1 + 4 * kU64);
       err[t] = (kU32 + 2 * kU64) * (float_err + s_q) * (1 + 1e-9) + 1e-44;
     }
     // beyond the float range: inf, and T(w) is inf too (the query is answered, slowly)
@@ -178,7 +188,8 @@ void search_chunk(const T* const* c, size_t m, const BaseSet& set, const double*
   // phase A: bm[block * kChunk + t], each query's least distance to each block
   bm.resize(blocks * kChunk);
   for (size_t b = 0; b < blocks; ++b)
-    for (size_t t0 = 0; t0 < np; t0 += kTile) block_mins(c[0], c[1], c[2], b * kBlock, g + 3 * t0, &bm[b * kChunk + t0]);
+    for (size_t t0 = 0; t0 < np; t0 += kTile)
+      block_mins(c[0], c[1], c[2], b * kBlock, g + 3 * t0, &bm[b * kChunk + t0]);
   // phase B: per query, blocks by increasing least distance while that is within T(w)
   for (size_t t = 0; t < nc; ++t) {
     if (!finite[t]) continue;
@@ -196,12 +207,15 @@ void search_chunk(const T* const* c, size_t m, const BaseSet& set, const double*
       bm[pick * kChunk + t] = std::numeric_limits<T>::quiet_NaN();
       const size_t j1 = std::min(m, (pick + 1) * kBlock);
       for (size_t j = pick * kBlock; j < j1; ++j) {
-        if (kFloat && !(sq_dist(g[3 * t], g[3 * t + 1], g[3 * t + 2], c[0][j], c[1][j], c[2][j]) <= th)) continue;
+        if (kFloat &&
+            !(sq_dist(g[3 * t], g[3 * t + 1], g[3 * t + 2], c[0][j], c[1][j], c[2][j]) <= th))
+          continue;
         const double dd = sq_dist_m2(q[3 * t], q[3 * t + 1], q[3 * t + 2], bx[j], by[j], bz[j]);
         if (dd <= w) {  // <= keeps equal distances for the (base, index) tie rule
           kb.offer(dd, base_of[j], cell_of[j]);
           const double nw = kb.worst();
-          if (nw != w) th = kFloat ? static_cast<T>(float_threshold(nw, err[t])) : static_cast<T>(nw);
+          if (nw != w)
+            th = kFloat ? static_cast<T>(float_threshold(nw, err[t])) : static_cast<T>(nw);
           w = nw;
         }
       }
@@ -225,9 +239,11 @@ void BruteForce::query(const double* q, size_t n, const QueryOptions& opt, Query
     for (size_t c0 = begin; c0 < end; c0 += kChunk) {
       const size_t nc = std::min(kChunk, end - c0);
       if (!f_[0].empty())
-        search_chunk<float>(cf, m, set_, centre_m_, float_err_m_, q + 3 * c0, nc, opt, best.data(), bm_f, finite);
+        search_chunk<float>(cf, m, set_, centre_m_, float_err_m_, q + 3 * c0, nc, opt, best.data(),
+                            bm_f, finite);
       else
-        search_chunk<double>(cd, m, set_, centre_m_, 0.0, q + 3 * c0, nc, opt, best.data(), bm_d, finite);
+        search_chunk<double>(cd, m, set_, centre_m_, 0.0, q + 3 * c0, nc, opt, best.data(), bm_d,
+                             finite);
       for (size_t t = 0; t < nc; ++t) {
         best[t].store(out, c0 + t);
         out.computations[c0 + t] = finite[t] ? static_cast<int64_t>(m) : 0;
@@ -252,7 +268,8 @@ double brute_force_peak_pairs_per_s() {
     T sink = 0;
     const auto t0 = std::chrono::steady_clock::now();
     for (int it = 0; it < kPasses; ++it) {
-      for (int t = 0; t < 4; ++t) g[3 * t] = static_cast<T>(t + 1e-6 * (it & 255));  // every query moves
+      for (int t = 0; t < 4; ++t)
+        g[3 * t] = static_cast<T>(t + 1e-6 * (it & 255));  // every query moves
       block_mins(x.data(), y.data(), z.data(), 0, g, out);
       sink += out[0] + out[1] + out[2] + out[3];
     }

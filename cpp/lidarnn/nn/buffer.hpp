@@ -44,9 +44,13 @@ struct BufferAllocator {
   }
   void deallocate(T* p, size_t n) noexcept { buffer_free(p, n * sizeof(T)); }
   template <typename U>
-  bool operator==(const BufferAllocator<U>&) const noexcept { return true; }
+  bool operator==(const BufferAllocator<U>&) const noexcept {
+    return true;
+  }
   template <typename U>
-  bool operator!=(const BufferAllocator<U>&) const noexcept { return false; }
+  bool operator!=(const BufferAllocator<U>&) const noexcept {
+    return false;
+  }
 };
 
 /// A std::vector whose storage is recycled across engines.

@@ -35,19 +35,22 @@ Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& base
   // the flat arrays are read by brute force and the k-d tree only
   set_ = std::make_unique<BaseSet>(bases, reuse ? reuse->set_.get() : nullptr,
                                    method == "brute" || method == "kdtree");
-  if (method == "brute") make<BruteForce>();
+  if (method == "brute")
+    make<BruteForce>();
   else if (method == "exact")
     make<ExactSearch>(reuse && reuse->method_ == "exact"
                           ? static_cast<const ExactSearch*>(reuse->engine_.get())
                           : nullptr);
-  else if (method == "kdtree") make<KdTree>();
+  else if (method == "kdtree")
+    make<KdTree>();
   else if (method == "paper") {
     make<PaperSearch>();
     paper_ = std::static_pointer_cast<PaperSearch>(engine_);
   } else {
     throw Error("unknown method '" + method + "'; known: exact, paper, kdtree, brute");
   }
-  build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  build_ms_ =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
 Engine::Engine(Engine&&) noexcept = default;
@@ -79,7 +82,8 @@ void query_merged(const std::vector<const Engine*>& engines, const double* q_wor
   for (const Engine* e : engines)
     if (e->bases().size() != 1) throw Error("merged search: one base per engine");
   out.reset(n, 1);
-  QueryOptions one = opt;  // hints name merged bases, not each engine's own; a carry is one engine's
+  QueryOptions one =
+      opt;  // hints name merged bases, not each engine's own; a carry is one engine's
   one.hint_base = one.hint_index = nullptr;
   one.carry = nullptr;
   for (size_t b = 0; b < engines.size(); ++b) {

@@ -4,7 +4,8 @@
 // coordinate v of every point below it (leaf bounds are the points' min / max rounded outwards
 // to float, parents' the min / max of their children's, both exact). For a query q (double)
 // the box's lower bound is computed in float64, in the order sq_dist_m2 uses:
-//   a_x = max(0, lo_x - q_x, q_x - hi_x) (each difference rounded), lb = (a_x*a_x + a_y*a_y) + a_z*a_z.
+//   a_x = max(0, lo_x - q_x, q_x - hi_x) (each difference rounded), lb = (a_x*a_x + a_y*a_y) +
+//   a_z*a_z.
 // Claim: lb <= sq_dist_m2(q, p), both as computed, for every point p in the box. Per axis:
 // if q_x < lo_x <= p_x then p_x - q_x >= lo_x - q_x exactly, and IEEE round-to-nearest is
 // monotone, so fl(lo_x - q_x) <= fl(p_x - q_x) = |fl(q_x - p_x)| (rounding is sign-symmetric);
@@ -40,7 +41,8 @@
 
 #if defined(__AVX512F__) && defined(__AVX512VL__)
 #if defined(__GNUC__) && !defined(__clang__)
-// GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug 105593)
+// GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug
+// 105593)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif
 #include <immintrin.h>
@@ -59,8 +61,12 @@ constexpr float kFInf = std::numeric_limits<float>::infinity();
 // float bounds of a double: round_down(v) <= v <= round_up(v), by one step of the float's
 // bit pattern where the conversion (round to nearest) went the wrong way
 float step_float(float f, bool up) {
-  if (f == 0) return up ? std::numeric_limits<float>::denorm_min() : -std::numeric_limits<float>::denorm_min();
-  if (std::isinf(f)) return f == kFInf ? (up ? f : std::numeric_limits<float>::max()) : (up ? -std::numeric_limits<float>::max() : f);
+  if (f == 0)
+    return up ? std::numeric_limits<float>::denorm_min()
+              : -std::numeric_limits<float>::denorm_min();
+  if (std::isinf(f))
+    return f == kFInf ? (up ? f : std::numeric_limits<float>::max())
+                      : (up ? -std::numeric_limits<float>::max() : f);
   uint32_t bits;
   std::memcpy(&bits, &f, 4);
   bits += ((f > 0) == up) ? 1 : -1;  // away from zero if up and positive, or down and negative
@@ -111,7 +117,8 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
     auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
       runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
                       {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
-                      static_cast<uint32_t>(first), static_cast<uint32_t>(count)});
+                      static_cast<uint32_t>(first),
+                      static_cast<uint32_t>(count)});
     };
     const size_t m = b.cell.size();
     const Eigen::Vector3d origin = b.T_world_base.translation();  // the base's sensor, in world
@@ -122,8 +129,9 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
       const double x = b.wx[j], y = b.wy[j], z = b.wz[j];
       const bool new_ring = b.cell[j] >= ring_end;
       if (new_ring) ring_end = (b.cell[j] / b.columns + 1) * b.columns;
-      const double jump2 = std::max(kJumpM * kJumpM, kJumpPerRange * kJumpPerRange *
-                                                          sq_dist_m2(x, y, z, origin.x(), origin.y(), origin.z()));
+      const double jump2 =
+          std::max(kJumpM * kJumpM, kJumpPerRange * kJumpPerRange *
+                                        sq_dist_m2(x, y, z, origin.x(), origin.y(), origin.z()));
       const bool fresh = count == 0 || new_ring || count == kBlock ||
                          !(sq_dist_m2(x, y, z, b.wx[j - 1], b.wy[j - 1], b.wz[j - 1]) <= jump2);
       if (fresh) {
@@ -166,7 +174,8 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   }
   // every base's runs, by their centres (of the float box: only the order uses them)
   std::vector<uint32_t> run_first(1, 0);  // per base: its first run over all bases
-  for (const auto& bl : base_leaves_) run_first.push_back(run_first.back() + static_cast<uint32_t>(bl->runs.size()));
+  for (const auto& bl : base_leaves_)
+    run_first.push_back(run_first.back() + static_cast<uint32_t>(bl->runs.size()));
   const size_t nl = run_first.back();
   KdItems cs;
   cs.resize(nl);
@@ -250,10 +259,12 @@ ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
   }
   static std::atomic<uint64_t> builds{0};
   build_id_ = ++builds;
-  build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  build_ms_ =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
-void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, QueryResult& out) const {
+void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt,
+                        QueryResult& out) const {
   check_options(opt);
   out.reset(n, opt.k);
   if (leaves_.empty()) return;
@@ -277,7 +288,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
   const bool from_carry = carry != nullptr && carry->build_id == build_id_ && carry->n == n &&
                           carry->k == opt.k && carry->runs.size() == n_runs;
   const double margin_cap = carry != nullptr ? std::max(0.0, carry->margin_m) : 0.0;
-  const double first_margin = carry != nullptr ? std::clamp(carry->first_margin_m, 0.0, margin_cap) : 0.0;
+  const double first_margin =
+      carry != nullptr ? std::clamp(carry->first_margin_m, 0.0, margin_cap) : 0.0;
   constexpr double kMarginFloorM = 0.005;  // a query that has all but stopped still collects this
   const bool follow_step = carry != nullptr && carry->follow_step;
   if (carry != nullptr && !from_carry) {
@@ -299,10 +311,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
     std::vector<uint32_t> st_node(cap);
     KBest best[kGroup];
     double w[kGroup];
-    size_t gq[kGroup];            // the group's queries
-    size_t nn_leaf[kGroup];       // the leaf of each one's nearest neighbour so far
+    size_t gq[kGroup];       // the group's queries
+    size_t nn_leaf[kGroup];  // the leaf of each one's nearest neighbour so far
     int64_t comps[kGroup];
-    size_t prev[kGroup];          // the previous group's nearest-neighbour leaves: seeds
+    size_t prev[kGroup];            // the previous group's nearest-neighbour leaves: seeds
     double prev_at[3] = {0, 0, 0};  // where the previous group's last query was
     int n_prev = 0;
     std::vector<uint32_t> collected;  // the leaves a carried walk reached
@@ -339,7 +351,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         int g = 0;
         double glo[3], ghi[3];
         bool carried = old_run != nullptr && old_group < old_run->group_end.size();
-        const size_t group_stop = carried ? std::min<size_t>(run_stop, old_run->group_end[old_group]) : run_stop;
+        const size_t group_stop =
+            carried ? std::min<size_t>(run_stop, old_run->group_end[old_group]) : run_stop;
         for (; qi < group_stop && g < kGroup; ++qi) {
           const double* p = q + 3 * qi;
           if (!finite3(p)) continue;  // left unfound
@@ -348,9 +361,11 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
             for (int a = 0; a < 3; ++a)
               fits &= std::max(ghi[a], p[a]) - std::min(glo[a], p[a]) <= span_m;
             if (!fits) break;
-            for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
+            for (int a = 0; a < 3; ++a)
+              glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
           } else if (g > 0) {
-            for (int a = 0; a < 3; ++a) glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
+            for (int a = 0; a < 3; ++a)
+              glo[a] = std::min(glo[a], p[a]), ghi[a] = std::max(ghi[a], p[a]);
           } else {
             for (int a = 0; a < 3; ++a) glo[a] = ghi[a] = p[a];
           }
@@ -360,7 +375,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           nn_leaf[g] = SIZE_MAX;
           gq[g++] = qi;
         }
-        const size_t old_points_begin = carried && old_group > 0 ? old_run->point_end[old_group - 1] : 0;
+        const size_t old_points_begin =
+            carried && old_group > 0 ? old_run->point_end[old_group - 1] : 0;
         const size_t old_points_end = carried ? old_run->point_end[old_group] : 0;
         if (carried) {
           ++old_group;
@@ -395,9 +411,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           if (carry == nullptr) continue;
           const double* p = q + 3 * gq[j];
           const double* o = carry->last.data() + 3 * gq[j];
-          const double moved = 1.5 * std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) +
-                                               (p[2] - o[2]) * (p[2] - o[2]));
-          margin[j] = std::isnan(moved)   ? first_margin  // its first query with this carry
+          const double moved =
+              1.5 * std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) +
+                              (p[2] - o[2]) * (p[2] - o[2]));
+          margin[j] = std::isnan(moved)    ? first_margin  // its first query with this carry
                       : !follow_step       ? margin_cap
                       : moved > margin_cap ? 0.0
                                            : std::max(moved, std::min(kMarginFloorM, margin_cap));
@@ -413,7 +430,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         };
         double thr = limit;
         // Every leaf visited is offered to every query of the group: distances of its kBlock
-        // points to each query (the same operations as sq_dist_m2), each query keeping its own k best.
+        // points to each query (the same operations as sq_dist_m2), each query keeping its own k
+        // best.
         auto visit_leaf = [&](size_t leaf) {
           const Leaf& lf = *leaves_[leaf];
           const LeafIds& ids = leaf_ids_[leaf];
@@ -421,20 +439,22 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           for (int j = 0; j < g; ++j) {
             const double* p = q + 3 * gq[j];
             double d[kBlock];
-  #if LIDARNN_EXACT_AVX512
+#if LIDARNN_EXACT_AVX512
             const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
             const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
             const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
-            const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+            const __m512d dv = _mm512_add_pd(
+                _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
             _mm512_storeu_pd(d, dv);
             // only the lanes that can enter the k best (NaN padding never passes <=)
-            for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ); lanes != 0; lanes &= lanes - 1) {
+            for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w[j]), _CMP_LE_OQ);
+                 lanes != 0; lanes &= lanes - 1) {
               const int l = __builtin_ctz(lanes);
-  #else
+#else
             for (int l = 0; l < kBlock; ++l)  // vectorised; NaN padding never passes <=
               d[l] = sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]);
             for (int l = 0; l < kBlock; ++l) {
-  #endif
+#endif
               if (d[l] <= w[j]) {
                 best[j].offer(d[l], ids.base, ids.cell[l]);
                 w[j] = best[j].worst();
@@ -470,25 +490,31 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
         };
         // lower bounds of node `node`'s children (of level `level`) to the group's box: below
         // every query's own bound (proof at the top)
-  #if LIDARNN_EXACT_AVX512
-        const __m512d vlo_x = _mm512_set1_pd(glo[0]), vlo_y = _mm512_set1_pd(glo[1]), vlo_z = _mm512_set1_pd(glo[2]);
-        const __m512d vhi_x = _mm512_set1_pd(ghi[0]), vhi_y = _mm512_set1_pd(ghi[1]), vhi_z = _mm512_set1_pd(ghi[2]);
+#if LIDARNN_EXACT_AVX512
+        const __m512d vlo_x = _mm512_set1_pd(glo[0]), vlo_y = _mm512_set1_pd(glo[1]),
+                      vlo_z = _mm512_set1_pd(glo[2]);
+        const __m512d vhi_x = _mm512_set1_pd(ghi[0]), vhi_y = _mm512_set1_pd(ghi[1]),
+                      vhi_z = _mm512_set1_pd(ghi[2]);
         const __m512d vzero = _mm512_setzero_pd();
         auto bounds_v = [&](const Siblings& sb) {
-          const __m512d ax = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vhi_x),
-                                                                _mm512_sub_pd(vlo_x, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
-          const __m512d ay = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vhi_y),
-                                                                _mm512_sub_pd(vlo_y, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
-          const __m512d az = _mm512_max_pd(vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vhi_z),
-                                                                _mm512_sub_pd(vlo_z, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
-          return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)), _mm512_mul_pd(az, az));
+          const __m512d ax = _mm512_max_pd(
+              vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_x)), vhi_x),
+                                   _mm512_sub_pd(vlo_x, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_x)))));
+          const __m512d ay = _mm512_max_pd(
+              vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_y)), vhi_y),
+                                   _mm512_sub_pd(vlo_y, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_y)))));
+          const __m512d az = _mm512_max_pd(
+              vzero, _mm512_max_pd(_mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(sb.lo_z)), vhi_z),
+                                   _mm512_sub_pd(vlo_z, _mm512_cvtps_pd(_mm256_load_ps(sb.hi_z)))));
+          return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, ax), _mm512_mul_pd(ay, ay)),
+                               _mm512_mul_pd(az, az));
         };
         // the first lane of `keep` holding the least of `lb` over `keep` (keep != 0)
         auto least_lane = [](__m512d lb, __mmask8 keep) {
           const double m = _mm512_mask_reduce_min_pd(keep, lb);
           return __builtin_ctz(_mm512_mask_cmp_pd_mask(keep, lb, _mm512_set1_pd(m), _CMP_EQ_OQ));
         };
-  #else
+#else
         double lb[kFanout];
         auto bounds = [&](int level, size_t node) {
           const Siblings& s = boxes_[level - 1][node];
@@ -500,14 +526,15 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           }
           return static_cast<int>(std::min<size_t>(kFanout, level_size_[level - 1] - node * kFanout));
         };
-  #endif
+#endif
         // the group's answers, and its nearest-neighbour leaves as the next group's seeds
         auto finish = [&] {
           n_prev = 0;
           for (int j = 0; j < g; ++j) {
             best[j].store(out, gq[j]);
             out.computations[gq[j]] = comps[j];
-            if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j])) prev[n_prev++] = nn_leaf[j];
+            if (nn_leaf[j] != SIZE_MAX && (n_prev == 0 || prev[n_prev - 1] != nn_leaf[j]))
+              prev[n_prev++] = nn_leaf[j];
           }
           std::copy(q + 3 * gq[g - 1], q + 3 * gq[g - 1] + 3, prev_at);
         };
@@ -520,10 +547,12 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           for (int j = 0; j < g && ok; ++j) {
             const double* p = q + 3 * gq[j];
             const double* o = carry->where.data() + 3 * gq[j];
-            delta[j] = std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) + (p[2] - o[2]) * (p[2] - o[2]));
+            delta[j] = std::sqrt((p[0] - o[0]) * (p[0] - o[0]) + (p[1] - o[1]) * (p[1] - o[1]) +
+                                 (p[2] - o[2]) * (p[2] - o[2]));
             // following the steps: moved beyond its margin, its k-th best would have to come nearer
             // than before, not likely enough to pay for visiting the leaves
-            ok = carry->reach_m[gq[j]] > 0 && (!follow_step || delta[j] < carry->margin_used[gq[j]]);
+            ok =
+                carry->reach_m[gq[j]] > 0 && (!follow_step || delta[j] < carry->margin_used[gq[j]]);
           }
           if (ok) {
             visit_carried(*old_run, old_points_begin, old_points_end);
@@ -539,7 +568,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
               new_run.point_end.push_back(static_cast<uint32_t>(new_run.x.size()));
             }
             ++reused;
-            for (int j = 0; j < g; ++j) std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
+            for (int j = 0; j < g; ++j)
+              std::copy(q + 3 * gq[j], q + 3 * gq[j] + 3, carry->last.begin() + 3 * gq[j]);
             finish();
             continue;
           }
@@ -585,7 +615,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           }
         if (short_of_k()) {
           bool near = true;
-          for (int a = 0; a < 3; ++a) near &= std::max(glo[a] - prev_at[a], prev_at[a] - ghi[a]) <= kGroupSpanM;
+          for (int a = 0; a < 3; ++a)
+            near &= std::max(glo[a] - prev_at[a], prev_at[a] - ghi[a]) <= kGroupSpanM;
           if (near)
             for (int s = 0; s < n_prev; ++s) seed_leaf(prev[s]);
         }
@@ -604,9 +635,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           } else {
             const uint32_t first_child = static_cast<uint32_t>(node * kFanout);
             const uint32_t cl = static_cast<uint32_t>(level - 1);
-  #if LIDARNN_EXACT_AVX512
+#if LIDARNN_EXACT_AVX512
             const __m512d lbv = bounds_v(boxes_[level - 1][node]);
-            unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv, _mm512_set1_pd(thr), _CMP_LE_OQ);
+            unsigned keep = _mm512_mask_cmp_pd_mask(real_mask(level, node), lbv,
+                                                    _mm512_set1_pd(thr), _CMP_LE_OQ);
             if (keep != 0) {
               // every qualifying child's memory requested at once (the walk reaches most of them
               // soon, and their loads then overlap instead of following each other; measured:
@@ -615,26 +647,32 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
                 const size_t c = first_child + __builtin_ctz(pk);
                 const char* a = cl == 0 ? reinterpret_cast<const char*>(leaves_[c])
                                         : reinterpret_cast<const char*>(&boxes_[cl - 1][c]);
-                static_assert(sizeof(Leaf) == 192 && sizeof(Siblings) == 192, "three cache lines each");
+                static_assert(sizeof(Leaf) == 192 && sizeof(Siblings) == 192,
+                              "three cache lines each");
                 _mm_prefetch(a, _MM_HINT_T0);
                 _mm_prefetch(a + 64, _MM_HINT_T0);
                 _mm_prefetch(a + 128, _MM_HINT_T0);
               }
-              const int lane = (keep & (keep - 1)) == 0 ? __builtin_ctz(keep) : least_lane(lbv, static_cast<__mmask8>(keep));
+              const int lane = (keep & (keep - 1)) == 0
+                                   ? __builtin_ctz(keep)
+                                   : least_lane(lbv, static_cast<__mmask8>(keep));
               keep &= ~(1u << lane);
               if (keep != 0) {
-                const __m256i ids = _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
-                                                     _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+                const __m256i ids =
+                    _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(first_child)),
+                                     _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
                 _mm512_mask_compressstoreu_pd(st_lb.data() + sp, static_cast<__mmask8>(keep), lbv);
-                _mm256_mask_compressstoreu_epi32(st_node.data() + sp, static_cast<__mmask8>(keep),
-                                                 _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
+                _mm256_mask_compressstoreu_epi32(
+                    st_node.data() + sp, static_cast<__mmask8>(keep),
+                    _mm256_or_si256(_mm256_slli_epi32(ids, 5),
+                                    _mm256_set1_epi32(static_cast<int>(cl))));
                 sp += __builtin_popcount(keep);
               }
               node = first_child + lane;
               level = static_cast<int>(cl);
               continue;
             }
-  #else
+#else
             const int real = bounds(level, node);
             int lane = -1;
             for (int o = 0; o < real; ++o)  // the first of the least
@@ -649,7 +687,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
               level = static_cast<int>(cl);
               continue;
             }
-  #endif
+#endif
           }
           // the next stacked node that can still qualify (thr shrank since it was stacked)
           while (sp > 0 && st_lb[sp - 1] > thr) --sp;
@@ -663,8 +701,10 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           int64_t c = 0;
           for (int j = 0; j < g; ++j) c += comps[j];
           constexpr int64_t kDense = 24 * kBlock, kSparse = 8 * kBlock;  // distances per query
-          if (c > kDense * g) span_m = std::max(0.25 * span_m, kMinSpanM);
-          else if (c < kSparse * g) span_m = std::min(2 * span_m, kGroupSpanM);
+          if (c > kDense * g)
+            span_m = std::max(0.25 * span_m, kMinSpanM);
+          else if (c < kSparse * g)
+            span_m = std::min(2 * span_m, kGroupSpanM);
         }
         if (carry != nullptr) {  // every base point within reach of here is in the leaves collected
           double keep2[kGroup];
@@ -697,7 +737,8 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt, Quer
           ++walked;
         }
       }
-      if (carry != nullptr && !lazy) std::swap(carry->runs[run], new_run);  // new_run: the old storage
+      if (carry != nullptr && !lazy)
+        std::swap(carry->runs[run], new_run);  // new_run: the old storage
     }
   });
   if (carry != nullptr) {

@@ -7,9 +7,10 @@
 // the leaves of its queries' earlier neighbours when given as hints, else at those of the
 // previous group's neighbours when that group was near, then walks the tree once, nearest
 // box first, skipping every box whose lower bound to the group exceeds each query's current
-// k-th best (or the cut-off); every leaf reached is offered to each query of the group. The answer equals BruteForce's bit for bit (same
-// sq_dist_m2 on the same world coordinates, same (base, index) tie rule); the bound, and why it
-// needs no rounding slack, is at the top of exact_search.cpp.
+// k-th best (or the cut-off); every leaf reached is offered to each query of the group. The answer
+// equals BruteForce's bit for bit (same sq_dist_m2 on the same world coordinates, same (base,
+// index) tie rule); the bound, and why it needs no rounding slack, is at the top of
+// exact_search.cpp.
 #pragma once
 
 #include <cstdint>
@@ -25,18 +26,19 @@ namespace lidarnn::nn {
 /// ICP iteration), through QueryOptions::carry. Per group of queries every base point within
 /// `reach_m` of where each query was (its k-th best distance plus a margin, see follow_step),
 /// taken from the leaves its walk reached. A query that has moved by delta since, and finds its
-/// k-th best within reach - delta among those points alone, has its exact answer without a walk; any other group
-/// walks the tree again (and is carried anew). Tied to one engine and to n and k: a carry from
-/// another is ignored and replaced.
+/// k-th best within reach - delta among those points alone, has its exact answer without a walk;
+/// any other group walks the tree again (and is carried anew). Tied to one engine and to n and k: a
+/// carry from another is ignored and replaced.
 struct ExactCarry {
   double margin_m = 0.05;  ///< the widest margin a walk collects leaves in
   /// The margin of a query's first walk with this carry (how far it moved is not known yet):
   /// 0 unless the caller expects small steps from the start (ICP after a good prediction).
   double first_margin_m = 0.0;
   /// true: a query's margin is 1.5 times how far it moved since its query before (at least
-  /// 5 mm), none if that exceeds margin_m; false: margin_m always. Which pays depends on the queries (measured): a dense scan's groups already share
-  /// their walks, and a wide margin costs more leaves than it saves walks (true); a sparse,
-  /// subsampled one (odometry) walks for every query, and a wide margin saves more walks (false).
+  /// 5 mm), none if that exceeds margin_m; false: margin_m always. Which pays depends on the
+  /// queries (measured): a dense scan's groups already share their walks, and a wide margin costs
+  /// more leaves than it saves walks (true); a sparse, subsampled one (odometry) walks for every
+  /// query, and a wide margin saves more walks (false).
   bool follow_step = true;
   size_t reused = 0, walked = 0;  ///< groups answered from the carry / by a walk, last query
   // filled by ExactSearch::query
@@ -69,9 +71,9 @@ struct ExactCarry {
     }
   };
   std::vector<Run> runs;
-  std::vector<double> where;    ///< 3 per query: its position when its leaves were collected
-  std::vector<double> reach_m;  ///< per query (0: nothing carried)
-  std::vector<double> last;     ///< 3 per query: its position at the last query (NaN: none)
+  std::vector<double> where;        ///< 3 per query: its position when its leaves were collected
+  std::vector<double> reach_m;      ///< per query (0: nothing carried)
+  std::vector<double> last;         ///< 3 per query: its position at the last query (NaN: none)
   std::vector<double> margin_used;  ///< per query: the margin its leaves were collected with
   /// Forget what is carried (the next query walks for every group) but keep the memory: one
   /// carry can serve query after query (odometry frames) without allocating again.
@@ -142,8 +144,8 @@ class ExactSearch {
     uint64_t key = 0;  ///< the base's BaseFrameView::key
     Buffer<Run> runs;
     Buffer<Leaf> leaves;
-    Buffer<LeafIds> ids;           ///< base is set when copied into the engine
-    Buffer<int32_t> run_of_cell;   ///< per cell of the base: its run (-1: not searched)
+    Buffer<LeafIds> ids;          ///< base is set when copied into the engine
+    Buffer<int32_t> run_of_cell;  ///< per cell of the base: its run (-1: not searched)
   };
 
   size_t leaves() const { return leaves_.size(); }
@@ -151,12 +153,13 @@ class ExactSearch {
 
  private:
   // boxes_[l][s]: boxes of the nodes s * kFanout .. s * kFanout + kFanout - 1 of level l
-  // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one node.
+  // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one
+  // node.
   std::vector<Buffer<Siblings>> boxes_;
   std::vector<size_t> level_size_;  ///< real nodes per level
   /// in the tree's order: each in own_leaves_ (a one-off engine) or in its base's BaseLeaves
   Buffer<const Leaf*> leaves_;
-  Buffer<Leaf> own_leaves_;  ///< copies in the tree's order (empty for an engine built with reuse)
+  Buffer<Leaf> own_leaves_;   ///< copies in the tree's order (empty for an engine built with reuse)
   Buffer<LeafIds> leaf_ids_;  ///< the same order
   // for QueryOptions::hint_base / hint_index: cell c of base b is in run
   // base_leaves_[b]->run_of_cell[c] of that base, that is leaf leaf_of_run_[run_first_[b] + run]

@@ -19,7 +19,8 @@
 
 #if defined(__AVX512F__)
 #if defined(__GNUC__) && !defined(__clang__)
-// GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug 105593)
+// GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug
+// 105593)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif
 #include <immintrin.h>
@@ -80,7 +81,8 @@ class Orderer {
       std::fill(mns, mns + 8, kInf);
       std::fill(mxs, mxs + 8, -kInf);
       for (; i + 8 <= hi; i += 8)
-        for (int l = 0; l < 8; ++l) mns[l] = std::min(mns[l], v[i + l]), mxs[l] = std::max(mxs[l], v[i + l]);
+        for (int l = 0; l < 8; ++l)
+          mns[l] = std::min(mns[l], v[i + l]), mxs[l] = std::max(mxs[l], v[i + l]);
       for (; i < hi; ++i) mns[0] = std::min(mns[0], v[i]), mxs[0] = std::max(mxs[0], v[i]);
       for (int l = 0; l < 8; ++l) mn = std::min(mn, mns[l]), mx = std::max(mx, mxs[l]);
 #endif
@@ -132,7 +134,8 @@ class Orderer {
     if (hi - lo < 2) return;
     uint32_t key32[kSmall];
     uint8_t rank[kSmall];
-    for (size_t i = lo; i < hi; ++i) key32[i - lo] = unique_key(key[i], static_cast<unsigned>(i - lo));
+    for (size_t i = lo; i < hi; ++i)
+      key32[i - lo] = unique_key(key[i], static_cast<unsigned>(i - lo));
     rank_small(key32, hi - lo, rank);
     uint64_t first = 0;  // bit i: item lo + i goes before m
     for (size_t i = 0; i < hi - lo; ++i) first |= static_cast<uint64_t>(rank[i] < m - lo) << i;
@@ -156,7 +159,8 @@ class Orderer {
     for (size_t i = 0; i < n; ++i) {
       const __m512i b = _mm512_set1_epi32(static_cast<int>(key32[i]));
       unsigned cnt = 0;
-      for (int v = 0; v < nv; ++v) cnt += static_cast<unsigned>(__builtin_popcount(_mm512_cmplt_epu32_mask(k[v], b)));
+      for (int v = 0; v < nv; ++v)
+        cnt += static_cast<unsigned>(__builtin_popcount(_mm512_cmplt_epu32_mask(k[v], b)));
       rank[i] = static_cast<uint8_t>(cnt);
     }
 #else
@@ -319,7 +323,8 @@ void kd_order(KdItems& items, size_t fanout) {
       continue;
     }
     int axis = 0;
-    for (int a = 1; a < 3; ++a) axis = r.box.hi[a] - r.box.lo[a] > r.box.hi[axis] - r.box.lo[axis] ? a : axis;
+    for (int a = 1; a < 3; ++a)
+      axis = r.box.hi[a] - r.box.lo[a] > r.box.hi[axis] - r.box.lo[axis] ? a : axis;
     const size_t mid = r.lo + (chunks / 2) * r.chunk;
     ord.select(r.lo, r.hi, mid, axis);
     todo.push_back({r.lo, mid, r.chunk, ord.box(r.lo, mid)});

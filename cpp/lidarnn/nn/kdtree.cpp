@@ -18,7 +18,9 @@ struct Cloud {  // nanoflann's dataset adaptor over the BaseSet's SoA arrays
     return dim == 0 ? set->wx()[i] : dim == 1 ? set->wy()[i] : set->wz()[i];
   }
   template <class BBox>
-  bool kdtree_get_bbox(BBox&) const { return false; }
+  bool kdtree_get_bbox(BBox&) const {
+    return false;
+  }
 };
 
 thread_local int64_t t_evaluations = 0;  // distance computations of the current query
@@ -49,14 +51,16 @@ struct KdTree::Impl {
   Cloud cloud;
   Tree tree;
   Impl(const BaseSet& s, int leaf)
-      : cloud{&s}, tree(3, cloud, nanoflann::KDTreeSingleIndexAdaptorParams(static_cast<size_t>(leaf))) {}
+      : cloud{&s},
+        tree(3, cloud, nanoflann::KDTreeSingleIndexAdaptorParams(static_cast<size_t>(leaf))) {}
 };
 
 KdTree::KdTree(const BaseSet& bases, int leaf_size) : set_(bases) {
   const auto t0 = std::chrono::steady_clock::now();
   impl_ = std::make_unique<Impl>(bases, leaf_size);
   if (bases.points() > 0) impl_->tree.buildIndex();
-  build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  build_ms_ =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
 KdTree::~KdTree() = default;

@@ -115,8 +115,8 @@ int32_t PaperSearch::start_position(size_t b, const double* q) const {
   const Eigen::Vector3d p = w.T_base_world * Eigen::Vector3d(q[0], q[1], q[2]);
   double az_deg = std::atan2(-p.y(), p.x()) * (180.0 / kPi);
   if (az_deg < 0) az_deg += 360.0;
-  const int col = std::clamp(static_cast<int>(std::floor(az_deg * w.columns / 360.0)), 0,
-                             w.columns - 1);
+  const int col =
+      std::clamp(static_cast<int>(std::floor(az_deg * w.columns / 360.0)), 0, w.columns - 1);
   const double e = elevation_rad(p.x(), p.y(), p.z());
   int ring = 0;
   double best = kInf;
@@ -148,7 +148,7 @@ void PaperSearch::search(double qx, double qy, double qz, const int32_t* starts,
     for (size_t b = 0; b < walks_.size(); ++b) {
       const Walk& w = walks_[b];
       const size_t n = w.x.size(), tb = std::min(t1, n);
-      if (t0 >= tb) continue;  // this base is walked entirely
+      if (t0 >= tb) continue;               // this base is walked entirely
       double* d = d_m2 + b * kBlockRounds;  // d[t - t0]: round t
       size_t j = static_cast<size_t>(starts[b]) + t0;
       if (j >= n) j -= n;
@@ -220,8 +220,8 @@ void PaperSearch::query_frame(const float* xyz, const uint8_t* valid, int rings,
   for (size_t b = 0; b < walks_.size(); ++b)
     if (walks_[b].rings != rings || walks_[b].columns != columns)
       throw Error("query frame is " + std::to_string(rings) + " x " + std::to_string(columns) +
-                  ", base " + std::to_string(b) + " is " + std::to_string(walks_[b].rings) +
-                  " x " + std::to_string(walks_[b].columns) +
+                  ", base " + std::to_string(b) + " is " + std::to_string(walks_[b].rings) + " x " +
+                  std::to_string(walks_[b].columns) +
                   ": a frame query needs the bases' shape (its own storage position)");
   const size_t cells = static_cast<size_t>(rings) * columns;
   const std::vector<double> q = frame_to_world(xyz, valid, cells, T_world_query);
@@ -233,10 +233,9 @@ void PaperSearch::query_frame(const float* xyz, const uint8_t* valid, int rings,
     KBest best;
     for (size_t c = begin; c < end; ++c) {
       const double* p = q.data() + 3 * c;
-      if (std::isnan(p[0])) continue;  // invalid cell
+      if (std::isnan(p[0])) continue;                        // invalid cell
       const size_t s = (c % columns) * rings + c / columns;  // own storage position
-      for (size_t b = 0; b < walks_.size(); ++b)
-        starts[b] = walks_[b].first_at[s];
+      for (size_t b = 0; b < walks_.size(); ++b) starts[b] = walks_[b].first_at[s];
       best.init(opt.k, limit);
       search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[c], d_m2.data());
       best.store(out, c);

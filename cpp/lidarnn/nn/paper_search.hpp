@@ -40,8 +40,8 @@ class PaperSearch {
   // One base's valid points in storage order, and where each storage position's walk begins.
   struct Walk {
     std::vector<double> x, y, z;
-    std::vector<int32_t> cell;        ///< row-major cell index (the result's index)
-    std::vector<int32_t> first_at;    ///< storage position -> first valid point at or after it
+    std::vector<int32_t> cell;          ///< row-major cell index (the result's index)
+    std::vector<int32_t> first_at;      ///< storage position -> first valid point at or after it
     std::vector<double> ring_elev_rad;  ///< median elevation per ring (NaN: ring empty)
     int rings = 0, columns = 0;
     Eigen::Isometry3d T_base_world;

@@ -76,11 +76,13 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
   VoxelSet seen(n, voxel_m);
   out.reserve(3 * n);
   for (size_t i = 0; i < n; ++i)
-    if (seen.insert(p[3 * i], p[3 * i + 1], p[3 * i + 2])) out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
+    if (seen.insert(p[3 * i], p[3 * i + 1], p[3 * i + 2]))
+      out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
   return out;
 }
 
-std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells, double voxel_m) {
+std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
+                                double voxel_m) {
   std::vector<uint8_t> keep(valid, valid + cells);
   if (!(voxel_m > 0)) return keep;
   VoxelSet seen(cells, voxel_m);
@@ -166,10 +168,9 @@ void Odometry::sync_bases(FrameReport& rep) {
   const std::vector<cache::FrameCache::Pin> pins = cache_.pin_bases();
   std::vector<BaseEngine> next;
   for (const auto& pin : pins) {
-    auto it = std::find_if(engines_.begin(), engines_.end(),
-                           [&](const BaseEngine& e) {
-                             return e.slot == pin.slot() && e.frame_index == pin.data().frame_index;
-                           });
+    auto it = std::find_if(engines_.begin(), engines_.end(), [&](const BaseEngine& e) {
+      return e.slot == pin.slot() && e.frame_index == pin.data().frame_index;
+    });
     if (it != engines_.end()) {
       next.push_back(std::move(*it));
       continue;
@@ -185,7 +186,8 @@ void Odometry::sync_bases(FrameReport& rep) {
       return t.slot == pin.slot() && t.frame_index == d.frame_index;
     });
     e.searched = th != thin_.end() ? std::move(th->cells)
-                                   : voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m);
+                                   : voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(),
+                                                cfg_.base_voxel_m);
     nn::BaseFrameView v;
     v.rings = cache_.rings();
     v.columns = cache_.columns();
@@ -208,8 +210,8 @@ void Odometry::sync_bases(FrameReport& rep) {
     std::vector<nn::BaseFrameView> views;
     for (size_t b = 0; b < pins.size(); ++b) {
       const cache::SlotData& d = pins[b].data();
-      views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(), engines_[b].searched.data(),
-                       d.T_world_sensor, engines_[b].key});
+      views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(),
+                       engines_[b].searched.data(), d.T_world_sensor, engines_[b].key});
     }
     combined_ = std::make_unique<nn::Engine>(cfg_.engine, views, combined_.get());
   }
@@ -229,7 +231,8 @@ void Odometry::mark_base(int slot) {
   {
     const cache::FrameCache::Pin pin = cache_.pin(slot);
     const cache::SlotData& d = pin.data();
-    t = {slot, d.frame_index, voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m)};
+    t = {slot, d.frame_index,
+         voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), cfg_.base_voxel_m)};
   }
   cache_.mark_base(slot, t.cells.data());
   thin_.push_back(std::move(t));
@@ -244,7 +247,8 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
     const cache::FrameCache::Pin pin = cache_.pin(slot);
     raw = pin.data().xyz_m;
     s.resize(pin.data().dt_ns.size());
-    for (size_t c = 0; c < s.size(); ++c) s[c] = double(pin.data().dt_ns[c] - ref_offset_ns) / interval_ns;
+    for (size_t c = 0; c < s.size(); ++c)
+      s[c] = double(pin.data().dt_ns[c] - ref_offset_ns) / interval_ns;
   }
   std::vector<double> out(raw.size());
   icp::deskew(delta, s.data(), raw.data(), s.size(), out.data());
@@ -253,7 +257,8 @@ void Odometry::deskew_slot(int slot, const Eigen::Isometry3d& delta, double inte
   engines_.erase(std::remove_if(engines_.begin(), engines_.end(),
                                 [slot](const BaseEngine& e) { return e.slot == slot; }),
                  engines_.end());
-  thin_.erase(std::remove_if(thin_.begin(), thin_.end(), [slot](const PendingThin& t) { return t.slot == slot; }),
+  thin_.erase(std::remove_if(thin_.begin(), thin_.end(),
+                             [slot](const PendingThin& t) { return t.slot == slot; }),
               thin_.end());
 }
 
@@ -275,10 +280,10 @@ void Odometry::check_budget(const Frame& f) const {
   const size_t need = static_cast<size_t>(cfg_.cache.max_bases) + 1;
   if (cfg_.cache.budget_bytes / slot < need)
     throw Error("odometry: the frame cache budget of " + std::to_string(cfg_.cache.budget_bytes) +
-                " bytes holds " + std::to_string(cfg_.cache.budget_bytes / slot) + " slots of this " +
-                std::to_string(f.rings) + " x " + std::to_string(f.columns) + " grid (" +
-                std::to_string(slot) + " bytes each); max_bases + 1 = " + std::to_string(need) +
-                " are needed (the bases and the frame being matched)");
+                " bytes holds " + std::to_string(cfg_.cache.budget_bytes / slot) +
+                " slots of this " + std::to_string(f.rings) + " x " + std::to_string(f.columns) +
+                " grid (" + std::to_string(slot) + " bytes each); max_bases + 1 = " +
+                std::to_string(need) + " are needed (the bases and the frame being matched)");
 }
 
 FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
@@ -309,7 +314,9 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   const auto at_stamp = [&](const Eigen::Isometry3d& T_ref) {
     // (the second frame's poses are its stamp's, as the first frame's: see below)
     if (poses_.size() < 2 || !(interval_ns > 0) || ref_ns == f.stamp_ns) return T_ref;
-    return Eigen::Isometry3d(T_ref * icp::se3_interpolate(poses_.back().inverse() * T_ref, double(f.stamp_ns - ref_ns) / interval_ns));
+    return Eigen::Isometry3d(T_ref *
+                             icp::se3_interpolate(poses_.back().inverse() * T_ref,
+                                                  double(f.stamp_ns - ref_ns) / interval_ns));
   };
   const auto push = [&](const Eigen::Isometry3d& T_ref, const Eigen::Isometry3d& T_stamp) {
     poses_.push_back(T_ref);
@@ -404,7 +411,8 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   // one per voxel, so these still cover the whole scan); all of them where that would leave
   // few (a sparse scene: a coarse stage must not fail for want of correspondences)
   const size_t stride = static_cast<size_t>(cfg_.coarse_stride);
-  const size_t min_coarse = std::max<size_t>(64, 2 * static_cast<size_t>(std::max(0, cfg_.icp.min_correspondences)));
+  const size_t min_coarse =
+      std::max<size_t>(64, 2 * static_cast<size_t>(std::max(0, cfg_.icp.min_correspondences)));
   coarse_query_.clear();
   if (stages.size() > 1 && stride > 1 && rep.queries / stride >= min_coarse)
     for (size_t i = 0; i < rep.queries; i += stride)
@@ -413,12 +421,16 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   // their memory only
   search_state_.reset();
   coarse_state_.reset();
-  const icp::SearchFn search = [this](const double* q, size_t m, const nn::QueryOptions& qo, nn::QueryResult& res) {
-    if (combined_) combined_->query(q, m, qo, res);
-    else nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
+  const icp::SearchFn search = [this](const double* q, size_t m, const nn::QueryOptions& qo,
+                                      nn::QueryResult& res) {
+    if (combined_)
+      combined_->query(q, m, qo, res);
+    else
+      nn::query_merged(engine_ptrs_, q, m, qo, res, part_);
   };
   // one ICP run from T_start at cut-off th, into r, its counts and times into rep
-  const auto match = [&](bool coarse, const Eigen::Isometry3d& T_start, double th, int max_iterations) {
+  const auto match = [&](bool coarse, const Eigen::Isometry3d& T_start, double th,
+                         int max_iterations) {
     icp::IcpOptions o = cfg_.icp;
     o.max_correspondence_m = th;
     o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
@@ -448,7 +460,8 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
     // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
     // still moving after 8 has gone wrong (a sudden stop: 14 iterations before it was rejected)
     match(false, T_pred, cfg_.icp.max_correspondence_m, std::min(cfg_.icp.max_iterations, 8));
-    trial_kept = r.failure.empty() && r.converged && 3.0 * deviation_m(r.T_world_sensor) <= cfg_.icp.max_correspondence_m;
+    trial_kept = r.failure.empty() && r.converged &&
+                 3.0 * deviation_m(r.T_world_sensor) <= cfg_.icp.max_correspondence_m;
     if (!trial_kept) search_state_.reset();  // the stages start afresh
   }
   for (size_t si = 0; si < stages.size() && !trial_kept; ++si) {
@@ -493,7 +506,8 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
     // stamp pose moved to the middle of its sweep, the second by the same motion), and both
     // frames deskewed to them, so every base is corrected.
     const Eigen::Isometry3d delta = reported_[0].inverse() * r.T_world_sensor;
-    const Eigen::Isometry3d T_ref0 = reported_[0] * icp::se3_interpolate(delta, double(first_ref_offset_ns_) / interval_ns);
+    const Eigen::Isometry3d T_ref0 =
+        reported_[0] * icp::se3_interpolate(delta, double(first_ref_offset_ns_) / interval_ns);
     poses_[0] = T_ref0;
     T_ref = T_ref0 * delta;
     t0 = Clock::now();
@@ -511,8 +525,8 @@ FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   const Eigen::Isometry3d since = T_newest_base_.inverse() * T_ref;
   const bool moved = since.translation().norm() >= cfg_.base_min_translation_m ||
                      rotation_deg(since) >= cfg_.base_min_rotation_deg;
-  const bool good = rep.queries > 0 &&
-                    double(r.correspondences) >= cfg_.base_min_inlier_fraction * rep.queries;
+  const bool good =
+      rep.queries > 0 && double(r.correspondences) >= cfg_.base_min_inlier_fraction * rep.queries;
   t0 = Clock::now();
   if (moved && good) {
     cache_.set_pose(slot, T_ref);

@@ -31,7 +31,7 @@ struct OdometryConfig {
   bool combined_engine = true;
   cache::CacheConfig cache;
   icp::IcpOptions icp;
-  double voxel_m = 1.0;          ///< query subsampling: one point per voxel (0: every point)
+  double voxel_m = 1.0;  ///< query subsampling: one point per voxel (0: every point)
   /// Base thinning: the engine searches one point per voxel of this edge in each base frame
   /// (the first in scan order; the cache keeps the whole frame, normals come from all of it).
   /// 0: every valid point, as the paper stores them.
@@ -60,7 +60,7 @@ struct OdometryConfig {
   /// icp.max_correspondence_m of the prediction (see register_frame); false: the stages from
   /// initial_threshold_m, as for the second frame.
   bool first_prediction_trial = true;
-  double ref_range_m = 20.0;     ///< a rotation error counts as the shift it causes this far out
+  double ref_range_m = 20.0;  ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
   /// Translation from the newest base, or (next) rotation from it, that makes a candidate.
   /// 1 m: with 2 m the 20-frame simulated streets came out faster and more accurate (ATE 3.4 mm
@@ -80,9 +80,9 @@ struct OdometryConfig {
 struct FrameReport {
   int64_t frame_index = 0, stamp_ns = 0;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();  ///< at stamp_ns
-  bool ok = true;            ///< registered (or the first frame); false: flagged, see `flag`
+  bool ok = true;  ///< registered (or the first frame); false: flagged, see `flag`
   std::string flag;
-  bool base = false;         ///< kept as a base frame
+  bool base = false;  ///< kept as a base frame
   int iterations = 0;
   bool converged = false;
   size_t queries = 0, correspondences = 0;
@@ -117,9 +117,10 @@ class Odometry {
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   // a pose at the frame's stamp moved to its reference time, on the constant twist from the
   // last reference pose
-  Eigen::Isometry3d at_reference(const Eigen::Isometry3d& T_stamp, int64_t stamp_ns, int64_t ref_ns) const;
-  void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns, int64_t ref_offset_ns,
-                   const Eigen::Isometry3d* T_world_ref = nullptr);
+  Eigen::Isometry3d at_reference(const Eigen::Isometry3d& T_stamp, int64_t stamp_ns,
+                                 int64_t ref_ns) const;
+  void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns,
+                   int64_t ref_offset_ns, const Eigen::Isometry3d* T_world_ref = nullptr);
   void mark_base(int slot);
 
   OdometryConfig cfg_;
@@ -131,7 +132,8 @@ class Odometry {
     int64_t frame_index = -1;  // with the slot: a reused slot is another frame
     uint64_t key = 0;          // this content (points, pose) for the engine's reuse across rebuilds
     std::unique_ptr<nn::Engine> engine;
-    nn::Buffer<float> normal_sensor;  // the frame's normals (sensor frame; ICP rotates those it uses)
+    nn::Buffer<float>
+        normal_sensor;              // the frame's normals (sensor frame; ICP rotates those it uses)
     std::vector<uint8_t> searched;  // the cells the engine searches (valid, one per base voxel)
   };
   std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
@@ -149,7 +151,8 @@ class Odometry {
   uint64_t engine_generation_ = ~uint64_t{0};
   uint64_t next_key_ = 1;
   nn::QueryResult part_;
-  icp::SearchState search_state_, coarse_state_;  // per frame (reset there); members for their memory
+  icp::SearchState search_state_,
+      coarse_state_;  // per frame (reset there); members for their memory
   // the poses at each frame's reference time (the middle of its sweep when deskewing, else its
   // stamp), and those times: what prediction, deskew and the bases use
   std::vector<Eigen::Isometry3d> poses_;
@@ -159,7 +162,7 @@ class Odometry {
   Eigen::Isometry3d T_newest_base_ = Eigen::Isometry3d::Identity();
   bool have_base_ = false;
   int first_slot_ = -1;
-  double motion_sigma_m_;  // RMS of recent prediction errors (exponential average)
+  double motion_sigma_m_;               // RMS of recent prediction errors (exponential average)
   bool have_prediction_error_ = false;  // an extrapolation was measured (motion_sigma_m_ is real)
   // scratch
   std::vector<float> grid_;
@@ -170,6 +173,7 @@ class Odometry {
 std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
 /// The valid cells of an organized frame (xyz_m: cells x 3) that are the first in scan order of
 /// their voxel of edge voxel_m (0: every valid finite cell).
-std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells, double voxel_m);
+std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
+                                double voxel_m);
 
 }  // namespace lidarnn::odometry

@@ -20,7 +20,8 @@ constexpr size_t kMinQueueBytes = 64 << 10;
 }
 
 void check_port(const char* key, int port) {
-  if (port < -1 || port > 65535) bad(key, "a UDP port (1..65535; -1: any; 0: the sensor's default)", port);
+  if (port < -1 || port > 65535)
+    bad(key, "a UDP port (1..65535; -1: any; 0: the sensor's default)", port);
 }
 
 void check_decoder(const DecoderOptions& d) {

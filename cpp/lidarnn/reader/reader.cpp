@@ -23,10 +23,12 @@ Packet with_data(Packet meta, const std::vector<uint8_t>& bytes) {
 
 Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
     : src_(std::move(src)), opt_(std::move(opt)) {
-  for (const char* k : {"packets", "data_packets", "info_packets", "foreign", "malformed", "points"})
+  for (const char* k :
+       {"packets", "data_packets", "info_packets", "foreign", "malformed", "points"})
     counts_[k] = 0;  // always reported, even when zero
   if (opt_.decoder.time_source != "sensor" && opt_.decoder.time_source != "capture")
-    throw Error("time_source must be 'sensor' or 'capture', not '" + opt_.decoder.time_source + "'");
+    throw Error("time_source must be 'sensor' or 'capture', not '" + opt_.decoder.time_source +
+                "'");
   if (!(opt_.split_deg >= 0 && opt_.split_deg < 360))
     throw Error("split_deg must be in [0, 360), got " + std::to_string(opt_.split_deg));
   if (opt_.sensor != "auto") {
@@ -107,8 +109,10 @@ void Reader::feed(const Packet& p) {
   }
   NoSink none;
   const PacketKind k = decoder_->feed(p, none);
-  if (k == PacketKind::kData) wait_for_calibration(p);
-  else count(k);
+  if (k == PacketKind::kData)
+    wait_for_calibration(p);
+  else
+    count(k);
 }
 
 void Reader::wait_for_calibration(const Packet& p) {
@@ -143,8 +147,10 @@ void Reader::on_calibrated() {
 
 void Reader::pull() {
   Packet p;
-  if (src_->next(p)) handle(p);
-  else end_of_stream();
+  if (src_->next(p))
+    handle(p);
+  else
+    end_of_stream();
 }
 
 void Reader::end_of_stream() {

@@ -18,11 +18,12 @@ namespace lidarnn {
 
 /// Options common to all decoders; a value of 0 / empty means "the sensor's default".
 struct DecoderOptions {
-  std::string calibration_file;       ///< angle.csv or the sensor's own calibration file
-  double distance_resolution_m = 0;   ///< override the distance unit (e.g. 0.01 for old RS-16)
-  bool resolution_from_difop = false; ///< RS-16: decide 0.5 / 1 cm from firmware bytes (heuristic)
+  std::string calibration_file;        ///< angle.csv or the sensor's own calibration file
+  double distance_resolution_m = 0;    ///< override the distance unit (e.g. 0.01 for old RS-16)
+  bool resolution_from_difop = false;  ///< RS-16: decide 0.5 / 1 cm from firmware bytes (heuristic)
   double min_range_m = 0, max_range_m = 0;  ///< range gate; 0 = the sensor's default
-  std::string time_source = "sensor"; ///< "sensor": clock in the packet; "capture": pcap/socket time
+  std::string time_source =
+      "sensor";  ///< "sensor": clock in the packet; "capture": pcap/socket time
   int msop_port = 0, difop_port = 0;  ///< 0 = the sensor's default; -1 = any port
   std::optional<double> rx_m;         ///< lens offset override
 };
@@ -42,7 +43,7 @@ class FiringSink {
 class Decoder {
  public:
   virtual ~Decoder() = default;
-  virtual std::string model() const = 0;         ///< "rs16", ...
+  virtual std::string model() const = 0;  ///< "rs16", ...
   virtual int channels() const = 0;
   /// Azimuth width of one column, 0.01 deg (the nominal step of one firing); may depend on the
   /// rpm, which is known from the info packet or measured from the first data packets.
@@ -50,7 +51,7 @@ class Decoder {
   virtual double rpm() const = 0;
   /// Firings per data packet (to turn missing firings into missing packets).
   virtual int firings_per_packet() const = 0;
-  virtual std::string return_mode() const = 0;   ///< "strongest", "last", "dual", "unknown"
+  virtual std::string return_mode() const = 0;  ///< "strongest", "last", "dual", "unknown"
   /// Calibration is known (from a file or an info packet): data packets can be decoded.
   virtual bool calibrated() const = 0;
   /// No info packet will come: fall back to documented defaults (counts a warning).

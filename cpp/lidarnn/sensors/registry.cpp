@@ -11,11 +11,8 @@ const std::vector<SensorEntry>& sensor_registry() {
   static const std::vector<SensorEntry> entries = {
       rs16_sensor_entry(),
       helios_sensor_entry(),  // before the forced Helios models: auto takes the first match
-      helios16p_sensor_entry(),
-      helios5515_sensor_entry(),
-      vlp16_sensor_entry(),
-      hdl32e_sensor_entry(),
-      vlp32c_sensor_entry(),
+      helios16p_sensor_entry(), helios5515_sensor_entry(), vlp16_sensor_entry(),
+      hdl32e_sensor_entry(),    vlp32c_sensor_entry(),
   };
   return entries;
 }

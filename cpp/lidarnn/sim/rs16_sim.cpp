@@ -268,9 +268,17 @@ SimOutput simulate_rs16(const Rs16SimOptions& opt) {
             blocks[b].intensity[s] = echoes[j].intensity;
             const double r = echoes[j].range_m;
             const Eigen::Vector3d xyz = r * dir_s + lens_s;
-            out.points.push_back({t_ns, alpha, static_cast<uint8_t>(c), static_cast<uint8_t>(j),
-                                  r, raws[j], echoes[j].intensity, {xyz.x(), xyz.y(), xyz.z()},
-                                  record, b, s});
+            out.points.push_back({t_ns,
+                                  alpha,
+                                  static_cast<uint8_t>(c),
+                                  static_cast<uint8_t>(j),
+                                  r,
+                                  raws[j],
+                                  echoes[j].intensity,
+                                  {xyz.x(), xyz.y(), xyz.z()},
+                                  record,
+                                  b,
+                                  s});
           }
         }
       }

@@ -22,23 +22,23 @@
 namespace lidarnn::sim {
 
 inline constexpr size_t kRs16PayloadBytes = 1248;
-inline constexpr int64_t kRs16FiringNs = 55500;   // one firing sequence of 16 lasers
-inline constexpr int64_t kRs16ChannelNs = 2800;   // laser c fires c * 2.8 us into it
+inline constexpr int64_t kRs16FiringNs = 55500;  // one firing sequence of 16 lasers
+inline constexpr int64_t kRs16ChannelNs = 2800;  // laser c fires c * 2.8 us into it
 inline constexpr uint16_t kRs16MsopPort = 6699, kRs16DifopPort = 7788;
 
 struct Rs16SimOptions {
-  double rpm = 600;    ///< motor speed, 60..1200; MOT_SPD carries int(rpm)
-  bool dual = false;   ///< dual return (first, second) instead of strongest
-  int frames = 10;     ///< full revolutions after the first 0 deg crossing
+  double rpm = 600;                      ///< motor speed, 60..1200; MOT_SPD carries int(rpm)
+  bool dual = false;                     ///< dual return (first, second) instead of strongest
+  int frames = 10;                       ///< full revolutions after the first 0 deg crossing
   double distance_resolution_m = 0.005;  ///< 0.01 also flags 1 cm firmware in DIFOP TOP_FRM
   /// Channel c0..c15 elevations (ros_rslidar factory angle.csv); c0-c7 must be <= 0, c8-c15 >= 0
   /// because the RS-16 DIFOP stores magnitudes only.
   std::vector<double> vertical_deg = {-14.9994, -12.9766, -10.9894, -8.9750, -6.9734, -4.9900,
                                       -2.9946,  -0.9918,  14.9860,  12.9630, 10.9756, 8.9960,
                                       6.9945,   5.0113,   2.9803,   1.0133};
-  double rx_m = 0.03825;  ///< lens centre off the rotation axis
-  double noise_m = 0;     ///< sigma of Gaussian range noise (seeded)
-  uint32_t seed = 1;      ///< scene layout and noise
+  double rx_m = 0.03825;                   ///< lens centre off the rotation axis
+  double noise_m = 0;                      ///< sigma of Gaussian range noise (seeded)
+  uint32_t seed = 1;                       ///< scene layout and noise
   int64_t start_ns = 1700000000000000000;  ///< UTC of the first firing
   double difop_period_s = 1.0;
   bool difop_first = true;  ///< a DIFOP before the first MSOP (else the first after one period)
@@ -47,8 +47,8 @@ struct Rs16SimOptions {
   std::string scene = "street";
   double max_range_m = 200;  ///< inclusive range gate: raw = 0 outside [min, max]
   double min_range_m = 0.4;
-  double start_azimuth_deg = 0;  ///< motor angle at start_ns
-  double wobble_deg = 0;         ///< pitch and roll sway amplitude of the trajectory
+  double start_azimuth_deg = 0;    ///< motor angle at start_ns
+  double wobble_deg = 0;           ///< pitch and roll sway amplitude of the trajectory
   bool pose_every_packet = false;  ///< ground truth at every MSOP stamp too
   double temperature_c = 35.5;     ///< MSOP header temperature
 };
@@ -57,9 +57,9 @@ struct SimPoint {
   int64_t stamp_ns;       ///< firing time of this laser (spec §2.7)
   uint16_t azimuth_cdeg;  ///< slot azimuth alpha_s exactly as the decoder computes it, 0..35999
   uint8_t channel;
-  uint8_t ret;            ///< 0, or 1 for the second return in dual mode
-  double range_m;         ///< true range from the lens before noise and quantisation
-  uint16_t raw;           ///< distance as written in the packet (never 0 here)
+  uint8_t ret;     ///< 0, or 1 for the second return in dual mode
+  double range_m;  ///< true range from the lens before noise and quantisation
+  uint16_t raw;    ///< distance as written in the packet (never 0 here)
   uint8_t intensity;
   /// True point in the sensor frame at stamp_ns (spec §5.1 with the true range):
   /// x = r cos w cos a + RX cos a, y = -r cos w sin a - RX sin a, z = r sin w.

@@ -166,9 +166,9 @@ Hit Scene::raycast(const Eigen::Vector3d& origin_m, const Eigen::Vector3d& dir,
     double best = kInf;
     for (size_t i = 0; i < prims_.size(); ++i) {
       if (static_cast<int>(i) == skip) continue;
-      const double t = std::visit(
-          [&](const auto& shape) { return intersect(shape, origin_m, dir, t_min); },
-          prims_[i].shape);
+      const double t =
+          std::visit([&](const auto& shape) { return intersect(shape, origin_m, dir, t_min); },
+                     prims_[i].shape);
       if (t < best) {
         best = t;
         e = {t, prims_[i].reflectivity, static_cast<int>(i)};

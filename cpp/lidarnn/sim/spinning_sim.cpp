@@ -26,9 +26,8 @@ constexpr int kMaxThreads = 1024;
 // HDL-64E: within each block of 32 lasers (ids 0-31 upper, 32-63 lower), the elevation rank of
 // laser id i, 0 = the block's highest beam. Read off a factory calibration (ros-drivers/velodyne
 // velodyne_pointcloud/params/64e_utexas.yaml); both blocks follow the same pattern.
-constexpr int kHdl64BlockRank[32] = {27, 26, 5,  4,  25, 24, 31, 30, 23, 22, 29,
-                                     28, 15, 14, 21, 20, 13, 12, 19, 18, 11, 10,
-                                     17, 16, 3,  2,  9,  8,  1,  0,  7,  6};
+constexpr int kHdl64BlockRank[32] = {27, 26, 5,  4,  25, 24, 31, 30, 23, 22, 29, 28, 15, 14, 21, 20,
+                                     13, 12, 19, 18, 11, 10, 17, 16, 3,  2,  9,  8,  1,  0,  7,  6};
 
 SpinningBeams velodyne_preset(const char* name, const VelodyneModel& m, int columns) {
   SpinningBeams b;
@@ -95,8 +94,8 @@ void check_table(const SpinningBeams& b, double rpm) {
   const double col_ns = column_ns(rpm, b.columns);
   for (size_t l = 0; l < n; ++l)
     if (b.firing_offset_ns[l] < 0 || static_cast<double>(b.firing_offset_ns[l]) >= col_ns)
-      fail("firing_offset_ns[" + std::to_string(l) + "] = " +
-           std::to_string(b.firing_offset_ns[l]) + " is not in [0, column period " +
+      fail("firing_offset_ns[" + std::to_string(l) +
+           "] = " + std::to_string(b.firing_offset_ns[l]) + " is not in [0, column period " +
            std::to_string(col_ns) + " ns)");
 }
 
@@ -165,9 +164,8 @@ class Caster {
     }
     firing_sequence_.resize(lasers_);
     std::iota(firing_sequence_.begin(), firing_sequence_.end(), 0);
-    std::stable_sort(firing_sequence_.begin(), firing_sequence_.end(), [&](int a, int c) {
-      return b.firing_offset_ns[a] < b.firing_offset_ns[c];
-    });
+    std::stable_sort(firing_sequence_.begin(), firing_sequence_.end(),
+                     [&](int a, int c) { return b.firing_offset_ns[a] < b.firing_offset_ns[c]; });
   }
 
   int lasers() const { return lasers_; }
@@ -323,9 +321,9 @@ SpinningOutput simulate_spinning(const SpinningSimOptions& o) {
   SpinningOutput out;
   out.beams = spinning_beams(o);
   const Caster caster(o, out.beams);
-  const int threads =
-      o.threads > 0 ? o.threads
-                    : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  const int threads = o.threads > 0
+                          ? o.threads
+                          : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   std::vector<RayResult> grid(static_cast<size_t>(out.beams.columns) * caster.lasers());
   out.frames.reserve(o.frames);
   for (int k = 0; k < o.frames; ++k)

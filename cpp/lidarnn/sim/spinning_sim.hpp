@@ -38,8 +38,8 @@ struct SpinningSimOptions {
   double yaw_rate_dps = 0;
   double wobble_deg = 0;  ///< pitch and roll sway amplitude of the trajectory
   std::string scene = "street";
-  uint32_t seed = 1;      ///< scene layout and noise
-  double noise_m = 0;     ///< sigma of Gaussian range noise, a pure function of (seed, ray)
+  uint32_t seed = 1;         ///< scene layout and noise
+  double noise_m = 0;        ///< sigma of Gaussian range noise, a pure function of (seed, ray)
   double min_range_m = 0.4;  ///< inclusive range gate on the measured range
   double max_range_m = 120;
   int64_t start_ns = 1700000000000000000;  ///< UTC of frame 0's first column
@@ -65,12 +65,12 @@ struct SpinningFrame {
   int64_t end_ns = 0;    ///< its last firing
   Eigen::Isometry3d T_world_sensor_start = Eigen::Isometry3d::Identity();  ///< at start_ns
   Eigen::Isometry3d T_world_sensor_end = Eigen::Isometry3d::Identity();    ///< at end_ns
-  std::vector<float> xyz_m;         ///< (N, 3) row-major, sensor frame at stamp_ns
-  std::vector<uint8_t> intensity;   ///< the strongest echo's reflectivity, 0..255
-  std::vector<uint16_t> ring;       ///< elevation rank of the laser (0 = lowest)
-  std::vector<uint16_t> laser;      ///< laser id: index into vertical_deg
-  std::vector<uint32_t> column;     ///< 0..columns-1 within the frame
-  std::vector<int64_t> stamp_ns;    ///< firing time
+  std::vector<float> xyz_m;        ///< (N, 3) row-major, sensor frame at stamp_ns
+  std::vector<uint8_t> intensity;  ///< the strongest echo's reflectivity, 0..255
+  std::vector<uint16_t> ring;      ///< elevation rank of the laser (0 = lowest)
+  std::vector<uint16_t> laser;     ///< laser id: index into vertical_deg
+  std::vector<uint32_t> column;    ///< 0..columns-1 within the frame
+  std::vector<int64_t> stamp_ns;   ///< firing time
 };
 
 struct SpinningOutput {

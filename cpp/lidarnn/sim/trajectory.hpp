@@ -9,10 +9,10 @@ namespace lidarnn::sim {
 
 struct Trajectory {
   Eigen::Vector2d start_xy_m = Eigen::Vector2d::Zero();
-  double start_yaw_deg = 0;   ///< heading of the sensor x axis, counter-clockwise from world x
-  double height_m = 1.8;      ///< sensor origin above the ground
-  double speed_mps = 0;       ///< along the heading
-  double yaw_rate_dps = 0;    ///< counter-clockwise seen from above
+  double start_yaw_deg = 0;  ///< heading of the sensor x axis, counter-clockwise from world x
+  double height_m = 1.8;     ///< sensor origin above the ground
+  double speed_mps = 0;      ///< along the heading
+  double yaw_rate_dps = 0;   ///< counter-clockwise seen from above
   double wobble_pitch_deg = 0, wobble_roll_deg = 0;  ///< amplitudes of a sinusoidal sway
   double wobble_pitch_hz = 0.7, wobble_roll_hz = 1.1;
 

@@ -116,8 +116,7 @@ LinkResult parse_raw(const uint8_t* data, size_t caplen, size_t wirelen, UdpView
 
 }  // namespace
 
-LinkResult parse_link(int dlt, const uint8_t* data, size_t caplen, size_t wirelen,
-                      UdpView& out) {
+LinkResult parse_link(int dlt, const uint8_t* data, size_t caplen, size_t wirelen, UdpView& out) {
   out = UdpView{};
   if (data == nullptr) caplen = 0;
   if (wirelen < caplen) wirelen = caplen;  // bytes we hold were on the wire, whatever it says

@@ -16,8 +16,8 @@ constexpr size_t kClassicFileHeader = 24, kRecordHeader = 16, kBlockHeader = 12;
 constexpr size_t kScanChunk = 65536;  // the resynchronising scans read the file in such pieces
 
 uint32_t rd32(const uint8_t* p, bool swapped) {
-  const uint32_t v = uint32_t{p[0]} | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) |
-                     (uint32_t{p[3]} << 24);
+  const uint32_t v =
+      uint32_t{p[0]} | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) | (uint32_t{p[3]} << 24);
   return swapped ? __builtin_bswap32(v) : v;
 }
 uint16_t rd16(const uint8_t* p, bool swapped) {
@@ -39,7 +39,8 @@ struct RecordHeader {
   uint32_t caplen = 0;
 };
 
-bool plausible_record(const uint8_t* p, const ClassicHeader& h, int64_t ref_sec, RecordHeader& out) {
+bool plausible_record(const uint8_t* p, const ClassicHeader& h, int64_t ref_sec,
+                      RecordHeader& out) {
   const uint32_t sec = rd32(p, h.swapped), sub = rd32(p + 4, h.swapped);
   const uint32_t caplen = rd32(p + 8, h.swapped), len = rd32(p + 12, h.swapped);
   if (sub >= (h.nanoseconds ? 1'000'000'000u : 1'000'000u)) return false;
@@ -51,7 +52,8 @@ bool plausible_record(const uint8_t* p, const ClassicHeader& h, int64_t ref_sec,
 
 // The record at `at` (header plausible) ends inside the file and is followed by a plausible
 // header or by the end of the file.
-bool chained(std::FILE* f, int64_t at, const RecordHeader& r, int64_t size, const ClassicHeader& h) {
+bool chained(std::FILE* f, int64_t at, const RecordHeader& r, int64_t size,
+             const ClassicHeader& h) {
   const int64_t next = at + static_cast<int64_t>(kRecordHeader) + r.caplen;
   if (next > size) return false;
   if (next + static_cast<int64_t>(kRecordHeader) > size) return true;  // the file ends there
@@ -66,12 +68,20 @@ int dlt_of_linktype(uint16_t linktype) { return linktype == 101 ? DLT_RAW : link
 
 uint32_t min_block_bytes(uint32_t type) {
   switch (type) {
-    case kShb: return 28;
-    case kIdb: return 20;
-    case kEpb: case kPb: return 32;
-    case kIsb: return 24;
-    case kSpb: case kNrb: return 16;
-    default: return kBlockHeader;
+    case kShb:
+      return 28;
+    case kIdb:
+      return 20;
+    case kEpb:
+    case kPb:
+      return 32;
+    case kIsb:
+      return 24;
+    case kSpb:
+    case kNrb:
+      return 16;
+    default:
+      return kBlockHeader;
   }
 }
 
@@ -95,13 +105,13 @@ int64_t stamp_ns(uint64_t ts, uint64_t units_per_s, int64_t offset_s) {
   const uint64_t whole_s = ts / units_per_s, frac = ts % units_per_s;
   // frac < units_per_s: exact in integers up to ns resolution, finer ones through long double
   const int64_t frac_ns = units_per_s <= uint64_t{kNs}
-      ? static_cast<int64_t>(frac * uint64_t{kNs} / units_per_s)
-      : static_cast<int64_t>(static_cast<long double>(frac) * kNs / static_cast<long double>(units_per_s));
+                              ? static_cast<int64_t>(frac * uint64_t{kNs} / units_per_s)
+                              : static_cast<int64_t>(static_cast<long double>(frac) * kNs /
+                                                     static_cast<long double>(units_per_s));
   int64_t t = 0;
   if (whole_s > static_cast<uint64_t>(std::numeric_limits<int64_t>::max()) ||
       __builtin_add_overflow(static_cast<int64_t>(whole_s), offset_s, &t) ||
-      __builtin_mul_overflow(t, kNs, &t) ||
-      __builtin_add_overflow(t, frac_ns, &t))
+      __builtin_mul_overflow(t, kNs, &t) || __builtin_add_overflow(t, frac_ns, &t))
     return std::numeric_limits<int64_t>::max();
   return t;
 }
@@ -161,9 +171,12 @@ bool PcapngReader::block_at(int64_t off, Block& b) {
   b.at = off;
   b.swapped = swapped_;
   if (rd32(h, false) == kShb) {  // the type reads the same in both orders; the magic decides
-    if (rd32(h + 8, false) == kByteOrderMagic) b.swapped = false;
-    else if (rd32(h + 8, true) == kByteOrderMagic) b.swapped = true;
-    else return false;
+    if (rd32(h + 8, false) == kByteOrderMagic)
+      b.swapped = false;
+    else if (rd32(h + 8, true) == kByteOrderMagic)
+      b.swapped = true;
+    else
+      return false;
   }
   b.type = rd32(h, b.swapped);
   b.total = rd32(h + 4, b.swapped);
@@ -216,8 +229,8 @@ bool PcapngReader::resync() {
       return true;
     }
   }
-  truncation_ = "no complete pcapng block at offset " + std::to_string(bad) +
-                " nor a plausible one after it";
+  truncation_ =
+      "no complete pcapng block at offset " + std::to_string(bad) + " nor a plausible one after it";
   pos_ = size_;
   return false;
 }
@@ -235,7 +248,8 @@ void PcapngReader::take_interface(const Block& b) {
     const uint16_t code = rd16(p + off, b.swapped), len = rd16(p + off + 2, b.swapped);
     if (code == 0 || off + 4 + len > body) break;
     const uint8_t* v = p + off + 4;
-    if (code == 9 && len >= 1 && units_per_second(v[0]) != 0) i.units_per_s = units_per_second(v[0]);
+    if (code == 9 && len >= 1 && units_per_second(v[0]) != 0)
+      i.units_per_s = units_per_second(v[0]);
     if (code == 14 && len >= 8) {
       const uint64_t lo = rd32(v, b.swapped), hi = rd32(v + 4, b.swapped);
       i.offset_s = static_cast<int64_t>(b.swapped ? (lo << 32) | hi : (hi << 32) | lo);

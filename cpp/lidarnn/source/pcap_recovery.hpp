@@ -22,8 +22,8 @@ FileFormat file_format(std::FILE* f);
 
 /// The classic pcap file header, as the recovery pass needs it.
 struct ClassicHeader {
-  bool swapped = false;      ///< fields in the other byte order
-  bool nanoseconds = false;  ///< sub-second field in ns (magic A1B23C4D), else us
+  bool swapped = false;                      ///< fields in the other byte order
+  bool nanoseconds = false;                  ///< sub-second field in ns (magic A1B23C4D), else us
   uint32_t snaplen_bytes = kMaxRecordBytes;  ///< 0 or above the maximum read as the maximum
 };
 /// Reads the 24-byte header at offset 0; false if `f` holds no classic pcap.

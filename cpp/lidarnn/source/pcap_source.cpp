@@ -129,8 +129,8 @@ class PcapSource final : public PacketSource {
     std::FILE* f = pcap_file(pcap_);
     recovery::ClassicHeader h;
     if (!recovery::read_classic_header(f, h)) return end_truncated(why);
-    const int64_t at = recovery::find_classic_record(f, record_start_ + 1, h,
-                                                     stats_.records > 0 ? last_sec_ : -1);
+    const int64_t at =
+        recovery::find_classic_record(f, record_start_ + 1, h, stats_.records > 0 ? last_sec_ : -1);
     if (at < 0 || fseeko(f, at, SEEK_SET) != 0) return end_truncated(why);
     stats_.counters["capture_resyncs"] += 1;
     stats_.counters["capture_skipped_bytes"] += at - record_start_;
@@ -180,8 +180,8 @@ class PcapSource final : public PacketSource {
       case LinkResult::kTruncated:  // caplen < len: already in truncated_records
         return false;
     }
-    const size_t layers_bytes = static_cast<size_t>(opt_.user_layer_bytes) +
-                                static_cast<size_t>(opt_.tail_layer_bytes);
+    const size_t layers_bytes =
+        static_cast<size_t>(opt_.user_layer_bytes) + static_cast<size_t>(opt_.tail_layer_bytes);
     if (udp.size < layers_bytes) {
       ++stats_.malformed;
       return false;

@@ -19,8 +19,8 @@ constexpr size_t kEthernetBytes = 14, kIpv4Bytes = 20, kUdpBytes = 8;
 constexpr size_t kHeadersBytes = kEthernetBytes + kIpv4Bytes + kUdpBytes;
 constexpr int64_t kNsPerSecond = 1'000'000'000;
 // Classic pcap stores seconds in 32 bits; older libpcaps treat them as signed.
-constexpr int64_t kMaxStampNs = int64_t{std::numeric_limits<int32_t>::max()} * kNsPerSecond +
-                                (kNsPerSecond - 1);
+constexpr int64_t kMaxStampNs =
+    int64_t{std::numeric_limits<int32_t>::max()} * kNsPerSecond + (kNsPerSecond - 1);
 
 constexpr uint8_t kDstMac[6] = {0xff, 0xff, 0xff, 0xff, 0xff, 0xff};  // broadcast, as sensors send
 constexpr uint8_t kSrcMac[6] = {0x00, 0x1c, 0x23, 0x17, 0x4a, 0xcc};

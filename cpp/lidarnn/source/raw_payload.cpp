@@ -44,9 +44,8 @@ class RawPayloadSource final : public PacketSource {
     ++stats_.records;
     if (got < buf_.size()) {  // a cut last payload: counted, not delivered
       stats_.truncated_file = true;
-      stats_.truncation = path_ + ": ends inside payload " + std::to_string(stats_.records) +
-                          " (" + std::to_string(got) + " of " + std::to_string(buf_.size()) +
-                          " bytes)";
+      stats_.truncation = path_ + ": ends inside payload " + std::to_string(stats_.records) + " (" +
+                          std::to_string(got) + " of " + std::to_string(buf_.size()) + " bytes)";
       return false;
     }
     ++stats_.udp_packets;
@@ -91,7 +90,8 @@ std::unique_ptr<PacketSource> open_raw_payloads(const std::string& path, size_t 
     const auto b = head(path, kRoboSenseBytes);
     payload_bytes = recognise(b.data(), b.size());
     if (payload_bytes == 0)
-      throw Error("'" + path + "': neither a capture (pcap/pcapng) nor raw sensor payloads "
+      throw Error("'" + path +
+                  "': neither a capture (pcap/pcapng) nor raw sensor payloads "
                   "(no Velodyne FF EE blocks, no RoboSense magic at the start)");
   }
   return std::make_unique<RawPayloadSource>(std::move(in), path, payload_bytes);

@@ -14,15 +14,15 @@ namespace lidarnn {
 
 /// Counters every source keeps (names as `lidarnn info --json` prints them).
 struct SourceStats {
-  int64_t records = 0;            ///< link-layer records / datagrams read
-  int64_t udp_packets = 0;        ///< UDP datagrams handed on
-  int64_t non_udp = 0;            ///< ARP, IPv6, TCP, ...: skipped, not an error
-  int64_t malformed = 0;          ///< bad link/IP/UDP headers, lengths beyond the record
-  int64_t fragments = 0;          ///< IPv4 fragments (sensors never fragment): skipped
-  int64_t truncated_records = 0;  ///< records shorter on disk than on the wire (snaplen)
-  int64_t ip_length_mismatch = 0; ///< IPv4 total length beyond the frame (UDP length used)
-  bool truncated_file = false;    ///< the file ended inside a record
-  std::string truncation;         ///< where, when truncated_file
+  int64_t records = 0;             ///< link-layer records / datagrams read
+  int64_t udp_packets = 0;         ///< UDP datagrams handed on
+  int64_t non_udp = 0;             ///< ARP, IPv6, TCP, ...: skipped, not an error
+  int64_t malformed = 0;           ///< bad link/IP/UDP headers, lengths beyond the record
+  int64_t fragments = 0;           ///< IPv4 fragments (sensors never fragment): skipped
+  int64_t truncated_records = 0;   ///< records shorter on disk than on the wire (snaplen)
+  int64_t ip_length_mismatch = 0;  ///< IPv4 total length beyond the frame (UDP length used)
+  bool truncated_file = false;     ///< the file ended inside a record
+  std::string truncation;          ///< where, when truncated_file
   /// Warnings of one kind of source, by their stats name (pcap: capture_resyncs,
   /// capture_skipped_bytes, pcapng_fallback, pcapng_bad_packets).
   std::map<std::string, int64_t> counters;
@@ -38,8 +38,8 @@ class PacketSource {
 };
 
 struct PcapOptions {
-  int user_layer_bytes = 0;   ///< bytes before the sensor payload inside the UDP payload
-  int tail_layer_bytes = 0;   ///< bytes after it
+  int user_layer_bytes = 0;  ///< bytes before the sensor payload inside the UDP payload
+  int tail_layer_bytes = 0;  ///< bytes after it
 };
 
 /// Opens a pcap or pcapng file through libpcap. Throws lidarnn::Error (what and where) if the
@@ -62,8 +62,8 @@ LinkResult parse_link(int dlt, const uint8_t* data, size_t caplen, size_t wirele
 /// One UDP datagram to write (simulator, tests, replay tools).
 struct PcapRecord {
   int64_t stamp_ns = 0;
-  uint32_t src_ip = 0xC0A801C8;   ///< 192.168.1.200
-  uint32_t dst_ip = 0xC0A80166;   ///< 192.168.1.102
+  uint32_t src_ip = 0xC0A801C8;  ///< 192.168.1.200
+  uint32_t dst_ip = 0xC0A80166;  ///< 192.168.1.102
   uint16_t src_port = 6699, dst_port = 6699;
   std::vector<uint8_t> payload;
 };

@@ -25,7 +25,8 @@ namespace {
 
 int64_t now_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::system_clock::now().time_since_epoch()).count();
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
 }
 
 uint32_t parse_ipv4(const std::string& host, const std::string& what) {
@@ -48,8 +49,9 @@ void check_sensor_address(uint32_t ip, const std::string& text) {
   const bool any = ip == 0, broadcast = ip == 0xFFFFFFFFu, multicast = (ip >> 28) == 0xE;
   if (any || broadcast || multicast)
     throw Error("sensor_address " + text + " is " +
-                (any ? "the 'any' address (it means any only in udp://0.0.0.0:PORT)"
-                     : broadcast ? "the broadcast address" : "a multicast group") +
+                (any         ? "the 'any' address (it means any only in udp://0.0.0.0:PORT)"
+                 : broadcast ? "the broadcast address"
+                             : "a multicast group") +
                 ", never a sender: give the sensor's own IPv4 address, or leave sensor_address "
                 "out to accept every sender");
 }
@@ -70,7 +72,8 @@ int bind_udp(uint32_t host, int port, int rcvbuf, const std::string& uri) {
     close(fd);
     const std::string where = "UDP port " + std::to_string(port) + " on " + ipv4_text(host);
     if (err == EADDRINUSE)
-      throw Error(uri + ": " + where + " is in use: another program (or another lidarnn) is "
+      throw Error(uri + ": " + where +
+                  " is in use: another program (or another lidarnn) is "
                   "receiving on it; stop it, or listen on another port");
     throw Error(uri + ": cannot bind " + where + ": " + std::strerror(err));
   }
@@ -95,8 +98,10 @@ class SenderTable {
         ++e.datagrams;
         return;
       }
-    if (entries_.size() < kMax) entries_.push_back({ip, port, 1});
-    else ++others_;
+    if (entries_.size() < kMax)
+      entries_.push_back({ip, port, 1});
+    else
+      ++others_;
   }
   /// e.g. "222 UDP datagrams on port 7000 from 10.0.0.5" ("" before the first).
   std::string text(int64_t total) const {
@@ -399,8 +404,8 @@ ReplayResult replay_udp(const std::string& capture_path, const ReplayOptions& op
   while (src->next(p)) {
     if (r.sent == 0) first_ns = p.capture_ns;
     if (opt.rate > 0) {
-      const auto due = t0 + std::chrono::nanoseconds(
-                                static_cast<int64_t>((p.capture_ns - first_ns) / opt.rate));
+      const auto due =
+          t0 + std::chrono::nanoseconds(static_cast<int64_t>((p.capture_ns - first_ns) / opt.rate));
       std::this_thread::sleep_until(due);
     }
     sockaddr_in to{};

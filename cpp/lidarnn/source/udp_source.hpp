@@ -15,8 +15,8 @@
 namespace lidarnn {
 
 struct UdpOptions {
-  int info_port = 0;             ///< 0: the default beside the data port (6699->7788, 2368->8308)
-  std::string sensor_address;    ///< accept only this IPv4 source ("" = any sender)
+  int info_port = 0;           ///< 0: the default beside the data port (6699->7788, 2368->8308)
+  std::string sensor_address;  ///< accept only this IPv4 source ("" = any sender)
   /// End of stream after this long without an accepted datagram (one from sensor_address, of a
   /// sensor's size); rejected traffic does not keep the stream open. 0 = never.
   double timeout_s = 0;
@@ -37,10 +37,10 @@ constexpr size_t kUdpMaxPayloadBytes = 2048;
 
 /// Live counters beyond SourceStats (also in Reader::stats as udp_*, except the peak).
 struct UdpCounters {
-  int64_t rejected_source = 0;   ///< datagrams from another address than sensor_address
-  int64_t queue_overflow = 0;    ///< dropped at the queue's bound (entries or bytes): consumer behind
-  int64_t kernel_drops = 0;      ///< dropped by the kernel (socket buffer full, SO_RXQ_OVFL)
-  int64_t oversize = 0;          ///< larger than any sensor payload
+  int64_t rejected_source = 0;  ///< datagrams from another address than sensor_address
+  int64_t queue_overflow = 0;  ///< dropped at the queue's bound (entries or bytes): consumer behind
+  int64_t kernel_drops = 0;    ///< dropped by the kernel (socket buffer full, SO_RXQ_OVFL)
+  int64_t oversize = 0;        ///< larger than any sensor payload
   int64_t queue_peak_bytes = 0;  ///< the queue's high-water mark, in queue_bytes' measure
 };
 
@@ -57,7 +57,7 @@ UdpEndpoint parse_udp_uri(const std::string& uri, const UdpOptions& opt);
 /// One datagram as the socket gave it.
 struct UdpDatagram {
   const uint8_t* data = nullptr;
-  size_t size = 0;  ///< may exceed kUdpMaxPayloadBytes (counted oversize, not queued)
+  size_t size = 0;      ///< may exceed kUdpMaxPayloadBytes (counted oversize, not queued)
   uint32_t src_ip = 0;  ///< host byte order
   uint16_t src_port = 0, dst_port = 0;
   int64_t capture_ns = 0;

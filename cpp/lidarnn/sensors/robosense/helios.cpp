@@ -45,15 +45,15 @@ constexpr double k5515DefaultVerticalDeg[32] = {
     -2.67,  -3.96,  -5.23,  -6.63,  -8.01,  -9.94,  -15.97, -12.9,  -18.98, -21.92, -27.87,
     -24.96, -30.95, -33.89, -37.09, -39.95, -43.11, -46.1,  -49.13, -51.9,  -53.7};
 constexpr double k5515DefaultHorizontalDeg[32] = {
-    -4.05, 3.61, -4,    3.58, -3.97, 3.56, -3.96, 3.55, -3.95, 3.55, -3.95,
-    3.55,  -3.96, 3.56, -3.97, 3.57, -3.99, 3.64, -4.02, 3.68, -4.17, 3.86,
-    -4.24, 3.95, -4.5,  4.12, -4.74, 4.36, -5.01, 4.59, -5.3,  4.78};
+    -4.05, 3.61,  -4,   3.58,  -3.97, 3.56,  -3.96, 3.55,  -3.95, 3.55,  -3.95,
+    3.55,  -3.96, 3.56, -3.97, 3.57,  -3.99, 3.64,  -4.02, 3.68,  -4.17, 3.86,
+    -4.24, 3.95,  -4.5, 4.12,  -4.74, 4.36,  -5.01, 4.59,  -5.3,  4.78};
 
-constexpr int64_t kBlockNs = 55560;    // one block: 32 slots
-constexpr int64_t kSlotNs = 1730;      // slot to slot (rs_driver's table)
+constexpr int64_t kBlockNs = 55560;  // one block: 32 slots
+constexpr int64_t kSlotNs = 1730;    // slot to slot (rs_driver's table)
 constexpr double kBlockUs = 55.56;
-constexpr double kFiring16pUs = 27.78; // 16P: half a block
-constexpr double kDefaultRx = 0.03498; // lens centre off the axis (rs_driver, nebula)
+constexpr double kFiring16pUs = 27.78;  // 16P: half a block
+constexpr double kDefaultRx = 0.03498;  // lens centre off the axis (rs_driver, nebula)
 constexpr double kDefaultResM = 0.0025;
 constexpr double kMin32BeamSpanDeg = 35;
 
@@ -106,10 +106,13 @@ bool helios_difop_is_32_beam(const HeliosDifop& d) {
 HeliosDecoder::HeliosDecoder(const DecoderOptions& opt, HeliosModel model)
     : opt_(opt), model_(model), cal_(std::make_shared<Calibration>()) {
   if (is5515()) {
-    cal_->vertical_deg.assign(std::begin(k5515DefaultVerticalDeg), std::end(k5515DefaultVerticalDeg));
-    cal_->horizontal_deg.assign(std::begin(k5515DefaultHorizontalDeg), std::end(k5515DefaultHorizontalDeg));
+    cal_->vertical_deg.assign(std::begin(k5515DefaultVerticalDeg),
+                              std::end(k5515DefaultVerticalDeg));
+    cal_->horizontal_deg.assign(std::begin(k5515DefaultHorizontalDeg),
+                                std::end(k5515DefaultHorizontalDeg));
   } else {
-    cal_->vertical_deg.assign(kHelios16pDefaultVerticalDeg.begin(), kHelios16pDefaultVerticalDeg.end());
+    cal_->vertical_deg.assign(kHelios16pDefaultVerticalDeg.begin(),
+                              kHelios16pDefaultVerticalDeg.end());
     cal_->horizontal_deg.assign(16, 0.0);
   }
   fixed_resolution_ = opt.distance_resolution_m > 0;
@@ -119,8 +122,10 @@ HeliosDecoder::HeliosDecoder(const DecoderOptions& opt, HeliosModel model)
     const int rows = model == HeliosModel::kAuto ? 0 : channels();
     Calibration file = read_angle_csv(opt.calibration_file, rows);
     if (model_ == HeliosModel::kAuto) {
-      if (file.channels() == 16) model_ = HeliosModel::k16P;
-      else if (file.channels() == 32) model_ = HeliosModel::k5515;
+      if (file.channels() == 16)
+        model_ = HeliosModel::k16P;
+      else if (file.channels() == 32)
+        model_ = HeliosModel::k5515;
       else
         throw Error(opt.calibration_file + ": " + std::to_string(file.channels()) +
                     " angles, expected 16 (Helios-16P) or 32 (Helios-5515)");
@@ -136,9 +141,12 @@ HeliosDecoder::HeliosDecoder(const DecoderOptions& opt, HeliosModel model)
 
 std::string HeliosDecoder::model() const {
   switch (model_) {
-    case HeliosModel::k16P: return "helios16p";
-    case HeliosModel::k5515: return "helios5515";
-    default: return "helios";
+    case HeliosModel::k16P:
+      return "helios16p";
+    case HeliosModel::k5515:
+      return "helios5515";
+    default:
+      return "helios";
   }
 }
 
@@ -171,22 +179,31 @@ int HeliosDecoder::column_step_cdeg() const {
 
 std::string HeliosDecoder::return_mode() const {
   switch (mode_byte_) {
-    case 0x00: return "dual";
-    case 0x04: return "strongest";
-    case 0x05: return "last";
-    case 0x06: return "first";
-    default: return dual() ? "dual" : "single";
+    case 0x00:
+      return "dual";
+    case 0x04:
+      return "strongest";
+    case 0x05:
+      return "last";
+    case 0x06:
+      return "first";
+    default:
+      return dual() ? "dual" : "single";
   }
 }
 
 void HeliosDecoder::on_difop(const HeliosDifop& d) {
   if (!have_difop_) {
     have_difop_ = true;
-    if (d.rpm >= 60 && d.rpm <= 1800) difop_rpm_ = d.rpm;
-    else warn("difop_bad_rpm");
+    if (d.rpm >= 60 && d.rpm <= 1800)
+      difop_rpm_ = d.rpm;
+    else
+      warn("difop_bad_rpm");
     const int m = d.return_mode_byte;
-    if (m == 0x00 || m == 0x04 || m == 0x05 || m == 0x06) mode_byte_ = m;
-    else warn("difop_bad_return_mode");
+    if (m == 0x00 || m == 0x04 || m == 0x05 || m == 0x06)
+      mode_byte_ = m;
+    else
+      warn("difop_bad_return_mode");
   }
   if (!d.vertical_deg) {
     if (!calibrated_) warn("difop_without_angles");
@@ -219,7 +236,8 @@ void HeliosDecoder::on_difop(const HeliosDifop& d) {
   // Calibration is read once; later differences are only counted.
   double diff = 0;
   for (size_t c = 0; c < std::min(n, cal_->vertical_deg.size()); ++c)
-    diff = std::max({diff, std::abs(v[c] - cal_->vertical_deg[c]), std::abs(h[c] - cal_->horizontal_deg[c])});
+    diff = std::max(
+        {diff, std::abs(v[c] - cal_->vertical_deg[c]), std::abs(h[c] - cal_->horizontal_deg[c])});
   if (diff > 0.01 + 1e-9) warn(angles_from_difop_ ? "difop_changed" : "difop_differs_from_file");
 }
 
@@ -253,11 +271,14 @@ void HeliosDecoder::decode_msop(const Packet& pkt, int64_t stamp_ns, FiringSink&
   uint32_t scale = 1;
   if (!fixed_resolution_) {
     const uint8_t res = pkt.data[17];
-    if (res == 0) scale = 2;  // 0.5 cm packet
-    else if (res != 1) warn("bad_range_resolution");  // read as 0.25 cm, the capture's value
+    if (res == 0)
+      scale = 2;  // 0.5 cm packet
+    else if (res != 1)
+      warn("bad_range_resolution");  // read as 0.25 cm, the capture's value
   }
   const double unit_m = cal_->distance_resolution_m;
-  const double lo = std::ceil(min_range_m_ / unit_m - 1e-9), hi = std::floor(max_range_m_ / unit_m + 1e-9);
+  const double lo = std::ceil(min_range_m_ / unit_m - 1e-9),
+               hi = std::floor(max_range_m_ / unit_m + 1e-9);
   auto gate = [&](uint16_t raw) -> uint16_t {
     const double r = static_cast<double>(raw) * scale;
     if (r < std::max(lo, 1.0) || r > hi) return 0;
@@ -305,7 +326,8 @@ void HeliosDecoder::decode_msop(const Packet& pkt, int64_t stamp_ns, FiringSink&
         fi.slot_azimuth_cdeg[c] = static_cast<uint16_t>((az[b] + off) % 36000);
         fi.dt_ns[c] = static_cast<int32_t>(c * kSlotNs);
         for (int r = 0; r < fi.returns; ++r) {
-          const uint8_t* s = block + (pairs ? kBlockBytes * r + 3 * c : 3 * (halves ? 16 * r + c : slot));
+          const uint8_t* s =
+              block + (pairs ? kBlockBytes * r + 3 * c : 3 * (halves ? 16 * r + c : slot));
           fi.raw[r][c] = gate(be16(s));
           fi.intensity[r][c] = s[2];
         }
@@ -321,22 +343,34 @@ bool detect_helios(const uint8_t* d, size_t n) { return n == kPacketBytes && is_
 }  // namespace
 
 SensorEntry helios_sensor_entry() {
-  return {"helios", "RoboSense RS-Helios, 16P or 5515 as its calibration says, MSOP 6699 + DIFOP 7788",
-          6699, 7788, detect_helios, [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
+  return {"helios",
+          "RoboSense RS-Helios, 16P or 5515 as its calibration says, MSOP 6699 + DIFOP 7788",
+          6699,
+          7788,
+          detect_helios,
+          [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
             return std::make_unique<HeliosDecoder>(o, HeliosModel::kAuto);
           }};
 }
 
 SensorEntry helios16p_sensor_entry() {
-  return {"helios16p", "RoboSense RS-Helios-16P (16 lasers, 2 firings a block; nebula's reading)",
-          6699, 7788, detect_helios, [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
+  return {"helios16p",
+          "RoboSense RS-Helios-16P (16 lasers, 2 firings a block; nebula's reading)",
+          6699,
+          7788,
+          detect_helios,
+          [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
             return std::make_unique<HeliosDecoder>(o, HeliosModel::k16P);
           }};
 }
 
 SensorEntry helios5515_sensor_entry() {
-  return {"helios5515", "RoboSense RS-Helios-5515 (32 lasers, 1 firing a block)", 6699, 7788,
-          detect_helios, [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
+  return {"helios5515",
+          "RoboSense RS-Helios-5515 (32 lasers, 1 firing a block)",
+          6699,
+          7788,
+          detect_helios,
+          [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
             return std::make_unique<HeliosDecoder>(o, HeliosModel::k5515);
           }};
 }

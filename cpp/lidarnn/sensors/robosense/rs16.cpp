@@ -15,9 +15,9 @@ const std::array<double, 16> kRs16DefaultVerticalDeg = {-15, -13, -11, -9, -7, -
 
 namespace {
 
-constexpr int64_t kFiringNs = 55500;   // one firing sequence (spec §2.5)
-constexpr int64_t kChannelNs = 2800;   // laser to laser
-constexpr double kDefaultRx = 0.03825; // lens centre off the axis (rs_driver, spec §4)
+constexpr int64_t kFiringNs = 55500;    // one firing sequence (spec §2.5)
+constexpr int64_t kChannelNs = 2800;    // laser to laser
+constexpr double kDefaultRx = 0.03825;  // lens centre off the axis (rs_driver, spec §4)
 
 bool is_msop(const uint8_t* d, size_t n) {
   return n >= sizeof kRs16MsopMagic && std::memcmp(d, kRs16MsopMagic, sizeof kRs16MsopMagic) == 0;
@@ -33,8 +33,8 @@ std::optional<Rs16Difop> parse_rs16_difop(const uint8_t* d, size_t n) {
   out.fov_end_cdeg = be16(d + 34);
   out.return_mode_byte = d[300];
   const uint8_t* top = d + 41;  // ros_rslidar's firmware patterns meaning 1 cm units
-  static const uint8_t k1cm[4][3] = {{0, 0, 0}, {0xFF, 0xFF, 0xFF}, {0x55, 0xAA, 0x5A},
-                                     {0xE9, 0x01, 0x00}};
+  static const uint8_t k1cm[4][3] = {
+      {0, 0, 0}, {0xFF, 0xFF, 0xFF}, {0x55, 0xAA, 0x5A}, {0xE9, 0x01, 0x00}};
   for (const auto& pat : k1cm) out.one_cm_firmware |= std::memcmp(top, pat, 3) == 0;
   const uint8_t* va = d + 1165;
   const bool all00 = std::all_of(va, va + 48, [](uint8_t b) { return b == 0x00; });
@@ -48,7 +48,8 @@ std::optional<Rs16Difop> parse_rs16_difop(const uint8_t* d, size_t n) {
   return out;
 }
 
-Rs16Decoder::Rs16Decoder(const DecoderOptions& opt) : opt_(opt), cal_(std::make_shared<Calibration>()) {
+Rs16Decoder::Rs16Decoder(const DecoderOptions& opt)
+    : opt_(opt), cal_(std::make_shared<Calibration>()) {
   cal_->vertical_deg.assign(kRs16DefaultVerticalDeg.begin(), kRs16DefaultVerticalDeg.end());
   cal_->horizontal_deg.assign(16, 0.0);  // the RS-16 has none (spec §3.2)
   cal_->distance_resolution_m = opt.distance_resolution_m > 0 ? opt.distance_resolution_m : 0.005;
@@ -58,9 +59,8 @@ Rs16Decoder::Rs16Decoder(const DecoderOptions& opt) : opt_(opt), cal_(std::make_
     cal_->vertical_deg = file.vertical_deg;
     cal_->source = file.source;
     calibrated_ = !opt.resolution_from_difop;  // else wait for DIFOP's firmware bytes
-
   }
-  min_range_m_ = opt.min_range_m > 0 ? opt.min_range_m : 0.4;   // rs_driver RS-16 gate
+  min_range_m_ = opt.min_range_m > 0 ? opt.min_range_m : 0.4;  // rs_driver RS-16 gate
   max_range_m_ = opt.max_range_m > 0 ? opt.max_range_m : 230.0;
   const double res = cal_->distance_resolution_m;
   raw_min_ = static_cast<uint16_t>(std::clamp(std::ceil(min_range_m_ / res - 1e-9), 1.0, 65535.0));
@@ -89,20 +89,28 @@ int Rs16Decoder::column_step_cdeg() const { return nominal_firing_step_cdeg(rpm(
 
 std::string Rs16Decoder::return_mode() const {
   switch (mode_byte_) {
-    case 0: return "dual";
-    case 1: return "strongest";
-    case 2: return "last";
-    default: return dual() ? "dual" : "single";
+    case 0:
+      return "dual";
+    case 1:
+      return "strongest";
+    case 2:
+      return "last";
+    default:
+      return dual() ? "dual" : "single";
   }
 }
 
 void Rs16Decoder::on_difop(const Rs16Difop& d) {
   if (!have_difop_) {
     have_difop_ = true;
-    if (d.rpm >= 60 && d.rpm <= 1800) difop_rpm_ = d.rpm;
-    else warn("difop_bad_rpm");
-    if (d.return_mode_byte >= 0 && d.return_mode_byte <= 2) mode_byte_ = d.return_mode_byte;
-    else warn("difop_bad_return_mode");
+    if (d.rpm >= 60 && d.rpm <= 1800)
+      difop_rpm_ = d.rpm;
+    else
+      warn("difop_bad_rpm");
+    if (d.return_mode_byte >= 0 && d.return_mode_byte <= 2)
+      mode_byte_ = d.return_mode_byte;
+    else
+      warn("difop_bad_return_mode");
     if (opt_.resolution_from_difop && opt_.distance_resolution_m <= 0 && d.one_cm_firmware) {
       // Only before any point is decoded with the old unit: packets are buffered until now.
       cal_->distance_resolution_m = 0.01;
@@ -172,7 +180,9 @@ void Rs16Decoder::decode_msop(const Packet& pkt, int64_t stamp_ns, FiringSink& s
       break;
     }
   }
-  auto gate = [this](uint16_t raw) -> uint16_t { return raw < raw_min_ || raw > raw_max_ ? 0 : raw; };
+  auto gate = [this](uint16_t raw) -> uint16_t {
+    return raw < raw_min_ || raw > raw_max_ ? 0 : raw;
+  };
   for (int b = 0; b < nblocks; ++b) {
     int span = b + 1 < nblocks ? (az[b + 1] - az[b] + 36000) % 36000 : default_span;
     if (span > kMaxBlockStepCdeg) span = default_span;
@@ -202,7 +212,10 @@ void Rs16Decoder::decode_msop(const Packet& pkt, int64_t stamp_ns, FiringSink& s
 }
 
 SensorEntry rs16_sensor_entry() {
-  return {"rs16", "RoboSense RS-16 (RS-LiDAR-16), MSOP 6699 + DIFOP 7788", 6699, 7788,
+  return {"rs16",
+          "RoboSense RS-16 (RS-LiDAR-16), MSOP 6699 + DIFOP 7788",
+          6699,
+          7788,
           [](const uint8_t* d, size_t n) { return n == kPacketBytes && is_msop(d, n); },
           [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
             return std::make_unique<Rs16Decoder>(o);

@@ -17,9 +17,9 @@ extern const std::array<double, 16> kRs16DefaultVerticalDeg;
 /// What an RS-16 DIFOP says, parsed without judging it (tests and `lidarnn info` use it too).
 struct Rs16Difop {
   int rpm = 0;
-  int return_mode_byte = -1;            ///< offset 300: 0 dual, 1 strongest, 2 last
+  int return_mode_byte = -1;                        ///< offset 300: 0 dual, 1 strongest, 2 last
   std::optional<std::vector<double>> vertical_deg;  ///< absent if all 0x00 / all 0xFF
-  bool one_cm_firmware = false;         ///< ros_rslidar heuristic on TOP_FRM bytes 41-43
+  bool one_cm_firmware = false;  ///< ros_rslidar heuristic on TOP_FRM bytes 41-43
   uint16_t fov_start_cdeg = 0, fov_end_cdeg = 36000;
 };
 std::optional<Rs16Difop> parse_rs16_difop(const uint8_t* data, size_t size);
@@ -50,7 +50,7 @@ class Rs16Decoder final : public Decoder {
   bool have_difop_ = false;
   bool angles_from_difop_ = false;
   double difop_rpm_ = 0;
-  int mode_byte_ = -1;            // from DIFOP
+  int mode_byte_ = -1;  // from DIFOP
   double min_range_m_, max_range_m_;
   uint16_t raw_min_ = 0, raw_max_ = 0;
   // estimates from data packets, used until/unless a DIFOP says otherwise

@@ -35,7 +35,8 @@ std::optional<int64_t> ymd_time_ns(const uint8_t* p) {
 std::optional<int64_t> unix_time_ns(const uint8_t* p) {
   int64_t s = 0;
   for (int i = 0; i < 6; ++i) s = (s << 8) | p[i];
-  const uint32_t us = (uint32_t{p[6]} << 24) | (uint32_t{p[7]} << 16) | (uint32_t{p[8]} << 8) | p[9];
+  const uint32_t us =
+      (uint32_t{p[6]} << 24) | (uint32_t{p[7]} << 16) | (uint32_t{p[8]} << 8) | p[9];
   // 48 bits of seconds overflow int64 nanoseconds past 2^63 / 1e9 s (year 2262): such a stamp
   // is a corrupt header, not a time (found by the malformed corpus under UBSan)
   if (us >= 1000000 || s > 9'000'000'000LL) return std::nullopt;
@@ -91,8 +92,9 @@ double RateEstimator::rpm(double block_us) const {
   if (block_step_cdeg_.empty()) return 600;
   const double rpm = median(block_step_cdeg_) / 36000.0 / (block_us * 1e-6) * 60.0;
   const double choices[] = {300, 600, 1200};  // the motor's settable speeds
-  return *std::min_element(std::begin(choices), std::end(choices),
-                           [&](double a, double b) { return std::abs(a - rpm) < std::abs(b - rpm); });
+  return *std::min_element(std::begin(choices), std::end(choices), [&](double a, double b) {
+    return std::abs(a - rpm) < std::abs(b - rpm);
+  });
 }
 
 }  // namespace lidarnn::robosense

@@ -10,12 +10,12 @@
 
 namespace lidarnn::robosense {
 
-inline constexpr size_t kPacketBytes = 1248;     // MSOP and DIFOP payload
-inline constexpr size_t kHeaderBytes = 42;       // MSOP header before the first block
+inline constexpr size_t kPacketBytes = 1248;  // MSOP and DIFOP payload
+inline constexpr size_t kHeaderBytes = 42;    // MSOP header before the first block
 inline constexpr size_t kBlockBytes = 100;
 inline constexpr int kBlocks = 12;
 inline constexpr int kSlots = 32;
-inline constexpr int kMaxBlockStepCdeg = 100;   // larger block jumps: FOV blind zones (rs_driver)
+inline constexpr int kMaxBlockStepCdeg = 100;  // larger block jumps: FOV blind zones (rs_driver)
 inline constexpr uint8_t kDifopMagic[8] = {0xA5, 0xFF, 0x00, 0x5A, 0x11, 0x11, 0x55, 0x55};
 
 inline uint16_t be16(const uint8_t* p) { return static_cast<uint16_t>((p[0] << 8) | p[1]); }

@@ -16,21 +16,22 @@ using namespace velodyne;
 namespace {
 
 // VLP-16 laser order, spec §10.2 (VLP-16 manual); no azimuth offsets.
-constexpr double kVlp16Vertical[16] = {-15, 1, -13, 3, -11, 5, -9, 7, -7, 9, -5, 11, -3, 13, -1, 15};
+constexpr double kVlp16Vertical[16] = {-15, 1, -13, 3,  -11, 5,  -9, 7,
+                                       -7,  9, -5,  11, -3,  13, -1, 15};
 constexpr double kZero32[32] = {};
 // HDL-32E: -30.67 .. +10.67 deg interleaved, no rot corrections (HDL-32E manual laser table;
 // ros-drivers/velodyne velodyne_pointcloud/params/32db.yaml, same values in radians).
-constexpr double kHdl32eVertical[32] = {
-    -30.67, -9.33, -29.33, -8.00, -28.00, -6.67, -26.67, -5.33, -25.33, -4.00, -24.00,
-    -2.67,  -22.67, -1.33, -21.33, 0.00,  -20.00, 1.33,  -18.67, 2.67,  -17.33, 4.00,
-    -16.00, 5.33,  -14.67, 6.67,  -13.33, 8.00,  -12.00, 9.33,  -10.67, 10.67};
+constexpr double kHdl32eVertical[32] = {-30.67, -9.33, -29.33, -8.00, -28.00, -6.67, -26.67, -5.33,
+                                        -25.33, -4.00, -24.00, -2.67, -22.67, -1.33, -21.33, 0.00,
+                                        -20.00, 1.33,  -18.67, 2.67,  -17.33, 4.00,  -16.00, 5.33,
+                                        -14.67, 6.67,  -13.33, 8.00,  -12.00, 9.33,  -10.67, 10.67};
 // VLP-32C: vertical angle and azimuth offset per laser from the VLP-32C user manual's laser
 // table; the nebula VLP32_calibration.yaml in shared/data holds the same numbers (radians, with
 // rot_correction = -offset).
 constexpr double kVlp32cVertical[32] = {
-    -25,    -1,     -1.667, -15.639, -11.31, 0,     -0.667, -8.843, -7.254, 0.333, -0.333,
-    -6.148, -5.333, 1.333,  0.667,   -4,     -4.667, 1.667, 1,      -3.667, -3.333, 3.333,
-    2.333,  -2.667, -3,     7,       4.667,  -2.333, -2,    15,     10.333, -1.333};
+    -25,    -1,     -1.667, -15.639, -11.31, 0,      -0.667, -8.843, -7.254, 0.333,  -0.333,
+    -6.148, -5.333, 1.333,  0.667,   -4,     -4.667, 1.667,  1,      -3.667, -3.333, 3.333,
+    2.333,  -2.667, -3,     7,       4.667,  -2.333, -2,     15,     10.333, -1.333};
 constexpr double kVlp32cHorizontal[32] = {
     1.4, -4.2, 1.4, -1.4, 1.4, -1.4, 4.2, -1.4, 1.4, -4.2, 1.4, -1.4, 4.2, -1.4, 4.2, -1.4,
     1.4, -4.2, 1.4, -4.2, 4.2, -1.4, 1.4, -1.4, 1.4, -1.4, 1.4, -4.2, 4.2, -1.4, 1.4, -1.4};
@@ -55,9 +56,10 @@ void check_model(const Calibration& cal, const VelodyneModel& m, const std::stri
   for (int c = 0; c < m.channels; ++c) {
     if (std::abs(cal.vertical_deg[c] - m.vertical_deg[c]) <= kModelToleranceDeg) continue;
     char msg[160];
-    std::snprintf(msg, sizeof msg, ": laser %d at %.2f deg, the %s's laser %d at %.2f deg (a "
-                  "calibration for another model?)", c, cal.vertical_deg[c], m.name, c,
-                  m.vertical_deg[c]);
+    std::snprintf(msg, sizeof msg,
+                  ": laser %d at %.2f deg, the %s's laser %d at %.2f deg (a "
+                  "calibration for another model?)",
+                  c, cal.vertical_deg[c], m.name, c, m.vertical_deg[c]);
     throw Error(path + msg);
   }
 }
@@ -74,16 +76,18 @@ int max_block_step_cdeg(const VelodyneModel& m) {
 // timing section; ROS velodyne rawdata.cc uses the same): 16 shots of a laser pair, 2.304 us
 // apart, 55.296 us per firing (= block). Ranges: datasheets (VLP-16 100 m, HDL-32E 80-100 m,
 // VLP-32C 200 m) with the ROS driver's 130 m upper gate for the 2 mm models; 0.4 m below.
-const VelodyneModel kVlp16Model = {"vlp16", 16, 2, 55296, 2304, 1, 0.002, 0.4, 130.0,
-                                   kVlp16Vertical, kZero32};
-const VelodyneModel kHdl32eModel = {"hdl32e", 32, 1, 46080, 1152, 1, 0.002, 0.4, 130.0,
-                                    kHdl32eVertical, kZero32};
+const VelodyneModel kVlp16Model = {"vlp16", 16,  2,     55296,          2304,   1,
+                                   0.002,   0.4, 130.0, kVlp16Vertical, kZero32};
+const VelodyneModel kHdl32eModel = {"hdl32e", 32,  1,     46080,           1152,   1,
+                                    0.002,    0.4, 130.0, kHdl32eVertical, kZero32};
 // 4 mm units: the nebula YAML's distance_resolution, and the reference cloud agrees.
-const VelodyneModel kVlp32cModel = {"vlp32c", 32, 1, 55296, 2304, 2, 0.004, 0.4, 200.0,
-                                    kVlp32cVertical, kVlp32cHorizontal};
+const VelodyneModel kVlp32cModel = {
+    "vlp32c", 32, 1, 55296, 2304, 2, 0.004, 0.4, 200.0, kVlp32cVertical, kVlp32cHorizontal};
 
 VelodyneDecoder::VelodyneDecoder(const VelodyneModel& model, const DecoderOptions& opt)
-    : model_(model), cal_(std::make_shared<Calibration>()), capture_time_(opt.time_source == "capture") {
+    : model_(model),
+      cal_(std::make_shared<Calibration>()),
+      capture_time_(opt.time_source == "capture") {
   const int n = model.channels;
   if (!opt.calibration_file.empty()) {
     YamlCalibration y = read_velodyne_yaml(opt.calibration_file, n, model.name);
@@ -97,8 +101,10 @@ VelodyneDecoder::VelodyneDecoder(const VelodyneModel& model, const DecoderOption
     cal_->source = "default";
     warn("no_calibration_default_angles");
   }
-  if (opt.distance_resolution_m > 0) cal_->distance_resolution_m = opt.distance_resolution_m;
-  else if (cal_->distance_resolution_m <= 0) cal_->distance_resolution_m = model.resolution_m;
+  if (opt.distance_resolution_m > 0)
+    cal_->distance_resolution_m = opt.distance_resolution_m;
+  else if (cal_->distance_resolution_m <= 0)
+    cal_->distance_resolution_m = model.resolution_m;
   cal_->rx_m = opt.rx_m.value_or(0.0);  // offsets of the stock calibrations are 0
   cal_->rz_m = 0.0;
   const double lo = opt.min_range_m > 0 ? opt.min_range_m : model.min_range_m;
@@ -119,7 +125,8 @@ double VelodyneDecoder::rpm() const {
 }
 
 int VelodyneDecoder::column_step_cdeg() const {
-  return std::max(1, static_cast<int>(std::lround(36000.0 * rpm() / 60.0 * model_.firing_ns * 1e-9)));
+  return std::max(1,
+                  static_cast<int>(std::lround(36000.0 * rpm() / 60.0 * model_.firing_ns * 1e-9)));
 }
 
 int VelodyneDecoder::firings_per_packet() const {
@@ -128,10 +135,14 @@ int VelodyneDecoder::firings_per_packet() const {
 
 std::string VelodyneDecoder::return_mode() const {
   switch (mode_byte_) {
-    case kModeStrongest: return "strongest";
-    case kModeLast: return "last";
-    case kModeDual: return "dual";
-    default: return "unknown";
+    case kModeStrongest:
+      return "strongest";
+    case kModeLast:
+      return "last";
+    case kModeDual:
+      return "dual";
+    default:
+      return "unknown";
   }
 }
 
@@ -182,8 +193,10 @@ PacketKind VelodyneDecoder::feed(const Packet& pkt, FiringSink& sink) {
   }
   int64_t stamp_ns = pkt.capture_ns;
   if (!capture_time_) {
-    if (auto t = hour_stamp_ns(le32(d + kStampOffset), pkt.capture_ns)) stamp_ns = *t;
-    else warn("sensor_time_invalid_used_capture_time");
+    if (auto t = hour_stamp_ns(le32(d + kStampOffset), pkt.capture_ns))
+      stamp_ns = *t;
+    else
+      warn("sensor_time_invalid_used_capture_time");
   }
   decode(d, nblocks, stamp_ns, sink);
   return PacketKind::kData;
@@ -197,11 +210,14 @@ void VelodyneDecoder::decode(const uint8_t* d, int nblocks, int64_t stamp_ns, Fi
   const int nominal = column_step_cdeg() * fb;
   const int distinct = nblocks / stride;  // a dual block without its partner is dropped
   auto az = [d, stride](int i) { return le16(d + kBlockBytes * stride * i + 2) % 36000; };
-  auto gate = [this](uint16_t raw) -> uint16_t { return raw < raw_min_ || raw > raw_max_ ? 0 : raw; };
+  auto gate = [this](uint16_t raw) -> uint16_t {
+    return raw < raw_min_ || raw > raw_max_ ? 0 : raw;
+  };
   int delta = nominal;
   for (int i = 0; i < distinct; ++i) {
     const int a = az(i);
-    if (dual && le16(d + kBlockBytes * (2 * i + 1) + 2) % 36000 != a) warn("dual_pair_azimuth_mismatch");
+    if (dual && le16(d + kBlockBytes * (2 * i + 1) + 2) % 36000 != a)
+      warn("dual_pair_azimuth_mismatch");
     // azimuth difference to the next distinct block; the last block reuses the previous one
     if (i + 1 < distinct) {
       delta = (az(i + 1) - a + 36000) % 36000;
@@ -244,7 +260,10 @@ std::unique_ptr<Decoder> make(const DecoderOptions& o) {
 // Old VLP-16 firmware (VeloView and lidar-utils captures) reports 0x21 like the HDL-32E: the
 // slot layout tells them apart (firing_layout).
 SensorEntry vlp16_sensor_entry() {
-  return {"vlp16", "Velodyne VLP-16 (Puck), data 2368 + position 8308", kDataPort, kPositionPort,
+  return {"vlp16",
+          "Velodyne VLP-16 (Puck), data 2368 + position 8308",
+          kDataPort,
+          kPositionPort,
           [](const uint8_t* d, size_t n) {
             return is_data_packet(d, n) &&
                    (product_is(d, kProductVlp16) ||
@@ -254,7 +273,10 @@ SensorEntry vlp16_sensor_entry() {
 }
 
 SensorEntry hdl32e_sensor_entry() {
-  return {"hdl32e", "Velodyne HDL-32E, data 2368 + position 8308", kDataPort, kPositionPort,
+  return {"hdl32e",
+          "Velodyne HDL-32E, data 2368 + position 8308",
+          kDataPort,
+          kPositionPort,
           [](const uint8_t* d, size_t n) {
             return is_data_packet(d, n) && product_is(d, kProductHdl32e) && firing_layout(d) == -1;
           },
@@ -262,9 +284,13 @@ SensorEntry hdl32e_sensor_entry() {
 }
 
 SensorEntry vlp32c_sensor_entry() {
-  return {"vlp32c", "Velodyne VLP-32C (Ultra Puck), data 2368 + position 8308", kDataPort,
+  return {"vlp32c",
+          "Velodyne VLP-32C (Ultra Puck), data 2368 + position 8308",
+          kDataPort,
           kPositionPort,
-          [](const uint8_t* d, size_t n) { return is_data_packet(d, n) && product_is(d, kProductVlp32c); },
+          [](const uint8_t* d, size_t n) {
+            return is_data_packet(d, n) && product_is(d, kProductVlp32c);
+          },
           make<kVlp32cModel>};
 }
 

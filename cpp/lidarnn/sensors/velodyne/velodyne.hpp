@@ -14,11 +14,11 @@ namespace lidarnn {
 struct VelodyneModel {
   const char* name;
   int channels;
-  int firings_per_block;   ///< 2: VLP-16 (16 lasers, slots 0-15 and 16-31); 1: 32-laser models
-  int64_t firing_ns;       ///< one firing sequence, recharge included
-  int64_t laser_ns;        ///< between consecutive laser shots
-  int lasers_per_shot;     ///< lasers fired together (VLP-32C fires pairs)
-  double resolution_m;     ///< distance unit
+  int firings_per_block;  ///< 2: VLP-16 (16 lasers, slots 0-15 and 16-31); 1: 32-laser models
+  int64_t firing_ns;      ///< one firing sequence, recharge included
+  int64_t laser_ns;       ///< between consecutive laser shots
+  int lasers_per_shot;    ///< lasers fired together (VLP-32C fires pairs)
+  double resolution_m;    ///< distance unit
   double min_range_m, max_range_m;
   const double* vertical_deg;    ///< default angles, laser order
   const double* horizontal_deg;  ///< default azimuth offsets (added, clockwise), laser order
@@ -50,7 +50,7 @@ class VelodyneDecoder final : public Decoder {
   std::shared_ptr<Calibration> cal_;
   uint16_t raw_min_ = 0, raw_max_ = 0;
   bool rpm_known_ = false;
-  int mode_byte_ = -1;                  // of the first data packet
+  int mode_byte_ = -1;                // of the first data packet
   std::vector<int> block_step_cdeg_;  // azimuth advance per (distinct) block, observed
   int observed_packets_ = 0;
   double rpm_ = 0;

@@ -54,8 +54,10 @@ std::optional<int64_t> hour_stamp_ns(uint32_t us_past_hour, int64_t capture_ns) 
   if (us_past_hour >= 3600u * 1000000u) return std::nullopt;
   const int64_t hour = (capture_ns >= 0 ? capture_ns : capture_ns - kHourNs + 1) / kHourNs;
   int64_t t = hour * kHourNs + int64_t{us_past_hour} * 1000;
-  if (t - capture_ns > kHourNs / 2) t -= kHourNs;
-  else if (capture_ns - t > kHourNs / 2) t += kHourNs;
+  if (t - capture_ns > kHourNs / 2)
+    t -= kHourNs;
+  else if (capture_ns - t > kHourNs / 2)
+    t += kHourNs;
   return t;
 }
 
@@ -75,7 +77,8 @@ int lasers_in_file(const YAML::Node& root, const std::string& path) {
     const YAML::Node l = lasers[i];
     const int id = l["laser_id"] ? l["laser_id"].as<int>() : static_cast<int>(i);
     bool used = false;
-    for (const char* k : {"vert_correction", "rot_correction"}) used |= l[k] && l[k].as<double>() != 0.0;
+    for (const char* k : {"vert_correction", "rot_correction"})
+      used |= l[k] && l[k].as<double>() != 0.0;
     if (used) n = std::max(n, id + 1);
   }
   return n;
@@ -83,7 +86,8 @@ int lasers_in_file(const YAML::Node& root, const std::string& path) {
 
 }  // namespace
 
-YamlCalibration read_velodyne_yaml(const std::string& path, int channels, const std::string& model) {
+YamlCalibration read_velodyne_yaml(const std::string& path, int channels,
+                                   const std::string& model) {
   YAML::Node root;
   try {
     root = YAML::LoadFile(path);
@@ -134,15 +138,18 @@ YamlCalibration read_velodyne_yaml(const std::string& path, int channels, const 
         offsets |= l[k] && l[k].as<double>() != 0.0;
       out.offsets_ignored += offsets;
     }
-    if (root["distance_resolution"]) cal.distance_resolution_m = root["distance_resolution"].as<double>();
-    else cal.distance_resolution_m = 0;
+    if (root["distance_resolution"])
+      cal.distance_resolution_m = root["distance_resolution"].as<double>();
+    else
+      cal.distance_resolution_m = 0;
   } catch (const YAML::Exception& e) {
     throw Error(path + ": bad Velodyne calibration entry: " + e.what());
   }
   for (int c = 0; c < channels; ++c)
-    if (!seen[c]) throw Error(path + ": no entry for laser_id " + std::to_string(c) + " (the " +
-                              model + " has " + std::to_string(channels) + " lasers, the file " +
-                              std::to_string(in_file) + ")");
+    if (!seen[c])
+      throw Error(path + ": no entry for laser_id " + std::to_string(c) + " (the " + model +
+                  " has " + std::to_string(channels) + " lasers, the file " +
+                  std::to_string(in_file) + ")");
   if (!(cal.distance_resolution_m >= 0 && cal.distance_resolution_m < 1))
     throw Error(path + ": distance_resolution out of range");
   cal.source = "file:" + path;

@@ -12,11 +12,11 @@
 
 namespace lidarnn::velodyne {
 
-inline constexpr size_t kPacketBytes = 1206;    // 12 blocks, time stamp, return mode, product
-inline constexpr size_t kPositionBytes = 512;   // GPS/PPS packet on UDP 8308
+inline constexpr size_t kPacketBytes = 1206;   // 12 blocks, time stamp, return mode, product
+inline constexpr size_t kPositionBytes = 512;  // GPS/PPS packet on UDP 8308
 inline constexpr size_t kBlockBytes = 100;
 inline constexpr int kBlocks = 12;
-inline constexpr int kSlots = 32;               // 3-byte records per block
+inline constexpr int kSlots = 32;  // 3-byte records per block
 inline constexpr size_t kStampOffset = 1200;
 inline constexpr size_t kModeOffset = 1204;
 inline constexpr size_t kProductOffset = 1205;
