@@ -5,11 +5,11 @@ SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
 PY := .venv/bin/python
 JOBS ?= $(shell nproc)
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
-	libnanoflann-dev libyaml-cpp-dev libgtest-dev python3 python3-venv python3-dev tcpdump \
+	libnanoflann-dev libyaml-cpp-dev libgtest-dev clang-format python3 python3-venv python3-dev tcpdump \
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
+.PHONY: deps venv dev-module lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -31,7 +31,7 @@ demo: venv  ## simulate an RS-16 drive, run the odometry on it, write trajectory
 	@echo "demo: capture demo/demo.pcap, trajectory demo/trajectory.tum, plot demo/odometry.png"
 
 build/cpp/build.ninja: | deps
-	cmake -S . -B build/cpp -G Ninja -DCMAKE_BUILD_TYPE=Release -DLIDARNN_BUILD_TESTS=ON
+	cmake -S . -B build/cpp -G Ninja -DCMAKE_BUILD_TYPE=Release -DLIDARNN_BUILD_TESTS=ON $(LAUNCHER)
 
 test-cpp: deps build/cpp/build.ninja
 	cmake --build build/cpp -j $(JOBS)
@@ -56,7 +56,15 @@ test-min-deps: deps  ## the bag and bad-input tests on the oldest dependency ver
 test-hw: venv  ## the hardware twin: RTL vs the C++ model, lint, gate level (about 5 min)
 	$(PY) -m pytest -q tests/python/test_hw.py
 
-test: test-cpp test-python test-hw  ## the whole suite (what .ci/run runs)
+# Style and size, checked before anything is built: C++ by .clang-format (Debian 12's clang-format
+# 14), Python by ruff (pinned in the lint extra: formatters change between versions).
+lint: venv  ## clang-format and ruff: the code as formatted and checked in the repository
+	$(PY) -m pip install -q ".[lint]"
+	git ls-files '*.cpp' '*.hpp' '*.h' | grep -v '^shared/' | xargs clang-format --dry-run -Werror
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+test: lint test-cpp test-python test-hw  ## the whole suite (what .ci/run runs)
 
 synth: venv  ## yosys synth_xilinx of the full 20 x 10 design vs the XC7K325T; fails if it does not fit
 	.venv/bin/lidarnn hw report --run
@@ -95,6 +103,18 @@ define sanitized_module
 	  rm -f build/py-$(2)/pkg/lidarnn/_core*.so && cp build/py-$(2)/_core*.so build/py-$(2)/pkg/lidarnn/
 endef
 ASAN_UBSAN := address,undefined
+
+# The developer's loop: the module built incrementally (ccache when installed) in build/py-dev and
+# linked into python/lidarnn, so `PYTHONPATH=python` runs the working tree without a pip install.
+LAUNCHER := $(if $(shell command -v ccache),-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+dev-module: venv  ## build lidarnn._core into build/py-dev and link it into python/lidarnn
+	$(PY) -m pip install -q "nanobind>=2.0"
+	cmake -S . -B build/py-dev -G Ninja -DCMAKE_BUILD_TYPE=Release -DSKBUILD=ON $(LAUNCHER) \
+	  -DSKBUILD_PROJECT_VERSION=$$($(PY) -c "import tomllib;print(tomllib.load(open('pyproject.toml','rb'))['project']['version'])") \
+	  -DPython_EXECUTABLE=$(CURDIR)/$(PY) -Dnanobind_DIR=$$($(PY) -c "import nanobind;print(nanobind.cmake_dir())") \
+	  -DLIDARNN_BUILD_TESTS=OFF -DLIDARNN_BUILD_BENCH=OFF
+	cmake --build build/py-dev -j $(JOBS)
+	ln -sf $(CURDIR)/$$(ls build/py-dev/_core*.so) python/lidarnn/
 
 # Leak checks off: the interpreter keeps its objects to the end by design.
 sanitize-python: venv  ## the Python tests over an ASan + UBSan build of lidarnn._core
