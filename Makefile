@@ -58,7 +58,7 @@ test-hw: venv  ## the hardware twin: RTL vs the C++ model, lint, gate level (abo
 
 # Style and size, checked before anything is built: C++ by .clang-format (Debian 12's clang-format
 # 14), Python by ruff (pinned in the lint extra: formatters change between versions).
-lint: venv  ## clang-format and ruff: the code as formatted and checked in the repository
+lint: .venv/bin/python  ## clang-format and ruff: the code as formatted and checked in the repository
 	$(PY) -m pip install -q ".[lint]"
 	git ls-files '*.cpp' '*.hpp' '*.h' | grep -v '^shared/' | xargs clang-format --dry-run -Werror
 	$(PY) -m ruff check .
@@ -107,7 +107,7 @@ ASAN_UBSAN := address,undefined
 # The developer's loop: the module built incrementally (ccache when installed) in build/py-dev and
 # linked into python/lidarnn, so `PYTHONPATH=python` runs the working tree without a pip install.
 LAUNCHER := $(if $(shell command -v ccache),-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
-dev-module: venv  ## build lidarnn._core into build/py-dev and link it into python/lidarnn
+dev-module: .venv/bin/python  ## build lidarnn._core into build/py-dev and link it into python/lidarnn
 	$(PY) -m pip install -q "nanobind>=2.0"
 	cmake -S . -B build/py-dev -G Ninja -DCMAKE_BUILD_TYPE=Release -DSKBUILD=ON $(LAUNCHER) \
 	  -DSKBUILD_PROJECT_VERSION=$$($(PY) -c "import tomllib;print(tomllib.load(open('pyproject.toml','rb'))['project']['version'])") \
