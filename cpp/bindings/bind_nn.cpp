@@ -190,7 +190,7 @@ class NN {
   static nb::dict pack(QueryResult&& r, double ms) {
     const size_t n = r.n, k = static_cast<size_t>(r.k);
     nb::dict d;
-    d["sq_dist"] = to_numpy(std::move(r.sq_dist_m2), {n, k});
+    d["sq_dist_m2"] = to_numpy(std::move(r.sq_dist_m2), {n, k});
     d["base"] = to_numpy(std::move(r.base), {n, k});
     d["index"] = to_numpy(std::move(r.index), {n, k});
     d["found"] = to_numpy(std::move(r.found), {n, k});

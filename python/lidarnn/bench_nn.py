@@ -193,9 +193,9 @@ def run_workload(
     }
     # the oracle under the same cut-off; peers have none, so theirs is applied to their answers
     oracle = NearestNeighbors(
-        bases, bposes, method="brute", threads=max(threads), max_distance=max_distance
+        bases, bposes, engine="brute", threads=max(threads), max_distance_m=max_distance
     )
-    ref = oracle.query(q).sq_dist[:, 0]
+    ref = oracle.query(q).sq_dist_m2[:, 0]
     cut = np.inf if max_distance is None else max_distance**2
     rows, stats = [], {}
     for method in engines:
@@ -204,9 +204,9 @@ def run_workload(
                 r_reps = 1  # minutes per repetition on 2 cores: one is enough
             else:
                 r_reps = reps
-            kw = dict(method=method, max_distance=max_distance, threads=th)
+            kw = dict(engine=method, max_distance_m=max_distance, threads=th)
             if method == "paper":
-                kw.update(nnt=nnt, lookahead=lookahead)
+                kw.update(nnt_m=nnt, lookahead=lookahead)
             builds, nn = _timeit(lambda: NearestNeighbors(bases, bposes, **kw), r_reps)
             queries, res = _timeit(lambda: nn.query(q), r_reps)
             rows.append(
@@ -220,7 +220,7 @@ def run_workload(
                     "query_ms": median(queries),
                     "query_ms_min": min(queries),
                     "total_ms": median(builds) + median(queries),
-                    "mismatches": _mismatches(res.sq_dist[:, 0], ref),
+                    "mismatches": _mismatches(res.sq_dist_m2[:, 0], ref),
                     "computations_mean": float(res.computations.mean()),
                     "computations_p99": float(np.percentile(res.computations, 99)),
                     "computations_max": int(res.computations.max()),
@@ -272,8 +272,8 @@ def icp_measured(
         f = 0.5**i
         T = qpose @ _pose([0.3 * f, -0.15 * f, 0.05 * f], 3.0 * f)
         series.append(pts @ T[:3, :3].T + T[:3, 3])
-    oracle = NearestNeighbors(bases, bposes, method="brute", max_distance=max_distance)
-    refs = [oracle.query(q).sq_dist[:, 0] for q in series]
+    oracle = NearestNeighbors(bases, bposes, engine="brute", max_distance_m=max_distance)
+    refs = [oracle.query(q).sq_dist_m2[:, 0] for q in series]
     base_pts = np.concatenate(
         [b.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3] for b, T in zip(bases, bposes)]
     )
@@ -281,13 +281,13 @@ def icp_measured(
 
     def run_lidarnn(method, hinted):  # build timed from Python, as the peers' are
         t0 = time.perf_counter()
-        nn = NearestNeighbors(bases, bposes, method=method, max_distance=max_distance)
+        nn = NearestNeighbors(bases, bposes, engine=method, max_distance_m=max_distance)
         build, qms, bad, prev = (time.perf_counter() - t0) * 1e3, [], 0, None
         for q, ref in zip(series, refs):
             t0 = time.perf_counter()
             r = nn.query(q, hint=prev if hinted else None)
             qms.append((time.perf_counter() - t0) * 1e3)
-            bad += _mismatches(r.sq_dist[:, 0], ref)
+            bad += _mismatches(r.sq_dist_m2[:, 0], ref)
             prev = r
         return build, qms, bad
 

@@ -879,8 +879,8 @@ def precision_vs_float(
         eng = NearestNeighbors(
             bases,
             base_poses,
-            method=method,
-            nnt=nnt_m if method == "paper" else None,
+            engine=method,
+            nnt_m=nnt_m if method == "paper" else None,
             lookahead=lookahead,
         )
         fl = eng.query_frame(query, T)
@@ -892,7 +892,7 @@ def precision_vs_float(
             np.stack([base_world[b][c] for b, c in zip(ib, ic)]) if len(ib) else np.zeros((0, 3))
         )
         d_int = np.sqrt(((p_int - qf) ** 2).sum(1))
-        d_flt = np.sqrt(fl.sq_dist[qid, 0])
+        d_flt = np.sqrt(fl.sq_dist_m2[qid, 0])
         excess = (d_int - d_flt) * 1000.0
         out[f"nn_{name}"] = {
             "queries": int(len(qid)),

@@ -1,6 +1,6 @@
-"""Nearest-neighbour search over organized base frames (issue B).
+"""Nearest-neighbour search over organized base frames.
 
-``NearestNeighbors(bases, poses, method=...)`` builds one engine over up to n base frames with
+``NearestNeighbors(bases, poses, engine=...)`` builds one engine over up to n base frames with
 their poses ``T_world_base``; ``.query(points_world, k)`` returns, per query, the k nearest base
 points. Every float engine computes a candidate's squared distance in float64 in the world frame
 with the same operations, and ties go to the lowest (base, index), index = ring * columns +
@@ -16,17 +16,19 @@ import numpy as np
 
 from . import _core
 from ._checks import integer, real
+from ._compat import renamed_kwargs, warn_renamed
 from .frame import Frame
 
-METHODS = ("exact", "paper", "kdtree", "brute")
+ENGINES = ("exact", "paper", "kdtree", "brute")
+METHODS = ENGINES  # the old name, kept for one release
 
 
 @dataclass
 class NNResult:
-    """Per query (N) and neighbour (k): ``sq_dist`` (m^2, inf if none), ``base`` and ``index``
+    """Per query (N) and neighbour (k): ``sq_dist_m2`` (inf if none), ``base`` and ``index``
     (-1 if none), ``found``; ``computations`` (N,) distance computations; ``query_ms``."""
 
-    sq_dist: np.ndarray
+    sq_dist_m2: np.ndarray
     base: np.ndarray
     index: np.ndarray
     found: np.ndarray
@@ -34,6 +36,12 @@ class NNResult:
     query_ms: float
     # the exact engine's carry: what a hinted query kept for the next one of these points
     carry: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def sq_dist(self) -> np.ndarray:
+        """Deprecated name of ``sq_dist_m2``."""
+        warn_renamed("NNResult.sq_dist", "sq_dist_m2", "NNResult", stacklevel=2)
+        return self.sq_dist_m2
 
     def cell(self, columns: int) -> tuple[np.ndarray, np.ndarray]:
         """(ring, column) of each neighbour (-1 where none)."""
@@ -60,10 +68,10 @@ class NearestNeighbors:
     Args:
         bases: ``Frame``s (organized grids); their ``xyz`` is in each base's sensor frame.
         poses: 4 x 4 ``T_world_base`` per base (default identity).
-        method: "exact" (scan-order leaves in a box tree, equals the oracle), "paper" (HA-BFNN:
+        engine: "exact" (the default: scan-order leaves in a box tree, equals the oracle), "paper" (HA-BFNN:
             NNT + look-ahead), "kdtree" (nanoflann), "brute" (the float64 oracle).
-        max_distance: cut-off in metres: no neighbour beyond it is returned.
-        nnt: the paper engine's early-stop threshold in metres (not a cut-off).
+        max_distance_m: cut-off: no neighbour beyond it is returned.
+        nnt_m: the paper engine's early-stop threshold in metres (not a cut-off).
         lookahead: the paper engine's candidates checked after the first NNT hit (default 50).
         threads: worker threads for queries (results do not depend on it).
         carry_margin_m: > 0: a hinted exact query keeps the base points up to this far beyond
@@ -71,21 +79,42 @@ class NearestNeighbors:
             queries (a subsampled frame: the odometry's ICP uses it), not for whole scans, whose
             neighbouring queries already share their walks (measured: 20 % slower on the bench's
             ICP series), hence off by default. Answers do not depend on it.
+
+    ``method``, ``max_distance`` and ``nnt`` are the deprecated names of ``engine``,
+    ``max_distance_m`` and ``nnt_m``.
     """
 
     def __init__(
         self,
         bases: Sequence[Frame],
         poses: Optional[Sequence] = None,
-        method: str = "exact",
-        max_distance: Optional[float] = None,
-        nnt: Optional[float] = None,
+        engine: Optional[str] = None,
+        max_distance_m: Optional[float] = None,
+        nnt_m: Optional[float] = None,
         lookahead: int = 50,
         threads: int = 1,
         carry_margin_m: float = 0.0,
+        **deprecated,
     ):
-        if method not in METHODS:
-            raise _core.Error(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+        old = renamed_kwargs(
+            deprecated,
+            {"method": "engine", "max_distance": "max_distance_m", "nnt": "nnt_m"},
+            "NearestNeighbors",
+            frozenset(
+                k
+                for k, v in (
+                    ("engine", engine),
+                    ("max_distance_m", max_distance_m),
+                    ("nnt_m", nnt_m),
+                )
+                if v is not None
+            ),
+        )
+        engine = old.get("engine", engine or "exact")
+        max_distance_m = old.get("max_distance_m", max_distance_m)
+        nnt_m = old.get("nnt_m", nnt_m)
+        if engine not in ENGINES:
+            raise _core.Error(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
         bases = list(bases)
         if not bases:
             raise _core.Error("at least one base frame is needed")
@@ -94,18 +123,18 @@ class NearestNeighbors:
         poses = list(poses)
         if len(poses) != len(bases):
             raise _core.Error(f"{len(bases)} bases but {len(poses)} poses")
-        self.method = method
+        self.engine = engine
         self.carry_margin_m = real("carry_margin_m", carry_margin_m)
         self.shapes = [b.shape for b in bases]
         self.max_distance_m = (
-            float("inf") if max_distance is None else real("max_distance", max_distance)
+            float("inf") if max_distance_m is None else real("max_distance_m", max_distance_m)
         )
-        self.nnt_m = 0.0 if nnt is None else real("nnt", nnt)
+        self.nnt_m = 0.0 if nnt_m is None else real("nnt_m", nnt_m)
         self.lookahead = integer("lookahead", lookahead, 0)
         self.threads = integer("threads", threads, 1)
         _core.check_query_options(self._options(1))  # bad settings fail here, not at a query
         args = [(*b.grid_arrays()[:2], _pose(p)) for b, p in zip(bases, poses)]
-        self._nn = _core.NN(method, args)
+        self._nn = _core.NN(engine, args)
 
     def _options(self, k) -> "_core.QueryOptions":
         """Fresh options for one call: nothing per call lives in this shared object, so threads
@@ -117,6 +146,12 @@ class NearestNeighbors:
         o.lookahead = integer("lookahead", self.lookahead)
         o.threads = integer("threads", self.threads)
         return o  # the core checks it
+
+    @property
+    def method(self) -> str:
+        """Deprecated name of ``engine``."""
+        warn_renamed("NearestNeighbors.method", "engine", "NearestNeighbors", stacklevel=2)
+        return self.engine
 
     @property
     def build_ms(self) -> float:
@@ -148,7 +183,7 @@ class NearestNeighbors:
         if hb.shape[0] != q.shape[0]:
             raise _core.Error(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
         carry = hint.carry
-        if carry is None and self.method == "exact" and self.carry_margin_m > 0:
+        if carry is None and self.engine == "exact" and self.carry_margin_m > 0:
             carry = _core.ExactCarry()
             carry.margin_m = self.carry_margin_m
         return NNResult(**self._nn.query_hinted(q, opts, hb, hi, carry), carry=carry)

@@ -153,14 +153,14 @@ def test_engine_settings_are_checked(frames, kw):
 def test_far_queries_find_nothing_in_every_engine(frames, method):
     """A neighbour 1e300 m away has an infinite squared distance: no neighbour, in every engine
     (exact, paper and brute answered found=1 with sq_dist=inf, the k-d tree 'not found')."""
-    nn = lidarnn.NearestNeighbors(frames[:1], method=method, nnt=0.2)
+    nn = lidarnn.NearestNeighbors(frames[:1], engine=method, nnt_m=0.2)
     q = np.array([[1e300, 0, 0], [0, -1e300, 5], [1.0, 2.0, 0.0]])
     r = nn.query(q, k=2)
     assert not r.found[:2].any()
     assert (
-        np.all(r.base[:2] == -1) and np.all(r.index[:2] == -1) and np.all(np.isinf(r.sq_dist[:2]))
+        np.all(r.base[:2] == -1) and np.all(r.index[:2] == -1) and np.all(np.isinf(r.sq_dist_m2[:2]))
     )
-    assert r.found[2].all() and np.isfinite(r.sq_dist[2]).all()
+    assert r.found[2].all() and np.isfinite(r.sq_dist_m2[2]).all()
 
 
 def test_a_long_query_sees_ctrl_c(tmp_path):
@@ -175,7 +175,7 @@ def test_a_long_query_sees_ctrl_c(tmp_path):
         f = lidarnn.Frame(xyz=xyz, valid=np.ones((64, 4000), bool),
                           intensity=np.zeros((64, 4000), np.uint8),
                           stamp_ns=np.zeros((64, 4000), np.int64))
-        nn = lidarnn.NearestNeighbors([f], method="brute")
+        nn = lidarnn.NearestNeighbors([f], engine="brute")
         q = rng.uniform(-50, 50, (2_000_000, 3))
         print("ready", flush=True)
         t0 = time.monotonic()

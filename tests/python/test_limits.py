@@ -55,11 +55,11 @@ def test_computations_within_the_worst_case(case, method):
             base.xyz.reshape(-1, 3)[::97].astype(np.float64),
         ]
     )
-    nn = lidarnn.NearestNeighbors(bases, poses, method=method)
+    nn = lidarnn.NearestNeighbors(bases, poses, engine=method)
     r = nn.query(q)
     assert r.computations.max() <= worst, (method, case, r.computations.max(), worst)
     assert r.found.all()
-    ref = lidarnn.NearestNeighbors(bases, poses, method="brute").query(q)
+    ref = lidarnn.NearestNeighbors(bases, poses, engine="brute").query(q)
     if method != "paper":  # the paper engine is allowed its misses
-        assert (r.sq_dist == ref.sq_dist).all()
+        assert (r.sq_dist_m2 == ref.sq_dist_m2).all()
         assert (r.base == ref.base).all() and (r.index == ref.index).all()

@@ -57,7 +57,7 @@ def check_exact(res, ref_d):
     found = np.isfinite(ref_d)
     assert np.array_equal(res.found.astype(bool), found)
     tol = 1e-9 + 1e-6 * ref_d[found]
-    assert np.all(np.abs(res.sq_dist[found] - ref_d[found]) <= tol)
+    assert np.all(np.abs(res.sq_dist_m2[found] - ref_d[found]) <= tol)
 
 
 def queries(frame, T, n, seed):
@@ -73,31 +73,33 @@ def test_engines_equal_oracle(frames, method, k, max_distance):
     bases, qf = frames[:5], frames[5]
     poses = [pose(0.6 * i, 0.1 * i, 0.0, 1.5 * i) for i in range(5)]
     q = queries(qf, pose(0.4, -0.3, 0.05, 20.0), 300, seed=1)
-    nn = lidarnn.NearestNeighbors(bases, poses, method=method, max_distance=max_distance)
+    nn = lidarnn.NearestNeighbors(bases, poses, engine=method, max_distance_m=max_distance)
     r = nn.query(q, k=k)
     check_exact(r, oracle(bases, poses, q, k, max_distance))
-    assert r.sq_dist.shape == (300, k) and r.computations.shape == (300,)
+    assert r.sq_dist_m2.shape == (300, k) and r.computations.shape == (300,)
 
 
 def test_engines_agree_bit_for_bit(frames):
     bases = frames[:3]
     poses = [pose(yaw=y) for y in (0, 90, 180)]
     q = queries(frames[4], pose(2.0, 1.0, 0.0, 170.0), 2000, seed=2)
-    a = lidarnn.NearestNeighbors(bases, poses, method="brute").query(q, k=3)
-    b = lidarnn.NearestNeighbors(bases, poses, method="kdtree").query(q, k=3)
-    for f in ("sq_dist", "base", "index", "found"):
+    a = lidarnn.NearestNeighbors(bases, poses, engine="brute").query(q, k=3)
+    b = lidarnn.NearestNeighbors(bases, poses, engine="kdtree").query(q, k=3)
+    for f in ("sq_dist_m2", "base", "index", "found"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
 
 
 def test_ties_go_to_lowest_base_and_index(frames):
     f = frames[0]
     # the same frame twice with the same pose: every query ties across bases -> base 0 wins
-    nn = lidarnn.NearestNeighbors([f, f], method="kdtree")
+    nn = lidarnn.NearestNeighbors([f, f], engine="kdtree")
     q = f.points()[:500].astype(np.float64)
     for m in EXACT:
-        r = lidarnn.NearestNeighbors([f, f], method=m).query(q, k=2)
+        r = lidarnn.NearestNeighbors([f, f], engine=m).query(q, k=2)
         assert (
-            np.all(r.sq_dist[:, 0] == 0) and np.all(r.base[:, 0] == 0) and np.all(r.base[:, 1] == 1)
+            np.all(r.sq_dist_m2[:, 0] == 0)
+            and np.all(r.base[:, 0] == 0)
+            and np.all(r.base[:, 1] == 1)
         )
         assert np.array_equal(r.index[:, 0], r.index[:, 1])
     assert nn.points == 2 * f.num_valid
@@ -105,20 +107,20 @@ def test_ties_go_to_lowest_base_and_index(frames):
 
 def test_hints_speed_up_the_next_iteration_but_never_change_the_answer(frames):
     bases, poses = frames[:3], [pose(), pose(1.0, 0.2, 0.0, 3.0), pose(2.0, 0.4, 0.0, 6.0)]
-    nn = lidarnn.NearestNeighbors(bases, poses, method="exact", max_distance=1.0)
-    brute = lidarnn.NearestNeighbors(bases, poses, method="brute", max_distance=1.0)
+    nn = lidarnn.NearestNeighbors(bases, poses, engine="exact", max_distance_m=1.0)
+    brute = lidarnn.NearestNeighbors(bases, poses, engine="brute", max_distance_m=1.0)
     q0 = queries(frames[3], pose(2.9, 0.6, 0.0, 9.0), 3000, seed=4)
     first = nn.query(q0)
     q1 = q0 + np.array([0.004, -0.003, 0.001])  # an ICP step later: the points moved a little
     hinted, plain, want = nn.query(q1, hint=first), nn.query(q1), brute.query(q1)
-    for f in ("sq_dist", "base", "index", "found"):
+    for f in ("sq_dist_m2", "base", "index", "found"):
         assert np.array_equal(getattr(hinted, f), getattr(plain, f)), f
         assert np.array_equal(getattr(hinted, f), getattr(want, f)), f
     # counted, not timed: the walk that starts at the last neighbour computes fewer distances
     assert hinted.computations.sum() < plain.computations.sum()
     # wrong hints (another query's neighbours) cost, never mislead
     wrong = lidarnn.NNResult(
-        first.sq_dist,
+        first.sq_dist_m2,
         np.roll(first.base, 7, axis=0),
         np.roll(first.index, 7, axis=0),
         first.found,
@@ -134,8 +136,8 @@ def test_hints_speed_up_the_next_iteration_but_never_change_the_answer(frames):
 
 def test_a_chain_of_hinted_queries_answers_from_the_carry_and_equals_the_oracle(frames):
     bases, poses = frames[:3], [pose(), pose(1.0, 0.2, 0.0, 3.0), pose(2.0, 0.4, 0.0, 6.0)]
-    nn = lidarnn.NearestNeighbors(bases, poses, method="exact", carry_margin_m=0.05)
-    brute = lidarnn.NearestNeighbors(bases, poses, method="brute")
+    nn = lidarnn.NearestNeighbors(bases, poses, engine="exact", carry_margin_m=0.05)
+    brute = lidarnn.NearestNeighbors(bases, poses, engine="brute")
     q = queries(frames[3], pose(2.9, 0.6, 0.0, 9.0), 3000, seed=5)
     assert lidarnn.NearestNeighbors(bases, poses).query(q, hint=nn.query(q)).carry is None  # off
     rng = np.random.default_rng(6)
@@ -146,7 +148,7 @@ def test_a_chain_of_hinted_queries_answers_from_the_carry_and_equals_the_oracle(
         q = q + step * rng.normal(size=3) / np.sqrt(3)
         r = nn.query(q, hint=r)
         want = brute.query(q)
-        for f in ("sq_dist", "base", "index", "found"):
+        for f in ("sq_dist_m2", "base", "index", "found"):
             assert np.array_equal(getattr(r, f), getattr(want, f)), (step, f)
         reused.append(r.carry.reused)
     # the first hinted query only notes where the points are; the next collects leaves within
@@ -159,19 +161,21 @@ def test_a_chain_of_hinted_queries_answers_from_the_carry_and_equals_the_oracle(
 @pytest.mark.parametrize("method", EXACT)
 def test_threads_do_not_change_results(frames, method):
     q = queries(frames[5], pose(0.5, 0.5, 0, 5), 1000, seed=3)
-    r1 = lidarnn.NearestNeighbors(frames[:2], method=method, threads=1).query(q, k=2)
-    r2 = lidarnn.NearestNeighbors(frames[:2], method=method, threads=2).query(q, k=2)
-    for f in ("sq_dist", "base", "index", "found", "computations"):
+    r1 = lidarnn.NearestNeighbors(frames[:2], engine=method, threads=1).query(q, k=2)
+    r2 = lidarnn.NearestNeighbors(frames[:2], engine=method, threads=2).query(q, k=2)
+    for f in ("sq_dist_m2", "base", "index", "found", "computations"):
         assert np.array_equal(getattr(r1, f), getattr(r2, f)), f
 
 
 @pytest.mark.parametrize("method", EXACT)
 def test_bad_queries_and_empty_bases(frames, method):
     f = frames[0]
-    nn = lidarnn.NearestNeighbors([f], method=method, max_distance=1.0)
+    nn = lidarnn.NearestNeighbors([f], engine=method, max_distance_m=1.0)
     q = np.array([[np.nan, 0, 0], [np.inf, 1, 1], [1e6, 0, 0], [5.0, 0.0, -1.7]])
     r = nn.query(q)
-    assert not r.found[:3].any() and np.all(r.index[:3] == -1) and np.all(np.isinf(r.sq_dist[:3]))
+    assert (
+        not r.found[:3].any() and np.all(r.index[:3] == -1) and np.all(np.isinf(r.sq_dist_m2[:3]))
+    )
     assert r.computations[0] == 0 and r.computations[1] == 0
     empty = lidarnn.Frame(
         xyz=np.full((16, 10, 3), np.nan, np.float32),
@@ -179,10 +183,10 @@ def test_bad_queries_and_empty_bases(frames, method):
         intensity=np.zeros((16, 10), np.uint8),
         stamp_ns=np.zeros((16, 10), np.int64),
     )
-    r = lidarnn.NearestNeighbors([empty], method=method).query(q)
+    r = lidarnn.NearestNeighbors([empty], engine=method).query(q)
     assert not r.found.any()
     r = nn.query(np.zeros((0, 3)))
-    assert r.sq_dist.shape == (0, 1)
+    assert r.sq_dist_m2.shape == (0, 1)
     with pytest.raises(ValueError, match="k must be"):
         nn.query(q, k=0)
     with pytest.raises(ValueError, match="shape"):
@@ -198,11 +202,11 @@ def test_bad_construction(frames):
     with pytest.raises(ValueError, match="orthonormal"):
         lidarnn.NearestNeighbors([f], [np.diag([2.0, 1, 1, 1])])
     with pytest.raises(ValueError, match="unknown method"):
-        lidarnn.NearestNeighbors([f], method="magic")
+        lidarnn.NearestNeighbors([f], engine="magic")
     with pytest.raises(ValueError, match="at least one"):
         lidarnn.NearestNeighbors([])
     with pytest.raises(ValueError, match="max_distance"):
-        lidarnn.NearestNeighbors([f], method="brute", max_distance=0).query(np.zeros((1, 3)))
+        lidarnn.NearestNeighbors([f], engine="brute", max_distance_m=0).query(np.zeros((1, 3)))
 
 
 @pytest.fixture(scope="module")
@@ -218,17 +222,17 @@ def test_paper_engine_full_walk_is_exact_and_nnt_trades_recall(frames20):
     assert qf.shape == (16, 900)
     poses = [np.eye(4)] * 2
     T = pose(0.3, 0.0, 0.0, -1.0)
-    ref = lidarnn.NearestNeighbors(bases, poses, method="brute").query_frame(qf, T)
-    full = lidarnn.NearestNeighbors(bases, poses, method="paper", nnt=0.0).query_frame(qf, T)
-    for f in ("sq_dist", "base", "index", "found"):
+    ref = lidarnn.NearestNeighbors(bases, poses, engine="brute").query_frame(qf, T)
+    full = lidarnn.NearestNeighbors(bases, poses, engine="paper", nnt_m=0.0).query_frame(qf, T)
+    for f in ("sq_dist_m2", "base", "index", "found"):
         assert np.array_equal(getattr(full, f), getattr(ref, f)), f
     ok = ref.found[:, 0].astype(bool)
     recall, cost = [], []
     for la in (5, 50, 400):
         r = lidarnn.NearestNeighbors(
-            bases, poses, method="paper", nnt=0.3, lookahead=la
+            bases, poses, engine="paper", nnt_m=0.3, lookahead=la
         ).query_frame(qf, T)
-        recall.append(np.mean(r.sq_dist[ok, 0] == ref.sq_dist[ok, 0]))
+        recall.append(np.mean(r.sq_dist_m2[ok, 0] == ref.sq_dist_m2[ok, 0]))
         cost.append(r.computations[ok].mean())
     assert recall[0] <= recall[1] <= recall[2] and recall[0] < 1.0  # the paper's misses are real
     assert cost[1] < ref.computations[ok].mean()
@@ -236,7 +240,8 @@ def test_paper_engine_full_walk_is_exact_and_nnt_trades_recall(frames20):
 
 def _same(a, b):
     return all(
-        np.array_equal(getattr(a, f), getattr(b, f)) for f in ("sq_dist", "base", "index", "found")
+        np.array_equal(getattr(a, f), getattr(b, f))
+        for f in ("sq_dist_m2", "base", "index", "found")
     )
 
 
@@ -259,8 +264,12 @@ def test_exact_equals_oracle_on_real_frames(rel):
         for k, md in ((1, None), (5, 1.0)):
             q = qf.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3]
             q = q[rng.choice(len(q), min(3000, len(q)), replace=False)]
-            a = lidarnn.NearestNeighbors(bases, poses, method="exact", max_distance=md).query(q, k)
-            b = lidarnn.NearestNeighbors(bases, poses, method="brute", max_distance=md).query(q, k)
+            a = lidarnn.NearestNeighbors(bases, poses, engine="exact", max_distance_m=md).query(
+                q, k
+            )
+            b = lidarnn.NearestNeighbors(bases, poses, engine="brute", max_distance_m=md).query(
+                q, k
+            )
             assert _same(a, b)
             assert a.computations.mean() < 0.2 * b.computations.mean()
 
@@ -282,9 +291,32 @@ def test_exact_with_dropped_packets_and_near_sensor_queries(frames):
     q = np.vstack([near, far])
     for md in (None, 1.5):
         a = lidarnn.NearestNeighbors(
-            [holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)], method="exact", max_distance=md
+            [holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)], engine="exact", max_distance_m=md
         ).query(q, k=3)
         b = lidarnn.NearestNeighbors(
-            [holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)], method="brute", max_distance=md
+            [holed, frames[2]], [np.eye(4), pose(1, 0, 0, 30)], engine="brute", max_distance_m=md
         ).query(q, k=3)
         assert _same(a, b)
+
+
+def test_renamed_options_still_work_with_a_warning(frames):
+    """``method``, ``max_distance`` and ``nnt`` (and ``NNResult.sq_dist``) were renamed; the old
+    names answer the same for one release, each with a DeprecationWarning naming the new one."""
+    q = np.random.default_rng(7).uniform(-20, 20, (200, 3))
+    new = lidarnn.NearestNeighbors(frames[:1], engine="paper", max_distance_m=2.0, nnt_m=0.2)
+    with pytest.warns(DeprecationWarning, match="'engine'") as seen:
+        old = lidarnn.NearestNeighbors(frames[:1], method="paper", max_distance=2.0, nnt=0.2)
+    assert {str(w.message).split("use ")[1].split()[0] for w in seen} == {
+        "'engine'",
+        "'max_distance_m'",
+        "'nnt_m'",
+    }
+    a, b = new.query(q), old.query(q)
+    with pytest.warns(DeprecationWarning, match="sq_dist_m2"):
+        assert np.array_equal(b.sq_dist, a.sq_dist_m2)
+    with pytest.warns(DeprecationWarning, match="'engine'"):
+        assert old.method == "paper"
+    with pytest.raises(TypeError, match="same option"):
+        lidarnn.NearestNeighbors(frames[:1], engine="brute", method="brute")
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        lidarnn.NearestNeighbors(frames[:1], engin="brute")

@@ -50,7 +50,7 @@ def run_threads(*targets):
 
 
 def same(a, b):
-    for name in ("sq_dist", "base", "index", "found"):
+    for name in ("sq_dist_m2", "base", "index", "found"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
@@ -58,7 +58,7 @@ def same(a, b):
 def test_concurrent_queries_with_different_k(frames, method):
     """The issue's script: one thread at k=1 over many points, one at k=8 over a few. Before
     per-call options, the second thread's k reached the first one's query (free(): invalid size)."""
-    nn = lidarnn.NearestNeighbors(frames[:2], method=method, nnt=0.2)
+    nn = lidarnn.NearestNeighbors(frames[:2], engine=method, nnt_m=0.2)
     f = frames[2]
     q = f.xyz[f.valid].astype(np.float64)
     q = q[:: (4 if method == "brute" else 1)]
@@ -83,7 +83,7 @@ def test_concurrent_queries_with_different_k(frames, method):
 
 
 def test_an_invalid_k_in_one_thread_leaves_the_other_alone(frames):
-    nn = lidarnn.NearestNeighbors(frames[:2], method="exact")
+    nn = lidarnn.NearestNeighbors(frames[:2], engine="exact")
     q = frames[2].xyz[frames[2].valid].astype(np.float64)
     ref = nn.query(q, k=1)
     out, refused = [], []
@@ -108,13 +108,13 @@ def test_an_invalid_k_in_one_thread_leaves_the_other_alone(frames):
 
 @pytest.mark.parametrize("bad", [0, 65, 2**31, -1, 1.5, "3", True])
 def test_out_of_range_k_is_a_clear_error(frames, bad):
-    nn = lidarnn.NearestNeighbors(frames[:1], method="kdtree")
+    nn = lidarnn.NearestNeighbors(frames[:1], engine="kdtree")
     with pytest.raises(lidarnn.Error):
         nn.query(np.zeros((3, 3)), k=bad)
 
 
 def test_hinted_queries_in_threads_each_with_its_own_carry(frames):
-    nn = lidarnn.NearestNeighbors(frames[:2], method="exact", max_distance=1.0, carry_margin_m=0.05)
+    nn = lidarnn.NearestNeighbors(frames[:2], engine="exact", max_distance_m=1.0, carry_margin_m=0.05)
     q = frames[2].xyz[frames[2].valid][::7].astype(np.float64)
     ref = nn.query(q)
 
@@ -134,7 +134,7 @@ def test_hinted_queries_in_threads_each_with_its_own_carry(frames):
 
 
 def test_one_carry_shared_by_two_threads_is_refused(frames):
-    nn = lidarnn.NearestNeighbors(frames[:2], method="exact", carry_margin_m=0.05)
+    nn = lidarnn.NearestNeighbors(frames[:2], engine="exact", carry_margin_m=0.05)
     q = np.repeat(frames[2].xyz[frames[2].valid].astype(np.float64), 3, axis=0)
     hint = nn.query(q, hint=nn.query(q))  # a result that carries
     assert hint.carry is not None
