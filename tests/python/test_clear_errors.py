@@ -158,7 +158,9 @@ def test_far_queries_find_nothing_in_every_engine(frames, method):
     r = nn.query(q, k=2)
     assert not r.found[:2].any()
     assert (
-        np.all(r.base[:2] == -1) and np.all(r.index[:2] == -1) and np.all(np.isinf(r.sq_dist_m2[:2]))
+        np.all(r.base[:2] == -1)
+        and np.all(r.index[:2] == -1)
+        and np.all(np.isinf(r.sq_dist_m2[:2]))
     )
     assert r.found[2].all() and np.isfinite(r.sq_dist_m2[2]).all()
 

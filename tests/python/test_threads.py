@@ -114,7 +114,9 @@ def test_out_of_range_k_is_a_clear_error(frames, bad):
 
 
 def test_hinted_queries_in_threads_each_with_its_own_carry(frames):
-    nn = lidarnn.NearestNeighbors(frames[:2], engine="exact", max_distance_m=1.0, carry_margin_m=0.05)
+    nn = lidarnn.NearestNeighbors(
+        frames[:2], engine="exact", max_distance_m=1.0, carry_margin_m=0.05
+    )
     q = frames[2].xyz[frames[2].valid][::7].astype(np.float64)
     ref = nn.query(q)
 
