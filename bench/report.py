@@ -738,7 +738,7 @@ def odometry(doc) -> list[str]:
                     f"{k['motion_m']} m / {k['motion_deg']} deg",
                     k["base_voxel_m"],
                     f"{k['error_mm']:.1f}",
-                    f"{k['error_mdeg']:.0f}",
+                    f"{k['error_mdeg']:.1f}",
                     f"{k['ms']:.1f}",
                     "yes" if k["ok"] else "no",
                 ]
