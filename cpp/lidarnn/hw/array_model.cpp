@@ -224,159 +224,233 @@ ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& base
   return simulate_array(p, bases, c, q.size(), src);
 }
 
+namespace {
+
+// One cycle's combinational decisions, from the registers as they are before the clock edge.
+struct Decisions {
+  bool q_ready = false;  // the query FIFO has room
+  bool q_push = false;   // query port handshake: the source's head enters the query FIFO
+  bool r_pop = false;    // result port handshake: the result FIFO's head leaves
+  int idle = -1;         // lowest-index idle row
+  int done = -1;         // lowest-index finished row
+  bool disp = false;     // the start look-up's query enters row `idle`
+  bool q_pop = false;    // the query FIFO's head moves into the start look-up
+  bool grant = false;    // row `done` writes its result into the result FIFO
+};
+
+// The array and its test bench, register by register: each cycle decides from the current
+// registers, then commits the next state at the edge.
+class ArraySim {
+ public:
+  ArraySim(const ArrayParams& p, const std::vector<BaseStore>& bases, const ArrayConfig& c)
+      : p_(p),
+        bases_(bases),
+        c_(c),
+        dv_(derive(p, bases)),
+        rows_(static_cast<size_t>(p.rows)),
+        qf_(p.qfifo_depth),
+        rf_(p.rfifo_depth),
+        d1_start_(static_cast<size_t>(p.bases), 0) {
+    for (Row& r : rows_) r.j.assign(static_cast<size_t>(p.bases), 0);
+  }
+
+  ArrayRun run(size_t n_results, QuerySource& src) {
+    ArrayRun run;
+    const uint64_t max_cycles = uint64_t{1} << 40;
+    for (uint64_t cyc = 0; run.results.size() < n_results; ++cyc) {
+      if (cyc > max_cycles) throw Error("hw array model: no progress");
+      const Decisions d = decide(cyc, src);
+      if (d.r_pop) pop_result(cyc, run);
+      if (d.grant) grant_result(d.done);
+      for (int i = 0; i < p_.rows; ++i) step_row(rows_[i], i, d);
+      step_start_lookup(d);
+      if (d.q_push) {
+        pushed_.push_back(src.head());
+        qf_.push(pushed_.size() - 1);
+      }
+      src.edge(d.q_ready);
+      run.cycles = cyc + 1;
+    }
+    return run;
+  }
+
+ private:
+  Decisions decide(uint64_t cyc, const QuerySource& src) const {
+    Decisions d;
+    d.q_ready = !qf_.full();
+    d.q_push = src.valid() && d.q_ready;
+    const bool r_ready = !(c_.ready_period > 0 &&
+                           cyc % c_.ready_period == static_cast<uint64_t>(c_.ready_period - 1));
+    d.r_pop = rf_.count > 0 && r_ready;
+    for (int i = 0; i < p_.rows; ++i) {
+      if (d.idle < 0 && rows_[i].state == kIdle) d.idle = i;
+      if (d.done < 0 && rows_[i].state == kDone) d.done = i;
+    }
+    d.disp = d1_valid_ && d.idle >= 0;
+    d.q_pop = qf_.count > 0 && (!d1_valid_ || d.disp);
+    d.grant = d.done >= 0 && !rf_.full();
+    return d;
+  }
+
+  void pop_result(uint64_t cyc, ArrayRun& run) {
+    ArrayResult r = rpay_[rf_.head()];
+    r.cycle = cyc;
+    run.results.push_back(r);
+    rf_.pop();
+  }
+
+  void grant_result(int done) {
+    const Row& r = rows_[done];
+    rpay_.push_back(decode(dv_, r.qid, r.best, r.comps));
+    rf_.push(rpay_.size() - 1);
+  }
+
+  // One row's edge. Every read sees the pre-edge registers (end_pre), the writes are the next
+  // state; the slot references name banks as they are before the shift.
+  void step_row(Row& r, int i, const Decisions& d) {
+    const uint32_t end_pre = r.end_round;
+    if (!r.hit) detect_hit(r, r.at(5));
+    Slot& s6 = r.at(6);
+    const Slot& s8 = r.at(8);
+    if (s8.kind == Slot::kGroup) r.comps += s8.pc;
+    const Slot& s11 = r.at(11);
+    if (s11.kind == Slot::kGroup) r.best = std::min(r.best, s11.minkey);
+    const bool tok_out = s11.kind == Slot::kToken;
+    // shift: the last bank leaves, a new bank 0 enters
+    r.head = (r.head + kArrayPipeDepth - 1) % kArrayPipeDepth;
+    Slot& a = r.at(0);
+    a.kind = Slot::kEmpty;
+    if (r.state == kRun) {
+      if (r.t0 < end_pre && r.t0 < dv_.max_n) {
+        issue_group(r, a);
+      } else {
+        a.kind = Slot::kToken;
+        r.state = kDrain;
+      }
+    } else if (r.state == kDrain && tok_out) {
+      r.state = kDone;
+    } else if (r.state == kDone && d.grant && d.done == i) {
+      r.state = kIdle;
+    } else if (r.state == kIdle && d.disp && d.idle == i) {
+      dispatch(r);
+    }
+    // S6 -> S7: the mask reads end_round as it was before this edge; it already holds every
+    // hit of the groups ahead, and a hit group's own cycle is whole (lookahead >= R - 1).
+    // After the shift, s6 is bank 7.
+    if (s6.kind == Slot::kGroup) mask_group(s6, end_pre);
+  }
+
+  // S5 -> S6: the first round (lowest r) of the group holding a hit sets end_round.
+  void detect_hit(Row& r, const Slot& s5) const {
+    if (s5.kind != Slot::kGroup) return;
+    const int R = dv_.R;
+    for (int rr = 0; rr < R; ++rr) {
+      bool h = false;
+      for (int b = 0; b < p_.bases; ++b) h = h || s5.lane[b * R + rr].hl;
+      if (h) {
+        r.end_round = s5.rd[rr] + static_cast<uint32_t>(c_.lookahead) + 1;
+        r.hit = true;
+        return;
+      }
+    }
+  }
+
+  // Issue stage: rounds t0 .. t0 + R - 1 of every base into bank 0, and the walk pointers on.
+  void issue_group(Row& r, Slot& a) const {
+    const int R = dv_.R;
+    a.kind = Slot::kGroup;
+    for (int rr = 0; rr < R; ++rr) a.rd[rr] = r.t0 + static_cast<uint32_t>(rr);
+    for (int b = 0; b < p_.bases; ++b) {
+      const uint32_t n = dv_.n[b];
+      for (int rr = 0; rr < R; ++rr) {
+        uint32_t addr = r.j[b] + static_cast<uint32_t>(rr);
+        if (addr >= n) addr -= n;
+        addr &= dv_.addr_mask;
+        fill_lane(a.lane[b * R + rr], r, b, addr, r.t0 + static_cast<uint32_t>(rr) < n);
+      }
+      uint32_t nj = r.j[b] + static_cast<uint32_t>(R);
+      if (nj >= n) nj -= n;
+      r.j[b] = nj & dv_.addr_mask;
+    }
+    r.t0 += static_cast<uint32_t>(R);
+  }
+
+  // One lane through S1..S5: the memory answers the address combinationally (test bench).
+  void fill_lane(Lane& ln, const Row& r, int b, uint32_t addr, bool valid) const {
+    ln.lv = valid;
+    ln.hl = false;
+    const size_t bi = static_cast<size_t>(b);
+    const bool stored = bi < bases_.size() && addr < dv_.n[b];
+    if (ln.lv && stored) {
+      ln.d = fixed::sq_dist_mm2(r.q, bases_[bi].xyz_mm[addr]);
+      ln.cell = bases_[bi].cell[addr];
+      ln.hl = c_.nnt_enable && ln.d <= c_.nnt_mm2;
+    }
+  }
+
+  // The start look-up's query enters an idle row.
+  void dispatch(Row& r) const {
+    const ArrayQuery& x = pushed_[d1_q_];
+    r.state = kRun;
+    r.qid = x.qid;
+    r.q = x.p_mm;
+    r.t0 = 0;
+    r.end_round = dv_.max_n;
+    for (int b = 0; b < p_.bases; ++b) r.j[b] = d1_start_[b];
+    r.hit = false;
+    r.best = dv_.key_max;
+    r.comps = 0;
+  }
+
+  // S7: lanes of rounds before end_round are kept; their minimum key and count.
+  void mask_group(Slot& s, uint32_t end_pre) const {
+    const int R = dv_.R;
+    uint64_t mk = dv_.key_max;
+    uint32_t pc = 0;
+    for (int l = 0; l < p_.lanes; ++l) {
+      const Lane& ln = s.lane[l];
+      if (ln.lv && s.rd[l % R] < end_pre) {
+        mk = std::min(mk, make_key(dv_, ln.d, static_cast<uint32_t>(l / R), ln.cell));
+        ++pc;
+      }
+    }
+    s.minkey = mk;
+    s.pc = pc;
+  }
+
+  // The query FIFO's head moves into the start look-up register (first_at per base).
+  void step_start_lookup(const Decisions& d) {
+    if (d.disp) d1_valid_ = false;
+    if (!d.q_pop) return;
+    d1_valid_ = true;
+    d1_q_ = qf_.head();
+    const uint32_t pos = pushed_[d1_q_].pos;
+    for (int b = 0; b < p_.bases; ++b)
+      d1_start_[b] = static_cast<size_t>(b) < bases_.size() && !bases_[b].first_at.empty()
+                         ? bases_[b].first_at[pos]
+                         : 0;
+    qf_.pop();
+  }
+
+  const ArrayParams& p_;
+  const std::vector<BaseStore>& bases_;
+  const ArrayConfig& c_;
+  const Derived dv_;
+  std::vector<Row> rows_;
+  Fifo qf_, rf_;                    // hold indices into pushed_ and rpay_
+  std::vector<ArrayResult> rpay_;   // result payloads pushed
+  std::vector<ArrayQuery> pushed_;  // every query the FIFO took
+  bool d1_valid_ = false;           // start look-up register
+  uint64_t d1_q_ = 0;
+  std::vector<uint32_t> d1_start_;
+};
+
+}  // namespace
+
 ArrayRun simulate_array(const ArrayParams& p, const std::vector<BaseStore>& bases,
                         const ArrayConfig& c, size_t n_results, QuerySource& src) {
-  const Derived dv = derive(p, bases);
-  const int R = dv.R, NB = p.bases, K = p.lanes;
-  std::vector<Row> rows(static_cast<size_t>(p.rows));
-  for (Row& r : rows) r.j.assign(static_cast<size_t>(NB), 0);
-  Fifo qf(p.qfifo_depth), rf(p.rfifo_depth);
-  std::vector<ArrayResult> rpay;  // result payloads pushed (rf holds indices)
-  bool d1_valid = false;
-  uint64_t d1_q = 0;
-  std::vector<uint32_t> d1_start(static_cast<size_t>(NB), 0);
-  std::vector<ArrayQuery> pushed;  // every query the FIFO took (qf holds indices)
-  ArrayRun run;
-  const uint64_t max_cycles = uint64_t{1} << 40;
-  auto fetch = [&](size_t b, uint32_t addr) -> const fixed::Xyz32* {
-    return b < bases.size() && addr < dv.n[b] ? &bases[b].xyz_mm[addr] : nullptr;
-  };
-  for (uint64_t cyc = 0; run.results.size() < n_results; ++cyc) {
-    if (cyc > max_cycles) throw Error("hw array model: no progress");
-    // ---- combinational decisions from the registers of this cycle ----
-    const bool q_ready = !qf.full();
-    const bool q_push = src.valid() && q_ready;
-    const bool r_ready =
-        !(c.ready_period > 0 && cyc % c.ready_period == static_cast<uint64_t>(c.ready_period - 1));
-    const bool r_pop = rf.count > 0 && r_ready;
-    int idle = -1, done = -1;
-    for (int i = 0; i < p.rows; ++i) {
-      if (idle < 0 && rows[i].state == kIdle) idle = i;
-      if (done < 0 && rows[i].state == kDone) done = i;
-    }
-    const bool disp = d1_valid && idle >= 0;
-    const bool q_pop = qf.count > 0 && (!d1_valid || disp);
-    const bool grant = done >= 0 && !rf.full();
-    // ---- edge ----
-    if (r_pop) {
-      ArrayResult r = rpay[rf.head()];
-      r.cycle = cyc;
-      run.results.push_back(r);
-      rf.pop();
-    }
-    if (grant) {
-      Row& r = rows[done];
-      rpay.push_back(decode(dv, r.qid, r.best, r.comps));
-      rf.push(rpay.size() - 1);
-    }
-    for (int i = 0; i < p.rows; ++i) {
-      Row& r = rows[i];
-      // pipeline actions on the banks as they are before the edge; every read below sees the
-      // pre-edge registers (end_pre), the writes are the next state
-      const uint32_t end_pre = r.end_round;
-      Slot& s5 = r.at(5);
-      if (s5.kind == Slot::kGroup && !r.hit) {
-        for (int rr = 0; rr < R; ++rr) {  // the first round (lowest r) holding a hit
-          bool h = false;
-          for (int b = 0; b < NB; ++b) h = h || s5.lane[b * R + rr].hl;
-          if (h) {
-            r.end_round = s5.rd[rr] + static_cast<uint32_t>(c.lookahead) + 1;
-            r.hit = true;
-            break;
-          }
-        }
-      }
-      Slot& s6 = r.at(6);
-      Slot& s8 = r.at(8);
-      if (s8.kind == Slot::kGroup) r.comps += s8.pc;
-      Slot& s11 = r.at(11);
-      if (s11.kind == Slot::kGroup) r.best = std::min(r.best, s11.minkey);
-      const bool tok_out = s11.kind == Slot::kToken;
-      // shift: the last bank leaves, a new bank 0 enters
-      r.head = (r.head + kArrayPipeDepth - 1) % kArrayPipeDepth;
-      Slot& a = r.at(0);
-      a.kind = Slot::kEmpty;
-      if (r.state == kRun) {
-        if (r.t0 < end_pre && r.t0 < dv.max_n) {
-          a.kind = Slot::kGroup;
-          for (int rr = 0; rr < R; ++rr) a.rd[rr] = r.t0 + static_cast<uint32_t>(rr);
-          for (int b = 0; b < NB; ++b) {
-            const uint32_t n = dv.n[b];
-            for (int rr = 0; rr < R; ++rr) {
-              Lane& ln = a.lane[b * R + rr];
-              uint32_t addr = r.j[b] + static_cast<uint32_t>(rr);
-              if (addr >= n) addr -= n;
-              addr &= dv.addr_mask;
-              ln.lv = r.t0 + static_cast<uint32_t>(rr) < n;
-              ln.hl = false;
-              const fixed::Xyz32* m = fetch(static_cast<size_t>(b), addr);
-              if (ln.lv && m) {
-                ln.d = fixed::sq_dist_mm2(r.q, *m);
-                ln.cell = bases[b].cell[addr];
-                ln.hl = c.nnt_enable && ln.d <= c.nnt_mm2;
-              }
-            }
-            uint32_t nj = r.j[b] + static_cast<uint32_t>(R);
-            if (nj >= n) nj -= n;
-            r.j[b] = nj & dv.addr_mask;
-          }
-          r.t0 += static_cast<uint32_t>(R);
-        } else {
-          a.kind = Slot::kToken;
-          r.state = kDrain;
-        }
-      } else if (r.state == kDrain && tok_out) {
-        r.state = kDone;
-      } else if (r.state == kDone && grant && done == i) {
-        r.state = kIdle;
-      } else if (r.state == kIdle && disp && idle == i) {
-        const ArrayQuery& x = pushed[d1_q];
-        r.state = kRun;
-        r.qid = x.qid;
-        r.q = x.p_mm;
-        r.t0 = 0;
-        r.end_round = dv.max_n;
-        for (int b = 0; b < NB; ++b) r.j[b] = d1_start[b];
-        r.hit = false;
-        r.best = dv.key_max;
-        r.comps = 0;
-      }
-      // S6 -> S7: the mask reads end_round as it was before this edge; it already holds every
-      // hit of the groups ahead, and a hit group's own cycle is whole (lookahead >= R - 1).
-      // After the shift, s6 is bank 7.
-      if (s6.kind == Slot::kGroup) {
-        uint64_t mk = dv.key_max;
-        uint32_t pc = 0;
-        for (int l = 0; l < K; ++l) {
-          const Lane& ln = s6.lane[l];
-          if (ln.lv && s6.rd[l % R] < end_pre) {
-            mk = std::min(mk, make_key(dv, ln.d, static_cast<uint32_t>(l / R), ln.cell));
-            ++pc;
-          }
-        }
-        s6.minkey = mk;
-        s6.pc = pc;
-      }
-    }
-    if (disp) d1_valid = false;
-    if (q_pop) {
-      d1_valid = true;
-      d1_q = qf.head();
-      const uint32_t pos = pushed[d1_q].pos;
-      for (int b = 0; b < NB; ++b)
-        d1_start[b] = static_cast<size_t>(b) < bases.size() && !bases[b].first_at.empty()
-                          ? bases[b].first_at[pos]
-                          : 0;
-      qf.pop();
-    }
-    if (q_push) {
-      pushed.push_back(src.head());
-      qf.push(pushed.size() - 1);
-    }
-    src.edge(q_ready);
-    run.cycles = cyc + 1;
-  }
-  return run;
+  ArraySim sim(p, bases, c);
+  return sim.run(n_results, src);
 }
 
 uint64_t brute_force_cycles(const ArrayParams& p, uint64_t queries, uint64_t max_points) {
