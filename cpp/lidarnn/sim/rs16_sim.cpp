@@ -171,145 +171,198 @@ Trajectory rs16_trajectory(const Rs16SimOptions& opt) {
   return drive_trajectory(opt.speed_mps, opt.yaw_rate_dps, opt.wobble_deg);
 }
 
-SimOutput simulate_rs16(const Rs16SimOptions& opt) {
-  validate(opt);
-  const Scene scene = Scene::make(opt.scene, opt.seed);
-  const Trajectory traj = rs16_trajectory(opt);
-  Gauss noise(opt.seed ^ 0x9E3779B9u);  // independent of the scene's stream
+namespace {
 
-  const bool dual = opt.dual;
-  const int step_cdeg = rs16_azimuth_step_cdeg(opt.rpm);
-  const int64_t packet_ns = (dual ? 12 : 24) * kRs16FiringNs;
-  const int64_t difop_period_ns = std::llround(opt.difop_period_s * 1e9);
-  const double cdeg_per_ns = 36000.0 * opt.rpm / 60.0 * 1e-9;
-  double start_cdeg = std::fmod(opt.start_azimuth_deg * 100.0, 36000.0);
-  if (start_cdeg < 0) start_cdeg += 36000.0;
-  auto motor_cdeg = [&](int64_t t_ns) {  // unwrapped, clockwise
-    return start_cdeg + cdeg_per_ns * static_cast<double>(t_ns - opt.start_ns);
-  };
-  auto pose_at = [&](int64_t t_ns) {
-    return traj.T_world_sensor(static_cast<double>(t_ns - opt.start_ns) * 1e-9);
-  };
-  // Frame k starts at the motor's k-th multiple of 360 deg; the last packet holds the block that
-  // starts frame k0 + frames, which is what closes the last complete frame in a decoder.
-  const int64_t k0 = start_cdeg > 0 ? 1 : 0;
-  const int64_t end_cdeg = 36000 * (k0 + opt.frames);
+using StampedPoses = std::vector<std::pair<int64_t, Eigen::Isometry3d>>;
 
-  std::array<double, 16> cos_w{}, sin_w{};
-  for (int c = 0; c < 16; ++c) {
-    const double w = difop_vertical_deg(opt.vertical_deg[c]) * kDeg;
-    cos_w[c] = std::cos(w);
-    sin_w[c] = std::sin(w);
-  }
-  auto quantise = [&](double measured_m) -> uint16_t {
-    if (!(measured_m >= opt.min_range_m && measured_m <= opt.max_range_m)) return 0;
-    return static_cast<uint16_t>(
-        std::min<long long>(65535, std::llround(measured_m / opt.distance_resolution_m)));
-  };
-
-  SimOutput out;
-  int64_t next_difop_ns = opt.start_ns + (opt.difop_first ? 0 : difop_period_ns);
-  for (int64_t k = 0;; ++k) {
-    const int64_t t_pkt = opt.start_ns + k * packet_ns;
-    for (; next_difop_ns <= t_pkt; next_difop_ns += difop_period_ns) {
-      PcapRecord r;
-      r.stamp_ns = next_difop_ns;
-      r.src_port = r.dst_port = kRs16DifopPort;
-      r.payload = make_rs16_difop(opt, next_difop_ns);
-      out.records.push_back(std::move(r));
-    }
-    const int64_t record = static_cast<int64_t>(out.records.size());
-
-    std::array<Rs16Block, 12> blocks{};
-    std::array<uint16_t, 12> az{};
-    bool last_packet = false;
-    for (int b = 0; b < 12; ++b) {
-      const long long a = std::llround(motor_cdeg(t_pkt + (dual ? b : 2 * b) * kRs16FiringNs));
-      az[b] = static_cast<uint16_t>(a % 36000);
-      blocks[b].azimuth_cdeg = az[b];
-      if (a >= end_cdeg) last_packet = true;
-    }
-    for (int b = 0; b < 12; ++b) {
-      for (int firing = 0; firing < (dual ? 1 : 2); ++firing) {
-        for (int c = 0; c < 16; ++c) {
-          const int slot = 16 * firing + c;
-          const int64_t t_ns =
-              t_pkt + ((dual ? b : 2 * b + firing) * kRs16FiringNs) + c * kRs16ChannelNs;
-          const uint16_t alpha = rs16_slot_azimuth_cdeg(az, b, slot, dual, step_cdeg);
-          const double a = alpha * 0.01 * kDeg;
-          const Eigen::Vector3d dir_s(cos_w[c] * std::cos(a), -cos_w[c] * std::sin(a), sin_w[c]);
-          const Eigen::Vector3d lens_s(opt.rx_m * std::cos(a), -opt.rx_m * std::sin(a), 0);
-          const Eigen::Isometry3d T = pose_at(t_ns);
-          const Hit h = scene.raycast(T * lens_s, T.linear() * dir_s, opt.max_range_m);
-          if (h.count == 0) continue;
-
-          // Echoes per slot half: dual = (first, second or first again: one echo fills both
-          // halves), single = the strongest.
-          Echo echoes[2];
-          int n_echoes = 1;
-          if (dual) {
-            echoes[0] = h.first;
-            echoes[1] = h.count == 2 ? h.second : h.first;
-            n_echoes = 2;
-          } else {
-            echoes[0] = h.strongest();
-          }
-          uint16_t raws[2] = {0, 0};
-          for (int j = 0; j < n_echoes; ++j) {
-            if (j == 1 && h.count == 1) {
-              raws[1] = raws[0];  // the same echo, the same measurement
-            } else {
-              const double noise_m = opt.noise_m > 0 ? opt.noise_m * noise() : 0.0;
-              raws[j] = quantise(echoes[j].range_m + noise_m);
-            }
-            if (raws[j] == 0) continue;
-            const int s = dual ? 16 * j + c : slot;
-            blocks[b].raw[s] = raws[j];
-            blocks[b].intensity[s] = echoes[j].intensity;
-            const double r = echoes[j].range_m;
-            const Eigen::Vector3d xyz = r * dir_s + lens_s;
-            out.points.push_back({t_ns,
-                                  alpha,
-                                  static_cast<uint8_t>(c),
-                                  static_cast<uint8_t>(j),
-                                  r,
-                                  raws[j],
-                                  echoes[j].intensity,
-                                  {xyz.x(), xyz.y(), xyz.z()},
-                                  record,
-                                  b,
-                                  s});
-          }
-        }
-      }
-    }
-    PcapRecord r;
-    r.stamp_ns = t_pkt;
-    r.src_port = r.dst_port = kRs16MsopPort;
-    r.payload = make_rs16_msop(blocks, t_pkt, opt.temperature_c);
-    out.records.push_back(std::move(r));
-    if (opt.pose_every_packet) out.poses.emplace_back(t_pkt, pose_at(t_pkt));
-    if (last_packet) break;
-  }
-
-  std::vector<std::pair<int64_t, Eigen::Isometry3d>> frame_poses;
-  for (int64_t k = k0; k <= k0 + opt.frames; ++k) {
-    const int64_t t_ns =
-        opt.start_ns + std::llround((36000.0 * static_cast<double>(k) - start_cdeg) / cdeg_per_ns);
-    frame_poses.emplace_back(t_ns, pose_at(t_ns));
-  }
-  // Merge the two time-ordered lists; a frame start on a packet stamp appears once.
-  std::vector<std::pair<int64_t, Eigen::Isometry3d>> merged;
-  merged.reserve(out.poses.size() + frame_poses.size());
+// Merges two time-ordered pose lists; a stamp in both appears once (the first list's pose).
+StampedPoses merge_poses(const StampedPoses& a, const StampedPoses& b) {
+  StampedPoses merged;
+  merged.reserve(a.size() + b.size());
   size_t i = 0, j = 0;
-  while (i < out.poses.size() || j < frame_poses.size()) {
-    const bool take_packet = j == frame_poses.size() ||
-                             (i < out.poses.size() && out.poses[i].first <= frame_poses[j].first);
-    const auto& next = take_packet ? out.poses[i++] : frame_poses[j++];
+  while (i < a.size() || j < b.size()) {
+    const bool take_a = j == b.size() || (i < a.size() && a[i].first <= b[j].first);
+    const auto& next = take_a ? a[i++] : b[j++];
     if (merged.empty() || merged.back().first != next.first) merged.push_back(next);
   }
-  out.poses = std::move(merged);
-  return out;
+  return merged;
+}
+
+// One run of the simulator: the motor clock, the rays, and the packets in time order.
+class Rs16Run {
+ public:
+  explicit Rs16Run(const Rs16SimOptions& opt)
+      : opt_(opt),
+        scene_(Scene::make(opt.scene, opt.seed)),
+        traj_(rs16_trajectory(opt)),
+        noise_(opt.seed ^ 0x9E3779B9u),  // independent of the scene's stream
+        dual_(opt.dual),
+        step_cdeg_(rs16_azimuth_step_cdeg(opt.rpm)),
+        packet_ns_((opt.dual ? 12 : 24) * kRs16FiringNs),
+        difop_period_ns_(std::llround(opt.difop_period_s * 1e9)),
+        cdeg_per_ns_(36000.0 * opt.rpm / 60.0 * 1e-9) {
+    start_cdeg_ = std::fmod(opt.start_azimuth_deg * 100.0, 36000.0);
+    if (start_cdeg_ < 0) start_cdeg_ += 36000.0;
+    // Frame k starts at the motor's k-th multiple of 360 deg; the last packet holds the block
+    // that starts frame k0 + frames, which is what closes the last complete frame in a decoder.
+    k0_ = start_cdeg_ > 0 ? 1 : 0;
+    end_cdeg_ = 36000 * (k0_ + opt.frames);
+    for (int c = 0; c < 16; ++c) {
+      const double w = difop_vertical_deg(opt.vertical_deg[c]) * kDeg;
+      cos_w_[c] = std::cos(w);
+      sin_w_[c] = std::sin(w);
+    }
+  }
+
+  SimOutput run() {
+    SimOutput out;
+    int64_t next_difop_ns = opt_.start_ns + (opt_.difop_first ? 0 : difop_period_ns_);
+    for (int64_t k = 0;; ++k) {
+      const int64_t t_pkt = opt_.start_ns + k * packet_ns_;
+      for (; next_difop_ns <= t_pkt; next_difop_ns += difop_period_ns_)
+        out.records.push_back(
+            record(next_difop_ns, kRs16DifopPort, make_rs16_difop(opt_, next_difop_ns)));
+      if (append_msop(t_pkt, out)) break;
+    }
+    out.poses = merge_poses(out.poses, frame_poses());
+    return out;
+  }
+
+ private:
+  static PcapRecord record(int64_t stamp_ns, uint16_t port, std::vector<uint8_t> payload) {
+    PcapRecord r;
+    r.stamp_ns = stamp_ns;
+    r.src_port = r.dst_port = port;
+    r.payload = std::move(payload);
+    return r;
+  }
+
+  double motor_cdeg(int64_t t_ns) const {  // unwrapped, clockwise
+    return start_cdeg_ + cdeg_per_ns_ * static_cast<double>(t_ns - opt_.start_ns);
+  }
+
+  Eigen::Isometry3d pose_at(int64_t t_ns) const {
+    return traj_.T_world_sensor(static_cast<double>(t_ns - opt_.start_ns) * 1e-9);
+  }
+
+  uint16_t quantise(double measured_m) const {
+    if (!(measured_m >= opt_.min_range_m && measured_m <= opt_.max_range_m)) return 0;
+    return static_cast<uint16_t>(
+        std::min<long long>(65535, std::llround(measured_m / opt_.distance_resolution_m)));
+  }
+
+  // One MSOP packet being filled.
+  struct Packet {
+    int64_t stamp_ns = 0;  // first firing
+    int64_t record = 0;    // index into SimOutput::records
+    std::array<uint16_t, 12> az{};
+    std::array<Rs16Block, 12> blocks{};
+  };
+
+  // One MSOP packet starting at t_pkt, its points and (if asked) its pose. True when it holds
+  // the block that closes the last frame.
+  bool append_msop(int64_t t_pkt, SimOutput& out) {
+    Packet pkt;
+    pkt.stamp_ns = t_pkt;
+    pkt.record = static_cast<int64_t>(out.records.size());
+    bool last_packet = false;
+    for (int b = 0; b < 12; ++b) {
+      const long long a = std::llround(motor_cdeg(t_pkt + (dual_ ? b : 2 * b) * kRs16FiringNs));
+      pkt.az[b] = static_cast<uint16_t>(a % 36000);
+      pkt.blocks[b].azimuth_cdeg = pkt.az[b];
+      if (a >= end_cdeg_) last_packet = true;
+    }
+    for (int b = 0; b < 12; ++b)
+      for (int firing = 0; firing < (dual_ ? 1 : 2); ++firing)
+        for (int c = 0; c < 16; ++c) fire_slot(pkt, b, firing, c, out);
+    out.records.push_back(
+        record(t_pkt, kRs16MsopPort, make_rs16_msop(pkt.blocks, t_pkt, opt_.temperature_c)));
+    if (opt_.pose_every_packet) out.poses.emplace_back(t_pkt, pose_at(t_pkt));
+    return last_packet;
+  }
+
+  // Casts laser c of one firing of block b, writes its echoes into the block and the points.
+  void fire_slot(Packet& pkt, int b, int firing, int c, SimOutput& out) {
+    const int slot = 16 * firing + c;
+    const int64_t t_ns =
+        pkt.stamp_ns + ((dual_ ? b : 2 * b + firing) * kRs16FiringNs) + c * kRs16ChannelNs;
+    const uint16_t alpha = rs16_slot_azimuth_cdeg(pkt.az, b, slot, dual_, step_cdeg_);
+    const double a = alpha * 0.01 * kDeg;
+    const Eigen::Vector3d dir_s(cos_w_[c] * std::cos(a), -cos_w_[c] * std::sin(a), sin_w_[c]);
+    const Eigen::Vector3d lens_s(opt_.rx_m * std::cos(a), -opt_.rx_m * std::sin(a), 0);
+    const Eigen::Isometry3d T = pose_at(t_ns);
+    const Hit h = scene_.raycast(T * lens_s, T.linear() * dir_s, opt_.max_range_m);
+    if (h.count == 0) return;
+
+    // Echoes per slot half: dual = (first, second or first again: one echo fills both halves),
+    // single = the strongest.
+    Echo echoes[2];
+    int n_echoes = 1;
+    if (dual_) {
+      echoes[0] = h.first;
+      echoes[1] = h.count == 2 ? h.second : h.first;
+      n_echoes = 2;
+    } else {
+      echoes[0] = h.strongest();
+    }
+    uint16_t raws[2] = {0, 0};
+    for (int j = 0; j < n_echoes; ++j) {
+      if (j == 1 && h.count == 1) {
+        raws[1] = raws[0];  // the same echo, the same measurement
+      } else {
+        const double noise_m = opt_.noise_m > 0 ? opt_.noise_m * noise_() : 0.0;
+        raws[j] = quantise(echoes[j].range_m + noise_m);
+      }
+      if (raws[j] == 0) continue;
+      const int s = dual_ ? 16 * j + c : slot;
+      pkt.blocks[b].raw[s] = raws[j];
+      pkt.blocks[b].intensity[s] = echoes[j].intensity;
+      const double r = echoes[j].range_m;
+      const Eigen::Vector3d xyz = r * dir_s + lens_s;
+      out.points.push_back({t_ns,
+                            alpha,
+                            static_cast<uint8_t>(c),
+                            static_cast<uint8_t>(j),
+                            r,
+                            raws[j],
+                            echoes[j].intensity,
+                            {xyz.x(), xyz.y(), xyz.z()},
+                            pkt.record,
+                            b,
+                            s});
+    }
+  }
+
+  // T_world_sensor at the frames + 1 motor crossings of 0 deg that bound the complete frames.
+  StampedPoses frame_poses() const {
+    StampedPoses poses;
+    for (int64_t k = k0_; k <= k0_ + opt_.frames; ++k) {
+      const int64_t t_ns =
+          opt_.start_ns +
+          std::llround((36000.0 * static_cast<double>(k) - start_cdeg_) / cdeg_per_ns_);
+      poses.emplace_back(t_ns, pose_at(t_ns));
+    }
+    return poses;
+  }
+
+  const Rs16SimOptions& opt_;
+  const Scene scene_;
+  const Trajectory traj_;
+  Gauss noise_;
+  const bool dual_;
+  const int step_cdeg_;
+  const int64_t packet_ns_, difop_period_ns_;
+  const double cdeg_per_ns_;
+  double start_cdeg_ = 0;
+  int64_t k0_ = 0, end_cdeg_ = 0;
+  std::array<double, 16> cos_w_{}, sin_w_{};
+};
+
+}  // namespace
+
+SimOutput simulate_rs16(const Rs16SimOptions& opt) {
+  validate(opt);
+  return Rs16Run(opt).run();
 }
 
 void write_tum(const std::string& path,
