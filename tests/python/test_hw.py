@@ -125,24 +125,34 @@ def sim_frames(tmp_path_factory):
     return frames, [T] * 3
 
 
-def _tum_poses(tum, stamps_ns):
-    """Nearest TUM pose (t x y z qx qy qz qw) to each frame start."""
-    rows = np.loadtxt(tum)
-    out = []
-    for s in stamps_ns:
-        r = rows[np.argmin(np.abs(rows[:, 0] - s * 1e-9))]
-        x, y, z, w = r[4:8]
-        R = np.array(
+def test_poses_at_frames_from_tum(sim_frames, tmp_path):
+    """`hw simulate --tum`: each frame gets the pose nearest its earliest point time, with the
+    quaternion normalised (here written twice its unit length)."""
+    frames, _ = sim_frames
+    starts_ns = [int(f.stamp_ns[f.stamp_ns > 0].min()) for f in frames]
+    c, s = np.cos(np.radians(15)), np.sin(np.radians(15))
+    lines = []
+    for k, t_ns in enumerate(starts_ns):
+        for dt_ns, x in ((-40_000_000, -1.0), (3_000_000, float(k)), (45_000_000, -2.0)):
+            t = t_ns + dt_ns
+            lines.append(f"{t // 10**9}.{t % 10**9:09d} {x} 0 0 0 0 {2 * s} {2 * c}")
+    tum = tmp_path / "poses.tum"
+    tum.write_text("\n".join(lines) + "\n")
+    poses = hw.poses_at_frames(tum, frames)
+    for k, T in enumerate(poses):
+        assert T[0, 3] == k
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(
+            T[:2, :2],
             [
-                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-            ]
+                [np.cos(np.radians(30)), -np.sin(np.radians(30))],
+                [np.sin(np.radians(30)), np.cos(np.radians(30))],
+            ],
+            atol=1e-12,
         )
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, r[1:4]
-        out.append(T)
-    return out
+    tum.write_text("# no poses\n")
+    with pytest.raises(ValueError, match="no poses"):
+        hw.poses_at_frames(tum, frames)
 
 
 def test_end_to_end_simulated_frame(tmp_path, sim_frames):
