@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 from pathlib import Path
 
 from .design import RTL
@@ -35,25 +36,35 @@ def _dsp_registered(cell: dict) -> bool:
     )
 
 
-def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
-    """Per register bank (bank_of(reg name) -> label or None), the deepest logic feeding it:
-    LUT levels, carry chains in series (a CARRY4 fed by another CARRY4's carry continues its
-    chain), CARRY4 cells in series, DSP48E1 without output registers. An estimate from the
-    netlist's structure, not a timing analysis (no CARRY4 timing arcs in yosys' sta)."""
-    d = json.loads(Path(netlist_json).read_text())
-    ((name, mod),) = [
+def _is_sequential(cell: dict) -> bool:
+    return cell["type"] in _SEQ or (cell["type"] == "DSP48E1" and _dsp_registered(cell))
+
+
+def _top_module(netlist: dict) -> dict:
+    """The netlist's top module (its only one, the one marked top, or the first)."""
+    ((_, mod),) = [
         (k, v)
-        for k, v in d["modules"].items()
-        if v.get("attributes", {}).get("top") or len(d["modules"]) == 1
-    ] or [next(iter(d["modules"].items()))]
-    cells = mod["cells"]
-    bitnames: dict = {}  # a register's bits also carry the names of wires aliasing them
+        for k, v in netlist["modules"].items()
+        if v.get("attributes", {}).get("top") or len(netlist["modules"]) == 1
+    ] or [next(iter(netlist["modules"].items()))]
+    return mod
+
+
+def _bit_names(mod: dict) -> dict:
+    """Bit -> the user-visible wire names on it (a register's bits also carry the names of wires
+    aliasing them)."""
+    bitnames: dict = {}
     for n, nn in mod["netnames"].items():
         if n.startswith("$"):
             continue
         for b in nn["bits"]:
             if isinstance(b, int):
                 bitnames.setdefault(b, []).append(n)
+    return bitnames
+
+
+def _drivers(cells: dict) -> dict:
+    """Bit -> (cell, output port) driving it."""
     driver = {}
     for cn, c in cells.items():
         for port, bits in c["connections"].items():
@@ -61,17 +72,18 @@ def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
                 for b in bits:
                     if isinstance(b, int):
                         driver[b] = (cn, port)
-    memo: dict = {}
+    return driver
 
-    def seq(c):
-        return c["type"] in _SEQ or (c["type"] == "DSP48E1" and _dsp_registered(c))
 
-    import sys
+class _Arrival:
+    """(lut levels, carry chains, carry4 cells, dsps) of the deepest combinational path ending at
+    a bit, memoised per cell (per output port for a CARRY4)."""
 
-    sys.setrecursionlimit(100000)
+    def __init__(self, cells: dict, driver: dict):
+        self.cells, self.driver, self.memo = cells, driver, {}
 
-    def arrival(bit):
-        """(lut levels, carry chains, carry4 cells, dsps) of the deepest path ending at bit."""
+    def __call__(self, bit):
+        cells, driver, memo = self.cells, self.driver, self.memo
         if not isinstance(bit, int) or bit not in driver:
             return (0, 0, 0, 0)
         cn, port = driver[bit]
@@ -79,7 +91,7 @@ def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
         if key in memo:
             return memo[key]
         c = cells[cn]
-        if seq(c):
+        if _is_sequential(c):
             memo[key] = (0, 0, 0, 0)
             return memo[key]
         memo[key] = (0, 0, 0, 0)  # cycle guard (combinational loops do not exist here)
@@ -88,7 +100,7 @@ def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
             if c.get("port_directions", {}).get(p) != "input":
                 continue
             for b in bits:
-                a = arrival(b)
+                a = self(b)
                 if (
                     c["type"] == "CARRY4"
                     and p == "CI"
@@ -109,9 +121,20 @@ def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
         memo[key] = tuple(best)
         return memo[key]
 
+
+def stage_depths(netlist_json: Path, bank_of) -> list[dict]:
+    """Per register bank (bank_of(reg name) -> label or None), the deepest logic feeding it:
+    LUT levels, carry chains in series (a CARRY4 fed by another CARRY4's carry continues its
+    chain), CARRY4 cells in series, DSP48E1 without output registers. An estimate from the
+    netlist's structure, not a timing analysis (no CARRY4 timing arcs in yosys' sta)."""
+    mod = _top_module(json.loads(Path(netlist_json).read_text()))
+    cells = mod["cells"]
+    bitnames = _bit_names(mod)
+    sys.setrecursionlimit(100000)  # the arrival walk recurses along the deepest path
+    arrival = _Arrival(cells, _drivers(cells))
     banks: dict = {}
     for cn, c in cells.items():
-        if not seq(c) or not c["type"].startswith("FD"):
+        if not _is_sequential(c) or not c["type"].startswith("FD"):
             continue
         q = c["connections"].get("Q", [None])[0]
         label = next((x for x in map(bank_of, bitnames.get(q, [])) if x), None)
