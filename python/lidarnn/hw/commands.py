@@ -85,22 +85,27 @@ def cli_simulate(a) -> int:
     if a.json:
         print(json.dumps(s, indent=2, sort_keys=True))
     else:
-        print(
-            f"{s['queries']} queries against {a.bases} bases, {a.rows} x {a.lanes} array, "
-            f"NNT {a.nnt} m, look-ahead {a.lookahead}"
-        )
-        print(
-            f"cycles {s['cycles']} ({s['latency_ms_at_200MHz']:.3f} ms at 200 MHz; brute force "
-            f"{s['brute_force_cycles']} = {s['brute_force_cycles'] / CLOCK_HZ * 1e3:.2f} ms)"
-        )
-        print(f"computations {s['computations']} ({s['computations_per_query']:.1f} per query)")
-        if s["rtl_results_equal"] is not None:
-            print(
-                f"RTL ({a.simulator}) vs model: {s['rtl_results_equal']} of {s['queries']} results "
-                f"equal bit for bit (ids, squared distances, counts, cycles); "
-                f"{s['rtl_seconds']} s simulation"
-            )
+        _print_simulation(s, a)
     return 0 if not s["rtl_results_differ"] else 1
+
+
+def _print_simulation(s: dict, a) -> None:
+    """The summary of `lidarnn hw simulate` as lines for a person."""
+    print(
+        f"{s['queries']} queries against {a.bases} bases, {a.rows} x {a.lanes} array, "
+        f"NNT {a.nnt} m, look-ahead {a.lookahead}"
+    )
+    print(
+        f"cycles {s['cycles']} ({s['latency_ms_at_200MHz']:.3f} ms at 200 MHz; brute force "
+        f"{s['brute_force_cycles']} = {s['brute_force_cycles'] / CLOCK_HZ * 1e3:.2f} ms)"
+    )
+    print(f"computations {s['computations']} ({s['computations_per_query']:.1f} per query)")
+    if s["rtl_results_equal"] is not None:
+        print(
+            f"RTL ({a.simulator}) vs model: {s['rtl_results_equal']} of {s['queries']} results "
+            f"equal bit for bit (ids, squared distances, counts, cycles); "
+            f"{s['rtl_seconds']} s simulation"
+        )
 
 
 def add_parser(sub) -> None:
