@@ -1,4 +1,4 @@
-"""The hardware twin (issue D): every RTL module against the C++ integer model, bit for bit
+"""The hardware twin: every RTL module against the C++ integer model, bit for bit
 (coordinates, ids, squared distances, computation counts, cycles), end to end on a simulated and
 a real frame through the full 20 x 10 design, lint, elaboration-time parameter checks, and a
 gate-level run of a small netlist.

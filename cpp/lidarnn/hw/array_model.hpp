@@ -1,4 +1,4 @@
-// The hardware twin's NN array (issue D, paper §II-B/C): a cycle-accurate integer model of the
+// The hardware twin's NN array (paper §II-B/C): a cycle-accurate integer model of the
 // RTL in hw/rtl/nn_array.v, and the functional integer paper search it must agree with.
 //
 // Architecture (one row = one "query entry" of the paper's i x k array):

@@ -1,4 +1,4 @@
-// The hardware twin's front end (issue D, paper §II-A/B): the coordinate converter and the pose
+// The hardware twin's front end (paper §II-A/B): the coordinate converter and the pose
 // transform as the RTL computes them (hw/rtl/coord_convert.v, pose_transform.v), the storage of
 // a frame as a base (storage order, first_at), the frame's queries, and the whole chain
 // converter -> transform -> NN array as one cycle-accurate model (hw/rtl/lidarnn_top.v).
