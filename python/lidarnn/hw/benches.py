@@ -22,6 +22,7 @@ BENCHES = {
     "convert": (["rtl/coord_convert.v", "tb/convert/tb_convert.v"], "tb_convert"),
     "transform": (["rtl/pose_transform.v", "tb/transform/tb_transform.v"], "tb_transform"),
 }
+# the benches' names of the design parameters (tb_array, tb_top)
 _VPARAM = {
     "rows": "ROWS",
     "lanes": "LANES",

@@ -23,6 +23,7 @@ DEVICE = {
     "bram": 445,
     "carry4": 203800 // 4,
 }
+# the RTL modules' names of the design parameters (yosys chparam)
 _RTL_PARAM = {
     "rows": "ROWS",
     "lanes": "LANES",
