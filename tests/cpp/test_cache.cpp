@@ -171,7 +171,7 @@ TEST(OrganizedNormals, PlanesGiveTheirNormals) {
   const sim::Scene scene = sim::Scene::make("room", 1);
   const Frame f = lidarnn_test::organized_scan(scene, lidarnn_test::pose_xyz_yaw(0, 0, 1.8, 0));
   std::vector<float> n(3 * f.cells());
-  cache::organized_normals(f.first.xyz_m.data(), f.first.valid.data(), 16, 900, n.data());
+  odometry::organized_normals(f.first.xyz_m.data(), f.first.valid.data(), 16, 900, n.data());
   const auto on_floor = [&](int r, int c) {
     if (r < 0 || r >= 16) return true;  // no neighbour there
     const size_t cell = size_t(r) * 900 + (c + 900) % 900;

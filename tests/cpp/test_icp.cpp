@@ -7,11 +7,11 @@
 #include <random>
 #include <set>
 
-#include "lidarnn/cache/frame_cache.hpp"
 #include "lidarnn/error.hpp"
 #include "lidarnn/icp/icp.hpp"
 #include "lidarnn/icp/transform.hpp"
 #include "lidarnn/odometry/odometry.hpp"
+#include "lidarnn/odometry/preprocess.hpp"
 #include "scan_util.hpp"
 
 namespace {
@@ -55,8 +55,8 @@ TEST_P(IcpEngines, PointToPlaneRecoversAKnownTransform) {
                       s.base.first.valid.data(), s.T_base};
   const nn::Engine engine(GetParam(), {v});
   std::vector<float> n_sensor(3 * s.base.cells());
-  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
-                           n_sensor.data());
+  odometry::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
+                              n_sensor.data());
   const icp::WorldNormals normals = {
       icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells())};
   const std::vector<double> q = odometry::voxel_subsample(valid_points(s.query).data(),
@@ -158,8 +158,8 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
                       s.base.first.valid.data(), s.T_base};
   const nn::Engine engine("exact", {v});
   std::vector<float> n_sensor(3 * s.base.cells());
-  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
-                           n_sensor.data());
+  odometry::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
+                              n_sensor.data());
   const std::vector<double> n_world =
       icp::rotate_normals(s.T_base, n_sensor.data(), s.base.cells());
   const std::vector<icp::TargetBase> targets = {
@@ -202,8 +202,8 @@ TEST(Icp, SensorFrameNormalsEqualWorldNormals) {
                       s.base.first.valid.data(), T_base};
   const nn::Engine engine("exact", {v});
   std::vector<float> n_sensor(3 * s.base.cells());
-  cache::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
-                           n_sensor.data());
+  odometry::organized_normals(s.base.first.xyz_m.data(), s.base.first.valid.data(), 16, 900,
+                              n_sensor.data());
   const std::vector<double> n_world = icp::rotate_normals(T_base, n_sensor.data(), s.base.cells());
   const float* xyz = engine.bases().base(0).xyz_m.data();
   const icp::SearchFn search = [&](const double* q, size_t m, const nn::QueryOptions& o,

@@ -10,10 +10,6 @@
 
 namespace lidarnn::cache {
 
-namespace {
-constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
-}
-
 FrameCache::FrameCache(CacheConfig cfg) : cfg_(cfg) {
   if (cfg_.max_bases < 1) throw Error("frame cache: max_bases must be >= 1");
   if (cfg_.budget_bytes == 0) throw Error("frame cache: the byte budget must be > 0");
@@ -22,9 +18,8 @@ FrameCache::FrameCache(CacheConfig cfg) : cfg_(cfg) {
 
 size_t FrameCache::slot_bytes(int rings, int columns) {
   const size_t cells = static_cast<size_t>(rings) * static_cast<size_t>(columns);
-  // xyz (12) + valid (1) + dt (4) + normal (12) per cell, plus the slot's records
-  return cells * (3 * sizeof(float) + 1 + sizeof(int32_t) + 3 * sizeof(float)) + sizeof(SlotData) +
-         sizeof(Slot);
+  // xyz (12) + valid (1) + dt (4) per cell, plus the slot's records
+  return cells * (3 * sizeof(float) + 1 + sizeof(int32_t)) + sizeof(SlotData) + sizeof(Slot);
 }
 
 void FrameCache::check_slot(int slot) const {
@@ -77,7 +72,6 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
     const int64_t s = f.first.stamp_ns[i];
     d.dt_ns[i] = s ? static_cast<int32_t>(s - f.stamp_ns) : 0;
   }
-  d.normal.assign(3 * cells, kNaN);
   d.frame_index = f.index;
   d.stamp_ns = f.stamp_ns;
   d.end_stamp_ns = f.end_stamp_ns;
@@ -118,21 +112,15 @@ void FrameCache::set_pose(int slot, const Eigen::Isometry3d& T_world_sensor) {
   s.data->T_world_sensor = T_world_sensor;
 }
 
-int FrameCache::mark_base(int slot, const uint8_t* normal_cells) {
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    check_slot(slot);
-    Slot& s = slots_[slot];
-    if (!(s.marks & kData))
-      throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
-    if (s.marks & kBase) return -1;
-  }
-  // normals before the Base mark: readers of a base see them complete
-  SlotData& d = *slots_[slot].data;
-  organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data(), 1.0,
-                    normal_cells);
+int FrameCache::mark_base(int slot) {
   std::lock_guard<std::mutex> lock(mu_);
-  slots_[slot].marks |= kBase;
+  check_slot(slot);
+  Slot& s = slots_[slot];
+  if (!(s.marks & kData))
+    throw Error("frame cache: slot " + std::to_string(slot) + " holds no frame");
+  if (s.marks & kBase) return -1;
+  const SlotData& d = *s.data;
+  s.marks |= kBase;
   ++base_generation_;
   int n = 0, drop = -1;
   double drop_dist = -1;
@@ -171,7 +159,6 @@ void FrameCache::replace_points(int slot, const float* xyz_m,
   SlotData& d = *slots_[slot].data;
   std::copy(xyz_m, xyz_m + d.xyz_m.size(), d.xyz_m.begin());
   if (T_world_sensor) d.T_world_sensor = *T_world_sensor;
-  if (base) organized_normals(d.xyz_m.data(), d.valid.data(), rings_, columns_, d.normal.data());
   std::lock_guard<std::mutex> lock(mu_);
   slots_[slot].marks |= kData;
   if (base) ++base_generation_;
@@ -274,55 +261,6 @@ CacheStats FrameCache::stats() const {
     s.bases += (sl.marks & kBase) != 0;
   }
   return s;
-}
-
-void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                       float* normal, double max_gap_m, const uint8_t* cells) {
-  const auto ok = [&](int r, int c) {
-    return r >= 0 && r < rings && valid[size_t(r) * columns + c] != 0;
-  };
-  const auto at = [&](int r, int c) {
-    const float* p = xyz_m + 3 * (size_t(r) * columns + c);
-    return Eigen::Vector3d(p[0], p[1], p[2]);
-  };
-  for (int r = 0; r < rings; ++r) {
-    for (int c = 0; c < columns; ++c) {
-      float* n = normal + 3 * (size_t(r) * columns + c);
-      n[0] = n[1] = n[2] = kNaN;
-      if (!ok(r, c) || (cells != nullptr && !cells[size_t(r) * columns + c])) continue;
-      const Eigen::Vector3d p = at(r, c);
-      // neighbours may be farther apart at long range: allow a gap growing with the range
-      const double gap = max_gap_m + 0.1 * p.norm();
-      // one difference along the scan (columns wrap around) and one across rings, each to the
-      // nearer neighbour: a central difference would straddle an edge (floor to wall); squared
-      // lengths compared (a square root per neighbour was a third of this function)
-      const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
-        double best = gap * gap;
-        bool found = false;
-        for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
-          if (!ok(rr, cc)) continue;
-          const Eigen::Vector3d e = at(rr, cc) - p;
-          if (e.squaredNorm() <= best) {  // the sign does not matter: the normal faces the sensor
-            best = e.squaredNorm();
-            d = e;
-            found = true;
-          }
-        }
-        return found;
-      };
-      Eigen::Vector3d du, dv;
-      if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) continue;
-      if (!diff(r - 1, c, r + 1, c, dv)) continue;
-      Eigen::Vector3d nn = du.cross(dv);
-      const double len = nn.norm();
-      if (!(len > 1e-12)) continue;
-      nn /= len;
-      if (nn.dot(p) > 0) nn = -nn;  // face the sensor
-      n[0] = float(nn.x());
-      n[1] = float(nn.y());
-      n[2] = float(nn.z());
-    }
-  }
 }
 
 }  // namespace lidarnn::cache

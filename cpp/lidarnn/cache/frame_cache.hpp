@@ -38,7 +38,6 @@ struct SlotData {
   std::vector<float> xyz_m;  ///< 3 per cell, NaN where invalid
   std::vector<uint8_t> valid;
   std::vector<int32_t> dt_ns;  ///< per cell, time after the frame's stamp_ns (0 if none)
-  std::vector<float> normal;   ///< 3 per cell, unit normals (NaN where unknown); Base frames
   int64_t frame_index = 0;
   int64_t stamp_ns = 0, end_stamp_ns = 0;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();
@@ -69,11 +68,9 @@ class FrameCache {
   int write(const Frame& f, const float* xyz_m = nullptr);
   /// Sets the pose of a written frame (the scan matcher's answer).
   void set_pose(int slot, const Eigen::Isometry3d& T_world_sensor);
-  /// Marks a written frame as a base (and computes its normals: of the cells set in
-  /// `normal_cells` only, if given, e.g. those a thinned search will use; NaN elsewhere). If that
-  /// makes more than max_bases, the base farthest from this one (ties: the oldest) is cleared;
-  /// returns its slot or -1.
-  int mark_base(int slot, const uint8_t* normal_cells = nullptr);
+  /// Marks a written frame as a base. If that makes more than max_bases, the base farthest from
+  /// this one (ties: the oldest) is cleared; returns its slot or -1.
+  int mark_base(int slot);
   /// Replaces a written frame's points (3 per cell), e.g. once a deskew motion is known, and
   /// its pose if given (also a base's: its points change with it; the base generation moves on).
   /// Throws lidarnn::Error while the slot is pinned (a reader may be using the old points).
@@ -137,12 +134,5 @@ class FrameCache {
   uint64_t base_generation_ = 0;
   CacheStats counts_;
 };
-
-/// Unit normals of an organized frame from its grid neighbours: the cross product of the
-/// column-direction and ring-direction differences (central where both neighbours are valid and
-/// within max_gap_m), NaN where a cell or its neighbours are missing. `cells` (optional): only
-/// these cells get a normal, the others NaN.
-void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                       float* normal, double max_gap_m = 1.0, const uint8_t* cells = nullptr);
 
 }  // namespace lidarnn::cache

@@ -1,7 +1,7 @@
-// The odometry loop of the paper's system, one frame at a time:
-//   cache (write the frame) -> predict (constant velocity) -> deskew (optional) -> query points
-//   (voxel subsample) -> transform + search + solve (ICP over an engine of issue B) -> base
-//   decision (mark Base, or clear the slot) -> rebuild the engine when the bases changed.
+// The odometry loop of the paper's system, one frame at a time, as its named parts:
+//   motion model (predict, constant velocity) -> preprocessing (deskew, cache write, range gate,
+//   voxel subsample) -> engine set (rebuilt when the bases changed) -> ICP stages on the cut-off
+//   schedule (transform + search + solve) -> base policy (mark Base, or clear the slot).
 // A frame that cannot be registered (no valid cell, too few correspondences, divergence, a full
 // cache) is flagged, gets the predicted pose, and the loop goes on with the next frame.
 #pragma once
@@ -15,8 +15,11 @@
 #include "lidarnn/cache/frame_cache.hpp"
 #include "lidarnn/frame/frame.hpp"
 #include "lidarnn/icp/icp.hpp"
-#include "lidarnn/nn/buffer.hpp"
-#include "lidarnn/nn/engine.hpp"
+#include "lidarnn/odometry/base_policy.hpp"
+#include "lidarnn/odometry/cutoff_schedule.hpp"
+#include "lidarnn/odometry/engine_set.hpp"
+#include "lidarnn/odometry/motion_model.hpp"
+#include "lidarnn/odometry/preprocess.hpp"
 
 namespace lidarnn::odometry {
 
@@ -57,7 +60,7 @@ struct OdometryConfig {
   int coarse_stride = 1;
   /// The first frame matched with a known motion (the third) tries the last stage alone from
   /// its constant-velocity prediction, and keeps it if it converged within a third of
-  /// icp.max_correspondence_m of the prediction (see register_frame); false: the stages from
+  /// icp.max_correspondence_m of the prediction (CutoffSchedule); false: the stages from
   /// initial_threshold_m, as for the second frame.
   bool first_prediction_trial = true;
   double ref_range_m = 20.0;  ///< a rotation error counts as the shift it causes this far out
@@ -108,72 +111,52 @@ class Odometry {
   cache::CacheStats cache_stats() const { return cache_.stats(); }
   /// every registered frame's pose at its stamp (FrameReport::T_world_sensor; skipped
   /// incomplete frames have none)
-  const std::vector<Eigen::Isometry3d>& poses() const { return reported_; }
+  const std::vector<Eigen::Isometry3d>& poses() const { return motion_.reported(); }
 
  private:
   FrameReport skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const;
   void check_budget(const Frame& f) const;
-  void sync_bases(FrameReport& rep);
-  Eigen::Isometry3d predict(int64_t stamp_ns) const;
-  // a pose at the frame's stamp moved to its reference time, on the constant twist from the
-  // last reference pose
-  Eigen::Isometry3d at_reference(const Eigen::Isometry3d& T_stamp, int64_t stamp_ns,
-                                 int64_t ref_ns) const;
+  // why the frame cannot be matched against the bases (null: it can)
+  const char* grid_problem(const Frame& f, bool shaped) const;
+  // flags the frame: it gets the predicted pose, which the motion model goes on from
+  FrameReport flag(FrameReport& rep, const FrameTime& t, const Eigen::Isometry3d& T_pred,
+                   const std::string& why);
+  // the frame's points, deskewed when `deskew` (over the whole grid, so the cache keeps the
+  // corrected frame as a base)
+  const float* deskewed(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
+                        bool deskew, FrameReport& rep);
+  int write(const Frame& f, const float* xyz, FrameReport& rep);
+  const std::vector<double>& query_points(const Frame& f, const float* xyz, FrameReport& rep);
+  FrameReport found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
+                          FrameReport& rep);
+  void sync_engines(FrameReport& rep);
+  // the coarse-to-fine match from T_pred (the first-prediction trial, then the stages)
+  icp::IcpResult match(const std::vector<double>& query, const Eigen::Isometry3d& T_pred,
+                       bool predicted, FrameReport& rep);
+  void select_coarse(const std::vector<double>& query, size_t stages);
+  icp::IcpResult run_icp(const std::vector<double>& query, bool coarse,
+                         const Eigen::Isometry3d& T_start, double th, int max_iterations,
+                         FrameReport& rep);
+  // the registered frame's reference pose, appended to the trajectory
+  Eigen::Isometry3d settle_pose(const icp::IcpResult& r, const FrameTime& t, int slot, bool deskew,
+                                FrameReport& rep);
+  Eigen::Isometry3d settle_first_interval(const Eigen::Isometry3d& T_stamp, const FrameTime& t,
+                                          int slot, FrameReport& rep);
   void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns,
                    int64_t ref_offset_ns, const Eigen::Isometry3d* T_world_ref = nullptr);
-  void mark_base(int slot);
 
   OdometryConfig cfg_;
   cache::FrameCache cache_;
-  // Per base frame: its normals and (per-base layout) its engine; in the combined layout one
-  // engine over all of them answers, in base order, so results are the same.
-  struct BaseEngine {
-    int slot = -1;
-    int64_t frame_index = -1;  // with the slot: a reused slot is another frame
-    uint64_t key = 0;          // this content (points, pose) for the engine's reuse across rebuilds
-    std::unique_ptr<nn::Engine> engine;
-    nn::Buffer<float>
-        normal_sensor;              // the frame's normals (sensor frame; ICP rotates those it uses)
-    std::vector<uint8_t> searched;  // the cells the engine searches (valid, one per base voxel)
-  };
-  std::vector<BaseEngine> engines_;  // oldest frame first, as the cache pins them
-  // the searched cells of frames marked Base since the last sync_bases (their normals are
-  // computed there only)
-  struct PendingThin {
-    int slot = -1;
-    int64_t frame_index = -1;
-    std::vector<uint8_t> cells;
-  };
-  std::vector<PendingThin> thin_;
-  std::vector<icp::TargetBase> targets_;
-  std::vector<const nn::Engine*> engine_ptrs_;
-  std::unique_ptr<nn::Engine> combined_;
-  uint64_t engine_generation_ = ~uint64_t{0};
-  uint64_t next_key_ = 1;
-  nn::QueryResult part_;
-  icp::SearchState search_state_,
-      coarse_state_;  // per frame (reset there); members for their memory
-  // the poses at each frame's reference time (the middle of its sweep when deskewing, else its
-  // stamp), and those times: what prediction, deskew and the bases use
-  std::vector<Eigen::Isometry3d> poses_;
-  std::vector<int64_t> stamps_;
-  std::vector<Eigen::Isometry3d> reported_;  // at the frames' stamps
-  int64_t first_ref_offset_ns_ = 0;          // the first frame's reference time - its stamp
-  Eigen::Isometry3d T_newest_base_ = Eigen::Isometry3d::Identity();
-  bool have_base_ = false;
-  int first_slot_ = -1;
-  double motion_sigma_m_;               // RMS of recent prediction errors (exponential average)
-  bool have_prediction_error_ = false;  // an extrapolation was measured (motion_sigma_m_ is real)
-  // scratch
-  std::vector<float> grid_;
-  std::vector<double> s_, deskewed_, pts_, query_, coarse_query_;
+  MotionModel motion_;
+  Preprocessor preprocess_;
+  CutoffSchedule schedule_;
+  BasePolicy bases_;
+  EngineSet engines_;
+  icp::SearchFn search_;  // engines_.search
+  // across the stages of one subset: same points, same engine; per frame (reset there),
+  // members for their memory
+  icp::SearchState search_state_, coarse_state_;
+  std::vector<double> coarse_query_;  // the coarse stages' points
 };
-
-/// One point per voxel of edge voxel_m (the first in the input order); n x 3 in and out.
-std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
-/// The valid cells of an organized frame (xyz_m: cells x 3) that are the first in scan order of
-/// their voxel of edge voxel_m (0: every valid finite cell).
-std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
-                                double voxel_m);
 
 }  // namespace lidarnn::odometry
