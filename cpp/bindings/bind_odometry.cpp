@@ -120,7 +120,7 @@ Frame frame_from_arrays(Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_sta
   return f;
 }
 
-nb::dict report_dict(odometry::FrameReport&& r) {
+nb::dict result_dict(odometry::FrameResult&& r) {
   nb::dict d;
   d["frame_index"] = r.frame_index;
   d["stamp_ns"] = r.stamp_ns;
@@ -192,12 +192,12 @@ void bind_odometry(nb::module_& m) {
                                         complete);
             const std::optional<Eigen::Isometry3d> guess =
                 T_guess ? std::optional<Eigen::Isometry3d>(to_isometry(*T_guess)) : std::nullopt;
-            odometry::FrameReport r;
+            odometry::FrameResult r;
             {
               nb::gil_scoped_release nogil;
               r = g.odo.register_frame(f, guess ? &*guess : nullptr);
             }
-            return report_dict(std::move(r));
+            return result_dict(std::move(r));
           },
           nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
           nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("complete"),

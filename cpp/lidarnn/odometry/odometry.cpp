@@ -90,51 +90,51 @@ Odometry::Odometry(OdometryConfig cfg)
   check_config(cfg_);
 }
 
-FrameReport Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
+FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
   if (T_guess != nullptr)
     if (const char* why = icp::rigid_violation(T_guess->matrix()))
       throw Error(std::string("odometry: the pose guess ") + why);
   if (!f.complete && !cfg_.include_incomplete) return skip_incomplete(f, T_guess);
-  FrameReport rep;
-  rep.frame_index = f.index;
-  rep.stamp_ns = f.stamp_ns;
+  FrameResult result;
+  result.frame_index = f.index;
+  result.stamp_ns = f.stamp_ns;
   const bool shaped = f.rings > 0 && f.columns > 0 && f.first.valid.size() == f.cells() &&
                       f.first.xyz_m.size() == 3 * f.cells() && f.first.stamp_ns.size() == f.cells();
   const FrameTime t = motion_.frame_time(f, cfg_.deskew && shaped);
   const Eigen::Isometry3d T_pred = motion_.prediction(t, T_guess);
   const bool predicted = motion_.predicts(T_guess != nullptr);
-  if (const char* why = grid_problem(f, shaped)) return flag(rep, t, T_pred, why);
+  if (const char* why = grid_problem(f, shaped)) return flag(result, t, T_pred, why);
 
   const bool deskew = cfg_.deskew && t.interval_ns > 0;
-  const float* xyz = deskewed(f, t, T_pred, deskew, rep);
-  const int slot = write(f, xyz, rep);
-  if (slot < 0) return flag(rep, t, T_pred, "frame cache is full");
-  const std::vector<double>& query = query_points(f, xyz, rep);
-  if (!bases_.have_base()) return found_world(slot, t, T_pred, rep);
+  const float* xyz = deskewed(f, t, T_pred, deskew, result);
+  const int slot = write(f, xyz, result);
+  if (slot < 0) return flag(result, t, T_pred, "frame cache is full");
+  const std::vector<double>& query = query_points(f, xyz, result);
+  if (!bases_.have_base()) return found_world(slot, t, T_pred, result);
 
-  sync_engines(rep);
-  const icp::IcpResult r = match(query, T_pred, predicted, rep);
+  sync_engines(result);
+  const icp::IcpResult r = match(query, T_pred, predicted, result);
   if (r.failure.empty() && predicted) schedule_.record(T_pred, r.T_world_sensor);
   if (!r.failure.empty()) {
     cache_.clear(slot);
-    return flag(rep, t, T_pred, r.failure);
+    return flag(result, t, T_pred, r.failure);
   }
-  const Eigen::Isometry3d T_ref = settle_pose(r, t, slot, deskew, rep);
+  const Eigen::Isometry3d T_ref = settle_pose(r, t, slot, deskew, result);
   const auto t0 = Clock::now();
-  rep.base = bases_.settle(cache_, engines_, slot, T_ref, rep.queries, r.correspondences);
-  rep.cache_ms += ms_since(t0);
-  return rep;
+  result.base = bases_.settle(cache_, engines_, slot, T_ref, result.queries, r.correspondences);
+  result.cache_ms += ms_since(t0);
+  return result;
 }
 
 // No state changes: the frame is not cached, not a base, and its pose does not feed the motion.
-FrameReport Odometry::skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const {
-  FrameReport rep;
-  rep.frame_index = f.index;
-  rep.stamp_ns = f.stamp_ns;
-  rep.ok = false;
-  rep.flag = "incomplete revolution: skipped (include_incomplete registers it)";
-  rep.T_world_sensor = T_guess != nullptr ? *T_guess : motion_.predict(f.stamp_ns);
-  return rep;
+FrameResult Odometry::skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const {
+  FrameResult result;
+  result.frame_index = f.index;
+  result.stamp_ns = f.stamp_ns;
+  result.ok = false;
+  result.flag = "incomplete revolution: skipped (include_incomplete registers it)";
+  result.T_world_sensor = T_guess != nullptr ? *T_guess : motion_.predict(f.stamp_ns);
+  return result;
 }
 
 // The cache must hold the bases and the frame being matched; with fewer slots it would never
@@ -159,57 +159,57 @@ const char* Odometry::grid_problem(const Frame& f, bool shaped) const {
   return nullptr;
 }
 
-FrameReport Odometry::flag(FrameReport& rep, const FrameTime& t, const Eigen::Isometry3d& T_pred,
+FrameResult Odometry::flag(FrameResult& result, const FrameTime& t, const Eigen::Isometry3d& T_pred,
                            const std::string& why) {
-  rep.ok = false;
-  rep.flag = why;
-  rep.T_world_sensor = motion_.at_stamp(T_pred, t);
-  motion_.push(T_pred, t, rep.T_world_sensor);
-  return rep;
+  result.ok = false;
+  result.flag = why;
+  result.T_world_sensor = motion_.at_stamp(T_pred, t);
+  motion_.push(T_pred, t, result.T_world_sensor);
+  return result;
 }
 
 const float* Odometry::deskewed(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
-                                bool deskew, FrameReport& rep) {
+                                bool deskew, FrameResult& result) {
   const auto t0 = Clock::now();
   const float* xyz =
       deskew ? preprocess_.deskew(f, t, motion_.interval_motion(T_pred)) : f.first.xyz_m.data();
-  rep.deskew_ms += ms_since(t0);
+  result.deskew_ms += ms_since(t0);
   return xyz;
 }
 
-int Odometry::write(const Frame& f, const float* xyz, FrameReport& rep) {
+int Odometry::write(const Frame& f, const float* xyz, FrameResult& result) {
   const auto t0 = Clock::now();
   const int slot = cache_.write(f, xyz);
-  rep.cache_ms += ms_since(t0);
+  result.cache_ms += ms_since(t0);
   return slot;
 }
 
 const std::vector<double>& Odometry::query_points(const Frame& f, const float* xyz,
-                                                  FrameReport& rep) {
+                                                  FrameResult& result) {
   const auto t0 = Clock::now();
   const std::vector<double>& query = preprocess_.query_points(f, xyz);
-  rep.subsample_ms += ms_since(t0);
-  rep.queries = query.size() / 3;
+  result.subsample_ms += ms_since(t0);
+  result.queries = query.size() / 3;
   return query;
 }
 
 // The first frame defines the world (its pose at its stamp) and is the first base.
-FrameReport Odometry::found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
-                                  FrameReport& rep) {
-  rep.T_world_sensor = T;
+FrameResult Odometry::found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
+                                  FrameResult& result) {
+  result.T_world_sensor = T;
   bases_.found_world(cache_, engines_, slot, T);
-  rep.base = true;
+  result.base = true;
   motion_.push_first(T, t);
-  return rep;
+  return result;
 }
 
-void Odometry::sync_engines(FrameReport& rep) {
+void Odometry::sync_engines(FrameResult& result) {
   const auto t0 = Clock::now();
-  if (engines_.sync(cache_)) rep.build_ms += ms_since(t0);
+  if (engines_.sync(cache_)) result.build_ms += ms_since(t0);
 }
 
 icp::IcpResult Odometry::match(const std::vector<double>& query, const Eigen::Isometry3d& T_pred,
-                               bool predicted, FrameReport& rep) {
+                               bool predicted, FrameResult& result) {
   const std::vector<double> stages = schedule_.stages();
   select_coarse(query, stages.size());
   search_state_.reset();
@@ -220,28 +220,28 @@ icp::IcpResult Odometry::match(const std::vector<double>& query, const Eigen::Is
     // a good prediction converges in 3-5 iterations (measured on the simulated drives); a trial
     // still moving after 8 has gone wrong (a sudden stop: 14 iterations before it was rejected)
     r = run_icp(query, false, T_pred, cfg_.icp.max_correspondence_m,
-                std::min(cfg_.icp.max_iterations, 8), rep);
+                std::min(cfg_.icp.max_iterations, 8), result);
     trial_kept = schedule_.keep_trial(r, T_pred);
     if (!trial_kept) search_state_.reset();  // the stages start afresh
   }
   Eigen::Isometry3d T = T_pred;
   for (size_t si = 0; si < stages.size() && !trial_kept; ++si) {
     const bool coarse = si + 1 < stages.size() && !coarse_query_.empty();
-    r = run_icp(query, coarse, T, stages[si], cfg_.icp.max_iterations, rep);
+    r = run_icp(query, coarse, T, stages[si], cfg_.icp.max_iterations, result);
     // a subset can fail where every point would not (too few correspondences where the scan
     // overlaps the bases little: measured on a 20 m/s drive leaving the scene): that stage again
     // with every point, and the coarse stages after it too
     if (coarse && !r.failure.empty()) {
       coarse_query_.clear();
-      r = run_icp(query, false, T, stages[si], cfg_.icp.max_iterations, rep);
+      r = run_icp(query, false, T, stages[si], cfg_.icp.max_iterations, result);
     }
     if (!r.failure.empty()) break;
     T = r.T_world_sensor;
   }
-  rep.converged = r.converged;
-  rep.correspondences = r.correspondences;
-  rep.rmse_m = r.rmse_m;
-  rep.nn_dist_m = r.nn_dist_m;
+  result.converged = r.converged;
+  result.correspondences = r.correspondences;
+  result.rmse_m = r.rmse_m;
+  result.nn_dist_m = r.nn_dist_m;
   return r;
 }
 
@@ -259,10 +259,10 @@ void Odometry::select_coarse(const std::vector<double>& query, size_t stages) {
       coarse_query_.insert(coarse_query_.end(), query.begin() + 3 * i, query.begin() + 3 * i + 3);
 }
 
-// One ICP run from T_start at cut-off th, its counts and times into rep.
+// One ICP run from T_start at cut-off th, its counts and times into result.
 icp::IcpResult Odometry::run_icp(const std::vector<double>& query, bool coarse,
                                  const Eigen::Isometry3d& T_start, double th, int max_iterations,
-                                 FrameReport& rep) {
+                                 FrameResult& result) {
   icp::IcpOptions o = cfg_.icp;
   o.max_correspondence_m = th;
   o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
@@ -271,24 +271,24 @@ icp::IcpResult Odometry::run_icp(const std::vector<double>& query, bool coarse,
   icp::IcpResult r =
       icp::register_points(search_, engines_.targets(), points.data(), points.size() / 3, T_start,
                            o, coarse ? &coarse_state_ : &search_state_);
-  rep.iterations += r.iterations;
-  rep.computations += r.computations;
-  rep.transform_ms += r.transform_ms;
-  rep.search_ms += r.search_ms;
-  rep.solve_ms += r.solve_ms;
+  result.iterations += r.iterations;
+  result.computations += r.computations;
+  result.transform_ms += r.transform_ms;
+  result.search_ms += r.search_ms;
+  result.solve_ms += r.solve_ms;
   return r;
 }
 
 Eigen::Isometry3d Odometry::settle_pose(const icp::IcpResult& r, const FrameTime& t, int slot,
-                                        bool deskew, FrameReport& rep) {
+                                        bool deskew, FrameResult& result) {
   Eigen::Isometry3d T_ref = r.T_world_sensor;
   if (deskew && motion_.frames() == 1) {
-    T_ref = settle_first_interval(r.T_world_sensor, t, slot, rep);
-    rep.T_world_sensor = r.T_world_sensor;
+    T_ref = settle_first_interval(r.T_world_sensor, t, slot, result);
+    result.T_world_sensor = r.T_world_sensor;
   } else {
-    rep.T_world_sensor = motion_.at_stamp(T_ref, t);
+    result.T_world_sensor = motion_.at_stamp(T_ref, t);
   }
-  motion_.push(T_ref, t, rep.T_world_sensor);
+  motion_.push(T_ref, t, result.T_world_sensor);
   return T_ref;
 }
 
@@ -296,13 +296,14 @@ Eigen::Isometry3d Odometry::settle_pose(const icp::IcpResult& r, const FrameTime
 // (the first frame's stamp pose moved to the middle of its sweep, the second by the same motion),
 // and both frames deskewed to them, so every base is corrected.
 Eigen::Isometry3d Odometry::settle_first_interval(const Eigen::Isometry3d& T_stamp,
-                                                  const FrameTime& t, int slot, FrameReport& rep) {
+                                                  const FrameTime& t, int slot,
+                                                  FrameResult& result) {
   Eigen::Isometry3d delta;
   const Eigen::Isometry3d T_ref0 = motion_.settle_first(T_stamp, t.interval_ns, delta);
   const auto t0 = Clock::now();
   deskew_slot(bases_.world_slot(), delta, t.interval_ns, motion_.first_ref_offset_ns(), &T_ref0);
   deskew_slot(slot, delta, t.interval_ns, t.ref_ns - t.stamp_ns);
-  rep.deskew_ms += ms_since(t0);
+  result.deskew_ms += ms_since(t0);
   bases_.move_newest(T_ref0);
   return T_ref0 * delta;
 }

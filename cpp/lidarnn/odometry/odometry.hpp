@@ -80,7 +80,7 @@ struct OdometryConfig {
   bool include_incomplete = false;
 };
 
-struct FrameReport {
+struct FrameResult {
   int64_t frame_index = 0, stamp_ns = 0;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();  ///< at stamp_ns
   bool ok = true;  ///< registered (or the first frame); false: flagged, see `flag`
@@ -106,42 +106,42 @@ class Odometry {
   /// a prediction error has been measured, the last stage alone is tried from it first (see
   /// first_prediction_trial), so a good guess saves the second frame its coarse stages.
   /// Throws lidarnn::Error, before any state changes, if it is not a finite rigid transform.
-  FrameReport register_frame(const Frame& f, const Eigen::Isometry3d* T_guess = nullptr);
+  FrameResult register_frame(const Frame& f, const Eigen::Isometry3d* T_guess = nullptr);
   const OdometryConfig& config() const { return cfg_; }
   cache::CacheStats cache_stats() const { return cache_.stats(); }
-  /// every registered frame's pose at its stamp (FrameReport::T_world_sensor; skipped
+  /// every registered frame's pose at its stamp (FrameResult::T_world_sensor; skipped
   /// incomplete frames have none)
   const std::vector<Eigen::Isometry3d>& poses() const { return motion_.reported(); }
 
  private:
-  FrameReport skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const;
+  FrameResult skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const;
   void check_budget(const Frame& f) const;
   // why the frame cannot be matched against the bases (null: it can)
   const char* grid_problem(const Frame& f, bool shaped) const;
   // flags the frame: it gets the predicted pose, which the motion model goes on from
-  FrameReport flag(FrameReport& rep, const FrameTime& t, const Eigen::Isometry3d& T_pred,
+  FrameResult flag(FrameResult& result, const FrameTime& t, const Eigen::Isometry3d& T_pred,
                    const std::string& why);
   // the frame's points, deskewed when `deskew` (over the whole grid, so the cache keeps the
   // corrected frame as a base)
   const float* deskewed(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
-                        bool deskew, FrameReport& rep);
-  int write(const Frame& f, const float* xyz, FrameReport& rep);
-  const std::vector<double>& query_points(const Frame& f, const float* xyz, FrameReport& rep);
-  FrameReport found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
-                          FrameReport& rep);
-  void sync_engines(FrameReport& rep);
+                        bool deskew, FrameResult& result);
+  int write(const Frame& f, const float* xyz, FrameResult& result);
+  const std::vector<double>& query_points(const Frame& f, const float* xyz, FrameResult& result);
+  FrameResult found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
+                          FrameResult& result);
+  void sync_engines(FrameResult& result);
   // the coarse-to-fine match from T_pred (the first-prediction trial, then the stages)
   icp::IcpResult match(const std::vector<double>& query, const Eigen::Isometry3d& T_pred,
-                       bool predicted, FrameReport& rep);
+                       bool predicted, FrameResult& result);
   void select_coarse(const std::vector<double>& query, size_t stages);
   icp::IcpResult run_icp(const std::vector<double>& query, bool coarse,
                          const Eigen::Isometry3d& T_start, double th, int max_iterations,
-                         FrameReport& rep);
+                         FrameResult& result);
   // the registered frame's reference pose, appended to the trajectory
   Eigen::Isometry3d settle_pose(const icp::IcpResult& r, const FrameTime& t, int slot, bool deskew,
-                                FrameReport& rep);
+                                FrameResult& result);
   Eigen::Isometry3d settle_first_interval(const Eigen::Isometry3d& T_stamp, const FrameTime& t,
-                                          int slot, FrameReport& rep);
+                                          int slot, FrameResult& result);
   void deskew_slot(int slot, const Eigen::Isometry3d& delta, double interval_ns,
                    int64_t ref_offset_ns, const Eigen::Isometry3d* T_world_ref = nullptr);
 
