@@ -107,7 +107,7 @@ FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
 
   const bool deskew = cfg_.deskew && t.interval_ns > 0;
   const float* xyz = deskewed(f, t, T_pred, deskew, result);
-  const int slot = write(f, xyz, result);
+  const int slot = cache_frame(f, xyz, result);
   if (slot < 0) return flag(result, t, T_pred, "frame cache is full");
   const std::vector<double>& query = query_points(f, xyz, result);
   if (!bases_.have_base()) return found_world(slot, t, T_pred, result);
@@ -177,7 +177,7 @@ const float* Odometry::deskewed(const Frame& f, const FrameTime& t, const Eigen:
   return xyz;
 }
 
-int Odometry::write(const Frame& f, const float* xyz, FrameResult& result) {
+int Odometry::cache_frame(const Frame& f, const float* xyz, FrameResult& result) {
   const auto t0 = Clock::now();
   const int slot = cache_.write(f, xyz);
   result.cache_ms += ms_since(t0);

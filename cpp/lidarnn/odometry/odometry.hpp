@@ -125,7 +125,7 @@ class Odometry {
   // corrected frame as a base)
   const float* deskewed(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
                         bool deskew, FrameResult& result);
-  int write(const Frame& f, const float* xyz, FrameResult& result);
+  int cache_frame(const Frame& f, const float* xyz, FrameResult& result);
   const std::vector<double>& query_points(const Frame& f, const float* xyz, FrameResult& result);
   FrameResult found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
                           FrameResult& result);
