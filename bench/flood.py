@@ -19,8 +19,10 @@ from pathlib import Path
 
 import lidarnn
 from lidarnn import _core, bench
-from lidarnn.io import free_port_offset
 from lidarnn.sim import simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "python"))
+from ports import free_port_offset  # noqa: E402 - the tests' loopback helper
 
 RSS_BOUND_MIB = 64  # growth allowed from start to end (queues are bounded; frames are dropped)
 

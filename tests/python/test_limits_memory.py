@@ -144,7 +144,7 @@ print(json.dumps({"frames": frames, "packets": st["packets"], "growth_kib":
 def test_vlp16_azimuth_bomb_over_live_udp_grows_memory_little(tmp_path):
     """The same crafted payloads sent over UDP from the allowed sensor_address: 1.2 MB in took
     4.46 GB in the receiver; now the receiver grows by under 64 MiB."""
-    from lidarnn.io import free_port_offset
+    from ports import free_port_offset
 
     path = tmp_path / "crafted.bin"
     crafted_vlp16(path, packets=1000)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import lidarnn
-from lidarnn.io import free_port_offset
+from ports import free_port_offset
 from lidarnn import _core
 from conftest import real_file
 from test_bad_input import read_datagrams, same
