@@ -4,6 +4,7 @@ written."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -71,6 +72,40 @@ def _lzf_decompress(path: PathLike, src: bytes, out_len: int) -> bytes:
 def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
     """Reads a PCD (v0.7; ascii, binary or binary_compressed) into {field name: array}."""
     blob = Path(path).read_bytes()
+    header, data_pos = _pcd_header(path, blob)
+    layout = _pcd_layout(path, header)
+    decode = _PCD_DECODERS.get(layout.data_kind)
+    if decode is None:
+        raise ValueError(
+            f"{path}: PCD DATA {layout.data_kind!r} is not ascii, binary or binary_compressed"
+        )
+    return decode(path, blob[data_pos:], layout)
+
+
+@dataclass
+class _PcdLayout:
+    """The fields a PCD header declares: names, little-endian dtypes and counts, in file order."""
+
+    names: list[str]
+    dtypes: list[np.dtype]
+    counts: list[int]
+    points: int
+    data_kind: str
+
+    @property
+    def keep(self) -> list[int]:
+        """The fields returned: PCL pads with "_" fields."""
+        return [i for i, name in enumerate(self.names) if name != "_"]
+
+    def record(self) -> np.dtype:
+        """One point's row-major record."""
+        return np.dtype(
+            [(f"f{i}", dt, (c,)) for i, (dt, c) in enumerate(zip(self.dtypes, self.counts))]
+        )
+
+
+def _pcd_header(path: PathLike, blob: bytes) -> tuple[dict[str, list[str]], int]:
+    """{key: values} of the header lines up to DATA, and the offset of the data after it."""
     header: dict[str, list[str]] = {}
     data_pos = 0
     for line, data_pos in _header_lines(path, blob, "DATA", "PCD"):
@@ -83,6 +118,12 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
     for key in ("FIELDS", "SIZE", "TYPE", "WIDTH", "HEIGHT"):
         if key not in header:
             raise ValueError(f"{path}: PCD header has no {key} line")
+    return header, data_pos
+
+
+def _pcd_layout(path: PathLike, header: dict[str, list[str]]) -> _PcdLayout:
+    """The header's fields checked: the per-field lines agree, sizes are integers, POINTS is
+    WIDTH x HEIGHT, every TYPE/SIZE is known and every COUNT positive."""
     names = header["FIELDS"]
     counts = header.get("COUNT", ["1"] * len(names))
     if not (len(names) == len(header["SIZE"]) == len(header["TYPE"]) == len(counts)):
@@ -106,56 +147,77 @@ def read_pcd(path: PathLike) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: PCD field {name!r} has COUNT {count}")
         dtypes.append(np.dtype(_PCD_TYPES[(type_code, size)]).newbyteorder("<"))
     data_kind = header["DATA"][0] if header["DATA"] else ""
-    keep = [i for i, name in enumerate(names) if name != "_"]  # PCL pads with "_" fields
-    body = blob[data_pos:]
+    return _PcdLayout(names, dtypes, counts, points, data_kind)
 
-    if data_kind == "ascii":
-        try:
-            rows = [r for r in body.decode("ascii").splitlines() if r.strip()]
-        except UnicodeDecodeError:
-            raise ValueError(f"{path}: PCD ascii data is not ascii text") from None
-        if len(rows) != points:
-            raise ValueError(f"{path}: PCD ascii data has {len(rows)} rows, POINTS says {points}")
-        parsed = _parse_ascii_rows(path, rows, list(zip(names, dtypes, counts)), "PCD")
-        return {names[i]: _native(parsed[i], counts[i]) for i in keep}
 
-    record = np.dtype([(f"f{i}", dt, (c,)) for i, (dt, c) in enumerate(zip(dtypes, counts))])
-    if data_kind == "binary":
-        need = points * record.itemsize
-        if len(body) < need:
-            raise ValueError(
-                f"{path}: PCD binary data truncated: {len(body)} bytes, {points} points need {need}"
-            )
-        rec = np.frombuffer(body, dtype=record, count=points)
-        return {names[i]: _native(rec[f"f{i}"], counts[i]) for i in keep}
-    if data_kind == "binary_compressed":
-        if len(body) < 8:
-            raise ValueError(f"{path}: PCD binary_compressed data has no size header")
-        packed, unpacked = np.frombuffer(body[:8], dtype="<u4").tolist()
-        if unpacked > MAX_ARRAY_BYTES:
-            raise ValueError(
-                f"{path}: PCD binary_compressed declares {unpacked} bytes, over the "
-                f"limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)"
-            )
-        if unpacked != points * record.itemsize:
-            raise ValueError(
-                f"{path}: PCD binary_compressed declares {unpacked} bytes, {points} "
-                f"points need {points * record.itemsize}"
-            )
-        if len(body) - 8 < packed:
-            raise ValueError(
-                f"{path}: PCD binary_compressed data truncated: {len(body) - 8} "
-                f"bytes, header says {packed}"
-            )
-        raw = _lzf_decompress(path, body[8 : 8 + packed], unpacked) if unpacked else b""
-        out, offset = {}, 0
-        for i, (dt, c) in enumerate(zip(dtypes, counts)):  # column-major: field after field
-            column = np.frombuffer(raw, dtype=dt, count=points * c, offset=offset)
-            offset += points * c * dt.itemsize
-            if i in keep:
-                out[names[i]] = _native(column, c)
-        return out
-    raise ValueError(f"{path}: PCD DATA {data_kind!r} is not ascii, binary or binary_compressed")
+def _pcd_ascii(path: PathLike, body: bytes, layout: _PcdLayout) -> dict[str, np.ndarray]:
+    """DATA ascii: one row of values per point."""
+    try:
+        rows = [r for r in body.decode("ascii").splitlines() if r.strip()]
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: PCD ascii data is not ascii text") from None
+    if len(rows) != layout.points:
+        raise ValueError(
+            f"{path}: PCD ascii data has {len(rows)} rows, POINTS says {layout.points}"
+        )
+    columns = list(zip(layout.names, layout.dtypes, layout.counts))
+    parsed = _parse_ascii_rows(path, rows, columns, "PCD")
+    return {layout.names[i]: _native(parsed[i], layout.counts[i]) for i in layout.keep}
+
+
+def _pcd_binary(path: PathLike, body: bytes, layout: _PcdLayout) -> dict[str, np.ndarray]:
+    """DATA binary: row-major records, one per point."""
+    record, points = layout.record(), layout.points
+    need = points * record.itemsize
+    if len(body) < need:
+        raise ValueError(
+            f"{path}: PCD binary data truncated: {len(body)} bytes, {points} points need {need}"
+        )
+    rec = np.frombuffer(body, dtype=record, count=points)
+    return {layout.names[i]: _native(rec[f"f{i}"], layout.counts[i]) for i in layout.keep}
+
+
+def _pcd_binary_compressed(
+    path: PathLike, body: bytes, layout: _PcdLayout
+) -> dict[str, np.ndarray]:
+    """DATA binary_compressed: the packed and unpacked sizes (uint32 each), then LZF data that
+    unpacks column-major, field after field. The sizes are checked before anything is
+    decompressed."""
+    record, points = layout.record(), layout.points
+    if len(body) < 8:
+        raise ValueError(f"{path}: PCD binary_compressed data has no size header")
+    packed, unpacked = np.frombuffer(body[:8], dtype="<u4").tolist()
+    if unpacked > MAX_ARRAY_BYTES:
+        raise ValueError(
+            f"{path}: PCD binary_compressed declares {unpacked} bytes, over the "
+            f"limit of {MAX_ARRAY_BYTES} bytes (lidarnn.formats.MAX_ARRAY_BYTES)"
+        )
+    if unpacked != points * record.itemsize:
+        raise ValueError(
+            f"{path}: PCD binary_compressed declares {unpacked} bytes, {points} "
+            f"points need {points * record.itemsize}"
+        )
+    if len(body) - 8 < packed:
+        raise ValueError(
+            f"{path}: PCD binary_compressed data truncated: {len(body) - 8} "
+            f"bytes, header says {packed}"
+        )
+    raw = _lzf_decompress(path, body[8 : 8 + packed], unpacked) if unpacked else b""
+    keep = layout.keep
+    out, offset = {}, 0
+    for i, (dt, c) in enumerate(zip(layout.dtypes, layout.counts)):
+        column = np.frombuffer(raw, dtype=dt, count=points * c, offset=offset)
+        offset += points * c * dt.itemsize
+        if i in keep:
+            out[layout.names[i]] = _native(column, c)
+    return out
+
+
+_PCD_DECODERS = {
+    "ascii": _pcd_ascii,
+    "binary": _pcd_binary,
+    "binary_compressed": _pcd_binary_compressed,
+}
 
 
 def _native(values: np.ndarray, count: int) -> np.ndarray:

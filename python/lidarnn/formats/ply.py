@@ -55,8 +55,22 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
     blob = Path(path).read_bytes()
     if not blob.startswith(b"ply\n") and not blob.startswith(b"ply\r\n"):
         raise ValueError(f"{path}: not a PLY file (no 'ply' magic line)")
+    fmt, elements, data_pos = _ply_header(path, blob)
+    at = _ply_vertex_index(path, fmt, elements)
+    body = blob[data_pos:]
+    if fmt == "ascii":
+        return _ply_ascii(path, body, elements, at)
+    return _ply_binary(path, body, elements, at, "<" if fmt == "binary_little_endian" else ">")
+
+
+# One element of a PLY header: [name, count, [(property, dtype), or (property, None) for lists]]
+_Element = list
+
+
+def _ply_header(path: PathLike, blob: bytes) -> tuple[Optional[str], list[_Element], int]:
+    """The format, the elements in file order, and the offset of the data after end_header."""
     fmt = None
-    elements: list[list] = []  # [name, count, [(property, dtype) or (property, None) for lists]]
+    elements: list[_Element] = []
     data_pos = 0
     for line, data_pos in _header_lines(path, blob, "end_header", "PLY"):
         words = line.split()
@@ -65,25 +79,37 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
         if words[0] == "format" and len(words) == 3:
             fmt = words[1]
         elif words[0] == "element" and len(words) == 3:
-            try:
-                elements.append([words[1], int(words[2]), []])
-            except ValueError:
-                raise ValueError(
-                    f"{path}: PLY element {words[1]!r} count {words[2]!r} is not an integer"
-                ) from None
+            elements.append(_ply_element(path, words))
         elif words[0] == "property" and elements:
-            if len(words) == 5 and words[1] == "list":
-                elements[-1][2].append((words[4], None))
-            elif len(words) == 3:
-                if words[1] not in _PLY_TYPES:
-                    raise ValueError(
-                        f"{path}: PLY property {words[2]!r} has unknown type {words[1]!r}"
-                    )
-                elements[-1][2].append((words[2], np.dtype(_PLY_TYPES[words[1]])))
-            else:
-                raise ValueError(f"{path}: PLY header line {line!r} is malformed")
+            elements[-1][2].append(_ply_property(path, line, words))
         else:
             raise ValueError(f"{path}: PLY header line {line!r} is not understood")
+    return fmt, elements, data_pos
+
+
+def _ply_element(path: PathLike, words: list[str]) -> _Element:
+    """``element NAME COUNT``: a new element, no properties yet."""
+    try:
+        return [words[1], int(words[2]), []]
+    except ValueError:
+        raise ValueError(
+            f"{path}: PLY element {words[1]!r} count {words[2]!r} is not an integer"
+        ) from None
+
+
+def _ply_property(path: PathLike, line: str, words: list[str]) -> tuple[str, Optional[np.dtype]]:
+    """``property TYPE NAME`` -> (NAME, dtype); ``property list T T NAME`` -> (NAME, None)."""
+    if len(words) == 5 and words[1] == "list":
+        return words[4], None
+    if len(words) == 3:
+        if words[1] not in _PLY_TYPES:
+            raise ValueError(f"{path}: PLY property {words[2]!r} has unknown type {words[1]!r}")
+        return words[2], np.dtype(_PLY_TYPES[words[1]])
+    raise ValueError(f"{path}: PLY header line {line!r} is malformed")
+
+
+def _ply_vertex_index(path: PathLike, fmt: Optional[str], elements: list[_Element]) -> int:
+    """Where the vertex element is among the elements, once the format and it are checked."""
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise ValueError(f"{path}: PLY format {fmt!r} is not ascii or binary_*_endian")
     names = [e[0] for e in elements]
@@ -95,23 +121,34 @@ def read_ply(path: PathLike) -> dict[str, np.ndarray]:
         raise ValueError(f"{path}: PLY vertex list properties are not supported")
     if count < 0:
         raise ValueError(f"{path}: PLY vertex count {count} is negative")
-    body = blob[data_pos:]
+    return at
 
-    if fmt == "ascii":
-        try:
-            rows = [r for r in body.decode("ascii").splitlines() if r.strip()]
-        except UnicodeDecodeError:
-            raise ValueError(f"{path}: PLY ascii data is not ascii text") from None
-        first = sum(e[1] for e in elements[:at])  # one row per element instance
-        rows = rows[first : first + count]
-        if len(rows) != count:
-            raise ValueError(
-                f"{path}: PLY ascii data truncated: {len(rows)} vertex rows, header says {count}"
-            )
-        parsed = _parse_ascii_rows(path, rows, [(p, dt, 1) for p, dt in props], "PLY")
-        return {p: values for (p, _), values in zip(props, parsed)}
 
-    order = "<" if fmt == "binary_little_endian" else ">"
+def _ply_ascii(
+    path: PathLike, body: bytes, elements: list[_Element], at: int
+) -> dict[str, np.ndarray]:
+    """format ascii: one row per element instance; the vertex rows follow those before them."""
+    _, count, props = elements[at]
+    try:
+        rows = [r for r in body.decode("ascii").splitlines() if r.strip()]
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: PLY ascii data is not ascii text") from None
+    first = sum(e[1] for e in elements[:at])
+    rows = rows[first : first + count]
+    if len(rows) != count:
+        raise ValueError(
+            f"{path}: PLY ascii data truncated: {len(rows)} vertex rows, header says {count}"
+        )
+    parsed = _parse_ascii_rows(path, rows, [(p, dt, 1) for p, dt in props], "PLY")
+    return {p: values for (p, _), values in zip(props, parsed)}
+
+
+def _ply_binary(
+    path: PathLike, body: bytes, elements: list[_Element], at: int, order: str
+) -> dict[str, np.ndarray]:
+    """format binary_*_endian: records of fixed size, so the elements before the vertices are
+    skipped by their size (which list properties would make variable)."""
+    _, count, props = elements[at]
     offset = 0
     for name, n_items, element_props in elements[:at]:
         if any(dt is None for _, dt in element_props):
