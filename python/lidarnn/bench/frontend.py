@@ -1,4 +1,5 @@
-"""Benchmarks behind ``lidarnn bench``: medians over repetitions, peers measured in the same run.
+"""``lidarnn bench convert`` and ``lidarnn bench decode``: medians over repetitions, peers measured
+in the same run.
 
 convert: the conversion kernels (float and fixed-point) in C++ on one core, against the same
          formula vectorised with numpy (the peer a Python user would write).
@@ -15,7 +16,8 @@ from statistics import median
 
 import numpy as np
 
-from . import _core
+from .. import _core
+from .results import machine
 
 _FACTORY_RS16 = [
     -14.9994,
@@ -108,8 +110,8 @@ def bench_convert(seconds: float = 1.0) -> list[dict]:
 
 
 def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
-    from .io import Stream
-    from .sim import simulate
+    from ..io import Stream
+    from ..sim import simulate
 
     label = None
     with tempfile.TemporaryDirectory() as tmp:
@@ -158,49 +160,6 @@ def bench_decode(input: str | None = None, seconds: float = 1.0) -> list[dict]:
     }
     row["ratio_vs_floor"] = median(decode) / median(floor)
     return [row, peer]
-
-
-def write_json(doc, path=None) -> None:
-    """A benchmark's results: printed, and written to ``path`` (bench/results/*.json) if given."""
-    import json
-    from pathlib import Path
-
-    text = json.dumps(doc, indent=2)
-    if path:
-        Path(path).write_text(text + "\n")
-    print(text)
-
-
-def machine() -> dict:
-    """What the numbers depend on: CPU, cores, compiler and flags, commit."""
-    import platform
-    import subprocess
-
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=os.path.dirname(__file__),
-            timeout=5,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        commit = ""
-    compiler, flags = _core.build_info
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "compiler": compiler,
-        "flags": flags.strip(),
-        "commit": commit or None,
-        "lidarnn": _core.__version__,
-    }
 
 
 def run(what: str, input: str | None = None, seconds: float = 1.0) -> list[dict]:
