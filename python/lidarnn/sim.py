@@ -191,7 +191,7 @@ def _write_poses(
 ) -> dict:
     """poses_tum.txt (and tum_path); for KITTI also poses.txt (relative to the first scan) and
     times.txt."""
-    from .evaluation import write_trajectory
+    from .trajectory import write_trajectory
 
     tum = out / "poses_tum.txt"
     write_trajectory(tum, stamps_ns, poses_w, "tum")
