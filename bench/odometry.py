@@ -199,7 +199,10 @@ def real_known_motions() -> list[dict]:
                 xyz=xyz.astype(np.float32),
                 valid=keep,
                 index=1,
-                meta={"stamp_ns": frame.stamp + 100_000_000},
+                meta={},
+                start_ns=frame.stamp + 100_000_000,
+                end_ns=frame.stamp + 100_000_000,
+                complete=True,
             )
             # the default thinned bases, and every base point searched (base_voxel_m 0)
             for base_voxel in (DEFAULTS["base_voxel_m"], 0.0):
@@ -246,7 +249,7 @@ def hdl32_pair() -> list[dict]:
         odo = Odometry(engine=engine, deskew=False, voxel_m=0.5)
         odo.register(tgt)
         t = time.perf_counter()
-        T = odo.register(replace(src, index=1, meta={"stamp_ns": 100_000_000}))
+        T = odo.register(replace(src, index=1, start_ns=100_000_000, end_ns=100_000_000))
         ms = (time.perf_counter() - t) * 1e3
         row = {"workload": "hdl32-scan-pair", "engine": engine, "ms": ms}
         for name, ref in (("small_gicp", T_sg), ("fast_gicp", T_fg)):

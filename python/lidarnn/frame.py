@@ -38,6 +38,17 @@ class Frame:
             azimuth over one period) or "none".
         split_deg, column_step_deg: where the frame starts and the azimuth width of one column.
         meta: extra per-frame counters (firings, collisions, duplicates, gap_firings, ...).
+            A decoded or sequence frame's meta also holds stamp_ns, end_stamp_ns and complete,
+            the same values as start_ns, end_ns and complete, for one release.
+        start_ns: the frame's time, ns: its first firing, the stamp its pose refers to.
+        end_ns: the time of its last firing, ns (a sequence's cloud: start_ns + one period).
+        complete: False for a sweep that does not cover a revolution (a capture's partial
+            first and last); an organized cloud is a whole sweep.
+
+    ``start_ns``, ``end_ns`` and ``complete`` left None are filled at construction: from
+    ``meta``'s stamp_ns, end_stamp_ns and complete where it has them, else the earliest and the
+    latest point time (not before start_ns) and True. Changing ``stamp_ns`` or ``meta`` afterwards
+    leaves them as they are.
     """
 
     xyz: np.ndarray
@@ -57,11 +68,26 @@ class Frame:
     split_deg: float = 0.0
     column_step_deg: float = 0.0
     meta: dict = field(default_factory=dict)
+    start_ns: Optional[int] = None
+    end_ns: Optional[int] = None
+    complete: Optional[bool] = None
 
     def __post_init__(self) -> None:
         self._check_shapes()
         if self.channel_of_ring is None:
             self.channel_of_ring = np.arange(self.valid.shape[0], dtype=np.uint8)
+        self._fill_times()
+
+    def _fill_times(self) -> None:
+        """start_ns, end_ns and complete where the producer left them None."""
+        meta = self.meta or {}
+        if self.start_ns is None:
+            self.start_ns = int(meta["stamp_ns"]) if "stamp_ns" in meta else self.stamp
+        if self.end_ns is None:
+            last = max(self.start_ns, int(np.max(self.stamp_ns, initial=0)))
+            self.end_ns = int(meta["end_stamp_ns"]) if "end_stamp_ns" in meta else last
+        if self.complete is None:
+            self.complete = bool(meta.get("complete", True))
 
     def _check_shapes(self) -> None:
         """lidarnn.Error (a ValueError) unless the arrays form one rings x columns grid."""

@@ -39,6 +39,7 @@ OPTIONS = {
 def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
     cal = d["calibration"]
     ch = np.asarray(d["channel_of_ring"], dtype=np.uint8)
+    meta = d["meta"]
     return Frame(
         xyz=g["xyz"],
         valid=g["valid"].view(bool),
@@ -56,7 +57,10 @@ def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
         stamp_source=d["stamp_source"],
         split_deg=d["split_deg"],
         column_step_deg=d["column_step_deg"],
-        meta=dict(d["meta"]),
+        meta=dict(meta),
+        start_ns=int(meta["stamp_ns"]),
+        end_ns=int(meta["end_stamp_ns"]),
+        complete=bool(meta["complete"]),
     )
 
 
@@ -183,7 +187,7 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
     stamp_source = None
     for f in stream:
         frames += 1
-        complete += bool(f.meta.get("complete"))
+        complete += bool(f.complete)
         points_per_frame.append(f.num_valid)
         stamp_source = f.stamp_source
     st = stream.stats()

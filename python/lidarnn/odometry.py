@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _core
+from ._compat import warn_renamed
 from .frame import Frame
 
 #: Options ``Odometry`` accepts, with their defaults (cpp/lidarnn/odometry/odometry.hpp).
@@ -103,6 +104,7 @@ def reproject(frame: Frame, like: Frame) -> Frame:
         stamp_ns=frame.stamp_ns[v].astype(np.int64),
     )
     out.index, out.sensor, out.stamp_source = frame.index, frame.sensor, frame.stamp_source
+    out.start_ns, out.end_ns, out.complete = frame.start_ns, frame.end_ns, frame.complete
     out.meta = {
         **(frame.meta or {}),
         "reprojected_from": list(frame.shape),
@@ -112,8 +114,9 @@ def reproject(frame: Frame, like: Frame) -> Frame:
 
 
 def frame_stamp_ns(frame: Frame) -> int:
-    """The stamp a frame's pose refers to (its first firing, as the decoder stamped it)."""
-    return int((frame.meta or {}).get("stamp_ns", frame.stamp))
+    """``frame.start_ns``, kept for one release."""
+    warn_renamed("frame_stamp_ns(frame)", "frame.start_ns", "lidarnn.odometry")
+    return frame.start_ns
 
 
 def poses_of(results: list[FrameResult]) -> np.ndarray:
@@ -130,7 +133,7 @@ class Odometry:
     """Frame-to-bases odometry. ``register(frame)`` returns the frame's 4 x 4 ``T_world_sensor``
     (the first frame defines the world unless ``T_world_first`` is given).
 
-    A frame that does not cover a revolution (``frame.meta["complete"]`` False: a capture's
+    A frame that does not cover a revolution (``frame.complete`` False: a capture's
     partial first and last sweeps) is skipped unless ``include_incomplete=True``: its result is
     flagged "incomplete revolution", its pose the predicted one, and it never becomes the world
     or a base (as ``lidarnn odometry`` does without ``--include-incomplete``).
@@ -184,10 +187,16 @@ class Odometry:
             frame, reprojected = reproject(frame, self._grid), True
             xyz, valid, stamps = frame.grid_arrays()
         meta = frame.meta or {}
-        start = frame_stamp_ns(frame)
-        end = int(meta.get("end_stamp_ns", start))
-        complete = bool(meta.get("complete", True))  # clouds from organize() are whole sweeps
-        r = self._core.register(xyz, valid, stamps, start, end, int(frame.index), complete, guess)
+        r = self._core.register(
+            xyz,
+            valid,
+            stamps,
+            int(frame.start_ns),
+            int(frame.end_ns),
+            int(frame.index),
+            bool(frame.complete),
+            guess,
+        )
         res = FrameResult(**r, reprojected=reprojected)
         if "convert_ns" in meta:
             res.ms["convert"] = meta["convert_ns"] * 1e-6

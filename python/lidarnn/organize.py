@@ -146,6 +146,7 @@ def _frame(res: dict, n: int, intensity, stamp_ns, split_deg: float) -> Frame:
             )
         grid_stamp[filled] = stamp_ns[src[filled]]
     cols = res["columns"]
+    stamped = grid_stamp[grid_stamp != 0]
     return Frame(
         xyz=res["xyz"],
         valid=res["valid"].view(bool),
@@ -157,6 +158,9 @@ def _frame(res: dict, n: int, intensity, stamp_ns, split_deg: float) -> Frame:
         split_deg=float(split_deg),
         column_step_deg=360.0 / cols if cols else 0.0,
         meta={"collisions": res["collisions"], "dropped": res["dropped"]},
+        start_ns=int(stamped.min()) if stamped.size else 0,
+        end_ns=int(stamped.max()) if stamped.size else 0,
+        complete=True,
     )
 
 

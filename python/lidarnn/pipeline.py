@@ -18,7 +18,7 @@ import numpy as np
 from . import _core
 from .io import Stream
 from .io import open as open_source
-from .odometry import STAGES, FrameResult, Odometry, frame_stamp_ns, poses_of, stamps_of
+from .odometry import STAGES, FrameResult, Odometry, poses_of, stamps_of
 from .plot import plot  # noqa: F401 - lidarnn.pipeline.plot, kept for one release
 
 
@@ -218,7 +218,7 @@ def run(
             if frame is None:
                 break
             out.frames_read += 1
-            if complete_only and not frame.meta.get("complete", True):
+            if complete_only and not frame.complete:
                 out.skipped_incomplete += 1
                 continue
             if (
@@ -254,7 +254,7 @@ def _guess(prior: Optional[Prior], out: Run, frame) -> Optional[np.ndarray]:
     if prior is None or not out.results:
         return None
     last = out.results[-1]
-    delta = prior.motion(last.stamp_ns, frame_stamp_ns(frame))
+    delta = prior.motion(last.stamp_ns, frame.start_ns)
     if delta is None:
         out.unguessed += 1
         return None

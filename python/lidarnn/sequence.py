@@ -719,6 +719,9 @@ def project(
         split_deg=grid.split_deg,
         column_step_deg=360.0 / grid.columns,
         meta=meta,
+        start_ns=meta["stamp_ns"],
+        end_ns=meta["end_stamp_ns"],
+        complete=meta["complete"],
     )
 
 

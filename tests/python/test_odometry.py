@@ -140,11 +140,7 @@ def test_third_frame_tries_its_prediction_first(drive):
     odo = Odometry(deskew=False)
     odo.register(frames[0])
     T1 = odo.register(frames[1])
-    stop = replace(
-        frames[1],
-        index=2,
-        meta={**frames[1].meta, "stamp_ns": frames[1].meta["stamp_ns"] + 100_000_000},
-    )
+    stop = replace(frames[1], index=2, start_ns=frames[1].start_ns + 100_000_000)
     T2 = odo.register(stop)
     assert odo.results[-1].ok
     assert np.linalg.norm(T2[:3, 3] - T1[:3, 3]) < 0.01, (T1[:3, 3], T2[:3, 3])
@@ -262,7 +258,10 @@ def _moved(frame: Frame, T: np.ndarray, index: int) -> Frame:
         xyz=xyz.astype(np.float32),
         stamp_ns=frame.stamp_ns + 100_000_000,
         index=index,
-        meta={"stamp_ns": frame.stamp + 100_000_000},
+        meta={},
+        start_ns=frame.stamp + 100_000_000,
+        end_ns=frame.stamp + 100_000_000,
+        complete=True,
     )
 
 

@@ -171,7 +171,7 @@ def test_odometry_of_organize_with_a_new_grid_per_frame_is_reprojected(drive):
         # the estimate of another cloud may differ by a few columns: forced here
         g = lidarnn.organize(np.column_stack([xyz, inten]), columns=1795 + 2 * i)
         g.stamp_ns[g.valid] = f.meta["stamp_ns"]  # one stamp per frame
-        g.meta = {"stamp_ns": f.meta["stamp_ns"]}
+        g.start_ns = g.end_ns = f.start_ns
         shapes.add(g.shape)
         odo.register_frame(g)
     assert not any(not r.ok for r in odo.results), [r.flag for r in odo.results]

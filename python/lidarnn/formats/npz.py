@@ -48,6 +48,9 @@ def _frame_arrays(frame: Frame, prefix: str = "") -> dict[str, np.ndarray]:
             prefix + "split_deg": np.array(frame.split_deg),
             prefix + "column_step_deg": np.array(frame.column_step_deg),
             prefix + "meta": np.array(json.dumps(frame.meta, default=plain)),
+            prefix + "start_ns": np.array(frame.start_ns, dtype=np.int64),
+            prefix + "end_ns": np.array(frame.end_ns, dtype=np.int64),
+            prefix + "complete": np.array(bool(frame.complete)),
         }
     )
     if not prefix.endswith("second_"):
@@ -186,12 +189,23 @@ def _frame_from_arrays(path: PathLike, a: _Npz, prefix: str = "") -> Frame:
             meta=json.loads(str(a[prefix + "meta"])),
             calibration=calibration,
             **{k: a[prefix + k] for k in _OPTIONAL if prefix + k in a},
+            **_times(a, prefix),
         )
     except (ValueError, TypeError) as e:
         raise ValueError(f"{path}: frame npz is inconsistent ({e})") from None
     if not prefix.endswith("second_") and prefix + "second_xyz" in a:
         frame.second = _frame_from_arrays(path, a, prefix + "second_")
     return frame
+
+
+def _times(a: _Npz, prefix: str) -> dict:
+    """start_ns, end_ns and complete where the file has them (without them, Frame takes them from
+    meta)."""
+    out = {}
+    for key, kind in (("start_ns", int), ("end_ns", int), ("complete", bool)):
+        if prefix + key in a:
+            out[key] = kind(a[prefix + key])
+    return out
 
 
 def read_frame_npz(path: PathLike) -> Frame:
