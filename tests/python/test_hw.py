@@ -126,10 +126,10 @@ def sim_frames(tmp_path_factory):
 
 
 def test_poses_at_frames_from_tum(sim_frames, tmp_path):
-    """`hw simulate --tum`: each frame gets the pose nearest its earliest point time, with the
-    quaternion normalised (here written twice its unit length)."""
+    """`hw simulate --tum`: each frame gets the pose nearest its start (Frame.start_ns), with
+    the quaternion normalised (here written twice its unit length)."""
     frames, _ = sim_frames
-    starts_ns = [int(f.stamp_ns[f.stamp_ns > 0].min()) for f in frames]
+    starts_ns = [f.start_ns for f in frames]
     c, s = np.cos(np.radians(15)), np.sin(np.radians(15))
     lines = []
     for k, t_ns in enumerate(starts_ns):

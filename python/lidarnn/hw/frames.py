@@ -30,7 +30,7 @@ def read_frames(path, count: int, sensor: str = "auto", **options) -> list:
 
     out = []
     for f in io.open(path, sensor=sensor, **options):
-        if f.meta.get("complete"):
+        if f.complete:
             out.append(f)
         if len(out) == count:
             break
@@ -47,12 +47,11 @@ def nnt_mm2(nnt_m: float) -> int:
 
 def poses_at_frames(tum_path, frames) -> list:
     """Each frame's pose (4 x 4) from a TUM file: the one whose stamp is nearest the frame's
-    earliest point time."""
+    start (``Frame.start_ns``)."""
     stamps_ns, poses = read_tum(tum_path)
     if len(stamps_ns) == 0:
         raise ValueError(f"hw: {tum_path} holds no poses")
     out = []
     for f in frames:
-        t_ns = f.stamp_ns[f.stamp_ns > 0].min()
-        out.append(poses[np.argmin(np.abs(stamps_ns - t_ns))])
+        out.append(poses[np.argmin(np.abs(stamps_ns - f.start_ns))])
     return out
