@@ -52,8 +52,8 @@ def main() -> int:
 
         stream = lidarnn.open(
             f"udp://127.0.0.1:{6699 + off}",
-            msop_port=6699 + off,
-            difop_port=7788 + off,
+            data_port=6699 + off,
+            info_port=7788 + off,
             sensor_address="127.0.0.1",
             timeout_s=2.0,
         )

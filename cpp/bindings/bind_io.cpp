@@ -24,55 +24,7 @@ using lidarnn_py::to_numpy;
 namespace {
 
 ReaderOptions parse_options(const nb::dict& d) {
-  using lidarnn_py::option;
-  ReaderOptions o;
-  for (auto [k, v] : d) {
-    const std::string key = nb::cast<std::string>(k);
-    if (v.is_none()) continue;
-    if (key == "sensor")
-      o.sensor = option<std::string>(key, v);
-    else if (key == "split_deg")
-      o.split_deg = option<double>(key, v);
-    else if (key == "calibration_file")
-      o.decoder.calibration_file = nb::cast<std::string>(nb::str(v));
-    else if (key == "distance_resolution_m")
-      o.decoder.distance_resolution_m = option<double>(key, v);
-    else if (key == "resolution_from_difop")
-      o.decoder.resolution_from_difop = option<bool>(key, v);
-    else if (key == "min_range_m")
-      o.decoder.min_range_m = option<double>(key, v);
-    else if (key == "max_range_m")
-      o.decoder.max_range_m = option<double>(key, v);
-    else if (key == "time_source")
-      o.decoder.time_source = option<std::string>(key, v);
-    else if (key == "msop_port" || key == "data_port")
-      o.decoder.msop_port = option<int>(key, v);
-    else if (key == "difop_port" || key == "info_port")
-      o.decoder.difop_port = option<int>(key, v);
-    else if (key == "rx_m")
-      o.decoder.rx_m = option<double>(key, v);
-    else if (key == "user_layer_bytes")
-      o.pcap.user_layer_bytes = option<int>(key, v);
-    else if (key == "tail_layer_bytes")
-      o.pcap.tail_layer_bytes = option<int>(key, v);
-    else if (key == "calibration_wait_packets")
-      o.calibration_wait_packets = option<size_t>(key, v);
-    else if (key == "calibration_wait_bytes")
-      o.calibration_wait_bytes = option<size_t>(key, v);
-    else if (key == "raw_payload_bytes")
-      o.raw_payload_bytes = option<size_t>(key, v);
-    else if (key == "sensor_address")
-      o.udp.sensor_address = option<std::string>(key, v);
-    else if (key == "timeout_s")
-      o.udp.timeout_s = option<double>(key, v);
-    else if (key == "queue_packets")
-      o.udp.queue_packets = option<size_t>(key, v);
-    else if (key == "queue_bytes")
-      o.udp.queue_bytes = option<size_t>(key, v);
-    else
-      throw Error("unknown option '" + key + "'");
-  }
-  return o;
+  return lidarnn_py::config_from_dict<ReaderOptions>(d);
 }
 
 /// Options that only a live source reads, given for a file: an error, not silently ignored.
@@ -151,8 +103,19 @@ auto locked(LockedReader& s, F&& f) {
 
 }  // namespace
 
+nb::list reader_options_table() { return lidarnn_py::options_table<ReaderOptions>(); }
+
 void bind_io(nb::module_& m) {
   nb::exception<Error>(m, "Error", PyExc_ValueError);
+
+  using lidarnn_py::bind_config;
+  bind_config<DecoderOptions>(m, "DecoderOptions");
+  bind_config<PcapOptions>(m, "PcapOptions");
+  bind_config<UdpOptions>(m, "UdpOptions");
+  bind_config<ReaderOptions>(m, "ReaderOptions")
+      .def_rw("decoder", &ReaderOptions::decoder)
+      .def_rw("pcap", &ReaderOptions::pcap)
+      .def_rw("udp", &ReaderOptions::udp);
 
   nb::class_<LockedReader>(m, "Reader")
       .def(

@@ -19,6 +19,30 @@
 
 namespace nb = nanobind;
 using namespace lidarnn;
+
+namespace lidarnn_py {
+
+// The ICP metric and kernel are strings in Python, read by icp::parse_metric / parse_kernel.
+template <>
+struct OptionTraits<icp::Metric> {
+  static const char* type_name() { return "str"; }
+  static nb::object get(icp::Metric m) { return nb::cast(icp::metric_name(m)); }
+  static icp::Metric parse(const std::string& key, nb::handle v) {
+    return icp::parse_metric(option<std::string>(key, v));
+  }
+};
+
+template <>
+struct OptionTraits<icp::Kernel> {
+  static const char* type_name() { return "str"; }
+  static nb::object get(icp::Kernel k) { return nb::cast(icp::kernel_name(k)); }
+  static icp::Kernel parse(const std::string& key, nb::handle v) {
+    return icp::parse_kernel(option<std::string>(key, v));
+  }
+};
+
+}  // namespace lidarnn_py
+
 using lidarnn_py::pose_to_numpy;
 using lidarnn_py::to_isometry;
 using lidarnn_py::to_numpy;
@@ -30,73 +54,15 @@ using Mask = nb::ndarray<const uint8_t, nb::ndim<2>, nb::c_contig, nb::device::c
 using Stamps = nb::ndarray<const int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 
+/// The config from Odometry's dict: the options of visit_options, and T_world_first.
 odometry::OdometryConfig odometry_config(const nb::dict& d) {
-  using lidarnn_py::option;
-  odometry::OdometryConfig c;
-  for (auto [k, v] : d) {
-    const std::string key = nb::cast<std::string>(k);
-    if (v.is_none()) continue;
-    if (key == "engine")
-      c.engine = option<std::string>(key, v);
-    else if (key == "combined_engine")
-      c.combined_engine = option<bool>(key, v);
-    else if (key == "cache_bytes")
-      c.cache.budget_bytes = option<size_t>(key, v);
-    else if (key == "max_bases")
-      c.cache.max_bases = option<int>(key, v);
-    else if (key == "metric")
-      c.icp.metric = icp::parse_metric(option<std::string>(key, v));
-    else if (key == "kernel")
-      c.icp.kernel = icp::parse_kernel(option<std::string>(key, v));
-    else if (key == "kernel_scale_m")
-      c.icp.kernel_scale_m = option<double>(key, v);
-    else if (key == "max_correspondence_m")
-      c.icp.max_correspondence_m = option<double>(key, v);
-    else if (key == "max_iterations")
-      c.icp.max_iterations = option<int>(key, v);
-    else if (key == "converged_rotation_rad")
-      c.icp.converged_rotation_rad = option<double>(key, v);
-    else if (key == "converged_translation_m")
-      c.icp.converged_translation_m = option<double>(key, v);
-    else if (key == "min_correspondences")
-      c.icp.min_correspondences = option<int>(key, v);
-    else if (key == "threads")
-      c.icp.threads = option<int>(key, v);
-    else if (key == "nnt_m")
-      c.icp.nnt_m = option<double>(key, v);
-    else if (key == "lookahead")
-      c.icp.lookahead = option<int>(key, v);
-    else if (key == "voxel_m")
-      c.voxel_m = option<double>(key, v);
-    else if (key == "base_voxel_m")
-      c.base_voxel_m = option<double>(key, v);
-    else if (key == "min_range_m")
-      c.min_range_m = option<double>(key, v);
-    else if (key == "max_range_m")
-      c.max_range_m = option<double>(key, v);
-    else if (key == "deskew")
-      c.deskew = option<bool>(key, v);
-    else if (key == "initial_threshold_m")
-      c.initial_threshold_m = option<double>(key, v);
-    else if (key == "coarse_stride")
-      c.coarse_stride = option<int>(key, v);
-    else if (key == "first_prediction_trial")
-      c.first_prediction_trial = option<bool>(key, v);
-    else if (key == "ref_range_m")
-      c.ref_range_m = option<double>(key, v);
-    else if (key == "base_min_translation_m")
-      c.base_min_translation_m = option<double>(key, v);
-    else if (key == "base_min_rotation_deg")
-      c.base_min_rotation_deg = option<double>(key, v);
-    else if (key == "base_min_inlier_fraction")
-      c.base_min_inlier_fraction = option<double>(key, v);
-    else if (key == "include_incomplete")
-      c.include_incomplete = option<bool>(key, v);
-    else if (key == "T_world_first")
-      c.T_world_first = to_isometry(nb::cast<lidarnn_py::Pose>(v));
-    else
-      throw Error("unknown odometry option '" + key + "'");
-  }
+  nb::dict options;
+  for (auto [k, v] : d)
+    if (nb::cast<std::string>(k) != "T_world_first") options[k] = v;
+  odometry::OdometryConfig c =
+      lidarnn_py::config_from_dict<odometry::OdometryConfig>(options, "odometry ");
+  if (d.contains("T_world_first") && !d["T_world_first"].is_none())
+    c.T_world_first = to_isometry(nb::cast<lidarnn_py::Pose>(d["T_world_first"]));
   return c;
 }
 
@@ -174,7 +140,16 @@ struct GuardedOdometry {
 
 }  // namespace
 
+nb::list odometry_options_table() { return lidarnn_py::options_table<odometry::OdometryConfig>(); }
+
 void bind_odometry(nb::module_& m) {
+  using lidarnn_py::bind_config;
+  bind_config<cache::CacheConfig>(m, "CacheConfig");
+  bind_config<icp::IcpOptions>(m, "IcpOptions");
+  bind_config<odometry::OdometryConfig>(m, "OdometryConfig")
+      .def_rw("cache", &odometry::OdometryConfig::cache)
+      .def_rw("icp", &odometry::OdometryConfig::icp);
+
   nb::class_<GuardedOdometry>(m, "Odometry")
       .def(
           "__init__",

@@ -8,32 +8,39 @@ from typing import Iterator, Optional
 import numpy as np
 
 from . import _core
+from ._compat import renamed_kwargs
 from .frame import Frame
 
-#: Options ``open`` accepts (all optional), passed to the C++ reader.
+#: Options only the Python layer reads (ROS 2 bags): (name, type, default, doc), as the rows
+#: of ``_core.options("reader")``.
+BAG_OPTIONS = [
+    (
+        "msg_dir",
+        "str",
+        None,
+        "ROS 2 bags: folder with the .msg definitions (default: beside the bag)",
+    ),
+    ("topic", "str", None, "ROS 2 bags: the packet topic (default: every *Scan topic)"),
+]
+
+#: Options ``open`` accepts (all optional) with their docs: the C++ reader's option list
+#: (``_core.options("reader")``, the sensor being ``open``'s own argument) and the bag options.
 OPTIONS = {
-    "split_deg": "azimuth where a frame starts, degrees (default 0)",
-    "calibration_file": "vendor angle.csv (or the sensor's calibration file)",
-    "distance_resolution_m": "override the distance unit (RS-16: 0.005, old firmware 0.01)",
-    "resolution_from_difop": "RS-16: choose 0.5 / 1 cm from the DIFOP firmware bytes",
-    "min_range_m": "range gate, lower end (RS-16 default 0.4)",
-    "max_range_m": "range gate, upper end (RS-16 default 230)",
-    "time_source": "'sensor' (clock in the packet, default) or 'capture' (capture time)",
-    "msop_port": "data port (RS-16 default 6699); -1 accepts any port",
-    "difop_port": "info port (RS-16 default 7788)",
-    "rx_m": "lens offset from the rotation axis (RS-16 default 0.03825)",
-    "user_layer_bytes": "bytes before the sensor payload in each UDP payload",
-    "tail_layer_bytes": "bytes after it",
-    "calibration_wait_packets": "data packets buffered while waiting for DIFOP (default 60000)",
-    "calibration_wait_bytes": "the same wait in bytes (default 128 MiB)",
-    "raw_payload_bytes": "raw payload files: bytes per payload (default: recognised, 1206/1248)",
-    "sensor_address": "udp://: accept datagrams only from this IPv4 address",
-    "timeout_s": "udp://: end the stream after this long without a packet (default: never)",
-    "queue_packets": "udp://: packets queued between receiver thread and decoder (16384)",
-    "queue_bytes": "udp://: bytes that queue may hold (32 MiB; payload + 96 per packet)",
-    "msg_dir": "ROS 2 bags: folder with the .msg definitions (default: beside the bag)",
-    "topic": "ROS 2 bags: the packet topic (default: every *Scan topic)",
+    name: doc for name, _, _, doc in [*_core.options("reader"), *BAG_OPTIONS] if name != "sensor"
 }
+
+#: Deprecated option names (old -> new): still accepted, with a DeprecationWarning.
+RENAMED = {"msop_port": "data_port", "difop_port": "info_port"}
+
+
+def _renamed_options(options: dict, where: str) -> dict:
+    """``options`` with the deprecated names of RENAMED moved to their new ones (one warning
+    each)."""
+    old = {k: v for k, v in options.items() if k in RENAMED}
+    if not old:
+        return options
+    rest = {k: v for k, v in options.items() if k not in RENAMED}
+    return {**rest, **renamed_kwargs(old, RENAMED, where, frozenset(rest))}
 
 
 def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
@@ -69,10 +76,13 @@ class Stream:
     """An iterable of ``Frame``s over one source, with the reader's counters in ``stats()``."""
 
     def __init__(self, source: str | os.PathLike, sensor: str = "auto", **options):
+        options = _renamed_options(options, "lidarnn.open")
         unknown = set(options) - set(OPTIONS)
         if unknown:
             raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
         self.source = os.fspath(source)
+        if isinstance(options.get("calibration_file"), os.PathLike):
+            options["calibration_file"] = os.fspath(options["calibration_file"])
         from . import bag
 
         self._bag = None
@@ -131,6 +141,7 @@ def open(source: str | os.PathLike, sensor: str = "auto", **options):  # noqa: A
     :class:`lidarnn.sequence.CloudStream` (the same interface as :class:`Stream`).
     Raises ``lidarnn.Error`` (a ValueError) with what and where on unreadable input.
     """
+    options = _renamed_options(options, "lidarnn.open")
     kind = source_kind(source, options.get("topic"))
     if kind == "packets":
         return Stream(source, sensor, **options)

@@ -15,37 +15,9 @@ import numpy as np
 from . import _core
 from .frame import Frame
 
-#: Options ``Odometry`` accepts, with their defaults (cpp/lidarnn/odometry/odometry.hpp).
-DEFAULTS = {
-    "engine": "exact",  # NN engine: exact | paper | kdtree | brute
-    "combined_engine": True,  # one engine over all bases (else one per base, merged)
-    "cache_bytes": 2 << 30,  # frame cache budget (the paper's 2 GiB DDR3)
-    "max_bases": 5,  # base frames searched (n of the paper)
-    "metric": "point_to_plane",  # or point_to_point
-    "kernel": "geman_mcclure",  # robust kernel: none | huber | cauchy | geman_mcclure
-    "kernel_scale_m": 0.2,
-    "max_correspondence_m": 1.0,  # NN cut-off: farther pairs are not used
-    "max_iterations": 30,
-    "converged_rotation_rad": 1e-4,
-    "converged_translation_m": 1e-4,
-    "min_correspondences": 20,
-    "threads": 1,  # NN search threads
-    "nnt_m": 0.2,  # paper engine: early-stop threshold (NNT)
-    "lookahead": 50,  # paper engine: candidates checked after an NNT hit
-    "voxel_m": 1.0,  # query subsampling (0: every point)
-    "base_voxel_m": 0.2,  # base thinning: one searched point per voxel (0: all)
-    "min_range_m": 0.0,
-    "max_range_m": 1e9,
-    "deskew": True,  # undo motion within the sweep (per-point stamps)
-    "initial_threshold_m": 4.0,  # first coarse cut-off, before prediction errors are known
-    "coarse_stride": 1,  # coarse stages match every n-th query (faster first frames, riskier)
-    "first_prediction_trial": True,  # 3rd frame: the fine stage alone first, kept if near the prediction
-    "ref_range_m": 20.0,  # a rotation error counts as the shift it causes this far
-    "base_min_translation_m": 1.0,  # a frame becomes a base after this much motion ...
-    "base_min_rotation_deg": 5.0,  # ... or this much rotation since the newest base,
-    "base_min_inlier_fraction": 0.2,  # if its match used at least this share of its queries
-    "include_incomplete": False,  # register partial revolutions too (else skipped, flagged)
-}
+#: Options ``Odometry`` accepts, with their defaults: the C++ option list
+#: (``visit_options`` in cpp/lidarnn/odometry/odometry.hpp, as ``_core.options("odometry")``).
+DEFAULTS = {name: default for name, _, default, _ in _core.options("odometry")}
 
 STAGES = (
     "decode",

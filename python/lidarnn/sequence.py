@@ -33,15 +33,45 @@ from .organize import INTENSITY_FIELDS, _intensity_u8
 #: Scan files a folder or glob may hold, read by lidarnn.formats.read_points.
 CLOUD_SUFFIXES = (".bin", ".pcd", ".ply", ".npy")
 
-#: Options of a sequence source (``lidarnn.open(DIR, **options)``), all optional.
+_DEFAULT_PERIOD_S = 0.1
+_DEFAULT_FIT_FRAMES = 3
+
+#: Options only point-cloud sequences read: (name, type, default, doc), as the rows of
+#: ``_core.options``; the ``sequence:`` section of a run's config (lidarnn.config).
+SEQUENCE_OPTIONS = [
+    (
+        "rings",
+        "int",
+        None,
+        "rows of the grid (default: from a ring field, the laser order, or the elevations)",
+    ),
+    (
+        "columns",
+        "int",
+        None,
+        "columns of the grid (default: from the azimuth step, widened while points collide)",
+    ),
+    (
+        "vertical_angles",
+        "list",
+        None,
+        "the lasers' elevations, deg: a list, or a file with one angle per line",
+    ),
+    (
+        "period_s",
+        "float",
+        None,
+        f"frame period when no stamp is known, and for times from the azimuth, s (default {_DEFAULT_PERIOD_S})",
+    ),
+    ("fit_frames", "int", _DEFAULT_FIT_FRAMES, "clouds the grid is fitted over"),
+]
+
+#: Options of a sequence source (``lidarnn.open(DIR, **options)``), all optional: its own and
+#: two it shares with packet sources (the reader's split_deg, topic).
 OPTIONS = {
-    "rings": "rows of the grid (default: from a ring field, the laser order, or the elevations)",
-    "columns": "columns of the grid (default: from the azimuth step, widened while points collide)",
-    "vertical_angles": "the lasers' elevations, deg: a list, or a file with one angle per line",
+    **{name: doc for name, _, _, doc in SEQUENCE_OPTIONS},
     "split_deg": "azimuth of column 0's left edge, degrees (default 0)",
-    "period_s": "frame period when no stamp is known, and for times from the azimuth (0.1)",
     "topic": "ROS 2 bags: the PointCloud2 topic (default: found by type)",
-    "fit_frames": "clouds the grid is fitted over (default 3)",
 }
 
 _RING_FIELDS = ("ring", "laser_id", "laser", "channel")
@@ -54,8 +84,6 @@ _RELATIVE_LIMIT_S = 1e6
 # Past this a time is damaged, not a time: int64 nanoseconds end at 9.22e9 s (the year 2262).
 _MAX_TIME_S = 9.2e9
 _MAX_STAMP_NS = int(np.iinfo(np.int64).max)
-_DEFAULT_PERIOD_S = 0.1
-_DEFAULT_FIT_FRAMES = 3
 # Clouds read ahead at most while looking for ones to fit the grid on (empty ones are skipped).
 _MAX_PENDING = 64
 # Rings found from the laser order: at least 8 lasers of at least 100 points each.

@@ -73,12 +73,12 @@ struct LiveRun {
 // Opens udp://127.0.0.1:(6699 + offset) first (so no datagram is sent before the bind), replays
 // the capture from another thread, and reads frames until 1.5 s pass without a packet.
 LiveRun live(const std::string& capture, const ReplayOptions& replay, ReaderOptions opt,
-             int consumer_sleep_us = 0, bool name_msop_port = true) {
+             int consumer_sleep_us = 0, bool name_data_port = true) {
   opt.sensor = "rs16";
   opt.udp.timeout_s = 1.5;
   opt.udp.info_port = sim::kRs16DifopPort + replay.port_offset;
-  if (name_msop_port) opt.decoder.msop_port = sim::kRs16MsopPort + replay.port_offset;
-  opt.decoder.difop_port = sim::kRs16DifopPort + replay.port_offset;
+  if (name_data_port) opt.decoder.data_port = sim::kRs16MsopPort + replay.port_offset;
+  opt.decoder.info_port = sim::kRs16DifopPort + replay.port_offset;
   const std::string uri =
       "udp://127.0.0.1:" + std::to_string(sim::kRs16MsopPort + replay.port_offset);
   auto reader = open_reader(uri, opt);
@@ -242,21 +242,21 @@ TEST(Udp, SensorAddressThatMatchesNoSenderIsAnError) {
   }
 }
 
-// udp://HOST:PORT on another port than 6699/2368 decodes, without naming msop_port too.
+// udp://HOST:PORT on another port than 6699/2368 decodes, without naming data_port too.
 TEST(Udp, UriPortIsTheDataPort) {
   const std::string cap = sim_capture("uriport", 3);
   ReplayOptions r;
   r.port_offset = free_offset(23);  // data on 6699 + offset: not a sensor's default port
   r.rate = 10;
   ReaderOptions opt;
-  opt.decoder.difop_port = sim::kRs16DifopPort + r.port_offset;
-  const LiveRun run = live(cap, r, opt, 0, /*name_msop_port=*/false);
+  opt.decoder.info_port = sim::kRs16DifopPort + r.port_offset;
+  const LiveRun run = live(cap, r, opt, 0, /*name_data_port=*/false);
   EXPECT_EQ(run.valid_points, from_file(cap));
   EXPECT_EQ(run.stats.at("foreign"), 0);
   ReaderOptions other;
-  other.decoder.msop_port = 6699;
+  other.decoder.data_port = 6699;
   const std::string e = error_of([&] { open_reader(loopback_uri(7000), other); });
-  EXPECT_NE(e.find("msop_port is 6699"), std::string::npos) << e;
+  EXPECT_NE(e.find("data_port is 6699"), std::string::npos) << e;
 }
 
 TEST(Udp, PortInUseIsRefused) {

@@ -56,8 +56,8 @@ def run_cli(*args, **kw):
         ({"distance_resolution_m": -1.0}, "distance_resolution_m"),
         ({"distance_resolution_m": float("nan")}, "distance_resolution_m"),
         ({"min_range_m": 10.0, "max_range_m": 5.0}, "keeps no point"),
-        ({"msop_port": 70000}, "'msop_port' must be a UDP port"),
-        ({"msop_port": 2**40}, "'msop_port' must be an integer"),
+        ({"data_port": 70000}, "'data_port' must be a UDP port"),
+        ({"data_port": 2**40}, "'data_port' must be an integer"),
         ({"resolution_from_difop": "yes"}, "True or False"),
         ({"sensor_address": "10.0.0.1"}, "applies to live sources"),
         ({"timeout_s": 2.0}, "applies to live sources"),
@@ -158,7 +158,9 @@ def test_far_queries_find_nothing_in_every_engine(frames, method):
     r = nn.query(q, k=2)
     assert not r.found[:2].any()
     assert (
-        np.all(r.base[:2] == -1) and np.all(r.index[:2] == -1) and np.all(np.isinf(r.sq_dist_m2[:2]))
+        np.all(r.base[:2] == -1)
+        and np.all(r.index[:2] == -1)
+        and np.all(np.isinf(r.sq_dist_m2[:2]))
     )
     assert r.found[2].all() and np.isfinite(r.sq_dist_m2[2]).all()
 
@@ -223,7 +225,7 @@ def test_a_pipe_reads_like_the_file(capture, tmp_path):
         (["--resolution", "-1"], "distance_resolution_m"),
         (["--resolution", "nan"], "distance_resolution_m"),
         (["--min-range", "10", "--max-range", "5"], "keeps no point"),
-        (["--msop-port", "70000"], "msop_port"),
+        (["--data-port", "70000"], "data_port"),
         (["--sensor-address", "10.0.0.1"], "applies to live sources"),
     ],
 )

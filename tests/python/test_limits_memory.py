@@ -121,7 +121,7 @@ import resource, socket, threading, time, lidarnn
 payloads = open(path, "rb").read()
 base_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 s = lidarnn.open(f"udp://127.0.0.1:{port}", sensor_address="127.0.0.1", timeout_s=1.0,
-                 difop_port=port + 1)
+                 info_port=port + 1)
 
 def send():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:

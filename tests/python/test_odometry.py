@@ -454,7 +454,7 @@ def test_live_odometry_loses_no_frame(drive, rate):
     off = _free_offset()
     sent = {}
     stream = lidarnn.open(
-        f"udp://127.0.0.1:{6699 + off}", msop_port=6699 + off, difop_port=7788 + off, timeout_s=1.5
+        f"udp://127.0.0.1:{6699 + off}", data_port=6699 + off, info_port=7788 + off, timeout_s=1.5
     )  # bound before the sender starts
     t = threading.Thread(
         target=lambda: sent.update(n=_core.replay_udp(str(pcap), "127.0.0.1", rate, off, "")[0])

@@ -137,12 +137,12 @@ def _free_offset():
         pytest.fail(str(e))
 
 
-def _live(capture, rate, extra_senders=(), name_msop_port=True, **opts):
+def _live(capture, rate, extra_senders=(), name_data_port=True, **opts):
     off = _free_offset()
-    if name_msop_port:
-        opts["msop_port"] = 6699 + off
+    if name_data_port:
+        opts["data_port"] = 6699 + off
     stream = lidarnn.open(
-        f"udp://127.0.0.1:{6699 + off}", difop_port=7788 + off, timeout_s=1.5, **opts
+        f"udp://127.0.0.1:{6699 + off}", info_port=7788 + off, timeout_s=1.5, **opts
     )
     sent = {}
 
@@ -185,8 +185,8 @@ def test_live_udp_rejects_other_hosts(sim_pcap):
 
 
 def test_live_udp_uri_port_is_the_data_port(sim_pcap):
-    # 6699 + offset is no sensor's default port: the URI names it, no msop_port needed
-    frames, st, sent = _live(sim_pcap, 10.0, name_msop_port=False)
+    # 6699 + offset is no sensor's default port: the URI names it, no data_port needed
+    frames, st, sent = _live(sim_pcap, 10.0, name_data_port=False)
     ref = list(lidarnn.open(sim_pcap))
     assert st["foreign"] == 0 and st["packets"] == sent["n"]
     assert len(frames) == len(ref) and all(same(a, b) for a, b in zip(frames, ref))
@@ -224,7 +224,7 @@ def test_cli_live_run_that_decodes_nothing_exits_2(case, capsys):
     port = 7000 + free_port_offset(9, 7000, 7001)
     rng = np.random.default_rng(3)
     junk = [rng.integers(0, 256, 300, dtype=np.uint8).tobytes() for _ in range(30)]
-    args = ["info", f"udp://127.0.0.1:{port}", "--timeout", "0.5"]
+    args = ["info", f"udp://127.0.0.1:{port}", "--timeout-s", "0.5"]
     if case == "other_host":
         args += ["--sensor-address", "127.0.0.3"]
     t = threading.Thread(target=_send_when_bound, args=(port, [] if case == "nothing" else junk))

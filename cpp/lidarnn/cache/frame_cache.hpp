@@ -33,6 +33,13 @@ struct CacheConfig {
   int max_bases = 5;                      ///< n of the paper
 };
 
+/// The user-facing options of CacheConfig (see icp::visit_options).
+template <class V>
+void visit_options(CacheConfig& c, V&& v) {
+  v("cache_bytes", c.budget_bytes, "frame cache budget, bytes (the paper's 2 GiB DDR3)");
+  v("max_bases", c.max_bases, "base frames searched (n of the paper), 1..64");
+}
+
 /// One frame as stored: sensor-frame points in scan order (row-major ring x column cells).
 struct SlotData {
   std::vector<float> xyz_m;  ///< 3 per cell, NaN where invalid

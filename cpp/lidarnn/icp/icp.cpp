@@ -56,6 +56,24 @@ Kernel parse_kernel(const std::string& s) {
   throw Error("unknown robust kernel '" + s + "'; known: none, huber, cauchy, geman_mcclure");
 }
 
+std::string metric_name(Metric m) {
+  return m == Metric::kPointToPoint ? "point_to_point" : "point_to_plane";
+}
+
+std::string kernel_name(Kernel k) {
+  switch (k) {
+    case Kernel::kNone:
+      return "none";
+    case Kernel::kHuber:
+      return "huber";
+    case Kernel::kCauchy:
+      return "cauchy";
+    case Kernel::kGemanMcClure:
+      break;
+  }
+  return "geman_mcclure";
+}
+
 std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const float* n_sensor,
                                    size_t cells) {
   std::vector<double> out(3 * cells);

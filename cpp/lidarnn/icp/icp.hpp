@@ -37,6 +37,32 @@ struct IcpOptions {
   int lookahead = 50;  ///< paper engine: candidates checked after an NNT hit
 };
 
+Metric parse_metric(const std::string& s);  ///< "point_to_point" | "point_to_plane"
+Kernel parse_kernel(const std::string& s);  ///< "none" | "huber" | "cauchy" | "geman_mcclure"
+std::string metric_name(Metric m);          ///< the name parse_metric reads
+std::string kernel_name(Kernel k);          ///< the name parse_kernel reads
+
+/// The user-facing options of IcpOptions, each once: v(flat name, field, doc). The bindings
+/// build the Python classes, the options table and the dict parser from this list.
+template <class V>
+void visit_options(IcpOptions& o, V&& v) {
+  v("metric", o.metric, "ICP metric: point_to_plane | point_to_point");
+  v("kernel", o.kernel, "robust kernel: none | huber | cauchy | geman_mcclure");
+  v("kernel_scale_m", o.kernel_scale_m, "sigma of the robust kernel, m");
+  v("max_correspondence_m", o.max_correspondence_m,
+    "final ICP cut-off, m: pairs farther apart are not used");
+  v("max_iterations", o.max_iterations, "ICP iterations per stage at most");
+  v("converged_rotation_rad", o.converged_rotation_rad,
+    "converged when an increment rotates less than this, rad (and moves less than the next)");
+  v("converged_translation_m", o.converged_translation_m,
+    "converged when an increment moves less than this, m");
+  v("min_correspondences", o.min_correspondences,
+    "fewer pairs: the frame is flagged, its pose not moved");
+  v("threads", o.threads, "NN search threads");
+  v("nnt_m", o.nnt_m, "paper engine: early-stop threshold (NNT), m");
+  v("lookahead", o.lookahead, "paper engine: candidates checked after an NNT hit");
+}
+
 /// Unit normals of every base cell in the world frame (3 per cell, NaN where unknown), per base
 /// in the engine's base order; needed for point-to-plane.
 using WorldNormals = std::vector<std::vector<double>>;
@@ -98,8 +124,5 @@ IcpResult register_points(const nn::Engine& engine, const WorldNormals* normals,
 /// World normals of every base of an engine from sensor-frame normals (3 per cell).
 std::vector<double> rotate_normals(const Eigen::Isometry3d& T_world_base, const float* n_sensor,
                                    size_t cells);
-
-Metric parse_metric(const std::string& s);  ///< "point_to_point" | "point_to_plane"
-Kernel parse_kernel(const std::string& s);  ///< "none" | "huber" | "cauchy" | "geman_mcclure"
 
 }  // namespace lidarnn::icp

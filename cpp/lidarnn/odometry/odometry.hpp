@@ -77,6 +77,37 @@ struct OdometryConfig {
   bool include_incomplete = false;
 };
 
+/// Every user-facing odometry option, each once, with its flat name (unique in the config:
+/// `Odometry(max_bases=5)`) and doc: the bindings' Python class, options table and dict parser,
+/// the Python dataclass, YAML file and CLI flags all come from this list. T_world_first is a
+/// pose, not a setting, and is passed on its own.
+template <class V>
+void visit_options(OdometryConfig& c, V&& v) {
+  v("engine", c.engine, "NN engine (lidarnn.nn.ENGINES)");
+  v("combined_engine", c.combined_engine,
+    "one engine over all bases (else one per base, answers merged)");
+  cache::visit_options(c.cache, v);
+  icp::visit_options(c.icp, v);
+  v("voxel_m", c.voxel_m, "query subsampling: one point per voxel of this edge, m (0: all)");
+  v("base_voxel_m", c.base_voxel_m, "base thinning: one searched point per voxel, m (0: all)");
+  v("min_range_m", c.min_range_m, "query points nearer than this are not used, m");
+  v("max_range_m", c.max_range_m, "query points farther than this are not used, m");
+  v("deskew", c.deskew, "undo the motion within the sweep (per-point stamps)");
+  v("initial_threshold_m", c.initial_threshold_m,
+    "first coarse cut-off before prediction errors are known, m");
+  v("coarse_stride", c.coarse_stride, "coarse stages match every n-th query point");
+  v("first_prediction_trial", c.first_prediction_trial,
+    "3rd frame: the fine stage alone first, kept if near the prediction");
+  v("ref_range_m", c.ref_range_m, "a rotation error counts as the shift it causes this far, m");
+  v("base_min_translation_m", c.base_min_translation_m,
+    "a frame becomes a base after this much translation from the newest base, m");
+  v("base_min_rotation_deg", c.base_min_rotation_deg, "... or this much rotation, deg");
+  v("base_min_inlier_fraction", c.base_min_inlier_fraction,
+    "... if its match used at least this share of its queries");
+  v("include_incomplete", c.include_incomplete,
+    "register partial revolutions too (else skipped, flagged)");
+}
+
 struct FrameReport {
   int64_t frame_index = 0, stamp_ns = 0;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();  ///< at stamp_ns

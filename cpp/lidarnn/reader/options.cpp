@@ -37,8 +37,8 @@ void check_decoder(const DecoderOptions& d) {
                 std::to_string(d.max_range_m) + "): the range gate keeps no point");
   if (d.time_source != "sensor" && d.time_source != "capture")
     throw Error("option 'time_source' must be 'sensor' or 'capture', got '" + d.time_source + "'");
-  check_port("msop_port", d.msop_port);
-  check_port("difop_port", d.difop_port);
+  check_port("data_port", d.data_port);
+  check_port("info_port", d.info_port);
   if (d.rx_m && (!std::isfinite(*d.rx_m) || std::abs(*d.rx_m) > 1))
     bad("rx_m", "finite and within 1 m of the rotation axis", *d.rx_m);
 }

@@ -38,16 +38,16 @@ Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
 
 bool Reader::accept_port(const Packet& p) const {
   // any port asked for, or a source without ports (bags, raw payload files)
-  if (opt_.decoder.msop_port < 0 || p.dst_port == 0) return true;
+  if (opt_.decoder.data_port < 0 || p.dst_port == 0) return true;
   auto ok = [&](int port) { return port != 0 && p.dst_port == port; };
   if (decoder_) {
     const auto [data, info] = decoder_->default_ports();
-    const int d = opt_.decoder.msop_port > 0 ? opt_.decoder.msop_port : data;
-    const int i = opt_.decoder.difop_port > 0 ? opt_.decoder.difop_port : info;
+    const int d = opt_.decoder.data_port > 0 ? opt_.decoder.data_port : data;
+    const int i = opt_.decoder.info_port > 0 ? opt_.decoder.info_port : info;
     return ok(d) || ok(i);
   }
-  if (opt_.decoder.msop_port > 0 || opt_.decoder.difop_port > 0)
-    return ok(opt_.decoder.msop_port) || ok(opt_.decoder.difop_port);
+  if (opt_.decoder.data_port > 0 || opt_.decoder.info_port > 0)
+    return ok(opt_.decoder.data_port) || ok(opt_.decoder.info_port);
   // not detected yet: any registered sensor's default ports
   for (const auto& e : sensor_registry())
     if (ok(e.data_port) || ok(e.info_port)) return true;
@@ -224,12 +224,12 @@ bool pcap_magic(const std::string& path) {
 }  // namespace
 
 DecoderOptions with_udp_ports(DecoderOptions d, const UdpEndpoint& ep, const std::string& uri) {
-  if (d.msop_port > 0 && d.msop_port != ep.data_port)
+  if (d.data_port > 0 && d.data_port != ep.data_port)
     throw Error(uri + " receives data on port " + std::to_string(ep.data_port) +
-                " but msop_port is " + std::to_string(d.msop_port) +
-                ": the URI's port is the data port (leave msop_port out, or make them equal)");
-  if (d.msop_port == 0) d.msop_port = ep.data_port;
-  if (d.difop_port == 0 && ep.info_port > 0) d.difop_port = ep.info_port;
+                " but data_port is " + std::to_string(d.data_port) +
+                ": the URI's port is the data port (leave data_port out, or make them equal)");
+  if (d.data_port == 0) d.data_port = ep.data_port;
+  if (d.info_port == 0 && ep.info_port > 0) d.info_port = ep.info_port;
   return d;
 }
 
@@ -237,7 +237,7 @@ std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions&
   check_reader_options(opt);
   if (uri.rfind("udp://", 0) == 0) {
     ReaderOptions o = opt;
-    if (o.udp.info_port == 0 && o.decoder.difop_port > 0) o.udp.info_port = o.decoder.difop_port;
+    if (o.udp.info_port == 0 && o.decoder.info_port > 0) o.udp.info_port = o.decoder.info_port;
     o.decoder = with_udp_ports(o.decoder, parse_udp_uri(uri, o.udp), uri);
     return std::make_unique<Reader>(open_udp(uri, o.udp), o);
   }

@@ -33,6 +33,23 @@ struct ReaderOptions {
   size_t calibration_wait_bytes = size_t{128} << 20;
 };
 
+/// Every user-facing reader option, each once, with its flat name (unique in the reader) and
+/// doc: the bindings' Python class, options table and dict parser, the Python dataclass, YAML
+/// file and CLI flags all come from this list.
+template <class V>
+void visit_options(ReaderOptions& o, V&& v) {
+  v("sensor", o.sensor, "sensor model (lidarnn.sensors()) or 'auto'");
+  v("split_deg", o.split_deg, "azimuth where a frame starts, deg");
+  visit_options(o.decoder, v);
+  visit_options(o.pcap, v);
+  v("calibration_wait_packets", o.calibration_wait_packets,
+    "data packets buffered while waiting for the calibration packet");
+  v("calibration_wait_bytes", o.calibration_wait_bytes, "the same wait in bytes");
+  v("raw_payload_bytes", o.raw_payload_bytes,
+    "raw payload files: bytes per payload (0: recognised, 1206 / 1248)");
+  visit_options(o.udp, v);
+}
+
 /// Info packets kept while no data packet has named the model yet (RoboSense DIFOPs do not):
 /// the first ones are enough to calibrate; later ones are dropped and counted
 /// (`info_before_detect_dropped`).
@@ -83,7 +100,7 @@ class Reader {
 void check_reader_options(const ReaderOptions& o);
 
 /// The decoder's ports for a live source: the URI's port is the data port (a different
-/// msop_port is a clear error), the endpoint's info port the info port, unless set.
+/// data_port is a clear error), the endpoint's info port the info port, unless set.
 DecoderOptions with_udp_ports(DecoderOptions d, const UdpEndpoint& ep, const std::string& uri);
 
 /// Opens a source by name: `udp://HOST:PORT` (live), a pcap/pcapng file, or a raw payload file

@@ -23,10 +23,28 @@ struct DecoderOptions {
   bool resolution_from_difop = false;  ///< RS-16: decide 0.5 / 1 cm from firmware bytes (heuristic)
   double min_range_m = 0, max_range_m = 0;  ///< range gate; 0 = the sensor's default
   std::string time_source =
-      "sensor";  ///< "sensor": clock in the packet; "capture": pcap/socket time
-  int msop_port = 0, difop_port = 0;  ///< 0 = the sensor's default; -1 = any port
-  std::optional<double> rx_m;         ///< lens offset override
+      "sensor";                      ///< "sensor": clock in the packet; "capture": pcap/socket time
+  int data_port = 0, info_port = 0;  ///< 0 = the sensor's default; -1 = any port
+  std::optional<double> rx_m;        ///< lens offset override
 };
+
+/// The user-facing options of DecoderOptions, each once: v(flat name, field, doc); the
+/// bindings build the Python classes, the options table and the dict parser from it.
+template <class V>
+void visit_options(DecoderOptions& d, V&& v) {
+  v("calibration_file", d.calibration_file,
+    "vendor angle.csv (or the sensor's own calibration file)");
+  v("distance_resolution_m", d.distance_resolution_m,
+    "override the distance unit, m (RS-16: 0.005, old firmware 0.01; 0: the sensor's)");
+  v("resolution_from_difop", d.resolution_from_difop,
+    "RS-16: choose 0.5 / 1 cm from the DIFOP firmware bytes");
+  v("min_range_m", d.min_range_m, "range gate, lower end, m (0: the sensor's default)");
+  v("max_range_m", d.max_range_m, "range gate, upper end, m (0: the sensor's default)");
+  v("time_source", d.time_source, "'sensor' (clock in the packet) or 'capture' (capture time)");
+  v("data_port", d.data_port, "data port (0: the sensor's default, RS-16 6699; -1: any)");
+  v("info_port", d.info_port, "info port (0: the sensor's default, RS-16 7788)");
+  v("rx_m", d.rx_m, "lens offset from the rotation axis, m (RS-16 default 0.03825)");
+}
 
 /// What became of one packet.
 enum class PacketKind { kData, kInfo, kForeign, kMalformed };

@@ -42,6 +42,13 @@ struct PcapOptions {
   int tail_layer_bytes = 0;  ///< bytes after it
 };
 
+/// The user-facing options of PcapOptions (see visit_options(DecoderOptions&)).
+template <class V>
+void visit_options(PcapOptions& p, V&& v) {
+  v("user_layer_bytes", p.user_layer_bytes, "bytes before the sensor payload in each UDP payload");
+  v("tail_layer_bytes", p.tail_layer_bytes, "bytes after it");
+}
+
 /// Opens a pcap or pcapng file through libpcap. Throws lidarnn::Error (what and where) if the
 /// file is missing, is not a capture, or has a link type other than Ethernet (with 802.1Q / QinQ
 /// tags), Linux cooked (SLL, SLL2), raw IPv4 or BSD loopback.

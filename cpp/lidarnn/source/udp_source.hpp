@@ -30,6 +30,16 @@ struct UdpOptions {
   std::function<bool()> interrupted;
 };
 
+/// The user-facing options of UdpOptions (info_port is the decoder's, see with_udp_ports).
+template <class V>
+void visit_options(UdpOptions& u, V&& v) {
+  v("sensor_address", u.sensor_address, "udp://: accept datagrams only from this IPv4 address");
+  v("timeout_s", u.timeout_s,
+    "udp://: end the stream after this long without a packet, s (0: never)");
+  v("queue_packets", u.queue_packets, "udp://: packets queued between receiver thread and decoder");
+  v("queue_bytes", u.queue_bytes, "udp://: bytes that queue may hold (payload + 96 per packet)");
+}
+
 /// Bytes a queued datagram costs beyond its payload (entry, allocator header), in queue_bytes.
 constexpr size_t kUdpEntryOverheadBytes = 96;
 /// Largest datagram accepted (every sensor payload here is <= 1248 bytes); larger: oversize.
