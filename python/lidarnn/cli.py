@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
 from typing import Sequence
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
+EXIT_OK, EXIT_BUG, EXIT_ERROR, EXIT_USAGE = 0, 1, 2, 64
 #: Share of flagged frames above which an odometry run fails (exit 2).
 MAX_FLAGGED_FRACTION = 0.1
 _INPUT_HELP = (
@@ -36,132 +37,198 @@ def _positive(kind):
     return parse
 
 
-def _add_reader_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("decoder options")
-    g.add_argument("--sensor", default="auto", help="sensor model or 'auto' (default)")
-    g.add_argument("--split-deg", type=float, help="azimuth where frames start (default 0)")
-    g.add_argument("--calibration", dest="calibration_file", help="vendor angle.csv")
-    g.add_argument(
-        "--resolution",
-        dest="distance_resolution_m",
-        type=float,
-        help="distance unit in metres (RS-16: 0.005; old firmware 0.01)",
-    )
-    g.add_argument(
-        "--time-source",
-        choices=["sensor", "capture"],
-        help="per-point time from the packet clock (default) or capture time",
-    )
-    g.add_argument("--msop-port", type=int, help="data port (-1: any)")
-    g.add_argument("--difop-port", type=int, help="info port")
-    g.add_argument("--min-range", dest="min_range_m", type=float, help="range gate, metres")
-    g.add_argument("--max-range", dest="max_range_m", type=float, help="range gate, metres")
-    g.add_argument(
-        "--user-layer",
-        dest="user_layer_bytes",
-        type=int,
-        help="bytes before the payload in each UDP datagram",
-    )
-    g.add_argument(
-        "--tail-layer", dest="tail_layer_bytes", type=int, help="bytes after the payload"
-    )
-    g.add_argument("--sensor-address", help="udp://: accept packets only from this IPv4 address")
-    g.add_argument(
-        "--timeout",
-        dest="timeout_s",
-        type=float,
-        help="udp://: stop after this many seconds without a packet",
-    )
-    g.add_argument("--msg-dir", help="ROS 2 bags: folder with the .msg definitions")
-    g.add_argument("--topic", help="ROS 2 bags: the packet or PointCloud2 topic")
-    g = p.add_argument_group("point-cloud sequence options (folders, globs, PointCloud2 bags)")
-    g.add_argument(
-        "--rings",
-        type=_positive(int),
-        help="rows of the grid (default: ring field, laser order or elevations)",
-    )
-    g.add_argument(
-        "--columns",
-        type=_positive(int),
-        help="columns of the grid (default: from the azimuth step)",
-    )
-    g.add_argument(
-        "--vertical-angles",
-        dest="vertical_angles",
-        metavar="FILE",
-        help="the lasers' elevations, deg, one per line (e.g. a vendor angle.csv)",
-    )
-    g.add_argument(
-        "--period",
-        dest="period_s",
-        type=_positive(float),
-        help="frame period, s, when the scans carry no stamp (default 0.1)",
-    )
-
-
-_PACKET_KEYS = [
-    "split_deg",
-    "calibration_file",
-    "distance_resolution_m",
-    "time_source",
-    "msop_port",
-    "difop_port",
-    "min_range_m",
-    "max_range_m",
-    "user_layer_bytes",
-    "tail_layer_bytes",
-    "sensor_address",
-    "timeout_s",
-    "msg_dir",
-    "topic",
-]
-# option -> its flag, where the two are spelled differently
-_FLAGS = {
-    "calibration_file": "--calibration",
-    "distance_resolution_m": "--resolution",
-    "min_range_m": "--min-range",
-    "max_range_m": "--max-range",
-    "user_layer_bytes": "--user-layer",
-    "tail_layer_bytes": "--tail-layer",
-    "timeout_s": "--timeout",
-    "period_s": "--period",
+#: Old flag -> the option it sets: still accepted for one release, with a one-line warning.
+RENAMED_FLAGS = {
+    "--calibration": "calibration_file",
+    "--resolution": "distance_resolution_m",
+    "--msop-port": "data_port",
+    "--difop-port": "info_port",
+    "--min-range": "min_range_m",
+    "--max-range": "max_range_m",
+    "--user-layer": "user_layer_bytes",
+    "--tail-layer": "tail_layer_bytes",
+    "--timeout": "timeout_s",
+    "--period": "period_s",
+    "--voxel": "voxel_m",
+    "--max-correspondence": "max_correspondence_m",
 }
-_CLOUD_KEYS = ["split_deg", "topic", "rings", "columns", "vertical_angles", "period_s"]
+#: Options without a flag, set in the --config file only: the odometry's range gate would share
+#: the reader's flags.
+CONFIG_ONLY = {"odometry": {"min_range_m", "max_range_m"}}
+#: Options whose flag takes numbers above 0 only (a usage error otherwise).
+_POSITIVE = {"max_bases", "max_correspondence_m", "threads", "rings", "columns", "period_s"}
+#: Reader options a point-cloud sequence reads too.
+_SHARED = {"split_deg", "topic"}
+_TITLES = {
+    "reader": "decoder options (section reader: of --config)",
+    "sequence": "point-cloud sequence options (folders, globs, PointCloud2 bags; section "
+    "sequence: of --config)",
+    "odometry": "odometry options (section odometry: of --config)",
+}
 
 
-def _reader_options(a: argparse.Namespace) -> dict:
-    """The options given, for the kind of source the input is (packets or point clouds); one
-    that applies to the other kind only is a usage error, raised by lidarnn.open."""
+def flag_of(name: str) -> str:
+    """The flag of an option: its name with dashes."""
+    return "--" + name.replace("_", "-")
+
+
+def warn_flag(old: str, new: str) -> None:
+    print(f"lidarnn: warning: {old} is deprecated, use {new}", file=sys.stderr)
+
+
+class _Renamed(argparse.Action):
+    """A deprecated flag: warns (one line on stderr) and stores into the new flag's dest."""
+
+    def __init__(self, option_strings, dest, new: str | None = None, **kw):
+        super().__init__(option_strings, dest, **kw)
+        self.new = new or flag_of(dest)
+
+    def __call__(self, parser, ns, values, option_string=None):
+        warn_flag(option_string, self.new)
+        setattr(ns, self.dest, values)
+
+
+class _OptionAction(argparse.Action):
+    """Stores an option's value and notes (section, name) in ``given_options``: the flags
+    given override the --config file. A flag of RENAMED_FLAGS warns; ``--no-X`` sets X off."""
+
+    def __init__(self, option_strings, dest, section: str, **kw):
+        super().__init__(option_strings, dest, **kw)
+        self.section = section
+
+    def __call__(self, parser, ns, values, option_string=None):
+        if self.nargs == 0:
+            values = not option_string.startswith("--no-")
+        if option_string in RENAMED_FLAGS:
+            warn_flag(option_string, flag_of(self.dest))
+        setattr(ns, self.dest, values)
+        ns.given_options = {*getattr(ns, "given_options", ()), (self.section, self.dest)}
+
+
+def _flag_kwargs(o) -> dict:
+    from .nn import ENGINES
+
+    if o.type == "bool":
+        return {"nargs": 0}
+    kind = {"int": int, "float": float, "str": str, "list": str}[o.type]
+    kw = {"type": _positive(kind) if o.name in _POSITIVE else kind}
+    if o.name == "engine":
+        kw["choices"] = list(ENGINES)
+    if o.name == "time_source":
+        kw["choices"] = ["sensor", "capture"]
+    if o.type == "list":
+        kw["metavar"] = "FILE"
+    return kw
+
+
+def add_option_flags(p: argparse.ArgumentParser, section: str) -> None:
+    """One flag per option of a section of lidarnn.config.TABLES (``--name-with-dashes``,
+    ``--no-name`` for a switch), its help the option's doc, its default the option's; and the
+    section's deprecated spellings of RENAMED_FLAGS, hidden."""
+    from .config import TABLES
+
+    g = p.add_argument_group(_TITLES[section])
+    skip = CONFIG_ONLY.get(section, set())
+    for o in TABLES[section]:
+        if o.name in skip:
+            continue
+        flags = [flag_of(o.name)] + (["--no-" + flag_of(o.name)[2:]] if o.type == "bool" else [])
+        shown = "" if o.default in (None, "") else f" (default {o.default})"
+        if o.name == "metric":
+            shown = " (default point_to_plane; point_to_point for clouds without rings)"
+        g.add_argument(
+            *flags,
+            dest=o.name,
+            action=_OptionAction,
+            section=section,
+            default=o.default,
+            help=o.doc.replace("%", "%%") + shown,
+            **_flag_kwargs(o),
+        )
+        for old, name in RENAMED_FLAGS.items():
+            if name == o.name:
+                g.add_argument(
+                    old,
+                    dest=o.name,
+                    action=_OptionAction,
+                    section=section,
+                    default=argparse.SUPPRESS,
+                    help=argparse.SUPPRESS,
+                    **_flag_kwargs(o),
+                )
+
+
+def _add_reader_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--config",
+        metavar="YAML",
+        help="options from this file (docs/config.md); flags given override it",
+    )
+    add_option_flags(p, "reader")
+    add_option_flags(p, "sequence")
+
+
+def run_config(a: argparse.Namespace):
+    """The run's config: the --config file (if any), then the flags given over it."""
+    import dataclasses
+
+    from . import config
+
+    cfg = config.load(a.config) if getattr(a, "config", None) else config.RunConfig()
+    given = set(getattr(a, "given_options", ()))
+    changes = {}
+    for section in config.TABLES:
+        values = {name: getattr(a, name) for s, name in given if s == section}
+        if section == "odometry" and getattr(a, "cache_mib", None) is not None:
+            values["cache_bytes"] = int(a.cache_mib * 2**20)
+            given.add(("odometry", "cache_bytes"))
+        if values:
+            changes[section] = config.update(getattr(cfg, section), values, "command line")
+    given_names = cfg.given | {f"{s}.{n}" for s, n in given}
+    return dataclasses.replace(cfg, **changes, given=frozenset(given_names))
+
+
+def _reader_options(source, cfg) -> dict:
+    """The reader options set (not at their default), for the kind of source the input is
+    (packets or point clouds); one that applies to the other kind only is an error."""
+    from . import Error, bag
     from .io import source_kind
 
-    kind = source_kind(a.input, a.topic)
-    keys = _PACKET_KEYS if kind == "packets" else _CLOUD_KEYS
-    given = {
-        k: getattr(a, k) for k in set(_PACKET_KEYS + _CLOUD_KEYS) if getattr(a, k, None) is not None
-    }
-    wrong = sorted(set(given) - set(keys))
+    kind = source_kind(source, cfg.reader.topic)
+    packet = {k: v for k, v in cfg.reader.changed().items() if k != "sensor"}
+    cloud = cfg.sequence.changed()
+    if kind == "packets":
+        wrong = sorted(cloud)
+    else:
+        wrong = sorted(k for k in packet if k not in _SHARED)
+        if cfg.reader.sensor not in ("auto", "organized"):
+            wrong.insert(0, "sensor")
     if wrong:
-        flags = ", ".join(_FLAGS.get(k, "--" + k.replace("_", "-")) for k in wrong)
         what = "packet captures" if kind != "packets" else "point-cloud sequences"
-        raise TypeError(
-            f"{flags}: only for {what}; {a.input} is "
+        raise Error(
+            f"{', '.join(map(flag_of, wrong))}: only for {what}; {source} is "
             f"{'a point-cloud sequence' if kind != 'packets' else 'a packet capture'}"
         )
-    return given
+    bag_only = [k for k in ("msg_dir", "topic") if k in packet]
+    if bag_only and not bag.is_bag(str(source)):
+        raise Error(f"{', '.join(map(flag_of, bag_only))}: only for ROS 2 bags, not {source}")
+    if kind == "packets":
+        return packet
+    return {**{k: v for k, v in packet.items() if k in _SHARED}, **cloud}
 
 
-def _check_live(a: argparse.Namespace, describe: str, st: dict) -> None:
+def _check_live(source, reader, describe: str, st: dict) -> None:
     """A live run that decoded no data packet is an error (exit 2), in one line saying what
     arrived and why none of it decoded, instead of an empty result."""
-    if not str(a.input).startswith("udp://") or st.get("data_packets", 0) > 0:
+    if not str(source).startswith("udp://") or st.get("data_packets", 0) > 0:
         return
     from . import Error
 
     if not st.get("records", 0):
-        wait = f" in {a.timeout_s:g} s" if a.timeout_s else ""
+        wait = f" in {reader.timeout_s:g} s" if reader.timeout_s else ""
         raise Error(f"{describe}: no UDP datagram arrived{wait}")
     why = {
-        "udp_rejected_source": f"not from --sensor-address {a.sensor_address}",
+        "udp_rejected_source": f"not from --sensor-address {reader.sensor_address}",
         "foreign": "not a known sensor's packets on the data port",
         "malformed": "malformed",
         "info_packets": "info packets",
@@ -188,8 +255,9 @@ def _progress():
 def cmd_info(a: argparse.Namespace) -> int:
     from .io import info
 
-    r = info(a.input, sensor=a.sensor, **_reader_options(a))
-    _check_live(a, r["describe"], r["counters"])
+    cfg = run_config(a)
+    r = info(a.input, sensor=cfg.reader.sensor, **_reader_options(a.input, cfg))
+    _check_live(a.input, cfg.reader, r["describe"], r["counters"])
     if a.json:
         r.pop("counters")
         print(json.dumps(r, indent=2, sort_keys=True))
@@ -270,14 +338,15 @@ def cmd_decode(a: argparse.Namespace) -> int:
     from . import formats
     from .io import open as open_source
 
-    stream = open_source(a.input, sensor=a.sensor, **_reader_options(a))
+    cfg = run_config(a)
+    stream = open_source(a.input, sensor=cfg.reader.sensor, **_reader_options(a.input, cfg))
     out = Path(a.output)
     n = 0
     with _progress() as prog:
         task = prog.add_task("decoding frames", total=None)
         if a.archive:
             frames = list(stream)
-            _check_live(a, stream.describe(), stream.stats())
+            _check_live(a.input, cfg.reader, stream.describe(), stream.stats())
             formats.write_archive(out, frames)
             n = len(frames)
         else:
@@ -287,7 +356,7 @@ def cmd_decode(a: argparse.Namespace) -> int:
                 n += 1
                 prog.update(task, advance=1)
     st = stream.stats()
-    _check_live(a, stream.describe(), st)
+    _check_live(a.input, cfg.reader, stream.describe(), st)
     print(f"{n} frames, {st.get('points', 0)} points -> {out}", file=sys.stderr)
     return EXIT_OK
 
@@ -315,10 +384,10 @@ def cmd_simulate(a: argparse.Namespace) -> int:
             rpm=a.rpm,
             dual=a.dual,
             scene=a.scene,
-            speed_mps=a.speed,
-            yaw_rate_dps=a.yaw_rate,
+            speed_mps=a.speed_mps,
+            yaw_rate_dps=a.yaw_rate_dps,
             seed=a.seed,
-            noise_m=a.noise,
+            noise_m=a.noise_m,
             tum_path=a.tum,
         )
         print(
@@ -342,10 +411,10 @@ def cmd_simulate(a: argparse.Namespace) -> int:
         columns=a.columns,
         rpm=a.rpm,
         scene=a.scene,
-        speed_mps=a.speed,
-        yaw_rate_dps=a.yaw_rate,
+        speed_mps=a.speed_mps,
+        yaw_rate_dps=a.yaw_rate_dps,
         seed=a.seed,
-        noise_m=a.noise,
+        noise_m=a.noise_m,
         ring_field=not a.no_ring_field,
         time_field=not a.no_time_field,
         order=a.order,
@@ -403,7 +472,7 @@ def _bench_nn(a: argparse.Namespace) -> int:
     threads = tuple(sorted({1, a.threads}))
     for w in workloads:
         r, stats = bench_nn.run_workload(
-            w, reps=a.reps, threads=threads, peers=not a.no_peers, max_distance=a.max_distance
+            w, reps=a.reps, threads=threads, peers=not a.no_peers, max_distance=a.max_distance_m
         )
         rows += r
         rows += bench_nn.icp_measured(w, reps=a.reps, peers=not a.no_peers)
@@ -435,33 +504,34 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     from . import evaluation, pipeline
     from .io import open as open_source
 
-    config = {
-        "engine": a.engine,
-        "max_bases": a.max_bases,
-        "voxel_m": a.voxel,
-        "max_correspondence_m": a.max_correspondence,
-        "deskew": not a.no_deskew,
-        "threads": a.threads,
-    }
-    if a.metric is not None:  # else the run's choice (point to point for ring-less clouds)
-        config["metric"] = a.metric
-    if a.cache_mib is not None:
-        config["cache_bytes"] = int(a.cache_mib * 2**20)
+    cfg = run_config(a)
+    if a.dump_config:
+        from .config import dump
+
+        print(dump(cfg), end="")
+        return EXIT_OK
+    if a.input is None or a.output is None:
+        from . import Error
+
+        raise Error("an input and -o/--output are needed (only --dump-config runs without them)")
+    config = cfg.odometry.changed()
+    if "odometry.metric" in cfg.given:  # else the run's choice (point to point without rings)
+        config["metric"] = cfg.odometry.metric
     gt = evaluation.load_ground_truth(a.ground_truth, a.calib)
     prior = pipeline.Prior(*evaluation.read_tum(a.prior)) if a.prior else None
     err = Console(stderr=True)
     live = str(a.input).startswith("udp://")  # opened here to say at the end what arrived
-    options = _reader_options(a)
-    source = open_source(a.input, a.sensor, **options)
+    options = _reader_options(a.input, cfg)
+    source = open_source(a.input, cfg.reader.sensor, **options)
     with _progress() as prog:
         task = prog.add_task("registering frames", total=None)
         try:
             r = pipeline.run(
                 source,
                 config,
-                sensor=a.sensor,
+                sensor=cfg.reader.sensor,
                 reader_options=options,
-                complete_only=not a.include_incomplete,
+                complete_only=not cfg.odometry.include_incomplete,
                 max_frames=a.max_frames,
                 on_frame=lambda _: prog.update(task, advance=1),
                 prior=prior,
@@ -469,7 +539,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
         except KeyboardInterrupt:  # live mode: Ctrl-C ends the run, nothing is written
             return 130
     if live:
-        _check_live(a, source.describe(), r.stats)
+        _check_live(a.input, cfg.reader, source.describe(), r.stats)
     if not r.results:
         err.print(
             f"lidarnn odometry: error: no frame to register in {a.input} "
@@ -516,7 +586,9 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(summary, indent=2))
         return _check_flagged(summary, err)
-    t = Table(title=f"per-stage time, ms per frame ({len(r.results)} frames, engine {a.engine})")
+    t = Table(
+        title=f"per-stage time, ms per frame ({len(r.results)} frames, engine {r.config['engine']})"
+    )
     for c in ("stage", "median", "p99", "mean"):
         t.add_column(c, justify="right" if c != "stage" else "left")
     for stage, v in summary["stages_ms"].items():
@@ -685,9 +757,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-ring-field", action="store_true", help="pcd: no ring field")
     s.add_argument("--no-time-field", action="store_true", help="pcd: no per-point time field")
     s.add_argument("--scene", default="street", choices=["street", "room"])
-    s.add_argument("--speed", type=float, default=5.0, help="m/s (default 5)")
-    s.add_argument("--yaw-rate", type=float, default=0.0, help="deg/s (default 0)")
-    s.add_argument("--noise", type=float, default=0.0, help="range noise sigma, m")
+    s.add_argument("--speed-mps", type=float, default=5.0, help="speed, m/s (default 5)")
+    s.add_argument("--yaw-rate-dps", type=float, default=0.0, help="yaw rate, deg/s (default 0)")
+    s.add_argument("--noise-m", type=float, default=0.0, help="range noise sigma, m")
+    for old, new in (
+        ("--speed", "speed_mps"),
+        ("--yaw-rate", "yaw_rate_dps"),
+        ("--noise", "noise_m"),
+    ):
+        s.add_argument(old, type=float, dest=new, action=_Renamed, help=argparse.SUPPRESS)
     s.add_argument("--seed", type=int, default=1)
     s.add_argument("--tum", help="also write the ground-truth poses (TUM format) here")
     s.set_defaults(func=cmd_simulate)
@@ -699,8 +777,8 @@ def build_parser() -> argparse.ArgumentParser:
         "transform -> NN search -> ICP -> base decision) and write "
         "the trajectory; prints a per-stage timing table.",
     )
-    s.add_argument("input", help=_INPUT_HELP)
-    s.add_argument("-o", "--output", required=True, help="trajectory file to write")
+    s.add_argument("input", nargs="?", help=_INPUT_HELP)
+    s.add_argument("-o", "--output", help="trajectory file to write (required)")
     s.add_argument(
         "--format",
         choices=["tum", "kitti"],
@@ -708,37 +786,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="trajectory format (TUM: stamp tx ty tz qx qy qz qw; KITTI: 3 x 4)",
     )
     s.add_argument(
-        "--engine",
-        choices=["exact", "paper", "kdtree", "brute"],
-        default="exact",
-        help="NN engine (default exact)",
-    )
-    s.add_argument(
-        "--metric",
-        choices=["point_to_plane", "point_to_point"],
-        help="ICP metric (default point_to_plane; point_to_point for clouds without rings)",
-    )
-    s.add_argument(
-        "--max-bases", type=_positive(int), default=5, help="base frames searched (default 5)"
-    )
-    s.add_argument(
-        "--voxel",
-        type=float,
-        default=1.0,
-        help="query subsampling voxel, m (0: every point; default 1)",
-    )
-    s.add_argument(
-        "--max-correspondence",
-        type=_positive(float),
-        default=1.0,
-        help="final ICP cut-off, m (default 1)",
-    )
-    s.add_argument("--no-deskew", action="store_true", help="do not undo motion within a sweep")
-    s.add_argument(
-        "--threads", type=_positive(int), default=1, help="NN search threads (default 1)"
-    )
-    s.add_argument(
-        "--cache-mib", type=_positive(float), help="frame cache budget, MiB (default 2048)"
+        "--cache-mib", type=_positive(float), help="frame cache budget, MiB (--cache-bytes in MiB)"
     )
     s.add_argument(
         "--ground-truth",
@@ -766,13 +814,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--plot", help="PNG: trajectory top view, stage times, NN distances")
     s.add_argument("--max-frames", type=int, help="stop after this many frames")
-    s.add_argument(
-        "--include-incomplete",
-        action="store_true",
-        help="also register partial revolutions (first and last)",
-    )
     s.add_argument("--json", action="store_true", help="print a JSON summary instead")
+    s.add_argument(
+        "--dump-config",
+        action="store_true",
+        help="print the effective config (--config file and flags) as YAML and exit",
+    )
     _add_reader_options(s)
+    add_option_flags(s, "odometry")
     s.set_defaults(func=cmd_odometry)
 
     s = sub.add_parser(
@@ -796,7 +845,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--reps", type=int, default=5, help="nn: repetitions (medians and min)")
     s.add_argument("--threads", type=int, default=2, help="nn: also measure with this many")
-    s.add_argument("--max-distance", type=float, help="nn: cut-off in metres")
+    s.add_argument("--max-distance-m", type=float, help="nn: cut-off, m")
+    s.add_argument(
+        "--max-distance", type=float, dest="max_distance_m", action=_Renamed, help=argparse.SUPPRESS
+    )
     s.add_argument("--no-peers", action="store_true", help="nn: lidarnn engines only")
     s.add_argument("--plot", help="nn: histogram of computations per query (PNG, one per workload)")
     s.add_argument("--input", help="capture for 'decode' (default: a simulated one)")
@@ -810,18 +862,44 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def issue_tracker() -> str:
+    """Where to report a bug: the package's Issues URL if its metadata has one."""
+    from importlib import metadata
+
+    try:
+        urls = metadata.metadata("lidarnn").get_all("Project-URL") or []
+    except metadata.PackageNotFoundError:
+        urls = []
+    for entry in urls:
+        label, _, url = entry.partition(",")
+        if label.strip().lower() in ("issues", "bug tracker", "tracker"):
+            return url.strip()
+    return "the lidarnn issue tracker"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Runs one subcommand. A user error (lidarnn.Error, a ValueError from bad input, an OSError
+    of a file) is one line on stderr and exit 2; anything else is a bug: its traceback, a line
+    asking to report it, exit 1."""
     p = build_parser()
     a = p.parse_args(argv)
-    from . import Error
+    from . import Error, __version__
 
     try:
         return a.func(a)
-    except (Error, OSError, TypeError, ValueError, RuntimeError) as e:
-        print(f"lidarnn {a.command}: error: {e}", file=sys.stderr)
-        return EXIT_ERROR
     except KeyboardInterrupt:
         return 130
+    except (Error, ValueError, OSError) as e:
+        print(f"lidarnn {a.command}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except Exception:
+        traceback.print_exc()
+        print(
+            f"lidarnn {a.command}: internal error: this is a bug in lidarnn {__version__}; "
+            f"please report it, with the command and the traceback above, at {issue_tracker()}",
+            file=sys.stderr,
+        )
+        return EXIT_BUG
 
 
 if __name__ == "__main__":

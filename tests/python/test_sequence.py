@@ -280,8 +280,8 @@ def test_cli_info_and_odometry_on_a_folder(tmp_path, drive, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["flagged"] == 0 and (tmp_path / "res" / "00_poses_kitti.txt").exists()
     assert summary["grid"]["rings"] == 16 and summary["grid"]["ring_source"] == "order"
-    assert cli.main(["info", str(tmp_path / "00"), "--rings", "16", "--min-range", "1"]) == 2
-    assert "--min-range: only for packet captures" in capsys.readouterr().err
+    assert cli.main(["info", str(tmp_path / "00"), "--rings", "16", "--min-range-m", "1"]) == 2
+    assert "--min-range-m: only for packet captures" in capsys.readouterr().err
 
 
 def test_cli_fails_when_most_frames_are_flagged(tmp_path, drive, capsys):
