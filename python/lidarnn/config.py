@@ -208,14 +208,18 @@ def from_dict(data, where: str = "config") -> RunConfig:
 def load(path: str | os.PathLike) -> RunConfig:
     """The RunConfig of a YAML file; an unknown section or key, or a value of the wrong type,
     is a lidarnn.Error naming the file and the key (OSError if it cannot be read)."""
+    return load_text(Path(path).read_text(), os.fspath(path))
+
+
+def load_text(text: str, where: str = "config") -> RunConfig:
+    """The RunConfig of YAML text (``where`` names it in errors)."""
     from ruamel.yaml import YAML, YAMLError
 
-    text = Path(path).read_text()
     try:
         data = YAML(typ="safe", pure=True).load(text)
     except YAMLError as e:
-        raise _core.Error(f"{os.fspath(path)}: not a YAML file: {e}".replace("\n", " ")) from None
-    return from_dict(data, os.fspath(path))
+        raise _core.Error(f"{where}: not a YAML file: {e}".replace("\n", " ")) from None
+    return from_dict(data, where)
 
 
 def dump(config: RunConfig) -> str:
