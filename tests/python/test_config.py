@@ -308,7 +308,7 @@ def test_cli_bug_is_a_traceback_and_a_request_to_report(monkeypatch, capsys, cap
     def broken(a):
         raise TypeError("unsupported operand")
 
-    monkeypatch.setattr(cli, "cmd_info", broken)
+    monkeypatch.setattr(cli.info, "cmd_info", broken)
     assert cli.main(["info", str(capture)]) == cli.EXIT_BUG
     err = capsys.readouterr().err
     assert "Traceback" in err and "TypeError: unsupported operand" in err
@@ -317,7 +317,7 @@ def test_cli_bug_is_a_traceback_and_a_request_to_report(monkeypatch, capsys, cap
     def user_error(a):
         raise lidarnn.Error(f"{a.input}: bad")
 
-    monkeypatch.setattr(cli, "cmd_info", user_error)
+    monkeypatch.setattr(cli.info, "cmd_info", user_error)
     assert cli.main(["info", str(capture)]) == cli.EXIT_ERROR
     err = capsys.readouterr().err
     assert err.strip().splitlines() == [f"lidarnn info: error: {capture}: bad"]
