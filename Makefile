@@ -25,7 +25,7 @@ venv: deps .venv/bin/python  ## builds the C++ core and installs the package int
 
 demo: venv  ## simulate an RS-16 drive, run the odometry on it, write trajectory, plot, timing
 	mkdir -p demo
-	.venv/bin/lidarnn simulate -o demo/demo.pcap --frames 30 --speed 10 --yaw-rate 20 --tum demo/ground_truth.tum
+	.venv/bin/lidarnn simulate -o demo/demo.pcap --frames 30 --speed-mps 10 --yaw-rate-dps 20 --tum demo/ground_truth.tum
 	.venv/bin/lidarnn info demo/demo.pcap
 	.venv/bin/lidarnn odometry demo/demo.pcap -o demo/trajectory.tum --ground-truth demo/ground_truth.tum --plot demo/odometry.png
 	@echo "demo: capture demo/demo.pcap, trajectory demo/trajectory.tum, plot demo/odometry.png"

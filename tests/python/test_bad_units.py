@@ -405,7 +405,7 @@ def test_vlp32c_yaml_on_a_vlp16_is_an_error():
     yaml = real_file("velodyne-vlp32c-nebula/VLP32_calibration.yaml")
     with pytest.raises(lidarnn.Error, match="a calibration for 32 lasers, the vlp16 has 16"):
         list(lidarnn.open(pcap, calibration_file=str(yaml)))
-    r = run_cli("info", pcap, "--calibration", yaml)
+    r = run_cli("info", pcap, "--calibration-file", yaml)
     assert r.returncode == 2 and "32 lasers" in r.stderr, r.stderr
 
 

@@ -222,9 +222,9 @@ def test_a_pipe_reads_like_the_file(capture, tmp_path):
     [
         (["--cache-mib", "-1"], "--cache-mib"),
         (["--max-bases", "0"], "--max-bases"),
-        (["--resolution", "-1"], "distance_resolution_m"),
-        (["--resolution", "nan"], "distance_resolution_m"),
-        (["--min-range", "10", "--max-range", "5"], "keeps no point"),
+        (["--distance-resolution-m", "-1"], "distance_resolution_m"),
+        (["--distance-resolution-m", "nan"], "distance_resolution_m"),
+        (["--min-range-m", "10", "--max-range-m", "5"], "keeps no point"),
         (["--data-port", "70000"], "data_port"),
         (["--sensor-address", "10.0.0.1"], "applies to live sources"),
     ],

@@ -262,7 +262,7 @@ def test_cli_kitti_and_pcd(tmp_path):
         "360",
         "--frames",
         "2",
-        "--speed",
+        "--speed-mps",
         "3",
         "--tum",
         tmp_path / "gt.tum",
