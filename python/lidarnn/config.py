@@ -6,9 +6,11 @@ their structs, read here through ``_core.options``), the ROS 2 bag options in ``
 and the sequence options in ``sequence.SEQUENCE_OPTIONS``. The YAML file's sections are
 ``reader:``, ``odometry:`` and ``sequence:``, its keys the option names (docs/config.md)::
 
-    cfg = lidarnn.config.load("run.yaml")
+    from lidarnn import config
+
+    cfg = config.load("run.yaml")
     odom = lidarnn.Odometry(**cfg.odometry.to_dict())
-    print(lidarnn.config.dump(cfg))
+    print(config.dump(cfg))
 """
 
 from __future__ import annotations
