@@ -322,6 +322,17 @@ def test_cli_bug_is_a_traceback_and_a_request_to_report(monkeypatch, capsys, cap
     err = capsys.readouterr().err
     assert err.strip().splitlines() == [f"lidarnn info: error: {capture}: bad"]
 
+    def tool_missing(a):
+        from lidarnn.hw import HwError
+
+        raise HwError("verilator not found: install it")
+
+    monkeypatch.setattr(cli.info, "cmd_info", tool_missing)
+    assert cli.main(["info", str(capture)]) == cli.EXIT_ERROR
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "lidarnn info: error: verilator not found: install it"
+    ]
+
 
 # ---- the docs page ----
 

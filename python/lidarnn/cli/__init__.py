@@ -67,17 +67,18 @@ def issue_tracker() -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs one subcommand. A user error (lidarnn.Error, a ValueError from bad input, an OSError
-    of a file) is one line on stderr and exit 2; anything else is a bug: its traceback, a line
-    asking to report it, exit 1."""
+    of a file, a hardware tool's HwError) is one line on stderr and exit 2; anything else is a
+    bug: its traceback, a line asking to report it, exit 1."""
     p = build_parser()
     a = p.parse_args(argv)
     from .. import Error, __version__
+    from ..hw import HwError  # a tool missing, failing or timing out: not lidarnn's bug
 
     try:
         return a.func(a)
     except KeyboardInterrupt:
         return 130
-    except (Error, ValueError, OSError) as e:
+    except (Error, ValueError, OSError, HwError) as e:
         print(f"lidarnn {a.command}: error: {e}", file=sys.stderr)
         return EXIT_ERROR
     except Exception:
