@@ -224,6 +224,20 @@ def load_text(text: str, where: str = "config") -> RunConfig:
     return from_dict(data, where)
 
 
+def _null_representer():
+    """ruamel's round-trip representer writing None as ``null`` (not an empty value), as a
+    subclass: the library's own class stays as it is."""
+    from ruamel.yaml.representer import RoundTripRepresenter
+
+    class NullRepresenter(RoundTripRepresenter):
+        pass
+
+    NullRepresenter.add_representer(
+        type(None), lambda r, _: r.represent_scalar("tag:yaml.org,2002:null", "null")
+    )
+    return NullRepresenter
+
+
 def dump(config: RunConfig) -> str:
     """``config`` as YAML, every option of every section with its doc as a comment (what
     ``load`` reads back to an equal RunConfig)."""
@@ -243,9 +257,7 @@ def dump(config: RunConfig) -> str:
     top.yaml_set_start_comment("lidarnn run config (docs/config.md); load with --config FILE")
     yaml = YAML()
     yaml.width = 4096
-    yaml.representer.add_representer(
-        type(None), lambda r, _: r.represent_scalar("tag:yaml.org,2002:null", "null")
-    )
+    yaml.Representer = _null_representer()
     out = _io.StringIO()
     yaml.dump(top, out)
     return out.getvalue()
