@@ -77,6 +77,23 @@ struct OdometryConfig {
   bool include_incomplete = false;
 };
 
+struct FrameReport {
+  int64_t frame_index = 0, stamp_ns = 0;
+  Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();  ///< at stamp_ns
+  bool ok = true;  ///< registered (or the first frame); false: flagged, see `flag`
+  std::string flag;
+  bool base = false;  ///< kept as a base frame
+  int iterations = 0;
+  bool converged = false;
+  size_t queries = 0, correspondences = 0;
+  double rmse_m = 0;
+  int64_t computations = 0;  ///< distance computations of the search, all iterations
+  // stage times (ms) spent on this frame
+  double cache_ms = 0, deskew_ms = 0, subsample_ms = 0, transform_ms = 0, search_ms = 0,
+         solve_ms = 0, build_ms = 0;
+  std::vector<double> nn_dist_m;  ///< final correspondence distances
+};
+
 /// Every user-facing odometry option, each once, with its flat name (unique in the config:
 /// `Odometry(max_bases=5)`) and doc: the bindings' Python class, options table and dict parser,
 /// the Python dataclass, YAML file and CLI flags all come from this list. T_world_first is a
@@ -107,23 +124,6 @@ void visit_options(OdometryConfig& c, V&& v) {
   v("include_incomplete", c.include_incomplete,
     "register partial revolutions too (else skipped, flagged)");
 }
-
-struct FrameReport {
-  int64_t frame_index = 0, stamp_ns = 0;
-  Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();  ///< at stamp_ns
-  bool ok = true;  ///< registered (or the first frame); false: flagged, see `flag`
-  std::string flag;
-  bool base = false;  ///< kept as a base frame
-  int iterations = 0;
-  bool converged = false;
-  size_t queries = 0, correspondences = 0;
-  double rmse_m = 0;
-  int64_t computations = 0;  ///< distance computations of the search, all iterations
-  // stage times (ms) spent on this frame
-  double cache_ms = 0, deskew_ms = 0, subsample_ms = 0, transform_ms = 0, search_ms = 0,
-         solve_ms = 0, build_ms = 0;
-  std::vector<double> nn_dist_m;  ///< final correspondence distances
-};
 
 class Odometry {
  public:
