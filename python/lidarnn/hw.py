@@ -8,7 +8,6 @@ compared line for line (ids, squared distances, counts and cycles).
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -777,7 +776,7 @@ def _poses_from_tum(path, frames) -> list:
 
 
 def add_parser(sub) -> None:
-    """The `lidarnn hw` subcommand (registered by lidarnn.cli)."""
+    """The `lidarnn hw` subcommand (registered by cli.py)."""
     s = sub.add_parser(
         "hw",
         help="the hardware twin: synthesis report, RTL simulation",
@@ -798,12 +797,7 @@ def add_parser(sub) -> None:
         "bases, the next one the query frame",
     )
     m.add_argument("--bases", type=int, default=2, help="base frames, 1..5 (default 2)")
-    from .cli.options import Renamed
-
-    m.add_argument(
-        "--nnt-m", dest="nnt", type=float, default=0.2, help="NNT, m (0: brute force; default 0.2)"
-    )
-    m.add_argument("--nnt", type=float, action=Renamed, new="--nnt-m", help=argparse.SUPPRESS)
+    m.add_argument("--nnt", type=float, default=0.2, help="NNT in metres (0: brute force)")
     m.add_argument("--lookahead", type=int, default=50, help="rounds after the NNT hit (50)")
     m.add_argument("--rows", type=int, default=20, help="i: query entries (20)")
     m.add_argument("--lanes", type=int, default=10, help="k: data entries (10)")
