@@ -28,7 +28,7 @@ COMMANDS = {
     "> bench/results/nn_threads1.json",
     "nn": "OPENBLAS_NUM_THREADS=1 lidarnn bench nn --reps 3 --json "
     "--plot bench/results/nn_hist.png > bench/results/nn.json",
-    "nn_cutoff_1m": "OPENBLAS_NUM_THREADS=1 lidarnn bench nn --max-distance 1.0 "
+    "nn_cutoff_1m": "OPENBLAS_NUM_THREADS=1 lidarnn bench nn --max-distance-m 1.0 "
     "--frame-points 14400 --source all --reps 3 --threads 1 --json "
     "> bench/results/nn_cutoff_1m.json",
     "odometry": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/odometry.py --reps 5 "

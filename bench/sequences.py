@@ -187,10 +187,10 @@ def main() -> int:
     ap.add_argument("-o", "--output", help="JSON file to write")
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--beams", default=",".join(BEAMS))
-    ap.add_argument("--speed", type=float, default=8.0, help="m/s")
-    ap.add_argument("--yaw-rate", type=float, default=15.0, help="deg/s")
+    ap.add_argument("--speed-mps", type=float, default=8.0)
+    ap.add_argument("--yaw-rate-dps", type=float, default=15.0)
     a = ap.parse_args()
-    drive = {"speed_mps": a.speed, "yaw_rate_dps": a.yaw_rate, "seed": 5, "scene": "street"}
+    drive = {"speed_mps": a.speed_mps, "yaw_rate_dps": a.yaw_rate_dps, "seed": 5, "scene": "street"}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for beams in a.beams.split(","):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 from typing import Optional
@@ -67,14 +68,14 @@ def cli_simulate(a) -> int:
             poses[a.bases],
             vec,
             prm=prm,
-            nnt_m=a.nnt,
+            nnt_m=a.nnt_m,
             lookahead=a.lookahead,
             simulator=None if a.simulator == "none" else a.simulator,
         )
     s = e.summary() | {
         "input": str(a.input),
         "bases": a.bases,
-        "nnt_m": a.nnt,
+        "nnt_m": a.nnt_m,
         "lookahead": a.lookahead,
         "rows": a.rows,
         "lanes": a.lanes,
@@ -93,7 +94,7 @@ def _print_simulation(s: dict, a) -> None:
     """The summary of `lidarnn hw simulate` as lines for a person."""
     print(
         f"{s['queries']} queries against {a.bases} bases, {a.rows} x {a.lanes} array, "
-        f"NNT {a.nnt} m, look-ahead {a.lookahead}"
+        f"NNT {a.nnt_m} m, look-ahead {a.lookahead}"
     )
     print(
         f"cycles {s['cycles']} ({s['latency_ms_at_200MHz']:.3f} ms at 200 MHz; brute force "
@@ -109,7 +110,9 @@ def _print_simulation(s: dict, a) -> None:
 
 
 def add_parser(sub) -> None:
-    """The `lidarnn hw` subcommand (registered by cli.py)."""
+    """The `lidarnn hw` subcommand (registered by lidarnn.cli)."""
+    from ..cli.options import Renamed  # the CLI imports this module: not at import time
+
     s = sub.add_parser(
         "hw",
         help="the hardware twin: synthesis report, RTL simulation",
@@ -130,7 +133,10 @@ def add_parser(sub) -> None:
         "bases, the next one the query frame",
     )
     m.add_argument("--bases", type=int, default=2, help="base frames, 1..5 (default 2)")
-    m.add_argument("--nnt", type=float, default=0.2, help="NNT in metres (0: brute force)")
+    m.add_argument("--nnt-m", type=float, default=0.2, help="NNT in metres (0: brute force)")
+    m.add_argument(
+        "--nnt", dest="nnt_m", type=float, action=Renamed, new="--nnt-m", help=argparse.SUPPRESS
+    )
     m.add_argument("--lookahead", type=int, default=50, help="rounds after the NNT hit (50)")
     m.add_argument("--rows", type=int, default=20, help="i: query entries (20)")
     m.add_argument("--lanes", type=int, default=10, help="k: data entries (10)")
