@@ -57,12 +57,15 @@ test-hw: venv  ## the hardware twin: RTL vs the C++ model, lint, gate level (abo
 	$(PY) -m pytest -q tests/python/test_hw.py
 
 # Style and size, checked before anything is built: C++ by .clang-format (Debian 12's clang-format
-# 14), Python by ruff (pinned in the lint extra: formatters change between versions).
-lint: .venv/bin/python  ## clang-format and ruff: the code as formatted and checked in the repository
-	$(PY) -m pip install -q ".[lint]"
+# 14), Python by ruff (pinned in the lint extra: formatters change between versions), and lizard:
+# no library function over 120 lines of code or cyclomatic complexity 40.
+lint: deps .venv/bin/python  ## clang-format, ruff, lizard: the code as formatted, no function over 120 lines or complexity 40
+	$(PY) -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['lint']))" \
+	  | xargs $(PY) -m pip install -q  # the lint extra's tools only, not the package
 	git ls-files '*.cpp' '*.hpp' '*.h' | grep -v '^shared/' | xargs clang-format --dry-run -Werror
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+	$(PY) -m lizard cpp/lidarnn cpp/bindings python/lidarnn -L 120 -C 40 -w  # no function over either
 
 test: lint test-cpp test-python test-hw  ## the whole suite (what .ci/run runs)
 
