@@ -1,4 +1,4 @@
-// Engine 4 of issue B: the exact search over the organized bases. The frames are already in scan
+// The exact engine: an exact search over the organized bases. The frames are already in scan
 // order, so runs of up to kBlock consecutive points of one ring (cut at depth edges) are
 // spatially tight without sorting any point: they are the leaves. Only the leaves (one per ~8
 // points) are ordered, by k-d median splits of their centres, so that every aligned run of
@@ -10,7 +10,8 @@
 // k-th best (or the cut-off); every leaf reached is offered to each query of the group. The answer
 // equals BruteForce's bit for bit (same sq_dist_m2 on the same world coordinates, same (base,
 // index) tie rule); the bound, and why it needs no rounding slack, is at the top of
-// exact_search.cpp.
+// nn/exact/kernels.hpp. The parts are under nn/exact/: build.cpp (leaves, order, boxes),
+// walk.cpp (the groups and the walk), kernels.hpp (scalar and AVX-512), carry.cpp (ExactCarry).
 #pragma once
 
 #include <cstdint>
@@ -19,66 +20,11 @@
 
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/buffer.hpp"
+#include "lidarnn/nn/exact/carry.hpp"
 
 namespace lidarnn::nn {
 
-/// What an exact query leaves for the next query of the same points moved a little (the next
-/// ICP iteration), through QueryOptions::carry. Per group of queries every base point within
-/// `reach_m` of where each query was (its k-th best distance plus a margin, see follow_step),
-/// taken from the leaves its walk reached. A query that has moved by delta since, and finds its
-/// k-th best within reach - delta among those points alone, has its exact answer without a walk;
-/// any other group walks the tree again (and is carried anew). Tied to one engine and to n and k: a
-/// carry from another is ignored and replaced.
-struct ExactCarry {
-  double margin_m = 0.05;  ///< the widest margin a walk collects leaves in
-  /// The margin of a query's first walk with this carry (how far it moved is not known yet):
-  /// 0 unless the caller expects small steps from the start (ICP after a good prediction).
-  double first_margin_m = 0.0;
-  /// true: a query's margin is 1.5 times how far it moved since its query before (at least
-  /// 5 mm), none if that exceeds margin_m; false: margin_m always. Which pays depends on the
-  /// queries (measured): a dense scan's groups already share their walks, and a wide margin costs
-  /// more leaves than it saves walks (true); a sparse, subsampled one (odometry) walks for every
-  /// query, and a wide margin saves more walks (false).
-  bool follow_step = true;
-  size_t reused = 0, walked = 0;  ///< groups answered from the carry / by a walk, last query
-  // filled by ExactSearch::query
-  uint64_t build_id = 0;
-  size_t n = 0;
-  int k = 0;
-  /// The groups of one run of queries: query range ends, point list ends, and the points each
-  /// group keeps (those of its leaves within some query's reach: read from here, contiguous,
-  /// a group's next query costs a few distances, not a few leaves' cache lines).
-  struct Run {
-    std::vector<uint32_t> group_end, point_end;
-    std::vector<double> x, y, z;
-    std::vector<int32_t> base, cell;
-    std::vector<uint32_t> leaf;  ///< the leaf holding the point (the next group's seed)
-    void push(double px, double py, double pz, int32_t b, int32_t c, uint32_t l) {
-      x.push_back(px), y.push_back(py), z.push_back(pz);
-      base.push_back(b), cell.push_back(c), leaf.push_back(l);
-    }
-    void clear() {  // keeps the capacity: a carry reused across queries allocates once
-      group_end.clear(), point_end.clear(), x.clear(), y.clear(), z.clear();
-      base.clear(), cell.clear(), leaf.clear();
-    }
-    void append(const Run& o, size_t begin, size_t end) {
-      x.insert(x.end(), o.x.begin() + begin, o.x.begin() + end);
-      y.insert(y.end(), o.y.begin() + begin, o.y.begin() + end);
-      z.insert(z.end(), o.z.begin() + begin, o.z.begin() + end);
-      base.insert(base.end(), o.base.begin() + begin, o.base.begin() + end);
-      cell.insert(cell.end(), o.cell.begin() + begin, o.cell.begin() + end);
-      leaf.insert(leaf.end(), o.leaf.begin() + begin, o.leaf.begin() + end);
-    }
-  };
-  std::vector<Run> runs;
-  std::vector<double> where;        ///< 3 per query: its position when its leaves were collected
-  std::vector<double> reach_m;      ///< per query (0: nothing carried)
-  std::vector<double> last;         ///< 3 per query: its position at the last query (NaN: none)
-  std::vector<double> margin_used;  ///< per query: the margin its leaves were collected with
-  /// Forget what is carried (the next query walks for every group) but keep the memory: one
-  /// carry can serve query after query (odometry frames) without allocating again.
-  void reset() { build_id = 0; }
-};
+struct KdItems;  // nn/kd_order.hpp
 
 class ExactSearch {
  public:
@@ -152,6 +98,13 @@ class ExactSearch {
   int levels() const { return static_cast<int>(boxes_.size()); }
 
  private:
+  class Walker;  // one thread's queries: nn/exact/walker.hpp
+  // the build's steps (nn/exact/build.cpp)
+  void take_base_leaves(const BaseSet& set, const ExactSearch* reuse);
+  void order_leaves(KdItems& cs, Buffer<uint32_t>& run_base);
+  void place_leaves(const KdItems& cs, const Buffer<uint32_t>& run_base, bool share);
+  void build_parents();
+
   // boxes_[l][s]: boxes of the nodes s * kFanout .. s * kFanout + kFanout - 1 of level l
   // (level 0: the leaves); node i of level l + 1 is their parent, i = s. The top level has one
   // node.

@@ -1,0 +1,255 @@
+// The exact engine's build: leaves from each base's scan order, their k-d order, and the boxes
+// of the implicit tree over that order (ExactSearch, exact_search.hpp).
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include "lidarnn/nn/exact_search.hpp"
+#include "lidarnn/nn/kd_order.hpp"
+
+namespace lidarnn::nn {
+
+namespace {
+
+using Run = ExactSearch::Run;
+using Leaf = ExactSearch::Leaf;
+using LeafIds = ExactSearch::LeafIds;
+using BaseLeaves = ExactSearch::BaseLeaves;
+using Siblings = ExactSearch::Siblings;
+constexpr int kBlock = ExactSearch::kBlock;
+constexpr int kFanout = ExactSearch::kFanout;
+constexpr float kFInf = std::numeric_limits<float>::infinity();
+
+// float bounds of a double: round_down(v) <= v <= round_up(v), by one step of the float's
+// bit pattern where the conversion (round to nearest) went the wrong way
+float step_float(float f, bool up) {
+  if (f == 0)
+    return up ? std::numeric_limits<float>::denorm_min()
+              : -std::numeric_limits<float>::denorm_min();
+  if (std::isinf(f))
+    return f == kFInf ? (up ? f : std::numeric_limits<float>::max())
+                      : (up ? -std::numeric_limits<float>::max() : f);
+  uint32_t bits;
+  std::memcpy(&bits, &f, 4);
+  bits += ((f > 0) == up) ? 1 : -1;  // away from zero if up and positive, or down and negative
+  std::memcpy(&f, &bits, 4);
+  return f;
+}
+inline float round_down(double v) {
+  const float f = static_cast<float>(v);
+  return static_cast<double>(f) > v ? step_float(f, false) : f;
+}
+inline float round_up(double v) {
+  const float f = static_cast<float>(v);
+  return static_cast<double>(f) < v ? step_float(f, true) : f;
+}
+
+void clear(Siblings& s) {
+  std::fill(std::begin(s.lo_x), std::end(s.lo_x), kFInf);
+  std::fill(std::begin(s.lo_y), std::end(s.lo_y), kFInf);
+  std::fill(std::begin(s.lo_z), std::end(s.lo_z), kFInf);
+  std::fill(std::begin(s.hi_x), std::end(s.hi_x), -kFInf);
+  std::fill(std::begin(s.hi_y), std::end(s.hi_y), -kFInf);
+  std::fill(std::begin(s.hi_z), std::end(s.hi_z), -kFInf);
+}
+
+// Runs of consecutive valid points of one ring of base b, at most kBlock, cut at depth edges;
+// their boxes rounded outwards to float.
+void cut_runs(const Base& b, Buffer<Run>& runs) {
+  runs.reserve(b.cell.size() / 2 + 64);
+  auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
+    runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
+                    {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
+                    static_cast<uint32_t>(first),
+                    static_cast<uint32_t>(count)});
+  };
+  constexpr double kJumpM = ExactSearch::kJumpM, kJumpPerRange = ExactSearch::kJumpPerRange;
+  const size_t m = b.cell.size();
+  const Eigen::Vector3d origin = b.T_world_base.translation();  // the base's sensor, in world
+  int32_t ring_end = -1;  // first cell past the current point's ring
+  size_t first = 0, count = 0;
+  double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+  for (size_t j = 0; j < m; ++j) {
+    const double x = b.wx[j], y = b.wy[j], z = b.wz[j];
+    const bool new_ring = b.cell[j] >= ring_end;
+    if (new_ring) ring_end = (b.cell[j] / b.columns + 1) * b.columns;
+    const double jump2 =
+        std::max(kJumpM * kJumpM, kJumpPerRange * kJumpPerRange *
+                                      sq_dist_m2(x, y, z, origin.x(), origin.y(), origin.z()));
+    const bool fresh = count == 0 || new_ring || count == kBlock ||
+                       !(sq_dist_m2(x, y, z, b.wx[j - 1], b.wy[j - 1], b.wz[j - 1]) <= jump2);
+    if (fresh) {
+      if (count > 0) close_run(first, count, lo, hi);
+      first = j;
+      count = 0;
+      lo[0] = hi[0] = x;
+      lo[1] = hi[1] = y;
+      lo[2] = hi[2] = z;
+    }
+    ++count;
+    lo[0] = std::min(lo[0], x);
+    lo[1] = std::min(lo[1], y);
+    lo[2] = std::min(lo[2], z);
+    hi[0] = std::max(hi[0], x);
+    hi[1] = std::max(hi[1], y);
+    hi[2] = std::max(hi[2], z);
+  }
+  if (count > 0) close_run(first, count, lo, hi);
+}
+
+// The runs' points in Leaf form (NaN padding), their ids, and each cell's run.
+void fill_leaves(const Base& b, BaseLeaves& bl) {
+  const Buffer<Run>& runs = bl.runs;
+  bl.leaves.resize(runs.size());
+  bl.ids.resize(runs.size());
+  bl.run_of_cell.assign(static_cast<size_t>(b.rings) * b.columns, -1);
+  for (size_t r = 0; r < runs.size(); ++r) {
+    const Run& u = runs[r];
+    Leaf& lf = bl.leaves[r];
+    LeafIds& li = bl.ids[r];
+    li.count = static_cast<int32_t>(u.count);
+    li.base = -1;
+    for (int j = 0; j < kBlock; ++j) {
+      const bool real = j < li.count;
+      const size_t src = real ? u.first + j : u.first;
+      lf.x[j] = real ? b.wx[src] : NAN;  // NaN padding: its distance never passes <=
+      lf.y[j] = real ? b.wy[src] : NAN;
+      lf.z[j] = real ? b.wz[src] : NAN;
+      li.cell[j] = real ? b.cell[src] : -1;
+      if (real) bl.run_of_cell[b.cell[src]] = static_cast<int32_t>(r);
+    }
+  }
+}
+
+}  // namespace
+
+ExactSearch::ExactSearch(const BaseSet& set, const ExactSearch* reuse) {
+  const auto t0 = std::chrono::steady_clock::now();
+  take_base_leaves(set, reuse);
+  KdItems cs;
+  Buffer<uint32_t> run_base;
+  order_leaves(cs, run_base);
+  place_leaves(cs, run_base, reuse != nullptr);
+  build_parents();
+  static std::atomic<uint64_t> builds{0};
+  build_id_ = ++builds;
+  build_ms_ =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// 1. Leaves: runs of consecutive valid points of one ring of one base, at most kBlock, cut at
+// depth edges; their boxes rounded outwards to float, their points in Leaf form. They depend on
+// their base alone: a keyed base of `reuse` shares them.
+void ExactSearch::take_base_leaves(const BaseSet& set, const ExactSearch* reuse) {
+  base_leaves_.clear();
+  for (size_t bi = 0; bi < set.size(); ++bi) {
+    const Base& b = set.base(bi);
+    std::shared_ptr<const BaseLeaves> old;
+    if (reuse != nullptr && b.key != 0)
+      for (const auto& o : reuse->base_leaves_)
+        if (o->key == b.key) old = o;
+    if (old != nullptr) {
+      base_leaves_.push_back(std::move(old));
+      continue;
+    }
+    auto bl = std::make_shared<BaseLeaves>();
+    bl->key = b.key;
+    cut_runs(b, bl->runs);
+    fill_leaves(b, *bl);
+    base_leaves_.push_back(std::move(bl));
+  }
+}
+
+// 2. The order of the leaves, so that every run of kFanout^l leaves starting at a multiple of
+// kFanout^l (a node of the implicit tree) is compact: k-d median splits of their centres (of
+// the float box: only the order uses them; nn/kd_order.hpp). cs.id: the run over all bases;
+// run_base: its base.
+void ExactSearch::order_leaves(KdItems& cs, Buffer<uint32_t>& run_base) {
+  std::vector<uint32_t> run_first(1, 0);  // per base: its first run over all bases
+  for (const auto& bl : base_leaves_)
+    run_first.push_back(run_first.back() + static_cast<uint32_t>(bl->runs.size()));
+  const size_t nl = run_first.back();
+  cs.resize(nl);
+  run_base.resize(nl);
+  size_t g = 0;
+  for (size_t bi = 0; bi < base_leaves_.size(); ++bi)
+    for (const Run& u : base_leaves_[bi]->runs) {
+      for (int a = 0; a < 3; ++a) cs.c[a][g] = 0.5f * u.lo[a] + 0.5f * u.hi[a];
+      cs.id[g] = static_cast<uint32_t>(g);
+      run_base[g++] = static_cast<uint32_t>(bi);
+    }
+  run_first_ = std::move(run_first);
+  kd_order(cs, kFanout);
+}
+
+// 3. Leaves in that order, and their boxes (level 0). A one-off engine copies the leaves there
+// from their bases, so that the leaves of a node are next to each other in memory too
+// (measured: twice as fast on the 145,000-point Helios bases as reading the points in scan
+// order from the BaseSet). An engine built with `reuse` is one of a sequence of rebuilds (an
+// odometry, at every new base), where the copy is paid again and again for the kept bases: it
+// points at its bases' leaves instead (measured on the simulated drives at 10 and 20 m/s: the
+// rebuild over 12,000 leaves 0.3-0.4 ms shorter, the same search time; but the whole-scan query
+// on the dense Helios bases 17 % slower that way, hence the copy for one-off engines).
+void ExactSearch::place_leaves(const KdItems& cs, const Buffer<uint32_t>& run_base, bool share) {
+  const size_t nl = cs.size();
+  own_leaves_.clear();
+  if (!share) own_leaves_.resize(nl);
+  leaves_.resize(nl);  // every element is written below (Buffer leaves them uninitialised)
+  leaf_ids_.resize(nl);
+  leaf_of_run_.resize(nl);
+  boxes_.clear();
+  level_size_.clear();
+  boxes_.emplace_back((nl + kFanout - 1) / kFanout);
+  level_size_.push_back(nl);
+  for (Siblings& s : boxes_[0]) clear(s);
+  for (size_t i = 0; i < nl; ++i) {
+    const uint32_t g = cs.id[i], bi = run_base[g], r = g - run_first_[bi];
+    const BaseLeaves& bl = *base_leaves_[bi];
+    leaf_of_run_[g] = static_cast<int32_t>(i);
+    if (share) {
+      leaves_[i] = &bl.leaves[r];
+    } else {
+      std::memcpy(&own_leaves_[i], &bl.leaves[r], sizeof(Leaf));
+      leaves_[i] = &own_leaves_[i];
+    }
+    leaf_ids_[i] = bl.ids[r];
+    leaf_ids_[i].base = static_cast<int32_t>(bi);
+    const Run& u = bl.runs[r];
+    Siblings& s = boxes_[0][i / kFanout];
+    const size_t o = i % kFanout;
+    s.lo_x[o] = u.lo[0];
+    s.lo_y[o] = u.lo[1];
+    s.lo_z[o] = u.lo[2];
+    s.hi_x[o] = u.hi[0];
+    s.hi_y[o] = u.hi[1];
+    s.hi_z[o] = u.hi[2];
+  }
+}
+
+// 4. Parents: the box of every kFanout consecutive nodes, up to a single root.
+void ExactSearch::build_parents() {
+  while (level_size_.back() > 1) {
+    const Buffer<Siblings>& below = boxes_.back();
+    const size_t n_up = below.size();
+    Buffer<Siblings> up((n_up + kFanout - 1) / kFanout);
+    for (Siblings& s : up) clear(s);
+    for (size_t i = 0; i < n_up; ++i) {
+      const Siblings& c = below[i];
+      Siblings& s = up[i / kFanout];
+      const size_t o = i % kFanout;
+      s.lo_x[o] = *std::min_element(c.lo_x, c.lo_x + kFanout);
+      s.lo_y[o] = *std::min_element(c.lo_y, c.lo_y + kFanout);
+      s.lo_z[o] = *std::min_element(c.lo_z, c.lo_z + kFanout);
+      s.hi_x[o] = *std::max_element(c.hi_x, c.hi_x + kFanout);
+      s.hi_y[o] = *std::max_element(c.hi_y, c.hi_y + kFanout);
+      s.hi_z[o] = *std::max_element(c.hi_z, c.hi_z + kFanout);
+    }
+    boxes_.push_back(std::move(up));
+    level_size_.push_back(n_up);
+  }
+}
+
+}  // namespace lidarnn::nn
