@@ -52,11 +52,15 @@ std::vector<Eigen::Isometry3d> read_tum(const std::string& path) {
 
 int main(int argc, char** argv) {
   if (argc < 3) {
-    std::fprintf(stderr, "usage: %s CAPTURE POSES.tum [engine] [reps] [stride]\n", argv[0]);
+    std::string names;
+    for (const std::string& e : lidarnn::nn::engine_names())
+      names += (names.empty() ? "" : " | ") + e;
+    std::fprintf(stderr, "usage: %s CAPTURE POSES.tum [engine: %s] [reps] [stride]\n", argv[0],
+                 names.c_str());
     return 2;
   }
   try {
-    const std::string method = argc > 3 ? argv[3] : "exact";
+    const std::string method = argc > 3 ? argv[3] : lidarnn::nn::engine_names().front();
     const int reps = argc > 4 ? std::max(1, std::atoi(argv[4])) : 7;
     const size_t stride = argc > 5 ? static_cast<size_t>(std::max(1, std::atoi(argv[5]))) : 1;
     const auto poses = read_tum(argv[2]);

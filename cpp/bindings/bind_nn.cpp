@@ -1,5 +1,5 @@
-// lidarnn._core.NN: one engine over a set of base frames (issue B). The Python class
-// lidarnn.NearestNeighbors wraps it.
+// lidarnn._core.NN: one engine over a set of base frames; _core.engines(): their names. The
+// Python class lidarnn.NearestNeighbors wraps them.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
@@ -15,7 +15,7 @@
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/brute_force.hpp"
 #include "lidarnn/nn/engine.hpp"
-#include "lidarnn/nn/exact_search.hpp"
+#include "lidarnn/nn/registry.hpp"
 #include "numpy_util.hpp"
 
 namespace nb = nanobind;
@@ -32,10 +32,10 @@ using lidarnn_py::Pose;
 using Points = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Ids = nb::ndarray<const int32_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
-/// Marks a carry as used by one query; a second concurrent query with it is a clear error.
+/// Marks a query state as used by one query; a second concurrent query with it is a clear error.
 class CarryLease {
  public:
-  explicit CarryLease(const ExactCarry* c) : c_(c) {
+  explicit CarryLease(const QueryState* c) : c_(c) {
     if (!c_) return;
     std::lock_guard<std::mutex> lock(mu());
     if (!in_use().insert(c_).second)
@@ -56,16 +56,16 @@ class CarryLease {
     static std::mutex m;
     return m;
   }
-  static std::unordered_set<const ExactCarry*>& in_use() {
-    static std::unordered_set<const ExactCarry*> s;
+  static std::unordered_set<const QueryState*>& in_use() {
+    static std::unordered_set<const QueryState*> s;
     return s;
   }
-  const ExactCarry* c_;
+  const QueryState* c_;
 };
 
 class NN {
  public:
-  NN(const std::string& method, const std::vector<nb::tuple>& bases) {
+  NN(const std::string& name, const std::vector<nb::tuple>& bases, const BuildOptions& build) {
     std::vector<BaseFrameView> views;
     for (const nb::tuple& t : bases) {
       Grid xyz = nb::cast<Grid>(t[0]);
@@ -82,7 +82,7 @@ class NN {
       v.T_world_base = to_isometry(pose);
       views.push_back(v);
     }
-    engine_ = std::make_unique<Engine>(method, views);
+    engine_ = std::make_unique<Engine>(name, views, build);
   }
 
   // Options come by value: copied from the Python object while the GIL is held, so another
@@ -101,17 +101,17 @@ class NN {
   }
 
   /// query() starting each walk at an earlier neighbour (base, index per query; -1: none), and
-  /// with the exact engine's carry from an earlier query (None: none kept). A carry is written by
-  /// the query that uses it, so one carry serves one query at a time (a clear error otherwise).
+  /// with the query state (the carry) of an earlier query (None: none kept). A carry is written
+  /// by the query that uses it, so one carry serves one query at a time (a clear error otherwise).
   nb::dict query_hinted(Points pts, QueryOptions opt, Ids hint_base, Ids hint_index,
-                        ExactCarry* carry) const {
+                        QueryState* carry) const {
     if (pts.shape(1) != 3) throw Error("points must be (N, 3) float64");
     if (hint_base.shape(0) != pts.shape(0) || hint_index.shape(0) != pts.shape(0))
       throw Error("hints: one base and one index per query point");
     check_query_options(opt);  // before the carry is leased
     opt.hint_base = hint_base.data();
     opt.hint_index = hint_index.data();
-    opt.carry = carry;
+    opt.state = carry;
     CarryLease lease(carry);
     const double* q = pts.data();
     // a carry holds what one run of queries found for the next run of the same points: one chunk
@@ -153,7 +153,7 @@ class NN {
   /// bases, so that Ctrl-C is seen within a second or so; chunks never change an answer.
   size_t chunk_queries() const {
     constexpr size_t kMaxChunk = size_t{1} << 16;
-    if (engine_->method() != "brute") return kMaxChunk;
+    if (engine_->name() != "brute") return kMaxChunk;
     const size_t points = std::max<size_t>(1, engine_->bases().points());
     return std::clamp<size_t>(size_t{1000000000} / points, 64, kMaxChunk);
   }
@@ -201,7 +201,7 @@ class NN {
 
   double build_ms() const { return engine_->build_ms(); }
   size_t points() const { return engine_->bases().points(); }
-  const std::string& method() const { return engine_->method(); }
+  const std::string& name() const { return engine_->name(); }
 
  private:
   std::unique_ptr<Engine> engine_;
@@ -210,29 +210,33 @@ class NN {
 }  // namespace
 
 void bind_nn(nb::module_& m) {
+  m.def("engines", &engine_names, "The NN engines' names, the default first (nn/registry.cpp).");
+  nb::class_<BuildOptions>(m, "BuildOptions")
+      .def(nb::init<>())
+      .def_rw("nnt_m", &BuildOptions::nnt_m)
+      .def_rw("lookahead", &BuildOptions::lookahead);
+  m.def("check_build_options", &check_build_options, nb::arg("options"));
   nb::class_<QueryOptions>(m, "QueryOptions")
       .def(nb::init<>())
       .def_rw("k", &QueryOptions::k)
       .def_rw("max_distance_m", &QueryOptions::max_distance_m)
-      .def_rw("nnt_m", &QueryOptions::nnt_m)
-      .def_rw("lookahead", &QueryOptions::lookahead)
       .def_rw("threads", &QueryOptions::threads);
   m.def("check_query_options", &check_query_options, nb::arg("options"));
-  nb::class_<ExactCarry>(m, "ExactCarry")
+  nb::class_<QueryState>(m, "QueryState")
       .def(nb::init<>())
-      .def_rw("margin_m", &ExactCarry::margin_m)
-      .def_ro("reused", &ExactCarry::reused)
-      .def_ro("walked", &ExactCarry::walked);
+      .def_rw("margin_m", &QueryState::margin_m)
+      .def_ro("reused", &QueryState::reused)
+      .def_ro("walked", &QueryState::walked);
   nb::class_<NN>(m, "NN")
-      .def(nb::init<const std::string&, const std::vector<nb::tuple>&>(), nb::arg("method"),
-           nb::arg("bases"))
+      .def(nb::init<const std::string&, const std::vector<nb::tuple>&, const BuildOptions&>(),
+           nb::arg("engine"), nb::arg("bases"), nb::arg("build"))
       .def("query", &NN::query)
       .def("query_hinted", &NN::query_hinted, nb::arg("pts"), nb::arg("opt"), nb::arg("hint_base"),
            nb::arg("hint_index"), nb::arg("carry").none())
       .def("query_frame", &NN::query_frame)
       .def_prop_ro("build_ms", &NN::build_ms)
       .def_prop_ro("points", &NN::points)
-      .def_prop_ro("method", &NN::method);
+      .def_prop_ro("engine", &NN::name);
 }
 
 // The ceiling brute force is measured against (nn::brute_force_peak_pairs_per_s).

@@ -63,9 +63,9 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
     else if (key == "threads")
       c.icp.threads = option<int>(key, v);
     else if (key == "nnt_m")
-      c.icp.nnt_m = option<double>(key, v);
+      c.nn.nnt_m = option<double>(key, v);
     else if (key == "lookahead")
-      c.icp.lookahead = option<int>(key, v);
+      c.nn.lookahead = option<int>(key, v);
     else if (key == "voxel_m")
       c.voxel_m = option<double>(key, v);
     else if (key == "base_voxel_m")

@@ -18,7 +18,7 @@ from typing import Callable, Optional
 import numpy as np
 
 import lidarnn
-from .nn import METHODS, NearestNeighbors
+from .nn import ENGINES, NearestNeighbors
 
 
 def _pose(t, yaw_deg, pitch_deg=0.0):
@@ -170,7 +170,7 @@ def run_workload(
     w: dict,
     reps: int = 5,
     threads=(1, 2),
-    engines=METHODS,
+    engines=ENGINES,
     peers: bool = True,
     nnt: float = 0.2,
     lookahead: int = 50,

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 from typing import Sequence
 
+import lidarnn.nn
+
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 2, 64
 #: Share of flagged frames above which an odometry run fails (exit 2).
 MAX_FLAGGED_FRACTION = 0.1
@@ -709,9 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--engine",
-        choices=["exact", "paper", "kdtree", "brute"],
-        default="exact",
-        help="NN engine (default exact)",
+        choices=lidarnn.nn.ENGINES,
+        default=lidarnn.nn.ENGINES[0],
+        help=f"NN engine (default {lidarnn.nn.ENGINES[0]})",
     )
     s.add_argument(
         "--metric",

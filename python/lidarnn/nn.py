@@ -19,7 +19,7 @@ from ._checks import integer, real
 from ._compat import renamed_kwargs, warn_renamed
 from .frame import Frame
 
-ENGINES = ("exact", "paper", "kdtree", "brute")
+ENGINES = tuple(_core.engines())  # the default first; one list, in the core (nn/registry.cpp)
 METHODS = ENGINES  # the old name, kept for one release
 
 
@@ -34,7 +34,8 @@ class NNResult:
     found: np.ndarray
     computations: np.ndarray
     query_ms: float
-    # the exact engine's carry: what a hinted query kept for the next one of these points
+    # the query state (the exact engine's carry): what a hinted query kept for the next one of
+    # these points
     carry: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -133,8 +134,12 @@ class NearestNeighbors:
         self.lookahead = integer("lookahead", lookahead, 0)
         self.threads = integer("threads", threads, 1)
         _core.check_query_options(self._options(1))  # bad settings fail here, not at a query
+        build = _core.BuildOptions()
+        build.nnt_m = self.nnt_m
+        build.lookahead = self.lookahead
+        _core.check_build_options(build)
         args = [(*b.grid_arrays()[:2], _pose(p)) for b, p in zip(bases, poses)]
-        self._nn = _core.NN(engine, args)
+        self._nn = _core.NN(engine, args, build)
 
     def _options(self, k) -> "_core.QueryOptions":
         """Fresh options for one call: nothing per call lives in this shared object, so threads
@@ -142,8 +147,6 @@ class NearestNeighbors:
         o = _core.QueryOptions()
         o.k = integer("k", k)
         o.max_distance_m = self.max_distance_m
-        o.nnt_m = self.nnt_m
-        o.lookahead = integer("lookahead", self.lookahead)
         o.threads = integer("threads", self.threads)
         return o  # the core checks it
 
@@ -184,7 +187,7 @@ class NearestNeighbors:
             raise _core.Error(f"hint is for {hb.shape[0]} points, the query has {q.shape[0]}")
         carry = hint.carry
         if carry is None and self.engine == "exact" and self.carry_margin_m > 0:
-            carry = _core.ExactCarry()
+            carry = _core.QueryState()
             carry.margin_m = self.carry_margin_m
         return NNResult(**self._nn.query_hinted(q, opts, hb, hi, carry), carry=carry)
 

@@ -424,7 +424,7 @@ TEST(ExactSearch, DenseClusterShrinksTheGroups) {
     }
 }
 
-// A carry (QueryOptions::carry) answers the next query of the same points moved a little from
+// A carry (QueryOptions::state) answers the next query of the same points moved a little from
 // the leaves collected before: ICP-like steps of a few millimetres to centimetres, then a jump
 // far beyond the margin, then steps again; every answer equals the oracle's, for k 1 and 5 and
 // a cut-off, on one and two threads; a carry of another engine or query count is not used.
@@ -448,7 +448,7 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
   for (int k : {1, 5})
     for (double max_d : {kInf, 0.3})
       for (int threads : {1, 2}) {
-        ExactCarry carry;
+        QueryState carry;
         carry.follow_step = (k + threads) % 2 == 0;  // both margin rules
         carry.first_margin_m = max_d > 1 ? 0.05 : 0.0;
         std::vector<double> q = q0;
@@ -457,7 +457,7 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
         for (size_t it = 0; it <= steps.size(); ++it) {
           QueryOptions opt = options(k, max_d);
           opt.threads = threads;
-          opt.carry = &carry;
+          opt.state = &carry;
           QueryResult want, got;
           oracle.query(q.data(), n, opt, want);
           exact.query(q.data(), n, opt, got);
@@ -486,10 +486,10 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
       }
   // a carry from another engine, or for another number of queries, is replaced, not used
   const ExactSearch other(set);
-  ExactCarry carry;
+  QueryState carry;
   carry.first_margin_m = 0.05;
   QueryOptions opt;
-  opt.carry = &carry;
+  opt.state = &carry;
   QueryResult want, got;
   oracle.query(q0.data(), n, opt, want);
   other.query(q0.data(), n, opt, got);
@@ -658,7 +658,7 @@ TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
   q = subsample(q, 5);
   const size_t n = q.size() / 3;
   const Engine old_engine("exact", first);
-  const Engine reused("exact", next, &old_engine), fresh("exact", next);
+  const Engine reused("exact", next, {}, &old_engine), fresh("exact", next);
   for (double max_d : {kInf, 0.5}) {
     QueryOptions opt;
     opt.max_distance_m = max_d;
@@ -670,7 +670,7 @@ TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
   }
   // the brute-force and k-d tree engines share the reused world points
   for (const char* m : {"brute", "kdtree"}) {
-    const Engine o(m, first), r(m, next, &o), f(m, next);
+    const Engine o(m, first), r(m, next, {}, &o), f(m, next);
     QueryResult a, b;
     r.query(q.data(), n, QueryOptions{}, a);
     f.query(q.data(), n, QueryOptions{}, b);
@@ -680,7 +680,7 @@ TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
   std::vector<BaseFrameView> wrong = next;
   wrong[0].columns /= 2;
   wrong[0].rings *= 2;
-  EXPECT_THROW(Engine("exact", wrong, &old_engine), lidarnn::Error);
+  EXPECT_THROW(Engine("exact", wrong, {}, &old_engine), lidarnn::Error);
 }
 
 TEST(BruteForce, FloatPassEqualsPlainFloat64) {

@@ -179,14 +179,14 @@ TEST(Icp, SearchStateCarriesAcrossIterationsAndRegistrations) {
   ASSERT_TRUE(first.failure.empty()) << first.failure;
   EXPECT_TRUE(first.T_world_sensor.isApprox(plain.T_world_sensor, 1e-12));  // answers unchanged
   EXPECT_EQ(state.hint_base.size(), n);
-  EXPECT_EQ(state.carry.n, n);
-  EXPECT_GT(state.carry.reused, state.carry.walked);  // the last iteration, from the carry
+  EXPECT_GT(state.query_state.reused,
+            state.query_state.walked);  // the last iteration, from the carry
   // a second registration from the result: its first query is answered from the carry too
   o.max_iterations = 1;
   const icp::IcpResult again =
       icp::register_points(search, targets, q.data(), n, first.T_world_sensor, o, &state);
   ASSERT_TRUE(again.failure.empty()) << again.failure;
-  EXPECT_GT(state.carry.reused, state.carry.walked);
+  EXPECT_GT(state.query_state.reused, state.query_state.walked);
 }
 
 // Sensor-frame normals, rotated by ICP for the cells it matches (what the odometry gives it),

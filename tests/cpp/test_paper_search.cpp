@@ -1,4 +1,4 @@
-// Engine 3, the paper's search (HA-BFNN), on organized 16 x 900 frames ray-cast here
+// The paper engine's search (HA-BFNN), on organized 16 x 900 frames ray-cast here
 // analytically (ground plane + walls of a room, holes), against the oracle (BruteForce).
 #include <gtest/gtest.h>
 
@@ -123,9 +123,8 @@ TEST(PaperSearch, PaperFullWalkEqualsBruteForce) {
   const Frame a = render(pose(0, 0, 0), 1, 0.05), b = render(pose(1.0, -0.5, 10), 2, 0.05);
   const Frame q = render(pose(0.5, 0.2, 5), 3, 0.05);
   const BaseSet set({a.view(), b.view()});
-  const PaperSearch ps(set);
+  const PaperSearch ps(set, BuildOptions{0.0, 50});  // nnt 0: no early stop
   QueryOptions opt;
-  opt.nnt_m = 0;  // no early stop
   opt.threads = 2;
   const std::vector<double> qw = world_points(q);
   expect_same(paper_frame(ps, q, opt), brute(set, qw, opt));
@@ -144,13 +143,12 @@ TEST(PaperSearch, PaperFullWalkEqualsBruteForce) {
 TEST(PaperSearch, PaperSelfQueryFindsItselfWithinLookahead) {
   const Frame moved = render(pose(1.0, -0.5, 10), 2, 0.05), self = render(pose(0, 0, 0), 1, 0.05);
   const BaseSet set({moved.view(), self.view()});
-  const PaperSearch ps(set);
+  const PaperSearch ps(set, BuildOptions{0.2, 50});
   QueryOptions opt;
-  opt.nnt_m = 0.2;
-  opt.lookahead = 50;
   opt.threads = 2;
   const QueryResult r = paper_frame(ps, self, opt);
-  const int64_t max_computations = (1 + opt.lookahead) * static_cast<int64_t>(set.size());
+  const int64_t max_computations =
+      (1 + ps.build_options().lookahead) * static_cast<int64_t>(set.size());
   for (size_t c = 0; c < r.n; ++c) {
     if (!self.valid[c]) {
       EXPECT_FALSE(r.found[c]);
@@ -170,19 +168,18 @@ TEST(PaperSearch, PaperSelfQueryFindsItselfWithinLookahead) {
 TEST(PaperSearch, PaperRecallRisesWithLookahead) {
   const Frame a = render(pose(0, 0, 0), 1, 0.05);
   const BaseSet set({a.view()});
-  const PaperSearch ps(set);
   const double worst = static_cast<double>(PaperSearch::worst_case_computations(set));
+  constexpr double kNntM = 0.2;
   // The sensor turns clockwise, so a frame turned by -5 deg sees the scene 5 deg further along
   // its storage order (the walk finds it ahead), +5 deg behind (the walk must go round).
   for (double yaw_deg : {-5.0, 5.0}) {
     const Frame q = render(pose(0.5, 0, yaw_deg), 4, 0.05);
     QueryOptions opt;
-    opt.nnt_m = 0.2;
     opt.threads = 2;
     const QueryResult truth = brute(set, world_points(q), opt);
     double previous_recall = 0, min_recall = 1;
     for (int lookahead : {10, 50, 200}) {
-      opt.lookahead = lookahead;
+      const PaperSearch ps(set, BuildOptions{kNntM, lookahead});
       const QueryResult r = paper_frame(ps, q, opt);
       size_t same = 0, n = 0, n_near = 0;
       double computations = 0, computations_near = 0;
@@ -191,7 +188,7 @@ TEST(PaperSearch, PaperRecallRisesWithLookahead) {
         ++n;
         same += r.found[c] && r.sq_dist_m2[c] == truth.sq_dist_m2[c];
         computations += static_cast<double>(r.computations[c]);
-        if (truth.sq_dist_m2[c] <= opt.nnt_m * opt.nnt_m) {
+        if (truth.sq_dist_m2[c] <= kNntM * kNntM) {
           ++n_near;
           computations_near += static_cast<double>(r.computations[c]);
         }
@@ -234,12 +231,10 @@ TEST(PaperSearch, PaperRoundRobinAcrossThreeBases) {
   for (int b = 0; b < 3; ++b)
     views.push_back({kR, kC, xyz[b].data(), nullptr, Eigen::Isometry3d::Identity()});
   const BaseSet set(views);
-  const PaperSearch ps(set);
+  const PaperSearch ps(set, BuildOptions{0.2, 2});
   std::vector<float> query_xyz(3 * kR * kC, kNaN);
   for (int k = 0; k < 3; ++k) query_xyz[3 * (0 * kC + 1) + k] = static_cast<float>(q[k]);
   QueryOptions opt;
-  opt.nnt_m = 0.2;
-  opt.lookahead = 2;
   opt.k = 2;
   QueryResult r;
   ps.query_frame(query_xyz.data(), nullptr, kR, kC, Eigen::Isometry3d::Identity(), opt, r);
@@ -251,8 +246,8 @@ TEST(PaperSearch, PaperRoundRobinAcrossThreeBases) {
   EXPECT_EQ(r.index[2 * row + 1], (5 % kR) * kC + 5 / kR);
   EXPECT_EQ(r.computations[0], 0);  // an invalid cell costs nothing
 
-  opt.lookahead = 3;  // one round more reaches base 1's closer point
-  ps.query_frame(query_xyz.data(), nullptr, kR, kC, Eigen::Isometry3d::Identity(), opt, r);
+  const PaperSearch ps3(set, BuildOptions{0.2, 3});  // one round more reaches base 1's closer point
+  ps3.query_frame(query_xyz.data(), nullptr, kR, kC, Eigen::Isometry3d::Identity(), opt, r);
   EXPECT_EQ(r.computations[row], (3 + 1 + 3) * 3);
   EXPECT_EQ(r.base[2 * row], 1);
   EXPECT_EQ(r.index[2 * row], (8 % kR) * kC + 8 / kR);
@@ -262,11 +257,10 @@ TEST(PaperSearch, PaperWorstCaseNoHitWalksEveryBase) {
   const Frame a = render(pose(0, 0, 0), 1, 0.05), b = render(pose(1.0, -0.5, 10), 2, 0.05);
   const Frame q = render(pose(0.5, 0.2, 5), 3, 0.05);
   const BaseSet set({a.view(), b.view()});
-  const PaperSearch ps(set);
+  const PaperSearch ps(set, BuildOptions{1e-9, 50});  // no point of a moved frame comes this close
   EXPECT_EQ(PaperSearch::worst_case_computations(set),
             static_cast<int64_t>(a.valid_count() + b.valid_count()));
   QueryOptions opt;
-  opt.nnt_m = 1e-9;  // no point of a moved frame comes this close
   opt.threads = 2;
   const std::vector<double> qs = every_7th(world_points(q));
   QueryResult r;
@@ -281,7 +275,7 @@ TEST(PaperSearch, PaperBarePointsStartWhereFrameCellsStart) {
   const Frame a = render(pose(0, 0, 0), 1, 0.05), b = render(pose(0, 0, 0), 2, 0.3);
   const Frame q = render(pose(0, 0, 0), 5, 0.05, 0.05);  // same pose, other ranges and holes
   const BaseSet set({a.view(), b.view()});
-  const PaperSearch ps(set);
+  const PaperSearch ps(set, BuildOptions{0.2, 50});
   const std::vector<double> qw = world_points(q);
   for (size_t c = 0; c < q.valid.size(); ++c) {
     if (!q.valid[c]) continue;
@@ -290,7 +284,6 @@ TEST(PaperSearch, PaperBarePointsStartWhereFrameCellsStart) {
       ASSERT_EQ(ps.start_position(base, &qw[3 * c]), own) << "cell " << c << " base " << base;
   }
   QueryOptions opt;
-  opt.nnt_m = 0.2;
   opt.threads = 2;
   QueryResult bare;
   ps.query(qw.data(), qw.size() / 3, opt, bare);

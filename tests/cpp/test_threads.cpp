@@ -36,17 +36,16 @@ TEST(Threads, OneEngineAnswersConcurrentQueriesAsOneThreadDoes) {
   const Frame q0 = lidarnn_test::organized_scan(scene, T1, 900, 1'100'000'000, 1);
   const std::vector<double> q = world_points(q0, T1);
   const size_t n = q.size() / 3;
-  for (const std::string& method : nn::Engine::methods()) {
+  for (const std::string& method : nn::engine_names()) {
     nn::BaseFrameView v;
     v.rings = b0.rings;
     v.columns = b0.columns;
     v.xyz_m = b0.first.xyz_m.data();
     v.valid = b0.first.valid.data();
     v.T_world_base = T0;
-    const nn::Engine engine(method, {v});
+    const nn::Engine engine(method, {v}, nn::BuildOptions{0.2, 50});
     nn::QueryOptions one, eight;
     eight.k = 8;
-    one.nnt_m = eight.nnt_m = 0.2;
     nn::QueryResult ref1, ref8;
     engine.query(q.data(), n, one, ref1);
     engine.query(q.data(), 64, eight, ref8);

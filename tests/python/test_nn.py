@@ -201,7 +201,7 @@ def test_bad_construction(frames):
         lidarnn.NearestNeighbors([f], [np.eye(3)])
     with pytest.raises(ValueError, match="orthonormal"):
         lidarnn.NearestNeighbors([f], [np.diag([2.0, 1, 1, 1])])
-    with pytest.raises(ValueError, match="unknown method"):
+    with pytest.raises(ValueError, match="unknown engine"):
         lidarnn.NearestNeighbors([f], engine="magic")
     with pytest.raises(ValueError, match="at least one"):
         lidarnn.NearestNeighbors([])

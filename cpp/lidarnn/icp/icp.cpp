@@ -103,11 +103,9 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
   qo.k = 1;
   qo.max_distance_m = opt.max_correspondence_m;
   qo.threads = opt.threads;
-  qo.nnt_m = opt.nnt_m;
-  qo.lookahead = opt.lookahead;
   nn::QueryResult nnr;
   // Each iteration starts each query's search at the last neighbour found (hints), and the exact
-  // engine answers what it can from the points it kept last time (its carry): the queries
+  // engine answers what it can from the points it kept last time (the query state): the queries
   // have moved only by the last small update. Neither changes an answer.
   SearchState local;
   SearchState& st = state != nullptr ? *state : local;
@@ -117,11 +115,11 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     qo.hint_base = hint_base.data();
     qo.hint_index = hint_index.data();
   }
-  qo.carry = &st.carry;
+  qo.state = &st.query_state;
   // the first iteration starts at the prediction (odometry) or the caller's guess: its update is
-  // usually within the margin already; the queries are subsampled, sparse (see ExactCarry)
-  st.carry.first_margin_m = st.carry.margin_m;
-  st.carry.follow_step = false;
+  // usually within the margin already; the queries are subsampled, sparse (see nn::QueryState)
+  st.query_state.first_margin_m = st.query_state.margin_m;
+  st.query_state.follow_step = false;
   Eigen::Isometry3d T = T_init;
   Eigen::Isometry3d T_prev = T_init;  // the pose before T's increment (the cycle test below)
   for (int it = 0; it < opt.max_iterations; ++it) {

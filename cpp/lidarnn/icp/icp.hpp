@@ -1,7 +1,7 @@
 // Scan matching (the paper's "subsequent algorithms" that turn NN pairs into the next R, t):
 // point-to-point or point-to-plane ICP, Gauss-Newton on SE(3) (left increments, Eigen), with a
-// robust kernel and a max correspondence distance (the search's cut-off), over any NN engine of
-// issue B (nn::Engine picks one by name).
+// robust kernel and a max correspondence distance (the search's cut-off), over any NN engine
+// (nn::Engine picks one by name).
 #pragma once
 
 #include <Eigen/Geometry>
@@ -12,7 +12,6 @@
 #include <vector>
 
 #include "lidarnn/nn/engine.hpp"
-#include "lidarnn/nn/exact_search.hpp"
 
 namespace lidarnn::icp {
 
@@ -32,9 +31,7 @@ struct IcpOptions {
   int min_correspondences = 20;  ///< fewer: the result is flagged, the pose not moved
   /// An increment beyond these (rotation, translation) is treated as divergence.
   double max_step_rotation_rad = 0.5, max_step_translation_m = 5.0;
-  int threads = 1;     ///< NN search threads
-  double nnt_m = 0.2;  ///< paper engine: early-stop threshold (NNT)
-  int lookahead = 50;  ///< paper engine: candidates checked after an NNT hit
+  int threads = 1;  ///< NN search threads
 };
 
 /// Unit normals of every base cell in the world frame (3 per cell, NaN where unknown), per base
@@ -71,16 +68,16 @@ using SearchFn =
     std::function<void(const double*, size_t, const nn::QueryOptions&, nn::QueryResult&)>;
 
 /// What one registration leaves for the next of the same points over the same search (the
-/// odometry's coarse-to-fine stages): the last neighbours, as hints, and the exact engine's carry
-/// (nn::ExactCarry). Answers never depend on it.
+/// odometry's coarse-to-fine stages): the last neighbours, as hints, and what the engine kept
+/// (nn::QueryState). Answers never depend on it.
 struct SearchState {
   std::vector<int32_t> hint_base, hint_index;
-  nn::ExactCarry carry;
-  /// Forget hints and carry (other points follow) but keep the memory for the next ones.
+  nn::QueryState query_state;
+  /// Forget hints and the query state (other points follow) but keep the memory for the next.
   void reset() {
     hint_base.clear();
     hint_index.clear();
-    carry.reset();
+    query_state.reset();
   }
 };
 

@@ -86,6 +86,10 @@ void check_query_options(const QueryOptions& opt) {
         std::to_string(opt.threads));
   if (!(opt.max_distance_m >= 0))  // NaN fails too
     bad("max_distance_m must be >= 0 (inf: no cut-off), got " + std::to_string(opt.max_distance_m));
+}
+
+void check_build_options(const BuildOptions& opt) {
+  auto bad = [](const std::string& what) { throw Error("build options: " + what); };
   if (!(opt.nnt_m >= 0) || !std::isfinite(opt.nnt_m))
     bad("nnt_m must be finite and >= 0, got " + std::to_string(opt.nnt_m));
   if (opt.lookahead < 0) bad("lookahead must be >= 0, got " + std::to_string(opt.lookahead));

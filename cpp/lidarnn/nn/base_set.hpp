@@ -1,5 +1,5 @@
 // The base frames every NN engine searches (paper §II-B: up to n = 5 "Base" frames), built once
-// per set of bases and shared by the engines (issue B).
+// per set of bases and shared by the engines.
 //
 // Conventions every engine follows, so that results are comparable bit for bit:
 //   * a candidate's squared distance is computed in float64 as dx*dx + dy*dy + dz*dz with
@@ -82,29 +82,76 @@ class BaseSet {
 
 inline constexpr double kInf = std::numeric_limits<double>::infinity();
 
-struct ExactCarry;  // exact_search.hpp
+/// Parameters given when an engine is built (as nanoflann's index parameters), not per query;
+/// only the paper engine reads any.
+struct BuildOptions {
+  double nnt_m = 0.0;  ///< paper engine: early-stop threshold (not a cut-off)
+  int lookahead = 50;  ///< paper engine: candidates checked after the first NNT hit
+};
+/// Throws lidarnn::Error naming the first option out of range (nnt_m, lookahead).
+void check_build_options(const BuildOptions& opt);
+
+/// What one query leaves for the next query of the same points moved a little (the next ICP
+/// iteration), through QueryOptions::state. The caller keeps it across those queries and says
+/// how the points move; what an engine keeps in it is that engine's own (the exact engine's
+/// carry, nn/exact/carry.hpp; the others keep nothing), replaced when another engine or another
+/// set of queries uses the state. No answer depends on it.
+class QueryState {
+ public:
+  /// An engine's part, derived per engine.
+  struct Kept {
+    virtual ~Kept() = default;
+    virtual void reset() = 0;  ///< forget what is kept, keep the memory
+  };
+  /// The widest margin beyond each query's k-th best neighbour within which base points are
+  /// kept for the next query.
+  double margin_m = 0.05;
+  /// The margin of a query's first query with this state (how far it moves is not known yet):
+  /// 0 unless the caller expects small steps from the start (ICP after a good prediction).
+  double first_margin_m = 0.0;
+  /// true: a query's margin is 1.5 times how far it moved since its query before (at least
+  /// 5 mm), none if that exceeds margin_m; false: margin_m always. Which pays depends on the
+  /// queries (measured): a dense scan's groups already share their walks, and a wide margin costs
+  /// more leaves than it saves walks (true); a sparse, subsampled one (odometry) walks for every
+  /// query, and a wide margin saves more walks (false).
+  bool follow_step = true;
+  size_t reused = 0, walked = 0;  ///< groups answered from what was kept / by a search, last query
+
+  /// Forget what is kept (the next query searches afresh) but keep the memory: one state can
+  /// serve query after query (odometry frames) without allocating again.
+  void reset() {
+    if (kept_) kept_->reset();
+  }
+  /// The engine's part: the K this state holds, else a new one in place of any other.
+  template <class K>
+  K& kept() {
+    if (K* k = dynamic_cast<K*>(kept_.get())) return *k;
+    kept_ = std::make_unique<K>();
+    return static_cast<K&>(*kept_);
+  }
+
+ private:
+  std::unique_ptr<Kept> kept_;
+};
 
 struct QueryOptions {
   int k = 1;
   double max_distance_m = kInf;  ///< cut-off: no neighbour beyond it is returned
-  double nnt_m = 0.0;            ///< paper engine: early-stop threshold (not a cut-off)
-  int lookahead = 50;            ///< paper engine: candidates checked after the first NNT hit
   int threads = 1;
   /// Optional, one per query (-1: none): a neighbour found before, e.g. by the previous ICP
   /// iteration. The exact engine starts its walk there; no engine's answer depends on them.
   const int32_t* hint_base = nullptr;
   const int32_t* hint_index = nullptr;
-  /// Optional: the exact engine keeps here what one query of these points found for the next
-  /// query of the same points moved a little (an ICP iteration); see ExactCarry. Other engines
-  /// ignore it; no answer depends on it.
-  ExactCarry* carry = nullptr;
+  /// Optional: where the engine keeps what this query found for the next query of the same
+  /// points moved a little (see QueryState); no answer depends on it.
+  QueryState* state = nullptr;
 };
 
 /// The most neighbours a query may ask for (KBest's fixed capacity).
 inline constexpr int kMaxNeighbours = 64;
 /// The most worker threads a query may ask for.
 inline constexpr int kMaxQueryThreads = 1024;
-/// Throws lidarnn::Error naming the first option out of range (k, threads, distances, lookahead).
+/// Throws lidarnn::Error naming the first option out of range (k, threads, max_distance_m).
 void check_query_options(const QueryOptions& opt);
 
 /// The squared cut-off every engine prunes with: finite even without a cut-off, so a candidate

@@ -16,8 +16,6 @@ void check_options(const QueryOptions& opt) {
   if (opt.k < 1 || opt.k > 64) throw Error("k must be in 1..64, got " + std::to_string(opt.k));
   if (!(opt.max_distance_m > 0)) throw Error("max_distance must be > 0");
   if (opt.threads < 1) throw Error("threads must be >= 1");
-  if (opt.lookahead < 0) throw Error("lookahead must be >= 0");
-  if (!(opt.nnt_m >= 0)) throw Error("nnt must be >= 0");
 }
 
 // The float32 pass, and why it misses no candidate.

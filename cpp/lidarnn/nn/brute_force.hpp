@@ -1,8 +1,8 @@
-// Engine 1, the oracle: every valid point of every base. A vectorised pass finds each query's
-// least float32 distance to every block of base points (a chunk of queries takes each block in
-// turn while it stays in L1); then each query scans its blocks nearest first, the float32 test
-// with a proven margin, then the float64 distance: the answer is the float64 one bit for bit
-// (the proofs are in brute_force.cpp).
+// The brute-force engine, the oracle: every valid point of every base. A vectorised pass finds each
+// query's least float32 distance to every block of base points (a chunk of queries takes each block
+// in turn while it stays in L1); then each query scans its blocks nearest first, the float32 test
+// with a proven margin, then the float64 distance: the answer is the float64 one bit for bit (the
+// proofs are in brute_force.cpp).
 #pragma once
 
 #include "lidarnn/nn/base_set.hpp"

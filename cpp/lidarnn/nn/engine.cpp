@@ -4,51 +4,19 @@
 #include <utility>
 
 #include "lidarnn/error.hpp"
-#include "lidarnn/nn/brute_force.hpp"
-#include "lidarnn/nn/exact_search.hpp"
-#include "lidarnn/nn/kdtree.hpp"
 #include "lidarnn/nn/paper_search.hpp"
 
 namespace lidarnn::nn {
 
-const std::vector<std::string>& Engine::methods() {
-  static const std::vector<std::string> m = {"exact", "paper", "kdtree", "brute"};
-  return m;
-}
-
-template <class E, class... Args>
-void Engine::make(Args&&... args) {
-  auto e = std::make_shared<E>(*set_, std::forward<Args>(args)...);
-  engine_ = e;
-  query_ = [e](const double* q, size_t n, const QueryOptions& o, QueryResult& r) {
-    e->query(q, n, o, r);
-  };
-}
-
-Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& bases)
-    : Engine(method, bases, nullptr) {}
-
-Engine::Engine(const std::string& method, const std::vector<BaseFrameView>& bases,
-               const Engine* reuse)
-    : method_(method) {
+Engine::Engine(const std::string& name, const std::vector<BaseFrameView>& bases,
+               const BuildOptions& build, const Engine* reuse)
+    : name_(name), build_(build) {
+  const EngineEntry& entry = find_engine(name);
+  check_build_options(build);
   const auto t0 = std::chrono::steady_clock::now();
-  // the flat arrays are read by brute force and the k-d tree only
-  set_ = std::make_unique<BaseSet>(bases, reuse ? reuse->set_.get() : nullptr,
-                                   method == "brute" || method == "kdtree");
-  if (method == "brute")
-    make<BruteForce>();
-  else if (method == "exact")
-    make<ExactSearch>(reuse && reuse->method_ == "exact"
-                          ? static_cast<const ExactSearch*>(reuse->engine_.get())
-                          : nullptr);
-  else if (method == "kdtree")
-    make<KdTree>();
-  else if (method == "paper") {
-    make<PaperSearch>();
-    paper_ = std::static_pointer_cast<PaperSearch>(engine_);
-  } else {
-    throw Error("unknown method '" + method + "'; known: exact, paper, kdtree, brute");
-  }
+  set_ = std::make_unique<BaseSet>(bases, reuse ? reuse->set_.get() : nullptr, entry.needs_flat);
+  parts_ = entry.make(*set_, build,
+                      reuse && reuse->name_ == name ? reuse->parts_.object.get() : nullptr);
   build_ms_ =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -60,19 +28,19 @@ Engine::~Engine() = default;
 void Engine::query(const double* q_world, size_t n, const QueryOptions& opt,
                    QueryResult& out) const {
   check_query_options(opt);
-  query_(q_world, n, opt, out);
+  parts_.query(q_world, n, opt, out);
 }
 
 void Engine::query_frame(const float* xyz_sensor_m, const uint8_t* valid, int rings, int columns,
                          const Eigen::Isometry3d& T_world_query, const QueryOptions& opt,
                          QueryResult& out) const {
   check_query_options(opt);
-  if (paper_) {
-    paper_->query_frame(xyz_sensor_m, valid, rings, columns, T_world_query, opt, out);
+  if (parts_.query_frame) {
+    parts_.query_frame(xyz_sensor_m, valid, rings, columns, T_world_query, opt, out);
   } else {
     const std::vector<double> q = PaperSearch::frame_to_world(
         xyz_sensor_m, valid, static_cast<size_t>(rings) * columns, T_world_query);
-    query_(q.data(), q.size() / 3, opt, out);
+    parts_.query(q.data(), q.size() / 3, opt, out);
   }
 }
 
@@ -82,10 +50,10 @@ void query_merged(const std::vector<const Engine*>& engines, const double* q_wor
   for (const Engine* e : engines)
     if (e->bases().size() != 1) throw Error("merged search: one base per engine");
   out.reset(n, 1);
-  QueryOptions one =
-      opt;  // hints name merged bases, not each engine's own; a carry is one engine's
+  // hints name merged bases, not each engine's own; a query state is one engine's
+  QueryOptions one = opt;
   one.hint_base = one.hint_index = nullptr;
-  one.carry = nullptr;
+  one.state = nullptr;
   for (size_t b = 0; b < engines.size(); ++b) {
     engines[b]->query(q_world, n, one, scratch);
     for (size_t i = 0; i < n; ++i) {

@@ -1,6 +1,6 @@
-// One NN engine of issue B chosen at run time, over one set of base frames. The engines share a
-// call shape, not a base class (traits, as small_gicp): Engine holds one behind a closure, so
-// callers (bindings, ICP, odometry) pick "exact", "paper", "kdtree" or "brute" by name.
+// One NN engine chosen at run time by name (nn/registry.cpp lists them), over one set of base
+// frames. The engines share a call shape, not a base class (traits, as small_gicp): Engine holds
+// one behind a closure, so callers (bindings, ICP, odometry) pick one by name.
 #pragma once
 
 #include <functional>
@@ -9,19 +9,19 @@
 #include <vector>
 
 #include "lidarnn/nn/base_set.hpp"
+#include "lidarnn/nn/registry.hpp"
 
 namespace lidarnn::nn {
 
-class PaperSearch;
-
 class Engine {
  public:
-  /// Throws lidarnn::Error on an unknown method or inconsistent frames.
-  Engine(const std::string& method, const std::vector<BaseFrameView>& bases);
-  /// The same, reusing what `reuse` (an earlier engine of the same method, or nullptr) prepared
-  /// for the bases it shares by BaseFrameView::key: world points, and the exact engine's leaves.
-  /// Answers are those of a fresh engine.
-  Engine(const std::string& method, const std::vector<BaseFrameView>& bases, const Engine* reuse);
+  /// name: one of engine_names(); build: the engine's build parameters; reuse: an earlier engine
+  /// of the same name (or nullptr) whose preparation for the bases it shares by
+  /// BaseFrameView::key is reused (world points, and the exact engine's leaves). Answers are
+  /// those of a fresh engine. Throws lidarnn::Error on an unknown name, bad build options or
+  /// inconsistent frames.
+  Engine(const std::string& name, const std::vector<BaseFrameView>& bases,
+         const BuildOptions& build = {}, const Engine* reuse = nullptr);
   Engine(Engine&&) noexcept;
   Engine& operator=(Engine&&) noexcept;
   ~Engine();
@@ -35,20 +35,15 @@ class Engine {
                    QueryResult& out) const;
 
   const BaseSet& bases() const { return *set_; }
-  const std::string& method() const { return method_; }
+  const std::string& name() const { return name_; }
+  const BuildOptions& build_options() const { return build_; }
   double build_ms() const { return build_ms_; }  ///< base set + engine structures
 
-  static const std::vector<std::string>& methods();
-
  private:
-  template <class E, class... Args>
-  void make(Args&&... args);
-
-  std::string method_;
+  std::string name_;
+  BuildOptions build_;
   std::unique_ptr<BaseSet> set_;
-  std::shared_ptr<void> engine_;
-  std::shared_ptr<PaperSearch> paper_;  // the one engine with a frame-native query
-  std::function<void(const double*, size_t, const QueryOptions&, QueryResult&)> query_;
+  EngineParts parts_;
   double build_ms_ = 0;
 };
 

@@ -20,7 +20,6 @@
 
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/buffer.hpp"
-#include "lidarnn/nn/exact/carry.hpp"
 
 namespace lidarnn::nn {
 

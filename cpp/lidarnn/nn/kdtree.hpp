@@ -1,4 +1,4 @@
-// Engine 2: a k-d tree over every base's points through nanoflann (the dependency, not a
+// The k-d tree engine: a k-d tree over every base's points through nanoflann (the dependency, not a
 // hand-written tree). Build time is separate from query time, as the paper's Table II counts it.
 #pragma once
 

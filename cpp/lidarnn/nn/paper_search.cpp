@@ -46,7 +46,8 @@ constexpr double kPi = 3.14159265358979323846;
 double elevation_rad(double x, double y, double z) { return std::atan2(z, std::hypot(x, y)); }
 }  // namespace
 
-PaperSearch::PaperSearch(const BaseSet& bases) {
+PaperSearch::PaperSearch(const BaseSet& bases, const BuildOptions& build) : build_(build) {
+  check_build_options(build_);
   walks_.reserve(bases.size());
   for (size_t bi = 0; bi < bases.size(); ++bi) {
     const Base& b = bases.base(bi);
@@ -135,10 +136,9 @@ int32_t PaperSearch::start_position(size_t b, const double* q) const {
 // walk reaches are counted and offered; a block's distances past the look-ahead's end are
 // discarded. The result cannot depend on the order of offers (KBest's total order), only on
 // which candidates are reached, which depends only on the round of the first hit.
-void PaperSearch::search(double qx, double qy, double qz, const int32_t* starts,
-                         const QueryOptions& opt, KBest& best, int64_t& computations,
-                         double* d_m2) const {
-  const double nnt_m2 = opt.nnt_m > 0 ? opt.nnt_m * opt.nnt_m : -1.0;  // -1: never a hit
+void PaperSearch::search(double qx, double qy, double qz, const int32_t* starts, KBest& best,
+                         int64_t& computations, double* d_m2) const {
+  const double nnt_m2 = build_.nnt_m > 0 ? build_.nnt_m * build_.nnt_m : -1.0;  // -1: never a hit
   size_t end_round = 0;  // a full walk unless a hit shortens it
   for (const Walk& w : walks_) end_round = std::max(end_round, w.x.size());
   bool hit = false;
@@ -171,7 +171,7 @@ void PaperSearch::search(double qx, double qy, double qz, const int32_t* starts,
     }
     if (first_hit < t1) {
       hit = true;
-      end_round = std::min(end_round, first_hit + 1 + static_cast<size_t>(opt.lookahead));
+      end_round = std::min(end_round, first_hit + 1 + static_cast<size_t>(build_.lookahead));
       t1 = std::min(t1, end_round);
     }
     for (size_t b = 0; b < walks_.size(); ++b) {
@@ -205,7 +205,7 @@ void PaperSearch::query(const double* q, size_t n, const QueryOptions& opt,
       for (size_t b = 0; b < walks_.size(); ++b)
         starts[b] = walks_[b].first_at[start_position(b, p)];
       best.init(opt.k, limit);
-      search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[i], d_m2.data());
+      search(p[0], p[1], p[2], starts.data(), best, out.computations[i], d_m2.data());
       best.store(out, i);
     }
   });
@@ -237,7 +237,7 @@ void PaperSearch::query_frame(const float* xyz, const uint8_t* valid, int rings,
       const size_t s = (c % columns) * rings + c / columns;  // own storage position
       for (size_t b = 0; b < walks_.size(); ++b) starts[b] = walks_[b].first_at[s];
       best.init(opt.k, limit);
-      search(p[0], p[1], p[2], starts.data(), opt, best, out.computations[c], d_m2.data());
+      search(p[0], p[1], p[2], starts.data(), best, out.computations[c], d_m2.data());
       best.store(out, c);
     }
   });

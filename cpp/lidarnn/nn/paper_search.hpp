@@ -1,5 +1,5 @@
-// Engine 3: the paper's search (HA-BFNN, §II-B/C), faithful to it, misses included: walk the
-// bases in the sensor's storage order from the query's own position, polling the bases round
+// The paper engine: the paper's search (HA-BFNN, §II-B/C), faithful to it, misses included: walk
+// the bases in the sensor's storage order from the query's own position, polling the bases round
 // robin, stop at the first candidate within the NNT plus a fixed look-ahead. The semantics and
 // their reasons are written out at the top of paper_search.cpp.
 #pragma once
@@ -12,7 +12,9 @@ namespace lidarnn::nn {
 
 class PaperSearch {
  public:
-  explicit PaperSearch(const BaseSet& bases);
+  /// build: the NNT and look-ahead (throws lidarnn::Error when out of range).
+  explicit PaperSearch(const BaseSet& bases, const BuildOptions& build = {});
+  const BuildOptions& build_options() const { return build_; }
 
   /// Bare world points (n x 3 row-major): each starts, in every base, at the cell it projects to.
   void query(const double* q_world, size_t n, const QueryOptions& opt, QueryResult& out) const;
@@ -48,9 +50,10 @@ class PaperSearch {
   };
   static constexpr size_t kBlockRounds = 256;  ///< rounds whose distances are computed at once
   // starts[b]: index into walks_[b] of the query's first candidate; d_m2: bases x kBlockRounds
-  void search(double qx, double qy, double qz, const int32_t* starts, const QueryOptions& opt,
-              KBest& best, int64_t& computations, double* d_m2) const;
+  void search(double qx, double qy, double qz, const int32_t* starts, KBest& best,
+              int64_t& computations, double* d_m2) const;
 
+  BuildOptions build_;
   std::vector<Walk> walks_;
 };
 

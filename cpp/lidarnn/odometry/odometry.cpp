@@ -100,9 +100,11 @@ namespace {
 /// never a silent no-op (a range gate that keeps nothing) or a failure frames later.
 void check_config(const OdometryConfig& c) {
   const auto bad = [](const std::string& why) { throw Error("odometry: " + why); };
-  const auto& m = nn::Engine::methods();
-  if (std::find(m.begin(), m.end(), c.engine) == m.end())
-    bad("unknown engine '" + c.engine + "'; known: exact, paper, kdtree, brute");
+  try {
+    nn::find_engine(c.engine);
+  } catch (const Error& e) {
+    bad(e.what());
+  }
   const auto positive = [&](double v, const char* name) {
     if (!(v > 0) || !std::isfinite(v)) bad(std::string(name) + " must be finite and > 0");
   };
@@ -130,10 +132,10 @@ void check_config(const OdometryConfig& c) {
   positive(c.icp.kernel_scale_m, "kernel_scale_m");
   positive(c.icp.converged_rotation_rad, "converged_rotation_rad");
   positive(c.icp.converged_translation_m, "converged_translation_m");
-  non_negative(c.icp.nnt_m, "nnt_m");
+  non_negative(c.nn.nnt_m, "nnt_m");
   if (c.icp.max_iterations < 1) bad("max_iterations must be >= 1");
   if (c.icp.min_correspondences < 1) bad("min_correspondences must be >= 1");
-  if (c.icp.lookahead < 0) bad("lookahead must be >= 0");
+  if (c.nn.lookahead < 0) bad("lookahead must be >= 0");
   if (c.icp.threads < 1 || c.icp.threads > nn::kMaxQueryThreads)
     bad("threads must be in 1.." + std::to_string(nn::kMaxQueryThreads));
 }
@@ -196,7 +198,8 @@ void Odometry::sync_bases(FrameReport& rep) {
     v.T_world_base = d.T_world_sensor;
     v.key = e.key;
     if (!cfg_.combined_engine)
-      e.engine = std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v});
+      e.engine =
+          std::make_unique<nn::Engine>(cfg_.engine, std::vector<nn::BaseFrameView>{v}, cfg_.nn);
     e.normal_sensor.assign(d.normal.begin(), d.normal.end());
     next.push_back(std::move(e));
   }
@@ -213,7 +216,7 @@ void Odometry::sync_bases(FrameReport& rep) {
       views.push_back({cache_.rings(), cache_.columns(), d.xyz_m.data(),
                        engines_[b].searched.data(), d.T_world_sensor, engines_[b].key});
     }
-    combined_ = std::make_unique<nn::Engine>(cfg_.engine, views, combined_.get());
+    combined_ = std::make_unique<nn::Engine>(cfg_.engine, views, cfg_.nn, combined_.get());
   }
   for (size_t b = 0; b < engines_.size(); ++b) {
     const BaseEngine& e = engines_[b];

@@ -24,14 +24,15 @@ namespace lidarnn::odometry {
 inline constexpr int kMaxBases = 64;
 
 struct OdometryConfig {
-  std::string engine = "exact";  ///< exact | paper | kdtree | brute
+  std::string engine = "exact";  ///< a name of nn::engine_names() (nn/registry.cpp)
   /// One engine over all bases, rebuilt when they change (fewer computations per query: the
   /// best so far in one base prunes the others), or one engine per base (a new base costs one
   /// base's build; answers merged by nn::query_merged). Same results either way.
   bool combined_engine = true;
   cache::CacheConfig cache;
   icp::IcpOptions icp;
-  double voxel_m = 1.0;  ///< query subsampling: one point per voxel (0: every point)
+  nn::BuildOptions nn{0.2, 50};  ///< the engine's build parameters (the paper engine's NNT)
+  double voxel_m = 1.0;          ///< query subsampling: one point per voxel (0: every point)
   /// Base thinning: the engine searches one point per voxel of this edge in each base frame
   /// (the first in scan order; the cache keeps the whole frame, normals come from all of it).
   /// 0: every valid point, as the paper stores them.

@@ -8,12 +8,13 @@
 namespace lidarnn::nn {
 
 void ExactSearch::Walker::start_carry(const ExactSearch& e, Query& Q, size_t n_runs) {
+  const QueryState* state = Q.opt.state;
   ExactCarry* carry = Q.carry;
   Q.from_carry = carry != nullptr && carry->build_id == e.build_id_ && carry->n == Q.n &&
                  carry->k == Q.opt.k && carry->runs.size() == n_runs;
-  Q.margin_cap = carry != nullptr ? std::max(0.0, carry->margin_m) : 0.0;
-  Q.first_margin = carry != nullptr ? std::clamp(carry->first_margin_m, 0.0, Q.margin_cap) : 0.0;
-  Q.follow_step = carry != nullptr && carry->follow_step;
+  Q.margin_cap = carry != nullptr ? std::max(0.0, state->margin_m) : 0.0;
+  Q.first_margin = carry != nullptr ? std::clamp(state->first_margin_m, 0.0, Q.margin_cap) : 0.0;
+  Q.follow_step = carry != nullptr && state->follow_step;
   if (carry != nullptr && !Q.from_carry) {
     carry->build_id = e.build_id_;
     carry->n = Q.n;

@@ -6,27 +6,18 @@
 #include <cstdint>
 #include <vector>
 
+#include "lidarnn/nn/base_set.hpp"
+
 namespace lidarnn::nn {
 
 /// What an exact query leaves for the next query of the same points moved a little (the next
-/// ICP iteration), through QueryOptions::carry. Per group of queries every base point within
-/// `reach_m` of where each query was (its k-th best distance plus a margin, see follow_step),
-/// taken from the leaves its walk reached. A query that has moved by delta since, and finds its
-/// k-th best within reach - delta among those points alone, has its exact answer without a walk;
-/// any other group walks the tree again (and is carried anew). Tied to one engine and to n and k: a
-/// carry from another is ignored and replaced.
-struct ExactCarry {
-  double margin_m = 0.05;  ///< the widest margin a walk collects leaves in
-  /// The margin of a query's first walk with this carry (how far it moved is not known yet):
-  /// 0 unless the caller expects small steps from the start (ICP after a good prediction).
-  double first_margin_m = 0.0;
-  /// true: a query's margin is 1.5 times how far it moved since its query before (at least
-  /// 5 mm), none if that exceeds margin_m; false: margin_m always. Which pays depends on the
-  /// queries (measured): a dense scan's groups already share their walks, and a wide margin costs
-  /// more leaves than it saves walks (true); a sparse, subsampled one (odometry) walks for every
-  /// query, and a wide margin saves more walks (false).
-  bool follow_step = true;
-  size_t reused = 0, walked = 0;  ///< groups answered from the carry / by a walk, last query
+/// ICP iteration), as its part of QueryOptions::state. Per group of queries every base point
+/// within `reach_m` of where each query was (its k-th best distance plus a margin, see
+/// QueryState::follow_step), taken from the leaves its walk reached. A query that has moved by
+/// delta since, and finds its k-th best within reach - delta among those points alone, has its
+/// exact answer without a walk; any other group walks the tree again (and is carried anew). Tied
+/// to one engine and to n and k: a carry from another is ignored and replaced.
+struct ExactCarry final : QueryState::Kept {
   // filled by ExactSearch::query
   uint64_t build_id = 0;
   size_t n = 0;
@@ -61,9 +52,8 @@ struct ExactCarry {
   std::vector<double> reach_m;      ///< per query (0: nothing carried)
   std::vector<double> last;         ///< 3 per query: its position at the last query (NaN: none)
   std::vector<double> margin_used;  ///< per query: the margin its leaves were collected with
-  /// Forget what is carried (the next query walks for every group) but keep the memory: one
-  /// carry can serve query after query (odometry frames) without allocating again.
-  void reset() { build_id = 0; }
+  /// Forget what is carried (the next query walks for every group) but keep the memory.
+  void reset() override { build_id = 0; }
 };
 
 }  // namespace lidarnn::nn

@@ -21,7 +21,7 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt,
                   cutoff_m2(opt),
                   static_cast<int>(boxes_.size()) - 1,
                   opt.hint_base != nullptr && opt.hint_index != nullptr,
-                  opt.carry,
+                  opt.state != nullptr ? &opt.state->kept<ExactCarry>() : nullptr,
                   false,
                   0.0,
                   0.0,
@@ -32,9 +32,9 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt,
     Walker walker(*this, Q);
     for (size_t run = run_begin; run < run_end; ++run) walker.search_run(run);
   });
-  if (Q.carry != nullptr) {
-    Q.carry->reused = Q.reused;
-    Q.carry->walked = Q.walked;
+  if (opt.state != nullptr) {
+    opt.state->reused = Q.reused;
+    opt.state->walked = Q.walked;
   }
 }
 

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "lidarnn/nn/exact/carry.hpp"
 #include "lidarnn/nn/exact/kernels.hpp"
 #include "lidarnn/nn/exact_search.hpp"
 
@@ -25,16 +26,16 @@ class ExactSearch::Walker {
     size_t n;
     const QueryOptions& opt;
     QueryResult& out;
-    double limit;  ///< cutoff_m2
-    int top;       ///< boxes_[top] holds the root's box
-    bool hinted;   ///< opt has hints
-    ExactCarry* carry;
-    bool from_carry;  ///< the carry came from this engine for these queries (see start_carry)
+    double limit;       ///< cutoff_m2
+    int top;            ///< boxes_[top] holds the root's box
+    bool hinted;        ///< opt has hints
+    ExactCarry* carry;  ///< opt.state's part, or null
+    bool from_carry;    ///< the carry came from this engine for these queries (see start_carry)
     double margin_cap, first_margin;
     bool follow_step;
     std::atomic<size_t> reused{0}, walked{0};
   };
-  /// The carry (QueryOptions::carry) of Q, used if it came from engine e for these queries, and
+  /// The carry (QueryOptions::state) of Q, used if it came from engine e for these queries, and
   /// made ready to be written anew for the next query either way (carry.cpp).
   static void start_carry(const ExactSearch& e, Query& Q, size_t n_runs);
 
