@@ -1,7 +1,5 @@
-// ExactSearch (engine 4) against the oracle: every case must equal BruteForce bit for bit.
-// The organized frames are ray-cast analytically here (ground, room walls, boxes) with the
-// frame contract's geometry: per-channel horizontal offsets and a lens offset, so a point's
-// real direction differs from its cell's nominal one.
+// ExactSearch against the oracle: every case must equal BruteForce bit for bit, on the ray-cast
+// scenes of nn_scenes.hpp.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -17,169 +15,12 @@
 #include "lidarnn/nn/engine.hpp"
 #include "lidarnn/nn/exact_search.hpp"
 #include "lidarnn/nn/kdtree.hpp"
+#include "nn_scenes.hpp"
 
 namespace {
 
 using namespace lidarnn::nn;
-
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
-
-struct Box {
-  Eigen::Vector3d lo, hi;
-};
-
-// Scene in the world frame: ground z = 0, room walls up to 6 m (open above), a few boxes.
-const Box kRoom{{-35, -30, 0}, {45, 25, 6}};
-const std::vector<Box> kBoxes = {{{5, -2, 0}, {8, 1, 2.5}},
-                                 {{-12, 6, 0}, {-9, 10, 3}},
-                                 {{15, 10, 0}, {18, 13, 1.5}},
-                                 {{2, -6, 0}, {2.3, -5.7, 4}},
-                                 {{-6, -9, 0}, {-2, -8, 1}}};
-
-// First hit of o + t d (t > 0) with the scene, or +inf.
-double cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
-  double t = kInf;
-  for (int a = 0; a < 3; ++a) {  // inside the room: leave it through a wall or the ground
-    if (d[a] > 0 && a < 2) t = std::min(t, (kRoom.hi[a] - o[a]) / d[a]);
-    if (d[a] < 0) t = std::min(t, (kRoom.lo[a] - o[a]) / d[a]);
-  }
-  if (std::isfinite(t) && o.z() + t * d.z() > kRoom.hi.z()) t = kInf;  // over the wall: sky
-  for (const Box& b : kBoxes) {                                        // slab test
-    double t0 = 0, t1 = kInf;
-    for (int a = 0; a < 3; ++a) {
-      if (d[a] == 0) {
-        if (o[a] < b.lo[a] || o[a] > b.hi[a]) t1 = -1;
-        continue;
-      }
-      double u = (b.lo[a] - o[a]) / d[a], v = (b.hi[a] - o[a]) / d[a];
-      if (u > v) std::swap(u, v);
-      t0 = std::max(t0, u);
-      t1 = std::min(t1, v);
-    }
-    if (t0 <= t1 && t0 > 0) t = std::min(t, t0);
-  }
-  return t;
-}
-
-struct Sensor {
-  int rings = 16, columns = 900;
-  double lens_m = 0;        ///< RX of the frame contract
-  bool offsets = false;     ///< per-channel horizontal offsets of a few degrees
-  double holes = 0.02;      ///< fraction of cells without return
-  int dropped_columns = 0;  ///< a dropped packet: a run of empty columns
-};
-
-struct Frame {
-  int rings = 0, columns = 0;
-  std::vector<float> xyz;  // sensor frame, NaN where invalid
-  Eigen::Isometry3d T_world_sensor;
-};
-
-Frame scan(const Sensor& s, const Eigen::Isometry3d& T, std::mt19937& rng) {
-  Frame f{s.rings, s.columns, std::vector<float>(3 * s.rings * s.columns, NAN), T};
-  std::uniform_real_distribution<double> u01(0, 1);
-  const int drop0 = static_cast<int>(u01(rng) * s.columns);
-  for (int r = 0; r < s.rings; ++r) {
-    const double w = (-15.0 + 30.0 * r / (s.rings - 1)) * kDeg;
-    const double hoff = s.offsets ? 4.0 * std::sin(1.7 * r + 0.3) * kDeg : 0.0;
-    for (int c = 0; c < s.columns; ++c) {
-      if ((c - drop0 + s.columns) % s.columns < s.dropped_columns || u01(rng) < s.holes) continue;
-      const double alpha = 2 * kPi * c / s.columns, theta = alpha + hoff;
-      const Eigen::Vector3d o(s.lens_m * std::cos(alpha), -s.lens_m * std::sin(alpha), 0);
-      const Eigen::Vector3d d(std::cos(w) * std::cos(theta), -std::cos(w) * std::sin(theta),
-                              std::sin(w));
-      const double t = cast(T * o, T.linear() * d);
-      if (!(t >= 0.4 && t <= 200)) continue;
-      const Eigen::Vector3d p = o + t * d;
-      float* x = &f.xyz[3 * (r * s.columns + c)];
-      x[0] = static_cast<float>(p.x());
-      x[1] = static_cast<float>(p.y());
-      x[2] = static_cast<float>(p.z());
-    }
-  }
-  return f;
-}
-
-// A sensor pose in the room: translation up to `shift_m`, yaw up to 180 deg, and either a small
-// tilt or (any_rotation) a rotation about a random axis by up to 180 deg.
-Eigen::Isometry3d random_pose(std::mt19937& rng, double shift_m, bool any_rotation) {
-  std::uniform_real_distribution<double> u(-1, 1);
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.translation() = Eigen::Vector3d(shift_m * u(rng), shift_m * u(rng), 1.8 + 0.2 * u(rng));
-  if (any_rotation) {
-    const Eigen::Vector3d axis = Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
-    T.linear() = Eigen::AngleAxisd(kPi * std::abs(u(rng)), axis).toRotationMatrix();
-  } else {
-    T.linear() = (Eigen::AngleAxisd(kPi * u(rng), Eigen::Vector3d::UnitZ()) *
-                  Eigen::AngleAxisd(5 * kDeg * u(rng), Eigen::Vector3d::UnitX()) *
-                  Eigen::AngleAxisd(5 * kDeg * u(rng), Eigen::Vector3d::UnitY()))
-                     .toRotationMatrix();
-  }
-  return T;
-}
-
-// The views point into `frames`, which must outlive them (no temporaries).
-std::vector<BaseFrameView> views(const std::vector<Frame>& frames) {
-  std::vector<BaseFrameView> v;
-  for (const Frame& f : frames)
-    v.push_back({f.rings, f.columns, f.xyz.data(), nullptr, f.T_world_sensor});
-  return v;
-}
-
-// Every cell of a frame in the world frame, moved by `error` (NaN cells stay NaN queries).
-void add_frame_queries(const Frame& f, const Eigen::Isometry3d& error, std::vector<double>& q) {
-  const Eigen::Isometry3d T = error * f.T_world_sensor;
-  for (size_t c = 0; c < f.xyz.size() / 3; ++c) {
-    const Eigen::Vector3d p = T * Eigen::Vector3d(f.xyz[3 * c], f.xyz[3 * c + 1], f.xyz[3 * c + 2]);
-    q.insert(q.end(), {p.x(), p.y(), p.z()});
-  }
-}
-
-// Points within `radius_m` of each base origin (inside the sensor's blind zone), and non-finite.
-void add_special_queries(const std::vector<Frame>& bases, double radius_m, int per_base,
-                         std::mt19937& rng, std::vector<double>& q) {
-  std::uniform_real_distribution<double> u(-1, 1);
-  for (const Frame& b : bases)
-    for (int i = 0; i < per_base; ++i) {
-      const Eigen::Vector3d p =
-          b.T_world_sensor * (radius_m * Eigen::Vector3d(u(rng), u(rng), u(rng)));
-      q.insert(q.end(), {p.x(), p.y(), p.z()});
-    }
-  q.insert(q.end(), {NAN, 0, 0, 1, INFINITY, 2, 0, 0, -INFINITY, NAN, NAN, NAN});
-}
-
-// Every k-th query only, to keep the oracle's time short.
-std::vector<double> subsample(const std::vector<double>& q, size_t step) {
-  std::vector<double> s;
-  for (size_t i = 0; i < q.size() / 3; i += step)
-    s.insert(s.end(), q.begin() + 3 * i, q.begin() + 3 * i + 3);
-  return s;
-}
-
-void expect_same(const QueryResult& a, const QueryResult& b, const char* what) {
-  ASSERT_EQ(a.n, b.n) << what;
-  ASSERT_EQ(a.k, b.k) << what;
-  size_t bad = 0;
-  for (size_t i = 0; i < a.sq_dist_m2.size(); ++i) {
-    const bool same = a.found[i] == b.found[i] && a.base[i] == b.base[i] &&
-                      a.index[i] == b.index[i] &&
-                      (a.sq_dist_m2[i] == b.sq_dist_m2[i] ||
-                       (std::isinf(a.sq_dist_m2[i]) && std::isinf(b.sq_dist_m2[i])));
-    if (!same && bad++ < 5)
-      ADD_FAILURE() << what << ": query " << i / a.k << " slot " << i % a.k << ": exact ("
-                    << a.sq_dist_m2[i] << ", " << a.base[i] << ", " << a.index[i] << ") vs oracle ("
-                    << b.sq_dist_m2[i] << ", " << b.base[i] << ", " << b.index[i] << ")";
-  }
-  EXPECT_EQ(bad, 0u) << what;
-}
-
-QueryOptions options(int k, double max_distance_m) {
-  QueryOptions opt;
-  opt.k = k;
-  opt.max_distance_m = max_distance_m;
-  return opt;
-}
+using namespace nn_scenes;
 
 // exact equals the oracle for these options, and gives the same answers and computation counts
 // on two threads; want and got are left for further checks.
@@ -637,10 +478,6 @@ TEST(ExactSearch, FarQueriesFarFromTheOriginAndShuffled) {
   }
 }
 
-// The oracle's float32 pass must not change a bit: BruteForce against the plainest float64 loop
-// (every point offered to a KBest), on scans with ties (a frame twice), queries near and far,
-// non-finite ones among them, a centre far from the origin, a spread too large for the float
-// pass (float64 alone), one thread and three.
 // An engine rebuilt over bases it shares by key with an earlier one (the odometry's sliding
 // window) answers exactly as a fresh engine, computation counts included.
 TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
@@ -681,60 +518,6 @@ TEST(ExactSearch, RebuildReusingKeyedBasesEqualsFreshEngine) {
   wrong[0].columns /= 2;
   wrong[0].rings *= 2;
   EXPECT_THROW(Engine("exact", wrong, {}, &old_engine), lidarnn::Error);
-}
-
-TEST(BruteForce, FloatPassEqualsPlainFloat64) {
-  std::mt19937 rng(11);
-  Sensor s;
-  s.offsets = true;
-  s.columns = 300;
-  for (double offset_m : {0.0, 2.5e5, 4.0e7}) {
-    const Frame f = scan(s, random_pose(rng, 3, false), rng);
-    std::vector<Frame> frames = {f, scan(s, random_pose(rng, 3, true), rng), f};
-    for (Frame& g : frames)
-      g.T_world_sensor.translation() += Eigen::Vector3d(offset_m, 0.3 * offset_m, 0);
-    if (offset_m > 1e7)
-      frames[1].T_world_sensor.translation() = Eigen::Vector3d::Zero();  // spread > 1e7 m
-    const BaseSet set(views(frames));
-    std::vector<double> q;
-    add_frame_queries(frames[0], Eigen::Isometry3d::Identity(), q);
-    q = subsample(q, 7);
-    for (size_t i = 0; i < set.points(); i += 53)
-      q.insert(q.end(), {set.wx()[i], set.wy()[i], set.wz()[i]});
-    add_special_queries(frames, 1.0, 10, rng, q);
-    std::uniform_real_distribution<double> u(-1, 1);
-    for (int i = 0; i < 50; ++i) {
-      const Eigen::Vector3d p =
-          frames[0].T_world_sensor.translation() + 3000.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
-      q.insert(q.end(), {p.x(), p.y(), p.z()});
-    }
-    // non-finite queries in every chunk of the brute force's queries (64), at changing slots
-    for (size_t i = 5; i < q.size() / 3; i += 37) q[3 * i + i % 3] = i % 2 ? NAN : -INFINITY;
-    const size_t n = q.size() / 3;
-    for (int k : {1, 5})
-      for (double max_d : {kInf, 0.3})
-        for (int threads : {1, 3}) {
-          QueryOptions opt = options(k, max_d);
-          opt.threads = threads;
-          QueryResult want, got;
-          want.reset(n, k);
-          for (size_t i = 0; i < n; ++i) {
-            if (!finite3(&q[3 * i])) continue;
-            KBest best;
-            best.init(k, max_d * max_d);
-            for (size_t j = 0; j < set.points(); ++j)
-              best.offer(sq_dist_m2(q[3 * i], q[3 * i + 1], q[3 * i + 2], set.wx()[j], set.wy()[j],
-                                    set.wz()[j]),
-                         set.base_of()[j], set.cell_of()[j]);
-            best.store(want, i);
-          }
-          BruteForce(set).query(q.data(), n, opt, got);
-          char what[80];
-          std::snprintf(what, sizeof what, "brute offset %.0f k %d max %.1f threads %d", offset_m,
-                        k, max_d, threads);
-          expect_same(got, want, what);
-        }
-  }
 }
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
