@@ -148,7 +148,8 @@ void bind_odometry(nb::module_& m) {
   bind_config<icp::IcpOptions>(m, "IcpOptions");
   bind_config<odometry::OdometryConfig>(m, "OdometryConfig")
       .def_rw("cache", &odometry::OdometryConfig::cache)
-      .def_rw("icp", &odometry::OdometryConfig::icp);
+      .def_rw("icp", &odometry::OdometryConfig::icp)
+      .def_rw("nn", &odometry::OdometryConfig::nn);
 
   nb::class_<GuardedOdometry>(m, "Odometry")
       .def(

@@ -59,7 +59,7 @@ def test_table_rows_are_the_bound_class_properties(which, cls):
 
 def test_nested_parts_are_the_flat_options():
     c = _core.OdometryConfig(max_bases=3, metric="point_to_point", nnt_m=0.3)
-    assert c.cache.max_bases == 3 and c.icp.metric == "point_to_point" and c.icp.nnt_m == 0.3
+    assert c.cache.max_bases == 3 and c.icp.metric == "point_to_point" and c.nn.nnt_m == 0.3
     c.cache.cache_bytes = 1 << 20
     c.icp.kernel = "huber"
     assert c.cache_bytes == 1 << 20 and c.kernel == "huber"

@@ -9,7 +9,7 @@ namespace lidarnn::odometry {
 
 std::unique_ptr<nn::Engine> EngineSet::make_engine(const std::vector<nn::BaseFrameView>& views,
                                                    const nn::Engine* reuse) const {
-  return std::make_unique<nn::Engine>(opt_.engine, views, reuse);
+  return std::make_unique<nn::Engine>(opt_.engine, views, opt_.build, reuse);
 }
 
 void EngineSet::search(const double* q_world, size_t n, const nn::QueryOptions& opt,

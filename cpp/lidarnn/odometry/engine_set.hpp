@@ -22,6 +22,7 @@ class EngineSet {
     std::string engine = "exact";
     bool combined = true;       ///< one engine over all bases, else one per base
     double base_voxel_m = 0.2;  ///< base thinning (0: every valid cell)
+    nn::BuildOptions build;     ///< the engines' build parameters (OdometryConfig::nn)
   };
   explicit EngineSet(Options o) : opt_(std::move(o)) {}
 

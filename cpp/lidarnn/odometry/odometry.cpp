@@ -22,9 +22,11 @@ namespace {
 /// never a silent no-op (a range gate that keeps nothing) or a failure frames later.
 void check_config(const OdometryConfig& c) {
   const auto bad = [](const std::string& why) { throw Error("odometry: " + why); };
-  const auto& m = nn::Engine::methods();
-  if (std::find(m.begin(), m.end(), c.engine) == m.end())
-    bad("unknown engine '" + c.engine + "'; known: exact, paper, kdtree, brute");
+  try {
+    nn::find_engine(c.engine);
+  } catch (const Error& e) {
+    bad(e.what());
+  }
   const auto positive = [&](double v, const char* name) {
     if (!(v > 0) || !std::isfinite(v)) bad(std::string(name) + " must be finite and > 0");
   };
@@ -52,10 +54,10 @@ void check_config(const OdometryConfig& c) {
   positive(c.icp.kernel_scale_m, "kernel_scale_m");
   positive(c.icp.converged_rotation_rad, "converged_rotation_rad");
   positive(c.icp.converged_translation_m, "converged_translation_m");
-  non_negative(c.icp.nnt_m, "nnt_m");
+  non_negative(c.nn.nnt_m, "nnt_m");
   if (c.icp.max_iterations < 1) bad("max_iterations must be >= 1");
   if (c.icp.min_correspondences < 1) bad("min_correspondences must be >= 1");
-  if (c.icp.lookahead < 0) bad("lookahead must be >= 0");
+  if (c.nn.lookahead < 0) bad("lookahead must be >= 0");
   if (c.icp.threads < 1 || c.icp.threads > nn::kMaxQueryThreads)
     bad("threads must be in 1.." + std::to_string(nn::kMaxQueryThreads));
 }
@@ -71,7 +73,7 @@ BasePolicy::Options base_options(const OdometryConfig& c) {
   return {c.base_min_translation_m, c.base_min_rotation_deg, c.base_min_inlier_fraction};
 }
 EngineSet::Options engine_options(const OdometryConfig& c) {
-  return {c.engine, c.combined_engine, c.base_voxel_m};
+  return {c.engine, c.combined_engine, c.base_voxel_m, c.nn};
 }
 
 }  // namespace
