@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Live UDP under a flood (issue E): a simulated RS-16 capture replayed over loopback at 10x the
+"""Live UDP under a flood: a simulated RS-16 capture replayed over loopback at 10x the
 sensor's packet rate for DURATION seconds, plus the same packets from a second local address
 (127.0.0.2), into `lidarnn.open("udp://...", sensor_address="127.0.0.1")`. It stops by itself.
 Checks: no crash; every foreign packet rejected and counted; drops counted; resident memory at

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Front-end benchmarks (issue A1/A2): conversion kernels and capture -> frames, written as one
+"""Front-end benchmarks: conversion kernels and capture -> frames, written as one
 JSON file. Usage: .venv/bin/python bench/frontend.py [-o bench/results/frontend.json]
 
 The same rows as `lidarnn bench convert --json` and `lidarnn bench decode --json` (one row per

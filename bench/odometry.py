@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Odometry accuracy and speed against ground truth, peers in the same run (issue C).
+"""Odometry accuracy and speed against ground truth, peers in the same run.
 
 Simulated RS-16 drives (exact poses) at several speeds and yaw rates, and the HDL-32 scan pair
 against its two published estimates. For each: lidarnn's odometry (exact and kdtree engines),
@@ -52,7 +52,7 @@ def run_lidarnn(frames, engine):
         odo.register(f)
         ms.append((time.perf_counter() - t) * 1e3)
     flagged = sum(not r.ok for r in odo.results)
-    # issue C's 5 ms goal is for search + matching: the engine (its rebuilds included), the
+    # the 5 ms goal is for search + matching: the engine (its rebuilds included), the
     # pose transform, the search and the solve, without decode, cache, deskew and subsampling
     sm = [
         sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve"))

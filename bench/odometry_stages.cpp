@@ -74,7 +74,8 @@ int main(int argc, char** argv) {
         cache[k] = std::min(cache[k], r.cache_ms);
         subsample[k] = std::min(subsample[k], r.subsample_ms);
         total[k] = std::min(total[k], r.search_ms + r.build_ms + r.solve_ms + rest);
-        // issue C's goal: search + matching (build, transform, search, solve), as bench/odometry.py
+        // the 5 ms goal counts search + matching (build, transform, search, solve), as
+        // bench/odometry.py
         match[k] = std::min(match[k], r.build_ms + r.transform_ms + r.search_ms + r.solve_ms);
         queries[k] = double(r.queries);
         iterations[k] = r.iterations;

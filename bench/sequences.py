@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Odometry on point-cloud sequences against exact poses, KISS-ICP in the same run (issue F).
+"""Odometry on point-cloud sequences against exact poses, KISS-ICP in the same run.
 
 Simulated 16/32/64/128-beam drives written as KITTI folders (laser order, no ring field) and as
 PointCloud2 bags (velodyne_pointcloud layout, firing order, ring and time), and the real garage

@@ -1,4 +1,4 @@
-// lidarnn._core hardware twin (issue D): the integer model of the NN array and of the front end
+// lidarnn._core hardware twin: the integer model of the NN array and of the front end
 // (converter, pose transform), and the writers of the RTL test benches' vector files.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>

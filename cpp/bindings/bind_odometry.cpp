@@ -1,4 +1,4 @@
-// lidarnn._core.Odometry (issue C): the cache -> transform -> search -> ICP -> base loop over
+// lidarnn._core.Odometry: the cache -> transform -> search -> ICP -> base loop over
 // frames given as numpy grids; lidarnn.Odometry wraps it. Also the ICP of one frame against
 // bases (lidarnn.register_frame) and the pose-transform stage.
 #include <cmath>

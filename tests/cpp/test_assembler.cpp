@@ -58,9 +58,9 @@ TEST(Assembler, WholeRevolutionsAreComplete) {
   for (const Frame& f : frames) EXPECT_TRUE(f.complete) << f.index;
 }
 
-// Azimuths jumping 179.9 deg per block (the crafted VLP-16 file of issue E2): a split is crossed
-// every few firings. Such frames began where the previous one ended and ended crossing the split,
-// but a handful of firings is no revolution.
+// Azimuths jumping 179.9 deg per block (a crafted VLP-16 file of the malformed corpus): a split is
+// crossed every few firings. Such frames began where the previous one ended and ended crossing the
+// split, but a handful of firings is no revolution.
 TEST(Assembler, FewFiringsBetweenSplitCrossingsAreNotComplete) {
   FrameAssembler a(config());
   int64_t t = 0;

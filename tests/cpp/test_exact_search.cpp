@@ -114,7 +114,7 @@ void check_case(const Case& cs, unsigned seed) {
       char what[96];
       std::snprintf(what, sizeof what, "seed %u bases %d k %d max %.1f", seed, cs.bases, k, max_d);
       expect_oracle_and_two_threads(exact, oracle, q, opt, what, want, got);
-      opt.threads = 2;  // the hinted queries below, as before
+      opt.threads = 2;  // the hinted queries below on two threads too
       // hints (QueryOptions::hint_*) change where the walk starts, never the answer: the
       // right neighbours, other queries' neighbours, and out-of-range or invalid cells
       std::vector<int32_t> hb(n), hi(n);

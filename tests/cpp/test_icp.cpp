@@ -1,4 +1,4 @@
-// ICP (issue C) recovers known transforms over every engine, the pose-transform stage's float
+// ICP recovers known transforms over every engine, the pose-transform stage's float
 // and fixed-point paths, and bad input gives a flag or an error, not a crash.
 #include <gtest/gtest.h>
 

@@ -282,8 +282,8 @@ TEST(VelodyneYaml, RotCorrectionSignUnitsAndIgnoredOffsets) {
   std::remove(path.c_str());
 }
 
-// Azimuths jumping 179.90 deg per block (issue E2's crafted file): no step the estimator
-// accepts. It gives up after 32 packets, counted, instead of holding every packet back.
+// Azimuths jumping 179.90 deg per block (a crafted file of the malformed corpus): no step the
+// estimator accepts. It gives up after 32 packets, counted, instead of holding every packet back.
 TEST(VelodyneVlp16, RpmEstimateGivesUpAfter32Packets) {
   VelodyneDecoder d(kVlp16Model, DecoderOptions{});
   Collect sink;

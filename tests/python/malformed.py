@@ -1,4 +1,4 @@
-"""The malformed-capture corpus (issue E), generated from the real captures: every variant is a
+"""The malformed-capture corpus, generated from the real captures: every variant is a
 (name, expectation) pair and a pcap. Run as a script to write the corpus to a folder:
 
     python tests/python/malformed.py OUT_DIR [--data DIR]

@@ -1,7 +1,7 @@
 // Fixed-point formats and integer kernels of the whole pipeline (paper §II-A, §II-C).
 //
 // This header is the single source of truth for the hardware twin: the C++ integer model and the
-// RTL (issue D) use these constants and kernels unchanged, and nothing here depends on the rest of
+// RTL (hw/rtl) use these constants and kernels unchanged, and nothing here depends on the rest of
 // the library. Every format is chosen for a Xilinx 7-series DSP48E1 (25 x 18 signed multiplier,
 // 48-bit accumulator):
 //
