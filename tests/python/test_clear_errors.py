@@ -140,8 +140,8 @@ def test_organize_arguments_are_checked(kw, match):
         {"threads": 0},
         {"lookahead": -1},
         {"threads": "2"},
-        {"max_distance": "1"},
-        {"nnt": float("nan")},
+        {"max_distance_m": "1"},
+        {"nnt_m": float("nan")},
     ],
 )
 def test_engine_settings_are_checked(frames, kw):
