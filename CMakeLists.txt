@@ -92,6 +92,10 @@ if(LIDARNN_BUILD_BENCH)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE lidarnn_core)
   endforeach()
+  if(SKBUILD)
+    # beside the installed package, where `lidarnn bench nn` looks for its plain-nanoflann peer
+    install(TARGETS nanoflann_peer RUNTIME DESTINATION lidarnn)
+  endif()
 endif()
 
 if(LIDARNN_FUZZ)
