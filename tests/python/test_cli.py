@@ -126,13 +126,13 @@ def test_bench_nn_json_rows():
     assert {x["engine"] for x in rows} == {
         "lidarnn exact",
         "lidarnn paper",
-        "lidarnn kdtree",
+        "lidarnn kdtree (wrapper over nanoflann)",
         "lidarnn brute",
     }
     assert {x["engine"] for x in icp} == {
         "lidarnn exact",
         "lidarnn exact (hinted)",
-        "lidarnn kdtree",
+        "lidarnn kdtree (wrapper over nanoflann)",
     }
     assert all(x["iterations"] == 10 and x["mismatches"] == 0 for x in icp)
     for x in rows + icp:
@@ -151,4 +151,5 @@ def test_bench_nn_json_rows():
         assert x["frame_points"] == 14400 and x["bases"] == 5
         assert x["machine"]["compiler"] and x["machine"]["brute_peak_pairs_per_s"] > 0
     exact = {x["engine"]: x["mismatches"] for x in rows}
-    assert exact["lidarnn exact"] == exact["lidarnn kdtree"] == exact["lidarnn brute"] == 0
+    kdtree = exact["lidarnn kdtree (wrapper over nanoflann)"]
+    assert exact["lidarnn exact"] == kdtree == exact["lidarnn brute"] == 0

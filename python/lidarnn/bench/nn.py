@@ -5,13 +5,21 @@ frames with their poses. Sources: the simulator (a moving sequence: every frame 
 captures moved by known rigid motions (real captures here are nearly static, which flatters a
 scan-order search; the moved ones do not). Every engine answers the same queries; mismatches are
 counted against lidarnn's float64 brute force (the oracle) with the DEVELOPERS.md rule.
+
+Two nanoflann rows: ``lidarnn kdtree`` is nanoflann inside lidarnn's wrapper (its frames, poses and
+Python API), and the plain-nanoflann row is bench/nanoflann_peer.cpp, nanoflann as its users call
+it from C++ (one float32 cloud of the bases' world points, ``knnSearch`` per query, one thread).
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 from statistics import median
 from typing import Callable, Optional
 
@@ -19,6 +27,10 @@ import numpy as np
 
 import lidarnn
 from ..nn import ENGINES, NearestNeighbors
+
+KDTREE_WRAPPER = "lidarnn kdtree (wrapper over nanoflann)"
+NANOFLANN_PLAIN = "nanoflann (C++, as users call it)"
+NANOFLANN_LEAF_SIZES = (10, 16, 20, 32)  # the row reports the fastest; the JSON has each
 
 
 def _pose(t, yaw_deg, pitch_deg=0.0):
@@ -76,6 +88,104 @@ def _mismatches(sq, ref):
     with np.errstate(invalid="ignore"):  # inf - inf where neither found one: not compared
         bad |= ok & ~(np.abs(sq - ref) <= 1e-9 + 1e-6 * np.where(ok, ref, 0))
     return int(np.count_nonzero(bad))
+
+
+def find_nanoflann_peer() -> Optional[Path]:
+    """The plain-nanoflann driver: $LIDARNN_NANOFLANN_PEER, beside the installed package, or in
+    the source tree's build folders (``make test-cpp`` builds build/cpp/nanoflann_peer)."""
+    env = os.environ.get("LIDARNN_NANOFLANN_PEER")
+    if env:
+        return Path(env) if os.access(env, os.X_OK) else None
+    pkg = Path(lidarnn.__file__).resolve().parent
+    for p in (
+        pkg / "nanoflann_peer",
+        pkg.parents[1] / "build" / "cpp" / "nanoflann_peer",
+        pkg.parents[1] / "build" / "dev" / "nanoflann_peer",
+    ):
+        if os.access(p, os.X_OK):
+            return p
+    return None
+
+
+def run_nanoflann_peer(
+    driver, base_pts, q, reps: int = 5, leaf_sizes=NANOFLANN_LEAF_SIZES
+) -> list[dict]:
+    """Runs the driver over float32 copies of the cloud and the queries, as a user's float cloud
+    holds them. Per leaf size: the driver's medians and minima (ms), and its answers (``index``
+    into the cloud, ``sq_dist_m2`` as nanoflann computed it in float32)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        np.ascontiguousarray(base_pts, dtype="<f4").tofile(os.path.join(tmp, "bases.f32"))
+        np.ascontiguousarray(q, dtype="<f4").tofile(os.path.join(tmp, "queries.f32"))
+        cmd = [str(driver), "bases.f32", "queries.f32", "."]
+        cmd += [",".join(str(x) for x in leaf_sizes), str(reps)]
+        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=600)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{driver} failed ({proc.returncode}): {proc.stderr.strip()}")
+        out = [json.loads(line) for line in proc.stdout.splitlines() if line.strip()]
+        n = len(q)
+        for r in out:
+            raw = np.fromfile(os.path.join(tmp, f"answers_leaf{r['leaf_size']}.bin"), np.uint8)
+            if raw.size != 8 * n:
+                raise RuntimeError(f"{driver}: {raw.size} bytes of answers for {n} queries")
+            r["index"] = raw[: 4 * n].view("<u4").astype(np.int64)
+            r["sq_dist_m2"] = raw[4 * n :].view("<f4").astype(np.float64)
+    return out
+
+
+def _sq_dist_f64(q, points):
+    """Squared distances in float64 with the oracle's operations (dx*dx + dy*dy + dz*dz)."""
+    d = q - points
+    return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+
+
+def plain_nanoflann_row(common: dict, base_pts, q, ref, cut: float, reps: int) -> Optional[dict]:
+    """The plain-nanoflann row (the fastest leaf size; each one under ``leaf_sizes``), or None
+    with a note when the driver is not built. The float32 tree answers within float32 error:
+    its chosen points' distances, recomputed in float64, are counted against the oracle with
+    the same rule as every engine, and the mismatches are reported as they are."""
+    driver = find_nanoflann_peer()
+    if driver is None:
+        print(
+            f"bench nn: {NANOFLANN_PLAIN} skipped (bench/nanoflann_peer.cpp not built: "
+            "make build/cpp/build.ninja && cmake --build build/cpp --target nanoflann_peer, "
+            "or set LIDARNN_NANOFLANN_PEER)",
+            file=sys.stderr,
+        )
+        return None
+    per_leaf = {}
+    for r in run_nanoflann_peer(driver, base_pts, q, reps):
+        d = _sq_dist_f64(q, base_pts[r["index"]])
+        per_leaf[r["leaf_size"]] = {
+            **{k: r[k] for k in ("build_ms", "build_ms_min", "query_ms", "query_ms_min")},
+            "total_ms": r["build_ms"] + r["query_ms"],
+            "mismatches": _mismatches(np.where(d <= cut, d, np.inf), ref),
+            "library": r["library"],
+        }
+    leaf = min(per_leaf, key=lambda k: per_leaf[k]["total_ms"])
+    best = per_leaf[leaf]
+    return {
+        **common,
+        "engine": NANOFLANN_PLAIN,
+        "library": f"{best['library']} (float32 cloud, leaf {leaf})",
+        "threads": 1,
+        **{k: best[k] for k in ("build_ms", "build_ms_min", "query_ms", "query_ms_min")},
+        "total_ms": best["total_ms"],
+        "mismatches": best["mismatches"],
+        "leaf_size": leaf,
+        "leaf_sizes": {str(k): {x: v[x] for x in v if x != "library"} for k, v in per_leaf.items()},
+        "repetitions": reps,
+    }
+
+
+def add_plain_nanoflann_ratios(rows: list[dict]) -> None:
+    """``vs_plain_nanoflann`` on each one-thread row: plain nanoflann's build + query over the
+    row's (above 1: faster than nanoflann as its users call it)."""
+    plain = next((r for r in rows if r["engine"] == NANOFLANN_PLAIN), None)
+    if plain is None:
+        return
+    for r in rows:
+        if r["threads"] == 1 and r["workload"] == plain["workload"]:
+            r["vs_plain_nanoflann"] = plain["total_ms"] / r["total_ms"]
 
 
 def _peers():
@@ -212,7 +322,7 @@ def run_workload(
             rows.append(
                 {
                     **common,
-                    "engine": f"lidarnn {method}",
+                    "engine": KDTREE_WRAPPER if method == "kdtree" else f"lidarnn {method}",
                     "library": "lidarnn" if method != "kdtree" else "lidarnn over nanoflann 1.4",
                     "threads": th,
                     "build_ms": median(builds),
@@ -230,6 +340,11 @@ def run_workload(
             if method == "brute":
                 rows[-1]["pairs_per_s"] = len(q) * len(base_pts) / (median(queries) * 1e-3)
             stats[method] = res.computations
+    if peers and 1 in threads:
+        plain = plain_nanoflann_row(common, base_pts, q, ref, cut, reps)
+        if plain is not None:  # beside the wrapper's rows
+            at = max(i for i, r in enumerate(rows) if r["engine"] == KDTREE_WRAPPER) + 1
+            rows.insert(at, plain)
     if peers:
         for name, lib, build, query in _peers():
             for th in threads:
@@ -254,6 +369,7 @@ def run_workload(
                         "repetitions": reps,
                     }
                 )
+    add_plain_nanoflann_ratios(rows)
     return rows, stats
 
 
@@ -294,7 +410,7 @@ def icp_measured(
     engines = [
         ("lidarnn exact", "lidarnn", lambda: run_lidarnn("exact", False)),
         ("lidarnn exact (hinted)", "lidarnn", lambda: run_lidarnn("exact", True)),
-        ("lidarnn kdtree", "lidarnn over nanoflann 1.4", lambda: run_lidarnn("kdtree", False)),
+        (KDTREE_WRAPPER, "lidarnn over nanoflann 1.4", lambda: run_lidarnn("kdtree", False)),
     ]
     try:
         import scipy
@@ -426,6 +542,7 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
             "total",
             "mismatches",
             "comp. mean/p99/max",
+            "plain nanoflann / this",
         ]:
             t.add_column(c)
         for r in sub:
@@ -442,6 +559,7 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
                 f"{r['total_ms']:.2f}",
                 str(r["mismatches"]),
                 comp,
+                f"{r['vs_plain_nanoflann']:.2f}x" if "vs_plain_nanoflann" in r else "",
             )
         con.print(t)
     t = Table(title="ICP iterations over the same bases (build once + i queries, 1 thread, ms)")
@@ -477,7 +595,7 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
                 (
                     x["total_ms"]
                     for x in measured
-                    if x["workload"] == r["workload"] and x["engine"] == "lidarnn kdtree"
+                    if x["workload"] == r["workload"] and x["engine"] == KDTREE_WRAPPER
                 ),
                 None,
             )
