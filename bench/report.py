@@ -184,6 +184,17 @@ NN_INTRO = (
 )
 
 
+# The wrapper's row carries its longer name in runs that also measure nanoflann as its users call
+# it (bench/nanoflann_peer.cpp, the PLAIN row); both names are one engine.
+KDTREE = "lidarnn kdtree"
+ALIASES = {KDTREE: (KDTREE, "lidarnn kdtree (wrapper over nanoflann)")}
+PLAIN = "nanoflann (C++, as users call it)"
+
+
+def _is(row, *engines) -> bool:
+    return any(row["engine"] in ALIASES.get(e, (e,)) for e in engines)
+
+
 def _single(rows):
     return [r for r in rows if "iterations" not in r]
 
@@ -197,7 +208,7 @@ def _row(rows, workload, engine, threads=1):
         (
             r
             for r in rows
-            if r["workload"] == workload and r["engine"] == engine and r["threads"] == threads
+            if r["workload"] == workload and _is(r, engine) and r["threads"] == threads
         ),
         None,
     )
@@ -302,20 +313,29 @@ def table_ii(rows) -> list[str]:
 
 def _measured(rows, workload, engine):
     return next(
-        (
-            r
-            for r in rows
-            if "iterations" in r and r["workload"] == workload and r["engine"] == engine
-        ),
+        (r for r in rows if "iterations" in r and r["workload"] == workload and _is(r, engine)),
         None,
     )
 
 
+def _plain_cells(single, w) -> list[str]:
+    """Nanoflann as its users call it (C++) beside the exact engine: build + query, ratio."""
+    ex, pl = _row(single, w, "lidarnn exact"), _row(single, w, PLAIN)
+    if not pl:
+        return ["", ""]
+    return [
+        f"{pl['build_ms']:.1f} + {pl['query_ms']:.1f} (leaf {pl['leaf_size']})",
+        f"{pl['total_ms'] / ex['total_ms']:.2f}x",
+    ]
+
+
 def nn_summary(rows) -> list[str]:
-    """Per workload: the exact engine against nanoflann and pykdtree, brute force against its
-    ceiling, and the measured ICP iterations."""
+    """Per workload: the exact engine against nanoflann (plain, where the run has it, and through
+    lidarnn's wrapper) and pykdtree, brute force against its ceiling, and the measured ICP
+    iterations."""
     single = _single(rows)
     peak = single[0]["machine"].get("brute_peak_pairs_per_s")
+    plain = any(_is(r, PLAIN) for r in single)
     body = []
     for w in _workloads(single):
         ex, kd = _row(single, w, "lidarnn exact"), _row(single, w, "lidarnn kdtree")
@@ -329,6 +349,7 @@ def nn_summary(rows) -> list[str]:
             [
                 w,
                 f"{ex['build_ms']:.1f} + {ex['query_ms']:.1f}",
+                *(_plain_cells(single, w) if plain else []),
                 f"{kd['build_ms']:.1f} + {kd['query_ms']:.1f}",
                 f"{kd['total_ms'] / ex['total_ms']:.1f}x",
                 f"{pk['build_ms']:.1f} + {pk['query_ms']:.1f}" if pk else "",
@@ -341,7 +362,8 @@ def nn_summary(rows) -> list[str]:
     head = [
         "workload",
         "exact build + query (ms)",
-        "nanoflann (lidarnn kdtree)",
+        *(["nanoflann (C++, as users call it)", "ratio"] if plain else []),
+        "nanoflann (lidarnn kdtree)" if not plain else "lidarnn kdtree (wrapper over nanoflann)",
         "ratio",
         "pykdtree",
         "brute force pairs/s (x below the ceiling)",
@@ -355,6 +377,7 @@ def nn_summary(rows) -> list[str]:
 GOAL_QUERY_MS = 0.5  # 14,400 queries against 5 bases, one core
 GOAL_VS_NANOFLANN = 25.0  # build + query
 GOAL_ICP_VS_NANOFLANN = 10.0  # 10 ICP iterations, build once
+GOAL_VS_PLAIN_NANOFLANN = 3.0  # build + query, nanoflann as its users call it (C++)
 GOAL_BRUTE_VS_CEILING = 2.0
 
 
@@ -380,6 +403,18 @@ def nn_goals(rows) -> list[str]:
             yes(min(ratio) >= GOAL_VS_NANOFLANN, max(ratio) >= GOAL_VS_NANOFLANN),
         ],
     ]
+    plain = [_row(single, w, PLAIN) for w in ws]
+    if all(plain):
+        vs = [
+            p["total_ms"] / _row(single, w, "lidarnn exact")["total_ms"] for p, w in zip(plain, ws)
+        ]
+        goals.append(
+            [
+                "build + query >= 3x nanoflann's as its users call it (C++)",
+                span(vs, "{:.2f}", "x"),
+                yes(min(vs) >= GOAL_VS_PLAIN_NANOFLANN, max(vs) >= GOAL_VS_PLAIN_NANOFLANN),
+            ]
+        )
     kd10 = {w: _measured(rows, w, "lidarnn kdtree") for w in ws}
     if all(kd10.values()):
         plain = [kd10[w]["total_ms"] / _measured(rows, w, "lidarnn exact")["total_ms"] for w in ws]
@@ -412,8 +447,7 @@ def nn_goals(rows) -> list[str]:
     exact = [
         r
         for r in rows
-        if r["engine"]
-        in ("lidarnn exact", "lidarnn exact (hinted)", "lidarnn kdtree", "lidarnn brute")
+        if _is(r, "lidarnn exact", "lidarnn exact (hinted)", KDTREE, "lidarnn brute")
     ]
     bad = sum(r["mismatches"] for r in exact)
     goals.append(
@@ -506,7 +540,9 @@ def nn_cutoff(rows) -> list[str]:
     body = []
     for w in _workloads(rows):
         ex = _row(rows, w, "lidarnn exact")
-        peers = [_row(rows, w, e) for e in ("lidarnn kdtree", "pykdtree", "small_gicp KdTree")]
+        peers = [_row(rows, w, e) for e in (PLAIN, KDTREE, "pykdtree", "small_gicp KdTree")]
+        if not any(_is(r, PLAIN) for r in rows):
+            peers = peers[1:]
         cells = [f"{ex['build_ms']:.1f} + {ex['query_ms']:.1f}"]
         for p in peers:
             cells.append(
@@ -520,6 +556,7 @@ def nn_cutoff(rows) -> list[str]:
         [
             "workload",
             "exact build + query",
+            *(["nanoflann (C++, as users call it)"] if any(_is(r, PLAIN) for r in rows) else []),
             "kdtree (nanoflann)",
             "pykdtree",
             "small_gicp",
@@ -527,7 +564,7 @@ def nn_cutoff(rows) -> list[str]:
         ],
         body,
     )
-    exact = [r for r in rows if r["engine"] in ("lidarnn exact", "lidarnn kdtree", "lidarnn brute")]
+    exact = [r for r in rows if _is(r, "lidarnn exact", KDTREE, "lidarnn brute")]
     out += [
         "",
         f"Mismatches of exact, kdtree and brute: {sum(r['mismatches'] for r in exact)}.",
