@@ -381,6 +381,43 @@ GOAL_VS_PLAIN_NANOFLANN = 3.0  # build + query, nanoflann as its users call it (
 GOAL_BRUTE_VS_CEILING = 2.0
 
 
+def plain_goals(rows) -> list[list[str]]:
+    """The exact engine against nanoflann as its users call it, where every workload has it:
+    build + query, and the 10 measured ICP iterations (the better of hinted and not)."""
+    single, out = _single(rows), []
+    ws = _workloads(single)
+    plain = [_row(single, w, PLAIN) for w in ws]
+    if all(plain):
+        vs = [
+            p["total_ms"] / _row(single, w, "lidarnn exact")["total_ms"] for p, w in zip(plain, ws)
+        ]
+        out.append(
+            [
+                "build + query >= 3x nanoflann's as its users call it (C++)",
+                span(vs, "{:.2f}", "x"),
+                yes(min(vs) >= GOAL_VS_PLAIN_NANOFLANN, max(vs) >= GOAL_VS_PLAIN_NANOFLANN),
+            ]
+        )
+    plain10 = [_measured(rows, w, PLAIN) for w in ws]
+    if all(plain10):
+        best = [
+            p["total_ms"]
+            / min(
+                _measured(rows, w, e)["total_ms"]
+                for e in ("lidarnn exact", "lidarnn exact (hinted)")
+            )
+            for p, w in zip(plain10, ws)
+        ]
+        out.append(
+            [
+                "10 measured ICP iterations >= 3x nanoflann's as its users call it (C++)",
+                span(best, "{:.2f}", "x"),
+                yes(min(best) >= GOAL_VS_PLAIN_NANOFLANN, max(best) >= GOAL_VS_PLAIN_NANOFLANN),
+            ]
+        )
+    return out
+
+
 def nn_goals(rows) -> list[str]:
     single = _single(rows)
     ws = _workloads(single)
@@ -403,18 +440,7 @@ def nn_goals(rows) -> list[str]:
             yes(min(ratio) >= GOAL_VS_NANOFLANN, max(ratio) >= GOAL_VS_NANOFLANN),
         ],
     ]
-    plain = [_row(single, w, PLAIN) for w in ws]
-    if all(plain):
-        vs = [
-            p["total_ms"] / _row(single, w, "lidarnn exact")["total_ms"] for p, w in zip(plain, ws)
-        ]
-        goals.append(
-            [
-                "build + query >= 3x nanoflann's as its users call it (C++)",
-                span(vs, "{:.2f}", "x"),
-                yes(min(vs) >= GOAL_VS_PLAIN_NANOFLANN, max(vs) >= GOAL_VS_PLAIN_NANOFLANN),
-            ]
-        )
+    goals += plain_goals(rows)
     kd10 = {w: _measured(rows, w, "lidarnn kdtree") for w in ws}
     if all(kd10.values()):
         plain = [kd10[w]["total_ms"] / _measured(rows, w, "lidarnn exact")["total_ms"] for w in ws]

@@ -138,13 +138,19 @@ def _sq_dist_f64(q, points):
     return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
 
 
-def plain_nanoflann_row(common: dict, base_pts, q, ref, cut: float, reps: int) -> Optional[dict]:
+def plain_nanoflann_row(
+    common: dict, base_pts, q, ref, cut: float, reps: int, iterations: Optional[int] = None
+) -> Optional[dict]:
     """The plain-nanoflann row (the fastest leaf size; each one under ``leaf_sizes``), or None
     with a note when the driver is not built. The float32 tree answers within float32 error:
     its chosen points' distances, recomputed in float64, are counted against the oracle with
-    the same rule as every engine, and the mismatches are reported as they are."""
+    the same rule as every engine, and the mismatches are reported as they are. ``iterations``:
+    ``q`` is that many ICP iterations' queries in turn, answered after one build (as a user's
+    loop does); ``query_ms`` is then per iteration and ``total_ms`` the whole series."""
     driver = find_nanoflann_peer()
     if driver is None:
+        if iterations is not None:
+            return None  # the single queries' row has said why
         print(
             f"bench nn: {NANOFLANN_PLAIN} skipped (bench/nanoflann_peer.cpp not built: "
             "make build/cpp/build.ninja && cmake --build build/cpp --target nanoflann_peer, "
@@ -163,12 +169,15 @@ def plain_nanoflann_row(common: dict, base_pts, q, ref, cut: float, reps: int) -
         }
     leaf = min(per_leaf, key=lambda k: per_leaf[k]["total_ms"])
     best = per_leaf[leaf]
+    per_it = 1 if iterations is None else iterations
     return {
         **common,
         "engine": NANOFLANN_PLAIN,
         "library": f"{best['library']} (float32 cloud, leaf {leaf})",
         "threads": 1,
-        **{k: best[k] for k in ("build_ms", "build_ms_min", "query_ms", "query_ms_min")},
+        **({} if iterations is None else {"iterations": iterations}),
+        **{k: best[k] for k in ("build_ms", "build_ms_min")},
+        **{k: best[k] / per_it for k in ("query_ms", "query_ms_min")},
         "total_ms": best["total_ms"],
         "mismatches": best["mismatches"],
         "leaf_size": leaf,
@@ -416,7 +425,7 @@ def icp_measured(
         import scipy
         from scipy.spatial import cKDTree
     except ImportError:
-        peers = False
+        scipy = None
 
     def run_scipy():
         t0 = time.perf_counter()
@@ -429,7 +438,7 @@ def icp_measured(
             bad += _mismatches(np.where(d <= cut, d, np.inf), ref)
         return build, qms, bad
 
-    if peers:
+    if peers and scipy is not None:
         engines.append(("scipy cKDTree", f"scipy {scipy.__version__}", run_scipy))
     out = []
     for name, lib, fn in engines:
@@ -453,6 +462,15 @@ def icp_measured(
                 "repetitions": reps,
             }
         )
+    if peers:
+        common = {k: out[0][k] for k in ("workload", "frame_points", "bases", "max_distance_m")}
+        plain = plain_nanoflann_row(
+            common, base_pts, np.concatenate(series), np.concatenate(refs), cut, reps, iterations
+        )
+        if plain is not None:  # beside the wrapper's row
+            at = next(i for i, r in enumerate(out) if r["engine"] == KDTREE_WRAPPER) + 1
+            out.insert(at, plain)
+            add_plain_nanoflann_ratios(out)
     return out
 
 
@@ -588,6 +606,7 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
             "total",
             "mismatches",
             "x vs kdtree",
+            "plain nanoflann / this",
         ]:
             t.add_column(c)
         for r in measured:
@@ -608,6 +627,7 @@ def print_table(rows: list[dict], icp: list[dict]) -> None:
                 f"{r['total_ms']:.2f}",
                 str(r["mismatches"]),
                 f"{kd / r['total_ms']:.2f}" if kd else "",
+                f"{r['vs_plain_nanoflann']:.2f}x" if "vs_plain_nanoflann" in r else "",
             )
         con.print(t)
 
