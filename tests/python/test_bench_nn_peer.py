@@ -64,9 +64,9 @@ def test_driver_answers_within_float32_error_of_the_oracle(workload):
         assert np.all(np.abs(np.sqrt(r["sq_dist_m2"]) - np.sqrt(d64)) <= 1e-4), r["leaf_size"]
 
 
-def test_plain_row_counts_mismatches_with_the_project_rule(workload):
+def test_plain_row_counts_mismatches_with_the_project_rule(workload, monkeypatch):
     base_pts, q, ref = workload
-    _driver()
+    monkeypatch.setenv("LIDARNN_NANOFLANN_PEER", str(_driver()))
     common = {"workload": "test", "queries": len(q)}
     row = bench_nn.plain_nanoflann_row(common, base_pts, q, ref, np.inf, reps=1)
     assert row["engine"] == bench_nn.NANOFLANN_PLAIN and row["threads"] == 1
@@ -107,7 +107,9 @@ def test_missing_driver_skips_the_row_with_a_note(monkeypatch, capsys):
     monkeypatch.setenv("LIDARNN_NANOFLANN_PEER", "/nonexistent/nanoflann_peer")
     q = np.zeros((2, 3))
     assert bench_nn.plain_nanoflann_row({}, q, q, np.zeros(2), np.inf, reps=1) is None
-    assert "nanoflann (C++, as users call it) skipped" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "nanoflann (C++, as users call it) skipped" in err
+    assert "/nonexistent/nanoflann_peer is not an executable file" in err
 
 
 def _report():

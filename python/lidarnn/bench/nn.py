@@ -151,12 +151,14 @@ def plain_nanoflann_row(
     if driver is None:
         if iterations is not None:
             return None  # the single queries' row has said why
-        print(
-            f"bench nn: {NANOFLANN_PLAIN} skipped (bench/nanoflann_peer.cpp not built: "
-            "make build/cpp/build.ninja && cmake --build build/cpp --target nanoflann_peer, "
-            "or set LIDARNN_NANOFLANN_PEER)",
-            file=sys.stderr,
+        env = os.environ.get("LIDARNN_NANOFLANN_PEER")
+        why = (
+            f"LIDARNN_NANOFLANN_PEER={env} is not an executable file"
+            if env
+            else "bench/nanoflann_peer.cpp not built: make build/cpp/build.ninja && "
+            "cmake --build build/cpp --target nanoflann_peer, or set LIDARNN_NANOFLANN_PEER"
         )
+        print(f"bench nn: {NANOFLANN_PLAIN} skipped ({why})", file=sys.stderr)
         return None
     per_leaf = {}
     for r in run_nanoflann_peer(driver, base_pts, q, reps):
