@@ -52,6 +52,9 @@ struct ExactCarry final : QueryState::Kept {
   std::vector<double> reach_m;      ///< per query (0: nothing carried)
   std::vector<double> last;         ///< 3 per query: its position at the last query (NaN: none)
   std::vector<double> margin_used;  ///< per query: the margin its leaves were collected with
+  /// the walk order of these queries (empty: the caller's), kept while the carry is: the runs
+  /// and the per-query arrays above are by walk position
+  std::vector<uint32_t> order;
   /// Forget what is carried (the next query walks for every group) but keep the memory.
   void reset() override { build_id = 0; }
 };

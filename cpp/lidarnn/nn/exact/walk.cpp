@@ -28,6 +28,9 @@ void ExactSearch::query(const double* q, size_t n, const QueryOptions& opt,
                   false};
   const size_t n_runs = (n + Walker::kHintRun - 1) / Walker::kHintRun;
   Walker::start_carry(*this, Q, n_runs);
+  std::vector<uint32_t> order;  // walk position -> the caller's index (empty: the same)
+  std::vector<double> walk_q;   // the queries in that order
+  Walker::start_order(Q, order, walk_q);
   parallel_for(n_runs, opt.threads, [&](size_t run_begin, size_t run_end) {
     Walker walker(*this, Q);
     for (size_t run = run_begin; run < run_end; ++run) walker.search_run(run);
@@ -161,7 +164,8 @@ void ExactSearch::Walker::seed() {
   };
   if (Q_.hinted)
     for (int j = 0; j < g_; ++j) {
-      const int32_t hb = Q_.opt.hint_base[gq_[j]], hc = Q_.opt.hint_index[gq_[j]];
+      const size_t c = caller(gq_[j]);
+      const int32_t hb = Q_.opt.hint_base[c], hc = Q_.opt.hint_index[c];
       if (hb >= 0 && static_cast<size_t>(hb) < e_.base_leaves_.size() && hc >= 0 &&
           static_cast<size_t>(hc) < e_.base_leaves_[hb]->run_of_cell.size()) {
         const int32_t run = e_.base_leaves_[hb]->run_of_cell[hc];
@@ -221,8 +225,8 @@ void ExactSearch::Walker::walk_tree() {
 void ExactSearch::Walker::finish() {
   n_prev_ = 0;
   for (int j = 0; j < g_; ++j) {
-    best_[j].store(Q_.out, gq_[j]);
-    Q_.out.computations[gq_[j]] = comps_[j];
+    best_[j].store(Q_.out, caller(gq_[j]));
+    Q_.out.computations[caller(gq_[j])] = comps_[j];
     if (nn_leaf_[j] != SIZE_MAX && (n_prev_ == 0 || prev_[n_prev_ - 1] != nn_leaf_[j]))
       prev_[n_prev_++] = nn_leaf_[j];
   }

@@ -22,7 +22,7 @@ class ExactSearch::Walker {
 
   /// What every thread of one query shares.
   struct Query {
-    const double* q;
+    const double* q;  ///< the queries in walk order (order_queries)
     size_t n;
     const QueryOptions& opt;
     QueryResult& out;
@@ -34,7 +34,17 @@ class ExactSearch::Walker {
     double margin_cap, first_margin;
     bool follow_step;
     std::atomic<size_t> reused{0}, walked{0};
+    /// walk position i is the caller's query order[i] (null: the caller's order); the carry is
+    /// kept by walk position
+    const uint32_t* order = nullptr;
   };
+  /// The order to walk n queries in (q: n x 3, the caller's order): true and `order` (walk
+  /// position -> caller's index) if a Morton curve through their positions puts more consecutive
+  /// queries within a group's span than the caller's order does (order.cpp).
+  static bool order_queries(const double* q, size_t n, std::vector<uint32_t>& order);
+  /// Q's walk order: the carry's if Q continues it, else order_queries' (kept in the carry);
+  /// where it is not the caller's, walk_q gets the queries in that order and Q reads them.
+  static void start_order(Query& Q, std::vector<uint32_t>& order, std::vector<double>& walk_q);
   /// The carry (QueryOptions::state) of Q, used if it came from engine e for these queries, and
   /// made ready to be written anew for the next query either way (carry.cpp).
   static void start_carry(const ExactSearch& e, Query& Q, size_t n_runs);
@@ -57,6 +67,7 @@ class ExactSearch::Walker {
   bool answer_from_carry();
   void visit_carried(const ExactCarry::Run& cr, size_t begin, size_t end);
   void keep_for_carry();
+  size_t caller(size_t i) const { return Q_.order != nullptr ? Q_.order[i] : i; }
 
   // The pruning radius^2 of the walk: wmax, or with a carry max_j (sqrt(w_j) + margin_j)^2
   // rounded up (see set_margins).
