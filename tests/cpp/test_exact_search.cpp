@@ -356,6 +356,116 @@ TEST(ExactSearch, CarryAcrossSmallMovesEqualsOracle) {
   expect_same(got, want, "recycled runs, more queries");
 }
 
+// The queries, or one query's results, in the order `perm` (position i: the original perm[i]).
+std::vector<double> permuted(const std::vector<double>& q, const std::vector<size_t>& perm) {
+  std::vector<double> out(q.size());
+  for (size_t i = 0; i < perm.size(); ++i)
+    std::copy(q.begin() + 3 * perm[i], q.begin() + 3 * perm[i] + 3, out.begin() + 3 * i);
+  return out;
+}
+QueryResult permuted(const QueryResult& r, const std::vector<size_t>& perm) {
+  QueryResult out;
+  out.reset(r.n, r.k);
+  for (size_t i = 0; i < perm.size(); ++i) {
+    for (int s = 0; s < r.k; ++s) {
+      const size_t to = i * r.k + s, from = perm[i] * r.k + s;
+      out.sq_dist_m2[to] = r.sq_dist_m2[from];
+      out.base[to] = r.base[from];
+      out.index[to] = r.index[from];
+      out.found[to] = r.found[from];
+    }
+    out.computations[i] = r.computations[perm[i]];
+  }
+  return out;
+}
+
+// How many walks of the tree (groups) a first query of q takes.
+size_t walks(const ExactSearch& exact, const std::vector<double>& q) {
+  QueryState state;
+  QueryOptions opt;
+  opt.state = &state;
+  QueryResult r;
+  exact.query(q.data(), q.size() / 3, opt, r);
+  return state.walked;
+}
+
+// The engine walks an incoherent query set in an order of its own: any permutation of the
+// queries gets the same permutation of the oracle's answers, plain, hinted, on two threads and
+// across the iterations of a carry; and it forms groups of close queries in any order.
+TEST(ExactSearch, PermutedQueriesGetThePermutedAnswers) {
+  std::mt19937 rng(41);
+  Sensor sensor;
+  sensor.offsets = true;
+  std::vector<Frame> frames;
+  for (int b = 0; b < 3; ++b) frames.push_back(scan(sensor, random_pose(rng, 2.0, false), rng));
+  const Frame qf = scan(sensor, random_pose(rng, 2.0, false), rng);
+  std::vector<double> q;  // ring-major, as the frame stores them (NaN where invalid)
+  add_frame_queries(qf, Eigen::Isometry3d::Identity(), q);
+  add_special_queries(frames, 1.0, 10, rng, q);
+  const size_t n = q.size() / 3;
+  const BaseSet set(views(frames));
+  const ExactSearch exact(set);
+  const BruteForce oracle(set);
+  std::vector<size_t> firing(n), shuffled(n);  // column by column; a random permutation
+  for (size_t i = 0; i < n; ++i) shuffled[i] = i;
+  std::shuffle(shuffled.begin(), shuffled.end(), rng);
+  size_t at = 0;
+  for (int c = 0; c < qf.columns; ++c)
+    for (int r = 0; r < qf.rings; ++r) firing[at++] = static_cast<size_t>(r) * qf.columns + c;
+  for (size_t i = at; i < n; ++i) firing[i] = i;  // the special queries last
+  for (int k : {1, 5}) {
+    QueryResult want;
+    oracle.query(q.data(), n, options(k, kInf), want);
+    for (const auto* perm : {&firing, &shuffled}) {
+      const std::string what =
+          std::string(perm == &firing ? "firing" : "shuffled") + " k " + std::to_string(k);
+      const std::vector<double> qp = permuted(q, *perm);
+      const QueryResult want_p = permuted(want, *perm);
+      if (k == 1) {
+        const size_t w = walks(exact, qp), w_scan = walks(exact, q);
+        std::printf("  %s: %zu walks, scan order %zu\n", what.c_str(), w, w_scan);
+        EXPECT_LT(static_cast<double>(w), 1.3 * static_cast<double>(w_scan)) << what;
+      }
+      for (int threads : {1, 2}) {
+        QueryOptions opt = options(k, kInf);
+        opt.threads = threads;
+        QueryResult got;
+        exact.query(qp.data(), n, opt, got);
+        expect_same(got, want_p, (what + " threads " + std::to_string(threads)).c_str());
+        std::vector<int32_t> hb(n), hi(n);  // the answers as hints, in the caller's order
+        for (size_t i = 0; i < n; ++i) hb[i] = want_p.base[i * k], hi[i] = want_p.index[i * k];
+        opt.hint_base = hb.data();
+        opt.hint_index = hi.data();
+        exact.query(qp.data(), n, opt, got);
+        expect_same(got, want_p, (what + " hinted").c_str());
+      }
+    }
+  }
+  // a carry across small moves of the shuffled set, then the same carry given another order of
+  // the same points (its slots then hold other queries: slower, still exact)
+  QueryState carry;
+  carry.first_margin_m = 0.05;
+  QueryOptions opt = options(1, kInf);
+  opt.state = &carry;
+  opt.threads = 2;
+  std::vector<double> qp = permuted(q, shuffled);
+  size_t reused = 0;
+  for (int it = 0; it < 4; ++it) {
+    for (double& v : qp) v += 0.002;
+    QueryResult want, got;
+    oracle.query(qp.data(), n, QueryOptions{}, want);
+    exact.query(qp.data(), n, opt, got);
+    expect_same(got, want, ("carried shuffled, iteration " + std::to_string(it)).c_str());
+    reused += carry.reused;
+  }
+  EXPECT_GT(reused, 0u);
+  const std::vector<double> qf2 = permuted(qp, firing);
+  QueryResult want, got;
+  oracle.query(qf2.data(), n, QueryOptions{}, want);
+  exact.query(qf2.data(), n, opt, got);
+  expect_same(got, want, "carry given another order");
+}
+
 TEST(ExactSearch, TiesGoToTheLowestBaseAndIndex) {
   std::mt19937 rng(6);
   Sensor s;
