@@ -158,6 +158,38 @@ def test_a_chain_of_hinted_queries_answers_from_the_carry_and_equals_the_oracle(
     assert r.carry.walked + r.carry.reused > 0
 
 
+def test_any_query_order_gets_the_same_answers_in_that_order(frames):
+    """The exact engine walks an incoherent query set in an order of its own (a Morton curve):
+    a whole frame in ring-major, firing (column by column) and shuffled order gets brute
+    force's answers in the caller's order, on one and two threads, hinted and carried."""
+    bases, poses = frames[:3], [pose(), pose(1.0, 0.2, 0.0, 3.0), pose(2.0, 0.4, 0.0, 6.0)]
+    qf, T = frames[3], pose(2.9, 0.6, 0.0, 9.0)
+    pts = qf.points().astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    rank = np.full(qf.valid.shape, -1)
+    rank[qf.valid] = np.arange(len(pts))
+    orders = {
+        "ring-major": np.arange(len(pts)),
+        "firing": rank.T[qf.valid.T],
+        "shuffled": np.random.default_rng(4).permutation(len(pts)),
+    }
+    brute = lidarnn.NearestNeighbors(bases, poses, engine="brute", threads=2)
+    want = brute.query(pts, k=2)
+    steps = (0.003, 0.001)  # hinted, then answered from the carry
+    want_moved = {step: brute.query(pts + step, k=2) for step in steps}
+    for threads in (1, 2):
+        nn = lidarnn.NearestNeighbors(bases, poses, threads=threads, carry_margin_m=0.05)
+        for name, perm in orders.items():
+            q = pts[perm]
+            r = nn.query(q, k=2)
+            for f in ("sq_dist_m2", "base", "index", "found"):
+                assert np.array_equal(getattr(r, f), getattr(want, f)[perm]), (name, threads, f)
+            for step in steps:
+                r = nn.query(q + step, k=2, hint=r)
+                ref = want_moved[step]
+                for f in ("sq_dist_m2", "base", "index", "found"):
+                    assert np.array_equal(getattr(r, f), getattr(ref, f)[perm]), (name, step, f)
+
+
 @pytest.mark.parametrize("method", EXACT)
 def test_threads_do_not_change_results(frames, method):
     q = queries(frames[5], pose(0.5, 0.5, 0, 5), 1000, seed=3)
