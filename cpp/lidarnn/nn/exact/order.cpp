@@ -1,7 +1,6 @@
 // The order the exact engine walks its queries in: the caller's where it is coherent, else a
 // Morton (Z-order) curve through the queries' positions (ExactSearch::Walker::order_queries).
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -12,8 +11,11 @@ namespace lidarnn::nn {
 
 namespace {
 
-constexpr int kAxisBits = 16;  // 48-bit keys: six byte passes of the radix sort
-constexpr uint64_t kKeyEnd = uint64_t{1} << (3 * kAxisBits);
+// 33-bit keys, sorted in three passes of 11 bits: 2048 cells an axis, a few centimetres to a
+// group's span across a street scene; queries in one cell keep the caller's order
+constexpr int kAxisBits = 11;
+constexpr int kDigitBits = 11, kPasses = 3;
+constexpr uint64_t kKeyEnd = (uint64_t{1} << (3 * kAxisBits)) - 1;  // non-finite queries
 
 // The bits of v spread to every third position (bit b to bit 3b).
 uint64_t spread3(uint64_t v) {
@@ -76,26 +78,29 @@ void morton_keys(const double* q, size_t n, const double lo[3], const double hi[
 }
 
 // order: the query indices by key, stably (equal keys keep the caller's order): an LSD radix
-// sort by bytes, skipping a byte that every key shares.
+// sort, skipping a digit that every key shares.
 void radix_order(std::vector<uint64_t>& key, std::vector<uint32_t>& order) {
+  constexpr size_t kDigits = size_t{1} << kDigitBits;
+  constexpr uint64_t kMask = kDigits - 1;
   const size_t n = key.size();
-  constexpr int kPasses = (3 * kAxisBits + 8) / 8;  // kKeyEnd included
-  std::vector<std::array<uint32_t, 256>> count(kPasses);
-  for (auto& c : count) c.fill(0);
+  std::vector<uint32_t> count(kPasses * kDigits, 0);
   for (const uint64_t k : key)
-    for (int p = 0; p < kPasses; ++p) ++count[p][(k >> (8 * p)) & 0xFF];
+    for (int p = 0; p < kPasses; ++p) ++count[p * kDigits + ((k >> (kDigitBits * p)) & kMask)];
   order.resize(n);
   for (size_t i = 0; i < n; ++i) order[i] = static_cast<uint32_t>(i);
   std::vector<uint64_t> key2(n);
   std::vector<uint32_t> order2(n);
   for (int p = 0; p < kPasses; ++p) {
-    const std::array<uint32_t, 256>& c = count[p];
-    if (*std::max_element(c.begin(), c.end()) == n) continue;
-    std::array<uint32_t, 256> at;
+    uint32_t* at = count.data() + p * kDigits;
+    if (*std::max_element(at, at + kDigits) == n) continue;
     uint32_t sum = 0;
-    for (int b = 0; b < 256; ++b) at[b] = sum, sum += c[b];
+    for (size_t b = 0; b < kDigits; ++b) {
+      const uint32_t c = at[b];
+      at[b] = sum;
+      sum += c;
+    }
     for (size_t i = 0; i < n; ++i) {
-      const uint32_t slot = at[(key[i] >> (8 * p)) & 0xFF]++;
+      const uint32_t slot = at[(key[i] >> (kDigitBits * p)) & kMask]++;
       key2[slot] = key[i];
       order2[slot] = order[i];
     }
