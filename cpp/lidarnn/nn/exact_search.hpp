@@ -3,7 +3,8 @@
 // spatially tight without sorting any point: they are the leaves. Only the leaves (one per ~8
 // points) are ordered, by k-d median splits of their centres, so that every aligned run of
 // kFanout^l leaves is compact: an implicit kFanout-ary tree of axis-aligned boxes over that
-// order. Queries go in groups of close consecutive ones (a scan's neighbours). A group starts at
+// order. Queries go in groups of close consecutive ones (a scan's neighbours; an incoherent
+// query set is walked along a Morton curve instead, nn/exact/order.cpp). A group starts at
 // the leaves of its queries' earlier neighbours when given as hints, else at those of the
 // previous group's neighbours when that group was near, then walks the tree once, nearest
 // box first, skipping every box whose lower bound to the group exceeds each query's current
@@ -11,7 +12,8 @@
 // equals BruteForce's bit for bit (same sq_dist_m2 on the same world coordinates, same (base,
 // index) tie rule); the bound, and why it needs no rounding slack, is at the top of
 // nn/exact/kernels.hpp. The parts are under nn/exact/: build.cpp (leaves, order, boxes),
-// walk.cpp (the groups and the walk), kernels.hpp (scalar and AVX-512), carry.cpp (ExactCarry).
+// walk.cpp (the groups and the walk), order.cpp (the walk order), kernels.hpp (scalar and AVX-512),
+// carry.cpp (ExactCarry).
 #pragma once
 
 #include <cstdint>
