@@ -24,18 +24,13 @@
 
 #include <nanoflann.hpp>
 
+#include "timing.hpp"
+
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double ms(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : v[v.size() / 2];
-}
+using lidarnn_bench::Clock;
+using lidarnn_bench::median;
+using lidarnn_bench::ms;
 
 // The point-cloud adaptor of nanoflann's examples (examples/utils.h), over packed x y z floats.
 struct Cloud {

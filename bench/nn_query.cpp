@@ -21,15 +21,12 @@
 #include "lidarnn/nn/engine.hpp"
 #include "lidarnn/reader/reader.hpp"
 
+#include "timing.hpp"
+
 namespace {
-using Clock = std::chrono::steady_clock;
-double ms(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : v[v.size() / 2];
-}
+using lidarnn_bench::Clock;
+using lidarnn_bench::median;
+using lidarnn_bench::ms;
 std::vector<Eigen::Isometry3d> read_tum(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw lidarnn::Error("cannot open " + path);

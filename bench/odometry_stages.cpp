@@ -17,17 +17,15 @@
 #include "lidarnn/odometry/odometry.hpp"
 #include "lidarnn/reader/reader.hpp"
 
+#include "timing.hpp"
+
 namespace {
 double mean(const std::vector<double>& v) {
   double s = 0;
   for (double x : v) s += x;
   return v.empty() ? 0 : s / double(v.size());
 }
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
+using lidarnn_bench::median;
 }  // namespace
 
 int main(int argc, char** argv) {

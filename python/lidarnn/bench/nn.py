@@ -287,6 +287,17 @@ def _peers():
     return out
 
 
+def _times(builds: list, queries: list) -> dict:
+    """A row's timing fields from its repetitions' build and query times (ms)."""
+    return {
+        "build_ms": median(builds),
+        "build_ms_min": min(builds),
+        "query_ms": median(queries),
+        "query_ms_min": min(queries),
+        "total_ms": median(builds) + median(queries),
+    }
+
+
 def run_workload(
     w: dict,
     reps: int = 5,
@@ -336,11 +347,7 @@ def run_workload(
                     "engine": KDTREE_WRAPPER if method == "kdtree" else f"lidarnn {method}",
                     "library": "lidarnn" if method != "kdtree" else "lidarnn over nanoflann 1.4",
                     "threads": th,
-                    "build_ms": median(builds),
-                    "build_ms_min": min(builds),
-                    "query_ms": median(queries),
-                    "query_ms_min": min(queries),
-                    "total_ms": median(builds) + median(queries),
+                    **_times(builds, queries),
                     "mismatches": _mismatches(res.sq_dist_m2[:, 0], ref),
                     "computations_mean": float(res.computations.mean()),
                     "computations_p99": float(np.percentile(res.computations, 99)),
@@ -369,11 +376,7 @@ def run_workload(
                         "engine": name,
                         "library": lib,
                         "threads": th,
-                        "build_ms": median(builds),
-                        "build_ms_min": min(builds),
-                        "query_ms": median(queries),
-                        "query_ms_min": min(queries),
-                        "total_ms": median(builds) + median(queries),
+                        **_times(builds, queries),
                         "mismatches": _mismatches(
                             np.where(np.asarray(sq, dtype=np.float64) <= cut, sq, np.inf), ref
                         ),

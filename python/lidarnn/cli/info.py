@@ -19,13 +19,12 @@ def cmd_info(a: argparse.Namespace) -> int:
         r.pop("counters")
         print(json.dumps(r, indent=2, sort_keys=True))
         return EXIT_OK
-    from rich.console import Console
     from rich.table import Table
 
     t = Table(title=f"{a.input}", show_header=False)
     if r["sensor"] == "organized":  # a point-cloud sequence
         return _print_sequence_info(r, t)
-    for k in [
+    keys = [
         "sensor",
         "describe",
         "packets",
@@ -43,18 +42,26 @@ def cmd_info(a: argparse.Namespace) -> int:
         "dropped",
         "malformed",
         "foreign",
-    ]:
+    ]
+    _print_rows(t, r, keys)
+    return EXIT_OK
+
+
+def _print_rows(t, r: dict, keys: list) -> None:
+    """The table of ``keys`` of ``r`` and its warnings, on stdout."""
+    from rich.console import Console
+
+    for k in keys:
         t.add_row(k, str(r[k]))
     for k, v in sorted(r["warnings"].items()):
         t.add_row(f"warning: {k}", str(v))
     Console().print(t)
-    return EXIT_OK
 
 
 def _print_sequence_info(r: dict, t) -> int:
     from rich.console import Console
 
-    for k in [
+    keys = [
         "describe",
         "frames",
         "rings",
@@ -67,11 +74,8 @@ def _print_sequence_info(r: dict, t) -> int:
         "stamp_source",
         "period_s",
         "malformed",
-    ]:
-        t.add_row(k, str(r[k]))
-    for k, v in sorted(r["warnings"].items()):
-        t.add_row(f"warning: {k}", str(v))
-    Console().print(t)
+    ]
+    _print_rows(t, r, keys)
     err = Console(stderr=True)
     for note in r["notes"]:
         err.print(f"note: {note}")
