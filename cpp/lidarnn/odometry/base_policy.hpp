@@ -15,7 +15,7 @@ namespace lidarnn::odometry {
 class BasePolicy {
  public:
   struct Options {
-    double min_translation_m = 1.0;    ///< translation from the newest base that makes a candidate
+    double min_translation_m = 1.5;    ///< translation from the newest base that makes a candidate
     double min_rotation_deg = 5.0;     ///< or rotation from it
     double min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
   };

@@ -26,6 +26,17 @@ namespace lidarnn::odometry {
 /// The most base frames an odometry searches (the paper's n is 5).
 inline constexpr int kMaxBases = 64;
 
+/// The odometry's ICP: converged at steps under 0.5 mm and 0.5 mrad (IcpOptions' 0.1 suits a
+/// one-off registration). Each frame starts from a prediction, so the last steps only polish:
+/// measured on real frames moved along a path and on the simulated drives, the same error
+/// (within 1 mm) and 3-7 % less time than at 0.1 mm / 0.1 mrad.
+inline icp::IcpOptions odometry_icp_options() {
+  icp::IcpOptions o;
+  o.converged_rotation_rad = 5e-4;
+  o.converged_translation_m = 5e-4;
+  return o;
+}
+
 struct OdometryConfig {
   std::string engine = "exact";  ///< a name of nn::engine_names() (nn/registry.cpp)
   /// One engine over all bases, rebuilt when they change (fewer computations per query: the
@@ -33,7 +44,7 @@ struct OdometryConfig {
   /// base's build; answers merged by nn::query_merged). Same results either way.
   bool combined_engine = true;
   cache::CacheConfig cache;
-  icp::IcpOptions icp;
+  icp::IcpOptions icp = odometry_icp_options();
   nn::BuildOptions nn{0.2, 50};  ///< the engine's build parameters (the paper engine's NNT)
   double voxel_m = 1.0;          ///< query subsampling: one point per voxel (0: every point)
   /// Base thinning: the engine searches one point per voxel of this edge in each base frame
@@ -67,10 +78,13 @@ struct OdometryConfig {
   double ref_range_m = 20.0;  ///< a rotation error counts as the shift it causes this far out
   // base decision (after a frame is registered)
   /// Translation from the newest base, or (next) rotation from it, that makes a candidate.
-  /// 1 m: with 2 m the 20-frame simulated streets came out faster and more accurate (ATE 3.4 mm
-  /// against 4.6 and 3.8 mm at 5 and 10 m/s), but a 30-frame 20 m/s, 30 deg/s drive was lost
-  /// past its 20th frame (6.8 m ATE, 9 frames flagged; 18 mm with 1 m; a test now).
-  double base_min_translation_m = 1.0;
+  /// 1.5 m: every base is a rebuild of the engine and a thinning of the frame, the most of a
+  /// frame's time after the search on real frames 1.3 m apart (a car at 47 km/h), where 1.5 m
+  /// against 1 m halves the rebuilds: 30-50 % less time on four real captures moved along a path
+  /// (bench/odometry.py), lower error too (drift builds up at each base). 2 m lost a 30-frame
+  /// 20 m/s, 30 deg/s drive past its 20th frame, where the scan overlaps its bases little (6.8 m
+  /// ATE, 9 frames flagged; 18 mm with 1 and 1.5 m; a test).
+  double base_min_translation_m = 1.5;
   double base_min_rotation_deg = 5.0;
   double base_min_inlier_fraction = 0.2;  ///< and the match must have used this many queries
   Eigen::Isometry3d T_world_first = Eigen::Isometry3d::Identity();  ///< pose of the first frame
