@@ -44,8 +44,8 @@ def _frames(scene, speed, yaw, n, tmp):
     return frames, evaluation.read_tum(tum)
 
 
-def run_lidarnn(frames, engine):
-    odo = Odometry(engine=engine)
+def run_lidarnn(frames, engine, **config):
+    odo = Odometry(engine=engine, **config)
     ms = []
     for f in frames:
         t = time.perf_counter()
@@ -58,7 +58,11 @@ def run_lidarnn(frames, engine):
         sum(r.ms.get(k, 0.0) for k in ("build", "transform", "search", "solve"))
         for r in odo.results
     ]
-    return odo.poses, ms, flagged, {"search_match_ms": sm}
+    stages = {}
+    for r in odo.results:
+        for k, v in r.ms.items():
+            stages[k] = stages.get(k, 0.0) + v
+    return odo.poses, ms, flagged, {"search_match_ms": sm, "stages_ms": stages}
 
 
 # A motion prior from another source over one frame (0.1 s), as wheel odometry or an IMU give
@@ -107,13 +111,13 @@ def _points_and_times(f):
     return pts, np.clip((st - f.stamp) / period, 0, 1)
 
 
-def run_kiss(frames):
+def run_kiss(frames, deskew=True):
     from kiss_icp.config import KISSConfig
     from kiss_icp.kiss_icp import KissICP
 
     cfg = KISSConfig()
     cfg.data.max_range = 100.0
-    cfg.data.deskew = True
+    cfg.data.deskew = deskew
     cfg.registration.max_num_threads = 1
     cfg.mapping.voxel_size = 1.0
     kiss = KissICP(cfg)
@@ -230,6 +234,102 @@ def real_known_motions() -> list[dict]:
     return rows
 
 
+# Real frames moved along a path: 1.3 m and 2 deg a frame (a car at 47 km/h turning at
+# 20 deg/s), 10 frames, each the capture's next complete frame (they cycle through its first
+# PATH_SOURCE_FRAMES, recorded standing still: the HDL-32E capture starts to move after its 8th)
+PATH_STEP = (1.3, 2.0)
+PATH_FRAMES = 10
+PATH_SOURCE_FRAMES = 6
+
+
+def _path_pose(k: int) -> np.ndarray:
+    a = np.radians(PATH_STEP[1] * k)
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    T[:3, 3] = [PATH_STEP[0] * k, 0.1 * PATH_STEP[0] * k, 0.0]
+    return T
+
+
+def real_path_frames(path: Path) -> tuple[list, list]:
+    """The capture's first complete frames, each seen from the k-th pose of the path (its points
+    moved by the inverse pose), with the path's poses. A proxy of a real moving capture: real
+    samples, noise and gaps, but no motion within a sweep and no change of occlusion."""
+    real = [f for f in lidarnn.open(path) if f.complete][:PATH_SOURCE_FRAMES]
+    frames, poses = [], []
+    for k in range(PATH_FRAMES):
+        f, T = real[k % len(real)], _path_pose(k)
+        Ti = np.linalg.inv(T)
+        xyz = f.xyz.astype(np.float64) @ Ti[:3, :3].T + Ti[:3, 3]
+        dt = k * 100_000_000 - (f.start_ns - real[0].start_ns)
+        frames.append(
+            replace(
+                f,
+                xyz=np.where(f.valid[..., None], xyz, np.nan).astype(np.float32),
+                index=k,
+                meta={},
+                stamp_ns=f.stamp_ns + dt,
+                start_ns=f.start_ns + dt,
+                end_ns=f.end_ns + dt,
+            )
+        )
+        poses.append(T)
+    return frames, poses
+
+
+def _path_errors_mm(poses, truth) -> tuple[float, float]:
+    e = [np.linalg.norm((np.linalg.inv(g) @ p)[:3, 3]) * 1e3 for p, g in zip(poses, truth)]
+    return float(np.mean(e)), float(np.max(e))
+
+
+def real_paths(reps: int) -> list[dict]:
+    """lidarnn's Odometry and KISS-ICP on each real capture moved along the path, deskew off on
+    both sides (the moved frames have no motion within a sweep), every frame from the first
+    counted (the start-up frames: the first match with no motion known, the first prediction):
+    the sum of each frame's least time over ``reps`` runs."""
+    rows = []
+    for rel in REAL:
+        p = _data_dir() / rel
+        if not p.exists():
+            continue
+        frames, truth = real_path_frames(p)
+        runs = {
+            "lidarnn-exact": lambda: run_lidarnn(frames, "exact", deskew=False),
+            "kiss-icp": lambda: run_kiss(frames, deskew=False),
+        }
+        out = {}
+        for name, fn in runs.items():
+            try:
+                res = [fn() for _ in range(max(1, reps))]
+            except ImportError as e:
+                print(f"skip {name}: {e}", file=sys.stderr)
+                continue
+            ms = np.min([r[1] for r in res], axis=0)
+            mean_mm, max_mm = _path_errors_mm(res[-1][0], truth)
+            out[name] = {
+                "workload": f"real-path-{rel.split('/')[0]}",
+                "peer": name,
+                "frames": len(frames),
+                "frame_points": int(frames[0].valid.size),
+                "valid_points": int(frames[0].num_valid),
+                "step_m_deg": list(PATH_STEP),
+                "reps": max(1, reps),
+                "ms_total": float(ms.sum()),
+                "ms_first_two": float(ms[:2].sum()),
+                "ms_per_frame": [float(x) for x in ms],
+                "error_mm_mean": mean_mm,
+                "error_mm_max": max_mm,
+                "flagged": int(res[-1][2]),
+            }
+            if name == "lidarnn-exact":
+                out[name]["stages_ms"] = res[-1][3]["stages_ms"]
+        if "kiss-icp" in out and "lidarnn-exact" in out:
+            out["lidarnn-exact"]["x_kiss_icp"] = (
+                out["kiss-icp"]["ms_total"] / out["lidarnn-exact"]["ms_total"]
+            )
+        rows += list(out.values())
+    return rows
+
+
 def hdl32_pair() -> list[dict]:
     """The HDL-32 scan pair: lidarnn's registration vs both published estimates."""
     data = _data_dir()
@@ -264,6 +364,10 @@ def hdl32_pair() -> list[dict]:
     return rows
 
 
+# the simulated drives, the HDL-32 scan pair, real frames moved by known motions, real paths
+PARTS = ("sim", "pair", "known", "paths")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-o", "--output", help="JSON file to write")
@@ -276,10 +380,16 @@ def main() -> int:
     # time is its least over the runs, so a burst of the shared machine's load in one run does
     # not count; the figures reported are medians over the frames of those least times
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument(
+        "--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}"
+    )
     a = ap.parse_args()
+    parts = set(a.parts.split(","))
+    if parts - set(PARTS):
+        ap.error(f"unknown parts {sorted(parts - set(PARTS))}; known: {', '.join(PARTS)}")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for scene, speed, yaw in SCENARIOS:
+        for scene, speed, yaw in SCENARIOS if "sim" in parts else []:
             frames, gt = _frames(scene, speed, yaw, a.frames, tmp)
             stamps = np.array([f.meta["stamp_ns"] for f in frames], dtype=np.int64)
             for name in a.peers.split(","):
@@ -334,10 +444,10 @@ def main() -> int:
                     f"ATE {acc['ate_m']:.3f} m drift {acc['drift_pct']:.2f} %",
                     file=sys.stderr,
                 )
-    pair = hdl32_pair()
+    pair = hdl32_pair() if "pair" in parts else []
     for r in pair:
         print(f"hdl32 pair {r['engine']}: {r}", file=sys.stderr)
-    real = real_known_motions()
+    real = real_known_motions() if "known" in parts else []
     for r in real:
         print(
             f"real {r['capture']:28s} {r['motion_m']} m {r['motion_deg']} deg, base voxel "
@@ -345,7 +455,22 @@ def main() -> int:
             f"{r['error_mm']:.2f} mm {r['error_mdeg']:.1f} mdeg",
             file=sys.stderr,
         )
-    out = {"machine": bench.machine(), "rows": rows, "hdl32_pair": pair, "real_known_motions": real}
+    paths = real_paths(a.reps) if "paths" in parts else []
+    for r in paths:
+        print(
+            f"{r['workload']:36s} {r['peer']:15s} {r['ms_total']:8.1f} ms over {r['frames']} "
+            f"frames (first two {r['ms_first_two']:.1f}), error mean {r['error_mm_mean']:.1f} "
+            f"max {r['error_mm_max']:.1f} mm"
+            + (f", {r['x_kiss_icp']:.2f}x KISS-ICP" if "x_kiss_icp" in r else ""),
+            file=sys.stderr,
+        )
+    out = {
+        "machine": bench.machine(),
+        "rows": rows,
+        "hdl32_pair": pair,
+        "real_known_motions": real,
+        "real_paths": paths,
+    }
     bench.write_json(out, a.output)
     return 0
 
