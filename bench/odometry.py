@@ -320,8 +320,9 @@ def real_paths(reps: int) -> list[dict]:
                 "error_mm_max": max_mm,
                 "flagged": int(res[-1][2]),
             }
-            if name == "lidarnn-exact":
-                out[name]["stages_ms"] = res[-1][3]["stages_ms"]
+            if name == "lidarnn-exact":  # the stages of the quickest run
+                quick = min(res, key=lambda r: sum(r[1]))
+                out[name]["stages_ms"] = quick[3]["stages_ms"]
         if "kiss-icp" in out and "lidarnn-exact" in out:
             out["lidarnn-exact"]["x_kiss_icp"] = (
                 out["kiss-icp"]["ms_total"] / out["lidarnn-exact"]["ms_total"]

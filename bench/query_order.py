@@ -9,7 +9,7 @@ and a random permutation (fixed seed). The orders are timed alternately, --reps 
 medians and their ratios to ring-major are printed, and every order's answers, un-permuted,
 must equal ring-major's bit for bit (sq_dist_m2, base, index, found).
 
-    PYTHONPATH=python .venv/bin/python bench/query_order.py [--reps 7] [--columns 900]
+    PYTHONPATH=python .venv/bin/python bench/query_order.py [--reps 7] [--columns 900] [-o JSON]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from lidarnn.bench import machine, write_json
 from lidarnn.bench.nn import workload_sim
 from lidarnn.nn import NearestNeighbors
 
@@ -46,6 +47,7 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--columns", type=int, default=900, choices=(900, 1800))
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("-o", "--output", help="JSON file to write (bench/report.py renders it)")
     args = ap.parse_args(argv)
 
     w = workload_sim(args.columns)
@@ -83,6 +85,24 @@ def main(argv=None) -> int:
             f"  {med / base:4.2f}x ring-major"
         )
     print("answers identical in every order" if bad == 0 else f"{bad} fields differ")
+    if args.output:
+        doc = {
+            "machine": machine(),
+            "workload": w["name"],
+            "queries": len(pts),
+            "threads": args.threads,
+            "reps": args.reps,
+            "orders": {
+                name: {
+                    "median_ms": float(np.median(times[name])),
+                    "min_ms": float(min(times[name])),
+                    "x_ring_major": float(np.median(times[name])) / base,
+                }
+                for name in perms
+            },
+            "answers_identical": bad == 0,
+        }
+        write_json(doc, args.output)
     return 1 if bad else 0
 
 

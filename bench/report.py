@@ -34,6 +34,8 @@ COMMANDS = {
     "odometry": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/odometry.py --reps 5 "
     "-o bench/results/odometry.json",
     "flood": ".venv/bin/python bench/flood.py --seconds 60 -o bench/results/flood.json",
+    "query_order": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/query_order.py --reps 7 "
+    "-o bench/results/query_order.json",
 }
 
 HEADER = """# Benchmarks
@@ -552,6 +554,44 @@ def nn_threads(rows) -> list[str]:
     return out
 
 
+def query_order(doc) -> list[str]:
+    """bench/query_order.py: the exact engine's time against the order of its queries."""
+    out = ["## The exact engine and the order of its queries", ""]
+    out += command_block(COMMANDS["query_order"])
+    out += [
+        machine_line([doc["machine"]]),
+        "",
+        f"{doc['workload']}: {doc['queries']:,} queries against 5 bases through "
+        "`NearestNeighbors(frames, poses).query(q)` (build + query, "
+        f"{doc['threads']} thread), the same points in three orders, timed alternately, "
+        f"{doc['reps']} rounds. Ring-major is the frame arrays' order, firing order how packets "
+        "deliver the points (every ring of one column, then the next), random a fixed "
+        "permutation. "
+        + (
+            "The answers, un-permuted, are identical in every order."
+            if doc["answers_identical"]
+            else "The answers DIFFER between orders."
+        ),
+        "",
+    ]
+    orders = doc["orders"]
+    out += table(
+        ["order", "build + query median (ms)", "min (ms)", "x ring-major"],
+        [
+            [k, f"{v['median_ms']:.2f}", f"{v['min_ms']:.2f}", f"{v['x_ring_major']:.2f}"]
+            for k, v in orders.items()
+        ],
+    )
+    worst = max(v["x_ring_major"] for v in orders.values())
+    out += [
+        "",
+        f"The goal of every order within 1.3x of ring-major: worst {worst:.2f}x, "
+        + yes(worst <= 1.3)
+        + ".",
+    ]
+    return out
+
+
 def nn_cutoff(rows) -> list[str]:
     out = ["## Nearest neighbours with the ICP cut-off (max distance 1 m)", ""]
     out += command_block(COMMANDS["nn_cutoff_1m"])
@@ -705,6 +745,67 @@ def odometry_goals(rows) -> list[str]:
     )
 
 
+def real_paths(rows) -> list[str]:
+    """bench/odometry.py's real captures moved along a path, against KISS-ICP."""
+    r0 = rows[0]
+    step, n = r0["step_m_deg"], r0["frames"]
+    out = [
+        "",
+        f"Real captures moved along a path ({step[0]:g} m and {step[1]:g} deg a frame, {n} "
+        "frames, each the capture's next complete frame seen from the next pose of the path: "
+        "real samples, noise and gaps, but no motion within a sweep and no change of occlusion, "
+        "a proxy of the real moving captures the shared data lacks), `Odometry(deskew=False)` "
+        "and KISS-ICP (deskew off, as above otherwise) on one thread. Every frame counts from "
+        "the first (the start-up frames: the first match with no motion known, and the first "
+        "prediction's): the sum of each frame's least time over the repetitions.",
+        "",
+    ]
+    ws = list(dict.fromkeys(r["workload"] for r in rows))
+    body, ratios = [], []
+    for w in ws:
+        ex, ki = _peer(rows, w, "lidarnn-exact"), _peer(rows, w, "kiss-icp")
+        if ex is None or ki is None:
+            continue
+        ratios.append(ex["x_kiss_icp"])
+        st = ex.get("stages_ms", {})
+        top = sorted(st.items(), key=lambda kv: -kv[1])[:3]
+        body.append(
+            [
+                w.replace("real-path-", ""),
+                f"{ex['valid_points']:,}",
+                f"{ex['ms_total']:.1f} ({ex['ms_first_two']:.1f})",
+                f"{ex['error_mm_mean']:.1f} / {ex['error_mm_max']:.1f}",
+                ", ".join(f"{k} {v:.1f}" for k, v in top),
+                f"{ki['ms_total']:.1f} ({ki['ms_first_two']:.1f})",
+                f"{ki['error_mm_mean']:.1f} / {ki['error_mm_max']:.1f}",
+                f"{ex['x_kiss_icp']:.2f}x",
+            ]
+        )
+    out += table(
+        [
+            "capture",
+            "points a frame",
+            "lidarnn ms, all frames (first two)",
+            "lidarnn error mean / max (mm)",
+            "lidarnn's largest stages (ms, all frames)",
+            "KISS-ICP ms (first two)",
+            "KISS-ICP error mean / max (mm)",
+            "KISS-ICP ms / lidarnn ms",
+        ],
+        body,
+    )
+    if ratios:
+        out += [
+            "",
+            f"The goal of >= 3x KISS-ICP's frame rate, start-up frames included: "
+            f"{', '.join(f'{x:.2f}x' for x in ratios)}; "
+            + yes(min(ratios) >= GOAL_VS_KISS, max(ratios) >= GOAL_VS_KISS)
+            + (", every capture" if min(ratios) >= GOAL_VS_KISS else "")
+            + ".",
+        ]
+    return out
+
+
 def odometry(doc) -> list[str]:
     rows = doc["rows"]
     out = ["## Odometry: accuracy and speed against KISS-ICP and small_gicp", ""]
@@ -775,6 +876,8 @@ def odometry(doc) -> list[str]:
                 for p in doc["hdl32_pair"]
             ],
         )
+    if doc.get("real_paths"):
+        out += real_paths(doc["real_paths"])
     if doc.get("real_known_motions"):
         out += [
             "",
@@ -1007,6 +1110,7 @@ SECTIONS = [
     ("nn_threads1.json", nn_threads1),
     ("nn.json", nn_threads),
     ("nn_cutoff_1m.json", nn_cutoff),
+    ("query_order.json", query_order),
     ("odometry.json", odometry),
     ("sequences.json", sequences),
     ("flood.json", flood),
