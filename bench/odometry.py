@@ -409,6 +409,9 @@ def main() -> int:
                             "search_match_ms_median": float(np.median(sm[1:])),
                             "search_match_ms_mean": float(np.mean(sm[1:])),
                             "search_match_ms_max": float(np.max(sm[1:])),
+                            # the first match (no motion known) and the frames after it
+                            "search_match_ms_first": float(sm[1]),
+                            "search_match_ms_later_max": float(np.max(sm[2:])),
                         }
                     ]
                 acc = evaluation.evaluate(stamps, poses, *gt)

@@ -740,9 +740,26 @@ def odometry_goals(rows) -> list[str]:
             + yes(not over, bool(within)),
         ],
     ]
+    if all("search_match_ms_first" in a for a in ex):
+        goals.append(first_match_goal(ws, ex))
     return ["", "How far the goals are met in this run:", ""] + table(
         ["goal", "this run", "met?"], goals
     )
+
+
+GOAL_FIRST_MS = 10.0  # the first match, no motion known (then GOAL_FRAME_MS for every later frame)
+
+
+def first_match_goal(ws, ex) -> list[str]:
+    """The first match within 10 ms of search + matching, every later frame within 5 ms."""
+    first = [a["search_match_ms_first"] for a in ex]
+    later = [a["search_match_ms_later_max"] for a in ex]
+    ok = [f <= GOAL_FIRST_MS and x <= GOAL_FRAME_MS for f, x in zip(first, later)]
+    return [
+        "first match <= 10 ms, every later frame <= 5 ms (search + matching)",
+        "; ".join(f"{drive_label(w)}: {f:.1f} / {x:.1f} ms" for w, f, x in zip(ws, first, later)),
+        yes(all(ok), any(ok)) + (", every drive" if all(ok) else ""),
+    ]
 
 
 def real_paths(rows) -> list[str]:
