@@ -218,20 +218,20 @@ def test_a_pipe_reads_like_the_file(capture, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "args,match",
-    [
-        (["--cache-mib", "-1"], "--cache-mib"),
-        (["--max-bases", "0"], "--max-bases"),
-        (["--distance-resolution-m", "-1"], "distance_resolution_m"),
-        (["--distance-resolution-m", "nan"], "distance_resolution_m"),
-        (["--min-range-m", "10", "--max-range-m", "5"], "keeps no point"),
-        (["--data-port", "70000"], "data_port"),
-        (["--sensor-address", "10.0.0.1"], "applies to live sources"),
+    "args,match,code",
+    [  # a flag's own value: bad usage (64); values checked together or by the core: 2
+        (["--cache-mib", "-1"], "--cache-mib", 64),
+        (["--max-bases", "0"], "--max-bases", 64),
+        (["--distance-resolution-m", "-1"], "distance_resolution_m", 2),
+        (["--distance-resolution-m", "nan"], "distance_resolution_m", 2),
+        (["--min-range-m", "10", "--max-range-m", "5"], "keeps no point", 2),
+        (["--data-port", "70000"], "data_port", 2),
+        (["--sensor-address", "10.0.0.1"], "applies to live sources", 2),
     ],
 )
-def test_cli_rejects_bad_values(capture, tmp_path, args, match):
+def test_cli_rejects_bad_values(capture, tmp_path, args, match, code):
     r = run_cli("odometry", capture, "-o", tmp_path / "t.tum", *args)
-    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert r.returncode == code, (r.returncode, r.stderr)
     assert match in r.stderr
     assert "Traceback" not in r.stderr
 

@@ -153,3 +153,24 @@ def test_bench_nn_json_rows():
     exact = {x["engine"]: x["mismatches"] for x in rows}
     kdtree = exact["lidarnn kdtree (wrapper over nanoflann)"]
     assert exact["lidarnn exact"] == kdtree == exact["lidarnn brute"] == 0
+
+
+def test_exit_codes_bad_usage_and_interrupt(monkeypatch, capsys):
+    from lidarnn import cli
+    from lidarnn.cli import info
+
+    # bad usage: argparse's message and usage line, exit 64 (not 2: that is an input error)
+    with pytest.raises(SystemExit) as e:
+        cli.main(["info", "x.pcap", "--no-such-flag"])
+    assert e.value.code == cli.EXIT_USAGE == 64
+    assert "unrecognized arguments: --no-such-flag" in capsys.readouterr().err
+    # a missing argument that argparse cannot see alone is bad usage too
+    assert cli.main(["odometry", "x.pcap"]) == 64
+    assert "-o/--output" in capsys.readouterr().err
+
+    def interrupted(a):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(info, "cmd_info", interrupted)
+    assert cli.main(["info", "x.pcap"]) == cli.EXIT_INTERRUPTED == 130
+    assert "interrupted" in capsys.readouterr().err

@@ -301,7 +301,7 @@ def test_cli_bad_config_is_one_line(tmp_path, capture):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert str(path) in r.stderr and "'voxel'" in r.stderr and "voxel_m" in r.stderr
     r = run_cli("odometry", capture)
-    assert r.returncode == 2 and "-o/--output" in r.stderr
+    assert r.returncode == 64 and "-o/--output" in r.stderr  # bad usage
 
 
 def test_cli_bug_is_a_traceback_and_a_request_to_report(monkeypatch, capsys, capture):

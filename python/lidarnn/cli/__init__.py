@@ -9,7 +9,15 @@ import traceback
 from typing import Sequence
 
 from . import bench, decode, info, odometry, simulate
-from ._common import EXIT_BUG, EXIT_ERROR, EXIT_OK, EXIT_USAGE
+from ._common import (
+    EXIT_BUG,
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    Parser,
+    UsageError,
+)
 from .odometry import MAX_FLAGGED_FRACTION
 from .options import CONFIG_ONLY, RENAMED_FLAGS, flag_of, run_config
 
@@ -17,6 +25,7 @@ __all__ = [
     "CONFIG_ONLY",
     "EXIT_BUG",
     "EXIT_ERROR",
+    "EXIT_INTERRUPTED",
     "EXIT_OK",
     "EXIT_USAGE",
     "MAX_FLAGGED_FRACTION",
@@ -31,7 +40,7 @@ __all__ = [
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__, _core
 
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="lidarnn",
         description=(
             "Nearest-neighbour search for 3-D LiDAR scan matching: decode sensor captures into "
@@ -66,9 +75,10 @@ def issue_tracker() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Runs one subcommand. A user error (lidarnn.Error, a ValueError from bad input, an OSError
-    of a file, a hardware tool's HwError) is one line on stderr and exit 2; anything else is a
-    bug: its traceback, a line asking to report it, exit 1."""
+    """Runs one subcommand. Bad usage (an unknown flag, a bad value, a missing argument) exits 64
+    with argparse's usage line; a user error (lidarnn.Error, a ValueError from bad input, an
+    OSError of a file, a hardware tool's HwError) is one line on stderr and exit 2; Ctrl-C exits
+    130; anything else is a bug: its traceback, a line asking to report it, exit 1."""
     p = build_parser()
     a = p.parse_args(argv)
     from .. import Error, __version__
@@ -76,8 +86,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return a.func(a)
+    except UsageError as e:
+        print(f"lidarnn {a.command}: usage error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
-        return 130
+        print(f"lidarnn {a.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except (Error, ValueError, OSError, HwError) as e:
         print(f"lidarnn {a.command}: error: {e}", file=sys.stderr)
         return EXIT_ERROR

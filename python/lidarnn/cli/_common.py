@@ -5,7 +5,23 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK, EXIT_BUG, EXIT_ERROR, EXIT_USAGE = 0, 1, 2, 64
+# 0 success, 1 a bug in lidarnn (a traceback), 2 an error the user can act on (one line),
+# 64 bad usage (sysexits' EX_USAGE), 130 interrupted (128 + SIGINT, as shells report it)
+EXIT_OK, EXIT_BUG, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 64, 130
+
+
+class UsageError(Exception):
+    """Arguments argparse cannot check alone (one needs another): bad usage, exit EXIT_USAGE."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with bad usage exiting EXIT_USAGE (argparse's own is 2, which here means an
+    error in the input); the subcommands' parsers are of this class too."""
+
+    def error(self, message: str):
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
 
 INPUT_HELP = (
     "pcap/pcapng file, ROS 2 bag (.db3/.mcap or its folder) of packets or "

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from ._common import EXIT_ERROR, EXIT_OK, INPUT_HELP, positive, progress
+from ._common import EXIT_ERROR, EXIT_OK, INPUT_HELP, UsageError, positive, progress
 from .options import add_option_flags, add_reader_options, check_live, reader_options, run_config
 
 #: Share of flagged frames above which an odometry run fails (exit 2).
@@ -26,9 +26,9 @@ def cmd_odometry(a: argparse.Namespace) -> int:
         print(dump(cfg), end="")
         return EXIT_OK
     if a.input is None or a.output is None:
-        from .. import Error
-
-        raise Error("an input and -o/--output are needed (only --dump-config runs without them)")
+        raise UsageError(
+            "an input and -o/--output are needed (only --dump-config runs without them)"
+        )
     gt = evaluation.load_ground_truth(a.ground_truth, a.calib)
     prior = pipeline.Prior(*evaluation.read_tum(a.prior)) if a.prior else None
     err = Console(stderr=True)
