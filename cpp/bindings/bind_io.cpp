@@ -174,6 +174,17 @@ void bind_io(nb::module_& m) {
                    [](LockedReader& s) { return locked(s, [](Reader& r) { return r.sensor(); }); })
       .def("describe",
            [](LockedReader& s) { return locked(s, [](Reader& r) { return r.describe(); }); })
+      .def("unknown_traffic",
+           [](LockedReader& s) {
+             const UnknownTraffic t = locked(s, [](Reader& r) { return r.unknown_traffic(); });
+             nb::dict d, ports;
+             d["packets"] = t.packets;
+             d["bytes_min"] = t.bytes_min;
+             d["bytes_max"] = t.bytes_max;
+             for (const auto& [port, n] : t.ports) ports[nb::int_(port)] = n;
+             d["ports"] = ports;
+             return d;
+           })
       .def("info", [](LockedReader& s) {
         struct Seen {
           std::string truncation;

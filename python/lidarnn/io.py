@@ -132,6 +132,12 @@ class Stream:
     def describe(self) -> str:
         return self._reader.describe()
 
+    def unknown_traffic(self) -> dict:
+        """The packets not decoded (no sensor recognised, another port, rejected by the
+        decoder): ``packets``, ``bytes_min``, ``bytes_max`` and ``ports`` {port: packets} (the
+        first 8 ports; -1: the others; 0: a source without ports)."""
+        return dict(self._reader.unknown_traffic())
+
 
 def open(source: str | os.PathLike, sensor: str = "auto", **options):  # noqa: A001
     """Open a capture or a point-cloud sequence and iterate over its organized frames.
@@ -227,6 +233,7 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "truncation": inf.get("truncation") or None,
         "warnings": {k: v for k, v in st.items() if k not in _PLAIN_COUNTERS and v},
         "counters": st,
+        "unknown_traffic": stream.unknown_traffic(),
     }
 
 

@@ -174,3 +174,31 @@ def test_exit_codes_bad_usage_and_interrupt(monkeypatch, capsys):
     monkeypatch.setattr(info, "cmd_info", interrupted)
     assert cli.main(["info", "x.pcap"]) == cli.EXIT_INTERRUPTED == 130
     assert "interrupted" in capsys.readouterr().err
+
+
+def test_nothing_decoded_is_an_error_saying_what_was_seen(tmp_path, capture):
+    from pcaptools import Datagram, write_pcap
+
+    dns = tmp_path / "dns.pcap"
+    write_pcap(dns, [Datagram(b"\x12\x34" + bytes(n), dst_port=53) for n in (40, 60)])
+    out = tmp_path / "frames"
+    for cmd in (["info", dns], ["decode", dns, "-o", out]):
+        r = run(*cmd, check=False)
+        line = r.stderr.strip()
+        assert r.returncode == 2 and len(line.splitlines()) == 1, r.stderr
+        assert "2 UDP datagrams on port 53 (2), 42-62 bytes: no supported sensor (rs16" in line
+    assert not out.exists()  # no empty folder left behind
+    # a capture of a known sensor read as another, or on a port it does not use
+    r = run("info", capture / "s.pcap", "--sensor", "vlp16", check=False)
+    assert r.returncode == 2 and "none decoded as vlp16 (--sensor); try --sensor auto" in r.stderr
+    r = run("info", capture / "s.pcap", "--data-port", "1234", check=False)
+    assert r.returncode == 2 and "ports 6699" in r.stderr and "none on --data-port 1234" in r.stderr
+
+
+def test_ouster_capture_is_not_decoded_and_says_so():
+    from conftest import real_file
+
+    pcap = real_file("ouster-sdk-pcaps/OS-1-32-G_v2.1.1_1024x10.pcap")
+    r = run("info", pcap, check=False)
+    assert r.returncode == 2
+    assert "UDP datagrams on port 7502" in r.stderr and "no supported sensor" in r.stderr

@@ -21,6 +21,19 @@ Packet with_data(Packet meta, const std::vector<uint8_t>& bytes) {
 }
 }  // namespace
 
+void UnknownTraffic::add(const Packet& p) {
+  bytes_min = packets == 0 ? p.size : std::min(bytes_min, p.size);
+  bytes_max = std::max(bytes_max, p.size);
+  ++packets;
+  auto it = ports.find(p.dst_port);
+  if (it != ports.end())
+    ++it->second;
+  else if (ports.size() < kMaxPortsSeen)
+    ports[p.dst_port] = 1;
+  else
+    ++ports[-1];
+}
+
 Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
     : src_(std::move(src)), opt_(std::move(opt)) {
   for (const char* k :
@@ -58,6 +71,7 @@ void Reader::handle(const Packet& p) {
   counts_["packets"] += 1;
   if (!accept_port(p)) {
     counts_["foreign"] += 1;
+    unknown_.add(p);
     return;
   }
   if (!decoder_) {
@@ -76,6 +90,7 @@ void Reader::handle(const Packet& p) {
           counts_["info_before_detect_dropped"] += 1;
       } else {
         counts_["foreign"] += 1;
+        unknown_.add(p);
       }
       return;
     }
@@ -100,7 +115,9 @@ void Reader::count(PacketKind k) {
 void Reader::feed(const Packet& p) {
   if (decoder_->calibrated() && waiting_.empty()) {
     on_calibrated();
-    count(decoder_->feed(p, *frames_));
+    const PacketKind k = decoder_->feed(p, *frames_);
+    if (k == PacketKind::kForeign) unknown_.add(p);
+    count(k);
     return;
   }
   if (decoder_->calibrated()) {  // still replaying: behind the waiting packets, in order
@@ -109,6 +126,7 @@ void Reader::feed(const Packet& p) {
   }
   NoSink none;
   const PacketKind k = decoder_->feed(p, none);
+  if (k == PacketKind::kForeign) unknown_.add(p);
   if (k == PacketKind::kData)
     wait_for_calibration(p);
   else

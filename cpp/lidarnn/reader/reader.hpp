@@ -4,6 +4,7 @@
 #pragma once
 
 #include <deque>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -55,6 +56,18 @@ void visit_options(ReaderOptions& o, V&& v) {
 /// (`info_before_detect_dropped`).
 inline constexpr size_t kMaxInfoBeforeDetect = 16;
 
+/// What the reader saw of the packets it could not decode (no sensor detected, a port not
+/// listened to, or packets the decoder rejected): what a run that decodes nothing reports.
+/// Bounded: the first kMaxPortsSeen destination ports are counted one by one, the rest
+/// together under port -1.
+struct UnknownTraffic {
+  static constexpr size_t kMaxPortsSeen = 8;
+  int64_t packets = 0;
+  size_t bytes_min = 0, bytes_max = 0;
+  std::map<int, int64_t> ports;  ///< destination port -> packets (0: a source without ports)
+  void add(const Packet& p);
+};
+
 class Reader {
  public:
   Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt);
@@ -68,6 +81,7 @@ class Reader {
   const Decoder* decoder() const { return decoder_.get(); }
   std::string describe() const { return src_->describe(); }
   const SourceStats& source_stats() const { return src_->stats(); }
+  const UnknownTraffic& unknown_traffic() const { return unknown_; }
 
  private:
   bool accept_port(const Packet& p) const;
@@ -93,6 +107,7 @@ class Reader {
   size_t waiting_bytes_ = 0;
   std::vector<Waiting> info_before_detect_;  // info packets before the model is known
   Counters counts_;
+  UnknownTraffic unknown_;
   bool ended_ = false, finished_ = false;
 };
 

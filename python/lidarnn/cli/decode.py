@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ._common import EXIT_OK, INPUT_HELP, progress
-from .options import add_reader_options, check_live, reader_options, run_config
+from .options import add_reader_options, check_decoded, reader_options, run_config
 
 
 def cmd_decode(a: argparse.Namespace) -> int:
@@ -22,19 +22,24 @@ def cmd_decode(a: argparse.Namespace) -> int:
         task = prog.add_task("decoding frames", total=None)
         if a.archive:
             frames = list(stream)
-            check_live(a.input, cfg.reader, stream.describe(), stream.stats())
+            check_decoded(a.input, cfg.reader, stream.describe(), stream.stats(), _unknown(stream))
             formats.write_archive(out, frames)
             n = len(frames)
         else:
-            out.mkdir(parents=True, exist_ok=True)
-            for f in stream:
+            for f in stream:  # the folder is made for the first frame: none, no folder
+                out.mkdir(parents=True, exist_ok=True)
                 formats.write_frame(out / f"frame_{f.index:06d}.{a.format}", f, a.format)
                 n += 1
                 prog.update(task, advance=1)
     st = stream.stats()
-    check_live(a.input, cfg.reader, stream.describe(), st)
+    check_decoded(a.input, cfg.reader, stream.describe(), st, _unknown(stream))
     print(f"{n} frames, {st.get('points', 0)} points -> {out}", file=sys.stderr)
     return EXIT_OK
+
+
+def _unknown(stream) -> dict:
+    """What a packet stream could not decode (ports, sizes); {} for other sources."""
+    return stream.unknown_traffic() if hasattr(stream, "unknown_traffic") else {}
 
 
 def add_parser(sub) -> None:

@@ -6,7 +6,7 @@ import argparse
 import json
 
 from ._common import EXIT_ERROR, EXIT_OK, INPUT_HELP
-from .options import add_reader_options, check_live, reader_options, run_config
+from .options import add_reader_options, check_decoded, reader_options, run_config
 
 
 def cmd_info(a: argparse.Namespace) -> int:
@@ -14,7 +14,7 @@ def cmd_info(a: argparse.Namespace) -> int:
 
     cfg = run_config(a)
     r = info(a.input, sensor=cfg.reader.sensor, **reader_options(a.input, cfg))
-    check_live(a.input, cfg.reader, r["describe"], r["counters"])
+    check_decoded(a.input, cfg.reader, r["describe"], r["counters"], r.get("unknown_traffic"))
     if a.json:
         r.pop("counters")
         print(json.dumps(r, indent=2, sort_keys=True))

@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from ._common import EXIT_ERROR, EXIT_OK, INPUT_HELP, UsageError, positive, progress
-from .options import add_option_flags, add_reader_options, check_live, reader_options, run_config
+from .options import add_option_flags, add_reader_options, check_decoded, reader_options, run_config
 
 #: Share of flagged frames above which an odometry run fails (exit 2).
 MAX_FLAGGED_FRACTION = 0.1
@@ -36,7 +36,8 @@ def cmd_odometry(a: argparse.Namespace) -> int:
     if r is None:  # live mode: Ctrl-C ended the run, nothing is written
         return 130
     if str(a.input).startswith("udp://"):
-        check_live(a.input, cfg.reader, source.describe(), r.stats)
+        unknown = source.unknown_traffic() if hasattr(source, "unknown_traffic") else {}
+        check_decoded(a.input, cfg.reader, source.describe(), r.stats, unknown)
     if not r.results:
         err.print(
             f"lidarnn odometry: error: no frame to register in {a.input} "

@@ -192,23 +192,62 @@ def reader_options(source, cfg) -> dict:
     return {**{k: v for k, v in packet.items() if k in _SHARED}, **cloud}
 
 
-def check_live(source, reader, describe: str, st: dict) -> None:
-    """A live run that decoded no data packet is an error (exit 2), in one line saying what
-    arrived and why none of it decoded, instead of an empty result."""
-    if not str(source).startswith("udp://") or st.get("data_packets", 0) > 0:
+def check_decoded(source, reader, describe: str, st: dict, unknown: dict | None = None) -> None:
+    """A run that decoded no data packet is an error (exit 2), in one line saying what arrived
+    and why none of it decoded, instead of an empty result: for a live source what the socket
+    saw, for a capture or bag the packets it holds (ports, sizes) and the sensors tried."""
+    if st.get("data_packets", 0) > 0 or "records" not in st:  # "records": a packet source
         return
     from .. import Error
 
+    live = str(source).startswith("udp://")
     if not st.get("records", 0):
-        wait = f" in {reader.timeout_s:g} s" if reader.timeout_s else ""
-        raise Error(f"{describe}: no UDP datagram arrived{wait}")
-    why = {
-        "udp_rejected_source": f"not from --sensor-address {reader.sensor_address}",
-        "foreign": "not a known sensor's packets on the data port",
-        "malformed": "malformed",
-        "info_packets": "info packets",
-        "udp_queue_overflow": "dropped at the full queue",
-        "udp_kernel_drops": "dropped by the kernel",
+        wait = f" in {reader.timeout_s:g} s" if live and reader.timeout_s else ""
+        raise Error(f"{describe}: no {'UDP datagram arrived' if live else 'packet'}{wait}")
+    if live:
+        why = {
+            "udp_rejected_source": f"not from --sensor-address {reader.sensor_address}",
+            "foreign": "not a known sensor's packets on the data port",
+            "malformed": "malformed",
+            "info_packets": "info packets",
+            "udp_queue_overflow": "dropped at the full queue",
+            "udp_kernel_drops": "dropped by the kernel",
+        }
+        parts = [f"{st[k]} {text}" for k, text in why.items() if st.get(k)]
+        raise Error(f"{describe}, 0 decoded: {', '.join(parts) or 'no sensor recognised in them'}")
+    raise Error(f"{describe}: {nothing_decoded(reader, st, unknown or {})}")
+
+
+def nothing_decoded(reader, st: dict, unknown: dict) -> str:
+    """'2,269 UDP datagrams on ports 2368 (1,902), 8308 (367), 512-1,206 bytes: none is an rs16
+    packet; try --sensor auto', and the like."""
+    from .. import sensors
+
+    n = unknown.get("packets", 0)
+    ports = {int(k): v for k, v in unknown.get("ports", {}).items()}
+    if n and any(p > 0 for p in ports):
+        on = ", ".join(
+            f"{p} ({c:,})" if p > 0 else f"other ports ({c:,})" for p, c in sorted(ports.items())
+        )
+        seen = f"{n:,} UDP datagrams on port{'s' if len(ports) > 1 else ''} {on}"
+    elif n:
+        seen = f"{n:,} packets"
+    else:
+        seen = f"{st.get('records', 0):,} records, {st.get('malformed', 0):,} malformed"
+    if n:
+        lo, hi = unknown.get("bytes_min", 0), unknown.get("bytes_max", 0)
+        seen += f", {lo:,} bytes" if lo == hi else f", {lo:,}-{hi:,} bytes"
+    given = {
+        k: getattr(reader, k)
+        for k in ("data_port", "info_port")
+        if getattr(reader, k, 0) not in (None, -1, 0)
     }
-    parts = [f"{st[k]} {text}" for k, text in why.items() if st.get(k)]
-    raise Error(f"{describe}, 0 decoded: {', '.join(parts) or 'no sensor recognised in them'}")
+    flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in given.items())
+    if given and not set(given.values()) & set(ports):
+        why = f"none on {flags}; try the port the sensor sends to (above)"
+    elif reader.sensor not in ("auto", None):
+        why = f"none decoded as {reader.sensor} (--sensor); try --sensor auto"
+    else:
+        why = f"no supported sensor ({', '.join(sensors())}); try --sensor"
+        why += f" ({flags} given)" if given else " / --data-port"
+    return f"{seen}: {why}"
