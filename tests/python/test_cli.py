@@ -70,7 +70,7 @@ def test_info_json(capture):
 def test_decode_formats(capture, tmp_path, fmt):
     run("decode", capture / "s.pcap", "-o", tmp_path, "--format", fmt)
     files = sorted(tmp_path.glob(f"frame_*.{fmt}"))
-    frames = list(lidarnn.open(capture / "s.pcap"))
+    frames = [f for f in lidarnn.open(capture / "s.pcap") if f.complete]  # partial ones skipped
     assert len(files) == len(frames)
     if fmt == "npz":
         back = formats.read_frame_npz(files[0])
@@ -85,7 +85,7 @@ def test_decode_archive(capture, tmp_path):
     out = tmp_path / "all.npz"
     run("decode", capture / "s.pcap", "-o", out, "--archive")
     back = formats.read_archive(out)
-    frames = list(lidarnn.open(capture / "s.pcap"))
+    frames = [f for f in lidarnn.open(capture / "s.pcap") if f.complete]
     assert len(back) == len(frames)
     for a, b in zip(back, frames):
         assert np.array_equal(a.stamp_ns, b.stamp_ns) and np.array_equal(a.valid, b.valid)
@@ -202,3 +202,32 @@ def test_ouster_capture_is_not_decoded_and_says_so():
     r = run("info", pcap, check=False)
     assert r.returncode == 2
     assert "UDP datagrams on port 7502" in r.stderr and "no supported sensor" in r.stderr
+
+
+def test_decode_output_name_decides_file_container_or_folder(tmp_path, capture):
+    pcap = capture / "s.pcap"
+    frames = list(lidarnn.open(pcap))
+    complete = [f for f in frames if f.complete]
+    partial = [f.index for f in frames if not f.complete]
+    assert complete and partial  # the simulated capture starts and ends mid-revolution
+    # a single-file format: the first complete frame, or --frame N
+    run("decode", pcap, "-o", tmp_path / "one.pcd")
+    assert len(formats.read_points(tmp_path / "one.pcd")[0]) == complete[0].num_valid
+    run("decode", pcap, "-o", tmp_path / "last.ply", "--frame", complete[-1].index)
+    assert len(formats.read_points(tmp_path / "last.ply")[0]) == complete[-1].num_valid
+    r = run("decode", pcap, "-o", tmp_path / "p.bin", "--frame", partial[0], check=False)
+    assert r.returncode == 2 and "is a partial revolution" in r.stderr
+    run("decode", pcap, "-o", tmp_path / "p.bin", "--frame", partial[0], "--include-incomplete")
+    assert (tmp_path / "p.bin").stat().st_size == 16 * frames[partial[0]].num_valid
+    # a container: every complete frame; a folder: one file per complete frame
+    run("decode", pcap, "-o", tmp_path / "all.npz")
+    assert [f.index for f in formats.read_archive(tmp_path / "all.npz")] == [
+        f.index for f in complete
+    ]
+    r = run("decode", pcap, "-o", tmp_path / "dir", "--format", "ply")
+    assert sorted(p.name for p in (tmp_path / "dir").iterdir()) == [
+        f"frame_{f.index:06d}.ply" for f in complete
+    ]
+    assert f"{len(partial)} partial revolution" in r.stderr and "skipped" in r.stderr
+    # bad usage: --frame without a single-file output
+    assert run("decode", pcap, "-o", tmp_path / "d2", "--frame", 1, check=False).returncode == 64

@@ -1,4 +1,11 @@
-"""``lidarnn decode``: every frame of a capture into files."""
+"""``lidarnn decode``: the frames of a capture into files.
+
+What ``-o`` names decides what is written: a single-file format (``.pcd``, ``.ply``, ``.bin``)
+takes one frame (the first complete one, or ``--frame N``); ``.npz`` (or ``--archive``) takes
+every frame in one file; a name without one of those suffixes is a folder with a file per frame
+in ``--format``. Partial revolutions (a capture's first and last sweeps) are skipped, as
+``lidarnn odometry`` skips them, unless ``--include-incomplete``.
+"""
 
 from __future__ import annotations
 
@@ -6,63 +13,130 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import EXIT_OK, INPUT_HELP, progress
-from .options import add_reader_options, check_decoded, reader_options, run_config
+from ._common import EXIT_OK, INPUT_HELP, UsageError, progress
+from .options import add_option_flags, add_reader_options, check_decoded, reader_options, run_config
+
+SINGLE_FILE = (".pcd", ".ply", ".bin")  # one frame a file
+CONTAINER = (".npz",)  # every frame in one file
+
+
+def output_kind(out: Path, archive: bool) -> str:
+    """'file', 'archive' or 'folder': what -o names (see the module's doc)."""
+    suffix = out.suffix.lower()
+    if archive or suffix in CONTAINER:
+        if suffix not in ("", *CONTAINER):
+            raise UsageError(f"--archive writes one .npz file, not {out}")
+        return "archive"
+    return "file" if suffix in SINGLE_FILE else "folder"
 
 
 def cmd_decode(a: argparse.Namespace) -> int:
-    from .. import formats
     from ..io import open as open_source
 
     cfg = run_config(a)
-    stream = open_source(a.input, sensor=cfg.reader.sensor, **reader_options(a.input, cfg))
     out = Path(a.output)
-    n = 0
+    kind = output_kind(out, a.archive)
+    if a.frame is not None and kind != "file":
+        raise UsageError(
+            f"--frame picks the frame of a single-file output ({', '.join(SINGLE_FILE)})"
+        )
+    stream = open_source(a.input, sensor=cfg.reader.sensor, **reader_options(a.input, cfg))
+    keep_partial = cfg.odometry.include_incomplete
+    seen = {"frames": 0, "partial": []}  # partial: the indices of those skipped
+
+    def frames():
+        for f in stream:
+            seen["frames"] += 1
+            if not f.complete and not keep_partial:
+                seen["partial"].append(f.index)
+                continue
+            yield f
+
     with progress() as prog:
         task = prog.add_task("decoding frames", total=None)
-        if a.archive:
-            frames = list(stream)
-            check_decoded(a.input, cfg.reader, stream.describe(), stream.stats(), _unknown(stream))
-            formats.write_archive(out, frames)
-            n = len(frames)
-        else:
-            for f in stream:  # the folder is made for the first frame: none, no folder
-                out.mkdir(parents=True, exist_ok=True)
-                formats.write_frame(out / f"frame_{f.index:06d}.{a.format}", f, a.format)
-                n += 1
-                prog.update(task, advance=1)
+        written = _write(kind, out, frames(), a, lambda: prog.update(task, advance=1))
     st = stream.stats()
-    check_decoded(a.input, cfg.reader, stream.describe(), st, _unknown(stream))
-    print(f"{n} frames, {st.get('points', 0)} points -> {out}", file=sys.stderr)
+    unknown = stream.unknown_traffic() if hasattr(stream, "unknown_traffic") else {}
+    check_decoded(a.input, cfg.reader, stream.describe(), st, unknown)
+    return _report(kind, out, written, seen, a, st)
+
+
+def _write(kind: str, out: Path, frames, a: argparse.Namespace, tick) -> list:
+    """Writes the frames as `kind` says; the frames written (their index and points)."""
+    from .. import formats
+
+    written = []
+    if kind == "archive":
+        kept = list(frames)
+        if kept:
+            formats.write_archive(out, kept)
+        return [(f.index, f.num_valid) for f in kept]
+    for f in frames:
+        if kind == "file":
+            if a.frame is not None and f.index != a.frame:
+                continue
+            formats.write_frame(out, f, out.suffix.lstrip(".").lower())
+            return [(f.index, f.num_valid)]
+        out.mkdir(parents=True, exist_ok=True)  # made for the first frame: none, no folder
+        formats.write_frame(out / f"frame_{f.index:06d}.{a.format}", f, a.format)
+        written.append((f.index, f.num_valid))
+        tick()
+    return written
+
+
+def _report(kind: str, out: Path, written: list, seen: dict, a: argparse.Namespace, st) -> int:
+    from .. import Error
+
+    n = len(seen["partial"])
+    partial = (
+        f" ({n} partial revolution{'s' if n > 1 else ''} skipped; --include-incomplete keeps "
+        f"{'them' if n > 1 else 'it'})"
+        if n
+        else ""
+    )
+    if not written:
+        if a.frame is not None and a.frame in seen["partial"]:
+            raise Error(f"{a.input}: frame {a.frame} is a partial revolution{partial}")
+        if a.frame is not None:
+            raise Error(f"{a.input}: no frame {a.frame}: {seen['frames']} frames decoded")
+        raise Error(f"{a.input}: no complete frame to write: {seen['frames']} decoded{partial}")
+    points = sum(k for _, k in written)
+    if kind == "file":  # the stream was read up to that frame only
+        print(f"frame {written[0][0]}, {points} points -> {out}", file=sys.stderr)
+    else:
+        print(f"{len(written)} frames, {points} points -> {out}{partial}", file=sys.stderr)
     return EXIT_OK
-
-
-def _unknown(stream) -> dict:
-    """What a packet stream could not decode (ports, sizes); {} for other sources."""
-    return stream.unknown_traffic() if hasattr(stream, "unknown_traffic") else {}
 
 
 def add_parser(sub) -> None:
     s = sub.add_parser(
         "decode",
         help="decode a capture into point-cloud files",
-        description="Decode every frame of a capture into files.",
+        description=__doc__.split("\n\n", 1)[1].replace("``", "'"),
     )
     s.add_argument("input", help=INPUT_HELP)
     s.add_argument(
         "-o",
         "--output",
         required=True,
-        help="output directory (one file per frame), or .npz file with --archive",
+        help="a .pcd / .ply / .bin file (one frame), a .npz file (every frame), or a folder "
+        "(one file per frame in --format)",
     )
     s.add_argument(
         "--format",
         choices=["pcd", "ply", "bin", "npz"],
         default="pcd",
-        help="file format per frame (pcd: binary PCD; bin: KITTI; npz: whole grids)",
+        help="file format per frame in a folder (pcd: binary PCD; bin: KITTI; npz: whole grids)",
     )
     s.add_argument(
-        "--archive", action="store_true", help="write all frames into one .npz archive instead"
+        "--frame",
+        type=int,
+        metavar="N",
+        help="the frame to write into a single-file output (its index; default the first complete)",
     )
+    s.add_argument(
+        "--archive", action="store_true", help="write every frame into one .npz file (as -o x.npz)"
+    )
+    add_option_flags(s, "odometry", only={"include_incomplete"})
     add_reader_options(s)
     s.set_defaults(func=cmd_decode)

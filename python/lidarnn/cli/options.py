@@ -96,16 +96,17 @@ def _flag_kwargs(o) -> dict:
     return kw
 
 
-def add_option_flags(p: argparse.ArgumentParser, section: str) -> None:
+def add_option_flags(p: argparse.ArgumentParser, section: str, only=None) -> None:
     """One flag per option of a section of lidarnn.config.TABLES (``--name-with-dashes``,
     ``--no-name`` for a switch), its help the option's doc, its default the option's; and the
-    section's deprecated spellings of RENAMED_FLAGS, hidden."""
+    section's deprecated spellings of RENAMED_FLAGS, hidden. ``only``: these options alone (a
+    command that reads one option of another section, as decode reads include_incomplete)."""
     from ..config import TABLES
 
-    g = p.add_argument_group(_TITLES[section])
+    g = p.add_argument_group(_TITLES[section]) if only is None else p
     skip = CONFIG_ONLY.get(section, set())
     for o in TABLES[section]:
-        if o.name in skip:
+        if o.name in skip or (only is not None and o.name not in only):
             continue
         flags = [flag_of(o.name)] + (["--no-" + flag_of(o.name)[2:]] if o.type == "bool" else [])
         shown = "" if o.default in (None, "") else f" (default {o.default})"
