@@ -4,6 +4,7 @@ stage, and the distances of the final correspondences (matplotlib, imported when
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import TYPE_CHECKING, Optional
 
 import numpy as np
@@ -20,8 +21,9 @@ def plot(
     run_: Run,
     gt: Optional[tuple[np.ndarray, np.ndarray]] = None,
     title: str = "",
-) -> None:
-    """Top view of the trajectory (with ground truth), per-stage time, NN-distance histogram."""
+) -> Path:
+    """Top view of the trajectory (with ground truth), per-stage time, NN-distance histogram;
+    the file written (a path without a suffix gets .png, as matplotlib saves it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,5 +71,9 @@ def plot(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    out = Path(path)
+    if not out.suffix:
+        out = out.with_name(out.name + ".png")
+    fig.savefig(out, dpi=110)
     plt.close(fig)
+    return out

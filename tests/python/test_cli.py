@@ -231,3 +231,10 @@ def test_decode_output_name_decides_file_container_or_folder(tmp_path, capture):
     assert f"{len(partial)} partial revolution" in r.stderr and "skipped" in r.stderr
     # bad usage: --frame without a single-file output
     assert run("decode", pcap, "-o", tmp_path / "d2", "--frame", 1, check=False).returncode == 64
+
+
+def test_odometry_says_where_the_plot_went_and_counts_in_words(tmp_path, capture):
+    r = run("odometry", capture / "s.pcap", "-o", tmp_path / "t.tum", "--plot", tmp_path / "p")
+    assert (tmp_path / "p.png").exists()  # matplotlib's suffix, and the message says it
+    assert f"plot -> {tmp_path / 'p.png'}" in r.stdout
+    assert "became" not in r.stdout and " 1 bases" not in r.stdout

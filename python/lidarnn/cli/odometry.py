@@ -122,8 +122,7 @@ def _summary(a: argparse.Namespace, r, source, prior, gt, err) -> dict:
     if gt is not None:
         summary["accuracy"] = evaluation.evaluate(r.stamps_ns, r.poses, *gt)
     if a.plot:
-        pipeline.plot(a.plot, r, gt, title=str(a.input))
-        summary["plot"] = str(a.plot)
+        summary["plot"] = str(pipeline.plot(a.plot, r, gt, title=str(a.input)))
     if a.results:
         summary["results"] = a.results
         evaluation.write_results(
@@ -150,8 +149,8 @@ def _print_summary(a: argparse.Namespace, r, summary: dict, prior, gt, err) -> N
     con.print(t)
     con.print(
         f"{summary['frames']} frames ({summary['flagged']} flagged, "
-        f"{summary['skipped_incomplete']} incomplete skipped), {summary['bases']} became "
-        f"bases; {summary['fps']:.1f} frames/s; latency p50 "
+        f"{summary['skipped_incomplete']} incomplete skipped), {summary['bases']} "
+        f"base{'s' if summary['bases'] != 1 else ''}; {summary['fps']:.1f} frames/s; latency p50 "
         f"{summary['latency_ms']['p50']:.1f} ms, p99 {summary['latency_ms']['p99']:.1f} ms; "
         f"{summary['deadline_misses']} over the {r.period_ms:.1f} ms sensor period"
     )
@@ -159,7 +158,7 @@ def _print_summary(a: argparse.Namespace, r, summary: dict, prior, gt, err) -> N
     con.print(
         f"frame cache: {c['allocated_bytes'] / 2**20:.1f} MiB allocated of "
         f"{c['budget_bytes'] / 2**20:.0f} MiB ({c['slots']} slots of "
-        f"{c['slot_bytes'] / 2**10:.0f} KiB), {c['bases']} bases"
+        f"{c['slot_bytes'] / 2**10:.0f} KiB), {c['bases']} base{'s' if c['bases'] != 1 else ''}"
     )
     if prior is not None:
         con.print(
@@ -180,7 +179,7 @@ def _print_summary(a: argparse.Namespace, r, summary: dict, prior, gt, err) -> N
         con.print(f"{r.reprojected} frames re-projected onto the first frame's grid")
     con.print(
         f"trajectory ({a.format}) -> {a.output}"
-        + (f"; plot -> {a.plot}" if a.plot else "")
+        + (f"; plot -> {summary['plot']}" if a.plot else "")
         + (f"; results -> {a.results}" if a.results else "")
     )
 
