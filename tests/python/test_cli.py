@@ -238,3 +238,11 @@ def test_odometry_says_where_the_plot_went_and_counts_in_words(tmp_path, capture
     assert (tmp_path / "p.png").exists()  # matplotlib's suffix, and the message says it
     assert f"plot -> {tmp_path / 'p.png'}" in r.stdout
     assert "became" not in r.stdout and " 1 bases" not in r.stdout
+
+
+def test_piped_tables_are_whole(capture):
+    # rich fits a table to 80 columns and cuts its cells ("libpc…") unless told the output is
+    # not a terminal: piped, every cell is printed whole
+    r = run("info", capture / "s.pcap")
+    describe = next(line for line in r.stdout.splitlines() if "describe" in line)
+    assert str(capture / "s.pcap") in describe and "…" not in r.stdout

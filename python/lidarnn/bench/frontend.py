@@ -177,7 +177,7 @@ def run(what: str, input: str | None = None, seconds: float = 1.0) -> list[dict]
 
 def print_table(rows: list[dict]) -> None:
     """The headline columns; ``--json`` gives every field."""
-    from rich.console import Console
+    from .._console import console
     from rich.table import Table
 
     wanted = [
@@ -200,4 +200,4 @@ def print_table(rows: list[dict]) -> None:
         t.add_row(
             *[(f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, ""))) for c in cols]
         )
-    Console().print(t)
+    console().print(t)

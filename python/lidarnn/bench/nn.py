@@ -545,10 +545,10 @@ def real_workloads() -> list[dict]:
 
 
 def print_table(rows: list[dict], icp: list[dict]) -> None:
-    from rich.console import Console
+    from .._console import console
     from rich.table import Table
 
-    con = Console()
+    con = console()
     measured = [r for r in rows if "iterations" in r]
     rows = [r for r in rows if "iterations" not in r]
     for w in dict.fromkeys(r["workload"] for r in rows):

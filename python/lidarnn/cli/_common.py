@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .._console import console  # noqa: F401 - the subcommands' console
+
 # 0 success, 1 a bug in lidarnn (a traceback), 2 an error the user can act on (one line),
 # 64 bad usage (sysexits' EX_USAGE), 130 interrupted (128 + SIGINT, as shells report it)
 EXIT_OK, EXIT_BUG, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 64, 130

@@ -49,17 +49,17 @@ def cmd_info(a: argparse.Namespace) -> int:
 
 def _print_rows(t, r: dict, keys: list) -> None:
     """The table of ``keys`` of ``r`` and its warnings, on stdout."""
-    from rich.console import Console
+    from ._common import console
 
     for k in keys:
         t.add_row(k, str(r[k]))
     for k, v in sorted(r["warnings"].items()):
         t.add_row(f"warning: {k}", str(v))
-    Console().print(t)
+    console().print(t)
 
 
 def _print_sequence_info(r: dict, t) -> int:
-    from rich.console import Console
+    from ._common import console
 
     keys = [
         "describe",
@@ -76,7 +76,7 @@ def _print_sequence_info(r: dict, t) -> int:
         "malformed",
     ]
     _print_rows(t, r, keys)
-    err = Console(stderr=True)
+    err = console(stderr=True)
     for note in r["notes"]:
         err.print(f"note: {note}")
     for problem in r["problems"]:

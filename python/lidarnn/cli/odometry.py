@@ -15,7 +15,7 @@ MAX_FLAGGED_FRACTION = 0.1
 
 
 def cmd_odometry(a: argparse.Namespace) -> int:
-    from rich.console import Console
+    from ._common import console
 
     from .. import evaluation, pipeline
 
@@ -31,7 +31,7 @@ def cmd_odometry(a: argparse.Namespace) -> int:
         )
     gt = evaluation.load_ground_truth(a.ground_truth, a.calib)
     prior = pipeline.Prior(*evaluation.read_tum(a.prior)) if a.prior else None
-    err = Console(stderr=True)
+    err = console(stderr=True)
     source, r = _run(a, cfg, prior)
     if r is None:  # live mode: Ctrl-C ended the run, nothing is written
         return 130
@@ -133,7 +133,7 @@ def _summary(a: argparse.Namespace, r, source, prior, gt, err) -> dict:
 
 def _print_summary(a: argparse.Namespace, r, summary: dict, prior, gt, err) -> None:
     """The stage table and the run's summary lines; flagged frames on stderr."""
-    from rich.console import Console
+    from ._common import console
     from rich.table import Table
 
     from .. import evaluation
@@ -145,7 +145,7 @@ def _print_summary(a: argparse.Namespace, r, summary: dict, prior, gt, err) -> N
         t.add_column(c, justify="right" if c != "stage" else "left")
     for stage, v in summary["stages_ms"].items():
         t.add_row(stage, f"{v['median']:.3f}", f"{v['p99']:.3f}", f"{v['mean']:.3f}")
-    con = Console()
+    con = console()
     con.print(t)
     con.print(
         f"{summary['frames']} frames ({summary['flagged']} flagged, "
