@@ -174,6 +174,10 @@ void bind_io(nb::module_& m) {
                    [](LockedReader& s) { return locked(s, [](Reader& r) { return r.sensor(); }); })
       .def("describe",
            [](LockedReader& s) { return locked(s, [](Reader& r) { return r.describe(); }); })
+      .def("bytes_read",
+           [](LockedReader& s) {
+             return locked(s, [](Reader& r) { return r.source_stats().bytes_read; });
+           })
       .def("unknown_traffic",
            [](LockedReader& s) {
              const UnknownTraffic t = locked(s, [](Reader& r) { return r.unknown_traffic(); });

@@ -132,6 +132,18 @@ class Stream:
     def describe(self) -> str:
         return self._reader.describe()
 
+    def progress(self) -> Optional[float]:
+        """The share of the source read (0-1): of a capture or payload file by its bytes; None
+        where it is not known (live sources, bags)."""
+        if self._bag is not None:
+            return None
+        done = self._reader.bytes_read()
+        try:
+            size = os.path.getsize(self.source)
+        except OSError:
+            return None
+        return min(1.0, done / size) if done >= 0 and size > 0 else None
+
     def unknown_traffic(self) -> dict:
         """The packets not decoded (no sensor recognised, another port, rejected by the
         decoder): ``packets``, ``bytes_min``, ``bytes_max`` and ``ports`` {port: packets} (the

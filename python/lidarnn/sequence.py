@@ -829,6 +829,12 @@ class CloudStream:
     def sensor(self) -> str:
         return "organized"
 
+    def progress(self) -> Optional[float]:
+        """The share of the scan files read (0-1); None for a bag."""
+        if self._bag is not None or not self._scans:
+            return None
+        return min(1.0, (self.counters["frames"] + self.counters["bad_clouds"]) / self._scans)
+
     def _prefetch(self) -> None:
         """Reads the first clouds until fit_frames of them hold points (empty ones, as a sensor
         starting up sends, are kept as frames but fit nothing), at most _MAX_PENDING clouds."""

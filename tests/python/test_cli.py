@@ -246,3 +246,30 @@ def test_piped_tables_are_whole(capture):
     r = run("info", capture / "s.pcap")
     describe = next(line for line in r.stdout.splitlines() if "describe" in line)
     assert str(capture / "s.pcap") in describe and "…" not in r.stdout
+
+
+def test_progress_lines_when_not_a_terminal(monkeypatch, capsys):
+    from lidarnn.cli._common import Progress
+
+    clock = iter(range(0, 100, 3))  # each advance 3 s later
+    monkeypatch.setattr("time.monotonic", lambda: float(next(clock)))
+    shares = iter([0.1, 0.25, 0.5, 0.75])
+    with Progress("registering frames", fraction=lambda: next(shares), every_s=5.0) as p:
+        for _ in range(4):
+            p.advance()
+    lines = capsys.readouterr().err.strip().splitlines()
+    # a line only after 5 s have passed: at 6 s (2 frames, 25 %) and at 12 s (4 frames, 75 %)
+    assert lines == [
+        "registering frames: 2 frames, 0.3 /s, 25% of the input, about 18 s left",
+        "registering frames: 4 frames, 0.3 /s, 75% of the input, about 4 s left",
+    ]
+
+
+def test_a_capture_says_how_far_it_is_read(capture):
+    s = lidarnn.open(capture / "s.pcap")
+    it = iter(s)
+    next(it)
+    first = s.progress()
+    for _ in it:
+        pass
+    assert 0 < first < 1 and s.progress() == 1.0

@@ -158,6 +158,7 @@ class PcapSource final : public PacketSource {
   bool deliver(int dlt, int64_t stamp_ns, uint32_t caplen, uint32_t len, const u_char* data,
                Packet& out) {
     ++stats_.records;
+    stats_.bytes_read = record_start_;  // where the next record starts (-1: not seekable)
     if (caplen < len) ++stats_.truncated_records;
     if (dlt != dlt_ && !supported_dlt(dlt)) {  // a pcapng interface of another kind
       ++stats_.non_udp;

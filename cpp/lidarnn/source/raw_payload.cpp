@@ -1,5 +1,6 @@
 #include "lidarnn/source/raw_payload.hpp"
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <vector>
@@ -42,6 +43,7 @@ class RawPayloadSource final : public PacketSource {
     const size_t got = static_cast<size_t>(in_.gcount());
     if (got == 0) return false;
     ++stats_.records;
+    stats_.bytes_read = std::max<int64_t>(stats_.bytes_read, 0) + static_cast<int64_t>(got);
     if (got < buf_.size()) {  // a cut last payload: counted, not delivered
       stats_.truncated_file = true;
       stats_.truncation = path_ + ": ends inside payload " + std::to_string(stats_.records) + " (" +

@@ -22,6 +22,7 @@ struct SourceStats {
   int64_t truncated_records = 0;   ///< records shorter on disk than on the wire (snaplen)
   int64_t ip_length_mismatch = 0;  ///< IPv4 total length beyond the frame (UDP length used)
   bool truncated_file = false;     ///< the file ended inside a record
+  int64_t bytes_read = -1;         ///< of a file, how far it is read (-1: not a file): progress
   std::string truncation;          ///< where, when truncated_file
   /// Warnings of one kind of source, by their stats name (pcap: capture_resyncs,
   /// capture_skipped_bytes, pcapng_fallback, pcapng_bad_packets).

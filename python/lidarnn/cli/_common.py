@@ -48,14 +48,65 @@ def positive(kind):
     return parse
 
 
-def progress():
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+class Progress:
+    """A long run's progress on stderr. On a terminal: a rich bar with the count, the share of
+    the input read and the time left (where the source knows its size: files, folders);
+    otherwise (a log, CI) a line every ``every_s`` seconds, and none for a run shorter than that.
+    ``fraction``: a callable giving the share of the input read (0-1) or None."""
 
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}"),
-        TimeElapsedColumn(),
-        transient=True,
-        disable=not sys.stderr.isatty(),
-    )
+    def __init__(self, label: str, unit: str = "frames", fraction=None, every_s: float = 5.0):
+        self.label, self.unit, self.every_s = label, unit, every_s
+        self.fraction = fraction or (lambda: None)
+        self.count = 0
+        self._bar = None
+        self._t0 = self._last = 0.0
+
+    def __enter__(self) -> "Progress":
+        import time
+
+        self._t0 = self._last = time.monotonic()
+        if sys.stderr.isatty():
+            from rich.progress import (
+                BarColumn,
+                TaskProgressColumn,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+            from rich.progress import Progress as Bar
+
+            self._bar = Bar(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TaskProgressColumn(),
+                TextColumn("{task.fields[count]} " + self.unit),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                transient=True,
+            )
+            self._bar.__enter__()
+            self._task = self._bar.add_task(self.label, total=None, count=0)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+    def advance(self, n: int = 1) -> None:
+        import time
+
+        self.count += n
+        f = self.fraction()
+        if self._bar is not None:
+            done = {} if f is None else {"total": 1000, "completed": round(1000 * f)}
+            self._bar.update(self._task, count=self.count, **done)
+            return
+        now = time.monotonic()
+        if now - self._last < self.every_s:
+            return
+        self._last = now
+        elapsed = now - self._t0
+        line = f"{self.label}: {self.count} {self.unit}, {self.count / elapsed:.1f} /s"
+        if f is not None and f > 0:
+            line += f", {f:.0%} of the input, about {elapsed * (1 - f) / f:.0f} s left"
+        print(line, file=sys.stderr, flush=True)

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import EXIT_OK, INPUT_HELP, UsageError, progress
+from ._common import EXIT_OK, INPUT_HELP, Progress, UsageError
 from .options import add_option_flags, add_reader_options, check_decoded, reader_options, run_config
 
 SINGLE_FILE = (".pcd", ".ply", ".bin")  # one frame a file
@@ -52,9 +52,8 @@ def cmd_decode(a: argparse.Namespace) -> int:
                 continue
             yield f
 
-    with progress() as prog:
-        task = prog.add_task("decoding frames", total=None)
-        written = _write(kind, out, frames(), a, lambda: prog.update(task, advance=1))
+    with Progress("decoding frames", fraction=getattr(stream, "progress", None)) as prog:
+        written = _write(kind, out, frames(), a, prog.advance)
     st = stream.stats()
     unknown = stream.unknown_traffic() if hasattr(stream, "unknown_traffic") else {}
     check_decoded(a.input, cfg.reader, stream.describe(), st, unknown)

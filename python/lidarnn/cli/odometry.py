@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from ._common import EXIT_ERROR, EXIT_OK, INPUT_HELP, UsageError, positive, progress
+from ._common import EXIT_ERROR, EXIT_OK, INPUT_HELP, Progress, UsageError, positive
 from .options import add_option_flags, add_reader_options, check_decoded, reader_options, run_config
 
 #: Share of flagged frames above which an odometry run fails (exit 2).
@@ -70,8 +70,7 @@ def _run(a: argparse.Namespace, cfg, prior):
 
     options = reader_options(a.input, cfg)
     source = open_source(a.input, cfg.reader.sensor, **options)
-    with progress() as prog:
-        task = prog.add_task("registering frames", total=None)
+    with Progress("registering frames", fraction=getattr(source, "progress", None)) as prog:
         try:
             r = pipeline.run(
                 source,
@@ -80,7 +79,7 @@ def _run(a: argparse.Namespace, cfg, prior):
                 reader_options=options,
                 complete_only=not cfg.odometry.include_incomplete,
                 max_frames=a.max_frames,
-                on_frame=lambda _: prog.update(task, advance=1),
+                on_frame=lambda _: prog.advance(),
                 prior=prior,
             )
         except KeyboardInterrupt:
