@@ -260,8 +260,8 @@ def test_progress_lines_when_not_a_terminal(monkeypatch, capsys):
     lines = capsys.readouterr().err.strip().splitlines()
     # a line only after 5 s have passed: at 6 s (2 frames, 25 %) and at 12 s (4 frames, 75 %)
     assert lines == [
-        "registering frames: 2 frames, 0.3 /s, 25% of the input, about 18 s left",
-        "registering frames: 4 frames, 0.3 /s, 75% of the input, about 4 s left",
+        "registering frames: 2 frames, 0.3 frames/s, 25% done, about 18 s left",
+        "registering frames: 4 frames, 0.3 frames/s, 75% done, about 4 s left",
     ]
 
 

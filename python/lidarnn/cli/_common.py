@@ -54,8 +54,10 @@ class Progress:
     otherwise (a log, CI) a line every ``every_s`` seconds, and none for a run shorter than that.
     ``fraction``: a callable giving the share of the input read (0-1) or None."""
 
-    def __init__(self, label: str, unit: str = "frames", fraction=None, every_s: float = 5.0):
-        self.label, self.unit, self.every_s = label, unit, every_s
+    def __init__(
+        self, label: str, unit: str = "frames", fraction=None, every_s: float = 5.0, rate=True
+    ):
+        self.label, self.unit, self.every_s, self.rate = label, unit, every_s, rate
         self.fraction = fraction or (lambda: None)
         self.count = 0
         self._bar = None
@@ -106,7 +108,11 @@ class Progress:
             return
         self._last = now
         elapsed = now - self._t0
-        line = f"{self.label}: {self.count} {self.unit}, {self.count / elapsed:.1f} /s"
-        if f is not None and f > 0:
-            line += f", {f:.0%} of the input, about {elapsed * (1 - f) / f:.0f} s left"
+        line = f"{self.label}: {self.count} {self.unit}"
+        if self.rate:
+            line += f", {self.count / elapsed:.1f} {self.unit}/s"
+        if f is not None and 0 < f < 1:
+            line += f", {f:.0%} done, about {elapsed * (1 - f) / f:.0f} s left"
+        elif f is not None and f >= 1:
+            line += f", done in {elapsed:.0f} s"
         print(line, file=sys.stderr, flush=True)

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ._common import EXIT_OK
+from ._common import EXIT_OK, Progress
 from .options import Renamed
 
 
@@ -36,17 +36,20 @@ def _bench_nn(a: argparse.Namespace) -> int:
         workloads += bench_nn.real_workloads()
     rows, tables = [], []
     threads = tuple(sorted({1, a.threads}))
-    for w in workloads:
-        r, stats = bench_nn.run_workload(
-            w, reps=a.reps, threads=threads, peers=not a.no_peers, max_distance=a.max_distance_m
-        )
-        rows += r
-        rows += bench_nn.icp_measured(w, reps=a.reps, peers=not a.no_peers)
-        if a.plot:
-            path = Path(a.plot)
-            out = path.with_name(f"{path.stem}_{len(tables)}{path.suffix}")
-            bench_nn.plot_histogram(stats, str(out), w["name"])
-        tables.append(w["name"])
+    done = lambda: len(tables) / len(workloads)  # noqa: E731
+    with Progress("bench nn", "workloads", fraction=done, every_s=0.0, rate=False) as prog:
+        for w in workloads:
+            r, stats = bench_nn.run_workload(
+                w, reps=a.reps, threads=threads, peers=not a.no_peers, max_distance=a.max_distance_m
+            )
+            rows += r
+            rows += bench_nn.icp_measured(w, reps=a.reps, peers=not a.no_peers)
+            if a.plot:
+                path = Path(a.plot)
+                out = path.with_name(f"{path.stem}_{len(tables)}{path.suffix}")
+                bench_nn.plot_histogram(stats, str(out), w["name"])
+            tables.append(w["name"])
+            prog.advance()
     peak = bench_nn.brute_peak()
     m = {**bench.machine(), "brute_peak_pairs_per_s": peak["pairs_per_s_median"]}
     for r in rows:
