@@ -394,3 +394,13 @@ def test_bad_input_is_a_clear_error():
     bases, qid, pos, q = random_case(SMALL, 3, seed=1)
     with pytest.raises(Exception, match="lookahead"):
         _core.hw_array_simulate(SMALL, bases, {"lookahead": 0}, qid, pos, q)
+
+
+def test_report_without_a_cached_synthesis_asks_for_run(tmp_path, capsys):
+    # a 30-40 minute synthesis is never started by a plain `hw report`
+    from lidarnn.cli import main
+
+    assert main(["hw", "report", "--out", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err
+    assert "no synthesis report in" in err and "--run" in err
+    assert not (tmp_path / "none").exists()

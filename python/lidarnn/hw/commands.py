@@ -15,16 +15,22 @@ from .depth import depth_report
 from .design import CLOCK_HZ, FULL, params
 from .frames import poses_at_frames, read_frames
 from .synthesis import format_report, synthesize
-from .tools import work_dir
+from .tools import HwError, work_dir
 
 
 def full_report(run: bool = False, out: Optional[Path] = None) -> dict:
-    """The full 20 x 10 design's resource table and per-bank depths; cached in out (default
-    the build cache) unless run is set or nothing is cached yet."""
+    """The full 20 x 10 design's resource table and per-bank depths, read from out (default
+    the build cache); synthesised afresh (30-40 minutes on 2 cores) only when run is set. With
+    nothing cached and run not set: a HwError that says how to make it."""
     out = Path(out or work_dir() / "synth-full")
     cached = out / "report.json"
     if cached.exists() and not run:
         return json.loads(cached.read_text())
+    if not run:
+        raise HwError(
+            f"no synthesis report in {out}: `lidarnn hw report --run` (or `make synth`) "
+            "synthesises the full design with yosys, 30-40 minutes on 2 cores"
+        )
     rep = synthesize(FULL, top="lidarnn_top", out=out)
     rep["stages"] = depth_report(out / "depth")
     cached.write_text(json.dumps(rep, indent=2, sort_keys=True) + "\n")
@@ -123,7 +129,11 @@ def add_parser(sub) -> None:
     hs = s.add_subparsers(dest="hw_command", required=True, metavar="HW_COMMAND")
     r = hs.add_parser("report", help="resource table of the 20 x 10 design vs the XC7K325T")
     r.add_argument("--json", action="store_true", help="print one JSON object")
-    r.add_argument("--run", action="store_true", help="synthesise again (minutes) even if cached")
+    r.add_argument(
+        "--run",
+        action="store_true",
+        help="synthesise the full design (30-40 minutes on 2 cores), even if a report is cached",
+    )
     r.add_argument("--out", help="synthesis folder (default: the build cache)")
     r.set_defaults(func=cli_report)
     m = hs.add_parser("simulate", help="one frame through converter -> transform -> array (RTL)")
