@@ -33,7 +33,8 @@ struct DecoderOptions {
 template <class V>
 void visit_options(DecoderOptions& d, V&& v) {
   v("calibration_file", d.calibration_file,
-    "vendor angle.csv (or the sensor's own calibration file)");
+    "the sensor's calibration: RoboSense angle.csv (RS-16: 16 rows; Helios: 16 or 32 rows of "
+    "vertical, horizontal deg), Velodyne YAML (velodyne_pointcloud's VLP16db.yaml, ...)");
   v("distance_resolution_m", d.distance_resolution_m,
     "override the distance unit, m (RS-16: 0.005, old firmware 0.01; 0: the sensor's)");
   v("resolution_from_difop", d.resolution_from_difop,
