@@ -97,6 +97,9 @@ TEST(VelodyneCommon, HourStampNearestToCaptureHandlesRollover) {
   // capture just before the hour, packet just after it: next hour
   EXPECT_EQ(*hour_stamp_ns(50000u, base - 1000000), base + 50000000);
   EXPECT_FALSE(hour_stamp_ns(3600000000u, base).has_value());
+  // no capture clock (raw payloads): the time past the hour, never negative
+  EXPECT_EQ(*hour_stamp_ns(2266163099u, 0), 2266163099000LL);
+  EXPECT_EQ(*hour_stamp_ns(0u, 0), 0);
 }
 
 TEST(VelodyneDetect, ProductByteAndSlotLayout) {

@@ -41,8 +41,11 @@ def test_raw_payload_file_matches_pcap(sim_pcap, tmp_path):
 def test_raw_payload_einride_reads_every_packet():
     p = real_file("velodyne-vlp16-einride/recording.bin")
     s = lidarnn.open(p)
-    list(s)
+    frames = list(s)
     assert s.stats()["packets"] == 1000 and "1206 bytes" in s.describe()
+    # no capture clock: the sensor's time past the hour, rising, never negative
+    stamps = [f.stamp for f in frames]
+    assert all(0 <= t < 3600 * 10**9 for t in stamps) and stamps == sorted(stamps)
 
 
 def test_unrecognised_file_is_a_clear_error(tmp_path):

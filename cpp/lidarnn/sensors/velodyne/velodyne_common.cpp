@@ -52,6 +52,7 @@ int firing_layout(const uint8_t* d) {
 std::optional<int64_t> hour_stamp_ns(uint32_t us_past_hour, int64_t capture_ns) {
   constexpr int64_t kHourNs = 3600LL * 1000000000LL;
   if (us_past_hour >= 3600u * 1000000u) return std::nullopt;
+  if (capture_ns == 0) return int64_t{us_past_hour} * 1000;
   const int64_t hour = (capture_ns >= 0 ? capture_ns : capture_ns - kHourNs + 1) / kHourNs;
   int64_t t = hour * kHourNs + int64_t{us_past_hour} * 1000;
   if (t - capture_ns > kHourNs / 2)

@@ -40,8 +40,10 @@ bool is_data_packet(const uint8_t* data, size_t size);
 int firing_layout(const uint8_t* data);
 
 /// Packet time: `us_past_hour` (offset 1200) placed in the UTC hour nearest `capture_ns`, so
-/// an hour rollover between the two clocks moves it by an hour, not back in time. nullopt if
-/// the field exceeds one hour.
+/// an hour rollover between the two clocks moves it by an hour, not back in time; without a
+/// capture clock (capture_ns 0: raw payload files) the time past the hour itself, in an
+/// unknown hour (stamps from 0 to 3600 s, rising, never the -934 s a 1970 hour gave). nullopt
+/// if the field exceeds one hour.
 std::optional<int64_t> hour_stamp_ns(uint32_t us_past_hour, int64_t capture_ns);
 
 /// ROS velodyne_pointcloud / nebula calibration YAML: `lasers` with laser_id, vert_correction,
