@@ -273,3 +273,16 @@ def test_a_capture_says_how_far_it_is_read(capture):
     for _ in it:
         pass
     assert 0 < first < 1 and s.progress() == 1.0
+
+
+def test_a_sensor_override_the_packets_contradict_warns():
+    from conftest import real_file
+
+    pcap = real_file("velodyne-vlp16-veloview/vlp-16-test-90deg-1-50-frames.pcap")
+    s = lidarnn.open(pcap, sensor="hdl32e")  # old VLP-16 firmware reports the HDL-32E's byte
+    list(s)
+    assert s.stats()["sensor_override_looks_like_vlp16"] > 32
+    r = run("info", pcap, "--sensor", "hdl32e")
+    assert "warning: --sensor hdl32e, but" in r.stderr and "look like vlp16's" in r.stderr
+    r = run("info", pcap)  # detected, not forced: no such warning
+    assert "sensor_override" not in r.stdout and "warning: --sensor" not in r.stderr

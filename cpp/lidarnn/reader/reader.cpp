@@ -96,8 +96,20 @@ void Reader::handle(const Packet& p) {
     }
     for (const Waiting& w : info_before_detect_) feed(with_data(w.meta, w.bytes));
     info_before_detect_.clear();
+  } else if (opt_.sensor != "auto" && override_checks_ < kOverrideChecks) {
+    check_override(p);
   }
   feed(p);
+}
+
+void Reader::check_override(const Packet& p) {
+  ++override_checks_;
+  if (find_sensor(opt_.sensor).detect(p.data, p.size)) return;
+  for (const auto& e : sensor_registry())
+    if (opt_.sensor != e.name && e.detect(p.data, p.size)) {
+      counts_[std::string("sensor_override_looks_like_") + e.name] += 1;
+      return;
+    }
 }
 
 namespace {

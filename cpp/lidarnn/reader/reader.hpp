@@ -56,6 +56,11 @@ void visit_options(ReaderOptions& o, V&& v) {
 /// (`info_before_detect_dropped`).
 inline constexpr size_t kMaxInfoBeforeDetect = 16;
 
+/// With --sensor forced, the first this many packets are also offered to every sensor's
+/// detector: one the forced sensor's rejects and another's accepts is counted
+/// (`sensor_override_looks_like_<name>`), the warning that a wrong override decodes garbage.
+inline constexpr int kOverrideChecks = 64;
+
 /// What the reader saw of the packets it could not decode (no sensor detected, a port not
 /// listened to, or packets the decoder rejected): what a run that decodes nothing reports.
 /// Bounded: the first kMaxPortsSeen destination ports are counted one by one, the rest
@@ -86,6 +91,7 @@ class Reader {
  private:
   bool accept_port(const Packet& p) const;
   void handle(const Packet& p);
+  void check_override(const Packet& p);
   void feed(const Packet& p);
   void count(PacketKind k);
   void wait_for_calibration(const Packet& p);
@@ -108,6 +114,7 @@ class Reader {
   std::vector<Waiting> info_before_detect_;  // info packets before the model is known
   Counters counts_;
   UnknownTraffic unknown_;
+  int override_checks_ = 0;  // packets offered to check_override so far
   bool ended_ = false, finished_ = false;
 };
 

@@ -196,7 +196,16 @@ def reader_options(source, cfg) -> dict:
 def check_decoded(source, reader, describe: str, st: dict, unknown: dict | None = None) -> None:
     """A run that decoded no data packet is an error (exit 2), in one line saying what arrived
     and why none of it decoded, instead of an empty result: for a live source what the socket
-    saw, for a capture or bag the packets it holds (ports, sizes) and the sensors tried."""
+    saw, for a capture or bag the packets it holds (ports, sizes) and the sensors tried. A
+    --sensor override that the packets contradict is a warning on stderr."""
+    for key, n in sorted(st.items()):
+        if key.startswith("sensor_override_looks_like_") and n:
+            other = key.removeprefix("sensor_override_looks_like_")
+            print(
+                f"lidarnn: warning: --sensor {reader.sensor}, but {n} of the first packets look "
+                f"like {other}'s (try --sensor auto or --sensor {other})",
+                file=sys.stderr,
+            )
     if st.get("data_packets", 0) > 0 or "records" not in st:  # "records": a packet source
         return
     from .. import Error
