@@ -66,18 +66,89 @@ def require_rosbags() -> None:
         )
 
 
-def _bag_dir(source: Path) -> Path:
-    """The bag folder of a bag folder or of a storage file in one (its metadata.yaml beside)."""
+def _bag_dir(source: Path):
+    """The bag folder of a bag folder or of a storage file in one (its metadata.yaml beside),
+    and what keeps it (None, or for a lone MCAP file the temporary folder made for it)."""
     if source.is_dir():
-        return source
+        return source, None
     if not source.exists():
         raise Error(f"cannot open ROS 2 bag '{source}': no such file")
     if not (source.parent / "metadata.yaml").exists():
+        if source.suffix.lower() == ".mcap":
+            return lone_mcap_folder(source)
         raise Error(
             f"cannot open ROS 2 bag '{source}': no metadata.yaml beside it (a bag is "
             f"the folder rosbag2 wrote)"
         )
-    return source.parent
+    return source.parent, None
+
+
+def lone_mcap_folder(source: Path):
+    """A bag folder for a lone MCAP file (as Foxglove and ``lidarnn decode -o x.mcap`` write
+    them): a temporary folder holding a link to the file and the metadata.yaml rosbag2 would have
+    written, made from the file's own summary (its channels, schemas and message counts, read
+    with the ``mcap`` library); (folder, the TemporaryDirectory that removes it)."""
+    import tempfile
+
+    from ruamel.yaml import YAML
+
+    summary = _mcap_summary(source)
+    stats = summary.statistics
+    topics = []
+    for cid, ch in sorted(summary.channels.items()):
+        schema = summary.schemas.get(ch.schema_id)
+        topic = {
+            "name": ch.topic,
+            "type": schema.name if schema is not None else "",
+            "serialization_format": ch.message_encoding,
+            "offered_qos_profiles": "",
+            "type_description_hash": "",
+        }
+        n = stats.channel_message_counts.get(cid, 0)
+        topics.append({"message_count": n, "topic_metadata": topic})
+    start, end = stats.message_start_time, stats.message_end_time
+    info = {
+        "version": 8,
+        "storage_identifier": "mcap",
+        "relative_file_paths": [source.name],
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "duration": {"nanoseconds": max(0, end - start)},
+        "message_count": stats.message_count,
+        "topics_with_message_count": topics,
+        "compression_format": "",
+        "compression_mode": "",
+        "files": [],
+        "custom_data": None,
+        "ros_distro": "",
+    }
+    tmp = tempfile.TemporaryDirectory(prefix="lidarnn-mcap-")
+    folder = Path(tmp.name)
+    (folder / source.name).symlink_to(source.resolve())
+    with (folder / "metadata.yaml").open("w") as f:
+        YAML().dump({"rosbag2_bagfile_information": info}, f)
+    return folder, tmp
+
+
+def _mcap_summary(source: Path):
+    """The MCAP file's summary section (mcap library), or a lidarnn.Error saying what is
+    wrong: not installed, not an MCAP file, no summary (a recording cut before its end)."""
+    try:
+        from mcap.reader import make_reader
+    except ImportError:
+        raise Error(
+            f"reading the lone MCAP file '{source}' needs the package mcap: pip install mcap"
+        ) from None
+    try:
+        with source.open("rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception as e:  # the mcap library's errors share no base below Exception
+        raise Error(f"cannot read MCAP file '{source}': {_one_line(e)}") from None
+    if summary is None or summary.statistics is None:
+        raise Error(
+            f"cannot read MCAP file '{source}': it has no summary section (a recording cut "
+            "before its end); `mcap recover` rewrites one"
+        )
+    return summary
 
 
 def _find_msg(name: str, dirs: list[Path]) -> Optional[Path]:
@@ -163,12 +234,13 @@ def open_reader(source: str | os.PathLike):
     require_rosbags()
     from rosbags.rosbag2 import Reader
 
-    bag = _bag_dir(Path(source))
+    bag, keep = _bag_dir(Path(source))
     try:
         reader = Reader(bag)
         reader.open()
     except Exception as e:  # sqlite, YAML, MCAP and rosbags' own errors: one clear line
         raise Error(f"cannot read ROS 2 bag '{os.fspath(source)}': {_one_line(e)}") from None
+    reader.lidarnn_folder = keep  # a lone MCAP file's folder lives as long as its reader
     return reader
 
 
@@ -226,7 +298,8 @@ class Bag:
         from rosbags.typesys import Stores, get_typestore
 
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
-        dirs = ([Path(msg_dir)] if msg_dir else []) + [_bag_dir(Path(source)), _BUILTIN]
+        beside = Path(source) if Path(source).is_dir() else Path(source).parent  # the .msg files
+        dirs = ([Path(msg_dir)] if msg_dir else []) + [beside, _BUILTIN]
         reader = open_reader(source)  # topics listed here, messages read by storage_messages
         try:
             self._conns = self._packet_connections(reader.connections, topic)

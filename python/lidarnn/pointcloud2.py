@@ -468,3 +468,56 @@ def write_cloud_bag(
         ),
         storage,
     )
+
+
+def frame_message(frame, frame_id: str = "lidar"):
+    """One frame as the organized PointCloud2 the ROS drivers publish (height = rings, width =
+    columns; velodyne_pointcloud's fields: x y z and intensity float32, ring uint16, time float32
+    seconds after the header stamp), the header stamped at the frame's start_ns; empty cells
+    are NaN points (ring still set, intensity and time 0)."""
+    rings, columns = frame.valid.shape
+    valid = np.asarray(frame.valid, bool)
+    xyz = np.where(valid[..., None], frame.xyz, np.nan).astype(np.float32).reshape(-1, 3)
+    t = np.where(valid, (frame.stamp_ns - frame.start_ns) * 1e-9, 0.0)
+    fields = {
+        "intensity": np.where(valid, frame.intensity, 0).astype(np.float32).reshape(-1),
+        "ring": np.repeat(np.arange(rings, dtype=np.uint16), columns),
+        "time": t.astype(np.float32).reshape(-1),
+    }
+    return cloud_message(frame.start_ns, xyz, fields, "velodyne", frame_id, height=rings)
+
+
+def write_frames(
+    path: str | os.PathLike,
+    frames: Iterable,
+    storage: str = "mcap",
+    topic: str = "/points",
+    frame_id: str = "lidar",
+) -> int:
+    """Writes frames as PointCloud2 messages (:func:`frame_message`) on ``topic``, one a frame,
+    stamped at their start in the bag too: a ROS 2 bag folder (``storage`` sqlite3 or mcap), or
+    for a ``.mcap`` path one MCAP file (the bag's only storage file, which Foxglove, ``ros2 bag``
+    and lidarnn all open). The frames are written as they come (one in memory at a time);
+    returns how many."""
+    path = Path(path)
+    count = [0]
+
+    def messages():
+        for f in frames:
+            count[0] += 1
+            yield topic, f.start_ns, frame_message(f, frame_id)
+
+    if path.suffix.lower() != ".mcap":
+        write_bag(path, messages(), storage)
+        return count[0]
+    if path.exists():
+        raise Error(f"cannot write '{path}': it exists")
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.") as tmp:
+        folder = Path(tmp) / "bag"
+        write_bag(folder, messages(), "mcap")
+        (mcap,) = folder.glob("*.mcap")
+        shutil.move(mcap, path)
+    return count[0]

@@ -229,6 +229,12 @@ def test_decode_output_name_decides_file_container_or_folder(tmp_path, capture):
         f"frame_{f.index:06d}.ply" for f in complete
     ]
     assert f"{len(partial)} partial revolution" in r.stderr and "skipped" in r.stderr
+    # PointCloud2: a lone MCAP file, or a sqlite3 bag folder; lidarnn reads both back
+    run("decode", pcap, "-o", tmp_path / "all.mcap", "--frame-id", "rslidar")
+    run("decode", pcap, "-o", tmp_path / "bag", "--format", "rosbag2")
+    for back in (tmp_path / "all.mcap", tmp_path / "bag"):
+        got = list(lidarnn.open(back))
+        assert [f.num_valid for f in got] == [f.num_valid for f in complete]
     # bad usage: --frame without a single-file output
     assert run("decode", pcap, "-o", tmp_path / "d2", "--frame", 1, check=False).returncode == 64
 

@@ -485,3 +485,82 @@ def test_signalling_nans_are_nans_without_a_warning():
         stamps = sequence.point_stamps_ns(cloud.fields, T0_NS)
     assert np.isnan(cloud.xyz[5, 1]) and np.isnan(cloud.fields["time"][3])
     assert stamps[3] == 0 and stamps[4] == T0_NS + round(float(time[4]) * 1e9)
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    from lidarnn.sim import simulate
+
+    path = tmp_path_factory.mktemp("pc2out") / "d.pcap"
+    simulate(path, frames=3, seed=9, speed_mps=8.0)
+    return path, [f for f in lidarnn.open(path) if f.complete]
+
+
+def _same_frames(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.shape == y.shape and np.array_equal(x.valid, y.valid)
+        assert np.array_equal(x.xyz[x.valid], y.xyz[y.valid])  # float32 both ways: exact
+        assert np.array_equal(x.intensity[x.valid], y.intensity[y.valid])
+        assert x.start_ns == y.start_ns
+
+
+@pytest.mark.skipif(not _writes_mcap(), reason="this rosbags writes no MCAP")
+def test_frames_as_a_lone_mcap_file_read_back_by_mcap_and_lidarnn(drive, tmp_path):
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from lidarnn.pointcloud2 import write_frames
+
+    _, frames = drive
+    out = tmp_path / "out.mcap"
+    assert write_frames(out, frames, frame_id="rslidar") == len(frames)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap"]  # one file, no folder
+    # the mcap library reads it: one channel of CDR PointCloud2, a message a frame
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    with out.open("rb") as fh:
+        reader = make_reader(fh)
+        (schema,) = reader.get_summary().schemas.values()
+        assert schema.name == "sensor_msgs/msg/PointCloud2" and schema.encoding == "ros2msg"
+        msgs = list(reader.iter_messages(topics=["/points"]))
+    assert len(msgs) == len(frames)
+    for (_, channel, m), f in zip(msgs, frames):
+        assert channel.message_encoding == "cdr" and m.log_time == f.start_ns
+        msg = ts.deserialize_cdr(m.data, schema.name)
+        rings, cols = f.shape
+        assert (msg.height, msg.width) == (rings, cols)  # organized: a row a ring
+        assert msg.header.frame_id == "rslidar"
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == f.start_ns
+        names = {p.name: (p.datatype, p.offset) for p in msg.fields}
+        assert names == {"x": (7, 0), "y": (7, 4), "z": (7, 8), "intensity": (7, 12),
+                         "ring": (4, 16), "time": (7, 18)}  # fmt: skip
+        pts = np.frombuffer(msg.data.tobytes(), np.dtype({
+            "names": list(names), "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"],
+            "offsets": [v[1] for v in names.values()], "itemsize": msg.point_step,
+        })).reshape(rings, cols)  # fmt: skip
+        assert np.isnan(pts["x"][~f.valid]).all() and np.isfinite(pts["x"][f.valid]).all()
+        assert np.array_equal(pts["ring"], np.repeat(np.arange(rings), cols).reshape(rings, cols))
+        t = pts["time"][f.valid]
+        assert t.min() >= 0 and t.max() < 0.2  # seconds after the header stamp, one sweep
+    # and lidarnn opens the lone file as it opens a bag
+    _same_frames(list(lidarnn.open(out)), frames)
+
+
+def test_frames_as_a_sqlite3_bag(drive, tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    from lidarnn.pointcloud2 import write_frames
+
+    _, frames = drive
+    write_frames(tmp_path / "bag", frames, storage="sqlite3")
+    with Reader(tmp_path / "bag") as r:
+        assert [c.msgtype for c in r.connections] == ["sensor_msgs/msg/PointCloud2"]
+        assert r.message_count == len(frames)
+    _same_frames(list(lidarnn.open(tmp_path / "bag")), frames)
+
+
+def test_a_lone_mcap_file_without_a_summary_is_a_clear_error(tmp_path):
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + bytes(100))
+    with pytest.raises(lidarnn.Error, match="cut.mcap"):
+        list(lidarnn.open(bad))

@@ -1,9 +1,11 @@
 """``lidarnn decode``: the frames of a capture into files.
 
 What ``-o`` names decides what is written: a single-file format (``.pcd``, ``.ply``, ``.bin``)
-takes one frame (the first complete one, or ``--frame N``); ``.npz`` (or ``--archive``) takes
-every frame in one file; a name without one of those suffixes is a folder with a file per frame
-in ``--format``. Partial revolutions (a capture's first and last sweeps) are skipped, as
+takes one frame (the first complete one, or ``--frame N``); a container takes every frame:
+``.npz`` (or ``--archive``), ``.mcap`` (sensor_msgs/msg/PointCloud2, one organized cloud a frame,
+as the ROS drivers publish them: Foxglove, RViz via ``ros2 bag play``, and lidarnn open it),
+or a folder with ``--format rosbag2`` (the same messages in a sqlite3 ROS 2 bag); any other
+name is a folder with a file per frame in ``--format``. Partial revolutions (a capture's first and last sweeps) are skipped, as
 ``lidarnn odometry`` skips them, unless ``--include-incomplete``.
 """
 
@@ -17,16 +19,21 @@ from ._common import EXIT_OK, INPUT_HELP, Progress, UsageError
 from .options import add_option_flags, add_reader_options, check_decoded, reader_options, run_config
 
 SINGLE_FILE = (".pcd", ".ply", ".bin")  # one frame a file
-CONTAINER = (".npz",)  # every frame in one file
 
 
-def output_kind(out: Path, archive: bool) -> str:
-    """'file', 'archive' or 'folder': what -o names (see the module's doc)."""
+def output_kind(out: Path, archive: bool, fmt: str) -> str:
+    """'file', 'archive', 'mcap', 'rosbag2' or 'folder': what -o names (the module's doc)."""
     suffix = out.suffix.lower()
-    if archive or suffix in CONTAINER:
-        if suffix not in ("", *CONTAINER):
+    if archive or suffix == ".npz":
+        if suffix not in ("", ".npz"):
             raise UsageError(f"--archive writes one .npz file, not {out}")
         return "archive"
+    if suffix == ".mcap":
+        return "mcap"
+    if fmt == "rosbag2":
+        if suffix in SINGLE_FILE:
+            raise UsageError(f"--format rosbag2 writes a bag folder, not the file {out}")
+        return "rosbag2"
     return "file" if suffix in SINGLE_FILE else "folder"
 
 
@@ -35,7 +42,7 @@ def cmd_decode(a: argparse.Namespace) -> int:
 
     cfg = run_config(a)
     out = Path(a.output)
-    kind = output_kind(out, a.archive)
+    kind = output_kind(out, a.archive, a.format)
     if a.frame is not None and kind != "file":
         raise UsageError(
             f"--frame picks the frame of a single-file output ({', '.join(SINGLE_FILE)})"
@@ -70,6 +77,17 @@ def _write(kind: str, out: Path, frames, a: argparse.Namespace, tick) -> list:
         if kept:
             formats.write_archive(out, kept)
         return [(f.index, f.num_valid) for f in kept]
+    if kind in ("mcap", "rosbag2"):
+        from ..pointcloud2 import write_frames
+
+        def counted():
+            for f in frames:
+                written.append((f.index, f.num_valid))
+                tick()
+                yield f
+
+        write_frames(out, counted(), "sqlite3", a.topic_out, a.frame_id)
+        return written
     for f in frames:
         if kind == "file":
             if a.frame is not None and f.index != a.frame:
@@ -118,14 +136,25 @@ def add_parser(sub) -> None:
         "-o",
         "--output",
         required=True,
-        help="a .pcd / .ply / .bin file (one frame), a .npz file (every frame), or a folder "
-        "(one file per frame in --format)",
+        help="a .pcd / .ply / .bin file (one frame); a .npz or .mcap file (every frame); or a "
+        "folder (one file per frame in --format, or a ROS 2 bag with --format rosbag2)",
     )
     s.add_argument(
         "--format",
-        choices=["pcd", "ply", "bin", "npz"],
+        choices=["pcd", "ply", "bin", "npz", "rosbag2"],
         default="pcd",
-        help="file format per frame in a folder (pcd: binary PCD; bin: KITTI; npz: whole grids)",
+        help="file format per frame in a folder (pcd: binary PCD; bin: KITTI; npz: whole grids), "
+        "or rosbag2: the folder is a ROS 2 bag (sqlite3) of PointCloud2",
+    )
+    s.add_argument(
+        "--frame-id",
+        default="lidar",
+        help="PointCloud2 outputs (.mcap, rosbag2): the header's frame_id (default lidar)",
+    )
+    s.add_argument(
+        "--topic-out",
+        default="/points",
+        help="PointCloud2 outputs: the topic (default /points)",
     )
     s.add_argument(
         "--frame",
