@@ -230,6 +230,18 @@ def file_stamps_ns(scans: list[Path]) -> tuple[Optional[np.ndarray], str]:
     return None, ""
 
 
+def _comment_stamps_ns(scans: list[Path]) -> tuple[Optional[np.ndarray], str]:
+    """The frames' start_ns from the grid comments of lidarnn's own PCD / PLY output (its
+    per-point times are relative to it), if every scan has one; else (None, "")."""
+    stamps = []
+    for q in scans:
+        written = formats.read_grid_comment(q)
+        if written is None or written.get("start_ns") is None:
+            return None, ""
+        stamps.append(written["start_ns"])
+    return np.array(stamps, dtype=np.int64), "lidarnn grid comment"
+
+
 def _stamp_from_name(stem: str) -> Optional[int]:
     stamp = None  # 000042: an index, not a time
     if re.fullmatch(r"\d{9,10}\.\d+", stem):
@@ -819,6 +831,8 @@ class CloudStream:
                 self._columns = written["columns"]
                 self._split = split_deg or written["split_deg"]
             stamps, self.stamp_source = file_stamps_ns(scans)
+            if stamps is None and written and written.get("start_ns") is not None:
+                stamps, self.stamp_source = _comment_stamps_ns(scans)
             if period_s is None and stamps is not None and len(stamps) > 1:
                 measured = int(np.median(np.diff(stamps)))
                 self._period_ns = measured if measured > 0 else self._period_ns

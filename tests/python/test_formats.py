@@ -523,15 +523,34 @@ def test_write_frame_clouds(tmp_path, fmt):
     F.write_frame(path, f)  # format from the suffix
     xyz, fields = F.read_points(path)
     np.testing.assert_array_equal(xyz, f.points())
-    if fmt == "pcd":
-        np.testing.assert_array_equal(fields["stamp_ns"], f.stamp_ns[f.valid])
+    if fmt in ("pcd", "ply"):  # the same fields and types in both
+        assert {k: v.dtype for k, v in fields.items()} == {
+            "intensity": np.float32,
+            "ring": np.uint16,
+            "column": np.uint16,
+            "time": np.float32,
+        }
         np.testing.assert_array_equal(fields["ring"], np.nonzero(f.valid)[0])
-    elif fmt == "ply":
-        np.testing.assert_allclose(fields["t"], (f.stamp_ns[f.valid] - f.stamp) * 1e-9, atol=1e-12)
+        np.testing.assert_array_equal(fields["intensity"], f.intensity[f.valid])
+        t = (f.stamp_ns[f.valid] - f.start_ns) * 1e-9
+        np.testing.assert_allclose(fields["time"], t, rtol=1e-6, atol=1e-9)
+        assert F.read_grid_comment(path)["start_ns"] == f.start_ns
     else:
         np.testing.assert_array_equal(np.rint(fields["intensity"] * 255), f.intensity[f.valid])
     with pytest.raises(ValueError, match="unknown frame format 'las'"):
         F.write_frame(path, f, "las")
+
+
+def test_organized_pcd_has_a_row_a_ring(tmp_path):
+    f = make_frame()
+    F.write_frame(tmp_path / "o.pcd", f, organized=True)
+    head = (tmp_path / "o.pcd").read_bytes()[:600].decode("ascii", "replace")
+    assert f"WIDTH {f.columns}\nHEIGHT {f.rings}\n" in head and f"POINTS {f.valid.size}" in head
+    xyz, fields = F.read_points(tmp_path / "o.pcd")
+    assert len(xyz) == f.valid.size and np.isnan(xyz[~f.valid.reshape(-1)]).all()
+    np.testing.assert_array_equal(xyz[f.valid.reshape(-1)], f.points())
+    with pytest.raises(ValueError, match="organized"):
+        F.write_frame(tmp_path / "o.ply", f, organized=True)
 
 
 def test_frame_npz_round_trip(tmp_path):

@@ -68,9 +68,19 @@ def test_decoded_pcd_folder_round_trips_to_the_same_grids(tmp_path, drive):
     for a, b in zip(out, frames):
         np.testing.assert_array_equal(a.valid, b.valid)
         np.testing.assert_array_equal(a.xyz[a.valid], b.xyz[b.valid])
-        np.testing.assert_array_equal(a.stamp_ns[a.valid], b.stamp_ns[b.valid])
+        # times are float32 seconds after the frame's start (what PCD readers expect): within
+        # 10 ns of the decoded ones, far below the sensors' microsecond clocks
+        d = a.stamp_ns[a.valid] - b.stamp_ns[b.valid]
+        assert np.abs(d).max() <= 10, np.abs(d).max()
         assert a.meta["stamp_ns"] == int(a.stamp_ns[a.valid].min())  # names are stamps too
     assert s.stats()["points_dropped"] == 0 and s.info()["stamp_source"] == "file names"
+    # named otherwise (decode's frame_000001.pcd), the grid comment's start_ns is the stamp
+    (tmp_path / "named").mkdir()
+    for f in frames:
+        formats.write_frame(tmp_path / "named" / f"frame_{f.index:06d}.pcd", f)
+    s = lidarnn.open(tmp_path / "named")
+    assert [x.start_ns for x in s] == [f.start_ns for f in frames]
+    assert s.info()["stamp_source"] == "lidarnn grid comment"
     # organize() of one of them: exactly the grid its ring and column fields describe
     for fmt in ("pcd", "ply"):
         formats.write_frame(tmp_path / f"one.{fmt}", frames[2])

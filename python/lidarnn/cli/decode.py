@@ -37,12 +37,19 @@ def output_kind(out: Path, archive: bool, fmt: str) -> str:
     return "file" if suffix in SINGLE_FILE else "folder"
 
 
+def _suffix(out: Path, a: argparse.Namespace) -> str:
+    """The per-frame file format: the file's suffix, or --format for a folder."""
+    return out.suffix.lstrip(".").lower() if out.suffix.lower() in SINGLE_FILE else a.format
+
+
 def cmd_decode(a: argparse.Namespace) -> int:
     from ..io import open as open_source
 
     cfg = run_config(a)
     out = Path(a.output)
     kind = output_kind(out, a.archive, a.format)
+    if a.organized and (kind not in ("file", "folder") or _suffix(out, a) != "pcd"):
+        raise UsageError("--organized writes PCD files (-o x.pcd, or a folder with --format pcd)")
     if a.frame is not None and kind != "file":
         raise UsageError(
             f"--frame picks the frame of a single-file output ({', '.join(SINGLE_FILE)})"
@@ -92,10 +99,10 @@ def _write(kind: str, out: Path, frames, a: argparse.Namespace, tick) -> list:
         if kind == "file":
             if a.frame is not None and f.index != a.frame:
                 continue
-            formats.write_frame(out, f, out.suffix.lstrip(".").lower())
+            formats.write_frame(out, f, out.suffix.lstrip(".").lower(), a.organized)
             return [(f.index, f.num_valid)]
         out.mkdir(parents=True, exist_ok=True)  # made for the first frame: none, no folder
-        formats.write_frame(out / f"frame_{f.index:06d}.{a.format}", f, a.format)
+        formats.write_frame(out / f"frame_{f.index:06d}.{a.format}", f, a.format, a.organized)
         written.append((f.index, f.num_valid))
         tick()
     return written
@@ -145,6 +152,11 @@ def add_parser(sub) -> None:
         default="pcd",
         help="file format per frame in a folder (pcd: binary PCD; bin: KITTI; npz: whole grids), "
         "or rosbag2: the folder is a ROS 2 bag (sqlite3) of PointCloud2",
+    )
+    s.add_argument(
+        "--organized",
+        action="store_true",
+        help="PCD: every cell, WIDTH = columns and HEIGHT = rings, NaN where no return",
     )
     s.add_argument(
         "--frame-id",

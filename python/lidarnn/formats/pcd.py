@@ -227,7 +227,12 @@ def _native(values: np.ndarray, count: int) -> np.ndarray:
 
 
 def write_pcd(
-    path: PathLike, xyz, fields: Optional[Mapping] = None, binary: bool = True, comment: str = ""
+    path: PathLike,
+    xyz,
+    fields: Optional[Mapping] = None,
+    binary: bool = True,
+    comment: str = "",
+    shape: Optional[tuple[int, int]] = None,
 ) -> None:
     """Writes a PCD v0.7 cloud: x y z (F4, or F8 for float64 xyz) then ``fields`` in order, each
     (N,) or (N, k) (COUNT k) of a numpy integer or float dtype (bool as U1); e.g. intensity
@@ -235,6 +240,9 @@ def write_pcd(
     more ``#`` header line."""
     xyz = _check_xyz(xyz)
     n = len(xyz)
+    width, height = (n, 1) if shape is None else shape
+    if width * height != n:
+        raise ValueError(f"{path}: WIDTH {width} x HEIGHT {height} is not the {n} points")
     columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], **_check_fields(fields, n, "PCD")}
     names, types, sizes, counts = [], [], [], []
     for name, values in columns.items():
@@ -248,7 +256,7 @@ def write_pcd(
         + (f"# {comment}\n" if comment else "")
         + "VERSION 0.7\n"
         f"FIELDS {' '.join(names)}\nSIZE {' '.join(sizes)}\nTYPE {' '.join(types)}\n"
-        f"COUNT {' '.join(counts)}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
+        f"COUNT {' '.join(counts)}\nWIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\n"
         f"POINTS {n}\nDATA {'binary' if binary else 'ascii'}\n"
     )
     with open(path, "wb") as f:

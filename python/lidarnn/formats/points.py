@@ -106,30 +106,48 @@ def frame_to_fields(
     return pick(frame.xyz).astype(np.float32, copy=False), fields
 
 
-def write_frame(path: PathLike, frame: Frame, fmt: Optional[str] = None) -> None:
+def file_fields(frame: Frame, organized: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """What a PCD or PLY of the frame holds, the same in both, in the types their readers expect
+    (Open3D's tensor reader keeps every field; velodyne_pointcloud publishes the same ones):
+    x y z, intensity (float32), ring and column (uint16), time (float32 seconds after the
+    frame's start_ns, the stamp the grid comment carries; NaN where no firing reached the cell).
+    ``organized``: every cell, NaN points where invalid (rows of ``columns`` cells)."""
+    xyz, f = frame_to_fields(frame, organized)
+    if organized:
+        xyz = np.where(frame.valid.reshape(-1)[:, None], xyz, np.float32(np.nan))
+    stamp = f.pop("stamp_ns")
+    f["intensity"] = f["intensity"].astype(np.float32)
+    f["time"] = np.where(stamp != 0, (stamp - frame.start_ns) * 1e-9, np.nan).astype(np.float32)
+    return xyz, f
+
+
+def write_frame(
+    path: PathLike, frame: Frame, fmt: Optional[str] = None, organized: bool = False
+) -> None:
     """Writes a frame as ``fmt`` (pcd, ply, bin or npz; None: from the suffix).
 
-    pcd: the valid points with intensity, ring, column, stamp_ns; ply: the same, with the time as
-    ``t`` float64 seconds since ``frame.stamp`` (PLY has no 64-bit integers; NaN where a point has
-    no stamp, no ``t`` when the frame has none); bin: KITTI, intensity / 255 as reflectance;
-    npz: the whole grids and metadata (calibration arrays come back as numpy arrays), read back
-    by :func:`read_frame_npz`.
+    pcd and ply: the valid points with the fields of :func:`file_fields`, and the grid (and the
+    frame's start_ns) in a header comment, from which lidarnn reads the frame back cell for cell;
+    ``organized`` (pcd): every cell, WIDTH = columns and HEIGHT = rings, as PCL's organized
+    clouds; bin: KITTI, intensity / 255 as reflectance; npz: the whole grids and metadata
+    (calibration arrays come back as numpy arrays), read back by :func:`read_frame_npz`.
     """
     fmt = (fmt or Path(path).suffix.lstrip(".")).lower()
     if fmt == "npz":
         with open(path, "wb") as f:
             np.savez_compressed(f, **_frame_arrays(frame))
         return
-    xyz, fields = frame_to_fields(frame)
+    if organized and fmt != "pcd":
+        raise ValueError(f"{path}: an organized cloud is written as PCD only, not {fmt}")
     grid = grid_comment_of(frame)
     if fmt == "pcd":
-        write_pcd(path, xyz, fields, comment=grid)
+        xyz, fields = file_fields(frame, organized)
+        shape = (frame.columns, frame.rings) if organized else None
+        write_pcd(path, xyz, fields, comment=grid, shape=shape)
     elif fmt == "ply":
-        stamp = fields.pop("stamp_ns")
-        if frame.stamp:
-            fields["t"] = np.where(stamp != 0, (stamp - frame.stamp) * 1e-9, np.nan)
-        write_ply(path, xyz, fields, comment=grid)
+        write_ply(path, *file_fields(frame), comment=grid)
     elif fmt == "bin":
+        xyz, fields = frame_to_fields(frame)
         write_kitti_bin(path, xyz, fields["intensity"] / np.float32(255))
     else:
         raise ValueError(f"{path}: unknown frame format {fmt!r} (expected pcd, ply, bin or npz)")
@@ -143,13 +161,14 @@ def grid_comment_of(frame: Frame) -> str:
     column fields back gives the same rings x columns (the last columns may hold no point)."""
     return (
         f"{_GRID_COMMENT} rings={frame.rings} columns={frame.columns} "
-        f"split_deg={frame.split_deg:.9g}"
+        f"split_deg={frame.split_deg:.9g} start_ns={frame.start_ns}"
     )
 
 
 def read_grid_comment(path: PathLike) -> Optional[dict]:
-    """{"rings", "columns", "split_deg"} from a PCD/PLY header written by write_frame, else
-    None (any other file, or no such comment)."""
+    """{"rings", "columns", "split_deg", "start_ns"} from a PCD/PLY header written by
+    write_frame (start_ns None in files written before it was), else None (any other file, or
+    no such comment)."""
     if Path(path).suffix.lower() not in (".pcd", ".ply"):
         return None
     with open(path, "rb") as fh:
@@ -166,6 +185,7 @@ def read_grid_comment(path: PathLike) -> Optional[dict]:
                 "rings": int(values["rings"]),
                 "columns": int(values["columns"]),
                 "split_deg": float(values.get("split_deg", 0.0)),
+                "start_ns": int(values["start_ns"]) if "start_ns" in values else None,
             }
         except (ValueError, KeyError):
             return None
