@@ -46,8 +46,10 @@ def cmd_decode(a: argparse.Namespace) -> int:
     from ..io import open as open_source
 
     cfg = run_config(a)
-    out = Path(a.output)
-    kind = output_kind(out, a.archive, a.format)
+    if a.output is None and not (a.view or a.rerun):
+        raise UsageError("-o/--output is needed (or --view / --rerun FILE to only look)")
+    out = Path(a.output) if a.output is not None else None
+    kind = output_kind(out, a.archive, a.format) if out is not None else "none"
     if a.organized and (kind not in ("file", "folder") or _suffix(out, a) != "pcd"):
         raise UsageError("--organized writes PCD files (-o x.pcd, or a folder with --format pcd)")
     if a.frame is not None and kind != "file":
@@ -67,11 +69,24 @@ def cmd_decode(a: argparse.Namespace) -> int:
             yield f
 
     with Progress("decoding frames", fraction=getattr(stream, "progress", None)) as prog:
-        written = _write(kind, out, frames(), a, prog.advance)
+        written = _write(kind, out, _viewed(frames(), a), a, prog.advance)
     st = stream.stats()
     unknown = stream.unknown_traffic() if hasattr(stream, "unknown_traffic") else {}
     check_decoded(a.input, cfg.reader, stream.describe(), st, unknown)
     return _report(kind, out, written, seen, a, st)
+
+
+def _viewed(frames, a: argparse.Namespace):
+    """The frames, each shown in the Rerun viewer (--view) or recorded (--rerun) on its way."""
+    if not (a.view or a.rerun):
+        yield from frames
+        return
+    from ..viewer import View
+
+    with View(f"decode {Path(a.input).name}", path=a.rerun, spawn=a.view) as view:
+        for f in frames:
+            view.frame(f)
+            yield f
 
 
 def _write(kind: str, out: Path, frames, a: argparse.Namespace, tick) -> list:
@@ -79,6 +94,11 @@ def _write(kind: str, out: Path, frames, a: argparse.Namespace, tick) -> list:
     from .. import formats
 
     written = []
+    if kind == "none":  # only viewed
+        for f in frames:
+            written.append((f.index, f.num_valid))
+            tick()
+        return written
     if kind == "archive":
         kept = list(frames)
         if kept:
@@ -125,10 +145,14 @@ def _report(kind: str, out: Path, written: list, seen: dict, a: argparse.Namespa
             raise Error(f"{a.input}: no frame {a.frame}: {seen['frames']} frames decoded")
         raise Error(f"{a.input}: no complete frame to write: {seen['frames']} decoded{partial}")
     points = sum(k for _, k in written)
+    shown = " and ".join(
+        x for x in ("the viewer" if a.view else "", str(a.rerun) if a.rerun else "") if x
+    )
+    dest = " and ".join(str(x) for x in (out, shown) if x)
     if kind == "file":  # the stream was read up to that frame only
-        print(f"frame {written[0][0]}, {points} points -> {out}", file=sys.stderr)
+        print(f"frame {written[0][0]}, {points} points -> {dest}", file=sys.stderr)
     else:
-        print(f"{len(written)} frames, {points} points -> {out}{partial}", file=sys.stderr)
+        print(f"{len(written)} frames, {points} points -> {dest}{partial}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -142,7 +166,6 @@ def add_parser(sub) -> None:
     s.add_argument(
         "-o",
         "--output",
-        required=True,
         help="a .pcd / .ply / .bin file (one frame); a .npz or .mcap file (every frame); or a "
         "folder (one file per frame in --format, or a ROS 2 bag with --format rosbag2)",
     )
@@ -177,6 +200,8 @@ def add_parser(sub) -> None:
     s.add_argument(
         "--archive", action="store_true", help="write every frame into one .npz file (as -o x.npz)"
     )
+    s.add_argument("--view", action="store_true", help="show the frames in the Rerun viewer")
+    s.add_argument("--rerun", metavar="RRD", help="record the frames for the Rerun viewer (.rrd)")
     add_option_flags(s, "odometry", only={"include_incomplete"})
     add_reader_options(s)
     s.set_defaults(func=cmd_decode)
