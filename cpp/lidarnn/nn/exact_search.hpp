@@ -12,8 +12,8 @@
 // equals BruteForce's bit for bit (same sq_dist_m2 on the same world coordinates, same (base,
 // index) tie rule); the bound, and why it needs no rounding slack, is at the top of
 // nn/exact/kernels.hpp. The parts are under nn/exact/: build.cpp (leaves, order, boxes),
-// walk.cpp (the groups and the walk), order.cpp (the walk order), kernels.hpp (scalar and AVX-512),
-// carry.cpp (ExactCarry).
+// walk.cpp (the groups and the walk), order.cpp (the walk order), kernels.hpp (scalar, AVX2
+// and AVX-512), carry.cpp (ExactCarry).
 #pragma once
 
 #include <cstdint>

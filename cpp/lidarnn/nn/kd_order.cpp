@@ -9,7 +9,11 @@
 // items one at a time, then nth_element in the median's bin). Without AVX-512 the same steps
 // run as scalar loops (the same order results): about 2 ms for 13,600 centres alone, where
 // the vector kernel takes 0.5-0.7 ms; a whole build without AVX-512 measured within the noise of
-// the previous split's (4.3 ms against 3.6-4.5 over the 14,381 leaves, minimum of 30).
+// the previous split's (4.3 ms against 3.6-4.5 over the 14,381 leaves, minimum of 30). With AVX2
+// (no compress instruction) the pass moves eight items a step, each part's lanes packed by a
+// permutation from a table of the 256 masks: the order step of the build over the 10,099 leaves
+// of the 16 x 900 bench workload took 0.66-0.78 ms against 1.40-1.43 ms for the scalar loops
+// (an AMD EPYC with AVX2 only, minima of 40, other jobs on the second core).
 #include "lidarnn/nn/kd_order.hpp"
 
 #include <algorithm>
@@ -25,6 +29,9 @@
 #endif
 #include <immintrin.h>
 #define LIDARNN_KD_AVX512 1
+#elif defined(__AVX2__)
+#include <immintrin.h>
+#define LIDARNN_KD_AVX2 1
 #endif
 
 namespace lidarnn::nn {
@@ -35,6 +42,26 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr size_t kSmall = 64;  // ranges up to this size are ranked item against item (rank_small)
 constexpr int kSamples = 64;
 constexpr int kReach = 8;  // pivots kReach sample ranks either side of m: about 2 sigma at 64
+
+#if LIDARNN_KD_AVX2
+// For each 8-bit mask, the lanes whose bit is set, in order (then zeros): a permutation that
+// packs a vector's selected lanes to its front, as AVX-512's compress does.
+struct PackTable {
+  alignas(32) uint32_t lane[256][8];
+  PackTable() {
+    for (unsigned m = 0; m < 256; ++m) {
+      int o = 0;
+      for (uint32_t l = 0; l < 8; ++l)
+        if ((m >> l) & 1u) lane[m][o++] = l;
+      for (; o < 8; ++o) lane[m][o] = 0;
+    }
+  }
+};
+const PackTable kPack;
+inline __m256i pack_lanes(unsigned mask) {
+  return _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.lane[mask]));
+}
+#endif
 
 struct Box {
   float lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf};
@@ -266,7 +293,35 @@ class Orderer {
       const __mmask16 m2 = _mm512_mask_cmp_ps_mask(t, k, vp2, _CMP_GT_OQ);
       move_block<true>(i, t, m0, static_cast<__mmask16>(t & ~(m0 | m2)), m2, o0, o1, o2);
     }
-#else
+#elif LIDARNN_KD_AVX2
+    // eight items a step, each part's lanes packed to the front and stored whole (the lanes
+    // past a part's count are overwritten later; in place they land on items already read)
+    const __m256 vp1 = _mm256_set1_ps(p1), vp2 = _mm256_set1_ps(p2);
+    for (; i + 8 <= hi; i += 8) {
+      const __m256 k = _mm256_loadu_ps(key + i);
+      const unsigned m0 =
+          static_cast<unsigned>(_mm256_movemask_ps(_mm256_cmp_ps(k, vp1, _CMP_LT_OQ)));
+      const unsigned m2 =
+          static_cast<unsigned>(_mm256_movemask_ps(_mm256_cmp_ps(k, vp2, _CMP_GT_OQ)));
+      const unsigned m1 = 0xFFu & ~(m0 | m2);  // NaN in the middle, as the scalar compare
+      const __m256i s0 = pack_lanes(m0), s1 = pack_lanes(m1), s2 = pack_lanes(m2);
+      for (int a = 0; a < 3; ++a) {
+        const __m256 v = _mm256_loadu_ps(c_[a] + i);
+        _mm256_storeu_ps(c_[a] + o0, _mm256_permutevar8x32_ps(v, s0));
+        _mm256_storeu_ps(mf[a] + o1, _mm256_permutevar8x32_ps(v, s1));
+        _mm256_storeu_ps(uf[a] + o2, _mm256_permutevar8x32_ps(v, s2));
+      }
+      const __m256i vi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(id_ + i));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(id_ + o0),
+                          _mm256_permutevar8x32_epi32(vi, s0));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(mi + o1), _mm256_permutevar8x32_epi32(vi, s1));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(ui + o2), _mm256_permutevar8x32_epi32(vi, s2));
+      o0 += static_cast<size_t>(__builtin_popcount(m0));
+      o1 += static_cast<size_t>(__builtin_popcount(m1));
+      o2 += static_cast<size_t>(__builtin_popcount(m2));
+    }
+#endif
+#if !LIDARNN_KD_AVX512
     for (; i < hi; ++i) {
       const float k = key[i];
       const float x = c_[0][i], y = c_[1][i], z = c_[2][i];

@@ -56,72 +56,81 @@ void clear(Siblings& s) {
   std::fill(std::begin(s.hi_z), std::end(s.hi_z), -kFInf);
 }
 
-// Runs of consecutive valid points of one ring of base b, at most kBlock, cut at depth edges;
-// their boxes rounded outwards to float.
-void cut_runs(const Base& b, Buffer<Run>& runs) {
-  runs.reserve(b.cell.size() / 2 + 64);
-  auto close_run = [&](size_t first, size_t count, const double* lo, const double* hi) {
-    runs.push_back({{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
-                    {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
-                    static_cast<uint32_t>(first),
-                    static_cast<uint32_t>(count)});
-  };
-  constexpr double kJumpM = ExactSearch::kJumpM, kJumpPerRange = ExactSearch::kJumpPerRange;
+// Where a leaf must start: brk[j] = 1 at a ring's first valid point and where point j is farther
+// from point j - 1 than the jump allows (a depth edge); 1 past the end (8 bytes of padding, so
+// that a leaf's end is found 8 bytes at a time). The depth edges in one pass without branches.
+size_t find_breaks(const Base& b, Buffer<uint8_t>& brk) {
+  constexpr double kJump2 = ExactSearch::kJumpM * ExactSearch::kJumpM;
+  constexpr double kPerRange2 = ExactSearch::kJumpPerRange * ExactSearch::kJumpPerRange;
   const size_t m = b.cell.size();
-  const Eigen::Vector3d origin = b.T_world_base.translation();  // the base's sensor, in world
-  int32_t ring_end = -1;  // first cell past the current point's ring
-  size_t first = 0, count = 0;
-  double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-  for (size_t j = 0; j < m; ++j) {
-    const double x = b.wx[j], y = b.wy[j], z = b.wz[j];
-    const bool new_ring = b.cell[j] >= ring_end;
-    if (new_ring) ring_end = (b.cell[j] / b.columns + 1) * b.columns;
-    const double jump2 =
-        std::max(kJumpM * kJumpM, kJumpPerRange * kJumpPerRange *
-                                      sq_dist_m2(x, y, z, origin.x(), origin.y(), origin.z()));
-    const bool fresh = count == 0 || new_ring || count == kBlock ||
-                       !(sq_dist_m2(x, y, z, b.wx[j - 1], b.wy[j - 1], b.wz[j - 1]) <= jump2);
-    if (fresh) {
-      if (count > 0) close_run(first, count, lo, hi);
-      first = j;
-      count = 0;
-      lo[0] = hi[0] = x;
-      lo[1] = hi[1] = y;
-      lo[2] = hi[2] = z;
-    }
-    ++count;
-    lo[0] = std::min(lo[0], x);
-    lo[1] = std::min(lo[1], y);
-    lo[2] = std::min(lo[2], z);
-    hi[0] = std::max(hi[0], x);
-    hi[1] = std::max(hi[1], y);
-    hi[2] = std::max(hi[2], z);
+  const Eigen::Vector3d o = b.T_world_base.translation();  // the base's sensor, in world
+  const double ox = o.x(), oy = o.y(), oz = o.z();
+  const double *wx = b.wx.data(), *wy = b.wy.data(), *wz = b.wz.data();
+  brk.resize(m + 8);
+  uint8_t* out = brk.data();
+  for (size_t j = 1; j < m; ++j) {
+    const double jump2 = std::max(kJump2, kPerRange2 * sq_dist_m2(wx[j], wy[j], wz[j], ox, oy, oz));
+    out[j] = !(sq_dist_m2(wx[j], wy[j], wz[j], wx[j - 1], wy[j - 1], wz[j - 1]) <= jump2);
   }
-  if (count > 0) close_run(first, count, lo, hi);
+  for (size_t j = 0; j < m;) {  // the rings' first points
+    const int32_t ring_end = (b.cell[j] / b.columns + 1) * b.columns;
+    out[j] = 1;
+    while (j < m && b.cell[j] < ring_end) ++j;
+  }
+  std::fill(out + m, out + m + 8, uint8_t{1});
+  size_t breaks = 0;
+  for (size_t j = 0; j < m; ++j) breaks += out[j];
+  return breaks;
 }
 
-// The runs' points in Leaf form (NaN padding), their ids, and each cell's run.
-void fill_leaves(const Base& b, BaseLeaves& bl) {
-  const Buffer<Run>& runs = bl.runs;
-  bl.leaves.resize(runs.size());
-  bl.ids.resize(runs.size());
-  bl.run_of_cell.assign(static_cast<size_t>(b.rings) * b.columns, -1);
-  for (size_t r = 0; r < runs.size(); ++r) {
-    const Run& u = runs[r];
-    Leaf& lf = bl.leaves[r];
-    LeafIds& li = bl.ids[r];
-    li.count = static_cast<int32_t>(u.count);
-    li.base = -1;
-    for (int j = 0; j < kBlock; ++j) {
-      const bool real = j < li.count;
-      const size_t src = real ? u.first + j : u.first;
-      lf.x[j] = real ? b.wx[src] : NAN;  // NaN padding: its distance never passes <=
-      lf.y[j] = real ? b.wy[src] : NAN;
-      lf.z[j] = real ? b.wz[src] : NAN;
-      li.cell[j] = real ? b.cell[src] : -1;
-      if (real) bl.run_of_cell[b.cell[src]] = static_cast<int32_t>(r);
-    }
+// Leaf r: points first .. first + count - 1 of base b (NaN padding: its distance never passes
+// <=), its ids, its box rounded outwards to float, and its cells' run.
+void fill_leaf(const Base& b, size_t first, size_t count, size_t r, BaseLeaves& bl) {
+  Leaf& lf = bl.leaves[r];
+  LeafIds& li = bl.ids[r];
+  li.count = static_cast<int32_t>(count);
+  li.base = -1;
+  double lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf};
+  for (size_t l = 0; l < static_cast<size_t>(kBlock); ++l) {
+    const bool real = l < count;
+    const size_t src = real ? first + l : first;
+    const double x = b.wx[src], y = b.wy[src], z = b.wz[src];
+    lf.x[l] = real ? x : NAN;
+    lf.y[l] = real ? y : NAN;
+    lf.z[l] = real ? z : NAN;
+    li.cell[l] = real ? b.cell[src] : -1;
+    lo[0] = std::min(lo[0], x), lo[1] = std::min(lo[1], y), lo[2] = std::min(lo[2], z);
+    hi[0] = std::max(hi[0], x), hi[1] = std::max(hi[1], y), hi[2] = std::max(hi[2], z);
   }
+  for (size_t l = 0; l < count; ++l) bl.run_of_cell[b.cell[first + l]] = static_cast<int32_t>(r);
+  bl.runs[r] = {{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
+                {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
+                static_cast<uint32_t>(first),
+                static_cast<uint32_t>(count)};
+}
+
+// The leaves of base b: runs of consecutive valid points of one ring, at most kBlock, cut at
+// depth edges (find_breaks), in Leaf form with their boxes.
+void cut_leaves(const Base& b, BaseLeaves& bl) {
+  Buffer<uint8_t> brk;
+  const size_t m = b.cell.size();
+  const size_t most = find_breaks(b, brk) + m / kBlock + 1;  // every break and every 8th point
+  bl.runs.resize(most);
+  bl.leaves.resize(most);
+  bl.ids.resize(most);
+  bl.run_of_cell.assign(static_cast<size_t>(b.rings) * b.columns, -1);
+  size_t r = 0;
+  for (size_t j = 0; j < m; ++r) {
+    uint64_t next;  // bytes j + 1 .. j + 7: where the next break is, if within this leaf
+    std::memcpy(&next, brk.data() + j + 1, 8);
+    next &= 0x00FFFFFFFFFFFFFFull;
+    const size_t count = next != 0 ? 1 + static_cast<size_t>(__builtin_ctzll(next)) / 8 : 8;
+    fill_leaf(b, j, count, r, bl);
+    j += count;
+  }
+  bl.runs.resize(r);
+  bl.leaves.resize(r);
+  bl.ids.resize(r);
 }
 
 }  // namespace
@@ -157,8 +166,7 @@ void ExactSearch::take_base_leaves(const BaseSet& set, const ExactSearch* reuse)
     }
     auto bl = std::make_shared<BaseLeaves>();
     bl->key = b.key;
-    cut_runs(b, bl->runs);
-    fill_leaves(b, *bl);
+    cut_leaves(b, *bl);
     base_leaves_.push_back(std::move(bl));
   }
 }
@@ -205,7 +213,19 @@ void ExactSearch::place_leaves(const KdItems& cs, const Buffer<uint32_t>& run_ba
   boxes_.emplace_back((nl + kFanout - 1) / kFanout);
   level_size_.push_back(nl);
   for (Siblings& s : boxes_[0]) clear(s);
+  constexpr size_t kAhead = 8;  // the leaves come from all over their bases: requested early
   for (size_t i = 0; i < nl; ++i) {
+    if (i + kAhead < nl) {
+      const uint32_t g = cs.id[i + kAhead], bi = run_base[g];
+      const BaseLeaves& bl = *base_leaves_[bi];
+      const uint32_t r = g - run_first_[bi];
+      const char* lf = reinterpret_cast<const char*>(&bl.leaves[r]);
+      __builtin_prefetch(lf);
+      __builtin_prefetch(lf + 64);
+      __builtin_prefetch(lf + 128);
+      __builtin_prefetch(&bl.ids[r]);
+      __builtin_prefetch(&bl.runs[r]);
+    }
     const uint32_t g = cs.id[i], bi = run_base[g], r = g - run_first_[bi];
     const BaseLeaves& bl = *base_leaves_[bi];
     leaf_of_run_[g] = static_cast<int32_t>(i);

@@ -1,7 +1,7 @@
-// The exact engine's two inner loops, each in a scalar and an AVX-512 form that give the same
-// values bit for bit: the distances of a leaf's points to a query, and the lower bounds of a
-// node's children to a group's box with the walk's step into the nearest of them. Internal to
-// nn/exact/.
+// The exact engine's inner loops, each in a scalar, an AVX2 and an AVX-512 form that give the
+// same values bit for bit: the distances of a leaf's points to a query (all of them, or only the
+// nearest for k = 1), and the lower bounds of a node's children to a group's box with the walk's
+// step into the nearest of them. Internal to nn/exact/.
 //
 // The bound, and why skipping is safe without any rounding slack.
 //
@@ -49,6 +49,9 @@
 #endif
 #include <immintrin.h>
 #define LIDARNN_EXACT_AVX512 1
+#elif defined(__AVX2__)
+#include <immintrin.h>
+#define LIDARNN_EXACT_AVX2 1
 #endif
 
 #include "lidarnn/nn/exact_search.hpp"
@@ -78,11 +81,77 @@ inline void leaf_candidates(const double* p, const Leaf& lf, const double& w, Of
     const int l = __builtin_ctz(lanes);
     if (d[l] <= w) offer(l, d[l]);
   }
+#elif LIDARNN_EXACT_AVX2
+  const __m256d px = _mm256_set1_pd(p[0]), py = _mm256_set1_pd(p[1]), pz = _mm256_set1_pd(p[2]);
+  const __m256d wv = _mm256_set1_pd(w);
+  unsigned lanes = 0;
+  for (int h = 0; h < kBlock; h += 4) {
+    const __m256d dx = _mm256_sub_pd(px, _mm256_load_pd(lf.x + h));
+    const __m256d dy = _mm256_sub_pd(py, _mm256_load_pd(lf.y + h));
+    const __m256d dz = _mm256_sub_pd(pz, _mm256_load_pd(lf.z + h));
+    const __m256d dv = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                                     _mm256_mul_pd(dz, dz));
+    _mm256_storeu_pd(d + h, dv);
+    lanes |= static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(dv, wv, _CMP_LE_OQ))) << h;
+  }
+  for (; lanes != 0; lanes &= lanes - 1) {  // only the lanes that can enter the k best
+    const int l = __builtin_ctz(lanes);
+    if (d[l] <= w) offer(l, d[l]);
+  }
 #else
   for (int l = 0; l < kBlock; ++l)  // vectorised
     d[l] = sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]);
   for (int l = 0; l < kBlock; ++l)
     if (d[l] <= w) offer(l, d[l]);
+#endif
+}
+
+/// The least distance of the leaf's points to p (the same operations as sq_dist_m2) and the
+/// first lane holding it (lane -1, distance inf: no point, or none finite). For k = 1 this is
+/// all a leaf can give a query: within a leaf the lanes run in cell order, so of equal
+/// distances the first wins the (base, index) tie rule too.
+struct Nearest {
+  double d;
+  int lane;
+};
+inline Nearest leaf_nearest(const double* p, const Leaf& lf) {
+#if LIDARNN_EXACT_AVX512
+  const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
+  const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
+  const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
+  const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                   _mm512_mul_pd(dz, dz));
+  const double m = _mm512_reduce_min_pd(_mm512_min_pd(dv, _mm512_set1_pd(kInf)));  // NaN: inf
+  const unsigned eq = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(m), _CMP_EQ_OQ);
+  return {m, eq != 0 ? __builtin_ctz(eq) : -1};
+#elif LIDARNN_EXACT_AVX2
+  const __m256d px = _mm256_set1_pd(p[0]), py = _mm256_set1_pd(p[1]), pz = _mm256_set1_pd(p[2]);
+  const __m256d inf = _mm256_set1_pd(kInf);
+  __m256d dv[2];
+  for (int h = 0; h < 2; ++h) {
+    const __m256d dx = _mm256_sub_pd(px, _mm256_load_pd(lf.x + 4 * h));
+    const __m256d dy = _mm256_sub_pd(py, _mm256_load_pd(lf.y + 4 * h));
+    const __m256d dz = _mm256_sub_pd(pz, _mm256_load_pd(lf.z + 4 * h));
+    // min(d, inf) takes inf where d is NaN (the padding)
+    dv[h] = _mm256_min_pd(_mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                                        _mm256_mul_pd(dz, dz)),
+                          inf);
+  }
+  __m256d m = _mm256_min_pd(dv[0], dv[1]);
+  m = _mm256_min_pd(m, _mm256_permute2f128_pd(m, m, 1));
+  m = _mm256_min_pd(m, _mm256_permute_pd(m, 5));  // the least in every lane
+  const unsigned eq =
+      static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(dv[0], m, _CMP_EQ_OQ))) |
+      static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(dv[1], m, _CMP_EQ_OQ))) << 4;
+  const double md = _mm256_cvtsd_f64(m);
+  return {md, md < kInf ? __builtin_ctz(eq) : -1};
+#else
+  Nearest best{kInf, -1};
+  for (int l = 0; l < kBlock; ++l) {
+    const double d = sq_dist_m2(p[0], p[1], p[2], lf.x[l], lf.y[l], lf.z[l]);
+    if (d < best.d) best = {d, l};
+  }
+  return best;
 #endif
 }
 
@@ -158,6 +227,58 @@ inline int descend(const GroupBox& g, const Siblings& sb, int real, double thr,
         st.node + st.sp, static_cast<__mmask8>(keep),
         _mm256_or_si256(_mm256_slli_epi32(ids, 5), _mm256_set1_epi32(static_cast<int>(cl))));
     st.sp += __builtin_popcount(keep);
+  }
+  return lane;
+}
+#elif LIDARNN_EXACT_AVX2
+/// The group's box, broadcast once per group.
+struct GroupBox {
+  __m256d lo[3], hi[3];
+  GroupBox(const double* glo, const double* ghi) {
+    for (int a = 0; a < 3; ++a) lo[a] = _mm256_set1_pd(glo[a]), hi[a] = _mm256_set1_pd(ghi[a]);
+  }
+};
+
+// The bound of one axis for children h .. h + 3: max(0, max(lo - ghi, glo - hi)).
+inline __m256d axis_gap(const GroupBox& g, int a, const float* lo, const float* hi) {
+  return _mm256_max_pd(_mm256_setzero_pd(),
+                       _mm256_max_pd(_mm256_sub_pd(_mm256_cvtps_pd(_mm_load_ps(lo)), g.hi[a]),
+                                     _mm256_sub_pd(g.lo[a], _mm256_cvtps_pd(_mm_load_ps(hi)))));
+}
+
+template <class Prefetch>
+inline int descend(const GroupBox& g, const Siblings& sb, int real, double thr,
+                   uint32_t first_child, uint32_t cl, Stack& st, Prefetch&& prefetch) {
+  alignas(32) double lb[kFanout];
+  const __m256d tv = _mm256_set1_pd(thr);
+  unsigned keep = 0;
+  for (int h = 0; h < kFanout; h += 4) {
+    const __m256d ax = axis_gap(g, 0, sb.lo_x + h, sb.hi_x + h);
+    const __m256d ay = axis_gap(g, 1, sb.lo_y + h, sb.hi_y + h);
+    const __m256d az = axis_gap(g, 2, sb.lo_z + h, sb.hi_z + h);
+    const __m256d v = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(ax, ax), _mm256_mul_pd(ay, ay)),
+                                    _mm256_mul_pd(az, az));
+    _mm256_store_pd(lb + h, v);
+    keep |= static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(v, tv, _CMP_LE_OQ))) << h;
+  }
+  keep &= (1u << real) - 1u;
+  if (keep == 0) return -1;
+  // every qualifying child's memory requested at once (see the AVX-512 form)
+  for (unsigned pk = keep; pk != 0; pk &= pk - 1) {
+    const char* a = prefetch(first_child + __builtin_ctz(pk));
+    _mm_prefetch(a, _MM_HINT_T0);
+    _mm_prefetch(a + 64, _MM_HINT_T0);
+    _mm_prefetch(a + 128, _MM_HINT_T0);
+  }
+  int lane = __builtin_ctz(keep);  // the first of the least
+  for (unsigned k = keep & (keep - 1); k != 0; k &= k - 1) {
+    const int o = __builtin_ctz(k);
+    if (lb[o] < lb[lane]) lane = o;
+  }
+  for (unsigned k = keep & ~(1u << lane); k != 0; k &= k - 1) {  // the others, in child order
+    const int o = __builtin_ctz(k);
+    st.lb[st.sp] = lb[o];
+    st.node[st.sp++] = (first_child + static_cast<uint32_t>(o)) << 5 | cl;
   }
   return lane;
 }

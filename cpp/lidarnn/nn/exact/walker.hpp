@@ -81,24 +81,33 @@ class ExactSearch::Walker {
     return t;
   }
   // Every leaf visited is offered to every query of the group: distances of its kBlock points
-  // to each query (the same operations as sq_dist_m2), each query keeping its own k best.
+  // to each query (the same operations as sq_dist_m2), each query keeping its own k best. With
+  // k = 1 only the leaf's nearest point can enter (exact::leaf_nearest): one compare a query,
+  // not one a point.
   void visit_leaf(size_t leaf) {
     const Leaf& lf = *e_.leaves_[leaf];
     const LeafIds& ids = e_.leaf_ids_[leaf];
     double m = 0;
     for (int j = 0; j < g_; ++j) {
       const double* p = Q_.q + 3 * gq_[j];
-      exact::leaf_candidates(p, lf, w_[j], [&](int l, double d) {
-        best_[j].offer(d, ids.base, ids.cell[l]);
-        w_[j] = best_[j].worst();
-        if (best_[j].d[0] == d) nn_leaf_[j] = leaf;
-      });
+      if (Q_.opt.k == 1) {
+        const exact::Nearest nb = exact::leaf_nearest(p, lf);
+        if (nb.d <= w_[j]) offer(j, nb.d, ids.base, ids.cell[nb.lane], leaf);
+      } else {
+        exact::leaf_candidates(p, lf, w_[j],
+                               [&](int l, double d) { offer(j, d, ids.base, ids.cell[l], leaf); });
+      }
       comps_[j] += ids.count;
       m = std::max(m, w_[j]);
     }
     wmax_ = m;
     thr_ = grow(m);
     if (collect_) collected_.push_back(static_cast<uint32_t>(leaf));
+  }
+  void offer(int j, double d, int32_t base, int32_t cell, size_t leaf) {
+    best_[j].offer(d, base, cell);
+    w_[j] = best_[j].worst();
+    if (best_[j].d[0] == d) nn_leaf_[j] = leaf;
   }
 
   const ExactSearch& e_;
