@@ -6,6 +6,9 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
 
 #include "lidarnn/nn/exact_search.hpp"
 #include "lidarnn/nn/kd_order.hpp"
@@ -23,28 +26,26 @@ constexpr int kBlock = ExactSearch::kBlock;
 constexpr int kFanout = ExactSearch::kFanout;
 constexpr float kFInf = std::numeric_limits<float>::infinity();
 
-// float bounds of a double: round_down(v) <= v <= round_up(v), by one step of the float's
-// bit pattern where the conversion (round to nearest) went the wrong way
-float step_float(float f, bool up) {
-  if (f == 0)
-    return up ? std::numeric_limits<float>::denorm_min()
-              : -std::numeric_limits<float>::denorm_min();
-  if (std::isinf(f))
-    return f == kFInf ? (up ? f : std::numeric_limits<float>::max())
-                      : (up ? -std::numeric_limits<float>::max() : f);
+// float bounds of a double: round_down(v) <= v <= round_up(v), by one step of the float's bit
+// pattern where the conversion (round to nearest) went the wrong way, about every other time:
+// chosen without a branch (a zero steps to the least subnormal of the right sign, an infinity to
+// the largest float, every other float away from or towards zero by its sign)
+inline float step_if(float f, bool wrong, bool up) {
   uint32_t bits;
   std::memcpy(&bits, &f, 4);
-  bits += ((f > 0) == up) ? 1 : -1;  // away from zero if up and positive, or down and negative
+  const bool away = (bits >> 31 != 0) != up;  // up and positive, or down and negative
+  const uint32_t stepped = f == 0 ? (up ? 1u : 0x80000001u) : bits + (away ? 1u : ~0u);
+  bits = wrong ? stepped : bits;
   std::memcpy(&f, &bits, 4);
   return f;
 }
 inline float round_down(double v) {
   const float f = static_cast<float>(v);
-  return static_cast<double>(f) > v ? step_float(f, false) : f;
+  return step_if(f, static_cast<double>(f) > v, false);
 }
 inline float round_up(double v) {
   const float f = static_cast<float>(v);
-  return static_cast<double>(f) < v ? step_float(f, true) : f;
+  return step_if(f, static_cast<double>(f) < v, true);
 }
 
 void clear(Siblings& s) {
@@ -83,6 +84,44 @@ size_t find_breaks(const Base& b, Buffer<uint8_t>& brk) {
   return breaks;
 }
 
+#if defined(__AVX2__)
+inline double least4(__m256d v) {
+  v = _mm256_min_pd(v, _mm256_permute2f128_pd(v, v, 1));
+  return _mm256_cvtsd_f64(_mm256_min_pd(v, _mm256_permute_pd(v, 5)));
+}
+inline double largest4(__m256d v) {
+  v = _mm256_max_pd(v, _mm256_permute2f128_pd(v, v, 1));
+  return _mm256_cvtsd_f64(_mm256_max_pd(v, _mm256_permute_pd(v, 5)));
+}
+
+// fill_leaf's lanes and box, eight at a time (kBlock points readable from `first` on).
+void fill_lanes(const Base& b, size_t first, size_t count, Leaf& lf, LeafIds& li, double* lo,
+                double* hi) {
+  const __m256d n = _mm256_set1_pd(static_cast<double>(count));
+  const __m256d real[2] = {_mm256_cmp_pd(_mm256_setr_pd(0, 1, 2, 3), n, _CMP_LT_OQ),
+                           _mm256_cmp_pd(_mm256_setr_pd(4, 5, 6, 7), n, _CMP_LT_OQ)};
+  const __m256d nan = _mm256_set1_pd(NAN), inf = _mm256_set1_pd(kInf), ninf = _mm256_set1_pd(-kInf);
+  const double* src[3] = {b.wx.data() + first, b.wy.data() + first, b.wz.data() + first};
+  double* dst[3] = {lf.x, lf.y, lf.z};
+  for (int a = 0; a < 3; ++a) {
+    __m256d mn = inf, mx = ninf;
+    for (int h = 0; h < 2; ++h) {
+      const __m256d v = _mm256_loadu_pd(src[a] + 4 * h);
+      _mm256_store_pd(dst[a] + 4 * h, _mm256_blendv_pd(nan, v, real[h]));
+      mn = _mm256_min_pd(mn, _mm256_blendv_pd(inf, v, real[h]));
+      mx = _mm256_max_pd(mx, _mm256_blendv_pd(ninf, v, real[h]));
+    }
+    lo[a] = least4(mn);
+    hi[a] = largest4(mx);
+  }
+  const __m256i in = _mm256_cmpgt_epi32(_mm256_set1_epi32(static_cast<int>(count)),
+                                        _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+  const __m256i cells = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(b.cell.data() + first));
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(li.cell),
+                      _mm256_blendv_epi8(_mm256_set1_epi32(-1), cells, in));
+}
+#endif
+
 // Leaf r: points first .. first + count - 1 of base b (NaN padding: its distance never passes
 // <=), its ids, its box rounded outwards to float, and its cells' run.
 void fill_leaf(const Base& b, size_t first, size_t count, size_t r, BaseLeaves& bl) {
@@ -91,7 +130,13 @@ void fill_leaf(const Base& b, size_t first, size_t count, size_t r, BaseLeaves& 
   li.count = static_cast<int32_t>(count);
   li.base = -1;
   double lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf};
-  for (size_t l = 0; l < static_cast<size_t>(kBlock); ++l) {
+#if defined(__AVX2__)
+  const bool lanes = first + kBlock <= b.cell.size();  // the last leaf of a base: the loop
+  if (lanes) fill_lanes(b, first, count, lf, li, lo, hi);
+#else
+  const bool lanes = false;
+#endif
+  for (size_t l = 0; l < static_cast<size_t>(kBlock) && !lanes; ++l) {
     const bool real = l < count;
     const size_t src = real ? first + l : first;
     const double x = b.wx[src], y = b.wy[src], z = b.wz[src];
