@@ -102,6 +102,18 @@ class Orderer {
       }
       mn = _mm512_reduce_min_ps(vmn);
       mx = _mm512_reduce_max_ps(vmx);
+#elif LIDARNN_KD_AVX2
+      __m256 vmn = _mm256_set1_ps(kInf), vmx = _mm256_set1_ps(-kInf);
+      for (; i + 8 <= hi; i += 8) {
+        const __m256 x = _mm256_loadu_ps(v + i);
+        vmn = _mm256_min_ps(vmn, x);
+        vmx = _mm256_max_ps(vmx, x);
+      }
+      alignas(32) float mns[8], mxs[8];
+      _mm256_store_ps(mns, vmn);
+      _mm256_store_ps(mxs, vmx);
+      for (; i < hi; ++i) mns[0] = std::min(mns[0], v[i]), mxs[0] = std::max(mxs[0], v[i]);
+      for (int l = 0; l < 8; ++l) mn = std::min(mn, mns[l]), mx = std::max(mx, mxs[l]);
 #else
       // eight independent minima and maxima: one chain would wait on each compare in turn
       float mns[8], mxs[8];
@@ -228,6 +240,31 @@ class Orderer {
   }
 #endif
 
+#if LIDARNN_KD_AVX2
+  // The items of one block [i, i + 8) moved by class (bits of m0, m1, m2): each part's lanes
+  // packed to the front and stored whole, m0's in place at o0, m1's into the middle scratch at
+  // o1 (if kMiddle), m2's into the upper scratch at o2 (the lanes past a part's count are
+  // overwritten later; in place they land on items already read).
+  template <bool kMiddle>
+  void move8(size_t i, unsigned m0, unsigned m1, unsigned m2, size_t& o0, size_t& o1, size_t& o2) {
+    const __m256i s0 = pack_lanes(m0), s1 = pack_lanes(m1), s2 = pack_lanes(m2);
+    for (int a = 0; a < 3; ++a) {
+      const __m256 v = _mm256_loadu_ps(c_[a] + i);
+      _mm256_storeu_ps(c_[a] + o0, _mm256_permutevar8x32_ps(v, s0));
+      if (kMiddle) _mm256_storeu_ps(mid_[a].data() + o1, _mm256_permutevar8x32_ps(v, s1));
+      _mm256_storeu_ps(up_[a].data() + o2, _mm256_permutevar8x32_ps(v, s2));
+    }
+    auto at = [](uint32_t* p) { return reinterpret_cast<__m256i*>(p); };
+    const __m256i vi = _mm256_loadu_si256(at(id_ + i));
+    _mm256_storeu_si256(at(id_ + o0), _mm256_permutevar8x32_epi32(vi, s0));
+    if (kMiddle) _mm256_storeu_si256(at(mid_id_.data() + o1), _mm256_permutevar8x32_epi32(vi, s1));
+    _mm256_storeu_si256(at(up_id_.data() + o2), _mm256_permutevar8x32_epi32(vi, s2));
+    o0 += static_cast<size_t>(__builtin_popcount(m0));
+    if (kMiddle) o1 += static_cast<size_t>(__builtin_popcount(m1));
+    o2 += static_cast<size_t>(__builtin_popcount(m2));
+  }
+#endif
+
   // stable: the items whose bit is set in `first` before the others (hi - lo <= 64)
   void split_by_mask(size_t lo, size_t hi, uint64_t first) {
 #if LIDARNN_KD_AVX512
@@ -240,15 +277,23 @@ class Orderer {
     for (int a = 0; a < 3; ++a) std::memcpy(c_[a] + o0, up_[a].data(), o2 * sizeof(float));
     std::memcpy(id_ + o0, up_id_.data(), o2 * sizeof(uint32_t));
 #else
-    split_stable(lo, hi, [&](size_t i) { return ((first >> (i - lo)) & 1u) != 0; });
+    size_t i = lo, o0 = lo, o2 = 0;
+#if LIDARNN_KD_AVX2
+    for (size_t o1 = 0; i + 8 <= hi; i += 8) {
+      const unsigned m0 = static_cast<unsigned>(first >> (i - lo)) & 0xFFu;
+      move8<false>(i, m0, 0, 0xFFu & ~m0, o0, o1, o2);
+    }
+#endif
+    split_stable(i, hi, o0, o2, [&](size_t j) { return ((first >> (j - lo)) & 1u) != 0; });
 #endif
   }
 
-  // stable: the items i of [lo, hi) for which first(i) holds before the others. Branch-free:
-  // both places are written and one advances (a write to the first never passes the read).
+  // stable: the items i of [lo, hi) for which first(i) holds before the others, after those of
+  // an earlier part of the range (o0: where the next first one goes, o2 others already in the
+  // upper scratch). Branch-free: both places are written and one advances (a write to the
+  // first never passes the read).
   template <class First>
-  void split_stable(size_t lo, size_t hi, First first) {
-    size_t o0 = lo, o2 = 0;
+  void split_stable(size_t lo, size_t hi, size_t o0, size_t o2, First first) {
     for (size_t i = lo; i < hi; ++i) {
       const float x = c_[0][i], y = c_[1][i], z = c_[2][i];
       const uint32_t d = id_[i];
@@ -271,7 +316,7 @@ class Orderer {
     std::vector<uint64_t> sorted = packed_;
     std::nth_element(sorted.begin(), sorted.begin() + (m - lo), sorted.end());
     const uint64_t cut = sorted[m - lo];
-    split_stable(lo, hi, [&](size_t i) { return packed_[i - lo] < cut; });
+    split_stable(lo, hi, lo, 0, [&](size_t i) { return packed_[i - lo] < cut; });
   }
 
   // Stable three-way partition of [lo, hi) by c[axis]: below p1 (written in place, from lo:
@@ -299,26 +344,9 @@ class Orderer {
     const __m256 vp1 = _mm256_set1_ps(p1), vp2 = _mm256_set1_ps(p2);
     for (; i + 8 <= hi; i += 8) {
       const __m256 k = _mm256_loadu_ps(key + i);
-      const unsigned m0 =
-          static_cast<unsigned>(_mm256_movemask_ps(_mm256_cmp_ps(k, vp1, _CMP_LT_OQ)));
-      const unsigned m2 =
-          static_cast<unsigned>(_mm256_movemask_ps(_mm256_cmp_ps(k, vp2, _CMP_GT_OQ)));
-      const unsigned m1 = 0xFFu & ~(m0 | m2);  // NaN in the middle, as the scalar compare
-      const __m256i s0 = pack_lanes(m0), s1 = pack_lanes(m1), s2 = pack_lanes(m2);
-      for (int a = 0; a < 3; ++a) {
-        const __m256 v = _mm256_loadu_ps(c_[a] + i);
-        _mm256_storeu_ps(c_[a] + o0, _mm256_permutevar8x32_ps(v, s0));
-        _mm256_storeu_ps(mf[a] + o1, _mm256_permutevar8x32_ps(v, s1));
-        _mm256_storeu_ps(uf[a] + o2, _mm256_permutevar8x32_ps(v, s2));
-      }
-      const __m256i vi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(id_ + i));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(id_ + o0),
-                          _mm256_permutevar8x32_epi32(vi, s0));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(mi + o1), _mm256_permutevar8x32_epi32(vi, s1));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(ui + o2), _mm256_permutevar8x32_epi32(vi, s2));
-      o0 += static_cast<size_t>(__builtin_popcount(m0));
-      o1 += static_cast<size_t>(__builtin_popcount(m1));
-      o2 += static_cast<size_t>(__builtin_popcount(m2));
+      const auto m0 = static_cast<unsigned>(_mm256_movemask_ps(_mm256_cmp_ps(k, vp1, _CMP_LT_OQ)));
+      const auto m2 = static_cast<unsigned>(_mm256_movemask_ps(_mm256_cmp_ps(k, vp2, _CMP_GT_OQ)));
+      move8<true>(i, m0, 0xFFu & ~(m0 | m2), m2, o0, o1, o2);  // NaN in the middle, as below
     }
 #endif
 #if !LIDARNN_KD_AVX512
