@@ -54,11 +54,11 @@ class ExactSearch {
   /// kMinSpanM): one walk of the tree serves the group (a node is skipped only
   /// if its bound to the group's box exceeds every query's radius), and every leaf it reaches
   /// is offered to each query. A full scan in storage order forms groups of neighbours; sparse
-  /// queries (a subsampled frame) form groups of one. Four, not eight: the group's bound is that
-  /// of its box, so a larger group offers each query leaves its own bound would skip; with the
-  /// k = 1 leaf kernel a walk shared by fewer queries costs less than those leaves (the dense
-  /// Helios bases: 300 distances a query instead of 501 and a 15-20 % shorter query; within the
-  /// noise on the other bench workloads and in the odometry).
+  /// queries (a subsampled frame) form groups of one. Four: the group's bound is that of its
+  /// box, so a larger group offers each query leaves its own bound would skip, and with the k = 1
+  /// leaf kernel a walk shared by fewer queries costs less than those leaves (measured with
+  /// eight on the dense Helios bases: 501 distances a query against 300, a 15-20 % longer query;
+  /// the other bench workloads and the odometry within the noise).
   static constexpr int kGroup = 4;
   static constexpr double kGroupSpanM = 0.5;
   static constexpr double kMinSpanM = 1.0 / 64;  ///< the least the span adapts to (see query)
