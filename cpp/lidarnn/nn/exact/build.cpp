@@ -94,6 +94,23 @@ inline double largest4(__m256d v) {
   return _mm256_cvtsd_f64(_mm256_max_pd(v, _mm256_permute_pd(v, 5)));
 }
 
+// round_down (up false) or round_up of four doubles at once: the same floats, bit for bit
+inline __m128 round4(__m256d v, bool up) {
+  const __m128 f = _mm256_cvtpd_ps(v);
+  const __m256d wrong64 = _mm256_cmp_pd(_mm256_cvtps_pd(f), v, up ? _CMP_LT_OQ : _CMP_GT_OQ);
+  const __m128i wrong = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+      _mm256_castpd_si256(wrong64), _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6)));
+  const __m128i bits = _mm_castps_si128(f);
+  const __m128i neg2 = _mm_add_epi32(_mm_srai_epi32(bits, 31), _mm_srai_epi32(bits, 31));
+  // away from zero (+1) if up and positive or down and negative, else towards it (-1)
+  const __m128i delta =
+      up ? _mm_add_epi32(_mm_set1_epi32(1), neg2) : _mm_sub_epi32(_mm_set1_epi32(-1), neg2);
+  const __m128i zero = _mm_castps_si128(_mm_cmpeq_ps(f, _mm_setzero_ps()));
+  const __m128i stepped = _mm_blendv_epi8(
+      _mm_add_epi32(bits, delta), _mm_set1_epi32(up ? 1 : static_cast<int>(0x80000001u)), zero);
+  return _mm_castsi128_ps(_mm_blendv_epi8(bits, stepped, wrong));
+}
+
 // fill_leaf's lanes and box, eight at a time (kBlock points readable from `first` on).
 void fill_lanes(const Base& b, size_t first, size_t count, Leaf& lf, LeafIds& li, double* lo,
                 double* hi) {
@@ -148,10 +165,20 @@ void fill_leaf(const Base& b, size_t first, size_t count, size_t r, BaseLeaves& 
     hi[0] = std::max(hi[0], x), hi[1] = std::max(hi[1], y), hi[2] = std::max(hi[2], z);
   }
   for (size_t l = 0; l < count; ++l) bl.run_of_cell[b.cell[first + l]] = static_cast<int32_t>(r);
-  bl.runs[r] = {{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
-                {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
-                static_cast<uint32_t>(first),
-                static_cast<uint32_t>(count)};
+  Run& u = bl.runs[r];
+#if defined(__AVX2__)
+  alignas(16) float flo[4], fhi[4];
+  _mm_store_ps(flo, round4(_mm256_setr_pd(lo[0], lo[1], lo[2], lo[2]), false));
+  _mm_store_ps(fhi, round4(_mm256_setr_pd(hi[0], hi[1], hi[2], hi[2]), true));
+  u = {{flo[0], flo[1], flo[2]}, {fhi[0], fhi[1], fhi[2]}, 0, 0};
+#else
+  u = {{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
+       {round_up(hi[0]), round_up(hi[1]), round_up(hi[2])},
+       0,
+       0};
+#endif
+  u.first = static_cast<uint32_t>(first);
+  u.count = static_cast<uint32_t>(count);
 }
 
 // The leaves of base b: runs of consecutive valid points of one ring, at most kBlock, cut at
