@@ -12,8 +12,8 @@
 // equals BruteForce's bit for bit (same sq_dist_m2 on the same world coordinates, same (base,
 // index) tie rule); the bound, and why it needs no rounding slack, is at the top of
 // nn/exact/kernels.hpp. The parts are under nn/exact/: build.cpp (leaves, order, boxes),
-// walk.cpp (the groups and the walk), order.cpp (the walk order), kernels.hpp (scalar and AVX-512),
-// carry.cpp (ExactCarry).
+// walk.cpp (the groups and the walk), order.cpp (the walk order), kernels.hpp (scalar, AVX2
+// and AVX-512), carry.cpp (ExactCarry).
 #pragma once
 
 #include <cstdint>
@@ -54,8 +54,12 @@ class ExactSearch {
   /// kMinSpanM): one walk of the tree serves the group (a node is skipped only
   /// if its bound to the group's box exceeds every query's radius), and every leaf it reaches
   /// is offered to each query. A full scan in storage order forms groups of neighbours; sparse
-  /// queries (a subsampled frame) form groups of one.
-  static constexpr int kGroup = 8;
+  /// queries (a subsampled frame) form groups of one. Four: the group's bound is that of its
+  /// box, so a larger group offers each query leaves its own bound would skip, and with the k = 1
+  /// leaf kernel a walk shared by fewer queries costs less than those leaves (measured with
+  /// eight on the dense Helios bases: 501 distances a query against 300, a 15-20 % longer query;
+  /// the other bench workloads and the odometry within the noise).
+  static constexpr int kGroup = 4;
   static constexpr double kGroupSpanM = 0.5;
   static constexpr double kMinSpanM = 1.0 / 64;  ///< the least the span adapts to (see query)
 
