@@ -127,6 +127,11 @@ class Prior:
         return None if a is None or b is None else np.linalg.inv(a) @ b
 
 
+#: Frames the reader thread decodes ahead of the matching when the odometry has threads > 1:
+#: two keep it busy while a slow frame (a new base's build) is matched.
+_READ_AHEAD = 2
+
+
 class _ReadAhead:
     """Frames of a stream read by a thread of their own, at most ``depth`` ahead, so that reading
     and organizing the next frame overlap matching this one (both release the GIL in C++). Each
@@ -181,16 +186,19 @@ def run(
     max_frames: Optional[int] = None,
     on_frame: Optional[Callable[[FrameResult], None]] = None,
     prior: Optional[Prior] = None,
-    read_ahead: int = 2,
+    read_ahead: Optional[int] = None,
 ) -> Run:
     """Runs the odometry over a source (a path or URI, or an open ``Stream``: a live one opened
     before its sender starts). Incomplete frames (the partial first and last revolutions, by
     default) are skipped and counted. ``prior``: each frame after the first is guessed at the
     last pose moved by the prior's motion between the two frames' stamps (``Odometry.register``'s
     ``T_guess``); frames outside its span are predicted as without one, and counted.
-    ``read_ahead``: frames a reader thread may decode ahead of the matching (0: one thread,
-    reading then matching each frame in turn). A frame's ``ms["decode"]`` is what reading and
-    organizing it cost, whichever thread did it."""
+    The odometry's ``threads`` option sets how many threads the run uses: with 1, one thread
+    reads and matches each frame in turn; above 1, a reader thread decodes and organizes the
+    next frames while the current one is matched on ``threads`` threads (the poses are the
+    same). ``read_ahead``: frames the reader thread may decode ahead (0: no reader thread;
+    None: 2 when ``threads`` is above 1, else 0). A frame's ``ms["decode"]`` is what reading
+    and organizing it cost, whichever thread did it."""
     stream = (
         open_source(source, sensor=sensor, **(reader_options or {}))
         if isinstance(source, (str, os.PathLike))
@@ -200,6 +208,11 @@ def run(
     config = {"include_incomplete": not complete_only, **(config or {})}
     odom = Odometry(**config)  # the options checked before anything is read
     out = Run(config={k: v for k, v in odom.config.items() if k != "T_world_first"})
+    threads = odom.config["threads"]
+    if read_ahead is None:
+        read_ahead = _READ_AHEAD if threads > 1 else 0
+    if hasattr(stream, "threads"):  # a point-cloud sequence: its grid fit
+        stream.threads = threads
     it = iter(stream)
     ahead = _ReadAhead(it, read_ahead) if read_ahead > 0 else None
 

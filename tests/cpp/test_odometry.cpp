@@ -141,4 +141,37 @@ TEST(Odometry, AnIncompleteFrameIsSkippedUnlessIncluded) {
   EXPECT_EQ(all.poses().size(), 1u);
 }
 
+// Threads split a frame's points (search, deskew, normals): each point is computed alone and the
+// sums are taken in one order, so every pose and count is the same for any number of threads.
+TEST(Odometry, TheThreadCountChangesNoResult) {
+  const sim::Scene scene = sim::Scene::make("street", 2);
+  std::vector<std::vector<odometry::FrameResult>> runs;
+  for (const int threads : {1, 2, 3}) {
+    odometry::OdometryConfig cfg;
+    cfg.threads = threads;
+    odometry::Odometry odo(cfg);
+    runs.emplace_back();
+    for (int i = 0; i < 8; ++i) {
+      const Eigen::Isometry3d T = lidarnn_test::pose_xyz_yaw(0.8 * i, 0.004 * i * i, 1.8, 1.0 * i);
+      const Frame f =
+          lidarnn_test::organized_scan(scene, T, 900, 1'000'000'000 + i * 100'000'000, i);
+      runs.back().push_back(odo.register_frame(f));
+    }
+  }
+  for (size_t t = 1; t < runs.size(); ++t)
+    for (size_t i = 0; i < runs[0].size(); ++i) {
+      const odometry::FrameResult &a = runs[0][i], &b = runs[t][i];
+      ASSERT_TRUE(a.ok) << a.flag;
+      EXPECT_EQ(a.T_world_sensor.matrix(), b.T_world_sensor.matrix()) << "frame " << i;
+      EXPECT_EQ(a.iterations, b.iterations);
+      EXPECT_EQ(a.correspondences, b.correspondences);
+      EXPECT_EQ(a.computations, b.computations);
+      EXPECT_EQ(a.base, b.base);
+      EXPECT_EQ(a.nn_dist_m, b.nn_dist_m);
+    }
+  odometry::OdometryConfig bad;
+  bad.threads = 0;
+  EXPECT_THROW(odometry::Odometry{bad}, Error);
+}
+
 }  // namespace

@@ -5,12 +5,14 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <stdexcept>
 #include <thread>
 #include <vector>
 
 #include "bindings/concurrency.hpp"
 #include "lidarnn/error.hpp"
 #include "lidarnn/nn/engine.hpp"
+#include "lidarnn/nn/parallel.hpp"
 #include "scan_util.hpp"
 
 namespace {
@@ -101,6 +103,53 @@ TEST(Threads, ExclusiveUseRefusesASecondCallerAndFreesOnExit) {
   } catch (const std::runtime_error&) {
   }
   EXPECT_NO_THROW(lidarnn_py::ExclusiveUse::Lease(use, "Thing.call"));
+}
+
+TEST(ParallelFor, EveryIndexOnceForAnySplit) {
+  for (const size_t n : {0, 1, 3, 17, 1000, 4099})
+    for (const int threads : {1, 2, 3, 8}) {
+      std::vector<std::atomic<int>> seen(n);
+      nn::parallel_for(n, threads, [&](size_t begin, size_t end) {
+        ASSERT_LE(begin, end);
+        ASSERT_LE(end, n);
+        for (size_t i = begin; i < end; ++i) ++seen[i];
+      });
+      for (size_t i = 0; i < n; ++i)
+        ASSERT_EQ(seen[i].load(), 1) << n << " " << threads << " " << i;
+    }
+}
+
+TEST(ParallelFor, ABlockThatThrowsIsRethrownAfterTheOthersFinish) {
+  std::atomic<size_t> done{0};
+  EXPECT_THROW(nn::parallel_for(1000, 2,
+                                [&](size_t begin, size_t end) {
+                                  if (begin == 0) throw std::runtime_error("block 0");
+                                  done += end - begin;
+                                }),
+               std::runtime_error);
+  EXPECT_GT(done.load(), 0u);  // the other blocks ran and returned before the call did
+  // the pool still serves the next call
+  std::atomic<size_t> sum{0};
+  nn::parallel_for(100, 2, [&](size_t begin, size_t end) { sum += end - begin; });
+  EXPECT_EQ(sum.load(), 100u);
+}
+
+TEST(ParallelFor, CallersInSeveralThreadsShareThePool) {
+  std::vector<std::thread> callers;
+  std::atomic<size_t> wrong{0};
+  for (int c = 0; c < 4; ++c)
+    callers.emplace_back([&, c] {
+      for (int rep = 0; rep < 200; ++rep) {
+        const size_t n = 64 + 37 * static_cast<size_t>(c) + static_cast<size_t>(rep);
+        std::vector<int> hits(n, 0);  // each index written by one block only
+        nn::parallel_for(n, 2 + c % 2, [&](size_t begin, size_t end) {
+          for (size_t i = begin; i < end; ++i) ++hits[i];
+        });
+        for (const int h : hits) wrong += h != 1;
+      }
+    });
+  for (auto& t : callers) t.join();
+  EXPECT_EQ(wrong.load(), 0u);
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "lidarnn/error.hpp"
+#include "lidarnn/nn/parallel.hpp"
 
 namespace lidarnn {
 namespace {
@@ -264,8 +265,9 @@ int32_t laser_at(const Sweep& s, size_t i, double u_start) {
 // elevations tightest (the sum of their variances, by sums of squares). The scan's first point
 // is no answer: its laser may have no return at the start (a quarter of a 128-beam scan's lasers
 // begin 11-13 deg late), and each point before it would go to the previous laser. 1 deg steps,
-// then 0.05 deg around the best.
-double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts) {
+// then 0.05 deg around the best. Each trial's spread is summed alone, the trials split between
+// `threads`, and the best picked in trial order: the same start for any number of threads.
+double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts, int threads) {
   const size_t lasers = static_cast<size_t>(s.wraps.back()) + 1;
   const auto spread = [&](double u_start) {
     std::vector<double> n(lasers, 0.0), sum(lasers, 0.0), sq(lasers, 0.0);
@@ -280,17 +282,28 @@ double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts) {
     }
     return total;
   };
-  double best = s.u.front(), best_spread = spread(best);
-  for (int deg = 0; deg < 360; ++deg) {
-    const double v = spread(deg);
-    if (v < best_spread) best = deg, best_spread = v;
-  }
+  const auto spreads = [&](const std::vector<double>& trials) {
+    std::vector<double> v(trials.size());
+    nn::parallel_for(trials.size(), threads, [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) v[i] = spread(trials[i]);
+    });
+    return v;
+  };
+  // the first of the trials with the least spread (the first trial: where the scan starts)
+  std::vector<double> trials{s.u.front()};
+  for (int deg = 0; deg < 360; ++deg) trials.push_back(deg);
+  std::vector<double> v = spreads(trials);
+  double best = trials[0], best_spread = v[0];
+  const auto pick = [&] {
+    for (size_t i = 0; i < trials.size(); ++i)
+      if (v[i] < best_spread) best = trials[i], best_spread = v[i];
+  };
+  pick();
   const double coarse = best;
-  for (double d = -1.0; d <= 1.0; d += 0.05) {
-    const double u_start = wrap360(coarse + d);
-    const double v = spread(u_start);
-    if (v < best_spread) best = u_start, best_spread = v;
-  }
+  trials.clear();
+  for (double d = -1.0; d <= 1.0; d += 0.05) trials.push_back(wrap360(coarse + d));
+  v = spreads(trials);
+  pick();
   return best;
 }
 
@@ -472,7 +485,7 @@ std::vector<int32_t> laser_order_rows(const std::vector<Polar>& pts,
   res.laser_order = sweep.has_value();
   if (!sweep) return std::vector<int32_t>(pts.size(), -1);
   const double u_start = std::isnan(given.laser_start_deg)
-                             ? sweep_start_u(*sweep, pts)
+                             ? sweep_start_u(*sweep, pts, 1)
                              : wrap360(sweep->sense * given.laser_start_deg);
   res.start_deg = wrap360(sweep->sense * u_start);
   return laser_rows(pts, lasers_of(*sweep, u_start), vertical_deg).row;
@@ -590,12 +603,13 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   return res;
 }
 
-LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg) {
+LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg,
+                                 int threads) {
   int64_t invalid = 0;
   const std::vector<Polar> pts = polar_points(xyz, n, invalid);
   const std::optional<Sweep> sweep = laser_sweep(pts);
   if (!sweep) return {};
-  const double u_start = sweep_start_u(*sweep, pts);
+  const double u_start = sweep_start_u(*sweep, pts, threads);
   LaserOrder by_point = laser_rows(pts, lasers_of(*sweep, u_start), row_deg);
   LaserOrder out{std::vector<int32_t>(n, -1), std::move(by_point.median_deg),
                  wrap360(sweep->sense * u_start)};

@@ -31,7 +31,8 @@ struct IcpOptions {
   int min_correspondences = 20;  ///< fewer: the result is flagged, the pose not moved
   /// An increment beyond these (rotation, translation) is treated as divergence.
   double max_step_rotation_rad = 0.5, max_step_translation_m = 5.0;
-  int threads = 1;  ///< NN search threads
+  /// NN search threads (not a user-facing option here: the odometry sets it from its own)
+  int threads = 1;
 };
 
 Metric parse_metric(const std::string& s);  ///< "point_to_point" | "point_to_plane"
@@ -55,7 +56,6 @@ void visit_options(IcpOptions& o, V&& v) {
     "converged when an increment moves less than this, m");
   v("min_correspondences", o.min_correspondences,
     "fewer pairs: the frame is flagged, its pose not moved");
-  v("threads", o.threads, "NN search threads");
 }
 
 /// Unit normals of every base cell in the world frame (3 per cell, NaN where unknown), per base

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <thread>
 
 #include "lidarnn/error.hpp"
 
@@ -114,18 +113,6 @@ void KBest::store(QueryResult& r, size_t q) const {
     r.index[o + j] = i[j];
     r.found[o + j] = 1;
   }
-}
-
-void parallel_for(size_t n, int threads, const std::function<void(size_t, size_t)>& f) {
-  const size_t t = static_cast<size_t>(std::max(1, threads));
-  if (t == 1 || n < 2 * t) {
-    f(0, n);
-    return;
-  }
-  std::vector<std::thread> pool;
-  const size_t chunk = (n + t - 1) / t;
-  for (size_t s = 0; s < n; s += chunk) pool.emplace_back(f, s, std::min(n, s + chunk));
-  for (auto& th : pool) th.join();
 }
 
 }  // namespace lidarnn::nn

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "lidarnn/nn/buffer.hpp"
+#include "lidarnn/nn/parallel.hpp"
 
 namespace lidarnn::nn {
 
@@ -227,9 +228,5 @@ inline double sq_dist_m2(double qx, double qy, double qz, double bx, double by, 
   const double dx = qx - bx, dy = qy - by, dz = qz - bz;
   return dx * dx + dy * dy + dz * dz;
 }
-
-/// Runs f(begin, end) over [0, n) split into `threads` contiguous chunks (results must not
-/// depend on the split: every engine writes only its own queries' rows).
-void parallel_for(size_t n, int threads, const std::function<void(size_t, size_t)>& f);
 
 }  // namespace lidarnn::nn

@@ -29,7 +29,7 @@ EngineSet::Prepared EngineSet::thin(const cache::FrameCache& cache, int slot,
   // only the searched cells are ever matched: only they need normals
   p.normal_sensor.resize(d.xyz_m.size());
   organized_normals(d.xyz_m.data(), d.valid.data(), cache.rings(), cache.columns(),
-                    p.normal_sensor.data(), 1.0, p.cells.data());
+                    p.normal_sensor.data(), 1.0, p.cells.data(), opt_.threads);
   return p;
 }
 

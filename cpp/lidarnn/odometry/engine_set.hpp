@@ -23,6 +23,7 @@ class EngineSet {
     bool combined = true;       ///< one engine over all bases, else one per base
     double base_voxel_m = 0.2;  ///< base thinning (0: every valid cell)
     nn::BuildOptions build;     ///< the engines' build parameters (OdometryConfig::nn)
+    int threads = 1;            ///< a new base's normals over this many threads
   };
   explicit EngineSet(Options o) : opt_(std::move(o)) {}
 

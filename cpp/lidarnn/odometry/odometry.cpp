@@ -58,12 +58,12 @@ void check_config(const OdometryConfig& c) {
   if (c.icp.max_iterations < 1) bad("max_iterations must be >= 1");
   if (c.icp.min_correspondences < 1) bad("min_correspondences must be >= 1");
   if (c.nn.lookahead < 0) bad("lookahead must be >= 0");
-  if (c.icp.threads < 1 || c.icp.threads > nn::kMaxQueryThreads)
+  if (c.threads < 1 || c.threads > nn::kMaxQueryThreads)
     bad("threads must be in 1.." + std::to_string(nn::kMaxQueryThreads));
 }
 
 Preprocessor::Options preprocess_options(const OdometryConfig& c) {
-  return {c.voxel_m, c.min_range_m, c.max_range_m};
+  return {c.voxel_m, c.min_range_m, c.max_range_m, c.threads};
 }
 CutoffSchedule::Options schedule_options(const OdometryConfig& c) {
   return {c.initial_threshold_m, c.icp.max_correspondence_m, c.ref_range_m,
@@ -73,13 +73,19 @@ BasePolicy::Options base_options(const OdometryConfig& c) {
   return {c.base_min_translation_m, c.base_min_rotation_deg, c.base_min_inlier_fraction};
 }
 EngineSet::Options engine_options(const OdometryConfig& c) {
-  return {c.engine, c.combined_engine, c.base_voxel_m, c.nn};
+  return {c.engine, c.combined_engine, c.base_voxel_m, c.nn, c.threads};
+}
+
+// The search runs on the odometry's threads.
+OdometryConfig with_threads(OdometryConfig c) {
+  c.icp.threads = c.threads;
+  return c;
 }
 
 }  // namespace
 
 Odometry::Odometry(OdometryConfig cfg)
-    : cfg_(std::move(cfg)),
+    : cfg_(with_threads(std::move(cfg))),
       cache_(cfg_.cache),
       motion_(cfg_.T_world_first),
       preprocess_(preprocess_options(cfg_)),

@@ -32,6 +32,11 @@ struct OdometryConfig {
   /// best so far in one base prunes the others), or one engine per base (a new base costs one
   /// base's build; answers merged by nn::query_merged). Same results either way.
   bool combined_engine = true;
+  /// Threads of one frame's match: the NN search, deskew and a new base's normals split their
+  /// points between this many (results do not depend on it: each point is computed alone, and
+  /// what is summed is summed in one order). lidarnn.pipeline (`lidarnn odometry`) also reads
+  /// and organizes the next frame on a thread of its own when this is above 1.
+  int threads = 2;
   cache::CacheConfig cache;
   icp::IcpOptions icp;
   nn::BuildOptions nn{0.2, 50};  ///< the engine's build parameters (the paper engine's NNT)
@@ -107,6 +112,8 @@ void visit_options(OdometryConfig& c, V&& v) {
   v("engine", c.engine, "NN engine (lidarnn.nn.ENGINES)");
   v("combined_engine", c.combined_engine,
     "one engine over all bases (else one per base, answers merged)");
+  v("threads", c.threads,
+    "threads of a frame's match; above 1 the pipeline reads the next frame meanwhile");
   cache::visit_options(c.cache, v);
   icp::visit_options(c.icp, v);
   nn::visit_options(c.nn, v);

@@ -1,5 +1,6 @@
 #include "lidarnn/odometry/preprocess.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <utility>
@@ -74,7 +75,7 @@ std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t
   return keep;
 }
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                       float* normal, double max_gap_m, const uint8_t* cells) {
+                       float* normal, double max_gap_m, const uint8_t* cells, int threads) {
   const auto ok = [&](int r, int c) {
     return r >= 0 && r < rings && valid[size_t(r) * columns + c] != 0;
   };
@@ -82,57 +83,66 @@ void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int 
     const float* p = xyz_m + 3 * (size_t(r) * columns + c);
     return Eigen::Vector3d(p[0], p[1], p[2]);
   };
-  for (int r = 0; r < rings; ++r) {
-    for (int c = 0; c < columns; ++c) {
-      float* n = normal + 3 * (size_t(r) * columns + c);
-      n[0] = n[1] = n[2] = kNaN;
-      if (!ok(r, c) || (cells != nullptr && !cells[size_t(r) * columns + c])) continue;
-      const Eigen::Vector3d p = at(r, c);
-      // neighbours may be farther apart at long range: allow a gap growing with the range
-      const double gap = max_gap_m + 0.1 * p.norm();
-      // one difference along the scan (columns wrap around) and one across rings, each to the
-      // nearer neighbour: a central difference would straddle an edge (floor to wall); squared
-      // lengths compared (a square root per neighbour was a third of this function)
-      const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
-        double best = gap * gap;
-        bool found = false;
-        for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
-          if (!ok(rr, cc)) continue;
-          const Eigen::Vector3d e = at(rr, cc) - p;
-          if (e.squaredNorm() <= best) {  // the sign does not matter: the normal faces the sensor
-            best = e.squaredNorm();
-            d = e;
-            found = true;
+  // each cell's normal from its neighbours alone: rings split between the threads
+  nn::parallel_for(size_t(std::max(rings, 0)), threads, [&](size_t ring_begin, size_t ring_end) {
+    for (int r = int(ring_begin); r < int(ring_end); ++r) {
+      for (int c = 0; c < columns; ++c) {
+        float* n = normal + 3 * (size_t(r) * columns + c);
+        n[0] = n[1] = n[2] = kNaN;
+        if (!ok(r, c) || (cells != nullptr && !cells[size_t(r) * columns + c])) continue;
+        const Eigen::Vector3d p = at(r, c);
+        // neighbours may be farther apart at long range: allow a gap growing with the range
+        const double gap = max_gap_m + 0.1 * p.norm();
+        // one difference along the scan (columns wrap around) and one across rings, each to the
+        // nearer neighbour: a central difference would straddle an edge (floor to wall); squared
+        // lengths compared (a square root per neighbour was a third of this function)
+        const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
+          double best = gap * gap;
+          bool found = false;
+          for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
+            if (!ok(rr, cc)) continue;
+            const Eigen::Vector3d e = at(rr, cc) - p;
+            if (e.squaredNorm() <= best) {  // the sign does not matter: the normal faces the sensor
+              best = e.squaredNorm();
+              d = e;
+              found = true;
+            }
           }
-        }
-        return found;
-      };
-      Eigen::Vector3d du, dv;
-      if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) continue;
-      if (!diff(r - 1, c, r + 1, c, dv)) continue;
-      Eigen::Vector3d nn = du.cross(dv);
-      const double len = nn.norm();
-      if (!(len > 1e-12)) continue;
-      nn /= len;
-      if (nn.dot(p) > 0) nn = -nn;  // face the sensor
-      n[0] = float(nn.x());
-      n[1] = float(nn.y());
-      n[2] = float(nn.z());
+          return found;
+        };
+        Eigen::Vector3d du, dv;
+        if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) continue;
+        if (!diff(r - 1, c, r + 1, c, dv)) continue;
+        Eigen::Vector3d nn = du.cross(dv);
+        const double len = nn.norm();
+        if (!(len > 1e-12)) continue;
+        nn /= len;
+        if (nn.dot(p) > 0) nn = -nn;  // face the sensor
+        n[0] = float(nn.x());
+        n[1] = float(nn.y());
+        n[2] = float(nn.z());
+      }
     }
-  }
+  });
 }
 
 const float* Preprocessor::deskew(const Frame& f, const FrameTime& t,
                                   const Eigen::Isometry3d& delta) {
   const size_t cells = f.cells();
   s_.resize(cells);
-  for (size_t c = 0; c < cells; ++c) {
-    const int64_t st = f.first.stamp_ns[c];
-    s_[c] = st ? double(st - t.ref_ns) / t.interval_ns : 0.0;
-  }
   deskewed_.resize(3 * cells);
-  icp::deskew(delta, s_.data(), f.first.xyz_m.data(), cells, deskewed_.data());
-  grid_.assign(deskewed_.begin(), deskewed_.end());
+  grid_.resize(3 * cells);
+  // each cell moved alone: the same points for any split between the threads
+  nn::parallel_for(cells, opt_.threads, [&](size_t begin, size_t end) {
+    for (size_t c = begin; c < end; ++c) {
+      const int64_t st = f.first.stamp_ns[c];
+      s_[c] = st ? double(st - t.ref_ns) / t.interval_ns : 0.0;
+    }
+    icp::deskew(delta, s_.data() + begin, f.first.xyz_m.data() + 3 * begin, end - begin,
+                deskewed_.data() + 3 * begin);
+    std::copy(deskewed_.begin() + 3 * begin, deskewed_.begin() + 3 * end,
+              grid_.begin() + 3 * begin);
+  });
   return grid_.data();
 }
 

@@ -24,7 +24,8 @@ std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t
 /// within max_gap_m), NaN where a cell or its neighbours are missing. `cells` (optional): only
 /// these cells get a normal, the others NaN.
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                       float* normal, double max_gap_m = 1.0, const uint8_t* cells = nullptr);
+                       float* normal, double max_gap_m = 1.0, const uint8_t* cells = nullptr,
+                       int threads = 1);
 
 /// The query points of a frame, and the deskew of frames and cached grids; keeps its scratch
 /// memory from frame to frame.
@@ -33,6 +34,7 @@ class Preprocessor {
   struct Options {
     double voxel_m = 1.0;  ///< query subsampling (0: every point)
     double min_range_m = 0.0, max_range_m = 1e9;
+    int threads = 1;  ///< deskew over this many threads (the same points for any number)
   };
   explicit Preprocessor(const Options& o) : opt_(o) {}
 
