@@ -830,11 +830,13 @@ def sequences(doc) -> list[str]:
         f"{d['speed_mps']} m/s and {d['yaw_rate_dps']} deg/s, seed {d['seed']}) written as "
         "KITTI odometry folders (laser order, no ring field, no point times: rows from the laser "
         "order, times from the azimuth) and as PointCloud2 bags in velodyne_pointcloud's layout "
-        "(firing order, ring and time fields). Each side reads the files itself, and the frame "
-        "rate is frames over the wall time of the whole run, reading included. lidarnn runs as "
-        "`lidarnn odometry PATH` does, on one thread (`read_ahead=0`) and with its reader thread "
-        "(`read_ahead=2`, the CLI's default: the next frame is read and organized while this one "
-        "is matched). KISS-ICP runs its own dataloaders and `KissICP` with its default config, "
+        "(firing order, ring and time fields), and (where a pcap-rs16 row is) the same drive as "
+        "an RS-16 capture (16 x 1800 cells a frame). Each side reads the files itself, and the "
+        "frame rate is frames over the wall time of the whole run, reading included. lidarnn runs "
+        "as `lidarnn odometry --threads N PATH` does: with 1 thread reading and matching each "
+        "frame in turn, with 2 a reader thread reading and organizing the next frames while the "
+        "match runs on two threads (the median of alternating runs of each where the row holds "
+        "fps_runs; x 1 thread: the ratio of the medians). KISS-ICP runs its own dataloaders and `KissICP` with its default config, "
         'on one thread and on every core (its default). "read + organize" is the decode stage '
         '(file to organized frame), "matching" the rest, medians per frame.',
         "",
@@ -850,6 +852,7 @@ def sequences(doc) -> list[str]:
                 r["peer"],
                 r["threads"],
                 f"{r['fps']:.1f}",
+                fmt(r.get("fps_ratio_vs_1_thread", "")),
                 fmt(r.get("fps_ratio_vs_kiss_icp_same_threads", "")),
                 f"{r['ape_m'] * 100:.2f}",
                 f"{r['rpe_m'] * 100:.2f}",
@@ -865,6 +868,7 @@ def sequences(doc) -> list[str]:
             "peer",
             "threads",
             "frames/s",
+            "x 1 thread",
             "x KISS-ICP (same threads)",
             "APE rmse (cm)",
             "RPE rmse (cm / frame)",
