@@ -45,7 +45,7 @@ def _frames(scene, speed, yaw, n, tmp):
 
 
 def run_lidarnn(frames, engine):
-    odo = Odometry(engine=engine)
+    odo = Odometry(engine=engine, threads=1)
     ms = []
     for f in frames:
         t = time.perf_counter()
@@ -79,7 +79,7 @@ def second_frame_with_a_guess(frames, gt, reps):
     ms, poses, its = {False: [], True: []}, {}, {}
     for _ in range(max(1, reps)):
         for guided in (False, True):
-            odo = Odometry()
+            odo = Odometry(threads=1)
             odo.register(frames[0])
             poses[guided] = odo.register(frames[1], guess if guided else None)
             r = odo.results[1]
@@ -206,7 +206,7 @@ def real_known_motions() -> list[dict]:
             )
             # the default thinned bases, and every base point searched (base_voxel_m 0)
             for base_voxel in (DEFAULTS["base_voxel_m"], 0.0):
-                odo = Odometry(deskew=False, voxel_m=0.5, base_voxel_m=base_voxel)
+                odo = Odometry(deskew=False, voxel_m=0.5, base_voxel_m=base_voxel, threads=1)
                 odo.register(frame)
                 t = time.perf_counter()
                 est = odo.register(moved)
@@ -246,7 +246,7 @@ def hdl32_pair() -> list[dict]:
     )
     rows = []
     for engine in ("exact", "kdtree"):
-        odo = Odometry(engine=engine, deskew=False, voxel_m=0.5)
+        odo = Odometry(engine=engine, deskew=False, voxel_m=0.5, threads=1)
         odo.register(tgt)
         t = time.perf_counter()
         T = odo.register(replace(src, index=1, start_ns=100_000_000, end_ns=100_000_000))

@@ -152,4 +152,25 @@ TEST(ParallelFor, CallersInSeveralThreadsShareThePool) {
   EXPECT_EQ(wrong.load(), 0u);
 }
 
+TEST(ParallelFor, ATaskRunsOnceWhoeverRunsItAndRethrowsOnWait) {
+  for (int rep = 0; rep < 100; ++rep) {
+    std::atomic<int> runs{0};
+    nn::Task t([&] { ++runs; });
+    if (rep % 2) std::this_thread::yield();  // a helper may take it first, or wait() runs it
+    t.wait();
+    EXPECT_EQ(runs.load(), 1);
+    EXPECT_FALSE(t.pending());
+    t.wait();  // nothing left to wait for
+  }
+  nn::Task bad([] { throw std::runtime_error("task"); });
+  EXPECT_THROW(bad.wait(), std::runtime_error);
+  std::atomic<int> runs{0};
+  {
+    nn::Task dropped([&] { ++runs; });
+    nn::Task replaced([&] { ++runs; });
+    replaced = nn::Task([&] { ++runs; });  // the one replaced has run first
+  }                                        // destroyed: waited for
+  EXPECT_EQ(runs.load(), 3);
+}
+
 }  // namespace

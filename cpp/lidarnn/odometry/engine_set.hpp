@@ -35,6 +35,10 @@ class EngineSet {
   /// Rebuilds the engines over the cache's bases if they changed since the last sync; true if
   /// it did.
   bool sync(const cache::FrameCache& cache);
+  /// The bases changed since the last sync (the next sync rebuilds).
+  bool stale(const cache::FrameCache& cache) const {
+    return cache.base_generation() != generation_;
+  }
   /// The NN search over every base, results' base index into targets().
   void search(const double* q_world, size_t n, const nn::QueryOptions& opt, nn::QueryResult& out);
   /// The bases as ICP sees them, in base order.

@@ -131,6 +131,7 @@ FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   const auto t0 = Clock::now();
   result.base = bases_.settle(cache_, engines_, slot, T_ref, result.queries, r.correspondences);
   result.cache_ms += ms_since(t0);
+  start_rebuild();
   return result;
 }
 
@@ -204,6 +205,7 @@ const std::vector<double>& Odometry::query_points(const Frame& f, const float* x
 // The first frame defines the world (its pose at its stamp) and is the first base.
 FrameResult Odometry::found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
                                   FrameResult& result) {
+  rebuild_.wait();  // the engines are touched here before any sync
   result.T_world_sensor = T;
   bases_.found_world(cache_, engines_, slot, T);
   result.base = true;
@@ -212,8 +214,26 @@ FrameResult Odometry::found_world(int slot, const FrameTime& t, const Eigen::Iso
 }
 
 void Odometry::sync_engines(FrameResult& result) {
+  if (rebuild_.pending()) {
+    rebuild_.wait();
+    result.build_ms += rebuild_ms_;  // the rebuild's own time, whichever thread ran it
+  }
   const auto t0 = Clock::now();
   if (engines_.sync(cache_)) result.build_ms += ms_since(t0);
+}
+
+// The engines over the bases this frame left, built while the caller goes on to the next frame
+// (reading, deskew, cache, subsample: none of it touches the engines): the rebuild is what the
+// next frame's sync would do, over the same bases (writing a frame into the cache changes no
+// base), so the results are the same. The cache is safe to read while a frame is written.
+void Odometry::start_rebuild() {
+  if (cfg_.threads < 2 || !engines_.stale(cache_)) return;
+  rebuild_ms_ = 0;
+  rebuild_ = nn::Task([this] {
+    const auto t0 = Clock::now();
+    engines_.sync(cache_);
+    rebuild_ms_ = ms_since(t0);
+  });
 }
 
 icp::IcpResult Odometry::match(const std::vector<double>& query, const Eigen::Isometry3d& T_pred,

@@ -15,6 +15,7 @@
 #include "lidarnn/cache/frame_cache.hpp"
 #include "lidarnn/frame/frame.hpp"
 #include "lidarnn/icp/icp.hpp"
+#include "lidarnn/nn/parallel.hpp"
 #include "lidarnn/odometry/base_policy.hpp"
 #include "lidarnn/odometry/cutoff_schedule.hpp"
 #include "lidarnn/odometry/engine_set.hpp"
@@ -140,6 +141,9 @@ void visit_options(OdometryConfig& c, V&& v) {
 class Odometry {
  public:
   explicit Odometry(OdometryConfig cfg);
+  // a rebuild in flight refers to this object
+  Odometry(const Odometry&) = delete;
+  Odometry& operator=(const Odometry&) = delete;
   /// Registers one frame. T_guess (optional): its pose T_world_sensor at the frame's stamp
   /// from another source (wheel odometry, an IMU), which replaces the constant-velocity
   /// prediction, and on the first frame T_world_first. It is treated like a prediction: until
@@ -170,6 +174,8 @@ class Odometry {
   FrameResult found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
                           FrameResult& result);
   void sync_engines(FrameResult& result);
+  // with threads > 1, the rebuild over changed bases on a helper (the next sync waits for it)
+  void start_rebuild();
   // the coarse-to-fine match from T_pred (the first-prediction trial, then the stages)
   icp::IcpResult match(const std::vector<double>& query, const Eigen::Isometry3d& T_pred,
                        bool predicted, FrameResult& result);
@@ -197,6 +203,8 @@ class Odometry {
   // members for their memory
   icp::SearchState search_state_, coarse_state_;
   std::vector<double> coarse_query_;  // the coarse stages' points
+  double rebuild_ms_ = 0;             // what the rebuild in flight took
+  nn::Task rebuild_;                  // last: destroyed (waited for) first
 };
 
 }  // namespace lidarnn::odometry
