@@ -34,9 +34,6 @@ EngineSet::Prepared EngineSet::thin(const cache::FrameCache& cache, int slot,
 }
 
 void EngineSet::prepare(const cache::FrameCache& cache, int slot) {
-  // on more threads the rebuild runs beside the next frame (Odometry::start_rebuild) and thins
-  // the new base there, off the caller's path: the same cells from the same points
-  if (opt_.threads > 1) return;
   const cache::FrameCache::Pin pin = cache.pin(slot);
   prepared_.push_back(thin(cache, slot, pin.data()));
 }

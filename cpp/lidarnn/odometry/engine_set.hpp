@@ -28,7 +28,7 @@ class EngineSet {
   explicit EngineSet(Options o) : opt_(std::move(o)) {}
 
   /// Before `slot` is marked a base: the cells its engine will search, from the points the slot
-  /// holds, and their normals (taken at the next sync; with threads > 1 the sync computes them).
+  /// holds, and their normals (taken at the next sync).
   void prepare(const cache::FrameCache& cache, int slot);
   /// The points of `slot` change: its engine and prepared cells go.
   void forget(int slot);
