@@ -15,6 +15,7 @@
 #include "lidarnn/cache/frame_cache.hpp"
 #include "lidarnn/frame/frame.hpp"
 #include "lidarnn/icp/icp.hpp"
+#include "lidarnn/nn/parallel.hpp"
 #include "lidarnn/odometry/base_policy.hpp"
 #include "lidarnn/odometry/cutoff_schedule.hpp"
 #include "lidarnn/odometry/engine_set.hpp"
@@ -43,6 +44,11 @@ struct OdometryConfig {
   /// best so far in one base prunes the others), or one engine per base (a new base costs one
   /// base's build; answers merged by nn::query_merged). Same results either way.
   bool combined_engine = true;
+  /// Threads of one frame's match: the NN search, deskew and a new base's normals split their
+  /// points between this many (results do not depend on it: each point is computed alone, and
+  /// what is summed is summed in one order). lidarnn.pipeline (`lidarnn odometry`) also reads
+  /// and organizes the next frame on a thread of its own when this is above 1.
+  int threads = 2;
   cache::CacheConfig cache;
   icp::IcpOptions icp = odometry_icp_options();
   nn::BuildOptions nn{0.2, 50};  ///< the engine's build parameters (the paper engine's NNT)
@@ -121,6 +127,8 @@ void visit_options(OdometryConfig& c, V&& v) {
   v("engine", c.engine, "NN engine (lidarnn.nn.ENGINES)");
   v("combined_engine", c.combined_engine,
     "one engine over all bases (else one per base, answers merged)");
+  v("threads", c.threads,
+    "threads of a frame's match; above 1 the pipeline reads the next frame meanwhile");
   cache::visit_options(c.cache, v);
   icp::visit_options(c.icp, v);
   nn::visit_options(c.nn, v);
@@ -147,6 +155,9 @@ void visit_options(OdometryConfig& c, V&& v) {
 class Odometry {
  public:
   explicit Odometry(OdometryConfig cfg);
+  // a rebuild in flight refers to this object
+  Odometry(const Odometry&) = delete;
+  Odometry& operator=(const Odometry&) = delete;
   /// Registers one frame. T_guess (optional): its pose T_world_sensor at the frame's stamp
   /// from another source (wheel odometry, an IMU), which replaces the constant-velocity
   /// prediction, and on the first frame T_world_first. It is treated like a prediction: until
@@ -177,6 +188,8 @@ class Odometry {
   FrameResult found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
                           FrameResult& result);
   void sync_engines(FrameResult& result);
+  // with threads > 1, the rebuild over changed bases on a helper (the next sync waits for it)
+  void start_rebuild();
   // the coarse-to-fine match from T_pred (the first-prediction trial, then the stages)
   icp::IcpResult match(const std::vector<double>& query, const Eigen::Isometry3d& T_pred,
                        bool predicted, FrameResult& result);
@@ -204,6 +217,8 @@ class Odometry {
   // members for their memory
   icp::SearchState search_state_, coarse_state_;
   std::vector<double> coarse_query_;  // the coarse stages' points
+  double rebuild_ms_ = 0;             // what the rebuild in flight took
+  nn::Task rebuild_;                  // last: destroyed (waited for) first
 };
 
 }  // namespace lidarnn::odometry
