@@ -101,6 +101,17 @@ auto locked(LockedReader& s, F&& f) {
   return f(s.reader);
 }
 
+// What the reader could not decode, for the message of a run that decodes nothing.
+nb::dict traffic_dict(const UnknownTraffic& t) {
+  nb::dict d, ports;
+  d["packets"] = t.packets;
+  d["bytes_min"] = t.bytes_min;
+  d["bytes_max"] = t.bytes_max;
+  for (const auto& [port, n] : t.ports) ports[nb::int_(port)] = n;
+  d["ports"] = ports;
+  return d;
+}
+
 }  // namespace
 
 nb::list reader_options_table() { return lidarnn_py::options_table<ReaderOptions>(); }
@@ -180,14 +191,7 @@ void bind_io(nb::module_& m) {
            })
       .def("unknown_traffic",
            [](LockedReader& s) {
-             const UnknownTraffic t = locked(s, [](Reader& r) { return r.unknown_traffic(); });
-             nb::dict d, ports;
-             d["packets"] = t.packets;
-             d["bytes_min"] = t.bytes_min;
-             d["bytes_max"] = t.bytes_max;
-             for (const auto& [port, n] : t.ports) ports[nb::int_(port)] = n;
-             d["ports"] = ports;
-             return d;
+             return traffic_dict(locked(s, [](Reader& r) { return r.unknown_traffic(); }));
            })
       .def("info", [](LockedReader& s) {
         struct Seen {

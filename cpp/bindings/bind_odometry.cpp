@@ -111,6 +111,18 @@ nb::dict result_dict(odometry::FrameResult&& r) {
   d["ms"] = ms;
   const size_t n = r.nn_dist_m.size();
   d["nn_dist_m"] = to_numpy(std::move(r.nn_dist_m), {n});
+  if (!r.deskewed_xyz_m.empty()) {  // keep_query_details
+    const size_t c = r.deskewed_xyz_m.size() / 3;
+    d["deskewed_xyz_m"] = to_numpy(std::move(r.deskewed_xyz_m), {c, 3});
+  }
+  if (!r.base_frames.empty()) {  // keep_query_details
+    const size_t q = r.query_base.size(), b = r.base_frames.size();
+    d["query_xyz_m"] = to_numpy(std::move(r.query_xyz_m), {q, 3});
+    d["query_base"] = to_numpy(std::move(r.query_base), {q});
+    d["query_computations"] = to_numpy(std::move(r.query_computations), {q});
+    d["query_dist_m"] = to_numpy(std::move(r.query_dist_m), {q});
+    d["base_frames"] = to_numpy(std::move(r.base_frames), {b});
+  }
   return d;
 }
 
@@ -178,6 +190,13 @@ void bind_odometry(nb::module_& m) {
           nb::arg("xyz"), nb::arg("valid"), nb::arg("stamp_ns"), nb::arg("frame_stamp_ns"),
           nb::arg("end_stamp_ns"), nb::arg("index"), nb::arg("complete"),
           nb::arg("T_guess") = nb::none())
+      .def(
+          "keep_query_details",
+          [](GuardedOdometry& g, bool on) {
+            lidarnn_py::ExclusiveUse::Lease lease(g.use, "Odometry.keep_query_details");
+            g.odo.keep_query_details(on);
+          },
+          nb::arg("on"))
       .def("cache_stats", [](const GuardedOdometry& g) { return cache_dict(g.odo.cache_stats()); })
       .def_prop_ro("engine", [](const GuardedOdometry& g) { return g.odo.config().engine; });
 

@@ -9,6 +9,7 @@ over organized frames, with KISS-ICP-like ease of use.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -52,6 +53,15 @@ class FrameResult:
     ms: dict = field(default_factory=dict)  # stage -> milliseconds for this frame
     nn_dist_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reprojected: bool = False  # its grid differed from the first frame's: projected onto that
+    # with Odometry.keep_query_details (the viewer): the final match's queries (N, 3), sensor
+    # frame, deskewed; the index into base_frames of the base that answered each (-1: none);
+    # each one's distance computations; the frame index of each base
+    query_xyz_m: Optional[np.ndarray] = None
+    query_base: Optional[np.ndarray] = None
+    query_computations: Optional[np.ndarray] = None
+    query_dist_m: Optional[np.ndarray] = None  # each answer's distance (NaN: none)
+    base_frames: Optional[np.ndarray] = None
+    deskewed_xyz_m: Optional[np.ndarray] = None  # (rings * columns, 3): the grid as matched
 
 
 def reproject(frame: Frame, like: Frame) -> Frame:
@@ -174,6 +184,12 @@ class Odometry:
             res.ms["convert"] = meta["convert_ns"] * 1e-6
         self.results.append(res)
         return res
+
+    def keep_query_details(self, on: bool = True) -> None:
+        """Each result then also holds its final match's queries and which base answered each
+        (``FrameResult.query_*``, ``base_frames``): what the viewer shows. Memory grows with the
+        results kept; off by default."""
+        self._core.keep_query_details(bool(on))
 
     def register(self, frame: Frame, T_guess=None) -> np.ndarray:
         """Registers one frame (``T_guess``: see ``register_frame``); returns its 4 x 4

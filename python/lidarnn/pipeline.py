@@ -17,6 +17,7 @@ import numpy as np
 
 from . import _core
 from .io import Stream
+from .frame import Frame
 from .io import open as open_source
 from .odometry import STAGES, FrameResult, Odometry, poses_of, stamps_of
 from .plot import plot  # noqa: F401 - lidarnn.pipeline.plot, kept for one release
@@ -187,6 +188,7 @@ def run(
     on_frame: Optional[Callable[[FrameResult], None]] = None,
     prior: Optional[Prior] = None,
     read_ahead: Optional[int] = None,
+    on_match: Optional[Callable[[Frame, FrameResult], None]] = None,
 ) -> Run:
     """Runs the odometry over a source (a path or URI, or an open ``Stream``: a live one opened
     before its sender starts). Incomplete frames (the partial first and last revolutions, by
@@ -198,7 +200,10 @@ def run(
     next frames while the current one is matched on ``threads`` threads (the poses are the
     same). ``read_ahead``: frames the reader thread may decode ahead (0: no reader thread;
     None: 2 when ``threads`` is above 1, else 0). A frame's ``ms["decode"]`` is what reading
-    and organizing it cost, whichever thread did it."""
+    and organizing it cost, whichever thread did it. ``on_match(frame, result)``: called with
+    each registered frame, its result holding the final match's queries and answers
+    (``Odometry.keep_query_details``: what the viewer and the MCAP output show); it may drop
+    them (set them None) to keep the run's memory flat."""
     stream = (
         open_source(source, sensor=sensor, **(reader_options or {}))
         if isinstance(source, (str, os.PathLike))
@@ -207,6 +212,8 @@ def run(
     # the library's rule and the run's agree: partial sweeps are registered only when asked for
     config = {"include_incomplete": not complete_only, **(config or {})}
     odom = Odometry(**config)  # the options checked before anything is read
+    if on_match:
+        odom.keep_query_details()
     out = Run(config={k: v for k, v in odom.config.items() if k != "T_world_first"})
     threads = odom.config["threads"]
     if read_ahead is None:
@@ -242,12 +249,16 @@ def run(
                 # rows of its own choosing leave cells without grid neighbours, so no normal:
                 # a ring-less cloud is matched point to point (measured: docs/sequences.md)
                 odom = Odometry(**{**config, "metric": "point_to_point"})
+                if on_match:
+                    odom.keep_query_details()
                 out.config["metric"] = "point_to_point"
             res = odom.register_frame(frame, _guess(prior, out, frame))
             t_done = time.perf_counter()
             res.ms["decode"] = max(0.0, read_s * 1e3 - res.ms.get("convert", 0.0))
             out.latency_ms.append((t_done - t_ready) * 1e3)
             out.results.append(res)
+            if on_match:
+                on_match(frame, res)
             if on_frame:
                 on_frame(res)
     finally:

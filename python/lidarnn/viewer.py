@@ -6,7 +6,7 @@
 frame answered each point's nearest-neighbour query, or by the distance computations each query
 cost (the paper's two concerns), the base frames in their colours, the trajectory so far and the
 frame's per-stage times as scalars. Entity paths: ``sensor/points``, ``world/scan``,
-``world/bases/<slot>``, ``world/trajectory``, ``world/sensor`` (the pose), ``stages/<name>``,
+``world/bases/<frame index>``, ``world/trajectory``, ``world/sensor`` (the pose), ``stages/<name>``,
 ``nn/computations_mean``. Timelines: ``frame`` (the frame index) and ``stamp`` (the frame's
 start, a timestamp).
 """
@@ -73,6 +73,7 @@ class View:
         self.rec.send_recording_name(name)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._trajectory: list[np.ndarray] = []
+        self._bases_shown: set = set()
 
     def _at(self, frame) -> None:
         self.rec.set_time("frame", sequence=int(frame.index))
@@ -99,8 +100,8 @@ class View:
     ) -> None:
         """A registered frame. ``queries`` (N, 3) in the sensor frame with, per query, the index
         into ``bases`` of the base whose point answered it (-1: none) and its distance
-        computations; ``bases``: (cache slot, T_world_base, points in the base's frame) of the
-        bases searched. ``colour_by`` "base" or "computations" picks what the scan's colours
+        computations; ``bases``: (a key, e.g. the frame index; T_world_base; points in the base's
+        frame) of the bases searched, a base no longer given leaving the view. ``colour_by`` "base" or "computations" picks what the scan's colours
         show."""
         rr = self._rr
         self._at(frame)
@@ -111,12 +112,17 @@ class View:
             "world/sensor",
             rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]),
         )
-        for i, (slot, Tb, pts) in enumerate(bases):
+        shown = set()
+        for i, (key, Tb, pts) in enumerate(bases):
             colour = BASE_COLOURS[i % len(BASE_COLOURS)]
             self.rec.log(
-                f"world/bases/{slot}",
+                f"world/bases/{key}",
                 rr.Points3D(_world(pts, np.asarray(Tb)), colors=colour, radii=0.01),
             )
+            shown.add(key)
+        for key in self._bases_shown - shown:  # no longer a base: off the view
+            self.rec.log(f"world/bases/{key}", rr.Clear(recursive=False))
+        self._bases_shown = shown
         if queries is not None and len(queries):
             scan = self._scan(queries, T, query_base, query_computations, colour_by)
             self.rec.log("world/scan", scan)

@@ -87,3 +87,23 @@ def test_odometry_view_colours_each_query_by_its_base(tmp_path):
     rgba = lambda c: (int(c[0]) << 24) | (int(c[1]) << 16) | (int(c[2]) << 8) | 255  # noqa: E731
     assert by_base.tolist() == [rgba(BASE_COLOURS[0]), rgba(BASE_COLOURS[1]), rgba(NO_MATCH),
                                 rgba(BASE_COLOURS[1])]  # fmt: skip
+
+
+def test_odometry_records_the_run_coloured_by_base(capture, tmp_path):
+    from lidarnn.viewer import BASE_COLOURS, NO_MATCH
+
+    rrd = tmp_path / "odo.rrd"
+    r = subprocess.run(
+        [sys.executable, "-m", "lidarnn", "odometry", str(capture), "-o", str(tmp_path / "t.tum"),
+         "--rerun", str(rrd)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    registered = len([f for f in lidarnn.open(capture) if f.complete])
+    rows = rows_by_entity(rrd)
+    assert rows["/world/trajectory"] == registered and rows["/world/scan"] == registered - 1
+    assert rows["/stages/search"] == registered and any(k.startswith("/world/bases/") for k in rows)
+    palette = {(int(c[0]) << 24) | (int(c[1]) << 16) | (int(c[2]) << 8) | 255
+               for c in [*BASE_COLOURS, NO_MATCH]}  # fmt: skip
+    for colours in column(rrd, "/world/scan", "Points3D:colors"):
+        assert set(colours) <= palette and len(set(colours)) >= 2  # more than one base answers

@@ -302,6 +302,16 @@ IcpResult register_points(const SearchFn& search, const std::vector<TargetBase>&
     }
   }
   if (res.failure.empty()) res.T_world_sensor = T;  // a failed match leaves the pose at T_init
+  if (opt.keep_query_details && nnr.n == n) {
+    res.query_base.resize(n);
+    res.query_dist_m.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      const size_t j = i * size_t(nnr.k);
+      res.query_base[i] = nnr.found[i] ? nnr.base[j] : -1;
+      res.query_dist_m[i] = nnr.found[i] ? float(std::sqrt(nnr.sq_dist_m2[j])) : NAN;
+    }
+    res.query_computations = nnr.computations;
+  }
   return res;
 }
 

@@ -24,6 +24,9 @@ struct IcpOptions {
   double kernel_scale_m = 0.2;        ///< sigma of the robust kernel
   double max_correspondence_m = 1.0;  ///< pairs farther apart are not used (NN cut-off)
   int max_iterations = 30;
+  /// Not an option of a run's config: a request of a caller that shows each query's answer
+  /// (the viewer), for IcpResult::query_base / query_computations.
+  bool keep_query_details = false;
   /// Converged when an increment is smaller than both, or when two increments in a row cancel
   /// to within both (a two-step cycle: a neighbour flipping between two base points).
   double converged_rotation_rad = 1e-4;
@@ -73,6 +76,11 @@ struct IcpResult {
   int64_t computations = 0;                 ///< distance computations over all iterations
   double transform_ms = 0, search_ms = 0, solve_ms = 0;
   std::vector<double> nn_dist_m;  ///< last iteration's correspondence distances
+  /// With IcpOptions::keep_query_details, per query of the last iteration: the index into the
+  /// targets of the base whose point answered it (-1: none), its distance computations...
+  std::vector<int32_t> query_base;
+  std::vector<int64_t> query_computations;
+  std::vector<float> query_dist_m;  ///< ... and its neighbour's distance (NaN: none)
 };
 
 /// What a correspondence points at: base b's cell i is T_world_base * xyz_m[3 i .. 3 i + 2],

@@ -43,6 +43,12 @@ class EngineSet {
   void search(const double* q_world, size_t n, const nn::QueryOptions& opt, nn::QueryResult& out);
   /// The bases as ICP sees them, in base order.
   const std::vector<icp::TargetBase>& targets() const { return targets_; }
+  /// The frame index of each base, in base order (the order of targets()).
+  std::vector<int64_t> base_frames() const {
+    std::vector<int64_t> out;
+    for (const Base& b : bases_) out.push_back(b.frame_index);
+    return out;
+  }
 
  private:
   // Per base frame: its searched cells, their normals and (per-base layout) its engine.

@@ -115,6 +115,7 @@ FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
 
   const bool deskew = cfg_.deskew && t.interval_ns > 0;
   const float* xyz = deskewed(f, t, T_pred, deskew, result);
+  if (keep_details_) result.deskewed_xyz_m.assign(xyz, xyz + 3 * f.cells());
   const int slot = cache_frame(f, xyz, result);
   if (slot < 0) return flag(result, t, T_pred, "frame cache is full");
   const std::vector<double>& query = query_points(f, xyz, result);
@@ -270,6 +271,13 @@ icp::IcpResult Odometry::match(const std::vector<double>& query, const Eigen::Is
   result.correspondences = r.correspondences;
   result.rmse_m = r.rmse_m;
   result.nn_dist_m = r.nn_dist_m;
+  if (keep_details_) {
+    result.query_xyz_m.assign(query.begin(), query.end());
+    result.query_base = r.query_base;
+    result.query_computations = r.query_computations;
+    result.query_dist_m = r.query_dist_m;
+    result.base_frames = engines_.base_frames();
+  }
   return r;
 }
 
@@ -292,6 +300,7 @@ icp::IcpResult Odometry::run_icp(const std::vector<double>& query, bool coarse,
                                  const Eigen::Isometry3d& T_start, double th, int max_iterations,
                                  FrameResult& result) {
   icp::IcpOptions o = cfg_.icp;
+  o.keep_query_details = keep_details_ && !coarse;  // the final match is never a coarse stage
   o.max_correspondence_m = th;
   o.kernel_scale_m = std::max(cfg_.icp.kernel_scale_m, th / 3.0);
   o.max_iterations = max_iterations;

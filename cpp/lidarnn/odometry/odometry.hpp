@@ -116,6 +116,15 @@ struct FrameResult {
   double cache_ms = 0, deskew_ms = 0, subsample_ms = 0, transform_ms = 0, search_ms = 0,
          solve_ms = 0, build_ms = 0;
   std::vector<double> nn_dist_m;  ///< final correspondence distances
+  /// With Odometry::keep_query_details (the viewer, run outputs), the final match's queries: in
+  /// the sensor frame (deskewed, subsampled; 3 per query), the base that answered each (an index
+  /// into base_frames, -1: none), its distance computations, and the frame index of each base.
+  std::vector<float> query_xyz_m;
+  std::vector<int32_t> query_base;
+  std::vector<int64_t> query_computations;
+  std::vector<float> query_dist_m;  ///< the answer's distance (NaN: none)
+  std::vector<int64_t> base_frames;
+  std::vector<float> deskewed_xyz_m;  ///< ... and the whole grid as matched (3 per cell)
 };
 
 /// Every user-facing odometry option, each once, with its flat name (unique in the config:
@@ -166,6 +175,9 @@ class Odometry {
   /// Throws lidarnn::Error, before any state changes, if it is not a finite rigid transform.
   FrameResult register_frame(const Frame& f, const Eigen::Isometry3d* T_guess = nullptr);
   const OdometryConfig& config() const { return cfg_; }
+  /// Each FrameResult also keeps its final match's queries and their answers (FrameResult's
+  /// query_* and base_frames): what a viewer shows; off by default (memory grows with them).
+  void keep_query_details(bool on) { keep_details_ = on; }
   cache::CacheStats cache_stats() const { return cache_.stats(); }
   /// every registered frame's pose at its stamp (FrameResult::T_world_sensor; skipped
   /// incomplete frames have none)
@@ -218,6 +230,7 @@ class Odometry {
   icp::SearchState search_state_, coarse_state_;
   std::vector<double> coarse_query_;  // the coarse stages' points
   double rebuild_ms_ = 0;             // what the rebuild in flight took
+  bool keep_details_ = false;         // keep_query_details
   nn::Task rebuild_;                  // last: destroyed (waited for) first
 };
 

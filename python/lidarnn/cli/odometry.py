@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import json
 
 import numpy as np
@@ -71,20 +72,80 @@ def _run(a: argparse.Namespace, cfg, prior):
     options = reader_options(a.input, cfg)
     source = open_source(a.input, cfg.reader.sensor, **options)
     with Progress("registering frames", fraction=getattr(source, "progress", None)) as prog:
-        try:
-            r = pipeline.run(
-                source,
-                _odometry_options(cfg),
-                sensor=cfg.reader.sensor,
-                reader_options=options,
-                complete_only=not cfg.odometry.include_incomplete,
-                max_frames=a.max_frames,
-                on_frame=lambda _: prog.advance(),
-                prior=prior,
-            )
-        except KeyboardInterrupt:
-            return source, None
+        with RunOutputs(a) as outputs:
+            try:
+                r = pipeline.run(
+                    source,
+                    _odometry_options(cfg),
+                    sensor=cfg.reader.sensor,
+                    reader_options=options,
+                    complete_only=not cfg.odometry.include_incomplete,
+                    max_frames=a.max_frames,
+                    on_frame=lambda _: prog.advance(),
+                    on_match=outputs.on_match if outputs.active else None,
+                    prior=prior,
+                )
+            except KeyboardInterrupt:
+                return source, None
     return source, r
+
+
+class RunOutputs:
+    """What --mcap, --view and --rerun ask for, fed each registered frame; each frame's query
+    details are dropped once shown and written, so the run's memory stays flat."""
+
+    BASE_POINT_STRIDE = 4  # a base frame's points shown: every 4th (the view stays light)
+
+    def __init__(self, a: argparse.Namespace):
+        self.active = bool(a.mcap or a.view or a.rerun)
+        self.bag = self.view = None
+        self.colour_by = a.colour_by
+        self.bases: dict[int, tuple] = {}  # frame index -> (T_world_base, points)
+        if a.mcap:
+            from ..run_bag import RunBag
+
+            self.bag = RunBag(a.mcap, sensor_frame=a.frame_id)
+        if a.view or a.rerun:
+            from ..viewer import View
+
+            self.view = View(f"odometry {Path(a.input).name}", path=a.rerun, spawn=a.view)
+
+    def on_match(self, frame, res) -> None:
+        if self.bag is not None:
+            self.bag.add(frame, res)
+        if self.view is not None:
+            self._show(frame, res)
+        for k in ("query_xyz_m", "query_base", "query_computations", "query_dist_m"):
+            setattr(res, k, None)
+        res.deskewed_xyz_m = None
+
+    def _show(self, frame, res) -> None:
+        if res.base:
+            pts = frame.points()[:: self.BASE_POINT_STRIDE]
+            self.bases[int(frame.index)] = (res.T_world_sensor, pts)
+        current = [int(i) for i in (res.base_frames if res.base_frames is not None else [])]
+        for k in set(self.bases) - set(current) - {int(frame.index)}:
+            del self.bases[k]  # dropped from the cache
+        shown = [(k, *self.bases[k]) for k in current if k in self.bases]
+        self.view.odometry(
+            frame,
+            res.T_world_sensor,
+            res.ms,
+            res.query_xyz_m,
+            res.query_base,
+            res.query_computations,
+            shown,
+            self.colour_by,
+        )
+
+    def __enter__(self) -> "RunOutputs":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.bag is not None:
+            self.bag.close()
+        if self.view is not None:
+            self.view.close()
 
 
 def _summary(a: argparse.Namespace, r, source, prior, gt, err) -> dict:
@@ -262,6 +323,25 @@ def add_parser(sub) -> None:
         "pose moved by its motion, instead of the prediction",
     )
     s.add_argument("--plot", help="PNG: trajectory top view, stage times, NN distances")
+    s.add_argument(
+        "--mcap",
+        metavar="FILE",
+        help="write the run for Foxglove / RViz: the deskewed frames (PointCloud2), the poses "
+        "(nav_msgs/Odometry and /tf, world -> sensor) and the NN correspondences (a .mcap file, "
+        "or a bag folder)",
+    )
+    s.add_argument("--frame-id", default="sensor", help="--mcap: the sensor's frame_id")
+    s.add_argument(
+        "--view", action="store_true", help="show the run live in the Rerun viewer (rerun-sdk)"
+    )
+    s.add_argument("--rerun", metavar="RRD", help="record the run for the Rerun viewer (.rrd)")
+    s.add_argument(
+        "--colour-by",
+        choices=["base", "computations"],
+        default="base",
+        help="--view / --rerun: colour each query by the base frame that answered it, or by "
+        "its distance computations",
+    )
     s.add_argument("--max-frames", type=int, help="stop after this many frames")
     s.add_argument("--json", action="store_true", help="print a JSON summary instead")
     s.add_argument(
