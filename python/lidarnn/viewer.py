@@ -52,6 +52,36 @@ def ramp(values: np.ndarray, hi: Optional[float] = None) -> np.ndarray:
     return c.astype(np.uint8)
 
 
+def _layout():
+    """The views: the world (the scan, its bases, the trajectory) large, the sensor's own frame
+    (decoded frames), and the stage times and the mean computations a query beside them."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(
+                rrb.Spatial3DView(  # behind and above the sensor, following it
+                    origin="/world",
+                    name="world",
+                    eye_controls=rrb.EyeControls3D(
+                        position=(-30.0, -20.0, 25.0),
+                        look_target=(0.0, 0.0, 0.0),
+                        eye_up=(0.0, 0.0, 1.0),
+                        tracking_entity="/world/sensor",
+                    ),
+                ),
+                rrb.Spatial3DView(origin="/sensor", name="sensor"),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/stages", name="stage times (ms)"),
+                rrb.TimeSeriesView(origin="/nn", name="distance computations a query"),
+            ),
+            column_shares=[3, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
 def _world(points: np.ndarray, T: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
@@ -71,7 +101,9 @@ class View:
         if path is not None:
             self.rec.save(os.fspath(path))  # the spawned viewer stays fed: save adds a sink
         self.rec.send_recording_name(name)
+        self.rec.send_blueprint(_layout())
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.rec.log("sensor", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._trajectory: list[np.ndarray] = []
         self._bases_shown: set = set()
 
@@ -117,7 +149,7 @@ class View:
             colour = BASE_COLOURS[i % len(BASE_COLOURS)]
             self.rec.log(
                 f"world/bases/{key}",
-                rr.Points3D(_world(pts, np.asarray(Tb)), colors=colour, radii=0.01),
+                rr.Points3D(_world(pts, np.asarray(Tb)), colors=colour, radii=0.03),
             )
             shown.add(key)
         for key in self._bases_shown - shown:  # no longer a base: off the view
@@ -146,7 +178,7 @@ class View:
         else:
             colours = np.tile(NO_MATCH, (n, 1))
         return rr.Points3D(
-            _world(np.asarray(queries, dtype=np.float64), T), colors=colours, radii=0.04
+            _world(np.asarray(queries, dtype=np.float64), T), colors=colours, radii=0.12
         )
 
     def close(self) -> None:
