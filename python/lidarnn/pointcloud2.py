@@ -17,6 +17,7 @@ for tests and fixtures.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import os
@@ -495,7 +496,9 @@ def write_frames(
     frame_id: str = "lidar",
 ) -> int:
     """Writes frames as PointCloud2 messages (:func:`frame_message`) on ``topic``, one a frame,
-    stamped at their start in the bag too: a ROS 2 bag folder (``storage`` sqlite3 or mcap), or
+    stamped at their start in the bag too (a dual-return frame's other return on ``topic``
+    + ``_second``, as ouster-ros publishes its second return): a ROS 2 bag folder (``storage``
+    sqlite3 or mcap), or
     for a ``.mcap`` path one MCAP file (the bag's only storage file, which Foxglove, ``ros2 bag``
     and lidarnn all open). The frames are written as they come (one in memory at a time);
     returns how many."""
@@ -506,6 +509,9 @@ def write_frames(
         for f in frames:
             count[0] += 1
             yield topic, f.start_ns, frame_message(f, frame_id)
+            if f.second is not None:  # a dual-return capture: its other return beside it
+                second = dataclasses.replace(f.second, start_ns=f.start_ns)
+                yield topic + "_second", f.start_ns, frame_message(second, frame_id)
 
     if path.suffix.lower() != ".mcap":
         write_bag(path, messages(), storage)

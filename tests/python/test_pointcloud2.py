@@ -564,3 +564,20 @@ def test_a_lone_mcap_file_without_a_summary_is_a_clear_error(tmp_path):
     bad.write_bytes(b"\x89MCAP0\r\n" + bytes(100))
     with pytest.raises(lidarnn.Error, match="cut.mcap"):
         list(lidarnn.open(bad))
+
+
+def test_a_dual_return_capture_writes_its_second_return_beside(tmp_path):
+    from lidarnn.pointcloud2 import write_frames
+    from lidarnn.sim import simulate
+
+    simulate(tmp_path / "dual.pcap", frames=2, seed=12, dual=True)
+    frames = [f for f in lidarnn.open(tmp_path / "dual.pcap") if f.complete]
+    assert frames and all(f.second is not None for f in frames)
+    write_frames(tmp_path / "bag", frames, storage="sqlite3")
+    topics = {t: n for t, _, n in bag_topics(tmp_path / "bag")}
+    assert topics == {"/points": len(frames), "/points_second": len(frames)}
+    _same_frames(list(lidarnn.open(tmp_path / "bag")), frames)  # /points: the first return
+    second = list(lidarnn.open(tmp_path / "bag", topic="/points_second"))
+    for a, f in zip(second, frames):
+        assert np.array_equal(a.valid, f.second.valid)
+        assert np.array_equal(a.xyz[a.valid], f.second.xyz[f.second.valid])
