@@ -162,6 +162,19 @@ struct Stack {
   size_t sp = 0;
 };
 
+#if LIDARNN_EXACT_AVX512 || LIDARNN_EXACT_AVX2
+// The three cache lines of every child in `keep` (its Siblings or Leaf), requested at once.
+template <class Prefetch>
+inline void prefetch_children(unsigned keep, uint32_t first_child, Prefetch&& prefetch) {
+  for (unsigned pk = keep; pk != 0; pk &= pk - 1) {
+    const char* a = prefetch(first_child + __builtin_ctz(pk));
+    _mm_prefetch(a, _MM_HINT_T0);
+    _mm_prefetch(a + 64, _MM_HINT_T0);
+    _mm_prefetch(a + 128, _MM_HINT_T0);
+  }
+}
+#endif
+
 /// The walk's step from one node (level >= 1): the lower bounds of its `real` children, boxes
 /// `sb`, to the group's box (below every query's own bound, see the top); of those <= thr, the
 /// nearest (the first of the least) is returned and the others are pushed, in child order; -1:
@@ -210,12 +223,7 @@ inline int descend(const GroupBox& g, const Siblings& sb, int real, double thr,
   // every qualifying child's memory requested at once (the walk reaches most of them soon, and
   // their loads then overlap instead of following each other; measured: the odometry's search
   // about 10 % faster on the 10 m/s street)
-  for (unsigned pk = keep; pk != 0; pk &= pk - 1) {
-    const char* a = prefetch(first_child + __builtin_ctz(pk));
-    _mm_prefetch(a, _MM_HINT_T0);
-    _mm_prefetch(a + 64, _MM_HINT_T0);
-    _mm_prefetch(a + 128, _MM_HINT_T0);
-  }
+  prefetch_children(keep, first_child, prefetch);
   const int lane =
       (keep & (keep - 1)) == 0 ? __builtin_ctz(keep) : least_lane(lbv, static_cast<__mmask8>(keep));
   keep &= ~(1u << lane);
@@ -264,12 +272,7 @@ inline int descend(const GroupBox& g, const Siblings& sb, int real, double thr,
   keep &= (1u << real) - 1u;
   if (keep == 0) return -1;
   // every qualifying child's memory requested at once (see the AVX-512 form)
-  for (unsigned pk = keep; pk != 0; pk &= pk - 1) {
-    const char* a = prefetch(first_child + __builtin_ctz(pk));
-    _mm_prefetch(a, _MM_HINT_T0);
-    _mm_prefetch(a + 64, _MM_HINT_T0);
-    _mm_prefetch(a + 128, _MM_HINT_T0);
-  }
+  prefetch_children(keep, first_child, prefetch);
   int lane = __builtin_ctz(keep);  // the first of the least
   for (unsigned k = keep & (keep - 1); k != 0; k &= k - 1) {
     const int o = __builtin_ctz(k);
