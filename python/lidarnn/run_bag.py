@@ -28,6 +28,7 @@ import numpy as np
 
 from ._core import Error
 from .pointcloud2 import FLOAT32, INT16, UINT32, _humble, _writer_options, frame_message
+from .trajectory import _quat_from_R
 
 WORLD = "world"
 TOPICS = ("/points", "/odom", "/tf", "/nn")
@@ -41,19 +42,8 @@ def _stamp(ts, stamp_ns: int):
 
 
 def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
-    """The unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, dtype=np.float64)
-    t = np.trace(R)
-    if t > 0:
-        s = 2.0 * np.sqrt(1.0 + t)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i], q[j], q[k] = s / 4, (R[j, i] + R[i, j]) / s, (R[k, i] + R[i, k]) / s
-    q = np.array(q)
+    """The unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (the TUM writer's)."""
+    q = _quat_from_R(np.asarray(R, dtype=np.float64))
     return q if q[3] >= 0 else -q
 
 
