@@ -229,8 +229,9 @@ def check_decoded(source, reader, describe: str, st: dict, unknown: dict | None 
 
 
 def nothing_decoded(reader, st: dict, unknown: dict) -> str:
-    """'2,269 UDP datagrams on ports 2368 (1,902), 8308 (367), 512-1,206 bytes: none is an rs16
-    packet; try --sensor auto', and the like."""
+    """What a capture held that decoded nothing, and what to try: '2,269 UDP datagrams on ports
+    2368 (1,902), 8308 (367), 512-1,206 bytes: none decoded as rs16 (--sensor); try --sensor
+    auto', and the like."""
     from .. import sensors
 
     n = unknown.get("packets", 0)
