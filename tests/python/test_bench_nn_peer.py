@@ -124,7 +124,8 @@ def test_report_shows_the_plain_row_when_the_json_has_it(tmp_path):
     results = tmp_path / "results"
     shutil.copytree(ROOT / "bench" / "results", results)
     path = results / "nn_threads1.json"
-    rows = json.loads(path.read_text())
+    # the run's own plain rows (if it has them) give way to a peer of known speed
+    rows = [r for r in json.loads(path.read_text()) if r["engine"] != report.PLAIN]
     plain = []
     for r in rows:
         if r["engine"] == "lidarnn exact" and "iterations" not in r:
