@@ -171,7 +171,10 @@ def test_a_long_query_sees_ctrl_c(tmp_path):
     script = tmp_path / "long.py"
     script.write_text(
         textwrap.dedent("""
-        import time, sys, numpy as np, lidarnn
+        import signal, time, sys, numpy as np, lidarnn
+        # a shell's background job starts with SIGINT ignored, and Python keeps that: what a
+        # user's Ctrl-C does is the default handler
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         rng = np.random.default_rng(3)
         xyz = rng.uniform(-50, 50, (64, 4000, 3)).astype(np.float32)
         f = lidarnn.Frame(xyz=xyz, valid=np.ones((64, 4000), bool),
