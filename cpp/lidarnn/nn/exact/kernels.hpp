@@ -63,17 +63,25 @@ using Siblings = ExactSearch::Siblings;
 constexpr int kBlock = ExactSearch::kBlock;
 constexpr int kFanout = ExactSearch::kFanout;
 
+#if LIDARNN_EXACT_AVX512
+/// The squared distances of p to the leaf's eight lanes (the same operations as sq_dist_m2).
+inline __m512d leaf_distances(const double* p, const Leaf& lf) {
+  const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
+  const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
+  const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
+  const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                   _mm512_mul_pd(dz, dz));
+  return dv;
+}
+#endif
+
 /// Calls offer(lane, d) for each point of the leaf whose distance d to p (the same operations as
 /// sq_dist_m2) is <= w, in lane order; offer may shrink w. NaN padding never passes <=.
 template <class Offer>
 inline void leaf_candidates(const double* p, const Leaf& lf, const double& w, Offer&& offer) {
   double d[kBlock];
 #if LIDARNN_EXACT_AVX512
-  const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
-  const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
-  const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
-  const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
-                                   _mm512_mul_pd(dz, dz));
+  const __m512d dv = leaf_distances(p, lf);
   _mm512_storeu_pd(d, dv);
   // only the lanes that can enter the k best
   for (unsigned lanes = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(w), _CMP_LE_OQ); lanes != 0;
@@ -116,11 +124,7 @@ struct Nearest {
 };
 inline Nearest leaf_nearest(const double* p, const Leaf& lf) {
 #if LIDARNN_EXACT_AVX512
-  const __m512d dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_load_pd(lf.x));
-  const __m512d dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_load_pd(lf.y));
-  const __m512d dz = _mm512_sub_pd(_mm512_set1_pd(p[2]), _mm512_load_pd(lf.z));
-  const __m512d dv = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
-                                   _mm512_mul_pd(dz, dz));
+  const __m512d dv = leaf_distances(p, lf);
   const double m = _mm512_reduce_min_pd(_mm512_min_pd(dv, _mm512_set1_pd(kInf)));  // NaN: inf
   const unsigned eq = _mm512_cmp_pd_mask(dv, _mm512_set1_pd(m), _CMP_EQ_OQ);
   return {m, eq != 0 ? __builtin_ctz(eq) : -1};
