@@ -73,6 +73,9 @@ def screenshot(rrd: Path, out: Path, wait_s: float) -> None:
             time.sleep(wait_s)  # the wasm viewer loads, then renders in software
             page.screenshot(path=str(out))
             browser.close()
+        # kept small for the repository: 1200 px wide, 128 colours (ImageMagick)
+        subprocess.run(["convert", str(out), "-resize", "1200x", "-colors", "128", f"PNG8:{out}"],
+                       check=True)  # fmt: skip
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=10)

@@ -73,7 +73,7 @@ def cmd_decode(a: argparse.Namespace) -> int:
     st = stream.stats()
     unknown = stream.unknown_traffic() if hasattr(stream, "unknown_traffic") else {}
     check_decoded(a.input, cfg.reader, stream.describe(), st, unknown)
-    return _report(kind, out, written, seen, a, st)
+    return _report(kind, out, written, seen, a)
 
 
 def _viewed(frames, a: argparse.Namespace):
@@ -128,7 +128,7 @@ def _write(kind: str, out: Path, frames, a: argparse.Namespace, tick) -> list:
     return written
 
 
-def _report(kind: str, out: Path, written: list, seen: dict, a: argparse.Namespace, st) -> int:
+def _report(kind: str, out: Path, written: list, seen: dict, a: argparse.Namespace) -> int:
     from .. import Error
 
     n = len(seen["partial"])
