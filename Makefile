@@ -9,7 +9,7 @@ APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev lib
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv dev-module lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
+.PHONY: deps venv dev-module lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences bench-batch sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -89,6 +89,9 @@ sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanit
 bench-odometry: venv  ## odometry accuracy and speed vs KISS-ICP and small_gicp (BENCHMARK.md)
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/odometry.py --reps 5 -o bench/results/odometry.json
+
+bench-batch: venv  ## lidarnn batch on a local Ray: recordings per minute with 1 and 2 workers
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/batch.py -o bench/results/batch.json
 
 bench-sequences: venv  ## odometry on point-cloud sequences (KITTI folders, PointCloud2 bags) vs KISS-ICP
 	$(PY) -m pip install -q ".[bench]"

@@ -1,5 +1,5 @@
 """The ``lidarnn`` command line: one entry point, one subcommand per task, each in its own module
-(info, decode, simulate, odometry, bench; hw in lidarnn.hw)."""
+(info, decode, simulate, odometry, batch, bench; hw in lidarnn.hw)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 import traceback
 from typing import Sequence
 
-from . import bench, decode, info, odometry, simulate
+from . import batch, bench, decode, info, odometry, simulate
 from ._common import (
     EXIT_BUG,
     EXIT_ERROR,
@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--version", action="version", version=f"lidarnn {__version__} (core {_core.__version__})"
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for command in (info, decode, simulate, odometry, bench):
+    for command in (info, decode, simulate, odometry, batch, bench):
         command.add_parser(sub)
     from .. import hw
 

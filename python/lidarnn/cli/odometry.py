@@ -66,20 +66,14 @@ def _odometry_options(cfg) -> dict:
 def _run(a: argparse.Namespace, cfg, prior):
     """Opens the source (here, to say at the end what a live one received) and runs the
     odometry over it: (source, pipeline.Run), the run None if Ctrl-C ended it."""
-    from .. import pipeline
-    from ..io import open as open_source
-
-    options = reader_options(a.input, cfg)
-    source = open_source(a.input, cfg.reader.sensor, **options)
+    source, options = open_input(a.input, cfg)
     with Progress("registering frames", fraction=getattr(source, "progress", None)) as prog:
         with RunOutputs(a) as outputs:
             try:
-                r = pipeline.run(
+                r = register(
                     source,
-                    _odometry_options(cfg),
-                    sensor=cfg.reader.sensor,
-                    reader_options=options,
-                    complete_only=not cfg.odometry.include_incomplete,
+                    options,
+                    cfg,
                     max_frames=a.max_frames,
                     on_frame=lambda _: prog.advance(),
                     on_match=outputs.on_match if outputs.active else None,
@@ -88,6 +82,34 @@ def _run(a: argparse.Namespace, cfg, prior):
             except KeyboardInterrupt:
                 return source, None
     return source, r
+
+
+def open_input(input, cfg):
+    """The input's source under a RunConfig and the reader options it was opened with."""
+    from ..io import open as open_source
+
+    options = reader_options(input, cfg)
+    return open_source(input, cfg.reader.sensor, **options), options
+
+
+def register(
+    source, options: dict, cfg, *, max_frames=None, on_frame=None, on_match=None, prior=None
+):
+    """``lidarnn odometry``'s registration of an opened source (also each task of ``lidarnn
+    batch``, so that both give the same poses): a pipeline.Run."""
+    from .. import pipeline
+
+    return pipeline.run(
+        source,
+        _odometry_options(cfg),
+        sensor=cfg.reader.sensor,
+        reader_options=options,
+        complete_only=not cfg.odometry.include_incomplete,
+        max_frames=max_frames,
+        on_frame=on_frame,
+        on_match=on_match,
+        prior=prior,
+    )
 
 
 class RunOutputs:
@@ -153,9 +175,28 @@ def _summary(a: argparse.Namespace, r, source, prior, gt, err) -> dict:
     when asked for (written here)."""
     from .. import evaluation, pipeline
 
+    summary = summarize(a.input, r, source, gt, err, trajectory=a.output)
+    if prior is not None:
+        summary["prior"] = {"file": str(a.prior), "guessed": r.guessed, "unguessed": r.unguessed}
+    if a.plot:
+        summary["plot"] = str(pipeline.plot(a.plot, r, gt, title=str(a.input)))
+    if a.results:
+        summary["results"] = a.results
+        evaluation.write_results(
+            a.results, evaluation.results_name(a.input), r.stamps_ns, r.poses, r.config, summary, gt
+        )
+    return summary
+
+
+def summarize(input, r, source, gt, err, trajectory=None) -> dict:
+    """A registered input's summary: frames, flags, bases, times, cache, config, the grid of a
+    point-cloud sequence and the accuracy against ``gt`` (what the results folder's
+    <name>_summary.json holds)."""
+    from .. import evaluation
+
     flags = r.flag_counts()
     summary = {
-        "input": str(a.input),
+        "input": str(input),
         "frames": len(r.results),
         "flagged": sum(flags.values()),
         "flags": flags,
@@ -173,21 +214,12 @@ def _summary(a: argparse.Namespace, r, source, prior, gt, err) -> dict:
         "deadline_misses": r.deadline_misses(),
         "cache": r.cache,
         "config": r.config,
-        "trajectory": str(a.output),
+        "trajectory": None if trajectory is None else str(trajectory),
     }
-    if prior is not None:
-        summary["prior"] = {"file": str(a.prior), "guessed": r.guessed, "unguessed": r.unguessed}
     if getattr(source, "grid", None) is not None:  # a point-cloud sequence
         summary["grid"] = _sequence_summary(source, err)
     if gt is not None:
         summary["accuracy"] = evaluation.evaluate(r.stamps_ns, r.poses, *gt)
-    if a.plot:
-        summary["plot"] = str(pipeline.plot(a.plot, r, gt, title=str(a.input)))
-    if a.results:
-        summary["results"] = a.results
-        evaluation.write_results(
-            a.results, evaluation.results_name(a.input), r.stamps_ns, r.poses, r.config, summary, gt
-        )
     return summary
 
 
