@@ -77,7 +77,7 @@ bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/frontend.py -o bench/results/frontend.json
 	OPENBLAS_NUM_THREADS=1 .venv/bin/lidarnn bench nn --json > bench/results/nn.json
-	OPENBLAS_NUM_THREADS=1 $(PY) bench/query_order.py --reps 7 -o bench/results/query_order.json
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/query_order.py --reps 9 -o bench/results/query_order.json
 
 sanitize: deps  ## the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer
 	cmake -S . -B build/asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \

@@ -34,7 +34,7 @@ COMMANDS = {
     "odometry": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/odometry.py --reps 5 "
     "-o bench/results/odometry.json",
     "flood": ".venv/bin/python bench/flood.py --seconds 60 -o bench/results/flood.json",
-    "query_order": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/query_order.py --reps 7 "
+    "query_order": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/query_order.py --reps 9 "
     "-o bench/results/query_order.json",
     "batch": "OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/batch.py -o bench/results/batch.json",
 }

@@ -25,6 +25,7 @@ import os
 import re
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Optional, Sequence
@@ -73,6 +74,9 @@ def recordings(inputs: Sequence[str | os.PathLike], ground_truth=None) -> list[R
     paths = [p if "://" in p else os.path.abspath(p) for p in map(os.fspath, inputs)]
     if not paths:
         raise Error("no input recordings")
+    live = [p for p in paths if p.startswith("udp://")]
+    if live:
+        raise Error(f"{live[0]}: a live source never ends; lidarnn batch takes recordings")
     dup = sorted({p for p in paths if paths.count(p) > 1})
     if dup:
         raise Error(f"inputs given twice: {', '.join(dup)}")
@@ -224,6 +228,23 @@ def run(
     odometry threads default to 1 per recording here (the recordings are the parallelism).
     workers: recordings at once (default: the cluster's CPUs over the threads of one).
     on_progress: called every REPORT_EVERY_S with the progress (``progress()``'s dict)."""
+    if not _ONE_RUN.acquire(blocking=False):
+        raise Error(
+            "lidarnn.batch.run is already running in this process (one Ray driver a process: "
+            "give one call every recording)"
+        )
+    try:
+        return _run(
+            inputs, out_dir, workers, address, config, retries, resume, ground_truth, on_progress
+        )
+    finally:
+        _ONE_RUN.release()
+
+
+_ONE_RUN = threading.Lock()
+
+
+def _run(inputs, out_dir, workers, address, config, retries, resume, ground_truth, on_progress):
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
     if workers is not None and workers < 1:

@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -146,6 +147,44 @@ def test_ground_truth_that_does_not_fit_keeps_the_poses(local_ray, recordings, t
     assert row["status"] == "ok" and row["ate_m"] is None and row["attempts"] == 1
     assert "ground truth" in row["ground_truth_error"] and "not used" in row["ground_truth_error"]
     assert (tmp_path / "out" / "kitti" / "kitti_poses_tum.txt").is_file()
+
+
+def test_one_run_at_a_time_in_a_process(local_ray, recordings, tmp_path):
+    started, errors = threading.Event(), []
+
+    def wait_in_progress(p):
+        started.set()
+        time.sleep(0.3)
+
+    t = threading.Thread(
+        target=batch.run,
+        args=([recordings / "street.pcap"], tmp_path / "a"),
+        kwargs={"on_progress": wait_in_progress},
+    )
+    t.start()
+    assert started.wait(60)
+    try:
+        batch.run([recordings / "turn.pcap"], tmp_path / "b")
+    except batch.Error as e:
+        errors.append(str(e))
+    t.join(120)
+    assert errors and "already running" in errors[0]
+    assert (tmp_path / "a" / "street" / "street_poses_tum.txt").is_file()
+
+
+def test_live_sources_are_refused():
+    with pytest.raises(batch.Error, match="never ends"):
+        batch.recordings(["udp://0.0.0.0:6699"])
+
+
+def test_without_ray_the_cli_says_what_to_install(recordings, tmp_path):
+    code = (
+        "import sys; sys.modules['ray'] = None; from lidarnn.cli import main; "
+        f"sys.exit(main(['batch', {str(recordings / 'street.pcap')!r}, '-o', {str(tmp_path)!r}]))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "needs Ray" in r.stderr and "pip install" in r.stderr
 
 
 def test_names_that_clash_take_their_folders(tmp_path):
