@@ -138,7 +138,7 @@ tsan: venv  ## ThreadSanitizer: cache, odometry, live UDP, engines (C++), and th
 	cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLIDARNN_BUILD_BENCH=OFF \
 	  -DLIDARNN_SANITIZE=thread
 	cmake --build build/tsan -j $(JOBS)
-	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*:Buffer.*:Threads.*'
+	TSAN_OPTIONS=halt_on_error=1 build/tsan/lidarnn_tests --gtest_filter='FrameCache.*:Odometry.*:Udp.*:Buffer.*:Threads.*:ParallelFor.*'
 	$(call sanitized_module,thread,tsan)
 	LD_PRELOAD="$$(gcc -print-file-name=libtsan.so)" TSAN_OPTIONS=halt_on_error=1 \
 	  PYTHONPATH=build/py-tsan/pkg $(PY) -m pytest -q -p no:cacheprovider tests/python/test_threads.py

@@ -151,12 +151,12 @@ def register_recording(rec: Recording, cfg, tracker=None, config_sha: Optional[s
             f"no frame to register in {rec.path} ({r.frames_read} read, "
             f"{r.skipped_incomplete} incomplete)"
         )
-    err, gt_error = console(stderr=True), None
+    err, gt_error, tum = console(stderr=True), None, f"{rec.name}_poses_tum.txt"
     try:
-        summary = summarize(rec.path, r, source, gt, err)
+        summary = summarize(rec.path, r, source, gt, err, trajectory=tum)
     except (ValueError, _core.Error) as e:  # the poses stand; the ground truth does not fit
         gt, gt_error = None, f"ground truth {rec.ground_truth} not used: {e}"
-        summary = summarize(rec.path, r, source, None, err)
+        summary = summarize(rec.path, r, source, None, err, trajectory=tum)
     summary["batch"] = {"input": rec.path, "config_sha256": config_sha or config_sha256(cfg)}
     flagged_most = summary["flagged"] > MAX_FLAGGED_FRACTION * summary["frames"]
     row = {
@@ -376,6 +376,7 @@ class _Scheduler:
         self.t0 = time.monotonic()
         self.total_bytes = sum(r.size_bytes for r in todo) or 1
         self.done_bytes = 0
+        self._live: dict = {}
 
     def run(self) -> None:
         while self.queue or self.running:
@@ -416,7 +417,10 @@ class _Scheduler:
     def progress(self) -> dict:
         """Recordings done / running / failed, frames and frames per second over the cluster,
         the share of the batch's input read and the seconds left (None until known)."""
-        live = self.ray.get(self.tracker.snapshot.remote())
+        try:
+            live = self._live = self.ray.get(self.tracker.snapshot.remote(), timeout=5)
+        except self.ray.exceptions.RayError:  # the tracker lost or slow: its last answer
+            live = self._live
         names = {r.name for r in self.running.values()}
         running = {k: v for k, v in live.items() if k in names}
         frames = sum(v["frames"] for v in live.values())
