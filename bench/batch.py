@@ -2,7 +2,7 @@
 """Recordings per minute of ``lidarnn.batch.run`` on a local Ray with 1 and 2 workers, and what a
 recording costs there beyond the odometry itself.
 
-Simulated RS-16 recordings (16 x 1800, 10 Hz, 5 m/s, different seeds) on local disk. Each
+Simulated RS-16 recordings (16 x 1800, 10 Hz, 4 m/s, 0-10 deg/s, different seeds) on local disk. Each
 round runs, in turn: every recording in this process as ``lidarnn odometry`` registers it (the
 same function, one thread: the odometry alone), every recording as its own ``lidarnn odometry``
 process (what a shell loop over the recordings costs), and ``batch.run`` with 1 and with 2
@@ -10,7 +10,7 @@ workers (one thread a recording), each starting and stopping its own local Ray. 
 timed apart; the rates count the time after it. The overhead a recording is the 1-worker
 batch's time after Ray's start, over the recordings, less the odometry's own time a recording.
 
-    PYTHONPATH=python .venv/bin/python bench/batch.py [--recordings 8] [--frames 100] [--rounds 3]
+    PYTHONPATH=python .venv/bin/python bench/batch.py [--recordings 24] [--frames 50] [--rounds 3]
         [-o bench/results/batch.json]
 """
 
@@ -35,7 +35,8 @@ def make_recordings(folder: Path, n: int, frames: int) -> list[Path]:
     paths = []
     for i in range(n):
         p = folder / f"drive{i:02d}.pcap"
-        simulate(p, frames=frames, seed=100 + i, speed_mps=5.0, yaw_rate_dps=5.0 * (i % 3))
+        # 4 m/s: the simulated street is finite, and 50 frames stay inside it
+        simulate(p, frames=frames, seed=100 + i, speed_mps=4.0, yaw_rate_dps=5.0 * (i % 3))
         paths.append(p)
     return paths
 
@@ -74,8 +75,8 @@ def batched(paths: list[Path], out: Path, workers: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--recordings", type=int, default=8)
-    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--recordings", type=int, default=24)
+    ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("-o", "--output", help="JSON file to write (bench/report.py renders it)")
     a = ap.parse_args(argv)
