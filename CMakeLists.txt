@@ -40,6 +40,7 @@ pkg_check_modules(PCAP REQUIRED IMPORTED_TARGET libpcap)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Threads REQUIRED)
 find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
 
 # The C++ core: every .cpp under cpp/lidarnn, one static library.
 file(GLOB_RECURSE LIDARNN_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/lidarnn/*.cpp)
@@ -53,7 +54,8 @@ if(LIDARNN_NATIVE)
   # PUBLIC: Eigen's alignment (and so struct layouts) must agree in every translation unit
   target_compile_options(lidarnn_core PUBLIC -march=native)
 endif()
-target_link_libraries(lidarnn_core PUBLIC PkgConfig::PCAP Eigen3::Eigen Threads::Threads yaml-cpp)
+target_link_libraries(lidarnn_core PUBLIC PkgConfig::PCAP Eigen3::Eigen Threads::Threads yaml-cpp
+  nlohmann_json::nlohmann_json)
 
 if(SKBUILD)
   find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Module)

@@ -5,11 +5,11 @@ SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
 PY := .venv/bin/python
 JOBS ?= $(shell nproc)
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
-	libnanoflann-dev libyaml-cpp-dev libgtest-dev clang-format python3 python3-venv python3-dev tcpdump \
+	libnanoflann-dev libyaml-cpp-dev nlohmann-json3-dev libgtest-dev clang-format python3 python3-venv python3-dev tcpdump \
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv dev-module lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
+.PHONY: deps venv dev-module ouster-oracle lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -37,8 +37,20 @@ test-cpp: deps build/cpp/build.ninja
 	cmake --build build/cpp -j $(JOBS)
 	ctest --test-dir build/cpp --output-on-failure -j $(JOBS)
 
-test-python: venv
+test-python: venv ouster-oracle
 	$(PY) -m pytest -q tests/python --ignore=tests/python/test_hw.py
+
+# ouster-sdk, the oracle of the Ouster decoder, in a venv of its own: it pins rosbags and
+# nanobind versions that lidarnn's cannot share. Its decoding of the shared captures is cached in
+# build/ouster-oracle (tests/python/ouster_oracle.py; nothing when the data is absent).
+OUSTER_VENV := build/venv-ouster
+OUSTER_SDK := ouster-sdk==1.0.1
+$(OUSTER_VENV)/bin/python:
+	python3 -m venv $(OUSTER_VENV)
+	$(OUSTER_VENV)/bin/python -m pip install -q --upgrade pip
+	$(OUSTER_VENV)/bin/python -m pip install -q "$(OUSTER_SDK)"
+ouster-oracle: $(OUSTER_VENV)/bin/python  ## ouster-sdk's decoding of the shared Ouster captures, for tests/python/test_ouster.py
+	$(OUSTER_VENV)/bin/python tests/python/ouster_oracle.py build/ouster-oracle
 
 # pyproject.toml's dependency floors pinned (>= read as ==) in a venv of their own; the package
 # installs under them as constraints, so a floor that does not satisfy another fails here too

@@ -46,6 +46,16 @@ nb::dict grid_dict(ReturnGrid&& g, size_t rings, size_t cols) {
   d["raw_distance"] = to_numpy(std::move(g.raw_distance), {rings, cols});
   d["azimuth_cdeg"] = to_numpy(std::move(g.azimuth_cdeg), {rings, cols});
   d["stamp_ns"] = to_numpy(std::move(g.stamp_ns), {rings, cols});
+  // what only some sensors measure: absent (None) elsewhere
+  auto extra = [&](const char* key, auto&& v) {
+    if (v.empty())
+      d[key] = nb::none();
+    else
+      d[key] = to_numpy(std::move(v), {rings, cols});
+  };
+  extra("range_mm", g.range_mm);
+  extra("signal", g.signal);
+  extra("near_ir", g.near_ir);
   return d;
 }
 

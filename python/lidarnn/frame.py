@@ -26,9 +26,15 @@ class Frame:
         sensor: sensor model ("rs16", ...) or "organized" for projected clouds.
         index: frame number in its stream.
         second: the other return of a dual-return capture (a ``Frame``), else None.
-        raw_distance: uint16 (rings, columns) raw sensor units (decoded frames; zeros otherwise).
+        raw_distance: uint16 (rings, columns) raw sensor units (decoded frames; zeros otherwise;
+            Ouster: the range in mm, 65535 where longer: see range_mm).
         azimuth_cdeg: uint16 (rings, columns) encoder azimuth of each slot, 0.01 deg; 0xFFFF
             where no firing reached the cell.
+        range_mm: uint32 (rings, columns) the range as the sensor reports it, mm (Ouster), else
+            None.
+        signal, near_ir: uint16 (rings, columns) signal and near-infrared photon counts (Ouster
+            profiles that have them; near_ir on the first return only), else None. An Ouster
+            frame's ``intensity`` is the reflectivity.
         channel_of_ring: uint8 (rings,) laser channel stored in each row.
         vertical_deg: float64 (rings,) elevation of each row's laser.
         calibration: vertical_deg / horizontal_deg per channel, distance_resolution_m, rx_m,
@@ -60,6 +66,9 @@ class Frame:
     second: Optional["Frame"] = None
     raw_distance: Optional[np.ndarray] = None
     azimuth_cdeg: Optional[np.ndarray] = None
+    range_mm: Optional[np.ndarray] = None
+    signal: Optional[np.ndarray] = None
+    near_ir: Optional[np.ndarray] = None
     channel_of_ring: Optional[np.ndarray] = None
     vertical_deg: Optional[np.ndarray] = None
     horizontal_deg: Optional[np.ndarray] = None

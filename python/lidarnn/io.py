@@ -57,6 +57,9 @@ def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
         second=second,
         raw_distance=g["raw_distance"],
         azimuth_cdeg=g["azimuth_cdeg"],
+        range_mm=g["range_mm"],
+        signal=g["signal"],
+        near_ir=g["near_ir"],
         channel_of_ring=ch,
         vertical_deg=np.asarray(cal["vertical_deg"])[ch],
         horizontal_deg=np.asarray(cal["horizontal_deg"])[ch],
@@ -85,8 +88,9 @@ class Stream:
         if unknown:
             raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
         self.source = os.fspath(source)
-        if isinstance(options.get("calibration_file"), os.PathLike):
-            options["calibration_file"] = os.fspath(options["calibration_file"])
+        for key in ("calibration_file", "metadata"):
+            if isinstance(options.get(key), os.PathLike):
+                options[key] = os.fspath(options[key])
         from . import bag
 
         self._bag = None

@@ -163,3 +163,28 @@ def write_pcapng_interfaces(path, interfaces, packets) -> None:
         )
     with open(path, "wb") as f:
         f.write(b"".join(blocks))
+
+
+def read_pcap_datagrams(path) -> list[Datagram]:
+    """The UDP datagrams of a little-endian classic Ethernet pcap (IPv4, no VLAN), in order:
+    what a test needs to rewrite a real capture (drop, reorder, cut or add packets)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    magic, linktype = struct.unpack_from("<I", data)[0], struct.unpack_from("<I", data, 20)[0]
+    if magic not in (MAGIC_MICROSECONDS, MAGIC_NANOSECONDS) or linktype != LINKTYPE_ETHERNET:
+        raise ValueError(f"{path}: not a little-endian Ethernet pcap")
+    ns_per_sub = 1 if magic == MAGIC_NANOSECONDS else 1000
+    out, off = [], 24
+    while off + 16 <= len(data):
+        sec, sub, incl, _ = struct.unpack_from("<IIII", data, off)
+        frame = data[off + 16 : off + 16 + incl]
+        off += 16 + incl
+        if struct.unpack_from(">H", frame, 12)[0] != ETHERTYPE_IPV4 or frame[23] != 17:
+            continue
+        ihl = (frame[14] & 0x0F) * 4
+        src_ip, dst_ip = struct.unpack_from(">II", frame, 26)
+        sport, dport, ulen = struct.unpack_from(">HHH", frame, 14 + ihl)
+        payload = frame[14 + ihl + 8 : 14 + ihl + ulen]
+        stamp = sec * 1_000_000_000 + sub * ns_per_sub
+        out.append(Datagram(payload, stamp, sport, dport, src_ip, dst_ip))
+    return out

@@ -26,7 +26,8 @@ void ReturnGrid::resize(size_t cells) {
 size_t ReturnGrid::bytes() const {
   return xyz_m.size() * sizeof(float) + valid.size() + intensity.size() +
          (raw_distance.size() + azimuth_cdeg.size()) * sizeof(uint16_t) +
-         stamp_ns.size() * sizeof(int64_t);
+         stamp_ns.size() * sizeof(int64_t) + range_mm.size() * sizeof(uint32_t) +
+         (signal.size() + near_ir.size()) * sizeof(uint16_t);
 }
 
 int64_t Frame::valid_points() const {

@@ -29,16 +29,27 @@ struct AssemblerConfig {
   size_t max_ready_bytes = kMaxReadyFrameBytes;
 };
 
-class FrameAssembler final : public FiringSink {
+/// What the reader takes frames from: the FrameAssembler (firings placed by azimuth) or a
+/// decoder's own builder (Decoder::make_frame_builder; Ouster places columns by measurement id).
+class FrameBuilder : public FiringSink {
+ public:
+  /// End of stream: the frame in progress is closed as it is.
+  virtual void finish() = 0;
+  virtual bool has_frame() const = 0;
+  virtual Frame pop() = 0;
+  virtual const Counters& counters() const = 0;
+};
+
+class FrameAssembler final : public FrameBuilder {
  public:
   explicit FrameAssembler(AssemblerConfig cfg);
   void on_firing(const Firing& f) override;
   /// End of stream: the frame in progress is complete as it is.
-  void finish();
-  bool has_frame() const { return !ready_.empty(); }
-  Frame pop();
+  void finish() override;
+  bool has_frame() const override { return !ready_.empty(); }
+  Frame pop() override;
   size_t ready_bytes() const { return ready_bytes_; }
-  const Counters& counters() const { return counters_; }
+  const Counters& counters() const override { return counters_; }
   int columns() const { return columns_; }
 
  private:

@@ -34,6 +34,10 @@ struct ReturnGrid {
   std::vector<uint16_t> raw_distance;  ///< sensor units, 0 where invalid
   std::vector<uint16_t> azimuth_cdeg;  ///< encoder azimuth of the slot, kNoAzimuth if no firing
   std::vector<int64_t> stamp_ns;       ///< per point, 0 if no firing reached the cell
+  // What some sensors measure besides (empty where the sensor has none; Ouster has them):
+  std::vector<uint32_t> range_mm;  ///< range as the sensor reports it, mm (0: no return)
+  std::vector<uint16_t> signal;    ///< signal photons (Ouster)
+  std::vector<uint16_t> near_ir;   ///< near-infrared ambient photons (Ouster; first return only)
 
   void resize(size_t cells);
   size_t bytes() const;  ///< what the grid's vectors hold

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 
 #include "lidarnn/error.hpp"
+#include "lidarnn/sensors/ouster/ouster.hpp"
 #include "lidarnn/source/raw_payload.hpp"
 #include "lidarnn/source/udp_source.hpp"
 #include "lidarnn/sensors/robosense/rs_common.hpp"
@@ -44,8 +45,12 @@ Reader::Reader(std::unique_ptr<PacketSource> src, ReaderOptions opt)
                 "'");
   if (!(opt_.split_deg >= 0 && opt_.split_deg < 360))
     throw Error("split_deg must be in [0, 360), got " + std::to_string(opt_.split_deg));
-  if (opt_.sensor != "auto") {
-    decoder_ = find_sensor(opt_.sensor).make(opt_.decoder);
+  if (!opt_.decoder.metadata.empty() && opt_.sensor != "auto" && opt_.sensor != "ouster")
+    throw Error("option 'metadata' is Ouster sensor metadata; sensor '" + opt_.sensor +
+                "' takes none");
+  // Ouster packets carry no magic: metadata given (or found beside the capture) names them
+  if (opt_.sensor != "auto" || !opt_.decoder.metadata.empty()) {
+    decoder_ = find_sensor(opt_.sensor == "auto" ? "ouster" : opt_.sensor).make(opt_.decoder);
   }
 }
 
@@ -172,7 +177,8 @@ void Reader::on_calibrated() {
   cfg.split_cdeg = static_cast<int>(std::lround(opt_.split_deg * 100.0)) % 36000;
   cfg.stamp_source = opt_.decoder.time_source;
   cfg.calibration = decoder_->calibration();
-  frames_ = std::make_unique<FrameAssembler>(cfg);
+  frames_ = decoder_->make_frame_builder(cfg);
+  if (!frames_) frames_ = std::make_unique<FrameAssembler>(cfg);
 }
 
 void Reader::pull() {
@@ -271,9 +277,18 @@ std::unique_ptr<Reader> open_reader(const std::string& uri, const ReaderOptions&
     o.decoder = with_udp_ports(o.decoder, parse_udp_uri(uri, o.udp), uri);
     return std::make_unique<Reader>(open_udp(uri, o.udp), o);
   }
+  const bool seekable = regular_file(uri);
+  if (seekable && opt.decoder.metadata.empty() &&
+      (opt.sensor == "auto" || opt.sensor == "ouster")) {
+    ReaderOptions o = opt;  // Ouster metadata beside the capture, as ouster-sdk finds it
+    o.decoder.metadata = ouster_metadata_beside(uri);
+    if (!o.decoder.metadata.empty()) return open_reader(uri, o);
+  }
+  if (seekable && !pcap_magic(uri) && !opt.decoder.metadata.empty() && opt.raw_payload_bytes == 0)
+    return std::make_unique<Reader>(  // Ouster lidar packets back to back: the metadata's size
+        open_raw_payloads(uri, ouster::read_metadata(opt.decoder.metadata).packet_bytes()), opt);
   // a pipe, FIFO or /dev/stdin cannot be sniffed and then read again from its start: it is read
   // as pcap / pcapng (what tcpdump -w - writes), or as raw payloads of a given size
-  const bool seekable = regular_file(uri);
   if (opt.raw_payload_bytes > 0 ? !seekable || !pcap_magic(uri)
                                 : seekable && !pcap_magic(uri) && looks_like_raw_payloads(uri))
     return std::make_unique<Reader>(open_raw_payloads(uri, opt.raw_payload_bytes), opt);

@@ -108,7 +108,7 @@ class Reader {
   std::unique_ptr<PacketSource> src_;
   ReaderOptions opt_;
   std::unique_ptr<Decoder> decoder_;
-  std::unique_ptr<FrameAssembler> frames_;
+  std::unique_ptr<FrameBuilder> frames_;
   std::deque<Waiting> waiting_;  // data packets before calibration, replayed one per step
   size_t waiting_bytes_ = 0;
   std::vector<Waiting> info_before_detect_;  // info packets before the model is known

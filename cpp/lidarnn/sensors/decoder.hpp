@@ -26,6 +26,7 @@ struct DecoderOptions {
       "sensor";                      ///< "sensor": clock in the packet; "capture": pcap/socket time
   int data_port = 0, info_port = 0;  ///< 0 = the sensor's default; -1 = any port
   std::optional<double> rx_m;        ///< lens offset override
+  std::string metadata;              ///< Ouster: the sensor metadata JSON
 };
 
 /// The user-facing options of DecoderOptions, each once: v(flat name, field, doc); the
@@ -45,6 +46,8 @@ void visit_options(DecoderOptions& d, V&& v) {
   v("data_port", d.data_port, "data port (0: the sensor's default, RS-16 6699; -1: any)");
   v("info_port", d.info_port, "info port (0: the sensor's default, RS-16 7788)");
   v("rx_m", d.rx_m, "lens offset from the rotation axis, m (RS-16 default 0.03825)");
+  v("metadata", d.metadata,
+    "Ouster: the sensor metadata JSON (default: the capture's name with .json, if there)");
 }
 
 /// What became of one packet.
@@ -52,6 +55,9 @@ enum class PacketKind { kData, kInfo, kForeign, kMalformed };
 
 /// Counted warnings, by name (printed by `lidarnn info`); every one is also a counter.
 using Counters = std::map<std::string, int64_t>;
+
+struct AssemblerConfig;
+class FrameBuilder;
 
 class FiringSink {
  public:
@@ -81,6 +87,9 @@ class Decoder {
   virtual PacketKind feed(const Packet& pkt, FiringSink& sink) = 0;
   /// Default UDP ports (data, info) of this sensor.
   virtual std::pair<int, int> default_ports() const = 0;
+  /// A decoder that builds its frames itself returns its builder (fed through feed()'s sink);
+  /// nullptr: the reader's FrameAssembler places the firings by azimuth.
+  virtual std::unique_ptr<FrameBuilder> make_frame_builder(const AssemblerConfig& cfg) const;
   const Counters& counters() const { return counters_; }
 
  protected:

@@ -362,7 +362,8 @@ UdpEndpoint parse_udp_uri(const std::string& uri, const UdpOptions& opt) {
   ep.host = parse_ipv4(host.empty() ? "0.0.0.0" : host, uri);
   ep.data_port = port;
   ep.info_port = opt.info_port;
-  if (ep.info_port == 0) ep.info_port = port == 6699 ? 7788 : port == 2368 ? 8308 : 0;
+  if (ep.info_port == 0)
+    ep.info_port = port == 6699 ? 7788 : port == 2368 ? 8308 : port == 7502 ? 7503 : 0;
   if (ep.info_port < 0 || ep.info_port > 65535)
     throw Error("'" + uri + "': bad info port " + std::to_string(ep.info_port));
   return ep;

@@ -15,7 +15,7 @@
 namespace lidarnn {
 
 struct UdpOptions {
-  int info_port = 0;           ///< 0: the default beside the data port (6699->7788, 2368->8308)
+  int info_port = 0;  ///< 0: the default beside the data port (6699->7788, 2368->8308, 7502->7503)
   std::string sensor_address;  ///< accept only this IPv4 source ("" = any sender)
   /// End of stream after this long without an accepted datagram (one from sensor_address, of a
   /// sensor's size); rejected traffic does not keep the stream open. 0 = never.

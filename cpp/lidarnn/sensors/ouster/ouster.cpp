@@ -1,0 +1,364 @@
+#include "lidarnn/sensors/ouster/ouster.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+#include <sys/stat.h>
+
+#include "lidarnn/error.hpp"
+
+namespace lidarnn {
+
+namespace {
+
+inline uint32_t le16(const uint8_t* p) { return p[0] | (uint32_t{p[1]} << 8); }
+inline uint32_t le32(const uint8_t* p) {
+  return p[0] | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) | (uint32_t{p[3]} << 24);
+}
+inline uint64_t le64(const uint8_t* p) { return le32(p) | (uint64_t{le32(p + 4)} << 32); }
+
+std::shared_ptr<Calibration> calibration_of(const ouster::Metadata& m) {
+  auto cal = std::make_shared<Calibration>();
+  cal->vertical_deg = m.beam_altitude_deg;
+  cal->horizontal_deg = m.beam_azimuth_deg;  // added to the (clockwise) encoder azimuth
+  cal->distance_resolution_m = 0.001;
+  cal->rx_m = m.lidar_origin_to_beam_origin_mm / 1000.0;
+  cal->rz_m = m.lidar_to_sensor_transform[11] / 1000.0;
+  cal->source = "file:" + m.path;
+  return cal;
+}
+
+// "1024x10" -> 600 rpm; 600 when the mode does not say
+double rpm_of(const std::string& lidar_mode) {
+  const size_t x = lidar_mode.find('x');
+  if (x == std::string::npos) return 600;
+  const double hz = std::atof(lidar_mode.c_str() + x + 1);
+  return hz > 0 && hz <= 100 ? 60 * hz : 600;
+}
+
+bool regular_file(const std::string& path) {
+  struct stat st {};
+  return ::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
+}  // namespace
+
+// ---- the frame builder ----
+
+OusterFrames::OusterFrames(std::shared_ptr<const ouster::Metadata> meta,
+                           std::shared_ptr<const Calibration> cal, const AssemblerConfig& cfg,
+                           const DecoderOptions& opt)
+    : meta_(std::move(meta)),
+      layout_(ouster::layout_of(meta_->profile)),
+      cfg_(cfg),
+      min_range_mm_(opt.min_range_m * 1000.0),
+      max_range_mm_(opt.max_range_m * 1000.0),
+      capture_time_(opt.time_source == "capture"),
+      w_(meta_->columns_per_frame),
+      h_(meta_->beams()) {
+  cfg_.calibration = std::move(cal);
+  const std::vector<uint8_t> ring = cfg_.calibration->ring_of_channel();
+  channel_of_ring_.resize(h_);
+  for (int b = 0; b < h_; ++b) {
+    channel_of_ring_[ring[b]] = static_cast<uint8_t>(b);
+    row_base_.push_back(static_cast<uint32_t>(ring[b]) * w_);
+    shift_.push_back(((meta_->pixel_shift_by_row[b] % w_) + w_) % w_);
+  }
+  // the encoder azimuth of a measurement id, clockwise from the sensor frame's x axis: the
+  // lidar frame's (360 deg x mid / w) turned by lidar_to_sensor_transform's yaw
+  const auto& t = meta_->lidar_to_sensor_transform;
+  const double yaw_cdeg = std::atan2(t[4], t[0]) * 18000.0 / M_PI;
+  for (int m = 0; m < w_; ++m) {
+    const long a = std::lround(36000.0 * m / w_ - yaw_cdeg);
+    azimuth_cdeg_.push_back(static_cast<uint16_t>(((a % 36000) + 36000) % 36000));
+  }
+  build_lut();
+}
+
+// ouster-sdk's make_xyz_lut (ouster_client lidar_scan.cpp), per destaggered cell: a point is
+// range x direction + offset, both in the sensor frame, the range in mm and the result in m.
+void OusterFrames::build_lut() {
+  const ouster::Metadata& m = *meta_;
+  const auto& b2l = m.beam_to_lidar_transform;
+  const auto& t = m.lidar_to_sensor_transform;
+  const double bx = b2l[3], bz = b2l[11];
+  const double origin_mm = bz != 0 ? std::hypot(bx, bz) : bx;
+  const size_t cells = static_cast<size_t>(w_) * h_;
+  lut_dir_.assign(3 * cells, 0);
+  lut_off_.assign(3 * cells, 0);
+  const double deg = M_PI / 180.0;
+  for (int b = 0; b < h_; ++b) {
+    const double az = -m.beam_azimuth_deg[b] * deg, alt = m.beam_altitude_deg[b] * deg;
+    for (int mid = 0; mid < w_; ++mid) {
+      const double enc = 2.0 * M_PI - mid * (2.0 * M_PI / w_);
+      const double d[3] = {std::cos(enc + az) * std::cos(alt), std::sin(enc + az) * std::cos(alt),
+                           std::sin(alt)};
+      const double o[3] = {std::cos(enc) * bx - d[0] * origin_mm,
+                           std::sin(enc) * bx - d[1] * origin_mm, -d[2] * origin_mm + bz};
+      const int col = (mid + shift_[b]) % w_;
+      const size_t cell = row_base_[b] + static_cast<size_t>(col);
+      for (int k = 0; k < 3; ++k) {
+        const double* r = &t[4 * k];
+        lut_dir_[3 * cell + k] = (r[0] * d[0] + r[1] * d[1] + r[2] * d[2]) * 0.001;
+        lut_off_[3 * cell + k] = (r[0] * o[0] + r[1] * o[1] + r[2] * o[2] + r[3]) * 0.001;
+      }
+    }
+  }
+}
+
+void OusterFrames::start(uint32_t frame_id) {
+  cur_ = std::make_unique<Frame>();
+  Frame& f = *cur_;
+  f.sensor = cfg_.sensor;
+  f.index = next_index_++;
+  f.rings = h_;
+  f.columns = w_;
+  f.split_cdeg = azimuth_cdeg_[0];  // column 0 holds measurement id 0 (destaggered)
+  f.column_step_cdeg = static_cast<int32_t>(std::lround(36000.0 / w_));
+  f.stamp_source = cfg_.stamp_source;
+  f.calibration = cfg_.calibration;
+  f.channel_of_ring = channel_of_ring_;
+  auto grid = [&](ReturnGrid& g, int r) {
+    g.resize(f.cells());
+    g.range_mm.assign(f.cells(), 0);
+    if (layout_.signal_at[r] >= 0) g.signal.assign(f.cells(), 0);
+    if (layout_.near_ir_at >= 0 && r == 0) g.near_ir.assign(f.cells(), 0);
+  };
+  grid(f.first, 0);
+  if (layout_.returns == 2) grid(f.second.emplace(), 1);
+  f.stamp_ns = std::numeric_limits<int64_t>::max();
+  frame_id_ = frame_id;
+  seen_.assign(w_, 0);
+  last_mid_ = -1;
+}
+
+void OusterFrames::add_packet(const Packet& p, int columns) {
+  const uint8_t* d = p.data;
+  const int col_bytes = layout_.column_bytes(h_);
+  const uint8_t* col0 = d + layout_.packet_header;
+  const uint32_t packet_frame = layout_.fusa ? le32(d + 4) : le16(d + 2);
+  const int64_t first_ts = static_cast<int64_t>(le64(col0));
+  for (int c = 0; c < columns; ++c) {
+    const uint8_t* col = col0 + static_cast<size_t>(c) * col_bytes;
+    const uint32_t frame_id = layout_.legacy ? le16(col + 10) : packet_frame;
+    if (!cur_ || frame_id != frame_id_) {
+      if (any_closed_ && frame_id == closed_frame_id_ && cur_) {
+        counters_["late_firings_dropped"] += 1;  // a column of the frame already closed
+        continue;
+      }
+      close();
+      start(frame_id);
+    }
+    const int64_t ts = static_cast<int64_t>(le64(col));
+    add_column(col, capture_time_ ? p.capture_ns + (ts - first_ts) : ts);
+  }
+}
+
+void OusterFrames::add_column(const uint8_t* col, int64_t stamp_ns) {
+  const int mid = static_cast<int>(le16(col + 8));
+  const uint32_t status = layout_.legacy
+                              ? le32(col + layout_.column_bytes(h_) - layout_.column_footer)
+                              : le16(col + 10);
+  if (mid >= w_) {
+    counters_["ouster_bad_measurement_id"] += 1;
+    return;
+  }
+  if (!(status & 1)) {  // no data in this column: inside the window a warning, outside normal
+    if (mid >= meta_->column_window[0] && mid <= meta_->column_window[1])
+      counters_["ouster_invalid_columns"] += 1;
+    return;
+  }
+  if (seen_[mid]) {
+    cur_->duplicates += 1;
+    counters_["duplicate_firings"] += 1;
+    return;
+  }
+  if (mid < last_mid_)
+    counters_["reordered_firings"] += 1;  // stored at its measurement id all the same
+  else
+    last_mid_ = mid;
+  seen_[mid] = 1;
+  Frame& f = *cur_;
+  f.firings += 1;
+  f.stamp_ns = std::min(f.stamp_ns, stamp_ns);
+  f.end_stamp_ns = std::max(f.end_stamp_ns, stamp_ns);
+  store_pixels(col + layout_.column_header, stamp_ns, mid);
+}
+
+void OusterFrames::store_pixels(const uint8_t* px, int64_t stamp_ns, int mid) {
+  const ouster::Layout& l = layout_;
+  Frame& f = *cur_;
+  const uint16_t az = azimuth_cdeg_[mid];
+  for (int r = 0; r < l.returns; ++r) {
+    ReturnGrid& g = r == 0 ? f.first : *f.second;
+    const int ra = l.range_at[r], fa = l.reflectivity_at[r], sa = l.signal_at[r];
+    for (int b = 0; b < h_; ++b) {
+      const uint8_t* p = px + static_cast<size_t>(b) * l.pixel_bytes;
+      const uint32_t raw = (l.range_bytes == 4 ? le32(p + ra) : le16(p + ra)) & l.range_mask;
+      const size_t cell = row_base_[b] + static_cast<size_t>((mid + shift_[b]) % w_);
+      g.range_mm[cell] = raw * static_cast<uint32_t>(l.range_scale);
+      g.intensity[cell] = p[fa];
+      if (sa >= 0) g.signal[cell] = static_cast<uint16_t>(le16(p + sa));
+      if (r == 0 && l.near_ir_at >= 0)
+        g.near_ir[cell] = static_cast<uint16_t>(
+            (l.near_ir_bytes == 2 ? le16(p + l.near_ir_at) : p[l.near_ir_at]) * l.near_ir_scale);
+      g.azimuth_cdeg[cell] = az;
+      g.stamp_ns[cell] = stamp_ns;
+    }
+  }
+}
+
+void OusterFrames::close() {
+  if (!cur_) return;
+  Frame& f = *cur_;
+  if (f.firings > 0) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto first = std::find(seen_.begin(), seen_.end(), 1) - seen_.begin();
+    const auto last = seen_.rend() - std::find(seen_.rbegin(), seen_.rend(), 1) - 1;
+    const int64_t inside = last - first + 1;
+    f.gap_firings = inside - f.firings;  // missing between the first and the last column seen
+    const int lo = meta_->column_window[0], hi = meta_->column_window[1];
+    const int64_t window = hi >= lo ? hi - lo + 1 : w_ - lo + hi + 1;
+    f.complete = seen_[lo] && seen_[hi] && f.firings >= kMinCompleteFill * window;
+    convert(f.first);
+    if (f.second) convert(*f.second);
+    f.convert_ns =
+        std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0)
+            .count();
+    counters_["frames"] += 1;
+    counters_["complete_frames"] += f.complete;
+    counters_["gap_firings"] += f.gap_firings;
+    ready_.push_back(std::move(f));
+  }
+  closed_frame_id_ = frame_id_;
+  any_closed_ = true;
+  cur_.reset();
+}
+
+// The conversion stage: every cell a column reached, range x direction + offset.
+void OusterFrames::convert(ReturnGrid& g) {
+  const size_t cells = g.range_mm.size();
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (size_t cell = 0; cell < cells; ++cell) {
+    if (g.azimuth_cdeg[cell] == kNoAzimuth) continue;
+    const double r = g.range_mm[cell];
+    const bool in_gate = r > 0 && (min_range_mm_ <= 0 || r >= min_range_mm_) &&
+                         (max_range_mm_ <= 0 || r <= max_range_mm_);
+    g.valid[cell] = in_gate;
+    g.raw_distance[cell] = static_cast<uint16_t>(std::min<uint32_t>(g.range_mm[cell], 0xFFFF));
+    float* o = &g.xyz_m[3 * cell];
+    for (int k = 0; k < 3; ++k)
+      o[k] =
+          in_gate ? static_cast<float>(r * lut_dir_[3 * cell + k] + lut_off_[3 * cell + k]) : nan;
+  }
+}
+
+Frame OusterFrames::pop() {
+  Frame f = std::move(ready_.front());
+  ready_.pop_front();
+  return f;
+}
+
+// ---- the decoder ----
+
+OusterDecoder::OusterDecoder(const DecoderOptions& opt) : opt_(opt) {
+  if (opt.metadata.empty())
+    throw Error(
+        "ouster: the sensor metadata JSON is needed (metadata=FILE, --metadata FILE, or the "
+        "capture's name with .json beside it)");
+  meta_ = std::make_shared<const ouster::Metadata>(ouster::read_metadata(opt.metadata));
+  cal_ = calibration_of(*meta_);
+  rpm_ = rpm_of(meta_->lidar_mode);
+}
+
+int OusterDecoder::column_step_cdeg() const {
+  return static_cast<int>(std::lround(36000.0 / meta_->columns_per_frame));
+}
+
+std::string OusterDecoder::return_mode() const {
+  return ouster::layout_of(meta_->profile).returns == 2 ? "dual" : "strongest";
+}
+
+std::unique_ptr<FrameBuilder> OusterDecoder::make_frame_builder(const AssemblerConfig& cfg) const {
+  return std::make_unique<OusterFrames>(meta_, cal_, cfg, opt_);
+}
+
+bool OusterDecoder::packet_type_ok(const uint8_t* d) const {
+  const ouster::Layout& l = ouster::layout_of(meta_->profile);
+  if (l.legacy) return true;              // no packet header
+  return (l.fusa ? d[0] : le16(d)) == 1;  // 1: lidar data
+}
+
+// Whole columns of a lidar packet: all of them for a packet of the metadata's size; those that
+// a truncated one still holds (counted); 0 for a packet of another shape (counted, with a hint
+// when its size is that of another profile, beam count or columns per packet).
+int OusterDecoder::whole_columns(const Packet& pkt) {
+  const ouster::Layout& l = ouster::layout_of(meta_->profile);
+  const size_t want = static_cast<size_t>(meta_->packet_bytes());
+  if (pkt.size == want) return meta_->columns_per_packet;
+  for (ouster::Profile p :
+       {ouster::Profile::kLegacy, ouster::Profile::kRng19Rfl8Sig16Nir16,
+        ouster::Profile::kRng19Rfl8Sig16Nir16Dual, ouster::Profile::kRng15Rfl8Nir8,
+        ouster::Profile::kFusaRng15Rfl8Nir8Dual})
+    for (int beams : {16, 32, 64, 128})
+      for (int cols : {8, 16, 32, 64})
+        if (static_cast<size_t>(ouster::layout_of(p).packet_bytes(beams, cols)) == pkt.size) {
+          warn("ouster_packet_size_mismatch");
+          warn(std::string("ouster_packets_fit_") + ouster::profile_name(p) + "_" +
+               std::to_string(beams) + "_beams_" + std::to_string(cols) + "_columns");
+          return 0;
+        }
+  const size_t whole = pkt.size > static_cast<size_t>(l.packet_header)
+                           ? (pkt.size - l.packet_header) / l.column_bytes(meta_->beams())
+                           : 0;
+  if (pkt.size < want && whole > 0) {
+    warn("ouster_truncated_packets");
+    return static_cast<int>(whole);
+  }
+  warn("ouster_packet_size_mismatch");
+  return 0;
+}
+
+PacketKind OusterDecoder::feed(const Packet& pkt, FiringSink& sink) {
+  if (pkt.size == ouster::kImuPacketBytes) return PacketKind::kInfo;  // IMU
+  const int columns = whole_columns(pkt);
+  if (columns == 0) return PacketKind::kMalformed;
+  if (!packet_type_ok(pkt.data)) {
+    warn("ouster_bad_packet_type");
+    return PacketKind::kMalformed;
+  }
+  if (auto* frames = dynamic_cast<OusterFrames*>(&sink)) frames->add_packet(pkt, columns);
+  return PacketKind::kData;
+}
+
+// Ouster packets carry no magic: the decoder is chosen by its metadata (reader.cpp).
+SensorEntry ouster_sensor_entry() {
+  return {"ouster",
+          "Ouster OS-0/OS-1/OS-2, 16-128 beams (needs the sensor metadata JSON)",
+          7502,
+          7503,
+          [](const uint8_t*, size_t) { return false; },
+          [](const DecoderOptions& o) -> std::unique_ptr<Decoder> {
+            return std::make_unique<OusterDecoder>(o);
+          }};
+}
+
+std::string ouster_metadata_beside(const std::string& capture) {
+  const size_t slash = capture.find_last_of('/');
+  const size_t dot = capture.find_last_of('.');
+  const std::string stem = dot != std::string::npos && (slash == std::string::npos || dot > slash)
+                               ? capture.substr(0, dot)
+                               : capture;
+  const std::string json = stem + ".json";
+  if (!regular_file(json)) return "";
+  std::ifstream in(json, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return ouster::looks_like_metadata(s.str()) ? json : "";
+}
+
+}  // namespace lidarnn

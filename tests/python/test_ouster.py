@@ -1,0 +1,188 @@
+"""Ouster packets: the decoder against ouster-sdk (the oracle) on the five shared captures, the
+metadata layouts, the bad-input paths.
+
+The oracle's arrays come from tests/python/ouster_oracle.py run in ouster-sdk's own venv
+(``make ouster-oracle``, which ``make test-python`` runs first): ouster-sdk is never imported here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lidarnn
+from conftest import REPO, real_file
+from pcaptools import read_pcap_datagrams
+
+CAPTURES = [
+    "OS-0-32-U1_v2.2.0_1024x10",
+    "OS-1-128_767798045_1024x10_20230712_120049",
+    "OS-1-32-G_v2.1.1_1024x10",
+    "OS-2-128-U1_v2.3.0_1024x10",
+    "OS-2-32-U0_v2.0.0_1024x10",
+]
+ORACLE = Path(os.environ.get("LIDARNN_OUSTER_ORACLE", REPO / "build" / "ouster-oracle"))
+
+
+def oracle(stem: str) -> dict:
+    """ouster-sdk's frames of a capture, or skip (fail under CI=true) without them."""
+    real_file(f"ouster-sdk-pcaps/{stem}.pcap")
+    path = ORACLE / f"{stem}.npz"
+    if not path.exists():
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"ouster-sdk oracle missing under CI: {path} (make ouster-oracle)")
+        pytest.skip(f"ouster-sdk oracle not found: {path} (run make ouster-oracle)")
+    with np.load(path) as a:
+        return {k: a[k] for k in a.files}
+
+
+def destaggered_cells(o: dict, k: int, altitudes: np.ndarray):
+    """For frame k of the oracle: (row, column) of every (beam, measurement id) in lidarnn's
+    layout (rows by elevation, ring 0 the lowest; columns destaggered) and the valid columns."""
+    h, w = o[f"f{k}_range"].shape
+    ring = np.empty(h, dtype=int)
+    ring[np.argsort(altitudes, kind="stable")] = np.arange(h)
+    shift = o["pixel_shift_by_row"]
+    rows = np.broadcast_to(ring[:, None], (h, w))
+    cols = (np.arange(w)[None, :] + shift[:, None]) % w
+    return rows, cols, (o[f"f{k}_status"] & 1) != 0
+
+
+@pytest.mark.parametrize("stem", CAPTURES)
+def test_every_point_is_ouster_sdks(stem):
+    o = oracle(stem)
+    frames = list(lidarnn.open(real_file(f"ouster-sdk-pcaps/{stem}.pcap")))
+    assert len(frames) == int(o["frames"])
+    for k, f in enumerate(frames):
+        rows, cols, col_ok = destaggered_cells(o, k, o["beam_altitude_angles"])
+        ok = np.broadcast_to(col_ok[None, :], rows.shape)
+        r, c = rows[ok], cols[ok]
+        for suffix, grid in (("", f), ("2", f.second)):
+            if f"f{k}_range{suffix}" not in o:
+                assert suffix == "" or grid is None
+                continue
+            rng = o[f"f{k}_range{suffix}"][ok]
+            np.testing.assert_array_equal(grid.range_mm[r, c], rng)  # ranges exactly
+            np.testing.assert_array_equal(grid.intensity[r, c], o[f"f{k}_reflectivity{suffix}"][ok])
+            if f"f{k}_signal{suffix}" in o:
+                np.testing.assert_array_equal(grid.signal[r, c], o[f"f{k}_signal{suffix}"][ok])
+            hit = rng > 0
+            np.testing.assert_array_equal(grid.valid[r, c], hit)
+            ours = grid.xyz[r, c][hit].astype(np.float64)
+            err_mm = np.abs(ours - o[f"f{k}_xyz{suffix}"][ok][hit]).max(initial=0) * 1000
+            print(
+                f"{stem} frame {k} return {suffix or 1}: {hit.sum()} points, max |xyz - "
+                f"XYZLut| {err_mm:.4f} mm"
+            )
+            assert err_mm < 1.0
+        if "f0_near_ir" in o:
+            np.testing.assert_array_equal(f.near_ir[r, c], o[f"f{k}_near_ir"][ok])
+        stamps = np.broadcast_to(o[f"f{k}_timestamp"][None, :], rows.shape)[ok]
+        np.testing.assert_array_equal(f.stamp_ns[r, c], stamps)
+        assert f.start_ns == stamps.min() and f.end_ns == stamps.max()
+        # the cells no column reached (a partial frame) stay empty, in place
+        reached = np.zeros(f.shape, dtype=bool)
+        reached[r, c] = True
+        assert not f.valid[~reached].any() and not f.stamp_ns[~reached].any()
+
+
+@pytest.mark.parametrize("stem", CAPTURES)
+def test_rows_go_up_and_frames_say_what_they_hold(stem):
+    path = real_file(f"ouster-sdk-pcaps/{stem}.pcap")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    f = next(iter(lidarnn.open(path)))
+    assert f.sensor == "ouster" and np.all(np.diff(f.vertical_deg) >= 0)
+    beams = meta.get("beam_intrinsics", meta)["beam_altitude_angles"]
+    assert f.rings == len(beams) and f.columns == 1024
+    assert f.calibration["source"] == f"file:{path.with_suffix('.json')}"
+    profile = meta.get("lidar_data_format", meta.get("data_format", {})).get(
+        "udp_profile_lidar", "LEGACY"
+    )
+    assert (f.second is not None) == profile.endswith("_DUAL")
+    assert (f.signal is not None) == ("SIG16" in profile or profile == "LEGACY")
+    assert f.near_ir is not None
+
+
+def test_metadata_given_beside_or_by_option_decodes_the_same(tmp_path):
+    stem = CAPTURES[2]
+    src = real_file(f"ouster-sdk-pcaps/{stem}.pcap")
+    alone = tmp_path / "capture.pcap"
+    alone.write_bytes(src.read_bytes())
+    with pytest.raises(lidarnn.Error, match="metadata"):
+        list(lidarnn.open(alone, sensor="ouster"))
+    assert list(lidarnn.open(alone)) == []  # not recognised without its metadata
+    given = next(iter(lidarnn.open(alone, metadata=src.with_suffix(".json"))))
+    beside = next(iter(lidarnn.open(src)))
+    np.testing.assert_array_equal(given.range_mm, beside.range_mm)
+
+
+def test_raw_payloads_decode_as_the_capture(tmp_path):
+    stem = CAPTURES[3]
+    src = real_file(f"ouster-sdk-pcaps/{stem}.pcap")
+    raw = tmp_path / "lidar.bin"
+    raw.write_bytes(b"".join(d.payload for d in read_pcap_datagrams(src) if d.dst_port == 7502))
+    f = next(iter(lidarnn.open(raw, metadata=src.with_suffix(".json"))))
+    g = next(iter(lidarnn.open(src)))
+    np.testing.assert_array_equal(f.range_mm, g.range_mm)
+    np.testing.assert_array_equal(f.xyz, g.xyz)
+
+
+# ---- bad input ----
+
+
+def write_meta(tmp_path, edit) -> Path:
+    src = real_file(f"ouster-sdk-pcaps/{CAPTURES[3]}.json")
+    meta = json.loads(src.read_text())
+    edit(meta)
+    out = tmp_path / "meta.json"
+    out.write_text(json.dumps(meta))
+    return out
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda m: m.pop("beam_altitude_angles"), "not Ouster sensor metadata"),
+        (lambda m: m.pop("lidar_to_sensor_transform"), "'lidar_to_sensor_transform' is missing"),
+        (lambda m: m["data_format"].pop("pixel_shift_by_row"), "data_format.pixel_shift_by_row"),
+        (lambda m: m["beam_azimuth_angles"].pop(), "beam_azimuth_angles' has 127 entries"),
+        (
+            lambda m: m["data_format"].update(udp_profile_lidar="RNG19_RFL8_SIG16_NIR16_RGB16"),
+            "profile 'RNG19_RFL8_SIG16_NIR16_RGB16' is not decoded",
+        ),
+        (lambda m: m["data_format"].update(columns_per_frame="many"), "columns_per_frame"),
+    ],
+)
+def test_bad_metadata_names_the_file_and_field(tmp_path, edit, match):
+    meta = write_meta(tmp_path, edit)
+    pcap = real_file(f"ouster-sdk-pcaps/{CAPTURES[3]}.pcap")
+    with pytest.raises(lidarnn.Error, match=match) as e:
+        list(lidarnn.open(pcap, metadata=meta))
+    assert str(meta) in str(e.value)
+
+
+def test_a_json_that_is_not_json_or_not_ouster(tmp_path):
+    pcap = real_file(f"ouster-sdk-pcaps/{CAPTURES[3]}.pcap")
+    for text, match in (("{not json", "not JSON"), ('{"a": [1, 2]}', "not Ouster sensor metadata")):
+        p = tmp_path / "m.json"
+        p.write_text(text)
+        with pytest.raises(lidarnn.Error, match=match):
+            lidarnn.open(pcap, metadata=p)
+    with pytest.raises(lidarnn.Error, match="cannot open Ouster metadata"):
+        lidarnn.open(pcap, metadata=tmp_path / "absent.json")
+    with pytest.raises(lidarnn.Error, match="sensor 'rs16' takes none"):
+        lidarnn.open(pcap, sensor="rs16", metadata=p)
+
+
+def test_metadata_of_another_sensor_is_counted_with_a_hint(tmp_path):
+    """The OS-2-128's metadata for the OS-1-32's packets: no frame, every packet counted."""
+    pcap = real_file(f"ouster-sdk-pcaps/{CAPTURES[2]}.pcap")
+    s = lidarnn.open(pcap, metadata=pcap.parent / f"{CAPTURES[3]}.json")
+    assert list(s) == []
+    st = s.stats()
+    assert st["ouster_packet_size_mismatch"] == 64 == st["malformed"]
+    assert st["ouster_packets_fit_LEGACY_32_beams_16_columns"] == 64
