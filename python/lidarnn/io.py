@@ -217,9 +217,10 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         return _sequence_info(stream)
     frames = complete = 0
     points_per_frame = []
-    stamp_source = None
+    stamp_source = columns = None
     for f in stream:
         frames += 1
+        columns = f.columns
         complete += bool(f.complete)
         points_per_frame.append(f.num_valid)
         stamp_source = f.stamp_source
@@ -238,9 +239,8 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "points_per_frame_median": float(np.median(points_per_frame)) if frames else 0.0,
         "rpm": inf.get("rpm"),
         "return_mode": inf.get("return_mode"),
-        "columns": int(round(360.0 / inf["column_step_deg"]))
-        if inf.get("column_step_deg")
-        else None,
+        "columns": columns
+        or (int(round(360.0 / inf["column_step_deg"])) if inf.get("column_step_deg") else None),
         "calibration": (inf.get("calibration") or {}).get("source"),
         "stamp_source": stamp_source,
         "malformed": st.get("malformed", 0),

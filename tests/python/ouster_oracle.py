@@ -70,6 +70,50 @@ def dump(pcap: Path, meta: Path, out: Path) -> int:
     return n
 
 
+#: Profiles no shared capture has: (name, source capture, profile). ouster-sdk writes the source's
+#: first frame as packets of the profile (frame_to_packets) and decodes them back; the test
+#: decodes the same packets (OUT/<name>.bin, raw payloads, with OUT/<name>.json).
+REPROFILED = [("low-data-rate", "OS-2-128-U1_v2.3.0_1024x10", "RNG15_RFL8_NIR8")]
+
+
+def reprofile(pcap: Path, profile: str, out: Path) -> int:
+    """The first frame of `pcap` as packets of `profile`, ouster-sdk's decoding of them."""
+    import json
+
+    from ouster.sdk import core, open_source
+
+    meta = json.loads(pcap.with_suffix(".json").read_text())
+    fmt = meta.get("lidar_data_format", meta.get("data_format"))
+    fmt["udp_profile_lidar"] = profile
+    if "config_params" in meta:
+        meta["config_params"]["udp_profile_lidar"] = profile
+    info = core.SensorInfo(json.dumps(meta))
+    src = next(iter(open_source(str(pcap), meta=[str(pcap.with_suffix(".json"))])))[0]
+    frame = core.LidarFrame(info)
+    for name in frame.fields:
+        if name in src.fields:
+            frame.field(name)[:] = src.field(name)
+    frame.measurement_id[:] = src.measurement_id
+    frame.timestamp[:] = src.timestamp
+    frame.status[:] = src.status
+    frame.frame_id = src.frame_id
+    packets = core.frame_to_packets(frame, core.PacketFormat(info), 0, 0)
+    lidar = [p for p in packets if isinstance(p, core.LidarPacket)]
+    out.with_suffix(".json").write_text(json.dumps(meta))
+    out.with_suffix(".bin").write_bytes(b"".join(bytes(p.buf) for p in lidar))
+    batcher, decoded = core.FrameBatcher(info), core.LidarFrame(info)
+    for p in lidar:
+        batcher(p, decoded)
+    arrays = {
+        "pixel_shift_by_row": np.asarray(info.format.pixel_shift_by_row),
+        "beam_altitude_angles": np.asarray(info.beam_altitude_angles),
+        "frames": np.array(1),
+    }
+    arrays.update({f"f0_{k}": v for k, v in fields_of(decoded, core.XYZLut(info)).items()})
+    np.savez_compressed(out.with_suffix(".npz"), **arrays)
+    return len(lidar)
+
+
 def main(argv: list[str]) -> int:
     out_dir = Path(argv[1]) if len(argv) > 1 else REPO / "build" / "ouster-oracle"
     src = data_dir()
@@ -85,6 +129,14 @@ def main(argv: list[str]) -> int:
             continue
         n = dump(pcap, meta, out)
         print(f"ouster_oracle: {pcap.name}: {n} frame(s) -> {out}")
+    for name, stem, profile in REPROFILED:
+        out = out_dir / name
+        if (
+            not out.with_suffix(".npz").exists()
+            or out.with_suffix(".npz").stat().st_mtime < script_mtime
+        ):
+            n = reprofile(src / f"{stem}.pcap", profile, out)
+            print(f"ouster_oracle: {stem} as {profile}: {n} packets -> {out}.bin, .json, .npz")
     return 0
 
 

@@ -31,12 +31,7 @@ ORACLE = Path(os.environ.get("LIDARNN_OUSTER_ORACLE", REPO / "build" / "ouster-o
 def oracle(stem: str) -> dict:
     """ouster-sdk's frames of a capture, or skip (fail under CI=true) without them."""
     real_file(f"ouster-sdk-pcaps/{stem}.pcap")
-    path = ORACLE / f"{stem}.npz"
-    if not path.exists():
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"ouster-sdk oracle missing under CI: {path} (make ouster-oracle)")
-        pytest.skip(f"ouster-sdk oracle not found: {path} (run make ouster-oracle)")
-    with np.load(path) as a:
+    with np.load(oracle_file(f"{stem}.npz")) as a:
         return {k: a[k] for k in a.files}
 
 
@@ -52,10 +47,18 @@ def destaggered_cells(o: dict, k: int, altitudes: np.ndarray):
     return rows, cols, (o[f"f{k}_status"] & 1) != 0
 
 
-@pytest.mark.parametrize("stem", CAPTURES)
-def test_every_point_is_ouster_sdks(stem):
-    o = oracle(stem)
-    frames = list(lidarnn.open(real_file(f"ouster-sdk-pcaps/{stem}.pcap")))
+def oracle_file(name: str) -> Path:
+    path = ORACLE / name
+    if not path.exists():
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"ouster-sdk oracle missing under CI: {path} (make ouster-oracle)")
+        pytest.skip(f"ouster-sdk oracle not found: {path} (run make ouster-oracle)")
+    return path
+
+
+def assert_frames_are_the_oracles(frames: list, o: dict, name: str) -> None:
+    """Every point within 1 mm of XYZLut's, ranges, reflectivity, signal, near-IR and stamps
+    exactly, each at its (ring, destaggered column); the cells no column reached empty."""
     assert len(frames) == int(o["frames"])
     for k, f in enumerate(frames):
         rows, cols, col_ok = destaggered_cells(o, k, o["beam_altitude_angles"])
@@ -66,8 +69,9 @@ def test_every_point_is_ouster_sdks(stem):
                 assert suffix == "" or grid is None
                 continue
             rng = o[f"f{k}_range{suffix}"][ok]
-            np.testing.assert_array_equal(grid.range_mm[r, c], rng)  # ranges exactly
-            np.testing.assert_array_equal(grid.intensity[r, c], o[f"f{k}_reflectivity{suffix}"][ok])
+            np.testing.assert_array_equal(grid.range_mm[r, c], rng)
+            refl = o[f"f{k}_reflectivity{suffix}"][ok]
+            np.testing.assert_array_equal(grid.intensity[r, c], refl)
             if f"f{k}_signal{suffix}" in o:
                 np.testing.assert_array_equal(grid.signal[r, c], o[f"f{k}_signal{suffix}"][ok])
             hit = rng > 0
@@ -75,19 +79,38 @@ def test_every_point_is_ouster_sdks(stem):
             ours = grid.xyz[r, c][hit].astype(np.float64)
             err_mm = np.abs(ours - o[f"f{k}_xyz{suffix}"][ok][hit]).max(initial=0) * 1000
             print(
-                f"{stem} frame {k} return {suffix or 1}: {hit.sum()} points, max |xyz - "
+                f"{name} frame {k} return {suffix or 1}: {hit.sum()} points, max |xyz - "
                 f"XYZLut| {err_mm:.4f} mm"
             )
             assert err_mm < 1.0
-        if "f0_near_ir" in o:
+        if f"f{k}_near_ir" in o:
             np.testing.assert_array_equal(f.near_ir[r, c], o[f"f{k}_near_ir"][ok])
         stamps = np.broadcast_to(o[f"f{k}_timestamp"][None, :], rows.shape)[ok]
         np.testing.assert_array_equal(f.stamp_ns[r, c], stamps)
         assert f.start_ns == stamps.min() and f.end_ns == stamps.max()
-        # the cells no column reached (a partial frame) stay empty, in place
         reached = np.zeros(f.shape, dtype=bool)
         reached[r, c] = True
         assert not f.valid[~reached].any() and not f.stamp_ns[~reached].any()
+
+
+@pytest.mark.parametrize("stem", CAPTURES)
+def test_every_point_is_ouster_sdks(stem):
+    o = oracle(stem)
+    frames = list(lidarnn.open(real_file(f"ouster-sdk-pcaps/{stem}.pcap")))
+    assert_frames_are_the_oracles(frames, o, stem)
+
+
+def test_the_low_data_rate_profile_is_ouster_sdks():
+    """RNG15_RFL8_NIR8 (no shared capture has it): the OS-2-128's frame written as such packets
+    by ouster-sdk, read back by both (a raw payload file, the metadata given)."""
+    real_file(f"ouster-sdk-pcaps/{CAPTURES[3]}.pcap")
+    with np.load(oracle_file("low-data-rate.npz")) as a:
+        o = {k: a[k] for k in a.files}
+    s = lidarnn.open(ORACLE / "low-data-rate.bin", metadata=ORACLE / "low-data-rate.json")
+    frames = list(s)
+    assert frames[0].signal is None and frames[0].second is None
+    assert_frames_are_the_oracles(frames, o, "RNG15_RFL8_NIR8")
+    assert s.stats()["data_packets"] == 64
 
 
 @pytest.mark.parametrize("stem", CAPTURES)
