@@ -7,6 +7,7 @@ The oracle's arrays come from tests/python/ouster_oracle.py run in ouster-sdk's 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -16,7 +17,7 @@ import pytest
 
 import lidarnn
 from conftest import REPO, real_file
-from pcaptools import read_pcap_datagrams
+from pcaptools import read_pcap_datagrams, write_pcap
 
 CAPTURES = [
     "OS-0-32-U1_v2.2.0_1024x10",
@@ -209,3 +210,187 @@ def test_metadata_of_another_sensor_is_counted_with_a_hint(tmp_path):
     st = s.stats()
     assert st["ouster_packet_size_mismatch"] == 64 == st["malformed"]
     assert st["ouster_packets_fit_LEGACY_32_beams_16_columns"] == 64
+
+
+# ---- captures rewritten: packets dropped, reordered, cut, doubled, foreign ones added ----
+
+OS2_128 = CAPTURES[3]  # RNG19_RFL8_SIG16_NIR16: 32-byte packet header, 12-byte column headers
+COLUMN_BYTES = 12 + 128 * 12
+
+
+def rewritten(tmp_path, edit, stem: str = OS2_128) -> Path:
+    """The capture with its lidar datagrams passed through `edit` (a list in, a list out),
+    written with its metadata beside it."""
+    src = real_file(f"ouster-sdk-pcaps/{stem}.pcap")
+    grams = read_pcap_datagrams(src)
+    lidar = [d for d in grams if d.dst_port == 7502]
+    out = tmp_path / f"{stem}.pcap"
+    write_pcap(out, edit(lidar) + [d for d in grams if d.dst_port != 7502])
+    (tmp_path / f"{stem}.json").write_bytes(src.with_suffix(".json").read_bytes())
+    return out
+
+
+def decoded(path: Path):
+    s = lidarnn.open(path)
+    frames = list(s)
+    return frames, s.stats()
+
+
+@pytest.fixture(scope="module")
+def whole():
+    frames, _ = decoded(real_file(f"ouster-sdk-pcaps/{OS2_128}.pcap"))
+    return frames[0]
+
+
+def packet_cells(frame, packets) -> np.ndarray:
+    """(rings, columns) True at the cells the given packets' columns fill (destaggered)."""
+    meta = json.loads(real_file(f"ouster-sdk-pcaps/{OS2_128}.json").read_text())
+    shift = np.asarray(meta["data_format"]["pixel_shift_by_row"])
+    mids = np.concatenate([np.arange(16 * p, 16 * p + 16) for p in packets])
+    cells = np.zeros(frame.shape, dtype=bool)
+    for beam in range(frame.rings):
+        cells[np.flatnonzero(frame.channel_of_ring == beam)[0], (mids + shift[beam]) % 1024] = True
+    return cells
+
+
+def test_missing_packets_leave_their_cells_empty_and_shift_nothing(tmp_path, whole):
+    frames, st = decoded(rewritten(tmp_path, lambda ds: ds[:10] + ds[12:]))
+    f = frames[0]
+    gone = packet_cells(f, [10, 11])
+    assert not f.valid[gone].any() and not f.stamp_ns[gone].any()
+    np.testing.assert_array_equal(f.range_mm[~gone], whole.range_mm[~gone])
+    np.testing.assert_array_equal(f.xyz[~gone], whole.xyz[~gone])
+    assert st["gap_firings"] == 32 and st["dropped"] == 2
+
+
+def test_reordered_and_doubled_packets_change_nothing(tmp_path, whole):
+    def edit(ds):
+        return ds[:20] + [ds[21], ds[20], ds[21]] + ds[22:]
+
+    frames, st = decoded(rewritten(tmp_path, edit))
+    np.testing.assert_array_equal(frames[0].range_mm, whole.range_mm)
+    np.testing.assert_array_equal(frames[0].stamp_ns, whole.stamp_ns)
+    assert st["reordered_firings"] == 16 and st["duplicate_firings"] == 16
+    assert st["gap_firings"] == 0
+
+
+def test_a_cut_packet_keeps_its_whole_columns(tmp_path, whole):
+    def edit(ds):
+        cut = ds[30].payload[: 32 + 5 * COLUMN_BYTES + 100]  # 5 whole columns and a piece
+        return ds[:30] + [dataclasses.replace(ds[30], payload=cut)] + ds[31:]
+
+    frames, st = decoded(rewritten(tmp_path, edit))
+    f = frames[0]
+    kept = np.zeros(f.shape, dtype=bool)
+    meta = json.loads(real_file(f"ouster-sdk-pcaps/{OS2_128}.json").read_text())
+    shift = np.asarray(meta["data_format"]["pixel_shift_by_row"])
+    for beam in range(f.rings):
+        kept[
+            np.flatnonzero(f.channel_of_ring == beam)[0], (480 + np.arange(5) + shift[beam]) % 1024
+        ] = True
+    lost = packet_cells(f, [30]) & ~kept
+    np.testing.assert_array_equal(f.range_mm[kept], whole.range_mm[kept])
+    assert not f.stamp_ns[lost].any()
+    assert st["ouster_truncated_packets"] == 1 and st["gap_firings"] == 11
+
+
+def test_foreign_traffic_on_the_lidar_port_is_counted(tmp_path, whole):
+    rng = np.random.default_rng(5)
+
+    def edit(ds):
+        junk = [
+            dataclasses.replace(ds[0], payload=rng.integers(0, 256, n, dtype=np.uint8).tobytes())
+            for n in (100, 1206, 1248, 30000)
+        ]
+        return ds[:5] + junk + ds[5:]
+
+    frames, st = decoded(rewritten(tmp_path, edit))
+    np.testing.assert_array_equal(frames[0].range_mm, whole.range_mm)
+    assert st["ouster_packet_size_mismatch"] == 4 and st["malformed"] == 4
+
+
+def test_a_bad_packet_type_or_measurement_id_is_counted(tmp_path, whole):
+    def edit(ds):
+        bad_type = bytearray(ds[3].payload)
+        bad_type[0] = 7
+        bad_mid = bytearray(ds[4].payload)
+        bad_mid[32 + 8 : 32 + 10] = (5000).to_bytes(2, "little")  # its first column's id
+        return (
+            ds[:3]
+            + [
+                dataclasses.replace(ds[3], payload=bytes(bad_type)),
+                dataclasses.replace(ds[4], payload=bytes(bad_mid)),
+            ]
+            + ds[5:]
+        )
+
+    frames, st = decoded(rewritten(tmp_path, edit))
+    assert st["ouster_bad_packet_type"] == 1 and st["ouster_bad_measurement_id"] == 1
+    keep = ~packet_cells(frames[0], [3, 4])
+    np.testing.assert_array_equal(frames[0].range_mm[keep], whole.range_mm[keep])
+
+
+# ---- several frames: the same revolution again and again (the sensor stood still) ----
+
+
+def repeated(tmp_path, copies: int, stem: str = OS2_128) -> Path:
+    """The capture's one frame `copies` times, frame ids and column times advanced by one
+    revolution (100 ms) each time."""
+
+    def edit(ds):
+        out = []
+        for k in range(copies):
+            for d in ds:
+                p = bytearray(d.payload)
+                p[2:4] = ((int.from_bytes(p[2:4], "little") + k) & 0xFFFF).to_bytes(2, "little")
+                for c in range(16):
+                    at = 32 + c * COLUMN_BYTES
+                    ts = int.from_bytes(p[at : at + 8], "little") + k * 100_000_000
+                    p[at : at + 8] = ts.to_bytes(8, "little")
+                out.append(
+                    dataclasses.replace(d, payload=bytes(p), stamp_ns=d.stamp_ns + k * 10**8)
+                )
+        return out
+
+    return rewritten(tmp_path, edit, stem)
+
+
+def test_frames_of_131072_cells_go_through_the_odometry(tmp_path, whole):
+    from lidarnn.odometry import Odometry
+
+    frames, st = decoded(repeated(tmp_path, 3))
+    assert len(frames) == 3 and st["complete_frames"] == 3
+    for f in frames:
+        np.testing.assert_array_equal(f.range_mm, whole.range_mm)
+    moved = dataclasses.replace(frames[2], xyz=frames[2].xyz + np.float32([0.2, -0.1, 0.0]))
+    odo = Odometry(deskew=False)  # a frame shifted whole, not a motion during the sweep
+    poses = [odo.register(f) for f in (frames[0], frames[1], moved)]
+    np.testing.assert_allclose(poses[1], np.eye(4), atol=1e-4)
+    # every point moved by +0.2, -0.1 m: the sensor by the opposite
+    np.testing.assert_allclose(poses[2][:3, 3], [-0.2, 0.1, 0.0], atol=2e-3)
+    assert odo.cache_stats()["written"] >= 3
+
+
+def test_the_hardware_twin_says_what_it_cannot_take(whole):
+    from lidarnn.hw import hw_frame
+
+    with pytest.raises(ValueError, match="Ouster"):
+        hw_frame(whole)
+
+
+def test_the_hardware_twin_addresses_65536_cells_at_most():
+    from lidarnn.hw import hw_frame
+
+    shape = (128, 1024)  # an OS-x-128's grid, from any sensor
+    f = lidarnn.Frame(
+        xyz=np.zeros((*shape, 3), np.float32),
+        valid=np.zeros(shape, bool),
+        intensity=np.zeros(shape, np.uint8),
+        stamp_ns=np.zeros(shape, np.int64),
+        sensor="rs16",
+        raw_distance=np.zeros(shape, np.uint16),
+        azimuth_cdeg=np.zeros(shape, np.uint16),
+        calibration={"vertical_deg": [0.0] * 128},
+    )
+    with pytest.raises(ValueError, match="131,072 cells; the array addresses 65,536"):
+        hw_frame(f)

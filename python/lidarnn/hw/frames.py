@@ -7,12 +7,33 @@ import numpy as np
 
 from .. import _core
 from ..evaluation import read_tum
+from .design import FULL
+
+
+def check_supported(frame) -> None:
+    """ValueError unless the twin can take the frame: its converter's formats
+    (lidarnn/fixed/formats.hpp) and the array's storage positions (addr_bits)."""
+    if frame.sensor == "ouster":
+        raise ValueError(
+            "hw: Ouster frames are not supported by the hardware twin: its converter takes "
+            "16-bit raw distances on a 0.01 deg azimuth grid (RoboSense, Velodyne), and Ouster's "
+            "ranges reach 19 bits of mm over columns of 360/1024 deg (0.35156 deg, off that grid "
+            "by up to 0.005 deg: 9 mm at 100 m); the software engines and odometry take them"
+        )
+    cells = frame.rings * frame.columns
+    if cells > 1 << FULL["addr_bits"]:
+        raise ValueError(
+            f"hw: a {frame.rings} x {frame.columns} frame has {cells:,} cells; the array "
+            f"addresses {1 << FULL['addr_bits']:,} per base (addr_bits {FULL['addr_bits']}, its "
+            "largest)"
+        )
 
 
 def hw_frame(frame, pose=None) -> "_core.HwFrame":
     """A decoded Frame (with its raw grid and calibration) and its pose (4 x 4, default I)."""
     if frame.raw_distance is None or frame.azimuth_cdeg is None or frame.calibration is None:
         raise ValueError("hw: the frame has no raw grid (decode it from a capture)")
+    check_supported(frame)
     T = np.eye(4) if pose is None else np.ascontiguousarray(pose, dtype=np.float64)
     return _core.HwFrame(
         np.ascontiguousarray(frame.raw_distance, dtype=np.uint16),
