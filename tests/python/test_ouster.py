@@ -17,7 +17,7 @@ import pytest
 
 import lidarnn
 from conftest import REPO, real_file
-from pcaptools import read_pcap_datagrams, write_pcap
+from pcaptools import read_pcap_datagrams, write_pcap, write_pcapng
 
 CAPTURES = [
     "OS-0-32-U1_v2.2.0_1024x10",
@@ -394,3 +394,46 @@ def test_the_hardware_twin_addresses_65536_cells_at_most():
     )
     with pytest.raises(ValueError, match="131,072 cells; the array addresses 65,536"):
         hw_frame(f)
+
+
+# ---- the other sources: pcapng, live UDP ----
+
+
+def test_pcapng_decodes_as_the_pcap(tmp_path, whole):
+    src = real_file(f"ouster-sdk-pcaps/{OS2_128}.pcap")
+    ng = tmp_path / "capture.pcapng"
+    write_pcapng(ng, read_pcap_datagrams(src))
+    f = next(iter(lidarnn.open(ng, metadata=src.with_suffix(".json"))))
+    np.testing.assert_array_equal(f.range_mm, whole.range_mm)
+    np.testing.assert_array_equal(f.xyz, whole.xyz)
+
+
+def test_live_udp_decodes_as_the_file(tmp_path):
+    import threading
+
+    from lidarnn import _core
+    from ports import free_port_offset
+
+    capture = repeated(tmp_path, 2)  # two frames: the first closes when the second begins
+    ref = list(lidarnn.open(capture))
+    off = free_port_offset(11, 7502, 7503)
+    stream = lidarnn.open(
+        f"udp://127.0.0.1:{7502 + off}",
+        info_port=7503 + off,
+        metadata=capture.with_suffix(".json"),
+        timeout_s=1.5,
+    )
+    sent = {}
+    t = threading.Thread(
+        target=lambda: sent.update(n=_core.replay_udp(str(capture), "127.0.0.1", 1.0, off, "")[0])
+    )
+    t.start()
+    frames = list(stream)
+    t.join()
+    st = stream.stats()
+    assert st["packets"] == sent["n"] and st["info_packets"] == 10  # IMU packets: counted
+    assert st["udp_oversize"] == 0
+    assert len(frames) == len(ref) == 2
+    for a, b in zip(frames, ref):
+        np.testing.assert_array_equal(a.range_mm, b.range_mm)
+        np.testing.assert_array_equal(a.stamp_ns, b.stamp_ns)

@@ -11,7 +11,7 @@ namespace lidarnn {
 
 namespace {
 
-constexpr size_t kMinQueueBytes = 64 << 10;
+constexpr size_t kMinQueueBytes = kUdpMaxPayloadBytes + kUdpEntryOverheadBytes;  // one datagram
 
 [[noreturn]] void bad(const std::string& key, const std::string& want, double got) {
   std::string g = std::to_string(got);
@@ -60,7 +60,7 @@ void check_reader_options(const ReaderOptions& o) {
     bad("timeout_s", "finite and >= 0 (0: never)", o.udp.timeout_s);
   if (o.udp.queue_packets < 1) bad("queue_packets", ">= 1", 0);
   if (o.udp.queue_bytes < kMinQueueBytes)
-    bad("queue_bytes", ">= " + std::to_string(kMinQueueBytes) + " (a few of the largest datagrams)",
+    bad("queue_bytes", ">= " + std::to_string(kMinQueueBytes) + " (the largest datagram)",
         static_cast<double>(o.udp.queue_bytes));
 }
 

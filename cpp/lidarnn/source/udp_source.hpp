@@ -42,8 +42,9 @@ void visit_options(UdpOptions& u, V&& v) {
 
 /// Bytes a queued datagram costs beyond its payload (entry, allocator header), in queue_bytes.
 constexpr size_t kUdpEntryOverheadBytes = 96;
-/// Largest datagram accepted (every sensor payload here is <= 1248 bytes); larger: oversize.
-constexpr size_t kUdpMaxPayloadBytes = 2048;
+/// Largest datagram accepted, the largest UDP payload over IPv4 (Ouster's lidar packets reach
+/// 33,024 bytes, the others 1,248); a larger one is cut by the kernel and counted oversize.
+constexpr size_t kUdpMaxPayloadBytes = 65507;
 
 /// Live counters beyond SourceStats (also in Reader::stats as udp_*, except the peak).
 struct UdpCounters {
