@@ -162,7 +162,7 @@ FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS
 # short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s); 64 KB for bags
 # (a dozen packets in a sqlite3 bag of 4 KB pages) and PointCloud2 messages (a VLP-16 sweep of
 # 120-200 columns); 300 KB for point-cloud files and sequence folders (three 3,000-point scans)
-FUZZ_TARGETS ?= reader pcap calibration formats bag udp pointcloud2 sequence
+FUZZ_TARGETS ?= reader pcap calibration formats bag udp pointcloud2 sequence ouster ouster_metadata
 fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
 	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
 	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
@@ -172,8 +172,8 @@ fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS e
 	$(PY) -m pip install -q atheris
 	set -e; for t in $(FUZZ_TARGETS); do \
 	  mkdir -p build/fuzz/corpus/$$t; \
-	  case $$t in calibration) len=32768;; formats|sequence) len=300000;; \
-	    bag|pointcloud2) len=65536;; *) len=8192;; esac; \
+	  case $$t in calibration|ouster_metadata) len=32768;; formats|sequence) len=300000;; \
+	    bag|pointcloud2|ouster) len=65536;; *) len=8192;; esac; \
 	  if [ -f fuzz/fuzz_$$t.py ]; then run="$(PY) fuzz/fuzz_$$t.py"; \
 	  else run=build/fuzz/fuzz_$$t; fi; \
 	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then $$run fuzz/regressions/$$t/*; fi; \
@@ -191,12 +191,13 @@ fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input co
 	  -DCMAKE_EXE_LINKER_FLAGS="-fprofile-instr-generate"
 	cmake --build build/fuzz-cov -j $(JOBS)
 	rm -f build/fuzz-cov/*.profraw
-	for t in reader pcap calibration udp; do \
+	for t in reader pcap calibration udp ouster ouster_metadata; do \
 	  LLVM_PROFILE_FILE=build/fuzz-cov/$$t.profraw build/fuzz-cov/fuzz_$$t -runs=0 \
 	    build/fuzz/corpus/$$t $$(ls -d fuzz/regressions/$$t 2>/dev/null) 2>&1 | grep -E "DONE" | tail -1; done
 	llvm-profdata merge -o build/fuzz-cov/all.profdata build/fuzz-cov/*.profraw
 	llvm-cov report build/fuzz-cov/fuzz_reader -object build/fuzz-cov/fuzz_pcap \
 	  -object build/fuzz-cov/fuzz_calibration -object build/fuzz-cov/fuzz_udp \
+	  -object build/fuzz-cov/fuzz_ouster -object build/fuzz-cov/fuzz_ouster_metadata \
 	  -instr-profile build/fuzz-cov/all.profdata \
 	  $(addprefix $(CURDIR)/cpp/lidarnn/,source sensors reader frame convert) | tee build/fuzz-cov/report.txt
 	$(PY) -m pip install -q coverage atheris

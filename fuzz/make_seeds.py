@@ -63,6 +63,37 @@ def datagrams(records, filtered: bool) -> bytes:
     return bytes(out)
 
 
+OUSTER_PROFILES = [
+    "LEGACY",
+    "RNG19_RFL8_SIG16_NIR16",
+    "RNG19_RFL8_SIG16_NIR16_DUAL",
+    "RNG15_RFL8_NIR8",
+    "FUSA_RNG15_RFL8_NIR8_DUAL",
+]
+
+
+def ouster_seeds(out: Path, folder: Path) -> None:
+    """fuzz_ouster: each capture's first lidar packets and an IMU packet, behind the header
+    bytes that make fuzz_ouster's metadata of the same shape; fuzz_ouster_metadata: the JSONs."""
+    import json
+
+    for meta_path in sorted(folder.glob("*.json")):
+        text = meta_path.read_bytes()
+        (out / "fuzz_ouster_metadata" / meta_path.name).write_bytes(text)
+        meta = json.loads(text)
+        fmt = meta.get("lidar_data_format", meta.get("data_format", {}))
+        profile = OUSTER_PROFILES.index(fmt.get("udp_profile_lidar", "LEGACY"))
+        beams = [16, 32, 64, 128].index(fmt["pixels_per_column"])
+        per_packet = [8, 16, 32, 64].index(fmt["columns_per_packet"])
+        columns = [512, 1024, 2048].index(fmt["columns_per_frame"])
+        recs = list(udp_payloads(meta_path.with_suffix(".pcap"), limit=400))
+        lidar = [p for port, p in recs if port == 7502][:2]
+        imu = [p for port, p in recs if port == 7503][:1]
+        body = b"".join(struct.pack("<H", len(p)) + p for p in lidar + imu)
+        head = bytes([profile, beams, per_packet | columns << 2, 0])
+        (out / "fuzz_ouster" / f"{meta_path.stem}.bin").write_bytes(head + body)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -83,8 +114,11 @@ def main() -> int:
         "fuzz_udp",
         "fuzz_pointcloud2",
         "fuzz_sequence",
+        "fuzz_ouster",
+        "fuzz_ouster_metadata",
     ):
         (out / t).mkdir(parents=True, exist_ok=True)
+    ouster_seeds(out, data / "ouster-sdk-pcaps")
     pcaps = sorted(data.glob("*/*.pcap"))
     try:  # no real RS-16 capture exists: the simulator's packets seed that decoder
         from lidarnn.sim import simulate

@@ -47,12 +47,63 @@ bool regular_file(const std::string& path) {
 
 }  // namespace
 
+// ---- the geometry ----
+
+namespace ouster {
+
+// The cells, and ouster-sdk's make_xyz_lut (ouster_client lidar_scan.cpp) per destaggered cell:
+// a point is range x direction + offset, both in the sensor frame, the range in mm, x y z in m.
+Geometry::Geometry(const Metadata& m, const Calibration& cal)
+    : w(m.columns_per_frame), h(m.beams()) {
+  const std::vector<uint8_t> ring = cal.ring_of_channel();
+  channel_of_ring.resize(h);
+  for (int b = 0; b < h; ++b) {
+    channel_of_ring[ring[b]] = static_cast<uint8_t>(b);
+    row_base.push_back(static_cast<uint32_t>(ring[b]) * w);
+    shift.push_back(((m.pixel_shift_by_row[b] % w) + w) % w);
+  }
+  // a measurement id's encoder azimuth, clockwise from the sensor frame's x axis: the lidar
+  // frame's (360 deg x mid / w) turned by lidar_to_sensor_transform's yaw
+  const auto& t = m.lidar_to_sensor_transform;
+  const double yaw_cdeg = std::atan2(t[4], t[0]) * 18000.0 / M_PI;
+  for (int mid = 0; mid < w; ++mid) {
+    const long a = std::lround(36000.0 * mid / w - yaw_cdeg);
+    azimuth_cdeg.push_back(static_cast<uint16_t>(((a % 36000) + 36000) % 36000));
+  }
+  const auto& b2l = m.beam_to_lidar_transform;
+  const double bx = b2l[3], bz = b2l[11];
+  const double origin_mm = bz != 0 ? std::hypot(bx, bz) : bx;
+  dir.assign(3 * static_cast<size_t>(w) * h, 0);
+  off.assign(dir.size(), 0);
+  const double deg = M_PI / 180.0;
+  for (int b = 0; b < h; ++b) {
+    const double az = -m.beam_azimuth_deg[b] * deg, alt = m.beam_altitude_deg[b] * deg;
+    for (int mid = 0; mid < w; ++mid) {
+      const double enc = 2.0 * M_PI - mid * (2.0 * M_PI / w);
+      const double d[3] = {std::cos(enc + az) * std::cos(alt), std::sin(enc + az) * std::cos(alt),
+                           std::sin(alt)};
+      const double o[3] = {std::cos(enc) * bx - d[0] * origin_mm,
+                           std::sin(enc) * bx - d[1] * origin_mm, -d[2] * origin_mm + bz};
+      const size_t c = cell(b, mid);
+      for (int k = 0; k < 3; ++k) {
+        const double* r = &t[4 * k];
+        dir[3 * c + k] = (r[0] * d[0] + r[1] * d[1] + r[2] * d[2]) * 0.001;
+        off[3 * c + k] = (r[0] * o[0] + r[1] * o[1] + r[2] * o[2] + r[3]) * 0.001;
+      }
+    }
+  }
+}
+
+}  // namespace ouster
+
 // ---- the frame builder ----
 
 OusterFrames::OusterFrames(std::shared_ptr<const ouster::Metadata> meta,
+                           std::shared_ptr<const ouster::Geometry> geo,
                            std::shared_ptr<const Calibration> cal, const AssemblerConfig& cfg,
                            const DecoderOptions& opt)
     : meta_(std::move(meta)),
+      geo_(std::move(geo)),
       layout_(ouster::layout_of(meta_->profile)),
       cfg_(cfg),
       min_range_mm_(opt.min_range_m * 1000.0),
@@ -61,53 +112,6 @@ OusterFrames::OusterFrames(std::shared_ptr<const ouster::Metadata> meta,
       w_(meta_->columns_per_frame),
       h_(meta_->beams()) {
   cfg_.calibration = std::move(cal);
-  const std::vector<uint8_t> ring = cfg_.calibration->ring_of_channel();
-  channel_of_ring_.resize(h_);
-  for (int b = 0; b < h_; ++b) {
-    channel_of_ring_[ring[b]] = static_cast<uint8_t>(b);
-    row_base_.push_back(static_cast<uint32_t>(ring[b]) * w_);
-    shift_.push_back(((meta_->pixel_shift_by_row[b] % w_) + w_) % w_);
-  }
-  // the encoder azimuth of a measurement id, clockwise from the sensor frame's x axis: the
-  // lidar frame's (360 deg x mid / w) turned by lidar_to_sensor_transform's yaw
-  const auto& t = meta_->lidar_to_sensor_transform;
-  const double yaw_cdeg = std::atan2(t[4], t[0]) * 18000.0 / M_PI;
-  for (int m = 0; m < w_; ++m) {
-    const long a = std::lround(36000.0 * m / w_ - yaw_cdeg);
-    azimuth_cdeg_.push_back(static_cast<uint16_t>(((a % 36000) + 36000) % 36000));
-  }
-  build_lut();
-}
-
-// ouster-sdk's make_xyz_lut (ouster_client lidar_scan.cpp), per destaggered cell: a point is
-// range x direction + offset, both in the sensor frame, the range in mm and the result in m.
-void OusterFrames::build_lut() {
-  const ouster::Metadata& m = *meta_;
-  const auto& b2l = m.beam_to_lidar_transform;
-  const auto& t = m.lidar_to_sensor_transform;
-  const double bx = b2l[3], bz = b2l[11];
-  const double origin_mm = bz != 0 ? std::hypot(bx, bz) : bx;
-  const size_t cells = static_cast<size_t>(w_) * h_;
-  lut_dir_.assign(3 * cells, 0);
-  lut_off_.assign(3 * cells, 0);
-  const double deg = M_PI / 180.0;
-  for (int b = 0; b < h_; ++b) {
-    const double az = -m.beam_azimuth_deg[b] * deg, alt = m.beam_altitude_deg[b] * deg;
-    for (int mid = 0; mid < w_; ++mid) {
-      const double enc = 2.0 * M_PI - mid * (2.0 * M_PI / w_);
-      const double d[3] = {std::cos(enc + az) * std::cos(alt), std::sin(enc + az) * std::cos(alt),
-                           std::sin(alt)};
-      const double o[3] = {std::cos(enc) * bx - d[0] * origin_mm,
-                           std::sin(enc) * bx - d[1] * origin_mm, -d[2] * origin_mm + bz};
-      const int col = (mid + shift_[b]) % w_;
-      const size_t cell = row_base_[b] + static_cast<size_t>(col);
-      for (int k = 0; k < 3; ++k) {
-        const double* r = &t[4 * k];
-        lut_dir_[3 * cell + k] = (r[0] * d[0] + r[1] * d[1] + r[2] * d[2]) * 0.001;
-        lut_off_[3 * cell + k] = (r[0] * o[0] + r[1] * o[1] + r[2] * o[2] + r[3]) * 0.001;
-      }
-    }
-  }
 }
 
 void OusterFrames::start(uint32_t frame_id) {
@@ -117,11 +121,11 @@ void OusterFrames::start(uint32_t frame_id) {
   f.index = next_index_++;
   f.rings = h_;
   f.columns = w_;
-  f.split_cdeg = azimuth_cdeg_[0];  // column 0 holds measurement id 0 (destaggered)
+  f.split_cdeg = geo_->azimuth_cdeg[0];  // column 0 holds measurement id 0 (destaggered)
   f.column_step_cdeg = static_cast<int32_t>(std::lround(36000.0 / w_));
   f.stamp_source = cfg_.stamp_source;
   f.calibration = cfg_.calibration;
-  f.channel_of_ring = channel_of_ring_;
+  f.channel_of_ring = geo_->channel_of_ring;
   auto grid = [&](ReturnGrid& g, int r) {
     g.resize(f.cells());
     g.range_mm.assign(f.cells(), 0);
@@ -192,14 +196,14 @@ void OusterFrames::add_column(const uint8_t* col, int64_t stamp_ns) {
 void OusterFrames::store_pixels(const uint8_t* px, int64_t stamp_ns, int mid) {
   const ouster::Layout& l = layout_;
   Frame& f = *cur_;
-  const uint16_t az = azimuth_cdeg_[mid];
+  const uint16_t az = geo_->azimuth_cdeg[mid];
   for (int r = 0; r < l.returns; ++r) {
     ReturnGrid& g = r == 0 ? f.first : *f.second;
     const int ra = l.range_at[r], fa = l.reflectivity_at[r], sa = l.signal_at[r];
     for (int b = 0; b < h_; ++b) {
       const uint8_t* p = px + static_cast<size_t>(b) * l.pixel_bytes;
       const uint32_t raw = (l.range_bytes == 4 ? le32(p + ra) : le16(p + ra)) & l.range_mask;
-      const size_t cell = row_base_[b] + static_cast<size_t>((mid + shift_[b]) % w_);
+      const size_t cell = geo_->cell(b, mid);
       g.range_mm[cell] = raw * static_cast<uint32_t>(l.range_scale);
       g.intensity[cell] = p[fa];
       if (sa >= 0) g.signal[cell] = static_cast<uint16_t>(le16(p + sa));
@@ -242,6 +246,8 @@ void OusterFrames::close() {
 // The conversion stage: every cell a column reached, range x direction + offset.
 void OusterFrames::convert(ReturnGrid& g) {
   const size_t cells = g.range_mm.size();
+  const double* dir = geo_->dir.data();
+  const double* off = geo_->off.data();
   const float nan = std::numeric_limits<float>::quiet_NaN();
   for (size_t cell = 0; cell < cells; ++cell) {
     if (g.azimuth_cdeg[cell] == kNoAzimuth) continue;
@@ -252,8 +258,7 @@ void OusterFrames::convert(ReturnGrid& g) {
     g.raw_distance[cell] = static_cast<uint16_t>(std::min<uint32_t>(g.range_mm[cell], 0xFFFF));
     float* o = &g.xyz_m[3 * cell];
     for (int k = 0; k < 3; ++k)
-      o[k] =
-          in_gate ? static_cast<float>(r * lut_dir_[3 * cell + k] + lut_off_[3 * cell + k]) : nan;
+      o[k] = in_gate ? static_cast<float>(r * dir[3 * cell + k] + off[3 * cell + k]) : nan;
   }
 }
 
@@ -272,6 +277,7 @@ OusterDecoder::OusterDecoder(const DecoderOptions& opt) : opt_(opt) {
         "capture's name with .json beside it)");
   meta_ = std::make_shared<const ouster::Metadata>(ouster::read_metadata(opt.metadata));
   cal_ = calibration_of(*meta_);
+  geo_ = std::make_shared<const ouster::Geometry>(*meta_, *cal_);
   rpm_ = rpm_of(meta_->lidar_mode);
 }
 
@@ -284,7 +290,7 @@ std::string OusterDecoder::return_mode() const {
 }
 
 std::unique_ptr<FrameBuilder> OusterDecoder::make_frame_builder(const AssemblerConfig& cfg) const {
-  return std::make_unique<OusterFrames>(meta_, cal_, cfg, opt_);
+  return std::make_unique<OusterFrames>(meta_, geo_, cal_, cfg, opt_);
 }
 
 bool OusterDecoder::packet_type_ok(const uint8_t* d) const {

@@ -16,10 +16,30 @@
 
 namespace lidarnn {
 
+namespace ouster {
+
+/// Where each (beam, measurement id) goes and what it converts to, computed once per metadata.
+struct Geometry {
+  int w = 0, h = 0;
+  std::vector<uint32_t> row_base;  ///< per beam: first cell of its row (rows by elevation)
+  std::vector<int> shift;          ///< per beam: destagger shift, 0..w-1
+  std::vector<uint8_t> channel_of_ring;
+  std::vector<uint16_t> azimuth_cdeg;  ///< per measurement id: sensor frame, clockwise
+  std::vector<double> dir, off;        ///< per destaggered cell, 3 each: m per mm, m
+
+  Geometry(const Metadata& m, const Calibration& cal);
+  size_t cell(int beam, int mid) const {
+    return row_base[beam] + static_cast<size_t>((mid + shift[beam]) % w);
+  }
+};
+
+}  // namespace ouster
+
 /// Frames from Ouster lidar packets: the reader's frame builder for this decoder.
 class OusterFrames final : public FrameBuilder {
  public:
-  OusterFrames(std::shared_ptr<const ouster::Metadata> meta, std::shared_ptr<const Calibration> cal,
+  OusterFrames(std::shared_ptr<const ouster::Metadata> meta,
+               std::shared_ptr<const ouster::Geometry> geo, std::shared_ptr<const Calibration> cal,
                const AssemblerConfig& cfg, const DecoderOptions& opt);
   void on_firing(const Firing&) override {}  // columns come through add_packet()
   /// One lidar packet of the metadata's size (the decoder checked it); `columns` whole columns.
@@ -30,7 +50,6 @@ class OusterFrames final : public FrameBuilder {
   const Counters& counters() const override { return counters_; }
 
  private:
-  void build_lut();
   void start(uint32_t frame_id);
   void close();
   void add_column(const uint8_t* col, int64_t stamp_ns);
@@ -38,6 +57,7 @@ class OusterFrames final : public FrameBuilder {
   void convert(ReturnGrid& g);
 
   std::shared_ptr<const ouster::Metadata> meta_;
+  std::shared_ptr<const ouster::Geometry> geo_;
   const ouster::Layout& layout_;
   AssemblerConfig cfg_;
   double min_range_mm_ = 0, max_range_mm_ = 0;
@@ -84,6 +104,7 @@ class OusterDecoder final : public Decoder {
   DecoderOptions opt_;
   std::shared_ptr<const ouster::Metadata> meta_;
   std::shared_ptr<Calibration> cal_;
+  std::shared_ptr<const ouster::Geometry> geo_;
   double rpm_ = 600;
 };
 
