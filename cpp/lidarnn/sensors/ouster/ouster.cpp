@@ -75,15 +75,23 @@ Geometry::Geometry(const Metadata& m, const Calibration& cal)
   const double origin_mm = bz != 0 ? std::hypot(bx, bz) : bx;
   dir.assign(3 * static_cast<size_t>(w) * h, 0);
   off.assign(dir.size(), 0);
+  // cos / sin of the encoder angle per column and of the beam angles per beam; the sum's by
+  // the angle-sum identities (a few 1e-16 from evaluating cos(enc + az) directly)
+  std::vector<double> ce(w), se(w);
+  for (int mid = 0; mid < w; ++mid) {
+    const double enc = 2.0 * M_PI - mid * (2.0 * M_PI / w);
+    ce[mid] = std::cos(enc);
+    se[mid] = std::sin(enc);
+  }
   const double deg = M_PI / 180.0;
   for (int b = 0; b < h; ++b) {
     const double az = -m.beam_azimuth_deg[b] * deg, alt = m.beam_altitude_deg[b] * deg;
+    const double ca = std::cos(az), sa = std::sin(az), cl = std::cos(alt), sl = std::sin(alt);
     for (int mid = 0; mid < w; ++mid) {
-      const double enc = 2.0 * M_PI - mid * (2.0 * M_PI / w);
-      const double d[3] = {std::cos(enc + az) * std::cos(alt), std::sin(enc + az) * std::cos(alt),
-                           std::sin(alt)};
-      const double o[3] = {std::cos(enc) * bx - d[0] * origin_mm,
-                           std::sin(enc) * bx - d[1] * origin_mm, -d[2] * origin_mm + bz};
+      const double d[3] = {(ce[mid] * ca - se[mid] * sa) * cl, (se[mid] * ca + ce[mid] * sa) * cl,
+                           sl};
+      const double o[3] = {ce[mid] * bx - d[0] * origin_mm, se[mid] * bx - d[1] * origin_mm,
+                           -d[2] * origin_mm + bz};
       const size_t c = cell(b, mid);
       for (int k = 0; k < 3; ++k) {
         const double* r = &t[4 * k];
@@ -137,15 +145,20 @@ void OusterFrames::start(uint32_t frame_id) {
   f.stamp_ns = std::numeric_limits<int64_t>::max();
   frame_id_ = frame_id;
   seen_.assign(w_, 0);
+  col_stamp_.assign(w_, 0);
   last_mid_ = -1;
 }
 
+// The packet's columns are checked one by one, then stored together beam by beam: a beam's
+// columns are neighbours in its row, so the stores run along rows, not down the 4 KB-strided
+// columns (which thrash the cache sets).
 void OusterFrames::add_packet(const Packet& p, int columns) {
   const uint8_t* d = p.data;
   const int col_bytes = layout_.column_bytes(h_);
   const uint8_t* col0 = d + layout_.packet_header;
   const uint32_t packet_frame = layout_.fusa ? le32(d + 4) : le16(d + 2);
   const int64_t first_ts = static_cast<int64_t>(le64(col0));
+  run_.clear();
   for (int c = 0; c < columns; ++c) {
     const uint8_t* col = col0 + static_cast<size_t>(c) * col_bytes;
     const uint32_t frame_id = layout_.legacy ? le16(col + 10) : packet_frame;
@@ -154,32 +167,36 @@ void OusterFrames::add_packet(const Packet& p, int columns) {
         counters_["late_firings_dropped"] += 1;  // a column of the frame already closed
         continue;
       }
+      store_columns();
       close();
       start(frame_id);
     }
     const int64_t ts = static_cast<int64_t>(le64(col));
-    add_column(col, capture_time_ ? p.capture_ns + (ts - first_ts) : ts);
+    const int mid = accept_column(col, capture_time_ ? p.capture_ns + (ts - first_ts) : ts);
+    if (mid >= 0) run_.push_back({col + layout_.column_header, mid});
   }
+  store_columns();
 }
 
-void OusterFrames::add_column(const uint8_t* col, int64_t stamp_ns) {
+// The column's measurement id if it is to be stored (its time noted), else -1 (counted).
+int OusterFrames::accept_column(const uint8_t* col, int64_t stamp_ns) {
   const int mid = static_cast<int>(le16(col + 8));
   const uint32_t status = layout_.legacy
                               ? le32(col + layout_.column_bytes(h_) - layout_.column_footer)
                               : le16(col + 10);
   if (mid >= w_) {
     counters_["ouster_bad_measurement_id"] += 1;
-    return;
+    return -1;
   }
   if (!(status & 1)) {  // no data in this column: inside the window a warning, outside normal
     if (mid >= meta_->column_window[0] && mid <= meta_->column_window[1])
       counters_["ouster_invalid_columns"] += 1;
-    return;
+    return -1;
   }
   if (seen_[mid]) {
     cur_->duplicates += 1;
     counters_["duplicate_firings"] += 1;
-    return;
+    return -1;
   }
   if (mid < last_mid_)
     counters_["reordered_firings"] += 1;  // stored at its measurement id all the same
@@ -190,30 +207,57 @@ void OusterFrames::add_column(const uint8_t* col, int64_t stamp_ns) {
   f.firings += 1;
   f.stamp_ns = std::min(f.stamp_ns, stamp_ns);
   f.end_stamp_ns = std::max(f.end_stamp_ns, stamp_ns);
-  store_pixels(col + layout_.column_header, stamp_ns, mid);
+  col_stamp_[mid] = stamp_ns;  // the cells take it when the frame closes (convert)
+  return mid;
 }
 
-void OusterFrames::store_pixels(const uint8_t* px, int64_t stamp_ns, int mid) {
-  const ouster::Layout& l = layout_;
-  Frame& f = *cur_;
-  const uint16_t az = geo_->azimuth_cdeg[mid];
-  for (int r = 0; r < l.returns; ++r) {
-    ReturnGrid& g = r == 0 ? f.first : *f.second;
-    const int ra = l.range_at[r], fa = l.reflectivity_at[r], sa = l.signal_at[r];
-    for (int b = 0; b < h_; ++b) {
-      const uint8_t* p = px + static_cast<size_t>(b) * l.pixel_bytes;
-      const uint32_t raw = (l.range_bytes == 4 ? le32(p + ra) : le16(p + ra)) & l.range_mask;
-      const size_t cell = geo_->cell(b, mid);
-      g.range_mm[cell] = raw * static_cast<uint32_t>(l.range_scale);
-      g.intensity[cell] = p[fa];
-      if (sa >= 0) g.signal[cell] = static_cast<uint16_t>(le16(p + sa));
-      if (r == 0 && l.near_ir_at >= 0)
-        g.near_ir[cell] = static_cast<uint16_t>(
-            (l.near_ir_bytes == 2 ? le16(p + l.near_ir_at) : p[l.near_ir_at]) * l.near_ir_scale);
-      g.azimuth_cdeg[cell] = az;
-      g.stamp_ns[cell] = stamp_ns;
-    }
+namespace {
+
+// One field of one beam over the accepted columns: read(pixel) stored at the beam's cells.
+template <class T, class Read>
+void store_field(T* grid, const std::vector<OusterFrames::Accepted>& run, size_t at, uint32_t row,
+                 int shift, int w, Read read) {
+  for (const OusterFrames::Accepted& a : run) {
+    int col = a.mid + shift;
+    col -= col >= w ? w : 0;
+    grid[row + static_cast<uint32_t>(col)] = static_cast<T>(read(a.pixels + at));
   }
+}
+
+}  // namespace
+
+void OusterFrames::store_columns() {
+  if (run_.empty()) return;
+  const ouster::Layout& l = layout_;
+  const ouster::Geometry& geo = *geo_;
+  const int w = w_;
+  const uint32_t mask = l.range_mask, scale = static_cast<uint32_t>(l.range_scale);
+  const uint32_t nir_scale = static_cast<uint32_t>(l.near_ir_scale);
+  for (int b = 0; b < h_; ++b) {
+    const size_t px = static_cast<size_t>(b) * l.pixel_bytes;
+    const uint32_t row = geo.row_base[b];
+    const int shift = geo.shift[b];
+    for (int r = 0; r < l.returns; ++r) {
+      ReturnGrid& g = r == 0 ? cur_->first : *cur_->second;
+      const size_t ra = px + l.range_at[r];
+      if (l.range_bytes == 4)
+        store_field(g.range_mm.data(), run_, ra, row, shift, w,
+                    [=](const uint8_t* q) { return (le32(q) & mask) * scale; });
+      else
+        store_field(g.range_mm.data(), run_, ra, row, shift, w,
+                    [=](const uint8_t* q) { return (le16(q) & mask) * scale; });
+      store_field(g.intensity.data(), run_, px + l.reflectivity_at[r], row, shift, w,
+                  [](const uint8_t* q) { return *q; });
+      if (l.signal_at[r] >= 0)
+        store_field(g.signal.data(), run_, px + l.signal_at[r], row, shift, w, le16);
+    }
+    if (l.near_ir_at >= 0 && l.near_ir_bytes == 2)
+      store_field(cur_->first.near_ir.data(), run_, px + l.near_ir_at, row, shift, w, le16);
+    else if (l.near_ir_at >= 0)
+      store_field(cur_->first.near_ir.data(), run_, px + l.near_ir_at, row, shift, w,
+                  [=](const uint8_t* q) { return *q * nir_scale; });
+  }
+  run_.clear();
 }
 
 void OusterFrames::close() {
@@ -243,22 +287,32 @@ void OusterFrames::close() {
   cur_.reset();
 }
 
-// The conversion stage: every cell a column reached, range x direction + offset.
+// The conversion stage, row by row (sequential stores): every cell a column reached gets its
+// column's time and azimuth and, with a range inside the gate, range x direction + offset.
 void OusterFrames::convert(ReturnGrid& g) {
-  const size_t cells = g.range_mm.size();
-  const double* dir = geo_->dir.data();
-  const double* off = geo_->off.data();
+  const ouster::Geometry& geo = *geo_;
+  const int w = w_;
+  const double* dir = geo.dir.data();
+  const double* off = geo.off.data();
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  for (size_t cell = 0; cell < cells; ++cell) {
-    if (g.azimuth_cdeg[cell] == kNoAzimuth) continue;
-    const double r = g.range_mm[cell];
-    const bool in_gate = r > 0 && (min_range_mm_ <= 0 || r >= min_range_mm_) &&
-                         (max_range_mm_ <= 0 || r <= max_range_mm_);
-    g.valid[cell] = in_gate;
-    g.raw_distance[cell] = static_cast<uint16_t>(std::min<uint32_t>(g.range_mm[cell], 0xFFFF));
-    float* o = &g.xyz_m[3 * cell];
-    for (int k = 0; k < 3; ++k)
-      o[k] = in_gate ? static_cast<float>(r * dir[3 * cell + k] + off[3 * cell + k]) : nan;
+  const double lo = min_range_mm_, hi = max_range_mm_ > 0 ? max_range_mm_ : 1e300;
+  for (int row = 0; row < h_; ++row) {
+    const int shift = geo.shift[geo.channel_of_ring[row]];
+    for (int c = 0; c < w; ++c) {
+      int mid = c - shift;
+      mid += mid < 0 ? w : 0;
+      if (!seen_[mid]) continue;
+      const size_t cell = static_cast<size_t>(row) * w + c;
+      g.azimuth_cdeg[cell] = geo.azimuth_cdeg[mid];
+      g.stamp_ns[cell] = col_stamp_[mid];
+      const double r = g.range_mm[cell];
+      const bool in_gate = r > 0 && r >= lo && r <= hi;
+      g.valid[cell] = in_gate;
+      g.raw_distance[cell] = static_cast<uint16_t>(std::min<uint32_t>(g.range_mm[cell], 0xFFFF));
+      float* o = &g.xyz_m[3 * cell];
+      for (int k = 0; k < 3; ++k)
+        o[k] = in_gate ? static_cast<float>(r * dir[3 * cell + k] + off[3 * cell + k]) : nan;
+    }
   }
 }
 

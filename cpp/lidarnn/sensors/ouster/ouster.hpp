@@ -29,7 +29,8 @@ struct Geometry {
 
   Geometry(const Metadata& m, const Calibration& cal);
   size_t cell(int beam, int mid) const {
-    return row_base[beam] + static_cast<size_t>((mid + shift[beam]) % w);
+    const int col = mid + shift[beam];  // both in 0..w-1
+    return row_base[beam] + static_cast<size_t>(col >= w ? col - w : col);
   }
 };
 
@@ -49,11 +50,17 @@ class OusterFrames final : public FrameBuilder {
   Frame pop() override;
   const Counters& counters() const override { return counters_; }
 
+  /// A column of the packet in hand that passed its checks: its pixels and measurement id.
+  struct Accepted {
+    const uint8_t* pixels;
+    int mid;
+  };
+
  private:
   void start(uint32_t frame_id);
   void close();
-  void add_column(const uint8_t* col, int64_t stamp_ns);
-  void store_pixels(const uint8_t* pixels, int64_t stamp_ns, int mid);
+  int accept_column(const uint8_t* col, int64_t stamp_ns);
+  void store_columns();
   void convert(ReturnGrid& g);
 
   std::shared_ptr<const ouster::Metadata> meta_;
@@ -71,7 +78,9 @@ class OusterFrames final : public FrameBuilder {
   std::unique_ptr<Frame> cur_;
   uint32_t frame_id_ = 0, closed_frame_id_ = 0;
   bool any_closed_ = false;
-  std::vector<uint8_t> seen_;  // per measurement id of the frame in progress
+  std::vector<uint8_t> seen_;       // per measurement id of the frame in progress
+  std::vector<int64_t> col_stamp_;  // per measurement id: its column's time
+  std::vector<Accepted> run_;       // the packet's columns to store
   int last_mid_ = -1;
   int64_t next_index_ = 0;
   std::deque<Frame> ready_;
