@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Odometry accuracy and speed against ground truth, peers in the same run.
 
-Simulated RS-16 drives (exact poses) at several speeds and yaw rates, and the HDL-32 scan pair
-against its two published estimates. For each: lidarnn's odometry (exact and kdtree engines),
+Simulated RS-16 drives (exact poses) at several speeds and yaw rates, the HDL-32 scan pair
+against its two published estimates, and real frames (Velodyne, RoboSense, Ouster) moved by known
+motions and along a known path. For each: lidarnn's odometry (exact and kdtree engines),
 KISS-ICP (PyPI kiss-icp) and small_gicp (PyPI small-gicp, scan-to-model VGICP, as its odometry
 example). Frames are decoded once; only registration is timed, per frame, one thread each;
 each drive runs --reps times per peer and a frame counts with its least time (medians over
@@ -166,8 +167,19 @@ REAL = [
     "velodyne-hdl32e-veloview/monterey-first-100-packets.pcap",
     "velodyne-vlp32c-nebula/vlp32c_5frames_DERIVED_from_rosbag.pcap",
     "robosense-helios16p/helios16p_5frames_DERIVED_from_rosbag.pcap",
+    # Ouster (the metadata JSON beside each): one complete frame each, the sensor standing still
+    "ouster-sdk-pcaps/OS-2-128-U1_v2.3.0_1024x10.pcap",
+    "ouster-sdk-pcaps/OS-1-32-G_v2.1.1_1024x10.pcap",
+    "ouster-sdk-pcaps/OS-0-32-U1_v2.2.0_1024x10.pcap",
 ]
 MOTIONS = [(0.5, 1.0), (1.0, 5.0), (2.0, 10.0)]  # metres along a diagonal, degrees of yaw
+
+
+def _label(rel: str) -> str:
+    """A capture's name in the rows: its folder, or for the Ouster folder of several sensors the
+    sensor's (OS-2-128-U1)."""
+    folder = rel.split("/")[0]
+    return Path(rel).stem.split("_")[0] if folder == "ouster-sdk-pcaps" else folder
 
 
 def _data_dir() -> Path:
@@ -218,7 +230,7 @@ def real_known_motions() -> list[dict]:
                 e = np.linalg.inv(T) @ est
                 rows.append(
                     {
-                        "capture": rel.split("/")[0],
+                        "capture": _label(rel),
                         "motion_m": dist,
                         "motion_deg": yaw,
                         "base_voxel_m": base_voxel,
@@ -306,7 +318,7 @@ def real_paths(reps: int) -> list[dict]:
             ms = np.min([r[1] for r in res], axis=0)
             mean_mm, max_mm = _path_errors_mm(res[-1][0], truth)
             out[name] = {
-                "workload": f"real-path-{rel.split('/')[0]}",
+                "workload": f"real-path-{_label(rel)}",
                 "peer": name,
                 "frames": len(frames),
                 "frame_points": int(frames[0].valid.size),
