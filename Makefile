@@ -45,11 +45,12 @@ test-python: venv ouster-oracle
 # build/ouster-oracle (tests/python/ouster_oracle.py; nothing when the data is absent).
 OUSTER_VENV := build/venv-ouster
 OUSTER_SDK := ouster-sdk==1.0.1
-$(OUSTER_VENV)/bin/python:
+$(OUSTER_VENV)/installed:  # a stamp: a venv whose install failed is made again
 	python3 -m venv $(OUSTER_VENV)
 	$(OUSTER_VENV)/bin/python -m pip install -q --upgrade pip
 	$(OUSTER_VENV)/bin/python -m pip install -q "$(OUSTER_SDK)"
-ouster-oracle: $(OUSTER_VENV)/bin/python  ## ouster-sdk's decoding of the shared Ouster captures, for tests/python/test_ouster.py
+	echo "$(OUSTER_SDK)" > $@
+ouster-oracle: $(OUSTER_VENV)/installed  ## ouster-sdk's decoding of the shared Ouster captures, for tests/python/test_ouster.py
 	$(OUSTER_VENV)/bin/python tests/python/ouster_oracle.py build/ouster-oracle
 
 # pyproject.toml's dependency floors pinned (>= read as ==) in a venv of their own; the package
@@ -84,7 +85,7 @@ test: lint test-cpp test-python test-hw  ## the whole suite (what .ci/run runs)
 synth: venv  ## yosys synth_xilinx of the full 20 x 10 design vs the XC7K325T; fails if it does not fit
 	.venv/bin/lidarnn hw report --run
 
-bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
+bench: venv $(OUSTER_VENV)/installed  ## every benchmark of BENCHMARK.md, results in bench/results/
 	@dpkg -s $(BENCH_APT) >/dev/null 2>&1 || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(BENCH_APT)
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/frontend.py -o bench/results/frontend.json
