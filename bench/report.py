@@ -123,6 +123,13 @@ def frontend(rows) -> list[str]:
         "stream weighs on them.",
         "",
     ]
+    ouster = any("ratio_vs_ouster_sdk" in r for r in rows)
+    if ouster:
+        out[-1:-1] = [
+            "* decode, Ouster: each shared capture's one frame repeated 20 times (frame ids and "
+            "times advanced), `lidarnn.open` against ouster-sdk's own pcap reader + `XYZLut` "
+            "(bench/ouster_peer.py, its own venv), the two alternating, medians of 7."
+        ]
     body = [
         [
             r["bench"],
@@ -133,6 +140,7 @@ def frontend(rows) -> list[str]:
             fmt(r.get("ratio_vs_numpy", "")),
             fmt(r.get("ratio_vs_floor", "")),
         ]
+        + ([fmt(r.get("ratio_vs_ouster_sdk", ""))] if ouster else [])
         for r in rows
     ]
     out += table(
@@ -144,13 +152,18 @@ def frontend(rows) -> list[str]:
             "packets/s",
             "x numpy's speed",
             "x libpcap-only time",
-        ],
+        ]
+        + (["x ouster-sdk's speed"] if ouster else []),
         body,
     )
     conv = {r["engine"]: r["points_per_s_median"] for r in rows if r["bench"] == "convert"}
     dec = [r for r in rows if r["bench"] == "decode" and "points_per_s_median" in r]
     sim = [r["points_per_s_median"] for r in dec if "sensor" not in r]
-    real = [r["points_per_s_median"] for r in dec if "sensor" in r]
+    real = [  # lidarnn's rows, not its peers'
+        r["points_per_s_median"]
+        for r in dec
+        if "sensor" in r and r.get("library", "lidarnn") == "lidarnn"
+    ]
     kernels = [conv[e] for e in ("lidarnn fixed", "lidarnn float") if e in conv]
     goals = [
         [
