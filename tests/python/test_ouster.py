@@ -355,7 +355,8 @@ def repeated(tmp_path, copies: int, stem: str = OS2_128) -> Path:
     return rewritten(tmp_path, edit, stem)
 
 
-def test_frames_of_131072_cells_go_through_the_odometry(tmp_path, whole):
+@pytest.mark.parametrize("engine", ["exact", "kdtree", "paper"])
+def test_frames_of_131072_cells_go_through_the_odometry(tmp_path, whole, engine):
     from lidarnn.odometry import Odometry
 
     frames, st = decoded(repeated(tmp_path, 3))
@@ -363,11 +364,13 @@ def test_frames_of_131072_cells_go_through_the_odometry(tmp_path, whole):
     for f in frames:
         np.testing.assert_array_equal(f.range_mm, whole.range_mm)
     moved = dataclasses.replace(frames[2], xyz=frames[2].xyz + np.float32([0.2, -0.1, 0.0]))
-    odo = Odometry(deskew=False)  # a frame shifted whole, not a motion during the sweep
+    odo = Odometry(engine=engine, deskew=False)  # a frame shifted whole, not a sweep's motion
     poses = [odo.register(f) for f in (frames[0], frames[1], moved)]
-    np.testing.assert_allclose(poses[1], np.eye(4), atol=1e-4)
+    # the paper's engine searches a window of the scan order, not every point (docs/nn.md)
+    tol_m = 2e-3 if engine == "paper" else 1e-4
+    np.testing.assert_allclose(poses[1], np.eye(4), atol=tol_m)
     # every point moved by +0.2, -0.1 m: the sensor by the opposite
-    np.testing.assert_allclose(poses[2][:3, 3], [-0.2, 0.1, 0.0], atol=2e-3)
+    np.testing.assert_allclose(poses[2][:3, 3], [-0.2, 0.1, 0.0], atol=2e-3 + tol_m)
     assert odo.cache_stats()["written"] >= 3
 
 
@@ -437,3 +440,35 @@ def test_live_udp_decodes_as_the_file(tmp_path):
     for a, b in zip(frames, ref):
         np.testing.assert_array_equal(a.range_mm, b.range_mm)
         np.testing.assert_array_equal(a.stamp_ns, b.stamp_ns)
+
+
+# ---- the command line ----
+
+
+def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
+    import subprocess
+    import sys
+
+    def cli(*args):
+        r = subprocess.run(
+            [sys.executable, "-m", "lidarnn", *map(str, args)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env={**os.environ, "PYTHONPATH": str(REPO / "python")},
+        )
+        assert r.returncode == 0, r.stderr
+        return r.stdout
+
+    src = real_file(f"ouster-sdk-pcaps/{OS2_128}.pcap")
+    d = json.loads(cli("info", src, "--json"))
+    assert d["sensor"] == "ouster" and d["columns"] == 1024 and d["rpm"] == 600
+    assert d["points"] == whole.num_valid and d["calibration"].endswith(".json")
+    alone = tmp_path / "alone.pcap"
+    alone.write_bytes(src.read_bytes())
+    d = json.loads(cli("info", alone, "--metadata", src.with_suffix(".json"), "--json"))
+    assert d["points"] == whole.num_valid
+    cli("decode", src, "-o", tmp_path / "out", "--format", "npz")
+    (npz,) = (tmp_path / "out").glob("frame_*.npz")
+    with np.load(npz) as a:
+        assert a["xyz"].shape == (128, 1024, 3)
