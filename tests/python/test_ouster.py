@@ -449,7 +449,7 @@ def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
     import subprocess
     import sys
 
-    def cli(*args):
+    def cli(*args, rc=0):
         r = subprocess.run(
             [sys.executable, "-m", "lidarnn", *map(str, args)],
             capture_output=True,
@@ -457,8 +457,8 @@ def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
             timeout=300,
             env={**os.environ, "PYTHONPATH": str(REPO / "python")},
         )
-        assert r.returncode == 0, r.stderr
-        return r.stdout
+        assert r.returncode == rc, r.stderr
+        return r.stdout if rc == 0 else r.stderr
 
     src = real_file(f"ouster-sdk-pcaps/{OS2_128}.pcap")
     d = json.loads(cli("info", src, "--json"))
@@ -466,6 +466,8 @@ def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
     assert d["points"] == whole.num_valid and d["calibration"].endswith(".json")
     alone = tmp_path / "alone.pcap"
     alone.write_bytes(src.read_bytes())
+    err = cli("info", alone, rc=2)  # what a capture without its metadata says
+    assert "64 UDP datagrams on port 7502" in err and "--metadata FILE.json" in err
     d = json.loads(cli("info", alone, "--metadata", src.with_suffix(".json"), "--json"))
     assert d["points"] == whole.num_valid
     cli("decode", src, "-o", tmp_path / "out", "--format", "npz")

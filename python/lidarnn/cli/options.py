@@ -258,6 +258,9 @@ def nothing_decoded(reader, st: dict, unknown: dict) -> str:
         why = f"none on {flags}; try the port the sensor sends to (above)"
     elif reader.sensor not in ("auto", None):
         why = f"none decoded as {reader.sensor} (--sensor); try --sensor auto"
+    elif 7502 in ports:  # Ouster's lidar port: its packets are recognised by their metadata
+        why = "Ouster packets are read with their metadata: --metadata FILE.json (or the JSON "
+        why += "beside the capture, with its name)"
     else:
         why = f"no supported sensor ({', '.join(sensors())}); try --sensor"
         why += f" ({flags} given)" if given else " / --data-port"
