@@ -467,7 +467,7 @@ def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
     alone = tmp_path / "alone.pcap"
     alone.write_bytes(src.read_bytes())
     err = cli("info", alone, rc=2)  # what a capture without its metadata says
-    assert "64 UDP datagrams on port 7502" in err and "--metadata FILE.json" in err
+    assert "7502 (64)" in err and "--metadata FILE.json" in err
     d = json.loads(cli("info", alone, "--metadata", src.with_suffix(".json"), "--json"))
     assert d["points"] == whole.num_valid
     cli("decode", src, "-o", tmp_path / "out", "--format", "npz")
