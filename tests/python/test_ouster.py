@@ -474,3 +474,13 @@ def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
     (npz,) = (tmp_path / "out").glob("frame_*.npz")
     with np.load(npz) as a:
         assert a["xyz"].shape == (128, 1024, 3)
+
+
+def test_capture_time_is_the_packets_plus_the_column_offsets(whole):
+    src = real_file(f"ouster-sdk-pcaps/{OS2_128}.pcap")
+    f = next(iter(lidarnn.open(src, time_source="capture")))
+    first = min(d.stamp_ns for d in read_pcap_datagrams(src) if d.dst_port == 7502)
+    assert f.stamp_source == "capture" and f.start_ns == first
+    # within a packet the columns keep the sensor's spacing
+    sensor_ts = whole.stamp_ns[whole.stamp_ns > 0]
+    assert f.end_ns - f.start_ns == pytest.approx(sensor_ts.max() - sensor_ts.min(), rel=0.05)
