@@ -195,13 +195,17 @@ def test_nothing_decoded_is_an_error_saying_what_was_seen(tmp_path, capture):
     assert r.returncode == 2 and "ports 6699" in r.stderr and "none on --data-port 1234" in r.stderr
 
 
-def test_ouster_capture_is_not_decoded_and_says_so():
+def test_ouster_capture_without_its_metadata_says_so(tmp_path):
     from conftest import real_file
 
     pcap = real_file("ouster-sdk-pcaps/OS-1-32-G_v2.1.1_1024x10.pcap")
-    r = run("info", pcap, check=False)
+    alone = tmp_path / "alone.pcap"  # no JSON beside it
+    alone.write_bytes(pcap.read_bytes())
+    r = run("info", alone, check=False)
     assert r.returncode == 2
-    assert "UDP datagrams on port 7502" in r.stderr and "no supported sensor" in r.stderr
+    assert "UDP datagrams on port 7502" in r.stderr and "--metadata FILE.json" in r.stderr
+    d = json.loads(run("info", pcap, "--json").stdout)  # with it beside: decoded (test_ouster.py)
+    assert d["sensor"] == "ouster" and d["frames"] == 1
 
 
 def test_decode_output_name_decides_file_container_or_folder(tmp_path, capture):
