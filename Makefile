@@ -5,11 +5,11 @@ SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
 PY := .venv/bin/python
 JOBS ?= $(shell nproc)
 APT_PACKAGES := build-essential cmake ninja-build pkg-config git libpcap-dev libeigen3-dev \
-	libnanoflann-dev libyaml-cpp-dev libgtest-dev clang-format python3 python3-venv python3-dev tcpdump \
+	libnanoflann-dev libyaml-cpp-dev nlohmann-json3-dev libgtest-dev clang-format python3 python3-venv python3-dev tcpdump \
 	verilator iverilog yosys
 BENCH_APT := libusb-1.0-0 libgl1 libgomp1  # what the Open3D wheel loads
 
-.PHONY: deps venv dev-module lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences bench-batch sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
+.PHONY: deps venv dev-module ouster-oracle lint demo test test-cpp test-python test-min-deps test-hw synth bench bench-odometry bench-sequences bench-batch sanitize sanitize-python tsan fuzz fuzz-coverage flood clean
 
 deps:  ## system packages (Debian 12)
 	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
@@ -37,8 +37,21 @@ test-cpp: deps build/cpp/build.ninja
 	cmake --build build/cpp -j $(JOBS)
 	ctest --test-dir build/cpp --output-on-failure -j $(JOBS)
 
-test-python: venv
+test-python: venv ouster-oracle
 	$(PY) -m pytest -q tests/python --ignore=tests/python/test_hw.py
+
+# ouster-sdk, the oracle of the Ouster decoder, in a venv of its own: it pins rosbags and
+# nanobind versions that lidarnn's cannot share. Its decoding of the shared captures is cached in
+# build/ouster-oracle (tests/python/ouster_oracle.py; nothing when the data is absent).
+OUSTER_VENV := build/venv-ouster
+OUSTER_SDK := ouster-sdk==1.0.1
+$(OUSTER_VENV)/installed:  # a stamp: a venv whose install failed is made again
+	python3 -m venv $(OUSTER_VENV)
+	$(OUSTER_VENV)/bin/python -m pip install -q --upgrade pip
+	$(OUSTER_VENV)/bin/python -m pip install -q "$(OUSTER_SDK)"
+	echo "$(OUSTER_SDK)" > $@
+ouster-oracle: $(OUSTER_VENV)/installed  ## ouster-sdk's decoding of the shared Ouster captures, for tests/python/test_ouster.py
+	$(OUSTER_VENV)/bin/python tests/python/ouster_oracle.py build/ouster-oracle
 
 # pyproject.toml's dependency floors pinned (>= read as ==) in a venv of their own; the package
 # installs under them as constraints, so a floor that does not satisfy another fails here too
@@ -72,7 +85,7 @@ test: lint test-cpp test-python test-hw  ## the whole suite (what .ci/run runs)
 synth: venv  ## yosys synth_xilinx of the full 20 x 10 design vs the XC7K325T; fails if it does not fit
 	.venv/bin/lidarnn hw report --run
 
-bench: venv  ## every benchmark of BENCHMARK.md, results in bench/results/
+bench: venv $(OUSTER_VENV)/installed  ## every benchmark of BENCHMARK.md, results in bench/results/
 	@dpkg -s $(BENCH_APT) >/dev/null 2>&1 || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(BENCH_APT)
 	$(PY) -m pip install -q ".[bench]"
 	OPENBLAS_NUM_THREADS=1 $(PY) bench/frontend.py -o bench/results/frontend.json
@@ -153,7 +166,7 @@ FUZZ_LIMIT = $(if $(FUZZ_RUNS),-runs=$(FUZZ_RUNS),-max_total_time=$(FUZZ_SECONDS
 # short inputs keep ~1,000 executions/s under ASan (200 KB inputs ran at ~100/s); 64 KB for bags
 # (a dozen packets in a sqlite3 bag of 4 KB pages) and PointCloud2 messages (a VLP-16 sweep of
 # 120-200 columns); 300 KB for point-cloud files and sequence folders (three 3,000-point scans)
-FUZZ_TARGETS ?= reader pcap calibration formats bag udp pointcloud2 sequence
+FUZZ_TARGETS ?= reader pcap calibration formats bag udp pointcloud2 sequence ouster ouster_metadata
 fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS executions), ASan + UBSan
 	@command -v clang++ >/dev/null || DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq clang
 	CC=clang CXX=clang++ cmake -S . -B build/fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
@@ -163,8 +176,8 @@ fuzz: venv  ## fuzz targets (FUZZ_TARGETS) for FUZZ_SECONDS each (or FUZZ_RUNS e
 	$(PY) -m pip install -q atheris
 	set -e; for t in $(FUZZ_TARGETS); do \
 	  mkdir -p build/fuzz/corpus/$$t; \
-	  case $$t in calibration) len=32768;; formats|sequence) len=300000;; \
-	    bag|pointcloud2) len=65536;; *) len=8192;; esac; \
+	  case $$t in calibration|ouster_metadata) len=32768;; formats|sequence) len=300000;; \
+	    bag|pointcloud2|ouster) len=65536;; *) len=8192;; esac; \
 	  if [ -f fuzz/fuzz_$$t.py ]; then run="$(PY) fuzz/fuzz_$$t.py"; \
 	  else run=build/fuzz/fuzz_$$t; fi; \
 	  if ls fuzz/regressions/$$t/* >/dev/null 2>&1; then $$run fuzz/regressions/$$t/*; fi; \
@@ -182,12 +195,13 @@ fuzz-coverage: venv  ## coverage of the fuzz corpora over the untrusted-input co
 	  -DCMAKE_EXE_LINKER_FLAGS="-fprofile-instr-generate"
 	cmake --build build/fuzz-cov -j $(JOBS)
 	rm -f build/fuzz-cov/*.profraw
-	for t in reader pcap calibration udp; do \
+	for t in reader pcap calibration udp ouster ouster_metadata; do \
 	  LLVM_PROFILE_FILE=build/fuzz-cov/$$t.profraw build/fuzz-cov/fuzz_$$t -runs=0 \
 	    build/fuzz/corpus/$$t $$(ls -d fuzz/regressions/$$t 2>/dev/null) 2>&1 | grep -E "DONE" | tail -1; done
 	llvm-profdata merge -o build/fuzz-cov/all.profdata build/fuzz-cov/*.profraw
 	llvm-cov report build/fuzz-cov/fuzz_reader -object build/fuzz-cov/fuzz_pcap \
 	  -object build/fuzz-cov/fuzz_calibration -object build/fuzz-cov/fuzz_udp \
+	  -object build/fuzz-cov/fuzz_ouster -object build/fuzz-cov/fuzz_ouster_metadata \
 	  -instr-profile build/fuzz-cov/all.profdata \
 	  $(addprefix $(CURDIR)/cpp/lidarnn/,source sensors reader frame convert) | tee build/fuzz-cov/report.txt
 	$(PY) -m pip install -q coverage atheris

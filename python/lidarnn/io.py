@@ -57,6 +57,9 @@ def _grid_frame(g: dict, d: dict, second: Optional[Frame]) -> Frame:
         second=second,
         raw_distance=g["raw_distance"],
         azimuth_cdeg=g["azimuth_cdeg"],
+        range_mm=g["range_mm"],
+        signal=g["signal"],
+        near_ir=g["near_ir"],
         channel_of_ring=ch,
         vertical_deg=np.asarray(cal["vertical_deg"])[ch],
         horizontal_deg=np.asarray(cal["horizontal_deg"])[ch],
@@ -85,8 +88,9 @@ class Stream:
         if unknown:
             raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(OPTIONS)}")
         self.source = os.fspath(source)
-        if isinstance(options.get("calibration_file"), os.PathLike):
-            options["calibration_file"] = os.fspath(options["calibration_file"])
+        for key in ("calibration_file", "metadata"):
+            if isinstance(options.get(key), os.PathLike):
+                options[key] = os.fspath(options[key])
         from . import bag
 
         self._bag = None
@@ -213,9 +217,10 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         return _sequence_info(stream)
     frames = complete = 0
     points_per_frame = []
-    stamp_source = None
+    stamp_source = columns = None
     for f in stream:
         frames += 1
+        columns = f.columns
         complete += bool(f.complete)
         points_per_frame.append(f.num_valid)
         stamp_source = f.stamp_source
@@ -234,9 +239,8 @@ def info(source: str | os.PathLike, sensor: str = "auto", **options) -> dict:
         "points_per_frame_median": float(np.median(points_per_frame)) if frames else 0.0,
         "rpm": inf.get("rpm"),
         "return_mode": inf.get("return_mode"),
-        "columns": int(round(360.0 / inf["column_step_deg"]))
-        if inf.get("column_step_deg")
-        else None,
+        "columns": columns
+        or (int(round(360.0 / inf["column_step_deg"])) if inf.get("column_step_deg") else None),
         "calibration": (inf.get("calibration") or {}).get("source"),
         "stamp_source": stamp_source,
         "malformed": st.get("malformed", 0),
