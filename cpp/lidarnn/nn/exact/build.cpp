@@ -94,8 +94,10 @@ inline double largest4(__m256d v) {
   return _mm256_cvtsd_f64(_mm256_max_pd(v, _mm256_permute_pd(v, 5)));
 }
 
-// round_down (up false) or round_up of four doubles at once: the same floats, bit for bit
-inline __m128 round4(__m256d v, bool up) {
+// round_down (up false) or round_up of four doubles at once: the same floats, bit for bit. `up`
+// is a template argument: the compare's predicate must be a constant (clang rejects a runtime one)
+template <bool up>
+inline __m128 round4(__m256d v) {
   const __m128 f = _mm256_cvtpd_ps(v);
   const __m256d wrong64 = _mm256_cmp_pd(_mm256_cvtps_pd(f), v, up ? _CMP_LT_OQ : _CMP_GT_OQ);
   const __m128i wrong = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
@@ -168,8 +170,8 @@ void fill_leaf(const Base& b, size_t first, size_t count, size_t r, BaseLeaves& 
   Run& u = bl.runs[r];
 #if defined(__AVX2__)
   alignas(16) float flo[4], fhi[4];
-  _mm_store_ps(flo, round4(_mm256_setr_pd(lo[0], lo[1], lo[2], lo[2]), false));
-  _mm_store_ps(fhi, round4(_mm256_setr_pd(hi[0], hi[1], hi[2], hi[2]), true));
+  _mm_store_ps(flo, round4<false>(_mm256_setr_pd(lo[0], lo[1], lo[2], lo[2])));
+  _mm_store_ps(fhi, round4<true>(_mm256_setr_pd(hi[0], hi[1], hi[2], hi[2])));
   u = {{flo[0], flo[1], flo[2]}, {fhi[0], fhi[1], fhi[2]}, 0, 0};
 #else
   u = {{round_down(lo[0]), round_down(lo[1]), round_down(lo[2])},
