@@ -7,7 +7,9 @@ round runs, in turn: every recording in this process as ``lidarnn odometry`` reg
 same function, one thread: the odometry alone), every recording as its own ``lidarnn odometry``
 process (what a shell loop over the recordings costs), and ``batch.run`` with 1 and with 2
 workers (one thread a recording), each starting and stopping its own local Ray. Ray's start is
-timed apart; the rates count the time after it. The overhead a recording is the 1-worker
+timed apart; the rates count the time after it. Two processes started together, each the
+odometry of half the recordings, measure what two independent jobs get from the machine (the
+ceiling of 2 workers: a shared VM's second core is not a free one). The overhead a recording is the 1-worker
 batch's time after Ray's start, over the recordings, less the odometry's own time a recording.
 
     PYTHONPATH=python .venv/bin/python bench/batch.py [--recordings 24] [--frames 50] [--rounds 3]
@@ -67,6 +69,30 @@ def processes(paths: list[Path], tmp: Path) -> float:
     return time.perf_counter() - t0
 
 
+def _timed_half(paths, barrier, results) -> None:
+    in_process(paths[:1])  # imports and the first frame's allocations, before the start
+    barrier.wait()
+    results.put(in_process(paths))
+
+
+def two_at_once(paths: list[Path]) -> float:
+    """Seconds for the recordings' odometry split between two processes started together (each
+    as ``in_process``, timed from a shared start): what two independent jobs get from this
+    machine, the ceiling of two workers."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, results = ctx.Barrier(2), ctx.Queue()
+    halves = [paths[0::2], paths[1::2]]
+    procs = [ctx.Process(target=_timed_half, args=(h, barrier, results)) for h in halves]
+    for p in procs:
+        p.start()
+    times = [results.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return max(times)
+
+
 def batched(paths: list[Path], out: Path, workers: int) -> dict:
     s = batch.run(paths, out, workers=workers)
     assert s["ok"] == len(paths), s["failed"]
@@ -80,12 +106,20 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("-o", "--output", help="JSON file to write (bench/report.py renders it)")
     a = ap.parse_args(argv)
-    runs: dict[str, list] = {"in_process": [], "processes": [], "workers_1": [], "workers_2": []}
+    runs: dict[str, list] = {
+        "in_process": [],
+        "two_at_once": [],
+        "processes": [],
+        "workers_1": [],
+        "workers_2": [],
+    }
     with tempfile.TemporaryDirectory(prefix="lidarnn-bench-batch-") as tmp:
         tmp = Path(tmp)
         paths = make_recordings(tmp, a.recordings, a.frames)
+        in_process(paths[:1])  # imports and first allocations, as each half gets them
         for k in range(a.rounds):
             runs["in_process"].append(in_process(paths))
+            runs["two_at_once"].append(two_at_once(paths))
             runs["processes"].append(processes(paths, tmp))
             for w in (1, 2):
                 runs[f"workers_{w}"].append(batched(paths, tmp / f"out{k}_{w}", w))
@@ -114,6 +148,7 @@ def main(argv=None) -> int:
     doc["speedup_2_over_1"] = (
         doc["workers_2"]["recordings_per_min"] / doc["workers_1"]["recordings_per_min"]
     )
+    doc["two_at_once_speedup"] = odometry_s / float(np.median(runs["two_at_once"]))
     doc["overhead_s_per_recording"] = doc["workers_1"]["after_start_s"] / n - odometry_s / n
     write_json(doc, a.output)
     return 0

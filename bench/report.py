@@ -1189,7 +1189,15 @@ def batch(doc) -> list[str]:
     )
     out += [
         "",
-        f"2 workers over 1: {doc['speedup_2_over_1']:.2f}x. Beyond the odometry, the 1-worker "
+        f"2 workers over 1: {doc['speedup_2_over_1']:.2f}x"
+        + (
+            f", where two independent processes, each the odometry of half the recordings, "
+            f"started together, finish {doc['two_at_once_speedup']:.2f}x sooner than one doing "
+            "all (this machine's ceiling for two workers)"
+            if "two_at_once_speedup" in doc
+            else ""
+        )
+        + ". Beyond the odometry, the 1-worker "
         f"batch spends {doc['overhead_s_per_recording'] * 1e3:.0f} ms a recording after Ray's "
         "start (most of it once: the worker's process and its imports before the first task, "
         "then the results sent back and written), against "

@@ -44,9 +44,13 @@ RESULT_SUFFIXES = (
 #: Ray's shared-memory object store of a local cluster, bytes: a recording's results are a few
 #: MiB at most, so a small store keeps a laptop's /dev/shm free.
 LOCAL_OBJECT_STORE_BYTES = 128 * 2**20
-#: Seconds between a worker's progress reports (frames, share of its input read), and between
-#: the driver's looks at them.
-REPORT_EVERY_S = 0.1
+#: Seconds between a worker's progress reports (frames, share of its input read; the first at
+#: its first frame): each is a message to a Ray actor, whose CPU time comes out of the workers'
+#: on a small machine (at 0.1 s, 2 workers on 2 cores took about 1.4x as long).
+REPORT_EVERY_S = 0.5
+#: Seconds the driver waits for a result before it looks at the progress again (with
+#: ``on_progress`` only).
+POLL_S = 0.1
 
 
 @dataclasses.dataclass
@@ -227,7 +231,7 @@ def run(
     config: a RunConfig, a YAML file's path, a mapping of sections, or None (the defaults);
     odometry threads default to 1 per recording here (the recordings are the parallelism).
     workers: recordings at once (default: the cluster's CPUs over the threads of one).
-    on_progress: called every REPORT_EVERY_S with the progress (``progress()``'s dict)."""
+    on_progress: called every POLL_S with the progress (``progress()``'s dict)."""
     if not _ONE_RUN.acquire(blocking=False):
         raise Error(
             "lidarnn.batch.run is already running in this process (one Ray driver a process: "
@@ -349,6 +353,12 @@ class _Cluster:
             ray.init(address=self.address, **opts)
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.slots = self.workers or max(1, cpus // self.threads)
+        # Where Ray's CPUs cap the recordings at once (its own local instance, or a cluster
+        # without --workers), one more a slot waits queued in Ray, so that a worker starts its
+        # next recording while the driver writes the last one's results; --workers on a
+        # cluster of more CPUs is kept exactly.
+        capped = self.owned and self.address is None or self.workers is None
+        self.in_flight = 2 * self.slots if capped else self.slots
         return self
 
     def __exit__(self, *exc) -> None:
@@ -357,7 +367,8 @@ class _Cluster:
 
 
 class _Scheduler:
-    """Keeps ``slots`` recordings running, retries the failed, writes each result as it comes."""
+    """Keeps the cluster's ``in_flight`` recordings submitted, retries the failed, writes each
+    result as it comes."""
 
     def __init__(self, cluster: _Cluster, todo, rows, out: Path, cfg, retries, on_progress):
         import ray
@@ -380,9 +391,9 @@ class _Scheduler:
 
     def run(self) -> None:
         while self.queue or self.running:
-            while self.queue and len(self.running) < self.cluster.slots:
+            while self.queue and len(self.running) < self.cluster.in_flight:
                 self._submit(self.queue.pop(0))
-            ready, _ = self.ray.wait(list(self.running), num_returns=1, timeout=REPORT_EVERY_S)
+            ready, _ = self.ray.wait(list(self.running), num_returns=1, timeout=POLL_S)
             for ref in ready:
                 self._finish(ref, self.running.pop(ref))
             if self.on_progress is not None:
@@ -417,10 +428,11 @@ class _Scheduler:
     def progress(self) -> dict:
         """Recordings done / running / failed, frames and frames per second over the cluster,
         the share of the batch's input read and the seconds left (None until known)."""
+        live = self._live
         try:
             live = self._live = self.ray.get(self.tracker.snapshot.remote(), timeout=5)
         except self.ray.exceptions.RayError:  # the tracker lost or slow: its last answer
-            live = self._live
+            pass
         names = {r.name for r in self.running.values()}
         running = {k: v for k, v in live.items() if k in names}
         frames = sum(v["frames"] for v in live.values())
@@ -432,7 +444,7 @@ class _Scheduler:
         statuses = [r["status"] for r in self.rows.values()]
         return {
             "done": sum(s in ("ok", "flagged") for s in statuses),
-            "running": len(self.running),
+            "running": min(len(self.running), self.cluster.slots),
             "failed": statuses.count("failed"),
             "skipped": statuses.count("skipped"),
             "total": len(self.rows),
