@@ -455,7 +455,6 @@ def test_cli_info_decode_and_metadata_flag(tmp_path, whole):
             capture_output=True,
             text=True,
             timeout=300,
-            env={**os.environ, "PYTHONPATH": str(REPO / "python")},
         )
         assert r.returncode == rc, r.stderr
         return r.stdout if rc == 0 else r.stderr
