@@ -240,11 +240,16 @@ def _print_summary(a: argparse.Namespace, r, summary: dict, prior, gt, err) -> N
     con = console()
     con.print(t)
     con.print(
-        f"{summary['frames']} frames ({summary['flagged']} flagged, "
+        f"{summary['frames']} frame{'s' if summary['frames'] != 1 else ''} "
+        f"({summary['flagged']} flagged, "
         f"{summary['skipped_incomplete']} incomplete skipped), {summary['bases']} "
         f"base{'s' if summary['bases'] != 1 else ''}; {summary['fps']:.1f} frames/s; latency p50 "
         f"{summary['latency_ms']['p50']:.1f} ms, p99 {summary['latency_ms']['p99']:.1f} ms; "
-        f"{summary['deadline_misses']} over the {r.period_ms:.1f} ms sensor period"
+        + (
+            f"{summary['deadline_misses']} over the {r.period_ms:.1f} ms sensor period"
+            if r.period_ms
+            else "no sensor period (fewer than two frame stamps)"
+        )
     )
     c = r.cache
     con.print(
