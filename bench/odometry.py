@@ -397,6 +397,9 @@ def main() -> int:
         "--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}"
     )
     a = ap.parse_args()
+    unknown = sorted(set(a.peers.split(",")) - set(PEERS))
+    if unknown:
+        ap.error(f"unknown peers {unknown}; known: {', '.join(PEERS)}")
     parts = set(a.parts.split(","))
     if parts - set(PARTS):
         ap.error(f"unknown parts {sorted(parts - set(PARTS))}; known: {', '.join(PARTS)}")
