@@ -103,7 +103,7 @@ def reprofile(pcap: Path, profile: str, out: Path) -> int:
     out.with_suffix(".bin").write_bytes(b"".join(bytes(p.buf) for p in lidar))
     batcher, decoded = core.FrameBatcher(info), core.LidarFrame(info)
     for p in lidar:
-        batcher(p, decoded)
+        batcher.batch(p, decoded)
     arrays = {
         "pixel_shift_by_row": np.asarray(info.format.pixel_shift_by_row),
         "beam_altitude_angles": np.asarray(info.beam_altitude_angles),
