@@ -66,16 +66,13 @@ def repeat_ouster_capture(src: Path, out: Path, copies: int) -> Path:
         records.append(bytearray(data[off : off + 16 + incl]))
         off += 16 + incl
     body = bytearray(data[:24])
+    # the record stamps' unit, from the file's magic: microseconds (classic) or nanoseconds
+    micro = struct.unpack_from("<I", data, 0)[0] == 0xA1B2C3D4
+    step, scale = (period_ns // 1000, 1_000_000) if micro else (period_ns, 1_000_000_000)
     for k in range(copies):
         for rec in records:
             r = bytearray(rec)
             sec, sub = struct.unpack_from("<II", r, 0)
-            step = (
-                period_ns // 1000
-                if struct.unpack_from("<I", data, 0)[0] == 0xA1B2C3D4
-                else period_ns
-            )
-            scale = 1_000_000 if step != period_ns else 1_000_000_000
             t = sec * scale + sub + k * step
             struct.pack_into("<II", r, 0, t // scale, t % scale)
             ihl = (r[16 + 14] & 15) * 4

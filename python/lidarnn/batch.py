@@ -18,6 +18,7 @@ Without ``address`` a local Ray with ``workers`` CPUs is started and shut down; 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -27,6 +28,7 @@ import shutil
 import tempfile
 import threading
 import time
+import uuid
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
@@ -121,17 +123,18 @@ def _size_bytes(path: str) -> int:
         return 0
 
 
-def is_complete(out_dir: str | os.PathLike, rec: Recording, config_sha: str) -> bool:
-    """Whether ``out_dir/<name>/`` holds this recording's whole results under this config."""
-    d = Path(out_dir) / rec.name
+def _complete_summary(out_dir: Path, rec: Recording, config_sha: str) -> Optional[dict]:
+    """The summary of ``out_dir/<name>/`` if it holds this recording's whole results under this
+    config, else None."""
+    d = out_dir / rec.name
     if not all((d / f"{rec.name}{s}").is_file() for s in RESULT_SUFFIXES):
-        return False
+        return None
     try:
         s = json.loads((d / f"{rec.name}_summary.json").read_text())
     except (OSError, ValueError):
-        return False
+        return None
     b = s.get("batch", {}) if isinstance(s, dict) else {}
-    return b.get("input") == rec.path and b.get("config_sha256") == config_sha
+    return s if b.get("input") == rec.path and b.get("config_sha256") == config_sha else None
 
 
 # ---------------------------------------------------------------- the worker's side
@@ -232,23 +235,6 @@ def run(
     odometry threads default to 1 per recording here (the recordings are the parallelism).
     workers: recordings at once (default: the cluster's CPUs over the threads of one).
     on_progress: called every POLL_S with the progress (``progress()``'s dict)."""
-    if not _ONE_RUN.acquire(blocking=False):
-        raise Error(
-            "lidarnn.batch.run is already running in this process (one Ray driver a process: "
-            "give one call every recording)"
-        )
-    try:
-        return _run(
-            inputs, out_dir, workers, address, config, retries, resume, ground_truth, on_progress
-        )
-    finally:
-        _ONE_RUN.release()
-
-
-_ONE_RUN = threading.Lock()
-
-
-def _run(inputs, out_dir, workers, address, config, retries, resume, ground_truth, on_progress):
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
     if workers is not None and workers < 1:
@@ -261,19 +247,37 @@ def _run(inputs, out_dir, workers, address, config, retries, resume, ground_trut
     rows = {r.name: _row(r) for r in recs}
     todo = []
     for r in recs:
-        if resume and is_complete(out, r, sha):
-            rows[r.name].update(_done_row(out, r), status="skipped")
+        done = _complete_summary(out, r, sha) if resume else None
+        if done is not None:
+            rows[r.name].update(_done_row(out, r, done), status="skipped")
         else:
             todo.append(r)
     t0, start_s = time.monotonic(), 0.0
     if todo:
-        with _Cluster(address, workers, cfg.odometry.threads) as cluster:
+        with _one_run(), _Cluster(address, workers, cfg.odometry.threads) as cluster:
             start_s = time.monotonic() - t0
-            _Scheduler(cluster, todo, rows, out, cfg, retries, on_progress).run()
+            _Scheduler(cluster, todo, rows, out, cfg, sha, retries, on_progress).run()
     summary = _batch_summary(recs, rows, time.monotonic() - t0, start_s, workers, address)
     summary["resume"] = resume
     _write_atomic(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     return summary
+
+
+_ONE_RUN = threading.Lock()
+
+
+@contextlib.contextmanager
+def _one_run():
+    """One batch at a time in a process: Ray has one driver a process."""
+    if not _ONE_RUN.acquire(blocking=False):
+        raise Error(
+            "lidarnn.batch.run is already running in this process (one Ray driver a process: "
+            "give one call every recording)"
+        )
+    try:
+        yield
+    finally:
+        _ONE_RUN.release()
 
 
 def batch_config(config):
@@ -311,9 +315,8 @@ def _row(rec: Recording) -> dict:
     }
 
 
-def _done_row(out: Path, rec: Recording) -> dict:
-    """A complete results folder's row, from its summary."""
-    s = json.loads((out / rec.name / f"{rec.name}_summary.json").read_text())
+def _done_row(out: Path, rec: Recording, s: dict) -> dict:
+    """A complete results folder's row, from its summary ``s``."""
     return {
         "frames": s.get("frames"),
         "flagged": s.get("flagged"),
@@ -370,13 +373,12 @@ class _Scheduler:
     """Keeps the cluster's ``in_flight`` recordings submitted, retries the failed, writes each
     result as it comes."""
 
-    def __init__(self, cluster: _Cluster, todo, rows, out: Path, cfg, retries, on_progress):
+    def __init__(self, cluster: _Cluster, todo, rows, out: Path, cfg, sha, retries, on_progress):
         import ray
 
         self.ray, self.cluster = ray, cluster
         self.queue = list(todo)
-        self.rows, self.out, self.cfg, self.retries = rows, out, cfg, retries
-        self.sha = config_sha256(cfg)
+        self.rows, self.out, self.cfg, self.sha, self.retries = rows, out, cfg, sha, retries
         self.on_progress = on_progress
         self.by_name = {r.name: r for r in todo}
         self.tracker = ray.remote(num_cpus=0)(_Tracker).remote()
@@ -420,9 +422,7 @@ class _Scheduler:
                 self.done_bytes += rec.size_bytes
             return
         _write_results(self.out, rec.name, result["files"])
-        row.update(result["row"], results=str(self.out / rec.name))
-        if row["status"] == "ok":
-            row["error"] = None
+        row.update(result["row"], results=str(self.out / rec.name))  # its error too (None: ok)
         self.done_bytes += rec.size_bytes
 
     def progress(self) -> dict:
@@ -488,27 +488,17 @@ def _error_line(e: BaseException) -> str:
 def _write_results(out: Path, name: str, files: dict) -> None:
     """A recording's folder, atomically: written beside under a temporary name, then renamed
     over any earlier one (which is moved aside first: a folder cannot be renamed onto another)."""
-    final = out / name
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.partial-", dir=out))
-    tmp.chmod(_FOLDER_MODE)  # mkdtemp's 0700 would hide the results from the user's group
+    final, token = out / name, uuid.uuid4().hex
+    tmp = out / f".{name}.partial-{token}"
+    tmp.mkdir()  # mkdir, not mkdtemp: the umask's mode, not 0700, as any folder the user makes
     for fname, data in files.items():
         (tmp / fname).write_bytes(data)
-    old = None
-    if final.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{name}.old-", dir=out))
-        os.replace(final, old / name)
+    old = out / f".{name}.old-{token}" if final.exists() else None
+    if old is not None:
+        os.replace(final, old)
     os.replace(tmp, final)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
-
-
-def _folder_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o777 & ~umask
-
-
-_FOLDER_MODE = _folder_mode()
 
 
 def _write_atomic(path: Path, data: bytes) -> None:

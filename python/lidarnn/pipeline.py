@@ -211,9 +211,14 @@ def run(
     )
     # the library's rule and the run's agree: partial sweeps are registered only when asked for
     config = {"include_incomplete": not complete_only, **(config or {})}
-    odom = Odometry(**config)  # the options checked before anything is read
-    if on_match:
-        odom.keep_query_details()
+
+    def new_odometry(**options) -> Odometry:
+        odom = Odometry(**options)
+        if on_match:
+            odom.keep_query_details()
+        return odom
+
+    odom = new_odometry(**config)  # the options checked before anything is read
     out = Run(config={k: v for k, v in odom.config.items() if k != "T_world_first"})
     threads = odom.config["threads"]
     if read_ahead is None:
@@ -248,9 +253,7 @@ def run(
             ):
                 # rows of its own choosing leave cells without grid neighbours, so no normal:
                 # a ring-less cloud is matched point to point (measured: docs/sequences.md)
-                odom = Odometry(**{**config, "metric": "point_to_point"})
-                if on_match:
-                    odom.keep_query_details()
+                odom = new_odometry(**{**config, "metric": "point_to_point"})
                 out.config["metric"] = "point_to_point"
             res = odom.register_frame(frame, _guess(prior, out, frame))
             t_done = time.perf_counter()
