@@ -6,6 +6,8 @@
 
 #include <cmath>
 #include <cstdio>
+#include <unistd.h>
+
 #include <fstream>
 #include <string>
 #include <vector>
@@ -32,9 +34,11 @@ std::string flat_json(const std::string& profile) {
          profile + R"("}, "lidar_mode": "32x10", "prod_line": "OS-TEST"})";
 }
 
+// ctest runs each test in a process of its own, several at once: the pid keeps their files apart
 std::string write_temp(const std::string& text) {
   static int n = 0;
-  const std::string path = ::testing::TempDir() + "ouster_" + std::to_string(n++) + ".json";
+  const std::string path = ::testing::TempDir() + "ouster_" + std::to_string(::getpid()) + "_" +
+                           std::to_string(n++) + ".json";
   std::ofstream(path) << text;
   return path;
 }

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "lidarnn/frame/frame.hpp"
+#include "lidarnn/nn/buffer.hpp"
 
 namespace lidarnn::cache {
 
@@ -41,10 +42,12 @@ void visit_options(CacheConfig& c, V&& v) {
 }
 
 /// One frame as stored: sensor-frame points in scan order (row-major ring x column cells).
+// The arrays come from the engines' recycled pool (nn/buffer.hpp): a new odometry's slots, made
+// at its first frames, were page-faulted in at every new recording of a process.
 struct SlotData {
-  std::vector<float> xyz_m;  ///< 3 per cell, NaN where invalid
-  std::vector<uint8_t> valid;
-  std::vector<int32_t> dt_ns;  ///< per cell, time after the frame's stamp_ns (0 if none)
+  nn::Buffer<float> xyz_m;  ///< 3 per cell, NaN where invalid
+  nn::Buffer<uint8_t> valid;
+  nn::Buffer<int32_t> dt_ns;  ///< per cell, time after the frame's stamp_ns (0 if none)
   int64_t frame_index = 0;
   int64_t stamp_ns = 0, end_stamp_ns = 0;
   Eigen::Isometry3d T_world_sensor = Eigen::Isometry3d::Identity();

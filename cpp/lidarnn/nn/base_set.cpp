@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "lidarnn/error.hpp"
+#include "lidarnn/nn/cells.hpp"
 
 namespace lidarnn::nn {
 
@@ -39,26 +40,23 @@ BaseSet::BaseSet(const std::vector<BaseFrameView>& frames, const BaseSet* reuse,
     b->T_base_world = f.T_world_base.inverse();
     const size_t cells = static_cast<size_t>(f.rings) * f.columns;
     b->xyz_m.assign(f.xyz_m, f.xyz_m + 3 * cells);
-    b->valid.resize(cells);
-    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->resize(cells);
-    b->cell.resize(cells);
-    // branch-free: every cell is transformed and written at the next free place, which only a
-    // valid one takes (a thinned base's valid cells follow no pattern a branch predicts; the
-    // pushes were most of a new odometry base's 0.4 ms here)
-    size_t k = 0;
-    for (size_t c = 0; c < cells; ++c) {
-      const float* p = f.xyz_m + 3 * c;
-      const bool valid = finite3(p) && (!f.valid || f.valid[c]);
-      b->valid[c] = valid;
-      const Eigen::Vector3d w = f.T_world_base * Eigen::Vector3d(p[0], p[1], p[2]);
-      b->wx[k] = w.x();
-      b->wy[k] = w.y();
-      b->wz[k] = w.z();
-      b->cell[k] = static_cast<int32_t>(c);
-      k += valid;
-    }
-    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->resize(k);
+    // the valid cells, then only those transformed (an odometry base keeps one cell in five:
+    // transforming every cell was most of a new base's time)
+    b->cell.resize(cells + kUsableSlack);
+    // int32 storage written as uint32 (a cell index is below 2^31): the same object, allowed
+    const size_t k =
+        usable_cells(f.xyz_m, f.valid, cells, reinterpret_cast<uint32_t*>(b->cell.data()));
     b->cell.resize(k);
+    b->valid.assign(cells, 0);
+    for (size_t i = 0; i < k; ++i) b->valid[size_t(b->cell[i])] = 1;
+    for (auto* v : {&b->wx, &b->wy, &b->wz}) v->resize(k);
+    for (size_t i = 0; i < k; ++i) {
+      const float* p = f.xyz_m + 3 * size_t(b->cell[i]);
+      const Eigen::Vector3d w = f.T_world_base * Eigen::Vector3d(p[0], p[1], p[2]);
+      b->wx[i] = w.x();
+      b->wy[i] = w.y();
+      b->wz[i] = w.z();
+    }
     points_ += b->cell.size();
     bases_.push_back(std::move(b));
   }

@@ -21,6 +21,8 @@
 #include <limits>
 #include <vector>
 
+#include "lidarnn/nn/pack.hpp"
+
 #if defined(__AVX512F__)
 #if defined(__GNUC__) && !defined(__clang__)
 // GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on their own masked intrinsics (GCC bug
@@ -42,26 +44,6 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr size_t kSmall = 64;  // ranges up to this size are ranked item against item (rank_small)
 constexpr int kSamples = 64;
 constexpr int kReach = 8;  // pivots kReach sample ranks either side of m: about 2 sigma at 64
-
-#if LIDARNN_KD_AVX2
-// For each 8-bit mask, the lanes whose bit is set, in order (then zeros): a permutation that
-// packs a vector's selected lanes to its front, as AVX-512's compress does.
-struct PackTable {
-  alignas(32) uint32_t lane[256][8];
-  PackTable() {
-    for (unsigned m = 0; m < 256; ++m) {
-      int o = 0;
-      for (uint32_t l = 0; l < 8; ++l)
-        if ((m >> l) & 1u) lane[m][o++] = l;
-      for (; o < 8; ++o) lane[m][o] = 0;
-    }
-  }
-};
-const PackTable kPack;
-inline __m256i pack_lanes(unsigned mask) {
-  return _mm256_load_si256(reinterpret_cast<const __m256i*>(kPack.lane[mask]));
-}
-#endif
 
 struct Box {
   float lo[3] = {kInf, kInf, kInf}, hi[3] = {-kInf, -kInf, -kInf};

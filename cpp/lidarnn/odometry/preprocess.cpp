@@ -8,44 +8,72 @@
 #include "lidarnn/icp/transform.hpp"
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/buffer.hpp"
+#include "lidarnn/nn/cells.hpp"
 
 namespace lidarnn::odometry {
 
 namespace {
 // The voxels seen so far, as an open-addressing set of keys (a std::unordered_set allocated a
 // node per voxel: a third of the subsampling stage); keys use 63 bits, so all-ones marks an
-// empty slot.
+// empty slot. Sized by the voxels expected, doubling at half full: sized by the points (a 1 MiB
+// table for a 57,600-cell grid, cleared every frame and missed in L1 at every probe) it cost a
+// fifth of the subsample, whose 1 m voxels number a few hundred. (A shortcut for a point in the
+// previous point's voxel, three compares instead of the key, was slower: its branch mispredicts
+// where a ring crosses voxels.)
+// Points farther than this many voxels from the sensor are no points (their voxel index would
+// overflow int64; at any sensible voxel size they are billions of kilometres out).
+constexpr double kMaxVoxels = 1e15;
+double max_voxel_r2(double voxel_m) { return (kMaxVoxels * voxel_m) * (kMaxVoxels * voxel_m); }
+
 class VoxelSet {
  public:
-  VoxelSet(size_t max_points, double voxel_m) : inv_(1.0 / voxel_m) {
-    while (cap_ < 2 * max_points) cap_ *= 2;
+  VoxelSet(double voxel_m, size_t expected) : inv_(1.0 / voxel_m) {
+    while (cap_ < 2 * expected) cap_ *= 2, ++log2_cap_;
     table_.assign(cap_, kEmpty);
-    shift_ = 64 - __builtin_ctzll(cap_);
   }
   /// true if the voxel of (x, y, z) was not seen before (and marks it seen)
   bool insert(double x, double y, double z) {
-    // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
     uint64_t key = 0;
     for (const double v : {x, y, z}) {
-      const int64_t c = static_cast<int64_t>(std::floor(v * inv_)) + (1 << 20);
-      key = (key << 21) | (static_cast<uint64_t>(c) & 0x1FFFFF);
+      // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
+      // (the callers keep points within kMaxVoxels of the origin: the conversion cannot overflow)
+      const int64_t c = static_cast<int64_t>(std::floor(v * inv_));
+      key = (key << 21) | (static_cast<uint64_t>(c + (1 << 20)) & 0x1FFFFF);
     }
-    size_t h = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> shift_);
+    size_t h = slot_of(key);
     while (table_[h] != kEmpty && table_[h] != key) h = (h + 1) & (cap_ - 1);
     if (table_[h] == key) return false;
     table_[h] = key;
+    if (__builtin_expect(2 * ++size_ > cap_, 0)) grow();
     return true;
   }
+  size_t size() const { return size_; }
 
  private:
   static constexpr uint64_t kEmpty = ~uint64_t{0};
+  size_t slot_of(uint64_t key) const {
+    return static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> (64 - log2_cap_));
+  }
+  [[gnu::noinline]] void grow() {
+    nn::Buffer<uint64_t> old(2 * cap_, kEmpty);
+    old.swap(table_);
+    cap_ *= 2;
+    ++log2_cap_;
+    for (const uint64_t key : old) {
+      if (key == kEmpty) continue;
+      size_t h = slot_of(key);
+      while (table_[h] != kEmpty) h = (h + 1) & (cap_ - 1);
+      table_[h] = key;
+    }
+  }
   double inv_;
-  size_t cap_ = 16;
-  int shift_ = 0;
-  nn::Buffer<uint64_t> table_;  // recycled: a fresh table every frame was page-faulted anew
+  size_t cap_ = 64, size_ = 0;
+  int log2_cap_ = 6;
+  nn::Buffer<uint64_t> table_;
 };
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
 }  // namespace
 
 std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
@@ -54,74 +82,95 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
     out.assign(p, p + 3 * n);
     return out;
   }
-  VoxelSet seen(n, voxel_m);
+  VoxelSet seen(voxel_m, n / 4);
   out.reserve(3 * n);
-  for (size_t i = 0; i < n; ++i)
-    if (seen.insert(p[3 * i], p[3 * i + 1], p[3 * i + 2]))
-      out.insert(out.end(), p + 3 * i, p + 3 * i + 3);
+  const double max_r2 = max_voxel_r2(voxel_m);
+  for (size_t i = 0; i < n; ++i) {
+    const double* q = p + 3 * i;
+    const double r2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2];  // NaN or inf: not a point
+    if (r2 <= max_r2 && seen.insert(q[0], q[1], q[2])) out.insert(out.end(), q, q + 3);
+  }
   return out;
 }
 
 std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
                                 double voxel_m) {
-  std::vector<uint8_t> keep(valid, valid + cells);
-  if (!(voxel_m > 0)) return keep;
-  VoxelSet seen(cells, voxel_m);
-  for (size_t c = 0; c < cells; ++c)
-    if (keep[c]) {
-      const float* p = xyz_m + 3 * c;
-      keep[c] = nn::finite3(p) && seen.insert(p[0], p[1], p[2]);
-    }
+  if (!(voxel_m > 0)) return std::vector<uint8_t>(valid, valid + cells);
+  std::vector<uint8_t> keep(cells, 0);
+  nn::Buffer<uint32_t> candidates(cells + nn::kUsableSlack);
+  const size_t n =
+      nn::usable_cells(xyz_m, valid, cells, candidates.data(), -1.0, max_voxel_r2(voxel_m));
+  VoxelSet seen(voxel_m, n / 4);  // a 0.2 m thinning keeps about one valid cell in five
+  for (size_t i = 0; i < n; ++i) {
+    const float* p = xyz_m + 3 * size_t(candidates[i]);
+    keep[candidates[i]] = seen.insert(p[0], p[1], p[2]);
+  }
   return keep;
 }
+
+namespace {
+// The normal of cell (r, c) from its grid neighbours, written to n (left as it is if none).
+void cell_normal(const float* xyz_m, const uint8_t* valid, int rings, int columns,
+                 double max_gap_m, int r, int c, float* n) {
+  const auto ok = [&](int rr, int cc) {
+    return rr >= 0 && rr < rings && valid[size_t(rr) * columns + cc] != 0;
+  };
+  const auto at = [&](int rr, int cc) {
+    const float* q = xyz_m + 3 * (size_t(rr) * columns + cc);
+    return Eigen::Vector3d(q[0], q[1], q[2]);
+  };
+  if (!ok(r, c)) return;
+  const Eigen::Vector3d p = at(r, c);
+  // neighbours may be farther apart at long range: allow a gap growing with the range
+  const double gap = max_gap_m + 0.1 * p.norm();
+  // one difference along the scan (columns wrap around) and one across rings, each to the
+  // nearer neighbour: a central difference would straddle an edge (floor to wall); squared
+  // lengths compared (a square root per neighbour was a third of this function)
+  const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
+    double best = gap * gap;
+    bool found = false;
+    for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
+      if (!ok(rr, cc)) continue;
+      const Eigen::Vector3d e = at(rr, cc) - p;
+      if (e.squaredNorm() <= best) {  // the sign does not matter: the normal faces the sensor
+        best = e.squaredNorm();
+        d = e;
+        found = true;
+      }
+    }
+    return found;
+  };
+  Eigen::Vector3d du, dv;
+  if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) return;
+  if (!diff(r - 1, c, r + 1, c, dv)) return;
+  Eigen::Vector3d nn = du.cross(dv);
+  const double len = nn.norm();
+  if (!(len > 1e-12)) return;
+  nn /= len;
+  if (nn.dot(p) > 0) nn = -nn;  // face the sensor
+  n[0] = float(nn.x());
+  n[1] = float(nn.y());
+  n[2] = float(nn.z());
+}
+}  // namespace
+
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
                        float* normal, double max_gap_m, const uint8_t* cells, int threads) {
-  const auto ok = [&](int r, int c) {
-    return r >= 0 && r < rings && valid[size_t(r) * columns + c] != 0;
-  };
-  const auto at = [&](int r, int c) {
-    const float* p = xyz_m + 3 * (size_t(r) * columns + c);
-    return Eigen::Vector3d(p[0], p[1], p[2]);
-  };
-  // each cell's normal from its neighbours alone: rings split between the threads
-  nn::parallel_for(size_t(std::max(rings, 0)), threads, [&](size_t ring_begin, size_t ring_end) {
-    for (int r = int(ring_begin); r < int(ring_end); ++r) {
-      for (int c = 0; c < columns; ++c) {
-        float* n = normal + 3 * (size_t(r) * columns + c);
-        n[0] = n[1] = n[2] = kNaN;
-        if (!ok(r, c) || (cells != nullptr && !cells[size_t(r) * columns + c])) continue;
-        const Eigen::Vector3d p = at(r, c);
-        // neighbours may be farther apart at long range: allow a gap growing with the range
-        const double gap = max_gap_m + 0.1 * p.norm();
-        // one difference along the scan (columns wrap around) and one across rings, each to the
-        // nearer neighbour: a central difference would straddle an edge (floor to wall); squared
-        // lengths compared (a square root per neighbour was a third of this function)
-        const auto diff = [&](int r0, int c0, int r1, int c1, Eigen::Vector3d& d) {
-          double best = gap * gap;
-          bool found = false;
-          for (const auto& [rr, cc] : {std::pair{r0, c0}, std::pair{r1, c1}}) {
-            if (!ok(rr, cc)) continue;
-            const Eigen::Vector3d e = at(rr, cc) - p;
-            if (e.squaredNorm() <= best) {  // the sign does not matter: the normal faces the sensor
-              best = e.squaredNorm();
-              d = e;
-              found = true;
-            }
-          }
-          return found;
-        };
-        Eigen::Vector3d du, dv;
-        if (!diff(r, (c + columns - 1) % columns, r, (c + 1) % columns, du)) continue;
-        if (!diff(r - 1, c, r + 1, c, dv)) continue;
-        Eigen::Vector3d nn = du.cross(dv);
-        const double len = nn.norm();
-        if (!(len > 1e-12)) continue;
-        nn /= len;
-        if (nn.dot(p) > 0) nn = -nn;  // face the sensor
-        n[0] = float(nn.x());
-        n[1] = float(nn.y());
-        n[2] = float(nn.z());
-      }
+  const size_t n_cells = size_t(std::max(rings, 0)) * size_t(std::max(columns, 0));
+  std::fill(normal, normal + 3 * n_cells, kNaN);
+  // the cells wanted, as a list: a base keeps one cell in five, in no pattern a branch
+  // predicts (as a test per cell, the most of this function's time)
+  nn::Buffer<uint32_t> wanted(n_cells + nn::kUsableSlack);
+  size_t n = 0;
+  for (size_t i = 0; i < n_cells; ++i) {
+    wanted[n] = uint32_t(i);
+    n += cells == nullptr || cells[i] != 0;
+  }
+  // each cell's normal from its neighbours alone: the cells split between the threads
+  nn::parallel_for(n, threads, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const int r = int(wanted[i] / uint32_t(columns)), c = int(wanted[i] % uint32_t(columns));
+      cell_normal(xyz_m, valid, rings, columns, max_gap_m, r, c, normal + 3 * size_t(wanted[i]));
     }
   });
 }
@@ -158,23 +207,22 @@ const float* Preprocessor::deskew_grid(const float* xyz_m, const int32_t* dt_ns,
 }
 
 const std::vector<double>& Preprocessor::query_points(const Frame& f, const float* xyz) {
-  const size_t cells = f.cells();
-  pts_.resize(3 * cells);
-  size_t n = 0;
-  const double min_r2 = opt_.min_range_m > 0 ? opt_.min_range_m * opt_.min_range_m : -1.0;
-  const double max_r2 = opt_.max_range_m >= 0 ? opt_.max_range_m * opt_.max_range_m : -1.0;
-  for (size_t c = 0; c < cells; ++c) {
-    if (!f.first.valid[c]) continue;
-    const float* p = xyz + 3 * c;
-    if (!std::isfinite(p[0]) || !std::isfinite(p[1]) || !std::isfinite(p[2])) continue;
-    const double x = p[0], y = p[1], z = p[2], r2 = x * x + y * y + z * z;
-    if (r2 < min_r2 || r2 > max_r2) continue;  // the range gate, squared
-    pts_[3 * n] = x;
-    pts_[3 * n + 1] = y;
-    pts_[3 * n + 2] = z;
-    ++n;
+  const double min_r2 = opt_.min_range_m * opt_.min_range_m;  // the range gate, squared
+  double max_r2 = opt_.max_range_m * opt_.max_range_m;
+  if (opt_.voxel_m > 0) max_r2 = std::min(max_r2, max_voxel_r2(opt_.voxel_m));
+  cells_.resize(f.cells() + nn::kUsableSlack);
+  const size_t n =
+      nn::usable_cells(xyz, f.first.valid.data(), f.cells(), cells_.data(), min_r2, max_r2);
+  const bool thin = opt_.voxel_m > 0;
+  VoxelSet seen(thin ? opt_.voxel_m : 1.0, last_voxels_);
+  query_.clear();
+  query_.reserve(3 * n);
+  for (size_t i = 0; i < n; ++i) {
+    const float* p = xyz + 3 * size_t(cells_[i]);
+    const double x = p[0], y = p[1], z = p[2];
+    if (!thin || seen.insert(x, y, z)) query_.insert(query_.end(), {x, y, z});
   }
-  query_ = voxel_subsample(pts_.data(), n, opt_.voxel_m);
+  last_voxels_ = 4 * std::max<size_t>(seen.size(), 64);  // the next frame has about as many
   return query_;
 }
 

@@ -9,14 +9,17 @@
 #include <vector>
 
 #include "lidarnn/frame/frame.hpp"
+#include "lidarnn/nn/buffer.hpp"
 #include "lidarnn/odometry/motion_model.hpp"
 
 namespace lidarnn::odometry {
 
-/// One point per voxel of edge voxel_m (the first in the input order); n x 3 in and out.
+/// One point per voxel of edge voxel_m (the first in the input order); n x 3 in and out. A point
+/// with a non-finite coordinate, or 1e15 voxels or more from the origin, is dropped.
 std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
 /// The valid cells of an organized frame (xyz_m: cells x 3) that are the first in scan order of
-/// their voxel of edge voxel_m (0: every valid finite cell).
+/// their voxel of edge voxel_m (0: every valid cell; with a voxel, cells 1e15 voxels or more from
+/// the sensor are dropped too).
 std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
                                 double voxel_m);
 /// Unit normals of an organized frame from its grid neighbours: the cross product of the
@@ -53,7 +56,9 @@ class Preprocessor {
  private:
   Options opt_;
   std::vector<float> grid_;
-  std::vector<double> s_, deskewed_, pts_, query_;
+  std::vector<double> s_, deskewed_, query_;
+  nn::Buffer<uint32_t> cells_;  // the usable cells of the frame being subsampled
+  size_t last_voxels_ = 256;     // voxels of the last subsample
 };
 
 }  // namespace lidarnn::odometry
