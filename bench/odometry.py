@@ -308,13 +308,20 @@ def real_paths(reps: int) -> list[dict]:
             "lidarnn-exact": lambda: run_lidarnn(frames, "exact", deskew=False),
             "kiss-icp": lambda: run_kiss(frames, deskew=False),
         }
+        # the peers alternated repetition by repetition: a shared machine's slow spells (here
+        # up to 1.5x, lasting seconds) then fall on both sides alike
+        results: dict[str, list] = {name: [] for name in runs}
+        for _ in range(max(1, reps)):
+            for name, fn in runs.items():
+                if name not in results:
+                    continue
+                try:
+                    results[name].append(fn())
+                except ImportError as e:
+                    print(f"skip {name}: {e}", file=sys.stderr)
+                    del results[name]
         out = {}
-        for name, fn in runs.items():
-            try:
-                res = [fn() for _ in range(max(1, reps))]
-            except ImportError as e:
-                print(f"skip {name}: {e}", file=sys.stderr)
-                continue
+        for name, res in results.items():
             ms = np.min([r[1] for r in res], axis=0)
             mean_mm, max_mm = _path_errors_mm(res[-1][0], truth)
             out[name] = {
