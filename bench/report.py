@@ -788,7 +788,8 @@ def real_paths(rows) -> list[str]:
         "a proxy of the real moving captures the shared data lacks), `Odometry(deskew=False)` "
         "and KISS-ICP (deskew off, as above otherwise) on one thread. Every frame counts from "
         "the first (the start-up frames: the first match with no motion known, and the first "
-        "prediction's): the sum of each frame's least time over the repetitions.",
+        "prediction's): the sum of each frame's least time over the repetitions, which "
+        "alternate between the two.",
         "",
     ]
     ws = list(dict.fromkeys(r["workload"] for r in rows))

@@ -29,7 +29,8 @@ TEST(UsableCells, EqualsAPlainLoopOnHolesNonFiniteAndGateBorders) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<float> u(-80, 80);
   const float inf = std::numeric_limits<float>::infinity();
-  for (size_t cells : {size_t{0}, size_t{1}, size_t{7}, size_t{255}, size_t{257}, size_t{16 * 900}}) {
+  for (size_t cells :
+       {size_t{0}, size_t{1}, size_t{7}, size_t{255}, size_t{257}, size_t{16 * 900}}) {
     std::vector<float> xyz(3 * cells);
     std::vector<uint8_t> valid(cells);
     for (size_t c = 0; c < cells; ++c) {
@@ -41,17 +42,18 @@ TEST(UsableCells, EqualsAPlainLoopOnHolesNonFiniteAndGateBorders) {
       if (r == 2) xyz[3 * c] = 3e38f;  // finite, its square overflows float but not double
       if (r == 3) xyz[3 * c] = 10, xyz[3 * c + 1] = 0, xyz[3 * c + 2] = 0;  // r2 = 100 exactly
     }
-    const double gates[][2] = {{-std::numeric_limits<double>::infinity(),
-                                std::numeric_limits<double>::infinity()},
-                               {100.0, 2500.0},
-                               {0.0, 100.0},
-                               {0.0, 1e18}};
+    const double gates[][2] = {
+        {-std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()},
+        {100.0, 2500.0},
+        {0.0, 100.0},
+        {0.0, 1e18}};
     for (const auto& g : gates)
-      for (const uint8_t* v : {static_cast<const uint8_t*>(valid.data()),
-                               static_cast<const uint8_t*>(nullptr)}) {
+      for (const uint8_t* v :
+           {static_cast<const uint8_t*>(valid.data()), static_cast<const uint8_t*>(nullptr)}) {
         std::vector<uint32_t> got(cells + nn::kUsableSlack);
         got.resize(nn::usable_cells(xyz.data(), v, cells, got.data(), g[0], g[1]));
-        EXPECT_EQ(got, plain(xyz, v, g[0], g[1])) << cells << " cells, gate " << g[0] << ".." << g[1];
+        EXPECT_EQ(got, plain(xyz, v, g[0], g[1]))
+            << cells << " cells, gate " << g[0] << ".." << g[1];
       }
   }
 }

@@ -26,7 +26,8 @@ size_t pack(const uint8_t* ok, size_t m, uint32_t first, uint32_t* out) {
   size_t n = 0, i = 0;
 #if defined(__AVX2__)
   const __m256i step = _mm256_set1_epi32(8);
-  __m256i idx = _mm256_add_epi32(_mm256_set1_epi32(int(first)), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+  __m256i idx =
+      _mm256_add_epi32(_mm256_set1_epi32(int(first)), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
   for (; i + 8 <= m; i += 8) {
     const __m128i bytes = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ok + i));
     const unsigned mask =

@@ -7,7 +7,6 @@
 #include <cstdint>
 #include <limits>
 
-
 namespace lidarnn::nn {
 
 /// The indices, in cell order, of the cells whose three float coordinates (xyz: 3 per cell) are

@@ -110,8 +110,8 @@ std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t
 
 namespace {
 // The normal of cell (r, c) from its grid neighbours, written to n (left as it is if none).
-void cell_normal(const float* xyz_m, const uint8_t* valid, int rings, int columns,
-                 double max_gap_m, int r, int c, float* n) {
+void cell_normal(const float* xyz_m, const uint8_t* valid, int rings, int columns, double max_gap_m,
+                 int r, int c, float* n) {
   const auto ok = [&](int rr, int cc) {
     return rr >= 0 && rr < rings && valid[size_t(rr) * columns + cc] != 0;
   };

@@ -58,7 +58,7 @@ class Preprocessor {
   std::vector<float> grid_;
   std::vector<double> s_, deskewed_, query_;
   nn::Buffer<uint32_t> cells_;  // the usable cells of the frame being subsampled
-  size_t last_voxels_ = 256;     // voxels of the last subsample
+  size_t last_voxels_ = 256;    // voxels of the last subsample
 };
 
 }  // namespace lidarnn::odometry
