@@ -17,9 +17,7 @@ namespace {
 // node per voxel: a third of the subsampling stage); keys use 63 bits, so all-ones marks an
 // empty slot. Sized by the voxels expected, doubling at half full: sized by the points (a 1 MiB
 // table for a 57,600-cell grid, cleared every frame and missed in L1 at every probe) it cost a
-// fifth of the subsample, whose 1 m voxels number a few hundred. (A shortcut for a point in the
-// previous point's voxel, three compares instead of the key, was slower: its branch mispredicts
-// where a ring crosses voxels.)
+// fifth of the subsample, whose 1 m voxels number a few hundred.
 // Points farther than this many voxels from the sensor are no points (their voxel index would
 // overflow int64; at any sensible voxel size they are billions of kilometres out).
 constexpr double kMaxVoxels = 1e15;
@@ -159,7 +157,7 @@ void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int 
   const size_t n_cells = size_t(std::max(rings, 0)) * size_t(std::max(columns, 0));
   std::fill(normal, normal + 3 * n_cells, kNaN);
   // the cells wanted, as a list: a base keeps one cell in five, in no pattern a branch
-  // predicts (as a test per cell, the most of this function's time)
+  // predicts
   nn::Buffer<uint32_t> wanted(n_cells + nn::kUsableSlack);
   size_t n = 0;
   for (size_t i = 0; i < n_cells; ++i) {
@@ -214,7 +212,7 @@ const std::vector<double>& Preprocessor::query_points(const Frame& f, const floa
   const size_t n =
       nn::usable_cells(xyz, f.first.valid.data(), f.cells(), cells_.data(), min_r2, max_r2);
   const bool thin = opt_.voxel_m > 0;
-  VoxelSet seen(thin ? opt_.voxel_m : 1.0, last_voxels_);
+  VoxelSet seen(thin ? opt_.voxel_m : 1.0, expected_voxels_);
   query_.clear();
   query_.reserve(3 * n);
   for (size_t i = 0; i < n; ++i) {
@@ -222,7 +220,9 @@ const std::vector<double>& Preprocessor::query_points(const Frame& f, const floa
     const double x = p[0], y = p[1], z = p[2];
     if (!thin || seen.insert(x, y, z)) query_.insert(query_.end(), {x, y, z});
   }
-  last_voxels_ = 4 * std::max<size_t>(seen.size(), 64);  // the next frame has about as many
+  // the next frame has about as many voxels: room for four times as many, a table an eighth
+  // full, where a probe rarely meets another key
+  expected_voxels_ = 4 * std::max<size_t>(seen.size(), 64);
   return query_;
 }
 

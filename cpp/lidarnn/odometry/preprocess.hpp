@@ -57,8 +57,8 @@ class Preprocessor {
   Options opt_;
   std::vector<float> grid_;
   std::vector<double> s_, deskewed_, query_;
-  nn::Buffer<uint32_t> cells_;  // the usable cells of the frame being subsampled
-  size_t last_voxels_ = 256;    // voxels of the last subsample
+  nn::Buffer<uint32_t> cells_;    // the usable cells of the frame being subsampled
+  size_t expected_voxels_ = 256;  // the voxel set's size for the next subsample
 };
 
 }  // namespace lidarnn::odometry
