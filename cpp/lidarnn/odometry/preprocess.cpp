@@ -26,8 +26,8 @@ double max_voxel_r2(double voxel_m) { return (kMaxVoxels * voxel_m) * (kMaxVoxel
 class VoxelSet {
  public:
   VoxelSet(double voxel_m, size_t expected) : inv_(1.0 / voxel_m) {
-    while (cap_ < 2 * expected) cap_ *= 2, ++log2_cap_;
-    table_.assign(cap_, kEmpty);
+    while (cap() < 2 * expected) ++log2_cap_;
+    table_.assign(cap(), kEmpty);
   }
   /// true if the voxel of (x, y, z) was not seen before (and marks it seen)
   bool insert(double x, double y, double z) {
@@ -39,34 +39,34 @@ class VoxelSet {
       key = (key << 21) | (static_cast<uint64_t>(c + (1 << 20)) & 0x1FFFFF);
     }
     size_t h = slot_of(key);
-    while (table_[h] != kEmpty && table_[h] != key) h = (h + 1) & (cap_ - 1);
+    while (table_[h] != kEmpty && table_[h] != key) h = (h + 1) & (cap() - 1);
     if (table_[h] == key) return false;
     table_[h] = key;
-    if (__builtin_expect(2 * ++size_ > cap_, 0)) grow();
+    if (__builtin_expect(2 * ++size_ > cap(), 0)) grow();
     return true;
   }
   size_t size() const { return size_; }
 
  private:
   static constexpr uint64_t kEmpty = ~uint64_t{0};
+  size_t cap() const { return size_t{1} << log2_cap_; }
   size_t slot_of(uint64_t key) const {
     return static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> (64 - log2_cap_));
   }
   [[gnu::noinline]] void grow() {
-    nn::Buffer<uint64_t> old(2 * cap_, kEmpty);
+    nn::Buffer<uint64_t> old(2 * cap(), kEmpty);
     old.swap(table_);
-    cap_ *= 2;
     ++log2_cap_;
     for (const uint64_t key : old) {
       if (key == kEmpty) continue;
       size_t h = slot_of(key);
-      while (table_[h] != kEmpty) h = (h + 1) & (cap_ - 1);
+      while (table_[h] != kEmpty) h = (h + 1) & (cap() - 1);
       table_[h] = key;
     }
   }
   double inv_;
-  size_t cap_ = 64, size_ = 0;
-  int log2_cap_ = 6;
+  size_t size_ = 0;
+  int log2_cap_ = 6;  // a table of 2^log2_cap_ slots
   nn::Buffer<uint64_t> table_;
 };
 
@@ -157,13 +157,10 @@ void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int 
   const size_t n_cells = size_t(std::max(rings, 0)) * size_t(std::max(columns, 0));
   std::fill(normal, normal + 3 * n_cells, kNaN);
   // the cells wanted, as a list: a base keeps one cell in five, in no pattern a branch
-  // predicts
+  // predicts (a valid cell with a non-finite point has no normal either way)
   nn::Buffer<uint32_t> wanted(n_cells + nn::kUsableSlack);
-  size_t n = 0;
-  for (size_t i = 0; i < n_cells; ++i) {
-    wanted[n] = uint32_t(i);
-    n += cells == nullptr || cells[i] != 0;
-  }
+  const size_t n =
+      nn::usable_cells(xyz_m, cells != nullptr ? cells : valid, n_cells, wanted.data());
   // each cell's normal from its neighbours alone: the cells split between the threads
   nn::parallel_for(n, threads, [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
