@@ -58,17 +58,12 @@ nb::ndarray<nb::numpy, T, nb::shape<-1>> to_numpy(std::vector<T>&& v) {
   return nb::ndarray<nb::numpy, T, nb::shape<-1>>(owned->data(), {owned->size()}, owner);
 }
 
-nb::dict rows_from_laser_order_py(nb::ndarray<nb::ro> xyz, const std::vector<double>& row_deg,
-                                  int threads) {
+nb::dict rows_from_laser_order_py(nb::ndarray<nb::ro> xyz, const std::vector<double>& row_deg) {
   const size_t n = check_points(xyz);
-  if (threads < 1 || threads > lidarnn::nn::kMaxQueryThreads)
-    throw lidarnn::Error("rows_from_laser_order: threads must be in 1.." +
-                         std::to_string(lidarnn::nn::kMaxQueryThreads));
   lidarnn::LaserOrder order;
   {
     nb::gil_scoped_release unlocked;
-    order =
-        lidarnn::rows_from_laser_order(static_cast<const float*>(xyz.data()), n, row_deg, threads);
+    order = lidarnn::rows_from_laser_order(static_cast<const float*>(xyz.data()), n, row_deg);
   }
   nb::dict out;
   out["median_deg"] = to_numpy(std::move(order.median_deg));
@@ -133,10 +128,8 @@ nb::dict organize_py(nb::ndarray<nb::ro> xyz, std::optional<std::vector<double>>
 void bind_organize(nb::module_& m) {
   m.attr("organize_max_cells") = lidarnn::kMaxOrganizeCells;
   m.def("rows_from_laser_order", &rows_from_laser_order_py, nb::arg("xyz"), nb::arg("row_deg"),
-        nb::arg("threads") = 1,
         "Rows of a scan stored laser after laser (KITTI): dict row (int32 (N,), or None when "
-        "the points are not in laser order), median_deg (per laser), start_deg; the start's "
-        "trials split between `threads` (the same answer for any number).");
+        "the points are not in laser order), median_deg (per laser), start_deg.");
   m.def(
       "estimate_vertical_deg",
       [](const std::vector<double>& elevation_deg, int rings) {

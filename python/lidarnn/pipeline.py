@@ -223,8 +223,6 @@ def run(
     threads = odom.config["threads"]
     if read_ahead is None:
         read_ahead = _READ_AHEAD if threads > 1 else 0
-    if hasattr(stream, "threads"):  # a point-cloud sequence: its grid fit
-        stream.threads = threads
     it = iter(stream)
     ahead = _ReadAhead(it, read_ahead) if read_ahead > 0 else None
 

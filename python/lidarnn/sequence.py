@@ -519,10 +519,8 @@ def fit_grid(
     columns: Optional[int] = None,
     vertical_angles=None,
     split_deg: float = 0.0,
-    threads: int = 1,
 ) -> Grid:
-    """The grid of a sequence from its first clouds (see the module docstring); ``threads``
-    share the laser-order fit (the same grid for any number)."""
+    """The grid of a sequence from its first clouds (see the module docstring)."""
     ring_field = _ring_field_name(clouds[0].fields) if clouds else ""
     if vertical_angles is not None:
         angles = np.sort(np.asarray(read_vertical_angles(vertical_angles), dtype=np.float64))
@@ -533,7 +531,7 @@ def fit_grid(
         return _grid_from_organized(clouds[0], split_deg)
     elif ring_field:
         grid = _grid_from_ring_field(clouds, ring_field, split_deg, rings)
-    elif (order := _grid_from_order(clouds, split_deg, threads)) is not None:
+    elif (order := _grid_from_order(clouds, split_deg)) is not None:
         grid = order
     else:
         xyz = (
@@ -634,14 +632,14 @@ def _grid_from_ring_field(
     return Grid(angles, 0, split_deg, "field", name, rows)
 
 
-def _grid_from_order(clouds: list[Cloud], split_deg: float, threads: int = 1) -> Optional[Grid]:
+def _grid_from_order(clouds: list[Cloud], split_deg: float) -> Optional[Grid]:
     """Rows from the laser order of the first cloud, each laser at its median elevation; None
     unless the order shows lasers at distinct elevations, most points nearer their own laser's
     than any other's (a merged cloud repeats each laser at almost the same elevation)."""
     if not clouds:
         return None
     xyz = np.ascontiguousarray(clouds[0].xyz, dtype=np.float32)
-    order = _core.rows_from_laser_order(xyz, [], threads)
+    order = _core.rows_from_laser_order(xyz, [])
     if order["row"] is None:
         return None
     medians = np.asarray(order["median_deg"])
@@ -812,8 +810,6 @@ class CloudStream:
         }
         self.problems: list[str] = []
         self.grid: Optional[Grid] = None
-        #: threads of the grid fit on the first frame (lidarnn.pipeline.run: the odometry's)
-        self.threads = 1
         self._pending: list[Cloud] = []
         self._lock = threading.Lock()
         self._frames_left: Optional[Iterator[Frame]] = None
@@ -872,9 +868,7 @@ class CloudStream:
                 f"a usable point (finite, not at the origin): no grid to fit"
             )
         try:
-            self.grid = fit_grid(
-                fit, self._rings, self._columns, self._vertical, self._split, self.threads
-            )
+            self.grid = fit_grid(fit, self._rings, self._columns, self._vertical, self._split)
         except _core.Error as e:
             raise _core.Error(f"{self.describe()}: {e}") from None
 

@@ -443,3 +443,59 @@ TEST(VoxelThin, FirstValidCellOfEveryVoxelInScanOrder) {
   }
   EXPECT_EQ(odometry::voxel_thin(xyz.data(), valid.data(), cells, 0.0), valid);  // 0: every cell
 }
+
+// Bases thinned together: a base keeps a thinned cell only where no earlier base keeps a point in
+// the same world voxel (against a std::set of floor(T p / voxel) triples); the first base keeps
+// its whole thinning, a base seen twice adds nothing, and with no voxel size every cell stays.
+TEST(ThinTogether, ALaterBaseSkipsTheVoxelsEarlierBasesHold) {
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<float> u(-10, 10);
+  const size_t cells = 4 * 500;
+  const double voxel = 0.5;
+  std::vector<std::vector<float>> xyz(3, std::vector<float>(3 * cells));
+  std::vector<uint8_t> valid(cells);
+  for (size_t c = 0; c < cells; ++c) valid[c] = c % 5 != 0;
+  std::vector<Eigen::Isometry3d> T(3, Eigen::Isometry3d::Identity());
+  T[1].translation() << 0.3, -0.2, 0.1;
+  T[1].linear() = Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T[2] = T[1];  // base 2: base 1's frame again
+  for (auto& f : xyz)
+    for (float& v : f) v = u(rng);
+  xyz[2] = xyz[1];
+  std::vector<odometry::BaseVoxels> voxels;
+  std::vector<std::vector<uint8_t>> thinned, searched(3, std::vector<uint8_t>(cells, 7));
+  for (size_t b = 0; b < 3; ++b) {
+    thinned.push_back(odometry::voxel_thin(xyz[b].data(), valid.data(), cells, voxel));
+    voxels.push_back(odometry::base_voxels(xyz[b].data(), thinned[b].data(), cells, T[b], voxel));
+  }
+  odometry::thin_together({&voxels[0], &voxels[1], &voxels[2]},
+                          {searched[0].data(), searched[1].data(), searched[2].data()}, cells);
+  std::set<std::array<int64_t, 3>> claimed;
+  for (size_t b = 0; b < 3; ++b) {
+    std::vector<uint8_t> want(cells, 0);
+    std::vector<std::array<int64_t, 3>> kept;
+    for (size_t c = 0; c < cells; ++c) {
+      if (!thinned[b][c]) continue;
+      const float* p = xyz[b].data() + 3 * c;
+      const Eigen::Vector3d w = T[b] * Eigen::Vector3d(p[0], p[1], p[2]);
+      const std::array<int64_t, 3> key = {static_cast<int64_t>(std::floor(w.x() / voxel)),
+                                          static_cast<int64_t>(std::floor(w.y() / voxel)),
+                                          static_cast<int64_t>(std::floor(w.z() / voxel))};
+      if (claimed.count(key)) continue;
+      want[c] = 1;
+      kept.push_back(key);
+    }
+    claimed.insert(kept.begin(), kept.end());
+    EXPECT_EQ(searched[b], want) << "base " << b;
+  }
+  EXPECT_EQ(searched[0], thinned[0]);
+  EXPECT_LT(std::count(searched[1].begin(), searched[1].end(), 1),
+            std::count(thinned[1].begin(), thinned[1].end(), 1));
+  EXPECT_EQ(std::count(searched[2].begin(), searched[2].end(), 1), 0);
+  // no voxel size (every cell searched): nothing is dropped
+  const odometry::BaseVoxels all0 = odometry::base_voxels(xyz[1].data(), valid.data(), cells, T[1], 0.0);
+  const odometry::BaseVoxels all1 = odometry::base_voxels(xyz[2].data(), valid.data(), cells, T[2], 0.0);
+  odometry::thin_together({&all0, &all1}, {searched[0].data(), searched[1].data()}, cells);
+  EXPECT_EQ(searched[0], valid);
+  EXPECT_EQ(searched[1], valid);
+}

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from lidarnn import _core, config, pipeline, sim
-from lidarnn.sequence import CloudStream
 
 
 @pytest.fixture(scope="module")
@@ -57,19 +56,6 @@ def test_poses_do_not_depend_on_the_thread_count(request, source):
     _same_runs(one, pipeline.run(path, config={"threads": 2}, read_ahead=0))
 
 
-def test_the_grid_fit_does_not_depend_on_the_thread_count(folder):
-    xyz = np.fromfile(sorted(folder.glob("*.bin"))[0], np.float32).reshape(-1, 4)[:, :3]
-    xyz = np.ascontiguousarray(xyz)
-    one = _core.rows_from_laser_order(xyz, [])
-    for threads in (2, 4):
-        other = _core.rows_from_laser_order(xyz, [], threads)
-        assert other["start_deg"] == one["start_deg"]
-        np.testing.assert_array_equal(other["row"], one["row"])
-        np.testing.assert_array_equal(other["median_deg"], one["median_deg"])
-    with pytest.raises(_core.Error, match="threads"):
-        _core.rows_from_laser_order(xyz, [], 0)
-
-
 def test_one_thread_reads_and_matches_in_turn_and_more_use_a_reader(drive, folder):
     def reader_running(threads):
         seen = []
@@ -85,9 +71,6 @@ def test_one_thread_reads_and_matches_in_turn_and_more_use_a_reader(drive, folde
 
     assert not reader_running(1)
     assert reader_running(2)
-    stream = CloudStream(folder)
-    pipeline.run(stream, config={"threads": 3}, max_frames=1)
-    assert stream.threads == 3  # the sequence's grid fit got the odometry's threads
 
 
 def test_threads_is_one_option_of_the_odometry_section(drive, tmp_path):

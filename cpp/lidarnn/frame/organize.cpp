@@ -261,38 +261,63 @@ int32_t laser_at(const Sweep& s, size_t i, double u_start) {
   return std::max(0, s.wraps[i] - (s.u[i] < u_start ? 1 : 0));
 }
 
-// Where the sweeps start (u), common to all lasers: the split that leaves each laser's
-// elevations tightest (the sum of their variances, by sums of squares). The scan's first point
-// is no answer: its laser may have no return at the start (a quarter of a 128-beam scan's lasers
-// begin 11-13 deg late), and each point before it would go to the previous laser. 1 deg steps,
-// then 0.05 deg around the best. Each trial's spread is summed alone, the trials split between
-// `threads`, and the best picked in trial order: the same start for any number of threads.
-double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts, int threads) {
-  const size_t lasers = static_cast<size_t>(s.wraps.back()) + 1;
-  const auto spread = [&](double u_start) {
-    std::vector<double> n(lasers, 0.0), sum(lasers, 0.0), sq(lasers, 0.0);
-    for (size_t i = 0; i < pts.size(); ++i) {
-      const size_t k = static_cast<size_t>(laser_at(s, i, u_start));
-      const double e = pts[i].elevation_deg;
-      n[k] += 1.0, sum[k] += e, sq[k] += e * e;
-    }
+// The spread of each trial start: the sum over lasers of their elevations' squared deviations.
+// A point of `wraps` w is in laser w for the trials at or below its u and in laser max(0, w - 1)
+// for those above, so with the points' sums binned by laser and by how many trials lie at or
+// below them, each trial's per-laser sums are a suffix of its laser's bins plus a prefix of the
+// next laser's: one pass over the points for all trials (a pass per trial was 0.2 s for a
+// 64-beam scan, most of a 20-frame KITTI run's time).
+std::vector<double> trial_spreads(const Sweep& s, const std::vector<Polar>& pts,
+                                  const std::vector<double>& trials) {
+  struct Sums {
+    double n = 0, sum = 0, sq = 0;
+    void add(const Sums& o) { n += o.n, sum += o.sum, sq += o.sq; }
+  };
+  const size_t lasers = static_cast<size_t>(s.wraps.back()) + 1, t = trials.size();
+  std::vector<size_t> rank(t);
+  std::iota(rank.begin(), rank.end(), size_t{0});
+  std::stable_sort(rank.begin(), rank.end(), [&](size_t a, size_t b) { return trials[a] < trials[b]; });
+  std::vector<double> sorted(t);
+  for (size_t m = 0; m < t; ++m) sorted[m] = trials[rank[m]];
+  const size_t bins = t + 1;  // bin j: j trials at or below the point's u
+  std::vector<Sums> bin(lasers * bins);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const size_t j = static_cast<size_t>(std::upper_bound(sorted.begin(), sorted.end(), s.u[i]) -
+                                         sorted.begin());
+    const double e = pts[i].elevation_deg;
+    bin[static_cast<size_t>(s.wraps[i]) * bins + j].add({1.0, e, e * e});
+  }
+  // at sorted trial m, laser k holds its own bins j > m, laser k + 1's bins j <= m, and
+  // (k = 0) its own bins j <= m (the points before the first start)
+  std::vector<Sums> above(lasers * t), below(lasers * t);
+  for (size_t k = 0; k < lasers; ++k) {
+    Sums a, b;
+    for (size_t m = t; m-- > 0;) above[k * t + m] = (a.add(bin[k * bins + m + 1]), a);
+    for (size_t m = 0; m < t; ++m) below[k * t + m] = (b.add(bin[k * bins + m]), b);
+  }
+  std::vector<double> spread(t, 0.0);
+  for (size_t m = 0; m < t; ++m) {
     double total = 0.0;
     for (size_t k = 0; k < lasers; ++k) {
-      if (n[k] > 0.0) total += sq[k] - sum[k] * sum[k] / n[k];
+      Sums c = above[k * t + m];
+      if (k + 1 < lasers) c.add(below[(k + 1) * t + m]);
+      if (k == 0) c.add(below[m]);
+      if (c.n > 0.0) total += c.sq - c.sum * c.sum / c.n;
     }
-    return total;
-  };
-  const auto spreads = [&](const std::vector<double>& trials) {
-    std::vector<double> v(trials.size());
-    nn::parallel_for(trials.size(), threads, [&](size_t begin, size_t end) {
-      for (size_t i = begin; i < end; ++i) v[i] = spread(trials[i]);
-    });
-    return v;
-  };
-  // the first of the trials with the least spread (the first trial: where the scan starts)
+    spread[rank[m]] = total;
+  }
+  return spread;
+}
+
+// Where the sweeps start (u), common to all lasers: the split that leaves each laser's
+// elevations tightest (trial_spreads). The scan's first point is no answer: its laser may have no
+// return at the start (a quarter of a 128-beam scan's lasers begin 11-13 deg late), and each
+// point before it would go to the previous laser. 1 deg steps, then 0.05 deg around the best;
+// the first of the trials with the least spread (the first trial: where the scan starts).
+double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts) {
   std::vector<double> trials{s.u.front()};
   for (int deg = 0; deg < 360; ++deg) trials.push_back(deg);
-  std::vector<double> v = spreads(trials);
+  std::vector<double> v = trial_spreads(s, pts, trials);
   double best = trials[0], best_spread = v[0];
   const auto pick = [&] {
     for (size_t i = 0; i < trials.size(); ++i)
@@ -302,7 +327,7 @@ double sweep_start_u(const Sweep& s, const std::vector<Polar>& pts, int threads)
   const double coarse = best;
   trials.clear();
   for (double d = -1.0; d <= 1.0; d += 0.05) trials.push_back(wrap360(coarse + d));
-  v = spreads(trials);
+  v = trial_spreads(s, pts, trials);
   pick();
   return best;
 }
@@ -485,7 +510,7 @@ std::vector<int32_t> laser_order_rows(const std::vector<Polar>& pts,
   res.laser_order = sweep.has_value();
   if (!sweep) return std::vector<int32_t>(pts.size(), -1);
   const double u_start = std::isnan(given.laser_start_deg)
-                             ? sweep_start_u(*sweep, pts, 1)
+                             ? sweep_start_u(*sweep, pts)
                              : wrap360(sweep->sense * given.laser_start_deg);
   res.start_deg = wrap360(sweep->sense * u_start);
   return laser_rows(pts, lasers_of(*sweep, u_start), vertical_deg).row;
@@ -603,13 +628,12 @@ OrganizeResult organize(const float* xyz, size_t n, const std::vector<double>& v
   return res;
 }
 
-LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg,
-                                 int threads) {
+LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg) {
   int64_t invalid = 0;
   const std::vector<Polar> pts = polar_points(xyz, n, invalid);
   const std::optional<Sweep> sweep = laser_sweep(pts);
   if (!sweep) return {};
-  const double u_start = sweep_start_u(*sweep, pts, threads);
+  const double u_start = sweep_start_u(*sweep, pts);
   LaserOrder by_point = laser_rows(pts, lasers_of(*sweep, u_start), row_deg);
   LaserOrder out{std::vector<int32_t>(n, -1), std::move(by_point.median_deg),
                  wrap360(sweep->sense * u_start)};

@@ -93,10 +93,8 @@ struct LaserOrder {
 };
 
 /// Laser order needs at least 8 lasers of 100 points, nine in ten consecutive steps under 5 deg
-/// and at most 1024 wraps; otherwise `row` is empty. `threads`: the start's trials split between
-/// this many (the same answer for any number).
-LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg,
-                                 int threads = 1);
+/// and at most 1024 wraps; otherwise `row` is empty.
+LaserOrder rows_from_laser_order(const float* xyz, size_t n, const std::vector<double>& row_deg);
 
 /// The estimators on their own (also used by organize). elevation_deg: one per usable point.
 /// rings == 0: count the clear peaks. Returns ascending angles, possibly fewer than `rings`.

@@ -25,11 +25,14 @@ EngineSet::Prepared EngineSet::thin(const cache::FrameCache& cache, int slot,
   Prepared p;
   p.slot = slot;
   p.frame_index = d.frame_index;
-  p.cells = voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), opt_.base_voxel_m);
-  // only the searched cells are ever matched: only they need normals
+  const std::vector<uint8_t> thinned =
+      voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), opt_.base_voxel_m);
+  // only the thinned cells are ever matched: only they need normals
   p.normal_sensor.resize(d.xyz_m.size());
   organized_normals(d.xyz_m.data(), d.valid.data(), cache.rings(), cache.columns(),
-                    p.normal_sensor.data(), 1.0, p.cells.data(), opt_.threads);
+                    p.normal_sensor.data(), 1.0, thinned.data(), opt_.threads);
+  p.voxels = base_voxels(d.xyz_m.data(), thinned.data(), thinned.size(), d.T_world_sensor,
+                         opt_.base_voxel_m);
   return p;
 }
 
@@ -66,12 +69,39 @@ EngineSet::Base EngineSet::make_base(const cache::FrameCache& cache,
     return p.slot == pin.slot() && p.frame_index == d.frame_index;
   });
   Prepared p = it != prepared_.end() ? std::move(*it) : thin(cache, pin.slot(), d);
-  b.searched = std::move(p.cells);
+  b.voxels = std::move(p.voxels);
   b.normal_sensor = std::move(p.normal_sensor);
-  if (!opt_.combined)
-    b.engine = make_engine({{cache.rings(), cache.columns(), d.xyz_m.data(), b.searched.data(),
-                             d.T_world_sensor, b.key}});
   return b;
+}
+
+void EngineSet::thin_together(size_t cells) {
+  // a base's searched cells depend on the bases before it (with opt_.thin_together): found
+  // again when those changed, all at once, each test needing every earlier base's voxels
+  std::vector<uint64_t> claims;
+  bool changed = false;
+  for (Base& b : bases_) {
+    if (!opt_.thin_together) claims.clear();
+    if (b.searched_key == 0 || b.claims != claims) {
+      changed = true;
+      b.claims = claims;
+      b.searched_key = next_key_++;
+    }
+    claims.push_back(b.key);
+  }
+  if (!changed) return;
+  std::vector<const BaseVoxels*> voxels;
+  std::vector<uint8_t*> searched;
+  for (Base& b : bases_) {
+    b.searched.resize(cells);
+    voxels.push_back(&b.voxels);
+    searched.push_back(b.searched.data());
+    if (!opt_.thin_together) {  // each base alone: its own thinning
+      odometry::thin_together(voxels, searched, cells);
+      voxels.clear();
+      searched.clear();
+    }
+  }
+  if (opt_.thin_together) odometry::thin_together(voxels, searched, cells);
 }
 
 void EngineSet::rebuild(const cache::FrameCache& cache) {
@@ -84,6 +114,18 @@ void EngineSet::rebuild(const cache::FrameCache& cache) {
     next.push_back(it != bases_.end() ? std::move(*it) : make_base(cache, pin));
   }
   bases_ = std::move(next);
+  thin_together(size_t(cache.rings()) * size_t(cache.columns()));
+  if (!opt_.combined) {
+    for (size_t b = 0; b < bases_.size(); ++b) {
+      Base& e = bases_[b];
+      const cache::SlotData& d = pins[b].data();
+      if (!e.engine || e.engine_key != e.searched_key) {
+        e.engine = make_engine({{cache.rings(), cache.columns(), d.xyz_m.data(),
+                                 e.searched.data(), d.T_world_sensor, e.searched_key}});
+        e.engine_key = e.searched_key;
+      }
+    }
+  }
   prepared_.clear();  // taken above, or of frames no longer bases
   targets_.clear();
   engine_ptrs_.clear();
@@ -94,7 +136,7 @@ void EngineSet::rebuild(const cache::FrameCache& cache) {
     for (size_t b = 0; b < pins.size(); ++b) {
       const cache::SlotData& d = pins[b].data();
       views.push_back({cache.rings(), cache.columns(), d.xyz_m.data(), bases_[b].searched.data(),
-                       d.T_world_sensor, bases_[b].key});
+                       d.T_world_sensor, bases_[b].searched_key});
     }
     combined_ = make_engine(views, combined_.get());
   }

@@ -13,6 +13,7 @@
 #include "lidarnn/icp/icp.hpp"
 #include "lidarnn/nn/buffer.hpp"
 #include "lidarnn/nn/engine.hpp"
+#include "lidarnn/odometry/preprocess.hpp"
 
 namespace lidarnn::odometry {
 
@@ -22,6 +23,7 @@ class EngineSet {
     std::string engine = "exact";
     bool combined = true;       ///< one engine over all bases, else one per base
     double base_voxel_m = 0.2;  ///< base thinning (0: every valid cell)
+    bool thin_together = true;  ///< a voxel an earlier base searches is not searched in a later
     nn::BuildOptions build;     ///< the engines' build parameters (OdometryConfig::nn)
     int threads = 1;            ///< a new base's normals over this many threads
   };
@@ -58,17 +60,22 @@ class EngineSet {
     uint64_t key = 0;          // this content (points, pose) for the engine's reuse across rebuilds
     std::unique_ptr<nn::Engine> engine;
     nn::Buffer<float> normal_sensor;  // sensor frame (ICP rotates those it uses); NaN unsearched
-    std::vector<uint8_t> searched;    // the cells the engine searches (valid, one per base voxel)
+    BaseVoxels voxels;                // its thinned cells (one per base voxel) and world voxels
+    std::vector<uint8_t> searched;    // of those, the cells no earlier base's voxel holds
+    std::vector<uint64_t> claims;     // the keys of the bases `searched` was thinned against
+    uint64_t searched_key = 0;        // this content and `searched`, for the engine's reuse
+    uint64_t engine_key = 0;          // the searched_key `engine` was built on
   };
   struct Prepared {
     int slot = -1;
     int64_t frame_index = -1;
-    std::vector<uint8_t> cells;
+    BaseVoxels voxels;
     nn::Buffer<float> normal_sensor;
   };
   Prepared thin(const cache::FrameCache& cache, int slot, const cache::SlotData& d) const;
   Base make_base(const cache::FrameCache& cache, const cache::FrameCache::Pin& pin);
   void rebuild(const cache::FrameCache& cache);
+  void thin_together(size_t cells);
   std::unique_ptr<nn::Engine> make_engine(const std::vector<nn::BaseFrameView>& views,
                                           const nn::Engine* reuse = nullptr) const;
 

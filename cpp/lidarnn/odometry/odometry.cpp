@@ -73,7 +73,7 @@ BasePolicy::Options base_options(const OdometryConfig& c) {
   return {c.base_min_translation_m, c.base_min_rotation_deg, c.base_min_inlier_fraction};
 }
 EngineSet::Options engine_options(const OdometryConfig& c) {
-  return {c.engine, c.combined_engine, c.base_voxel_m, c.nn, c.threads};
+  return {c.engine, c.combined_engine, c.base_voxel_m, c.thin_bases_together, c.nn, c.threads};
 }
 
 // The search runs on the odometry's threads.

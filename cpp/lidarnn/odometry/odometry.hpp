@@ -57,6 +57,10 @@ struct OdometryConfig {
   /// (the first in scan order; the cache keeps the whole frame, normals come from all of it).
   /// 0: every valid point, as the paper stores them.
   double base_voxel_m = 0.2;
+  /// The bases thinned together: a later base searches no point in a world voxel (of
+  /// base_voxel_m) where an earlier one searches a point, so the engine holds a surface seen
+  /// from several bases once, not once per base (the older base's point is kept).
+  bool thin_bases_together = true;
   double min_range_m = 0.0, max_range_m = 1e9;  ///< query points outside are not used
   /// Undo the motion during the sweep (per-point stamps): each point is moved to the sensor
   /// frame at the middle of its sweep, the time the odometry's own poses refer to; the pose
@@ -143,6 +147,8 @@ void visit_options(OdometryConfig& c, V&& v) {
   nn::visit_options(c.nn, v);
   v("voxel_m", c.voxel_m, "query subsampling: one point per voxel of this edge, m (0: all)");
   v("base_voxel_m", c.base_voxel_m, "base thinning: one searched point per voxel, m (0: all)");
+  v("thin_bases_together", c.thin_bases_together,
+    "a world voxel an older base searches is not searched in a newer one");
   v("min_range_m", c.min_range_m, "query points nearer than this are not used, m");
   v("max_range_m", c.max_range_m, "query points farther than this are not used, m");
   v("deskew", c.deskew, "undo the motion within the sweep (per-point stamps)");

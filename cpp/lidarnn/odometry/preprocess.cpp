@@ -30,7 +30,9 @@ class VoxelSet {
     table_.assign(cap(), kEmpty);
   }
   /// true if the voxel of (x, y, z) was not seen before (and marks it seen)
-  bool insert(double x, double y, double z) {
+  bool insert(double x, double y, double z) { return insert(key_of(x, y, z)); }
+  /// The voxel of (x, y, z), in 63 bits.
+  uint64_t key_of(double x, double y, double z) const {
     uint64_t key = 0;
     for (const double v : {x, y, z}) {
       // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
@@ -38,8 +40,11 @@ class VoxelSet {
       const int64_t c = static_cast<int64_t>(std::floor(v * inv_));
       key = (key << 21) | (static_cast<uint64_t>(c + (1 << 20)) & 0x1FFFFF);
     }
-    size_t h = slot_of(key);
-    while (table_[h] != kEmpty && table_[h] != key) h = (h + 1) & (cap() - 1);
+    return key;
+  }
+  bool contains(uint64_t key) const { return table_[find(key)] == key; }
+  bool insert(uint64_t key) {
+    const size_t h = find(key);
     if (table_[h] == key) return false;
     table_[h] = key;
     if (__builtin_expect(2 * ++size_ > cap(), 0)) grow();
@@ -50,6 +55,11 @@ class VoxelSet {
  private:
   static constexpr uint64_t kEmpty = ~uint64_t{0};
   size_t cap() const { return size_t{1} << log2_cap_; }
+  size_t find(uint64_t key) const {  // the key's slot, or the empty slot where it would go
+    size_t h = slot_of(key);
+    while (table_[h] != kEmpty && table_[h] != key) h = (h + 1) & (cap() - 1);
+    return h;
+  }
   size_t slot_of(uint64_t key) const {
     return static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> (64 - log2_cap_));
   }
@@ -104,6 +114,42 @@ std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t
     keep[candidates[i]] = seen.insert(p[0], p[1], p[2]);
   }
   return keep;
+}
+
+BaseVoxels base_voxels(const float* xyz_m, const uint8_t* thinned, size_t cells,
+                       const Eigen::Isometry3d& T_world_sensor, double voxel_m) {
+  BaseVoxels out;
+  out.cells.resize(cells + nn::kUsableSlack);
+  out.cells.resize(nn::usable_cells(xyz_m, thinned, cells, out.cells.data()));
+  out.keys.assign(out.cells.size(), BaseVoxels::kNoVoxel);
+  if (!(voxel_m > 0)) return out;
+  const VoxelSet keys(voxel_m, 0);
+  const Eigen::Matrix3d R = T_world_sensor.linear();
+  const Eigen::Vector3d t = T_world_sensor.translation();
+  const double max_r2 = max_voxel_r2(voxel_m);
+  for (size_t i = 0; i < out.cells.size(); ++i) {
+    const float* p = xyz_m + 3 * size_t(out.cells[i]);
+    const Eigen::Vector3d w = R * Eigen::Vector3d(p[0], p[1], p[2]) + t;
+    out.keys[i] =
+        w.squaredNorm() <= max_r2 ? keys.key_of(w.x(), w.y(), w.z()) : BaseVoxels::kNoVoxel;
+  }
+  return out;
+}
+
+void thin_together(const std::vector<const BaseVoxels*>& bases,
+                   const std::vector<uint8_t*>& searched, size_t cells) {
+  size_t expected = 0;
+  for (const BaseVoxels* b : bases) expected += b->keys.size();
+  VoxelSet claimed(1.0, expected);  // keys only: the voxel size is in them already
+  for (size_t b = 0; b < bases.size(); ++b) {
+    const BaseVoxels& v = *bases[b];
+    std::fill(searched[b], searched[b] + cells, uint8_t{0});
+    // tested against the earlier bases only: a base's own thinning stands as it is
+    for (size_t i = 0; i < v.keys.size(); ++i)
+      searched[b][v.cells[i]] = v.keys[i] == BaseVoxels::kNoVoxel || !claimed.contains(v.keys[i]);
+    for (size_t i = 0; i < v.keys.size(); ++i)
+      if (searched[b][v.cells[i]] && v.keys[i] != BaseVoxels::kNoVoxel) claimed.insert(v.keys[i]);
+  }
 }
 
 namespace {

@@ -22,6 +22,21 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
 /// the sensor are dropped too).
 std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
                                 double voxel_m);
+/// A base frame's thinned cells and the world voxel of each, computed once per base: what
+/// thin_together compares.
+struct BaseVoxels {
+  std::vector<uint32_t> cells;  ///< the thinned cells, in cell order
+  std::vector<uint64_t> keys;   ///< the world voxel of each (kNoVoxel: too far out for one)
+  static constexpr uint64_t kNoVoxel = ~uint64_t{0};
+};
+BaseVoxels base_voxels(const float* xyz_m, const uint8_t* thinned, size_t cells,
+                       const Eigen::Isometry3d& T_world_sensor, double voxel_m);
+/// Bases thinned together, in priority order: base b searches a cell of its own thinning only
+/// where no earlier base searches a point in the same world voxel, so overlapping bases hold
+/// each surface once. Writes each base's searched cells into its grid mask `searched[b]`
+/// (cleared first; a cell without a voxel is kept). bases and searched: one per base.
+void thin_together(const std::vector<const BaseVoxels*>& bases,
+                   const std::vector<uint8_t*>& searched, size_t cells);
 /// Unit normals of an organized frame from its grid neighbours: the cross product of the
 /// column-direction and ring-direction differences (central where both neighbours are valid and
 /// within max_gap_m), NaN where a cell or its neighbours are missing. `cells` (optional): only
