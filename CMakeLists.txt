@@ -49,7 +49,10 @@ target_include_directories(lidarnn_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
 target_compile_definitions(lidarnn_core PUBLIC LIDARNN_VERSION="${LIDARNN_VERSION}")
 # -ffp-contract=off: no fused multiply-adds, so every engine computes a squared distance with the
 # same IEEE operations as the float64 oracle (numpy), and results compare bit for bit.
-target_compile_options(lidarnn_core PRIVATE -Wall -Wextra -Wpedantic -ffp-contract=off)
+# -fno-math-errno: sqrt need not set errno (nothing reads it), so loops with one vectorize; the
+# values are IEEE's either way.
+target_compile_options(lidarnn_core PRIVATE -Wall -Wextra -Wpedantic -ffp-contract=off
+  -fno-math-errno)
 if(LIDARNN_NATIVE)
   # PUBLIC: Eigen's alignment (and so struct layouts) must agree in every translation unit
   target_compile_options(lidarnn_core PUBLIC -march=native)
@@ -67,7 +70,7 @@ if(SKBUILD)
   string(TOUPPER "${CMAKE_BUILD_TYPE}" _bt)
   target_compile_definitions(_core PRIVATE
     LIDARNN_COMPILER="${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}"
-    LIDARNN_CXX_FLAGS="${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bt}} -ffp-contract=off$<$<BOOL:${LIDARNN_NATIVE}>: -march=native>")
+    LIDARNN_CXX_FLAGS="${CMAKE_BUILD_TYPE}: ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bt}} -ffp-contract=off -fno-math-errno$<$<BOOL:${LIDARNN_NATIVE}>: -march=native>")
   install(TARGETS _core LIBRARY DESTINATION lidarnn)
   # the hardware twin's sources, so `lidarnn hw` runs from an installed package too
   install(DIRECTORY hw/rtl hw/tb hw/synth DESTINATION lidarnn/hw)

@@ -493,8 +493,10 @@ TEST(ThinTogether, ALaterBaseSkipsTheVoxelsEarlierBasesHold) {
             std::count(thinned[1].begin(), thinned[1].end(), 1));
   EXPECT_EQ(std::count(searched[2].begin(), searched[2].end(), 1), 0);
   // no voxel size (every cell searched): nothing is dropped
-  const odometry::BaseVoxels all0 = odometry::base_voxels(xyz[1].data(), valid.data(), cells, T[1], 0.0);
-  const odometry::BaseVoxels all1 = odometry::base_voxels(xyz[2].data(), valid.data(), cells, T[2], 0.0);
+  const odometry::BaseVoxels all0 =
+      odometry::base_voxels(xyz[1].data(), valid.data(), cells, T[1], 0.0);
+  const odometry::BaseVoxels all1 =
+      odometry::base_voxels(xyz[2].data(), valid.data(), cells, T[2], 0.0);
   odometry::thin_together({&all0, &all1}, {searched[0].data(), searched[1].data()}, cells);
   EXPECT_EQ(searched[0], valid);
   EXPECT_EQ(searched[1], valid);

@@ -192,32 +192,52 @@ constexpr int kMaxOrderWraps = 1024;
 inline double fast_atan2(double y, double x) {
   const double ax = std::fabs(x), ay = std::fabs(y);
   const double hi = std::max(ax, ay), lo = std::min(ax, ay);
-  const double a = hi > 0.0 ? lo / hi : 0.0, s = a * a;
+  // hi = 0 means lo = 0: 0 / DBL_MIN is 0, and every nonzero hi (from a float) exceeds DBL_MIN
+  const double a = lo / std::max(hi, std::numeric_limits<double>::min()), s = a * a;
   double r = a * (0.999996117133194 +
                   s * (-0.33317387361727596 +
                        s * (0.19807998027669904 +
                             s * (-0.1323405931713908 +
                                  s * (0.0796370828007231 +
                                       s * (-0.03361605950650594 + s * 0.006815761401447046))))));
-  r = ay > ax ? 1.5707963267948966 - r : r;
-  r = x < 0.0 ? 3.141592653589793 - r : r;
-  return y < 0.0 ? -r : r;
+  // the octants as selected constants times r (c - r is c + -1 * r exactly; r >= +0, so
+  // 0 + 1 * r is r): a ternary over arithmetic keeps the compiler from vectorizing
+  const bool above = ay > ax, behind = x < 0.0;
+  r = (above ? 1.5707963267948966 : 0.0) + (above ? -1.0 : 1.0) * r;
+  r = (behind ? 3.141592653589793 : 0.0) + (behind ? -1.0 : 1.0) * r;
+  return (y < 0.0 ? -1.0 : 1.0) * r;
 }
 
 // Usable points (finite, not at the origin) with their elevation and clockwise azimuth, in
-// input order; `invalid` counts the others.
+// input order; `invalid` counts the others. The angles of a block of points are computed first
+// in a loop without branches, which the compiler vectorizes (one point at a time: 16 ns a point,
+// a third of organizing a 64-beam scan), then the usable ones kept.
 std::vector<Polar> polar_points(const float* xyz, size_t n, int64_t& invalid) {
   std::vector<Polar> pts;
   pts.reserve(n);
-  for (size_t i = 0; i < n; ++i) {
-    const double x = xyz[3 * i], y = xyz[3 * i + 1], z = xyz[3 * i + 2];
-    const double rho = std::sqrt(x * x + y * y);  // floats: no overflow, hypot's care not needed
-    if (!std::isfinite(rho) || !std::isfinite(z) || (rho == 0.0 && z == 0.0)) {
-      ++invalid;
-      continue;
+  constexpr size_t kBlock = 256;
+  double el[kBlock], az[kBlock];
+  uint8_t ok[kBlock];
+  for (size_t b = 0; b < n; b += kBlock) {
+    const size_t m = std::min(kBlock, n - b);
+    const float* p = xyz + 3 * b;
+    for (size_t i = 0; i < m; ++i) {
+      const double x = p[3 * i], y = p[3 * i + 1], z = p[3 * i + 2];
+      const double rho = std::sqrt(x * x + y * y);  // floats: no overflow, hypot's care not needed
+      // finite and not at the origin (NaN fails every compare)
+      ok[i] = (rho <= std::numeric_limits<double>::max()) & (std::fabs(z) <= 3.5e38) &
+              ((rho > 0.0) | (z != 0.0));
+      el[i] = fast_atan2(z, rho) * kRadToDeg;
+      const double a = fast_atan2(-y, x) * kRadToDeg;  // (-180, 180]
+      az[i] = a + (a < 0.0 ? 360.0 : 0.0);
     }
-    pts.push_back({static_cast<int32_t>(i), fast_atan2(z, rho) * kRadToDeg,
-                   wrap360(fast_atan2(-y, x) * kRadToDeg)});
+    for (size_t i = 0; i < m; ++i) {
+      if (!ok[i]) {
+        ++invalid;
+        continue;
+      }
+      pts.push_back({static_cast<int32_t>(b + i), el[i], az[i] >= 360.0 ? 0.0 : az[i]});
+    }
   }
   return pts;
 }
@@ -276,7 +296,8 @@ std::vector<double> trial_spreads(const Sweep& s, const std::vector<Polar>& pts,
   const size_t lasers = static_cast<size_t>(s.wraps.back()) + 1, t = trials.size();
   std::vector<size_t> rank(t);
   std::iota(rank.begin(), rank.end(), size_t{0});
-  std::stable_sort(rank.begin(), rank.end(), [&](size_t a, size_t b) { return trials[a] < trials[b]; });
+  std::stable_sort(rank.begin(), rank.end(),
+                   [&](size_t a, size_t b) { return trials[a] < trials[b]; });
   std::vector<double> sorted(t);
   for (size_t m = 0; m < t; ++m) sorted[m] = trials[rank[m]];
   const size_t bins = t + 1;  // bin j: j trials at or below the point's u

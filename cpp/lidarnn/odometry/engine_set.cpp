@@ -120,8 +120,8 @@ void EngineSet::rebuild(const cache::FrameCache& cache) {
       Base& e = bases_[b];
       const cache::SlotData& d = pins[b].data();
       if (!e.engine || e.engine_key != e.searched_key) {
-        e.engine = make_engine({{cache.rings(), cache.columns(), d.xyz_m.data(),
-                                 e.searched.data(), d.T_world_sensor, e.searched_key}});
+        e.engine = make_engine({{cache.rings(), cache.columns(), d.xyz_m.data(), e.searched.data(),
+                                 d.T_world_sensor, e.searched_key}});
         e.engine_key = e.searched_key;
       }
     }
