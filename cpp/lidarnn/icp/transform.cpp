@@ -170,14 +170,15 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
                             (1 - x2 * r56 * (1 - x2 * r90 * (1 - x2 * r132 * (1 - x2 * r182))))));
       const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
       const double ux = ky * z - kz * y, uy = kz * x - kx * z, uz = kx * y - ky * x;
-      const bool ok = std::isfinite(si) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z);
-      ox[j] = ok ? x * c + ux * sn + kx * kv * omc + si * vx : x;
-      oy[j] = ok ? y * c + uy * sn + ky * kv * omc + si * vy : y;
-      oz[j] = ok ? z * c + uz * sn + kz * kv * omc + si * vz : z;
+      // every point moved, and the non-finite ones put back below: a choice between two
+      // formulas here kept the compiler from vectorizing this loop (4x slower)
+      ox[j] = x * c + ux * sn + kx * kv * omc + si * vx;
+      oy[j] = y * c + uy * sn + ky * kv * omc + si * vy;
+      oz[j] = z * c + uz * sn + kz * kv * omc + si * vz;
       // (phi^3 / 6 and up, as a difference: its absolute error stays near 1e-17, far below
       // what it scales)
-      arc_a[j] = ok ? omc : 0.0;
-      arc_b[j] = ok ? phi - sn : 0.0;
+      arc_a[j] = omc;
+      arc_b[j] = phi - sn;
     }
     // the arc's part of the translation, in a loop of its own (in the one above, GCC 12 no
     // longer vectorised it: measured 3.5x slower)
@@ -186,10 +187,13 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
       oy[j] += arc_a[j] * ay + arc_b[j] * by;
       oz[j] += arc_a[j] * az + arc_b[j] * bz;
     }
+    // a non-finite point or stamp: the point as it is
     for (size_t j = 0; j < m; ++j) {
-      out[3 * (i0 + j)] = ox[j];
-      out[3 * (i0 + j) + 1] = oy[j];
-      out[3 * (i0 + j) + 2] = oz[j];
+      const bool ok = std::isfinite(s[i0 + j]) && std::isfinite(px[j]) && std::isfinite(py[j]) &&
+                      std::isfinite(pz[j]);
+      out[3 * (i0 + j)] = ok ? ox[j] : px[j];
+      out[3 * (i0 + j) + 1] = ok ? oy[j] : py[j];
+      out[3 * (i0 + j) + 2] = ok ? oz[j] : pz[j];
     }
   }
   for (size_t i = 0; i < n; ++i) {
