@@ -466,7 +466,9 @@ TEST(ThinTogether, ALaterBaseSkipsTheVoxelsEarlierBasesHold) {
   std::vector<std::vector<uint8_t>> thinned, searched(3, std::vector<uint8_t>(cells, 7));
   for (size_t b = 0; b < 3; ++b) {
     thinned.push_back(odometry::voxel_thin(xyz[b].data(), valid.data(), cells, voxel));
-    voxels.push_back(odometry::base_voxels(xyz[b].data(), thinned[b].data(), cells, T[b], voxel));
+    voxels.push_back(odometry::base_voxels(
+        xyz[b].data(), odometry::voxel_thin_cells(xyz[b].data(), valid.data(), cells, voxel), T[b],
+        voxel));
   }
   odometry::thin_together({&voxels[0], &voxels[1], &voxels[2]},
                           {searched[0].data(), searched[1].data(), searched[2].data()}, cells);
@@ -493,10 +495,12 @@ TEST(ThinTogether, ALaterBaseSkipsTheVoxelsEarlierBasesHold) {
             std::count(thinned[1].begin(), thinned[1].end(), 1));
   EXPECT_EQ(std::count(searched[2].begin(), searched[2].end(), 1), 0);
   // no voxel size (every cell searched): nothing is dropped
-  const odometry::BaseVoxels all0 =
-      odometry::base_voxels(xyz[1].data(), valid.data(), cells, T[1], 0.0);
-  const odometry::BaseVoxels all1 =
-      odometry::base_voxels(xyz[2].data(), valid.data(), cells, T[2], 0.0);
+  const auto every = [&](size_t b) {
+    return odometry::base_voxels(
+        xyz[b].data(), odometry::voxel_thin_cells(xyz[b].data(), valid.data(), cells, 0.0), T[b],
+        0.0);
+  };
+  const odometry::BaseVoxels all0 = every(1), all1 = every(2);
   odometry::thin_together({&all0, &all1}, {searched[0].data(), searched[1].data()}, cells);
   EXPECT_EQ(searched[0], valid);
   EXPECT_EQ(searched[1], valid);

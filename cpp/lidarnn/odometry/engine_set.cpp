@@ -25,14 +25,13 @@ EngineSet::Prepared EngineSet::thin(const cache::FrameCache& cache, int slot,
   Prepared p;
   p.slot = slot;
   p.frame_index = d.frame_index;
-  const std::vector<uint8_t> thinned =
-      voxel_thin(d.xyz_m.data(), d.valid.data(), d.valid.size(), opt_.base_voxel_m);
+  std::vector<uint32_t> thinned =
+      voxel_thin_cells(d.xyz_m.data(), d.valid.data(), d.valid.size(), opt_.base_voxel_m);
   // only the thinned cells are ever matched: only they need normals
   p.normal_sensor.resize(d.xyz_m.size());
   organized_normals(d.xyz_m.data(), d.valid.data(), cache.rings(), cache.columns(),
-                    p.normal_sensor.data(), 1.0, thinned.data(), opt_.threads);
-  p.voxels = base_voxels(d.xyz_m.data(), thinned.data(), thinned.size(), d.T_world_sensor,
-                         opt_.base_voxel_m);
+                    p.normal_sensor.data(), 1.0, thinned.data(), thinned.size(), opt_.threads);
+  p.voxels = base_voxels(d.xyz_m.data(), std::move(thinned), d.T_world_sensor, opt_.base_voxel_m);
   return p;
 }
 

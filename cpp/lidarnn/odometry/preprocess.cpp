@@ -101,26 +101,37 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
   return out;
 }
 
+std::vector<uint32_t> voxel_thin_cells(const float* xyz_m, const uint8_t* valid, size_t cells,
+                                       double voxel_m) {
+  const bool thin = voxel_m > 0;
+  std::vector<uint32_t> kept(cells + nn::kUsableSlack);
+  const size_t n = nn::usable_cells(xyz_m, valid, cells, kept.data(), -1.0,
+                                    thin ? max_voxel_r2(voxel_m) : HUGE_VAL);
+  kept.resize(n);
+  if (!thin) return kept;
+  VoxelSet seen(voxel_m, n / 4);  // a 0.2 m thinning keeps about one valid cell in five
+  size_t m = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const float* p = xyz_m + 3 * size_t(kept[i]);
+    kept[m] = kept[i];
+    m += seen.insert(p[0], p[1], p[2]);
+  }
+  kept.resize(m);
+  return kept;
+}
+
 std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
                                 double voxel_m) {
   if (!(voxel_m > 0)) return std::vector<uint8_t>(valid, valid + cells);
   std::vector<uint8_t> keep(cells, 0);
-  nn::Buffer<uint32_t> candidates(cells + nn::kUsableSlack);
-  const size_t n =
-      nn::usable_cells(xyz_m, valid, cells, candidates.data(), -1.0, max_voxel_r2(voxel_m));
-  VoxelSet seen(voxel_m, n / 4);  // a 0.2 m thinning keeps about one valid cell in five
-  for (size_t i = 0; i < n; ++i) {
-    const float* p = xyz_m + 3 * size_t(candidates[i]);
-    keep[candidates[i]] = seen.insert(p[0], p[1], p[2]);
-  }
+  for (const uint32_t c : voxel_thin_cells(xyz_m, valid, cells, voxel_m)) keep[c] = 1;
   return keep;
 }
 
-BaseVoxels base_voxels(const float* xyz_m, const uint8_t* thinned, size_t cells,
+BaseVoxels base_voxels(const float* xyz_m, std::vector<uint32_t> thinned,
                        const Eigen::Isometry3d& T_world_sensor, double voxel_m) {
   BaseVoxels out;
-  out.cells.resize(cells + nn::kUsableSlack);
-  out.cells.resize(nn::usable_cells(xyz_m, thinned, cells, out.cells.data()));
+  out.cells = std::move(thinned);
   out.keys.assign(out.cells.size(), BaseVoxels::kNoVoxel);
   if (!(voxel_m > 0)) return out;
   const VoxelSet keys(voxel_m, 0);
@@ -201,14 +212,21 @@ void cell_normal(const float* xyz_m, const uint8_t* valid, int rings, int column
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
                        float* normal, double max_gap_m, const uint8_t* cells, int threads) {
   const size_t n_cells = size_t(std::max(rings, 0)) * size_t(std::max(columns, 0));
-  std::fill(normal, normal + 3 * n_cells, kNaN);
   // the cells wanted, as a list: a base keeps one cell in five, in no pattern a branch
   // predicts (a valid cell with a non-finite point has no normal either way)
   nn::Buffer<uint32_t> wanted(n_cells + nn::kUsableSlack);
   const size_t n =
       nn::usable_cells(xyz_m, cells != nullptr ? cells : valid, n_cells, wanted.data());
+  organized_normals(xyz_m, valid, rings, columns, normal, max_gap_m, wanted.data(), n, threads);
+}
+
+void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
+                       float* normal, double max_gap_m, const uint32_t* wanted, size_t n_wanted,
+                       int threads) {
+  const size_t n_cells = size_t(std::max(rings, 0)) * size_t(std::max(columns, 0));
+  std::fill(normal, normal + 3 * n_cells, kNaN);
   // each cell's normal from its neighbours alone: the cells split between the threads
-  nn::parallel_for(n, threads, [&](size_t begin, size_t end) {
+  nn::parallel_for(n_wanted, threads, [&](size_t begin, size_t end) {
     for (size_t i = begin; i < end; ++i) {
       const int r = int(wanted[i] / uint32_t(columns)), c = int(wanted[i] % uint32_t(columns));
       cell_normal(xyz_m, valid, rings, columns, max_gap_m, r, c, normal + 3 * size_t(wanted[i]));

@@ -22,6 +22,9 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m);
 /// the sensor are dropped too).
 std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t cells,
                                 double voxel_m);
+/// The same cells as a list, in cell order (0: every valid cell with a finite point).
+std::vector<uint32_t> voxel_thin_cells(const float* xyz_m, const uint8_t* valid, size_t cells,
+                                       double voxel_m);
 /// A base frame's thinned cells and the world voxel of each, computed once per base: what
 /// thin_together compares.
 struct BaseVoxels {
@@ -29,7 +32,7 @@ struct BaseVoxels {
   std::vector<uint64_t> keys;   ///< the world voxel of each (kNoVoxel: too far out for one)
   static constexpr uint64_t kNoVoxel = ~uint64_t{0};
 };
-BaseVoxels base_voxels(const float* xyz_m, const uint8_t* thinned, size_t cells,
+BaseVoxels base_voxels(const float* xyz_m, std::vector<uint32_t> thinned,
                        const Eigen::Isometry3d& T_world_sensor, double voxel_m);
 /// Bases thinned together, in priority order: base b searches a cell of its own thinning only
 /// where no earlier base searches a point in the same world voxel, so overlapping bases hold
@@ -44,6 +47,10 @@ void thin_together(const std::vector<const BaseVoxels*>& bases,
 void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
                        float* normal, double max_gap_m = 1.0, const uint8_t* cells = nullptr,
                        int threads = 1);
+/// The same for a list of cells (each with a finite point), the others NaN.
+void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int columns,
+                       float* normal, double max_gap_m, const uint32_t* wanted, size_t n_wanted,
+                       int threads);
 
 /// The query points of a frame, and the deskew of frames and cached grids; keeps its scratch
 /// memory from frame to frame.
