@@ -21,8 +21,9 @@ void mark(const float* p, const uint8_t* valid, size_t m, double lo, double hi, 
   }
 }
 
-// The indices first + i of the marked cells, packed to out; returns how many.
-size_t pack(const uint8_t* ok, size_t m, uint32_t first, uint32_t* out) {
+}  // namespace
+
+size_t marked_indices(const uint8_t* ok, size_t m, uint32_t first, uint32_t* out) {
   size_t n = 0, i = 0;
 #if defined(__AVX2__)
   const __m256i step = _mm256_set1_epi32(8);
@@ -31,7 +32,7 @@ size_t pack(const uint8_t* ok, size_t m, uint32_t first, uint32_t* out) {
   for (; i + 8 <= m; i += 8) {
     const __m128i bytes = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ok + i));
     const unsigned mask =
-        unsigned(_mm_movemask_epi8(_mm_cmpgt_epi8(bytes, _mm_setzero_si128()))) & 0xFFu;
+        ~unsigned(_mm_movemask_epi8(_mm_cmpeq_epi8(bytes, _mm_setzero_si128()))) & 0xFFu;
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + n),
                         _mm256_permutevar8x32_epi32(idx, pack_lanes(mask)));
     n += unsigned(__builtin_popcount(mask));
@@ -40,11 +41,10 @@ size_t pack(const uint8_t* ok, size_t m, uint32_t first, uint32_t* out) {
 #endif
   for (; i < m; ++i) {  // branch-free: out has room for every cell
     out[n] = first + uint32_t(i);
-    n += ok[i];
+    n += ok[i] != 0;
   }
   return n;
 }
-}  // namespace
 
 size_t usable_cells(const float* xyz, const uint8_t* valid, size_t cells, uint32_t* out,
                     double min_r2, double max_r2) {
@@ -53,7 +53,7 @@ size_t usable_cells(const float* xyz, const uint8_t* valid, size_t cells, uint32
   for (size_t begin = 0; begin < cells; begin += kBlock) {
     const size_t m = std::min(kBlock, cells - begin);
     mark(xyz + 3 * begin, valid == nullptr ? nullptr : valid + begin, m, min_r2, max_r2, ok);
-    n += pack(ok, m, uint32_t(begin), out + n);
+    n += marked_indices(ok, m, uint32_t(begin), out + n);
   }
   return n;
 }

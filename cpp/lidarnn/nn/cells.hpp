@@ -17,5 +17,8 @@ inline constexpr size_t kUsableSlack = 8;
 size_t usable_cells(const float* xyz, const uint8_t* valid, size_t cells, uint32_t* out,
                     double min_r2 = -std::numeric_limits<double>::infinity(),
                     double max_r2 = std::numeric_limits<double>::infinity());
+/// first + i for each i < m whose mark[i] is nonzero, in order, written to out (room for
+/// m + kUsableSlack entries); their number returned.
+size_t marked_indices(const uint8_t* mark, size_t m, uint32_t first, uint32_t* out);
 
 }  // namespace lidarnn::nn

@@ -51,6 +51,33 @@ class VoxelSet {
     return true;
   }
   size_t size() const { return size_; }
+  /// Keeps, of the cells listed (xyz: 3 floats per cell), those whose point is the first seen
+  /// of its voxel, in order, compacting `cells`; returns how many. A point in its predecessor's
+  /// voxel is not the first of it, so only where the voxel changes is the set asked: a ring
+  /// stays in a 1 m voxel for tens of points (keys, changes and their list without a branch).
+  size_t keep_first(const float* xyz, uint32_t* cells, size_t n) {
+    constexpr size_t kBlock = 256;
+    uint64_t key[kBlock];
+    uint8_t changed[kBlock];
+    uint32_t at[kBlock + nn::kUsableSlack];
+    uint64_t prev = kEmpty;  // no key
+    size_t kept = 0;
+    for (size_t b = 0; b < n; b += kBlock) {
+      const size_t m = std::min(kBlock, n - b);
+      for (size_t i = 0; i < m; ++i) {
+        const float* p = xyz + 3 * size_t(cells[b + i]);
+        key[i] = key_of(p[0], p[1], p[2]);
+      }
+      changed[0] = key[0] != prev;
+      for (size_t i = 1; i < m; ++i) changed[i] = key[i] != key[i - 1];
+      prev = key[m - 1];
+      const size_t k = nn::marked_indices(changed, m, 0, at);
+      // written at or before the entry read: the list is compacted in place
+      for (size_t j = 0; j < k; ++j)
+        if (insert(key[at[j]])) cells[kept++] = cells[b + at[j]];
+    }
+    return kept;
+  }
 
  private:
   static constexpr uint64_t kEmpty = ~uint64_t{0};
@@ -110,13 +137,7 @@ std::vector<uint32_t> voxel_thin_cells(const float* xyz_m, const uint8_t* valid,
   kept.resize(n);
   if (!thin) return kept;
   VoxelSet seen(voxel_m, n / 4);  // a 0.2 m thinning keeps about one valid cell in five
-  size_t m = 0;
-  for (size_t i = 0; i < n; ++i) {
-    const float* p = xyz_m + 3 * size_t(kept[i]);
-    kept[m] = kept[i];
-    m += seen.insert(p[0], p[1], p[2]);
-  }
-  kept.resize(m);
+  kept.resize(seen.keep_first(xyz_m, kept.data(), n));
   return kept;
 }
 
@@ -274,12 +295,11 @@ const std::vector<double>& Preprocessor::query_points(const Frame& f, const floa
       nn::usable_cells(xyz, f.first.valid.data(), f.cells(), cells_.data(), min_r2, max_r2);
   const bool thin = opt_.voxel_m > 0;
   VoxelSet seen(thin ? opt_.voxel_m : 1.0, expected_voxels_);
-  query_.clear();
-  query_.reserve(3 * n);
-  for (size_t i = 0; i < n; ++i) {
+  const size_t kept = thin ? seen.keep_first(xyz, cells_.data(), n) : n;
+  query_.resize(3 * kept);
+  for (size_t i = 0; i < kept; ++i) {
     const float* p = xyz + 3 * size_t(cells_[i]);
-    const double x = p[0], y = p[1], z = p[2];
-    if (!thin || seen.insert(x, y, z)) query_.insert(query_.end(), {x, y, z});
+    for (int k = 0; k < 3; ++k) query_[3 * i + k] = p[k];
   }
   // the next frame has about as many voxels: room for four times as many, a table an eighth
   // full, where a probe rarely meets another key
