@@ -57,3 +57,20 @@ TEST(UsableCells, EqualsAPlainLoopOnHolesNonFiniteAndGateBorders) {
       }
   }
 }
+
+// Any nonzero mark counts (not only 1), from `first` on, for lengths around the vector width.
+TEST(MarkedIndices, EveryNonzeroMarkInOrder) {
+  std::mt19937 rng(13);
+  for (size_t m : {size_t{0}, size_t{1}, size_t{8}, size_t{13}, size_t{256}}) {
+    std::vector<uint8_t> mark(m);
+    std::vector<uint32_t> want;
+    for (size_t i = 0; i < m; ++i) {
+      const unsigned r = rng() % 4;
+      mark[i] = r == 0 ? 0 : r == 1 ? 1 : r == 2 ? 200 : 255;
+      if (mark[i]) want.push_back(uint32_t(100 + i));
+    }
+    std::vector<uint32_t> out(m + nn::kUsableSlack);
+    out.resize(nn::marked_indices(mark.data(), m, 100, out.data()));
+    EXPECT_EQ(out, want) << m;
+  }
+}
