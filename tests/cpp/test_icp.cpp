@@ -423,6 +423,9 @@ TEST(VoxelThin, FirstValidCellOfEveryVoxelInScanOrder) {
   std::vector<uint8_t> valid(cells);
   for (size_t c = 0; c < cells; ++c) {
     for (int k = 0; k < 3; ++k) xyz[3 * c + k] = k == 2 ? 0.02f * u(rng) : u(rng);
+    // runs of close points, as along a ring: a cell often shares its predecessor's voxel
+    if (c % 4 != 0)
+      for (int k = 0; k < 3; ++k) xyz[3 * c + k] = xyz[3 * (c - 1) + k] + 0.03f;
     valid[c] = c % 7 != 0;
     if (c % 97 == 0) xyz[3 * c + 1] = NAN;
   }
