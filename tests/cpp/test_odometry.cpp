@@ -40,6 +40,32 @@ TEST(OrganizedNormals, PlanesGiveTheirNormals) {
   EXPECT_EQ(good, floor);
 }
 
+// The query points: the valid cells inside the range gate, one per voxel, the first in scan
+// order; against voxel_subsample of the cells picked by a plain loop, twice (the second sized by
+// the first).
+TEST(Preprocessor, QueryPointsAreTheFirstGatedCellOfEachVoxel) {
+  const sim::Scene scene = sim::Scene::make("street", 4);
+  const Frame f = lidarnn_test::organized_scan(scene, lidarnn_test::pose_xyz_yaw(1, 2, 1.8, 10));
+  for (double voxel : {1.0, 0.3}) {
+    odometry::Preprocessor::Options o;
+    o.voxel_m = voxel;
+    o.min_range_m = 2.0;
+    o.max_range_m = 40.0;
+    odometry::Preprocessor pre(o);
+    std::vector<double> gated;
+    for (size_t c = 0; c < f.cells(); ++c) {
+      const float* p = f.first.xyz_m.data() + 3 * c;
+      const double r2 = double(p[0]) * p[0] + double(p[1]) * p[1] + double(p[2]) * p[2];
+      if (f.first.valid[c] && r2 >= 4.0 && r2 <= 1600.0) gated.insert(gated.end(), p, p + 3);
+    }
+    const std::vector<double> want =
+        odometry::voxel_subsample(gated.data(), gated.size() / 3, voxel);
+    ASSERT_GT(want.size(), 30u);
+    EXPECT_EQ(pre.query_points(f, f.first.xyz_m.data()), want) << voxel;
+    EXPECT_EQ(pre.query_points(f, f.first.xyz_m.data()), want) << voxel;
+  }
+}
+
 TEST(Odometry, FollowsAKnownPathAndFlagsBadFrames) {
   const sim::Scene scene = sim::Scene::make("street", 2);
   odometry::OdometryConfig cfg;
