@@ -66,24 +66,26 @@ odometry::OdometryConfig odometry_config(const nb::dict& d) {
   return c;
 }
 
-/// The arrays into `f`, whose vectors keep their memory from frame to frame (fresh ones were
-/// page-faulted in at every frame).
-void frame_from_arrays(Grid xyz, Mask valid, Stamps stamp_ns, int64_t frame_stamp_ns,
-                       int64_t end_stamp_ns, int64_t index, bool complete, Frame& f) {
+/// The arrays as a frame, read where they are (the call holds them; like numpy's own
+/// functions, it reads them without the GIL, so no other thread may write them meanwhile).
+FrameView frame_view(const Grid& xyz, const Mask& valid, const Stamps& stamp_ns,
+                     int64_t frame_stamp_ns, int64_t end_stamp_ns, int64_t index, bool complete) {
   if (xyz.shape(2) != 3 || valid.shape(0) != xyz.shape(0) || valid.shape(1) != xyz.shape(1) ||
       stamp_ns.shape(0) != xyz.shape(0) || stamp_ns.shape(1) != xyz.shape(1))
     throw Error(
         "frame arrays disagree: xyz (rings, columns, 3), valid and stamp_ns (rings, columns)");
+  FrameView f;
   f.rings = static_cast<int>(xyz.shape(0));
   f.columns = static_cast<int>(xyz.shape(1));
   f.index = index;
   f.stamp_ns = frame_stamp_ns;
   f.end_stamp_ns = end_stamp_ns;
   f.complete = complete;
-  const size_t cells = f.cells();
-  f.first.xyz_m.assign(xyz.data(), xyz.data() + 3 * cells);
-  f.first.valid.assign(valid.data(), valid.data() + cells);
-  f.first.stamp_ns.assign(stamp_ns.data(), stamp_ns.data() + cells);
+  f.xyz_m = xyz.data();
+  f.valid = valid.data();
+  f.cell_stamp_ns = stamp_ns.data();
+  f.shaped = f.rings > 0 && f.columns > 0;
+  return f;
 }
 
 nb::dict result_dict(odometry::FrameResult&& r) {
@@ -148,7 +150,6 @@ struct GuardedOdometry {
   explicit GuardedOdometry(const odometry::OdometryConfig& c) : odo(c) {}
   odometry::Odometry odo;
   lidarnn_py::ExclusiveUse use;
-  Frame frame;  // the frame being registered (under `use`)
 };
 
 }  // namespace
@@ -177,9 +178,8 @@ void bind_odometry(nb::module_& m) {
              int64_t end_stamp_ns, int64_t index, bool complete,
              std::optional<lidarnn_py::Pose> T_guess) {
             lidarnn_py::ExclusiveUse::Lease lease(g.use, "Odometry.register");
-            Frame& f = g.frame;
-            frame_from_arrays(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index, complete,
-                              f);
+            const FrameView f =
+                frame_view(xyz, valid, stamp_ns, frame_stamp_ns, end_stamp_ns, index, complete);
             const std::optional<Eigen::Isometry3d> guess =
                 T_guess ? std::optional<Eigen::Isometry3d>(to_isometry(*T_guess)) : std::nullopt;
             odometry::FrameResult r;

@@ -27,11 +27,9 @@ void FrameCache::check_slot(int slot) const {
     throw Error("frame cache: no slot " + std::to_string(slot));
 }
 
-int FrameCache::write(const Frame& f, const float* xyz_m) {
+int FrameCache::write(const FrameView& f, const float* xyz_m) {
   const size_t cells = f.cells();
-  if (f.rings <= 0 || f.columns <= 0 || f.first.xyz_m.size() != 3 * cells ||
-      f.first.valid.size() != cells || f.first.stamp_ns.size() != cells)
-    throw Error("frame cache: the frame's grid arrays are inconsistent");
+  if (!f.shaped) throw Error("frame cache: the frame's grid arrays are inconsistent");
   Slot* target = nullptr;
   int slot = -1;
   {
@@ -62,14 +60,12 @@ int FrameCache::write(const Frame& f, const float* xyz_m) {
     }
   }
   SlotData& d = *target->data;
-  if (xyz_m)
-    d.xyz_m.assign(xyz_m, xyz_m + 3 * cells);
-  else
-    d.xyz_m.assign(f.first.xyz_m.begin(), f.first.xyz_m.end());
-  d.valid.assign(f.first.valid.begin(), f.first.valid.end());
+  const float* xyz = xyz_m != nullptr ? xyz_m : f.xyz_m;
+  d.xyz_m.assign(xyz, xyz + 3 * cells);
+  d.valid.assign(f.valid, f.valid + cells);
   d.dt_ns.resize(cells);
   for (size_t i = 0; i < cells; ++i) {
-    const int64_t s = f.first.stamp_ns[i];
+    const int64_t s = f.cell_stamp_ns[i];
     d.dt_ns[i] = s ? static_cast<int32_t>(s - f.stamp_ns) : 0;
   }
   d.frame_index = f.index;

@@ -75,7 +75,7 @@ class FrameCache {
   /// when every slot is occupied or pinned (counted in stats().full). Throws lidarnn::Error if the
   /// grid differs from the cache's or one slot does not fit the budget.
   /// xyz_m (3 per cell, optional) replaces the frame's points, e.g. deskewed ones.
-  int write(const Frame& f, const float* xyz_m = nullptr);
+  int write(const FrameView& f, const float* xyz_m = nullptr);
   /// Sets the pose of a written frame (the scan matcher's answer).
   void set_pose(int slot, const Eigen::Isometry3d& T_world_sensor);
   /// Marks a written frame as a base. If that makes more than max_bases, the base farthest from

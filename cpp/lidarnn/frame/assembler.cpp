@@ -36,6 +36,12 @@ int64_t Frame::valid_points() const {
   return n;
 }
 
+int64_t FrameView::valid_points() const {
+  int64_t n = 0;
+  for (size_t c = 0; c < cells(); ++c) n += valid[c];
+  return n;
+}
+
 FrameAssembler::FrameAssembler(AssemblerConfig cfg)
     : cfg_(std::move(cfg)),
       // a partial last column when the step does not divide 360 deg keeps every firing

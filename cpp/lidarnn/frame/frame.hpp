@@ -74,4 +74,34 @@ struct Frame {
   int64_t valid_points() const;
 };
 
+/// What the odometry and the frame cache read of a frame, without owning it: the first
+/// return's points, valid marks and stamps, and the frame's own fields. A caller's arrays
+/// (the Python bindings') are read where they are, not copied into a Frame first.
+struct FrameView {
+  int64_t index = 0;
+  int rings = 0, columns = 0;
+  int64_t stamp_ns = 0, end_stamp_ns = 0;
+  bool complete = true;
+  const float* xyz_m = nullptr;            ///< 3 per cell
+  const uint8_t* valid = nullptr;          ///< per cell
+  const int64_t* cell_stamp_ns = nullptr;  ///< per cell, 0 if no firing reached it
+  bool shaped = false;  ///< the arrays hold rings x columns cells, rings and columns > 0
+
+  FrameView() = default;
+  FrameView(const Frame& f)  // NOLINT: implicit, a Frame is viewed wherever a view is read
+      : index(f.index),
+        rings(f.rings),
+        columns(f.columns),
+        stamp_ns(f.stamp_ns),
+        end_stamp_ns(f.end_stamp_ns),
+        complete(f.complete),
+        xyz_m(f.first.xyz_m.data()),
+        valid(f.first.valid.data()),
+        cell_stamp_ns(f.first.stamp_ns.data()),
+        shaped(f.rings > 0 && f.columns > 0 && f.first.valid.size() == f.cells() &&
+               f.first.xyz_m.size() == 3 * f.cells() && f.first.stamp_ns.size() == f.cells()) {}
+  size_t cells() const { return static_cast<size_t>(rings) * static_cast<size_t>(columns); }
+  int64_t valid_points() const;  ///< needs shaped
+};
+
 }  // namespace lidarnn

@@ -10,11 +10,11 @@ namespace lidarnn::odometry {
 namespace {
 // The middle of a frame's sweep: halfway between its earliest and latest point stamps (the
 // frame stamp if no valid cell has one).
-int64_t sweep_middle(const Frame& f) {
+int64_t sweep_middle(const FrameView& f) {
   int64_t lo = INT64_MAX, hi = INT64_MIN;
-  for (size_t c = 0; c < f.first.stamp_ns.size(); ++c) {
-    const int64_t st = f.first.stamp_ns[c];
-    if (!f.first.valid[c] || st == 0) continue;
+  for (size_t c = 0; c < f.cells(); ++c) {
+    const int64_t st = f.cell_stamp_ns[c];
+    if (!f.valid[c] || st == 0) continue;
     lo = std::min(lo, st);
     hi = std::max(hi, st);
   }
@@ -22,7 +22,7 @@ int64_t sweep_middle(const Frame& f) {
 }
 }  // namespace
 
-FrameTime MotionModel::frame_time(const Frame& f, bool middle) const {
+FrameTime MotionModel::frame_time(const FrameView& f, bool middle) const {
   // About the middle of the sweep an error e of the velocity only stretches the cloud; about
   // its start it shifted the whole cloud by about e / 2, which the next velocity took up with
   // the opposite sign: an oscillation that grew (measured: 15 cm per frame after 20 frames of

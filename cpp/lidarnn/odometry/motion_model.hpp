@@ -26,7 +26,7 @@ class MotionModel {
 
   /// The frame's times: its reference time is the middle of its sweep (`middle`: deskewing, a
   /// consistent grid), else, or when the stamps run backwards, its stamp.
-  FrameTime frame_time(const Frame& f, bool middle) const;
+  FrameTime frame_time(const FrameView& f, bool middle) const;
   /// The pose at stamp_ns on the constant velocity of the last two reference poses.
   Eigen::Isometry3d predict(int64_t stamp_ns) const;
   /// The pose the match starts from, at the reference time: the prediction, or T_guess (a pose

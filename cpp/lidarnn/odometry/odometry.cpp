@@ -98,7 +98,7 @@ Odometry::Odometry(OdometryConfig cfg)
   check_config(cfg_);
 }
 
-FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_guess) {
+FrameResult Odometry::register_frame(const FrameView& f, const Eigen::Isometry3d* T_guess) {
   if (T_guess != nullptr)
     if (const char* why = icp::rigid_violation(T_guess->matrix()))
       throw Error(std::string("odometry: the pose guess ") + why);
@@ -106,8 +106,7 @@ FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
   FrameResult result;
   result.frame_index = f.index;
   result.stamp_ns = f.stamp_ns;
-  const bool shaped = f.rings > 0 && f.columns > 0 && f.first.valid.size() == f.cells() &&
-                      f.first.xyz_m.size() == 3 * f.cells() && f.first.stamp_ns.size() == f.cells();
+  const bool shaped = f.shaped;
   const FrameTime t = motion_.frame_time(f, cfg_.deskew && shaped);
   const Eigen::Isometry3d T_pred = motion_.prediction(t, T_guess);
   const bool predicted = motion_.predicts(T_guess != nullptr);
@@ -137,7 +136,7 @@ FrameResult Odometry::register_frame(const Frame& f, const Eigen::Isometry3d* T_
 }
 
 // No state changes: the frame is not cached, not a base, and its pose does not feed the motion.
-FrameResult Odometry::skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const {
+FrameResult Odometry::skip_incomplete(const FrameView& f, const Eigen::Isometry3d* T_guess) const {
   FrameResult result;
   result.frame_index = f.index;
   result.stamp_ns = f.stamp_ns;
@@ -149,7 +148,7 @@ FrameResult Odometry::skip_incomplete(const Frame& f, const Eigen::Isometry3d* T
 
 // The cache must hold the bases and the frame being matched; with fewer slots it would never
 // evict and flag every frame "full" (22 of 25 on a budget of 3 slots): an error at the start.
-void Odometry::check_budget(const Frame& f) const {
+void Odometry::check_budget(const FrameView& f) const {
   const size_t slot = cache::FrameCache::slot_bytes(f.rings, f.columns);
   const size_t need = static_cast<size_t>(cfg_.cache.max_bases) + 1;
   if (cfg_.cache.budget_bytes / slot < need)
@@ -160,7 +159,7 @@ void Odometry::check_budget(const Frame& f) const {
                 std::to_string(need) + " are needed (the bases and the frame being matched)");
 }
 
-const char* Odometry::grid_problem(const Frame& f, bool shaped) const {
+const char* Odometry::grid_problem(const FrameView& f, bool shaped) const {
   if (!shaped) return "frame grid arrays are inconsistent";
   if (f.valid_points() == 0) return "frame has no valid cell";
   if (!bases_.have_base()) check_budget(f);
@@ -178,23 +177,22 @@ FrameResult Odometry::flag(FrameResult& result, const FrameTime& t, const Eigen:
   return result;
 }
 
-const float* Odometry::deskewed(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
-                                bool deskew, FrameResult& result) {
+const float* Odometry::deskewed(const FrameView& f, const FrameTime& t,
+                                const Eigen::Isometry3d& T_pred, bool deskew, FrameResult& result) {
   const auto t0 = Clock::now();
-  const float* xyz =
-      deskew ? preprocess_.deskew(f, t, motion_.interval_motion(T_pred)) : f.first.xyz_m.data();
+  const float* xyz = deskew ? preprocess_.deskew(f, t, motion_.interval_motion(T_pred)) : f.xyz_m;
   result.deskew_ms += ms_since(t0);
   return xyz;
 }
 
-int Odometry::cache_frame(const Frame& f, const float* xyz, FrameResult& result) {
+int Odometry::cache_frame(const FrameView& f, const float* xyz, FrameResult& result) {
   const auto t0 = Clock::now();
   const int slot = cache_.write(f, xyz);
   result.cache_ms += ms_since(t0);
   return slot;
 }
 
-const std::vector<double>& Odometry::query_points(const Frame& f, const float* xyz,
+const std::vector<double>& Odometry::query_points(const FrameView& f, const float* xyz,
                                                   FrameResult& result) {
   const auto t0 = Clock::now();
   const std::vector<double>& query = preprocess_.query_points(f, xyz);

@@ -179,7 +179,7 @@ class Odometry {
   /// a prediction error has been measured, the last stage alone is tried from it first (see
   /// first_prediction_trial), so a good guess saves the second frame its coarse stages.
   /// Throws lidarnn::Error, before any state changes, if it is not a finite rigid transform.
-  FrameResult register_frame(const Frame& f, const Eigen::Isometry3d* T_guess = nullptr);
+  FrameResult register_frame(const FrameView& f, const Eigen::Isometry3d* T_guess = nullptr);
   const OdometryConfig& config() const { return cfg_; }
   /// Each FrameResult also keeps its final match's queries and their answers (FrameResult's
   /// query_* and base_frames): what a viewer shows; off by default (memory grows with them).
@@ -190,19 +190,20 @@ class Odometry {
   const std::vector<Eigen::Isometry3d>& poses() const { return motion_.reported(); }
 
  private:
-  FrameResult skip_incomplete(const Frame& f, const Eigen::Isometry3d* T_guess) const;
-  void check_budget(const Frame& f) const;
+  FrameResult skip_incomplete(const FrameView& f, const Eigen::Isometry3d* T_guess) const;
+  void check_budget(const FrameView& f) const;
   // why the frame cannot be matched against the bases (null: it can)
-  const char* grid_problem(const Frame& f, bool shaped) const;
+  const char* grid_problem(const FrameView& f, bool shaped) const;
   // flags the frame: it gets the predicted pose, which the motion model goes on from
   FrameResult flag(FrameResult& result, const FrameTime& t, const Eigen::Isometry3d& T_pred,
                    const std::string& why);
   // the frame's points, deskewed when `deskew` (over the whole grid, so the cache keeps the
   // corrected frame as a base)
-  const float* deskewed(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
+  const float* deskewed(const FrameView& f, const FrameTime& t, const Eigen::Isometry3d& T_pred,
                         bool deskew, FrameResult& result);
-  int cache_frame(const Frame& f, const float* xyz, FrameResult& result);
-  const std::vector<double>& query_points(const Frame& f, const float* xyz, FrameResult& result);
+  int cache_frame(const FrameView& f, const float* xyz, FrameResult& result);
+  const std::vector<double>& query_points(const FrameView& f, const float* xyz,
+                                          FrameResult& result);
   FrameResult found_world(int slot, const FrameTime& t, const Eigen::Isometry3d& T,
                           FrameResult& result);
   void sync_engines(FrameResult& result);

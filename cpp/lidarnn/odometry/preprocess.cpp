@@ -255,7 +255,7 @@ void organized_normals(const float* xyz_m, const uint8_t* valid, int rings, int 
   });
 }
 
-const float* Preprocessor::deskew(const Frame& f, const FrameTime& t,
+const float* Preprocessor::deskew(const FrameView& f, const FrameTime& t,
                                   const Eigen::Isometry3d& delta) {
   const size_t cells = f.cells();
   s_.resize(cells);
@@ -264,10 +264,10 @@ const float* Preprocessor::deskew(const Frame& f, const FrameTime& t,
   // each cell moved alone: the same points for any split between the threads
   nn::parallel_for(cells, opt_.threads, [&](size_t begin, size_t end) {
     for (size_t c = begin; c < end; ++c) {
-      const int64_t st = f.first.stamp_ns[c];
+      const int64_t st = f.cell_stamp_ns[c];
       s_[c] = st ? double(st - t.ref_ns) / t.interval_ns : 0.0;
     }
-    icp::deskew(delta, s_.data() + begin, f.first.xyz_m.data() + 3 * begin, end - begin,
+    icp::deskew(delta, s_.data() + begin, f.xyz_m + 3 * begin, end - begin,
                 deskewed_.data() + 3 * begin);
     std::copy(deskewed_.begin() + 3 * begin, deskewed_.begin() + 3 * end,
               grid_.begin() + 3 * begin);
@@ -286,13 +286,12 @@ const float* Preprocessor::deskew_grid(const float* xyz_m, const int32_t* dt_ns,
   return grid_.data();
 }
 
-const std::vector<double>& Preprocessor::query_points(const Frame& f, const float* xyz) {
+const std::vector<double>& Preprocessor::query_points(const FrameView& f, const float* xyz) {
   const double min_r2 = opt_.min_range_m * opt_.min_range_m;  // the range gate, squared
   double max_r2 = opt_.max_range_m * opt_.max_range_m;
   if (opt_.voxel_m > 0) max_r2 = std::min(max_r2, max_voxel_r2(opt_.voxel_m));
   cells_.resize(f.cells() + nn::kUsableSlack);
-  const size_t n =
-      nn::usable_cells(xyz, f.first.valid.data(), f.cells(), cells_.data(), min_r2, max_r2);
+  const size_t n = nn::usable_cells(xyz, f.valid, f.cells(), cells_.data(), min_r2, max_r2);
   const bool thin = opt_.voxel_m > 0;
   VoxelSet seen(thin ? opt_.voxel_m : 1.0, expected_voxels_);
   const size_t kept = thin ? seen.keep_first(xyz, cells_.data(), n) : n;

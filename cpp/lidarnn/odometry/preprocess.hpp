@@ -65,7 +65,7 @@ class Preprocessor {
 
   /// The frame's grid deskewed to its reference time over `delta`, one interval's motion.
   /// Valid until the next call.
-  const float* deskew(const Frame& f, const FrameTime& t, const Eigen::Isometry3d& delta);
+  const float* deskew(const FrameView& f, const FrameTime& t, const Eigen::Isometry3d& delta);
   /// A cached grid (xyz_m, dt_ns: per cell, after the frame stamp) deskewed to ref_offset_ns
   /// after that stamp over `delta`, one interval of interval_ns. Valid until the next call.
   const float* deskew_grid(const float* xyz_m, const int32_t* dt_ns, size_t cells,
@@ -73,7 +73,7 @@ class Preprocessor {
                            int64_t ref_offset_ns);
   /// The frame's valid cells (xyz: 3 per cell) inside the range gate, sensor frame, in scan
   /// order, one per voxel: n x 3.
-  const std::vector<double>& query_points(const Frame& f, const float* xyz);
+  const std::vector<double>& query_points(const FrameView& f, const float* xyz);
 
  private:
   Options opt_;
