@@ -66,12 +66,19 @@ struct Placement {
   double off_centre_deg;
 };
 
-Placement place(double azimuth_deg, double split_deg, int columns) {
-  const double step = 360.0 / columns;
-  const double rel = wrap360(azimuth_deg - split_deg);
-  const int col = std::min(static_cast<int>(rel / step), columns - 1);
-  return {col, std::fabs(rel - (col + 0.5) * step)};
-}
+// The column of an azimuth on a grid of `columns` from split_deg, and how far off its centre.
+// The step is computed once per grid: in a loop that also writes the result's arrays, the
+// compiler reloaded the column count and divided anew for every point.
+struct ColumnGrid {
+  double split_deg, step;
+  int columns;
+  ColumnGrid(double split, int cols) : split_deg(split), step(360.0 / cols), columns(cols) {}
+  Placement place(double azimuth_deg) const {
+    const double rel = wrap360(azimuth_deg - split_deg);
+    const int col = std::min(static_cast<int>(rel / step), columns - 1);
+    return {col, std::fabs(rel - (col + 0.5) * step)};
+  }
+};
 
 // Columns from the azimuth step between consecutive points of one ring in input order (captures
 // are stored in firing order). Unreliable, returns 0, when fewer than 8 steps exist or
@@ -120,10 +127,11 @@ int64_t count_collisions(const std::vector<Polar>& pts, const std::vector<int>& 
                          int columns, double split_deg) {
   std::vector<uint8_t> taken(static_cast<size_t>(rings) * static_cast<size_t>(columns), 0);
   int64_t collisions = 0;
+  const ColumnGrid grid(split_deg, columns);
   for (size_t i = 0; i < pts.size(); ++i) {
     if (ring_of[i] < 0) continue;
     const size_t cell = static_cast<size_t>(ring_of[i]) * static_cast<size_t>(columns) +
-                        static_cast<size_t>(place(pts[i].azimuth_deg, split_deg, columns).column);
+                        static_cast<size_t>(grid.place(pts[i].azimuth_deg).column);
     collisions += taken[cell];
     taken[cell] = 1;
   }
@@ -367,10 +375,10 @@ LaserOrder laser_rows(const std::vector<Polar>& pts, const std::vector<int32_t>&
   LaserOrder out;
   const int32_t lasers = *std::max_element(laser.begin(), laser.end()) + 1;
   std::vector<std::vector<double>> elevations(static_cast<size_t>(lasers));
-  const size_t stride = pts.size() / static_cast<size_t>(lasers) >= 256 ? 4 : 1;
+  const size_t stride = pts.size() / static_cast<size_t>(lasers) >= 256 ? 4 : 1;  // 2^k
   for (size_t i = 0; i < pts.size(); ++i) {
     // every stride-th point, and each laser's first (a laser of a few points keeps a median)
-    if (i % stride == 0 || i == 0 || laser[i] != laser[i - 1]) {
+    if ((i & (stride - 1)) == 0 || laser[i] != laser[i - 1]) {
       elevations[static_cast<size_t>(laser[i])].push_back(pts[i].elevation_deg);
     }
   }
@@ -592,9 +600,10 @@ void fill_cells(const float* xyz, const std::vector<Polar>& pts, const std::vect
                                                   : pts.front().azimuth_deg;
   const double period = static_cast<double>(given.azimuth_period_ns);
   std::vector<double> off_centre(cells, 0.0);
+  const ColumnGrid grid(split_deg, res.columns);
   for (size_t i = 0; i < pts.size(); ++i) {
     if (ring_of[i] < 0) continue;
-    Placement p = place(pts[i].azimuth_deg, split_deg, res.columns);
+    Placement p = grid.place(pts[i].azimuth_deg);
     if (given.column != nullptr) p = {given.column[pts[i].index], 0.0};  // ties: lower index
     const size_t cell = static_cast<size_t>(ring_of[i]) * static_cast<size_t>(res.columns) +
                         static_cast<size_t>(p.column);
