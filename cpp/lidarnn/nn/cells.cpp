@@ -10,7 +10,15 @@ namespace {
 // A finite float point's squared range in double is below 3 * FLT_MAX^2 (about 3.5e77); one
 // with an infinite or NaN coordinate has an infinite or NaN one.
 constexpr double kFiniteR2 = 1e78;
-constexpr size_t kBlock = 256;
+constexpr size_t kBlock = 64;
+
+// No valid byte set in the block: its points need not be read (a sensor's blind sector, a
+// capture's limited field of view: runs of empty cells along each ring).
+bool none_valid(const uint8_t* valid, size_t m) {
+  uint8_t any = 0;
+  for (size_t i = 0; i < m; ++i) any |= valid[i];
+  return any == 0;
+}
 
 // ok[i] for a block of cells: a loop without branches, which the compiler vectorizes
 void mark(const float* p, const uint8_t* valid, size_t m, double lo, double hi, uint8_t* ok) {
@@ -52,6 +60,7 @@ size_t usable_cells(const float* xyz, const uint8_t* valid, size_t cells, uint32
   size_t n = 0;
   for (size_t begin = 0; begin < cells; begin += kBlock) {
     const size_t m = std::min(kBlock, cells - begin);
+    if (valid != nullptr && none_valid(valid + begin, m)) continue;
     mark(xyz + 3 * begin, valid == nullptr ? nullptr : valid + begin, m, min_r2, max_r2, ok);
     n += marked_indices(ok, m, uint32_t(begin), out + n);
   }
