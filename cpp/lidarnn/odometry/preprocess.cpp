@@ -1,6 +1,9 @@
 #include "lidarnn/odometry/preprocess.hpp"
 
 #include <algorithm>
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
 #include <cmath>
 #include <limits>
 #include <utility>
@@ -42,6 +45,40 @@ class VoxelSet {
     }
     return key;
   }
+  /// key_of for the points of m listed cells (four at a time with AVX2, the same keys)
+  void keys_of(const float* xyz, const uint32_t* cells, size_t m, uint64_t* key) const {
+    size_t i = 0;
+#if defined(__AVX2__)
+    const __m256d inv = _mm256_set1_pd(inv_), lim = _mm256_set1_pd(2147483647.0);
+    const __m256i bias = _mm256_set1_epi64x(int64_t{1} << 20), mask = _mm256_set1_epi64x(0x1FFFFF);
+    for (; i + 4 <= m; i += 4) {
+      const float* p[4] = {xyz + 3 * size_t(cells[i]), xyz + 3 * size_t(cells[i + 1]),
+                           xyz + 3 * size_t(cells[i + 2]), xyz + 3 * size_t(cells[i + 3])};
+      __m256i k = _mm256_setzero_si256();
+      bool in_range = true;
+      for (int a = 0; a < 3; ++a) {
+        const __m256d v =
+            _mm256_floor_pd(_mm256_mul_pd(_mm256_setr_pd(p[0][a], p[1][a], p[2][a], p[3][a]), inv));
+        // the int32 conversion is exact within its range; beyond it, key_of's int64 one
+        const __m256d big =
+            _mm256_cmp_pd(_mm256_andnot_pd(_mm256_set1_pd(-0.0), v), lim, _CMP_NLE_UQ);  // or NaN
+        in_range &= _mm256_movemask_pd(big) == 0;
+        const __m256i c = _mm256_cvtepi32_epi64(_mm256_cvtpd_epi32(v));
+        k = _mm256_or_si256(_mm256_slli_epi64(k, 21),
+                            _mm256_and_si256(_mm256_add_epi64(c, bias), mask));
+      }
+      if (in_range) {
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(key + i), k);
+      } else {
+        for (int j = 0; j < 4; ++j) key[i + j] = key_of(p[j][0], p[j][1], p[j][2]);
+      }
+    }
+#endif
+    for (; i < m; ++i) {
+      const float* p = xyz + 3 * size_t(cells[i]);
+      key[i] = key_of(p[0], p[1], p[2]);
+    }
+  }
   bool contains(uint64_t key) const { return table_[find(key)] == key; }
   bool insert(uint64_t key) {
     const size_t h = find(key);
@@ -64,10 +101,7 @@ class VoxelSet {
     size_t kept = 0;
     for (size_t b = 0; b < n; b += kBlock) {
       const size_t m = std::min(kBlock, n - b);
-      for (size_t i = 0; i < m; ++i) {
-        const float* p = xyz + 3 * size_t(cells[b + i]);
-        key[i] = key_of(p[0], p[1], p[2]);
-      }
+      keys_of(xyz, cells + b, m, key);
       changed[0] = key[0] != prev;
       for (size_t i = 1; i < m; ++i) changed[i] = key[i] != key[i - 1];
       prev = key[m - 1];
