@@ -447,6 +447,33 @@ TEST(VoxelThin, FirstValidCellOfEveryVoxelInScanOrder) {
   EXPECT_EQ(odometry::voxel_thin(xyz.data(), valid.data(), cells, 0.0), valid);  // 0: every cell
 }
 
+// Far points (beyond 2^31 voxels, where the vectorized keys hand over to the scalar ones) and
+// near ones in one scan: the same cells as a set of the keys' documented form, 21 bits an axis.
+TEST(VoxelThin, FarPointsKeepTheirOwnVoxels) {
+  std::mt19937 rng(43);
+  std::uniform_real_distribution<float> u(-1, 1);
+  const size_t cells = 4 * 333;
+  const double voxel = 0.2;
+  std::vector<float> xyz(3 * cells);
+  std::vector<uint8_t> valid(cells, 1);
+  for (size_t c = 0; c < cells; ++c) {
+    const float base = (c / 7) % 3 == 0 ? 6e8f : 0.0f;  // runs of far points among near ones
+    xyz[3 * c] = base + 3 * u(rng);
+    xyz[3 * c + 1] = 3 * u(rng);
+    xyz[3 * c + 2] = 0.5f * u(rng);
+  }
+  std::set<std::array<int64_t, 3>> seen;
+  std::vector<uint8_t> want(cells, 0);
+  for (size_t c = 0; c < cells; ++c) {
+    std::array<int64_t, 3> key{};
+    for (int k = 0; k < 3; ++k)
+      key[size_t(k)] =
+          (static_cast<int64_t>(std::floor(double(xyz[3 * c + k]) / voxel)) + (1 << 20)) & 0x1FFFFF;
+    want[c] = seen.insert(key).second;
+  }
+  EXPECT_EQ(odometry::voxel_thin(xyz.data(), valid.data(), cells, voxel), want);
+}
+
 // Bases thinned together: a base keeps a thinned cell only where no earlier base keeps a point in
 // the same world voxel (against a std::set of floor(T p / voxel) triples); the first base keeps
 // its whole thinning, a base seen twice adds nothing, and with no voxel size every cell stays.
