@@ -1,5 +1,6 @@
 #include "lidarnn/frame/assembler.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -36,10 +37,8 @@ int64_t Frame::valid_points() const {
   return n;
 }
 
-int64_t FrameView::valid_points() const {
-  int64_t n = 0;
-  for (size_t c = 0; c < cells(); ++c) n += valid[c];
-  return n;
+bool FrameView::any_valid() const {
+  return std::any_of(valid, valid + cells(), [](uint8_t v) { return v != 0; });
 }
 
 FrameAssembler::FrameAssembler(AssemblerConfig cfg)

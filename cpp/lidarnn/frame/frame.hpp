@@ -101,7 +101,7 @@ struct FrameView {
         shaped(f.rings > 0 && f.columns > 0 && f.first.valid.size() == f.cells() &&
                f.first.xyz_m.size() == 3 * f.cells() && f.first.stamp_ns.size() == f.cells()) {}
   size_t cells() const { return static_cast<size_t>(rings) * static_cast<size_t>(columns); }
-  int64_t valid_points() const;  ///< needs shaped
+  bool any_valid() const;  ///< a valid cell (needs shaped); stops at the first
 };
 
 }  // namespace lidarnn

@@ -161,7 +161,7 @@ void Odometry::check_budget(const FrameView& f) const {
 
 const char* Odometry::grid_problem(const FrameView& f, bool shaped) const {
   if (!shaped) return "frame grid arrays are inconsistent";
-  if (f.valid_points() == 0) return "frame has no valid cell";
+  if (!f.any_valid()) return "frame has no valid cell";
   if (!bases_.have_base()) check_budget(f);
   if (bases_.have_base() && (f.rings != cache_.rings() || f.columns != cache_.columns()))
     return "frame grid differs from the base frames'";
