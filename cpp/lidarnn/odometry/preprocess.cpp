@@ -8,6 +8,7 @@
 #include <limits>
 #include <utility>
 
+#include "lidarnn/error.hpp"
 #include "lidarnn/icp/transform.hpp"
 #include "lidarnn/nn/base_set.hpp"
 #include "lidarnn/nn/buffer.hpp"
@@ -202,19 +203,48 @@ BaseVoxels base_voxels(const float* xyz_m, std::vector<uint32_t> thinned,
   return out;
 }
 
+namespace {
+// The world voxels claimed so far and the base that claimed each: one probe a key (a test
+// against the earlier bases, then the base's own voxels added in a second pass, probed twice).
+class Claims {
+ public:
+  explicit Claims(size_t expected) {
+    while (cap() < 2 * expected) ++log2_cap_;
+    key_.assign(cap(), kEmpty);
+    owner_.assign(cap(), 0);
+  }
+  /// Base b may search a point in this voxel: no earlier base claimed it (now b has), or b did.
+  bool claim(uint64_t key, uint16_t b) {
+    size_t h = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> (64 - log2_cap_));
+    while (key_[h] != kEmpty && key_[h] != key) h = (h + 1) & (cap() - 1);
+    if (key_[h] == key) return owner_[h] == b;
+    key_[h] = key;  // sized for every key: never over half full
+    owner_[h] = b;
+    return true;
+  }
+
+ private:
+  static constexpr uint64_t kEmpty = BaseVoxels::kNoVoxel;  // keys use 63 bits
+  size_t cap() const { return size_t{1} << log2_cap_; }
+  int log2_cap_ = 6;
+  nn::Buffer<uint64_t> key_;
+  nn::Buffer<uint16_t> owner_;
+};
+}  // namespace
+
 void thin_together(const std::vector<const BaseVoxels*>& bases,
                    const std::vector<uint8_t*>& searched, size_t cells) {
+  if (bases.size() > 65535) throw Error("thin_together: at most 65,535 bases");
   size_t expected = 0;
   for (const BaseVoxels* b : bases) expected += b->keys.size();
-  VoxelSet claimed(1.0, expected);  // keys only: the voxel size is in them already
+  Claims claims(expected);
   for (size_t b = 0; b < bases.size(); ++b) {
     const BaseVoxels& v = *bases[b];
     std::fill(searched[b], searched[b] + cells, uint8_t{0});
     // tested against the earlier bases only: a base's own thinning stands as it is
     for (size_t i = 0; i < v.keys.size(); ++i)
-      searched[b][v.cells[i]] = v.keys[i] == BaseVoxels::kNoVoxel || !claimed.contains(v.keys[i]);
-    for (size_t i = 0; i < v.keys.size(); ++i)
-      if (searched[b][v.cells[i]] && v.keys[i] != BaseVoxels::kNoVoxel) claimed.insert(v.keys[i]);
+      searched[b][v.cells[i]] =
+          v.keys[i] == BaseVoxels::kNoVoxel || claims.claim(v.keys[i], uint16_t(b));
   }
 }
 
