@@ -8,7 +8,6 @@
 #include <string>
 
 #include "lidarnn/error.hpp"
-#include "lidarnn/nn/parallel.hpp"
 
 namespace lidarnn {
 namespace {

@@ -171,7 +171,7 @@ void deskew(const Eigen::Isometry3d& delta, const double* s, const float* p, siz
       const double c = 1 - omc, kv = kx * x + ky * y + kz * z;
       const double ux = ky * z - kz * y, uy = kz * x - kx * z, uz = kx * y - ky * x;
       // every point moved, and the non-finite ones put back below: a choice between two
-      // formulas here kept the compiler from vectorizing this loop (4x slower)
+      // formulas here kept the compiler from vectorizing this loop
       ox[j] = x * c + ux * sn + kx * kv * omc + si * vx;
       oy[j] = y * c + uy * sn + ky * kv * omc + si * vy;
       oz[j] = z * c + uz * sn + kz * kv * omc + si * vz;

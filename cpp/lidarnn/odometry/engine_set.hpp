@@ -1,7 +1,8 @@
 // The engines the odometry searches: one over every base frame, rebuilt when the bases change
 // (fewer computations per query: the best so far in one base prunes the others), or one per base
 // (a new base costs one base's build; answers merged by nn::query_merged). Each base is thinned
-// to one searched cell per voxel, and those cells get the normals point-to-plane ICP uses.
+// to one searched cell per voxel, and those cells get the normals point-to-plane ICP uses; the
+// bases are then thinned together: a later base searches no world voxel an earlier one does.
 #pragma once
 
 #include <cstdint>
@@ -23,7 +24,7 @@ class EngineSet {
     std::string engine = "exact";
     bool combined = true;       ///< one engine over all bases, else one per base
     double base_voxel_m = 0.2;  ///< base thinning (0: every valid cell)
-    bool thin_together = true;  ///< a voxel an earlier base searches is not searched in a later
+    bool thin_together = true;  ///< a world voxel an earlier base searches: no later one does
     nn::BuildOptions build;     ///< the engines' build parameters (OdometryConfig::nn)
     int threads = 1;            ///< a new base's normals over this many threads
   };

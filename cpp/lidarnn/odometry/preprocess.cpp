@@ -80,7 +80,6 @@ class VoxelSet {
       key[i] = key_of(p[0], p[1], p[2]);
     }
   }
-  bool contains(uint64_t key) const { return table_[find(key)] == key; }
   bool insert(uint64_t key) {
     const size_t h = find(key);
     if (table_[h] == key) return false;
@@ -204,8 +203,8 @@ BaseVoxels base_voxels(const float* xyz_m, std::vector<uint32_t> thinned,
 }
 
 namespace {
-// The world voxels claimed so far and the base that claimed each: one probe a key (a test
-// against the earlier bases, then the base's own voxels added in a second pass, probed twice).
+// The world voxels claimed so far and the base that claimed each: one probe a key, and a base's
+// own points in one voxel (its thinning is in its sensor frame's voxels) all stay.
 class Claims {
  public:
   explicit Claims(size_t expected) {

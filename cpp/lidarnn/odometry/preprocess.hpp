@@ -26,7 +26,8 @@ std::vector<uint8_t> voxel_thin(const float* xyz_m, const uint8_t* valid, size_t
 std::vector<uint32_t> voxel_thin_cells(const float* xyz_m, const uint8_t* valid, size_t cells,
                                        double voxel_m);
 /// A base frame's thinned cells and the world voxel of each, computed once per base: what
-/// thin_together compares.
+/// thin_together compares. Keys wrap every 2^21 voxels an axis (419 km at 0.2 m), far beyond
+/// the bases one cache holds at once.
 struct BaseVoxels {
   std::vector<uint32_t> cells;  ///< the thinned cells, in cell order
   std::vector<uint64_t> keys;   ///< the world voxel of each (kNoVoxel: too far out for one)
