@@ -92,13 +92,12 @@ void EngineSet::thin_together(size_t cells) {
   std::vector<uint8_t*> searched;
   for (Base& b : bases_) {
     b.searched.resize(cells);
+    if (!opt_.thin_together) {  // each base alone: its own thinning
+      odometry::thin_together({&b.voxels}, {b.searched.data()}, cells);
+      continue;
+    }
     voxels.push_back(&b.voxels);
     searched.push_back(b.searched.data());
-    if (!opt_.thin_together) {  // each base alone: its own thinning
-      odometry::thin_together(voxels, searched, cells);
-      voxels.clear();
-      searched.clear();
-    }
   }
   if (opt_.thin_together) odometry::thin_together(voxels, searched, cells);
 }

@@ -106,11 +106,10 @@ FrameResult Odometry::register_frame(const FrameView& f, const Eigen::Isometry3d
   FrameResult result;
   result.frame_index = f.index;
   result.stamp_ns = f.stamp_ns;
-  const bool shaped = f.shaped;
-  const FrameTime t = motion_.frame_time(f, cfg_.deskew && shaped);
+  const FrameTime t = motion_.frame_time(f, cfg_.deskew && f.shaped);
   const Eigen::Isometry3d T_pred = motion_.prediction(t, T_guess);
   const bool predicted = motion_.predicts(T_guess != nullptr);
-  if (const char* why = grid_problem(f, shaped)) return flag(result, t, T_pred, why);
+  if (const char* why = grid_problem(f)) return flag(result, t, T_pred, why);
 
   const bool deskew = cfg_.deskew && t.interval_ns > 0;
   const float* xyz = deskewed(f, t, T_pred, deskew, result);
@@ -159,8 +158,8 @@ void Odometry::check_budget(const FrameView& f) const {
                 std::to_string(need) + " are needed (the bases and the frame being matched)");
 }
 
-const char* Odometry::grid_problem(const FrameView& f, bool shaped) const {
-  if (!shaped) return "frame grid arrays are inconsistent";
+const char* Odometry::grid_problem(const FrameView& f) const {
+  if (!f.shaped) return "frame grid arrays are inconsistent";
   if (!f.any_valid()) return "frame has no valid cell";
   if (!bases_.have_base()) check_budget(f);
   if (bases_.have_base() && (f.rings != cache_.rings() || f.columns != cache_.columns()))

@@ -193,7 +193,7 @@ class Odometry {
   FrameResult skip_incomplete(const FrameView& f, const Eigen::Isometry3d* T_guess) const;
   void check_budget(const FrameView& f) const;
   // why the frame cannot be matched against the bases (null: it can)
-  const char* grid_problem(const FrameView& f, bool shaped) const;
+  const char* grid_problem(const FrameView& f) const;
   // flags the frame: it gets the predicted pose, which the motion model goes on from
   FrameResult flag(FrameResult& result, const FrameTime& t, const Eigen::Isometry3d& T_pred,
                    const std::string& why);

@@ -27,6 +27,18 @@ namespace {
 constexpr double kMaxVoxels = 1e15;
 double max_voxel_r2(double voxel_m) { return (kMaxVoxels * voxel_m) * (kMaxVoxels * voxel_m); }
 
+// The voxel of (x, y, z) (inv: 1 / edge), in 63 bits: 21 an axis, +-1e6 voxels, far beyond any
+// sensor's range at a sensible voxel size (the callers keep points within kMaxVoxels of the
+// origin: the conversion cannot overflow).
+uint64_t voxel_key(double inv, double x, double y, double z) {
+  uint64_t key = 0;
+  for (const double v : {x, y, z}) {
+    const int64_t c = static_cast<int64_t>(std::floor(v * inv));
+    key = (key << 21) | (static_cast<uint64_t>(c + (1 << 20)) & 0x1FFFFF);
+  }
+  return key;
+}
+
 class VoxelSet {
  public:
   VoxelSet(double voxel_m, size_t expected) : inv_(1.0 / voxel_m) {
@@ -35,17 +47,7 @@ class VoxelSet {
   }
   /// true if the voxel of (x, y, z) was not seen before (and marks it seen)
   bool insert(double x, double y, double z) { return insert(key_of(x, y, z)); }
-  /// The voxel of (x, y, z), in 63 bits.
-  uint64_t key_of(double x, double y, double z) const {
-    uint64_t key = 0;
-    for (const double v : {x, y, z}) {
-      // 21 bits per axis: +-1e6 voxels, far beyond any sensor's range at a sensible voxel size
-      // (the callers keep points within kMaxVoxels of the origin: the conversion cannot overflow)
-      const int64_t c = static_cast<int64_t>(std::floor(v * inv_));
-      key = (key << 21) | (static_cast<uint64_t>(c + (1 << 20)) & 0x1FFFFF);
-    }
-    return key;
-  }
+  uint64_t key_of(double x, double y, double z) const { return voxel_key(inv_, x, y, z); }
   /// key_of for the points of m listed cells (four at a time with AVX2, the same keys)
   void keys_of(const float* xyz, const uint32_t* cells, size_t m, uint64_t* key) const {
     size_t i = 0;
@@ -87,7 +89,17 @@ class VoxelSet {
     if (__builtin_expect(2 * ++size_ > cap(), 0)) grow();
     return true;
   }
-  size_t size() const { return size_; }
+  /// The key's slot, and whether it was placed there now. Never grows (so slots stay where they
+  /// are): the set must be sized for every key placed.
+  std::pair<size_t, bool> place(uint64_t key) {
+    const size_t h = find(key);
+    if (table_[h] == key) return {h, false};
+    if (2 * (size_ + 1) > cap()) throw Error("VoxelSet::place: more keys than it was sized for");
+    table_[h] = key;
+    ++size_;
+    return {h, true};
+  }
+  size_t capacity() const { return cap(); }
   /// Keeps, of the cells listed (xyz: 3 floats per cell), those whose point is the first seen
   /// of its voxel, in order, compacting `cells`; returns how many. A point in its predecessor's
   /// voxel is not the first of it, so only where the voxel changes is the set asked: a ring
@@ -162,16 +174,25 @@ std::vector<double> voxel_subsample(const double* p, size_t n, double voxel_m) {
   return out;
 }
 
+namespace {
+// The usable cells inside [min_r2, max_r2], the first in scan order of each voxel (voxel_m 0:
+// every one), into out (room for cells + kUsableSlack); their number returned. `expected`
+// (0: a quarter of the usable cells) sizes the voxel set.
+size_t first_of_voxels(const float* xyz, const uint8_t* valid, size_t cells, uint32_t* out,
+                       double min_r2, double max_r2, double voxel_m, size_t expected) {
+  if (!(voxel_m > 0)) return nn::usable_cells(xyz, valid, cells, out, min_r2, max_r2);
+  const size_t n =
+      nn::usable_cells(xyz, valid, cells, out, min_r2, std::min(max_r2, max_voxel_r2(voxel_m)));
+  VoxelSet seen(voxel_m, expected > 0 ? expected : n / 4);
+  return seen.keep_first(xyz, out, n);
+}
+}  // namespace
+
 std::vector<uint32_t> voxel_thin_cells(const float* xyz_m, const uint8_t* valid, size_t cells,
                                        double voxel_m) {
-  const bool thin = voxel_m > 0;
   std::vector<uint32_t> kept(cells + nn::kUsableSlack);
-  const size_t n = nn::usable_cells(xyz_m, valid, cells, kept.data(), -1.0,
-                                    thin ? max_voxel_r2(voxel_m) : HUGE_VAL);
-  kept.resize(n);
-  if (!thin) return kept;
-  VoxelSet seen(voxel_m, n / 4);  // a 0.2 m thinning keeps about one valid cell in five
-  kept.resize(seen.keep_first(xyz_m, kept.data(), n));
+  // a 0.2 m thinning keeps about one valid cell in five: the voxel set sized for a quarter
+  kept.resize(first_of_voxels(xyz_m, valid, cells, kept.data(), -1.0, HUGE_VAL, voxel_m, 0));
   return kept;
 }
 
@@ -189,7 +210,7 @@ BaseVoxels base_voxels(const float* xyz_m, std::vector<uint32_t> thinned,
   out.cells = std::move(thinned);
   out.keys.assign(out.cells.size(), BaseVoxels::kNoVoxel);
   if (!(voxel_m > 0)) return out;
-  const VoxelSet keys(voxel_m, 0);
+  const double inv = 1.0 / voxel_m;
   const Eigen::Matrix3d R = T_world_sensor.linear();
   const Eigen::Vector3d t = T_world_sensor.translation();
   const double max_r2 = max_voxel_r2(voxel_m);
@@ -197,7 +218,7 @@ BaseVoxels base_voxels(const float* xyz_m, std::vector<uint32_t> thinned,
     const float* p = xyz_m + 3 * size_t(out.cells[i]);
     const Eigen::Vector3d w = R * Eigen::Vector3d(p[0], p[1], p[2]) + t;
     out.keys[i] =
-        w.squaredNorm() <= max_r2 ? keys.key_of(w.x(), w.y(), w.z()) : BaseVoxels::kNoVoxel;
+        w.squaredNorm() <= max_r2 ? voxel_key(inv, w.x(), w.y(), w.z()) : BaseVoxels::kNoVoxel;
   }
   return out;
 }
@@ -350,14 +371,11 @@ const float* Preprocessor::deskew_grid(const float* xyz_m, const int32_t* dt_ns,
 }
 
 const std::vector<double>& Preprocessor::query_points(const FrameView& f, const float* xyz) {
-  const double min_r2 = opt_.min_range_m * opt_.min_range_m;  // the range gate, squared
-  double max_r2 = opt_.max_range_m * opt_.max_range_m;
-  if (opt_.voxel_m > 0) max_r2 = std::min(max_r2, max_voxel_r2(opt_.voxel_m));
   cells_.resize(f.cells() + nn::kUsableSlack);
-  const size_t n = nn::usable_cells(xyz, f.valid, f.cells(), cells_.data(), min_r2, max_r2);
-  const bool thin = opt_.voxel_m > 0;
-  VoxelSet seen(thin ? opt_.voxel_m : 1.0, expected_voxels_);
-  const size_t kept = thin ? seen.keep_first(xyz, cells_.data(), n) : n;
+  // the range gate, squared
+  const size_t kept =
+      first_of_voxels(xyz, f.valid, f.cells(), cells_.data(), opt_.min_range_m * opt_.min_range_m,
+                      opt_.max_range_m * opt_.max_range_m, opt_.voxel_m, expected_voxels_);
   query_.resize(3 * kept);
   for (size_t i = 0; i < kept; ++i) {
     const float* p = xyz + 3 * size_t(cells_[i]);
@@ -365,7 +383,7 @@ const std::vector<double>& Preprocessor::query_points(const FrameView& f, const 
   }
   // the next frame has about as many voxels: room for four times as many, a table an eighth
   // full, where a probe rarely meets another key
-  expected_voxels_ = 4 * std::max<size_t>(seen.size(), 64);
+  expected_voxels_ = 4 * std::max<size_t>(kept, 64);
   return query_;
 }
 
